@@ -1,0 +1,27 @@
+//! Model benchmarks: one RK4 step of the three-phase RS-1410, and one evaluation of its phases.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use std::hint::black_box;
+use vr_drive::core::{MotorOde, Rk4};
+
+fn rk4_step(c: &mut Criterion) {
+    let motor = vr_drive::rs1410::rs1410();
+    let mut ode = MotorOde::new(&motor);
+    ode.voltages_v.copy_from_slice(&[120.0, -80.0, 40.0]);
+    let mut rk = Rk4::new(5);
+    let mut y = [0.4, 0.2, 0.6, 3.0, 0.01];
+    c.bench_function("rk4 step, RS-1410 (3 phases)", |b| {
+        b.iter(|| {
+            rk.step(black_box(&ode), 0.0, &mut y, 1e-6);
+            // Keep the state bounded so every iteration does the same work.
+            y[0] = y[0].clamp(-0.8, 0.8);
+        })
+    });
+    let mut i = [0.0; 3];
+    c.bench_function("currents and torque, RS-1410 (3 phases)", |b| {
+        b.iter(|| black_box(motor.currents_and_torque(black_box(0.0123), black_box(&[0.4, 0.2, 0.6]), &mut i)))
+    });
+}
+
+criterion_group!(benches, rk4_step);
+criterion_main!(benches);

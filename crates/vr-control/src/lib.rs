@@ -1,0 +1,1 @@
+//! Control of VR motors (profiles, loops, drives).

@@ -1,0 +1,80 @@
+//! The error type of vr-core.
+
+/// Errors of configuration, validation and integration. Model evaluation itself cannot fail.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum CoreError {
+    /// A parameter outside its allowed range.
+    #[error("{field} = {value}: expected {expected}")]
+    OutOfRange {
+        /// Dotted path of the field, e.g. `magnetics.iron`.
+        field: String,
+        /// The offending value, as written.
+        value: String,
+        /// What is allowed.
+        expected: String,
+    },
+    /// Two fields that do not fit together.
+    #[error("{field}: {reason}")]
+    Inconsistent {
+        /// The field that is refused.
+        field: String,
+        /// Why.
+        reason: String,
+    },
+    /// The current is not strictly increasing in flux somewhere below the flux limit.
+    #[error(
+        "magnetics: current is not strictly increasing in flux at position {position} and flux {flux_wb} Wb \
+         (d current / d flux = {slope} A/Wb); the model must be monotone up to flux_limit_wb"
+    )]
+    NotMonotone {
+        /// Phase-local position (rad or m).
+        position: f64,
+        /// Flux linkage (Wb).
+        flux_wb: f64,
+        /// The slope found there (A/Wb).
+        slope: f64,
+    },
+    /// A RON syntax or shape error.
+    #[error("{line}:{column}: {message}")]
+    Parse {
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What the parser said.
+        message: String,
+    },
+    /// The adaptive integrator could not keep its tolerance.
+    #[error("step size underflow at t = {t} s (h = {h} s)")]
+    StepSizeUnderflow {
+        /// Time reached (s).
+        t: f64,
+        /// Step size when it gave up (s).
+        h: f64,
+    },
+    /// The state became non-finite.
+    #[error("state became non-finite at t = {t} s")]
+    NonFinite {
+        /// Time reached (s).
+        t: f64,
+    },
+    /// Too many steps for the adaptive integrator.
+    #[error("more than {max_steps} steps before t = {t} s")]
+    TooManySteps {
+        /// The limit.
+        max_steps: usize,
+        /// Time reached (s).
+        t: f64,
+    },
+}
+
+impl CoreError {
+    /// Shorthand for [`CoreError::OutOfRange`].
+    pub fn out_of_range(field: impl Into<String>, value: impl ToString, expected: impl Into<String>) -> Self {
+        CoreError::OutOfRange { field: field.into(), value: value.to_string(), expected: expected.into() }
+    }
+}
+
+/// Result alias of vr-core.
+pub type Result<T> = std::result::Result<T, CoreError>;

@@ -1,0 +1,265 @@
+//! The motor file of the contract (RON), its serde types, and their validation into a [`Motor`].
+//!
+//! Serde types are a compatibility boundary, kept apart from the runtime types; every field is
+//! checked once, in [`MotorFile::into_motor`].
+//!
+//! ```
+//! let text = r#"Motor(
+//!     name: "demo",
+//!     geometry: Rotating(teeth: 150, phases: 3),
+//!     resistance_ohm: 1.5,
+//!     magnetics: Separable(
+//!         iron: Polynomial([9.0, 0.0, 3.0, 0.0, 10.0]),
+//!         airgap: Fourier(r0: 0.0, cos: [-6.0, 0.9, -0.2]),
+//!     ),
+//!     flux_limit_wb: 0.85,
+//!     mechanics: Rotor(inertia_kg_m2: 0.05, damping_nm_s_per_rad: 0.02),
+//! )"#;
+//! let motor = vr_core::file::parse_motor(text).unwrap();
+//! assert_eq!(motor.n_phases(), 3);
+//! ```
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{Geometry, MotionKind, PhaseGeometry};
+use crate::magnetics::{MagneticModel, PhaseLayout};
+use crate::motor::{Mechanics, Motor, MotorParams};
+use crate::separable::{SeparableModel, TorqueCoefficient};
+use crate::{CoreError, Result};
+
+/// `Motor(...)`: the whole file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Motor", deny_unknown_fields)]
+pub struct MotorFile {
+    /// Label.
+    pub name: String,
+    /// `Rotating(teeth, phases)` or `Linear(pitch_m, phases)`.
+    pub geometry: GeometryFile,
+    /// Winding resistance (Ω).
+    pub resistance_ohm: f64,
+    /// The magnetic model.
+    pub magnetics: MagneticsFile,
+    /// Flux limit (Wb).
+    pub flux_limit_wb: f64,
+    /// `Rotor(...)` or `Mover(...)`.
+    pub mechanics: MechanicsFile,
+}
+
+/// Geometry as written in a file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum GeometryFile {
+    /// Rotating: rotor teeth and phases.
+    Rotating {
+        /// Rotor teeth M.
+        teeth: u32,
+        /// Phases.
+        phases: u32,
+    },
+    /// Linear: tooth pitch and phases.
+    Linear {
+        /// Tooth pitch (m).
+        pitch_m: f64,
+        /// Phases.
+        phases: u32,
+    },
+}
+
+/// The magnetic model as written in a file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum MagneticsFile {
+    /// The paper's separable model (5).
+    Separable {
+        /// `F(Phi)`.
+        iron: IronFile,
+        /// `R(x)`.
+        airgap: AirgapFile,
+    },
+}
+
+/// The iron part.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum IronFile {
+    /// `[F_1, ..., F_H]`, eq. (12).
+    Polynomial(Vec<f64>),
+}
+
+/// The air-gap part.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum AirgapFile {
+    /// `R0` and `[R_1, ..., R_L]`, eq. (16).
+    Fourier {
+        /// `R0` (A/Wb).
+        r0: f64,
+        /// `[R_1, ..., R_L]` (A/Wb).
+        cos: Vec<f64>,
+    },
+}
+
+/// Mechanics as written in a file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum MechanicsFile {
+    /// A rotor.
+    Rotor {
+        /// Inertia (kg·m²).
+        inertia_kg_m2: f64,
+        /// Damping (N·m·s/rad).
+        damping_nm_s_per_rad: f64,
+    },
+    /// A linear mover.
+    Mover {
+        /// Mass (kg).
+        mass_kg: f64,
+        /// Damping (N·s/m).
+        damping_n_s_per_m: f64,
+    },
+}
+
+/// Every magnetic model a motor file can name: the runtime counterpart of [`MagneticsFile`].
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum Magnetics {
+    /// The separable model.
+    Separable(SeparableModel),
+}
+
+impl Magnetics {
+    /// The separable model, if that is what this is.
+    pub fn as_separable(&self) -> Option<&SeparableModel> {
+        match self {
+            Magnetics::Separable(m) => Some(m),
+        }
+    }
+}
+
+macro_rules! dispatch {
+    ($self:ident, $m:ident => $e:expr) => {
+        match $self {
+            Magnetics::Separable($m) => $e,
+        }
+    };
+}
+
+impl MagneticModel for Magnetics {
+    fn current(&self, x: f64, phi: f64) -> f64 {
+        dispatch!(self, m => m.current(x, phi))
+    }
+    fn dcurrent_dflux(&self, x: f64, phi: f64) -> f64 {
+        dispatch!(self, m => m.dcurrent_dflux(x, phi))
+    }
+    fn torque(&self, x: f64, phi: f64) -> f64 {
+        dispatch!(self, m => m.torque(x, phi))
+    }
+    fn energy(&self, x: f64, phi: f64) -> f64 {
+        dispatch!(self, m => m.energy(x, phi))
+    }
+    fn coenergy(&self, x: f64, phi: f64) -> f64 {
+        dispatch!(self, m => m.coenergy(x, phi))
+    }
+    fn flux_at_current(&self, x: f64, i: f64) -> f64 {
+        dispatch!(self, m => m.flux_at_current(x, i))
+    }
+    fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {
+        dispatch!(self, m => m.currents_and_torque(x, layout, flux, current))
+    }
+}
+
+impl TorqueCoefficient for Magnetics {
+    fn torque_coefficient(&self, x: f64) -> f64 {
+        dispatch!(self, m => m.torque_coefficient(x))
+    }
+}
+
+impl MotorFile {
+    /// Validate into a runtime motor; the error names the field, the value and what is allowed.
+    pub fn into_motor(self) -> Result<Motor<Magnetics>> {
+        let geometry = match self.geometry {
+            GeometryFile::Rotating { teeth, phases } => Geometry::rotating(teeth, phases)?,
+            GeometryFile::Linear { pitch_m, phases } => Geometry::linear(pitch_m, phases)?,
+        };
+        let k = geometry.spatial_frequency();
+        let magnetics = match self.magnetics {
+            MagneticsFile::Separable { iron: IronFile::Polynomial(f), airgap: AirgapFile::Fourier { r0, cos } } => {
+                Magnetics::Separable(SeparableModel::new(f, r0, cos, k)?)
+            }
+        };
+        let mechanics = match (self.mechanics, geometry.kind()) {
+            (MechanicsFile::Rotor { inertia_kg_m2, damping_nm_s_per_rad }, MotionKind::Rotating) => {
+                Mechanics { inertia: inertia_kg_m2, damping: damping_nm_s_per_rad }
+            }
+            (MechanicsFile::Mover { mass_kg, damping_n_s_per_m }, MotionKind::Linear) => {
+                Mechanics { inertia: mass_kg, damping: damping_n_s_per_m }
+            }
+            (MechanicsFile::Rotor { .. }, MotionKind::Linear) => {
+                return Err(CoreError::Inconsistent {
+                    field: "mechanics".into(),
+                    reason: "a Linear geometry needs Mover(mass_kg, damping_n_s_per_m), not Rotor".into(),
+                })
+            }
+            (MechanicsFile::Mover { .. }, MotionKind::Rotating) => {
+                return Err(CoreError::Inconsistent {
+                    field: "mechanics".into(),
+                    reason: "a Rotating geometry needs Rotor(inertia_kg_m2, damping_nm_s_per_rad), not Mover".into(),
+                })
+            }
+        };
+        Motor::new(MotorParams {
+            name: self.name,
+            geometry,
+            magnetics,
+            resistance_ohm: self.resistance_ohm,
+            flux_limit_wb: self.flux_limit_wb,
+            mechanics,
+        })
+    }
+
+    /// The file of a separable motor, for writing out (e.g. after identification).
+    pub fn from_separable(motor: &Motor<SeparableModel>) -> Self {
+        let geometry = match *motor.geometry() {
+            Geometry::Rotating { teeth, phases } => GeometryFile::Rotating { teeth, phases },
+            Geometry::Linear { pitch_m, phases } => GeometryFile::Linear { pitch_m, phases },
+        };
+        let m = motor.magnetics();
+        let mech = motor.mechanics();
+        MotorFile {
+            name: motor.name().to_string(),
+            geometry,
+            resistance_ohm: motor.resistance_ohm(),
+            magnetics: MagneticsFile::Separable {
+                iron: IronFile::Polynomial(m.iron().coeffs().to_vec()),
+                airgap: AirgapFile::Fourier { r0: m.airgap().r0(), cos: m.airgap().cos().to_vec() },
+            },
+            flux_limit_wb: motor.flux_limit_wb(),
+            mechanics: match motor.geometry().kind() {
+                MotionKind::Rotating => {
+                    MechanicsFile::Rotor { inertia_kg_m2: mech.inertia, damping_nm_s_per_rad: mech.damping }
+                }
+                MotionKind::Linear => MechanicsFile::Mover { mass_kg: mech.inertia, damping_n_s_per_m: mech.damping },
+            },
+        }
+    }
+
+    /// Pretty RON text of this file.
+    pub fn to_ron(&self) -> String {
+        let cfg = ron::ser::PrettyConfig::new().struct_names(true);
+        ron::ser::to_string_pretty(self, cfg).unwrap_or_else(|e| format!("// could not serialize: {e}"))
+    }
+}
+
+/// Turn a RON error into [`CoreError::Parse`] with its line and column.
+pub fn ron_error(e: &ron::error::SpannedError) -> CoreError {
+    CoreError::Parse { line: e.span.start.line, column: e.span.start.col, message: e.code.to_string() }
+}
+
+/// Parse the text of a motor file into its serde type (syntax and shape only).
+pub fn parse_motor_file(text: &str) -> Result<MotorFile> {
+    ron::from_str(text).map_err(|e| ron_error(&e))
+}
+
+/// Parse and validate the text of a motor file.
+pub fn parse_motor(text: &str) -> Result<Motor<Magnetics>> {
+    parse_motor_file(text)?.into_motor()
+}

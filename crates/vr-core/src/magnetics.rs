@@ -1,0 +1,127 @@
+//! The magnetic-model trait: one phase in flux-state form.
+
+/// How the phases of a motor are laid out, handed to [`MagneticModel::currents_and_torque`] so that a
+/// model can evaluate every phase at once (for example by rotating one cosine instead of computing one
+/// per phase).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhaseLayout {
+    /// Number of phases.
+    pub n_phases: usize,
+    /// Shift between adjacent phases, `period / n_phases` (rad or m).
+    pub shift: f64,
+    /// `cos(2π / n_phases)`: the electrical angle between adjacent phases is always `2π / n_phases`.
+    pub step_cos: f64,
+    /// `sin(2π / n_phases)`.
+    pub step_sin: f64,
+}
+
+impl PhaseLayout {
+    /// The layout of `n_phases` phases over a tooth period `period`.
+    pub fn new(n_phases: usize, period: f64) -> Self {
+        let n = n_phases.max(1);
+        let (s, c) = (2.0 * std::f64::consts::PI / n as f64).sin_cos();
+        PhaseLayout { n_phases: n, shift: period / n as f64, step_cos: c, step_sin: s }
+    }
+}
+
+/// One phase of a variable-reluctance motor in flux-state form, at phase-local position `x` (rad or
+/// m, `x = 0` at full alignment) and flux linkage `phi` (Wb).
+///
+/// Invariants an implementation keeps (the [`conformance`](crate::conformance) kit checks them):
+/// - `current` is strictly increasing in `phi` at every position, up to the motor's flux limit;
+/// - `dcurrent_dflux` is the derivative of `current` in `phi`;
+/// - `energy(x, phi) = ∫_0^phi current(x, φ) dφ` (the magnetic energy `W`, J);
+/// - `torque(x, phi) = -∂W/∂x` at constant flux, eq. (6): N·m for a rotating motor, N for a linear one;
+/// - everything is periodic in `x` with the tooth period `2π/k`.
+///
+/// Evaluation never fails: configuration errors are caught when a model is built.
+///
+/// ```
+/// use vr_core::{MagneticModel, SeparableModel};
+/// // The paper's separable model (5), (12), (16) with k = 150 rotor teeth.
+/// let m = SeparableModel::new(vec![9.0, 0.0, 3.0, 0.0, 10.0], 0.0, vec![-6.0, 0.9, -0.2], 150.0).unwrap();
+/// let i = m.current(0.0, 0.5);
+/// assert!((m.flux_at_current(0.0, i) - 0.5).abs() < 1e-10);
+/// // No torque at alignment: the reluctance is at its minimum.
+/// assert!(m.torque(0.0, 0.5).abs() < 1e-9);
+/// ```
+pub trait MagneticModel {
+    /// Current `i(x, phi)` (A), eq. (11a).
+    fn current(&self, x: f64, phi: f64) -> f64;
+    /// `∂i/∂phi` (A/Wb): the inverse incremental inductance.
+    fn dcurrent_dflux(&self, x: f64, phi: f64) -> f64;
+    /// Torque (N·m) or force (N) of the phase, eq. (7): `-∂W/∂x` at constant flux.
+    fn torque(&self, x: f64, phi: f64) -> f64;
+    /// Magnetic energy `W(x, phi) = ∫_0^phi i dφ` (J).
+    fn energy(&self, x: f64, phi: f64) -> f64;
+
+    /// Co-energy `W' = phi i - W` (J).
+    fn coenergy(&self, x: f64, phi: f64) -> f64 {
+        phi * self.current(x, phi) - self.energy(x, phi)
+    }
+
+    /// The flux at which the phase carries current `i` at position `x` (the inverse of `current`),
+    /// by safeguarded Newton iteration; relies on the monotonicity invariant.
+    fn flux_at_current(&self, x: f64, i: f64) -> f64 {
+        if i == 0.0 || !i.is_finite() {
+            return if i.is_finite() { 0.0 } else { f64::NAN };
+        }
+        // Bracket [lo, hi] with current(lo) <= i <= current(hi).
+        let mut hi = 1.0_f64;
+        while self.current(x, hi) < i && hi < 1e9 {
+            hi *= 2.0;
+        }
+        let mut lo = -1.0_f64;
+        while self.current(x, lo) > i && lo > -1e9 {
+            lo *= 2.0;
+        }
+        let mut phi = if i > 0.0 { 0.5 * hi } else { 0.5 * lo };
+        for _ in 0..200 {
+            let f = self.current(x, phi) - i;
+            if f > 0.0 {
+                hi = phi;
+            } else {
+                lo = phi;
+            }
+            let d = self.dcurrent_dflux(x, phi);
+            let mut next = if d > 0.0 { phi - f / d } else { f64::NAN };
+            if !(next > lo && next < hi) {
+                next = 0.5 * (lo + hi);
+            }
+            if (next - phi).abs() <= 1e-15 * (1.0 + phi.abs()) {
+                return next;
+            }
+            phi = next;
+        }
+        phi
+    }
+
+    /// Currents of every phase at motor position `x` (phase `j` at `x + j * layout.shift`) into
+    /// `current`, returning the total torque `Σ_j T_j`, eq. (11b). Override for speed.
+    fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {
+        let mut torque = 0.0;
+        for (j, (phi, i)) in flux.iter().zip(current.iter_mut()).enumerate() {
+            let xj = x + j as f64 * layout.shift;
+            *i = self.current(xj, *phi);
+            torque += self.torque(xj, *phi);
+        }
+        torque
+    }
+}
+
+macro_rules! forward_magnetic_model {
+    ($($t:ty),*) => {$(
+        impl<M: MagneticModel + ?Sized> MagneticModel for $t {
+            fn current(&self, x: f64, phi: f64) -> f64 { (**self).current(x, phi) }
+            fn dcurrent_dflux(&self, x: f64, phi: f64) -> f64 { (**self).dcurrent_dflux(x, phi) }
+            fn torque(&self, x: f64, phi: f64) -> f64 { (**self).torque(x, phi) }
+            fn energy(&self, x: f64, phi: f64) -> f64 { (**self).energy(x, phi) }
+            fn coenergy(&self, x: f64, phi: f64) -> f64 { (**self).coenergy(x, phi) }
+            fn flux_at_current(&self, x: f64, i: f64) -> f64 { (**self).flux_at_current(x, i) }
+            fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {
+                (**self).currents_and_torque(x, layout, flux, current)
+            }
+        }
+    )*};
+}
+forward_magnetic_model!(&M, &mut M, Box<M>, std::sync::Arc<M>);

@@ -1,0 +1,266 @@
+//! A motor: geometry, magnetic model, winding, flux limit, mechanics; its state equations (8)-(10).
+
+use crate::geometry::{Geometry, MotionKind, PhaseGeometry};
+use crate::magnetics::{MagneticModel, PhaseLayout};
+use crate::ode::OdeSystem;
+use crate::separable::TorqueCoefficient;
+use crate::{CoreError, Result};
+
+/// Inertia and viscous damping of the moving part.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mechanics {
+    /// Rotor inertia `J_m` (kg·m²) or mover mass (kg); positive.
+    pub inertia: f64,
+    /// Damping `D` (N·m·s/rad or N·s/m); non-negative.
+    pub damping: f64,
+}
+
+/// Everything that makes a motor, before validation. Build one with [`Motor::new`].
+#[derive(Debug, Clone)]
+pub struct MotorParams<M> {
+    /// A label for reports.
+    pub name: String,
+    /// Where the phases sit.
+    pub geometry: Geometry,
+    /// One phase's magnetic model (all phases alike, magnetically decoupled).
+    pub magnetics: M,
+    /// Winding resistance `r` (Ω) of each phase.
+    pub resistance_ohm: f64,
+    /// Largest flux linkage a phase may carry (Wb).
+    pub flux_limit_wb: f64,
+    /// Inertia and damping.
+    pub mechanics: Mechanics,
+}
+
+/// A validated motor. Its invariants hold for its whole life: positive resistance, flux limit and
+/// inertia, non-negative damping, current strictly increasing in flux up to the flux limit.
+///
+/// ```
+/// use vr_core::{Geometry, Mechanics, Motor, MotorParams, SeparableModel};
+/// let motor = Motor::new(MotorParams {
+///     name: "example".into(),
+///     geometry: Geometry::rotating(150, 3).unwrap(),
+///     magnetics: SeparableModel::new(vec![9.0, 0.0, 3.0, 0.0, 10.0], 0.0, vec![-6.0, 0.9, -0.2], 150.0).unwrap(),
+///     resistance_ohm: 1.5,
+///     flux_limit_wb: 0.85,
+///     mechanics: Mechanics { inertia: 0.05, damping: 0.02 },
+/// }).unwrap();
+/// assert!((motor.max_ripple_free_torque() - 197.1).abs() < 0.1);
+/// ```
+#[derive(Debug, Clone)]
+pub struct Motor<M> {
+    name: String,
+    geometry: Geometry,
+    magnetics: M,
+    resistance_ohm: f64,
+    flux_limit_wb: f64,
+    mechanics: Mechanics,
+    layout: PhaseLayout,
+}
+
+impl<M: MagneticModel> Motor<M> {
+    /// Validate `params` into a motor; the error names the field, the value and what is allowed.
+    pub fn new(params: MotorParams<M>) -> Result<Self> {
+        let MotorParams { name, geometry, magnetics, resistance_ohm, flux_limit_wb, mechanics } = params;
+        positive("resistance_ohm", resistance_ohm, "a positive finite resistance in Ω")?;
+        positive("flux_limit_wb", flux_limit_wb, "a positive finite flux linkage in Wb")?;
+        let (inertia_field, damping_field) = match geometry.kind() {
+            MotionKind::Rotating => ("mechanics.inertia_kg_m2", "mechanics.damping_nm_s_per_rad"),
+            MotionKind::Linear => ("mechanics.mass_kg", "mechanics.damping_n_s_per_m"),
+        };
+        positive(inertia_field, mechanics.inertia, "a positive finite number")?;
+        if !(mechanics.damping.is_finite() && mechanics.damping >= 0.0) {
+            return Err(CoreError::out_of_range(damping_field, mechanics.damping, "a non-negative finite number"));
+        }
+        let period = geometry.period();
+        check_monotone(&magnetics, period, flux_limit_wb)?;
+        let layout = PhaseLayout::new(geometry.n_phases(), period);
+        Ok(Motor { name, geometry, magnetics, resistance_ohm, flux_limit_wb, mechanics, layout })
+    }
+
+    /// The label.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// The geometry.
+    pub fn geometry(&self) -> &Geometry {
+        &self.geometry
+    }
+    /// One phase's magnetic model.
+    pub fn magnetics(&self) -> &M {
+        &self.magnetics
+    }
+    /// Winding resistance (Ω).
+    pub fn resistance_ohm(&self) -> f64 {
+        self.resistance_ohm
+    }
+    /// Flux limit (Wb).
+    pub fn flux_limit_wb(&self) -> f64 {
+        self.flux_limit_wb
+    }
+    /// Inertia and damping.
+    pub fn mechanics(&self) -> Mechanics {
+        self.mechanics
+    }
+    /// Number of phases.
+    pub fn n_phases(&self) -> usize {
+        self.layout.n_phases
+    }
+    /// Tooth period (rad or m).
+    pub fn period(&self) -> f64 {
+        self.geometry.period()
+    }
+    /// Phase layout for [`MagneticModel::currents_and_torque`].
+    pub fn layout(&self) -> &PhaseLayout {
+        &self.layout
+    }
+    /// Phase-local position of phase `j` at motor position `x`.
+    pub fn phase_position(&self, x: f64, j: usize) -> f64 {
+        x + j as f64 * self.layout.shift
+    }
+    /// Phase currents (11a) into `current`, returning the total torque (11b).
+    pub fn currents_and_torque(&self, x: f64, flux: &[f64], current: &mut [f64]) -> f64 {
+        self.magnetics.currents_and_torque(x, &self.layout, flux, current)
+    }
+    /// Total torque (11b) at position `x` with phase fluxes `flux`.
+    pub fn torque(&self, x: f64, flux: &[f64]) -> f64 {
+        flux.iter().enumerate().map(|(j, phi)| self.magnetics.torque(self.phase_position(x, j), *phi)).sum()
+    }
+    /// Total magnetic energy `Σ_j W_j` (J).
+    pub fn magnetic_energy(&self, x: f64, flux: &[f64]) -> f64 {
+        flux.iter().enumerate().map(|(j, phi)| self.magnetics.energy(self.phase_position(x, j), *phi)).sum()
+    }
+    /// Kinetic energy `J ω² / 2` (J).
+    pub fn kinetic_energy(&self, omega: f64) -> f64 {
+        0.5 * self.mechanics.inertia * omega * omega
+    }
+    /// Incremental inductance `1 / (∂i/∂Phi)` (H) of a phase at phase-local position `x` and flux `phi`.
+    pub fn inductance_h(&self, x: f64, phi: f64) -> f64 {
+        1.0 / self.magnetics.dcurrent_dflux(x, phi)
+    }
+}
+
+impl<M: TorqueCoefficient> Motor<M> {
+    /// The largest torque every position can reach without ripple at the flux limit, using only the
+    /// phases that give positive torque: `min_x Σ_j Phi_max² max(h(x_j), 0)` (N·m or N), on 3600
+    /// samples per step refined by golden-section search around the smallest.
+    pub fn max_ripple_free_torque(&self) -> f64 {
+        let p2 = self.flux_limit_wb * self.flux_limit_wb;
+        let f = |x: f64| -> f64 {
+            (0..self.n_phases())
+                .map(|j| p2 * self.magnetics.torque_coefficient(self.phase_position(x, j)).max(0.0))
+                .sum()
+        };
+        let n = 3600;
+        let dx = self.period() / n as f64;
+        let (mut best_n, mut best) = (0, f64::INFINITY);
+        for k in 0..n {
+            let v = f(k as f64 * dx);
+            if v < best {
+                best = v;
+                best_n = k;
+            }
+        }
+        let (mut a, mut b) = ((best_n as f64 - 1.0) * dx, (best_n as f64 + 1.0) * dx);
+        let g = 0.5 * (5f64.sqrt() - 1.0);
+        for _ in 0..60 {
+            let c = b - g * (b - a);
+            let d = a + g * (b - a);
+            if f(c) < f(d) {
+                b = d;
+            } else {
+                a = c;
+            }
+        }
+        best.min(f(0.5 * (a + b)))
+    }
+
+    /// Peak torque coefficient `max_x h(x)` (N·m/Wb² or N/Wb²), on 3600 samples per step.
+    pub fn peak_torque_coefficient(&self) -> f64 {
+        let n = 3600;
+        (0..n).map(|k| self.magnetics.torque_coefficient(k as f64 * self.period() / n as f64)).fold(f64::MIN, f64::max)
+    }
+}
+
+fn positive(field: &str, value: f64, expected: &str) -> Result<()> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(CoreError::out_of_range(field, value, expected))
+    }
+}
+
+/// Check that the current is strictly increasing in flux on a grid of 96 positions over a step and 128
+/// fluxes in `[-limit, limit]`, by the sign of `∂i/∂Phi` and of the current differences.
+pub fn check_monotone<M: MagneticModel + ?Sized>(model: &M, period: f64, flux_limit_wb: f64) -> Result<()> {
+    let (nx, nf) = (96, 128);
+    for a in 0..nx {
+        let x = period * a as f64 / nx as f64;
+        let mut prev = f64::NEG_INFINITY;
+        for b in 0..=2 * nf {
+            let phi = flux_limit_wb * (b as f64 / nf as f64 - 1.0);
+            let i = model.current(x, phi);
+            let slope = model.dcurrent_dflux(x, phi);
+            if !(slope > 0.0 && i > prev && i.is_finite()) {
+                return Err(CoreError::NotMonotone { position: x, flux_wb: phi, slope });
+            }
+            prev = i;
+        }
+    }
+    Ok(())
+}
+
+/// How the moving part is driven in a simulation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SpeedMode {
+    /// Free: `J dω/dt = Σ T_j - D ω - T_load`, eq. (9).
+    Free,
+    /// Held at its present speed by a dynamometer: `dω/dt = 0`.
+    Constant,
+}
+
+/// The state equations (8)-(10) of a motor as an ODE system, with the phase voltages and the load
+/// torque as held inputs. State layout: `[Phi_0, ..., Phi_{P-1}, ω, x]`.
+#[derive(Debug, Clone)]
+pub struct MotorOde<'a, M> {
+    /// The motor.
+    pub motor: &'a Motor<M>,
+    /// Phase voltages `v_j` (V), held over a step.
+    pub voltages_v: Vec<f64>,
+    /// Load torque (N·m or N), opposing positive motion.
+    pub load_torque: f64,
+    /// Free or constant speed.
+    pub speed_mode: SpeedMode,
+}
+
+impl<'a, M: MagneticModel> MotorOde<'a, M> {
+    /// Zero voltages, no load, free rotor.
+    pub fn new(motor: &'a Motor<M>) -> Self {
+        MotorOde { motor, voltages_v: vec![0.0; motor.n_phases()], load_torque: 0.0, speed_mode: SpeedMode::Free }
+    }
+    /// Length of the state vector, `n_phases + 2`.
+    pub fn dim(&self) -> usize {
+        self.motor.n_phases() + 2
+    }
+}
+
+impl<M: MagneticModel> OdeSystem for MotorOde<'_, M> {
+    #[inline]
+    fn rhs(&self, _t: f64, y: &[f64], dy: &mut [f64]) {
+        let p = self.motor.layout.n_phases;
+        let (omega, x) = (y[p], y[p + 1]);
+        // Currents land in dy first, then become dPhi/dt = v - r i (8).
+        let torque = self.motor.currents_and_torque(x, &y[..p], &mut dy[..p]);
+        let r = self.motor.resistance_ohm;
+        for (d, v) in dy[..p].iter_mut().zip(&self.voltages_v) {
+            *d = v - r * *d;
+        }
+        dy[p] = match self.speed_mode {
+            SpeedMode::Free => {
+                (torque - self.motor.mechanics.damping * omega - self.load_torque) / self.motor.mechanics.inertia
+            }
+            SpeedMode::Constant => 0.0,
+        };
+        dy[p + 1] = omega;
+    }
+}

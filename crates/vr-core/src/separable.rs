@@ -1,0 +1,277 @@
+//! The paper's separable model `i = F(Phi) + R(x) Phi`, eqs. (5), (12), (16).
+
+use crate::magnetics::{MagneticModel, PhaseLayout};
+use crate::{CoreError, Result};
+
+/// Models whose torque is quadratic in flux, `T = Phi² h(x)`, eq. (7). The torque-sharing optimizers
+/// need this capability.
+pub trait TorqueCoefficient: MagneticModel {
+    /// `h(x) = -1/2 dR/dx` (N·m/Wb², or N/Wb² for a linear motor) at phase-local position `x`.
+    fn torque_coefficient(&self, x: f64) -> f64;
+}
+
+impl<T: TorqueCoefficient + ?Sized> TorqueCoefficient for &T {
+    fn torque_coefficient(&self, x: f64) -> f64 {
+        (**self).torque_coefficient(x)
+    }
+}
+impl<T: TorqueCoefficient + ?Sized> TorqueCoefficient for Box<T> {
+    fn torque_coefficient(&self, x: f64) -> f64 {
+        (**self).torque_coefficient(x)
+    }
+}
+
+/// The iron part `F(Phi) = sign(Phi) Σ_{r=1..H} F_r |Phi|^r` (A), eq. (12) with the odd extension.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IronPolynomial {
+    coeffs: Vec<f64>,
+}
+
+impl IronPolynomial {
+    /// `coeffs = [F_1, ..., F_H]` (A at Phi in Wb); non-empty and finite.
+    pub fn new(coeffs: Vec<f64>) -> Result<Self> {
+        check_list("magnetics.iron", &coeffs)?;
+        Ok(IronPolynomial { coeffs })
+    }
+    /// `[F_1, ..., F_H]`.
+    pub fn coeffs(&self) -> &[f64] {
+        &self.coeffs
+    }
+    /// `F(phi)` (A).
+    #[inline]
+    pub fn value(&self, phi: f64) -> f64 {
+        let a = phi.abs();
+        // Horner on a * (F_1 + F_2 a + ... + F_H a^(H-1)).
+        let mut acc = 0.0;
+        for c in self.coeffs.iter().rev() {
+            acc = acc * a + c;
+        }
+        (acc * a).copysign(phi)
+    }
+    /// `dF/dphi` (A/Wb).
+    #[inline]
+    pub fn derivative(&self, phi: f64) -> f64 {
+        let a = phi.abs();
+        let mut acc = 0.0;
+        for (r, c) in self.coeffs.iter().enumerate().rev() {
+            acc = acc * a + (r as f64 + 1.0) * c;
+        }
+        acc
+    }
+    /// `G(phi) = ∫_0^phi F dφ = Σ F_r |phi|^(r+1) / (r+1)` (J).
+    pub fn integral(&self, phi: f64) -> f64 {
+        let a = phi.abs();
+        let mut acc = 0.0;
+        for (r, c) in self.coeffs.iter().enumerate().rev() {
+            acc = acc * a + c / (r as f64 + 2.0);
+        }
+        acc * a * a
+    }
+}
+
+/// The air-gap part `R(x) = R0 + Σ_{m=1..L} R_m cos(m k x)` (A/Wb), eq. (16).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FourierReluctance {
+    r0: f64,
+    cos: Vec<f64>,
+    k: f64,
+}
+
+impl FourierReluctance {
+    /// `r0 = R0`, `cos = [R_1, ..., R_L]` (A/Wb), `k` the spatial frequency of the teeth.
+    pub fn new(r0: f64, cos: Vec<f64>, k: f64) -> Result<Self> {
+        if !r0.is_finite() {
+            return Err(CoreError::out_of_range("magnetics.airgap.r0", r0, "a finite number (A/Wb)"));
+        }
+        check_list("magnetics.airgap.cos", &cos)?;
+        if !(k.is_finite() && k > 0.0) {
+            return Err(CoreError::out_of_range("geometry", k, "a positive spatial frequency"));
+        }
+        Ok(FourierReluctance { r0, cos, k })
+    }
+    /// `R0`.
+    pub fn r0(&self) -> f64 {
+        self.r0
+    }
+    /// `[R_1, ..., R_L]`.
+    pub fn cos(&self) -> &[f64] {
+        &self.cos
+    }
+    /// The spatial frequency `k`.
+    pub fn k(&self) -> f64 {
+        self.k
+    }
+    /// `(R(x), dR/dx)` given `cos(kx)`, `sin(kx)`: harmonics by the Chebyshev recurrence.
+    #[inline]
+    pub fn value_and_slope_cs(&self, c1: f64, s1: f64) -> (f64, f64) {
+        let mut r = self.r0;
+        let mut dr = 0.0;
+        let (mut c, mut s) = (c1, s1);
+        let (mut cp, mut sp) = (1.0, 0.0);
+        let two_c1 = 2.0 * c1;
+        for (m, rm) in self.cos.iter().enumerate() {
+            r += rm * c;
+            dr -= (m as f64 + 1.0) * rm * s;
+            let cn = two_c1 * c - cp;
+            let sn = two_c1 * s - sp;
+            cp = c;
+            sp = s;
+            c = cn;
+            s = sn;
+        }
+        (r, dr * self.k)
+    }
+    /// `(R(x), dR/dx)`.
+    #[inline]
+    pub fn value_and_slope(&self, x: f64) -> (f64, f64) {
+        let (s, c) = (self.k * x).sin_cos();
+        self.value_and_slope_cs(c, s)
+    }
+    /// `R(x)` (A/Wb).
+    pub fn value(&self, x: f64) -> f64 {
+        self.value_and_slope(x).0
+    }
+    /// `dR/dx` (A/Wb per rad or m), eq. (19).
+    pub fn slope(&self, x: f64) -> f64 {
+        self.value_and_slope(x).1
+    }
+}
+
+/// The separable flux-state model of the paper, eq. (5): `i = F(Phi) + R(x) Phi`,
+/// `T = -1/2 dR/dx Phi²` (7), `W = G(Phi) + R(x) Phi²/2`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SeparableModel {
+    iron: IronPolynomial,
+    airgap: FourierReluctance,
+}
+
+impl SeparableModel {
+    /// From `F_1..F_H`, `R0`, `R_1..R_L` and the spatial frequency `k` of the teeth.
+    pub fn new(iron: Vec<f64>, r0: f64, cos: Vec<f64>, k: f64) -> Result<Self> {
+        Ok(SeparableModel { iron: IronPolynomial::new(iron)?, airgap: FourierReluctance::new(r0, cos, k)? })
+    }
+    /// From its two parts.
+    pub fn from_parts(iron: IronPolynomial, airgap: FourierReluctance) -> Self {
+        SeparableModel { iron, airgap }
+    }
+    /// The iron part `F`.
+    pub fn iron(&self) -> &IronPolynomial {
+        &self.iron
+    }
+    /// The air-gap part `R`.
+    pub fn airgap(&self) -> &FourierReluctance {
+        &self.airgap
+    }
+}
+
+impl MagneticModel for SeparableModel {
+    #[inline]
+    fn current(&self, x: f64, phi: f64) -> f64 {
+        self.iron.value(phi) + self.airgap.value(x) * phi
+    }
+    fn dcurrent_dflux(&self, x: f64, phi: f64) -> f64 {
+        self.iron.derivative(phi) + self.airgap.value(x)
+    }
+    fn torque(&self, x: f64, phi: f64) -> f64 {
+        -0.5 * self.airgap.slope(x) * phi * phi
+    }
+    fn energy(&self, x: f64, phi: f64) -> f64 {
+        self.iron.integral(phi) + 0.5 * self.airgap.value(x) * phi * phi
+    }
+    #[inline]
+    fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {
+        // One sine and cosine for phase 0, the other phases by rotation through 2π/n_phases.
+        let (mut s, mut c) = (self.airgap.k * x).sin_cos();
+        let mut torque = 0.0;
+        for (phi, i) in flux.iter().zip(current.iter_mut()) {
+            let (r, dr) = self.airgap.value_and_slope_cs(c, s);
+            *i = self.iron.value(*phi) + r * phi;
+            torque -= 0.5 * dr * phi * phi;
+            let cn = c * layout.step_cos - s * layout.step_sin;
+            s = s * layout.step_cos + c * layout.step_sin;
+            c = cn;
+        }
+        torque
+    }
+}
+
+impl TorqueCoefficient for SeparableModel {
+    fn torque_coefficient(&self, x: f64) -> f64 {
+        -0.5 * self.airgap.slope(x)
+    }
+}
+
+pub(crate) fn check_list(field: &str, values: &[f64]) -> Result<()> {
+    if values.is_empty() {
+        return Err(CoreError::out_of_range(field, "[]", "a non-empty list of finite coefficients"));
+    }
+    if let Some((n, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(CoreError::out_of_range(format!("{field}[{n}]"), v, "a finite number"));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rs() -> SeparableModel {
+        SeparableModel::new(vec![9.0, 0.0, 3.0, 0.0, 10.0], 0.0, vec![-6.0, 0.9, -0.2], 150.0).unwrap()
+    }
+
+    #[test]
+    fn iron_is_odd_with_derivative_and_integral() {
+        let f = rs().iron().clone();
+        for phi in [-0.8, -0.3, 0.1, 0.6] {
+            assert!((f.value(phi) + f.value(-phi)).abs() < 1e-14);
+            let d = 1e-6;
+            let fd = (f.value(phi + d) - f.value(phi - d)) / (2.0 * d);
+            assert!((fd - f.derivative(phi)).abs() < 1e-6);
+            let gd = (f.integral(phi + d) - f.integral(phi - d)) / (2.0 * d);
+            assert!((gd - f.value(phi)).abs() < 1e-6);
+        }
+        // F(0.5) = 9*0.5 + 3*0.125 + 10*0.03125
+        assert!((f.value(0.5) - (4.5 + 0.375 + 0.3125)).abs() < 1e-14);
+    }
+
+    #[test]
+    fn recurrence_matches_direct_cosines() {
+        let r = rs().airgap().clone();
+        for x in [0.0, 0.003, 0.011, -0.02] {
+            let direct: f64 = r.cos().iter().enumerate().map(|(m, c)| c * ((m as f64 + 1.0) * 150.0 * x).cos()).sum();
+            let slope: f64 = r
+                .cos()
+                .iter()
+                .enumerate()
+                .map(|(m, c)| -c * (m as f64 + 1.0) * 150.0 * ((m as f64 + 1.0) * 150.0 * x).sin())
+                .sum();
+            assert!((r.value(x) - direct).abs() < 1e-12);
+            assert!((r.slope(x) - slope).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn rotation_matches_per_phase_evaluation() {
+        let m = rs();
+        let layout = PhaseLayout::new(3, 2.0 * std::f64::consts::PI / 150.0);
+        let flux = [0.2, 0.5, 0.8];
+        let mut fast = [0.0; 3];
+        let t_fast = m.currents_and_torque(0.0123, &layout, &flux, &mut fast);
+        let mut t_slow = 0.0;
+        for j in 0..3 {
+            let xj = 0.0123 + j as f64 * layout.shift;
+            assert!((fast[j] - m.current(xj, flux[j])).abs() < 1e-12);
+            t_slow += m.torque(xj, flux[j]);
+        }
+        assert!((t_fast - t_slow).abs() < 1e-9);
+    }
+
+    #[test]
+    fn refuses_empty_or_nan_coefficients() {
+        assert!(SeparableModel::new(vec![], 0.0, vec![-6.0], 150.0).is_err());
+        assert!(SeparableModel::new(vec![9.0], 0.0, vec![], 150.0).is_err());
+        let e = SeparableModel::new(vec![9.0, f64::NAN], 0.0, vec![-6.0], 150.0).unwrap_err();
+        assert!(e.to_string().contains("magnetics.iron[1]"), "{e}");
+        assert!(SeparableModel::new(vec![9.0], f64::INFINITY, vec![-6.0], 150.0).is_err());
+    }
+}
