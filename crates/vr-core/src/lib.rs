@@ -12,7 +12,7 @@
 //!
 //! ## Using a motor
 //! [`Motor::new`] validates a [`MotorParams`]; [`MotorOde`] is its state equations as an
-//! [`OdeSystem`], integrated by [`Rk4`] or [`DormandPrince`]. [`file`] parses the RON motor file of
+//! [`OdeSystem`], integrated by [`Rk4`] or [`DormandPrince`]. [`file`](mod@file) parses the RON motor file of
 //! the contract into a `Motor<Magnetics>`.
 //!
 //! Units are SI: positions rad (rotating) or m (linear), torque N·m or N, flux Wb, current A.
