@@ -1,4 +1,5 @@
 //! The integration tests of vr-drive: one binary, data-driven where it can be.
+#![allow(clippy::unwrap_used)]
 
 mod cli;
 mod files;

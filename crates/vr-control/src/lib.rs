@@ -1,1 +1,27 @@
-//! Control of VR motors (profiles, loops, drives).
+//! # vr-control: torque-sharing profiles, loops and drives for VR motors
+//!
+//! The cascade of the paper's Fig. 2: a static feedforward compensator turns the torque set point into
+//! one flux set point per phase ([`FeedforwardStrategy`], designed by [`design`]), (11a) turns flux into
+//! current, and a closed inner loop impresses it.
+//!
+//! ## Using a drive
+//! Design a profile with [`design::design`] (or one strategy's function), wrap it in a
+//! [`ProfileTable`] and a [`TableFeedforward`], and look up set points at run time.
+//!
+//! ```
+//! use vr_control::design::{min_copper};
+//! let motor = vr_rs1410::rs1410();
+//! let p = min_copper(&motor, 170.0, 360).unwrap();
+//! let m = p.metrics(&motor, 2.0 * std::f64::consts::PI);
+//! assert!(m.torque_ripple_pp_percent < 1e-4);
+//! ```
+
+pub mod design;
+mod error;
+pub mod profile;
+
+pub use error::{ControlError, Result};
+pub use profile::{
+    current_set_points, AboveDesign, FeedforwardStrategy, Interpolation, ProfileMetrics, ProfileTable, SampledProfile,
+    TableFeedforward,
+};

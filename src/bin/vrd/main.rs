@@ -8,6 +8,8 @@ use clap::{Parser, Subcommand};
 
 mod demo;
 mod info;
+mod plot;
+mod profile;
 
 #[derive(Parser)]
 #[command(name = "vrd", version, about = "Variable-reluctance motors: model, identify, control, simulate")]
@@ -29,6 +31,38 @@ enum Command {
         /// The RON file.
         file: PathBuf,
     },
+    /// A torque-sharing flux profile: figures, CSV, plot; or every strategy compared.
+    Profile {
+        /// The motor file (RON).
+        motor: PathBuf,
+        /// min-copper, min-voltage, speed-scheduled, linear, cubic, sinusoidal or exponential.
+        #[arg(long, default_value = "min-voltage")]
+        strategy: String,
+        /// Design torque (N·m, or N for a linear motor).
+        #[arg(long)]
+        torque: f64,
+        /// Speed (rad/s or m/s) where the peak voltage is evaluated (and designed for).
+        #[arg(long, default_value_t = 0.0)]
+        speed: f64,
+        /// Samples per step, a multiple of the phase count.
+        #[arg(long, default_value_t = 360)]
+        samples: usize,
+        /// Inverter bus voltage (V), for speed-scheduled (and --compare).
+        #[arg(long)]
+        bus_voltage: Option<f64>,
+        /// Write the profile as CSV (position,flux_wb,current_a).
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Write an SVG plot.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// One JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+        /// One table of every strategy at this torque and speed.
+        #[arg(long)]
+        compare: bool,
+    },
     /// Derived figures of a motor.
     Info {
         /// The motor file (RON).
@@ -45,6 +79,20 @@ fn main() -> ExitCode {
         Command::Demo { out } => demo::run(&out),
         Command::Check { file } => info::check(&file),
         Command::Info { motor, json } => info::info(&motor, json),
+        Command::Profile { motor, strategy, torque, speed, samples, bus_voltage, csv, plot, json, compare } => {
+            profile::run(&profile::ProfileArgs {
+                motor,
+                strategy,
+                torque,
+                speed,
+                samples,
+                bus_voltage,
+                csv,
+                plot,
+                json,
+                compare,
+            })
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

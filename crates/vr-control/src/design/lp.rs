@@ -1,0 +1,92 @@
+//! A small sparse LP/QP builder over clarabel: `min 1/2 x'Px + q'x` subject to equality rows
+//! `a'x = b` and inequality rows `a'x <= b`.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+
+/// Rows and objective of one problem.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct Problem {
+    pub n: usize,
+    /// Diagonal of `P` (a diagonal QP), empty for an LP.
+    pub p_diag: Vec<f64>,
+    pub q: Vec<f64>,
+    eq: Vec<(Vec<(usize, f64)>, f64)>,
+    le: Vec<(Vec<(usize, f64)>, f64)>,
+}
+
+impl Problem {
+    pub fn new(n: usize) -> Self {
+        Problem { n, p_diag: Vec::new(), q: vec![0.0; n], eq: Vec::new(), le: Vec::new() }
+    }
+    pub fn eq(&mut self, row: Vec<(usize, f64)>, b: f64) {
+        self.eq.push((row, b));
+    }
+    pub fn le(&mut self, row: Vec<(usize, f64)>, b: f64) {
+        self.le.push((row, b));
+    }
+    /// Solve; `Err` names the solver status unless it is `Solved` or `AlmostSolved`.
+    pub fn solve(&self) -> Result<Vec<f64>, String> {
+        let (mut ii, mut jj, mut vv) = (Vec::new(), Vec::new(), Vec::new());
+        let mut b = Vec::with_capacity(self.eq.len() + self.le.len());
+        for (r, (row, rhs)) in self.eq.iter().chain(self.le.iter()).enumerate() {
+            for &(j, v) in row {
+                ii.push(r);
+                jj.push(j);
+                vv.push(v);
+            }
+            b.push(*rhs);
+        }
+        let m = b.len();
+        let a = CscMatrix::new_from_triplets(m, self.n, ii, jj, vv);
+        let p = if self.p_diag.is_empty() {
+            CscMatrix::zeros((self.n, self.n))
+        } else {
+            let idx: Vec<usize> = (0..self.n).collect();
+            CscMatrix::new_from_triplets(self.n, self.n, idx.clone(), idx, self.p_diag.clone())
+        };
+        let mut cones = Vec::new();
+        if !self.eq.is_empty() {
+            cones.push(SupportedConeT::ZeroConeT(self.eq.len()));
+        }
+        if !self.le.is_empty() {
+            cones.push(SupportedConeT::NonnegativeConeT(self.le.len()));
+        }
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .presolve_enable(true)
+            .build()
+            .map_err(|e| format!("solver settings: {e}"))?;
+        let mut solver =
+            DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings).map_err(|e| format!("solver setup: {e}"))?;
+        solver.solve();
+        match solver.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x.clone()),
+            s => Err(format!("LP/QP solver ended {s:?}")),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn small_lp_and_qp() {
+        // min -x - y  s.t. x + 2y <= 4, 3x + y <= 6, x, y >= 0  -> x = 1.6, y = 1.2.
+        let mut lp = Problem::new(2);
+        lp.q = vec![-1.0, -1.0];
+        lp.le(vec![(0, 1.0), (1, 2.0)], 4.0);
+        lp.le(vec![(0, 3.0), (1, 1.0)], 6.0);
+        lp.le(vec![(0, -1.0)], 0.0);
+        lp.le(vec![(1, -1.0)], 0.0);
+        let x = lp.solve().unwrap();
+        assert!((x[0] - 1.6).abs() < 1e-6 && (x[1] - 1.2).abs() < 1e-6, "{x:?}");
+        // min x² + y² s.t. x + y = 1 -> (0.5, 0.5).
+        let mut qp = Problem::new(2);
+        qp.p_diag = vec![2.0, 2.0];
+        qp.eq(vec![(0, 1.0), (1, 1.0)], 1.0);
+        let x = qp.solve().unwrap();
+        assert!((x[0] - 0.5).abs() < 1e-6 && (x[1] - 0.5).abs() < 1e-6, "{x:?}");
+    }
+}

@@ -1,0 +1,212 @@
+//! Design of torque-sharing flux profiles (paper, Sections IV-V, and beyond).
+//!
+//! All strategies work on the same grid: `N` samples of one step (a multiple of the phase count `P`),
+//! phase `j` at sample `n + j N/P`. The torque constraint (31), (34b) then splits into `N/P`
+//! independent groups of `P` samples, `{g, g + N/P, ..., g + (P-1) N/P}`.
+
+mod classic;
+mod copper;
+mod lp;
+pub(crate) mod scheduled;
+mod voltage;
+
+pub use classic::{classic, ClassicOptions, ClassicShape};
+pub use copper::min_copper;
+pub use scheduled::{speed_scheduled, ScheduledFamily};
+pub use voltage::{min_voltage, SlpOptions};
+
+use vr_core::{MagneticModel, Motor, TorqueCoefficient};
+
+use crate::profile::{torque_coefficients, SampledProfile};
+use crate::{ControlError, Result};
+
+/// The strategies `vrd profile --strategy` knows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+pub enum Strategy {
+    /// Minimum copper loss, eqs. (21)-(25).
+    MinCopper,
+    /// Minimum peak voltage, eqs. (29)-(36).
+    MinVoltage,
+    /// Minimum copper loss under the bus voltage at a speed (the paper's "combined approach").
+    SpeedScheduled,
+    /// A classic torque-sharing shape.
+    Classic(ClassicShape),
+}
+
+impl Strategy {
+    /// Every strategy, in the order of `vrd profile --compare`.
+    pub const ALL: [Strategy; 7] = [
+        Strategy::MinCopper,
+        Strategy::MinVoltage,
+        Strategy::SpeedScheduled,
+        Strategy::Classic(ClassicShape::Linear),
+        Strategy::Classic(ClassicShape::Cubic),
+        Strategy::Classic(ClassicShape::Sinusoidal),
+        Strategy::Classic(ClassicShape::Exponential),
+    ];
+    /// The command-line name.
+    pub fn cli_name(self) -> &'static str {
+        match self {
+            Strategy::MinCopper => "min-copper",
+            Strategy::MinVoltage => "min-voltage",
+            Strategy::SpeedScheduled => "speed-scheduled",
+            Strategy::Classic(ClassicShape::Linear) => "linear",
+            Strategy::Classic(ClassicShape::Cubic) => "cubic",
+            Strategy::Classic(ClassicShape::Sinusoidal) => "sinusoidal",
+            Strategy::Classic(ClassicShape::Exponential) => "exponential",
+        }
+    }
+    /// From the command-line name.
+    pub fn from_cli_name(s: &str) -> Result<Self> {
+        Strategy::ALL.into_iter().find(|k| k.cli_name() == s).ok_or_else(|| {
+            ControlError::out_of_range(
+                "strategy",
+                s,
+                "one of min-copper, min-voltage, speed-scheduled, linear, cubic, sinusoidal, exponential",
+            )
+        })
+    }
+}
+
+/// A design point: what every strategy is asked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DesignPoint {
+    /// Torque `T~` (N·m or N), positive.
+    pub torque: f64,
+    /// Speed (rad/s or m/s), non-negative: the peak voltage is evaluated there.
+    pub speed: f64,
+    /// Samples per step, a multiple of the phase count.
+    pub samples: usize,
+    /// Inverter bus voltage (V), for the speed-scheduled strategy.
+    pub bus_voltage_v: Option<f64>,
+}
+
+/// Design a profile with any strategy, default options.
+pub fn design<M: TorqueCoefficient>(
+    motor: &Motor<M>,
+    strategy: Strategy,
+    point: &DesignPoint,
+) -> Result<SampledProfile> {
+    match strategy {
+        Strategy::MinCopper => min_copper(motor, point.torque, point.samples),
+        Strategy::MinVoltage => min_voltage(motor, point.torque, point.speed, point.samples, &SlpOptions::default()),
+        Strategy::SpeedScheduled => {
+            let bus = point.bus_voltage_v.ok_or_else(|| {
+                ControlError::out_of_range("bus_voltage_v", "none", "a bus voltage for the speed-scheduled strategy")
+            })?;
+            speed_scheduled(motor, point.torque, point.speed, bus, point.samples, &SlpOptions::default())
+        }
+        Strategy::Classic(shape) => classic(motor, shape, point.torque, point.samples, &ClassicOptions::default()),
+    }
+}
+
+/// The sample grid and its torque groups.
+pub(crate) struct Grid {
+    pub n: usize,
+    pub p: usize,
+    pub k: usize,
+    pub h: Vec<f64>,
+    pub period: f64,
+}
+
+impl Grid {
+    pub fn new<M: TorqueCoefficient>(motor: &Motor<M>, torque: f64, speed: f64, samples: usize) -> Result<Self> {
+        let p = motor.n_phases();
+        if samples < p || samples % p != 0 {
+            return Err(ControlError::out_of_range(
+                "samples",
+                samples,
+                format!("a positive multiple of the phase count ({p})"),
+            ));
+        }
+        if !(torque.is_finite() && torque > 0.0) {
+            return Err(ControlError::out_of_range("torque", torque, "a positive finite design torque"));
+        }
+        if !(speed.is_finite() && speed >= 0.0) {
+            return Err(ControlError::out_of_range("speed", speed, "a non-negative finite speed"));
+        }
+        Ok(Grid { n: samples, p, k: samples / p, h: torque_coefficients(motor, samples), period: motor.period() })
+    }
+    /// Sample indices of group `g`.
+    #[inline]
+    pub fn group(&self, g: usize) -> impl Iterator<Item = usize> + '_ {
+        (0..self.p).map(move |j| g + j * self.k)
+    }
+    pub fn position(&self, n: usize) -> f64 {
+        n as f64 * self.period / self.n as f64
+    }
+    /// Torque of group `g` with fluxes `phi`.
+    pub fn group_torque(&self, phi: &[f64], g: usize) -> f64 {
+        self.group(g).map(|i| phi[i] * phi[i] * self.h[i]).sum()
+    }
+    /// The largest torque with only positive-torque phases at the flux limit, on this grid.
+    pub fn largest_feasible(&self, flux_limit: f64) -> f64 {
+        (0..self.k)
+            .map(|g| self.group(g).map(|i| self.h[i].max(0.0) * flux_limit * flux_limit).sum::<f64>())
+            .fold(f64::INFINITY, f64::min)
+    }
+    /// Make every group deliver exactly `torque` by scaling its fluxes, holding phases that reach the
+    /// flux limit there; returns false if a group cannot.
+    pub fn project(&self, phi: &mut [f64], torque: f64, flux_limit: f64) -> bool {
+        let mut ok = true;
+        for g in 0..self.k {
+            for _ in 0..=self.p {
+                let mut held = 0.0;
+                let mut free = 0.0;
+                for i in self.group(g) {
+                    let t = phi[i] * phi[i] * self.h[i];
+                    if phi[i] >= flux_limit && self.h[i] > 0.0 {
+                        held += t;
+                    } else {
+                        free += t;
+                    }
+                }
+                let s2 = (torque - held) / free;
+                if !(s2.is_finite() && s2 > 0.0) {
+                    break;
+                }
+                let s = s2.sqrt();
+                let mut clamped = false;
+                for i in self.group(g) {
+                    if !(phi[i] >= flux_limit && self.h[i] > 0.0) {
+                        phi[i] *= s;
+                        if phi[i] > flux_limit {
+                            phi[i] = flux_limit;
+                            clamped = true;
+                        }
+                    }
+                }
+                if !clamped {
+                    break;
+                }
+            }
+            let t = self.group_torque(phi, g);
+            if !((t - torque).abs() <= 1e-9 * torque.abs()) {
+                ok = false;
+            }
+        }
+        ok
+    }
+    pub fn profile(&self, strategy: &str, torque: f64, speed: f64, flux: Vec<f64>) -> SampledProfile {
+        SampledProfile {
+            strategy: strategy.into(),
+            period: self.period,
+            n_phases: self.p,
+            design_torque: torque,
+            design_speed: speed,
+            flux_wb: flux,
+        }
+    }
+}
+
+/// `max_n |Phi(n+1) - Phi(n-1)|` on a periodic grid.
+pub(crate) fn peak_difference(phi: &[f64]) -> f64 {
+    let n = phi.len();
+    (0..n).map(|k| (phi[(k + 1) % n] - phi[(k + n - 1) % n]).abs()).fold(0.0, f64::max)
+}
+
+/// Mean copper loss of a profile on the grid (W).
+pub(crate) fn mean_loss<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> f64 {
+    let s: f64 = phi.iter().enumerate().map(|(n, f)| motor.magnetics().current(grid.position(n), *f).powi(2)).sum();
+    motor.resistance_ohm() * grid.p as f64 * s / grid.n as f64
+}

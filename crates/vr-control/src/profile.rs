@@ -1,0 +1,291 @@
+//! Sampled torque-sharing flux profiles, their figures, and the table a drive looks them up in.
+
+use serde::Serialize;
+use vr_core::{MagneticModel, Motor, TorqueCoefficient};
+
+use crate::{ControlError, Result};
+
+/// One motor step of phase 0's flux set point, sampled at `x_n = n * period / N`; phase `j` uses the
+/// same profile shifted by `j * period / n_phases` (paper, Section IV). `N` is a multiple of the
+/// number of phases, so every phase sits on the grid.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SampledProfile {
+    /// Strategy that made it.
+    pub strategy: String,
+    /// Tooth period (rad or m).
+    pub period: f64,
+    /// Phases.
+    pub n_phases: usize,
+    /// Torque the profile delivers (N·m or N), the `T~` of eq. (20).
+    pub design_torque: f64,
+    /// Speed it was designed for (rad/s or m/s); 0 where speed plays no part.
+    pub design_speed: f64,
+    /// `Phi(x_n)` (Wb), `N` samples.
+    pub flux_wb: Vec<f64>,
+}
+
+/// The figures of a profile (CONTRACT.md, "Figures, defined once").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ProfileMetrics {
+    /// `100 (max T - min T) / |T~|` over the samples.
+    pub torque_ripple_pp_percent: f64,
+    /// Mean over samples of `r Σ_j i_j²`, `i_j` from (11a) (W).
+    pub mean_copper_loss_w: f64,
+    /// `w max_n |Phi(n+1) - Phi(n-1)| / (2 period / N)` (V), ohmic drop left out as in eq. (28).
+    pub peak_voltage_v: f64,
+    /// Largest flux (Wb).
+    pub max_flux_wb: f64,
+    /// Smallest flux (Wb).
+    pub min_flux_wb: f64,
+    /// Largest phase current (A).
+    pub peak_current_a: f64,
+    /// Mean torque over the samples (N·m or N).
+    pub mean_torque: f64,
+}
+
+impl SampledProfile {
+    /// Number of samples `N`.
+    pub fn samples(&self) -> usize {
+        self.flux_wb.len()
+    }
+    /// Sample spacing `period / N`.
+    pub fn spacing(&self) -> f64 {
+        self.period / self.samples() as f64
+    }
+    /// Position of sample `n`.
+    pub fn position(&self, n: usize) -> f64 {
+        n as f64 * self.spacing()
+    }
+    /// Flux of phase `j` at sample `n` of phase 0's grid: `Phi(n + j N / P)`.
+    pub fn phase_flux(&self, n: usize, j: usize) -> f64 {
+        let big_n = self.samples();
+        self.flux_wb[(n + j * big_n / self.n_phases) % big_n]
+    }
+    /// Torque at each sample, eq. (31): `T(n) = Σ_j T_j(x_n + j shift, Phi(n + j N/P))`.
+    pub fn torque_at_samples<M: MagneticModel>(&self, motor: &Motor<M>) -> Vec<f64> {
+        (0..self.samples())
+            .map(|n| {
+                (0..self.n_phases)
+                    .map(|j| motor.magnetics().torque(motor.phase_position(self.position(n), j), self.phase_flux(n, j)))
+                    .sum()
+            })
+            .collect()
+    }
+    /// Current of phase 0 at each sample, (11a).
+    pub fn current_a<M: MagneticModel>(&self, motor: &Motor<M>) -> Vec<f64> {
+        self.flux_wb.iter().enumerate().map(|(n, phi)| motor.magnetics().current(self.position(n), *phi)).collect()
+    }
+    /// `max_n |Phi(n+1) - Phi(n-1)| / (2 period / N)`: the peak voltage per unit speed (V per rad/s).
+    pub fn peak_slope(&self) -> f64 {
+        let n = self.samples();
+        let d = 2.0 * self.spacing();
+        (0..n).map(|k| (self.flux_wb[(k + 1) % n] - self.flux_wb[(k + n - 1) % n]).abs() / d).fold(0.0, f64::max)
+    }
+    /// The figures of the contract at speed `speed`.
+    pub fn metrics<M: MagneticModel>(&self, motor: &Motor<M>, speed: f64) -> ProfileMetrics {
+        let torque = self.torque_at_samples(motor);
+        let current = self.current_a(motor);
+        let n = self.samples() as f64;
+        let (tmax, tmin) = torque.iter().fold((f64::MIN, f64::MAX), |(a, b), t| (a.max(*t), b.min(*t)));
+        let scale = if self.design_torque != 0.0 { self.design_torque.abs() } else { 1.0 };
+        // Every phase carries the same profile, so the mean of Σ_j i_j² is P times the mean of i_0².
+        let loss = motor.resistance_ohm() * self.n_phases as f64 * current.iter().map(|i| i * i).sum::<f64>() / n;
+        ProfileMetrics {
+            torque_ripple_pp_percent: 100.0 * (tmax - tmin) / scale,
+            mean_copper_loss_w: loss,
+            peak_voltage_v: speed.abs() * self.peak_slope(),
+            max_flux_wb: self.flux_wb.iter().copied().fold(f64::MIN, f64::max),
+            min_flux_wb: self.flux_wb.iter().copied().fold(f64::MAX, f64::min),
+            peak_current_a: current.iter().map(|i| i.abs()).fold(0.0, f64::max),
+            mean_torque: torque.iter().sum::<f64>() / n,
+        }
+    }
+}
+
+/// Interpolation between the samples of a table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, Serialize)]
+pub enum Interpolation {
+    /// Periodic linear interpolation of `Phi²` (so that the sum of phase torques stays exact where
+    /// `h` is linear between samples).
+    #[default]
+    Linear,
+    /// Periodic cubic Hermite (Catmull-Rom) on `Phi`: smooth, continuous slope.
+    Smooth,
+}
+
+/// What a table does with a torque above its design torque.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, Serialize)]
+pub enum AboveDesign {
+    /// Deliver the design torque and report saturation.
+    #[default]
+    Saturate,
+    /// Keep scaling by `sqrt(K)` (ripple-free as long as no phase passes the flux limit).
+    Extrapolate,
+}
+
+/// A profile as a drive looks it up: periodic interpolation, the `sqrt(K)` scaling of eq. (20) for
+/// torques below the design torque, the mirror image for negative torque, a defined behaviour above.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProfileTable {
+    positive: SampledProfile,
+    negative: Option<SampledProfile>,
+    /// Interpolation between samples.
+    pub interpolation: Interpolation,
+    /// Behaviour above the design torque.
+    pub above_design: AboveDesign,
+}
+
+impl ProfileTable {
+    /// A table from a positive-torque profile; negative torque uses the mirror image
+    /// `Phi_neg(x) = Phi(-x)`, exact for motors whose `h` is odd about alignment (cosine series).
+    pub fn new(positive: SampledProfile) -> Result<Self> {
+        if positive.design_torque <= 0.0 || !positive.design_torque.is_finite() {
+            return Err(ControlError::out_of_range("design_torque", positive.design_torque, "a positive torque"));
+        }
+        if positive.samples() < positive.n_phases || positive.samples() % positive.n_phases != 0 {
+            return Err(ControlError::out_of_range("samples", positive.samples(), "a multiple of the phase count"));
+        }
+        Ok(ProfileTable {
+            positive,
+            negative: None,
+            interpolation: Interpolation::Linear,
+            above_design: AboveDesign::Saturate,
+        })
+    }
+    /// Use a profile of its own for negative torque (`design_torque` < 0).
+    pub fn with_negative(mut self, negative: SampledProfile) -> Result<Self> {
+        if !(negative.design_torque < 0.0) || negative.samples() != self.positive.samples() {
+            return Err(ControlError::out_of_range(
+                "negative.design_torque",
+                negative.design_torque,
+                "a negative torque on the same sample grid",
+            ));
+        }
+        self.negative = Some(negative);
+        Ok(self)
+    }
+    /// Choose the interpolation.
+    #[must_use]
+    pub fn interpolation(mut self, i: Interpolation) -> Self {
+        self.interpolation = i;
+        self
+    }
+    /// Choose the behaviour above the design torque.
+    #[must_use]
+    pub fn above_design(mut self, a: AboveDesign) -> Self {
+        self.above_design = a;
+        self
+    }
+    /// The positive-torque profile.
+    pub fn profile(&self) -> &SampledProfile {
+        &self.positive
+    }
+    /// Design torque `T~`.
+    pub fn design_torque(&self) -> f64 {
+        self.positive.design_torque
+    }
+
+    /// Flux of the phase at phase-local position `x` for torque `torque`; the flag is true when the
+    /// torque was saturated at the design torque.
+    #[inline]
+    pub fn flux(&self, x: f64, torque: f64) -> (f64, bool) {
+        let (profile, xs, td) = match (&self.negative, torque < 0.0) {
+            (Some(neg), true) => (neg, x, -neg.design_torque),
+            (None, true) => (&self.positive, -x, self.positive.design_torque),
+            _ => (&self.positive, x, self.positive.design_torque),
+        };
+        let mut k = torque.abs() / td;
+        let mut saturated = false;
+        if k > 1.0 && self.above_design == AboveDesign::Saturate {
+            k = 1.0;
+            saturated = true;
+        }
+        (self.interpolate(profile, xs) * k.sqrt(), saturated)
+    }
+
+    #[inline]
+    fn interpolate(&self, p: &SampledProfile, x: f64) -> f64 {
+        let n = p.flux_wb.len();
+        let s = (x / p.period).rem_euclid(1.0) * n as f64;
+        let i0 = (s as usize).min(n - 1);
+        let t = s - i0 as f64;
+        let f = &p.flux_wb;
+        let i1 = if i0 + 1 == n { 0 } else { i0 + 1 };
+        match self.interpolation {
+            Interpolation::Linear => {
+                let (a, b) = (f[i0] * f[i0], f[i1] * f[i1]);
+                (a + t * (b - a)).max(0.0).sqrt()
+            }
+            Interpolation::Smooth => {
+                let im = if i0 == 0 { n - 1 } else { i0 - 1 };
+                let i2 = if i1 + 1 == n { 0 } else { i1 + 1 };
+                let (p0, p1, p2, p3) = (f[im], f[i0], f[i1], f[i2]);
+                let t2 = t * t;
+                let t3 = t2 * t;
+                0.5 * (2.0 * p1
+                    + (p2 - p0) * t
+                    + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * t2
+                    + (3.0 * p1 - p0 - 3.0 * p2 + p3) * t3)
+            }
+        }
+    }
+}
+
+/// Turns a torque set point, the position and the speed into one flux set point per phase: the
+/// feedforward compensator of Fig. 2. Object-safe, so a drive file can choose one.
+pub trait FeedforwardStrategy: Send + Sync {
+    /// A short name for reports.
+    fn name(&self) -> &str;
+    /// Flux set points (Wb) of every phase at motor position `x` into `flux`; returns true when the
+    /// torque was saturated.
+    fn flux_set_points(&self, torque: f64, x: f64, speed: f64, flux: &mut [f64]) -> bool;
+}
+
+/// A [`ProfileTable`] as a feedforward strategy.
+#[derive(Debug, Clone)]
+pub struct TableFeedforward {
+    name: String,
+    table: ProfileTable,
+    shift: f64,
+}
+
+impl TableFeedforward {
+    /// From a table and the motor's phase shift.
+    pub fn new(name: impl Into<String>, table: ProfileTable) -> Self {
+        let p = table.profile();
+        let shift = p.period / p.n_phases as f64;
+        TableFeedforward { name: name.into(), table, shift }
+    }
+    /// The table.
+    pub fn table(&self) -> &ProfileTable {
+        &self.table
+    }
+}
+
+impl FeedforwardStrategy for TableFeedforward {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    #[inline]
+    fn flux_set_points(&self, torque: f64, x: f64, _speed: f64, flux: &mut [f64]) -> bool {
+        let mut sat = false;
+        for (j, f) in flux.iter_mut().enumerate() {
+            let (phi, s) = self.table.flux(x + j as f64 * self.shift, torque);
+            *f = phi;
+            sat |= s;
+        }
+        sat
+    }
+}
+
+/// Current set points from flux set points through (11a).
+pub fn current_set_points<M: MagneticModel>(motor: &Motor<M>, x: f64, flux: &[f64], current: &mut [f64]) {
+    for (j, (phi, i)) in flux.iter().zip(current.iter_mut()).enumerate() {
+        *i = motor.magnetics().current(motor.phase_position(x, j), *phi);
+    }
+}
+
+/// `h(x_n)` on the grid of `n` samples over one step.
+pub fn torque_coefficients<M: TorqueCoefficient>(motor: &Motor<M>, n: usize) -> Vec<f64> {
+    (0..n).map(|k| motor.magnetics().torque_coefficient(k as f64 * motor.period() / n as f64)).collect()
+}

@@ -1,0 +1,190 @@
+//! `vrd profile`: a torque-sharing flux profile, its figures, CSV and plot.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+use vr_drive::control::design::{design, DesignPoint, Strategy};
+use vr_drive::control::SampledProfile;
+use vr_drive::core::{MagneticModel, Magnetics, Motor, PhaseGeometry};
+
+use crate::plot::{draw, Panel, Series};
+
+/// Options of `vrd profile`.
+pub struct ProfileArgs {
+    pub motor: PathBuf,
+    pub strategy: String,
+    pub torque: f64,
+    pub speed: f64,
+    pub samples: usize,
+    pub bus_voltage: Option<f64>,
+    pub csv: Option<PathBuf>,
+    pub plot: Option<PathBuf>,
+    pub json: bool,
+    pub compare: bool,
+}
+
+#[derive(Serialize)]
+struct ProfileJson {
+    strategy: String,
+    torque_ripple_pp_percent: f64,
+    mean_copper_loss_w: f64,
+    peak_voltage_v: f64,
+    max_flux_wb: f64,
+    min_flux_wb: f64,
+    peak_current_a: f64,
+    seconds: f64,
+}
+
+/// Design and time one profile.
+pub fn design_timed(motor: &Motor<Magnetics>, s: Strategy, point: &DesignPoint) -> Result<(SampledProfile, f64)> {
+    let t0 = Instant::now();
+    let p = design(motor, s, point)?;
+    Ok((p, t0.elapsed().as_secs_f64()))
+}
+
+pub fn run(a: &ProfileArgs) -> Result<()> {
+    let motor = crate::load_motor(&a.motor)?;
+    let point = DesignPoint { torque: a.torque, speed: a.speed, samples: a.samples, bus_voltage_v: a.bus_voltage };
+    let bus = a.bus_voltage.unwrap_or(300.0);
+    if a.compare {
+        let point = DesignPoint { bus_voltage_v: Some(bus), ..point };
+        let mut rows = Vec::new();
+        for s in Strategy::ALL {
+            match design_timed(&motor, s, &point) {
+                Ok((p, secs)) => rows.push(json_of(&motor, &p, a.speed, secs)),
+                Err(e) => eprintln!("{}: {e}", s.cli_name()),
+            }
+        }
+        if a.json {
+            println!("{}", serde_json::to_string(&rows)?);
+        } else {
+            let tu = motor.geometry().kind().torque_unit();
+            println!("{} at {} {tu}, speed {}, bus {} V, {} samples", motor.name(), a.torque, a.speed, bus, a.samples);
+            println!(
+                "{:16} {:>12} {:>12} {:>10} {:>12} {:>10} {:>9}",
+                "strategy", "loss (W)", "peak V", "peak A", "ripple %", "min Wb", "time s"
+            );
+            for r in &rows {
+                println!(
+                    "{:16} {:12.2} {:12.1} {:10.2} {:12.2e} {:10.4} {:9.4}",
+                    r.strategy,
+                    r.mean_copper_loss_w,
+                    r.peak_voltage_v,
+                    r.peak_current_a,
+                    r.torque_ripple_pp_percent,
+                    r.min_flux_wb,
+                    r.seconds
+                );
+            }
+        }
+        return Ok(());
+    }
+    let s = Strategy::from_cli_name(&a.strategy)?;
+    let (p, secs) = design_timed(&motor, s, &point)?;
+    let j = json_of(&motor, &p, a.speed, secs);
+    if let Some(f) = &a.csv {
+        write_csv(&motor, &p, f)?;
+    }
+    if let Some(f) = &a.plot {
+        plot_profile(&motor, &p, a.speed, f)?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string(&j)?);
+    } else {
+        let tu = motor.geometry().kind().torque_unit();
+        println!("{} profile of {} at {} {tu}, {} samples", p.strategy, motor.name(), a.torque, a.samples);
+        println!("  torque ripple      {:.3e} % p-p", j.torque_ripple_pp_percent);
+        println!("  mean copper loss   {:.3} W", j.mean_copper_loss_w);
+        println!("  peak voltage       {:.2} V at speed {}", j.peak_voltage_v, a.speed);
+        println!("  flux               {:.4} .. {:.4} Wb", j.min_flux_wb, j.max_flux_wb);
+        println!("  peak current       {:.3} A", j.peak_current_a);
+        println!("  designed in        {:.4} s", j.seconds);
+    }
+    Ok(())
+}
+
+fn json_of(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64, seconds: f64) -> ProfileJson {
+    let m = p.metrics(motor, speed);
+    ProfileJson {
+        strategy: p.strategy.clone(),
+        torque_ripple_pp_percent: m.torque_ripple_pp_percent,
+        mean_copper_loss_w: m.mean_copper_loss_w,
+        peak_voltage_v: m.peak_voltage_v,
+        max_flux_wb: m.max_flux_wb,
+        min_flux_wb: m.min_flux_wb,
+        peak_current_a: m.peak_current_a,
+        seconds,
+    }
+}
+
+/// The contract's profile CSV: `position,flux_wb,current_a` for phase 0.
+pub fn write_csv(motor: &Motor<Magnetics>, p: &SampledProfile, path: &Path) -> Result<()> {
+    let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot write {}", path.display()))?;
+    w.write_record(["position", "flux_wb", "current_a"])?;
+    let i = p.current_a(motor);
+    for (n, (f, c)) in p.flux_wb.iter().zip(&i).enumerate() {
+        w.write_record([format!("{}", p.position(n)), format!("{f}"), format!("{c}")])?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// Flux and current of each phase, each phase's torque and their sum, and the voltage w dPhi/dx.
+pub fn plot_profile(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64, path: &Path) -> Result<()> {
+    let n = p.samples();
+    let kind = motor.geometry().kind();
+    let deg = kind == vr_drive::core::MotionKind::Rotating;
+    let xs = |k: usize| if deg { p.position(k).to_degrees() } else { p.position(k) * 1e3 };
+    let x_label = if deg { "position (°)" } else { "position (mm)" };
+    let phases = p.n_phases;
+    let per_phase = |f: &dyn Fn(usize, usize) -> f64, name: &str| -> Vec<Series> {
+        (0..phases)
+            .map(|j| Series { label: format!("{name} {j}"), points: (0..n).map(|k| (xs(k), f(k, j))).collect() })
+            .collect()
+    };
+    let flux = per_phase(&|k, j| p.phase_flux(k, j), "phase");
+    let current = per_phase(
+        &|k, j| motor.magnetics().current(motor.phase_position(p.position(k), j), p.phase_flux(k, j)),
+        "phase",
+    );
+    let mut torque = per_phase(
+        &|k, j| motor.magnetics().torque(motor.phase_position(p.position(k), j), p.phase_flux(k, j)),
+        "phase",
+    );
+    let total = p.torque_at_samples(motor);
+    torque.push(Series { label: "sum".into(), points: (0..n).map(|k| (xs(k), total[k])).collect() });
+    let d = 2.0 * p.spacing();
+    let voltage = per_phase(&|k, j| speed * (p.phase_flux(k + 1, j) - p.phase_flux(k + n - 1, j)) / d, "phase");
+    let tu = kind.torque_unit();
+    draw(
+        path,
+        &[
+            Panel {
+                title: format!("{}: flux per phase", p.strategy),
+                x_label: x_label.into(),
+                y_label: "Wb".into(),
+                series: flux,
+            },
+            Panel {
+                title: "current per phase (11a)".into(),
+                x_label: x_label.into(),
+                y_label: "A".into(),
+                series: current,
+            },
+            Panel {
+                title: "torque per phase and sum".into(),
+                x_label: x_label.into(),
+                y_label: tu.into(),
+                series: torque,
+            },
+            Panel {
+                title: format!("voltage w dPhi/dx at speed {speed}"),
+                x_label: x_label.into(),
+                y_label: "V".into(),
+                series: voltage,
+            },
+        ],
+    )
+}
