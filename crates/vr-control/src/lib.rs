@@ -17,6 +17,7 @@
 //! ```
 
 pub mod design;
+pub mod drive;
 mod error;
 pub mod profile;
 

@@ -10,6 +10,7 @@ mod demo;
 mod info;
 mod plot;
 mod profile;
+mod simulate;
 
 #[derive(Parser)]
 #[command(name = "vrd", version, about = "Variable-reluctance motors: model, identify, control, simulate")]
@@ -63,6 +64,32 @@ enum Command {
         #[arg(long)]
         compare: bool,
     },
+    /// A closed-loop drive run from a drive file.
+    Simulate {
+        /// The drive file (RON).
+        drive: PathBuf,
+        /// Override the constant-speed load (rad/s or m/s).
+        #[arg(long)]
+        speed: Option<f64>,
+        /// Override the torque command (constant).
+        #[arg(long)]
+        torque: Option<f64>,
+        /// Override the run length (s).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Write the trace as CSV.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Write an SVG plot (Fig. 13).
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// One JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Record every N-th integration step.
+        #[arg(long)]
+        decimate: Option<usize>,
+    },
     /// Derived figures of a motor.
     Info {
         /// The motor file (RON).
@@ -79,6 +106,9 @@ fn main() -> ExitCode {
         Command::Demo { out } => demo::run(&out),
         Command::Check { file } => info::check(&file),
         Command::Info { motor, json } => info::info(&motor, json),
+        Command::Simulate { drive, speed, torque, duration, csv, plot, json, decimate } => {
+            simulate::run(&simulate::SimulateArgs { drive, speed, torque, duration, csv, plot, json, decimate })
+        }
         Command::Profile { motor, strategy, torque, speed, samples, bus_voltage, csv, plot, json, compare } => {
             profile::run(&profile::ProfileArgs {
                 motor,

@@ -1,0 +1,252 @@
+//! The drive file (RON): serde types, validated into a [`Drive`] through the [`DriveBuilder`].
+//!
+//! ```ron
+//! Drive(
+//!     motor: Builtin("rs1410"),                 // or File("motor.ron"), or Inline(Motor(...))
+//!     estimate: Exact,                          // or Scaled(resistance_factor: 1.1, r1_factor: 1.1)
+//!     feedforward: Profile(strategy: "min-voltage", torque: 170.0, speed: 6.283185307179586,
+//!                          samples: 360, bus_voltage_v: None, interpolation: Linear),
+//!     inner_loop: SlidingModeCurrent(sample_rate_hz: 50000.0),
+//!     inverter: Inverter(bus_voltage_v: 300.0, bridge: AsymmetricHalfBridge),
+//!     load: ConstantSpeed(speed: 3.141592653589793),
+//!     torque_command: Constant(170.0),
+//!     step_s: 1e-6,
+//!     duration_s: 0.05,
+//! )
+//! ```
+
+use serde::{Deserialize, Serialize};
+use vr_core::file::MotorFile;
+use vr_core::{Magnetics, Motor, MotorParams, SeparableModel};
+
+use super::loops::{
+    Bridge, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, PiCurrent, SlidingModeCurrent,
+};
+use super::sim::{Load, TorqueCommand};
+use super::{Drive, DriveBuilder};
+use crate::design::{design, DesignPoint, Strategy};
+use crate::profile::{Interpolation, ProfileTable, TableFeedforward};
+use crate::{ControlError, Result};
+
+/// `Drive(...)`: the whole file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Drive", deny_unknown_fields)]
+pub struct DriveFile {
+    /// The plant.
+    pub motor: MotorSource,
+    /// The controller's model of it.
+    #[serde(default)]
+    pub estimate: EstimateFile,
+    /// The feedforward compensator.
+    pub feedforward: FeedforwardFile,
+    /// The inner loop.
+    pub inner_loop: InnerLoopFile,
+    /// The inverter.
+    pub inverter: InverterFile,
+    /// The load.
+    pub load: Load,
+    /// The torque command.
+    pub torque_command: TorqueCommand,
+    /// RK4 step (s).
+    #[serde(default = "default_step")]
+    pub step_s: f64,
+    /// Run length (s).
+    pub duration_s: f64,
+}
+
+fn default_step() -> f64 {
+    1e-6
+}
+
+/// Where the plant comes from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum MotorSource {
+    /// A built-in motor by name (`rs1410`, `linear-example`), resolved by the caller.
+    Builtin(String),
+    /// A motor file, relative to the drive file.
+    File(String),
+    /// The motor written out in place.
+    Inline(MotorFile),
+}
+
+/// The controller's estimate of the motor.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum EstimateFile {
+    /// Exactly the plant.
+    #[default]
+    Exact,
+    /// The plant with its resistance and its first reluctance harmonic `R_1` scaled.
+    Scaled {
+        /// Factor on the resistance.
+        resistance_factor: f64,
+        /// Factor on `R_1`.
+        r1_factor: f64,
+    },
+}
+
+/// The feedforward compensator.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum FeedforwardFile {
+    /// A designed profile table.
+    Profile {
+        /// `min-copper`, `min-voltage`, `speed-scheduled`, `linear`, `cubic`, `sinusoidal`, `exponential`.
+        strategy: String,
+        /// Design torque.
+        torque: f64,
+        /// Design speed.
+        speed: f64,
+        /// Samples per step.
+        samples: usize,
+        /// Bus voltage for the speed-scheduled design (defaults to the inverter's).
+        #[serde(default)]
+        bus_voltage_v: Option<f64>,
+        /// Interpolation.
+        #[serde(default)]
+        interpolation: Interpolation,
+    },
+}
+
+/// The inner loop.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum InnerLoopFile {
+    /// The paper's sampled current sliding mode.
+    SlidingModeCurrent {
+        /// Hz.
+        sample_rate_hz: f64,
+    },
+    /// Hysteresis-band current control.
+    HysteresisCurrent {
+        /// Hz.
+        sample_rate_hz: f64,
+        /// Half-width of the band (A).
+        band_a: f64,
+    },
+    /// PI current with centred PWM and anti-windup.
+    PiCurrent {
+        /// PWM rate (Hz).
+        pwm_hz: f64,
+        /// V/A.
+        kp: f64,
+        /// V/(A·s).
+        ki: f64,
+    },
+    /// Model-based deadbeat flux control with centred PWM.
+    DeadbeatFlux {
+        /// PWM rate (Hz).
+        pwm_hz: f64,
+        /// Flux observer.
+        observer: FluxObserver,
+    },
+}
+
+/// The inverter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Inverter", deny_unknown_fields)]
+pub struct InverterFile {
+    /// V.
+    pub bus_voltage_v: f64,
+    /// Bridge.
+    pub bridge: Bridge,
+}
+
+/// Parse the text of a drive file (syntax and shape).
+pub fn parse_drive_file(text: &str) -> Result<DriveFile> {
+    ron::from_str(text).map_err(|e| ControlError::Parse {
+        line: e.span.start.line,
+        column: e.span.start.col,
+        message: e.code.to_string(),
+    })
+}
+
+fn positive(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(ControlError::out_of_range(field, v, "a positive finite number"))
+    }
+}
+
+impl DriveFile {
+    /// Validate into a drive; `resolve` turns `Builtin` and `File` sources into motors.
+    pub fn into_drive(self, resolve: impl Fn(&MotorSource) -> Result<Motor<Magnetics>>) -> Result<Drive<Magnetics>> {
+        let plant = match &self.motor {
+            MotorSource::Inline(f) => f.clone().into_motor()?,
+            other => resolve(other)?,
+        };
+        positive("inverter.bus_voltage_v", self.inverter.bus_voltage_v)?;
+        positive("duration_s", self.duration_s)?;
+        positive("step_s", self.step_s)?;
+        let estimate = match self.estimate {
+            EstimateFile::Exact => plant.clone(),
+            EstimateFile::Scaled { resistance_factor, r1_factor } => {
+                positive("estimate.resistance_factor", resistance_factor)?;
+                positive("estimate.r1_factor", r1_factor)?;
+                let sep = plant
+                    .magnetics()
+                    .as_separable()
+                    .ok_or_else(|| ControlError::out_of_range("estimate", "Scaled", "a separable plant model"))?;
+                let mut cos = sep.airgap().cos().to_vec();
+                cos[0] *= r1_factor;
+                let m = SeparableModel::new(sep.iron().coeffs().to_vec(), sep.airgap().r0(), cos, sep.airgap().k())?;
+                Motor::new(MotorParams {
+                    name: format!("{} (controller estimate)", plant.name()),
+                    geometry: *plant.geometry(),
+                    magnetics: Magnetics::Separable(m),
+                    resistance_ohm: plant.resistance_ohm() * resistance_factor,
+                    flux_limit_wb: plant.flux_limit_wb(),
+                    mechanics: plant.mechanics(),
+                })?
+            }
+        };
+        let FeedforwardFile::Profile { strategy, torque, speed, samples, bus_voltage_v, interpolation } =
+            self.feedforward;
+        let s = Strategy::from_cli_name(&strategy)?;
+        let point = DesignPoint {
+            torque,
+            speed,
+            samples,
+            bus_voltage_v: Some(bus_voltage_v.unwrap_or(self.inverter.bus_voltage_v)),
+        };
+        // The controller designs its profile on its own model.
+        let profile = design(&estimate, s, &point)?;
+        let table = ProfileTable::new(profile)?.interpolation(interpolation);
+        let ff = Box::new(TableFeedforward::new(strategy.clone(), table));
+        let n = plant.n_phases();
+        let inner: Box<dyn InnerLoop> = match self.inner_loop {
+            InnerLoopFile::SlidingModeCurrent { sample_rate_hz } => {
+                positive("inner_loop.sample_rate_hz", sample_rate_hz)?;
+                Box::new(SlidingModeCurrent { sample_rate_hz })
+            }
+            InnerLoopFile::HysteresisCurrent { sample_rate_hz, band_a } => {
+                positive("inner_loop.sample_rate_hz", sample_rate_hz)?;
+                positive("inner_loop.band_a", band_a)?;
+                Box::new(HysteresisCurrent::new(sample_rate_hz, band_a, n))
+            }
+            InnerLoopFile::PiCurrent { pwm_hz, kp, ki } => {
+                positive("inner_loop.pwm_hz", pwm_hz)?;
+                positive("inner_loop.kp", kp)?;
+                if !(ki.is_finite() && ki >= 0.0) {
+                    return Err(ControlError::out_of_range("inner_loop.ki", ki, "a non-negative finite gain"));
+                }
+                Box::new(PiCurrent::new(pwm_hz, kp, ki, n))
+            }
+            InnerLoopFile::DeadbeatFlux { pwm_hz, observer } => {
+                positive("inner_loop.pwm_hz", pwm_hz)?;
+                Box::new(DeadbeatFlux::new(pwm_hz, observer, estimate.clone()))
+            }
+        };
+        DriveBuilder::new(plant)
+            .estimate(estimate)
+            .feedforward(ff)
+            .inner_loop(inner)
+            .inverter(Inverter { bus_voltage_v: self.inverter.bus_voltage_v, bridge: self.inverter.bridge })
+            .load(self.load)
+            .torque_command(self.torque_command)
+            .step_s(self.step_s)
+            .duration_s(self.duration_s)
+            .build()
+    }
+}

@@ -1,0 +1,246 @@
+//! Inner loops (current sliding mode, hysteresis band, PI with PWM, model-based deadbeat flux) and the
+//! inverter they command.
+
+use vr_core::{MagneticModel, Motor};
+
+/// Bridge topology of each phase.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+pub enum Bridge {
+    /// Asymmetric half-bridge: +V, 0, -V; the current cannot reverse (no -V once it reaches zero).
+    AsymmetricHalfBridge,
+    /// Full bridge: +V, 0, -V in either current direction.
+    FullBridge,
+}
+
+/// The inverter: bus voltage and bridge.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Inverter {
+    /// Bus voltage (V), positive.
+    pub bus_voltage_v: f64,
+    /// Bridge of each phase.
+    pub bridge: Bridge,
+}
+
+impl Inverter {
+    /// The voltage a phase really sees for a command `v` at current `i`.
+    #[inline]
+    pub fn apply(&self, v: f64, i: f64) -> f64 {
+        let v = v.clamp(-self.bus_voltage_v, self.bus_voltage_v);
+        match self.bridge {
+            Bridge::AsymmetricHalfBridge if v < 0.0 && i <= 0.0 => 0.0,
+            _ => v,
+        }
+    }
+}
+
+/// What an inner loop asks of one phase for the next control period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PhaseCommand {
+    /// A switching state held for the period (V).
+    Level(f64),
+    /// An average voltage (V) realized by one centre-aligned PWM pulse over the period.
+    Pwm(f64),
+}
+
+/// What an inner loop knows at a sample.
+#[derive(Debug)]
+pub struct LoopInput<'a> {
+    /// Time (s).
+    pub t: f64,
+    /// Position (rad or m), measured.
+    pub x: f64,
+    /// Speed, measured.
+    pub speed: f64,
+    /// Phase currents (A), measured.
+    pub current_a: &'a [f64],
+    /// Flux set points (Wb) at this sample.
+    pub flux_ref: &'a [f64],
+    /// Flux set points one control period ahead (Wb).
+    pub flux_ref_next: &'a [f64],
+    /// Current set points (A) at this sample, from (11a) with the controller's model.
+    pub current_ref: &'a [f64],
+    /// Average voltages (V) applied over the last period.
+    pub applied_v: &'a [f64],
+    /// Bus voltage (V).
+    pub bus_voltage_v: f64,
+}
+
+/// A closed inner loop: each control period, a command per phase. Object-safe, chosen by drive files.
+pub trait InnerLoop: Send {
+    /// A short name for reports.
+    fn name(&self) -> &str;
+    /// Control (and PWM) rate (Hz).
+    fn sample_rate_hz(&self) -> f64;
+    /// Commands for the next period into `out`.
+    fn step(&mut self, input: &LoopInput<'_>, out: &mut [PhaseCommand]);
+}
+
+/// The paper's sampled current sliding mode: the sign of the current error picks `+V` or `-V` each
+/// sample (Section VI, [17], [20]).
+#[derive(Debug, Clone)]
+pub struct SlidingModeCurrent {
+    /// Sample rate (Hz).
+    pub sample_rate_hz: f64,
+}
+
+impl InnerLoop for SlidingModeCurrent {
+    fn name(&self) -> &str {
+        "sliding-mode current"
+    }
+    fn sample_rate_hz(&self) -> f64 {
+        self.sample_rate_hz
+    }
+    fn step(&mut self, u: &LoopInput<'_>, out: &mut [PhaseCommand]) {
+        for (j, o) in out.iter_mut().enumerate() {
+            let e = u.current_ref[j] - u.current_a[j];
+            *o = PhaseCommand::Level(if e >= 0.0 { u.bus_voltage_v } else { -u.bus_voltage_v });
+        }
+    }
+}
+
+/// Hysteresis-band current control: switch to `+V` below the band, `-V` above it, keep the state
+/// inside it (sampled).
+#[derive(Debug, Clone)]
+pub struct HysteresisCurrent {
+    /// Sample rate (Hz).
+    pub sample_rate_hz: f64,
+    /// Half-width of the band (A).
+    pub band_a: f64,
+    state: Vec<f64>,
+}
+
+impl HysteresisCurrent {
+    /// A loop for `n_phases` phases.
+    pub fn new(sample_rate_hz: f64, band_a: f64, n_phases: usize) -> Self {
+        HysteresisCurrent { sample_rate_hz, band_a, state: vec![0.0; n_phases] }
+    }
+}
+
+impl InnerLoop for HysteresisCurrent {
+    fn name(&self) -> &str {
+        "hysteresis current"
+    }
+    fn sample_rate_hz(&self) -> f64 {
+        self.sample_rate_hz
+    }
+    fn step(&mut self, u: &LoopInput<'_>, out: &mut [PhaseCommand]) {
+        for (j, o) in out.iter_mut().enumerate() {
+            let e = u.current_ref[j] - u.current_a[j];
+            if e > self.band_a {
+                self.state[j] = u.bus_voltage_v;
+            } else if e < -self.band_a {
+                self.state[j] = -u.bus_voltage_v;
+            }
+            *o = PhaseCommand::Level(self.state[j]);
+        }
+    }
+}
+
+/// PI current control with centre-aligned PWM, back-calculation anti-windup from the voltage really
+/// applied (the output is computed first, the state updated with what the inverter delivered).
+#[derive(Debug, Clone)]
+pub struct PiCurrent {
+    /// PWM and control rate (Hz).
+    pub pwm_hz: f64,
+    /// Proportional gain (V/A).
+    pub kp: f64,
+    /// Integral gain (V/(A·s)).
+    pub ki: f64,
+    integral: Vec<f64>,
+    last_unclamped: Vec<f64>,
+}
+
+impl PiCurrent {
+    /// A loop for `n_phases` phases.
+    pub fn new(pwm_hz: f64, kp: f64, ki: f64, n_phases: usize) -> Self {
+        PiCurrent { pwm_hz, kp, ki, integral: vec![0.0; n_phases], last_unclamped: vec![0.0; n_phases] }
+    }
+}
+
+impl InnerLoop for PiCurrent {
+    fn name(&self) -> &str {
+        "PI current"
+    }
+    fn sample_rate_hz(&self) -> f64 {
+        self.pwm_hz
+    }
+    fn step(&mut self, u: &LoopInput<'_>, out: &mut [PhaseCommand]) {
+        let dt = 1.0 / self.pwm_hz;
+        for (j, o) in out.iter_mut().enumerate() {
+            // Anti-windup: take back what the inverter could not deliver last period.
+            if self.kp > 0.0 {
+                self.integral[j] += (u.applied_v[j] - self.last_unclamped[j]) / self.kp * self.ki * dt;
+            }
+            let e = u.current_ref[j] - u.current_a[j];
+            self.integral[j] += self.ki * e * dt;
+            let v = self.kp * e + self.integral[j];
+            self.last_unclamped[j] = v;
+            *o = PhaseCommand::Pwm(v);
+        }
+    }
+}
+
+/// How the flux loop knows the flux.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+pub enum FluxObserver {
+    /// Invert the controller's model (11a) at the measured current and position.
+    Model,
+    /// Integrate the applied voltage less the estimated ohmic drop, eq. (37).
+    Integrator,
+}
+
+/// Model-based deadbeat flux control with centre-aligned PWM: the average voltage that takes the
+/// observed flux to the set point one period ahead, `v = (Phi*(x + w T) - Phi^) / T + r^ i`.
+pub struct DeadbeatFlux<M> {
+    /// PWM and control rate (Hz).
+    pub pwm_hz: f64,
+    /// Flux observer.
+    pub observer: FluxObserver,
+    /// The controller's model of the motor (may differ from the plant).
+    pub estimate: Motor<M>,
+    flux: Vec<f64>,
+    started: bool,
+}
+
+impl<M: MagneticModel> DeadbeatFlux<M> {
+    /// A loop with the controller's motor model `estimate`.
+    pub fn new(pwm_hz: f64, observer: FluxObserver, estimate: Motor<M>) -> Self {
+        let n = estimate.n_phases();
+        DeadbeatFlux { pwm_hz, observer, estimate, flux: vec![0.0; n], started: false }
+    }
+}
+
+impl<M: MagneticModel + Send> InnerLoop for DeadbeatFlux<M> {
+    fn name(&self) -> &str {
+        "deadbeat flux"
+    }
+    fn sample_rate_hz(&self) -> f64 {
+        self.pwm_hz
+    }
+    fn step(&mut self, u: &LoopInput<'_>, out: &mut [PhaseCommand]) {
+        let dt = 1.0 / self.pwm_hz;
+        let r = self.estimate.resistance_ohm();
+        for (j, o) in out.iter_mut().enumerate() {
+            let xj = self.estimate.phase_position(u.x, j);
+            let phi = match self.observer {
+                FluxObserver::Model => self.estimate.magnetics().flux_at_current(xj, u.current_a[j]),
+                FluxObserver::Integrator => {
+                    if self.started {
+                        self.flux[j] + (u.applied_v[j] - r * u.current_a[j]) * dt
+                    } else {
+                        self.estimate.magnetics().flux_at_current(xj, u.current_a[j])
+                    }
+                }
+            };
+            self.flux[j] = phi;
+            // The ohmic drop over the period, at the mean of the present and the target current.
+            let i_next = self
+                .estimate
+                .magnetics()
+                .current(self.estimate.phase_position(u.x + u.speed * dt, j), u.flux_ref_next[j]);
+            let v = (u.flux_ref_next[j] - phi) / dt + r * 0.5 * (u.current_a[j] + i_next);
+            *o = PhaseCommand::Pwm(v);
+        }
+        self.started = true;
+    }
+}

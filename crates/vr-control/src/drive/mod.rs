@@ -1,0 +1,122 @@
+//! The closed-loop torque drive of the paper's Fig. 2: feedforward, (11a), inner loop, inverter, plant.
+//!
+//! Build one in code with [`DriveBuilder`] (consuming setters), or from a drive file ([`DriveFile`],
+//! RON), which goes through the same builder.
+
+mod file;
+mod loops;
+mod sim;
+
+pub use file::{parse_drive_file, DriveFile, EstimateFile, FeedforwardFile, InnerLoopFile, InverterFile, MotorSource};
+pub use loops::{
+    Bridge, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, LoopInput, PhaseCommand, PiCurrent,
+    SlidingModeCurrent,
+};
+pub use sim::{Drive, Load, LoadTorque, SimSummary, TorqueCommand, Trace, MAX_TRACE_ROWS};
+
+use vr_core::{MagneticModel, Motor};
+
+use crate::profile::FeedforwardStrategy;
+use crate::{ControlError, Result};
+
+/// Assembles a [`Drive`]: every setter consumes and returns the builder; [`DriveBuilder::build`]
+/// checks what is missing.
+#[must_use]
+pub struct DriveBuilder<M> {
+    plant: Motor<M>,
+    estimate: Option<Motor<M>>,
+    feedforward: Option<Box<dyn FeedforwardStrategy>>,
+    inner: Option<Box<dyn InnerLoop>>,
+    inverter: Inverter,
+    load: Load,
+    command: TorqueCommand,
+    step_s: f64,
+    duration_s: f64,
+    start_position: f64,
+}
+
+impl<M: MagneticModel + Clone> DriveBuilder<M> {
+    /// Start from the plant; the controller's estimate defaults to the plant itself.
+    pub fn new(plant: Motor<M>) -> Self {
+        DriveBuilder {
+            plant,
+            estimate: None,
+            feedforward: None,
+            inner: None,
+            inverter: Inverter { bus_voltage_v: 300.0, bridge: Bridge::AsymmetricHalfBridge },
+            load: Load::ConstantSpeed { speed: 0.0 },
+            command: TorqueCommand::Constant(0.0),
+            step_s: 1e-6,
+            duration_s: 0.05,
+            start_position: 0.0,
+        }
+    }
+    /// The controller's model of the motor (for mismatch studies).
+    pub fn estimate(mut self, m: Motor<M>) -> Self {
+        self.estimate = Some(m);
+        self
+    }
+    /// The feedforward compensator.
+    pub fn feedforward(mut self, f: Box<dyn FeedforwardStrategy>) -> Self {
+        self.feedforward = Some(f);
+        self
+    }
+    /// The inner loop.
+    pub fn inner_loop(mut self, l: Box<dyn InnerLoop>) -> Self {
+        self.inner = Some(l);
+        self
+    }
+    /// The inverter.
+    pub fn inverter(mut self, i: Inverter) -> Self {
+        self.inverter = i;
+        self
+    }
+    /// The load.
+    pub fn load(mut self, l: Load) -> Self {
+        self.load = l;
+        self
+    }
+    /// The torque command.
+    pub fn torque_command(mut self, c: TorqueCommand) -> Self {
+        self.command = c;
+        self
+    }
+    /// RK4 step (s).
+    pub fn step_s(mut self, h: f64) -> Self {
+        self.step_s = h;
+        self
+    }
+    /// Run length (s).
+    pub fn duration_s(mut self, d: f64) -> Self {
+        self.duration_s = d;
+        self
+    }
+    /// Starting position.
+    pub fn start_position(mut self, x: f64) -> Self {
+        self.start_position = x;
+        self
+    }
+    /// The controller's estimate so far (the plant unless set).
+    pub fn estimate_ref(&self) -> &Motor<M> {
+        self.estimate.as_ref().unwrap_or(&self.plant)
+    }
+    /// Check and assemble.
+    pub fn build(self) -> Result<Drive<M>> {
+        let feedforward = self
+            .feedforward
+            .ok_or_else(|| ControlError::out_of_range("feedforward", "none", "a feedforward strategy"))?;
+        let inner = self.inner.ok_or_else(|| ControlError::out_of_range("inner_loop", "none", "an inner loop"))?;
+        Ok(Drive {
+            estimate: self.estimate.unwrap_or_else(|| self.plant.clone()),
+            plant: self.plant,
+            feedforward,
+            inner,
+            inverter: self.inverter,
+            load: self.load,
+            command: self.command,
+            step_s: self.step_s,
+            duration_s: self.duration_s,
+            start_position: self.start_position,
+        })
+    }
+}

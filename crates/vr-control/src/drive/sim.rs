@@ -1,0 +1,390 @@
+//! The closed-loop drive: plant integrated between controller samples, the controller discrete.
+
+use std::time::Instant;
+
+use serde::Serialize;
+use vr_core::{MagneticModel, Motor, MotorOde, OdeSystem, Rk4, SpeedMode};
+
+use super::loops::{InnerLoop, Inverter, LoopInput, PhaseCommand};
+use crate::profile::{current_set_points, FeedforwardStrategy};
+use crate::{ControlError, Result};
+
+/// What the moving part is coupled to.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
+pub enum Load {
+    /// A dynamometer holds the speed (rad/s or m/s).
+    ConstantSpeed {
+        /// Speed held.
+        speed: f64,
+    },
+    /// A free load: extra inertia and a load torque.
+    Inertia {
+        /// Load inertia added to the rotor's (kg·m² or kg).
+        extra_inertia: f64,
+        /// Load torque.
+        torque: LoadTorque,
+    },
+}
+
+/// Load torque (N·m or N), opposing positive motion.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
+pub enum LoadTorque {
+    /// Constant.
+    Constant(f64),
+    /// `before` until `at_s`, then `after`.
+    Step {
+        /// Before the step.
+        before: f64,
+        /// After the step.
+        after: f64,
+        /// Time of the step (s).
+        at_s: f64,
+    },
+    /// `coefficient * speed`.
+    Viscous {
+        /// N·m·s/rad or N·s/m.
+        coefficient: f64,
+    },
+    /// `amplitude * sin(2π x / wavelength)`: a position-dependent load (e.g. gravity on a link).
+    Position {
+        /// Peak (N·m or N).
+        amplitude: f64,
+        /// Wavelength (rad or m).
+        wavelength: f64,
+    },
+}
+
+impl LoadTorque {
+    fn at(&self, t: f64, x: f64, w: f64) -> f64 {
+        match *self {
+            LoadTorque::Constant(v) => v,
+            LoadTorque::Step { before, after, at_s } => {
+                if t < at_s {
+                    before
+                } else {
+                    after
+                }
+            }
+            LoadTorque::Viscous { coefficient } => coefficient * w,
+            LoadTorque::Position { amplitude, wavelength } => {
+                amplitude * (2.0 * std::f64::consts::PI * x / wavelength).sin()
+            }
+        }
+    }
+}
+
+/// The torque command.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
+pub enum TorqueCommand {
+    /// Constant (N·m or N).
+    Constant(f64),
+    /// `before` until `at_s`, then `after`.
+    Step {
+        /// Before.
+        before: f64,
+        /// After.
+        after: f64,
+        /// Time (s).
+        at_s: f64,
+    },
+}
+
+impl TorqueCommand {
+    fn at(&self, t: f64) -> f64 {
+        match *self {
+            TorqueCommand::Constant(v) => v,
+            TorqueCommand::Step { before, after, at_s } => {
+                if t < at_s {
+                    before
+                } else {
+                    after
+                }
+            }
+        }
+    }
+}
+
+/// A drive ready to run: plant, controller estimate, feedforward, inner loop, inverter, load.
+pub struct Drive<M> {
+    /// The plant.
+    pub plant: Motor<M>,
+    /// The controller's model of the motor (converts flux set points to current set points).
+    pub estimate: Motor<M>,
+    /// Feedforward compensator.
+    pub feedforward: Box<dyn FeedforwardStrategy>,
+    /// Inner loop.
+    pub inner: Box<dyn InnerLoop>,
+    /// Inverter.
+    pub inverter: Inverter,
+    /// Load.
+    pub load: Load,
+    /// Torque command.
+    pub command: TorqueCommand,
+    /// Integration step (s).
+    pub step_s: f64,
+    /// Run length (s).
+    pub duration_s: f64,
+    /// Starting position (rad or m).
+    pub start_position: f64,
+}
+
+/// Figures of a run (CONTRACT.md), over the run after its first quarter.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct SimSummary {
+    /// Time-weighted mean torque.
+    pub torque_mean: f64,
+    /// `100 (max T - min T) / |mean T|`.
+    pub torque_ripple_pp_percent: f64,
+    /// Largest switching frequency over phases (Hz): changes of the applied voltage / 2 / time span.
+    pub max_switching_hz: f64,
+    /// Mean `r Σ i²` (W).
+    pub copper_loss_w: f64,
+    /// Largest phase current (A).
+    pub peak_current_a: f64,
+    /// Largest applied voltage (V).
+    pub peak_voltage_v: f64,
+    /// Integration steps.
+    pub steps: usize,
+    /// Wall time (s).
+    pub seconds: f64,
+    /// Mean speed.
+    pub speed_mean: f64,
+}
+
+/// A recorded trace, one row per recorded integration step.
+#[derive(Debug, Clone, Default)]
+pub struct Trace {
+    /// Phases.
+    pub n_phases: usize,
+    /// Rows: `time, position, velocity, torque, flux_0.., current_0.., voltage_0.., current_ref_0..`.
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl Trace {
+    /// Column names (the contract's, then the current set points).
+    pub fn header(&self) -> Vec<String> {
+        let mut h: Vec<String> = ["time_s", "position", "velocity", "torque"].iter().map(|s| s.to_string()).collect();
+        for name in ["flux", "current", "voltage", "current_ref"] {
+            h.extend((0..self.n_phases).map(|j| format!("{name}_{j}")));
+        }
+        h
+    }
+}
+
+/// Most trace rows kept in memory.
+pub const MAX_TRACE_ROWS: usize = 4_000_000;
+
+impl<M: MagneticModel> Drive<M> {
+    /// Run; `decimate = Some(n)` records every n-th integration step.
+    pub fn run(&mut self, decimate: Option<usize>) -> Result<(SimSummary, Option<Trace>)> {
+        let wall = Instant::now();
+        let p = self.plant.n_phases();
+        let rate = self.inner.sample_rate_hz();
+        if !(rate.is_finite() && rate > 0.0) {
+            return Err(ControlError::out_of_range("inner_loop.sample_rate_hz", rate, "a positive rate in Hz"));
+        }
+        if !(self.step_s.is_finite() && self.step_s > 0.0) {
+            return Err(ControlError::out_of_range("integration.step_s", self.step_s, "a positive step in s"));
+        }
+        if !(self.inverter.bus_voltage_v.is_finite() && self.inverter.bus_voltage_v > 0.0) {
+            return Err(ControlError::out_of_range(
+                "inverter.bus_voltage_v",
+                self.inverter.bus_voltage_v,
+                "a positive voltage",
+            ));
+        }
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+            return Err(ControlError::out_of_range("duration_s", self.duration_s, "a positive time in s"));
+        }
+        let period = 1.0 / rate;
+        let subs = (period / self.step_s).round() as usize;
+        if subs == 0 || ((subs as f64) * self.step_s - period).abs() > 1e-9 * period {
+            return Err(ControlError::out_of_range(
+                "inner_loop.sample_rate_hz",
+                rate,
+                format!("a rate whose period is a whole number of integration steps ({} s)", self.step_s),
+            ));
+        }
+        let periods = (self.duration_s / period).round().max(1.0) as usize;
+        let total_steps = periods * subs;
+        if let Some(d) = decimate {
+            if d == 0 {
+                return Err(ControlError::out_of_range("decimate", 0, "at least 1"));
+            }
+            if total_steps / d > MAX_TRACE_ROWS {
+                return Err(ControlError::out_of_range(
+                    "decimate",
+                    d,
+                    format!(
+                        "at least {} for a trace of at most {MAX_TRACE_ROWS} rows",
+                        total_steps / MAX_TRACE_ROWS + 1
+                    ),
+                ));
+            }
+        }
+        let mut ode = MotorOde::new(&self.plant);
+        let mut y = vec![0.0; p + 2];
+        y[p + 1] = self.start_position;
+        let (mode, extra_inertia) = match self.load {
+            Load::ConstantSpeed { speed } => {
+                y[p] = speed;
+                (SpeedMode::Constant, 0.0)
+            }
+            Load::Inertia { extra_inertia, .. } => (SpeedMode::Free, extra_inertia),
+        };
+        ode.speed_mode = mode;
+        let inertia_scale = self.plant.mechanics().inertia / (self.plant.mechanics().inertia + extra_inertia);
+        // Start in steady state: the fluxes at their set points.
+        let mut flux_ref = vec![0.0; p];
+        let mut flux_next = vec![0.0; p];
+        let mut current_ref = vec![0.0; p];
+        self.feedforward.flux_set_points(self.command.at(0.0), y[p + 1], y[p], &mut flux_ref);
+        y[..p].copy_from_slice(&flux_ref);
+        let mut rk = Rk4::new(p + 2);
+        let mut current = vec![0.0; p];
+        let mut applied = vec![0.0; p];
+        let mut avg_applied = vec![0.0; p];
+        let mut last_level = vec![f64::NAN; p];
+        let mut changes = vec![0usize; p];
+        let mut cmds = vec![PhaseCommand::Level(0.0); p];
+        let mut trace = decimate.map(|_| Trace { n_phases: p, rows: Vec::new() });
+        // The statistics window starts on a period boundary after the first quarter of the run.
+        let t_stats = (periods / 4) as f64 * period;
+        let (mut tmin, mut tmax, mut tsum, mut wsum, mut lsum, mut span) =
+            (f64::INFINITY, f64::NEG_INFINITY, 0.0, 0.0, 0.0, 0.0);
+        let (mut ipk, mut vpk) = (0.0f64, 0.0f64);
+        let mut step_count = 0usize;
+        let r = self.plant.resistance_ohm();
+        let mut edges: Vec<f64> = Vec::with_capacity(2 * p + 2);
+        let mut on_at = vec![(0.0, 0.0, 0.0); p];
+        for k in 0..periods {
+            let t0 = k as f64 * period;
+            let x = y[p + 1];
+            let w = y[p];
+            let tq = self.command.at(t0);
+            self.plant.currents_and_torque(x, &y[..p], &mut current);
+            self.feedforward.flux_set_points(tq, x, w, &mut flux_ref);
+            self.feedforward.flux_set_points(tq, x + w * period, w, &mut flux_next);
+            current_set_points(&self.estimate, x, &flux_ref, &mut current_ref);
+            let input = LoopInput {
+                t: t0,
+                x,
+                speed: w,
+                current_a: &current,
+                flux_ref: &flux_ref,
+                flux_ref_next: &flux_next,
+                current_ref: &current_ref,
+                applied_v: &avg_applied,
+                bus_voltage_v: self.inverter.bus_voltage_v,
+            };
+            self.inner.step(&input, &mut cmds);
+            // Each phase's pulse within the period: level, on at a, off at b (relative times).
+            edges.clear();
+            edges.push(0.0);
+            for (j, c) in cmds.iter().enumerate() {
+                on_at[j] = match *c {
+                    PhaseCommand::Level(v) => (v, 0.0, period),
+                    PhaseCommand::Pwm(v) => {
+                        let v = v.clamp(-self.inverter.bus_voltage_v, self.inverter.bus_voltage_v);
+                        let d = v.abs() / self.inverter.bus_voltage_v;
+                        let (a, b) = (0.5 * period * (1.0 - d), 0.5 * period * (1.0 + d));
+                        edges.push(a);
+                        edges.push(b);
+                        (self.inverter.bus_voltage_v * v.signum(), a, b)
+                    }
+                };
+                avg_applied[j] = 0.0;
+            }
+            edges.push(period);
+            edges.sort_by(f64::total_cmp);
+            edges.dedup_by(|a, b| (*a - *b).abs() < 1e-15);
+            for e in 0..edges.len() - 1 {
+                let (sa, sb) = (edges[e], edges[e + 1]);
+                if sb - sa <= 1e-15 {
+                    continue;
+                }
+                let mid = 0.5 * (sa + sb);
+                let n = ((sb - sa) / self.step_s - 1e-9).ceil().max(1.0) as usize;
+                let h = (sb - sa) / n as f64;
+                for s in 0..n {
+                    let t = t0 + sa + s as f64 * h;
+                    let x = y[p + 1];
+                    let torque = self.plant.currents_and_torque(x, &y[..p], &mut current);
+                    for j in 0..p {
+                        let (level, a, b) = on_at[j];
+                        let cmd = if mid >= a && mid < b { level } else { 0.0 };
+                        applied[j] = self.inverter.apply(cmd, current[j]);
+                        avg_applied[j] += applied[j] * h / period;
+                        if t >= t_stats && applied[j] != last_level[j] && !last_level[j].is_nan() {
+                            changes[j] += 1;
+                        }
+                        last_level[j] = applied[j];
+                    }
+                    if t >= t_stats {
+                        tmin = tmin.min(torque);
+                        tmax = tmax.max(torque);
+                        tsum += torque * h;
+                        wsum += y[p] * h;
+                        lsum += r * current.iter().map(|i| i * i).sum::<f64>() * h;
+                        span += h;
+                        ipk = current.iter().fold(ipk, |m, i| m.max(i.abs()));
+                        vpk = applied.iter().fold(vpk, |m, v| m.max(v.abs()));
+                    }
+                    if let (Some(tr), Some(d)) = (trace.as_mut(), decimate) {
+                        if step_count % d == 0 {
+                            let mut row = Vec::with_capacity(4 + 4 * p);
+                            row.extend([t, x, y[p], torque]);
+                            row.extend_from_slice(&y[..p]);
+                            row.extend_from_slice(&current);
+                            row.extend_from_slice(&applied);
+                            row.extend_from_slice(&current_ref);
+                            tr.rows.push(row);
+                        }
+                    }
+                    ode.voltages_v.copy_from_slice(&applied);
+                    ode.load_torque = match self.load {
+                        Load::ConstantSpeed { .. } => 0.0,
+                        Load::Inertia { torque: lt, .. } => lt.at(t, x, y[p]),
+                    };
+                    if inertia_scale != 1.0 {
+                        let scaled = Scaled { inner: &ode, scale: inertia_scale, p };
+                        rk.step(&scaled, t, &mut y, h);
+                    } else {
+                        rk.step(&ode, t, &mut y, h);
+                    }
+                    step_count += 1;
+                }
+            }
+            if y.iter().any(|v| !v.is_finite()) || y[..p].iter().any(|f| f.abs() > 100.0 * self.plant.flux_limit_wb()) {
+                return Err(ControlError::Diverged { t: t0 + period, reason: format!("state {y:?}") });
+            }
+        }
+        let mean = if span > 0.0 { tsum / span } else { 0.0 };
+        let summary = SimSummary {
+            torque_mean: mean,
+            torque_ripple_pp_percent: if mean != 0.0 { 100.0 * (tmax - tmin) / mean.abs() } else { f64::NAN },
+            max_switching_hz: changes.iter().map(|c| *c as f64 / 2.0 / span.max(1e-300)).fold(0.0, f64::max),
+            copper_loss_w: lsum / span.max(1e-300),
+            peak_current_a: ipk,
+            peak_voltage_v: vpk,
+            steps: step_count,
+            seconds: wall.elapsed().as_secs_f64(),
+            speed_mean: wsum / span.max(1e-300),
+        };
+        Ok((summary, trace))
+    }
+}
+
+/// The motor ODE with the acceleration scaled by `J / (J + J_load)`.
+struct Scaled<'a, 'm, M> {
+    inner: &'a MotorOde<'m, M>,
+    scale: f64,
+    p: usize,
+}
+
+impl<M: MagneticModel> OdeSystem for Scaled<'_, '_, M> {
+    fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) {
+        self.inner.rhs(t, y, dy);
+        dy[self.p] *= self.scale;
+    }
+}

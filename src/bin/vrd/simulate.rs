@@ -1,0 +1,153 @@
+//! `vrd simulate`: a closed-loop drive run from a drive file.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, Context, Result};
+use vr_drive::control::drive::{parse_drive_file, Drive, DriveFile, Load, MotorSource, TorqueCommand, Trace};
+use vr_drive::core::{Magnetics, Motor};
+
+use crate::plot::{draw, Panel, Series};
+
+/// Options of `vrd simulate`.
+pub struct SimulateArgs {
+    pub drive: PathBuf,
+    pub speed: Option<f64>,
+    pub torque: Option<f64>,
+    pub duration: Option<f64>,
+    pub csv: Option<PathBuf>,
+    pub plot: Option<PathBuf>,
+    pub json: bool,
+    pub decimate: Option<usize>,
+}
+
+/// Resolve a drive file's motor source relative to the file's folder.
+pub fn resolver(base: &Path) -> impl Fn(&MotorSource) -> vr_drive::control::Result<Motor<Magnetics>> + '_ {
+    move |src| {
+        let text = match src {
+            MotorSource::Builtin(name) => match name.as_str() {
+                "rs1410" => vr_drive::rs1410::RS1410_RON.to_string(),
+                "linear-example" => vr_drive::linear::LINEAR_EXAMPLE_RON.to_string(),
+                other => {
+                    return Err(vr_drive::control::ControlError::out_of_range(
+                        "motor.Builtin",
+                        other,
+                        "rs1410 or linear-example",
+                    ))
+                }
+            },
+            MotorSource::File(f) => {
+                let p = base.join(f);
+                std::fs::read_to_string(&p).map_err(|e| {
+                    vr_drive::control::ControlError::out_of_range(
+                        "motor.File",
+                        p.display(),
+                        format!("a readable motor file ({e})"),
+                    )
+                })?
+            }
+            MotorSource::Inline(m) => return Ok(m.clone().into_motor()?),
+        };
+        Ok(vr_drive::core::file::parse_motor(&text)?)
+    }
+}
+
+/// Parse a drive file with the command-line overrides applied.
+pub fn load_drive_file(path: &Path) -> Result<DriveFile> {
+    let text = crate::read_text(path)?;
+    parse_drive_file(&text).map_err(|e| anyhow!("{}:{e}", path.display()))
+}
+
+/// Build a drive from its file.
+pub fn build(path: &Path, file: DriveFile) -> Result<Drive<Magnetics>> {
+    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    file.into_drive(resolver(&base)).map_err(|e| anyhow!("{}: {e}", path.display()))
+}
+
+pub fn run(a: &SimulateArgs) -> Result<()> {
+    let mut file = load_drive_file(&a.drive)?;
+    if let Some(w) = a.speed {
+        file.load = match file.load {
+            Load::ConstantSpeed { .. } => Load::ConstantSpeed { speed: w },
+            other => return Err(anyhow!("--speed overrides a constant-speed load, and this drive has {other:?}")),
+        };
+    }
+    if let Some(t) = a.torque {
+        file.torque_command = TorqueCommand::Constant(t);
+    }
+    if let Some(d) = a.duration {
+        file.duration_s = d;
+    }
+    let mut drive = build(&a.drive, file)?;
+    let want_trace = a.csv.is_some() || a.plot.is_some();
+    let decimate = if want_trace { Some(a.decimate.unwrap_or(1)) } else { None };
+    let (s, trace) = drive.run(decimate)?;
+    if let (Some(f), Some(tr)) = (&a.csv, &trace) {
+        write_trace(tr, f)?;
+    }
+    if let (Some(f), Some(tr)) = (&a.plot, &trace) {
+        plot_trace(tr, f)?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string(&s)?);
+    } else {
+        println!("{} + {} on {}", drive.feedforward.name(), drive.inner.name(), drive.plant.name());
+        println!("  torque mean        {:.3}", s.torque_mean);
+        println!("  torque ripple      {:.3} % p-p", s.torque_ripple_pp_percent);
+        println!("  max switching      {:.0} Hz", s.max_switching_hz);
+        println!("  copper loss        {:.2} W", s.copper_loss_w);
+        println!("  peak current       {:.3} A", s.peak_current_a);
+        println!("  peak voltage       {:.1} V", s.peak_voltage_v);
+        println!("  steps              {} in {:.3} s", s.steps, s.seconds);
+    }
+    Ok(())
+}
+
+/// The contract's trace CSV.
+pub fn write_trace(tr: &Trace, path: &Path) -> Result<()> {
+    let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot write {}", path.display()))?;
+    w.write_record(tr.header())?;
+    for row in &tr.rows {
+        w.write_record(row.iter().map(|v| format!("{v}")))?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// Fig. 13: torque, phase-0 current error, phase-0 current set point and actual.
+pub fn plot_trace(tr: &Trace, path: &Path) -> Result<()> {
+    let p = tr.n_phases;
+    let col = |c: usize| -> Vec<(f64, f64)> { tr.rows.iter().map(|r| (r[0] * 1e3, r[c])).collect() };
+    let err: Vec<(f64, f64)> = tr.rows.iter().map(|r| (r[0] * 1e3, r[4 + 3 * p] - r[4 + p])).collect();
+    draw(
+        path,
+        &[
+            Panel {
+                title: "torque".into(),
+                x_label: "time (ms)".into(),
+                y_label: "N·m".into(),
+                series: vec![Series { label: "torque".into(), points: col(3) }],
+            },
+            Panel {
+                title: "phase 0 current error (set point - actual)".into(),
+                x_label: "time (ms)".into(),
+                y_label: "A".into(),
+                series: vec![Series { label: "error".into(), points: err }],
+            },
+            Panel {
+                title: "phase 0 current".into(),
+                x_label: "time (ms)".into(),
+                y_label: "A".into(),
+                series: vec![
+                    Series { label: "set point".into(), points: col(4 + 3 * p) },
+                    Series { label: "actual".into(), points: col(4 + p) },
+                ],
+            },
+            Panel {
+                title: "speed".into(),
+                x_label: "time (ms)".into(),
+                y_label: "rad/s or m/s".into(),
+                series: vec![Series { label: "speed".into(), points: col(2) }],
+            },
+        ],
+    )
+}
