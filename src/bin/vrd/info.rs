@@ -81,6 +81,26 @@ pub fn info(path: &Path, json: bool) -> Result<()> {
 }
 
 pub fn check(path: &Path) -> Result<()> {
+    let text = crate::read_text(path)?;
+    let is_drive = text
+        .lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with("//"))
+        .is_some_and(|l| l.starts_with("Drive"));
+    if is_drive {
+        let file = crate::simulate::load_drive_file(path)?;
+        let d = crate::simulate::build(path, file)?;
+        println!(
+            "{}: ok, drive: {} + {} on \"{}\", bus {} V, {} s",
+            path.display(),
+            d.feedforward.name(),
+            d.inner.name(),
+            d.plant.name(),
+            d.inverter.bus_voltage_v,
+            d.duration_s
+        );
+        return Ok(());
+    }
     let m = load_motor(path)?;
     println!(
         "{}: ok, motor \"{}\" ({:?}, {} phases, {} teeth period {:.6} {})",

@@ -1,0 +1,75 @@
+//! The closed-loop drive: the paper's sliding-mode figures and the best loop, as regression tests.
+
+use std::f64::consts::PI;
+
+use vr_drive::control::drive::{parse_drive_file, DriveFile, Load, MotorSource, SimSummary};
+use vr_drive::control::ControlError;
+
+fn file(name: &str) -> DriveFile {
+    let text =
+        std::fs::read_to_string(format!("{}/examples/configs/{name}", env!("CARGO_MANIFEST_DIR"))).expect("config");
+    let mut f = parse_drive_file(&text).expect("valid drive file");
+    f.motor = MotorSource::Builtin("rs1410".into());
+    f
+}
+
+fn run(mut f: DriveFile, speed: f64) -> vr_drive::control::Result<SimSummary> {
+    f.load = Load::ConstantSpeed { speed };
+    f.duration_s = 0.03;
+    let mut d = f.into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?))?;
+    Ok(d.run(None)?.0)
+}
+
+#[test]
+fn sliding_mode_drive_matches_the_paper_figures() {
+    // Measured: 6.9 %, 7.3 %, 8.2 % p-p at 0.2π, π, 2π (MODEL.md's independent run: 6.3, 6.7, 7.1 %).
+    for (w, ripple_max) in [(0.2 * PI, 7.5), (PI, 8.0), (2.0 * PI, 9.0)] {
+        let s = run(file("rs1410-sliding-mode.ron"), w).unwrap();
+        assert!(s.torque_ripple_pp_percent <= ripple_max && s.torque_ripple_pp_percent > 3.0, "w {w}: {s:?}");
+        assert!((s.torque_mean - 170.0).abs() <= 0.02 * 170.0, "w {w}: {s:?}");
+        assert!(s.max_switching_hz <= 25_000.0, "w {w}: {s:?}");
+        assert!(s.peak_voltage_v <= 300.0);
+    }
+}
+
+#[test]
+fn best_loop_is_below_one_and_a_half_percent() {
+    for w in [0.2 * PI, PI, 2.0 * PI] {
+        let s = run(file("rs1410-best.ron"), w).unwrap();
+        assert!(s.torque_ripple_pp_percent <= 1.5, "w {w}: {s:?}");
+        assert!(s.max_switching_hz <= 25_000.0 * (1.0 + 1e-9), "w {w}: {s:?}");
+        assert!((s.torque_mean - 170.0).abs() <= 0.005 * 170.0, "w {w}: {s:?}");
+    }
+}
+
+#[test]
+fn bad_drive_input_is_refused() {
+    let mut f = file("rs1410-sliding-mode.ron");
+    f.inner_loop = vr_drive::control::drive::InnerLoopFile::SlidingModeCurrent { sample_rate_hz: 30_000.0 };
+    match run(f, PI) {
+        Err(ControlError::OutOfRange { field, .. }) => assert_eq!(field, "inner_loop.sample_rate_hz"),
+        other => panic!("expected a sample-rate error, got {other:?}"),
+    }
+    let text =
+        std::fs::read_to_string(format!("{}/examples/configs/rs1410-best.ron", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let bad = text.replace("step_s: 1e-6,", "step_s: 1e-6,\n    turbo: true,");
+    match parse_drive_file(&bad) {
+        Err(ControlError::Parse { line, message, .. }) => {
+            assert!(message.contains("turbo") && line > 10, "{line}: {message}")
+        }
+        other => panic!("expected a parse error, got {other:?}"),
+    }
+    let mut f = file("rs1410-best.ron");
+    f.inverter.bus_voltage_v = 0.0;
+    assert!(run(f, PI).unwrap_err().to_string().contains("bus_voltage_v"));
+    let mut f = file("rs1410-best.ron");
+    f.feedforward = vr_drive::control::drive::FeedforwardFile::Profile {
+        strategy: "fastest".into(),
+        torque: 170.0,
+        speed: 1.0,
+        samples: 360,
+        bus_voltage_v: None,
+        interpolation: Default::default(),
+    };
+    assert!(run(f, PI).unwrap_err().to_string().contains("strategy"));
+}
