@@ -76,7 +76,7 @@ pub trait InnerLoop: Send {
 }
 
 /// The paper's sampled current sliding mode: the sign of the current error picks `+V` or `-V` each
-/// sample (Section VI, [17], [20]).
+/// sample (Section VI; the paper's references 17 and 20).
 #[derive(Debug, Clone)]
 pub struct SlidingModeCurrent {
     /// Sample rate (Hz).
