@@ -12,7 +12,7 @@ use vr_core::{Motor, TorqueCoefficient};
 
 use super::Grid;
 use crate::profile::SampledProfile;
-use crate::{ControlError, Result};
+use crate::Result;
 
 const STRATEGY: &str = "min-copper";
 const GRID_POINTS: usize = 48;
@@ -21,15 +21,7 @@ const GRID_POINTS: usize = 48;
 pub fn min_copper<M: TorqueCoefficient>(motor: &Motor<M>, torque: f64, samples: usize) -> Result<SampledProfile> {
     let grid = Grid::new(motor, torque, 0.0, samples)?;
     let lim = motor.flux_limit_wb();
-    let largest = grid.largest_feasible(lim);
-    if torque > largest {
-        return Err(ControlError::InfeasibleTorque {
-            strategy: STRATEGY.into(),
-            requested: torque,
-            largest_feasible: largest,
-            reason: "positive-torque phases at the flux limit".into(),
-        });
-    }
+    grid.check_feasible(STRATEGY, torque, lim)?;
     let umax = lim * lim;
     let mut phi = vec![0.0; grid.n];
     let mut idx = Vec::with_capacity(grid.p);

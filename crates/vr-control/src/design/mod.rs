@@ -145,6 +145,19 @@ impl Grid {
             .map(|g| self.group(g).map(|i| self.h[i].max(0.0) * flux_limit * flux_limit).sum::<f64>())
             .fold(f64::INFINITY, f64::min)
     }
+    /// Refuse a torque above [`Grid::largest_feasible`], naming the largest feasible one.
+    pub fn check_feasible(&self, strategy: &str, torque: f64, flux_limit: f64) -> Result<()> {
+        let largest = self.largest_feasible(flux_limit);
+        if torque > largest {
+            return Err(ControlError::InfeasibleTorque {
+                strategy: strategy.into(),
+                requested: torque,
+                largest_feasible: largest,
+                reason: "positive-torque phases at the flux limit".into(),
+            });
+        }
+        Ok(())
+    }
     /// Make every group deliver exactly `torque` by scaling its fluxes, holding phases that reach the
     /// flux limit there; returns false if a group cannot.
     pub fn project(&self, phi: &mut [f64], torque: f64, flux_limit: f64) -> bool {

@@ -61,15 +61,7 @@ pub fn min_voltage<M: TorqueCoefficient>(
 ) -> Result<SampledProfile> {
     let grid = Grid::new(motor, torque, speed, samples)?;
     let lim = motor.flux_limit_wb();
-    let largest = grid.largest_feasible(lim);
-    if torque > largest {
-        return Err(ControlError::InfeasibleTorque {
-            strategy: STRATEGY.into(),
-            requested: torque,
-            largest_feasible: largest,
-            reason: "positive-torque phases at the flux limit".into(),
-        });
-    }
+    grid.check_feasible(STRATEGY, torque, lim)?;
     let mut phi = feasible_start(motor, &grid, torque)?;
     let mut best = peak_difference(&phi);
     let mut trust = options.initial_trust * lim;
