@@ -4,6 +4,7 @@
 mod cli;
 mod drive;
 mod files;
+mod identify;
 mod model;
 
 use vr_drive::core::{Magnetics, Motor};

@@ -21,6 +21,7 @@ pub mod conformance;
 mod error;
 pub mod file;
 mod geometry;
+pub mod identify;
 mod magnetics;
 mod motor;
 pub mod ode;

@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
 mod demo;
+mod identify;
 mod info;
 mod plot;
 mod profile;
@@ -90,6 +91,54 @@ enum Command {
         #[arg(long)]
         decimate: Option<usize>,
     },
+    /// Fit F and R from locked-rotor measurements (paper, Sections III and VI).
+    Identify {
+        /// Flux experiment CSV: position_rad (or position_m),time_s,voltage_v,current_a.
+        #[arg(long)]
+        flux: PathBuf,
+        /// Torque experiment CSV: position_rad,current_a,torque_nm (or position_m,...,force_n).
+        #[arg(long)]
+        torque: Option<PathBuf>,
+        /// a (current and flux, III-A) or b (also torque, III-B).
+        #[arg(long, default_value = "b")]
+        method: String,
+        /// Rotor teeth (rotating motor).
+        #[arg(long)]
+        teeth: Option<u32>,
+        /// Tooth pitch in m (linear motor).
+        #[arg(long)]
+        pitch: Option<f64>,
+        /// Phases.
+        #[arg(long, default_value_t = 3)]
+        phases: u32,
+        /// Winding resistance (Ω).
+        #[arg(long)]
+        resistance: f64,
+        /// Harmonics L (default: chosen by BIC).
+        #[arg(long)]
+        harmonics: Option<usize>,
+        /// Polynomial order H (default: chosen by BIC among monotone fits).
+        #[arg(long)]
+        poly: Option<usize>,
+        /// Flux limit for --out (default: the largest measured flux).
+        #[arg(long)]
+        flux_limit: Option<f64>,
+        /// Inertia for --out (kg·m² or kg).
+        #[arg(long, default_value_t = 0.05)]
+        inertia: f64,
+        /// Damping for --out.
+        #[arg(long, default_value_t = 0.0)]
+        damping: f64,
+        /// Write the identified motor file.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Write the plots (Figs. 6-10) into this folder.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// One JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Derived figures of a motor.
     Info {
         /// The motor file (RON).
@@ -106,6 +155,39 @@ fn main() -> ExitCode {
         Command::Demo { out } => demo::run(&out),
         Command::Check { file } => info::check(&file),
         Command::Info { motor, json } => info::info(&motor, json),
+        Command::Identify {
+            flux,
+            torque,
+            method,
+            teeth,
+            pitch,
+            phases,
+            resistance,
+            harmonics,
+            poly,
+            flux_limit,
+            inertia,
+            damping,
+            out,
+            plot,
+            json,
+        } => identify::run(&identify::IdentifyArgs {
+            flux,
+            torque,
+            method,
+            teeth,
+            pitch,
+            phases,
+            resistance,
+            harmonics,
+            poly,
+            flux_limit,
+            inertia,
+            damping,
+            out,
+            plot,
+            json,
+        }),
         Command::Simulate { drive, speed, torque, duration, csv, plot, json, decimate } => {
             simulate::run(&simulate::SimulateArgs { drive, speed, torque, duration, csv, plot, json, decimate })
         }
