@@ -73,3 +73,47 @@ fn bad_drive_input_is_refused() {
     };
     assert!(run(f, PI).unwrap_err().to_string().contains("strategy"));
 }
+
+fn with_loop(name: &str, inner: vr_drive::control::drive::InnerLoopFile) -> DriveFile {
+    let mut f = file(name);
+    f.inner_loop = inner;
+    f
+}
+
+#[test]
+fn every_inner_loop_tracks_and_keeps_the_energy_balance() {
+    use vr_drive::control::drive::{FluxObserver, InnerLoopFile};
+    let loops = [
+        (InnerLoopFile::SlidingModeCurrent { sample_rate_hz: 50_000.0 }, 9.0),
+        (InnerLoopFile::HysteresisCurrent { sample_rate_hz: 50_000.0, band_a: 0.05 }, 10.0),
+        (InnerLoopFile::PiCurrent { pwm_hz: 25_000.0, kp: 300.0, ki: 200_000.0 }, 12.0),
+        (InnerLoopFile::DeadbeatFlux { pwm_hz: 25_000.0, observer: FluxObserver::Model }, 1.5),
+        (InnerLoopFile::DeadbeatFlux { pwm_hz: 25_000.0, observer: FluxObserver::Integrator }, 1.5),
+    ];
+    for (inner, ripple_max) in loops {
+        let s = run(with_loop("rs1410-best.ron", inner.clone()), PI).unwrap();
+        // Each loop holds the torque near its set point (the PI loop's lag costs it some mean torque).
+        assert!((s.torque_mean - 170.0).abs() < 0.04 * 170.0, "{inner:?}: {s:?}");
+        assert!(s.torque_ripple_pp_percent < ripple_max, "{inner:?}: {s:?}");
+        assert!(s.max_switching_hz <= 25_000.0 * (1.0 + 1e-9), "{inner:?}: {s:?}");
+        // Closed-loop energy balance: electrical input = copper loss + magnetic energy + mechanical work.
+        assert!(s.energy_residual_percent < 1e-3, "{inner:?}: {s:?}");
+    }
+}
+
+#[test]
+fn velocity_step_and_position_trajectory_are_tracked() {
+    let mut f = file("rs1410-velocity-step.ron");
+    f.motor = MotorSource::Builtin("rs1410".into());
+    let mut d = f.into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?)).unwrap();
+    let (s, _) = d.run(None).unwrap();
+    assert!(s.final_speed_error < 0.01, "{s:?}");
+    assert!(s.energy_residual_percent < 1e-3, "{s:?}");
+    let f = file("rs1410-position-trajectory.ron");
+    let mut d = f.into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?)).unwrap();
+    let (s, trace) = d.run(Some(100)).unwrap();
+    // 1 rad in 0.5 s against a 30 N·m gravity-like load: within 3 mrad all along.
+    assert!(s.max_position_error < 3e-3, "{s:?}");
+    let last = trace.unwrap().rows.last().cloned().unwrap();
+    assert!((last[1] - 1.0).abs() < 1e-3, "end position {}", last[1]);
+}

@@ -97,6 +97,11 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
         println!("  copper loss        {:.2} W", s.copper_loss_w);
         println!("  peak current       {:.3} A", s.peak_current_a);
         println!("  peak voltage       {:.1} V", s.peak_voltage_v);
+        if s.max_position_error > 0.0 {
+            println!("  max position error {:.3e}", s.max_position_error);
+        }
+        println!("  final speed error  {:.3e}", s.final_speed_error);
+        println!("  energy residual    {:.2e} %", s.energy_residual_percent);
         println!("  steps              {} in {:.3} s", s.steps, s.seconds);
     }
     Ok(())
@@ -111,6 +116,10 @@ pub fn write_trace(tr: &Trace, path: &Path) -> Result<()> {
     }
     w.flush()?;
     Ok(())
+}
+
+fn finite(v: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+    v.into_iter().filter(|p| p.1.is_finite()).collect()
 }
 
 /// Fig. 13: torque, phase-0 current error, phase-0 current set point and actual.
@@ -146,7 +155,19 @@ pub fn plot_trace(tr: &Trace, path: &Path) -> Result<()> {
                 title: "speed".into(),
                 x_label: "time (ms)".into(),
                 y_label: "rad/s or m/s".into(),
-                series: vec![Series { label: "speed".into(), points: col(2) }],
+                series: vec![
+                    Series { label: "speed".into(), points: col(2) },
+                    Series { label: "reference".into(), points: finite(col(6 + 4 * p)) },
+                ],
+            },
+            Panel {
+                title: "position".into(),
+                x_label: "time (ms)".into(),
+                y_label: "rad or m".into(),
+                series: vec![
+                    Series { label: "position".into(), points: col(1) },
+                    Series { label: "reference".into(), points: finite(col(5 + 4 * p)) },
+                ],
             },
         ],
     )

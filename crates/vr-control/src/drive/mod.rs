@@ -5,6 +5,7 @@
 
 mod file;
 mod loops;
+mod outer;
 mod sim;
 
 pub use file::{parse_drive_file, DriveFile, EstimateFile, FeedforwardFile, InnerLoopFile, InverterFile, MotorSource};
@@ -12,6 +13,7 @@ pub use loops::{
     Bridge, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, LoopInput, PhaseCommand, PiCurrent,
     SlidingModeCurrent,
 };
+pub use outer::{OpenTorque, OuterLoop, PositionPid, Trajectory, VelocityPi};
 pub use sim::{Drive, Load, LoadTorque, SimSummary, TorqueCommand, Trace, MAX_TRACE_ROWS};
 
 use vr_core::{MagneticModel, Motor};
@@ -29,7 +31,7 @@ pub struct DriveBuilder<M> {
     inner: Option<Box<dyn InnerLoop>>,
     inverter: Inverter,
     load: Load,
-    command: TorqueCommand,
+    outer: Box<dyn OuterLoop>,
     step_s: f64,
     duration_s: f64,
     start_position: f64,
@@ -45,7 +47,7 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
             inner: None,
             inverter: Inverter { bus_voltage_v: 300.0, bridge: Bridge::AsymmetricHalfBridge },
             load: Load::ConstantSpeed { speed: 0.0 },
-            command: TorqueCommand::Constant(0.0),
+            outer: TorqueCommand::Constant(0.0).into_outer(),
             step_s: 1e-6,
             duration_s: 0.05,
             start_position: 0.0,
@@ -76,9 +78,14 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
         self.load = l;
         self
     }
-    /// The torque command.
+    /// The torque command (open, or velocity or position loop).
     pub fn torque_command(mut self, c: TorqueCommand) -> Self {
-        self.command = c;
+        self.outer = c.into_outer();
+        self
+    }
+    /// An outer loop of your own.
+    pub fn outer_loop(mut self, o: Box<dyn OuterLoop>) -> Self {
+        self.outer = o;
         self
     }
     /// RK4 step (s).
@@ -113,7 +120,7 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
             inner,
             inverter: self.inverter,
             load: self.load,
-            command: self.command,
+            outer: self.outer,
             step_s: self.step_s,
             duration_s: self.duration_s,
             start_position: self.start_position,

@@ -6,6 +6,7 @@ use serde::Serialize;
 use vr_core::{MagneticModel, Motor, MotorOde, OdeSystem, Rk4, SpeedMode};
 
 use super::loops::{InnerLoop, Inverter, LoopInput, PhaseCommand};
+use super::outer::{OpenTorque, OuterLoop, PositionPid, Trajectory, VelocityPi};
 use crate::profile::{current_set_points, FeedforwardStrategy};
 use crate::{ControlError, Result};
 
@@ -73,7 +74,7 @@ impl LoadTorque {
     }
 }
 
-/// The torque command.
+/// The torque command: open (constant or stepped) or from an outer loop.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
 pub enum TorqueCommand {
     /// Constant (N·m or N).
@@ -87,18 +88,51 @@ pub enum TorqueCommand {
         /// Time (s).
         at_s: f64,
     },
+    /// Velocity PI on a speed step.
+    Velocity {
+        /// N·m·s/rad.
+        kp: f64,
+        /// N·m/rad.
+        ki: f64,
+        /// Speed before the step.
+        before: f64,
+        /// Speed after the step.
+        after: f64,
+        /// Step time (s).
+        at_s: f64,
+        /// Torque limit.
+        torque_limit: f64,
+    },
+    /// Position PID with feedforward along a trajectory.
+    Position {
+        /// N·m/rad.
+        kp: f64,
+        /// N·m/(rad·s).
+        ki: f64,
+        /// N·m·s/rad.
+        kd: f64,
+        /// Inertia for the feedforward (the motor's plus the load's, as the controller knows them).
+        inertia_ff: f64,
+        /// Damping for the feedforward.
+        damping_ff: f64,
+        /// The reference.
+        trajectory: Trajectory,
+        /// Torque limit.
+        torque_limit: f64,
+    },
 }
 
 impl TorqueCommand {
-    fn at(&self, t: f64) -> f64 {
-        match *self {
-            TorqueCommand::Constant(v) => v,
-            TorqueCommand::Step { before, after, at_s } => {
-                if t < at_s {
-                    before
-                } else {
-                    after
-                }
+    /// The outer loop that realizes this command.
+    pub fn into_outer(self) -> Box<dyn OuterLoop> {
+        match self {
+            TorqueCommand::Constant(v) => Box::new(OpenTorque { before: v, after: v, at_s: 0.0 }),
+            TorqueCommand::Step { before, after, at_s } => Box::new(OpenTorque { before, after, at_s }),
+            TorqueCommand::Velocity { kp, ki, before, after, at_s, torque_limit } => {
+                Box::new(VelocityPi::new(kp, ki, before, after, at_s, torque_limit))
+            }
+            TorqueCommand::Position { kp, ki, kd, inertia_ff, damping_ff, trajectory, torque_limit } => {
+                Box::new(PositionPid::new(kp, ki, kd, inertia_ff, damping_ff, trajectory, torque_limit))
             }
         }
     }
@@ -118,8 +152,8 @@ pub struct Drive<M> {
     pub inverter: Inverter,
     /// Load.
     pub load: Load,
-    /// Torque command.
-    pub command: TorqueCommand,
+    /// The outer loop that gives the torque command.
+    pub outer: Box<dyn OuterLoop>,
     /// Integration step (s).
     pub step_s: f64,
     /// Run length (s).
@@ -149,6 +183,12 @@ pub struct SimSummary {
     pub seconds: f64,
     /// Mean speed.
     pub speed_mean: f64,
+    /// Largest |position reference - position| over the whole run (0 without a position reference).
+    pub max_position_error: f64,
+    /// |speed reference - speed| at the end of the run (0 without a reference).
+    pub final_speed_error: f64,
+    /// Energy balance over the whole run: `100 |∫Σvi - (∫Σri² + ΔW + ∫T w)| / ∫|Σvi|`.
+    pub energy_residual_percent: f64,
 }
 
 /// A recorded trace, one row per recorded integration step.
@@ -156,7 +196,8 @@ pub struct SimSummary {
 pub struct Trace {
     /// Phases.
     pub n_phases: usize,
-    /// Rows: `time, position, velocity, torque, flux_0.., current_0.., voltage_0.., current_ref_0..`.
+    /// Rows: `time, position, velocity, torque, flux_0.., current_0.., voltage_0.., current_ref_0..,
+    /// torque_command, position_ref, velocity_ref`.
     pub rows: Vec<Vec<f64>>,
 }
 
@@ -167,6 +208,9 @@ impl Trace {
         for name in ["flux", "current", "voltage", "current_ref"] {
             h.extend((0..self.n_phases).map(|j| format!("{name}_{j}")));
         }
+        h.push("torque_command".into());
+        h.push("position_ref".into());
+        h.push("velocity_ref".into());
         h
     }
 }
@@ -238,7 +282,8 @@ impl<M: MagneticModel> Drive<M> {
         let mut flux_ref = vec![0.0; p];
         let mut flux_next = vec![0.0; p];
         let mut current_ref = vec![0.0; p];
-        self.feedforward.flux_set_points(self.command.at(0.0), y[p + 1], y[p], &mut flux_ref);
+        let first = self.outer.torque(0.0, y[p + 1], y[p], 0.0);
+        self.feedforward.flux_set_points(first, y[p + 1], y[p], &mut flux_ref);
         y[..p].copy_from_slice(&flux_ref);
         let mut rk = Rk4::new(p + 2);
         let mut current = vec![0.0; p];
@@ -254,6 +299,10 @@ impl<M: MagneticModel> Drive<M> {
             (f64::INFINITY, f64::NEG_INFINITY, 0.0, 0.0, 0.0, 0.0);
         let (mut ipk, mut vpk) = (0.0f64, 0.0f64);
         let mut step_count = 0usize;
+        let (mut e_in, mut e_in_abs, mut e_cu, mut e_mech) = (0.0, 0.0, 0.0, 0.0);
+        let w0 = self.plant.magnetic_energy(y[p + 1], &y[..p]);
+        let (mut max_pos_err, mut last_speed_err) = (0.0f64, 0.0f64);
+        let mut prev: Option<(f64, f64, f64, f64)> = None; // (h, Σ v i at start, r Σ i², T w) of the last substep
         let r = self.plant.resistance_ohm();
         let mut edges: Vec<f64> = Vec::with_capacity(2 * p + 2);
         let mut on_at = vec![(0.0, 0.0, 0.0); p];
@@ -261,7 +310,8 @@ impl<M: MagneticModel> Drive<M> {
             let t0 = k as f64 * period;
             let x = y[p + 1];
             let w = y[p];
-            let tq = self.command.at(t0);
+            let tq = self.outer.torque(t0, x, w, period);
+            let reference = self.outer.reference(t0);
             self.plant.currents_and_torque(x, &y[..p], &mut current);
             self.feedforward.flux_set_points(tq, x, w, &mut flux_ref);
             self.feedforward.flux_set_points(tq, x + w * period, w, &mut flux_next);
@@ -310,6 +360,17 @@ impl<M: MagneticModel> Drive<M> {
                     let t = t0 + sa + s as f64 * h;
                     let x = y[p + 1];
                     let torque = self.plant.currents_and_torque(x, &y[..p], &mut current);
+                    // Energy audit by the trapezoidal rule: the voltage held over the last substep
+                    // against the current at both of its ends.
+                    let cu_now = r * current.iter().map(|i| i * i).sum::<f64>();
+                    let mech_now = torque * y[p];
+                    if let Some((hp, vi_start, cu_start, mech_start)) = prev {
+                        let vi_end: f64 = applied.iter().zip(&current).map(|(v, i)| v * i).sum();
+                        e_in += 0.5 * (vi_start + vi_end) * hp;
+                        e_in_abs += 0.5 * (vi_start + vi_end).abs() * hp;
+                        e_cu += 0.5 * (cu_start + cu_now) * hp;
+                        e_mech += 0.5 * (mech_start + mech_now) * hp;
+                    }
                     for j in 0..p {
                         let (level, a, b) = on_at[j];
                         let cmd = if mid >= a && mid < b { level } else { 0.0 };
@@ -338,10 +399,14 @@ impl<M: MagneticModel> Drive<M> {
                             row.extend_from_slice(&current);
                             row.extend_from_slice(&applied);
                             row.extend_from_slice(&current_ref);
+                            row.push(tq);
+                            row.push(reference.map_or(f64::NAN, |r| r.0));
+                            row.push(reference.map_or(f64::NAN, |r| r.1));
                             tr.rows.push(row);
                         }
                     }
                     ode.voltages_v.copy_from_slice(&applied);
+                    prev = Some((h, applied.iter().zip(&current).map(|(v, i)| v * i).sum(), cu_now, mech_now));
                     ode.load_torque = match self.load {
                         Load::ConstantSpeed { .. } => 0.0,
                         Load::Inertia { torque: lt, .. } => lt.at(t, x, y[p]),
@@ -355,10 +420,27 @@ impl<M: MagneticModel> Drive<M> {
                     step_count += 1;
                 }
             }
+            if let Some((pr, vr)) = reference {
+                if pr.is_finite() {
+                    max_pos_err = max_pos_err.max((pr - y[p + 1]).abs());
+                }
+                last_speed_err = (vr - y[p]).abs();
+            }
             if y.iter().any(|v| !v.is_finite()) || y[..p].iter().any(|f| f.abs() > 100.0 * self.plant.flux_limit_wb()) {
                 return Err(ControlError::Diverged { t: t0 + period, reason: format!("state {y:?}") });
             }
         }
+        // Close the audit with the last substep.
+        let torque_end = self.plant.currents_and_torque(y[p + 1], &y[..p], &mut current);
+        if let Some((hp, vi_start, cu_start, mech_start)) = prev {
+            let vi_end: f64 = applied.iter().zip(&current).map(|(v, i)| v * i).sum();
+            e_in += 0.5 * (vi_start + vi_end) * hp;
+            e_in_abs += 0.5 * (vi_start + vi_end).abs() * hp;
+            e_cu += 0.5 * (cu_start + r * current.iter().map(|i| i * i).sum::<f64>()) * hp;
+            e_mech += 0.5 * (mech_start + torque_end * y[p]) * hp;
+        }
+        let dw = self.plant.magnetic_energy(y[p + 1], &y[..p]) - w0;
+        let energy_residual_percent = 100.0 * (e_in - (e_cu + dw + e_mech)).abs() / e_in_abs.max(1e-300);
         let mean = if span > 0.0 { tsum / span } else { 0.0 };
         let summary = SimSummary {
             torque_mean: mean,
@@ -370,6 +452,9 @@ impl<M: MagneticModel> Drive<M> {
             steps: step_count,
             seconds: wall.elapsed().as_secs_f64(),
             speed_mean: wsum / span.max(1e-300),
+            max_position_error: max_pos_err,
+            final_speed_error: last_speed_err,
+            energy_residual_percent,
         };
         Ok((summary, trace))
     }
