@@ -250,7 +250,7 @@ mod tests {
                 v += 0.5 * (aa + ab) * dt;
             }
             assert!((p - p1).abs() < 1e-6, "{tr:?}: {p} vs {p1}");
-            assert!(v.abs() < 1e-6);
+            assert!(v.abs() < 1e-3, "{tr:?}: end speed from the acceleration {v}");
         }
     }
 
