@@ -11,13 +11,15 @@ pub(crate) struct Problem {
     /// Diagonal of `P` (a diagonal QP), empty for an LP.
     pub p_diag: Vec<f64>,
     pub q: Vec<f64>,
+    /// Solver tolerance (gap and feasibility); 0 for clarabel's default 1e-8.
+    pub tolerance: f64,
     eq: Vec<(Vec<(usize, f64)>, f64)>,
     le: Vec<(Vec<(usize, f64)>, f64)>,
 }
 
 impl Problem {
     pub fn new(n: usize) -> Self {
-        Problem { n, p_diag: Vec::new(), q: vec![0.0; n], eq: Vec::new(), le: Vec::new() }
+        Problem { n, p_diag: Vec::new(), q: vec![0.0; n], tolerance: 0.0, eq: Vec::new(), le: Vec::new() }
     }
     pub fn eq(&mut self, row: Vec<(usize, f64)>, b: f64) {
         self.eq.push((row, b));
@@ -52,14 +54,21 @@ impl Problem {
         if !self.le.is_empty() {
             cones.push(SupportedConeT::NonnegativeConeT(self.le.len()));
         }
+        let tol = if self.tolerance > 0.0 { self.tolerance } else { 1e-8 };
         let settings = DefaultSettingsBuilder::default()
             .verbose(false)
-            .presolve_enable(true)
+            .presolve_enable(false)
+            .tol_gap_abs(tol)
+            .tol_gap_rel(tol)
+            .tol_feas(tol)
             .build()
             .map_err(|e| format!("solver settings: {e}"))?;
         let mut solver =
             DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings).map_err(|e| format!("solver setup: {e}"))?;
         solver.solve();
+        if std::env::var("VRD_DEBUG").is_ok() {
+            eprintln!("lp: {} rows, {} iterations", m, solver.info.iterations);
+        }
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x.clone()),
             s => Err(format!("LP/QP solver ended {s:?}")),

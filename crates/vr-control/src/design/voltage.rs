@@ -34,7 +34,7 @@ pub struct SlpOptions {
 
 impl Default for SlpOptions {
     fn default() -> Self {
-        SlpOptions { initial_trust: 0.1, min_trust: 1e-7, max_iterations: 200, tolerance: 1e-8, polish_loss: false }
+        SlpOptions { initial_trust: 0.1, min_trust: 1e-7, max_iterations: 200, tolerance: 1e-6, polish_loss: false }
     }
 }
 
@@ -71,8 +71,12 @@ pub fn min_voltage<M: TorqueCoefficient>(
             break;
         }
         let lp = build_lp(&grid, &phi, torque, lim, trust, None);
+        let t_lp = std::time::Instant::now();
         let x = lp.solve().map_err(|reason| ControlError::Solver { strategy: STRATEGY.into(), reason })?;
         let predicted = best - x[n];
+        if std::env::var("VRD_DEBUG").is_ok() {
+            eprintln!("slp: E {best:.6e} lp {:.6e} trust {trust:.2e} in {:?}", x[n], t_lp.elapsed());
+        }
         if predicted <= options.tolerance * best {
             break; // the linear model sees no further descent: converged
         }
