@@ -1,13 +1,18 @@
-//! `vrd demo`: the main job on built-in defaults: the RS-1410, both optimal profiles and the
-//! speed-scheduled one, closed-loop runs of the paper's drive and of the best loop at three speeds.
+//! `vrd demo`: the main job on built-in defaults. The RS-1410 reference motor; a locked-rotor campaign
+//! from the virtual test bench; identification from it (method B); the three optimal profiles from the
+//! identified model; closed-loop runs of the paper's sliding-mode drive and of the best loop at three
+//! speeds, the identified model in the controller and the reference motor as the plant.
 
 use std::f64::consts::PI;
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
 use vr_drive::control::design::{DesignPoint, Strategy};
-use vr_drive::control::drive::{parse_drive_file, Load, MotorSource};
-use vr_drive::core::file::parse_motor;
+use vr_drive::control::drive::{parse_drive_file, EstimateFile, Load, MotorSource};
+use vr_drive::core::file::{parse_motor, MotorFile};
+use vr_drive::core::identify::{identify, CampaignOptions, IdentifyOptions, Method};
+use vr_drive::core::{Magnetics, Mechanics, Motor, MotorParams, PhaseGeometry};
 
 use crate::profile::{design_timed, plot_profile, write_csv};
 
@@ -19,34 +24,70 @@ pub fn run(out: &Path) -> Result<()> {
     let motor = parse_motor(vr_drive::rs1410::RS1410_RON)?;
     crate::info::print_info(&crate::info::motor_info(&motor));
     println!("  (reference parameters of MODEL.md, not manufacturer data)\n");
+    let bar = ProgressBar::new(12);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
 
-    println!("[1/2] torque-sharing profiles at 170 N·m, 360 samples per step");
+    // 1. The virtual test bench and identification.
+    bar.set_message("locked-rotor campaign");
+    let camp_dir = out.join("campaign");
+    let (flux, torque) = crate::campaign::run(&motor, &camp_dir, &CampaignOptions::default())?;
+    bar.inc(1);
+    bar.set_message("identification");
+    let t0 = std::time::Instant::now();
+    let opts = IdentifyOptions {
+        method: Method::B,
+        k: motor.geometry().spatial_frequency(),
+        resistance_ohm: 1.5,
+        harmonics: None,
+        poly: None,
+    };
+    let id = identify(&flux, &torque, &opts)?;
+    let id_secs = t0.elapsed().as_secs_f64();
+    let identified = Motor::new(MotorParams {
+        name: "RS-1410 identified by the demo".into(),
+        geometry: *motor.geometry(),
+        magnetics: Magnetics::Separable(id.model.clone()),
+        resistance_ohm: 1.5,
+        flux_limit_wb: motor.flux_limit_wb(),
+        mechanics: Mechanics { inertia: 0.05, damping: 0.02 },
+    })?;
+    let file = MotorFile::from_separable(&Motor::new(MotorParams {
+        name: identified.name().into(),
+        geometry: *motor.geometry(),
+        magnetics: id.model.clone(),
+        resistance_ohm: 1.5,
+        flux_limit_wb: motor.flux_limit_wb(),
+        mechanics: Mechanics { inertia: 0.05, damping: 0.02 },
+    })?);
+    std::fs::write(out.join("identified.ron"), file.to_ron())?;
+    crate::identify::plot_all(&id, &torque, 1.5, motor.period(), &out.join("identification"))?;
+    bar.inc(1);
+
+    // 2. Profiles from the identified model.
     let w = 2.0 * PI;
     let mut rows = Vec::new();
     for (s, speed) in [(Strategy::MinCopper, w), (Strategy::MinVoltage, w), (Strategy::SpeedScheduled, PI)] {
+        bar.set_message(format!("profile {}", s.cli_name()));
         let point = DesignPoint { torque: 170.0, speed, samples: 360, bus_voltage_v: Some(300.0) };
-        let (p, secs) = design_timed(&motor, s, &point)?;
+        let (p, secs) = design_timed(&identified, s, &point)?;
+        // Figures of the profile on the real (reference) motor.
         let m = p.metrics(&motor, speed);
         write_csv(&motor, &p, &out.join(format!("profile-{}.csv", s.cli_name())))?;
         plot_profile(&motor, &p, speed, &out.join(format!("profile-{}.svg", s.cli_name())))?;
         rows.push((s.cli_name(), speed, m, secs));
+        bar.inc(1);
     }
-    println!("{:16} {:>9} {:>10} {:>10} {:>10} {:>9}", "profile", "speed", "loss W", "peak V", "ripple %", "min Wb");
-    for (name, speed, m, _) in &rows {
-        println!(
-            "{:16} {:9.4} {:10.2} {:10.1} {:10.1e} {:9.3}",
-            name, speed, m.mean_copper_loss_w, m.peak_voltage_v, m.torque_ripple_pp_percent, m.min_flux_wb
-        );
-    }
-    let ratio = rows[1].2.mean_copper_loss_w / rows[0].2.mean_copper_loss_w;
-    println!("loss ratio voltage-optimal / copper-optimal: {ratio:.2} (paper: about 1.7; MODEL.md reference 1.81)\n");
 
-    println!("[2/2] closed loop at 170 N·m, constant speed, 300 V bus");
-    println!("{:28} {:>9} {:>10} {:>10} {:>11}", "drive", "speed", "T mean", "ripple %", "switch kHz");
+    // 3. Closed loop: the identified model in the controller, the reference motor as the plant.
+    let mut runs = Vec::new();
     for (name, text) in [("paper: sliding-mode current", SLIDING), ("best: deadbeat flux, PWM", BEST)] {
         for speed in [0.2 * PI, PI, 2.0 * PI] {
+            bar.set_message(format!("{name} at {speed:.3} rad/s"));
             let mut f = parse_drive_file(text)?;
             f.motor = MotorSource::Builtin("rs1410".into());
+            f.estimate = EstimateFile::Motor(file.clone());
             f.load = Load::ConstantSpeed { speed };
             f.duration_s = 0.04;
             let mut d = f.into_drive(crate::simulate::resolver(Path::new(".")))?;
@@ -57,15 +98,42 @@ pub fn run(out: &Path) -> Result<()> {
                 crate::simulate::write_trace(&tr, &out.join(format!("drive-{tag}.csv")))?;
                 crate::simulate::plot_trace(&tr, &out.join(format!("drive-{tag}.svg")))?;
             }
-            println!(
-                "{:28} {:9.4} {:10.2} {:10.2} {:11.1}",
-                name,
-                speed,
-                s.torque_mean,
-                s.torque_ripple_pp_percent,
-                s.max_switching_hz / 1e3
-            );
+            runs.push((name, speed, s));
+            bar.inc(1);
         }
+    }
+    bar.finish_and_clear();
+
+    println!("identification (virtual test bench, method B, {id_secs:.3} s)");
+    println!(
+        "  R_1..R_L   {:?}  (reference -6.0, 0.9, -0.2)",
+        id.model.airgap().cos().iter().map(|v| (v * 1e4).round() / 1e4).collect::<Vec<_>>()
+    );
+    println!(
+        "  torque error {:.2} %   current error {:.2} %   (paper: 6.1 % torque, 4.2 % current, on the real motor)\n",
+        id.torque_error_percent, id.current_error_percent
+    );
+    println!("profiles at 170 N·m, 360 samples, designed on the identified model, figures on the reference motor");
+    println!("{:16} {:>9} {:>10} {:>10} {:>10} {:>9}", "profile", "speed", "loss W", "peak V", "ripple %", "min Wb");
+    for (name, speed, m, _) in &rows {
+        println!(
+            "{:16} {:9.4} {:10.2} {:10.1} {:10.2e} {:9.3}",
+            name, speed, m.mean_copper_loss_w, m.peak_voltage_v, m.torque_ripple_pp_percent, m.min_flux_wb
+        );
+    }
+    let ratio = rows[1].2.mean_copper_loss_w / rows[0].2.mean_copper_loss_w;
+    println!("loss ratio voltage-optimal / copper-optimal: {ratio:.2} (paper: about 1.7; MODEL.md reference 1.81)\n");
+    println!("closed loop at 170 N·m, constant speed, 300 V bus");
+    println!("{:28} {:>9} {:>10} {:>10} {:>11}", "drive", "speed", "T mean", "ripple %", "switch kHz");
+    for (name, speed, s) in &runs {
+        println!(
+            "{:28} {:9.4} {:10.2} {:10.2} {:11.1}",
+            name,
+            speed,
+            s.torque_mean,
+            s.torque_ripple_pp_percent,
+            s.max_switching_hz / 1e3
+        );
     }
     println!("paper: below 7 % p-p with the sliding-mode current loop, switching below 25 kHz");
     println!("\npictures and CSV in {}", out.display());

@@ -200,6 +200,17 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
     Ok(())
 }
 
+/// Every identification plot, with the Fig. 10 simulation at the curve nearest alignment.
+pub fn plot_all(id: &Identification, torque: &[TorqueRow], resistance_ohm: f64, period: f64, dir: &Path) -> Result<()> {
+    let aligned = id
+        .curves
+        .iter()
+        .min_by(|p, q| dist(p.position, period).total_cmp(&dist(q.position, period)))
+        .ok_or_else(|| anyhow!("no flux curves"))?;
+    let sim = simulate_current(&id.model, aligned, resistance_ohm);
+    plot(id, torque, aligned, &sim, period, dir)
+}
+
 fn dist(x: f64, period: f64) -> f64 {
     let r = x.rem_euclid(period);
     r.min(period - r)

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
+mod campaign;
 mod demo;
 mod identify;
 mod info;
@@ -139,6 +140,47 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// A virtual locked-rotor test bench: campaigns in the format of the shared ones, from any motor.
+    Campaign {
+        /// The motor file (RON).
+        motor: PathBuf,
+        /// Output folder (flux_experiment.csv, torque_experiment.csv).
+        #[arg(long)]
+        out: PathBuf,
+        /// Noise seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Blocked positions of the flux experiment.
+        #[arg(long, default_value_t = 24)]
+        positions: usize,
+        /// Blocked positions of the torque experiment.
+        #[arg(long, default_value_t = 48)]
+        torque_positions: usize,
+        /// DC currents of the torque experiment (A), comma-separated.
+        #[arg(long, value_delimiter = ',', default_values_t = [2.5, 5.0, 7.5, 10.0])]
+        currents: Vec<f64>,
+        /// Amplitude of the sinusoidal voltage (V).
+        #[arg(long, default_value_t = 120.0)]
+        voltage: f64,
+        /// Frequency of the voltage (Hz).
+        #[arg(long, default_value_t = 20.0)]
+        frequency: f64,
+        /// Voltage noise, rms (V).
+        #[arg(long, default_value_t = 0.2)]
+        voltage_noise: f64,
+        /// Current noise, rms (A).
+        #[arg(long, default_value_t = 0.01)]
+        current_noise: f64,
+        /// Current-sensor offset (A).
+        #[arg(long, default_value_t = 0.004)]
+        current_offset: f64,
+        /// Torque noise, absolute rms.
+        #[arg(long, default_value_t = 0.2)]
+        torque_noise: f64,
+        /// Torque noise, relative part.
+        #[arg(long, default_value_t = 0.005)]
+        torque_noise_rel: f64,
+    },
     /// Derived figures of a motor.
     Info {
         /// The motor file (RON).
@@ -155,6 +197,43 @@ fn main() -> ExitCode {
         Command::Demo { out } => demo::run(&out),
         Command::Check { file } => info::check(&file),
         Command::Info { motor, json } => info::info(&motor, json),
+        Command::Campaign {
+            motor,
+            out,
+            seed,
+            positions,
+            torque_positions,
+            currents,
+            voltage,
+            frequency,
+            voltage_noise,
+            current_noise,
+            current_offset,
+            torque_noise,
+            torque_noise_rel,
+        } => load_motor(&motor).and_then(|m| {
+            let o = vr_drive::core::identify::CampaignOptions {
+                flux_positions: positions,
+                torque_positions,
+                currents_a: currents,
+                voltage_amplitude_v: voltage,
+                frequency_hz: frequency,
+                voltage_noise_v: voltage_noise,
+                current_noise_a: current_noise,
+                current_offset_a: current_offset,
+                torque_noise: (torque_noise, torque_noise_rel),
+                seed,
+                ..Default::default()
+            };
+            let (f, t) = campaign::run(&m, &out, &o)?;
+            println!(
+                "{}: {} flux samples at {positions} positions, {} torque samples",
+                out.display(),
+                f.len(),
+                t.len()
+            );
+            Ok(())
+        }),
         Command::Identify {
             flux,
             torque,

@@ -76,6 +76,8 @@ pub enum EstimateFile {
     /// Exactly the plant.
     #[default]
     Exact,
+    /// A motor of its own (e.g. one identified from measurements), written out in place.
+    Motor(MotorFile),
     /// The plant with its resistance and its first reluctance harmonic `R_1` scaled.
     Scaled {
         /// Factor on the resistance.
@@ -181,6 +183,17 @@ impl DriveFile {
         positive("step_s", self.step_s)?;
         let estimate = match self.estimate {
             EstimateFile::Exact => plant.clone(),
+            EstimateFile::Motor(m) => {
+                let e = m.into_motor()?;
+                if e.n_phases() != plant.n_phases() || (e.period() - plant.period()).abs() > 1e-12 * plant.period() {
+                    return Err(ControlError::out_of_range(
+                        "estimate.Motor.geometry",
+                        format!("{} phases, period {}", e.n_phases(), e.period()),
+                        "the plant's phases and tooth period",
+                    ));
+                }
+                e
+            }
             EstimateFile::Scaled { resistance_factor, r1_factor } => {
                 positive("estimate.resistance_factor", resistance_factor)?;
                 positive("estimate.r1_factor", r1_factor)?;

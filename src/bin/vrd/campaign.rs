@@ -1,0 +1,41 @@
+//! `vrd campaign`: the virtual test bench, locked-rotor campaigns from any motor model.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use vr_drive::core::identify::{campaign, CampaignOptions, FluxRow, TorqueRow};
+use vr_drive::core::{MagneticModel, MotionKind, Motor, PhaseGeometry};
+
+/// Make both experiments and write them in the format of the shared campaigns.
+pub fn run<M: MagneticModel>(
+    motor: &Motor<M>,
+    out: &Path,
+    o: &CampaignOptions,
+) -> Result<(Vec<FluxRow>, Vec<TorqueRow>)> {
+    let (flux, torque) = campaign(motor.magnetics(), motor.period(), motor.resistance_ohm(), o)?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let (pos, tq) = match motor.geometry().kind() {
+        MotionKind::Rotating => ("position_rad", "torque_nm"),
+        MotionKind::Linear => ("position_m", "force_n"),
+    };
+    let path = out.join("flux_experiment.csv");
+    let mut w = csv::Writer::from_path(&path).with_context(|| format!("cannot write {}", path.display()))?;
+    w.write_record([pos, "time_s", "voltage_v", "current_a"])?;
+    for r in &flux {
+        w.write_record([
+            format!("{}", r.position),
+            format!("{:.7}", r.time_s),
+            format!("{:.5}", r.voltage_v),
+            format!("{:.6}", r.current_a),
+        ])?;
+    }
+    w.flush()?;
+    let path = out.join("torque_experiment.csv");
+    let mut w = csv::Writer::from_path(&path).with_context(|| format!("cannot write {}", path.display()))?;
+    w.write_record([pos, "current_a", tq])?;
+    for r in &torque {
+        w.write_record([format!("{}", r.position), format!("{:.6}", r.current_a), format!("{:.6}", r.torque)])?;
+    }
+    w.flush()?;
+    Ok((flux, torque))
+}
