@@ -3,6 +3,7 @@
 
 mod cli;
 mod drive;
+mod examples;
 mod files;
 mod identify;
 mod model;
