@@ -9,13 +9,20 @@ use std::path::{Path, PathBuf};
 use vr_drive::control::drive::{parse_drive_file, MotorSource};
 use vr_drive::control::ControlError;
 
-/// Run the example.
+/// Run the example on the file named on the command line, or on `rs1410-best.ron`.
 pub fn main() -> anyhow::Result<()> {
-    let path: PathBuf = std::env::args()
-        .nth(1)
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs/rs1410-best.ron"));
-    let text = std::fs::read_to_string(&path)?;
+    let path: PathBuf = std::env::args().nth(1).map(PathBuf::from).unwrap_or_else(default_file);
+    run(&path)
+}
+
+/// The shipped best-loop drive.
+pub fn default_file() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs/rs1410-best.ron")
+}
+
+/// Load the drive file at `path` and run it.
+pub fn run(path: &Path) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(path)?;
     let file = parse_drive_file(&text).map_err(|e| anyhow::anyhow!("{}:{e}", path.display()))?;
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
     // Motor files named in the drive file are relative to it.

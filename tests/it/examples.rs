@@ -19,5 +19,5 @@ fn custom_motor_runs() {
 
 #[test]
 fn drive_from_ron_runs() {
-    drive_from_ron::main().unwrap();
+    drive_from_ron::run(&drive_from_ron::default_file()).unwrap();
 }
