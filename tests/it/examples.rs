@@ -4,6 +4,7 @@
 mod custom_motor;
 #[path = "../../examples/depend_as_library.rs"]
 mod depend_as_library;
+#[allow(dead_code)] // its main() reads the command line; the test calls run()
 #[path = "../../examples/drive_from_ron.rs"]
 mod drive_from_ron;
 
