@@ -134,10 +134,14 @@ pub(crate) fn build_lp(grid: &Grid, phi: &[f64], torque: f64, lim: f64, trust: f
             None => {
                 lp.le(vec![(a, 1.0), (b, -1.0), (n, -1.0)], 0.0);
                 lp.le(vec![(a, -1.0), (b, 1.0), (n, -1.0)], 0.0);
+                lp.le(vec![(a, 2.0), (k, -2.0), (n, -1.0)], 0.0);
+                lp.le(vec![(a, -2.0), (k, 2.0), (n, -1.0)], 0.0);
             }
             Some(t) => {
                 lp.le(vec![(a, 1.0), (b, -1.0)], t.max_difference);
                 lp.le(vec![(a, -1.0), (b, 1.0)], t.max_difference);
+                lp.le(vec![(a, 2.0), (k, -2.0)], t.max_difference);
+                lp.le(vec![(a, -2.0), (k, 2.0)], t.max_difference);
             }
         }
     }
