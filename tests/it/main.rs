@@ -7,6 +7,7 @@ mod examples;
 mod files;
 mod identify;
 mod model;
+mod tabulated;
 
 use vr_drive::core::{Magnetics, Motor};
 

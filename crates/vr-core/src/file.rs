@@ -25,6 +25,7 @@ use crate::geometry::{Geometry, MotionKind, PhaseGeometry};
 use crate::magnetics::{MagneticModel, PhaseLayout};
 use crate::motor::{Mechanics, Motor, MotorParams};
 use crate::separable::{SeparableModel, TorqueCoefficient};
+use crate::tabulated::{FluxMapRow, TabulatedModel};
 use crate::{CoreError, Result};
 
 /// `Motor(...)`: the whole file.
@@ -76,6 +77,11 @@ pub enum MagneticsFile {
         /// `R(x)`.
         airgap: AirgapFile,
     },
+    /// A flux map: CSV `position,current_a,flux_wb` over one step (path relative to the motor file).
+    Tabulated {
+        /// The CSV file.
+        file: String,
+    },
 }
 
 /// The iron part.
@@ -124,6 +130,8 @@ pub enum MechanicsFile {
 pub enum Magnetics {
     /// The separable model.
     Separable(SeparableModel),
+    /// A tabulated flux map.
+    Tabulated(TabulatedModel),
 }
 
 impl Magnetics {
@@ -131,6 +139,7 @@ impl Magnetics {
     pub fn as_separable(&self) -> Option<&SeparableModel> {
         match self {
             Magnetics::Separable(m) => Some(m),
+            Magnetics::Tabulated(_) => None,
         }
     }
 }
@@ -139,6 +148,7 @@ macro_rules! dispatch {
     ($self:ident, $m:ident => $e:expr) => {
         match $self {
             Magnetics::Separable($m) => $e,
+            Magnetics::Tabulated($m) => $e,
         }
     };
 }
@@ -174,8 +184,19 @@ impl TorqueCoefficient for Magnetics {
 }
 
 impl MotorFile {
-    /// Validate into a runtime motor; the error names the field, the value and what is allowed.
+    /// Validate into a runtime motor; the error names the field, the value and what is allowed. A
+    /// `Tabulated` model needs its table: use [`MotorFile::into_motor_with`].
     pub fn into_motor(self) -> Result<Motor<Magnetics>> {
+        self.into_motor_with(|f| {
+            Err(CoreError::Inconsistent {
+                field: "magnetics.Tabulated.file".into(),
+                reason: format!("{f}: this caller cannot read flux-map files"),
+            })
+        })
+    }
+
+    /// Validate into a runtime motor, `load` reading a flux-map file named by the motor file.
+    pub fn into_motor_with(self, load: impl Fn(&str) -> Result<Vec<FluxMapRow>>) -> Result<Motor<Magnetics>> {
         let geometry = match self.geometry {
             GeometryFile::Rotating { teeth, phases } => Geometry::rotating(teeth, phases)?,
             GeometryFile::Linear { pitch_m, phases } => Geometry::linear(pitch_m, phases)?,
@@ -184,6 +205,10 @@ impl MotorFile {
         let magnetics = match self.magnetics {
             MagneticsFile::Separable { iron: IronFile::Polynomial(f), airgap: AirgapFile::Fourier { r0, cos } } => {
                 Magnetics::Separable(SeparableModel::new(f, r0, cos, k)?)
+            }
+            MagneticsFile::Tabulated { file } => {
+                let rows = load(&file)?;
+                Magnetics::Tabulated(TabulatedModel::from_rows(&rows, geometry.period())?)
             }
         };
         let mechanics = match (self.mechanics, geometry.kind()) {

@@ -26,6 +26,7 @@ mod magnetics;
 mod motor;
 pub mod ode;
 mod separable;
+pub mod tabulated;
 
 pub use error::{CoreError, Result};
 pub use file::{Magnetics, MotorFile};

@@ -23,10 +23,10 @@ pub struct SimulateArgs {
 /// Resolve a drive file's motor source relative to the file's folder.
 pub fn resolver(base: &Path) -> impl Fn(&MotorSource) -> vr_drive::control::Result<Motor<Magnetics>> + '_ {
     move |src| {
-        let text = match src {
+        let (text, dir) = match src {
             MotorSource::Builtin(name) => match name.as_str() {
-                "rs1410" => vr_drive::rs1410::RS1410_RON.to_string(),
-                "linear-example" => vr_drive::linear::LINEAR_EXAMPLE_RON.to_string(),
+                "rs1410" => (vr_drive::rs1410::RS1410_RON.to_string(), base.to_path_buf()),
+                "linear-example" => (vr_drive::linear::LINEAR_EXAMPLE_RON.to_string(), base.to_path_buf()),
                 other => {
                     return Err(vr_drive::control::ControlError::out_of_range(
                         "motor.Builtin",
@@ -37,17 +37,18 @@ pub fn resolver(base: &Path) -> impl Fn(&MotorSource) -> vr_drive::control::Resu
             },
             MotorSource::File(f) => {
                 let p = base.join(f);
-                std::fs::read_to_string(&p).map_err(|e| {
+                let text = std::fs::read_to_string(&p).map_err(|e| {
                     vr_drive::control::ControlError::out_of_range(
                         "motor.File",
                         p.display(),
                         format!("a readable motor file ({e})"),
                     )
-                })?
+                })?;
+                (text, p.parent().map(Path::to_path_buf).unwrap_or_default())
             }
-            MotorSource::Inline(m) => return Ok(m.clone().into_motor()?),
+            MotorSource::Inline(m) => return Ok(m.clone().into_motor_with(|f| crate::read_flux_map(&base.join(f)))?),
         };
-        Ok(vr_drive::core::file::parse_motor(&text)?)
+        Ok(crate::motor_from_text(&text, &dir)?)
     }
 }
 
