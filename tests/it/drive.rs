@@ -117,3 +117,29 @@ fn velocity_step_and_position_trajectory_are_tracked() {
     let last = trace.unwrap().rows.last().cloned().unwrap();
     assert!((last[1] - 1.0).abs() < 1e-3, "end position {}", last[1]);
 }
+
+#[test]
+fn delay_noise_quantization_and_the_adaptive_integrator() {
+    use vr_drive::control::drive::{Integration, Measurement};
+    // One period of computation delay, compensated by the deadbeat loop's prediction.
+    let mut f = file("rs1410-best.ron");
+    f.computation_delay = true;
+    let s = run(f, PI).unwrap();
+    assert!((s.torque_mean - 170.0).abs() < 1.0 && s.torque_ripple_pp_percent < 10.0, "{s:?}");
+    // Noisy, quantized sensors: still close to the set point.
+    let mut f = file("rs1410-best.ron");
+    f.measurement = Measurement { current_noise_a: 0.01, current_quantum_a: 0.005, position_quantum: 6e-6, seed: 3 };
+    let s = run(f, PI).unwrap();
+    assert!((s.torque_mean - 170.0).abs() < 1.0 && s.torque_ripple_pp_percent < 4.0, "{s:?}");
+    // The adaptive integrator agrees with RK4 on the mean torque and keeps the energy balance.
+    let mut f = file("rs1410-sliding-mode.ron");
+    f.integration = Integration::Adaptive { rtol: 1e-8, atol: 1e-10 };
+    let a = run(f, PI).unwrap();
+    let r = run(file("rs1410-sliding-mode.ron"), PI).unwrap();
+    assert!((a.torque_mean - r.torque_mean).abs() < 0.1, "{a:?} vs {r:?}");
+    assert!(a.energy_residual_percent < 0.01, "{a:?}");
+    // Bad sensor settings are refused by name.
+    let mut f = file("rs1410-best.ron");
+    f.measurement.current_noise_a = -1.0;
+    assert!(run(f, PI).unwrap_err().to_string().contains("measurement.current_noise_a"));
+}

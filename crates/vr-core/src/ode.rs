@@ -173,11 +173,18 @@ impl DormandPrince {
         sys.rhs(t, y, &mut self.k[0][..n]);
         stats.evaluations += 1;
         let mut h = if self.h_next > 0.0 { self.h_next } else { self.initial_step(y, t1 - t0) };
-        while t < t1 {
+        // Done when the rest is below rounding of the end time.
+        let eps = 1e-12 * t1.abs().max(t1 - t0);
+        while t1 - t > eps {
             if stats.accepted + stats.rejected >= o.max_steps {
                 return Err(CoreError::TooManySteps { max_steps: o.max_steps, t });
             }
-            h = h.min(o.h_max).min(t1 - t);
+            h = h.min(o.h_max);
+            // Land exactly on t1 rather than leave a sliver of a step.
+            let last = h >= (t1 - t) * (1.0 - 1e-9);
+            if last {
+                h = t1 - t;
+            }
             if h < o.h_min && t1 - t > o.h_min {
                 return Err(CoreError::StepSizeUnderflow { t, h });
             }
@@ -211,7 +218,7 @@ impl DormandPrince {
             }
             let factor = if norm == 0.0 { 5.0 } else { (0.9 * norm.powf(-0.2)).clamp(0.2, 5.0) };
             if norm <= 1.0 {
-                t += h;
+                t = if last { t1 } else { t + h };
                 y.copy_from_slice(&self.tmp[..n]);
                 let (first, rest) = self.k.split_at_mut(1);
                 first[0][..n].copy_from_slice(&rest[5][..n]);

@@ -22,7 +22,7 @@ use vr_core::{Magnetics, Motor, MotorParams, SeparableModel};
 use super::loops::{
     Bridge, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, PiCurrent, SlidingModeCurrent,
 };
-use super::sim::{Load, TorqueCommand};
+use super::sim::{Integration, Load, Measurement, TorqueCommand};
 use super::{Drive, DriveBuilder};
 use crate::design::{design, DesignPoint, Strategy};
 use crate::profile::{Interpolation, ProfileTable, TableFeedforward};
@@ -47,9 +47,18 @@ pub struct DriveFile {
     pub load: Load,
     /// The torque command.
     pub torque_command: TorqueCommand,
-    /// RK4 step (s).
+    /// RK4 step (s), or the largest adaptive step.
     #[serde(default = "default_step")]
     pub step_s: f64,
+    /// `Rk4` (default) or `Adaptive(rtol, atol)`.
+    #[serde(default)]
+    pub integration: Integration,
+    /// Sensor noise and quantization (default none).
+    #[serde(default)]
+    pub measurement: Measurement,
+    /// One control period of computation delay (default false).
+    #[serde(default)]
+    pub computation_delay: bool,
     /// Run length (s).
     pub duration_s: f64,
 }
@@ -260,6 +269,9 @@ impl DriveFile {
             .torque_command(self.torque_command)
             .step_s(self.step_s)
             .duration_s(self.duration_s)
+            .integration(self.integration)
+            .measurement(self.measurement)
+            .computation_delay(self.computation_delay)
             .build()
     }
 }

@@ -53,6 +53,13 @@ pub struct LoopInput<'a> {
     pub speed: f64,
     /// Phase currents (A), measured.
     pub current_a: &'a [f64],
+    /// True when the commands computed now act only over the next period (one period of computation
+    /// delay); `pending_v` then acts over the coming one.
+    pub delayed: bool,
+    /// Average voltages (V) already commanded for the coming period (with a computation delay).
+    pub pending_v: &'a [f64],
+    /// Flux set points (Wb) two control periods ahead.
+    pub flux_ref_after_next: &'a [f64],
     /// Flux set points (Wb) at this sample.
     pub flux_ref: &'a [f64],
     /// Flux set points one control period ahead (Wb).

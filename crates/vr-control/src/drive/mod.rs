@@ -14,7 +14,7 @@ pub use loops::{
     SlidingModeCurrent,
 };
 pub use outer::{OpenTorque, OuterLoop, PositionPid, Trajectory, VelocityPi};
-pub use sim::{Drive, Load, LoadTorque, SimSummary, TorqueCommand, Trace, MAX_TRACE_ROWS};
+pub use sim::{Drive, Integration, Load, LoadTorque, Measurement, SimSummary, TorqueCommand, Trace, MAX_TRACE_ROWS};
 
 use vr_core::{MagneticModel, Motor};
 
@@ -35,6 +35,9 @@ pub struct DriveBuilder<M> {
     step_s: f64,
     duration_s: f64,
     start_position: f64,
+    measurement: Measurement,
+    computation_delay: bool,
+    integration: Integration,
 }
 
 impl<M: MagneticModel + Clone> DriveBuilder<M> {
@@ -51,7 +54,25 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
             step_s: 1e-6,
             duration_s: 0.05,
             start_position: 0.0,
+            measurement: Measurement::default(),
+            computation_delay: false,
+            integration: Integration::Rk4,
         }
+    }
+    /// Sensor noise and quantization.
+    pub fn measurement(mut self, m: Measurement) -> Self {
+        self.measurement = m;
+        self
+    }
+    /// One control period of computation delay.
+    pub fn computation_delay(mut self, on: bool) -> Self {
+        self.computation_delay = on;
+        self
+    }
+    /// The plant's integrator.
+    pub fn integration(mut self, i: Integration) -> Self {
+        self.integration = i;
+        self
     }
     /// The controller's model of the motor (for mismatch studies).
     pub fn estimate(mut self, m: Motor<M>) -> Self {
@@ -124,6 +145,9 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
             step_s: self.step_s,
             duration_s: self.duration_s,
             start_position: self.start_position,
+            measurement: self.measurement,
+            computation_delay: self.computation_delay,
+            integration: self.integration,
         })
     }
 }

@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use serde::Serialize;
-use vr_core::{MagneticModel, Motor, MotorOde, OdeSystem, Rk4, SpeedMode};
+use vr_core::{AdaptiveOptions, DormandPrince, MagneticModel, Motor, MotorOde, OdeSystem, Rk4, SpeedMode};
 
 use super::loops::{InnerLoop, Inverter, LoopInput, PhaseCommand};
 use super::outer::{OpenTorque, OuterLoop, PositionPid, Trajectory, VelocityPi};
@@ -160,6 +160,70 @@ pub struct Drive<M> {
     pub duration_s: f64,
     /// Starting position (rad or m).
     pub start_position: f64,
+    /// Sensor noise and quantization.
+    pub measurement: Measurement,
+    /// One control period of computation delay: the commands computed at a sample act over the next
+    /// period.
+    pub computation_delay: bool,
+    /// How the plant is integrated between samples.
+    pub integration: Integration,
+}
+
+/// What the controller's sensors add to the truth.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Measurement {
+    /// Gaussian current noise, rms (A).
+    #[serde(default)]
+    pub current_noise_a: f64,
+    /// Current quantization step (A); 0 for none.
+    #[serde(default)]
+    pub current_quantum_a: f64,
+    /// Position quantization step (rad or m); 0 for none.
+    #[serde(default)]
+    pub position_quantum: f64,
+    /// Seed of the noise.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+/// The plant's integrator.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Deserialize, serde::Serialize)]
+pub enum Integration {
+    /// Fixed-step RK4 at `step_s`, the PWM edges resolved exactly.
+    #[default]
+    Rk4,
+    /// Adaptive Dormand-Prince 5(4) between PWM edges, with these tolerances (`step_s` the largest step).
+    Adaptive {
+        /// Relative tolerance.
+        rtol: f64,
+        /// Absolute tolerance.
+        atol: f64,
+    },
+}
+
+/// Gaussian numbers (SplitMix64, Box-Muller) for sensor noise.
+struct Noise(u64);
+impl Noise {
+    fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        (((z ^ (z >> 31)) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+    fn gauss(&mut self) -> f64 {
+        let (a, b) = (self.uniform(), self.uniform());
+        (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+    }
+}
+
+fn quantize(v: f64, q: f64) -> f64 {
+    if q > 0.0 {
+        (v / q).round() * q
+    } else {
+        v
+    }
 }
 
 /// Figures of a run (CONTRACT.md), over the run after its first quarter.
@@ -240,6 +304,16 @@ impl<M: MagneticModel> Drive<M> {
         if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
             return Err(ControlError::out_of_range("duration_s", self.duration_s, "a positive time in s"));
         }
+        let m = self.measurement;
+        for (f, v) in [
+            ("measurement.current_noise_a", m.current_noise_a),
+            ("measurement.current_quantum_a", m.current_quantum_a),
+            ("measurement.position_quantum", m.position_quantum),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(ControlError::out_of_range(f, v, "a non-negative finite number"));
+            }
+        }
         let period = 1.0 / rate;
         let subs = (period / self.step_s).round() as usize;
         if subs == 0 || ((subs as f64) * self.step_s - period).abs() > 1e-9 * period {
@@ -286,6 +360,27 @@ impl<M: MagneticModel> Drive<M> {
         self.feedforward.flux_set_points(first, y[p + 1], y[p], &mut flux_ref);
         y[..p].copy_from_slice(&flux_ref);
         let mut rk = Rk4::new(p + 2);
+        let mut dp = match self.integration {
+            Integration::Rk4 => None,
+            Integration::Adaptive { rtol, atol } => {
+                if !(rtol > 0.0 && atol > 0.0) {
+                    return Err(ControlError::out_of_range(
+                        "integration.Adaptive",
+                        format!("rtol {rtol}, atol {atol}"),
+                        "positive tolerances",
+                    ));
+                }
+                Some(DormandPrince::new(
+                    p + 2,
+                    AdaptiveOptions { rtol, atol, h_max: self.step_s, ..Default::default() },
+                ))
+            }
+        };
+        let mut noise = Noise(self.measurement.seed);
+        let mut measured = vec![0.0; p];
+        let mut pending = vec![PhaseCommand::Level(0.0); p];
+        let mut flux_next2 = vec![0.0; p];
+        let mut pending_avg = vec![0.0; p];
         let mut current = vec![0.0; p];
         let mut applied = vec![0.0; p];
         let mut avg_applied = vec![0.0; p];
@@ -313,14 +408,26 @@ impl<M: MagneticModel> Drive<M> {
             let tq = self.outer.torque(t0, x, w, period);
             let reference = self.outer.reference(t0);
             self.plant.currents_and_torque(x, &y[..p], &mut current);
-            self.feedforward.flux_set_points(tq, x, w, &mut flux_ref);
-            self.feedforward.flux_set_points(tq, x + w * period, w, &mut flux_next);
-            current_set_points(&self.estimate, x, &flux_ref, &mut current_ref);
+            let m = self.measurement;
+            for (mi, ci) in measured.iter_mut().zip(&current) {
+                *mi = quantize(
+                    ci + m.current_noise_a * if m.current_noise_a > 0.0 { noise.gauss() } else { 0.0 },
+                    m.current_quantum_a,
+                );
+            }
+            let xm = quantize(x, m.position_quantum);
+            self.feedforward.flux_set_points(tq, xm, w, &mut flux_ref);
+            self.feedforward.flux_set_points(tq, xm + w * period, w, &mut flux_next);
+            self.feedforward.flux_set_points(tq, xm + 2.0 * w * period, w, &mut flux_next2);
+            current_set_points(&self.estimate, xm, &flux_ref, &mut current_ref);
             let input = LoopInput {
                 t: t0,
-                x,
+                x: xm,
                 speed: w,
-                current_a: &current,
+                current_a: &measured,
+                delayed: self.computation_delay,
+                pending_v: &pending_avg,
+                flux_ref_after_next: &flux_next2,
                 flux_ref: &flux_ref,
                 flux_ref_next: &flux_next,
                 current_ref: &current_ref,
@@ -328,6 +435,17 @@ impl<M: MagneticModel> Drive<M> {
                 bus_voltage_v: self.inverter.bus_voltage_v,
             };
             self.inner.step(&input, &mut cmds);
+            if self.computation_delay {
+                // What was computed last period acts now; what was computed now waits a period.
+                std::mem::swap(&mut cmds, &mut pending);
+                for (pa, c) in pending_avg.iter_mut().zip(&pending) {
+                    *pa = match *c {
+                        PhaseCommand::Level(v) | PhaseCommand::Pwm(v) => {
+                            v.clamp(-self.inverter.bus_voltage_v, self.inverter.bus_voltage_v)
+                        }
+                    };
+                }
+            }
             // Each phase's pulse within the period: level, on at a, off at b (relative times).
             edges.clear();
             edges.push(0.0);
@@ -354,7 +472,8 @@ impl<M: MagneticModel> Drive<M> {
                     continue;
                 }
                 let mid = 0.5 * (sa + sb);
-                let n = ((sb - sa) / self.step_s - 1e-9).ceil().max(1.0) as usize;
+                // RK4: substeps of at most step_s; adaptive: the whole segment, its own steps inside.
+                let n = if dp.is_some() { 1 } else { ((sb - sa) / self.step_s - 1e-9).ceil().max(1.0) as usize };
                 let h = (sb - sa) / n as f64;
                 for s in 0..n {
                     let t = t0 + sa + s as f64 * h;
@@ -411,11 +530,14 @@ impl<M: MagneticModel> Drive<M> {
                         Load::ConstantSpeed { .. } => 0.0,
                         Load::Inertia { torque: lt, .. } => lt.at(t, x, y[p]),
                     };
-                    if inertia_scale != 1.0 {
-                        let scaled = Scaled { inner: &ode, scale: inertia_scale, p };
-                        rk.step(&scaled, t, &mut y, h);
-                    } else {
-                        rk.step(&ode, t, &mut y, h);
+                    let scaled = Scaled { inner: &ode, scale: inertia_scale, p };
+                    match dp.as_mut() {
+                        Some(dp) => {
+                            dp.integrate(&scaled, t, &mut y, t + h)
+                                .map_err(|e| ControlError::Diverged { t, reason: e.to_string() })?;
+                        }
+                        None if inertia_scale != 1.0 => rk.step(&scaled, t, &mut y, h),
+                        None => rk.step(&ode, t, &mut y, h),
                     }
                     step_count += 1;
                 }
