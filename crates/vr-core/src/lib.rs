@@ -34,4 +34,4 @@ pub use geometry::{Geometry, MotionKind, PhaseGeometry};
 pub use magnetics::{MagneticModel, PhaseLayout};
 pub use motor::{check_monotone, Mechanics, Motor, MotorOde, MotorParams, SpeedMode};
 pub use ode::{AdaptiveOptions, AdaptiveStats, DormandPrince, OdeSystem, Rk4};
-pub use separable::{FourierReluctance, IronPolynomial, SeparableModel, TorqueCoefficient};
+pub use separable::{fast_sin_cos, FourierReluctance, IronPolynomial, SeparableModel, TorqueCoefficient};

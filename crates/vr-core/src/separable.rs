@@ -21,6 +21,46 @@ impl<T: TorqueCoefficient + ?Sized> TorqueCoefficient for Box<T> {
     }
 }
 
+/// `(sin θ, cos θ)` by a 512-entry table of `θ_n = 2π n / 512` and Taylor series of the remainder
+/// (|r| <= π/512, truncation below 1e-25): several times faster than libm's `sin_cos`, accurate to
+/// rounding of the argument. The model evaluates one of these per call, the harmonics by recurrence
+/// and the other phases by rotation.
+#[inline]
+pub fn fast_sin_cos(theta: f64) -> (f64, f64) {
+    use std::sync::OnceLock;
+    const N: usize = 512;
+    static TABLE: OnceLock<Box<[(f64, f64)]>> = OnceLock::new();
+    let table = TABLE.get_or_init(|| {
+        (0..N)
+            .map(|n| (2.0 * std::f64::consts::PI * n as f64 / N as f64).sin_cos())
+            .collect::<Vec<_>>()
+            .into_boxed_slice()
+    });
+    if !theta.is_finite() || theta.abs() > 1e12 {
+        return theta.sin_cos();
+    }
+    // θ = n Δ + r, Δ = 2π / N split in two parts (Cody-Waite) so that r keeps its digits.
+    // 2π/512 = π/256 to 30 bits, and the rest (from a 50-digit π), so that n * DELTA_HI is exact.
+    const DELTA_HI: f64 = 0.012271846295334399;
+    const DELTA_LO: f64 = 7.750731091254222e-12;
+    const INV_DELTA: f64 = N as f64 / (2.0 * std::f64::consts::PI);
+    let n = (theta * INV_DELTA).round();
+    let r = (theta - n * DELTA_HI) - n * DELTA_LO;
+    let idx = (n as i64 & (N as i64 - 1)) as usize;
+    let (sn, cn) = table[idx];
+    let r2 = r * r;
+    const S1: f64 = -1.0 / 6.0;
+    const S2: f64 = 1.0 / 120.0;
+    const S3: f64 = -1.0 / 5040.0;
+    const C1: f64 = -0.5;
+    const C2: f64 = 1.0 / 24.0;
+    const C3: f64 = -1.0 / 720.0;
+    const C4: f64 = 1.0 / 40320.0;
+    let sr = r + r * r2 * (S1 + r2 * (S2 + r2 * S3));
+    let cr = 1.0 + r2 * (C1 + r2 * (C2 + r2 * (C3 + r2 * C4)));
+    (sn * cr + cn * sr, cn * cr - sn * sr)
+}
+
 /// The iron part `F(Phi) = sign(Phi) Σ_{r=1..H} F_r |Phi|^r` (A), eq. (12) with the odd extension.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IronPolynomial {
@@ -124,7 +164,7 @@ impl FourierReluctance {
     /// `(R(x), dR/dx)`.
     #[inline]
     pub fn value_and_slope(&self, x: f64) -> (f64, f64) {
-        let (s, c) = (self.k * x).sin_cos();
+        let (s, c) = fast_sin_cos(self.k * x);
         self.value_and_slope_cs(c, s)
     }
     /// `R(x)` (A/Wb).
@@ -180,16 +220,58 @@ impl MagneticModel for SeparableModel {
     }
     #[inline]
     fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {
-        // One sine and cosine for phase 0, the other phases by rotation through 2π/n_phases.
-        let (mut s, mut c) = (self.airgap.k * x).sin_cos();
+        // One sine and cosine for phase 0, the other phases by rotation through 2π/n_phases; then the
+        // phases four at a time, lane by lane, so that their harmonic recurrences and polynomials run
+        // side by side instead of one long dependency chain.
+        const LANES: usize = 4;
+        let (mut s, mut c) = fast_sin_cos(self.airgap.k * x);
         let mut torque = 0.0;
-        for (phi, i) in flux.iter().zip(current.iter_mut()) {
-            let (r, dr) = self.airgap.value_and_slope_cs(c, s);
-            *i = self.iron.value(*phi) + r * phi;
-            torque -= 0.5 * dr * phi * phi;
-            let cn = c * layout.step_cos - s * layout.step_sin;
-            s = s * layout.step_cos + c * layout.step_sin;
-            c = cn;
+        for (fl, cur) in flux.chunks(LANES).zip(current.chunks_mut(LANES)) {
+            let n = fl.len();
+            let mut c1 = [0.0; LANES];
+            let mut s1 = [0.0; LANES];
+            let mut phi = [0.0; LANES];
+            for j in 0..n {
+                c1[j] = c;
+                s1[j] = s;
+                phi[j] = fl[j];
+                let cn = c * layout.step_cos - s * layout.step_sin;
+                s = s * layout.step_cos + c * layout.step_sin;
+                c = cn;
+            }
+            // R and dR/dx by the Chebyshev recurrence, all lanes at once.
+            let mut r = [self.airgap.r0; LANES];
+            let mut dr = [0.0; LANES];
+            let (mut ch, mut sh) = (c1, s1);
+            let (mut cp, mut sp) = ([1.0; LANES], [0.0; LANES]);
+            for (m, rm) in self.airgap.cos.iter().enumerate() {
+                let mf = (m + 1) as f64 * rm;
+                for j in 0..LANES {
+                    r[j] += rm * ch[j];
+                    dr[j] -= mf * sh[j];
+                    let cn = 2.0 * c1[j] * ch[j] - cp[j];
+                    let sn = 2.0 * c1[j] * sh[j] - sp[j];
+                    cp[j] = ch[j];
+                    sp[j] = sh[j];
+                    ch[j] = cn;
+                    sh[j] = sn;
+                }
+            }
+            // F(Phi) by Horner on |Phi|, all lanes at once.
+            let mut a = [0.0; LANES];
+            let mut acc = [0.0; LANES];
+            for j in 0..LANES {
+                a[j] = phi[j].abs();
+            }
+            for cf in self.iron.coeffs.iter().rev() {
+                for j in 0..LANES {
+                    acc[j] = acc[j] * a[j] + cf;
+                }
+            }
+            for j in 0..n {
+                cur[j] = (acc[j] * a[j]).copysign(phi[j]) + r[j] * phi[j];
+                torque -= 0.5 * dr[j] * self.airgap.k * phi[j] * phi[j];
+            }
         }
         torque
     }
@@ -248,6 +330,23 @@ mod tests {
             assert!((r.value(x) - direct).abs() < 1e-12);
             assert!((r.slope(x) - slope).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn fast_sin_cos_matches_libm() {
+        let mut worst = 0.0f64;
+        for n in 0..200_001 {
+            let th = -50.0 + 100.0 * n as f64 / 200_000.0 + 1e-7 * (n % 7) as f64;
+            let (s, c) = fast_sin_cos(th);
+            let (s0, c0) = th.sin_cos();
+            worst = worst.max((s - s0).abs()).max((c - c0).abs());
+        }
+        assert!(worst < 1e-15, "{worst}");
+        // Large arguments (long runs) keep the accuracy of the argument itself.
+        let th = 150.0 * 12.566;
+        let (s, c) = fast_sin_cos(th);
+        assert!((s - th.sin()).abs() < 1e-12 && (c - th.cos()).abs() < 1e-12);
+        assert!(fast_sin_cos(f64::NAN).0.is_nan());
     }
 
     #[test]
