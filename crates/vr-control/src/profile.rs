@@ -189,10 +189,18 @@ impl ProfileTable {
     /// torque was saturated at the design torque.
     #[inline]
     pub fn flux(&self, x: f64, torque: f64) -> (f64, bool) {
-        let (profile, xs, td) = match (&self.negative, torque < 0.0) {
-            (Some(neg), true) => (neg, x, -neg.design_torque),
-            (None, true) => (&self.positive, -x, self.positive.design_torque),
-            _ => (&self.positive, x, self.positive.design_torque),
+        let (profile, sign, scale, saturated) = self.scaling(torque);
+        (self.interpolate(profile, sign * x) * scale, saturated)
+    }
+
+    /// Which profile, the sign of the position for the mirror image, the sqrt(K) scale (20) and the
+    /// saturation flag, for a torque.
+    #[inline]
+    fn scaling(&self, torque: f64) -> (&SampledProfile, f64, f64, bool) {
+        let (profile, sign, td) = match (&self.negative, torque < 0.0) {
+            (Some(neg), true) => (neg, 1.0, -neg.design_torque),
+            (None, true) => (&self.positive, -1.0, self.positive.design_torque),
+            _ => (&self.positive, 1.0, self.positive.design_torque),
         };
         let mut k = torque.abs() / td;
         let mut saturated = false;
@@ -200,13 +208,14 @@ impl ProfileTable {
             k = 1.0;
             saturated = true;
         }
-        (self.interpolate(profile, xs) * k.sqrt(), saturated)
+        (profile, sign, k.sqrt(), saturated)
     }
 
     #[inline]
     fn interpolate(&self, p: &SampledProfile, x: f64) -> f64 {
         let n = p.flux_wb.len();
-        let s = (x / p.period).rem_euclid(1.0) * n as f64;
+        let u = x / p.period;
+        let s = (u - u.floor()) * n as f64;
         let i0 = (s as usize).min(n - 1);
         let t = s - i0 as f64;
         let f = &p.flux_wb;
@@ -268,21 +277,18 @@ impl FeedforwardStrategy for TableFeedforward {
     }
     #[inline]
     fn flux_set_points(&self, torque: f64, x: f64, _speed: f64, flux: &mut [f64]) -> bool {
-        let mut sat = false;
+        let (profile, sign, scale, saturated) = self.table.scaling(torque);
         for (j, f) in flux.iter_mut().enumerate() {
-            let (phi, s) = self.table.flux(x + j as f64 * self.shift, torque);
-            *f = phi;
-            sat |= s;
+            *f = self.table.interpolate(profile, sign * (x + j as f64 * self.shift)) * scale;
         }
-        sat
+        saturated
     }
 }
 
 /// Current set points from flux set points through (11a).
 pub fn current_set_points<M: MagneticModel>(motor: &Motor<M>, x: f64, flux: &[f64], current: &mut [f64]) {
-    for (j, (phi, i)) in flux.iter().zip(current.iter_mut()).enumerate() {
-        *i = motor.magnetics().current(motor.phase_position(x, j), *phi);
-    }
+    // The all-phase path of the model (one sine and cosine for every phase); the torque is not needed.
+    let _ = motor.currents_and_torque(x, flux, current);
 }
 
 /// `h(x_n)` on the grid of `n` samples over one step.
