@@ -227,3 +227,28 @@ fn table_interpolates_between_samples() {
         }
     }
 }
+
+/// With the controller's R_1 and resistance 10 % high, a profile designed on the controller's model
+/// is not ripple-free on the plant even if the plant's flux follows it exactly: the torque-sharing
+/// feedforward itself carries the mismatch (about 6.8 % p-p). An inner loop can only add to that, so
+/// robustness beyond it needs adaptation or torque feedback, not a better flux or current loop.
+#[test]
+fn feedforward_designed_on_a_wrong_model_carries_the_mismatch() {
+    let plant = rs();
+    let est = Motor::new(MotorParams {
+        name: "estimate".into(),
+        geometry: *plant.geometry(),
+        magnetics: SeparableModel::new(vec![9.0, 0.0, 3.0, 0.0, 10.0], 0.0, vec![-6.6, 0.9, -0.2], 150.0).unwrap(),
+        resistance_ohm: 1.65,
+        flux_limit_wb: 0.85,
+        mechanics: Mechanics { inertia: 0.05, damping: 0.02 },
+    })
+    .unwrap();
+    let p = min_voltage(&est, 170.0, W, 360, &SlpOptions::default()).unwrap();
+    let on_plant = p.metrics(&plant, W);
+    let mean = on_plant.mean_torque;
+    let ripple = on_plant.torque_ripple_pp_percent * 170.0 / mean;
+    assert!((150.0..158.0).contains(&mean), "{mean}");
+    assert!((5.5..8.5).contains(&ripple), "{ripple}");
+    assert!(p.metrics(&est, W).torque_ripple_pp_percent < 1e-4);
+}
