@@ -10,6 +10,7 @@ mod campaign;
 mod demo;
 mod identify;
 mod info;
+mod map;
 mod plot;
 mod profile;
 mod simulate;
@@ -181,6 +182,39 @@ enum Command {
         #[arg(long, default_value_t = 0.005)]
         torque_noise_rel: f64,
     },
+    /// Operating maps over torque and speed: can each strategy deliver the torque ripple-free under the
+    /// bus voltage and the flux limit, and at what loss?
+    Map {
+        /// The motor file (RON).
+        motor: PathBuf,
+        /// Torques A:B:N.
+        #[arg(long)]
+        torque: String,
+        /// Speeds A:B:N.
+        #[arg(long)]
+        speed: String,
+        /// Inverter bus voltage (V).
+        #[arg(long)]
+        bus_voltage: f64,
+        /// One strategy (default: all).
+        #[arg(long)]
+        strategy: Option<String>,
+        /// Samples per step of each design.
+        #[arg(long, default_value_t = 120)]
+        samples: usize,
+        /// Also simulate this drive file at every feasible point (ripple, switching).
+        #[arg(long)]
+        closed_loop: Option<PathBuf>,
+        /// Write the points as CSV.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Write heatmaps (SVG).
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Derived figures of a motor.
     Info {
         /// The motor file (RON).
@@ -197,6 +231,20 @@ fn main() -> ExitCode {
         Command::Demo { out } => demo::run(&out),
         Command::Check { file } => info::check(&file),
         Command::Info { motor, json } => info::info(&motor, json),
+        Command::Map { motor, torque, speed, bus_voltage, strategy, samples, closed_loop, csv, plot, json } => {
+            map::run(&map::MapArgs {
+                motor,
+                torque,
+                speed,
+                bus_voltage,
+                strategy,
+                samples,
+                closed_loop,
+                csv,
+                plot,
+                json,
+            })
+        }
         Command::Campaign {
             motor,
             out,
