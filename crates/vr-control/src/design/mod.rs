@@ -212,13 +212,20 @@ impl Grid {
     }
 }
 
-/// The slope the optimizers bound: `max_n 2 |Phi(n+1) - Phi(n)|`, which bounds the contract's
-/// central difference `|Phi(n+1) - Phi(n-1)|` (its peak-voltage figure) as well. The central difference
-/// alone does not see an alternating odd/even pattern, which an optimizer would otherwise exploit (the
-/// two half-grids decouple); the forward difference keeps the profile smooth at the sample scale.
+/// The slope the optimizers bound: `max_n max(|Phi(n+1) - Phi(n-1)|, 2 |Phi(n+1) - Phi(n)|)` on a
+/// periodic grid. The central difference alone (the contract's peak-voltage figure) does not see an
+/// alternating odd/even pattern, which an optimizer would otherwise exploit (the two half-grids then
+/// decouple); bounding twice the forward difference as well keeps the profile smooth at the sample
+/// scale, and bounds the central difference with it.
 pub(crate) fn peak_difference(phi: &[f64]) -> f64 {
     let n = phi.len();
-    (0..n).map(|k| 2.0 * (phi[(k + 1) % n] - phi[k]).abs()).fold(0.0, f64::max)
+    (0..n)
+        .map(|k| {
+            let c = (phi[(k + 1) % n] - phi[(k + n - 1) % n]).abs();
+            let f = 2.0 * (phi[(k + 1) % n] - phi[k]).abs();
+            c.max(f)
+        })
+        .fold(0.0, f64::max)
 }
 
 /// Mean copper loss of a profile on the grid (W).

@@ -128,16 +128,18 @@ pub(crate) fn build_lp(grid: &Grid, phi: &[f64], torque: f64, lim: f64, trust: f
         lp.eq(row, rhs);
     }
     // Slope rows (36): ±(Phi(n+1) - Phi(n-1)) <= E, or <= a fixed bound.
-    // Twice the forward difference bounds the central one too (|a - c| <= |a - b| + |b - c|), so the
-    // central rows would be redundant.
     for k in 0..n {
-        let a = (k + 1) % n;
+        let (a, b) = ((k + 1) % n, (k + n - 1) % n);
         match qp {
             None => {
+                lp.le(vec![(a, 1.0), (b, -1.0), (n, -1.0)], 0.0);
+                lp.le(vec![(a, -1.0), (b, 1.0), (n, -1.0)], 0.0);
                 lp.le(vec![(a, 2.0), (k, -2.0), (n, -1.0)], 0.0);
                 lp.le(vec![(a, -2.0), (k, 2.0), (n, -1.0)], 0.0);
             }
             Some(t) => {
+                lp.le(vec![(a, 1.0), (b, -1.0)], t.max_difference);
+                lp.le(vec![(a, -1.0), (b, 1.0)], t.max_difference);
                 lp.le(vec![(a, 2.0), (k, -2.0)], t.max_difference);
                 lp.le(vec![(a, -2.0), (k, 2.0)], t.max_difference);
             }
