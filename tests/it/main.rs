@@ -2,6 +2,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod cli;
+mod design_tools;
 mod drive;
 mod examples;
 mod files;

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 
 mod campaign;
 mod demo;
+mod export;
 mod identify;
 mod info;
 mod map;
@@ -215,6 +216,35 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Firmware tables of a profile: C header, Rust constants or CSV, optionally fixed point.
+    Export {
+        /// The motor file (RON).
+        motor: PathBuf,
+        /// The strategy.
+        #[arg(long, default_value = "min-voltage")]
+        strategy: String,
+        /// Design torque.
+        #[arg(long)]
+        torque: f64,
+        /// Design speed.
+        #[arg(long, default_value_t = 0.0)]
+        speed: f64,
+        /// Samples per step.
+        #[arg(long, default_value_t = 360)]
+        samples: usize,
+        /// Bus voltage (V), for speed-scheduled.
+        #[arg(long)]
+        bus_voltage: Option<f64>,
+        /// c, rust or csv.
+        #[arg(long, default_value = "c")]
+        format: String,
+        /// q15 or q31 (default: float tables).
+        #[arg(long)]
+        fixed_point: Option<String>,
+        /// Output file (default: stdout).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Derived figures of a motor.
     Info {
         /// The motor file (RON).
@@ -231,6 +261,19 @@ fn main() -> ExitCode {
         Command::Demo { out } => demo::run(&out),
         Command::Check { file } => info::check(&file),
         Command::Info { motor, json } => info::info(&motor, json),
+        Command::Export { motor, strategy, torque, speed, samples, bus_voltage, format, fixed_point, out } => {
+            export::run(&export::ExportArgs {
+                motor,
+                strategy,
+                torque,
+                speed,
+                samples,
+                bus_voltage,
+                format,
+                fixed_point,
+                out,
+            })
+        }
         Command::Map { motor, torque, speed, bus_voltage, strategy, samples, closed_loop, csv, plot, json } => {
             map::run(&map::MapArgs {
                 motor,
