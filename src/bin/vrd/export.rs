@@ -95,8 +95,8 @@ pub fn render(a: &ExportArgs) -> Result<String> {
     match a.format.as_str() {
         "csv" => {
             writeln!(out, "position,flux_wb,current_a")?;
-            for k in 0..n {
-                writeln!(out, "{},{},{}", p.position(k), p.flux_wb[k], current[k])?;
+            for (k, (f, i)) in p.flux_wb.iter().zip(&current).enumerate() {
+                writeln!(out, "{},{f},{i}", p.position(k))?;
             }
         }
         "c" => {
