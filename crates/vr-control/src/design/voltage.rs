@@ -62,9 +62,30 @@ pub fn min_voltage<M: TorqueCoefficient>(
     let grid = Grid::new(motor, torque, speed, samples)?;
     let lim = motor.flux_limit_wb();
     grid.check_feasible(STRATEGY, torque, lim)?;
-    let mut phi = feasible_start(motor, &grid, torque)?;
+    // Coarse to fine: above 720 samples, start from the optimum on half the grid, interpolated and
+    // projected onto the exact torque, with a small trust region (the fine problem then needs few LPs).
+    let coarse = samples / 2;
+    let (mut phi, mut trust) = if samples > 720 && coarse % grid.p == 0 {
+        let c = min_voltage(motor, torque, speed, coarse, options)?.flux_wb;
+        let mut f: Vec<f64> = (0..samples)
+            .map(|k| {
+                let (a, b) = ((k / 2) % coarse, (k / 2 + 1) % coarse);
+                if k % 2 == 0 {
+                    c[a]
+                } else {
+                    (0.5 * (c[a] * c[a] + c[b] * c[b])).sqrt()
+                }
+            })
+            .collect();
+        if grid.project(&mut f, torque, lim) {
+            (f, 0.01 * lim)
+        } else {
+            (feasible_start(motor, &grid, torque)?, options.initial_trust * lim)
+        }
+    } else {
+        (feasible_start(motor, &grid, torque)?, options.initial_trust * lim)
+    };
     let mut best = peak_difference(&phi);
-    let mut trust = options.initial_trust * lim;
     let n = grid.n;
     for _ in 0..options.max_iterations {
         if trust < options.min_trust * lim {
