@@ -6,3 +6,4 @@ pub use vr_control as control;
 pub use vr_core as core;
 pub use vr_linear as linear;
 pub use vr_rs1410 as rs1410;
+pub mod map;

@@ -201,7 +201,7 @@ enum Command {
         #[arg(long)]
         strategy: Option<String>,
         /// Samples per step of each design.
-        #[arg(long, default_value_t = 120)]
+        #[arg(long, default_value_t = 360)]
         samples: usize,
         /// Also simulate this drive file at every feasible point (ripple, switching).
         #[arg(long)]

@@ -5,10 +5,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{anyhow, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
-use rayon::prelude::*;
-use serde::Serialize;
-use vr_drive::control::design::{design, DesignPoint, Strategy};
-use vr_drive::core::{Magnetics, Motor, PhaseGeometry};
+use vr_drive::control::design::Strategy;
+use vr_drive::core::PhaseGeometry;
+use vr_drive::map::{compute, parse_range, MapPoint};
 
 /// Options of `vrd map`.
 pub struct MapArgs {
@@ -24,83 +23,13 @@ pub struct MapArgs {
     pub json: bool,
 }
 
-/// One point of a map.
-#[derive(Debug, Clone, Serialize)]
-pub struct MapPoint {
-    pub strategy: String,
-    pub torque: f64,
-    pub speed: f64,
-    pub feasible: bool,
-    pub reason: String,
-    pub mean_copper_loss_w: f64,
-    pub peak_voltage_v: f64,
-    pub peak_current_a: f64,
-    pub closed_loop_ripple_pp_percent: Option<f64>,
-    pub closed_loop_switching_hz: Option<f64>,
-}
-
-/// `A:B:N`: N values from A to B (N >= 1, A <= B).
-pub fn parse_range(name: &str, s: &str) -> Result<Vec<f64>> {
-    let parts: Vec<&str> = s.split(':').collect();
-    if parts.len() != 3 {
-        return Err(anyhow!("--{name} {s}: expected A:B:N"));
-    }
-    let a: f64 = parts[0].trim().parse().map_err(|_| anyhow!("--{name} {s}: '{}' is not a number", parts[0]))?;
-    let b: f64 = parts[1].trim().parse().map_err(|_| anyhow!("--{name} {s}: '{}' is not a number", parts[1]))?;
-    let n: usize =
-        parts[2].trim().parse().map_err(|_| anyhow!("--{name} {s}: N = '{}' is not a whole number", parts[2]))?;
-    if n < 1 {
-        return Err(anyhow!("--{name} {s}: N must be at least 1"));
-    }
-    if !(a.is_finite() && b.is_finite()) || a > b {
-        return Err(anyhow!("--{name} {s}: A must be at most B"));
-    }
-    if n == 1 && a != b {
-        return Err(anyhow!("--{name} {s}: one point needs A = B"));
-    }
-    Ok((0..n).map(|k| if n == 1 { a } else { a + (b - a) * k as f64 / (n - 1) as f64 }).collect())
-}
-
-fn point_of(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, bus: f64, samples: usize) -> MapPoint {
-    let mut p = MapPoint {
-        strategy: s.cli_name().into(),
-        torque,
-        speed,
-        feasible: false,
-        reason: String::new(),
-        mean_copper_loss_w: f64::NAN,
-        peak_voltage_v: f64::NAN,
-        peak_current_a: f64::NAN,
-        closed_loop_ripple_pp_percent: None,
-        closed_loop_switching_hz: None,
-    };
-    if torque <= 0.0 {
-        p.reason = "torque must be positive".into();
-        return p;
-    }
-    match design(motor, s, &DesignPoint { torque, speed, samples, bus_voltage_v: Some(bus) }) {
-        Ok(prof) => {
-            let m = prof.metrics(motor, speed);
-            p.mean_copper_loss_w = m.mean_copper_loss_w;
-            p.peak_voltage_v = m.peak_voltage_v;
-            p.peak_current_a = m.peak_current_a;
-            p.feasible = m.peak_voltage_v <= bus * (1.0 + 1e-9);
-            if !p.feasible {
-                p.reason = format!("needs {:.1} V", m.peak_voltage_v);
-            }
-        }
-        Err(e) => p.reason = e.to_string(),
-    }
-    p
-}
-
 pub fn run(a: &MapArgs) -> Result<()> {
     if !(a.bus_voltage.is_finite() && a.bus_voltage > 0.0) {
         return Err(anyhow!("--bus-voltage {}: must be above zero", a.bus_voltage));
     }
     let motor = crate::load_motor(&a.motor)?;
-    let torques = parse_range("torque", &a.torque)?;
-    let speeds = parse_range("speed", &a.speed)?;
+    let torques = parse_range("torque", &a.torque).map_err(|e| anyhow!(e))?;
+    let speeds = parse_range("speed", &a.speed).map_err(|e| anyhow!(e))?;
     if speeds.iter().any(|w| *w < 0.0) {
         return Err(anyhow!("--speed {}: speeds must not be negative", a.speed));
     }
@@ -112,38 +41,26 @@ pub fn run(a: &MapArgs) -> Result<()> {
         Some(p) => Some((p.clone(), crate::simulate::load_drive_file(p)?)),
         None => None,
     };
-    let mut jobs: Vec<(Strategy, f64, f64)> = Vec::new();
-    for s in &strategies {
-        for t in &torques {
-            for w in &speeds {
-                jobs.push((*s, *t, *w));
-            }
-        }
-    }
-    let bar = ProgressBar::new(jobs.len() as u64);
+    let bar = ProgressBar::new((strategies.len() * torques.len() * speeds.len()) as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} points {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let points: Vec<MapPoint> = jobs
-        .par_iter()
-        .map(|&(s, t, w)| {
-            let mut p = point_of(&motor, s, t, w, a.bus_voltage, a.samples);
-            if let (true, Some((path, file))) = (p.feasible, &drive) {
-                let mut f = file.clone();
-                f.load = vr_drive::control::drive::Load::ConstantSpeed { speed: w };
-                f.torque_command = vr_drive::control::drive::TorqueCommand::Constant(t);
-                if let Ok(mut d) = crate::simulate::build(path, f) {
-                    if let Ok((sum, _)) = d.run(None) {
-                        p.closed_loop_ripple_pp_percent = Some(sum.torque_ripple_pp_percent);
-                        p.closed_loop_switching_hz = Some(sum.max_switching_hz);
-                    }
+    let each = |p: &mut MapPoint| {
+        if let (true, Some((path, file))) = (p.feasible, &drive) {
+            let mut f = file.clone();
+            f.load = vr_drive::control::drive::Load::ConstantSpeed { speed: p.speed };
+            f.torque_command = vr_drive::control::drive::TorqueCommand::Constant(p.torque);
+            if let Ok(mut d) = crate::simulate::build(path, f) {
+                if let Ok((sum, _)) = d.run(None) {
+                    p.closed_loop_ripple_pp_percent = Some(sum.torque_ripple_pp_percent);
+                    p.closed_loop_switching_hz = Some(sum.max_switching_hz);
                 }
             }
-            bar.inc(1);
-            p
-        })
-        .collect();
+        }
+        bar.inc(1);
+    };
+    let points = compute(&motor, &strategies, &torques, &speeds, a.bus_voltage, a.samples, &each);
     bar.finish_and_clear();
     if let Some(f) = &a.csv {
         let mut w = csv::Writer::from_path(f).with_context(|| format!("cannot write {}", f.display()))?;

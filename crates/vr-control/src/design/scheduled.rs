@@ -57,7 +57,9 @@ pub(crate) fn min_loss_under_slope<M: TorqueCoefficient>(
     let mut phi = start;
     let mut best = mean_loss(motor, grid, &phi);
     let mut trust = options.initial_trust * lim;
-    let mut margin_cap = 0.05f64;
+    // The margin never takes the bound below the start's own slope, so the first QP is feasible.
+    let headroom = 1.0 - peak_difference(&phi) / bus_difference;
+    let mut margin_cap = (0.5 * headroom).clamp(0.0, 0.05);
     let r = motor.resistance_ohm();
     for _ in 0..options.max_iterations {
         if trust < options.min_trust * lim {
@@ -76,7 +78,7 @@ pub(crate) fn min_loss_under_slope<M: TorqueCoefficient>(
         // A margin for the projection back onto the exact torque, which moves the fluxes by about the
         // square of the step. It only shrinks, so the bound only rises and the present iterate stays
         // feasible.
-        let margin = (10.0 * (trust / lim).powi(2)).clamp(1e-7, margin_cap);
+        let margin = (10.0 * (trust / lim).powi(2)).max(1e-7).min(margin_cap);
         margin_cap = margin;
         let terms = QpTerms { p_diag, q, max_difference: bus_difference * (1.0 - margin) };
         let qp = build_lp(grid, &phi, torque, lim, trust, Some(&terms));

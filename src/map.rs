@@ -1,0 +1,108 @@
+//! Operating maps: at each torque and speed, whether a strategy delivers the torque ripple-free under
+//! the bus voltage and the flux limit, with its loss, peak voltage and peak current. Points run in
+//! parallel (rayon).
+
+use rayon::prelude::*;
+use serde::Serialize;
+use vr_control::design::{design, DesignPoint, Strategy};
+use vr_core::{Magnetics, Motor};
+
+/// One point of a map.
+#[derive(Debug, Clone, Serialize)]
+#[allow(missing_docs)]
+pub struct MapPoint {
+    pub strategy: String,
+    pub torque: f64,
+    pub speed: f64,
+    pub feasible: bool,
+    pub reason: String,
+    pub mean_copper_loss_w: f64,
+    pub peak_voltage_v: f64,
+    pub peak_current_a: f64,
+    pub closed_loop_ripple_pp_percent: Option<f64>,
+    pub closed_loop_switching_hz: Option<f64>,
+}
+
+/// `A:B:N`: N values from A to B (N >= 1, A <= B).
+pub fn parse_range(name: &str, s: &str) -> Result<Vec<f64>, String> {
+    let parts: Vec<&str> = s.split(':').collect();
+    if parts.len() != 3 {
+        return Err(format!("--{name} {s}: expected A:B:N"));
+    }
+    let a: f64 = parts[0].trim().parse().map_err(|_| format!("--{name} {s}: '{}' is not a number", parts[0]))?;
+    let b: f64 = parts[1].trim().parse().map_err(|_| format!("--{name} {s}: '{}' is not a number", parts[1]))?;
+    let n: usize =
+        parts[2].trim().parse().map_err(|_| format!("--{name} {s}: N = '{}' is not a whole number", parts[2]))?;
+    if n < 1 {
+        return Err(format!("--{name} {s}: N must be at least 1"));
+    }
+    if !(a.is_finite() && b.is_finite()) || a > b {
+        return Err(format!("--{name} {s}: A must be at most B"));
+    }
+    if n == 1 && a != b {
+        return Err(format!("--{name} {s}: one point needs A = B"));
+    }
+    Ok((0..n).map(|k| if n == 1 { a } else { a + (b - a) * k as f64 / (n - 1) as f64 }).collect())
+}
+
+/// One point: design the strategy at `torque` and `speed`, check it against the bus.
+pub fn point_of(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, bus: f64, samples: usize) -> MapPoint {
+    let mut p = MapPoint {
+        strategy: s.cli_name().into(),
+        torque,
+        speed,
+        feasible: false,
+        reason: String::new(),
+        mean_copper_loss_w: f64::NAN,
+        peak_voltage_v: f64::NAN,
+        peak_current_a: f64::NAN,
+        closed_loop_ripple_pp_percent: None,
+        closed_loop_switching_hz: None,
+    };
+    if torque <= 0.0 {
+        p.reason = "torque must be positive".into();
+        return p;
+    }
+    match design(motor, s, &DesignPoint { torque, speed, samples, bus_voltage_v: Some(bus) }) {
+        Ok(prof) => {
+            let m = prof.metrics(motor, speed);
+            p.mean_copper_loss_w = m.mean_copper_loss_w;
+            p.peak_voltage_v = m.peak_voltage_v;
+            p.peak_current_a = m.peak_current_a;
+            p.feasible = m.peak_voltage_v <= bus * (1.0 + 1e-9);
+            if !p.feasible {
+                p.reason = format!("needs {:.1} V", m.peak_voltage_v);
+            }
+        }
+        Err(e) => p.reason = e.to_string(),
+    }
+    p
+}
+
+/// Every point of `strategies x torques x speeds`, in parallel; `each` is called after each point
+/// (a progress bar, say).
+pub fn compute(
+    motor: &Motor<Magnetics>,
+    strategies: &[Strategy],
+    torques: &[f64],
+    speeds: &[f64],
+    bus_voltage_v: f64,
+    samples: usize,
+    each: &(dyn Fn(&mut MapPoint) + Sync),
+) -> Vec<MapPoint> {
+    let mut jobs: Vec<(Strategy, f64, f64)> = Vec::new();
+    for s in strategies {
+        for t in torques {
+            for w in speeds {
+                jobs.push((*s, *t, *w));
+            }
+        }
+    }
+    jobs.par_iter()
+        .map(|&(s, t, w)| {
+            let mut p = point_of(motor, s, t, w, bus_voltage_v, samples);
+            each(&mut p);
+            p
+        })
+        .collect()
+}
