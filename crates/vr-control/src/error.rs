@@ -1,5 +1,7 @@
 //! The error type of vr-control.
 
+use alloc::string::{String, ToString};
+
 /// Errors of profile design, configuration and simulation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
@@ -75,4 +77,4 @@ impl ControlError {
 }
 
 /// Result alias of vr-control.
-pub type Result<T> = std::result::Result<T, ControlError>;
+pub type Result<T> = core::result::Result<T, ControlError>;

@@ -16,6 +16,11 @@
 //! assert!(m.torque_ripple_pp_percent < 1e-4);
 //! ```
 
+#![cfg_attr(not(feature = "std"), no_std)]
+
+extern crate alloc;
+
+#[cfg(feature = "std")]
 pub mod design;
 pub mod drive;
 mod error;

@@ -1,6 +1,10 @@
 //! Sampled torque-sharing flux profiles, their figures, and the table a drive looks them up in.
 
+use alloc::string::String;
+use alloc::vec::Vec;
+
 use serde::Serialize;
+use vr_core::math;
 use vr_core::{MagneticModel, Motor, TorqueCoefficient};
 
 use crate::{ControlError, Result};
@@ -208,14 +212,14 @@ impl ProfileTable {
             k = 1.0;
             saturated = true;
         }
-        (profile, sign, k.sqrt(), saturated)
+        (profile, sign, math::sqrt(k), saturated)
     }
 
     #[inline]
     fn interpolate(&self, p: &SampledProfile, x: f64) -> f64 {
         let n = p.flux_wb.len();
         let u = x / p.period;
-        let s = (u - u.floor()) * n as f64;
+        let s = (u - math::floor(u)) * n as f64;
         let i0 = (s as usize).min(n - 1);
         let t = s - i0 as f64;
         let f = &p.flux_wb;
@@ -223,7 +227,7 @@ impl ProfileTable {
         match self.interpolation {
             Interpolation::Linear => {
                 let (a, b) = (f[i0] * f[i0], f[i1] * f[i1]);
-                (a + t * (b - a)).max(0.0).sqrt()
+                math::sqrt((a + t * (b - a)).max(0.0))
             }
             Interpolation::Smooth => {
                 let im = if i0 == 0 { n - 1 } else { i0 - 1 };

@@ -1,5 +1,7 @@
 //! The error type of vr-core.
 
+use alloc::string::{String, ToString};
+
 /// Errors of configuration, validation and integration. Model evaluation itself cannot fail.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
@@ -77,4 +79,4 @@ impl CoreError {
 }
 
 /// Result alias of vr-core.
-pub type Result<T> = std::result::Result<T, CoreError>;
+pub type Result<T> = core::result::Result<T, CoreError>;

@@ -1,6 +1,6 @@
 //! Phase geometry: how many phases, the tooth pitch, where each phase sits.
 
-use std::f64::consts::PI;
+use core::f64::consts::PI;
 
 /// Rotating or linear motion, with the units that go with it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]

@@ -17,21 +17,33 @@
 //!
 //! Units are SI: positions rad (rotating) or m (linear), torque N·m or N, flux Wb, current A.
 
+#![cfg_attr(not(feature = "std"), no_std)]
+
+extern crate alloc;
+
+#[cfg(feature = "std")]
 pub mod conformance;
 mod error;
+#[cfg(feature = "std")]
 pub mod file;
 mod geometry;
+#[cfg(feature = "std")]
 pub mod identify;
 mod magnetics;
+pub mod math;
 mod motor;
 pub mod ode;
 mod separable;
+#[cfg(feature = "std")]
 pub mod tabulated;
 
 pub use error::{CoreError, Result};
+#[cfg(feature = "std")]
 pub use file::{Magnetics, MotorFile};
 pub use geometry::{Geometry, MotionKind, PhaseGeometry};
 pub use magnetics::{MagneticModel, PhaseLayout};
 pub use motor::{check_monotone, Mechanics, Motor, MotorOde, MotorParams, SpeedMode};
-pub use ode::{AdaptiveOptions, AdaptiveStats, DormandPrince, OdeSystem, Rk4};
+#[cfg(feature = "std")]
+pub use ode::{AdaptiveOptions, AdaptiveStats, DormandPrince};
+pub use ode::{OdeSystem, Rk4};
 pub use separable::{fast_sin_cos, FourierReluctance, IronPolynomial, SeparableModel, TorqueCoefficient};

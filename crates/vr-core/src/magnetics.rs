@@ -19,7 +19,7 @@ impl PhaseLayout {
     /// The layout of `n_phases` phases over a tooth period `period`.
     pub fn new(n_phases: usize, period: f64) -> Self {
         let n = n_phases.max(1);
-        let (s, c) = (2.0 * std::f64::consts::PI / n as f64).sin_cos();
+        let (s, c) = crate::math::sin_cos(2.0 * core::f64::consts::PI / n as f64);
         PhaseLayout { n_phases: n, shift: period / n as f64, step_cos: c, step_sin: s }
     }
 }
@@ -124,4 +124,4 @@ macro_rules! forward_magnetic_model {
         }
     )*};
 }
-forward_magnetic_model!(&M, &mut M, Box<M>, std::sync::Arc<M>);
+forward_magnetic_model!(&M, &mut M, alloc::boxed::Box<M>, alloc::sync::Arc<M>);

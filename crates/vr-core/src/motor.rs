@@ -1,5 +1,9 @@
 //! A motor: geometry, magnetic model, winding, flux limit, mechanics; its state equations (8)-(10).
 
+use alloc::string::String;
+use alloc::vec;
+use alloc::vec::Vec;
+
 use crate::geometry::{Geometry, MotionKind, PhaseGeometry};
 use crate::magnetics::{MagneticModel, PhaseLayout};
 use crate::ode::OdeSystem;
@@ -162,7 +166,7 @@ impl<M: TorqueCoefficient> Motor<M> {
             }
         }
         let (mut a, mut b) = ((best_n as f64 - 1.0) * dx, (best_n as f64 + 1.0) * dx);
-        let g = 0.5 * (5f64.sqrt() - 1.0);
+        let g = 0.5 * (crate::math::sqrt(5.0) - 1.0);
         for _ in 0..60 {
             let c = b - g * (b - a);
             let d = a + g * (b - a);

@@ -4,6 +4,10 @@
 //! its own nalgebra state types and allocates its output per run; a system written against caller-owned
 //! slices integrates here without copies.)
 
+use alloc::vec;
+use alloc::vec::Vec;
+
+#[cfg(feature = "std")]
 use crate::{CoreError, Result};
 
 /// `dy/dt = f(t, y)`, written into a caller-owned buffer.
@@ -69,6 +73,7 @@ impl Rk4 {
 }
 
 /// Tolerances and limits of [`DormandPrince`].
+#[cfg(feature = "std")]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AdaptiveOptions {
     /// Relative tolerance per component.
@@ -85,6 +90,7 @@ pub struct AdaptiveOptions {
     pub max_steps: usize,
 }
 
+#[cfg(feature = "std")]
 impl Default for AdaptiveOptions {
     fn default() -> Self {
         AdaptiveOptions {
@@ -99,6 +105,7 @@ impl Default for AdaptiveOptions {
 }
 
 /// Counts of an adaptive run.
+#[cfg(feature = "std")]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct AdaptiveStats {
     /// Accepted steps.
@@ -109,6 +116,7 @@ pub struct AdaptiveStats {
     pub evaluations: usize,
 }
 
+#[cfg(feature = "std")]
 /// Adaptive Dormand-Prince 5(4) with FSAL, the standard PI-free step-size control
 /// (`h_new = h * clamp(0.9 * err^(-1/5), 0.2, 5)`) and the error norm
 /// `sqrt(mean((e_i / (atol + rtol * max(|y_i|, |y_new_i|)))²))`.
@@ -122,7 +130,9 @@ pub struct DormandPrince {
     h_next: f64,
 }
 
+#[cfg(feature = "std")]
 const C: [f64; 7] = [0.0, 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0, 1.0, 1.0];
+#[cfg(feature = "std")]
 const A: [[f64; 6]; 7] = [
     [0.0; 6],
     [1.0 / 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
@@ -133,6 +143,7 @@ const A: [[f64; 6]; 7] = [
     [35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0],
 ];
 /// Fifth-order weights minus fourth-order weights.
+#[cfg(feature = "std")]
 const E: [f64; 7] = [
     35.0 / 384.0 - 5179.0 / 57600.0,
     0.0,
@@ -143,6 +154,7 @@ const E: [f64; 7] = [
     -1.0 / 40.0,
 ];
 
+#[cfg(feature = "std")]
 impl DormandPrince {
     /// Buffers for a state of length `dim`.
     pub fn new(dim: usize, options: AdaptiveOptions) -> Self {

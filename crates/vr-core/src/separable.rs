@@ -1,5 +1,8 @@
 //! The paper's separable model `i = F(Phi) + R(x) Phi`, eqs. (5), (12), (16).
 
+use alloc::format;
+use alloc::vec::Vec;
+
 use crate::magnetics::{MagneticModel, PhaseLayout};
 use crate::{CoreError, Result};
 
@@ -15,7 +18,7 @@ impl<T: TorqueCoefficient + ?Sized> TorqueCoefficient for &T {
         (**self).torque_coefficient(x)
     }
 }
-impl<T: TorqueCoefficient + ?Sized> TorqueCoefficient for Box<T> {
+impl<T: TorqueCoefficient + ?Sized> TorqueCoefficient for alloc::boxed::Box<T> {
     fn torque_coefficient(&self, x: f64) -> f64 {
         (**self).torque_coefficient(x)
     }
@@ -27,6 +30,19 @@ impl<T: TorqueCoefficient + ?Sized> TorqueCoefficient for Box<T> {
 /// and the other phases by rotation.
 #[inline]
 pub fn fast_sin_cos(theta: f64) -> (f64, f64) {
+    #[cfg(not(feature = "std"))]
+    {
+        crate::math::sin_cos(theta)
+    }
+    #[cfg(feature = "std")]
+    {
+        fast_sin_cos_table(theta)
+    }
+}
+
+#[cfg(feature = "std")]
+#[inline]
+fn fast_sin_cos_table(theta: f64) -> (f64, f64) {
     use std::sync::OnceLock;
     const N: usize = 512;
     static TABLE: OnceLock<Box<[(f64, f64)]>> = OnceLock::new();

@@ -1,6 +1,9 @@
 //! Inner loops (current sliding mode, hysteresis band, PI with PWM, model-based deadbeat flux) and the
 //! inverter they command.
 
+use alloc::vec;
+use alloc::vec::Vec;
+
 use vr_core::{MagneticModel, Motor};
 
 /// Bridge topology of each phase.

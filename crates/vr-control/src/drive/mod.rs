@@ -3,24 +3,34 @@
 //! Build one in code with [`DriveBuilder`] (consuming setters), or from a drive file ([`DriveFile`],
 //! RON), which goes through the same builder.
 
+#[cfg(feature = "std")]
 mod file;
 mod loops;
 mod outer;
+#[cfg(feature = "std")]
 mod sim;
 
+#[cfg(feature = "std")]
 pub use file::{parse_drive_file, DriveFile, EstimateFile, FeedforwardFile, InnerLoopFile, InverterFile, MotorSource};
 pub use loops::{
     Bridge, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, LoopInput, PhaseCommand, PiCurrent,
     SlidingModeCurrent,
 };
 pub use outer::{OpenTorque, OuterLoop, PositionPid, Trajectory, VelocityPi};
+#[cfg(feature = "std")]
 pub use sim::{Drive, Integration, Load, LoadTorque, Measurement, SimSummary, TorqueCommand, Trace, MAX_TRACE_ROWS};
 
+#[cfg(feature = "std")]
+use alloc::boxed::Box;
+#[cfg(feature = "std")]
 use vr_core::{MagneticModel, Motor};
 
+#[cfg(feature = "std")]
 use crate::profile::FeedforwardStrategy;
+#[cfg(feature = "std")]
 use crate::{ControlError, Result};
 
+#[cfg(feature = "std")]
 /// Assembles a [`Drive`]: every setter consumes and returns the builder; [`DriveBuilder::build`]
 /// checks what is missing.
 #[must_use]
@@ -40,6 +50,7 @@ pub struct DriveBuilder<M> {
     integration: Integration,
 }
 
+#[cfg(feature = "std")]
 impl<M: MagneticModel + Clone> DriveBuilder<M> {
     /// Start from the plant; the controller's estimate defaults to the plant itself.
     pub fn new(plant: Motor<M>) -> Self {

@@ -2,6 +2,7 @@
 //! position PID with feedforward along a trapezoidal or quintic trajectory, with a torque limit.
 
 use serde::{Deserialize, Serialize};
+use vr_core::math::powi;
 
 /// Produces the torque command each control period. Object-safe, chosen by drive files.
 pub trait OuterLoop: Send {
@@ -52,9 +53,9 @@ impl Trajectory {
             Trajectory::Quintic { start, end, duration_s, t0_s } => {
                 let s = ((t - t0_s) / duration_s).clamp(0.0, 1.0);
                 let d = end - start;
-                let p = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
-                let v = (30.0 * s.powi(2) - 60.0 * s.powi(3) + 30.0 * s.powi(4)) / duration_s;
-                let a = (60.0 * s - 180.0 * s.powi(2) + 120.0 * s.powi(3)) / (duration_s * duration_s);
+                let p = 10.0 * powi(s, 3) - 15.0 * powi(s, 4) + 6.0 * powi(s, 5);
+                let v = (30.0 * powi(s, 2) - 60.0 * powi(s, 3) + 30.0 * powi(s, 4)) / duration_s;
+                let a = (60.0 * s - 180.0 * powi(s, 2) + 120.0 * powi(s, 3)) / (duration_s * duration_s);
                 if (0.0..1.0).contains(&s) {
                     (start + d * p, d * v, d * a)
                 } else {
@@ -67,7 +68,7 @@ impl Trajectory {
                 let dist = d.abs();
                 let (vm, am) = (max_speed.abs(), max_acceleration.abs());
                 // Triangle when the cruise speed is never reached.
-                let vp = vm.min((dist * am).sqrt());
+                let vp = vm.min(vr_core::math::sqrt(dist * am));
                 let ta = vp / am;
                 let tc = if vp > 0.0 { (dist - vp * ta) / vp } else { 0.0 };
                 let tt = t - t0_s;
