@@ -1,7 +1,7 @@
 //! Profile optimizer benchmarks on the RS-1410 at 170 N·m.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use vr_drive::control::design::{min_copper, min_voltage, SlpOptions};
+use vr_drive::control::design::{min_copper, min_voltage, speed_scheduled, SlpOptions};
 
 fn profiles(c: &mut Criterion) {
     let motor = vr_drive::rs1410::rs1410();
@@ -15,6 +15,14 @@ fn profiles(c: &mut Criterion) {
     for n in [180, 360, 720, 1440] {
         g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, &n| {
             b.iter(|| min_voltage(&motor, 170.0, 2.0 * std::f64::consts::PI, n, &SlpOptions::default()))
+        });
+    }
+    g.finish();
+    let mut g = c.benchmark_group("speed-scheduled at pi rad/s, 300 V");
+    g.sample_size(10);
+    for n in [180, 360] {
+        g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, &n| {
+            b.iter(|| speed_scheduled(&motor, 170.0, std::f64::consts::PI, 300.0, n, &SlpOptions::default()))
         });
     }
     g.finish();
