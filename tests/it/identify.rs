@@ -12,23 +12,16 @@ fn campaign(name: &str) -> Option<(PathBuf, PathBuf)> {
     (f.exists() && t.exists()).then_some((f, t))
 }
 
+/// `vrd identify --flux F --torque T --teeth 150 --phases 3` with `resistance` and more arguments.
+fn identify(f: &Path, t: &Path, resistance: &str, more: &[&str]) -> (bool, String, String) {
+    let mut a = vec!["identify", "--flux", f.to_str().unwrap(), "--torque", t.to_str().unwrap()];
+    a.extend(["--teeth", "150", "--phases", "3", "--resistance", resistance]);
+    a.extend_from_slice(more);
+    vrd(&a)
+}
+
 fn identify_json(f: &Path, t: &Path, method: &str) -> serde_json::Value {
-    let (ok, out, err) = vrd(&[
-        "identify",
-        "--flux",
-        f.to_str().unwrap(),
-        "--torque",
-        t.to_str().unwrap(),
-        "--method",
-        method,
-        "--teeth",
-        "150",
-        "--phases",
-        "3",
-        "--resistance",
-        "1.5",
-        "--json",
-    ]);
+    let (ok, out, err) = identify(f, t, "1.5", &["--method", method, "--json"]);
     assert!(ok, "{err}");
     serde_json::from_str(&out).expect("one JSON object")
 }
@@ -61,25 +54,8 @@ fn identified_motor_file_is_valid_and_errors_name_file_and_line() {
     let dir = std::env::temp_dir().join(format!("vrd-identify-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let out = dir.join("identified.ron");
-    let (ok, _, err) = vrd(&[
-        "identify",
-        "--flux",
-        f.to_str().unwrap(),
-        "--torque",
-        t.to_str().unwrap(),
-        "--method",
-        "b",
-        "--teeth",
-        "150",
-        "--phases",
-        "3",
-        "--resistance",
-        "1.5",
-        "--out",
-        out.to_str().unwrap(),
-        "--plot",
-        dir.to_str().unwrap(),
-    ]);
+    let (ok, _, err) =
+        identify(&f, &t, "1.5", &["--method", "b", "--out", out.to_str().unwrap(), "--plot", dir.to_str().unwrap()]);
     assert!(ok, "{err}");
     let (ok, msg, err) = vrd(&["check", out.to_str().unwrap()]);
     assert!(ok && msg.contains("ok"), "{err}");
@@ -94,44 +70,14 @@ fn identified_motor_file_is_valid_and_errors_name_file_and_line() {
     let fields: Vec<String> = lines[5].split(',').map(String::from).collect();
     lines[5] = format!("{},{},x1.5", fields[0], fields[1]);
     std::fs::write(&bad, lines.join("\n")).unwrap();
-    let (ok, _, err) = vrd(&[
-        "identify",
-        "--flux",
-        f.to_str().unwrap(),
-        "--torque",
-        bad.to_str().unwrap(),
-        "--teeth",
-        "150",
-        "--resistance",
-        "1.5",
-    ]);
+    let (ok, _, err) = identify(&f, &bad, "1.5", &[]);
     assert!(!ok && err.contains("bad_torque.csv:6:3") && err.contains("not a number"), "{err}");
     // A misnamed column.
     let renamed = dir.join("renamed.csv");
     std::fs::write(&renamed, text.replacen("torque_nm", "torque", 1)).unwrap();
-    let (ok, _, err) = vrd(&[
-        "identify",
-        "--flux",
-        f.to_str().unwrap(),
-        "--torque",
-        renamed.to_str().unwrap(),
-        "--teeth",
-        "150",
-        "--resistance",
-        "1.5",
-    ]);
+    let (ok, _, err) = identify(&f, &renamed, "1.5", &[]);
     assert!(!ok && err.contains("renamed.csv:1:3") && err.contains("torque_nm"), "{err}");
     // Non-positive resistance.
-    let (ok, _, err) = vrd(&[
-        "identify",
-        "--flux",
-        f.to_str().unwrap(),
-        "--torque",
-        t.to_str().unwrap(),
-        "--teeth",
-        "150",
-        "--resistance",
-        "-1",
-    ]);
+    let (ok, _, err) = identify(&f, &t, "-1", &[]);
     assert!(!ok && err.contains("resistance"), "{err}");
 }

@@ -804,22 +804,6 @@ impl Default for CampaignOptions {
     }
 }
 
-/// Gaussian numbers from SplitMix64 and Box-Muller (deterministic for a seed).
-struct Noise(u64);
-impl Noise {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        (((z ^ (z >> 31)) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-    fn gauss(&mut self) -> f64 {
-        let (a, b) = (self.uniform(), self.uniform());
-        (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
-    }
-}
-
 /// Make both experiments from `model` with tooth period `period` and resistance `resistance_ohm`.
 pub fn campaign<M: MagneticModel>(
     model: &M,
@@ -841,7 +825,7 @@ pub fn campaign<M: MagneticModel>(
     if o.flux_positions < 3 || o.periods_recorded < 1 {
         return Err(bad("flux_positions", o.flux_positions, "at least 3 positions and 1 recorded period"));
     }
-    let mut noise = Noise(o.seed);
+    let mut noise = crate::math::GaussianNoise::new(o.seed);
     let w = 2.0 * std::f64::consts::PI * o.frequency_hz;
     let dt = 1.0 / o.sample_rate_hz;
     let per_period = (o.sample_rate_hz / o.frequency_hz).round() as usize;

@@ -33,3 +33,48 @@ pub fn powi(x: f64, n: i32) -> f64 {
 pub fn powf(x: f64, y: f64) -> f64 {
     Float::powf(x, y)
 }
+
+/// Deterministic Gaussian numbers for simulated sensors: SplitMix64 uniforms and the Box-Muller
+/// transform. The same seed gives the same sequence on every platform.
+#[derive(Debug, Clone)]
+pub struct GaussianNoise(u64);
+
+impl GaussianNoise {
+    /// A generator with `seed`.
+    pub fn new(seed: u64) -> Self {
+        GaussianNoise(seed)
+    }
+    /// A uniform number in (0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        (((z ^ (z >> 31)) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+    /// A standard normal number.
+    pub fn gauss(&mut self) -> f64 {
+        let (a, b) = (self.uniform(), self.uniform());
+        sqrt(-2.0 * Float::ln(a)) * Float::cos(2.0 * core::f64::consts::PI * b)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaussian_noise_has_zero_mean_and_unit_variance() {
+        let mut g = GaussianNoise::new(42);
+        let n = 200_000;
+        let (mut s, mut s2) = (0.0, 0.0);
+        for _ in 0..n {
+            let v = g.gauss();
+            s += v;
+            s2 += v * v;
+        }
+        let mean = s / n as f64;
+        let var = s2 / n as f64 - mean * mean;
+        assert!(mean.abs() < 0.01 && (var - 1.0).abs() < 0.01, "{mean} {var}");
+    }
+}

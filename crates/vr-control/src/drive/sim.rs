@@ -3,6 +3,7 @@
 use std::time::Instant;
 
 use serde::Serialize;
+use vr_core::math::GaussianNoise;
 use vr_core::{AdaptiveOptions, DormandPrince, MagneticModel, Motor, MotorOde, OdeSystem, Rk4, SpeedMode};
 
 use super::loops::{InnerLoop, Inverter, LoopInput, PhaseCommand};
@@ -202,22 +203,6 @@ pub enum Integration {
     },
 }
 
-/// Gaussian numbers (SplitMix64, Box-Muller) for sensor noise.
-struct Noise(u64);
-impl Noise {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        (((z ^ (z >> 31)) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-    fn gauss(&mut self) -> f64 {
-        let (a, b) = (self.uniform(), self.uniform());
-        (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
-    }
-}
-
 fn quantize(v: f64, q: f64) -> f64 {
     if q > 0.0 {
         (v / q).round() * q
@@ -376,7 +361,7 @@ impl<M: MagneticModel> Drive<M> {
                 ))
             }
         };
-        let mut noise = Noise(self.measurement.seed);
+        let mut noise = GaussianNoise::new(self.measurement.seed);
         let mut measured = vec![0.0; p];
         let mut pending = vec![PhaseCommand::Level(0.0); p];
         let mut flux_next2 = vec![0.0; p];
