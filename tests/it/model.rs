@@ -246,5 +246,11 @@ proptest! {
             prop_assert!((i[j] - slow).abs() <= 1e-9 * (1.0 + slow.abs()));
         }
         prop_assert!((t - motor.torque(x, &flux)).abs() <= 1e-8 * (1.0 + t.abs()));
+        // The currents-only path gives the same currents.
+        let mut only = [0.0; 3];
+        motor.currents(x, &flux, &mut only);
+        for j in 0..3 {
+            prop_assert!((only[j] - i[j]).abs() <= 1e-12 * (1.0 + i[j].abs()));
+        }
     }
 }

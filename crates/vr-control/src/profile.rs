@@ -291,8 +291,8 @@ impl FeedforwardStrategy for TableFeedforward {
 
 /// Current set points from flux set points through (11a).
 pub fn current_set_points<M: MagneticModel>(motor: &Motor<M>, x: f64, flux: &[f64], current: &mut [f64]) {
-    // The all-phase path of the model (one sine and cosine for every phase); the torque is not needed.
-    let _ = motor.currents_and_torque(x, flux, current);
+    // The all-phase path of the model: one sine and cosine for every phase, no torque.
+    motor.currents(x, flux, current);
 }
 
 /// `h(x_n)` on the grid of `n` samples over one step.

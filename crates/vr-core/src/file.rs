@@ -175,6 +175,9 @@ impl MagneticModel for Magnetics {
     fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {
         dispatch!(self, m => m.currents_and_torque(x, layout, flux, current))
     }
+    fn currents(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
+        dispatch!(self, m => m.currents(x, layout, flux, current))
+    }
 }
 
 impl TorqueCoefficient for Magnetics {

@@ -107,6 +107,12 @@ pub trait MagneticModel {
         }
         torque
     }
+
+    /// Currents of every phase only (no torque), as [`MagneticModel::currents_and_torque`] lays them
+    /// out: what a controller needs to turn flux set points into current set points. Override for speed.
+    fn currents(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
+        let _ = self.currents_and_torque(x, layout, flux, current);
+    }
 }
 
 macro_rules! forward_magnetic_model {
@@ -120,6 +126,9 @@ macro_rules! forward_magnetic_model {
             fn flux_at_current(&self, x: f64, i: f64) -> f64 { (**self).flux_at_current(x, i) }
             fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {
                 (**self).currents_and_torque(x, layout, flux, current)
+            }
+            fn currents(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
+                (**self).currents(x, layout, flux, current)
             }
         }
     )*};

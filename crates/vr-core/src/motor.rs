@@ -126,6 +126,10 @@ impl<M: MagneticModel> Motor<M> {
     pub fn currents_and_torque(&self, x: f64, flux: &[f64], current: &mut [f64]) -> f64 {
         self.magnetics.currents_and_torque(x, &self.layout, flux, current)
     }
+    /// Phase currents (11a) only, into `current`.
+    pub fn currents(&self, x: f64, flux: &[f64], current: &mut [f64]) {
+        self.magnetics.currents(x, &self.layout, flux, current)
+    }
     /// Total torque (11b) at position `x` with phase fluxes `flux`.
     pub fn torque(&self, x: f64, flux: &[f64]) -> f64 {
         flux.iter().enumerate().map(|(j, phi)| self.magnetics.torque(self.phase_position(x, j), *phi)).sum()

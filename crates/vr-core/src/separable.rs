@@ -291,6 +291,34 @@ impl MagneticModel for SeparableModel {
         }
         torque
     }
+    #[inline]
+    fn currents(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
+        self.currents_only(x, layout, flux, current)
+    }
+}
+
+impl SeparableModel {
+    /// Phase currents only (the controller's (11a)): the rotation and the lanes of
+    /// `currents_and_torque`, without the slope of R.
+    #[inline]
+    fn currents_only(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
+        let (mut s, mut c) = fast_sin_cos(self.airgap.k * x);
+        for (phi, i) in flux.iter().zip(current.iter_mut()) {
+            // R(x) by the cosine recurrence only.
+            let mut r = self.airgap.r0;
+            let (mut ch, mut cp) = (c, 1.0);
+            for rm in &self.airgap.cos {
+                r += rm * ch;
+                let cn = 2.0 * c * ch - cp;
+                cp = ch;
+                ch = cn;
+            }
+            *i = self.iron.value(*phi) + r * phi;
+            let cn = c * layout.step_cos - s * layout.step_sin;
+            s = s * layout.step_cos + c * layout.step_sin;
+            c = cn;
+        }
+    }
 }
 
 impl TorqueCoefficient for SeparableModel {
