@@ -375,9 +375,6 @@ fn fit_reluctance(
             scores.push((press, l));
         }
     }
-    if std::env::var("VRD_DEBUG").is_ok() {
-        eprintln!("cv {what}: {:?}", scores.iter().map(|s| (s.1, (s.0 / xs.len() as f64).sqrt())).collect::<Vec<_>>());
-    }
     let best = scores.iter().map(|s| s.0).fold(f64::INFINITY, f64::min);
     let l = scores
         .iter()

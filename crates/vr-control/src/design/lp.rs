@@ -66,9 +66,6 @@ impl Problem {
         let mut solver =
             DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings).map_err(|e| format!("solver setup: {e}"))?;
         solver.solve();
-        if std::env::var("VRD_DEBUG").is_ok() {
-            eprintln!("lp: {} rows, {} iterations", m, solver.info.iterations);
-        }
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x.clone()),
             s => Err(format!("LP/QP solver ended {s:?}")),

@@ -101,22 +101,11 @@ pub(crate) fn min_loss_under_slope<M: TorqueCoefficient>(
         }
         let mut cand: Vec<f64> = x.iter().map(|v| v.clamp(0.0, lim)).collect();
         if !grid.project(&mut cand, torque, lim) || !fits(&cand) {
-            if std::env::var("VRD_DEBUG").is_ok() {
-                eprintln!(
-                    "sqp: rejected (projection or bus) at trust {trust:.3e}, peak {:.6e}",
-                    peak_difference(&cand)
-                );
-            }
             trust *= 0.25;
             continue;
         }
         let loss = mean_loss(motor, grid, &cand);
         let ratio = (best - loss) / predicted;
-        if std::env::var("VRD_DEBUG").is_ok() {
-            eprintln!(
-                "sqp: loss {best:.6} cand {loss:.6} predicted {predicted:.3e} ratio {ratio:.3} trust {trust:.3e}"
-            );
-        }
         if ratio > 0.0 {
             phi = cand;
             best = loss;

@@ -92,12 +92,8 @@ pub fn min_voltage<M: TorqueCoefficient>(
             break;
         }
         let lp = build_lp(&grid, &phi, torque, lim, trust, None);
-        let t_lp = std::time::Instant::now();
         let x = lp.solve().map_err(|reason| ControlError::Solver { strategy: STRATEGY.into(), reason })?;
         let predicted = best - x[n];
-        if std::env::var("VRD_DEBUG").is_ok() {
-            eprintln!("slp: E {best:.6e} lp {:.6e} trust {trust:.2e} in {:?}", x[n], t_lp.elapsed());
-        }
         if predicted <= options.tolerance * best {
             break; // the linear model sees no further descent: converged
         }
