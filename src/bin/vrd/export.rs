@@ -9,12 +9,7 @@ use vr_drive::core::PhaseGeometry;
 
 /// Options of `vrd export`.
 pub struct ExportArgs {
-    pub motor: PathBuf,
-    pub strategy: String,
-    pub torque: f64,
-    pub speed: f64,
-    pub samples: usize,
-    pub bus_voltage: Option<f64>,
+    pub design: crate::DesignArgs,
     pub format: String,
     pub fixed_point: Option<String>,
     pub out: Option<PathBuf>,
@@ -30,8 +25,9 @@ fn fixed(fmt: &str) -> Result<(u32, &'static str, &'static str)> {
 }
 
 /// The generated text.
-pub fn render(a: &ExportArgs) -> Result<String> {
-    let fx = a.fixed_point.as_deref().map(fixed).transpose()?;
+pub fn render(args: &ExportArgs) -> Result<String> {
+    let a = &args.design;
+    let fx = args.fixed_point.as_deref().map(fixed).transpose()?;
     if let Some((bits, _, _)) = fx {
         // The table is indexed by a sample number of the same width.
         let max_len = 1usize << bits;
@@ -39,7 +35,7 @@ pub fn render(a: &ExportArgs) -> Result<String> {
             return Err(anyhow!(
                 "--samples {}: too long for {}: at most {max_len} samples",
                 a.samples,
-                a.fixed_point.as_deref().unwrap_or("")
+                args.fixed_point.as_deref().unwrap_or("")
             ));
         }
     }
@@ -92,7 +88,7 @@ pub fn render(a: &ExportArgs) -> Result<String> {
         meta.push(format!("Fixed point Q{bits}: value = q * FULL_SCALE / 2^{bits}; current full scale {i_fs} A, flux full scale {f_fs} Wb."));
     }
     let mut out = String::new();
-    match a.format.as_str() {
+    match args.format.as_str() {
         "csv" => {
             writeln!(out, "position,flux_wb,current_a")?;
             for (k, (f, i)) in p.flux_wb.iter().zip(&current).enumerate() {

@@ -38,23 +38,8 @@ enum Command {
     },
     /// A torque-sharing flux profile: figures, CSV, plot; or every strategy compared.
     Profile {
-        /// The motor file (RON).
-        motor: PathBuf,
-        /// min-copper, min-voltage, speed-scheduled, linear, cubic, sinusoidal or exponential.
-        #[arg(long, default_value = "min-voltage")]
-        strategy: String,
-        /// Design torque (N·m, or N for a linear motor).
-        #[arg(long)]
-        torque: f64,
-        /// Speed (rad/s or m/s) where the peak voltage is evaluated (and designed for).
-        #[arg(long, default_value_t = 0.0)]
-        speed: f64,
-        /// Samples per step, a multiple of the phase count.
-        #[arg(long, default_value_t = 360)]
-        samples: usize,
-        /// Inverter bus voltage (V), for speed-scheduled (and --compare).
-        #[arg(long)]
-        bus_voltage: Option<f64>,
+        #[command(flatten)]
+        design: DesignArgs,
         /// Write the profile as CSV (position,flux_wb,current_a).
         #[arg(long)]
         csv: Option<PathBuf>,
@@ -218,23 +203,8 @@ enum Command {
     },
     /// Firmware tables of a profile: C header, Rust constants or CSV, optionally fixed point.
     Export {
-        /// The motor file (RON).
-        motor: PathBuf,
-        /// The strategy.
-        #[arg(long, default_value = "min-voltage")]
-        strategy: String,
-        /// Design torque.
-        #[arg(long)]
-        torque: f64,
-        /// Design speed.
-        #[arg(long, default_value_t = 0.0)]
-        speed: f64,
-        /// Samples per step.
-        #[arg(long, default_value_t = 360)]
-        samples: usize,
-        /// Bus voltage (V), for speed-scheduled.
-        #[arg(long)]
-        bus_voltage: Option<f64>,
+        #[command(flatten)]
+        design: DesignArgs,
         /// c, rust or csv.
         #[arg(long, default_value = "c")]
         format: String,
@@ -255,24 +225,36 @@ enum Command {
     },
 }
 
+/// A profile design point on the command line, shared by `profile` and `export`.
+#[derive(clap::Args, Clone)]
+pub struct DesignArgs {
+    /// The motor file (RON).
+    pub motor: PathBuf,
+    /// min-copper, min-voltage, speed-scheduled, linear, cubic, sinusoidal or exponential.
+    #[arg(long, default_value = "min-voltage")]
+    pub strategy: String,
+    /// Design torque (N·m, or N for a linear motor).
+    #[arg(long)]
+    pub torque: f64,
+    /// Speed (rad/s or m/s) where the peak voltage is evaluated (and designed for).
+    #[arg(long, default_value_t = 0.0)]
+    pub speed: f64,
+    /// Samples per step, a multiple of the phase count.
+    #[arg(long, default_value_t = 360)]
+    pub samples: usize,
+    /// Inverter bus voltage (V), for speed-scheduled (and profile --compare).
+    #[arg(long)]
+    pub bus_voltage: Option<f64>,
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo { out } => demo::run(&out),
         Command::Check { file } => info::check(&file),
         Command::Info { motor, json } => info::info(&motor, json),
-        Command::Export { motor, strategy, torque, speed, samples, bus_voltage, format, fixed_point, out } => {
-            export::run(&export::ExportArgs {
-                motor,
-                strategy,
-                torque,
-                speed,
-                samples,
-                bus_voltage,
-                format,
-                fixed_point,
-                out,
-            })
+        Command::Export { design, format, fixed_point, out } => {
+            export::run(&export::ExportArgs { design, format, fixed_point, out })
         }
         Command::Map { motor, torque, speed, bus_voltage, strategy, samples, closed_loop, csv, plot, json } => {
             map::run(&map::MapArgs {
@@ -361,19 +343,8 @@ fn main() -> ExitCode {
         Command::Simulate { drive, speed, torque, duration, csv, plot, json, decimate } => {
             simulate::run(&simulate::SimulateArgs { drive, speed, torque, duration, csv, plot, json, decimate })
         }
-        Command::Profile { motor, strategy, torque, speed, samples, bus_voltage, csv, plot, json, compare } => {
-            profile::run(&profile::ProfileArgs {
-                motor,
-                strategy,
-                torque,
-                speed,
-                samples,
-                bus_voltage,
-                csv,
-                plot,
-                json,
-                compare,
-            })
+        Command::Profile { design, csv, plot, json, compare } => {
+            profile::run(&profile::ProfileArgs { design, csv, plot, json, compare })
         }
     };
     match result {

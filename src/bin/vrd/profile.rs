@@ -13,12 +13,7 @@ use crate::plot::{draw, Panel, Series};
 
 /// Options of `vrd profile`.
 pub struct ProfileArgs {
-    pub motor: PathBuf,
-    pub strategy: String,
-    pub torque: f64,
-    pub speed: f64,
-    pub samples: usize,
-    pub bus_voltage: Option<f64>,
+    pub design: crate::DesignArgs,
     pub csv: Option<PathBuf>,
     pub plot: Option<PathBuf>,
     pub json: bool,
@@ -44,11 +39,12 @@ pub fn design_timed(motor: &Motor<Magnetics>, s: Strategy, point: &DesignPoint) 
     Ok((p, t0.elapsed().as_secs_f64()))
 }
 
-pub fn run(a: &ProfileArgs) -> Result<()> {
+pub fn run(args: &ProfileArgs) -> Result<()> {
+    let a = &args.design;
     let motor = crate::load_motor(&a.motor)?;
     let point = DesignPoint { torque: a.torque, speed: a.speed, samples: a.samples, bus_voltage_v: a.bus_voltage };
     let bus = a.bus_voltage.unwrap_or(300.0);
-    if a.compare {
+    if args.compare {
         let point = DesignPoint { bus_voltage_v: Some(bus), ..point };
         let mut rows = Vec::new();
         for s in Strategy::ALL {
@@ -57,7 +53,7 @@ pub fn run(a: &ProfileArgs) -> Result<()> {
                 Err(e) => eprintln!("{}: {e}", s.cli_name()),
             }
         }
-        if a.json {
+        if args.json {
             println!("{}", serde_json::to_string(&rows)?);
         } else {
             let tu = motor.geometry().kind().torque_unit();
@@ -84,13 +80,13 @@ pub fn run(a: &ProfileArgs) -> Result<()> {
     let s = Strategy::from_cli_name(&a.strategy)?;
     let (p, secs) = design_timed(&motor, s, &point)?;
     let j = json_of(&motor, &p, a.speed, secs);
-    if let Some(f) = &a.csv {
+    if let Some(f) = &args.csv {
         write_csv(&motor, &p, f)?;
     }
-    if let Some(f) = &a.plot {
+    if let Some(f) = &args.plot {
         plot_profile(&motor, &p, a.speed, f)?;
     }
-    if a.json {
+    if args.json {
         println!("{}", serde_json::to_string(&j)?);
     } else {
         let tu = motor.geometry().kind().torque_unit();
