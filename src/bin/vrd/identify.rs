@@ -13,21 +13,52 @@ use vr_drive::core::{Geometry, MagneticModel, Mechanics, Motor, MotorParams, Pha
 use crate::plot::{draw, Panel, Series};
 
 /// Options of `vrd identify`.
+#[derive(clap::Args)]
 pub struct IdentifyArgs {
+    /// Flux experiment CSV: position_rad (or position_m),time_s,voltage_v,current_a.
+    #[arg(long)]
     pub flux: PathBuf,
+    /// Torque experiment CSV: position_rad,current_a,torque_nm (or position_m,...,force_n).
+    #[arg(long)]
     pub torque: Option<PathBuf>,
+    /// a (current and flux, III-A) or b (also torque, III-B).
+    #[arg(long, default_value = "b")]
     pub method: String,
+    /// Rotor teeth (rotating motor).
+    #[arg(long)]
     pub teeth: Option<u32>,
+    /// Tooth pitch in m (linear motor).
+    #[arg(long)]
     pub pitch: Option<f64>,
+    /// Phases.
+    #[arg(long, default_value_t = 3)]
     pub phases: u32,
+    /// Winding resistance (Ω).
+    #[arg(long)]
     pub resistance: f64,
+    /// Harmonics L (default: chosen by BIC).
+    #[arg(long)]
     pub harmonics: Option<usize>,
+    /// Polynomial order H (default: chosen by BIC among monotone fits).
+    #[arg(long)]
     pub poly: Option<usize>,
+    /// Flux limit for --out (default: the largest measured flux).
+    #[arg(long)]
     pub flux_limit: Option<f64>,
+    /// Inertia for --out (kg·m² or kg).
+    #[arg(long, default_value_t = 0.05)]
     pub inertia: f64,
+    /// Damping for --out.
+    #[arg(long, default_value_t = 0.0)]
     pub damping: f64,
+    /// Write the identified motor file.
+    #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Write the plots (Figs. 6-10) into this folder.
+    #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// One JSON object on stdout.
+    #[arg(long)]
     pub json: bool,
 }
 

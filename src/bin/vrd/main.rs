@@ -54,79 +54,9 @@ enum Command {
         compare: bool,
     },
     /// A closed-loop drive run from a drive file.
-    Simulate {
-        /// The drive file (RON).
-        drive: PathBuf,
-        /// Override the constant-speed load (rad/s or m/s).
-        #[arg(long)]
-        speed: Option<f64>,
-        /// Override the torque command (constant).
-        #[arg(long)]
-        torque: Option<f64>,
-        /// Override the run length (s).
-        #[arg(long)]
-        duration: Option<f64>,
-        /// Write the trace as CSV.
-        #[arg(long)]
-        csv: Option<PathBuf>,
-        /// Write an SVG plot (Fig. 13).
-        #[arg(long)]
-        plot: Option<PathBuf>,
-        /// One JSON object on stdout.
-        #[arg(long)]
-        json: bool,
-        /// Record every N-th integration step.
-        #[arg(long)]
-        decimate: Option<usize>,
-    },
+    Simulate(simulate::SimulateArgs),
     /// Fit F and R from locked-rotor measurements (paper, Sections III and VI).
-    Identify {
-        /// Flux experiment CSV: position_rad (or position_m),time_s,voltage_v,current_a.
-        #[arg(long)]
-        flux: PathBuf,
-        /// Torque experiment CSV: position_rad,current_a,torque_nm (or position_m,...,force_n).
-        #[arg(long)]
-        torque: Option<PathBuf>,
-        /// a (current and flux, III-A) or b (also torque, III-B).
-        #[arg(long, default_value = "b")]
-        method: String,
-        /// Rotor teeth (rotating motor).
-        #[arg(long)]
-        teeth: Option<u32>,
-        /// Tooth pitch in m (linear motor).
-        #[arg(long)]
-        pitch: Option<f64>,
-        /// Phases.
-        #[arg(long, default_value_t = 3)]
-        phases: u32,
-        /// Winding resistance (Ω).
-        #[arg(long)]
-        resistance: f64,
-        /// Harmonics L (default: chosen by BIC).
-        #[arg(long)]
-        harmonics: Option<usize>,
-        /// Polynomial order H (default: chosen by BIC among monotone fits).
-        #[arg(long)]
-        poly: Option<usize>,
-        /// Flux limit for --out (default: the largest measured flux).
-        #[arg(long)]
-        flux_limit: Option<f64>,
-        /// Inertia for --out (kg·m² or kg).
-        #[arg(long, default_value_t = 0.05)]
-        inertia: f64,
-        /// Damping for --out.
-        #[arg(long, default_value_t = 0.0)]
-        damping: f64,
-        /// Write the identified motor file.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Write the plots (Figs. 6-10) into this folder.
-        #[arg(long)]
-        plot: Option<PathBuf>,
-        /// One JSON object on stdout.
-        #[arg(long)]
-        json: bool,
-    },
+    Identify(identify::IdentifyArgs),
     /// A virtual locked-rotor test bench: campaigns in the format of the shared ones, from any motor.
     Campaign {
         /// The motor file (RON).
@@ -170,37 +100,7 @@ enum Command {
     },
     /// Operating maps over torque and speed: can each strategy deliver the torque ripple-free under the
     /// bus voltage and the flux limit, and at what loss?
-    Map {
-        /// The motor file (RON).
-        motor: PathBuf,
-        /// Torques A:B:N.
-        #[arg(long)]
-        torque: String,
-        /// Speeds A:B:N.
-        #[arg(long)]
-        speed: String,
-        /// Inverter bus voltage (V).
-        #[arg(long)]
-        bus_voltage: f64,
-        /// One strategy (default: all).
-        #[arg(long)]
-        strategy: Option<String>,
-        /// Samples per step of each design.
-        #[arg(long, default_value_t = 360)]
-        samples: usize,
-        /// Also simulate this drive file at every feasible point (ripple, switching).
-        #[arg(long)]
-        closed_loop: Option<PathBuf>,
-        /// Write the points as CSV.
-        #[arg(long)]
-        csv: Option<PathBuf>,
-        /// Write heatmaps (SVG).
-        #[arg(long)]
-        plot: Option<PathBuf>,
-        /// JSON on stdout.
-        #[arg(long)]
-        json: bool,
-    },
+    Map(map::MapArgs),
     /// Firmware tables of a profile: C header, Rust constants or CSV, optionally fixed point.
     Export {
         #[command(flatten)]
@@ -256,20 +156,7 @@ fn main() -> ExitCode {
         Command::Export { design, format, fixed_point, out } => {
             export::run(&export::ExportArgs { design, format, fixed_point, out })
         }
-        Command::Map { motor, torque, speed, bus_voltage, strategy, samples, closed_loop, csv, plot, json } => {
-            map::run(&map::MapArgs {
-                motor,
-                torque,
-                speed,
-                bus_voltage,
-                strategy,
-                samples,
-                closed_loop,
-                csv,
-                plot,
-                json,
-            })
-        }
+        Command::Map(a) => map::run(&a),
         Command::Campaign {
             motor,
             out,
@@ -307,42 +194,8 @@ fn main() -> ExitCode {
             );
             Ok(())
         }),
-        Command::Identify {
-            flux,
-            torque,
-            method,
-            teeth,
-            pitch,
-            phases,
-            resistance,
-            harmonics,
-            poly,
-            flux_limit,
-            inertia,
-            damping,
-            out,
-            plot,
-            json,
-        } => identify::run(&identify::IdentifyArgs {
-            flux,
-            torque,
-            method,
-            teeth,
-            pitch,
-            phases,
-            resistance,
-            harmonics,
-            poly,
-            flux_limit,
-            inertia,
-            damping,
-            out,
-            plot,
-            json,
-        }),
-        Command::Simulate { drive, speed, torque, duration, csv, plot, json, decimate } => {
-            simulate::run(&simulate::SimulateArgs { drive, speed, torque, duration, csv, plot, json, decimate })
-        }
+        Command::Identify(a) => identify::run(&a),
+        Command::Simulate(a) => simulate::run(&a),
         Command::Profile { design, csv, plot, json, compare } => {
             profile::run(&profile::ProfileArgs { design, csv, plot, json, compare })
         }

@@ -10,16 +10,36 @@ use vr_drive::core::PhaseGeometry;
 use vr_drive::map::{compute, parse_range, MapPoint};
 
 /// Options of `vrd map`.
+#[derive(clap::Args)]
 pub struct MapArgs {
+    /// The motor file (RON).
     pub motor: PathBuf,
+    /// Torques A:B:N.
+    #[arg(long)]
     pub torque: String,
+    /// Speeds A:B:N.
+    #[arg(long)]
     pub speed: String,
+    /// Inverter bus voltage (V).
+    #[arg(long)]
     pub bus_voltage: f64,
+    /// One strategy (default: all).
+    #[arg(long)]
     pub strategy: Option<String>,
+    /// Samples per step of each design.
+    #[arg(long, default_value_t = 360)]
     pub samples: usize,
+    /// Also simulate this drive file at every feasible point (ripple, switching).
+    #[arg(long)]
     pub closed_loop: Option<PathBuf>,
+    /// Write the points as CSV.
+    #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// Write heatmaps (SVG).
+    #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// JSON on stdout.
+    #[arg(long)]
     pub json: bool,
 }
 

@@ -9,14 +9,30 @@ use vr_drive::core::{Magnetics, Motor};
 use crate::plot::{draw, Panel, Series};
 
 /// Options of `vrd simulate`.
+#[derive(clap::Args)]
 pub struct SimulateArgs {
+    /// The drive file (RON).
     pub drive: PathBuf,
+    /// Override the constant-speed load (rad/s or m/s).
+    #[arg(long)]
     pub speed: Option<f64>,
+    /// Override the torque command (constant).
+    #[arg(long)]
     pub torque: Option<f64>,
+    /// Override the run length (s).
+    #[arg(long)]
     pub duration: Option<f64>,
+    /// Write the trace as CSV.
+    #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// Write an SVG plot (Fig. 13).
+    #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// One JSON object on stdout.
+    #[arg(long)]
     pub json: bool,
+    /// Record every N-th integration step.
+    #[arg(long)]
     pub decimate: Option<usize>,
 }
 
