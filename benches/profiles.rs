@@ -20,7 +20,7 @@ fn profiles(c: &mut Criterion) {
     g.finish();
     let mut g = c.benchmark_group("speed-scheduled at pi rad/s, 300 V");
     g.sample_size(10);
-    for n in [180, 360] {
+    for n in [180, 360, 720] {
         g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, &n| {
             b.iter(|| speed_scheduled(&motor, 170.0, std::f64::consts::PI, 300.0, n, &SlpOptions::default()))
         });

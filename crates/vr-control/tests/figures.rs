@@ -51,10 +51,13 @@ fn min_voltage_meets_model_md() {
     let copper = min_copper(&m, 170.0, 360).unwrap().metrics(&m, W);
     assert!(f.peak_voltage_v <= 248.4, "{f:?}");
     assert!(f.torque_ripple_pp_percent <= 1e-4);
-    assert!(f.min_flux_wb > 0.1, "never zero: {f:?}");
+    // MODEL.md: minimum flux 0.175 Wb, never zero.
+    assert!(f.min_flux_wb > 0.15, "never zero: {f:?}");
     assert!(f.max_flux_wb <= 0.85 + 1e-9);
+    // MODEL.md: 201.8 W, 1.81 times the copper optimum. The minimum peak is reached by many
+    // profiles; the optimizer takes the least lossy one it can find.
     let ratio = f.mean_copper_loss_w / copper.mean_copper_loss_w;
-    assert!((1.6..2.2).contains(&ratio), "loss ratio {ratio}");
+    assert!((1.7..1.9).contains(&ratio), "loss ratio {ratio}");
 }
 
 #[test]
@@ -76,6 +79,41 @@ fn speed_scheduled_lies_between_the_two() {
         Err(ControlError::BusTooLow { needed_v, .. }) => assert!(needed_v > 300.0),
         other => panic!("expected BusTooLow, got {other:?}"),
     }
+}
+
+#[test]
+fn speed_scheduled_is_the_minimum_of_a_convex_problem() {
+    // In Phi² the feasible set is convex and the loss convex: every blend (linear in Phi²) of the
+    // optimum with another profile under the bus is under the bus too, ripple-free, and no less
+    // lossy than the optimum.
+    let m = rs();
+    let (bus, n) = (260.0, 120);
+    let best = speed_scheduled(&m, 170.0, W, bus, n, &SlpOptions::default()).unwrap();
+    let fb = best.metrics(&m, W);
+    assert!(fb.peak_voltage_v <= bus && fb.torque_ripple_pp_percent <= 1e-4, "{fb:?}");
+    let others = [
+        min_voltage(&m, 170.0, W, n, &SlpOptions::default()).unwrap(),
+        min_voltage(&m, 170.0, W, n, &SlpOptions { polish_loss: false, ..SlpOptions::default() }).unwrap(),
+        speed_scheduled(&m, 170.0, W, 250.0, n, &SlpOptions::default()).unwrap(),
+    ];
+    for other in &others {
+        assert!(other.metrics(&m, W).peak_voltage_v <= bus);
+        for k in 1..10 {
+            let t = k as f64 / 10.0;
+            let mut blend = best.clone();
+            for (b, o) in blend.flux_wb.iter_mut().zip(&other.flux_wb) {
+                *b = ((1.0 - t) * *b * *b + t * o * o).sqrt();
+            }
+            let f = blend.metrics(&m, W);
+            assert!(f.peak_voltage_v <= bus * (1.0 + 1e-9), "blend {t} of {}: {f:?}", other.strategy);
+            assert!(f.torque_ripple_pp_percent <= 1e-6, "{f:?}");
+            assert!(f.mean_copper_loss_w >= fb.mean_copper_loss_w * (1.0 - 1e-9), "blend {t}: {f:?} beats {fb:?}");
+        }
+    }
+    // The loss falls as the bus rises, from the voltage optimum to the copper optimum.
+    let loss = |v: f64| speed_scheduled(&m, 170.0, W, v, n, &SlpOptions::default()).unwrap().metrics(&m, W);
+    let (a, b, c) = (loss(250.0).mean_copper_loss_w, fb.mean_copper_loss_w, loss(400.0).mean_copper_loss_w);
+    assert!(a > b && b > c, "{a} {b} {c}");
 }
 
 #[test]

@@ -4,6 +4,9 @@
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 
+/// One sparse row `a'x` and its right-hand side `b`.
+pub(crate) type Row = (Vec<(usize, f64)>, f64);
+
 /// Rows and objective of one problem.
 #[derive(Debug, Default, Clone)]
 pub(crate) struct Problem {
@@ -13,13 +16,23 @@ pub(crate) struct Problem {
     pub q: Vec<f64>,
     /// Solver tolerance (gap and feasibility); 0 for clarabel's default 1e-8.
     pub tolerance: f64,
-    eq: Vec<(Vec<(usize, f64)>, f64)>,
-    le: Vec<(Vec<(usize, f64)>, f64)>,
+    eq: Vec<Row>,
+    le: Vec<Row>,
+    /// Second-order cones of dimension 3: rows `(a_k, b_k)` with `b - A x` in the cone.
+    soc: Vec<[Row; 3]>,
 }
 
 impl Problem {
     pub fn new(n: usize) -> Self {
-        Problem { n, p_diag: Vec::new(), q: vec![0.0; n], tolerance: 0.0, eq: Vec::new(), le: Vec::new() }
+        Problem {
+            n,
+            p_diag: Vec::new(),
+            q: vec![0.0; n],
+            tolerance: 0.0,
+            eq: Vec::new(),
+            le: Vec::new(),
+            soc: Vec::new(),
+        }
     }
     pub fn eq(&mut self, row: Vec<(usize, f64)>, b: f64) {
         self.eq.push((row, b));
@@ -27,11 +40,20 @@ impl Problem {
     pub fn le(&mut self, row: Vec<(usize, f64)>, b: f64) {
         self.le.push((row, b));
     }
+    /// `(b_0 - a_0'x, b_1 - a_1'x, b_2 - a_2'x)` in the second-order cone (first entry the norm bound).
+    pub fn soc(&mut self, rows: [Row; 3]) {
+        self.soc.push(rows);
+    }
     /// Solve; `Err` names the solver status unless it is `Solved` or `AlmostSolved`.
     pub fn solve(&self) -> Result<Vec<f64>, String> {
+        self.solve_or_infeasible()?.ok_or_else(|| "LP/QP solver ended PrimalInfeasible".to_string())
+    }
+    /// Solve; `Ok(None)` when the solver proves the constraints infeasible.
+    pub fn solve_or_infeasible(&self) -> Result<Option<Vec<f64>>, String> {
         let (mut ii, mut jj, mut vv) = (Vec::new(), Vec::new(), Vec::new());
-        let mut b = Vec::with_capacity(self.eq.len() + self.le.len());
-        for (r, (row, rhs)) in self.eq.iter().chain(self.le.iter()).enumerate() {
+        let mut b = Vec::with_capacity(self.eq.len() + self.le.len() + 3 * self.soc.len());
+        let rows = self.eq.iter().chain(self.le.iter()).chain(self.soc.iter().flatten());
+        for (r, (row, rhs)) in rows.enumerate() {
             for &(j, v) in row {
                 ii.push(r);
                 jj.push(j);
@@ -54,6 +76,7 @@ impl Problem {
         if !self.le.is_empty() {
             cones.push(SupportedConeT::NonnegativeConeT(self.le.len()));
         }
+        cones.extend(self.soc.iter().map(|_| SupportedConeT::SecondOrderConeT(3)));
         let tol = if self.tolerance > 0.0 { self.tolerance } else { 1e-8 };
         let settings = DefaultSettingsBuilder::default()
             .verbose(false)
@@ -61,15 +84,43 @@ impl Problem {
             .tol_gap_abs(tol)
             .tol_gap_rel(tol)
             .tol_feas(tol)
+            // Iterative refinement of every KKT solve costs two thirds of the time on these
+            // well-scaled problems and buys nothing at this tolerance.
+            .iterative_refinement_enable(false)
             .build()
             .map_err(|e| format!("solver settings: {e}"))?;
         let mut solver =
             DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings).map_err(|e| format!("solver setup: {e}"))?;
         solver.solve();
         match solver.solution.status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x.clone()),
+            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(Some(solver.solution.x.clone())),
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Ok(None),
             s => Err(format!("LP/QP solver ended {s:?}")),
         }
+    }
+}
+
+#[cfg(test)]
+impl Problem {
+    /// The same LP solved by microlp (a pure-Rust simplex): the objective value, or the error.
+    pub fn solve_microlp(&self) -> Result<f64, String> {
+        use microlp::{ComparisonOp, OptimizationDirection, SolveOutcome};
+        assert!(self.p_diag.is_empty() && self.soc.is_empty(), "microlp solves LPs only");
+        let mut p = microlp::Problem::new(OptimizationDirection::Minimize);
+        let vars: Vec<_> = self.q.iter().map(|c| p.add_var(*c, (f64::NEG_INFINITY, f64::INFINITY))).collect();
+        for (rows, op) in [(&self.eq, ComparisonOp::Eq), (&self.le, ComparisonOp::Le)] {
+            for (row, b) in rows {
+                p.add_constraint(row.iter().map(|&(j, v)| (vars[j], v)).collect::<Vec<_>>(), op, *b);
+            }
+        }
+        match p.solve().map_err(|e| e.to_string())? {
+            SolveOutcome::Solution(s) => Ok(s.objective()),
+            other => Err(format!("{other:?}")),
+        }
+    }
+    /// Objective `q'x` at `x`.
+    pub fn objective(&self, x: &[f64]) -> f64 {
+        self.q.iter().zip(x).map(|(q, x)| q * x).sum()
     }
 }
 

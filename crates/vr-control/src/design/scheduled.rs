@@ -1,15 +1,17 @@
 //! Speed-scheduled profiles: the "combined approach" the paper leaves for future work.
 //!
 //! At a speed `w` and bus voltage `V`: minimum copper loss subject to the peak voltage
-//! `w |Phi(n+1) - Phi(n-1)| / (2 period / N) <= V`, the flux limit and ripple-free torque. Solved by
-//! sequential QP (Gauss-Newton model of the loss, `i ≈ i_k + i'_k ΔPhi`, clarabel) in a trust
-//! region, starting from the minimum-copper profile when it already fits under the bus, otherwise
-//! from the minimum-peak-voltage profile. Too high a speed for even that profile is an error.
+//! `w |Phi(n+1) - Phi(n-1)| / (2 period / N) <= V` (the optimizers bound twice the forward
+//! difference, which implies it), the flux limit and ripple-free torque. In the squared fluxes this
+//! is a convex problem (see `convex`): sequential SOCP with clarabel from the minimum-copper profile,
+//! whose result is the global minimum for the separable models with non-negative `F`. The
+//! minimum-copper profile itself is returned when it already fits under the bus; too high a speed for
+//! even the minimum-peak-voltage profile is an error naming the voltage needed.
 
 use vr_core::{Motor, TorqueCoefficient};
 
-use super::voltage::{build_lp, next_trust, QpTerms};
-use super::{mean_loss, peak_difference, Grid, SlpOptions};
+use super::convex::min_loss_convex;
+use super::{Grid, SlpOptions};
 use crate::profile::SampledProfile;
 use crate::{ControlError, Result};
 
@@ -33,86 +35,21 @@ pub fn speed_scheduled<M: TorqueCoefficient>(
     if speed * copper.peak_slope() <= bus_voltage_v {
         return Ok(SampledProfile { strategy: STRATEGY.into(), design_speed: speed, ..copper });
     }
+    let difference = bus_voltage_v * spacing2 / speed;
+    // The solver meets its cones to about 1e-6 of the slope: aim that much below the bus.
+    let aim = difference * (1.0 - 1e-5);
+    let solved = min_loss_convex(motor, &grid, &copper.flux_wb, torque, aim, options.max_iterations, STRATEGY)?;
+    if let Some(phi) = solved.filter(|phi| super::peak_difference(phi) <= difference) {
+        return Ok(grid.profile(STRATEGY, torque, speed, phi));
+    }
+    // No profile under the bus (or the solver could not tell): the voltage optimum says how much
+    // is needed, and is the answer itself if it fits after all.
     let voltage = super::min_voltage(motor, torque, speed, samples, options)?;
     let needed = speed * voltage.peak_slope();
     if needed > bus_voltage_v {
         return Err(ControlError::BusTooLow { bus_voltage_v, speed, needed_v: needed });
     }
-    let phi = min_loss_under_slope(motor, &grid, voltage.flux_wb, torque, bus_voltage_v * spacing2 / speed, options)?;
-    Ok(grid.profile(STRATEGY, torque, speed, phi))
-}
-
-/// Minimum mean copper loss from the feasible `start`, subject to exact torque, the flux limit and
-/// `|Phi(n+1) - Phi(n-1)| <= bus_difference`, by sequential QP in a trust region.
-pub(crate) fn min_loss_under_slope<M: TorqueCoefficient>(
-    motor: &Motor<M>,
-    grid: &Grid,
-    start: Vec<f64>,
-    torque: f64,
-    bus_difference: f64,
-    options: &SlpOptions,
-) -> Result<Vec<f64>> {
-    let lim = motor.flux_limit_wb();
-    let fits = |phi: &[f64]| peak_difference(phi) <= bus_difference;
-    let mut phi = start;
-    let mut best = mean_loss(motor, grid, &phi);
-    let mut trust = options.initial_trust * lim;
-    // The margin never takes the bound below the start's own slope, so the first QP is feasible.
-    let headroom = 1.0 - peak_difference(&phi) / bus_difference;
-    let mut margin_cap = (0.5 * headroom).clamp(0.0, 0.05);
-    let r = motor.resistance_ohm();
-    for _ in 0..options.max_iterations {
-        if trust < options.min_trust * lim {
-            break;
-        }
-        // Gauss-Newton: loss ≈ r Σ (i + i' ΔPhi)², so P = 2 r i'², q = 2 r (i i' - i'² Phi_k).
-        let mut p_diag = Vec::with_capacity(grid.n);
-        let mut q = Vec::with_capacity(grid.n);
-        for (n, f) in phi.iter().enumerate() {
-            let x = grid.position(n);
-            let i = motor.magnetics().current(x, *f);
-            let d = motor.magnetics().dcurrent_dflux(x, *f);
-            p_diag.push(2.0 * r * d * d);
-            q.push(2.0 * r * (i * d - d * d * f));
-        }
-        // A margin for the projection back onto the exact torque, which moves the fluxes by about the
-        // square of the step. It only shrinks, so the bound only rises and the present iterate stays
-        // feasible.
-        let margin = (10.0 * (trust / lim).powi(2)).max(1e-7).min(margin_cap);
-        margin_cap = margin;
-        let terms = QpTerms { p_diag, q, max_difference: bus_difference * (1.0 - margin) };
-        let qp = build_lp(grid, &phi, torque, lim, trust, Some(&terms));
-        let x = qp.solve().map_err(|reason| ControlError::Solver { strategy: STRATEGY.into(), reason })?;
-        // Reduction of the mean loss the Gauss-Newton model predicts at the QP solution.
-        let model_change: f64 = (0..grid.n)
-            .map(|k| {
-                let d = x[k] - phi[k];
-                0.5 * terms.p_diag[k] * d * d + (terms.q[k] + terms.p_diag[k] * phi[k]) * d
-            })
-            .sum();
-        let predicted = -model_change * grid.p as f64 / grid.n as f64;
-        if predicted <= options.tolerance * best {
-            if margin > 1e-6 {
-                // Converged under the margin: smaller steps let the bound come closer to the bus.
-                trust *= 0.25;
-                continue;
-            }
-            break;
-        }
-        let mut cand: Vec<f64> = x.iter().map(|v| v.clamp(0.0, lim)).collect();
-        if !grid.project(&mut cand, torque, lim) || !fits(&cand) {
-            trust *= 0.25;
-            continue;
-        }
-        let loss = mean_loss(motor, grid, &cand);
-        let ratio = (best - loss) / predicted;
-        if ratio > 0.0 {
-            phi = cand;
-            best = loss;
-        }
-        trust = next_trust(trust, ratio, lim);
-    }
-    Ok(phi)
+    Ok(SampledProfile { strategy: STRATEGY.into(), ..voltage })
 }
 
 /// A family of speed-scheduled profiles over speeds, interpolated by a drive: `Phi²` is interpolated

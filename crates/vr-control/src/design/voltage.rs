@@ -1,14 +1,26 @@
-//! Minimum peak voltage, eqs. (29)-(36), by sequential linear programming.
+//! Minimum peak voltage, eqs. (29)-(36), by sequential linear programming, coarse to fine.
 //!
-//! `min E` subject to `|Phi(n+1) - Phi(n-1)| <= E` (36) (the periodic central difference `D` of (32)
-//! in sample units, so `E w / (2 period / N)` is the peak voltage), `0 <= Phi <= Phi_max` (34a) and
-//! the torque (34b) linearized about the present iterate: `Σ_j h (2 Phi_k Phi - Phi_k²) = T~`. Each LP
-//! (clarabel, status checked) is solved inside a box trust region; its solution is projected back onto
-//! the exact torque constraint, and accepted only if the true peak falls. The region grows after a
-//! success and shrinks after a failure; the loop stops when the region or the progress is negligible.
+//! `min E` subject to the slope bound (36) (the periodic difference `D` of (32) in sample units: the
+//! optimizers bound `2 |Phi(n+1) - Phi(n)| <= E`, which implies the contract's central difference
+//! `|Phi(n+1) - Phi(n-1)| <= E` and keeps odd and even samples from decoupling; `E w / (2 period / N)`
+//! is the peak voltage), `0 <= Phi <= Phi_max` (34a) and ripple-free torque (34b). Each LP (clarabel,
+//! status checked) is solved inside a box trust region and accepted only if the true peak falls; the
+//! region grows after a success and shrinks after a failure; the loop stops when the LP predicts no
+//! further descent, or the region is negligible.
+//!
+//! - On the coarsest grid (about 60-120 samples), from a smooth feasible start, the LP is in the
+//!   fluxes with the torque linearized, `Σ_j h (2 Phi_k Phi - Phi_k²) = T~`, and its solution is
+//!   projected back onto the exact torque. Among the many profiles with the minimum peak, the one
+//!   with the least copper loss is then taken (a convex problem in `Phi²`, see `convex`): this is
+//!   what puts the profile in the low-loss family (about 1.8 times the copper optimum on the
+//!   RS-1410) rather than wherever the LP's vertices lead.
+//! - On each finer grid (four times, or twice, the previous), the coarse optimum is interpolated in
+//!   `Phi²` and refined by LPs in `y = Phi²`, where the torque is exact and only the slope is
+//!   linearized: two or three LPs suffice.
 
 use vr_core::{Motor, TorqueCoefficient};
 
+use super::convex::min_loss_convex;
 use super::lp::Problem;
 use super::{peak_difference, Grid};
 use crate::profile::SampledProfile;
@@ -28,13 +40,13 @@ pub struct SlpOptions {
     /// Stop when the local model predicts an improvement below this (relative).
     pub tolerance: f64,
     /// Minimum peak voltage only: among the profiles with the minimum peak, take the one with the
-    /// least copper loss (a second, sequential-QP stage; local, so it helps little on the RS-1410).
+    /// least copper loss (a second stage, convex in `Phi²`: see `convex`).
     pub polish_loss: bool,
 }
 
 impl Default for SlpOptions {
     fn default() -> Self {
-        SlpOptions { initial_trust: 0.1, min_trust: 1e-7, max_iterations: 200, tolerance: 1e-6, polish_loss: false }
+        SlpOptions { initial_trust: 0.1, min_trust: 1e-7, max_iterations: 200, tolerance: 1e-6, polish_loss: true }
     }
 }
 
@@ -62,42 +74,37 @@ pub fn min_voltage<M: TorqueCoefficient>(
     let grid = Grid::new(motor, torque, speed, samples)?;
     let lim = motor.flux_limit_wb();
     grid.check_feasible(STRATEGY, torque, lim)?;
-    // Coarse to fine: above 720 samples, start from the optimum on half the grid, interpolated and
-    // projected onto the exact torque, with a small trust region (the fine problem then needs few LPs).
-    let coarse = samples / 2;
-    let (mut phi, mut trust) = if samples > 720 && coarse % grid.p == 0 {
-        let c = min_voltage(motor, torque, speed, coarse, options)?.flux_wb;
-        let mut f: Vec<f64> = (0..samples)
-            .map(|k| {
-                let (a, b) = ((k / 2) % coarse, (k / 2 + 1) % coarse);
-                if k % 2 == 0 {
-                    c[a]
-                } else {
-                    (0.5 * (c[a] * c[a] + c[b] * c[b])).sqrt()
-                }
-            })
-            .collect();
-        if grid.project(&mut f, torque, lim) {
-            (f, 0.01 * lim)
-        } else {
-            (feasible_start(motor, &grid, torque)?, options.initial_trust * lim)
-        }
-    } else {
-        (feasible_start(motor, &grid, torque)?, options.initial_trust * lim)
-    };
+    // Coarse to fine: start from the (loss-polished) optimum on a grid a quarter (or half) as fine,
+    // with a small trust region; only the coarsest grid starts from scratch.
+    let quarter = (samples / 4 / grid.p) * grid.p;
+    let coarse = if quarter >= COARSEST { quarter } else { (samples / 2 / grid.p) * grid.p };
+    let (mut phi, mut trust, squared) =
+        match (coarse >= COARSEST).then(|| coarse_start(motor, &grid, torque, speed, coarse, options)) {
+            Some(Ok(Some(f))) => (f, 0.01 * lim, true),
+            Some(Err(e)) => return Err(e),
+            _ => (feasible_start(motor, &grid, torque)?, options.initial_trust * lim, false),
+        };
     let mut best = peak_difference(&phi);
     let n = grid.n;
     for _ in 0..options.max_iterations {
         if trust < options.min_trust * lim {
             break;
         }
-        let lp = build_lp(&grid, &phi, torque, lim, trust, None);
+        let lp = if squared {
+            build_lp_squared(&grid, &phi, torque, lim, trust)
+        } else {
+            build_lp(&grid, &phi, torque, lim, trust)
+        };
         let x = lp.solve().map_err(|reason| ControlError::Solver { strategy: STRATEGY.into(), reason })?;
         let predicted = best - x[n];
         if predicted <= options.tolerance * best {
             break; // the linear model sees no further descent: converged
         }
-        let mut cand: Vec<f64> = x[..n].iter().map(|v| v.clamp(0.0, lim)).collect();
+        let mut cand: Vec<f64> = if squared {
+            x[..n].iter().map(|v| v.clamp(0.0, lim * lim).sqrt()).collect()
+        } else {
+            x[..n].iter().map(|v| v.clamp(0.0, lim)).collect()
+        };
         if !grid.project(&mut cand, torque, lim) {
             trust *= 0.25;
             continue;
@@ -110,11 +117,43 @@ pub fn min_voltage<M: TorqueCoefficient>(
         }
         trust = next_trust(trust, ratio, lim);
     }
-    if options.polish_loss {
-        // The minimum peak is reached by many profiles: keep the one with the least copper loss.
-        phi = super::scheduled::min_loss_under_slope(motor, &grid, phi, torque, best * (1.0 + 1e-6), options)?;
+    if options.polish_loss && !squared {
+        // The minimum peak is reached by many profiles: keep the one with the least copper loss (on
+        // the coarsest grid; the finer grids inherit it through their start).
+        if let Some(p) = min_loss_convex(motor, &grid, &phi, torque, best * (1.0 + POLISH_SLACK), 8, STRATEGY)? {
+            phi = p;
+        }
     }
     Ok(grid.profile(STRATEGY, torque, speed, phi))
+}
+
+/// The coarsest grid of the coarse-to-fine solution (samples).
+const COARSEST: usize = 60;
+
+/// Relative slack on the minimum peak within which the loss is polished.
+const POLISH_SLACK: f64 = 1e-4;
+
+/// The optimum on `coarse` samples, loss-polished, interpolated onto `grid` (`Phi²` linear in
+/// position, periodic) and projected onto the exact torque; `None` if the projection fails.
+fn coarse_start<M: TorqueCoefficient>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    torque: f64,
+    speed: f64,
+    coarse: usize,
+    options: &SlpOptions,
+) -> Result<Option<Vec<f64>>> {
+    let c = min_voltage(motor, torque, speed, coarse, &SlpOptions { polish_loss: true, ..*options })?.flux_wb;
+    let mut f: Vec<f64> = (0..grid.n)
+        .map(|k| {
+            let u = k as f64 * coarse as f64 / grid.n as f64;
+            let a = u.floor() as usize % coarse;
+            let t = u - u.floor();
+            let (ya, yb) = (c[a] * c[a], c[(a + 1) % coarse] * c[(a + 1) % coarse]);
+            (ya + t * (yb - ya)).sqrt()
+        })
+        .collect();
+    Ok(grid.project(&mut f, torque, motor.flux_limit_wb()).then_some(f))
 }
 
 /// Trust-region update from the ratio of actual to predicted improvement.
@@ -128,12 +167,10 @@ pub(crate) fn next_trust(trust: f64, ratio: f64, lim: f64) -> f64 {
     }
 }
 
-/// The LP about `phi`: variables `[Phi_0..Phi_{N-1}, E]`; with `loss` a diagonal QP instead, see
-/// the speed-scheduled strategy.
-pub(crate) fn build_lp(grid: &Grid, phi: &[f64], torque: f64, lim: f64, trust: f64, qp: Option<&QpTerms>) -> Problem {
+/// The LP about `phi`: variables `[Phi_0..Phi_{N-1}, E]`, the torque (34b) linearized.
+pub(crate) fn build_lp(grid: &Grid, phi: &[f64], torque: f64, lim: f64, trust: f64) -> Problem {
     let n = grid.n;
-    let with_e = qp.is_none();
-    let mut lp = Problem::new(if with_e { n + 1 } else { n });
+    let mut lp = Problem::new(n + 1);
     // Linearized torque, one row per group (34b).
     for g in 0..grid.k {
         let mut row = Vec::with_capacity(grid.p);
@@ -144,42 +181,72 @@ pub(crate) fn build_lp(grid: &Grid, phi: &[f64], torque: f64, lim: f64, trust: f
         }
         lp.eq(row, rhs);
     }
-    // Slope rows (36): ±(Phi(n+1) - Phi(n-1)) <= E, or <= a fixed bound.
+    // Slope rows (36): ±2 (Phi(n+1) - Phi(n)) <= E.
     for k in 0..n {
-        let (a, b) = ((k + 1) % n, (k + n - 1) % n);
-        match qp {
-            None => {
-                lp.le(vec![(a, 1.0), (b, -1.0), (n, -1.0)], 0.0);
-                lp.le(vec![(a, -1.0), (b, 1.0), (n, -1.0)], 0.0);
-                lp.le(vec![(a, 2.0), (k, -2.0), (n, -1.0)], 0.0);
-                lp.le(vec![(a, -2.0), (k, 2.0), (n, -1.0)], 0.0);
-            }
-            Some(t) => {
-                lp.le(vec![(a, 1.0), (b, -1.0)], t.max_difference);
-                lp.le(vec![(a, -1.0), (b, 1.0)], t.max_difference);
-                lp.le(vec![(a, 2.0), (k, -2.0)], t.max_difference);
-                lp.le(vec![(a, -2.0), (k, 2.0)], t.max_difference);
-            }
-        }
+        let a = (k + 1) % n;
+        lp.le(vec![(a, 2.0), (k, -2.0), (n, -1.0)], 0.0);
+        lp.le(vec![(a, -2.0), (k, 2.0), (n, -1.0)], 0.0);
     }
     // Box (34a) within the trust region.
     for (k, f) in phi.iter().enumerate() {
         lp.le(vec![(k, 1.0)], (f + trust).min(lim));
         lp.le(vec![(k, -1.0)], -(f - trust).max(0.0));
     }
-    match qp {
-        None => lp.q[n] = 1.0,
-        Some(t) => {
-            lp.p_diag = t.p_diag.clone();
-            lp.q = t.q.clone();
-        }
-    }
+    lp.q[n] = 1.0;
     lp
 }
 
-/// The quadratic model of the speed-scheduled strategy.
-pub(crate) struct QpTerms {
-    pub p_diag: Vec<f64>,
-    pub q: Vec<f64>,
-    pub max_difference: f64,
+/// The LP about `phi` in the squared fluxes `y = Phi²`: variables `[y_0..y_{N-1}, E]`. The torque
+/// (34b) is exact there (linear in `y`); the slopes (36) are linearized,
+/// `Phi ≈ Phi_k + (y - Phi_k²) / (2 Phi_k)`; the trust region is `|Phi_k| * trust` wide in `y`-units
+/// times two, the same width in flux to first order.
+pub(crate) fn build_lp_squared(grid: &Grid, phi: &[f64], torque: f64, lim: f64, trust: f64) -> Problem {
+    let n = grid.n;
+    let mut lp = Problem::new(n + 1);
+    for g in 0..grid.k {
+        lp.eq(grid.group(g).map(|i| (i, grid.h[i])).collect(), torque);
+    }
+    // d Phi / d y at the iterate, and the constant part of the linearized flux.
+    let floor = 1e-3 * lim;
+    let slope: Vec<f64> = phi.iter().map(|f| 0.5 / f.max(floor)).collect();
+    let offset: Vec<f64> = phi.iter().zip(&slope).map(|(f, d)| f - d * f * f).collect();
+    for k in 0..n {
+        let a = (k + 1) % n;
+        let c = 2.0 * (offset[a] - offset[k]);
+        lp.le(vec![(a, 2.0 * slope[a]), (k, -2.0 * slope[k]), (n, -1.0)], -c);
+        lp.le(vec![(a, -2.0 * slope[a]), (k, 2.0 * slope[k]), (n, -1.0)], c);
+    }
+    for (k, f) in phi.iter().enumerate() {
+        let y = f * f;
+        let width = 2.0 * f.max(floor) * trust;
+        lp.le(vec![(k, 1.0)], (y + width).min(lim * lim));
+        lp.le(vec![(k, -1.0)], -(y - width).max(0.0));
+    }
+    lp.q[n] = 1.0;
+    lp
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Both LPs of the optimizer, solved by clarabel (interior point) and by microlp (simplex), at
+    /// a start far from the optimum and at one near it: the same optimal value.
+    #[test]
+    fn lps_agree_with_a_simplex_solver() {
+        let motor = vr_rs1410::rs1410();
+        let grid = Grid::new(&motor, 170.0, 2.0 * std::f64::consts::PI, 60).unwrap();
+        let lim = motor.flux_limit_wb();
+        let start = feasible_start(&motor, &grid, 170.0).unwrap();
+        let near = min_voltage(&motor, 170.0, 1.0, 60, &SlpOptions::default()).unwrap().flux_wb;
+        for (lp, what) in [
+            (build_lp(&grid, &start, 170.0, lim, 0.1 * lim), "flux LP at the start"),
+            (build_lp(&grid, &near, 170.0, lim, 0.01 * lim), "flux LP near the optimum"),
+            (build_lp_squared(&grid, &near, 170.0, lim, 0.01 * lim), "squared-flux LP near the optimum"),
+        ] {
+            let ipm = lp.objective(&lp.solve().unwrap());
+            let simplex = lp.solve_microlp().unwrap();
+            assert!((ipm - simplex).abs() <= 1e-6 * simplex.abs(), "{what}: clarabel {ipm} vs microlp {simplex}");
+        }
+    }
 }

@@ -1,0 +1,132 @@
+//! Minimum copper loss under a slope (peak-voltage) bound, solved as a convex problem in `y = Phi²`.
+//!
+//! In the squared fluxes `y_n = Phi_n²` the ripple-free torque (31), (34b) is linear,
+//! `Σ_j h(x_j) y_j = T~`, the flux limit (34a) is a box `0 <= y <= Phi_max²`, and a slope bound
+//! `|Phi_a - Phi_b| <= c` (36) is the pair `y_a <= y_b + 2 c sqrt(y_b) + c²` (and `a`, `b` swapped):
+//! the right-hand side is concave in `y_b`, so each is a convex constraint. With an auxiliary
+//! `s_b <= sqrt(y_b)` (a second-order cone, `s_b² <= y_b`) it reads `y_a - y_b - 2 c s_b <= c²`,
+//! exactly, because the bound only loosens as `s_b` grows. The feasible set is therefore convex, and
+//! the mean copper loss `r Σ i(x, sqrt(y))²` is convex in `y` for every separable model whose `F`
+//! has non-negative coefficients (it is a sum of powers `y^p`, `p >= 1`, with positive weights): the
+//! speed-scheduled problem then has one minimum, the global one.
+//!
+//! The solver is sequential: a separable second-order model of the loss about the iterate, minimized
+//! over the exact feasible set (an SOCP, clarabel), then a backtracking line search on the true loss
+//! along the segment (which stays feasible, the set being convex). No trust region, no projection.
+
+use vr_core::{Motor, TorqueCoefficient};
+
+use super::lp::Problem;
+use super::{mean_loss, Grid};
+use crate::{ControlError, Result};
+
+/// Derivative and (non-negative) curvature of one sample's loss `r i(x, sqrt(y))²` in `y = Phi²`.
+fn sample_terms<M: TorqueCoefficient>(motor: &Motor<M>, x: f64, y: f64) -> (f64, f64) {
+    let r = motor.resistance_ohm();
+    let m = motor.magnetics();
+    // dL/dy = r i i' / Phi (from dPhi/dy = 1 / (2 Phi)); at Phi -> 0, i / Phi -> i'(0).
+    let grad = |y: f64| {
+        let phi = y.max(0.0).sqrt();
+        let d = m.dcurrent_dflux(x, phi);
+        let ratio = if phi > 1e-9 { m.current(x, phi) / phi } else { d };
+        r * d * ratio
+    };
+    let g = grad(y);
+    let dy = 1e-5 * y.max(1e-2);
+    let curv = if y > dy { (grad(y + dy) - grad(y - dy)) / (2.0 * dy) } else { (grad(y + dy) - g) / dy };
+    (g, curv.max(1e-9 * r))
+}
+
+/// Minimum mean copper loss subject to exact torque, the flux limit and a peak slope of `difference`
+/// (`2 |Phi(n+1) - Phi(n)| <= difference`, hence `|Phi(n+1) - Phi(n-1)| <= difference`), from the expansion point
+/// `start` (feasibility not needed). `Ok(None)` when no profile meets the bound.
+pub(crate) fn min_loss_convex<M: TorqueCoefficient>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    start: &[f64],
+    torque: f64,
+    difference: f64,
+    max_iterations: usize,
+    strategy: &str,
+) -> Result<Option<Vec<f64>>> {
+    let n = grid.n;
+    let lim2 = motor.flux_limit_wb().powi(2);
+    let weight = grid.p as f64 / n as f64;
+    // The fixed part of the problem: variables [y_0..y_{N-1}, s_0..s_{N-1}].
+    let mut base = Problem::new(2 * n);
+    for g in 0..grid.k {
+        base.eq(grid.group(g).map(|i| (i, grid.h[i])).collect(), torque);
+    }
+    // Twice the forward difference bounded (which bounds the central difference too, see
+    // [`super::peak_difference`]).
+    let c = 0.5 * difference;
+    for k in 0..n {
+        let (a, b) = ((k + 1) % n, k);
+        base.le(vec![(a, 1.0), (b, -1.0), (n + b, -2.0 * c)], c * c);
+        base.le(vec![(b, 1.0), (a, -1.0), (n + a, -2.0 * c)], c * c);
+    }
+    for k in 0..n {
+        base.le(vec![(k, 1.0)], lim2);
+        base.le(vec![(k, -1.0)], 0.0);
+        // (y + 1, 2 s, y - 1) in the cone: s² <= y.
+        base.soc([(vec![(k, -1.0)], 1.0), (vec![(n + k, -2.0)], 0.0), (vec![(k, -1.0)], -1.0)]);
+    }
+    base.tolerance = 1e-9;
+    let loss_of = |y: &[f64]| {
+        let phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
+        mean_loss(motor, grid, &phi)
+    };
+    let mut y: Vec<f64> = start.iter().map(|f| f * f).collect();
+    let mut feasible = false;
+    let mut loss = f64::INFINITY;
+    for _ in 0..max_iterations {
+        let mut qp = base.clone();
+        qp.p_diag = vec![0.0; 2 * n];
+        for (k, yk) in y.iter().enumerate() {
+            let (g, h) = sample_terms(motor, grid.position(k), *yk);
+            qp.p_diag[k] = weight * h;
+            qp.q[k] = weight * (g - h * yk);
+        }
+        let sol =
+            qp.solve_or_infeasible().map_err(|reason| ControlError::Solver { strategy: strategy.into(), reason })?;
+        let Some(sol) = sol else { return Ok(None) };
+        let target: Vec<f64> = sol[..n].iter().map(|v| v.clamp(0.0, lim2)).collect();
+        if !feasible {
+            // The first solution is feasible: take it whole.
+            y = target;
+            loss = loss_of(&y);
+            feasible = true;
+            continue;
+        }
+        // Backtracking on the true loss along the (feasible) segment.
+        let predicted: f64 = (0..n)
+            .map(|k| {
+                let d = target[k] - y[k];
+                -(qp.q[k] + qp.p_diag[k] * y[k]) * d - 0.5 * qp.p_diag[k] * d * d
+            })
+            .sum();
+        if predicted <= 1e-10 * loss.max(1.0) {
+            break;
+        }
+        let mut step = 1.0;
+        let mut accepted = false;
+        for _ in 0..20 {
+            let cand: Vec<f64> = (0..n).map(|k| y[k] + step * (target[k] - y[k])).collect();
+            let l = loss_of(&cand);
+            if l <= loss - 1e-4 * step * predicted {
+                y = cand;
+                loss = l;
+                accepted = true;
+                break;
+            }
+            step *= 0.5;
+        }
+        if !accepted {
+            break;
+        }
+    }
+    let mut phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
+    // Remove the solver's last 1e-9 of torque error (a scaling per group, far below the slope margin).
+    grid.project(&mut phi, torque, motor.flux_limit_wb());
+    Ok(Some(phi))
+}
