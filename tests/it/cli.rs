@@ -42,3 +42,37 @@ fn check_accepts_shipped_files_and_names_errors() {
     let (ok, _, err) = vrd(&["check", "no/such/file.ron"]);
     assert!(!ok && err.contains("cannot read"), "{err}");
 }
+
+#[test]
+fn profile_family_gives_the_table_over_speed_and_its_top_speed() {
+    let (ok, out, err) = vrd(&[
+        "profile",
+        "crates/vr-rs1410/rs1410.ron",
+        "--strategy",
+        "speed-scheduled",
+        "--torque",
+        "170",
+        "--samples",
+        "120",
+        "--bus-voltage",
+        "300",
+        "--family",
+        "0:9:4",
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).expect("one JSON object");
+    let speeds: Vec<f64> = v["speeds"].as_array().unwrap().iter().filter_map(|s| s.as_f64()).collect();
+    // 0, 3 and 6 rad/s fit under 300 V; 9 rad/s does not (the voltage optimum needs about 356 V).
+    assert_eq!(speeds, vec![0.0, 3.0, 6.0], "{out}");
+    assert_eq!(v["top_speed"], 6.0);
+    let profiles = v["profiles"].as_array().unwrap();
+    let loss: Vec<f64> = profiles.iter().filter_map(|p| p["mean_copper_loss_w"].as_f64()).collect();
+    assert!(loss.windows(2).all(|w| w[1] > w[0]), "the loss grows with speed: {loss:?}");
+    for (p, w) in profiles.iter().zip(&speeds) {
+        assert!(p["peak_voltage_v"].as_f64().unwrap() <= 300.0, "at {w}: {p}");
+        assert!(p["torque_ripple_pp_percent"].as_f64().unwrap() <= 1e-4);
+    }
+    let (ok, _, err) = vrd(&["profile", "crates/vr-rs1410/rs1410.ron", "--torque", "170", "--family", "0:9:4"]);
+    assert!(!ok && err.contains("--bus-voltage"), "{err}");
+}

@@ -143,3 +143,35 @@ fn delay_noise_quantization_and_the_adaptive_integrator() {
     f.measurement.current_noise_a = -1.0;
     assert!(run(f, PI).unwrap_err().to_string().contains("measurement.current_noise_a"));
 }
+
+#[test]
+fn a_scheduled_family_feedforward_runs_from_a_drive_file() {
+    let text = r#"Drive(
+        motor: Builtin("rs1410"),
+        estimate: Exact,
+        feedforward: Scheduled(torque: 170.0, speeds: [0.0, 2.0, 4.0, 6.0], samples: 120, blend: NextFaster),
+        inner_loop: DeadbeatFlux(pwm_hz: 25000.0, observer: Model),
+        inverter: Inverter(bus_voltage_v: 300.0, bridge: AsymmetricHalfBridge),
+        load: ConstantSpeed(speed: 3.0),
+        torque_command: Constant(170.0),
+        step_s: 1e-6,
+        duration_s: 0.02,
+    )"#;
+    let f = parse_drive_file(text).unwrap();
+    let mut d = f.into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?)).unwrap();
+    let s = d.run(None).unwrap().0;
+    // At 3 rad/s the 4 rad/s profile: far less copper than the voltage optimum (about 205 W), ripple-free
+    // within the loop's own error, under the bus.
+    assert!(s.torque_ripple_pp_percent <= 2.0, "{s:?}");
+    assert!((s.torque_mean - 170.0).abs() <= 0.01 * 170.0, "{s:?}");
+    assert!(s.copper_loss_w < 130.0, "{s:?}");
+    // A family whose first speed is already beyond the bus is refused, naming the voltage needed.
+    let bad = text.replace("speeds: [0.0, 2.0, 4.0, 6.0]", "speeds: [20.0, 30.0]");
+    let err = parse_drive_file(&bad)
+        .unwrap()
+        .into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?))
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(err.contains("needs"), "{err}");
+}

@@ -29,5 +29,5 @@ pub mod profile;
 pub use error::{ControlError, Result};
 pub use profile::{
     current_set_points, AboveDesign, FeedforwardStrategy, Interpolation, ProfileMetrics, ProfileTable, SampledProfile,
-    TableFeedforward,
+    ScheduledFeedforward, SpeedBlend, TableFeedforward,
 };

@@ -289,6 +289,122 @@ impl FeedforwardStrategy for TableFeedforward {
     }
 }
 
+/// How a speed-scheduled feedforward chooses between its tables at a speed between two of them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, Serialize)]
+pub enum SpeedBlend {
+    /// `Phi²` linear in speed between the two nearest tables: smooth in speed, ripple-free (the torque
+    /// is linear in `Phi²`). The feasible set at a slope bound is convex in `Phi²`, so between speeds
+    /// `w_a < w_b` the peak voltage at `w` is at most `V w / w_a`, and exactly at most `V` at the
+    /// table speeds: a dense speed grid keeps it close to the bus.
+    #[default]
+    Interpolate,
+    /// The table of the next faster speed: never above the bus at any speed up to the top one (its
+    /// slope bound is the tighter), at the price of steps in the set point between speeds.
+    NextFaster,
+}
+
+/// Speed-scheduled feedforward: one profile table per speed, chosen or blended by speed (see
+/// [`SpeedBlend`]); below the first speed the first table is used, above the last the last (see
+/// [`crate::design::ScheduledFamily`], whose `top_speed` tells where the bus runs out).
+#[derive(Debug, Clone)]
+pub struct ScheduledFeedforward {
+    name: String,
+    speeds: Vec<f64>,
+    tables: Vec<ProfileTable>,
+    shift: f64,
+    /// Blending between speeds.
+    pub blend: SpeedBlend,
+}
+
+impl ScheduledFeedforward {
+    /// From increasing non-negative speeds and one table per speed, all on the same grid and with
+    /// the same design torque.
+    pub fn new(name: impl Into<String>, speeds: Vec<f64>, tables: Vec<ProfileTable>) -> Result<Self> {
+        if speeds.is_empty()
+            || speeds.len() != tables.len()
+            || speeds.iter().any(|w| !(w.is_finite() && *w >= 0.0))
+            || speeds.windows(2).any(|w| !(w[1] > w[0]))
+        {
+            return Err(ControlError::out_of_range(
+                "speeds",
+                format!("{speeds:?} with {} tables", tables.len()),
+                "increasing non-negative speeds, one table each",
+            ));
+        }
+        let first = tables[0].profile();
+        for t in &tables[1..] {
+            let p = t.profile();
+            if p.samples() != first.samples()
+                || p.n_phases != first.n_phases
+                || p.period != first.period
+                || p.design_torque != first.design_torque
+            {
+                return Err(ControlError::out_of_range(
+                    "tables",
+                    p.design_speed,
+                    "profiles on one grid with one design torque",
+                ));
+            }
+        }
+        let shift = first.period / first.n_phases as f64;
+        Ok(ScheduledFeedforward { name: name.into(), speeds, tables, shift, blend: SpeedBlend::Interpolate })
+    }
+    /// Choose the blending between speeds.
+    #[must_use]
+    pub fn blend(mut self, blend: SpeedBlend) -> Self {
+        self.blend = blend;
+        self
+    }
+    /// The speeds of the tables.
+    pub fn speeds(&self) -> &[f64] {
+        &self.speeds
+    }
+    /// The tables.
+    pub fn tables(&self) -> &[ProfileTable] {
+        &self.tables
+    }
+    /// The tables blended at `speed` and their weight: `(lower, upper, t)`.
+    #[inline]
+    fn bracket(&self, speed: f64) -> (usize, usize, f64) {
+        let s = speed.abs();
+        let k = self.speeds.partition_point(|w| *w <= s);
+        let last = self.speeds.len() - 1;
+        if k == 0 {
+            (0, 0, 0.0)
+        } else if k > last {
+            (last, last, 0.0)
+        } else {
+            match self.blend {
+                SpeedBlend::Interpolate => {
+                    let (w0, w1) = (self.speeds[k - 1], self.speeds[k]);
+                    (k - 1, k, (s - w0) / (w1 - w0))
+                }
+                SpeedBlend::NextFaster => (k, k, 0.0),
+            }
+        }
+    }
+}
+
+impl FeedforwardStrategy for ScheduledFeedforward {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    #[inline]
+    fn flux_set_points(&self, torque: f64, x: f64, speed: f64, flux: &mut [f64]) -> bool {
+        let (a, b, t) = self.bracket(speed);
+        let (ta, tb) = (&self.tables[a], &self.tables[b]);
+        let (pa, sign, scale, saturated) = ta.scaling(torque);
+        let (pb, _, _, _) = tb.scaling(torque);
+        for (j, f) in flux.iter_mut().enumerate() {
+            let xj = sign * (x + j as f64 * self.shift);
+            let fa = ta.interpolate(pa, xj);
+            let fb = if t > 0.0 { tb.interpolate(pb, xj) } else { fa };
+            *f = math::sqrt(((1.0 - t) * fa * fa + t * fb * fb).max(0.0)) * scale;
+        }
+        saturated
+    }
+}
+
 /// Current set points from flux set points through (11a).
 pub fn current_set_points<M: MagneticModel>(motor: &Motor<M>, x: f64, flux: &[f64], current: &mut [f64]) {
     // The all-phase path of the model: one sine and cosine for every phase, no torque.

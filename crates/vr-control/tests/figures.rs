@@ -117,6 +117,52 @@ fn speed_scheduled_is_the_minimum_of_a_convex_problem() {
 }
 
 #[test]
+fn a_scheduled_family_blends_ripple_free_between_speeds() {
+    use vr_control::{FeedforwardStrategy, Interpolation, SpeedBlend};
+    let m = rs();
+    let n = 120;
+    let fam = ScheduledFamily::design(&m, 170.0, &[0.0, 3.0, 6.0, 9.0], 300.0, n, &SlpOptions::default()).unwrap();
+    assert_eq!(fam.speeds, vec![0.0, 3.0, 6.0], "9 rad/s is above what 300 V allows");
+    let period = m.period();
+    let mut flux = [0.0; 3];
+    for (blend, speed) in [0.0, 1.0, 2.5, 4.5, 6.0, 8.0]
+        .into_iter()
+        .flat_map(|w| [(SpeedBlend::Interpolate, w), (SpeedBlend::NextFaster, w)])
+    {
+        let ff = fam.feedforward(Interpolation::Linear, blend).unwrap();
+        for k in 0..n / 3 {
+            // On the grid the blend of ripple-free profiles is exactly ripple-free, and at half torque
+            // the sqrt(K) scaling (20) still holds.
+            for (t, want) in [(170.0, 170.0), (85.0, 85.0)] {
+                let x = k as f64 * period / n as f64;
+                ff.flux_set_points(t, x, speed, &mut flux);
+                let torque: f64 = (0..3)
+                    .map(|j| flux[j].powi(2) * m.magnetics().torque_coefficient(x + j as f64 * period / 3.0))
+                    .sum();
+                assert!((torque - want).abs() <= 1e-9 * want, "speed {speed}, x {x}: {torque}");
+            }
+        }
+        // The peak voltage at its own speed: under the bus with the next faster table; with the
+        // blend, under V w / w_a between speeds w_a < w_b (convexity in Phi²).
+        if speed <= fam.top_speed {
+            let mut profile = fam.profiles[0].clone();
+            for (k, f) in profile.flux_wb.iter_mut().enumerate() {
+                ff.flux_set_points(170.0, k as f64 * period / n as f64, speed, &mut flux);
+                *f = flux[0];
+            }
+            let v = profile.metrics(&m, speed).peak_voltage_v;
+            let below = fam.speeds.iter().copied().filter(|w| *w <= speed).fold(0.0, f64::max);
+            let bound = match blend {
+                SpeedBlend::NextFaster => 300.0,
+                SpeedBlend::Interpolate if below > 0.0 => 300.0 * speed / below,
+                SpeedBlend::Interpolate => f64::INFINITY,
+            };
+            assert!(v <= bound * (1.0 + 1e-9), "{blend:?} at speed {speed}: {v} V > {bound}");
+        }
+    }
+}
+
+#[test]
 fn every_strategy_is_ripple_free_on_other_motors() {
     let lin = vr_linear::example_linear_motor();
     for (motor, torque, speed) in [(four_phase(), 60.0, 1.0), (lin, 150.0, 0.05)] {

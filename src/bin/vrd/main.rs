@@ -52,6 +52,10 @@ enum Command {
         /// One table of every strategy at this torque and speed.
         #[arg(long)]
         compare: bool,
+        /// A speed-scheduled family over speeds A:B:N under --bus-voltage: the table over position
+        /// and speed a drive interpolates (feedforward `Scheduled` in a drive file).
+        #[arg(long, value_name = "A:B:N")]
+        family: Option<String>,
     },
     /// A closed-loop drive run from a drive file.
     Simulate(simulate::SimulateArgs),
@@ -196,8 +200,8 @@ fn main() -> ExitCode {
         }),
         Command::Identify(a) => identify::run(&a),
         Command::Simulate(a) => simulate::run(&a),
-        Command::Profile { design, csv, plot, json, compare } => {
-            profile::run(&profile::ProfileArgs { design, csv, plot, json, compare })
+        Command::Profile { design, csv, plot, json, compare, family } => {
+            profile::run(&profile::ProfileArgs { design, csv, plot, json, compare, family })
         }
     };
     match result {

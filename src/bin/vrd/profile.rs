@@ -3,11 +3,12 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{anyhow, Context, Result};
 use serde::Serialize;
-use vr_drive::control::design::{design, DesignPoint, Strategy};
+use vr_drive::control::design::{design, DesignPoint, ScheduledFamily, SlpOptions, Strategy};
 use vr_drive::control::SampledProfile;
 use vr_drive::core::{MagneticModel, Magnetics, Motor, PhaseGeometry};
+use vr_drive::map::parse_range;
 
 use crate::plot::{draw, Panel, Series};
 
@@ -18,6 +19,7 @@ pub struct ProfileArgs {
     pub plot: Option<PathBuf>,
     pub json: bool,
     pub compare: bool,
+    pub family: Option<String>,
 }
 
 #[derive(Serialize)]
@@ -44,6 +46,9 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
     let motor = crate::load_motor(&a.motor)?;
     let point = DesignPoint { torque: a.torque, speed: a.speed, samples: a.samples, bus_voltage_v: a.bus_voltage };
     let bus = a.bus_voltage.unwrap_or(300.0);
+    if let Some(range) = &args.family {
+        return run_family(args, &motor, range);
+    }
     if args.compare {
         let point = DesignPoint { bus_voltage_v: Some(bus), ..point };
         let mut rows = Vec::new();
@@ -98,6 +103,69 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         println!("  peak current       {:.3} A", j.peak_current_a);
         println!("  designed in        {:.4} s", j.seconds);
     }
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct FamilyJson {
+    strategy: &'static str,
+    bus_voltage_v: f64,
+    top_speed: f64,
+    speeds: Vec<f64>,
+    profiles: Vec<ProfileJson>,
+    seconds: f64,
+}
+
+/// `vrd profile --family A:B:N`: the speed-scheduled family, one profile per speed.
+fn run_family(args: &ProfileArgs, motor: &Motor<Magnetics>, range: &str) -> Result<()> {
+    let a = &args.design;
+    let bus = a.bus_voltage.ok_or_else(|| anyhow!("--family needs --bus-voltage (the family is designed under it)"))?;
+    if a.strategy != "speed-scheduled" && a.strategy != "min-voltage" {
+        return Err(anyhow!("--family is the speed-scheduled strategy; --strategy {} does not apply", a.strategy));
+    }
+    let speeds = parse_range("family", range).map_err(|e| anyhow!(e))?;
+    let t0 = Instant::now();
+    let family = ScheduledFamily::design(motor, a.torque, &speeds, bus, a.samples, &SlpOptions::default())?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let profiles: Vec<ProfileJson> =
+        family.profiles.iter().zip(&family.speeds).map(|(p, w)| json_of(motor, p, *w, 0.0)).collect();
+    if let Some(path) = &args.csv {
+        let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot write {}", path.display()))?;
+        let mut header = vec!["position".to_string()];
+        header.extend(family.speeds.iter().map(|s| format!("flux_wb_at_{s}")));
+        w.write_record(&header)?;
+        let first = &family.profiles[0];
+        for n in 0..first.samples() {
+            let mut row = vec![first.position(n).to_string()];
+            row.extend(family.profiles.iter().map(|p| p.flux_wb[n].to_string()));
+            w.write_record(&row)?;
+        }
+        w.flush()?;
+    }
+    if args.json {
+        let j = FamilyJson {
+            strategy: "speed-scheduled",
+            bus_voltage_v: bus,
+            top_speed: family.top_speed,
+            speeds: family.speeds.clone(),
+            profiles,
+            seconds,
+        };
+        println!("{}", serde_json::to_string(&j)?);
+        return Ok(());
+    }
+    println!("speed-scheduled family of {} at {} under {bus} V, {} samples", motor.name(), a.torque, a.samples);
+    println!("{:>10} {:>12} {:>12} {:>10} {:>10}", "speed", "loss (W)", "peak V", "peak A", "min Wb");
+    for (w, r) in family.speeds.iter().zip(&profiles) {
+        println!(
+            "{w:10.4} {:12.2} {:12.1} {:10.2} {:10.4}",
+            r.mean_copper_loss_w, r.peak_voltage_v, r.peak_current_a, r.min_flux_wb
+        );
+    }
+    if family.speeds.len() < speeds.len() {
+        println!("above {:.4} even the minimum-peak-voltage profile needs more than {bus} V", family.top_speed);
+    }
+    println!("designed in {seconds:.3} s");
     Ok(())
 }
 

@@ -12,7 +12,7 @@ use vr_core::{Motor, TorqueCoefficient};
 
 use super::convex::min_loss_convex;
 use super::{Grid, SlpOptions};
-use crate::profile::SampledProfile;
+use crate::profile::{Interpolation, ProfileTable, SampledProfile, ScheduledFeedforward, SpeedBlend};
 use crate::{ControlError, Result};
 
 const STRATEGY: &str = "speed-scheduled";
@@ -36,11 +36,18 @@ pub fn speed_scheduled<M: TorqueCoefficient>(
         return Ok(SampledProfile { strategy: STRATEGY.into(), design_speed: speed, ..copper });
     }
     let difference = bus_voltage_v * spacing2 / speed;
-    // The solver meets its cones to about 1e-6 of the slope: aim that much below the bus.
-    let aim = difference * (1.0 - 1e-5);
-    let solved = min_loss_convex(motor, &grid, &copper.flux_wb, torque, aim, options.max_iterations, STRATEGY)?;
-    if let Some(phi) = solved.filter(|phi| super::peak_difference(phi) <= difference) {
-        return Ok(grid.profile(STRATEGY, torque, speed, phi));
+    // The solver meets its cones to about 1e-6 of the slope (less when it ends `AlmostSolved`): aim
+    // that much below the bus, and further below if the result still passes it.
+    for margin in [1e-5, 1e-4, 1e-3] {
+        let aim = difference * (1.0 - margin);
+        let solved = min_loss_convex(motor, &grid, &copper.flux_wb, torque, aim, options.max_iterations, STRATEGY)?;
+        match solved {
+            Some(phi) if super::peak_difference(&phi) <= difference => {
+                return Ok(grid.profile(STRATEGY, torque, speed, phi));
+            }
+            Some(_) => continue,
+            None => break,
+        }
     }
     // No profile under the bus (or the solver could not tell): the voltage optimum says how much
     // is needed, and is the answer itself if it fits after all.
@@ -109,6 +116,16 @@ impl ScheduledFamily {
         let t = (s - w0) / (w1 - w0);
         let (a, b) = (self.profiles[k - 1].flux_wb[n].powi(2), self.profiles[k].flux_wb[n].powi(2));
         (a + t * (b - a)).sqrt()
+    }
+
+    /// The family as a drive's feedforward: one table per speed, blended as `blend` says.
+    pub fn feedforward(&self, interpolation: Interpolation, blend: SpeedBlend) -> Result<ScheduledFeedforward> {
+        let tables = self
+            .profiles
+            .iter()
+            .map(|p| ProfileTable::new(p.clone()).map(|t| t.interpolation(interpolation)))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(ScheduledFeedforward::new(STRATEGY, self.speeds.clone(), tables)?.blend(blend))
     }
 
     /// The blended profile at `speed`.

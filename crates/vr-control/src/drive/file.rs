@@ -24,8 +24,8 @@ use super::loops::{
 };
 use super::sim::{Integration, Load, Measurement, TorqueCommand};
 use super::{Drive, DriveBuilder};
-use crate::design::{design, DesignPoint, Strategy};
-use crate::profile::{Interpolation, ProfileTable, TableFeedforward};
+use crate::design::{design, DesignPoint, ScheduledFamily, SlpOptions, Strategy};
+use crate::profile::{FeedforwardStrategy, Interpolation, ProfileTable, SpeedBlend, TableFeedforward};
 use crate::{ControlError, Result};
 
 /// `Drive(...)`: the whole file.
@@ -116,6 +116,26 @@ pub enum FeedforwardFile {
         /// Interpolation.
         #[serde(default)]
         interpolation: Interpolation,
+    },
+    /// A speed-scheduled family: minimum copper loss under the bus at each speed, blended in `Phi²`
+    /// between the two nearest speeds at run time.
+    Scheduled {
+        /// Design torque.
+        torque: f64,
+        /// Speeds of the family (increasing, non-negative); those above what the bus allows are
+        /// dropped, and the last feasible profile is used above.
+        speeds: Vec<f64>,
+        /// Samples per step.
+        samples: usize,
+        /// Bus voltage of the design (defaults to the inverter's).
+        #[serde(default)]
+        bus_voltage_v: Option<f64>,
+        /// Interpolation.
+        #[serde(default)]
+        interpolation: Interpolation,
+        /// Between speeds: `Interpolate` (default) or `NextFaster`.
+        #[serde(default)]
+        blend: SpeedBlend,
     },
 }
 
@@ -223,19 +243,26 @@ impl DriveFile {
                 })?
             }
         };
-        let FeedforwardFile::Profile { strategy, torque, speed, samples, bus_voltage_v, interpolation } =
-            self.feedforward;
-        let s = Strategy::from_cli_name(&strategy)?;
-        let point = DesignPoint {
-            torque,
-            speed,
-            samples,
-            bus_voltage_v: Some(bus_voltage_v.unwrap_or(self.inverter.bus_voltage_v)),
+        // The controller designs its profiles on its own model.
+        let ff: Box<dyn FeedforwardStrategy> = match self.feedforward {
+            FeedforwardFile::Profile { strategy, torque, speed, samples, bus_voltage_v, interpolation } => {
+                let s = Strategy::from_cli_name(&strategy)?;
+                let point = DesignPoint {
+                    torque,
+                    speed,
+                    samples,
+                    bus_voltage_v: Some(bus_voltage_v.unwrap_or(self.inverter.bus_voltage_v)),
+                };
+                let profile = design(&estimate, s, &point)?;
+                let table = ProfileTable::new(profile)?.interpolation(interpolation);
+                Box::new(TableFeedforward::new(strategy.clone(), table))
+            }
+            FeedforwardFile::Scheduled { torque, speeds, samples, bus_voltage_v, interpolation, blend } => {
+                let bus = bus_voltage_v.unwrap_or(self.inverter.bus_voltage_v);
+                let family = ScheduledFamily::design(&estimate, torque, &speeds, bus, samples, &SlpOptions::default())?;
+                Box::new(family.feedforward(interpolation, blend)?)
+            }
         };
-        // The controller designs its profile on its own model.
-        let profile = design(&estimate, s, &point)?;
-        let table = ProfileTable::new(profile)?.interpolation(interpolation);
-        let ff = Box::new(TableFeedforward::new(strategy.clone(), table));
         let n = plant.n_phases();
         let inner: Box<dyn InnerLoop> = match self.inner_loop {
             InnerLoopFile::SlidingModeCurrent { sample_rate_hz } => {
