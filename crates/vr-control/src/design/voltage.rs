@@ -86,8 +86,11 @@ pub fn min_voltage<M: TorqueCoefficient>(
         };
     let mut best = peak_difference(&phi);
     let n = grid.n;
+    let mut converged = false;
+    let mut last_predicted = f64::NAN;
     for _ in 0..options.max_iterations {
         if trust < options.min_trust * lim {
+            converged = true; // no step, however small, improves the peak
             break;
         }
         let lp = if squared {
@@ -97,8 +100,10 @@ pub fn min_voltage<M: TorqueCoefficient>(
         };
         let x = lp.solve().map_err(|reason| ControlError::Solver { strategy: STRATEGY.into(), reason })?;
         let predicted = best - x[n];
+        last_predicted = predicted / best;
         if predicted <= options.tolerance * best {
-            break; // the linear model sees no further descent: converged
+            converged = true; // the linear model sees no further descent
+            break;
         }
         let mut cand: Vec<f64> = if squared {
             x[..n].iter().map(|v| v.clamp(0.0, lim * lim).sqrt()).collect()
@@ -116,6 +121,16 @@ pub fn min_voltage<M: TorqueCoefficient>(
             best = e;
         }
         trust = next_trust(trust, ratio, lim);
+    }
+    if !converged {
+        return Err(ControlError::Solver {
+            strategy: STRATEGY.into(),
+            reason: format!(
+                "sequential LP did not converge in {} LPs on {n} samples (the last LP still predicted {:.2e} \
+                 of the peak; tolerance {:.1e}): raise max_iterations or the tolerance",
+                options.max_iterations, last_predicted, options.tolerance
+            ),
+        });
     }
     if options.polish_loss && !squared {
         // The minimum peak is reached by many profiles: keep the one with the least copper loss (on
@@ -248,5 +263,13 @@ mod tests {
             let simplex = lp.solve_microlp().unwrap();
             assert!((ipm - simplex).abs() <= 1e-6 * simplex.abs(), "{what}: clarabel {ipm} vs microlp {simplex}");
         }
+    }
+
+    #[test]
+    fn an_slp_that_does_not_converge_says_so() {
+        let motor = vr_rs1410::rs1410();
+        let o = SlpOptions { max_iterations: 2, ..SlpOptions::default() };
+        let e = min_voltage(&motor, 170.0, 1.0, 60, &o).unwrap_err().to_string();
+        assert!(e.contains("did not converge in 2 LPs on 60 samples"), "{e}");
     }
 }
