@@ -9,7 +9,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use vr_drive::control::design::{min_voltage, SlpOptions};
 use vr_drive::control::drive::{
-    DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, LoopInput, PhaseCommand, PiCurrent, SlidingModeCurrent,
+    DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, LoopInput, PhaseCommand, PiCurrent,
+    PredictiveSlidingMode, SlidingModeCurrent,
 };
 use vr_drive::control::{current_set_points, FeedforwardStrategy, ProfileTable, TableFeedforward};
 
@@ -36,6 +37,7 @@ fn controller_step_does_not_allocate() {
     let ff = TableFeedforward::new("min-voltage", ProfileTable::new(profile).expect("table"));
     let mut loops: Vec<Box<dyn InnerLoop>> = vec![
         Box::new(SlidingModeCurrent { sample_rate_hz: 50_000.0 }),
+        Box::new(PredictiveSlidingMode { sample_rate_hz: 50_000.0, estimate: motor.clone() }),
         Box::new(HysteresisCurrent::new(50_000.0, 0.05, 3)),
         Box::new(PiCurrent::new(25_000.0, 300.0, 2e5, 3)),
         Box::new(DeadbeatFlux::new(25_000.0, FluxObserver::Model, motor.clone())),

@@ -22,13 +22,21 @@ fn run(mut f: DriveFile, speed: f64) -> vr_drive::control::Result<SimSummary> {
 
 #[test]
 fn sliding_mode_drive_matches_the_paper_figures() {
-    // Measured: 6.9 %, 7.3 %, 8.2 % p-p at 0.2π, π, 2π (MODEL.md's independent run: 6.3, 6.7, 7.1 %).
-    for (w, ripple_max) in [(0.2 * PI, 7.5), (PI, 8.0), (2.0 * PI, 9.0)] {
+    // The shipped drive (predictive level choice): below the paper's 7 % at every speed.
+    for w in [0.2 * PI, PI, 2.0 * PI] {
         let s = run(file("rs1410-sliding-mode.ron"), w).unwrap();
-        assert!(s.torque_ripple_pp_percent <= ripple_max && s.torque_ripple_pp_percent > 3.0, "w {w}: {s:?}");
-        assert!((s.torque_mean - 170.0).abs() <= 0.02 * 170.0, "w {w}: {s:?}");
+        assert!(s.torque_ripple_pp_percent <= 7.0 && s.torque_ripple_pp_percent > 3.0, "w {w}: {s:?}");
+        assert!((s.torque_mean - 170.0).abs() <= 0.005 * 170.0, "w {w}: {s:?}");
         assert!(s.max_switching_hz <= 25_000.0, "w {w}: {s:?}");
         assert!(s.peak_voltage_v <= 300.0);
+    }
+    // The literal sign rule against MODEL.md's independent run (6.3, 6.7, 7.1 % p-p, 22-7 kHz):
+    // within one point, and the mean torque within 2 %.
+    for (w, reference) in [(0.2 * PI, 6.3), (PI, 6.7), (2.0 * PI, 7.1)] {
+        let s = run(file("rs1410-sliding-mode-plain.ron"), w).unwrap();
+        assert!((s.torque_ripple_pp_percent - reference).abs() <= 1.0, "w {w}: {s:?}");
+        assert!((s.torque_mean - 170.0).abs() <= 0.02 * 170.0, "w {w}: {s:?}");
+        assert!((5_000.0..=25_000.0).contains(&s.max_switching_hz), "w {w}: {s:?}");
     }
 }
 
@@ -45,7 +53,8 @@ fn best_loop_is_below_one_and_a_half_percent() {
 #[test]
 fn bad_drive_input_is_refused() {
     let mut f = file("rs1410-sliding-mode.ron");
-    f.inner_loop = vr_drive::control::drive::InnerLoopFile::SlidingModeCurrent { sample_rate_hz: 30_000.0 };
+    f.inner_loop =
+        vr_drive::control::drive::InnerLoopFile::SlidingModeCurrent { sample_rate_hz: 30_000.0, predictive: false };
     match run(f, PI) {
         Err(ControlError::OutOfRange { field, .. }) => assert_eq!(field, "inner_loop.sample_rate_hz"),
         other => panic!("expected a sample-rate error, got {other:?}"),
@@ -84,7 +93,8 @@ fn with_loop(name: &str, inner: vr_drive::control::drive::InnerLoopFile) -> Driv
 fn every_inner_loop_tracks_and_keeps_the_energy_balance() {
     use vr_drive::control::drive::{FluxObserver, InnerLoopFile};
     let loops = [
-        (InnerLoopFile::SlidingModeCurrent { sample_rate_hz: 50_000.0 }, 9.0),
+        (InnerLoopFile::SlidingModeCurrent { sample_rate_hz: 50_000.0, predictive: false }, 9.0),
+        (InnerLoopFile::SlidingModeCurrent { sample_rate_hz: 50_000.0, predictive: true }, 7.0),
         (InnerLoopFile::HysteresisCurrent { sample_rate_hz: 50_000.0, band_a: 0.05 }, 10.0),
         (InnerLoopFile::PiCurrent { pwm_hz: 25_000.0, kp: 300.0, ki: 200_000.0 }, 12.0),
         (InnerLoopFile::DeadbeatFlux { pwm_hz: 25_000.0, observer: FluxObserver::Model }, 1.5),

@@ -17,6 +17,7 @@ use vr_drive::core::{Magnetics, Mechanics, Motor, MotorParams, PhaseGeometry};
 use crate::profile::{design_timed, plot_profile, write_csv};
 
 const SLIDING: &str = include_str!("../../../examples/configs/rs1410-sliding-mode.ron");
+const SLIDING_PLAIN: &str = include_str!("../../../examples/configs/rs1410-sliding-mode-plain.ron");
 const BEST: &str = include_str!("../../../examples/configs/rs1410-best.ron");
 
 pub fn run(out: &Path) -> Result<()> {
@@ -82,7 +83,11 @@ pub fn run(out: &Path) -> Result<()> {
 
     // 3. Closed loop: the identified model in the controller, the reference motor as the plant.
     let mut runs = Vec::new();
-    for (name, text) in [("paper: sliding-mode current", SLIDING), ("best: deadbeat flux, PWM", BEST)] {
+    for (name, text) in [
+        ("paper: sliding mode, sign rule", SLIDING_PLAIN),
+        ("sliding mode, predictive level", SLIDING),
+        ("best: deadbeat flux, PWM", BEST),
+    ] {
         for speed in [0.2 * PI, PI, 2.0 * PI] {
             bar.set_message(format!("{name} at {speed:.3} rad/s"));
             let mut f = parse_drive_file(text)?;
@@ -91,7 +96,7 @@ pub fn run(out: &Path) -> Result<()> {
             f.load = Load::ConstantSpeed { speed };
             f.duration_s = 0.04;
             let mut d = f.into_drive(crate::simulate::resolver(Path::new(".")))?;
-            let trace_it = speed == PI;
+            let trace_it = speed == PI && text != SLIDING_PLAIN;
             let (s, trace) = d.run(if trace_it { Some(1) } else { None })?;
             if let Some(tr) = trace {
                 let tag = if text == SLIDING { "sliding-mode" } else { "best" };

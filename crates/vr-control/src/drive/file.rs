@@ -20,7 +20,8 @@ use vr_core::file::MotorFile;
 use vr_core::{Magnetics, Motor, MotorParams, SeparableModel};
 
 use super::loops::{
-    Bridge, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, PiCurrent, SlidingModeCurrent,
+    Bridge, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, PiCurrent, PredictiveSlidingMode,
+    SlidingModeCurrent,
 };
 use super::sim::{Integration, Load, Measurement, TorqueCommand};
 use super::{Drive, DriveBuilder};
@@ -147,6 +148,10 @@ pub enum InnerLoopFile {
     SlidingModeCurrent {
         /// Hz.
         sample_rate_hz: f64,
+        /// Choose the level by a one-period prediction with the controller's model (see
+        /// `PredictiveSlidingMode`) instead of the sign of the current error alone (the paper's).
+        #[serde(default)]
+        predictive: bool,
     },
     /// Hysteresis-band current control.
     HysteresisCurrent {
@@ -265,9 +270,13 @@ impl DriveFile {
         };
         let n = plant.n_phases();
         let inner: Box<dyn InnerLoop> = match self.inner_loop {
-            InnerLoopFile::SlidingModeCurrent { sample_rate_hz } => {
+            InnerLoopFile::SlidingModeCurrent { sample_rate_hz, predictive } => {
                 positive("inner_loop.sample_rate_hz", sample_rate_hz)?;
-                Box::new(SlidingModeCurrent { sample_rate_hz })
+                if predictive {
+                    Box::new(PredictiveSlidingMode { sample_rate_hz, estimate: estimate.clone() })
+                } else {
+                    Box::new(SlidingModeCurrent { sample_rate_hz })
+                }
             }
             InnerLoopFile::HysteresisCurrent { sample_rate_hz, band_a } => {
                 positive("inner_loop.sample_rate_hz", sample_rate_hz)?;

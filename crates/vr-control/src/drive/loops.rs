@@ -108,6 +108,41 @@ impl InnerLoop for SlidingModeCurrent {
     }
 }
 
+/// The sampled sliding-mode current loop with a one-period prediction: of the two levels `+V` and
+/// `-V`, the one whose predicted flux at the next sample lands closer to the set point there. With
+/// the flux estimated from the current error, `Phi ≈ Phi*(x) + (i - i*) / (∂i/∂Phi)` (controller's
+/// model), that is the sign of `(i* - i) / (∂i/∂Phi) + Phi*(x + w T) - Phi*(x) + r i T`: the current
+/// error, biased by the flux the set point needs over the period. Where the bus leaves little
+/// margin over the back-EMF (high speed) the plain sign of the error overshoots on one side and
+/// recovers slowly; the prediction does not.
+pub struct PredictiveSlidingMode<M> {
+    /// Sample rate (Hz).
+    pub sample_rate_hz: f64,
+    /// The controller's model of the motor (may differ from the plant).
+    pub estimate: Motor<M>,
+}
+
+impl<M: MagneticModel + Send> InnerLoop for PredictiveSlidingMode<M> {
+    fn name(&self) -> &str {
+        "predictive sliding-mode current"
+    }
+    fn sample_rate_hz(&self) -> f64 {
+        self.sample_rate_hz
+    }
+    fn step(&mut self, u: &LoopInput<'_>, out: &mut [PhaseCommand]) {
+        let dt = 1.0 / self.sample_rate_hz;
+        let r = self.estimate.resistance_ohm();
+        for (j, o) in out.iter_mut().enumerate() {
+            let xj = self.estimate.phase_position(u.x, j);
+            let d = self.estimate.magnetics().dcurrent_dflux(xj, u.flux_ref[j]);
+            let s = (u.current_ref[j] - u.current_a[j]) / d
+                + (u.flux_ref_next[j] - u.flux_ref[j])
+                + r * u.current_a[j] * dt;
+            *o = PhaseCommand::Level(if s >= 0.0 { u.bus_voltage_v } else { -u.bus_voltage_v });
+        }
+    }
+}
+
 /// Hysteresis-band current control: switch to `+V` below the band, `-V` above it, keep the state
 /// inside it (sampled).
 #[derive(Debug, Clone)]

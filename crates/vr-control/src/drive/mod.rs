@@ -14,7 +14,7 @@ mod sim;
 pub use file::{parse_drive_file, DriveFile, EstimateFile, FeedforwardFile, InnerLoopFile, InverterFile, MotorSource};
 pub use loops::{
     Bridge, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, LoopInput, PhaseCommand, PiCurrent,
-    SlidingModeCurrent,
+    PredictiveSlidingMode, SlidingModeCurrent,
 };
 pub use outer::{OpenTorque, OuterLoop, PositionPid, Trajectory, VelocityPi};
 #[cfg(feature = "std")]
