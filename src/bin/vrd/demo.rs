@@ -129,10 +129,10 @@ pub fn run(out: &Path) -> Result<()> {
     let ratio = rows[1].2.mean_copper_loss_w / rows[0].2.mean_copper_loss_w;
     println!("loss ratio voltage-optimal / copper-optimal: {ratio:.2} (paper: about 1.7; MODEL.md reference 1.81)\n");
     println!("closed loop at 170 N·m, constant speed, 300 V bus");
-    println!("{:28} {:>9} {:>10} {:>10} {:>11}", "drive", "speed", "T mean", "ripple %", "switch kHz");
+    println!("{:32} {:>9} {:>10} {:>10} {:>11}", "drive", "speed", "T mean", "ripple %", "switch kHz");
     for (name, speed, s) in &runs {
         println!(
-            "{:28} {:9.4} {:10.2} {:10.2} {:11.1}",
+            "{:32} {:9.4} {:10.2} {:10.2} {:11.1}",
             name,
             speed,
             s.torque_mean,
