@@ -1,8 +1,9 @@
-//! Model benchmarks: one RK4 step of the three-phase RS-1410, and one evaluation of its phases.
+//! Model benchmarks: one RK4 step of the three-phase RS-1410 (generic, and the constant-speed path
+//! of the drive), and one evaluation of its phases.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
-use vr_drive::core::{MotorOde, Rk4};
+use vr_drive::core::{ConstantSpeedRk4, MotorOde, Rk4};
 
 fn rk4_step(c: &mut Criterion) {
     let motor = vr_drive::rs1410::rs1410();
@@ -15,6 +16,19 @@ fn rk4_step(c: &mut Criterion) {
             rk.step(black_box(&ode), 0.0, &mut y, 1e-6);
             // Keep the state bounded so every iteration does the same work.
             y[0] = y[0].clamp(-0.8, 0.8);
+        })
+    });
+    // The drive's path at constant speed: currents and torque at the step's start, then one step.
+    let sep = motor.magnetics().clone();
+    let mut fast = ConstantSpeedRk4::new(&sep, motor.layout(), 1.5, 0.01, 3.0, 1e-6).expect("separable");
+    let mut flux = [0.4, 0.2, 0.6];
+    let mut cur = [0.0; 3];
+    c.bench_function("constant-speed rk4 step with currents and torque, RS-1410 (3 phases)", |b| {
+        b.iter(|| {
+            let t = fast.currents_and_torque(&flux, &mut cur);
+            fast.step(&mut flux, black_box(&[120.0, -80.0, 40.0]), &cur);
+            flux[0] = flux[0].clamp(-0.8, 0.8);
+            black_box(t)
         })
     });
     let mut i = [0.0; 3];

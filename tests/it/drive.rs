@@ -135,7 +135,9 @@ fn delay_noise_quantization_and_the_adaptive_integrator() {
     let mut f = file("rs1410-best.ron");
     f.computation_delay = true;
     let s = run(f, PI).unwrap();
-    assert!((s.torque_mean - 170.0).abs() < 1.0 && s.torque_ripple_pp_percent < 10.0, "{s:?}");
+    // The loop predicts the flux at the start of the period its voltage acts over: as good as
+    // without the delay (1.1 % p-p at π rad/s).
+    assert!((s.torque_mean - 170.0).abs() < 0.5 && s.torque_ripple_pp_percent < 1.5, "{s:?}");
     // Noisy, quantized sensors: still close to the set point.
     let mut f = file("rs1410-best.ron");
     f.measurement = Measurement { current_noise_a: 0.01, current_quantum_a: 0.005, position_quantum: 6e-6, seed: 3 };

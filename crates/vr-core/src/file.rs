@@ -178,6 +178,12 @@ impl MagneticModel for Magnetics {
     fn currents(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
         dispatch!(self, m => m.currents(x, layout, flux, current))
     }
+    fn as_separable(&self) -> Option<&SeparableModel> {
+        match self {
+            Magnetics::Separable(m) => Some(m),
+            Magnetics::Tabulated(_) => None,
+        }
+    }
 }
 
 impl TorqueCoefficient for Magnetics {

@@ -25,6 +25,7 @@ extern crate alloc;
 pub mod conformance;
 mod error;
 #[cfg(feature = "std")]
+mod fast;
 pub mod file;
 mod geometry;
 #[cfg(feature = "std")]
@@ -39,6 +40,7 @@ pub mod tabulated;
 
 pub use error::{CoreError, Result};
 #[cfg(feature = "std")]
+pub use fast::{ConstantSpeedRk4, RESEED_STEPS};
 pub use file::{Magnetics, MotorFile};
 pub use geometry::{Geometry, MotionKind, PhaseGeometry};
 pub use magnetics::{MagneticModel, PhaseLayout};

@@ -113,6 +113,12 @@ pub trait MagneticModel {
     fn currents(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
         let _ = self.currents_and_torque(x, layout, flux, current);
     }
+
+    /// The model as the paper's separable model (5), when it is one: lets integrators that know its
+    /// structure take a faster path (see [`crate::ConstantSpeedRk4`]). `None` by default.
+    fn as_separable(&self) -> Option<&crate::SeparableModel> {
+        None
+    }
 }
 
 macro_rules! forward_magnetic_model {
@@ -129,6 +135,9 @@ macro_rules! forward_magnetic_model {
             }
             fn currents(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
                 (**self).currents(x, layout, flux, current)
+            }
+            fn as_separable(&self) -> Option<&crate::SeparableModel> {
+                (**self).as_separable()
             }
         }
     )*};

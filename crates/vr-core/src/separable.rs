@@ -295,6 +295,9 @@ impl MagneticModel for SeparableModel {
     fn currents(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
         self.currents_only(x, layout, flux, current)
     }
+    fn as_separable(&self) -> Option<&SeparableModel> {
+        Some(self)
+    }
 }
 
 impl SeparableModel {

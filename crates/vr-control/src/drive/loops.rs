@@ -61,7 +61,7 @@ pub struct LoopInput<'a> {
     pub delayed: bool,
     /// Average voltages (V) already commanded for the coming period (with a computation delay).
     pub pending_v: &'a [f64],
-    /// Flux set points (Wb) two control periods ahead.
+    /// Flux set points (Wb) two control periods ahead (filled only with a computation delay).
     pub flux_ref_after_next: &'a [f64],
     /// Flux set points (Wb) at this sample.
     pub flux_ref: &'a [f64],
@@ -235,7 +235,9 @@ pub enum FluxObserver {
 }
 
 /// Model-based deadbeat flux control with centre-aligned PWM: the average voltage that takes the
-/// observed flux to the set point one period ahead, `v = (Phi*(x + w T) - Phi^) / T + r^ i`.
+/// observed flux to the set point one period ahead, `v = (Phi*(x + w T) - Phi^) / T + r^ i`; with a
+/// one-period computation delay, from the flux predicted at the start of the period the voltage acts
+/// over to the set point two periods ahead.
 pub struct DeadbeatFlux<M> {
     /// PWM and control rate (Hz).
     pub pwm_hz: f64,
@@ -278,12 +280,17 @@ impl<M: MagneticModel + Send> InnerLoop for DeadbeatFlux<M> {
                 }
             };
             self.flux[j] = phi;
+            // With a computation delay the voltage computed now acts over the next period: predict
+            // the flux at its start from the voltage already commanded, and aim one period further.
+            let (from, target, ahead) = if u.delayed {
+                (phi + (u.pending_v[j] - r * u.current_a[j]) * dt, u.flux_ref_after_next[j], 2.0)
+            } else {
+                (phi, u.flux_ref_next[j], 1.0)
+            };
             // The ohmic drop over the period, at the mean of the present and the target current.
-            let i_next = self
-                .estimate
-                .magnetics()
-                .current(self.estimate.phase_position(u.x + u.speed * dt, j), u.flux_ref_next[j]);
-            let v = (u.flux_ref_next[j] - phi) / dt + r * 0.5 * (u.current_a[j] + i_next);
+            let i_next =
+                self.estimate.magnetics().current(self.estimate.phase_position(u.x + ahead * u.speed * dt, j), target);
+            let v = (target - from) / dt + r * 0.5 * (u.current_a[j] + i_next);
             *o = PhaseCommand::Pwm(v);
         }
         self.started = true;

@@ -4,7 +4,9 @@ use std::time::Instant;
 
 use serde::Serialize;
 use vr_core::math::GaussianNoise;
-use vr_core::{AdaptiveOptions, DormandPrince, MagneticModel, Motor, MotorOde, OdeSystem, Rk4, SpeedMode};
+use vr_core::{
+    AdaptiveOptions, ConstantSpeedRk4, DormandPrince, MagneticModel, Motor, MotorOde, OdeSystem, Rk4, SpeedMode,
+};
 
 use super::loops::{InnerLoop, Inverter, LoopInput, PhaseCommand};
 use super::outer::{OpenTorque, OuterLoop, PositionPid, Trajectory, VelocityPi};
@@ -345,6 +347,14 @@ impl<M: MagneticModel> Drive<M> {
         self.feedforward.flux_set_points(first, y[p + 1], y[p], &mut flux_ref);
         y[..p].copy_from_slice(&flux_ref);
         let mut rk = Rk4::new(p + 2);
+        // At constant speed with the separable model and fixed steps: the specialized RK4 (the same
+        // integration, to rounding, at about half the cost).
+        let mut fast = match (&self.integration, mode) {
+            (Integration::Rk4, SpeedMode::Constant) => self.plant.magnetics().as_separable().and_then(|m| {
+                ConstantSpeedRk4::new(m, self.plant.layout(), self.plant.resistance_ohm(), y[p + 1], y[p], self.step_s)
+            }),
+            _ => None,
+        };
         let mut dp = match self.integration {
             Integration::Rk4 => None,
             Integration::Adaptive { rtol, atol } => {
@@ -386,13 +396,21 @@ impl<M: MagneticModel> Drive<M> {
         let r = self.plant.resistance_ohm();
         let mut edges: Vec<f64> = Vec::with_capacity(2 * p + 2);
         let mut on_at = vec![(0.0, 0.0, 0.0); p];
+        let mut seg_cmd = vec![0.0; p];
         for k in 0..periods {
             let t0 = k as f64 * period;
             let x = y[p + 1];
             let w = y[p];
             let tq = self.outer.torque(t0, x, w, period);
             let reference = self.outer.reference(t0);
-            self.plant.currents_and_torque(x, &y[..p], &mut current);
+            match &fast {
+                Some(f) => {
+                    f.currents_and_torque(&y[..p], &mut current);
+                }
+                None => {
+                    self.plant.currents_and_torque(x, &y[..p], &mut current);
+                }
+            }
             let m = self.measurement;
             for (mi, ci) in measured.iter_mut().zip(&current) {
                 *mi = quantize(
@@ -403,7 +421,9 @@ impl<M: MagneticModel> Drive<M> {
             let xm = quantize(x, m.position_quantum);
             self.feedforward.flux_set_points(tq, xm, w, &mut flux_ref);
             self.feedforward.flux_set_points(tq, xm + w * period, w, &mut flux_next);
-            self.feedforward.flux_set_points(tq, xm + 2.0 * w * period, w, &mut flux_next2);
+            if self.computation_delay {
+                self.feedforward.flux_set_points(tq, xm + 2.0 * w * period, w, &mut flux_next2);
+            }
             current_set_points(&self.estimate, xm, &flux_ref, &mut current_ref);
             let input = LoopInput {
                 t: t0,
@@ -460,10 +480,20 @@ impl<M: MagneticModel> Drive<M> {
                 // RK4: substeps of at most step_s; adaptive: the whole segment, its own steps inside.
                 let n = if dp.is_some() { 1 } else { ((sb - sa) / self.step_s - 1e-9).ceil().max(1.0) as usize };
                 let h = (sb - sa) / n as f64;
+                let h_share = h / period;
+                // The inverter's command of each phase over this segment, and whether the segment
+                // counts in the statistics (they start on a period boundary).
+                for (sc, &(level, a, b)) in seg_cmd.iter_mut().zip(&on_at) {
+                    *sc = if mid >= a && mid < b { level } else { 0.0 };
+                }
+                let in_stats = t0 >= t_stats;
                 for s in 0..n {
                     let t = t0 + sa + s as f64 * h;
                     let x = y[p + 1];
-                    let torque = self.plant.currents_and_torque(x, &y[..p], &mut current);
+                    let torque = match &fast {
+                        Some(f) => f.currents_and_torque(&y[..p], &mut current),
+                        None => self.plant.currents_and_torque(x, &y[..p], &mut current),
+                    };
                     // Energy audit by the trapezoidal rule: the voltage held over the last substep
                     // against the current at both of its ends.
                     let cu_now = r * current.iter().map(|i| i * i).sum::<f64>();
@@ -476,21 +506,19 @@ impl<M: MagneticModel> Drive<M> {
                         e_mech += 0.5 * (mech_start + mech_now) * hp;
                     }
                     for j in 0..p {
-                        let (level, a, b) = on_at[j];
-                        let cmd = if mid >= a && mid < b { level } else { 0.0 };
-                        applied[j] = self.inverter.apply(cmd, current[j]);
-                        avg_applied[j] += applied[j] * h / period;
-                        if t >= t_stats && applied[j] != last_level[j] && !last_level[j].is_nan() {
+                        applied[j] = self.inverter.apply(seg_cmd[j], current[j]);
+                        avg_applied[j] += applied[j] * h_share;
+                        if in_stats && applied[j] != last_level[j] && !last_level[j].is_nan() {
                             changes[j] += 1;
                         }
                         last_level[j] = applied[j];
                     }
-                    if t >= t_stats {
+                    if in_stats {
                         tmin = tmin.min(torque);
                         tmax = tmax.max(torque);
                         tsum += torque * h;
                         wsum += y[p] * h;
-                        lsum += r * current.iter().map(|i| i * i).sum::<f64>() * h;
+                        lsum += cu_now * h;
                         span += h;
                         ipk = current.iter().fold(ipk, |m, i| m.max(i.abs()));
                         vpk = applied.iter().fold(vpk, |m, v| m.max(v.abs()));
@@ -509,8 +537,14 @@ impl<M: MagneticModel> Drive<M> {
                             tr.rows.push(row);
                         }
                     }
-                    ode.voltages_v.copy_from_slice(&applied);
                     prev = Some((h, applied.iter().zip(&current).map(|(v, i)| v * i).sum(), cu_now, mech_now));
+                    if let Some(f) = fast.as_mut() {
+                        f.step_h(&mut y[..p], &applied, &current, h);
+                        y[p + 1] = f.position();
+                        step_count += 1;
+                        continue;
+                    }
+                    ode.voltages_v.copy_from_slice(&applied);
                     ode.load_torque = match self.load {
                         Load::ConstantSpeed { .. } => 0.0,
                         Load::Inertia { torque: lt, .. } => lt.at(t, x, y[p]),
