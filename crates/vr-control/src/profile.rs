@@ -327,7 +327,7 @@ impl ScheduledFeedforward {
         {
             return Err(ControlError::out_of_range(
                 "speeds",
-                format!("{speeds:?} with {} tables", tables.len()),
+                alloc::format!("{speeds:?} with {} tables", tables.len()),
                 "increasing non-negative speeds, one table each",
             ));
         }

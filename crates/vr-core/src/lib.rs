@@ -24,8 +24,8 @@ extern crate alloc;
 #[cfg(feature = "std")]
 pub mod conformance;
 mod error;
-#[cfg(feature = "std")]
 mod fast;
+#[cfg(feature = "std")]
 pub mod file;
 mod geometry;
 #[cfg(feature = "std")]
@@ -39,8 +39,8 @@ mod separable;
 pub mod tabulated;
 
 pub use error::{CoreError, Result};
+pub use fast::{ConstantSpeedRk4, MAX_IRON, RESEED_STEPS};
 #[cfg(feature = "std")]
-pub use fast::{ConstantSpeedRk4, RESEED_STEPS};
 pub use file::{Magnetics, MotorFile};
 pub use geometry::{Geometry, MotionKind, PhaseGeometry};
 pub use magnetics::{MagneticModel, PhaseLayout};
