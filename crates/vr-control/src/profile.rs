@@ -137,6 +137,9 @@ pub struct ProfileTable {
     pub interpolation: Interpolation,
     /// Behaviour above the design torque.
     pub above_design: AboveDesign,
+    /// `1 / period` and the samples per phase shift, cached for the lookup.
+    inv_period: f64,
+    per_phase: usize,
 }
 
 impl ProfileTable {
@@ -149,16 +152,24 @@ impl ProfileTable {
         if positive.samples() < positive.n_phases || positive.samples() % positive.n_phases != 0 {
             return Err(ControlError::out_of_range("samples", positive.samples(), "a multiple of the phase count"));
         }
+        let inv_period = 1.0 / positive.period;
+        let per_phase = positive.samples() / positive.n_phases;
         Ok(ProfileTable {
             positive,
             negative: None,
             interpolation: Interpolation::Linear,
             above_design: AboveDesign::Saturate,
+            inv_period,
+            per_phase,
         })
     }
     /// Use a profile of its own for negative torque (`design_torque` < 0).
     pub fn with_negative(mut self, negative: SampledProfile) -> Result<Self> {
-        if !(negative.design_torque < 0.0) || negative.samples() != self.positive.samples() {
+        if !(negative.design_torque < 0.0)
+            || negative.samples() != self.positive.samples()
+            || negative.period != self.positive.period
+            || negative.n_phases != self.positive.n_phases
+        {
             return Err(ControlError::out_of_range(
                 "negative.design_torque",
                 negative.design_torque,
@@ -217,11 +228,25 @@ impl ProfileTable {
 
     #[inline]
     fn interpolate(&self, p: &SampledProfile, x: f64) -> f64 {
+        let (i0, t) = self.locate(p, x);
+        self.interpolate_at(p, i0, t)
+    }
+
+    /// The sample at or before `x` and the fraction of the way to the next one (both profiles of a
+    /// table share the period and the grid).
+    #[inline]
+    fn locate(&self, p: &SampledProfile, x: f64) -> (usize, f64) {
         let n = p.flux_wb.len();
-        let u = x / p.period;
-        let s = (u - math::floor(u)) * n as f64;
+        let u = x * self.inv_period;
+        let s = (u - math::floor_fast(u)) * n as f64;
         let i0 = (s as usize).min(n - 1);
-        let t = s - i0 as f64;
+        (i0, s - i0 as f64)
+    }
+
+    /// Interpolate between sample `i0` and the next, a fraction `t` of the way.
+    #[inline]
+    fn interpolate_at(&self, p: &SampledProfile, i0: usize, t: f64) -> f64 {
+        let n = p.flux_wb.len();
         let f = &p.flux_wb;
         let i1 = if i0 + 1 == n { 0 } else { i0 + 1 };
         match self.interpolation {
@@ -241,6 +266,31 @@ impl ProfileTable {
                     + (3.0 * p1 - p0 - 3.0 * p2 + p3) * t3)
             }
         }
+    }
+
+    /// Every phase's flux at motor position `x` into `flux`, phase `j` at `x + j shift` (the table
+    /// one step long, `shift` a whole number of its samples): the sample and fraction are found once.
+    #[inline]
+    fn phase_fluxes(&self, x: f64, torque: f64, flux: &mut [f64]) -> bool {
+        let (profile, sign, scale, saturated) = self.scaling(torque);
+        let n = profile.flux_wb.len();
+        let per_phase = self.per_phase;
+        let (i0, t) = self.locate(profile, sign * x);
+        let mut off = 0;
+        for f in flux.iter_mut() {
+            // sign * (x + j shift) is j * per_phase samples after (or, mirrored, before) sign * x;
+            // no integer division on this path.
+            let mut i = if sign > 0.0 { i0 + off } else { i0 + n - off };
+            if i >= n {
+                i -= n;
+            }
+            *f = self.interpolate_at(profile, i, t) * scale;
+            off += per_phase;
+            if off >= n {
+                off -= n;
+            }
+        }
+        saturated
     }
 }
 
@@ -281,6 +331,9 @@ impl FeedforwardStrategy for TableFeedforward {
     }
     #[inline]
     fn flux_set_points(&self, torque: f64, x: f64, _speed: f64, flux: &mut [f64]) -> bool {
+        if flux.len() == self.table.profile().n_phases {
+            return self.table.phase_fluxes(x, torque, flux);
+        }
         let (profile, sign, scale, saturated) = self.table.scaling(torque);
         for (j, f) in flux.iter_mut().enumerate() {
             *f = self.table.interpolate(profile, sign * (x + j as f64 * self.shift)) * scale;

@@ -312,6 +312,29 @@ fn table_interpolates_between_samples() {
     }
 }
 
+#[test]
+fn feedforward_phases_agree_with_the_table_phase_by_phase() {
+    use vr_control::{FeedforwardStrategy, Interpolation, TableFeedforward};
+    let m = rs();
+    let p = min_voltage(&m, 170.0, W, 120, &SlpOptions::default()).unwrap();
+    for interp in [Interpolation::Linear, Interpolation::Smooth] {
+        let table = ProfileTable::new(p.clone()).unwrap().interpolation(interp);
+        let ff = TableFeedforward::new("t", table.clone());
+        let mut flux = [0.0; 3];
+        for k in -500..500 {
+            let x = k as f64 * 0.000_731 + 1e-7;
+            for torque in [170.0, 60.0, -120.0, 250.0] {
+                let sat = ff.flux_set_points(torque, x, 1.0, &mut flux);
+                for (j, f) in flux.iter().enumerate() {
+                    let (want, want_sat) = table.flux(m.phase_position(x, j), torque);
+                    assert!((f - want).abs() <= 1e-12, "{interp:?} x {x} T {torque} phase {j}: {f} vs {want}");
+                    assert_eq!(sat, want_sat);
+                }
+            }
+        }
+    }
+}
+
 /// With the controller's R_1 and resistance 10 % high, a profile designed on the controller's model
 /// is not ripple-free on the plant even if the plant's flux follows it exactly: the torque-sharing
 /// feedforward itself carries the mismatch (about 6.8 % p-p). An inner loop can only add to that, so

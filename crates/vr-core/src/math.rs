@@ -23,6 +23,27 @@ pub fn round(x: f64) -> f64 {
 pub fn floor(x: f64) -> f64 {
     Float::floor(x)
 }
+/// [`floor`] without a library call: the truncating conversion, corrected for negative `x`, where
+/// `|x| < 2^52` (everything a position or table index can be); [`floor`] beyond. On the baseline
+/// x86-64 target `floor` is a call into libm (no SSE4.1 `roundsd`), which dominates a table lookup.
+#[inline]
+pub fn floor_fast(x: f64) -> f64 {
+    if x.abs() < 4.5e15 {
+        let t = x as i64 as f64;
+        if t > x {
+            t - 1.0
+        } else {
+            t
+        }
+    } else {
+        floor(x)
+    }
+}
+/// `x` rounded to the nearest integer (halves up), by [`floor_fast`].
+#[inline]
+pub fn round_fast(x: f64) -> f64 {
+    floor_fast(x + 0.5)
+}
 /// `x^n`.
 #[inline]
 pub fn powi(x: f64, n: i32) -> f64 {
@@ -62,6 +83,19 @@ impl GaussianNoise {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn floor_fast_is_floor() {
+        for x in [0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 2.999_999, -2.000_001, 1e15, -1e15, 3e16, -3e16, 1e300, f64::NAN] {
+            let (a, b) = (floor_fast(x), floor(x));
+            assert!(a == b || (a.is_nan() && b.is_nan()), "{x}: {a} vs {b}");
+        }
+        for k in -2000..2000 {
+            let x = k as f64 * 0.37 + 1e-9;
+            assert_eq!(floor_fast(x), floor(x), "{x}");
+            assert_eq!(round_fast(x), floor(x + 0.5), "{x}");
+        }
+    }
 
     #[test]
     fn gaussian_noise_has_zero_mean_and_unit_variance() {

@@ -60,7 +60,7 @@ fn fast_sin_cos_table(theta: f64) -> (f64, f64) {
     const DELTA_HI: f64 = 0.012271846295334399;
     const DELTA_LO: f64 = 7.750731091254222e-12;
     const INV_DELTA: f64 = N as f64 / (2.0 * std::f64::consts::PI);
-    let n = (theta * INV_DELTA).round();
+    let n = crate::math::round_fast(theta * INV_DELTA);
     let r = (theta - n * DELTA_HI) - n * DELTA_LO;
     let idx = (n as i64 & (N as i64 - 1)) as usize;
     let (sn, cn) = table[idx];
