@@ -158,6 +158,68 @@ impl ConstantSpeedRk4 {
             self.seed();
         }
     }
+
+    /// One whole substep of a drive, fused: the currents (11a) and torque (11b) at the present
+    /// position into `current` (returned: the torque), the voltage each phase then sees,
+    /// `applied[j] = apply(j, current[j])` (the inverter), and the RK4 step of `h` under it. The same
+    /// as [`Self::currents_and_torque`], the inverter and [`Self::step_h`] in turn, with the currents
+    /// and voltages kept in registers on the way from one to the next.
+    #[inline]
+    pub fn substep<A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64],
+        apply: A,
+        h: f64,
+        current: &mut [f64],
+        applied: &mut [f64],
+    ) -> f64 {
+        let n = flux.len();
+        if n % 3 != 0 {
+            let torque = self.currents_and_torque(flux, current);
+            for j in 0..n {
+                applied[j] = apply(j, current[j]);
+            }
+            self.step_h(flux, applied, current, h);
+            return torque;
+        }
+        if h != self.h {
+            let (s, c) = fast_sin_cos(0.5 * self.model.airgap().k() * self.speed * h);
+            self.half = (c, s);
+            self.h = h;
+        }
+        let rot = |(c, s): (f64, f64), (a, b): (f64, f64)| (c * a - s * b, s * a + c * b);
+        let mid = rot(self.cs, self.half);
+        let end = rot(mid, self.half);
+        let phase = (self.step_cos, self.step_sin);
+        fill_value(&self.model, mid, phase, &mut self.r_mid);
+        fill(&self.model, end, phase, &mut self.r_end, Some(&mut self.dr_end));
+        let lanes = Lanes { iron: &self.iron, r: self.resistance_ohm, h, r_mid: &self.r_mid, r_end: &self.r_end };
+        let mut torque = 0.0;
+        for base in (0..n).step_by(3) {
+            let mut f = [0.0; 3];
+            let mut i = [0.0; 3];
+            let mut v = [0.0; 3];
+            for j in 0..3 {
+                f[j] = flux[base + j];
+                i[j] = iron_value(&self.iron, f[j]) + self.r_now[base + j] * f[j];
+                torque -= 0.5 * self.dr_now[base + j] * f[j] * f[j];
+                v[j] = apply(base + j, i[j]);
+                current[base + j] = i[j];
+                applied[base + j] = v[j];
+            }
+            let out = lanes.stages::<3>(base, &f, &v, &i);
+            flux[base..base + 3].copy_from_slice(&out);
+        }
+        self.x += self.speed * h;
+        self.cs = end;
+        core::mem::swap(&mut self.r_now, &mut self.r_end);
+        core::mem::swap(&mut self.dr_now, &mut self.dr_end);
+        self.since_seed += 1;
+        if self.since_seed >= RESEED_STEPS {
+            self.seed();
+        }
+        torque
+    }
 }
 
 /// `a (F_1 + F_2 a + ... + F_8 a^7)` at `a = |phi|` by Estrin's scheme (depth three instead of
@@ -188,18 +250,32 @@ impl Lanes<'_> {
     /// The RK4 stages of phases `base..base + m` (`m <= L`), side by side.
     #[inline(always)]
     fn chunk<const L: usize>(&self, base: usize, m: usize, flux: &mut [f64], v_in: &[f64], i_now: &[f64]) {
-        let (r, h) = (self.r, self.h);
         let mut f = [0.0; L];
         let mut v = [0.0; L];
-        let mut rm = [0.0; L];
-        let mut re = [0.0; L];
-        let mut k1 = [0.0; L];
+        let mut i = [0.0; L];
         for j in 0..m {
             f[j] = flux[base + j];
             v[j] = v_in[base + j];
-            rm[j] = self.r_mid[base + j];
-            re[j] = self.r_end[base + j];
-            k1[j] = v[j] - r * i_now[base + j];
+            i[j] = i_now[base + j];
+        }
+        let out = self.stages::<L>(base, &f, &v, &i);
+        flux[base..base + m].copy_from_slice(&out[..m]);
+    }
+
+    /// RK4 of phases `base..base + L` from fluxes `f`, voltages `v` and present currents `i`: the new
+    /// fluxes (lanes past the phase count are ignored by the caller).
+    #[inline(always)]
+    fn stages<const L: usize>(&self, base: usize, f: &[f64; L], v: &[f64; L], i: &[f64; L]) -> [f64; L] {
+        let (r, h) = (self.r, self.h);
+        let mut rm = [0.0; L];
+        let mut re = [0.0; L];
+        let mut k1 = [0.0; L];
+        for j in 0..L {
+            if base + j < self.r_mid.len() {
+                rm[j] = self.r_mid[base + j];
+                re[j] = self.r_end[base + j];
+            }
+            k1[j] = v[j] - r * i[j];
         }
         let stage = |k: &[f64; L], frac: f64, rr: &[f64; L]| {
             let mut out = [0.0; L];
@@ -212,9 +288,11 @@ impl Lanes<'_> {
         let k2 = stage(&k1, 0.5, &rm);
         let k3 = stage(&k2, 0.5, &rm);
         let k4 = stage(&k3, 1.0, &re);
-        for j in 0..m {
-            flux[base + j] = f[j] + h / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
+        let mut out = [0.0; L];
+        for j in 0..L {
+            out[j] = f[j] + h / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
         }
+        out
     }
 }
 
@@ -242,16 +320,55 @@ fn fill_value(model: &SeparableModel, cs: (f64, f64), phase: (f64, f64), r: &mut
 /// `R` (and `dR/dx`) of every phase, phase 0 at `(cos, sin)(k x) = cs`, the others rotated by `phase`.
 #[inline]
 fn fill(model: &SeparableModel, cs: (f64, f64), phase: (f64, f64), r: &mut [f64], mut dr: Option<&mut Vec<f64>>) {
-    let (mut c, mut s) = cs;
-    for j in 0..r.len() {
-        let (v, d) = model.airgap().value_and_slope_cs(c, s);
-        r[j] = v;
-        if let Some(dr) = dr.as_deref_mut() {
-            dr[j] = d;
+    const L: usize = 4;
+    let n = r.len();
+    if n > L {
+        let (mut c, mut s) = cs;
+        for j in 0..n {
+            let (v, d) = model.airgap().value_and_slope_cs(c, s);
+            r[j] = v;
+            if let Some(dr) = dr.as_deref_mut() {
+                dr[j] = d;
+            }
+            let cn = c * phase.0 - s * phase.1;
+            s = s * phase.0 + c * phase.1;
+            c = cn;
         }
+        return;
+    }
+    // Up to four phases side by side: the harmonic recurrences of all phases run in parallel.
+    let air = model.airgap();
+    let (mut c1, mut s1) = ([1.0; L], [0.0; L]);
+    let (mut c, mut s) = cs;
+    for j in 0..L {
+        c1[j] = c;
+        s1[j] = s;
         let cn = c * phase.0 - s * phase.1;
         s = s * phase.0 + c * phase.1;
         c = cn;
+    }
+    let mut v = [air.r0(); L];
+    let mut d = [0.0; L];
+    let (mut ch, mut sh) = (c1, s1);
+    let (mut cp, mut sp) = ([1.0; L], [0.0; L]);
+    for (m, rm) in air.cos().iter().enumerate() {
+        let mf = (m as f64 + 1.0) * rm;
+        for j in 0..L {
+            v[j] += rm * ch[j];
+            d[j] -= mf * sh[j];
+            let cn = 2.0 * c1[j] * ch[j] - cp[j];
+            let sn = 2.0 * c1[j] * sh[j] - sp[j];
+            cp[j] = ch[j];
+            sp[j] = sh[j];
+            ch[j] = cn;
+            sh[j] = sn;
+        }
+    }
+    r.copy_from_slice(&v[..n]);
+    if let Some(dr) = dr {
+        for j in 0..n {
+            dr[j] = d[j] * air.k();
+        }
     }
 }
 
@@ -299,6 +416,21 @@ mod tests {
             worst = worst.max((fast.position() - y[4]).abs());
         }
         assert!(worst < 1e-11, "largest difference {worst:e}");
+        // The fused substep is the same three operations in one.
+        let mut a = ConstantSpeedRk4::new(&model, motor.layout(), 1.5, 0.2, w, h).unwrap();
+        let mut b = a.clone();
+        let (mut fa, mut fb) = ([0.3, 0.5, 0.7], [0.3, 0.5, 0.7]);
+        let (mut ca, mut cb, mut va, mut vb) = ([0.0; 3], [0.0; 3], [0.0; 3], [0.0; 3]);
+        let apply = |j: usize, i: f64| if j == 1 && i <= 0.0 { 0.0 } else { [250.0, -250.0, 10.0][j] };
+        for _ in 0..3000 {
+            let ta = a.substep(&mut fa, apply, h, &mut ca, &mut va);
+            let tb = b.currents_and_torque(&fb, &mut cb);
+            for j in 0..3 {
+                vb[j] = apply(j, cb[j]);
+            }
+            b.step_h(&mut fb, &vb, &cb, h);
+            assert_eq!((ta, fa, ca, va), (tb, fb, cb, vb));
+        }
         assert!(motor.magnetics().as_separable().is_some());
     }
 }

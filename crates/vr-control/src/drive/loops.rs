@@ -28,7 +28,12 @@ impl Inverter {
     /// The voltage a phase really sees for a command `v` at current `i`.
     #[inline]
     pub fn apply(&self, v: f64, i: f64) -> f64 {
-        let v = v.clamp(-self.bus_voltage_v, self.bus_voltage_v);
+        self.apply_held(v.clamp(-self.bus_voltage_v, self.bus_voltage_v), i)
+    }
+    /// [`Inverter::apply`] for a command already within the bus: the bridge's rule only (an
+    /// asymmetric half-bridge cannot drive a current below zero; its diodes leave the phase open).
+    #[inline]
+    pub fn apply_held(&self, v: f64, i: f64) -> f64 {
         match self.bridge {
             Bridge::AsymmetricHalfBridge if v < 0.0 && i <= 0.0 => 0.0,
             _ => v,

@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use serde::Serialize;
-use vr_core::math::GaussianNoise;
+use vr_core::math::{self, GaussianNoise};
 use vr_core::{
     AdaptiveOptions, ConstantSpeedRk4, DormandPrince, MagneticModel, Motor, MotorOde, OdeSystem, Rk4, SpeedMode,
 };
@@ -397,6 +397,8 @@ impl<M: MagneticModel> Drive<M> {
         let mut edges: Vec<f64> = Vec::with_capacity(2 * p + 2);
         let mut on_at = vec![(0.0, 0.0, 0.0); p];
         let mut seg_cmd = vec![0.0; p];
+        let mut held = vec![0.0; p];
+        let mut flux_start = vec![0.0; p];
         for k in 0..periods {
             let t0 = k as f64 * period;
             let x = y[p + 1];
@@ -456,7 +458,9 @@ impl<M: MagneticModel> Drive<M> {
             edges.push(0.0);
             for (j, c) in cmds.iter().enumerate() {
                 on_at[j] = match *c {
-                    PhaseCommand::Level(v) => (v, 0.0, period),
+                    PhaseCommand::Level(v) => {
+                        (v.clamp(-self.inverter.bus_voltage_v, self.inverter.bus_voltage_v), 0.0, period)
+                    }
                     PhaseCommand::Pwm(v) => {
                         let v = v.clamp(-self.inverter.bus_voltage_v, self.inverter.bus_voltage_v);
                         let d = v.abs() / self.inverter.bus_voltage_v;
@@ -469,8 +473,10 @@ impl<M: MagneticModel> Drive<M> {
                 avg_applied[j] = 0.0;
             }
             edges.push(period);
-            edges.sort_by(f64::total_cmp);
-            edges.dedup_by(|a, b| (*a - *b).abs() < 1e-15);
+            if edges.len() > 2 {
+                edges.sort_by(f64::total_cmp);
+                edges.dedup_by(|a, b| (*a - *b).abs() < 1e-15);
+            }
             for e in 0..edges.len() - 1 {
                 let (sa, sb) = (edges[e], edges[e + 1]);
                 if sb - sa <= 1e-15 {
@@ -478,7 +484,11 @@ impl<M: MagneticModel> Drive<M> {
                 }
                 let mid = 0.5 * (sa + sb);
                 // RK4: substeps of at most step_s; adaptive: the whole segment, its own steps inside.
-                let n = if dp.is_some() { 1 } else { ((sb - sa) / self.step_s - 1e-9).ceil().max(1.0) as usize };
+                let n = if dp.is_some() {
+                    1
+                } else {
+                    (-math::floor_fast(-((sb - sa) / self.step_s - 1e-9))).max(1.0) as usize
+                };
                 let h = (sb - sa) / n as f64;
                 let h_share = h / period;
                 // The inverter's command of each phase over this segment, and whether the segment
@@ -490,8 +500,18 @@ impl<M: MagneticModel> Drive<M> {
                 for s in 0..n {
                     let t = t0 + sa + s as f64 * h;
                     let x = y[p + 1];
-                    let torque = match &fast {
-                        Some(f) => f.currents_and_torque(&y[..p], &mut current),
+                    // The fused path (constant speed, separable model) steps here already: currents,
+                    // inverter and RK4 in one; the flux at the start is kept for the trace.
+                    let fused = fast.is_some();
+                    if fused && trace.is_some() {
+                        flux_start.copy_from_slice(&y[..p]);
+                    }
+                    let torque = match fast.as_mut() {
+                        Some(f) => {
+                            std::mem::swap(&mut applied, &mut held);
+                            let (inv, cmd) = (&self.inverter, &seg_cmd);
+                            f.substep(&mut y[..p], |j, i| inv.apply_held(cmd[j], i), h, &mut current, &mut applied)
+                        }
                         None => self.plant.currents_and_torque(x, &y[..p], &mut current),
                     };
                     // Energy audit by the trapezoidal rule: the voltage held over the last substep
@@ -499,14 +519,17 @@ impl<M: MagneticModel> Drive<M> {
                     let cu_now = r * current.iter().map(|i| i * i).sum::<f64>();
                     let mech_now = torque * y[p];
                     if let Some((hp, vi_start, cu_start, mech_start)) = prev {
-                        let vi_end: f64 = applied.iter().zip(&current).map(|(v, i)| v * i).sum();
+                        let last = if fused { &held } else { &applied };
+                        let vi_end: f64 = last.iter().zip(&current).map(|(v, i)| v * i).sum();
                         e_in += 0.5 * (vi_start + vi_end) * hp;
                         e_in_abs += 0.5 * (vi_start + vi_end).abs() * hp;
                         e_cu += 0.5 * (cu_start + cu_now) * hp;
                         e_mech += 0.5 * (mech_start + mech_now) * hp;
                     }
                     for j in 0..p {
-                        applied[j] = self.inverter.apply(seg_cmd[j], current[j]);
+                        if !fused {
+                            applied[j] = self.inverter.apply_held(seg_cmd[j], current[j]);
+                        }
                         avg_applied[j] += applied[j] * h_share;
                         if in_stats && applied[j] != last_level[j] && !last_level[j].is_nan() {
                             changes[j] += 1;
@@ -527,7 +550,7 @@ impl<M: MagneticModel> Drive<M> {
                         if step_count % d == 0 {
                             let mut row = Vec::with_capacity(4 + 4 * p);
                             row.extend([t, x, y[p], torque]);
-                            row.extend_from_slice(&y[..p]);
+                            row.extend_from_slice(if fused { &flux_start } else { &y[..p] });
                             row.extend_from_slice(&current);
                             row.extend_from_slice(&applied);
                             row.extend_from_slice(&current_ref);
@@ -538,8 +561,7 @@ impl<M: MagneticModel> Drive<M> {
                         }
                     }
                     prev = Some((h, applied.iter().zip(&current).map(|(v, i)| v * i).sum(), cu_now, mech_now));
-                    if let Some(f) = fast.as_mut() {
-                        f.step_h(&mut y[..p], &applied, &current, h);
+                    if let Some(f) = fast.as_ref() {
                         y[p + 1] = f.position();
                         step_count += 1;
                         continue;
