@@ -253,11 +253,9 @@ impl Lanes<'_> {
         let mut f = [0.0; L];
         let mut v = [0.0; L];
         let mut i = [0.0; L];
-        for j in 0..m {
-            f[j] = flux[base + j];
-            v[j] = v_in[base + j];
-            i[j] = i_now[base + j];
-        }
+        f[..m].copy_from_slice(&flux[base..base + m]);
+        v[..m].copy_from_slice(&v_in[base..base + m]);
+        i[..m].copy_from_slice(&i_now[base..base + m]);
         let out = self.stages::<L>(base, &f, &v, &i);
         flux[base..base + m].copy_from_slice(&out[..m]);
     }
