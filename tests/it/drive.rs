@@ -187,3 +187,42 @@ fn a_scheduled_family_feedforward_runs_from_a_drive_file() {
         .unwrap_or_default();
     assert!(err.contains("needs"), "{err}");
 }
+
+#[test]
+fn adaptation_makes_the_best_loop_robust_to_a_wrong_model() {
+    use vr_drive::control::drive::Measurement;
+    // Without adaptation the 10 % error in r and R_1 costs about 9 % p-p.
+    let mut f = file("rs1410-best-mismatch.ron");
+    f.adaptation = None;
+    let s = run(f, PI).unwrap();
+    assert!(s.torque_ripple_pp_percent > 5.0 && s.adaptations == 0, "{s:?}");
+    // With it: at most 3 % p-p at every speed, and the controller ends with the plant's r and R.
+    for w in [0.2 * PI, PI, 2.0 * PI] {
+        let mut f = file("rs1410-best-mismatch.ron");
+        f.load = Load::ConstantSpeed { speed: w };
+        f.duration_s = 0.06;
+        let mut d = f.into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?)).unwrap();
+        let s = d.run(None).unwrap().0;
+        assert!(s.torque_ripple_pp_percent <= 3.0 && s.adaptations >= 1, "w {w}: {s:?}");
+        assert!((s.torque_mean - 170.0).abs() <= 0.01 * 170.0, "w {w}: {s:?}");
+        assert!((d.estimate.resistance_ohm() - 1.5).abs() < 0.01, "w {w}: r {}", d.estimate.resistance_ohm());
+        let sep = d.estimate.magnetics().as_separable().unwrap();
+        assert!((sep.airgap().cos()[0] + 6.0).abs() < 0.03, "w {w}: {:?}", sep.airgap().cos());
+    }
+    // Noisy, quantized sensors: the fits scatter, the ripple stays under 3 %.
+    let mut f = file("rs1410-best-mismatch.ron");
+    f.measurement = Measurement { current_noise_a: 0.01, current_quantum_a: 0.005, position_quantum: 6e-6, seed: 3 };
+    f.load = Load::ConstantSpeed { speed: PI };
+    f.duration_s = 0.06;
+    let s = f
+        .into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?))
+        .unwrap()
+        .run(None)
+        .unwrap()
+        .0;
+    assert!(s.torque_ripple_pp_percent <= 3.0, "{s:?}");
+    // Bad settings are refused by name.
+    let mut f = file("rs1410-best-mismatch.ron");
+    f.adaptation = Some(vr_drive::control::drive::AdaptationFile { window_s: 0.0 });
+    assert!(run(f, PI).unwrap_err().to_string().contains("adaptation.window_s"));
+}

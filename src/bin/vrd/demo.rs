@@ -17,6 +17,7 @@ use vr_drive::core::{Magnetics, Mechanics, Motor, MotorParams, PhaseGeometry};
 use crate::profile::{design_timed, plot_profile, write_csv};
 
 const SLIDING: &str = include_str!("../../../examples/configs/rs1410-sliding-mode.ron");
+const MISMATCH: &str = include_str!("../../../examples/configs/rs1410-best-mismatch.ron");
 const SLIDING_PLAIN: &str = include_str!("../../../examples/configs/rs1410-sliding-mode-plain.ron");
 const BEST: &str = include_str!("../../../examples/configs/rs1410-best.ron");
 
@@ -87,16 +88,20 @@ pub fn run(out: &Path) -> Result<()> {
         ("paper: sliding mode, sign rule", SLIDING_PLAIN),
         ("sliding mode, predictive level", SLIDING),
         ("best: deadbeat flux, PWM", BEST),
+        ("best, r and R_1 10 % off, adaptive", MISMATCH),
     ] {
         for speed in [0.2 * PI, PI, 2.0 * PI] {
             bar.set_message(format!("{name} at {speed:.3} rad/s"));
             let mut f = parse_drive_file(text)?;
             f.motor = MotorSource::Builtin("rs1410".into());
-            f.estimate = EstimateFile::Motor(file.clone());
+            if text != MISMATCH {
+                f.estimate = EstimateFile::Motor(file.clone());
+            }
             f.load = Load::ConstantSpeed { speed };
-            f.duration_s = 0.04;
+            // The adaptive drive fits its model every 10 ms: let it settle within the first quarter.
+            f.duration_s = if text == MISMATCH { 0.08 } else { 0.04 };
             let mut d = f.into_drive(crate::simulate::resolver(Path::new(".")))?;
-            let trace_it = speed == PI && text != SLIDING_PLAIN;
+            let trace_it = speed == PI && (text == SLIDING || text == BEST);
             let (s, trace) = d.run(if trace_it { Some(1) } else { None })?;
             if let Some(tr) = trace {
                 let tag = if text == SLIDING { "sliding-mode" } else { "best" };
@@ -129,10 +134,10 @@ pub fn run(out: &Path) -> Result<()> {
     let ratio = rows[1].2.mean_copper_loss_w / rows[0].2.mean_copper_loss_w;
     println!("loss ratio voltage-optimal / copper-optimal: {ratio:.2} (paper: about 1.7; MODEL.md reference 1.81)\n");
     println!("closed loop at 170 N·m, constant speed, 300 V bus");
-    println!("{:32} {:>9} {:>10} {:>10} {:>11}", "drive", "speed", "T mean", "ripple %", "switch kHz");
+    println!("{:36} {:>9} {:>10} {:>10} {:>11}", "drive", "speed", "T mean", "ripple %", "switch kHz");
     for (name, speed, s) in &runs {
         println!(
-            "{:32} {:9.4} {:10.2} {:10.2} {:11.1}",
+            "{:36} {:9.4} {:10.2} {:10.2} {:11.1}",
             name,
             speed,
             s.torque_mean,

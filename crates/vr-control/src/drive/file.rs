@@ -17,13 +17,14 @@
 
 use serde::{Deserialize, Serialize};
 use vr_core::file::MotorFile;
+use vr_core::identify::RunningFit;
 use vr_core::{Magnetics, Motor, MotorParams, SeparableModel};
 
 use super::loops::{
     Bridge, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, PiCurrent, PredictiveSlidingMode,
     SlidingModeCurrent,
 };
-use super::sim::{Integration, Load, Measurement, TorqueCommand};
+use super::sim::{Adaptation, Integration, Load, Measurement, Rebuilt, TorqueCommand};
 use super::{Drive, DriveBuilder};
 use crate::design::{design, DesignPoint, ScheduledFamily, SlpOptions, Strategy};
 use crate::profile::{FeedforwardStrategy, Interpolation, ProfileTable, SpeedBlend, TableFeedforward};
@@ -60,8 +61,21 @@ pub struct DriveFile {
     /// One control period of computation delay (default false).
     #[serde(default)]
     pub computation_delay: bool,
+    /// Online re-identification of the controller's model (default none).
+    #[serde(default)]
+    pub adaptation: Option<AdaptationFile>,
     /// Run length (s).
     pub duration_s: f64,
+}
+
+/// Online re-identification: every `window_s` the controller fits the resistance and `R(x)` to what it
+/// measured (applied voltages, currents, position), then redesigns its feedforward and rebuilds its
+/// inner loop on the fitted model, until the fit stops changing.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Adaptation", deny_unknown_fields)]
+pub struct AdaptationFile {
+    /// Seconds of data per fit (s); a third of a step's travel at the running speed or more.
+    pub window_s: f64,
 }
 
 fn default_step() -> f64 {
@@ -248,52 +262,37 @@ impl DriveFile {
                 })?
             }
         };
-        // The controller designs its profiles on its own model.
-        let ff: Box<dyn FeedforwardStrategy> = match self.feedforward {
-            FeedforwardFile::Profile { strategy, torque, speed, samples, bus_voltage_v, interpolation } => {
-                let s = Strategy::from_cli_name(&strategy)?;
-                let point = DesignPoint {
-                    torque,
-                    speed,
-                    samples,
-                    bus_voltage_v: Some(bus_voltage_v.unwrap_or(self.inverter.bus_voltage_v)),
+        // The controller designs its profiles on its own model, and builds its loop on it; with
+        // adaptation it does both again on each model it identifies.
+        let bus = self.inverter.bus_voltage_v;
+        let (ff_file, loop_file) = (self.feedforward.clone(), self.inner_loop.clone());
+        let ff = build_feedforward(&ff_file, &estimate, bus)?;
+        let inner = build_inner_loop(&loop_file, &estimate)?;
+        let adaptation = match self.adaptation {
+            None => None,
+            Some(AdaptationFile { window_s }) => {
+                positive("adaptation.window_s", window_s)?;
+                if estimate.magnetics().as_separable().is_none() {
+                    return Err(ControlError::out_of_range(
+                        "adaptation",
+                        "a tabulated estimate",
+                        "a separable controller model (the adaptation fits R0..R_L and r)",
+                    ));
+                }
+                let rebuild = move |old: &Motor<Magnetics>, fit: &RunningFit| -> Result<Rebuilt<Magnetics>> {
+                    let estimate = Motor::new(MotorParams {
+                        name: old.name().to_string(),
+                        geometry: *old.geometry(),
+                        magnetics: Magnetics::Separable(fit.model.clone()),
+                        resistance_ohm: fit.resistance_ohm,
+                        flux_limit_wb: old.flux_limit_wb(),
+                        mechanics: old.mechanics(),
+                    })?;
+                    let feedforward = build_feedforward(&ff_file, &estimate, bus)?;
+                    let inner = build_inner_loop(&loop_file, &estimate)?;
+                    Ok(Rebuilt { estimate, feedforward, inner })
                 };
-                let profile = design(&estimate, s, &point)?;
-                let table = ProfileTable::new(profile)?.interpolation(interpolation);
-                Box::new(TableFeedforward::new(strategy.clone(), table))
-            }
-            FeedforwardFile::Scheduled { torque, speeds, samples, bus_voltage_v, interpolation, blend } => {
-                let bus = bus_voltage_v.unwrap_or(self.inverter.bus_voltage_v);
-                let family = ScheduledFamily::design(&estimate, torque, &speeds, bus, samples, &SlpOptions::default())?;
-                Box::new(family.feedforward(interpolation, blend)?)
-            }
-        };
-        let n = plant.n_phases();
-        let inner: Box<dyn InnerLoop> = match self.inner_loop {
-            InnerLoopFile::SlidingModeCurrent { sample_rate_hz, predictive } => {
-                positive("inner_loop.sample_rate_hz", sample_rate_hz)?;
-                if predictive {
-                    Box::new(PredictiveSlidingMode { sample_rate_hz, estimate: estimate.clone() })
-                } else {
-                    Box::new(SlidingModeCurrent { sample_rate_hz })
-                }
-            }
-            InnerLoopFile::HysteresisCurrent { sample_rate_hz, band_a } => {
-                positive("inner_loop.sample_rate_hz", sample_rate_hz)?;
-                positive("inner_loop.band_a", band_a)?;
-                Box::new(HysteresisCurrent::new(sample_rate_hz, band_a, n))
-            }
-            InnerLoopFile::PiCurrent { pwm_hz, kp, ki } => {
-                positive("inner_loop.pwm_hz", pwm_hz)?;
-                positive("inner_loop.kp", kp)?;
-                if !(ki.is_finite() && ki >= 0.0) {
-                    return Err(ControlError::out_of_range("inner_loop.ki", ki, "a non-negative finite gain"));
-                }
-                Box::new(PiCurrent::new(pwm_hz, kp, ki, n))
-            }
-            InnerLoopFile::DeadbeatFlux { pwm_hz, observer } => {
-                positive("inner_loop.pwm_hz", pwm_hz)?;
-                Box::new(DeadbeatFlux::new(pwm_hz, observer, estimate.clone()))
+                Some(Adaptation { window_s, rebuild: Box::new(rebuild) })
             }
         };
         DriveBuilder::new(plant)
@@ -308,6 +307,66 @@ impl DriveFile {
             .integration(self.integration)
             .measurement(self.measurement)
             .computation_delay(self.computation_delay)
+            .adaptation(adaptation)
             .build()
     }
+}
+
+/// The feedforward a drive file asks for, designed on `estimate`.
+fn build_feedforward(
+    f: &FeedforwardFile,
+    estimate: &Motor<Magnetics>,
+    bus: f64,
+) -> Result<Box<dyn FeedforwardStrategy>> {
+    Ok(match f {
+        FeedforwardFile::Profile { strategy, torque, speed, samples, bus_voltage_v, interpolation } => {
+            let s = Strategy::from_cli_name(strategy)?;
+            let point = DesignPoint {
+                torque: *torque,
+                speed: *speed,
+                samples: *samples,
+                bus_voltage_v: Some(bus_voltage_v.unwrap_or(bus)),
+            };
+            let profile = design(estimate, s, &point)?;
+            let table = ProfileTable::new(profile)?.interpolation(*interpolation);
+            Box::new(TableFeedforward::new(strategy.clone(), table))
+        }
+        FeedforwardFile::Scheduled { torque, speeds, samples, bus_voltage_v, interpolation, blend } => {
+            let bus = bus_voltage_v.unwrap_or(bus);
+            let family = ScheduledFamily::design(estimate, *torque, speeds, bus, *samples, &SlpOptions::default())?;
+            Box::new(family.feedforward(*interpolation, *blend)?)
+        }
+    })
+}
+
+/// The inner loop a drive file asks for, on the controller's model `estimate`.
+fn build_inner_loop(f: &InnerLoopFile, estimate: &Motor<Magnetics>) -> Result<Box<dyn InnerLoop>> {
+    let n = estimate.n_phases();
+    Ok(match *f {
+        InnerLoopFile::SlidingModeCurrent { sample_rate_hz, predictive } => {
+            positive("inner_loop.sample_rate_hz", sample_rate_hz)?;
+            if predictive {
+                Box::new(PredictiveSlidingMode { sample_rate_hz, estimate: estimate.clone() })
+            } else {
+                Box::new(SlidingModeCurrent { sample_rate_hz })
+            }
+        }
+        InnerLoopFile::HysteresisCurrent { sample_rate_hz, band_a } => {
+            positive("inner_loop.sample_rate_hz", sample_rate_hz)?;
+            positive("inner_loop.band_a", band_a)?;
+            Box::new(HysteresisCurrent::new(sample_rate_hz, band_a, n))
+        }
+        InnerLoopFile::PiCurrent { pwm_hz, kp, ki } => {
+            positive("inner_loop.pwm_hz", pwm_hz)?;
+            positive("inner_loop.kp", kp)?;
+            if !(ki.is_finite() && ki >= 0.0) {
+                return Err(ControlError::out_of_range("inner_loop.ki", ki, "a non-negative finite gain"));
+            }
+            Box::new(PiCurrent::new(pwm_hz, kp, ki, n))
+        }
+        InnerLoopFile::DeadbeatFlux { pwm_hz, observer } => {
+            positive("inner_loop.pwm_hz", pwm_hz)?;
+            Box::new(DeadbeatFlux::new(pwm_hz, observer, estimate.clone()))
+        }
+    })
 }

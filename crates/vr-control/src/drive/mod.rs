@@ -11,14 +11,20 @@ mod outer;
 mod sim;
 
 #[cfg(feature = "std")]
-pub use file::{parse_drive_file, DriveFile, EstimateFile, FeedforwardFile, InnerLoopFile, InverterFile, MotorSource};
+pub use file::{
+    parse_drive_file, AdaptationFile, DriveFile, EstimateFile, FeedforwardFile, InnerLoopFile, InverterFile,
+    MotorSource,
+};
 pub use loops::{
     Bridge, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, LoopInput, PhaseCommand, PiCurrent,
     PredictiveSlidingMode, SlidingModeCurrent,
 };
 pub use outer::{OpenTorque, OuterLoop, PositionPid, Trajectory, VelocityPi};
 #[cfg(feature = "std")]
-pub use sim::{Drive, Integration, Load, LoadTorque, Measurement, SimSummary, TorqueCommand, Trace, MAX_TRACE_ROWS};
+pub use sim::{
+    Adaptation, Drive, Integration, Load, LoadTorque, Measurement, RebuildFn, Rebuilt, SimSummary, TorqueCommand,
+    Trace, MAX_TRACE_ROWS,
+};
 
 #[cfg(feature = "std")]
 use alloc::boxed::Box;
@@ -48,6 +54,7 @@ pub struct DriveBuilder<M> {
     measurement: Measurement,
     computation_delay: bool,
     integration: Integration,
+    adaptation: Option<Adaptation<M>>,
 }
 
 #[cfg(feature = "std")]
@@ -68,7 +75,13 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
             measurement: Measurement::default(),
             computation_delay: false,
             integration: Integration::Rk4,
+            adaptation: None,
         }
+    }
+    /// Online re-identification of the controller's model (none by default).
+    pub fn adaptation(mut self, a: Option<Adaptation<M>>) -> Self {
+        self.adaptation = a;
+        self
     }
     /// Sensor noise and quantization.
     pub fn measurement(mut self, m: Measurement) -> Self {
@@ -159,6 +172,7 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
             measurement: self.measurement,
             computation_delay: self.computation_delay,
             integration: self.integration,
+            adaptation: self.adaptation,
         })
     }
 }

@@ -3,6 +3,7 @@
 use std::time::Instant;
 
 use serde::Serialize;
+use vr_core::identify::{fit_running, RunningFit, RunningRecord};
 use vr_core::math::{self, GaussianNoise};
 use vr_core::{
     AdaptiveOptions, ConstantSpeedRk4, DormandPrince, MagneticModel, Motor, MotorOde, OdeSystem, Rk4, SpeedMode,
@@ -170,6 +171,31 @@ pub struct Drive<M> {
     pub computation_delay: bool,
     /// How the plant is integrated between samples.
     pub integration: Integration,
+    /// Online re-identification of the controller's model, if any.
+    pub adaptation: Option<Adaptation<M>>,
+}
+
+/// What the controller becomes on an identified model.
+pub struct Rebuilt<M> {
+    /// The controller's new model.
+    pub estimate: Motor<M>,
+    /// The feedforward designed on it.
+    pub feedforward: Box<dyn FeedforwardStrategy>,
+    /// The inner loop built on it.
+    pub inner: Box<dyn InnerLoop>,
+}
+
+/// Builds the controller anew from a fitted model: the old estimate and the fit in, the new parts out.
+pub type RebuildFn<M> = Box<dyn FnMut(&Motor<M>, &RunningFit) -> Result<Rebuilt<M>> + Send>;
+
+/// Online re-identification: every `window_s` of run, the resistance and `R(x)` are fitted to what
+/// the controller measured over the window ([`vr_core::identify::fit_running`]) and the controller is
+/// rebuilt on the result, until a fit changes no parameter by more than 0.1 %.
+pub struct Adaptation<M> {
+    /// Seconds of data per fit.
+    pub window_s: f64,
+    /// Rebuilds estimate, feedforward and inner loop from a fit.
+    pub rebuild: RebuildFn<M>,
 }
 
 /// What the controller's sensors add to the truth.
@@ -240,6 +266,8 @@ pub struct SimSummary {
     pub final_speed_error: f64,
     /// Energy balance over the whole run: `100 |∫Σvi - (∫Σri² + ΔW + ∫T w)| / ∫|Σvi|`.
     pub energy_residual_percent: f64,
+    /// How many times the controller was rebuilt on an identified model.
+    pub adaptations: usize,
 }
 
 /// A recorded trace, one row per recorded integration step.
@@ -372,6 +400,10 @@ impl<M: MagneticModel> Drive<M> {
             }
         };
         let mut noise = GaussianNoise::new(self.measurement.seed);
+        // Online re-identification: the record of one window, allocated here.
+        let adapt_samples = self.adaptation.as_ref().map_or(0, |a| (a.window_s / period).round().max(1.0) as usize);
+        let mut record = self.adaptation.as_ref().map(|_| RunningRecord::with_capacity(p, period, adapt_samples + 1));
+        let (mut adaptations, mut adapt_done) = (0usize, false);
         let mut measured = vec![0.0; p];
         let mut pending = vec![PhaseCommand::Level(0.0); p];
         let mut flux_next2 = vec![0.0; p];
@@ -421,6 +453,41 @@ impl<M: MagneticModel> Drive<M> {
                 );
             }
             let xm = quantize(x, m.position_quantum);
+            if let (Some(rec), false) = (record.as_mut(), adapt_done) {
+                // The voltage of the period that just ended belongs to the previous sample.
+                if rec.position.len() > rec.len() {
+                    rec.voltage_v.extend_from_slice(&avg_applied);
+                }
+                rec.position.push(xm);
+                rec.current_a.extend_from_slice(&measured);
+                if rec.len() + 1 >= adapt_samples {
+                    if let (Some(a), Some(guess)) = (self.adaptation.as_mut(), self.estimate.magnetics().as_separable())
+                    {
+                        let old_r = self.estimate.resistance_ohm();
+                        let old: Vec<f64> =
+                            core::iter::once(guess.airgap().r0()).chain(guess.airgap().cos().iter().copied()).collect();
+                        if let Ok(fit) = fit_running(rec, self.estimate.layout().shift, guess, old_r) {
+                            let new: Vec<f64> = core::iter::once(fit.model.airgap().r0())
+                                .chain(fit.model.airgap().cos().iter().copied())
+                                .collect();
+                            let scale = old.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-12);
+                            let change =
+                                old.iter().zip(&new).fold((fit.resistance_ohm - old_r).abs() / old_r, |m, (a, b)| {
+                                    m.max((a - b).abs() / scale)
+                                });
+                            let rebuilt = (a.rebuild)(&self.estimate, &fit)?;
+                            self.estimate = rebuilt.estimate;
+                            self.feedforward = rebuilt.feedforward;
+                            self.inner = rebuilt.inner;
+                            adaptations += 1;
+                            adapt_done = change < 1e-3;
+                        }
+                    }
+                    rec.clear();
+                    rec.position.push(xm);
+                    rec.current_a.extend_from_slice(&measured);
+                }
+            }
             self.feedforward.flux_set_points(tq, xm, w, &mut flux_ref);
             self.feedforward.flux_set_points(tq, xm + w * period, w, &mut flux_next);
             if self.computation_delay {
@@ -618,6 +685,7 @@ impl<M: MagneticModel> Drive<M> {
             max_position_error: max_pos_err,
             final_speed_error: last_speed_err,
             energy_residual_percent,
+            adaptations,
         };
         Ok((summary, trace))
     }
