@@ -226,3 +226,38 @@ fn adaptation_makes_the_best_loop_robust_to_a_wrong_model() {
     f.adaptation = Some(vr_drive::control::drive::AdaptationFile { window_s: 0.0 });
     assert!(run(f, PI).unwrap_err().to_string().contains("adaptation.window_s"));
 }
+
+#[test]
+fn every_inner_loop_follows_a_torque_step() {
+    use vr_drive::control::drive::{FluxObserver, InnerLoopFile, TorqueCommand};
+    // 100 -> 170 N·m at 10 ms, at π rad/s: how soon the torque (from the traced fluxes) is within a
+    // band of the new command for good (the band a little wider than each loop's own ripple), and how
+    // far it overshoots. Raising the flux of the conducting phases by sqrt(1.7) at 300 V takes about
+    // 0.8 ms: every loop but PI reaches the new torque in about that time.
+    let loops = [
+        (InnerLoopFile::SlidingModeCurrent { sample_rate_hz: 50_000.0, predictive: false }, 0.05, 1.0e-3),
+        (InnerLoopFile::SlidingModeCurrent { sample_rate_hz: 50_000.0, predictive: true }, 0.05, 1.0e-3),
+        (InnerLoopFile::HysteresisCurrent { sample_rate_hz: 50_000.0, band_a: 0.05 }, 0.05, 1.0e-3),
+        (InnerLoopFile::PiCurrent { pwm_hz: 25_000.0, kp: 300.0, ki: 200_000.0 }, 0.12, 3.0e-3),
+        (InnerLoopFile::DeadbeatFlux { pwm_hz: 25_000.0, observer: FluxObserver::Model }, 0.02, 1.0e-3),
+        (InnerLoopFile::DeadbeatFlux { pwm_hz: 25_000.0, observer: FluxObserver::Integrator }, 0.02, 1.0e-3),
+    ];
+    for (inner, band, settle_max) in loops {
+        let mut f = with_loop("rs1410-best.ron", inner.clone());
+        f.load = Load::ConstantSpeed { speed: PI };
+        f.torque_command = TorqueCommand::Step { before: 100.0, after: 170.0, at_s: 0.01 };
+        f.duration_s = 0.02;
+        let mut d = f.into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?)).unwrap();
+        let (_, trace) = d.run(Some(10)).unwrap();
+        let rows = trace.unwrap().rows;
+        let before: Vec<f64> = rows.iter().filter(|r| (0.005..0.01).contains(&r[0])).map(|r| r[3]).collect();
+        let mean_before = before.iter().sum::<f64>() / before.len() as f64;
+        assert!((mean_before - 100.0).abs() < 3.0, "{inner:?}: {mean_before} before the step");
+        let after: Vec<&Vec<f64>> = rows.iter().filter(|r| r[0] >= 0.01).collect();
+        let last_out = after.iter().rposition(|r| (r[3] - 170.0).abs() > band * 170.0);
+        let settle = last_out.map_or(0.0, |k| after[k][0] - 0.01);
+        let peak = after.iter().map(|r| r[3]).fold(f64::MIN, f64::max);
+        assert!(settle <= settle_max, "{inner:?}: settles in {settle} s");
+        assert!(peak <= 1.1 * 170.0, "{inner:?}: overshoots to {peak}");
+    }
+}
