@@ -208,7 +208,10 @@ impl ConstantSpeedRk4 {
                 applied[base + j] = v[j];
             }
             let out = lanes.stages::<3>(base, &f, &v, &i);
-            flux[base..base + 3].copy_from_slice(&out);
+            // Element by element: `copy_from_slice` of a run-time length is a call to memmove.
+            for (d, o) in flux[base..base + 3].iter_mut().zip(out) {
+                *d = o;
+            }
         }
         self.x += self.speed * h;
         self.cs = end;
@@ -253,11 +256,14 @@ impl Lanes<'_> {
         let mut f = [0.0; L];
         let mut v = [0.0; L];
         let mut i = [0.0; L];
-        f[..m].copy_from_slice(&flux[base..base + m]);
-        v[..m].copy_from_slice(&v_in[base..base + m]);
-        i[..m].copy_from_slice(&i_now[base..base + m]);
+        // Element by element: `copy_from_slice` of a run-time length is a call to memmove.
+        for j in 0..m {
+            (f[j], v[j], i[j]) = (flux[base + j], v_in[base + j], i_now[base + j]);
+        }
         let out = self.stages::<L>(base, &f, &v, &i);
-        flux[base..base + m].copy_from_slice(&out[..m]);
+        for (d, o) in flux[base..base + m].iter_mut().zip(out) {
+            *d = o;
+        }
     }
 
     /// RK4 of phases `base..base + L` from fluxes `f`, voltages `v` and present currents `i`: the new
@@ -362,7 +368,9 @@ fn fill(model: &SeparableModel, cs: (f64, f64), phase: (f64, f64), r: &mut [f64]
             sh[j] = sn;
         }
     }
-    r.copy_from_slice(&v[..n]);
+    for (d, o) in r.iter_mut().zip(v) {
+        *d = o;
+    }
     if let Some(dr) = dr {
         for j in 0..n {
             dr[j] = d[j] * air.k();
