@@ -191,8 +191,16 @@ impl ConstantSpeedRk4 {
         let mid = rot(self.cs, self.half);
         let end = rot(mid, self.half);
         let phase = (self.step_cos, self.step_sin);
-        fill_value(&self.model, mid, phase, &mut self.r_mid);
-        fill(&self.model, end, phase, &mut self.r_end, Some(&mut self.dr_end));
+        if n == 3 {
+            // Three phases (the common case): midpoint and end, six lanes in one pass.
+            let (rm, re, dre) = fill_mid_end_3(&self.model, mid, end, phase);
+            for j in 0..3 {
+                (self.r_mid[j], self.r_end[j], self.dr_end[j]) = (rm[j], re[j], dre[j]);
+            }
+        } else {
+            fill_value(&self.model, mid, phase, &mut self.r_mid);
+            fill(&self.model, end, phase, &mut self.r_end, Some(&mut self.dr_end));
+        }
         let lanes = Lanes { iron: &self.iron, r: self.resistance_ohm, h, r_mid: &self.r_mid, r_end: &self.r_end };
         let mut torque = 0.0;
         for base in (0..n).step_by(3) {
@@ -298,6 +306,49 @@ impl Lanes<'_> {
         }
         out
     }
+}
+
+/// `R` of three phases at the midpoint `mid` and `R`, `dR/dx` at the end `end` (phase 0's
+/// `(cos, sin)(k x)`, the others rotated by `phase`): six lanes through one harmonic recurrence.
+#[inline(always)]
+fn fill_mid_end_3(
+    model: &SeparableModel,
+    mid: (f64, f64),
+    end: (f64, f64),
+    phase: (f64, f64),
+) -> ([f64; 3], [f64; 3], [f64; 3]) {
+    const L: usize = 6;
+    let air = model.airgap();
+    let (mut c1, mut s1) = ([0.0; L], [0.0; L]);
+    for (start, cs) in [(0, mid), (3, end)] {
+        let (mut c, mut s) = cs;
+        for j in start..start + 3 {
+            c1[j] = c;
+            s1[j] = s;
+            let cn = c * phase.0 - s * phase.1;
+            s = s * phase.0 + c * phase.1;
+            c = cn;
+        }
+    }
+    let mut v = [air.r0(); L];
+    let mut d = [0.0; L];
+    let (mut ch, mut sh) = (c1, s1);
+    let (mut cp, mut sp) = ([1.0; L], [0.0; L]);
+    for (m, rm) in air.cos().iter().enumerate() {
+        let mf = (m as f64 + 1.0) * rm;
+        for j in 0..L {
+            v[j] += rm * ch[j];
+            d[j] -= mf * sh[j];
+            let cn = 2.0 * c1[j] * ch[j] - cp[j];
+            let sn = 2.0 * c1[j] * sh[j] - sp[j];
+            cp[j] = ch[j];
+            sp[j] = sh[j];
+            ch[j] = cn;
+            sh[j] = sn;
+        }
+    }
+    let k = air.k();
+    ([v[0], v[1], v[2]], [v[3], v[4], v[5]], [d[3] * k, d[4] * k, d[5] * k])
 }
 
 /// `R` of every phase only, phase 0 at `(cos, sin)(k x) = cs`, the others rotated by `phase`.
