@@ -22,7 +22,7 @@ pub const RESEED_STEPS: usize = 1024;
 pub struct ConstantSpeedRk4 {
     model: SeparableModel,
     /// `F_1..F_8` (zero-padded) for the fixed-depth polynomial.
-    iron: [f64; MAX_IRON],
+    iron: Iron,
     resistance_ohm: f64,
     step_cos: f64,
     step_sin: f64,
@@ -61,8 +61,12 @@ impl ConstantSpeedRk4 {
         if coeffs.len() > MAX_IRON {
             return None;
         }
-        let mut iron = [0.0; MAX_IRON];
-        iron[..coeffs.len()].copy_from_slice(coeffs);
+        let mut c = [0.0; MAX_IRON];
+        c[..coeffs.len()].copy_from_slice(coeffs);
+        // An odd polynomial of degree five at most (the paper's form, F_2 = F_4 = 0): Horner in Phi².
+        let odd = (coeffs.len() <= 5 && c[1] == 0.0 && c[3] == 0.0 && c[5..].iter().all(|v| *v == 0.0))
+            .then_some([c[0], c[2], c[4]]);
+        let iron = Iron { c, odd };
         let (s, c) = fast_sin_cos(0.5 * model.airgap().k() * speed * h);
         let mut me = ConstantSpeedRk4 {
             model: model.clone(),
@@ -106,7 +110,7 @@ impl ConstantSpeedRk4 {
         let mut torque = 0.0;
         for j in 0..flux.len() {
             let phi = flux[j];
-            current[j] = iron_value(&self.iron, phi) + self.r_now[j] * phi;
+            current[j] = self.iron.value(phi) + self.r_now[j] * phi;
             torque -= 0.5 * self.dr_now[j] * phi * phi;
         }
         torque
@@ -209,7 +213,7 @@ impl ConstantSpeedRk4 {
             let mut v = [0.0; 3];
             for j in 0..3 {
                 f[j] = flux[base + j];
-                i[j] = iron_value(&self.iron, f[j]) + self.r_now[base + j] * f[j];
+                i[j] = self.iron.value(f[j]) + self.r_now[base + j] * f[j];
                 torque -= 0.5 * self.dr_now[base + j] * f[j] * f[j];
                 v[j] = apply(base + j, i[j]);
                 current[base + j] = i[j];
@@ -233,24 +237,41 @@ impl ConstantSpeedRk4 {
     }
 }
 
-/// `a (F_1 + F_2 a + ... + F_8 a^7)` at `a = |phi|` by Estrin's scheme (depth three instead of
-/// eight), signed as `phi`: [`crate::IronPolynomial::value`] with the zero-padded coefficients.
-#[inline(always)]
-fn iron_value(c: &[f64; MAX_IRON], phi: f64) -> f64 {
-    let a = phi.abs();
-    let a2 = a * a;
-    let a4 = a2 * a2;
-    let q0 = c[0] + c[1] * a;
-    let q1 = c[2] + c[3] * a;
-    let q2 = c[4] + c[5] * a;
-    let q3 = c[6] + c[7] * a;
-    let p = (q0 + q1 * a2) + (q2 + q3 * a2) * a4;
-    (p * a).copysign(phi)
+/// The iron polynomial `F` as the stepper evaluates it.
+#[derive(Debug, Clone)]
+struct Iron {
+    /// `F_1..F_8`, zero-padded.
+    c: [f64; MAX_IRON],
+    /// `[F_1, F_3, F_5]` when `F` is odd of degree five at most.
+    odd: Option<[f64; 3]>,
+}
+
+impl Iron {
+    /// `F(phi)`: [`crate::IronPolynomial::value`], to rounding. An odd `F` by Horner in `phi²`
+    /// (depth three), otherwise `a (F_1 + F_2 a + ... + F_8 a^7)` at `a = |phi|` by Estrin's scheme
+    /// (depth four instead of eight), signed as `phi`.
+    #[inline(always)]
+    fn value(&self, phi: f64) -> f64 {
+        if let Some([f1, f3, f5]) = self.odd {
+            let y = phi * phi;
+            return phi * (f1 + y * (f3 + y * f5));
+        }
+        let c = &self.c;
+        let a = phi.abs();
+        let a2 = a * a;
+        let a4 = a2 * a2;
+        let q0 = c[0] + c[1] * a;
+        let q1 = c[2] + c[3] * a;
+        let q2 = c[4] + c[5] * a;
+        let q3 = c[6] + c[7] * a;
+        let p = (q0 + q1 * a2) + (q2 + q3 * a2) * a4;
+        (p * a).copysign(phi)
+    }
 }
 
 /// What one chunk of phases needs for a step.
 struct Lanes<'a> {
-    iron: &'a [f64; MAX_IRON],
+    iron: &'a Iron,
     r: f64,
     h: f64,
     r_mid: &'a [f64],
@@ -293,7 +314,7 @@ impl Lanes<'_> {
             let mut out = [0.0; L];
             for j in 0..L {
                 let p = f[j] + frac * h * k[j];
-                out[j] = v[j] - r * (iron_value(self.iron, p) + rr[j] * p);
+                out[j] = v[j] - r * (self.iron.value(p) + rr[j] * p);
             }
             out
         };
@@ -436,7 +457,16 @@ mod tests {
 
     #[test]
     fn matches_generic_rk4_at_constant_speed() {
-        let model = SeparableModel::new(vec![9.0, 0.0, 3.0, 0.0, 10.0], 0.0, vec![-6.0, 0.9, -0.2], 150.0).unwrap();
+        // The paper's odd iron polynomial, and one with even terms (as identified), and more harmonics.
+        matches_generic(
+            SeparableModel::new(vec![9.0, 0.0, 3.0, 0.0, 10.0], 0.0, vec![-6.0, 0.9, -0.2], 150.0).unwrap(),
+        );
+        matches_generic(
+            SeparableModel::new(vec![8.99, 0.12, 2.61, 0.5, 9.78], 0.1, vec![-6.0, 0.9, -0.2, 0.05], 150.0).unwrap(),
+        );
+    }
+
+    fn matches_generic(model: SeparableModel) {
         let motor = Motor::new(MotorParams {
             name: "rs".into(),
             geometry: Geometry::rotating(150, 3).unwrap(),
