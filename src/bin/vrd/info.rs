@@ -90,8 +90,9 @@ pub fn check(path: &Path) -> Result<()> {
     if is_drive {
         let file = crate::simulate::load_drive_file(path)?;
         let d = crate::simulate::build(path, file)?;
+        let adaptive = d.adaptation.as_ref().map_or(String::new(), |a| format!(", adaptive (every {} s)", a.window_s));
         println!(
-            "{}: ok, drive: {} + {} on \"{}\", bus {} V, {} s",
+            "{}: ok, drive: {} + {} on \"{}\", bus {} V, {} s{adaptive}",
             path.display(),
             d.feedforward.name(),
             d.inner.name(),
