@@ -12,7 +12,7 @@
 use alloc::vec::Vec;
 
 use crate::magnetics::PhaseLayout;
-use crate::separable::{fast_sin_cos, SeparableModel};
+use crate::separable::{fast_sin_cos, rotated_lanes, SeparableModel};
 
 /// Steps between re-seeding the rotated `cos(kx)`, `sin(kx)` from the position.
 pub const RESEED_STEPS: usize = 1024;
@@ -139,7 +139,7 @@ impl ConstantSpeedRk4 {
         let mid = rot(self.cs, self.half);
         let end = rot(mid, self.half);
         let phase = (self.step_cos, self.step_sin);
-        fill_value(&self.model, mid, phase, &mut self.r_mid);
+        fill(&self.model, mid, phase, &mut self.r_mid, None);
         fill(&self.model, end, phase, &mut self.r_end, Some(&mut self.dr_end));
         let lanes = Lanes { iron: &self.iron, r, h, r_mid: &self.r_mid, r_end: &self.r_end };
         // The phases side by side, stage by stage, so that their polynomials run in parallel: three
@@ -202,7 +202,7 @@ impl ConstantSpeedRk4 {
                 (self.r_mid[j], self.r_end[j], self.dr_end[j]) = (rm[j], re[j], dre[j]);
             }
         } else {
-            fill_value(&self.model, mid, phase, &mut self.r_mid);
+            fill(&self.model, mid, phase, &mut self.r_mid, None);
             fill(&self.model, end, phase, &mut self.r_end, Some(&mut self.dr_end));
         }
         let lanes = Lanes { iron: &self.iron, r: self.resistance_ohm, h, r_mid: &self.r_mid, r_end: &self.r_end };
@@ -338,115 +338,44 @@ fn fill_mid_end_3(
     end: (f64, f64),
     phase: (f64, f64),
 ) -> ([f64; 3], [f64; 3], [f64; 3]) {
-    const L: usize = 6;
-    let air = model.airgap();
-    let (mut c1, mut s1) = ([0.0; L], [0.0; L]);
-    for (start, cs) in [(0, mid), (3, end)] {
-        let (mut c, mut s) = cs;
-        for j in start..start + 3 {
-            c1[j] = c;
-            s1[j] = s;
-            let cn = c * phase.0 - s * phase.1;
-            s = s * phase.0 + c * phase.1;
-            c = cn;
-        }
-    }
-    let mut v = [air.r0(); L];
-    let mut d = [0.0; L];
-    let (mut ch, mut sh) = (c1, s1);
-    let (mut cp, mut sp) = ([1.0; L], [0.0; L]);
-    for (m, rm) in air.cos().iter().enumerate() {
-        let mf = (m as f64 + 1.0) * rm;
-        for j in 0..L {
-            v[j] += rm * ch[j];
-            d[j] -= mf * sh[j];
-            let cn = 2.0 * c1[j] * ch[j] - cp[j];
-            let sn = 2.0 * c1[j] * sh[j] - sp[j];
-            cp[j] = ch[j];
-            sp[j] = sh[j];
-            ch[j] = cn;
-            sh[j] = sn;
-        }
-    }
-    let k = air.k();
-    ([v[0], v[1], v[2]], [v[3], v[4], v[5]], [d[3] * k, d[4] * k, d[5] * k])
+    let (cm, sm, _) = rotated_lanes::<3>(mid, phase, 3);
+    let (ce, se, _) = rotated_lanes::<3>(end, phase, 3);
+    let c1 = [cm[0], cm[1], cm[2], ce[0], ce[1], ce[2]];
+    let s1 = [sm[0], sm[1], sm[2], se[0], se[1], se[2]];
+    let (v, d) = model.airgap().value_and_slope_lanes(&c1, &s1);
+    ([v[0], v[1], v[2]], [v[3], v[4], v[5]], [d[3], d[4], d[5]])
 }
 
-/// `R` of every phase only, phase 0 at `(cos, sin)(k x) = cs`, the others rotated by `phase`.
+/// `R` (and `dR/dx`) of every phase, phase 0 at `(cos, sin)(k x) = cs`, the others rotated by `phase`:
+/// up to four phases side by side, more one after the other.
 #[inline]
-fn fill_value(model: &SeparableModel, cs: (f64, f64), phase: (f64, f64), r: &mut [f64]) {
-    let (mut c, mut s) = cs;
-    let air = model.airgap();
-    for rj in r.iter_mut() {
-        let mut v = air.r0();
-        let (mut ch, mut cp) = (c, 1.0);
-        for rm in air.cos() {
-            v += rm * ch;
-            let cn = 2.0 * c * ch - cp;
-            cp = ch;
-            ch = cn;
-        }
-        *rj = v;
-        let cn = c * phase.0 - s * phase.1;
-        s = s * phase.0 + c * phase.1;
-        c = cn;
-    }
-}
-
-/// `R` (and `dR/dx`) of every phase, phase 0 at `(cos, sin)(k x) = cs`, the others rotated by `phase`.
-#[inline]
-fn fill(model: &SeparableModel, cs: (f64, f64), phase: (f64, f64), r: &mut [f64], mut dr: Option<&mut Vec<f64>>) {
+fn fill(model: &SeparableModel, cs: (f64, f64), phase: (f64, f64), r: &mut [f64], dr: Option<&mut Vec<f64>>) {
     const L: usize = 4;
     let n = r.len();
-    if n > L {
-        let (mut c, mut s) = cs;
-        for j in 0..n {
-            let (v, d) = model.airgap().value_and_slope_cs(c, s);
-            r[j] = v;
-            if let Some(dr) = dr.as_deref_mut() {
-                dr[j] = d;
+    if n <= L {
+        let (c1, s1, _) = rotated_lanes::<L>(cs, phase, n);
+        let (v, d) = model.airgap().value_and_slope_lanes(&c1, &s1);
+        for (o, vj) in r.iter_mut().zip(v) {
+            *o = vj;
+        }
+        if let Some(dr) = dr {
+            for (o, dj) in dr.iter_mut().zip(d) {
+                *o = dj;
             }
-            let cn = c * phase.0 - s * phase.1;
-            s = s * phase.0 + c * phase.1;
-            c = cn;
         }
         return;
     }
-    // Up to four phases side by side: the harmonic recurrences of all phases run in parallel.
-    let air = model.airgap();
-    let (mut c1, mut s1) = ([1.0; L], [0.0; L]);
     let (mut c, mut s) = cs;
-    for j in 0..L {
-        c1[j] = c;
-        s1[j] = s;
+    let mut dr = dr;
+    for j in 0..n {
+        let (v, d) = model.airgap().value_and_slope_cs(c, s);
+        r[j] = v;
+        if let Some(dr) = dr.as_deref_mut() {
+            dr[j] = d;
+        }
         let cn = c * phase.0 - s * phase.1;
         s = s * phase.0 + c * phase.1;
         c = cn;
-    }
-    let mut v = [air.r0(); L];
-    let mut d = [0.0; L];
-    let (mut ch, mut sh) = (c1, s1);
-    let (mut cp, mut sp) = ([1.0; L], [0.0; L]);
-    for (m, rm) in air.cos().iter().enumerate() {
-        let mf = (m as f64 + 1.0) * rm;
-        for j in 0..L {
-            v[j] += rm * ch[j];
-            d[j] -= mf * sh[j];
-            let cn = 2.0 * c1[j] * ch[j] - cp[j];
-            let sn = 2.0 * c1[j] * sh[j] - sp[j];
-            cp[j] = ch[j];
-            sp[j] = sh[j];
-            ch[j] = cn;
-            sh[j] = sn;
-        }
-    }
-    for (d, o) in r.iter_mut().zip(v) {
-        *d = o;
-    }
-    if let Some(dr) = dr {
-        for j in 0..n {
-            dr[j] = d[j] * air.k();
-        }
     }
 }
 

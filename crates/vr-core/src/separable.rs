@@ -177,6 +177,32 @@ impl FourierReluctance {
         }
         (r, dr * self.k)
     }
+    /// `(R, dR/dx)` of `L` lanes side by side, lane `j` given `cos(k x_j)` and `sin(k x_j)`: the
+    /// recurrence of [`Self::value_and_slope_cs`], so that the lanes' chains run in parallel.
+    #[inline(always)]
+    pub fn value_and_slope_lanes<const L: usize>(&self, c1: &[f64; L], s1: &[f64; L]) -> ([f64; L], [f64; L]) {
+        let mut r = [self.r0; L];
+        let mut dr = [0.0; L];
+        let (mut ch, mut sh) = (*c1, *s1);
+        let (mut cp, mut sp) = ([1.0; L], [0.0; L]);
+        for (m, rm) in self.cos.iter().enumerate() {
+            let mf = (m + 1) as f64 * rm;
+            for j in 0..L {
+                r[j] += rm * ch[j];
+                dr[j] -= mf * sh[j];
+                let cn = 2.0 * c1[j] * ch[j] - cp[j];
+                let sn = 2.0 * c1[j] * sh[j] - sp[j];
+                cp[j] = ch[j];
+                sp[j] = sh[j];
+                ch[j] = cn;
+                sh[j] = sn;
+            }
+        }
+        for d in dr.iter_mut() {
+            *d *= self.k;
+        }
+        (r, dr)
+    }
     /// `(R(x), dR/dx)`.
     #[inline]
     pub fn value_and_slope(&self, x: f64) -> (f64, f64) {
@@ -191,6 +217,26 @@ impl FourierReluctance {
     pub fn slope(&self, x: f64) -> f64 {
         self.value_and_slope(x).1
     }
+}
+
+/// `cos`, `sin` of `n` phases into the first lanes, phase 0 at `cs`, each next one rotated by `step`
+/// (the electrical angle between phases); returns the lanes and the rotation after the last.
+#[inline(always)]
+pub(crate) fn rotated_lanes<const L: usize>(
+    cs: (f64, f64),
+    step: (f64, f64),
+    n: usize,
+) -> ([f64; L], [f64; L], (f64, f64)) {
+    let (mut c1, mut s1) = ([1.0; L], [0.0; L]);
+    let (mut c, mut s) = cs;
+    for j in 0..n.min(L) {
+        c1[j] = c;
+        s1[j] = s;
+        let cn = c * step.0 - s * step.1;
+        s = s * step.0 + c * step.1;
+        c = cn;
+    }
+    (c1, s1, (c, s))
 }
 
 /// The separable flux-state model of the paper, eq. (5): `i = F(Phi) + R(x) Phi`,
@@ -240,39 +286,17 @@ impl MagneticModel for SeparableModel {
         // phases four at a time, lane by lane, so that their harmonic recurrences and polynomials run
         // side by side instead of one long dependency chain.
         const LANES: usize = 4;
-        let (mut s, mut c) = fast_sin_cos(self.airgap.k * x);
+        let (s0, c0) = fast_sin_cos(self.airgap.k * x);
+        let mut cs = (c0, s0);
         let mut torque = 0.0;
         for (fl, cur) in flux.chunks(LANES).zip(current.chunks_mut(LANES)) {
             let n = fl.len();
-            let mut c1 = [0.0; LANES];
-            let mut s1 = [0.0; LANES];
+            let (c1, s1, next) = rotated_lanes::<LANES>(cs, (layout.step_cos, layout.step_sin), n);
+            cs = next;
             let mut phi = [0.0; LANES];
-            for j in 0..n {
-                c1[j] = c;
-                s1[j] = s;
-                phi[j] = fl[j];
-                let cn = c * layout.step_cos - s * layout.step_sin;
-                s = s * layout.step_cos + c * layout.step_sin;
-                c = cn;
-            }
+            phi[..n].copy_from_slice(fl);
             // R and dR/dx by the Chebyshev recurrence, all lanes at once.
-            let mut r = [self.airgap.r0; LANES];
-            let mut dr = [0.0; LANES];
-            let (mut ch, mut sh) = (c1, s1);
-            let (mut cp, mut sp) = ([1.0; LANES], [0.0; LANES]);
-            for (m, rm) in self.airgap.cos.iter().enumerate() {
-                let mf = (m + 1) as f64 * rm;
-                for j in 0..LANES {
-                    r[j] += rm * ch[j];
-                    dr[j] -= mf * sh[j];
-                    let cn = 2.0 * c1[j] * ch[j] - cp[j];
-                    let sn = 2.0 * c1[j] * sh[j] - sp[j];
-                    cp[j] = ch[j];
-                    sp[j] = sh[j];
-                    ch[j] = cn;
-                    sh[j] = sn;
-                }
-            }
+            let (r, dr) = self.airgap.value_and_slope_lanes(&c1, &s1);
             // F(Phi) by Horner on |Phi|, all lanes at once.
             let mut a = [0.0; LANES];
             let mut acc = [0.0; LANES];
@@ -286,7 +310,7 @@ impl MagneticModel for SeparableModel {
             }
             for j in 0..n {
                 cur[j] = (acc[j] * a[j]).copysign(phi[j]) + r[j] * phi[j];
-                torque -= 0.5 * dr[j] * self.airgap.k * phi[j] * phi[j];
+                torque -= 0.5 * dr[j] * phi[j] * phi[j];
             }
         }
         torque
