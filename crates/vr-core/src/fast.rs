@@ -116,6 +116,45 @@ impl ConstantSpeedRk4 {
         torque
     }
 
+    /// For a step of `h`: the rotation by `k w h / 2` (recomputed when `h` changes), `R` at the
+    /// midpoint and `R`, `dR/dx` at the end into the buffers; returns the end's `(cos, sin)(k x)`.
+    #[inline]
+    fn prepare(&mut self, h: f64, n: usize) -> (f64, f64) {
+        if h != self.h {
+            let (s, c) = fast_sin_cos(0.5 * self.model.airgap().k() * self.speed * h);
+            self.half = (c, s);
+            self.h = h;
+        }
+        let rot = |(c, s): (f64, f64), (a, b): (f64, f64)| (c * a - s * b, s * a + c * b);
+        let mid = rot(self.cs, self.half);
+        let end = rot(mid, self.half);
+        let phase = (self.step_cos, self.step_sin);
+        if n == 3 {
+            // Three phases (the common case): midpoint and end, six lanes in one pass.
+            let (rm, re, dre) = fill_mid_end_3(&self.model, mid, end, phase);
+            for j in 0..3 {
+                (self.r_mid[j], self.r_end[j], self.dr_end[j]) = (rm[j], re[j], dre[j]);
+            }
+        } else {
+            fill(&self.model, mid, phase, &mut self.r_mid, None);
+            fill(&self.model, end, phase, &mut self.r_end, Some(&mut self.dr_end));
+        }
+        end
+    }
+
+    /// Move to the end of a step of `h` whose end is at `end`: the end's `R` become the present ones.
+    #[inline]
+    fn advance(&mut self, end: (f64, f64), h: f64) {
+        self.x += self.speed * h;
+        self.cs = end;
+        core::mem::swap(&mut self.r_now, &mut self.r_end);
+        core::mem::swap(&mut self.dr_now, &mut self.dr_end);
+        self.since_seed += 1;
+        if self.since_seed >= RESEED_STEPS {
+            self.seed();
+        }
+    }
+
     /// One RK4 step of the stepper's `h` under the phase voltages `voltages_v`, from `flux` (updated
     /// in place) and the currents `current_now` at the present position (from
     /// [`Self::currents_and_torque`]).
@@ -128,20 +167,9 @@ impl ConstantSpeedRk4 {
     /// recomputed when `h` changes.
     #[inline]
     pub fn step_h(&mut self, flux: &mut [f64], voltages_v: &[f64], current_now: &[f64], h: f64) {
-        if h != self.h {
-            let (s, c) = fast_sin_cos(0.5 * self.model.airgap().k() * self.speed * h);
-            self.half = (c, s);
-            self.h = h;
-        }
         let n = flux.len();
-        let r = self.resistance_ohm;
-        let rot = |(c, s): (f64, f64), (a, b): (f64, f64)| (c * a - s * b, s * a + c * b);
-        let mid = rot(self.cs, self.half);
-        let end = rot(mid, self.half);
-        let phase = (self.step_cos, self.step_sin);
-        fill(&self.model, mid, phase, &mut self.r_mid, None);
-        fill(&self.model, end, phase, &mut self.r_end, Some(&mut self.dr_end));
-        let lanes = Lanes { iron: &self.iron, r, h, r_mid: &self.r_mid, r_end: &self.r_end };
+        let end = self.prepare(h, n);
+        let lanes = Lanes { iron: &self.iron, r: self.resistance_ohm, h, r_mid: &self.r_mid, r_end: &self.r_end };
         // The phases side by side, stage by stage, so that their polynomials run in parallel: three
         // at a time when the phase count allows (the common case), four otherwise.
         if n % 3 == 0 {
@@ -153,14 +181,7 @@ impl ConstantSpeedRk4 {
                 lanes.chunk::<4>(base, 4.min(n - base), flux, voltages_v, current_now);
             }
         }
-        self.x += self.speed * h;
-        self.cs = end;
-        core::mem::swap(&mut self.r_now, &mut self.r_end);
-        core::mem::swap(&mut self.dr_now, &mut self.dr_end);
-        self.since_seed += 1;
-        if self.since_seed >= RESEED_STEPS {
-            self.seed();
-        }
+        self.advance(end, h);
     }
 
     /// One whole substep of a drive, fused: the currents (11a) and torque (11b) at the present
@@ -186,25 +207,7 @@ impl ConstantSpeedRk4 {
             self.step_h(flux, applied, current, h);
             return torque;
         }
-        if h != self.h {
-            let (s, c) = fast_sin_cos(0.5 * self.model.airgap().k() * self.speed * h);
-            self.half = (c, s);
-            self.h = h;
-        }
-        let rot = |(c, s): (f64, f64), (a, b): (f64, f64)| (c * a - s * b, s * a + c * b);
-        let mid = rot(self.cs, self.half);
-        let end = rot(mid, self.half);
-        let phase = (self.step_cos, self.step_sin);
-        if n == 3 {
-            // Three phases (the common case): midpoint and end, six lanes in one pass.
-            let (rm, re, dre) = fill_mid_end_3(&self.model, mid, end, phase);
-            for j in 0..3 {
-                (self.r_mid[j], self.r_end[j], self.dr_end[j]) = (rm[j], re[j], dre[j]);
-            }
-        } else {
-            fill(&self.model, mid, phase, &mut self.r_mid, None);
-            fill(&self.model, end, phase, &mut self.r_end, Some(&mut self.dr_end));
-        }
+        let end = self.prepare(h, n);
         let lanes = Lanes { iron: &self.iron, r: self.resistance_ohm, h, r_mid: &self.r_mid, r_end: &self.r_end };
         let mut torque = 0.0;
         for base in (0..n).step_by(3) {
@@ -225,14 +228,7 @@ impl ConstantSpeedRk4 {
                 *d = o;
             }
         }
-        self.x += self.speed * h;
-        self.cs = end;
-        core::mem::swap(&mut self.r_now, &mut self.r_end);
-        core::mem::swap(&mut self.dr_now, &mut self.dr_end);
-        self.since_seed += 1;
-        if self.since_seed >= RESEED_STEPS {
-            self.seed();
-        }
+        self.advance(end, h);
         torque
     }
 }
