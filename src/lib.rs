@@ -7,3 +7,4 @@ pub use vr_core as core;
 pub use vr_linear as linear;
 pub use vr_rs1410 as rs1410;
 pub mod map;
+pub mod tables;

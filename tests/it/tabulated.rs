@@ -1,35 +1,159 @@
-//! The tabulated 8/6 SRM: the shipped table is what its generator makes, the motor file loads, the
-//! conformance kit passes, and the energy balance holds over a free-rotor run.
+//! Flux-map motors on synthetic tables that behave like real ones (strongly saturated 6/4, 8/6 and
+//! 12/8, written in the FEA formats of CONTRACT.md): the table's own flux at its nodes, the torque
+//! against an independent co-energy quadrature, the conformance kit, the energy balance, and bad
+//! tables refused naming file and line.
 
 #[allow(dead_code)]
 #[path = "../../examples/make_srm_table.rs"]
 mod make_srm_table;
 
+use make_srm_table::AnalyticSrm;
 use vr_drive::core::conformance::{self, ConformanceOptions};
-use vr_drive::core::tabulated::FluxMapRow;
-use vr_drive::core::{Magnetics, Motor, MotorOde, Rk4};
+use vr_drive::core::file::TableKind;
+use vr_drive::core::tabulated::{Alignment, TabulatedModel};
+use vr_drive::core::{MagneticModel, Magnetics, Motor, MotorOde, Rk4};
+use vr_drive::tables::parse_table;
 
-fn rows(text: &str) -> Vec<FluxMapRow> {
-    let mut r = csv::Reader::from_reader(text.as_bytes());
-    r.records()
-        .map(|rec| {
-            let rec = rec.unwrap();
-            FluxMapRow {
-                position: rec[0].parse().unwrap(),
-                current_a: rec[1].parse().unwrap(),
-                flux_wb: rec[2].parse().unwrap(),
-            }
-        })
-        .collect()
+pub fn srm() -> Motor<Magnetics> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/motors");
+    vr_drive::tables::load_motor(&dir.join("srm-8-6.ron")).unwrap()
 }
 
-fn srm() -> Motor<Magnetics> {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/motors");
-    let text = std::fs::read_to_string(dir.join("srm-8-6.ron")).unwrap();
-    vr_drive::core::file::parse_motor_file(&text)
-        .unwrap()
-        .into_motor_with(|f| Ok(rows(&std::fs::read_to_string(dir.join(f)).unwrap())))
-        .unwrap()
+/// A table of `m` as text in one of the FEA layouts.
+fn layout(m: &AnalyticSrm, which: &str) -> (String, Alignment) {
+    let step = 360.0 / m.teeth as f64;
+    match which {
+        // Degrees, both end points, 1° or finer.
+        "degrees-with-end" => (m.table(120, 31, 0.0), Alignment::At(0.0)),
+        // A Maxwell header, a sweep that starts at 10°, negative currents (odd), no 0 A row.
+        "maxwell" => {
+            let mut s = String::from("Moving1.Position[deg],I_aa[A],FluxLinkage(A)[Wb]\n");
+            let n = 90;
+            for a in 0..n {
+                let deg = 10.0 + a as f64 * step / n as f64;
+                for b in (-25..=25).filter(|b| *b != 0) {
+                    let i = m.i_max * b as f64 / 25.0;
+                    let phi = m.flux(deg.to_radians(), i.abs()).copysign(i);
+                    s.push_str(&format!("{deg:.8},{i:.6},{phi:.12}\n"));
+                }
+            }
+            (s, Alignment::At(10f64.to_radians() - 10f64.to_radians() + 0.0))
+        }
+        // Half a period from alignment, radians, 0.25° steps.
+        "half-period" => {
+            let mut s = String::from("position_rad,current_a,flux_wb\n");
+            let n = (step / 2.0 / 0.25) as usize;
+            for a in 0..=n {
+                let x = (a as f64 * 0.25).to_radians();
+                for b in 0..=40 {
+                    let i = m.i_max * b as f64 / 40.0;
+                    s.push_str(&format!("{x:.12},{i:.6},{:.12}\n", m.flux(x, i)));
+                }
+            }
+            (s, Alignment::Auto)
+        }
+        _ => unreachable!(),
+    }
+}
+
+fn model(m: &AnalyticSrm, which: &str) -> TabulatedModel {
+    let (text, align) = layout(m, which);
+    let t = parse_table(&text, which, TableKind::Flux).unwrap();
+    // The Maxwell sweep is tabulated from alignment too (its positions start at 10° of the same frame).
+    TabulatedModel::from_table(&t, m.period(), align, None).unwrap_or_else(|e| panic!("{which}: {e}"))
+}
+
+const MACHINES: [(&str, AnalyticSrm); 3] =
+    [("6/4", AnalyticSrm::SRM_6_4), ("8/6", AnalyticSrm::SRM_8_6), ("12/8", AnalyticSrm::SRM_12_8)];
+
+#[test]
+fn the_synthetic_machines_saturate_like_real_ones() {
+    for (name, m) in MACHINES {
+        let l0 = (m.flux(0.0, 1e-6)) / 1e-6;
+        let ratio = l0 * m.i_max / m.flux(0.0, m.i_max);
+        assert!((3.0..=6.0).contains(&ratio), "{name}: linear extrapolation / flux at the top current = {ratio}");
+    }
+}
+
+#[test]
+fn flux_at_the_nodes_and_torque_against_a_quadrature() {
+    for (name, m) in MACHINES {
+        for which in ["degrees-with-end", "maxwell", "half-period"] {
+            let t = model(&m, which);
+            let (nx, ni) = t.grid_size();
+            // The table's own flux at its nodes.
+            for a in (0..nx).step_by(7) {
+                let x = t.node_position(a);
+                for (b, &i) in t.table_currents().iter().enumerate() {
+                    let phi = t.node_flux(a, b);
+                    assert!((t.flux_at_current(x, i) - phi).abs() <= 1e-9, "{name} {which}: node ({a}, {b})");
+                    assert!((t.current(x, phi) - i).abs() <= 1e-9 * m.i_max, "{name} {which}: node ({a}, {b})");
+                }
+            }
+            // Torque within 1 % of the quadrature where it is above 5 % of its peak, at positions
+            // between the nodes and currents between the tabulated ones, up to the top current.
+            let peak = (0..720).map(|k| m.torque(k as f64 * m.period() / 720.0, m.i_max).abs()).fold(0.0, f64::max);
+            let mut worst = 0.0f64;
+            for k in 0..97 {
+                let x = (k as f64 + 0.37) * m.period() / 97.0;
+                for q in 1..=12 {
+                    let i = m.i_max * (q as f64 - 0.41) / 12.0;
+                    let exact = m.torque(x, i);
+                    if exact.abs() < 0.05 * peak {
+                        continue;
+                    }
+                    let phi = t.flux_at_current(x, i);
+                    let model = t.torque(x, phi);
+                    worst = worst.max(((model - exact) / exact).abs());
+                }
+            }
+            assert!(worst < 0.01, "{name} {which} ({nx}x{ni}): worst torque error {:.3} %", 100.0 * worst);
+        }
+    }
+}
+
+#[test]
+fn flux_map_models_pass_the_conformance_kit() {
+    for (name, m) in MACHINES {
+        let t = model(&m, "degrees-with-end");
+        let r = conformance::check(
+            &t,
+            m.period(),
+            t.peak_table_flux() * 1.2,
+            &ConformanceOptions { derivative_tolerance: 1e-4, ..Default::default() },
+        )
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(r.min_dcurrent_dflux > 0.0);
+    }
+}
+
+#[test]
+fn a_large_fea_grid_loads() {
+    // 0.125° over a 90° step with the end point (721 positions) x 201 currents: 145 000 rows.
+    let m = AnalyticSrm::SRM_6_4;
+    let t = parse_table(&m.table(720, 201, 0.0), "big.csv", TableKind::Flux).unwrap();
+    let model = TabulatedModel::from_table(&t, m.period(), Alignment::At(0.0), None).unwrap();
+    assert_eq!(model.grid_size(), (720, 201));
+    let x = 0.3 * m.period();
+    assert!((model.flux_at_current(x, 17.0) - m.flux(x, 17.0)).abs() < 1e-6);
+}
+
+#[test]
+fn the_torque_file_cross_check_reports_the_tools_torque() {
+    let m = AnalyticSrm::SRM_8_6;
+    let flux = parse_table(&m.table(60, 21, 0.0), "flux.csv", TableKind::Flux).unwrap();
+    let mut s = String::from("position_deg,current_a,torque_nm\n");
+    for a in 0..60 {
+        for b in [5.0, 10.0, 20.0] {
+            let deg = a as f64;
+            s.push_str(&format!("{deg},{b},{}\n", m.torque(deg.to_radians(), b)));
+        }
+    }
+    let torque = parse_table(&s, "torque.csv", TableKind::Torque).unwrap();
+    let model = TabulatedModel::from_table(&flux, m.period(), Alignment::At(0.0), Some(&torque)).unwrap();
+    let c = model.torque_check().unwrap();
+    assert_eq!(c.points, 180);
+    assert!(!c.sign_flipped && c.rms_percent < 0.5 && c.max_percent < 2.0, "{c:?}");
 }
 
 #[test]
@@ -40,21 +164,17 @@ fn shipped_table_is_the_generators() {
 }
 
 #[test]
-fn tabulated_srm_passes_the_conformance_kit() {
+fn shipped_srm_is_strongly_saturated_and_exact_at_its_table() {
     let m = srm();
     assert_eq!(m.n_phases(), 4);
-    let lim = match m.magnetics() {
-        Magnetics::Tabulated(t) => t.max_table_flux(),
-        _ => panic!("tabulated expected"),
-    };
-    let r = conformance::check(
-        m.magnetics(),
-        m.period(),
-        lim,
-        &ConformanceOptions { derivative_tolerance: 2e-5, ..Default::default() },
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
-    assert!(r.min_dcurrent_dflux > 0.0);
+    assert_eq!(m.current_limit_a(), Some(20.0));
+    let a = AnalyticSrm::SRM_8_6;
+    // At alignment and 6 A the table's flux, not a linear extension.
+    assert!((m.magnetics().flux_at_current(0.0, 6.0) - a.flux(0.0, 6.0)).abs() < 1e-9);
+    // Peak torque within the limits against the quadrature's (at the top current).
+    let (peak, _) = m.peak_torque();
+    let exact = (0..3600).map(|k| a.torque(k as f64 * a.period() / 3600.0, 20.0)).fold(0.0, f64::max);
+    assert!((peak - exact).abs() < 0.005 * exact, "peak {peak} vs quadrature {exact}");
 }
 
 #[test]
@@ -77,7 +197,7 @@ fn tabulated_srm_keeps_the_energy_balance() {
     };
     for k in 0..20_000 {
         for (j, v) in ode.voltages_v.iter_mut().enumerate() {
-            *v = 40.0 * (((k / 50) + j) % 3) as f64 - 40.0;
+            *v = 150.0 * (2.0 * std::f64::consts::PI * k as f64 / 8000.0 + j as f64).sin().signum();
         }
         let a = power(&y, &ode.voltages_v, &mut i);
         rk.step(&ode, k as f64 * h, &mut y, h);
@@ -87,8 +207,38 @@ fn tabulated_srm_keeps_the_energy_balance() {
         e_cu += 0.5 * (a.1 + b.1) * h;
         e_d += 0.5 * (a.2 + b.2) * h;
     }
+    assert!(y[..p].iter().any(|f| f.abs() > 0.3), "the run reaches saturation: {:?}", &y[..p]);
     let dw = m.magnetic_energy(y[p + 1], &y[..p]) - w0;
     let dk = m.kinetic_energy(y[p]);
     let residual = (e_in - (e_cu + dw + dk + e_d)).abs();
     assert!(residual < 1e-4 * scale, "residual {residual:.3e} of {scale:.3e} J");
+}
+
+#[test]
+fn bad_flux_maps_are_refused_with_file_and_line() {
+    let m = AnalyticSrm::SRM_8_6;
+    let good = m.table(12, 6, 0.0);
+    let check = |text: &str, want: &str| {
+        let t = parse_table(text, "bad.csv", TableKind::Flux);
+        let e = match t {
+            Err(e) => e.to_string(),
+            Ok(t) => TabulatedModel::from_table(&t, m.period(), Alignment::At(0.0), None).unwrap_err().to_string(),
+        };
+        assert!(e.contains("bad.csv") && e.contains(want), "{want}: {e}");
+    };
+    let lines: Vec<&str> = good.lines().collect();
+    // Not rectangular: one row missing.
+    let missing: Vec<&str> = lines.iter().enumerate().filter(|(n, _)| *n != 9).map(|(_, l)| *l).collect();
+    check(&missing.join("\n"), "not rectangular");
+    // Flux not increasing in current.
+    let mut l: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
+    l[9] = format!("{},{}", l[9].rsplit_once(',').unwrap().0, l[8].rsplit_once(',').unwrap().1);
+    check(&l.join("\n"), "bad.csv:10");
+    // Positions not covering a period.
+    let short: Vec<&str> = lines.iter().take(1 + 6 * 9).copied().collect();
+    check(&short.join("\n"), "cover neither");
+    // Not a number.
+    let mut l: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
+    l[4] = "0,3,abc".into();
+    check(&l.join("\n"), "bad.csv:5");
 }

@@ -37,6 +37,16 @@ pub enum CoreError {
         /// The slope found there (A/Wb).
         slope: f64,
     },
+    /// A table file (flux map, torque table) that cannot be used as it is.
+    #[error("{file}:{line}: {reason}")]
+    Table {
+        /// The file.
+        file: String,
+        /// 1-based line of the offending row (0 when the whole table is meant).
+        line: usize,
+        /// Why, and what to do.
+        reason: String,
+    },
     /// A RON syntax or shape error.
     #[error("{line}:{column}: {message}")]
     Parse {

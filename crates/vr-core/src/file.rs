@@ -25,7 +25,7 @@ use crate::geometry::{Geometry, MotionKind, PhaseGeometry};
 use crate::magnetics::{MagneticModel, PhaseLayout};
 use crate::motor::{Mechanics, Motor, MotorParams};
 use crate::separable::{SeparableModel, TorqueCoefficient};
-use crate::tabulated::{FluxMapRow, TabulatedModel};
+use crate::tabulated::{Alignment, TableData, TabulatedModel};
 use crate::{CoreError, Result};
 
 /// `Motor(...)`: the whole file.
@@ -42,6 +42,10 @@ pub struct MotorFile {
     pub magnetics: MagneticsFile,
     /// Flux limit (Wb).
     pub flux_limit_wb: f64,
+    /// The largest current (A) a design or a drive may use: `6.0` (or `Some(6.0)`); for a flux map the
+    /// default is the table's largest current.
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "bare_or_some")]
+    pub current_limit_a: Option<f64>,
     /// `Rotor(...)` or `Mover(...)`.
     pub mechanics: MechanicsFile,
 }
@@ -77,11 +81,108 @@ pub enum MagneticsFile {
         /// `R(x)`.
         airgap: AirgapFile,
     },
-    /// A flux map: CSV `position,current_a,flux_wb` over one step (path relative to the motor file).
+    /// A flux map (FEA or measured): CSV, long format, columns found by name with units in the name
+    /// (CONTRACT.md, "Flux-map motors"); the path is relative to the motor file.
     Tabulated {
         /// The CSV file.
         file: String,
+        /// Where full alignment is, in the table's own position unit: a number (default 0) or `Auto`
+        /// (half a period from the smallest small-current inductance).
+        #[serde(default, skip_serializing_if = "AlignedAt::is_zero")]
+        aligned_at: AlignedAt,
+        /// The tool's own torque table (same conventions, a `torque` column), for a cross-check only.
+        #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "bare_or_some")]
+        torque_file: Option<String>,
     },
+}
+
+/// `aligned_at`: a position in the table's unit, or `Auto`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum AlignedAt {
+    /// Full alignment at this position (table units).
+    At(f64),
+    /// Found from the table.
+    #[serde(serialize_with = "auto_word")]
+    Auto,
+}
+
+impl Default for AlignedAt {
+    fn default() -> Self {
+        AlignedAt::At(0.0)
+    }
+}
+
+impl AlignedAt {
+    fn is_zero(&self) -> bool {
+        *self == AlignedAt::At(0.0)
+    }
+}
+
+fn auto_word<S: serde::Serializer>(s: S) -> core::result::Result<S::Ok, S::Error> {
+    s.serialize_unit_variant("AlignedAt", 1, "Auto")
+}
+
+impl<'de> Deserialize<'de> for AlignedAt {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> core::result::Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = AlignedAt;
+            fn expecting(&self, f: &mut core::fmt::Formatter) -> core::fmt::Result {
+                f.write_str("a position (a number in the table's unit) or Auto")
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> core::result::Result<AlignedAt, E> {
+                Ok(AlignedAt::At(v))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> core::result::Result<AlignedAt, E> {
+                Ok(AlignedAt::At(v as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> core::result::Result<AlignedAt, E> {
+                Ok(AlignedAt::At(v as f64))
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> core::result::Result<AlignedAt, E> {
+                if v == "Auto" {
+                    Ok(AlignedAt::Auto)
+                } else {
+                    Err(E::custom(format!("aligned_at: expected a number or Auto, found {v}")))
+                }
+            }
+            fn visit_enum<A: serde::de::EnumAccess<'de>>(self, a: A) -> core::result::Result<AlignedAt, A::Error> {
+                use serde::de::VariantAccess;
+                let (name, rest): (String, _) = a.variant()?;
+                rest.unit_variant()?;
+                self.visit_str(&name)
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// Accept `6.0` as well as `Some(6.0)` (and `None`) for an optional field.
+fn bare_or_some<'de, D, T>(d: D) -> core::result::Result<Option<T>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Deserialize<'de>,
+{
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Either<T> {
+        Some(Option<T>),
+        Bare(T),
+    }
+    Ok(match Either::<T>::deserialize(d)? {
+        Either::Some(v) => v,
+        Either::Bare(v) => Some(v),
+    })
+}
+
+/// Which table a loader is asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TableKind {
+    /// Flux linkage (a column naming `flux` or `psi`, Wb).
+    Flux,
+    /// Torque (a column naming `torque`, N·m or N).
+    Torque,
 }
 
 /// The iron part.
@@ -184,6 +285,9 @@ impl MagneticModel for Magnetics {
             Magnetics::Tabulated(_) => None,
         }
     }
+    fn current_limit_a(&self) -> Option<f64> {
+        dispatch!(self, m => m.current_limit_a())
+    }
 }
 
 impl TorqueCoefficient for Magnetics {
@@ -196,7 +300,7 @@ impl MotorFile {
     /// Validate into a runtime motor; the error names the field, the value and what is allowed. A
     /// `Tabulated` model needs its table: use [`MotorFile::into_motor_with`].
     pub fn into_motor(self) -> Result<Motor<Magnetics>> {
-        self.into_motor_with(|f| {
+        self.into_motor_with(|f, _| {
             Err(CoreError::Inconsistent {
                 field: "magnetics.Tabulated.file".into(),
                 reason: format!("{f}: this caller cannot read flux-map files"),
@@ -204,8 +308,9 @@ impl MotorFile {
         })
     }
 
-    /// Validate into a runtime motor, `load` reading a flux-map file named by the motor file.
-    pub fn into_motor_with(self, load: impl Fn(&str) -> Result<Vec<FluxMapRow>>) -> Result<Motor<Magnetics>> {
+    /// Validate into a runtime motor, `load` reading a table file named by the motor file (a flux
+    /// map or its torque cross-check) into SI rows.
+    pub fn into_motor_with(self, load: impl Fn(&str, TableKind) -> Result<TableData>) -> Result<Motor<Magnetics>> {
         let geometry = match self.geometry {
             GeometryFile::Rotating { teeth, phases } => Geometry::rotating(teeth, phases)?,
             GeometryFile::Linear { pitch_m, phases } => Geometry::linear(pitch_m, phases)?,
@@ -215,9 +320,20 @@ impl MotorFile {
             MagneticsFile::Separable { iron: IronFile::Polynomial(f), airgap: AirgapFile::Fourier { r0, cos } } => {
                 Magnetics::Separable(SeparableModel::new(f, r0, cos, k)?)
             }
-            MagneticsFile::Tabulated { file } => {
-                let rows = load(&file)?;
-                Magnetics::Tabulated(TabulatedModel::from_rows(&rows, geometry.period())?)
+            MagneticsFile::Tabulated { file, aligned_at, torque_file } => {
+                let flux = load(&file, TableKind::Flux)?;
+                let alignment = match aligned_at {
+                    AlignedAt::At(p) if p.is_finite() => Alignment::At(p * flux.position_scale),
+                    AlignedAt::At(p) => {
+                        return Err(CoreError::out_of_range("magnetics.aligned_at", p, "a finite position or Auto"))
+                    }
+                    AlignedAt::Auto => Alignment::Auto,
+                };
+                let torque = match &torque_file {
+                    Some(t) => Some(load(t, TableKind::Torque)?),
+                    None => None,
+                };
+                Magnetics::Tabulated(TabulatedModel::from_table(&flux, geometry.period(), alignment, torque.as_ref())?)
             }
         };
         let mechanics = match (self.mechanics, geometry.kind()) {
@@ -240,14 +356,20 @@ impl MotorFile {
                 })
             }
         };
-        Motor::new(MotorParams {
+        let notes: Vec<String> = match &magnetics {
+            Magnetics::Tabulated(t) => t.warnings().to_vec(),
+            _ => Vec::new(),
+        };
+        let motor = Motor::new(MotorParams {
             name: self.name,
             geometry,
             magnetics,
             resistance_ohm: self.resistance_ohm,
             flux_limit_wb: self.flux_limit_wb,
             mechanics,
-        })
+        })?
+        .with_current_limit(self.current_limit_a)?;
+        Ok(notes.into_iter().fold(motor, |m, n| m.with_warning(n)))
     }
 
     /// The file of a separable motor, for writing out (e.g. after identification).
@@ -267,6 +389,7 @@ impl MotorFile {
                 airgap: AirgapFile::Fourier { r0: m.airgap().r0(), cos: m.airgap().cos().to_vec() },
             },
             flux_limit_wb: motor.flux_limit_wb(),
+            current_limit_a: motor.explicit_current_limit_a(),
             mechanics: match motor.geometry().kind() {
                 MotionKind::Rotating => {
                     MechanicsFile::Rotor { inertia_kg_m2: mech.inertia, damping_nm_s_per_rad: mech.damping }

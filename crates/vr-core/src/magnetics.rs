@@ -114,6 +114,12 @@ pub trait MagneticModel {
         let _ = self.currents_and_torque(x, layout, flux, current);
     }
 
+    /// The largest current (A) the model's data cover, if the model comes from data (a flux map):
+    /// beyond it the model extrapolates, and a design or a drive must say so. `None` by default.
+    fn current_limit_a(&self) -> Option<f64> {
+        None
+    }
+
     /// The model as the paper's separable model (5), when it is one: lets integrators that know its
     /// structure take a faster path (see [`crate::ConstantSpeedRk4`]). `None` by default.
     fn as_separable(&self) -> Option<&crate::SeparableModel> {
@@ -138,6 +144,9 @@ macro_rules! forward_magnetic_model {
             }
             fn as_separable(&self) -> Option<&crate::SeparableModel> {
                 (**self).as_separable()
+            }
+            fn current_limit_a(&self) -> Option<f64> {
+                (**self).current_limit_a()
             }
         }
     )*};

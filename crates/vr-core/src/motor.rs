@@ -60,6 +60,8 @@ pub struct Motor<M> {
     flux_limit_wb: f64,
     mechanics: Mechanics,
     layout: PhaseLayout,
+    current_limit_a: Option<f64>,
+    warnings: Vec<String>,
 }
 
 impl<M: MagneticModel> Motor<M> {
@@ -79,7 +81,67 @@ impl<M: MagneticModel> Motor<M> {
         let period = geometry.period();
         check_monotone(&magnetics, period, flux_limit_wb)?;
         let layout = PhaseLayout::new(geometry.n_phases(), period);
-        Ok(Motor { name, geometry, magnetics, resistance_ohm, flux_limit_wb, mechanics, layout })
+        Ok(Motor {
+            name,
+            geometry,
+            magnetics,
+            resistance_ohm,
+            flux_limit_wb,
+            mechanics,
+            layout,
+            current_limit_a: None,
+            warnings: Vec::new(),
+        })
+    }
+
+    /// Set the largest current (A) a design or a drive may use (`None`: the model's own data limit,
+    /// if any). A limit above the data of a tabulated model is kept, with a warning.
+    pub fn with_current_limit(mut self, limit_a: Option<f64>) -> Result<Self> {
+        if let Some(l) = limit_a {
+            positive("current_limit_a", l, "a positive finite current in A")?;
+            if let Some(d) = self.magnetics.current_limit_a() {
+                if l > d * (1.0 + 1e-9) {
+                    self.warnings.push(alloc::format!(
+                        "current_limit_a = {l} A is above the table's largest current {d} A: the model extrapolates \
+                         linearly beyond the data there"
+                    ));
+                }
+            }
+        }
+        self.current_limit_a = limit_a;
+        Ok(self)
+    }
+
+    /// Add a note for the user (what building the motor noticed).
+    #[must_use]
+    pub fn with_warning(mut self, warning: String) -> Self {
+        self.warnings.push(warning);
+        self
+    }
+
+    /// What building the motor noticed (end point dropped, table mirrored, a limit beyond the data).
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    /// The largest current (A) a design or a drive may use: the motor's own limit, else the model's
+    /// data limit, else none.
+    pub fn current_limit_a(&self) -> Option<f64> {
+        self.current_limit_a.or_else(|| self.magnetics.current_limit_a())
+    }
+
+    /// The motor's explicit current limit (A), as set by [`Motor::with_current_limit`].
+    pub fn explicit_current_limit_a(&self) -> Option<f64> {
+        self.current_limit_a
+    }
+
+    /// The largest flux (Wb) a phase may carry at phase-local position `x`: the flux limit, or less
+    /// where the current limit is reached first.
+    pub fn flux_cap(&self, x: f64) -> f64 {
+        match self.current_limit_a() {
+            Some(l) => self.magnetics.flux_at_current(x, l).min(self.flux_limit_wb),
+            None => self.flux_limit_wb,
+        }
     }
 
     /// The label.
@@ -148,15 +210,30 @@ impl<M: MagneticModel> Motor<M> {
     }
 }
 
-impl<M: TorqueCoefficient> Motor<M> {
-    /// The largest torque every position can reach without ripple at the flux limit, using only the
-    /// phases that give positive torque: `min_x Σ_j Phi_max² max(h(x_j), 0)` (N·m or N), on 3600
+impl<M: MagneticModel> Motor<M> {
+    /// The largest torque one phase gives within the flux and current limits, and the phase-local
+    /// position where it does (N·m or N): `max_x T(x, flux_cap(x))` on 3600 samples per step.
+    pub fn peak_torque(&self) -> (f64, f64) {
+        let n = 3600;
+        (0..n)
+            .map(|k| {
+                let x = k as f64 * self.period() / n as f64;
+                (self.magnetics.torque(x, self.flux_cap(x)), x)
+            })
+            .fold((f64::MIN, 0.0), |a, b| if b.0 > a.0 { b } else { a })
+    }
+
+    /// The largest torque every position can reach without ripple within the flux and current
+    /// limits, using only the phases that give positive torque: `min_x Σ_j max(T_j(x_j, cap_j), 0)`
+    /// (N·m or N), with the model's own torque (for the separable model `Phi_max² h`), on 3600
     /// samples per step refined by golden-section search around the smallest.
     pub fn max_ripple_free_torque(&self) -> f64 {
-        let p2 = self.flux_limit_wb * self.flux_limit_wb;
         let f = |x: f64| -> f64 {
             (0..self.n_phases())
-                .map(|j| p2 * self.magnetics.torque_coefficient(self.phase_position(x, j)).max(0.0))
+                .map(|j| {
+                    let xj = self.phase_position(x, j);
+                    self.magnetics.torque(xj, self.flux_cap(xj)).max(0.0)
+                })
                 .sum()
         };
         let n = 3600;
@@ -182,7 +259,9 @@ impl<M: TorqueCoefficient> Motor<M> {
         }
         best.min(f(0.5 * (a + b)))
     }
+}
 
+impl<M: TorqueCoefficient> Motor<M> {
     /// Peak torque coefficient `max_x h(x)` (N·m/Wb² or N/Wb²), on 3600 samples per step.
     pub fn peak_torque_coefficient(&self) -> f64 {
         let n = 3600;

@@ -1,338 +1,912 @@
-//! A tabulated magnetic model, the way FEA or measurement data arrive: flux linkage over a grid of
-//! current and position, turned into `i(x, Phi)`.
+//! A tabulated magnetic model, the way FEA or measurement data arrive: flux linkage `Phi(x, i)` over
+//! a rectangular grid of position and current.
 //!
-//! Construction: at each tabulated position the curve `Phi(i)` is inverted to `i(Phi)` by monotone
-//! cubic Hermite interpolation (Fritsch-Carlson) onto uniform flux nodes `Phi_m` (values `v_m` and
-//! slopes `d_m`, odd extension to negative flux, linear extension past the last node). Across
-//! positions every node's value and slope is a trigonometric interpolant over one tooth period (exact
-//! at the tabulated positions, periodic, smooth). The energy `W = ∫ i dPhi` is integrated exactly
-//! from the Hermite pieces, with the cumulative node integrals kept as trigonometric series too, and
-//! the torque is `T = -∂W/∂x` from the analytic derivatives of those series: torque, current and
-//! energy are consistent by construction, so the energy balance holds for a tabulated motor as for
-//! the separable one.
+//! ## The representation
+//! The table is kept as it is measured, in current: `Phi(x, i)` is a bicubic Hermite patch over every
+//! cell of the `(x, i)` grid, so the model passes through every tabulated flux exactly.
+//! - In current, the slopes `∂Phi/∂i` are three-point (non-uniform) derivatives limited after
+//!   Fritsch and Carlson, so every position's curve is strictly increasing.
+//! - In position, the slopes `∂Phi/∂x` and `∂²Phi/∂x∂i` are those of the periodic cubic spline
+//!   through the tabulated positions (C², fourth-order accurate): the torque, a position
+//!   derivative, is then accurate to third order.
+//! - Above the largest tabulated current, the flux goes on linearly with its last slope (C¹); such a
+//!   state is outside the data, which [`MagneticModel::current_limit_a`] tells a design or a drive.
+//!
+//! The model is energy-consistent by construction: the co-energy `W'(x, i) = ∫_0^i Phi dι` is
+//! integrated exactly from the patches (a quartic in `i` per cell, cumulative sums kept per cell as
+//! cubics in position), the torque is its position derivative at constant current,
+//! `T = ∂W'/∂x|_i = -∂W/∂x|_Phi` (eq. 6), and the energy is `W = Phi i - W'`. The flux-state API
+//! (`current(x, Phi)`) inverts the patch in current by a safeguarded Newton iteration on one cubic.
+//!
+//! ## Building one
+//! [`TabulatedModel::from_table`] takes the rows of a file in SI units (the reader of the file format,
+//! with its column names and units, lives with the command line), folds an odd negative-current half,
+//! adds an implied 0 A row, drops a repeated end point, mirrors a half-period table, moves the
+//! positions so that `x = 0` is full alignment, and refuses anything else naming the file, the line
+//! and the reason.
 
-use crate::magnetics::MagneticModel;
+use alloc::format;
+use alloc::string::{String, ToString};
+use alloc::vec;
+use alloc::vec::Vec;
+
+use crate::magnetics::{MagneticModel, PhaseLayout};
 use crate::separable::TorqueCoefficient;
 use crate::{CoreError, Result};
 
-/// One row of a flux map: position, current, flux linkage.
+/// One row of a table: position, current and a value (flux linkage in Wb, or torque in N·m / N), in
+/// SI units, with the line of the file it came from (for messages).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FluxMapRow {
-    /// Position (rad or m).
+pub struct TableRow {
+    /// Position (rad or m), in the table's own origin.
     pub position: f64,
-    /// Current (A), non-negative.
+    /// Current (A).
     pub current_a: f64,
-    /// Flux linkage (Wb).
-    pub flux_wb: f64,
+    /// Flux linkage (Wb) or torque (N·m or N).
+    pub value: f64,
+    /// 1-based line in the source file (0 if none).
+    pub line: usize,
 }
 
-/// A trigonometric series over one period: `a0 + Σ a_h cos(h θ) + b_h sin(h θ)`, `θ = k x`.
+/// A table read from a file: its rows in SI units, and how to convert the file's own position unit.
 #[derive(Debug, Clone, PartialEq)]
-struct Trig {
-    a: Vec<f64>,
-    b: Vec<f64>,
+pub struct TableData {
+    /// Where it came from (a file name), for messages.
+    pub source: String,
+    /// The rows.
+    pub rows: Vec<TableRow>,
+    /// SI positions per unit of the file's position column (`π/180` for degrees, `1e-3` for mm).
+    pub position_scale: f64,
+    /// Notes from reading the file (a column picked among several, say).
+    pub notes: Vec<String>,
 }
 
-impl Trig {
-    /// The interpolant of `y_j` at `θ_j = θ0 + 2π j / N`.
-    fn interpolate(theta0: f64, y: &[f64]) -> Trig {
-        let n = y.len();
-        let hmax = n / 2;
-        let mut a = vec![0.0; hmax + 1];
-        let mut b = vec![0.0; hmax + 1];
-        for h in 0..=hmax {
-            let (mut sa, mut sb) = (0.0, 0.0);
-            for (j, yj) in y.iter().enumerate() {
-                let th = h as f64 * (theta0 + 2.0 * std::f64::consts::PI * j as f64 / n as f64);
-                sa += yj * th.cos();
-                sb += yj * th.sin();
-            }
-            let w = if h == 0 || (n % 2 == 0 && h == hmax) { 1.0 / n as f64 } else { 2.0 / n as f64 };
-            a[h] = w * sa;
-            b[h] = if n % 2 == 0 && h == hmax { 0.0 } else { w * sb };
-        }
-        Trig { a, b }
-    }
-    fn scaled_sum(terms: &[(&Trig, f64)]) -> Trig {
-        let len = terms[0].0.a.len();
-        let mut a = vec![0.0; len];
-        let mut b = vec![0.0; len];
-        for (t, w) in terms {
-            for h in 0..len {
-                a[h] += w * t.a[h];
-                b[h] += w * t.b[h];
-            }
-        }
-        Trig { a, b }
-    }
-    /// Value and θ-derivative, given `cos(hθ)`, `sin(hθ)` for h = 0..len.
-    #[inline]
-    fn eval(&self, c: &[f64], s: &[f64]) -> (f64, f64) {
-        let (mut v, mut d) = (0.0, 0.0);
-        for h in 0..self.a.len() {
-            v += self.a[h] * c[h] + self.b[h] * s[h];
-            d += h as f64 * (self.b[h] * c[h] - self.a[h] * s[h]);
-        }
-        (v, d)
-    }
+/// Where full alignment is, in the table's own position origin (SI units).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Alignment {
+    /// At this position.
+    At(f64),
+    /// Half a period from the smallest small-current inductance.
+    Auto,
 }
 
-/// The tabulated model. Build it with [`TabulatedModel::from_rows`].
+/// How the model's torque compares with a torque table of the FEA tool (`torque_file`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct TorqueCheck {
+    /// Points compared (rows within the table's current range).
+    pub points: usize,
+    /// RMS difference, percent of the largest tabulated torque.
+    pub rms_percent: f64,
+    /// Largest difference, percent of the largest tabulated torque.
+    pub max_percent: f64,
+    /// True when the tool's torque had the opposite sign convention (compared negated).
+    pub sign_flipped: bool,
+}
+
+/// Positions merged as one when closer than this fraction of the span.
+const MERGE: f64 = 1e-9;
+
+/// The tabulated model. Build it with [`TabulatedModel::from_table`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct TabulatedModel {
     k: f64,
-    dphi: f64,
-    /// Per flux node: value `v_m(θ)`, slope `d_m(θ)`, cumulative integral `C_m(θ) = ∫_0^{Phi_m} i`.
-    value: Vec<Trig>,
-    slope: Vec<Trig>,
-    cumulative: Vec<Trig>,
-    harmonics: usize,
-    max_table_flux: f64,
+    nx: usize,
+    ni: usize,
+    /// θ = k x of node 0, and 1 / (θ spacing).
+    theta0: f64,
+    inv_htheta: f64,
+    /// k / hθ: d/dx from d/ds.
+    dsdx: f64,
+    currents: Vec<f64>,
+    /// Per cell `(a, b)` (index `a * (ni - 1) + b`): 16 coefficients `C[m][n]` of `Phi = Σ C s^m t^n`
+    /// (row-major) and 4 of the cumulative co-energy below the cell, `Σ c_m s^m`.
+    cells: Vec<[f64; 20]>,
+    /// Tabulated flux per node `(a, b)`, `a * ni + b`.
+    nodes: Vec<f64>,
+    /// Per node `a`, `NBINS` flux bins: the highest current index whose node flux is at most the
+    /// bin's lower edge.
+    bins: Vec<u16>,
+    nbins: usize,
+    inv_bin: f64,
+    min_top_flux: f64,
+    max_top_flux: f64,
+    warnings: Vec<String>,
+    torque_check: Option<TorqueCheck>,
 }
 
-fn err(row: usize, reason: String) -> CoreError {
-    CoreError::Inconsistent { field: format!("flux map row {row}"), reason }
+fn table_err(source: &str, line: usize, reason: impl Into<String>) -> CoreError {
+    CoreError::Table { file: source.to_string(), line, reason: reason.into() }
 }
 
-/// Fritsch-Carlson slopes of a monotone sequence.
+/// Slopes of the periodic cubic spline through `y` at uniform spacing `h`:
+/// `m_{a-1} + 4 m_a + m_{a+1} = 3 (y_{a+1} - y_{a-1}) / h`, solved with the closed-form inverse of
+/// the circulant matrix (entries `(λ^j + λ^{n-j}) / ((1 - λ^n) 2√3)`, `λ = √3 - 2`).
+pub(crate) fn periodic_spline_slopes(y: &[f64], h: f64) -> Vec<f64> {
+    let n = y.len();
+    let r: Vec<f64> = (0..n).map(|a| 3.0 * (y[(a + 1) % n] - y[(a + n - 1) % n]) / h).collect();
+    let lambda = 3f64.sqrt() - 2.0;
+    let big = lambda.powi(n as i32);
+    let norm = 1.0 / ((1.0 - big) * 2.0 * 3f64.sqrt());
+    let terms: Vec<(usize, f64)> = (0..n)
+        .map(|j| (j, norm * (lambda.powi(j as i32) + lambda.powi((n - j) as i32))))
+        .filter(|(_, c)| c.abs() > 1e-19)
+        .collect();
+    (0..n).map(|a| terms.iter().map(|(j, c)| c * r[(a + j) % n]).sum()).collect()
+}
+
+/// Slopes of a strictly increasing sequence (non-uniform `x`): the three-point derivative, limited
+/// after Fritsch and Carlson so that every Hermite piece is strictly increasing.
 fn monotone_slopes(x: &[f64], y: &[f64]) -> Vec<f64> {
     let n = x.len();
-    let delta: Vec<f64> = (0..n - 1).map(|i| (y[i + 1] - y[i]) / (x[i + 1] - x[i])).collect();
+    let hs: Vec<f64> = (0..n - 1).map(|i| x[i + 1] - x[i]).collect();
+    let d: Vec<f64> = (0..n - 1).map(|i| (y[i + 1] - y[i]) / hs[i]).collect();
     let mut m = vec![0.0; n];
-    m[0] = delta[0];
-    m[n - 1] = delta[n - 2];
+    if n == 2 {
+        return vec![d[0]; 2];
+    }
     for i in 1..n - 1 {
-        m[i] = if delta[i - 1] * delta[i] <= 0.0 { 0.0 } else { 0.5 * (delta[i - 1] + delta[i]) };
+        m[i] = (hs[i] * d[i - 1] + hs[i - 1] * d[i]) / (hs[i - 1] + hs[i]);
+    }
+    m[0] = ((2.0 * hs[0] + hs[1]) * d[0] - hs[0] * d[1]) / (hs[0] + hs[1]);
+    let (a, b) = (hs[n - 2], hs[n - 3]);
+    m[n - 1] = ((2.0 * a + b) * d[n - 2] - a * d[n - 3]) / (a + b);
+    // Keep every slope positive and within Fritsch-Carlson's region (α² + β² <= 9).
+    for i in 0..n {
+        let lo = if i == 0 {
+            d[0]
+        } else if i == n - 1 {
+            d[n - 2]
+        } else {
+            d[i - 1].min(d[i])
+        };
+        m[i] = m[i].max(1e-3 * lo);
     }
     for i in 0..n - 1 {
-        if delta[i] == 0.0 {
-            m[i] = 0.0;
-            m[i + 1] = 0.0;
-            continue;
-        }
-        let (a, b) = (m[i] / delta[i], m[i + 1] / delta[i]);
+        let (a, b) = (m[i] / d[i], m[i + 1] / d[i]);
         let s = a * a + b * b;
         if s > 9.0 {
             let t = 3.0 / s.sqrt();
-            m[i] = t * a * delta[i];
-            m[i + 1] = t * b * delta[i];
+            m[i] = t * a * d[i];
+            m[i + 1] = t * b * d[i];
         }
     }
     m
 }
 
-/// Cubic Hermite on `[x0, x1]` at `x`: value.
-fn hermite(x0: f64, x1: f64, y0: f64, y1: f64, m0: f64, m1: f64, x: f64) -> (f64, f64) {
-    let h = x1 - x0;
-    let t = (x - x0) / h;
-    let (t2, t3) = (t * t, t * t * t);
-    let v = (2.0 * t3 - 3.0 * t2 + 1.0) * y0
-        + (t3 - 2.0 * t2 + t) * h * m0
-        + (-2.0 * t3 + 3.0 * t2) * y1
-        + (t3 - t2) * h * m1;
-    let d = ((6.0 * t2 - 6.0 * t) * y0
-        + (3.0 * t2 - 4.0 * t + 1.0) * h * m0
-        + (-6.0 * t2 + 6.0 * t) * y1
-        + (3.0 * t2 - 2.0 * t) * h * m1)
-        / h;
-    (v, d)
+/// Monomial coefficients of the cubic Hermite on `[0, 1]` from `[p0, m0, p1, m1]` (slopes scaled).
+const HERMITE: [[f64; 4]; 4] =
+    [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [-3.0, -2.0, 3.0, -1.0], [2.0, 1.0, -2.0, 1.0]];
+
+/// Distinct sorted values, merged within `tol`.
+fn distinct(mut v: Vec<f64>, tol: f64) -> Vec<f64> {
+    v.sort_by(f64::total_cmp);
+    let mut out: Vec<f64> = Vec::with_capacity(v.len());
+    for x in v {
+        match out.last() {
+            Some(l) if (x - l).abs() <= tol => {}
+            _ => out.push(x),
+        }
+    }
+    out
 }
 
-const FLUX_NODES: usize = 48;
+fn index_of(sorted: &[f64], x: f64, tol: f64) -> Option<usize> {
+    let k = sorted.partition_point(|v| *v < x - tol);
+    (k < sorted.len() && (sorted[k] - x).abs() <= tol).then_some(k)
+}
 
-impl TabulatedModel {
-    /// From a flux map over one tooth period `period` (spatial frequency `k = 2π / period`): a
-    /// rectangular grid of at least 4 equally spaced positions covering exactly one step and at least
-    /// 4 currents from 0, flux strictly increasing in current at every position.
-    pub fn from_rows(rows: &[FluxMapRow], period: f64) -> Result<Self> {
-        if !(period.is_finite() && period > 0.0) {
-            return Err(CoreError::out_of_range("period", period, "a positive tooth period"));
+/// The rectangular grid of a table: positions, currents and values (`grid[a][b]`), and the line of
+/// each node.
+struct Grid {
+    positions: Vec<f64>,
+    currents: Vec<f64>,
+    values: Vec<Vec<f64>>,
+    lines: Vec<Vec<usize>>,
+}
+
+fn rectangular(source: &str, rows: &[TableRow], what: &str) -> Result<Grid> {
+    if rows.is_empty() {
+        return Err(table_err(source, 0, format!("no {what} rows")));
+    }
+    for r in rows {
+        if !(r.position.is_finite() && r.current_a.is_finite() && r.value.is_finite()) {
+            return Err(table_err(source, r.line, "a number is not finite"));
         }
-        for (n, r) in rows.iter().enumerate() {
-            if !(r.position.is_finite() && r.current_a.is_finite() && r.flux_wb.is_finite()) {
-                return Err(err(n, "a number is not finite".into()));
-            }
-        }
-        let mut positions: Vec<f64> = rows.iter().map(|r| r.position).collect();
-        positions.sort_by(f64::total_cmp);
-        positions.dedup();
-        let mut currents: Vec<f64> = rows.iter().map(|r| r.current_a).collect();
-        currents.sort_by(f64::total_cmp);
-        currents.dedup();
-        let (nx, ni) = (positions.len(), currents.len());
-        if nx < 4 || ni < 4 {
-            return Err(CoreError::out_of_range(
-                "flux map",
-                format!("{nx} positions x {ni} currents"),
-                "at least 4 points on each axis",
+    }
+    let pspan = rows.iter().map(|r| r.position.abs()).fold(0.0, f64::max).max(1e-300);
+    let ispan = rows.iter().map(|r| r.current_a.abs()).fold(0.0, f64::max).max(1e-300);
+    let (ptol, itol) = (MERGE * pspan.max(1.0), MERGE * ispan);
+    let positions = distinct(rows.iter().map(|r| r.position).collect(), ptol);
+    let currents = distinct(rows.iter().map(|r| r.current_a).collect(), itol);
+    let (nx, ni) = (positions.len(), currents.len());
+    let mut values = vec![vec![f64::NAN; ni]; nx];
+    let mut lines = vec![vec![0usize; ni]; nx];
+    for r in rows {
+        let a = index_of(&positions, r.position, ptol).unwrap_or(0);
+        let b = index_of(&currents, r.current_a, itol).unwrap_or(0);
+        if !values[a][b].is_nan() {
+            return Err(table_err(
+                source,
+                r.line,
+                format!(
+                    "a second row for position {} and current {} A (first at line {})",
+                    r.position, r.current_a, lines[a][b]
+                ),
             ));
         }
-        if rows.len() != nx * ni {
-            // Find a missing combination to name.
-            for (a, x) in positions.iter().enumerate() {
-                let here = rows.iter().filter(|r| r.position == *x).count();
-                if here != ni {
-                    let first = rows.iter().position(|r| r.position == *x).unwrap_or(0);
-                    return Err(err(
-                        first,
-                        format!("ragged grid: position {x} has {here} currents, the grid has {ni} (position {a})"),
-                    ));
-                }
-            }
-            return Err(err(0, "ragged grid: duplicated rows".into()));
-        }
-        // Positions equally spaced over exactly one step.
-        let spacing = period / nx as f64;
-        for (a, x) in positions.iter().enumerate() {
-            let expected = positions[0] + a as f64 * spacing;
-            if (x - expected).abs() > 1e-6 * period {
-                let row = rows.iter().position(|r| r.position == *x).unwrap_or(0);
-                return Err(err(
-                    row,
-                    format!("positions must be {nx} equally spaced points over one step of {period} (spacing {spacing}); {x} should be {expected}"),
+        values[a][b] = r.value;
+        lines[a][b] = r.line;
+    }
+    for a in 0..nx {
+        for b in 0..ni {
+            if values[a][b].is_nan() {
+                let line = lines[a].iter().copied().find(|l| *l > 0).unwrap_or(0);
+                return Err(table_err(
+                    source,
+                    line,
+                    format!(
+                        "the grid is not rectangular: position {} has no row for current {} A (every position \
+                         needs the same currents; the table has {nx} positions and {ni} currents)",
+                        positions[a], currents[b]
+                    ),
                 ));
             }
         }
-        if currents[0] != 0.0 {
-            return Err(err(0, format!("the currents must start at 0 A, not {}", currents[0])));
+    }
+    Ok(Grid { positions, currents, values, lines })
+}
+
+impl TabulatedModel {
+    /// Build the model from a flux-linkage table over one tooth period `period` (rad or m), full
+    /// alignment at `alignment` (in the table's origin, SI units); `torque` is an optional torque
+    /// table of the same tool, compared with the model's own torque ([`TabulatedModel::torque_check`]).
+    pub fn from_table(flux: &TableData, period: f64, alignment: Alignment, torque: Option<&TableData>) -> Result<Self> {
+        let source = flux.source.as_str();
+        if !(period.is_finite() && period > 0.0) {
+            return Err(CoreError::out_of_range("period", period, "a positive tooth period"));
         }
-        // Columns: flux against current at each position.
-        let mut columns = vec![vec![0.0; ni]; nx];
-        for (n, r) in rows.iter().enumerate() {
-            let a = positions.partition_point(|p| *p < r.position);
-            let b = currents.partition_point(|c| *c < r.current_a);
-            columns[a][b] = r.flux_wb;
-            let _ = n;
+        let mut warnings: Vec<String> = flux.notes.clone();
+        let mut g = rectangular(source, &flux.rows, "flux")?;
+        // An odd negative-current half is folded.
+        if g.currents[0] < 0.0 {
+            let scale = g.values.iter().flatten().map(|v| v.abs()).fold(0.0, f64::max);
+            let itol = MERGE * g.currents.iter().map(|c| c.abs()).fold(0.0, f64::max);
+            for (bn, c) in g.currents.iter().enumerate().filter(|(_, c)| **c < 0.0) {
+                let Some(bp) = index_of(&g.currents, -c, itol) else {
+                    return Err(table_err(
+                        source,
+                        g.lines[0][bn],
+                        format!("current {c} A has no positive counterpart {} A: a negative half must mirror the positive one", -c),
+                    ));
+                };
+                for a in 0..g.positions.len() {
+                    let (vn, vp) = (g.values[a][bn], g.values[a][bp]);
+                    if (vn + vp).abs() > 1e-3 * scale {
+                        return Err(table_err(
+                            source,
+                            g.lines[a][bn],
+                            format!(
+                                "the negative-current half is not the odd mirror of the positive one: flux {vn} Wb \
+                                 at {c} A against {vp} Wb at {} A (position {})",
+                                -c, g.positions[a]
+                            ),
+                        ));
+                    }
+                }
+            }
+            let first = g.currents.partition_point(|c| *c < -itol);
+            g.currents.drain(..first);
+            for a in 0..g.positions.len() {
+                g.values[a].drain(..first);
+                g.lines[a].drain(..first);
+            }
+            warnings.push("folded the negative-current half (the odd mirror of the positive one)".into());
         }
-        for (a, col) in columns.iter().enumerate() {
-            for b in 1..ni {
-                if !(col[b] > col[b - 1]) {
-                    let row =
-                        rows.iter().position(|r| r.position == positions[a] && r.current_a == currents[b]).unwrap_or(0);
-                    return Err(err(
-                        row,
+        let (nx, ni0) = (g.positions.len(), g.currents.len());
+        if nx < 3 || ni0 < 2 {
+            return Err(table_err(
+                source,
+                0,
+                format!("{nx} positions x {ni0} currents: need at least 3 positions and 2 non-zero currents"),
+            ));
+        }
+        // The 0 A row: optional, zero flux.
+        let top_scale = g.values.iter().map(|c| c[ni0 - 1].abs()).fold(0.0, f64::max);
+        if g.currents[0] == 0.0 || g.currents[0].abs() <= MERGE * g.currents[ni0 - 1] {
+            for a in 0..nx {
+                if g.values[a][0].abs() > 1e-6 * top_scale {
+                    return Err(table_err(
+                        source,
+                        g.lines[a][0],
                         format!(
-                            "flux not increasing in current at position {} between {} A and {} A",
-                            positions[a],
-                            currents[b - 1],
-                            currents[b]
+                            "the flux at 0 A is {} Wb at position {}: the model is hysteresis-free, so it must be 0",
+                            g.values[a][0], g.positions[a]
+                        ),
+                    ));
+                }
+                g.values[a][0] = 0.0;
+            }
+            g.currents[0] = 0.0;
+        } else {
+            g.currents.insert(0, 0.0);
+            for a in 0..nx {
+                g.values[a].insert(0, 0.0);
+                g.lines[a].insert(0, 0);
+            }
+            warnings.push("no 0 A row: zero flux at 0 A implied".into());
+        }
+        let ni = g.currents.len();
+        if ni < 3 {
+            return Err(table_err(source, 0, "need at least 2 non-zero currents"));
+        }
+        for a in 0..nx {
+            for b in 1..ni {
+                if !(g.values[a][b] > g.values[a][b - 1]) {
+                    return Err(table_err(
+                        source,
+                        g.lines[a][b],
+                        format!(
+                            "flux not increasing in current at position {}: {} Wb at {} A after {} Wb at {} A",
+                            g.positions[a],
+                            g.values[a][b],
+                            g.currents[b],
+                            g.values[a][b - 1],
+                            g.currents[b - 1]
                         ),
                     ));
                 }
             }
-            if col[0].abs() > 1e-9 * col[ni - 1].abs() {
-                return Err(err(a, format!("the flux at 0 A must be 0 (hysteresis-free), found {}", col[0])));
+        }
+        // Equal spacing.
+        let spacing = (g.positions[nx - 1] - g.positions[0]) / (nx - 1) as f64;
+        let (mut worst, mut worst_a) = (0.0, 0);
+        for (a, p) in g.positions.iter().enumerate() {
+            let dev = (p - (g.positions[0] + a as f64 * spacing)).abs();
+            if dev > worst {
+                worst = dev;
+                worst_a = a;
             }
         }
-        let phi_max = columns.iter().map(|c| c[ni - 1]).fold(f64::INFINITY, f64::min);
-        let dphi = phi_max / (FLUX_NODES - 1) as f64;
-        // i(Phi) per position on the flux nodes.
-        let mut vals = vec![vec![0.0; nx]; FLUX_NODES];
-        let mut slps = vec![vec![0.0; nx]; FLUX_NODES];
-        for (a, col) in columns.iter().enumerate() {
-            let m = monotone_slopes(col, &currents);
-            for q in 0..FLUX_NODES {
-                let phi = q as f64 * dphi;
-                let seg = (col.partition_point(|f| *f <= phi)).clamp(1, ni - 1) - 1;
-                let (v, d) = hermite(col[seg], col[seg + 1], currents[seg], currents[seg + 1], m[seg], m[seg + 1], phi);
-                vals[q][a] = v;
-                slps[q][a] = d.max(1e-12);
-            }
-            vals[0][a] = 0.0;
+        if worst > 2e-3 * spacing {
+            return Err(table_err(
+                source,
+                g.lines[worst_a][1],
+                format!(
+                    "positions are not equally spaced: {} is {worst:.3e} off the grid of {nx} positions at spacing \
+                     {spacing} (from {} to {})",
+                    g.positions[worst_a],
+                    g.positions[0],
+                    g.positions[nx - 1]
+                ),
+            ));
         }
-        let k = 2.0 * std::f64::consts::PI / period;
-        let theta0 = k * positions[0];
-        let value: Vec<Trig> = vals.iter().map(|y| Trig::interpolate(theta0, y)).collect();
-        let slope: Vec<Trig> = slps.iter().map(|y| Trig::interpolate(theta0, y)).collect();
-        // C_0 = 0, C_{m+1} = C_m + Δ (v_m + v_{m+1}) / 2 + Δ² (d_m - d_{m+1}) / 12.
-        let zero = Trig { a: vec![0.0; value[0].a.len()], b: vec![0.0; value[0].a.len()] };
-        let mut cumulative = vec![zero];
-        for q in 0..FLUX_NODES - 1 {
-            let next = Trig::scaled_sum(&[
-                (&cumulative[q], 1.0),
-                (&value[q], 0.5 * dphi),
-                (&value[q + 1], 0.5 * dphi),
-                (&slope[q], dphi * dphi / 12.0),
-                (&slope[q + 1], -dphi * dphi / 12.0),
-            ]);
-            cumulative.push(next);
+        let covers = |span: f64, target: f64| (span - target).abs() <= 1e-3 * spacing.max(1e-300) + 1e-9 * target;
+        let span = g.positions[nx - 1] - g.positions[0];
+        enum Cover {
+            Full,
+            FullWithEnd,
+            Half,
         }
-        let harmonics = value[0].a.len();
-        Ok(TabulatedModel { k, dphi, value, slope, cumulative, harmonics, max_table_flux: phi_max })
-    }
-
-    /// The largest flux the table covers at every position (Wb); the model extends linearly beyond.
-    pub fn max_table_flux(&self) -> f64 {
-        self.max_table_flux
-    }
-
-    #[inline]
-    fn trig_basis(&self, x: f64, c: &mut [f64; 64], s: &mut [f64; 64]) {
-        let (s1, c1) = (self.k * x).sin_cos();
-        c[0] = 1.0;
-        s[0] = 0.0;
-        for h in 1..self.harmonics {
-            c[h] = c[h - 1] * c1 - s[h - 1] * s1;
-            s[h] = s[h - 1] * c1 + c[h - 1] * s1;
-        }
-    }
-
-    /// `(i, di/dPhi, W, dW/dx)` at `(x, Phi)`.
-    fn eval_all(&self, x: f64, phi: f64) -> (f64, f64, f64, f64) {
-        let (mut c, mut s) = ([0.0; 64], [0.0; 64]);
-        self.trig_basis(x, &mut c, &mut s);
-        let (c, s) = (&c[..self.harmonics], &s[..self.harmonics]);
-        let a = phi.abs();
-        let last = FLUX_NODES - 1;
-        let q = ((a / self.dphi) as usize).min(last - 1);
-        let (v0, v0x) = self.value[q].eval(c, s);
-        let (v1, v1x) = self.value[q + 1].eval(c, s);
-        let (d0, d0x) = self.slope[q].eval(c, s);
-        let (d1, d1x) = self.slope[q + 1].eval(c, s);
-        let (cq, cqx) = self.cumulative[q].eval(c, s);
-        let h = self.dphi;
-        let (i, di, w, wx);
-        if a <= (last as f64) * h {
-            let t = (a - q as f64 * h) / h;
-            let (t2, t3, t4) = (t * t, t * t * t, t * t * t * t);
-            let (b00, b10, b01, b11) = (2.0 * t3 - 3.0 * t2 + 1.0, t3 - 2.0 * t2 + t, -2.0 * t3 + 3.0 * t2, t3 - t2);
-            i = b00 * v0 + b10 * h * d0 + b01 * v1 + b11 * h * d1;
-            di = ((6.0 * t2 - 6.0 * t) * v0
-                + (3.0 * t2 - 4.0 * t + 1.0) * h * d0
-                + (-6.0 * t2 + 6.0 * t) * v1
-                + (3.0 * t2 - 2.0 * t) * h * d1)
-                / h;
-            // ∫_0^t of the basis functions, times h.
-            let (g00, g10, g01, g11) =
-                (0.5 * t4 - t3 + t, 0.25 * t4 - 2.0 / 3.0 * t3 + 0.5 * t2, -0.5 * t4 + t3, 0.25 * t4 - t3 / 3.0);
-            w = cq + h * (g00 * v0 + g10 * h * d0 + g01 * v1 + g11 * h * d1);
-            wx = cqx + h * (g00 * v0x + g10 * h * d0x + g01 * v1x + g11 * h * d1x);
+        let cover = if covers(span + spacing, period) {
+            Cover::Full
+        } else if covers(span, period) {
+            Cover::FullWithEnd
+        } else if covers(span, 0.5 * period) {
+            Cover::Half
         } else {
-            // Linear past the last node, with its slope.
-            let e = a - last as f64 * h;
-            let (cl, clx) = self.cumulative[last].eval(c, s);
-            i = v1 + d1 * e;
-            di = d1;
-            w = cl + v1 * e + 0.5 * d1 * e * e;
-            wx = clx + v1x * e + 0.5 * d1x * e * e;
+            return Err(table_err(
+                source,
+                g.lines[nx - 1][1],
+                format!(
+                    "the {nx} positions from {} to {} (spacing {spacing}) cover neither one tooth period ({period}, \
+                     with or without the end point) nor half of one starting at alignment; positions are in the \
+                     unit of the column name (deg, rad, mm or m)",
+                    g.positions[0],
+                    g.positions[nx - 1]
+                ),
+            ));
+        };
+        let small_l = |col: &[f64]| col[1] / g.currents[1];
+        let mut values = g.values;
+        let mut lines = g.lines;
+        let mut positions = g.positions;
+        let aligned = match cover {
+            Cover::FullWithEnd => {
+                let (first, last) = (&values[0], &values[nx - 1]);
+                let (mut dmax, mut b_worst) = (0.0, 0);
+                for b in 0..ni {
+                    let d = (first[b] - last[b]).abs();
+                    if d > dmax {
+                        dmax = d;
+                        b_worst = b;
+                    }
+                }
+                let scale = first[ni - 1].abs();
+                if dmax > 0.05 * scale {
+                    return Err(table_err(
+                        source,
+                        lines[nx - 1][b_worst],
+                        format!(
+                            "the last position {} is one period after the first, but its flux differs by {dmax} Wb \
+                             ({:.1} % of the first position's largest flux; at most 5 % is taken as a repeated end \
+                             point): check the positions and the period",
+                            positions[nx - 1],
+                            100.0 * dmax / scale
+                        ),
+                    ));
+                }
+                warnings.push(format!(
+                    "dropped the repeated end point at position {} (table units; largest flux difference from the \
+                     first position {dmax:.3e} Wb, {:.3} %)",
+                    positions[nx - 1] / flux.position_scale,
+                    100.0 * dmax / scale
+                ));
+                values.pop();
+                lines.pop();
+                positions.pop();
+                resolve_alignment(alignment, &positions, spacing, period, |a| small_l(&values[a]))
+            }
+            Cover::Full => resolve_alignment(alignment, &positions, spacing, period, |a| small_l(&values[a])),
+            Cover::Half => {
+                let at_first = match alignment {
+                    Alignment::Auto => small_l(&values[0]) >= small_l(&values[nx - 1]),
+                    Alignment::At(p) => {
+                        let near = |q: f64| {
+                            let d = (q - p).rem_euclid(period);
+                            d.min(period - d) <= 1e-3 * spacing
+                        };
+                        if near(positions[0]) {
+                            true
+                        } else if near(positions[nx - 1]) {
+                            false
+                        } else {
+                            return Err(table_err(
+                                source,
+                                lines[0][1],
+                                format!(
+                                    "a half-period table (positions {} to {}) must start or end at full alignment; \
+                                     aligned_at is {p}: set aligned_at to the aligned end, or Auto",
+                                    positions[0],
+                                    positions[nx - 1]
+                                ),
+                            ));
+                        }
+                    }
+                };
+                // Mirror about either end (both ends are symmetry positions): full[a] = half[2m - a].
+                let m = nx - 1;
+                for a in m + 1..2 * m {
+                    values.push(values[2 * m - a].clone());
+                    lines.push(lines[2 * m - a].clone());
+                    positions.push(positions[0] + a as f64 * spacing);
+                }
+                warnings.push(format!("half-period table mirrored about alignment ({nx} positions to {})", 2 * m));
+                if at_first {
+                    positions[0]
+                } else {
+                    positions[m]
+                }
+            }
+        };
+        let nx = positions.len();
+        if nx < 4 {
+            return Err(table_err(source, 0, format!("{nx} positions over a period: need at least 4")));
         }
-        // θ-derivatives to x-derivatives.
-        (i.copysign(phi), di, w, wx * self.k)
+        if nx > u16::MAX as usize || ni > u16::MAX as usize {
+            return Err(table_err(source, 0, format!("{nx} x {ni} nodes: at most 65535 on each axis")));
+        }
+        let k = 2.0 * core::f64::consts::PI / period;
+        let htheta = 2.0 * core::f64::consts::PI / nx as f64;
+        let theta0 = k * (positions[0] - aligned);
+        let currents = g.currents;
+        // Slopes: in current (monotone), in θ (periodic spline), and the cross slope.
+        let fi: Vec<Vec<f64>> = values.iter().map(|col| monotone_slopes(&currents, col)).collect();
+        let mut fx = vec![vec![0.0; ni]; nx];
+        let mut fxi = vec![vec![0.0; ni]; nx];
+        for b in 0..ni {
+            let col: Vec<f64> = (0..nx).map(|a| values[a][b]).collect();
+            let sl: Vec<f64> = (0..nx).map(|a| fi[a][b]).collect();
+            for (a, (v, w)) in
+                periodic_spline_slopes(&col, htheta).into_iter().zip(periodic_spline_slopes(&sl, htheta)).enumerate()
+            {
+                fx[a][b] = v;
+                fxi[a][b] = w;
+            }
+        }
+        let mut cells = Vec::with_capacity(nx * (ni - 1));
+        for a in 0..nx {
+            let a1 = (a + 1) % nx;
+            let mut cum = [0.0f64; 4];
+            for b in 0..ni - 1 {
+                let hi = currents[b + 1] - currents[b];
+                let node = |aa: usize, d: usize| -> [f64; 4] {
+                    // [value, s-slope] x [value at b, t-slope at b, value at b+1, t-slope at b+1]
+                    if d == 0 {
+                        [values[aa][b], hi * fi[aa][b], values[aa][b + 1], hi * fi[aa][b + 1]]
+                    } else {
+                        [
+                            htheta * fx[aa][b],
+                            htheta * hi * fxi[aa][b],
+                            htheta * fx[aa][b + 1],
+                            htheta * hi * fxi[aa][b + 1],
+                        ]
+                    }
+                };
+                let gm = [node(a, 0), node(a, 1), node(a1, 0), node(a1, 1)];
+                // C = H G Hᵀ.
+                let mut hg = [[0.0; 4]; 4];
+                for (r, row) in hg.iter_mut().enumerate() {
+                    for (c, v) in row.iter_mut().enumerate() {
+                        *v = (0..4).map(|q| HERMITE[r][q] * gm[q][c]).sum();
+                    }
+                }
+                let mut cell = [0.0; 20];
+                for m in 0..4 {
+                    for n in 0..4 {
+                        cell[4 * m + n] = (0..4).map(|q| hg[m][q] * HERMITE[n][q]).sum();
+                    }
+                }
+                cell[16..20].copy_from_slice(&cum);
+                for (m, c) in cum.iter_mut().enumerate() {
+                    *c += hi * (0..4).map(|n| cell[4 * m + n] / (n + 1) as f64).sum::<f64>();
+                }
+                cells.push(cell);
+            }
+        }
+        let nodes: Vec<f64> = values.iter().flatten().copied().collect();
+        let min_top_flux = values.iter().map(|c| c[ni - 1]).fold(f64::INFINITY, f64::min);
+        let max_top_flux = values.iter().map(|c| c[ni - 1]).fold(0.0, f64::max);
+        let nbins = (4 * ni).clamp(16, 2048);
+        let inv_bin = nbins as f64 / max_top_flux;
+        let mut bins = vec![0u16; nx * nbins];
+        for a in 0..nx {
+            let col = &values[a];
+            for q in 0..nbins {
+                let lo = q as f64 / inv_bin;
+                let b = col.partition_point(|v| *v <= lo).saturating_sub(1).min(ni - 2);
+                bins[a * nbins + q] = b as u16;
+            }
+        }
+        let mut model = TabulatedModel {
+            k,
+            nx,
+            ni,
+            theta0,
+            inv_htheta: 1.0 / htheta,
+            dsdx: k / htheta,
+            currents,
+            cells,
+            nodes,
+            bins,
+            nbins,
+            inv_bin,
+            min_top_flux,
+            max_top_flux,
+            warnings,
+            torque_check: None,
+        };
+        model.check_increasing(source, &positions, aligned, &lines)?;
+        if let Some(t) = torque {
+            model.torque_check = Some(model.compare_torque(t, aligned, period)?);
+        }
+        Ok(model)
+    }
+
+    /// Refuse a table whose interpolant is not strictly increasing in current between the nodes.
+    fn check_increasing(&self, source: &str, positions: &[f64], aligned: f64, lines: &[Vec<usize>]) -> Result<()> {
+        let samples = [0.0, 0.25, 0.5, 0.75, 1.0];
+        for a in 0..self.nx {
+            for b in 0..self.ni - 1 {
+                let c = &self.cells[a * (self.ni - 1) + b];
+                for &s in &samples {
+                    let cn = column(c, s);
+                    for &t in &samples {
+                        let d = cn[1] + t * (2.0 * cn[2] + 3.0 * t * cn[3]);
+                        if !(d > 0.0) {
+                            return Err(table_err(
+                                source,
+                                lines[a][b + 1],
+                                format!(
+                                    "the interpolated flux is not increasing in current near position {} (x = {} \
+                                     from alignment) between {} A and {} A: the table is too coarse or not smooth there",
+                                    positions[a],
+                                    positions[a] - aligned,
+                                    self.currents[b],
+                                    self.currents[b + 1]
+                                ),
+                            ));
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn compare_torque(&self, t: &TableData, aligned: f64, period: f64) -> Result<TorqueCheck> {
+        let i_max = self.currents[self.ni - 1];
+        let mut pairs = Vec::new();
+        for r in &t.rows {
+            if !(r.position.is_finite() && r.current_a.is_finite() && r.value.is_finite()) {
+                return Err(table_err(&t.source, r.line, "a number is not finite"));
+            }
+            if r.current_a.abs() <= i_max * (1.0 + 1e-9) {
+                let x = (r.position - aligned).rem_euclid(period);
+                pairs.push((self.torque_at_current(x, r.current_a.abs()), r.value));
+            }
+        }
+        if pairs.is_empty() {
+            return Err(table_err(
+                &t.source,
+                0,
+                format!("no torque rows within the flux map's currents (up to {i_max} A)"),
+            ));
+        }
+        let scale = pairs.iter().map(|p| p.1.abs()).fold(0.0, f64::max).max(1e-300);
+        let stats = |sign: f64| {
+            let (mut s2, mut mx) = (0.0, 0.0f64);
+            for (m, v) in &pairs {
+                let d = m - sign * v;
+                s2 += d * d;
+                mx = mx.max(d.abs());
+            }
+            ((s2 / pairs.len() as f64).sqrt(), mx)
+        };
+        let (plus, minus) = (stats(1.0), stats(-1.0));
+        let (sign_flipped, (rms, mx)) = if minus.0 < plus.0 { (true, minus) } else { (false, plus) };
+        Ok(TorqueCheck {
+            points: pairs.len(),
+            rms_percent: 100.0 * rms / scale,
+            max_percent: 100.0 * mx / scale,
+            sign_flipped,
+        })
+    }
+
+    /// What building the model noted (end point dropped, table mirrored, half folded, ...).
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+    /// The comparison with the tool's own torque table, if one was given.
+    pub fn torque_check(&self) -> Option<&TorqueCheck> {
+        self.torque_check.as_ref()
+    }
+    /// Positions and currents of the grid (after folding, mirroring and the implied 0 A row).
+    pub fn grid_size(&self) -> (usize, usize) {
+        (self.nx, self.ni)
+    }
+    /// The tabulated currents (A), from 0.
+    pub fn table_currents(&self) -> &[f64] {
+        &self.currents
+    }
+    /// Model position (from alignment) of grid node `a`.
+    pub fn node_position(&self, a: usize) -> f64 {
+        (self.theta0 + a as f64 / self.inv_htheta) / self.k
+    }
+    /// The tabulated flux (Wb) at node `a` (position) and `b` (current).
+    pub fn node_flux(&self, a: usize, b: usize) -> f64 {
+        self.nodes[a * self.ni + b]
+    }
+    /// The smallest flux the top current reaches over positions (Wb): up to it, every position is
+    /// inside the data.
+    pub fn max_table_flux(&self) -> f64 {
+        self.min_top_flux
+    }
+    /// The largest flux of the table (Wb), at alignment and the top current.
+    pub fn peak_table_flux(&self) -> f64 {
+        self.max_top_flux
+    }
+
+    /// Cell along position: index `a` and fraction `s`.
+    #[inline]
+    fn locate_x(&self, x: f64) -> (usize, f64) {
+        let u = (self.k * x - self.theta0) * self.inv_htheta;
+        let n = self.nx as f64;
+        let w = u - crate::math::floor_fast(u / n) * n;
+        let a = (w as usize).min(self.nx - 1);
+        (a, (w - a as f64).clamp(0.0, 1.0))
+    }
+
+    /// Torque (co-energy derivative) at position `x` and current `i >= 0`, without inversion.
+    pub fn torque_at_current(&self, x: f64, i: f64) -> f64 {
+        let (a, s) = self.locate_x(x);
+        let i = i.abs();
+        let top = self.ni - 1;
+        let b = (self.currents.partition_point(|c| *c <= i).max(1) - 1).min(top - 1);
+        let c = &self.cells[a * top + b];
+        let hi = self.currents[b + 1] - self.currents[b];
+        let ds = dcolumn(c, s);
+        if i <= self.currents[top] {
+            let t = (i - self.currents[b]) / hi;
+            let cumd = c[17] + s * (2.0 * c[18] + 3.0 * s * c[19]);
+            let wd = cumd + hi * t * (ds[0] + t * (ds[1] / 2.0 + t * (ds[2] / 3.0 + t * ds[3] / 4.0)));
+            return wd * self.dsdx;
+        }
+        let cumd = c[17] + s * (2.0 * c[18] + 3.0 * s * c[19]);
+        let wtop_s = cumd + hi * (ds[0] + ds[1] / 2.0 + ds[2] / 3.0 + ds[3] / 4.0);
+        let phitop_s = ds[0] + ds[1] + ds[2] + ds[3];
+        let ltop_s = (ds[1] + 2.0 * ds[2] + 3.0 * ds[3]) / hi;
+        let e = i - self.currents[top];
+        (wtop_s + phitop_s * e + 0.5 * ltop_s * e * e) * self.dsdx
+    }
+
+    /// `(i, ∂i/∂Phi, W, T)` at `(x, Phi)`.
+    #[inline]
+    pub fn evaluate(&self, x: f64, phi: f64) -> (f64, f64, f64, f64) {
+        let (a, s) = self.locate_x(x);
+        let f = phi.abs();
+        let top = self.ni - 1;
+        let q = ((f * self.inv_bin) as usize).min(self.nbins - 1);
+        let a_near = if s < 0.5 { a } else { (a + 1) % self.nx };
+        let mut b = self.bins[a_near * self.nbins + q] as usize;
+        let row = a * top;
+        // Node flux at current b along this position: Σ_m C[m][0] s^m.
+        let base = |b: usize| {
+            let c = &self.cells[row + b];
+            c[0] + s * (c[4] + s * (c[8] + s * c[12]))
+        };
+        while b > 0 && base(b) > f {
+            b -= 1;
+        }
+        while b + 1 < top && base(b + 1) <= f {
+            b += 1;
+        }
+        let c = &self.cells[row + b];
+        let cn = column(c, s);
+        let hi = self.currents[b + 1] - self.currents[b];
+        let p1 = cn[0] + cn[1] + cn[2] + cn[3];
+        let ds = dcolumn(c, s);
+        let cum = c[16] + s * (c[17] + s * (c[18] + s * c[19]));
+        let cumd = c[17] + s * (2.0 * c[18] + 3.0 * s * c[19]);
+        let (i, didphi, wco, wco_s);
+        if b + 1 == top && f > p1 {
+            // Beyond the largest current: linear with the last slope.
+            let slope_t = cn[1] + 2.0 * cn[2] + 3.0 * cn[3];
+            let ltop = slope_t / hi;
+            let e = (f - p1) / ltop;
+            let wtop = cum + hi * (cn[0] + cn[1] / 2.0 + cn[2] / 3.0 + cn[3] / 4.0);
+            let wtop_s = cumd + hi * (ds[0] + ds[1] / 2.0 + ds[2] / 3.0 + ds[3] / 4.0);
+            let phitop_s = ds[0] + ds[1] + ds[2] + ds[3];
+            let ltop_s = (ds[1] + 2.0 * ds[2] + 3.0 * ds[3]) / hi;
+            i = self.currents[top] + e;
+            didphi = 1.0 / ltop;
+            wco = wtop + p1 * e + 0.5 * ltop * e * e;
+            wco_s = wtop_s + phitop_s * e + 0.5 * ltop_s * e * e;
+        } else {
+            let t = solve_cubic(&cn, f);
+            let d = cn[1] + t * (2.0 * cn[2] + 3.0 * t * cn[3]);
+            i = self.currents[b] + hi * t;
+            didphi = hi / d;
+            wco = cum + hi * t * (cn[0] + t * (cn[1] / 2.0 + t * (cn[2] / 3.0 + t * cn[3] / 4.0)));
+            wco_s = cumd + hi * t * (ds[0] + t * (ds[1] / 2.0 + t * (ds[2] / 3.0 + t * ds[3] / 4.0)));
+        }
+        let w = f * i - wco;
+        (i.copysign(phi), didphi, w, wco_s * self.dsdx)
+    }
+}
+
+/// `Σ_m C[m][n] s^m` for n = 0..4.
+#[inline(always)]
+fn column(c: &[f64; 20], s: f64) -> [f64; 4] {
+    let mut out = [0.0; 4];
+    for (n, o) in out.iter_mut().enumerate() {
+        *o = c[n] + s * (c[4 + n] + s * (c[8 + n] + s * c[12 + n]));
+    }
+    out
+}
+
+/// `Σ_m m C[m][n] s^(m-1)` for n = 0..4.
+#[inline(always)]
+fn dcolumn(c: &[f64; 20], s: f64) -> [f64; 4] {
+    let mut out = [0.0; 4];
+    for (n, o) in out.iter_mut().enumerate() {
+        *o = c[4 + n] + s * (2.0 * c[8 + n] + 3.0 * s * c[12 + n]);
+    }
+    out
+}
+
+/// `t` in `[0, 1]` with `Σ c_n t^n = f`, for a cubic increasing on `[0, 1]` with `c_0 <= f <= P(1)`:
+/// Newton from the secant guess, kept in a shrinking bracket.
+#[inline]
+fn solve_cubic(c: &[f64; 4], f: f64) -> f64 {
+    let p1 = c[0] + c[1] + c[2] + c[3];
+    let (mut lo, mut hi) = (0.0, 1.0);
+    let span = p1 - c[0];
+    let mut t = if span > 0.0 { ((f - c[0]) / span).clamp(0.0, 1.0) } else { 0.0 };
+    for _ in 0..40 {
+        let v = c[0] + t * (c[1] + t * (c[2] + t * c[3])) - f;
+        if v > 0.0 {
+            hi = t;
+        } else {
+            lo = t;
+        }
+        let d = c[1] + t * (2.0 * c[2] + 3.0 * t * c[3]);
+        let mut next = t - v / d;
+        if !(next >= lo && next <= hi) {
+            next = 0.5 * (lo + hi);
+        }
+        if (next - t).abs() <= 1e-15 {
+            return next;
+        }
+        t = next;
+    }
+    t
+}
+
+fn resolve_alignment(
+    alignment: Alignment,
+    positions: &[f64],
+    spacing: f64,
+    period: f64,
+    l: impl Fn(usize) -> f64,
+) -> f64 {
+    match alignment {
+        Alignment::At(p) => p,
+        Alignment::Auto => {
+            // Half a period from the smallest small-current inductance: the minimum of its first
+            // harmonic over the period (exact for a motor symmetric about alignment, and well defined
+            // where the inductance is flat at the bottom, as it is in most machines).
+            let n = positions.len();
+            let (mut sc, mut ss) = (0.0, 0.0);
+            for a in 0..n {
+                let th = 2.0 * core::f64::consts::PI * (positions[a] - positions[0]) / (n as f64 * spacing);
+                sc += l(a) * th.cos();
+                ss += l(a) * th.sin();
+            }
+            let _ = period;
+            positions[0] + ss.atan2(sc) / (2.0 * core::f64::consts::PI) * n as f64 * spacing
+        }
     }
 }
 
 impl MagneticModel for TabulatedModel {
     fn current(&self, x: f64, phi: f64) -> f64 {
-        self.eval_all(x, phi).0
+        self.evaluate(x, phi).0
     }
     fn dcurrent_dflux(&self, x: f64, phi: f64) -> f64 {
-        self.eval_all(x, phi).1
+        self.evaluate(x, phi).1
     }
     fn torque(&self, x: f64, phi: f64) -> f64 {
-        -self.eval_all(x, phi).3
+        self.evaluate(x, phi).3
     }
     fn energy(&self, x: f64, phi: f64) -> f64 {
-        self.eval_all(x, phi).2
+        self.evaluate(x, phi).2
+    }
+    fn flux_at_current(&self, x: f64, i: f64) -> f64 {
+        if !i.is_finite() {
+            return f64::NAN;
+        }
+        let (a, s) = self.locate_x(x);
+        let top = self.ni - 1;
+        let ia = i.abs();
+        let b = (self.currents.partition_point(|c| *c <= ia).max(1) - 1).min(top - 1);
+        let c = &self.cells[a * top + b];
+        let cn = column(c, s);
+        let hi = self.currents[b + 1] - self.currents[b];
+        let t = (ia - self.currents[b]) / hi;
+        let phi = if ia <= self.currents[top] {
+            cn[0] + t * (cn[1] + t * (cn[2] + t * cn[3]))
+        } else {
+            let p1 = cn[0] + cn[1] + cn[2] + cn[3];
+            p1 + (cn[1] + 2.0 * cn[2] + 3.0 * cn[3]) / hi * (ia - self.currents[top])
+        };
+        phi.copysign(i)
+    }
+    fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {
+        let mut torque = 0.0;
+        for (j, (phi, i)) in flux.iter().zip(current.iter_mut()).enumerate() {
+            let e = self.evaluate(x + j as f64 * layout.shift, *phi);
+            *i = e.0;
+            torque += e.3;
+        }
+        torque
+    }
+    fn currents(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
+        for (j, (phi, i)) in flux.iter().zip(current.iter_mut()).enumerate() {
+            *i = self.evaluate(x + j as f64 * layout.shift, *phi).0;
+        }
+    }
+    fn current_limit_a(&self) -> Option<f64> {
+        Some(self.currents[self.ni - 1])
     }
 }
 
@@ -340,10 +914,12 @@ impl TorqueCoefficient for TabulatedModel {
     /// The small-flux limit `lim T / Phi² = -1/2 d(∂i/∂Phi at 0)/dx`: exact for the unsaturated motor,
     /// an approximation once the iron saturates (the torque of a tabulated model is not `Phi² h(x)`).
     fn torque_coefficient(&self, x: f64) -> f64 {
-        let (mut c, mut s) = ([0.0; 64], [0.0; 64]);
-        self.trig_basis(x, &mut c, &mut s);
-        let (_, dx) = self.slope[0].eval(&c[..self.harmonics], &s[..self.harmonics]);
-        -0.5 * dx * self.k
+        let (a, s) = self.locate_x(x);
+        let c = &self.cells[a * (self.ni - 1)];
+        let hi = self.currents[1];
+        let l = column(c, s)[1] / hi;
+        let l_x = dcolumn(c, s)[1] / hi * self.dsdx;
+        0.5 * l_x / (l * l)
     }
 }
 
@@ -352,59 +928,153 @@ mod tests {
     use super::*;
     use crate::conformance;
 
-    /// An 8/6 SRM-like flux map: `Phi = L_u i + w(x) Psi_s (1 - exp(-i (L_a - L_u) / Psi_s))`.
-    fn rows(nx: usize, ni: usize) -> Vec<FluxMapRow> {
-        let period = 2.0 * std::f64::consts::PI / 6.0;
+    fn data(rows: Vec<TableRow>) -> TableData {
+        TableData { source: "test.csv".into(), rows, position_scale: 1.0, notes: Vec::new() }
+    }
+
+    /// A saturating 8/6-like flux map: `Phi = L_u i + w(x) a (1 - exp(-b i))`.
+    fn rows(nx: usize, ni: usize, end_point: bool) -> Vec<TableRow> {
+        let period = 2.0 * core::f64::consts::PI / 6.0;
         let mut out = Vec::new();
-        for a in 0..nx {
+        let last = if end_point { nx + 1 } else { nx };
+        for a in 0..last {
             let x = period * a as f64 / nx as f64;
             let w = 0.5 * (1.0 + (6.0 * x).cos());
             for b in 0..ni {
                 let i = 20.0 * b as f64 / (ni - 1) as f64;
-                out.push(FluxMapRow {
+                out.push(TableRow {
                     position: x,
                     current_a: i,
-                    flux_wb: 0.008 * i + w * 0.35 * (1.0 - (-i * 0.052 / 0.35).exp()),
+                    value: 0.008 * i + w * 0.35 * (1.0 - (-i * 0.3).exp()),
+                    line: out.len() + 2,
                 });
             }
         }
         out
     }
 
+    const P6: f64 = 2.0 * core::f64::consts::PI / 6.0;
+
     #[test]
-    fn passes_the_conformance_kit_and_reproduces_the_table() {
-        let period = 2.0 * std::f64::consts::PI / 6.0;
-        let r = rows(24, 21);
-        let m = TabulatedModel::from_rows(&r, period).unwrap();
-        let lim = m.max_table_flux();
-        conformance::check(
-            &m,
-            period,
-            lim,
-            &conformance::ConformanceOptions { derivative_tolerance: 2e-5, ..Default::default() },
-        )
-        .unwrap();
-        // At the tabulated points the model gives back the current (within the Hermite inversion).
-        for row in r.iter().filter(|row| row.flux_wb < lim) {
-            let i = m.current(row.position, row.flux_wb);
-            assert!((i - row.current_a).abs() < 0.02 + 1e-3 * row.current_a, "{row:?}: {i}");
+    fn spline_slopes_solve_the_periodic_system() {
+        for n in [4usize, 5, 24, 100] {
+            let y: Vec<f64> = (0..n).map(|a| (a as f64 * 0.7).sin() + 0.1 * (a as f64).powi(2) % 3.0).collect();
+            let h = 0.3;
+            let m = periodic_spline_slopes(&y, h);
+            for a in 0..n {
+                let lhs = m[(a + n - 1) % n] + 4.0 * m[a] + m[(a + 1) % n];
+                let rhs = 3.0 * (y[(a + 1) % n] - y[(a + n - 1) % n]) / h;
+                assert!((lhs - rhs).abs() < 1e-10 * (1.0 + rhs.abs()), "n {n} a {a}: {lhs} vs {rhs}");
+            }
         }
     }
 
     #[test]
-    fn bad_tables_are_refused_naming_the_row() {
-        let period = 2.0 * std::f64::consts::PI / 6.0;
-        let mut r = rows(8, 6);
-        r[9].flux_wb = r[8].flux_wb; // column 1, not increasing
-        let e = TabulatedModel::from_rows(&r, period).unwrap_err().to_string();
-        assert!(e.contains("row 9") && e.contains("not increasing"), "{e}");
-        let mut r = rows(8, 6);
+    fn passes_the_conformance_kit_and_reproduces_the_table() {
+        let m = TabulatedModel::from_table(&data(rows(24, 21, false)), P6, Alignment::At(0.0), None).unwrap();
+        conformance::check(
+            &m,
+            P6,
+            m.peak_table_flux() * 1.1,
+            &conformance::ConformanceOptions { derivative_tolerance: 2e-5, ..Default::default() },
+        )
+        .unwrap();
+        for r in rows(24, 21, false) {
+            let phi = m.flux_at_current(r.position, r.current_a);
+            assert!((phi - r.value).abs() < 1e-12, "{r:?}: {phi}");
+            let i = m.current(r.position, r.value);
+            assert!((i - r.current_a).abs() < 1e-9, "{r:?}: {i}");
+        }
+    }
+
+    #[test]
+    fn end_point_is_dropped_and_a_half_table_mirrored() {
+        let full = TabulatedModel::from_table(&data(rows(24, 21, false)), P6, Alignment::At(0.0), None).unwrap();
+        let end = TabulatedModel::from_table(&data(rows(24, 21, true)), P6, Alignment::At(0.0), None).unwrap();
+        assert!(end.warnings().iter().any(|w| w.contains("repeated end point")));
+        let half_rows: Vec<TableRow> =
+            rows(24, 21, false).into_iter().filter(|r| r.position <= 0.5 * P6 + 1e-12).collect();
+        let half = TabulatedModel::from_table(&data(half_rows), P6, Alignment::Auto, None).unwrap();
+        assert_eq!(half.grid_size(), (24, 21));
+        for x in [0.1, 0.4, 0.77, -0.3] {
+            for phi in [0.05, 0.2, 0.3] {
+                let (a, b, c) = (full.evaluate(x, phi), end.evaluate(x, phi), half.evaluate(x, phi));
+                assert!((a.0 - b.0).abs() < 1e-12 && (a.3 - b.3).abs() < 1e-12);
+                assert!((a.0 - c.0).abs() < 1e-9 && (a.3 - c.3).abs() < 1e-9, "{a:?} {c:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn auto_alignment_finds_a_shifted_table() {
+        // The same motor, tabulated from 10° on (alignment at 0 in the motor's frame).
+        let shift = 10f64.to_radians();
+        let shifted: Vec<TableRow> = rows(24, 21, false)
+            .into_iter()
+            .map(|r| {
+                let x = r.position + shift;
+                let w = 0.5 * (1.0 + (6.0 * (x - shift)).cos());
+                TableRow {
+                    position: x,
+                    value: 0.008 * r.current_a + w * 0.35 * (1.0 - (-r.current_a * 0.3).exp()),
+                    ..r
+                }
+            })
+            .collect();
+        let m = TabulatedModel::from_table(&data(shifted.clone()), P6, Alignment::At(shift), None).unwrap();
+        let auto = TabulatedModel::from_table(&data(shifted), P6, Alignment::Auto, None).unwrap();
+        for x in [0.0, 0.3, -0.2] {
+            assert!((m.torque(x, 0.2) - auto.torque(x, 0.2)).abs() < 1e-9 * (1.0 + m.torque(x, 0.2).abs()));
+        }
+        assert!(m.torque(0.0, 0.2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bad_tables_are_refused_naming_the_line() {
+        let mut r = rows(8, 6, false);
+        r[9].value = r[8].value;
+        let e = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap_err().to_string();
+        assert!(e.contains("test.csv:11") && e.contains("not increasing"), "{e}");
+        let mut r = rows(8, 6, false);
         r.remove(13);
-        assert!(TabulatedModel::from_rows(&r, period).unwrap_err().to_string().contains("ragged"));
-        assert!(TabulatedModel::from_rows(&rows(3, 6), period).unwrap_err().to_string().contains("at least 4"));
-        assert!(TabulatedModel::from_rows(&rows(8, 3), period).unwrap_err().to_string().contains("at least 4"));
-        // Positions covering half a step.
-        let e = TabulatedModel::from_rows(&rows(8, 6), 2.0 * period).unwrap_err().to_string();
-        assert!(e.contains("one step"), "{e}");
+        let e = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap_err().to_string();
+        assert!(e.contains("not rectangular"), "{e}");
+        let e = TabulatedModel::from_table(&data(rows(8, 6, false)), 3.0 * P6, Alignment::At(0.0), None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cover neither"), "{e}");
+        let mut r = rows(8, 6, false);
+        r[20].position += 0.01;
+        let e = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap_err().to_string();
+        assert!(e.contains("not equally spaced") || e.contains("not rectangular"), "{e}");
+        // An end point that disagrees.
+        let mut r = rows(8, 6, true);
+        let n = r.len();
+        r[n - 1].value *= 1.5;
+        let e = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap_err().to_string();
+        assert!(e.contains("repeated end point") && e.contains(&format!("test.csv:{}", n + 1)), "{e}");
+        // A negative half that is not odd.
+        let mut r = rows(8, 6, false);
+        let neg: Vec<TableRow> = r
+            .iter()
+            .filter(|x| x.current_a > 0.0)
+            .map(|x| TableRow { current_a: -x.current_a, value: -0.9 * x.value, ..*x })
+            .collect();
+        r.extend(neg);
+        let e = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap_err().to_string();
+        assert!(e.contains("odd mirror"), "{e}");
+    }
+
+    #[test]
+    fn an_odd_negative_half_is_folded_and_a_missing_zero_row_implied() {
+        let mut r: Vec<TableRow> = rows(8, 6, false).into_iter().filter(|x| x.current_a > 0.0).collect();
+        let neg: Vec<TableRow> =
+            r.iter().map(|x| TableRow { current_a: -x.current_a, value: -x.value, ..*x }).collect();
+        r.extend(neg);
+        let m = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap();
+        let base = TabulatedModel::from_table(&data(rows(8, 6, false)), P6, Alignment::At(0.0), None).unwrap();
+        assert!(m.warnings().iter().any(|w| w.contains("folded")));
+        assert!(m.warnings().iter().any(|w| w.contains("0 A")));
+        assert!((m.current(0.3, 0.2) - base.current(0.3, 0.2)).abs() < 1e-12);
     }
 }

@@ -218,47 +218,25 @@ pub fn read_text(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))
 }
 
-/// Load and validate a motor file; errors are prefixed with the file name (and line:column).
+/// Load and validate a motor file; errors are prefixed with the file name (and line:column), and
+/// what building it noticed goes to stderr.
 pub fn load_motor(path: &Path) -> Result<vr_drive::core::Motor<vr_drive::core::Magnetics>> {
     let text = read_text(path)?;
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    motor_from_text(&text, &base).map_err(|e| anyhow::anyhow!("{}:{e}", path.display()))
+    let m = motor_from_text(&text, &base).map_err(|e| match e {
+        vr_drive::core::CoreError::Table { .. } => anyhow::anyhow!("{e}"),
+        e => anyhow::anyhow!("{}:{e}", path.display()),
+    })?;
+    for w in m.warnings() {
+        eprintln!("warning: {}: {w}", path.display());
+    }
+    Ok(m)
 }
 
-/// Parse and validate motor-file text; flux-map files are read relative to `base`.
+/// Parse and validate motor-file text; table files are read relative to `base`.
 pub fn motor_from_text(
     text: &str,
     base: &Path,
 ) -> vr_drive::core::Result<vr_drive::core::Motor<vr_drive::core::Magnetics>> {
-    vr_drive::core::file::parse_motor_file(text)?.into_motor_with(|f| read_flux_map(&base.join(f)))
-}
-
-/// Read a flux-map CSV: `position_rad` (or `position_m`), `current_a`, `flux_wb`.
-pub fn read_flux_map(path: &Path) -> vr_drive::core::Result<Vec<vr_drive::core::tabulated::FluxMapRow>> {
-    let bad =
-        |reason: String| vr_drive::core::CoreError::Inconsistent { field: "magnetics.Tabulated.file".into(), reason };
-    let mut rdr = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .from_path(path)
-        .map_err(|e| bad(format!("{}: {e}", path.display())))?;
-    let header = rdr.headers().map_err(|e| bad(format!("{}: {e}", path.display())))?.clone();
-    let want = ["position", "current_a", "flux_wb"];
-    let ok = header.len() == 3 && header[0].starts_with("position") && header[1] == *want[1] && header[2] == *want[2];
-    if !ok {
-        return Err(bad(format!(
-            "{}:1: expected the columns position_rad (or position_m),current_a,flux_wb",
-            path.display()
-        )));
-    }
-    let mut rows = Vec::new();
-    for (n, rec) in rdr.records().enumerate() {
-        let rec = rec.map_err(|e| bad(format!("{}:{}: {e}", path.display(), n + 2)))?;
-        let mut v = [0.0; 3];
-        for (c, f) in rec.iter().enumerate().take(3) {
-            v[c] =
-                f.parse().map_err(|_| bad(format!("{}:{}:{}: '{f}' is not a number", path.display(), n + 2, c + 1)))?;
-        }
-        rows.push(vr_drive::core::tabulated::FluxMapRow { position: v[0], current_a: v[1], flux_wb: v[2] });
-    }
-    Ok(rows)
+    vr_drive::tables::motor_from_text(text, base)
 }

@@ -62,7 +62,9 @@ pub fn resolver(base: &Path) -> impl Fn(&MotorSource) -> vr_drive::control::Resu
                 })?;
                 (text, p.parent().map(Path::to_path_buf).unwrap_or_default())
             }
-            MotorSource::Inline(m) => return Ok(m.clone().into_motor_with(|f| crate::read_flux_map(&base.join(f)))?),
+            MotorSource::Inline(m) => {
+                return Ok(m.clone().into_motor_with(|f, kind| vr_drive::tables::read_table(&base.join(f), kind))?)
+            }
         };
         Ok(crate::motor_from_text(&text, &dir)?)
     }
