@@ -37,6 +37,8 @@ pub struct ProfileMetrics {
     pub mean_copper_loss_w: f64,
     /// `w max_n |Phi(n+1) - Phi(n-1)| / (2 period / N)` (V), ohmic drop left out as in eq. (28).
     pub peak_voltage_v: f64,
+    /// What the inverter must really supply: `max_n |w (Phi(n+1) - Phi(n-1)) / (2 period / N) + r i(n)|` (V).
+    pub peak_bus_voltage_v: f64,
     /// Largest flux (Wb).
     pub max_flux_wb: f64,
     /// Smallest flux (Wb).
@@ -98,6 +100,16 @@ impl SampledProfile {
             torque_ripple_pp_percent: 100.0 * (tmax - tmin) / scale,
             mean_copper_loss_w: loss,
             peak_voltage_v: speed.abs() * self.peak_slope(),
+            peak_bus_voltage_v: {
+                let nn = self.samples();
+                let d = 2.0 * self.spacing();
+                (0..nn)
+                    .map(|k| {
+                        let slope = (self.flux_wb[(k + 1) % nn] - self.flux_wb[(k + nn - 1) % nn]) / d;
+                        (speed * slope + motor.resistance_ohm() * current[k]).abs()
+                    })
+                    .fold(0.0, f64::max)
+            },
             max_flux_wb: self.flux_wb.iter().copied().fold(f64::MIN, f64::max),
             min_flux_wb: self.flux_wb.iter().copied().fold(f64::MAX, f64::min),
             peak_current_a: current.iter().map(|i| i.abs()).fold(0.0, f64::max),

@@ -25,9 +25,11 @@ pub struct ProfileArgs {
 #[derive(Serialize)]
 struct ProfileJson {
     strategy: String,
+    torque_mean: f64,
     torque_ripple_pp_percent: f64,
     mean_copper_loss_w: f64,
     peak_voltage_v: f64,
+    peak_bus_voltage_v: f64,
     max_flux_wb: f64,
     min_flux_wb: f64,
     peak_current_a: f64,
@@ -173,9 +175,11 @@ fn json_of(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64, seconds: f6
     let m = p.metrics(motor, speed);
     ProfileJson {
         strategy: p.strategy.clone(),
+        torque_mean: m.mean_torque,
         torque_ripple_pp_percent: m.torque_ripple_pp_percent,
         mean_copper_loss_w: m.mean_copper_loss_w,
         peak_voltage_v: m.peak_voltage_v,
+        peak_bus_voltage_v: m.peak_bus_voltage_v,
         max_flux_wb: m.max_flux_wb,
         min_flux_wb: m.min_flux_wb,
         peak_current_a: m.peak_current_a,

@@ -3,11 +3,12 @@
 //! Each phase's share `f(x)` of the torque rises from 0 to 1 over the overlap `ov` from its turn-on
 //! position, stays at 1 for one phase shift less the overlap, and falls back over the overlap while the
 //! next phase rises, so that the shares always add up to one. The flux follows from
-//! `T_j = Phi_j² h(x_j)`: `Phi = sqrt(f T~ / h)`. Shapes of the rise `f(u)`, `u ∈ [0, 1]`: linear
+//! `T_j = Phi_j² h(x_j)`: `Phi = sqrt(f T~ / h)`; for any other model, by inverting the model's own
+//! phase torque `T(x, Phi) = f T~`. Shapes of the rise `f(u)`, `u ∈ [0, 1]`: linear
 //! `u`; cubic `3u² - 2u³`; sinusoidal `(1 - cos πu)/2`; exponential `(1 - e^{-5u²}) / (1 - e^{-5})`
 //! (normalized to reach 1). The fall is `1 - f`.
 
-use vr_core::{Motor, TorqueCoefficient};
+use vr_core::{MagneticModel, Motor, TorqueCoefficient};
 
 use super::Grid;
 use crate::profile::SampledProfile;
@@ -56,7 +57,7 @@ impl Default for ClassicOptions {
 }
 
 /// A classic torque-sharing profile.
-pub fn classic<M: TorqueCoefficient>(
+pub fn classic<M: MagneticModel>(
     motor: &Motor<M>,
     shape: ClassicShape,
     torque: f64,
@@ -93,7 +94,13 @@ pub fn classic<M: TorqueCoefficient>(
                 .map(|c| c as f64 * period / cands as f64)
                 .map(|on| {
                     let worst = (0..=64)
-                        .map(|k| motor.magnetics().torque_coefficient(on + (shift + ov) * k as f64 / 64.0))
+                        .map(|k| {
+                            let x = on + (shift + ov) * k as f64 / 64.0;
+                            match (grid.general, motor.magnetics().as_separable()) {
+                                (false, Some(sep)) => sep.torque_coefficient(x),
+                                _ => motor.magnetics().torque(x, motor.flux_cap(x)),
+                            }
+                        })
                         .fold(f64::INFINITY, f64::min);
                     (on, worst)
                 })
@@ -101,6 +108,18 @@ pub fn classic<M: TorqueCoefficient>(
                 .0
         }
     };
+    if grid.general {
+        // Shape the per-phase torque, then invert the model's own torque.
+        return match super::general::classic_fluxes(motor, &grid, torque, |x| share(x, on)) {
+            Ok(phi) => Ok(grid.profile(name, torque, 0.0, phi)),
+            Err((largest, x)) => Err(ControlError::InfeasibleTorque {
+                strategy: name.into(),
+                requested: torque,
+                largest_feasible: largest.max(0.0),
+                reason: format!("a conducting phase reaches its flux or current limit at x = {x:.6}"),
+            }),
+        };
+    }
     let lim = motor.flux_limit_wb();
     let mut phi = vec![0.0; grid.n];
     let mut largest = f64::INFINITY;

@@ -14,14 +14,14 @@
 //! over the exact feasible set (an SOCP, clarabel), then a backtracking line search on the true loss
 //! along the segment (which stays feasible, the set being convex). No trust region, no projection.
 
-use vr_core::{Motor, TorqueCoefficient};
+use vr_core::{MagneticModel, Motor};
 
 use super::lp::Problem;
 use super::{mean_loss, Grid};
 use crate::{ControlError, Result};
 
 /// Derivative and (non-negative) curvature of one sample's loss `r i(x, sqrt(y))²` in `y = Phi²`.
-fn sample_terms<M: TorqueCoefficient>(motor: &Motor<M>, x: f64, y: f64) -> (f64, f64) {
+fn sample_terms<M: MagneticModel>(motor: &Motor<M>, x: f64, y: f64) -> (f64, f64) {
     let r = motor.resistance_ohm();
     let m = motor.magnetics();
     // dL/dy = r i i' / Phi (from dPhi/dy = 1 / (2 Phi)); at Phi -> 0, i / Phi -> i'(0).
@@ -40,7 +40,7 @@ fn sample_terms<M: TorqueCoefficient>(motor: &Motor<M>, x: f64, y: f64) -> (f64,
 /// Minimum mean copper loss subject to exact torque, the flux limit and a peak slope of `difference`
 /// (`2 |Phi(n+1) - Phi(n)| <= difference`, hence `|Phi(n+1) - Phi(n-1)| <= difference`), from the expansion point
 /// `start` (feasibility not needed). `Ok(None)` when no profile meets the bound.
-pub(crate) fn min_loss_convex<M: TorqueCoefficient>(
+pub(crate) fn min_loss_convex<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
     start: &[f64],
@@ -52,11 +52,20 @@ pub(crate) fn min_loss_convex<M: TorqueCoefficient>(
     let n = grid.n;
     let lim2 = motor.flux_limit_wb().powi(2);
     let weight = grid.p as f64 / n as f64;
-    // The fixed part of the problem: variables [y_0..y_{N-1}, s_0..s_{N-1}].
+    // The fixed part of the problem: variables [y_0..y_{N-1}, s_0..s_{N-1}]. For a general model the
+    // torque rows are the model's torque linearized about the iterate, renewed every iteration.
     let mut base = Problem::new(2 * n);
-    for g in 0..grid.k {
-        base.eq(grid.group(g).map(|i| (i, grid.h[i])).collect(), torque);
-    }
+    let mut lin_grid;
+    let torque_rows = |grid: &Grid, phi: &[f64], p: &mut Problem| {
+        for g in 0..grid.k {
+            if grid.general {
+                let (row, rhs) = super::voltage::squared_torque_row(grid, phi, g, torque);
+                p.eq(row, rhs);
+            } else {
+                p.eq(grid.group(g).map(|i| (i, grid.h[i])).collect(), torque);
+            }
+        }
+    };
     // Twice the forward difference bounded (which bounds the central difference too, see
     // [`super::peak_difference`]).
     let c = 0.5 * difference;
@@ -66,7 +75,7 @@ pub(crate) fn min_loss_convex<M: TorqueCoefficient>(
         base.le(vec![(b, 1.0), (a, -1.0), (n + a, -2.0 * c)], c * c);
     }
     for k in 0..n {
-        base.le(vec![(k, 1.0)], lim2);
+        base.le(vec![(k, 1.0)], lim2.min(grid.cap[k] * grid.cap[k]));
         base.le(vec![(k, -1.0)], 0.0);
         // (y + 1, 2 s, y - 1) in the cone: s² <= y.
         base.soc([(vec![(k, -1.0)], 1.0), (vec![(n + k, -2.0)], 0.0), (vec![(k, -1.0)], -1.0)]);
@@ -79,8 +88,21 @@ pub(crate) fn min_loss_convex<M: TorqueCoefficient>(
     let mut y: Vec<f64> = start.iter().map(|f| f * f).collect();
     let mut feasible = false;
     let mut loss = f64::INFINITY;
+    let project = |y: &mut Vec<f64>| -> bool {
+        let mut phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
+        let ok = grid.project_model(motor, &mut phi, torque);
+        *y = phi.iter().map(|f| f * f).collect();
+        ok
+    };
     for _ in 0..max_iterations {
         let mut qp = base.clone();
+        let phi_now: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
+        if grid.general {
+            lin_grid = Grid { lin: super::general::linearize(motor, grid, &phi_now), ..grid.shallow() };
+            torque_rows(&lin_grid, &phi_now, &mut qp);
+        } else {
+            torque_rows(grid, &phi_now, &mut qp);
+        }
         qp.p_diag = vec![0.0; 2 * n];
         for (k, yk) in y.iter().enumerate() {
             let (g, h) = sample_terms(motor, grid.position(k), *yk);
@@ -90,7 +112,10 @@ pub(crate) fn min_loss_convex<M: TorqueCoefficient>(
         let sol =
             qp.solve_or_infeasible().map_err(|reason| ControlError::Solver { strategy: strategy.into(), reason })?;
         let Some(sol) = sol else { return Ok(None) };
-        let target: Vec<f64> = sol[..n].iter().map(|v| v.clamp(0.0, lim2)).collect();
+        let mut target: Vec<f64> = sol[..n].iter().map(|v| v.clamp(0.0, lim2)).collect();
+        if grid.general && !project(&mut target) {
+            break;
+        }
         if !feasible {
             // The first solution is feasible: take it whole.
             y = target;
@@ -111,7 +136,11 @@ pub(crate) fn min_loss_convex<M: TorqueCoefficient>(
         let mut step = 1.0;
         let mut accepted = false;
         for _ in 0..20 {
-            let cand: Vec<f64> = (0..n).map(|k| y[k] + step * (target[k] - y[k])).collect();
+            let mut cand: Vec<f64> = (0..n).map(|k| y[k] + step * (target[k] - y[k])).collect();
+            if grid.general && !project(&mut cand) {
+                step *= 0.5;
+                continue;
+            }
             let l = loss_of(&cand);
             if l <= loss - 1e-4 * step * predicted {
                 y = cand;
@@ -127,6 +156,6 @@ pub(crate) fn min_loss_convex<M: TorqueCoefficient>(
     }
     let mut phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
     // Remove the solver's last 1e-9 of torque error (a scaling per group, far below the slope margin).
-    grid.project(&mut phi, torque, motor.flux_limit_wb());
+    grid.project_model(motor, &mut phi, torque);
     Ok(Some(phi))
 }

@@ -8,7 +8,7 @@
 //! refinement), repeated until no exchange lowers the loss: for two phases that is eq. (25) solved
 //! globally.
 
-use vr_core::{Motor, TorqueCoefficient};
+use vr_core::{MagneticModel, Motor};
 
 use super::Grid;
 use crate::profile::SampledProfile;
@@ -18,10 +18,18 @@ const STRATEGY: &str = "min-copper";
 const GRID_POINTS: usize = 48;
 
 /// The minimum-copper-loss profile at torque `torque` on `samples` samples per step.
-pub fn min_copper<M: TorqueCoefficient>(motor: &Motor<M>, torque: f64, samples: usize) -> Result<SampledProfile> {
+///
+/// For a model other than the separable one, at each group `min Σ i_j²` subject to
+/// `Σ_j T_j(x_j, Phi_j) = T` with the model's own torque, within the flux and current limits
+/// (`general`).
+pub fn min_copper<M: MagneticModel>(motor: &Motor<M>, torque: f64, samples: usize) -> Result<SampledProfile> {
     let grid = Grid::new(motor, torque, 0.0, samples)?;
     let lim = motor.flux_limit_wb();
-    grid.check_feasible(STRATEGY, torque, lim)?;
+    grid.check_feasible_model(STRATEGY, torque, lim)?;
+    if grid.general {
+        let phi = super::general::min_copper(motor, &grid, &grid.phases, torque);
+        return Ok(grid.profile(STRATEGY, torque, 0.0, phi));
+    }
     let umax = lim * lim;
     let mut phi = vec![0.0; grid.n];
     let mut idx = Vec::with_capacity(grid.p);

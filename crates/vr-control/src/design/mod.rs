@@ -7,6 +7,7 @@
 mod classic;
 mod convex;
 mod copper;
+mod general;
 mod lp;
 pub(crate) mod scheduled;
 mod voltage;
@@ -18,7 +19,7 @@ pub use voltage::{min_voltage, SlpOptions};
 
 use vr_core::{MagneticModel, Motor, TorqueCoefficient};
 
-use crate::profile::{torque_coefficients, SampledProfile};
+use crate::profile::SampledProfile;
 use crate::{ControlError, Result};
 
 /// The strategies `vrd profile --strategy` knows.
@@ -83,7 +84,7 @@ pub struct DesignPoint {
 }
 
 /// Design a profile with any strategy, default options.
-pub fn design<M: TorqueCoefficient>(
+pub fn design<M: MagneticModel>(
     motor: &Motor<M>,
     strategy: Strategy,
     point: &DesignPoint,
@@ -102,16 +103,27 @@ pub fn design<M: TorqueCoefficient>(
 }
 
 /// The sample grid and its torque groups.
+///
+/// For the separable model the torque is `Phi² h(x)` (`h` exact, `general` false: the paper's convex
+/// fast paths). For any other model (`general`), `h` is a proxy (`capacity / cap²`) used only to
+/// shape starting points, `phases` hold each sample's flux cap, torque capacity and torque
+/// inverse, and the optimizers linearize the model's own torque about their iterate (`lin`).
 pub(crate) struct Grid {
     pub n: usize,
     pub p: usize,
     pub k: usize,
     pub h: Vec<f64>,
     pub period: f64,
+    pub general: bool,
+    /// Flux cap of every sample (Wb).
+    pub cap: Vec<f64>,
+    pub phases: Vec<general::PhaseTorque>,
+    /// Torque and its flux derivative per sample at the iterate (general models).
+    pub lin: Vec<(f64, f64)>,
 }
 
 impl Grid {
-    pub fn new<M: TorqueCoefficient>(motor: &Motor<M>, torque: f64, speed: f64, samples: usize) -> Result<Self> {
+    pub fn new<M: MagneticModel>(motor: &Motor<M>, torque: f64, speed: f64, samples: usize) -> Result<Self> {
         let p = motor.n_phases();
         if samples < p || samples % p != 0 {
             return Err(ControlError::out_of_range(
@@ -126,7 +138,76 @@ impl Grid {
         if !(speed.is_finite() && speed >= 0.0) {
             return Err(ControlError::out_of_range("speed", speed, "a non-negative finite speed"));
         }
-        Ok(Grid { n: samples, p, k: samples / p, h: torque_coefficients(motor, samples), period: motor.period() })
+        let period = motor.period();
+        let position = |n: usize| n as f64 * period / samples as f64;
+        let mut grid = Grid {
+            n: samples,
+            p,
+            k: samples / p,
+            h: Vec::new(),
+            period,
+            general: true,
+            cap: Vec::new(),
+            phases: Vec::new(),
+            lin: Vec::new(),
+        };
+        match motor.magnetics().as_separable() {
+            Some(sep) if motor.current_limit_a().is_none() => {
+                grid.general = false;
+                grid.h = (0..samples).map(|n| sep.torque_coefficient(position(n))).collect();
+                grid.cap = vec![motor.flux_limit_wb(); samples];
+            }
+            _ => {
+                grid.phases = general::phases(motor, &grid);
+                grid.cap = grid.phases.iter().map(|p| p.cap).collect();
+                grid.h = grid.phases.iter().map(|p| p.capacity / (p.cap * p.cap).max(1e-300)).collect();
+            }
+        }
+        Ok(grid)
+    }
+    /// A copy of the grid (for a linearization of its own).
+    pub fn shallow(&self) -> Grid {
+        Grid {
+            n: self.n,
+            p: self.p,
+            k: self.k,
+            h: self.h.clone(),
+            period: self.period,
+            general: self.general,
+            cap: self.cap.clone(),
+            phases: self.phases.clone(),
+            lin: Vec::new(),
+        }
+    }
+    /// Refresh the torque linearization at `phi` (general models).
+    pub fn relinearize<M: MagneticModel>(&mut self, motor: &Motor<M>, phi: &[f64]) {
+        if self.general {
+            self.lin = general::linearize(motor, self, phi);
+        }
+    }
+    /// Exact torque in every group, for either kind of model.
+    pub fn project_model<M: MagneticModel>(&self, motor: &Motor<M>, phi: &mut [f64], torque: f64) -> bool {
+        if self.general {
+            general::project(motor, self, &self.phases, phi, torque)
+        } else {
+            self.project(phi, torque, motor.flux_limit_wb())
+        }
+    }
+    /// Refuse a torque above the largest ripple-free one on this grid, for either kind of model.
+    pub fn check_feasible_model(&self, strategy: &str, torque: f64, flux_limit: f64) -> Result<()> {
+        if !self.general {
+            return self.check_feasible(strategy, torque, flux_limit);
+        }
+        let largest = general::largest_feasible(self, &self.phases);
+        if torque > largest {
+            return Err(ControlError::InfeasibleTorque {
+                strategy: strategy.into(),
+                requested: torque,
+                largest_feasible: largest,
+                reason: "positive-torque phases at their flux or current limit, the model's own torque".into(),
+            });
+        }
+        Ok(())
     }
     /// Sample indices of group `g`.
     #[inline]

@@ -8,7 +8,7 @@
 //! minimum-copper profile itself is returned when it already fits under the bus; too high a speed for
 //! even the minimum-peak-voltage profile is an error naming the voltage needed.
 
-use vr_core::{Motor, TorqueCoefficient};
+use vr_core::{MagneticModel, Motor};
 
 use super::convex::min_loss_convex;
 use super::{Grid, SlpOptions};
@@ -18,7 +18,7 @@ use crate::{ControlError, Result};
 const STRATEGY: &str = "speed-scheduled";
 
 /// The speed-scheduled profile at `speed` under `bus_voltage_v`.
-pub fn speed_scheduled<M: TorqueCoefficient>(
+pub fn speed_scheduled<M: MagneticModel>(
     motor: &Motor<M>,
     torque: f64,
     speed: f64,
@@ -75,7 +75,7 @@ pub struct ScheduledFamily {
 impl ScheduledFamily {
     /// Design the family at `speeds` (increasing, non-negative); speeds where even the voltage optimum
     /// needs more than the bus end the family there (`top_speed` tells where).
-    pub fn design<M: TorqueCoefficient>(
+    pub fn design<M: MagneticModel>(
         motor: &Motor<M>,
         torque: f64,
         speeds: &[f64],

@@ -18,7 +18,7 @@
 //!   `Phi²` and refined by LPs in `y = Phi²`, where the torque is exact and only the slope is
 //!   linearized: two or three LPs suffice.
 
-use vr_core::{Motor, TorqueCoefficient};
+use vr_core::{MagneticModel, Motor};
 
 use super::convex::min_loss_convex;
 use super::lp::Problem;
@@ -52,28 +52,28 @@ impl Default for SlpOptions {
 
 /// A smooth feasible start: `Phi² ∝ h - h_min + margin` in every group, scaled to the torque; the
 /// minimum-copper profile where that passes the flux limit.
-pub(crate) fn feasible_start<M: TorqueCoefficient>(motor: &Motor<M>, grid: &Grid, torque: f64) -> Result<Vec<f64>> {
-    let lim = motor.flux_limit_wb();
+pub(crate) fn feasible_start<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque: f64) -> Result<Vec<f64>> {
+
     let hmax = grid.h.iter().copied().fold(f64::MIN, f64::max);
     let hmin = grid.h.iter().copied().fold(f64::MAX, f64::min);
     let mut phi: Vec<f64> = grid.h.iter().map(|h| (h - hmin + 0.05 * (hmax - hmin)).sqrt()).collect();
-    if grid.project(&mut phi, torque, lim) && phi.iter().all(|f| *f <= lim) {
+    if grid.project_model(motor, &mut phi, torque) && phi.iter().zip(&grid.cap).all(|(f, c)| *f <= *c) {
         return Ok(phi);
     }
     Ok(super::min_copper(motor, torque, grid.n)?.flux_wb)
 }
 
 /// The minimum-peak-voltage profile at torque `torque`; `speed` only scales the reported voltage.
-pub fn min_voltage<M: TorqueCoefficient>(
+pub fn min_voltage<M: MagneticModel>(
     motor: &Motor<M>,
     torque: f64,
     speed: f64,
     samples: usize,
     options: &SlpOptions,
 ) -> Result<SampledProfile> {
-    let grid = Grid::new(motor, torque, speed, samples)?;
+    let mut grid = Grid::new(motor, torque, speed, samples)?;
     let lim = motor.flux_limit_wb();
-    grid.check_feasible(STRATEGY, torque, lim)?;
+    grid.check_feasible_model(STRATEGY, torque, lim)?;
     // Coarse to fine: start from the (loss-polished) optimum on a grid a quarter (or half) as fine,
     // with a small trust region; only the coarsest grid starts from scratch.
     let quarter = (samples / 4 / grid.p) * grid.p;
@@ -93,6 +93,7 @@ pub fn min_voltage<M: TorqueCoefficient>(
             converged = true; // no step, however small, improves the peak
             break;
         }
+        grid.relinearize(motor, &phi);
         let lp = if squared {
             build_lp_squared(&grid, &phi, torque, lim, trust)
         } else {
@@ -106,11 +107,11 @@ pub fn min_voltage<M: TorqueCoefficient>(
             break;
         }
         let mut cand: Vec<f64> = if squared {
-            x[..n].iter().map(|v| v.clamp(0.0, lim * lim).sqrt()).collect()
+            x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, c * c).sqrt()).collect()
         } else {
-            x[..n].iter().map(|v| v.clamp(0.0, lim)).collect()
+            x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, *c)).collect()
         };
-        if !grid.project(&mut cand, torque, lim) {
+        if !grid.project_model(motor, &mut cand, torque) {
             trust *= 0.25;
             continue;
         }
@@ -150,7 +151,7 @@ const POLISH_SLACK: f64 = 1e-4;
 
 /// The optimum on `coarse` samples, loss-polished, interpolated onto `grid` (`Phi²` linear in
 /// position, periodic) and projected onto the exact torque; `None` if the projection fails.
-fn coarse_start<M: TorqueCoefficient>(
+fn coarse_start<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
     torque: f64,
@@ -168,7 +169,7 @@ fn coarse_start<M: TorqueCoefficient>(
             (ya + t * (yb - ya)).sqrt()
         })
         .collect();
-    Ok(grid.project(&mut f, torque, motor.flux_limit_wb()).then_some(f))
+    Ok(grid.project_model(motor, &mut f, torque).then_some(f))
 }
 
 /// Trust-region update from the ratio of actual to predicted improvement.
@@ -186,13 +187,19 @@ pub(crate) fn next_trust(trust: f64, ratio: f64, lim: f64) -> f64 {
 pub(crate) fn build_lp(grid: &Grid, phi: &[f64], torque: f64, lim: f64, trust: f64) -> Problem {
     let n = grid.n;
     let mut lp = Problem::new(n + 1);
-    // Linearized torque, one row per group (34b).
+    // Linearized torque, one row per group (34b): the model's own torque for a general model.
     for g in 0..grid.k {
         let mut row = Vec::with_capacity(grid.p);
         let mut rhs = torque;
         for i in grid.group(g) {
-            row.push((i, 2.0 * grid.h[i] * phi[i]));
-            rhs += grid.h[i] * phi[i] * phi[i];
+            if grid.general {
+                let (t, dt) = grid.lin[i];
+                row.push((i, dt));
+                rhs -= t - dt * phi[i];
+            } else {
+                row.push((i, 2.0 * grid.h[i] * phi[i]));
+                rhs += grid.h[i] * phi[i] * phi[i];
+            }
         }
         lp.eq(row, rhs);
     }
@@ -202,8 +209,9 @@ pub(crate) fn build_lp(grid: &Grid, phi: &[f64], torque: f64, lim: f64, trust: f
         lp.le(vec![(a, 2.0), (k, -2.0), (n, -1.0)], 0.0);
         lp.le(vec![(a, -2.0), (k, 2.0), (n, -1.0)], 0.0);
     }
-    // Box (34a) within the trust region.
+    // Box (34a) within the trust region (the flux cap: the flux or the current limit).
     for (k, f) in phi.iter().enumerate() {
+        let lim = grid.cap[k].min(lim);
         lp.le(vec![(k, 1.0)], (f + trust).min(lim));
         lp.le(vec![(k, -1.0)], -(f - trust).max(0.0));
     }
@@ -219,7 +227,12 @@ pub(crate) fn build_lp_squared(grid: &Grid, phi: &[f64], torque: f64, lim: f64, 
     let n = grid.n;
     let mut lp = Problem::new(n + 1);
     for g in 0..grid.k {
-        lp.eq(grid.group(g).map(|i| (i, grid.h[i])).collect(), torque);
+        if grid.general {
+            let (row, rhs) = squared_torque_row(grid, phi, g, torque);
+            lp.eq(row, rhs);
+        } else {
+            lp.eq(grid.group(g).map(|i| (i, grid.h[i])).collect(), torque);
+        }
     }
     // d Phi / d y at the iterate, and the constant part of the linearized flux.
     let floor = 1e-3 * lim;
@@ -232,6 +245,7 @@ pub(crate) fn build_lp_squared(grid: &Grid, phi: &[f64], torque: f64, lim: f64, 
         lp.le(vec![(a, -2.0 * slope[a]), (k, 2.0 * slope[k]), (n, -1.0)], c);
     }
     for (k, f) in phi.iter().enumerate() {
+        let lim = grid.cap[k].min(lim);
         let y = f * f;
         let width = 2.0 * f.max(floor) * trust;
         lp.le(vec![(k, 1.0)], (y + width).min(lim * lim));
@@ -239,6 +253,21 @@ pub(crate) fn build_lp_squared(grid: &Grid, phi: &[f64], torque: f64, lim: f64, 
     }
     lp.q[n] = 1.0;
     lp
+}
+
+/// The torque of group `g` linearized in `y = Phi²` about `phi` (general models):
+/// `T_i ≈ t_i + g_i (y_i - Phi_i²)`, `g_i = dt_i / (2 Phi_i)` (the small-flux proxy `h_i` near zero).
+pub(crate) fn squared_torque_row(grid: &Grid, phi: &[f64], g: usize, torque: f64) -> (Vec<(usize, f64)>, f64) {
+    let mut row = Vec::with_capacity(grid.p);
+    let mut rhs = torque;
+    for i in grid.group(g) {
+        let (t, dt) = grid.lin[i];
+        let f = phi[i];
+        let slope = if f > 1e-3 * grid.cap[i] { dt / (2.0 * f) } else { grid.h[i] };
+        row.push((i, slope));
+        rhs -= t - slope * f * f;
+    }
+    (row, rhs)
 }
 
 #[cfg(test)]
