@@ -480,3 +480,90 @@ pub fn current_set_points<M: MagneticModel>(motor: &Motor<M>, x: f64, flux: &[f6
 pub fn torque_coefficients<M: TorqueCoefficient>(motor: &Motor<M>, n: usize) -> Vec<f64> {
     (0..n).map(|k| motor.magnetics().torque_coefficient(k as f64 * motor.period() / n as f64)).collect()
 }
+
+/// A feedforward for models whose torque is not `Phi² h(x)` (flux maps, saturation): profiles at
+/// several torque levels `T~ l / L`, `l = 1..L`, each ripple-free in the model, and `Phi²` linear in
+/// the command between the two nearest levels (level 0 is zero flux). The `sqrt(K)` scaling of
+/// eq. (20) is exact only for the separable model; here the error between levels is measured when
+/// the table is built ([`LeveledFeedforward::interpolation_error`]). Above the top level the command
+/// saturates; negative torque uses the mirror image, as [`ProfileTable`] does.
+#[derive(Debug, Clone)]
+pub struct LeveledFeedforward {
+    name: String,
+    levels: Vec<f64>,
+    tables: Vec<ProfileTable>,
+    shift: f64,
+    /// The worst torque error between levels found when building, percent of the command:
+    /// `(ripple p-p, |mean - command|)`.
+    error: (f64, f64),
+}
+
+impl LeveledFeedforward {
+    /// From profiles at increasing positive design torques on one grid; the error between levels is
+    /// measured on `motor`, midway between each pair.
+    pub fn new<M: MagneticModel>(
+        name: impl Into<String>,
+        profiles: Vec<SampledProfile>,
+        motor: &Motor<M>,
+    ) -> Result<Self> {
+        if profiles.is_empty() || profiles.windows(2).any(|w| !(w[1].design_torque > w[0].design_torque)) {
+            return Err(ControlError::out_of_range("levels", profiles.len(), "profiles at increasing design torques"));
+        }
+        let levels: Vec<f64> = profiles.iter().map(|p| p.design_torque).collect();
+        let first = profiles[0].clone();
+        let shift = first.period / first.n_phases as f64;
+        let tables = profiles.into_iter().map(ProfileTable::new).collect::<Result<Vec<_>>>()?;
+        let mut ff = LeveledFeedforward { name: name.into(), levels, tables, shift, error: (0.0, 0.0) };
+        let n = first.samples();
+        let p = first.n_phases;
+        let mut flux = alloc::vec![0.0; p];
+        let mut worst = (0.0f64, 0.0f64);
+        let mut lo = 0.0;
+        for &hi in &ff.levels.clone() {
+            let t = 0.5 * (lo + hi);
+            lo = hi;
+            let mut torques = Vec::with_capacity(n);
+            for k in 0..n {
+                let x = k as f64 * first.period / n as f64;
+                ff.flux_set_points(t, x, 0.0, &mut flux);
+                torques.push(motor.torque(x, &flux));
+            }
+            let (mx, mn) = torques.iter().fold((f64::MIN, f64::MAX), |(a, b), v| (a.max(*v), b.min(*v)));
+            let mean = torques.iter().sum::<f64>() / n as f64;
+            worst.0 = worst.0.max(100.0 * (mx - mn) / t);
+            worst.1 = worst.1.max(100.0 * (mean - t).abs() / t);
+        }
+        ff.error = worst;
+        Ok(ff)
+    }
+    /// The design torques of the levels.
+    pub fn levels(&self) -> &[f64] {
+        &self.levels
+    }
+    /// Worst `(ripple p-p %, mean torque error %)` midway between levels, in the model.
+    pub fn interpolation_error(&self) -> (f64, f64) {
+        self.error
+    }
+}
+
+impl FeedforwardStrategy for LeveledFeedforward {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn flux_set_points(&self, torque: f64, x: f64, _speed: f64, flux: &mut [f64]) -> bool {
+        let a = torque.abs();
+        let sign = if torque < 0.0 { -1.0 } else { 1.0 };
+        let top = self.levels.len() - 1;
+        let saturated = a > self.levels[top];
+        let k = self.levels.partition_point(|l| *l < a).min(top);
+        let (t0, t1) = if k == 0 { (0.0, self.levels[0]) } else { (self.levels[k - 1], self.levels[k]) };
+        let w = if saturated { 1.0 } else { ((a - t0) / (t1 - t0)).clamp(0.0, 1.0) };
+        for (j, f) in flux.iter_mut().enumerate() {
+            let xj = x + j as f64 * self.shift;
+            let fb = self.tables[k].flux(xj, sign * self.levels[k]).0;
+            let fa = if k == 0 { 0.0 } else { self.tables[k - 1].flux(xj, sign * self.levels[k - 1]).0 };
+            *f = math::sqrt(((1.0 - w) * fa * fa + w * fb * fb).max(0.0));
+        }
+        saturated
+    }
+}

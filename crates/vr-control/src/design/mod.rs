@@ -84,11 +84,7 @@ pub struct DesignPoint {
 }
 
 /// Design a profile with any strategy, default options.
-pub fn design<M: MagneticModel>(
-    motor: &Motor<M>,
-    strategy: Strategy,
-    point: &DesignPoint,
-) -> Result<SampledProfile> {
+pub fn design<M: MagneticModel>(motor: &Motor<M>, strategy: Strategy, point: &DesignPoint) -> Result<SampledProfile> {
     match strategy {
         Strategy::MinCopper => min_copper(motor, point.torque, point.samples),
         Strategy::MinVoltage => min_voltage(motor, point.torque, point.speed, point.samples, &SlpOptions::default()),

@@ -53,7 +53,6 @@ impl Default for SlpOptions {
 /// A smooth feasible start: `Phi² ∝ h - h_min + margin` in every group, scaled to the torque; the
 /// minimum-copper profile where that passes the flux limit.
 pub(crate) fn feasible_start<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque: f64) -> Result<Vec<f64>> {
-
     let hmax = grid.h.iter().copied().fold(f64::MIN, f64::max);
     let hmin = grid.h.iter().copied().fold(f64::MAX, f64::min);
     let mut phi: Vec<f64> = grid.h.iter().map(|h| (h - hmin + 0.05 * (hmax - hmin)).sqrt()).collect();
@@ -84,6 +83,10 @@ pub fn min_voltage<M: MagneticModel>(
             Some(Err(e)) => return Err(e),
             _ => (feasible_start(motor, &grid, torque)?, options.initial_trust * lim, false),
         };
+    // A general model's torque is far closer to linear in Phi² than in Phi (and its flux
+    // derivative vanishes at zero flux): its LPs are in Phi² on every grid.
+    let coarsest = !squared;
+    let squared = squared || grid.general;
     let mut best = peak_difference(&phi);
     let n = grid.n;
     let mut converged = false;
@@ -99,7 +102,16 @@ pub fn min_voltage<M: MagneticModel>(
         } else {
             build_lp(&grid, &phi, torque, lim, trust)
         };
-        let x = lp.solve().map_err(|reason| ControlError::Solver { strategy: STRATEGY.into(), reason })?;
+        let x = match lp.solve() {
+            Ok(x) => x,
+            // A general model's linearized LP can be badly scaled far from its optimum: a smaller
+            // region, not an error.
+            Err(_) if grid.general && trust > 1e3 * options.min_trust * lim => {
+                trust *= 0.25;
+                continue;
+            }
+            Err(reason) => return Err(ControlError::Solver { strategy: STRATEGY.into(), reason }),
+        };
         let predicted = best - x[n];
         last_predicted = predicted / best;
         if predicted <= options.tolerance * best {
@@ -133,7 +145,7 @@ pub fn min_voltage<M: MagneticModel>(
             ),
         });
     }
-    if options.polish_loss && !squared {
+    if options.polish_loss && coarsest {
         // The minimum peak is reached by many profiles: keep the one with the least copper loss (on
         // the coarsest grid; the finer grids inherit it through their start).
         if let Some(p) = min_loss_convex(motor, &grid, &phi, torque, best * (1.0 + POLISH_SLACK), 8, STRATEGY)? {

@@ -27,7 +27,9 @@ use super::loops::{
 use super::sim::{Adaptation, Integration, Load, Measurement, Rebuilt, TorqueCommand};
 use super::{Drive, DriveBuilder};
 use crate::design::{design, DesignPoint, ScheduledFamily, SlpOptions, Strategy};
-use crate::profile::{FeedforwardStrategy, Interpolation, ProfileTable, SpeedBlend, TableFeedforward};
+use crate::profile::{
+    FeedforwardStrategy, Interpolation, LeveledFeedforward, ProfileTable, SpeedBlend, TableFeedforward,
+};
 use crate::{ControlError, Result};
 
 /// `Drive(...)`: the whole file.
@@ -312,6 +314,9 @@ impl DriveFile {
     }
 }
 
+/// Torque levels of the feedforward table of a model whose torque is not `Phi² h(x)`.
+pub const FEEDFORWARD_LEVELS: usize = 8;
+
 /// The feedforward a drive file asks for, designed on `estimate`.
 fn build_feedforward(
     f: &FeedforwardFile,
@@ -327,6 +332,17 @@ fn build_feedforward(
                 samples: *samples,
                 bus_voltage_v: Some(bus_voltage_v.unwrap_or(bus)),
             };
+            if estimate.magnetics().as_separable().is_none() || estimate.current_limit_a().is_some() {
+                // The torque is not Phi² h(x): profiles at several torque levels, interpolated.
+                let levels = FEEDFORWARD_LEVELS;
+                let profiles = (1..=levels)
+                    .map(|l| {
+                        let t = *torque * l as f64 / levels as f64;
+                        design(estimate, s, &DesignPoint { torque: t, ..point })
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                return Ok(Box::new(LeveledFeedforward::new(strategy.clone(), profiles, estimate)?));
+            }
             let profile = design(estimate, s, &point)?;
             let table = ProfileTable::new(profile)?.interpolation(*interpolation);
             Box::new(TableFeedforward::new(strategy.clone(), table))
