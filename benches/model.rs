@@ -37,5 +37,26 @@ fn rk4_step(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, rk4_step);
+/// The flux-map 8/6 against the separable RS-1410: one all-phase evaluation and one generic RK4 step
+/// (what the drive does per step for a model without a constant-speed fast path).
+fn tabulated(c: &mut Criterion) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/motors");
+    let srm = vr_drive::tables::load_motor(&dir.join("srm-8-6.ron")).expect("srm-8-6.ron");
+    let mut i = [0.0; 4];
+    c.bench_function("currents and torque, 8/6 flux map (4 phases)", |b| {
+        b.iter(|| black_box(srm.currents_and_torque(black_box(0.0123), black_box(&[0.4, 0.2, 0.05, 0.3]), &mut i)))
+    });
+    let mut ode = MotorOde::new(&srm);
+    ode.voltages_v.copy_from_slice(&[120.0, -80.0, 40.0, 10.0]);
+    let mut rk = Rk4::new(6);
+    let mut y = [0.4, 0.2, 0.05, 0.3, 3.0, 0.01];
+    c.bench_function("rk4 step, 8/6 flux map (4 phases)", |b| {
+        b.iter(|| {
+            rk.step(black_box(&ode), 0.0, &mut y, 1e-6);
+            y[0] = y[0].clamp(-0.45, 0.45);
+        })
+    });
+}
+
+criterion_group!(benches, rk4_step, tabulated);
 criterion_main!(benches);

@@ -242,3 +242,159 @@ fn bad_flux_maps_are_refused_with_file_and_line() {
     l[4] = "0,3,abc".into();
     check(&l.join("\n"), "bad.csv:5");
 }
+
+/// A strongly saturated 6/4 flux map motor (FEA layout: degrees, end point), for the design tests.
+pub fn srm_6_4() -> Motor<Magnetics> {
+    let m = AnalyticSrm::SRM_6_4;
+    let text = m.table(90, 31, 0.0);
+    let table = parse_table(&text, "srm-6-4.csv", TableKind::Flux).unwrap();
+    let model = TabulatedModel::from_table(&table, m.period(), Alignment::At(0.0), None).unwrap();
+    Motor::new(vr_drive::core::MotorParams {
+        name: "6/4 (analytic, saturating)".into(),
+        geometry: vr_drive::core::Geometry::rotating(4, 3).unwrap(),
+        magnetics: Magnetics::Tabulated(model),
+        resistance_ohm: 1.0,
+        flux_limit_wb: 1.2,
+        mechanics: vr_drive::core::Mechanics { inertia: 0.01, damping: 0.0 },
+    })
+    .unwrap()
+}
+
+#[test]
+fn every_strategy_is_ripple_free_on_saturated_flux_maps() {
+    use vr_drive::control::design::{design, DesignPoint, Strategy};
+    for motor in [srm(), srm_6_4()] {
+        let top = motor.max_ripple_free_torque();
+        // The largest ripple-free torque is the true torque's: checked by brute force on a fine
+        // grid of positions, each phase at the flux of the current limit.
+        let brute = (0..7200)
+            .map(|k| {
+                let x = k as f64 * motor.period() / 7200.0;
+                (0..motor.n_phases())
+                    .map(|j| {
+                        let xj = motor.phase_position(x, j);
+                        let f = motor.magnetics().flux_at_current(xj, motor.current_limit_a().unwrap());
+                        motor.magnetics().torque(xj, f.min(motor.flux_limit_wb())).max(0.0)
+                    })
+                    .sum::<f64>()
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!((top - brute).abs() < 1e-3 * brute, "{}: {top} vs brute force {brute}", motor.name());
+        for frac in [0.5, 0.9] {
+            let torque = frac * top;
+            for s in Strategy::ALL {
+                let mut point = DesignPoint { torque, speed: 20.0, samples: 240, bus_voltage_v: Some(1e4) };
+                let p = match design(&motor, s, &point) {
+                    Ok(p) => p,
+                    // A classic shape has a lower limit of its own (its fixed sharing): refused naming
+                    // it, and feasible just below it.
+                    Err(vr_drive::control::ControlError::InfeasibleTorque { largest_feasible, .. })
+                        if matches!(s, Strategy::Classic(_)) && largest_feasible < torque =>
+                    {
+                        point.torque = 0.999 * largest_feasible;
+                        design(&motor, s, &point).unwrap()
+                    }
+                    Err(e) => panic!("{} {s:?} {frac}: {e}", motor.name()),
+                };
+                let torque = point.torque;
+                let m = p.metrics(&motor, 20.0);
+                assert!(
+                    m.torque_ripple_pp_percent <= 0.01,
+                    "{} {s:?} {frac}: ripple {}",
+                    motor.name(),
+                    m.torque_ripple_pp_percent
+                );
+                assert!(
+                    (m.mean_torque - torque).abs() <= 1e-4 * torque,
+                    "{} {s:?}: mean {}",
+                    motor.name(),
+                    m.mean_torque
+                );
+                assert!(
+                    m.peak_current_a <= motor.current_limit_a().unwrap() * (1.0 + 1e-9),
+                    "{s:?}: current {}",
+                    m.peak_current_a
+                );
+            }
+        }
+        // Above the largest ripple-free torque: refused, naming it.
+        let e = design(
+            &motor,
+            Strategy::MinCopper,
+            &DesignPoint { torque: 1.01 * top, speed: 0.0, samples: 240, bus_voltage_v: None },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("largest feasible"), "{e}");
+    }
+}
+
+#[test]
+fn min_copper_on_a_flux_map_is_the_brute_force_optimum() {
+    use vr_drive::control::design::min_copper;
+    // At a few groups of samples, the pairwise-exchange optimum against a brute-force search over
+    // the torque shares of the phases (4 phases: a 3-D grid of shares).
+    let motor = srm();
+    let top = motor.max_ripple_free_torque();
+    let torque = 0.6 * top;
+    let p = min_copper(&motor, torque, 240).unwrap();
+    let loss = |x: f64, fluxes: &[f64]| -> f64 {
+        fluxes.iter().enumerate().map(|(j, f)| motor.magnetics().current(motor.phase_position(x, j), *f).powi(2)).sum()
+    };
+    let mut rng = crate::SplitMix(7);
+    for g in [3usize, 17, 31, 44] {
+        let x = p.position(g);
+        let got: Vec<f64> = (0..4).map(|j| p.phase_flux(g, j)).collect();
+        let best_design = loss(x, &got);
+        // Random search over fluxes meeting the torque (the last positive phase closes the torque).
+        let caps: Vec<f64> = (0..4).map(|j| motor.flux_cap(motor.phase_position(x, j))).collect();
+        let mut best = f64::INFINITY;
+        for _ in 0..20_000 {
+            let mut f: Vec<f64> = caps.iter().map(|c| c * rng.next_f64()).collect();
+            let t: f64 = (0..4).map(|j| motor.magnetics().torque(motor.phase_position(x, j), f[j])).sum();
+            if t <= 0.0 {
+                continue;
+            }
+            // Scale fluxes of positive-torque phases to meet the torque (bisection on a common factor).
+            let (mut lo, mut hi) = (0.0, 4.0);
+            for _ in 0..60 {
+                let s = 0.5 * (lo + hi);
+                let tt: f64 = (0..4)
+                    .map(|j| {
+                        let xj = motor.phase_position(x, j);
+                        motor.magnetics().torque(xj, (s * f[j]).min(caps[j]))
+                    })
+                    .sum();
+                if tt > torque {
+                    hi = s;
+                } else {
+                    lo = s;
+                }
+            }
+            for (j, v) in f.iter_mut().enumerate() {
+                *v = (lo * *v).min(caps[j]);
+            }
+            let t: f64 = (0..4).map(|j| motor.magnetics().torque(motor.phase_position(x, j), f[j])).sum();
+            if (t - torque).abs() < 1e-6 * torque {
+                best = best.min(loss(x, &f));
+            }
+        }
+        assert!(best_design <= best * (1.0 + 1e-6), "group {g}: design {best_design} vs random search {best}");
+    }
+}
+
+#[test]
+fn a_closed_loop_drive_on_a_flux_map_delivers_its_command() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs/srm-8-6-deadbeat.ron");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vrd"))
+        .args(["simulate", path.to_str().unwrap(), "--torque", "5", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mean = v["torque_mean"].as_f64().unwrap();
+    assert!((mean - 5.0).abs() < 0.02 * 5.0, "mean torque {mean}");
+    assert!(v["torque_ripple_pp_percent"].as_f64().unwrap() < 5.0);
+    assert!(v["energy_residual_percent"].as_f64().unwrap().abs() < 1e-4, "{v}");
+    assert!(v["peak_current_a"].as_f64().unwrap() <= 20.0);
+}

@@ -821,10 +821,12 @@ fn solve_cubic(c: &[f64; 4], f: f64) -> f64 {
         }
         let d = c[1] + t * (2.0 * c[2] + 3.0 * t * c[3]);
         let mut next = t - v / d;
-        if !(next >= lo && next <= hi) {
+        let newton = next >= lo && next <= hi;
+        if !newton {
             next = 0.5 * (lo + hi);
         }
-        if (next - t).abs() <= 1e-15 {
+        // Newton converges quadratically: after a Newton step below 1e-9 the error is below 1e-17.
+        if (newton && (next - t).abs() <= 1e-9) || hi - lo <= 1e-16 {
             return next;
         }
         t = next;
