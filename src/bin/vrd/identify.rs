@@ -188,6 +188,14 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
         max_flux_wb: id.max_flux_wb,
         seconds,
     };
+    if j.torque_error_percent > 5.0 {
+        eprintln!(
+            "warning: the separable model's torque error is {:.1} % (above 5 %): this motor is not separable \
+             (saturation changes the torque shape); use its flux map instead (a Tabulated motor file, \
+             CONTRACT.md \"Flux-map motors\")",
+            j.torque_error_percent
+        );
+    }
     if let Some(out) = &a.out {
         let motor = Motor::new(MotorParams {
             name: format!("identified from {} (method {})", a.flux.display(), j.method),
