@@ -10,6 +10,7 @@
 //!
 //! ```sh
 //! cargo run --example make_srm_table > examples/motors/srm-8-6-fluxmap.csv
+//! cargo run --example make_srm_table -- 6-4 > examples/motors/srm-6-4-fluxmap.csv
 //! ```
 
 use std::fmt::Write;
@@ -93,7 +94,16 @@ pub fn table() -> String {
     AnalyticSrm::SRM_8_6.table(60, 21, 0.0)
 }
 
-/// Print the table.
+/// The shipped 6/4 table: 1° steps over 90° with the end point, 0 to 30 A in 1 A steps.
+pub fn table_6_4() -> String {
+    AnalyticSrm::SRM_6_4.table(90, 31, 0.0)
+}
+
+/// Print the 8/6 table, or the 6/4 one with the argument `6-4`.
 pub fn main() {
-    print!("{}", table());
+    if std::env::args().nth(1).as_deref() == Some("6-4") {
+        print!("{}", table_6_4());
+    } else {
+        print!("{}", table());
+    }
 }

@@ -398,3 +398,16 @@ fn a_closed_loop_drive_on_a_flux_map_delivers_its_command() {
     assert!(v["energy_residual_percent"].as_f64().unwrap().abs() < 1e-4, "{v}");
     assert!(v["peak_current_a"].as_f64().unwrap() <= 20.0);
 }
+
+#[test]
+fn shipped_6_4_table_is_the_generators_and_loads_with_auto_alignment() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/motors");
+    let shipped = std::fs::read_to_string(dir.join("srm-6-4-fluxmap.csv")).unwrap();
+    assert_eq!(shipped, make_srm_table::table_6_4());
+    let m = vr_drive::tables::load_motor(&dir.join("srm-6-4.ron")).unwrap();
+    // Auto alignment: no torque at x = 0 and the table's own flux there.
+    let a = AnalyticSrm::SRM_6_4;
+    assert!(m.magnetics().torque(0.0, 0.5).abs() < 1e-6, "{}", m.magnetics().torque(0.0, 0.5));
+    assert!((m.magnetics().flux_at_current(0.0, 12.0) - a.flux(0.0, 12.0)).abs() < 1e-9);
+    assert_eq!(m.current_limit_a(), Some(30.0));
+}

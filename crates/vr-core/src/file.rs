@@ -140,6 +140,10 @@ impl<'de> Deserialize<'de> for AlignedAt {
             fn visit_u64<E: serde::de::Error>(self, v: u64) -> core::result::Result<AlignedAt, E> {
                 Ok(AlignedAt::At(v as f64))
             }
+            // RON hands a bare identifier (`Auto`) to `deserialize_any` as a unit value.
+            fn visit_unit<E: serde::de::Error>(self) -> core::result::Result<AlignedAt, E> {
+                Ok(AlignedAt::Auto)
+            }
             fn visit_str<E: serde::de::Error>(self, v: &str) -> core::result::Result<AlignedAt, E> {
                 if v == "Auto" {
                     Ok(AlignedAt::Auto)

@@ -199,7 +199,8 @@ pub(crate) fn classic_fluxes<M: MagneticModel>(
     for (n, f) in phi.iter_mut().enumerate() {
         let x = grid.position(n);
         let s = share(x);
-        if s <= 0.0 {
+        if s <= 1e-9 {
+            // The very edge of the conduction window: no torque asked.
             continue;
         }
         let p = PhaseTorque::new(motor, x);
