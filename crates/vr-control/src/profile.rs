@@ -81,11 +81,14 @@ impl SampledProfile {
     pub fn current_a<M: MagneticModel>(&self, motor: &Motor<M>) -> Vec<f64> {
         self.flux_wb.iter().enumerate().map(|(n, phi)| motor.magnetics().current(self.position(n), *phi)).collect()
     }
+    /// `(Phi(n+1) - Phi(n-1)) / (2 period / N)` at sample `n` (periodic): `dPhi/dx` there (Wb/rad or Wb/m).
+    fn central_slope(&self, n: usize) -> f64 {
+        let len = self.samples();
+        (self.flux_wb[(n + 1) % len] - self.flux_wb[(n + len - 1) % len]) / (2.0 * self.spacing())
+    }
     /// `max_n |Phi(n+1) - Phi(n-1)| / (2 period / N)`: the peak voltage per unit speed (V per rad/s).
     pub fn peak_slope(&self) -> f64 {
-        let n = self.samples();
-        let d = 2.0 * self.spacing();
-        (0..n).map(|k| (self.flux_wb[(k + 1) % n] - self.flux_wb[(k + n - 1) % n]).abs() / d).fold(0.0, f64::max)
+        (0..self.samples()).map(|n| self.central_slope(n).abs()).fold(0.0, f64::max)
     }
     /// The figures of the contract at speed `speed`.
     pub fn metrics<M: MagneticModel>(&self, motor: &Motor<M>, speed: f64) -> ProfileMetrics {
@@ -100,16 +103,9 @@ impl SampledProfile {
             torque_ripple_pp_percent: 100.0 * (tmax - tmin) / scale,
             mean_copper_loss_w: loss,
             peak_voltage_v: speed.abs() * self.peak_slope(),
-            peak_bus_voltage_v: {
-                let nn = self.samples();
-                let d = 2.0 * self.spacing();
-                (0..nn)
-                    .map(|k| {
-                        let slope = (self.flux_wb[(k + 1) % nn] - self.flux_wb[(k + nn - 1) % nn]) / d;
-                        (speed * slope + motor.resistance_ohm() * current[k]).abs()
-                    })
-                    .fold(0.0, f64::max)
-            },
+            peak_bus_voltage_v: (0..self.samples())
+                .map(|n| (speed * self.central_slope(n) + motor.resistance_ohm() * current[n]).abs())
+                .fold(0.0, f64::max),
             max_flux_wb: self.flux_wb.iter().copied().fold(f64::MIN, f64::max),
             min_flux_wb: self.flux_wb.iter().copied().fold(f64::MAX, f64::min),
             peak_current_a: current.iter().map(|i| i.abs()).fold(0.0, f64::max),
@@ -519,7 +515,7 @@ impl LeveledFeedforward {
         let mut flux = alloc::vec![0.0; p];
         let mut worst = (0.0f64, 0.0f64);
         let mut lo = 0.0;
-        for &hi in &ff.levels.clone() {
+        for &hi in &ff.levels {
             let t = 0.5 * (lo + hi);
             lo = hi;
             let mut torques = Vec::with_capacity(n);

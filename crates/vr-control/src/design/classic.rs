@@ -96,9 +96,9 @@ pub fn classic<M: MagneticModel>(
                     let worst = (0..=64)
                         .map(|k| {
                             let x = on + (shift + ov) * k as f64 / 64.0;
-                            match (grid.general, motor.magnetics().as_separable()) {
-                                (false, Some(sep)) => sep.torque_coefficient(x),
-                                _ => motor.magnetics().torque(x, motor.flux_cap(x)),
+                            match super::separable_torque(motor) {
+                                Some(sep) => sep.torque_coefficient(x),
+                                None => motor.magnetics().torque(x, motor.flux_cap(x)),
                             }
                         })
                         .fold(f64::INFINITY, f64::min);
@@ -108,7 +108,7 @@ pub fn classic<M: MagneticModel>(
                 .0
         }
     };
-    if grid.general {
+    if grid.general() {
         // Shape the per-phase torque, then invert the model's own torque.
         return match super::general::classic_fluxes(motor, &grid, torque, |x| share(x, on)) {
             Ok(phi) => Ok(grid.profile(name, torque, 0.0, phi)),

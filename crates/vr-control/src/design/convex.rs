@@ -55,17 +55,11 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
     // The fixed part of the problem: variables [y_0..y_{N-1}, s_0..s_{N-1}]. For a general model the
     // torque rows are the model's torque linearized about the iterate, renewed every iteration.
     let mut base = Problem::new(2 * n);
-    let mut lin_grid;
-    let torque_rows = |grid: &Grid, phi: &[f64], p: &mut Problem| {
+    if !grid.general() {
         for g in 0..grid.k {
-            if grid.general {
-                let (row, rhs) = super::voltage::squared_torque_row(grid, phi, g, torque);
-                p.eq(row, rhs);
-            } else {
-                p.eq(grid.group(g).map(|i| (i, grid.h[i])).collect(), torque);
-            }
+            base.eq(grid.group(g).map(|i| (i, grid.h[i])).collect(), torque);
         }
-    };
+    }
     // Twice the forward difference bounded (which bounds the central difference too, see
     // [`super::peak_difference`]).
     let c = 0.5 * difference;
@@ -96,12 +90,13 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
     };
     for _ in 0..max_iterations {
         let mut qp = base.clone();
-        let phi_now: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
-        if grid.general {
-            lin_grid = Grid { lin: super::general::linearize(motor, grid, &phi_now), ..grid.shallow() };
-            torque_rows(&lin_grid, &phi_now, &mut qp);
-        } else {
-            torque_rows(grid, &phi_now, &mut qp);
+        if grid.general() {
+            let phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
+            let lin = grid.linearize(motor, &phi);
+            for g in 0..grid.k {
+                let (row, rhs) = super::voltage::squared_torque_row(grid, &lin, &phi, g, torque);
+                qp.eq(row, rhs);
+            }
         }
         qp.p_diag = vec![0.0; 2 * n];
         for (k, yk) in y.iter().enumerate() {
@@ -113,7 +108,7 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
             qp.solve_or_infeasible().map_err(|reason| ControlError::Solver { strategy: strategy.into(), reason })?;
         let Some(sol) = sol else { return Ok(None) };
         let mut target: Vec<f64> = sol[..n].iter().map(|v| v.clamp(0.0, lim2)).collect();
-        if grid.general && !project(&mut target) {
+        if grid.general() && !project(&mut target) {
             break;
         }
         if !feasible {
@@ -137,7 +132,7 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
         let mut accepted = false;
         for _ in 0..20 {
             let mut cand: Vec<f64> = (0..n).map(|k| y[k] + step * (target[k] - y[k])).collect();
-            if grid.general && !project(&mut cand) {
+            if grid.general() && !project(&mut cand) {
                 step *= 0.5;
                 continue;
             }

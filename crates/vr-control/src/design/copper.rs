@@ -25,9 +25,9 @@ const GRID_POINTS: usize = 48;
 pub fn min_copper<M: MagneticModel>(motor: &Motor<M>, torque: f64, samples: usize) -> Result<SampledProfile> {
     let grid = Grid::new(motor, torque, 0.0, samples)?;
     let lim = motor.flux_limit_wb();
-    grid.check_feasible_model(STRATEGY, torque, lim)?;
-    if grid.general {
-        let phi = super::general::min_copper(motor, &grid, &grid.phases, torque);
+    grid.check_feasible(STRATEGY, torque, lim)?;
+    if grid.general() {
+        let phi = super::general::min_copper(motor, &grid, torque);
         return Ok(grid.profile(STRATEGY, torque, 0.0, phi));
     }
     let umax = lim * lim;

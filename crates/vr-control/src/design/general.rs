@@ -69,15 +69,16 @@ pub(crate) fn phases<M: MagneticModel>(motor: &Motor<M>, grid: &Grid) -> Vec<Pha
 }
 
 /// The largest torque every group reaches with positive-torque phases at their caps.
-pub(crate) fn largest_feasible(grid: &Grid, ph: &[PhaseTorque]) -> f64 {
+pub(crate) fn largest_feasible(grid: &Grid) -> f64 {
+    let ph = &grid.phases;
     (0..grid.k).map(|g| grid.group(g).map(|i| ph[i].capacity.max(0.0)).sum::<f64>()).fold(f64::INFINITY, f64::min)
 }
 
 /// Minimum copper loss at every group: `min Σ i_j²` subject to `Σ_j T_j(x_j, Phi_j) = T`, each
 /// phase within its cap. Per-phase torque shares by pairwise exchanges (a global 1-D search each),
 /// repeated until no exchange lowers the loss; the fluxes follow exactly.
-pub(crate) fn min_copper<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, ph: &[PhaseTorque], torque: f64) -> Vec<f64> {
-    let m = motor.magnetics();
+pub(crate) fn min_copper<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque: f64) -> Vec<f64> {
+    let (m, ph) = (motor.magnetics(), &grid.phases);
     let mut phi = alloc::vec![0.0; grid.n];
     let mut idx = Vec::with_capacity(grid.p);
     let mut tau = Vec::with_capacity(grid.p);
@@ -125,14 +126,8 @@ pub(crate) fn min_copper<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, ph: &[
 
 /// Make every group deliver exactly `torque` by scaling its phases' torques (phases at their caps
 /// hold, the others take the rest); false if a group cannot.
-pub(crate) fn project<M: MagneticModel>(
-    motor: &Motor<M>,
-    grid: &Grid,
-    ph: &[PhaseTorque],
-    phi: &mut [f64],
-    torque: f64,
-) -> bool {
-    let m = motor.magnetics();
+pub(crate) fn project<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &mut [f64], torque: f64) -> bool {
+    let (m, ph) = (motor.magnetics(), &grid.phases);
     let mut ok = true;
     for g in 0..grid.k {
         let mut t: Vec<(usize, f64)> =

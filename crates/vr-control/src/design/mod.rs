@@ -17,7 +17,7 @@ pub use copper::min_copper;
 pub use scheduled::{speed_scheduled, ScheduledFamily};
 pub use voltage::{min_voltage, SlpOptions};
 
-use vr_core::{MagneticModel, Motor, TorqueCoefficient};
+use vr_core::{MagneticModel, Motor, SeparableModel, TorqueCoefficient};
 
 use crate::profile::SampledProfile;
 use crate::{ControlError, Result};
@@ -98,24 +98,29 @@ pub fn design<M: MagneticModel>(motor: &Motor<M>, strategy: Strategy, point: &De
     }
 }
 
+/// The paper's separable model, when a design may use its torque `Phi² h(x)` (and the `sqrt(K)`
+/// scaling of eq. (20)): the model is separable and no current limit cuts the flux below the flux
+/// limit. `None` for every other model, whose own torque `T(x, Phi)` is used instead.
+pub fn separable_torque<M: MagneticModel>(motor: &Motor<M>) -> Option<&SeparableModel> {
+    motor.magnetics().as_separable().filter(|_| motor.current_limit_a().is_none())
+}
+
 /// The sample grid and its torque groups.
 ///
-/// For the separable model the torque is `Phi² h(x)` (`h` exact, `general` false: the paper's convex
-/// fast paths). For any other model (`general`), `h` is a proxy (`capacity / cap²`) used only to
-/// shape starting points, `phases` hold each sample's flux cap, torque capacity and torque
-/// inverse, and the optimizers linearize the model's own torque about their iterate (`lin`).
+/// For the separable model the torque is `Phi² h(x)` (`h` exact: the paper's convex fast paths).
+/// For any other model ([`Grid::general`]), `h` is a proxy (`capacity / cap²`) used only to shape
+/// starting points, `phases` hold each sample's flux cap, torque capacity and torque inverse, and
+/// the optimizers linearize the model's own torque about their iterate ([`general::linearize`]).
 pub(crate) struct Grid {
     pub n: usize,
     pub p: usize,
     pub k: usize,
     pub h: Vec<f64>,
     pub period: f64,
-    pub general: bool,
     /// Flux cap of every sample (Wb).
     pub cap: Vec<f64>,
+    /// Every sample's phase torque (general models only; empty for the separable model).
     pub phases: Vec<general::PhaseTorque>,
-    /// Torque and its flux derivative per sample at the iterate (general models).
-    pub lin: Vec<(f64, f64)>,
 }
 
 impl Grid {
@@ -135,25 +140,14 @@ impl Grid {
             return Err(ControlError::out_of_range("speed", speed, "a non-negative finite speed"));
         }
         let period = motor.period();
-        let position = |n: usize| n as f64 * period / samples as f64;
-        let mut grid = Grid {
-            n: samples,
-            p,
-            k: samples / p,
-            h: Vec::new(),
-            period,
-            general: true,
-            cap: Vec::new(),
-            phases: Vec::new(),
-            lin: Vec::new(),
-        };
-        match motor.magnetics().as_separable() {
-            Some(sep) if motor.current_limit_a().is_none() => {
-                grid.general = false;
-                grid.h = (0..samples).map(|n| sep.torque_coefficient(position(n))).collect();
+        let mut grid =
+            Grid { n: samples, p, k: samples / p, h: Vec::new(), period, cap: Vec::new(), phases: Vec::new() };
+        match separable_torque(motor) {
+            Some(sep) => {
+                grid.h = (0..samples).map(|n| sep.torque_coefficient(grid.position(n))).collect();
                 grid.cap = vec![motor.flux_limit_wb(); samples];
             }
-            _ => {
+            None => {
                 grid.phases = general::phases(motor, &grid);
                 grid.cap = grid.phases.iter().map(|p| p.cap).collect();
                 grid.h = grid.phases.iter().map(|p| p.capacity / (p.cap * p.cap).max(1e-300)).collect();
@@ -161,46 +155,43 @@ impl Grid {
         }
         Ok(grid)
     }
-    /// A copy of the grid (for a linearization of its own).
-    pub fn shallow(&self) -> Grid {
-        Grid {
-            n: self.n,
-            p: self.p,
-            k: self.k,
-            h: self.h.clone(),
-            period: self.period,
-            general: self.general,
-            cap: self.cap.clone(),
-            phases: self.phases.clone(),
-            lin: Vec::new(),
-        }
+    /// True for a model whose torque is not `Phi² h(x)`: designs use the model's own torque.
+    pub fn general(&self) -> bool {
+        !self.phases.is_empty()
     }
-    /// Refresh the torque linearization at `phi` (general models).
-    pub fn relinearize<M: MagneticModel>(&mut self, motor: &Motor<M>, phi: &[f64]) {
-        if self.general {
-            self.lin = general::linearize(motor, self, phi);
+    /// The torque linearization at `phi` the optimizers use (empty for the separable model).
+    pub fn linearize<M: MagneticModel>(&self, motor: &Motor<M>, phi: &[f64]) -> Vec<(f64, f64)> {
+        if self.general() {
+            general::linearize(motor, self, phi)
+        } else {
+            Vec::new()
         }
     }
     /// Exact torque in every group, for either kind of model.
     pub fn project_model<M: MagneticModel>(&self, motor: &Motor<M>, phi: &mut [f64], torque: f64) -> bool {
-        if self.general {
-            general::project(motor, self, &self.phases, phi, torque)
+        if self.general() {
+            general::project(motor, self, phi, torque)
         } else {
             self.project(phi, torque, motor.flux_limit_wb())
         }
     }
-    /// Refuse a torque above the largest ripple-free one on this grid, for either kind of model.
-    pub fn check_feasible_model(&self, strategy: &str, torque: f64, flux_limit: f64) -> Result<()> {
-        if !self.general {
-            return self.check_feasible(strategy, torque, flux_limit);
-        }
-        let largest = general::largest_feasible(self, &self.phases);
+    /// Refuse a torque above the largest ripple-free one on this grid (positive-torque phases at
+    /// their caps), naming the largest feasible one.
+    pub fn check_feasible(&self, strategy: &str, torque: f64, flux_limit: f64) -> Result<()> {
+        let (largest, reason) = if self.general() {
+            (
+                general::largest_feasible(self),
+                "positive-torque phases at their flux or current limit, the model's own torque",
+            )
+        } else {
+            (self.largest_feasible(flux_limit), "positive-torque phases at the flux limit")
+        };
         if torque > largest {
             return Err(ControlError::InfeasibleTorque {
                 strategy: strategy.into(),
                 requested: torque,
                 largest_feasible: largest,
-                reason: "positive-torque phases at their flux or current limit, the model's own torque".into(),
+                reason: reason.into(),
             });
         }
         Ok(())
@@ -222,19 +213,6 @@ impl Grid {
         (0..self.k)
             .map(|g| self.group(g).map(|i| self.h[i].max(0.0) * flux_limit * flux_limit).sum::<f64>())
             .fold(f64::INFINITY, f64::min)
-    }
-    /// Refuse a torque above [`Grid::largest_feasible`], naming the largest feasible one.
-    pub fn check_feasible(&self, strategy: &str, torque: f64, flux_limit: f64) -> Result<()> {
-        let largest = self.largest_feasible(flux_limit);
-        if torque > largest {
-            return Err(ControlError::InfeasibleTorque {
-                strategy: strategy.into(),
-                requested: torque,
-                largest_feasible: largest,
-                reason: "positive-torque phases at the flux limit".into(),
-            });
-        }
-        Ok(())
     }
     /// Make every group deliver exactly `torque` by scaling its fluxes, holding phases that reach the
     /// flux limit there; returns false if a group cannot.

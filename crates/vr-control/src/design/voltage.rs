@@ -70,9 +70,9 @@ pub fn min_voltage<M: MagneticModel>(
     samples: usize,
     options: &SlpOptions,
 ) -> Result<SampledProfile> {
-    let mut grid = Grid::new(motor, torque, speed, samples)?;
+    let grid = Grid::new(motor, torque, speed, samples)?;
     let lim = motor.flux_limit_wb();
-    grid.check_feasible_model(STRATEGY, torque, lim)?;
+    grid.check_feasible(STRATEGY, torque, lim)?;
     // Coarse to fine: start from the (loss-polished) optimum on a grid a quarter (or half) as fine,
     // with a small trust region; only the coarsest grid starts from scratch.
     let quarter = (samples / 4 / grid.p) * grid.p;
@@ -86,7 +86,7 @@ pub fn min_voltage<M: MagneticModel>(
     // A general model's torque is far closer to linear in Phi² than in Phi (and its flux
     // derivative vanishes at zero flux): its LPs are in Phi² on every grid.
     let coarsest = !squared;
-    let squared = squared || grid.general;
+    let squared = squared || grid.general();
     let mut best = peak_difference(&phi);
     let n = grid.n;
     let mut converged = false;
@@ -96,17 +96,17 @@ pub fn min_voltage<M: MagneticModel>(
             converged = true; // no step, however small, improves the peak
             break;
         }
-        grid.relinearize(motor, &phi);
+        let lin = grid.linearize(motor, &phi);
         let lp = if squared {
-            build_lp_squared(&grid, &phi, torque, lim, trust)
+            build_lp_squared(&grid, &lin, &phi, torque, lim, trust)
         } else {
-            build_lp(&grid, &phi, torque, lim, trust)
+            build_lp(&grid, &lin, &phi, torque, lim, trust)
         };
         let x = match lp.solve() {
             Ok(x) => x,
             // A general model's linearized LP can be badly scaled far from its optimum: a smaller
             // region, not an error.
-            Err(_) if grid.general && trust > 1e3 * options.min_trust * lim => {
+            Err(_) if grid.general() && trust > 1e3 * options.min_trust * lim => {
                 trust *= 0.25;
                 continue;
             }
@@ -195,8 +195,9 @@ pub(crate) fn next_trust(trust: f64, ratio: f64, lim: f64) -> f64 {
     }
 }
 
-/// The LP about `phi`: variables `[Phi_0..Phi_{N-1}, E]`, the torque (34b) linearized.
-pub(crate) fn build_lp(grid: &Grid, phi: &[f64], torque: f64, lim: f64, trust: f64) -> Problem {
+/// The LP about `phi`: variables `[Phi_0..Phi_{N-1}, E]`, the torque (34b) linearized (for a
+/// general model through `lin`, [`Grid::linearize`]).
+pub(crate) fn build_lp(grid: &Grid, lin: &[(f64, f64)], phi: &[f64], torque: f64, lim: f64, trust: f64) -> Problem {
     let n = grid.n;
     let mut lp = Problem::new(n + 1);
     // Linearized torque, one row per group (34b): the model's own torque for a general model.
@@ -204,8 +205,8 @@ pub(crate) fn build_lp(grid: &Grid, phi: &[f64], torque: f64, lim: f64, trust: f
         let mut row = Vec::with_capacity(grid.p);
         let mut rhs = torque;
         for i in grid.group(g) {
-            if grid.general {
-                let (t, dt) = grid.lin[i];
+            if grid.general() {
+                let (t, dt) = lin[i];
                 row.push((i, dt));
                 rhs -= t - dt * phi[i];
             } else {
@@ -235,12 +236,19 @@ pub(crate) fn build_lp(grid: &Grid, phi: &[f64], torque: f64, lim: f64, trust: f
 /// (34b) is exact there (linear in `y`); the slopes (36) are linearized,
 /// `Phi ≈ Phi_k + (y - Phi_k²) / (2 Phi_k)`; the trust region is `|Phi_k| * trust` wide in `y`-units
 /// times two, the same width in flux to first order.
-pub(crate) fn build_lp_squared(grid: &Grid, phi: &[f64], torque: f64, lim: f64, trust: f64) -> Problem {
+pub(crate) fn build_lp_squared(
+    grid: &Grid,
+    lin: &[(f64, f64)],
+    phi: &[f64],
+    torque: f64,
+    lim: f64,
+    trust: f64,
+) -> Problem {
     let n = grid.n;
     let mut lp = Problem::new(n + 1);
     for g in 0..grid.k {
-        if grid.general {
-            let (row, rhs) = squared_torque_row(grid, phi, g, torque);
+        if grid.general() {
+            let (row, rhs) = squared_torque_row(grid, lin, phi, g, torque);
             lp.eq(row, rhs);
         } else {
             lp.eq(grid.group(g).map(|i| (i, grid.h[i])).collect(), torque);
@@ -267,13 +275,20 @@ pub(crate) fn build_lp_squared(grid: &Grid, phi: &[f64], torque: f64, lim: f64, 
     lp
 }
 
-/// The torque of group `g` linearized in `y = Phi²` about `phi` (general models):
-/// `T_i ≈ t_i + g_i (y_i - Phi_i²)`, `g_i = dt_i / (2 Phi_i)` (the small-flux proxy `h_i` near zero).
-pub(crate) fn squared_torque_row(grid: &Grid, phi: &[f64], g: usize, torque: f64) -> (Vec<(usize, f64)>, f64) {
+/// The torque of group `g` linearized in `y = Phi²` about `phi` (general models, `lin` from
+/// [`Grid::linearize`]): `T_i ≈ t_i + g_i (y_i - Phi_i²)`, `g_i = dt_i / (2 Phi_i)` (the small-flux
+/// proxy `h_i` near zero).
+pub(crate) fn squared_torque_row(
+    grid: &Grid,
+    lin: &[(f64, f64)],
+    phi: &[f64],
+    g: usize,
+    torque: f64,
+) -> (Vec<(usize, f64)>, f64) {
     let mut row = Vec::with_capacity(grid.p);
     let mut rhs = torque;
     for i in grid.group(g) {
-        let (t, dt) = grid.lin[i];
+        let (t, dt) = lin[i];
         let f = phi[i];
         let slope = if f > 1e-3 * grid.cap[i] { dt / (2.0 * f) } else { grid.h[i] };
         row.push((i, slope));
@@ -296,9 +311,9 @@ mod tests {
         let start = feasible_start(&motor, &grid, 170.0).unwrap();
         let near = min_voltage(&motor, 170.0, 1.0, 60, &SlpOptions::default()).unwrap().flux_wb;
         for (lp, what) in [
-            (build_lp(&grid, &start, 170.0, lim, 0.1 * lim), "flux LP at the start"),
-            (build_lp(&grid, &near, 170.0, lim, 0.01 * lim), "flux LP near the optimum"),
-            (build_lp_squared(&grid, &near, 170.0, lim, 0.01 * lim), "squared-flux LP near the optimum"),
+            (build_lp(&grid, &[], &start, 170.0, lim, 0.1 * lim), "flux LP at the start"),
+            (build_lp(&grid, &[], &near, 170.0, lim, 0.01 * lim), "flux LP near the optimum"),
+            (build_lp_squared(&grid, &[], &near, 170.0, lim, 0.01 * lim), "squared-flux LP near the optimum"),
         ] {
             let ipm = lp.objective(&lp.solve().unwrap());
             let simplex = lp.solve_microlp().unwrap();

@@ -332,7 +332,7 @@ fn build_feedforward(
                 samples: *samples,
                 bus_voltage_v: Some(bus_voltage_v.unwrap_or(bus)),
             };
-            if estimate.magnetics().as_separable().is_none() || estimate.current_limit_a().is_some() {
+            if crate::design::separable_torque(estimate).is_none() {
                 // The torque is not Phi² h(x): profiles at several torque levels, interpolated.
                 let levels = FEEDFORWARD_LEVELS;
                 let profiles = (1..=levels)
