@@ -208,9 +208,7 @@ impl<M: MagneticModel> Motor<M> {
     pub fn inductance_h(&self, x: f64, phi: f64) -> f64 {
         1.0 / self.magnetics.dcurrent_dflux(x, phi)
     }
-}
 
-impl<M: MagneticModel> Motor<M> {
     /// The largest torque one phase gives within the flux and current limits, and the phase-local
     /// position where it does (N·m or N): `max_x T(x, flux_cap(x))` on 3600 samples per step.
     pub fn peak_torque(&self) -> (f64, f64) {

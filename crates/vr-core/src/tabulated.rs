@@ -444,9 +444,9 @@ impl TabulatedModel {
                 values.pop();
                 lines.pop();
                 positions.pop();
-                resolve_alignment(alignment, &positions, spacing, period, |a| small_l(&values[a]))
+                resolve_alignment(alignment, &positions, spacing, |a| small_l(&values[a]))
             }
-            Cover::Full => resolve_alignment(alignment, &positions, spacing, period, |a| small_l(&values[a])),
+            Cover::Full => resolve_alignment(alignment, &positions, spacing, |a| small_l(&values[a])),
             Cover::Half => {
                 let at_first = match alignment {
                     Alignment::Auto => small_l(&values[0]) >= small_l(&values[nx - 1]),
@@ -706,27 +706,22 @@ impl TabulatedModel {
         (a, (w - a as f64).clamp(0.0, 1.0))
     }
 
-    /// Torque (co-energy derivative) at position `x` and current `i >= 0`, without inversion.
-    pub fn torque_at_current(&self, x: f64, i: f64) -> f64 {
+    /// The cell along current holding `i >= 0` at position `x` (the top cell above the table), and
+    /// the fraction `t` of the way through it (above 1 beyond the table).
+    #[inline]
+    fn patch_at_current(&self, x: f64, i: f64) -> (Patch, f64) {
         let (a, s) = self.locate_x(x);
-        let i = i.abs();
         let top = self.ni - 1;
         let b = (self.currents.partition_point(|c| *c <= i).max(1) - 1).min(top - 1);
-        let c = &self.cells[a * top + b];
         let hi = self.currents[b + 1] - self.currents[b];
-        let ds = dcolumn(c, s);
-        if i <= self.currents[top] {
-            let t = (i - self.currents[b]) / hi;
-            let cumd = c[17] + s * (2.0 * c[18] + 3.0 * s * c[19]);
-            let wd = cumd + hi * t * (ds[0] + t * (ds[1] / 2.0 + t * (ds[2] / 3.0 + t * ds[3] / 4.0)));
-            return wd * self.dsdx;
-        }
-        let cumd = c[17] + s * (2.0 * c[18] + 3.0 * s * c[19]);
-        let wtop_s = cumd + hi * (ds[0] + ds[1] / 2.0 + ds[2] / 3.0 + ds[3] / 4.0);
-        let phitop_s = ds[0] + ds[1] + ds[2] + ds[3];
-        let ltop_s = (ds[1] + 2.0 * ds[2] + 3.0 * ds[3]) / hi;
-        let e = i - self.currents[top];
-        (wtop_s + phitop_s * e + 0.5 * ltop_s * e * e) * self.dsdx
+        (Patch::new(&self.cells[a * top + b], s, hi), (i - self.currents[b]) / hi)
+    }
+
+    /// Torque (co-energy derivative) at position `x` and current `i`, without inversion.
+    pub fn torque_at_current(&self, x: f64, i: f64) -> f64 {
+        let (patch, t) = self.patch_at_current(x, i.abs());
+        let wco_s = if t <= 1.0 { patch.coenergy(t).1 } else { patch.beyond(patch.hi * (t - 1.0)).3 };
+        wco_s * self.dsdx
     }
 
     /// `(i, ∂i/∂Phi, W, T)` at `(x, Phi)`.
@@ -750,37 +745,79 @@ impl TabulatedModel {
         while b + 1 < top && base(b + 1) <= f {
             b += 1;
         }
-        let c = &self.cells[row + b];
-        let cn = column(c, s);
         let hi = self.currents[b + 1] - self.currents[b];
-        let p1 = cn[0] + cn[1] + cn[2] + cn[3];
-        let ds = dcolumn(c, s);
-        let cum = c[16] + s * (c[17] + s * (c[18] + s * c[19]));
-        let cumd = c[17] + s * (2.0 * c[18] + 3.0 * s * c[19]);
+        let patch = Patch::new(&self.cells[row + b], s, hi);
         let (i, didphi, wco, wco_s);
-        if b + 1 == top && f > p1 {
+        if b + 1 == top && f > patch.top_flux() {
             // Beyond the largest current: linear with the last slope.
-            let slope_t = cn[1] + 2.0 * cn[2] + 3.0 * cn[3];
-            let ltop = slope_t / hi;
-            let e = (f - p1) / ltop;
-            let wtop = cum + hi * (cn[0] + cn[1] / 2.0 + cn[2] / 3.0 + cn[3] / 4.0);
-            let wtop_s = cumd + hi * (ds[0] + ds[1] / 2.0 + ds[2] / 3.0 + ds[3] / 4.0);
-            let phitop_s = ds[0] + ds[1] + ds[2] + ds[3];
-            let ltop_s = (ds[1] + 2.0 * ds[2] + 3.0 * ds[3]) / hi;
+            let e = (f - patch.top_flux()) / patch.top_slope();
+            let (_, l, w, w_s) = patch.beyond(e);
             i = self.currents[top] + e;
-            didphi = 1.0 / ltop;
-            wco = wtop + p1 * e + 0.5 * ltop * e * e;
-            wco_s = wtop_s + phitop_s * e + 0.5 * ltop_s * e * e;
+            didphi = 1.0 / l;
+            (wco, wco_s) = (w, w_s);
         } else {
-            let t = solve_cubic(&cn, f);
+            let cn = &patch.cn;
+            let t = solve_cubic(cn, f);
             let d = cn[1] + t * (2.0 * cn[2] + 3.0 * t * cn[3]);
             i = self.currents[b] + hi * t;
             didphi = hi / d;
-            wco = cum + hi * t * (cn[0] + t * (cn[1] / 2.0 + t * (cn[2] / 3.0 + t * cn[3] / 4.0)));
-            wco_s = cumd + hi * t * (ds[0] + t * (ds[1] / 2.0 + t * (ds[2] / 3.0 + t * ds[3] / 4.0)));
+            (wco, wco_s) = patch.coenergy(t);
         }
         let w = f * i - wco;
         (i.copysign(phi), didphi, w, wco_s * self.dsdx)
+    }
+}
+
+/// One cell at a fixed position `s`: its cubic in `t` (`Phi = Σ cn_n t^n`), the `s`-derivatives of
+/// those coefficients, the cumulative co-energy below the cell and its `s`-derivative, and the
+/// cell's current span `hi`.
+struct Patch {
+    cn: [f64; 4],
+    ds: [f64; 4],
+    cum: f64,
+    cumd: f64,
+    hi: f64,
+}
+
+impl Patch {
+    #[inline(always)]
+    fn new(c: &[f64; 20], s: f64, hi: f64) -> Self {
+        Patch {
+            cn: column(c, s),
+            ds: dcolumn(c, s),
+            cum: c[16] + s * (c[17] + s * (c[18] + s * c[19])),
+            cumd: c[17] + s * (2.0 * c[18] + 3.0 * s * c[19]),
+            hi,
+        }
+    }
+    /// Co-energy `W'` and `∂W'/∂s` at the fraction `t` of the cell.
+    #[inline(always)]
+    fn coenergy(&self, t: f64) -> (f64, f64) {
+        let (cn, ds, hi) = (&self.cn, &self.ds, self.hi);
+        (
+            self.cum + hi * t * (cn[0] + t * (cn[1] / 2.0 + t * (cn[2] / 3.0 + t * cn[3] / 4.0))),
+            self.cumd + hi * t * (ds[0] + t * (ds[1] / 2.0 + t * (ds[2] / 3.0 + t * ds[3] / 4.0))),
+        )
+    }
+    /// Flux at the top of the cell (`t = 1`).
+    #[inline(always)]
+    fn top_flux(&self) -> f64 {
+        self.cn[0] + self.cn[1] + self.cn[2] + self.cn[3]
+    }
+    /// `∂Phi/∂i` at the top of the cell.
+    #[inline(always)]
+    fn top_slope(&self) -> f64 {
+        (self.cn[1] + 2.0 * self.cn[2] + 3.0 * self.cn[3]) / self.hi
+    }
+    /// The linear extension `e` amperes above the top of the cell: `(Phi, ∂Phi/∂i, W', ∂W'/∂s)`.
+    #[inline(always)]
+    fn beyond(&self, e: f64) -> (f64, f64, f64, f64) {
+        let ds = &self.ds;
+        let (p1, l) = (self.top_flux(), self.top_slope());
+        let (wtop, wtop_s) = self.coenergy(1.0);
+        let p1_s = ds[0] + ds[1] + ds[2] + ds[3];
+        let l_s = (ds[1] + 2.0 * ds[2] + 3.0 * ds[3]) / self.hi;
+        (p1 + l * e, l, wtop + p1 * e + 0.5 * l * e * e, wtop_s + p1_s * e + 0.5 * l_s * e * e)
     }
 }
 
@@ -834,28 +871,16 @@ fn solve_cubic(c: &[f64; 4], f: f64) -> f64 {
     t
 }
 
-fn resolve_alignment(
-    alignment: Alignment,
-    positions: &[f64],
-    spacing: f64,
-    period: f64,
-    l: impl Fn(usize) -> f64,
-) -> f64 {
+fn resolve_alignment(alignment: Alignment, positions: &[f64], spacing: f64, l: impl Fn(usize) -> f64) -> f64 {
     match alignment {
         Alignment::At(p) => p,
+        // Half a period from the smallest small-current inductance: where its first harmonic peaks
+        // (exact for a motor symmetric about alignment, and well defined where the inductance is flat
+        // at the bottom, as it is in most machines).
         Alignment::Auto => {
-            // Half a period from the smallest small-current inductance: the minimum of its first
-            // harmonic over the period (exact for a motor symmetric about alignment, and well defined
-            // where the inductance is flat at the bottom, as it is in most machines).
             let n = positions.len();
-            let (mut sc, mut ss) = (0.0, 0.0);
-            for a in 0..n {
-                let th = 2.0 * core::f64::consts::PI * (positions[a] - positions[0]) / (n as f64 * spacing);
-                sc += l(a) * th.cos();
-                ss += l(a) * th.sin();
-            }
-            let _ = period;
-            positions[0] + ss.atan2(sc) / (2.0 * core::f64::consts::PI) * n as f64 * spacing
+            let inductance: Vec<f64> = (0..n).map(l).collect();
+            positions[0] + crate::math::first_harmonic_peak(&inductance) * n as f64 * spacing
         }
     }
 }
@@ -877,20 +902,10 @@ impl MagneticModel for TabulatedModel {
         if !i.is_finite() {
             return f64::NAN;
         }
-        let (a, s) = self.locate_x(x);
-        let top = self.ni - 1;
-        let ia = i.abs();
-        let b = (self.currents.partition_point(|c| *c <= ia).max(1) - 1).min(top - 1);
-        let c = &self.cells[a * top + b];
-        let cn = column(c, s);
-        let hi = self.currents[b + 1] - self.currents[b];
-        let t = (ia - self.currents[b]) / hi;
-        let phi = if ia <= self.currents[top] {
-            cn[0] + t * (cn[1] + t * (cn[2] + t * cn[3]))
-        } else {
-            let p1 = cn[0] + cn[1] + cn[2] + cn[3];
-            p1 + (cn[1] + 2.0 * cn[2] + 3.0 * cn[3]) / hi * (ia - self.currents[top])
-        };
+        let (patch, t) = self.patch_at_current(x, i.abs());
+        let cn = &patch.cn;
+        let phi =
+            if t <= 1.0 { cn[0] + t * (cn[1] + t * (cn[2] + t * cn[3])) } else { patch.beyond(patch.hi * (t - 1.0)).0 };
         phi.copysign(i)
     }
     fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {

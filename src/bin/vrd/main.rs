@@ -223,7 +223,7 @@ pub fn read_text(path: &Path) -> Result<String> {
 pub fn load_motor(path: &Path) -> Result<vr_drive::core::Motor<vr_drive::core::Magnetics>> {
     let text = read_text(path)?;
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    let m = motor_from_text(&text, &base).map_err(|e| match e {
+    let m = vr_drive::tables::motor_from_text(&text, &base).map_err(|e| match e {
         vr_drive::core::CoreError::Table { .. } => anyhow::anyhow!("{e}"),
         e => anyhow::anyhow!("{}:{e}", path.display()),
     })?;
@@ -231,12 +231,4 @@ pub fn load_motor(path: &Path) -> Result<vr_drive::core::Motor<vr_drive::core::M
         eprintln!("warning: {}: {w}", path.display());
     }
     Ok(m)
-}
-
-/// Parse and validate motor-file text; table files are read relative to `base`.
-pub fn motor_from_text(
-    text: &str,
-    base: &Path,
-) -> vr_drive::core::Result<vr_drive::core::Motor<vr_drive::core::Magnetics>> {
-    vr_drive::tables::motor_from_text(text, base)
 }

@@ -66,7 +66,7 @@ pub fn resolver(base: &Path) -> impl Fn(&MotorSource) -> vr_drive::control::Resu
                 return Ok(m.clone().into_motor_with(|f, kind| vr_drive::tables::read_table(&base.join(f), kind))?)
             }
         };
-        Ok(crate::motor_from_text(&text, &dir)?)
+        Ok(vr_drive::tables::motor_from_text(&text, &dir)?)
     }
 }
 
