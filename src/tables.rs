@@ -48,7 +48,7 @@ fn unit_of(name: &str) -> String {
 /// Scale of a position unit to SI, if it is one.
 fn position_unit(unit: &str) -> Option<f64> {
     match unit {
-        "deg" | "degree" | "degrees" | "°" | "mech_deg" | "mdeg" => Some(std::f64::consts::PI / 180.0),
+        "deg" | "degree" | "degrees" | "°" | "mech_deg" => Some(std::f64::consts::PI / 180.0),
         "rad" | "radian" | "radians" => Some(1.0),
         "mm" => Some(1e-3),
         "m" | "meter" | "metre" => Some(1.0),
@@ -212,5 +212,8 @@ mod tests {
         assert!(e.to_string().contains("no flux-linkage column"), "{e}");
         let e = parse_table("position_furlong,current_a,flux_wb\n0,0,0\n", "f.csv", TableKind::Flux).unwrap_err();
         assert!(e.to_string().contains("furlong"), "{e}");
+        // Millidegrees are not degrees: refused rather than read 1000 times too large.
+        let e = parse_table("position_mdeg,current_a,flux_wb\n0,0,0\n", "f.csv", TableKind::Flux).unwrap_err();
+        assert!(e.to_string().contains("mdeg"), "{e}");
     }
 }
