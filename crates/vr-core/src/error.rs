@@ -38,7 +38,7 @@ pub enum CoreError {
         slope: f64,
     },
     /// A table file (flux map, torque table) that cannot be used as it is.
-    #[error("{file}:{line}: {reason}")]
+    #[error("{file}{}: {reason}", line_suffix(*.line))]
     Table {
         /// The file.
         file: String,
@@ -85,6 +85,15 @@ impl CoreError {
     /// Shorthand for [`CoreError::OutOfRange`].
     pub fn out_of_range(field: impl Into<String>, value: impl ToString, expected: impl Into<String>) -> Self {
         CoreError::OutOfRange { field: field.into(), value: value.to_string(), expected: expected.into() }
+    }
+}
+
+/// `:line` for a row of a file, nothing for the whole file (line 0).
+fn line_suffix(line: usize) -> String {
+    if line == 0 {
+        String::new()
+    } else {
+        alloc::format!(":{line}")
     }
 }
 

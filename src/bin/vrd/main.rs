@@ -221,9 +221,7 @@ pub fn read_text(path: &Path) -> Result<String> {
 /// Load and validate a motor file; errors are prefixed with the file name (and line:column), and
 /// what building it noticed goes to stderr.
 pub fn load_motor(path: &Path) -> Result<vr_drive::core::Motor<vr_drive::core::Magnetics>> {
-    let text = read_text(path)?;
-    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    let m = vr_drive::tables::motor_from_text(&text, &base).map_err(|e| match e {
+    let m = vr_drive::tables::load_motor(path).map_err(|e| match e {
         vr_drive::core::CoreError::Table { .. } => anyhow::anyhow!("{e}"),
         e => anyhow::anyhow!("{}:{e}", path.display()),
     })?;
