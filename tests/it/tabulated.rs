@@ -37,7 +37,8 @@ fn layout(m: &AnalyticSrm, which: &str) -> (String, Alignment) {
                     s.push_str(&format!("{deg:.8},{i:.6},{phi:.12}\n"));
                 }
             }
-            (s, Alignment::At(10f64.to_radians() - 10f64.to_radians() + 0.0))
+            // The sweep starts at 10° of the motor's own frame: alignment is still at 0.
+            (s, Alignment::At(0.0))
         }
         // Half a period from alignment, radians, 0.25° steps.
         "half-period" => {
@@ -59,7 +60,6 @@ fn layout(m: &AnalyticSrm, which: &str) -> (String, Alignment) {
 fn model(m: &AnalyticSrm, which: &str) -> TabulatedModel {
     let (text, align) = layout(m, which);
     let t = parse_table(&text, which, TableKind::Flux).unwrap();
-    // The Maxwell sweep is tabulated from alignment too (its positions start at 10° of the same frame).
     TabulatedModel::from_table(&t, m.period(), align, None).unwrap_or_else(|e| panic!("{which}: {e}"))
 }
 
@@ -243,21 +243,11 @@ fn bad_flux_maps_are_refused_with_file_and_line() {
     check(&l.join("\n"), "bad.csv:5");
 }
 
-/// A strongly saturated 6/4 flux map motor (FEA layout: degrees, end point), for the design tests.
+/// The shipped strongly saturated 6/4 flux-map motor (FEA layout: degrees, end point, `aligned_at:
+/// Auto`), for the design tests.
 pub fn srm_6_4() -> Motor<Magnetics> {
-    let m = AnalyticSrm::SRM_6_4;
-    let text = m.table(90, 31, 0.0);
-    let table = parse_table(&text, "srm-6-4.csv", TableKind::Flux).unwrap();
-    let model = TabulatedModel::from_table(&table, m.period(), Alignment::At(0.0), None).unwrap();
-    Motor::new(vr_drive::core::MotorParams {
-        name: "6/4 (analytic, saturating)".into(),
-        geometry: vr_drive::core::Geometry::rotating(4, 3).unwrap(),
-        magnetics: Magnetics::Tabulated(model),
-        resistance_ohm: 1.0,
-        flux_limit_wb: 1.2,
-        mechanics: vr_drive::core::Mechanics { inertia: 0.01, damping: 0.0 },
-    })
-    .unwrap()
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/motors");
+    vr_drive::tables::load_motor(&dir.join("srm-6-4.ron")).unwrap()
 }
 
 #[test]
