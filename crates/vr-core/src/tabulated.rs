@@ -256,61 +256,52 @@ fn rectangular(source: &str, rows: &[TableRow], what: &str) -> Result<Grid> {
     Ok(Grid { positions, currents, values, lines })
 }
 
-impl TabulatedModel {
-    /// Build the model from a flux-linkage table over one tooth period `period` (rad or m), full
-    /// alignment at `alignment` (in the table's origin, SI units); `torque` is an optional torque
-    /// table of the same tool, compared with the model's own torque ([`TabulatedModel::torque_check`]).
-    pub fn from_table(flux: &TableData, period: f64, alignment: Alignment, torque: Option<&TableData>) -> Result<Self> {
-        let source = flux.source.as_str();
-        if !(period.is_finite() && period > 0.0) {
-            return Err(CoreError::out_of_range("period", period, "a positive tooth period"));
-        }
-        let mut warnings: Vec<String> = flux.notes.clone();
-        let mut g = rectangular(source, &flux.rows, "flux")?;
-        // An odd negative-current half is folded.
-        if g.currents[0] < 0.0 {
-            let scale = g.values.iter().flatten().map(|v| v.abs()).fold(0.0, f64::max);
-            let itol = MERGE * g.currents.iter().map(|c| c.abs()).fold(0.0, f64::max);
-            for (bn, c) in g.currents.iter().enumerate().filter(|(_, c)| **c < 0.0) {
-                let Some(bp) = index_of(&g.currents, -c, itol) else {
+impl Grid {
+    /// Fold an odd negative-current half onto the positive one (refused when it is not odd).
+    fn fold_negative_half(&mut self, source: &str) -> Result<()> {
+        let g = self;
+        let scale = g.values.iter().flatten().map(|v| v.abs()).fold(0.0, f64::max);
+        let itol = MERGE * g.currents.iter().map(|c| c.abs()).fold(0.0, f64::max);
+        for (bn, c) in g.currents.iter().enumerate().filter(|(_, c)| **c < 0.0) {
+            let Some(bp) = index_of(&g.currents, -c, itol) else {
+                return Err(table_err(
+                    source,
+                    g.lines[0][bn],
+                    format!(
+                        "current {c} A has no positive counterpart {} A: a negative half must mirror the positive one",
+                        -c
+                    ),
+                ));
+            };
+            for a in 0..g.positions.len() {
+                let (vn, vp) = (g.values[a][bn], g.values[a][bp]);
+                if (vn + vp).abs() > 1e-3 * scale {
                     return Err(table_err(
                         source,
-                        g.lines[0][bn],
-                        format!("current {c} A has no positive counterpart {} A: a negative half must mirror the positive one", -c),
-                    ));
-                };
-                for a in 0..g.positions.len() {
-                    let (vn, vp) = (g.values[a][bn], g.values[a][bp]);
-                    if (vn + vp).abs() > 1e-3 * scale {
-                        return Err(table_err(
-                            source,
-                            g.lines[a][bn],
-                            format!(
-                                "the negative-current half is not the odd mirror of the positive one: flux {vn} Wb \
+                        g.lines[a][bn],
+                        format!(
+                            "the negative-current half is not the odd mirror of the positive one: flux {vn} Wb \
                                  at {c} A against {vp} Wb at {} A (position {})",
-                                -c, g.positions[a]
-                            ),
-                        ));
-                    }
+                            -c, g.positions[a]
+                        ),
+                    ));
                 }
             }
-            let first = g.currents.partition_point(|c| *c < -itol);
-            g.currents.drain(..first);
-            for a in 0..g.positions.len() {
-                g.values[a].drain(..first);
-                g.lines[a].drain(..first);
-            }
-            warnings.push("folded the negative-current half (the odd mirror of the positive one)".into());
         }
+        let first = g.currents.partition_point(|c| *c < -itol);
+        g.currents.drain(..first);
+        for a in 0..g.positions.len() {
+            g.values[a].drain(..first);
+            g.lines[a].drain(..first);
+        }
+        Ok(())
+    }
+
+    /// Make the first current 0 A with zero flux: an existing 0 A row must carry no flux (no
+    /// hysteresis); a missing one is added. True when it was added.
+    fn add_zero_row(&mut self, source: &str) -> Result<bool> {
+        let g = self;
         let (nx, ni0) = (g.positions.len(), g.currents.len());
-        if nx < 3 || ni0 < 2 {
-            return Err(table_err(
-                source,
-                0,
-                format!("{nx} positions x {ni0} currents: need at least 3 positions and 2 non-zero currents"),
-            ));
-        }
-        // The 0 A row: optional, zero flux.
         let top_scale = g.values.iter().map(|c| c[ni0 - 1].abs()).fold(0.0, f64::max);
         if g.currents[0] == 0.0 || g.currents[0].abs() <= MERGE * g.currents[ni0 - 1] {
             for a in 0..nx {
@@ -333,6 +324,38 @@ impl TabulatedModel {
                 g.values[a].insert(0, 0.0);
                 g.lines[a].insert(0, 0);
             }
+            return Ok(true);
+        }
+        Ok(false)
+    }
+}
+
+impl TabulatedModel {
+    /// Build the model from a flux-linkage table over one tooth period `period` (rad or m), full
+    /// alignment at `alignment` (in the table's origin, SI units); `torque` is an optional torque
+    /// table of the same tool, compared with the model's own torque ([`TabulatedModel::torque_check`]).
+    pub fn from_table(flux: &TableData, period: f64, alignment: Alignment, torque: Option<&TableData>) -> Result<Self> {
+        let source = flux.source.as_str();
+        if !(period.is_finite() && period > 0.0) {
+            return Err(CoreError::out_of_range("period", period, "a positive tooth period"));
+        }
+        let mut warnings: Vec<String> = flux.notes.clone();
+        let mut g = rectangular(source, &flux.rows, "flux")?;
+        // An odd negative-current half is folded.
+        if g.currents[0] < 0.0 {
+            g.fold_negative_half(source)?;
+            warnings.push("folded the negative-current half (the odd mirror of the positive one)".into());
+        }
+        let (nx, ni0) = (g.positions.len(), g.currents.len());
+        if nx < 3 || ni0 < 2 {
+            return Err(table_err(
+                source,
+                0,
+                format!("{nx} positions x {ni0} currents: need at least 3 positions and 2 non-zero currents"),
+            ));
+        }
+        // The 0 A row: optional, zero flux.
+        if g.add_zero_row(source)? {
             warnings.push("no 0 A row: zero flux at 0 A implied".into());
         }
         let ni = g.currents.len();
