@@ -8,19 +8,6 @@ use num_traits::Float;
 pub fn sqrt(x: f64) -> f64 {
     Float::sqrt(x)
 }
-/// Where the first harmonic of `y` peaks, as a fraction of the period in `[-1/2, 1/2]`, for samples
-/// `y_n` equally spaced over one period from phase 0. For an even (symmetric) waveform this is its
-/// axis of symmetry; unlike the argmax, it is well defined where the waveform is flat at its top.
-pub fn first_harmonic_peak(y: &[f64]) -> f64 {
-    let n = y.len() as f64;
-    let (mut c, mut s) = (0.0, 0.0);
-    for (k, v) in y.iter().enumerate() {
-        let (sk, ck) = sin_cos(2.0 * core::f64::consts::PI * k as f64 / n);
-        c += v * ck;
-        s += v * sk;
-    }
-    Float::atan2(s, c) / (2.0 * core::f64::consts::PI)
-}
 /// `(sin x, cos x)`.
 #[inline]
 pub fn sin_cos(x: f64) -> (f64, f64) {

@@ -729,21 +729,21 @@ impl TabulatedModel {
         (a, (w - a as f64).clamp(0.0, 1.0))
     }
 
-    /// The cell along current holding `i >= 0` at position `x` (the top cell above the table), and
-    /// the fraction `t` of the way through it (above 1 beyond the table).
+    /// The cell along current holding `i >= 0` at position `x` (the top cell above the table), the
+    /// fraction `t` of the way through it, and the current beyond the table's top (`<= 0` inside).
     #[inline]
-    fn patch_at_current(&self, x: f64, i: f64) -> (Patch, f64) {
+    fn patch_at_current(&self, x: f64, i: f64) -> (Patch, f64, f64) {
         let (a, s) = self.locate_x(x);
         let top = self.ni - 1;
         let b = (self.currents.partition_point(|c| *c <= i).max(1) - 1).min(top - 1);
         let hi = self.currents[b + 1] - self.currents[b];
-        (Patch::new(&self.cells[a * top + b], s, hi), (i - self.currents[b]) / hi)
+        (Patch::new(&self.cells[a * top + b], s, hi), (i - self.currents[b]) / hi, i - self.currents[top])
     }
 
     /// Torque (co-energy derivative) at position `x` and current `i`, without inversion.
     pub fn torque_at_current(&self, x: f64, i: f64) -> f64 {
-        let (patch, t) = self.patch_at_current(x, i.abs());
-        let wco_s = if t <= 1.0 { patch.coenergy(t).1 } else { patch.beyond(patch.hi * (t - 1.0)).3 };
+        let (patch, t, beyond) = self.patch_at_current(x, i.abs());
+        let wco_s = if beyond <= 0.0 { patch.coenergy(t).1 } else { patch.beyond(beyond).3 };
         wco_s * self.dsdx
     }
 
@@ -837,7 +837,9 @@ impl Patch {
     fn beyond(&self, e: f64) -> (f64, f64, f64, f64) {
         let ds = &self.ds;
         let (p1, l) = (self.top_flux(), self.top_slope());
-        let (wtop, wtop_s) = self.coenergy(1.0);
+        let (cn, hi) = (&self.cn, self.hi);
+        let wtop = self.cum + hi * (cn[0] + cn[1] / 2.0 + cn[2] / 3.0 + cn[3] / 4.0);
+        let wtop_s = self.cumd + hi * (ds[0] + ds[1] / 2.0 + ds[2] / 3.0 + ds[3] / 4.0);
         let p1_s = ds[0] + ds[1] + ds[2] + ds[3];
         let l_s = (ds[1] + 2.0 * ds[2] + 3.0 * ds[3]) / self.hi;
         (p1 + l * e, l, wtop + p1 * e + 0.5 * l * e * e, wtop_s + p1_s * e + 0.5 * l_s * e * e)
@@ -897,13 +899,18 @@ fn solve_cubic(c: &[f64; 4], f: f64) -> f64 {
 fn resolve_alignment(alignment: Alignment, positions: &[f64], spacing: f64, l: impl Fn(usize) -> f64) -> f64 {
     match alignment {
         Alignment::At(p) => p,
-        // Half a period from the smallest small-current inductance: where its first harmonic peaks
-        // (exact for a motor symmetric about alignment, and well defined where the inductance is flat
-        // at the bottom, as it is in most machines).
         Alignment::Auto => {
+            // Half a period from the smallest small-current inductance: where its first harmonic
+            // peaks (exact for a motor symmetric about alignment, and well defined where the
+            // inductance is flat at the bottom, as it is in most machines).
             let n = positions.len();
-            let inductance: Vec<f64> = (0..n).map(l).collect();
-            positions[0] + crate::math::first_harmonic_peak(&inductance) * n as f64 * spacing
+            let (mut sc, mut ss) = (0.0, 0.0);
+            for a in 0..n {
+                let th = 2.0 * core::f64::consts::PI * (positions[a] - positions[0]) / (n as f64 * spacing);
+                sc += l(a) * th.cos();
+                ss += l(a) * th.sin();
+            }
+            positions[0] + ss.atan2(sc) / (2.0 * core::f64::consts::PI) * n as f64 * spacing
         }
     }
 }
@@ -925,10 +932,9 @@ impl MagneticModel for TabulatedModel {
         if !i.is_finite() {
             return f64::NAN;
         }
-        let (patch, t) = self.patch_at_current(x, i.abs());
+        let (patch, t, beyond) = self.patch_at_current(x, i.abs());
         let cn = &patch.cn;
-        let phi =
-            if t <= 1.0 { cn[0] + t * (cn[1] + t * (cn[2] + t * cn[3])) } else { patch.beyond(patch.hi * (t - 1.0)).0 };
+        let phi = if beyond <= 0.0 { cn[0] + t * (cn[1] + t * (cn[2] + t * cn[3])) } else { patch.beyond(beyond).0 };
         phi.copysign(i)
     }
     fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {

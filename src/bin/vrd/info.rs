@@ -60,11 +60,18 @@ fn small_signal_inductance(m: &Motor<Magnetics>, x: f64) -> f64 {
 pub fn motor_info(m: &Motor<Magnetics>) -> MotorInfo {
     let g = m.geometry();
     let period = m.period();
-    // Alignment: where the first harmonic of the small-current inductance peaks (exact for a motor
-    // symmetric about alignment, and well defined where the inductance is flat at its top).
+    // Alignment: the phase of the first harmonic of the small-current inductance over one period
+    // (its maximum; exact for a motor symmetric about alignment, and well defined where the
+    // inductance is flat at its top, as in most machines).
     let n = 720;
-    let inductance: Vec<f64> = (0..n).map(|k| small_signal_inductance(m, k as f64 * period / n as f64)).collect();
-    let aligned = vr_drive::core::math::first_harmonic_peak(&inductance) * period;
+    let (mut sc, mut ss) = (0.0, 0.0);
+    for k in 0..n {
+        let th = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
+        let l = small_signal_inductance(m, th / g.spatial_frequency());
+        sc += l * th.cos();
+        ss += l * th.sin();
+    }
+    let aligned = ss.atan2(sc) / g.spatial_frequency();
     let (peak_torque, peak_torque_position) = m.peak_torque();
     let (table_grid, torque_check, table_current_a) = match m.magnetics() {
         Magnetics::Tabulated(t) => {
