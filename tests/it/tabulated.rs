@@ -401,3 +401,90 @@ fn shipped_6_4_table_is_the_generators_and_loads_with_auto_alignment() {
     assert!((m.magnetics().flux_at_current(0.0, 12.0) - a.flux(0.0, 12.0)).abs() < 1e-9);
     assert_eq!(m.current_limit_a(), Some(30.0));
 }
+
+#[test]
+fn a_saturating_motor_is_identified_as_a_flux_map_from_its_locked_rotor_campaign() {
+    use vr_drive::core::identify::{campaign, identify_flux_map, CampaignOptions, FluxMapOptions};
+    // The virtual bench on the shipped 8/6 (peak current 20 A at every position), then the flux map
+    // from the flux experiment alone; its torque against the analytic motor's own co-energy quadrature.
+    let m = srm();
+    let o =
+        CampaignOptions { peak_current_a: Some(20.0), currents_a: vec![5.0, 10.0, 15.0, 20.0], ..Default::default() };
+    let (flux, torque) = campaign(m.magnetics(), m.period(), m.resistance_ohm(), &o).unwrap();
+    let id = identify_flux_map(&flux, &torque, &FluxMapOptions::new(m.period(), m.resistance_ohm())).unwrap();
+    assert_eq!(id.top_current_a, 20.0);
+    assert!(id.torque_error_percent < 2.0, "torque error {}", id.torque_error_percent);
+    let a = AnalyticSrm::SRM_8_6;
+    let peak = (0..200).map(|n| a.torque(a.period() * n as f64 / 200.0, 20.0).abs()).fold(0.0, f64::max);
+    let mut worst = 0.0f64;
+    for n in 0..48 {
+        let x = a.period() * (n as f64 + 0.37) / 48.0;
+        for i in [4.0, 9.5, 13.0, 18.0] {
+            let truth = a.torque(x, i);
+            if truth.abs() > 0.05 * peak {
+                let phi = id.model.flux_at_current(x, i);
+                worst = worst.max((id.model.torque(x, phi) - truth).abs() / peak);
+            }
+        }
+    }
+    eprintln!("identified flux map: worst torque error {:.3} % of the peak", 100.0 * worst);
+    assert!(worst < 0.02, "worst torque error {:.3} % of the peak", 100.0 * worst);
+}
+
+#[test]
+fn vrd_identify_writes_a_flux_map_motor_that_loads_and_matches_the_original() {
+    let dir = std::env::temp_dir().join(format!("vrd-idmap-{}", std::process::id()));
+    let motor = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/motors/srm-8-6.ron");
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_vrd")).args(args).output().unwrap();
+        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        out
+    };
+    let d = dir.to_str().unwrap();
+    run(&["campaign", motor.to_str().unwrap(), "--out", d, "--peak-current", "20", "--currents", "5,10,15,20"]);
+    let (f, t, o) = (dir.join("flux_experiment.csv"), dir.join("torque_experiment.csv"), dir.join("id.ron"));
+    let out = run(&[
+        "identify",
+        "--model",
+        "flux-map",
+        "--flux",
+        f.to_str().unwrap(),
+        "--torque",
+        t.to_str().unwrap(),
+        "--teeth",
+        "6",
+        "--phases",
+        "4",
+        "--resistance",
+        "0.5",
+        "--out",
+        o.to_str().unwrap(),
+        "--json",
+    ]);
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(j["model"], "flux-map");
+    assert_eq!(j["torque_points_left_out"], 0);
+    let identified = vr_drive::tables::load_motor(&o).unwrap();
+    assert!(identified.warnings().is_empty(), "{:?}", identified.warnings());
+    assert_eq!(identified.current_limit_a(), Some(20.0));
+    let (a, b) = (identified.max_ripple_free_torque(), srm().max_ripple_free_torque());
+    assert!((a - b).abs() < 0.01 * b, "max ripple-free {a} vs {b}");
+    // Its own inputs are never overwritten.
+    let (ok, _, err) = crate::cli::vrd(&[
+        "identify",
+        "--model",
+        "flux-map",
+        "--flux",
+        f.to_str().unwrap(),
+        "--teeth",
+        "6",
+        "--phases",
+        "4",
+        "--resistance",
+        "0.5",
+        "--out",
+        f.to_str().unwrap(),
+    ]);
+    assert!(!ok && err.contains("also an input"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

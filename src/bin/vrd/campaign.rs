@@ -13,6 +13,17 @@ pub fn run<M: MagneticModel>(
     o: &CampaignOptions,
 ) -> Result<(Vec<FluxRow>, Vec<TorqueRow>)> {
     let (flux, torque) = campaign(motor.magnetics(), motor.period(), motor.resistance_ohm(), o)?;
+    if let Some(limit) = motor.current_limit_a() {
+        let peak =
+            flux.iter().map(|r| r.current_a.abs()).chain(torque.iter().map(|r| r.current_a.abs())).fold(0.0, f64::max);
+        // The recorded current carries the sensor's noise and offset.
+        if peak > limit * 1.001 + 5.0 * o.current_noise_a + o.current_offset_a.abs() {
+            eprintln!(
+                "warning: the campaign reaches {peak:.3} A, above the motor's current limit {limit:.3} A: there the \
+                 model is outside its data (lower --voltage, use --peak-current, or lower --currents)"
+            );
+        }
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let (pos, tq) = match motor.geometry().kind() {
         MotionKind::Rotating => ("position_rad", "torque_nm"),

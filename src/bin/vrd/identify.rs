@@ -4,11 +4,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, Context, Result};
 use serde::Serialize;
-use vr_drive::core::file::MotorFile;
+use vr_drive::core::file::{AlignedAt, GeometryFile, MagneticsFile, MechanicsFile, MotorFile};
 use vr_drive::core::identify::{
-    identify, simulate_current, FluxRow, Identification, IdentifyOptions, Method, TorqueRow,
+    identify, identify_flux_map, simulate_current, FluxMapOptions, FluxRow, Identification, IdentifyOptions, Method,
+    TorqueRow,
 };
-use vr_drive::core::{Geometry, MagneticModel, Mechanics, Motor, MotorParams, PhaseGeometry};
+use vr_drive::core::{Geometry, MagneticModel, Mechanics, MotionKind, Motor, MotorParams, PhaseGeometry};
+
+use crate::output;
 
 use crate::plot::{draw, Panel, Series};
 
@@ -21,9 +24,17 @@ pub struct IdentifyArgs {
     /// Torque experiment CSV: position_rad,current_a,torque_nm (or position_m,...,force_n).
     #[arg(long)]
     pub torque: Option<PathBuf>,
-    /// a (current and flux, III-A) or b (also torque, III-B).
-    #[arg(long, default_value = "b")]
-    pub method: String,
+    /// What to identify: `separable` (the paper's `i = F(Phi) + R(x) Phi`) or `flux-map` (a tabulated
+    /// `Phi(x, i)` straight from the flux curves, for a saturating motor that is not separable).
+    #[arg(long, default_value = "separable")]
+    pub model: String,
+    /// Separable fit: a (current and flux, III-A) or b (also torque, III-B; the default).
+    #[arg(long)]
+    pub method: Option<String>,
+    /// Flux map: current levels of the table above 0 A, up to the largest current measured at every
+    /// position.
+    #[arg(long, default_value_t = 20)]
+    pub levels: usize,
     /// Rotor teeth (rotating motor).
     #[arg(long)]
     pub teeth: Option<u32>,
@@ -131,11 +142,21 @@ fn read_csv(path: &Path, columns: &[&str], alts: &[(usize, &str)]) -> Result<Vec
 
 pub fn run(a: &IdentifyArgs) -> Result<()> {
     let t0 = std::time::Instant::now();
-    let method = match a.method.as_str() {
-        "a" | "A" => Method::A,
-        "b" | "B" => Method::B,
-        m => return Err(anyhow!("--method {m}: expected a or b")),
+    let flux_map = match a.model.as_str() {
+        "separable" => false,
+        "flux-map" => true,
+        m => return Err(anyhow!("--model {m}: expected separable or flux-map")),
     };
+    let method = match (a.method.as_deref(), flux_map) {
+        (None | Some("b" | "B"), false) => Method::B,
+        (Some("a" | "A"), false) => Method::A,
+        (Some(m), false) => return Err(anyhow!("--method {m}: expected a or b")),
+        (Some(_), true) => return Err(anyhow!("--method chooses a separable fit; --model flux-map has none")),
+        (None, true) => Method::A,
+    };
+    if flux_map && (a.harmonics.is_some() || a.poly.is_some()) {
+        return Err(anyhow!("--harmonics and --poly are orders of the separable fit; --model flux-map has none"));
+    }
     let geometry = match (a.teeth, a.pitch) {
         (Some(t), None) => Geometry::rotating(t, a.phases)?,
         (None, Some(p)) => Geometry::linear(p, a.phases)?,
@@ -149,9 +170,13 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
             .iter()
             .map(|r| TorqueRow { position: r[0], current_a: r[1], torque: r[2] })
             .collect(),
-        None if method == Method::B => return Err(anyhow!("--method b needs --torque FILE")),
+        None if method == Method::B && !flux_map => return Err(anyhow!("--method b needs --torque FILE")),
         None => Vec::new(),
     };
+    if flux_map {
+        return run_flux_map(a, &geometry, &flux_rows, &torque_rows, t0);
+    }
+    let method_name = if method == Method::A { "a" } else { "b" };
     let opts = IdentifyOptions {
         method,
         k: geometry.spatial_frequency(),
@@ -170,12 +195,9 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
         .iter()
         .min_by(|p, q| dist(p.position, geometry.period()).total_cmp(&dist(q.position, geometry.period())))
         .ok_or_else(|| anyhow!("no flux curves"))?;
-    let sim = simulate_current(&id.model, aligned, a.resistance);
-    let mx = aligned.current_a.iter().fold(0.0f64, |m, i| m.max(i.abs()));
-    let rms = (sim.iter().zip(&aligned.current_a).map(|(s, m)| (s - m).powi(2)).sum::<f64>() / sim.len() as f64).sqrt();
-    let aligned_err = 100.0 * rms / mx.max(1e-300);
+    let aligned_err = aligned_error(&id.model, aligned, a.resistance, None);
     let j = IdentifyJson {
-        method: a.method.to_lowercase(),
+        method: method_name.to_string(),
         r0: id.model.airgap().r0(),
         reluctance_cos: id.model.airgap().cos().to_vec(),
         iron_poly: id.model.iron().coeffs().to_vec(),
@@ -191,8 +213,8 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
     if j.torque_error_percent > 5.0 {
         eprintln!(
             "warning: the separable model's torque error is {:.1} % (above 5 %): this motor is not separable \
-             (saturation changes the torque shape); use its flux map instead (a Tabulated motor file, \
-             CONTRACT.md \"Flux-map motors\")",
+             (saturation changes the torque shape); identify its flux map instead: `vrd identify --model \
+             flux-map` (with a campaign to a current peak, `vrd campaign --peak-current`)",
             j.torque_error_percent
         );
     }
@@ -211,9 +233,11 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
             if a.flux_limit.is_some() { "given, not" } else { "from" },
             MotorFile::from_separable(&motor).to_ron()
         );
-        std::fs::write(out, text).with_context(|| format!("cannot write {}", out.display()))?;
+        let inputs: Vec<&Path> = std::iter::once(a.flux.as_path()).chain(a.torque.as_deref()).collect();
+        output::write_atomic(out, &inputs, text.as_bytes())?;
     }
     if let Some(dir) = &a.plot {
+        let sim = simulate_current(&id.model, aligned, a.resistance);
         plot(&id, &torque_rows, aligned, &sim, geometry.period(), dir)?;
     }
     if a.json {
@@ -237,6 +261,155 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[derive(Serialize)]
+struct FluxMapJson {
+    model: &'static str,
+    positions: usize,
+    current_levels: usize,
+    top_current_a: f64,
+    max_flux_wb: f64,
+    torque_error_percent: Option<f64>,
+    torque_error_by_current: Vec<(f64, f64)>,
+    torque_points: usize,
+    torque_points_left_out: usize,
+    current_error_percent: f64,
+    aligned_current_error_percent: f64,
+    warnings: Vec<String>,
+    seconds: f64,
+}
+
+/// `--model flux-map`: a tabulated motor straight from the flux curves, checked on the torque experiment.
+fn run_flux_map(
+    a: &IdentifyArgs,
+    geometry: &Geometry,
+    flux_rows: &[FluxRow],
+    torque_rows: &[TorqueRow],
+    t0: std::time::Instant,
+) -> Result<()> {
+    let mut o = FluxMapOptions::new(geometry.period(), a.resistance);
+    o.current_levels = a.levels;
+    let id = identify_flux_map(flux_rows, torque_rows, &o)
+        .map_err(|e| anyhow!("{}", relabel(&e.to_string(), &a.flux, a.torque.as_deref())))?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let aligned = id
+        .curves
+        .iter()
+        .min_by(|p, q| dist(p.position, geometry.period()).total_cmp(&dist(q.position, geometry.period())))
+        .ok_or_else(|| anyhow!("no flux curves"))?;
+    let aligned_err = aligned_error(&id.model, aligned, a.resistance, Some(id.top_current_a));
+    let j = FluxMapJson {
+        model: "flux-map",
+        positions: id.curves.len(),
+        current_levels: a.levels,
+        top_current_a: id.top_current_a,
+        max_flux_wb: id.max_flux_wb,
+        torque_error_percent: id.torque_error_percent.is_finite().then_some(id.torque_error_percent),
+        torque_error_by_current: id.torque_error_by_current.clone(),
+        torque_points: id.torque_points.0,
+        torque_points_left_out: id.torque_points.1,
+        current_error_percent: id.current_error_percent,
+        aligned_current_error_percent: aligned_err,
+        warnings: id.warnings.clone(),
+        seconds,
+    };
+    for w in &j.warnings {
+        eprintln!("warning: {w}");
+    }
+    if let Some(out) = &a.out {
+        let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "identified".into());
+        let csv_path = out.with_file_name(format!("{stem}-flux.csv"));
+        let inputs: Vec<&Path> = std::iter::once(a.flux.as_path()).chain(a.torque.as_deref()).collect();
+        let pos = match geometry.kind() {
+            MotionKind::Rotating => "position_rad",
+            MotionKind::Linear => "position_m",
+        };
+        let mut table = format!("{pos},current_a,flux_wb\n");
+        for r in &id.table.rows {
+            table.push_str(&format!("{:e},{:e},{:e}\n", r.position, r.current_a, r.value));
+        }
+        let file = MotorFile {
+            name: format!("identified flux map from {}", a.flux.display()),
+            geometry: match *geometry {
+                Geometry::Rotating { teeth, phases } => GeometryFile::Rotating { teeth, phases },
+                Geometry::Linear { pitch_m, phases } => GeometryFile::Linear { pitch_m, phases },
+            },
+            resistance_ohm: a.resistance,
+            magnetics: MagneticsFile::Tabulated {
+                file: csv_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+                aligned_at: AlignedAt::At(0.0),
+                torque_file: None,
+            },
+            flux_limit_wb: a.flux_limit.unwrap_or(id.max_flux_wb),
+            current_limit_a: Some(id.top_current_a),
+            mechanics: match geometry.kind() {
+                MotionKind::Rotating => {
+                    MechanicsFile::Rotor { inertia_kg_m2: a.inertia, damping_nm_s_per_rad: a.damping }
+                }
+                MotionKind::Linear => MechanicsFile::Mover { mass_kg: a.inertia, damping_n_s_per_m: a.damping },
+            },
+        };
+        let text = format!(
+            "// Identified by `vrd identify --model flux-map`: {} positions x {} current levels up to {:.4} A, the\n\
+             // largest current measured at every position (the current limit); flux limit {} the measured range;\n\
+             // mechanics from --inertia/--damping (locked-rotor data says nothing about them).\n{}\n",
+            j.positions,
+            j.current_levels,
+            j.top_current_a,
+            if a.flux_limit.is_some() { "given, not" } else { "from" },
+            file.to_ron()
+        );
+        // Check that what is written loads back before writing anything.
+        let check = file.clone().into_motor_with(|_, _| Ok(id.table.clone()));
+        check.map_err(|e| anyhow!("the identified motor does not validate: {e}"))?;
+        output::write_atomic(&csv_path, &inputs, table.as_bytes())?;
+        output::write_atomic(out, &inputs, text.as_bytes())?;
+    }
+    if let Some(dir) = &a.plot {
+        let sim = simulate_current(&id.model, aligned, a.resistance);
+        plot_common(&id.model, &id.curves, torque_rows, aligned, &sim, geometry.period(), dir)?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string(&j)?);
+    } else {
+        println!(
+            "identified a flux map ({} positions x {} levels up to {:.3} A) in {:.3} s",
+            j.positions, j.current_levels, j.top_current_a, seconds
+        );
+        println!("  largest flux       {:.5} Wb", j.max_flux_wb);
+        match j.torque_error_percent {
+            Some(e) => {
+                println!(
+                    "  torque error       {e:.3} % (of max |T|, {} samples; the model never saw them)",
+                    j.torque_points
+                );
+                for (i, e) in &j.torque_error_by_current {
+                    println!("    at {i:6.2} A       {e:.3} %");
+                }
+            }
+            None => println!("  torque error       not checked (no torque samples within the table)"),
+        }
+        println!("  current error      {:.3} % (model at measured flux)", j.current_error_percent);
+        println!("  aligned, simulated {:.3} % (model integrated under the measured voltage)", aligned_err);
+    }
+    Ok(())
+}
+
+/// Fig. 10's figure: RMS of simulated less measured current at one position, percent of the largest
+/// measured current; with `top`, over the samples within the model's data only.
+fn aligned_error<M: MagneticModel>(
+    model: &M,
+    c: &vr_drive::core::identify::FluxCurve,
+    r: f64,
+    top: Option<f64>,
+) -> f64 {
+    let sim = simulate_current(model, c, r);
+    let keep = |k: &usize| top.map_or(true, |t| c.current_corrected_a[*k].abs() <= t);
+    let idx: Vec<usize> = (0..sim.len()).filter(keep).collect();
+    let mx = idx.iter().fold(0.0f64, |m, &k| m.max(c.current_a[k].abs()));
+    let ss: f64 = idx.iter().map(|&k| (sim[k] - c.current_a[k]).powi(2)).sum();
+    100.0 * (ss / idx.len().max(1) as f64).sqrt() / mx.max(1e-300)
 }
 
 /// Every identification plot, with the Fig. 10 simulation at the curve nearest alignment.
@@ -282,27 +455,8 @@ fn plot(
     period: f64,
     dir: &Path,
 ) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    plot_common(&id.model, &id.curves, torque, aligned, sim, period, dir)?;
     let m = &id.model;
-    // Fig. 6: flux against current at each position (every third curve for legibility).
-    let series = id
-        .curves
-        .iter()
-        .step_by((id.curves.len() / 6).max(1))
-        .map(|c| Series {
-            label: format!("x = {:.4}", c.position),
-            points: c.current_corrected_a.iter().copied().zip(c.flux_wb.iter().copied()).collect(),
-        })
-        .collect();
-    draw(
-        &dir.join("fig6-flux-curves.svg"),
-        &[Panel {
-            title: "flux against current (37)".into(),
-            x_label: "current (A)".into(),
-            y_label: "flux (Wb)".into(),
-            series,
-        }],
-    )?;
     // Fig. 7: R and dR/dx over a step, with the samples.
     let xs: Vec<f64> = (0..=360).map(|n| period * n as f64 / 360.0).collect();
     let r: Vec<(f64, f64)> = xs.iter().map(|x| (*x, m.airgap().value(*x))).collect();
@@ -362,6 +516,40 @@ fn plot(
             series: vec![Series { label: "F".into(), points: f }, Series { label: "samples".into(), points: samples }],
         }],
     )?;
+    Ok(())
+}
+
+/// The plots of any model: flux curves (Fig. 6), torque measured and estimated (Fig. 9), the current
+/// under the measured voltage (Fig. 10).
+fn plot_common<M: MagneticModel>(
+    m: &M,
+    curves: &[vr_drive::core::identify::FluxCurve],
+    torque: &[TorqueRow],
+    aligned: &vr_drive::core::identify::FluxCurve,
+    sim: &[f64],
+    period: f64,
+    dir: &Path,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    // Fig. 6: flux against current at each position (every third curve for legibility).
+    let series = curves
+        .iter()
+        .step_by((curves.len() / 6).max(1))
+        .map(|c| Series {
+            label: format!("x = {:.4}", c.position),
+            points: c.current_corrected_a.iter().copied().zip(c.flux_wb.iter().copied()).collect(),
+        })
+        .collect();
+    draw(
+        &dir.join("fig6-flux-curves.svg"),
+        &[Panel {
+            title: "flux against current (37)".into(),
+            x_label: "current (A)".into(),
+            y_label: "flux (Wb)".into(),
+            series,
+        }],
+    )?;
+    let xs: Vec<f64> = (0..=360).map(|n| period * n as f64 / 360.0).collect();
     // Fig. 9: torque measured and estimated per current level.
     let mut levels: Vec<f64> = torque.iter().map(|t| t.current_a).collect();
     levels.sort_by(f64::total_cmp);

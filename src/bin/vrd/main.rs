@@ -12,6 +12,7 @@ mod export;
 mod identify;
 mod info;
 mod map;
+mod output;
 mod plot;
 mod profile;
 mod simulate;
@@ -83,6 +84,10 @@ enum Command {
         /// Amplitude of the sinusoidal voltage (V).
         #[arg(long, default_value_t = 120.0)]
         voltage: f64,
+        /// Instead of a fixed amplitude, turn it at each position until the current peaks at this
+        /// value (A): the flux experiment of a saturating motor (for `identify --model flux-map`).
+        #[arg(long, conflicts_with = "voltage")]
+        peak_current: Option<f64>,
         /// Frequency of the voltage (Hz).
         #[arg(long, default_value_t = 20.0)]
         frequency: f64,
@@ -169,6 +174,7 @@ fn main() -> ExitCode {
             torque_positions,
             currents,
             voltage,
+            peak_current,
             frequency,
             voltage_noise,
             current_noise,
@@ -181,6 +187,7 @@ fn main() -> ExitCode {
                 torque_positions,
                 currents_a: currents,
                 voltage_amplitude_v: voltage,
+                peak_current_a: peak_current,
                 frequency_hz: frequency,
                 voltage_noise_v: voltage_noise,
                 current_noise_a: current_noise,
