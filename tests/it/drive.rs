@@ -261,3 +261,29 @@ fn every_inner_loop_follows_a_torque_step() {
         assert!(peak <= 1.1 * 170.0, "{inner:?}: overshoots to {peak}");
     }
 }
+
+#[test]
+fn a_run_says_what_it_could_not_do() {
+    // Within the bus: no warning. At 20 rad/s the 300 V bus cannot carry the min-voltage profile:
+    // saturated periods counted, the shortfall of the mean torque named.
+    let good = run(file("rs1410-best.ron"), PI).unwrap();
+    assert!(good.warnings.is_empty(), "{:?}", good.warnings);
+    assert_eq!(good.saturated_percent, 0.0);
+    let fast = run(file("rs1410-best.ron"), 20.0).unwrap();
+    assert!(fast.saturated_percent > 50.0, "{fast:?}");
+    assert!(fast.warnings.iter().any(|w| w.starts_with("bus saturated")), "{:?}", fast.warnings);
+    let off = (fast.torque_mean - fast.torque_command_mean).abs() / fast.torque_command_mean;
+    assert!(off > 0.01 && fast.warnings.iter().any(|w| w.starts_with("mean torque")), "{:?}", fast.warnings);
+    // A command above the profile's design torque is clamped, and says so.
+    let mut f = file("rs1410-best.ron");
+    f.torque_command = vr_drive::control::drive::TorqueCommand::Constant(400.0);
+    let over = run(f, PI).unwrap();
+    assert!(over.clamped_percent > 99.0, "{over:?}");
+    assert!(over.warnings.iter().any(|w| w.starts_with("command clamped")), "{:?}", over.warnings);
+    // Zero torque: no percentage ripple (null), the absolute one, and why.
+    let mut f = file("rs1410-best.ron");
+    f.torque_command = vr_drive::control::drive::TorqueCommand::Constant(0.0);
+    let zero = run(f, PI).unwrap();
+    assert!(zero.torque_ripple_pp_percent.is_nan() && zero.torque_ripple_pp.is_finite());
+    assert!(zero.warnings.iter().any(|w| w.starts_with("zero mean torque")), "{:?}", zero.warnings);
+}

@@ -91,7 +91,16 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
         };
     }
     if let Some(t) = a.torque {
-        file.torque_command = TorqueCommand::Constant(t);
+        match file.torque_command {
+            TorqueCommand::Constant(_) => file.torque_command = TorqueCommand::Constant(t),
+            ref other => {
+                return Err(anyhow!(
+                    "--torque overrides a constant torque command, and this drive's command is {}: edit its \
+                     torque_command to run it open-loop",
+                    command_kind(other)
+                ))
+            }
+        }
     }
     if let Some(d) = a.duration {
         file.duration_s = d;
@@ -100,6 +109,9 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
     let want_trace = a.csv.is_some() || a.plot.is_some();
     let decimate = if want_trace { Some(a.decimate.unwrap_or(1)) } else { None };
     let (s, trace) = drive.run(decimate)?;
+    for w in &s.warnings {
+        eprintln!("warning: {w}");
+    }
     if let (Some(f), Some(tr)) = (&a.csv, &trace) {
         write_trace(tr, f)?;
     }
@@ -111,7 +123,11 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
     } else {
         println!("{} + {} on {}", drive.feedforward.name(), drive.inner.name(), drive.plant.name());
         println!("  torque mean        {:.3}", s.torque_mean);
-        println!("  torque ripple      {:.3} % p-p", s.torque_ripple_pp_percent);
+        if s.torque_ripple_pp_percent.is_finite() {
+            println!("  torque ripple      {:.3} % p-p", s.torque_ripple_pp_percent);
+        } else {
+            println!("  torque ripple      {:.4} p-p (zero mean: no percentage)", s.torque_ripple_pp);
+        }
         println!("  max switching      {:.0} Hz", s.max_switching_hz);
         println!("  copper loss        {:.2} W", s.copper_loss_w);
         println!("  peak current       {:.3} A", s.peak_current_a);
@@ -122,8 +138,17 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
         println!("  final speed error  {:.3e}", s.final_speed_error);
         println!("  energy residual    {:.2e} %", s.energy_residual_percent);
         println!("  steps              {} in {:.3} s", s.steps, s.seconds);
+        if s.saturated_percent > 0.0 {
+            println!("  bus saturated      {:.1} % of controller periods", s.saturated_percent);
+        }
     }
     Ok(())
+}
+
+/// The variant name of a torque command, for messages.
+fn command_kind(c: &TorqueCommand) -> String {
+    let d = format!("{c:?}");
+    d.split(|ch: char| !ch.is_alphanumeric()).next().unwrap_or("another command").to_string()
 }
 
 /// The contract's trace CSV.

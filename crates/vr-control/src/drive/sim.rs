@@ -240,12 +240,14 @@ fn quantize(v: f64, q: f64) -> f64 {
 }
 
 /// Figures of a run (CONTRACT.md), over the run after its first quarter.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct SimSummary {
     /// Time-weighted mean torque.
     pub torque_mean: f64,
-    /// `100 (max T - min T) / |mean T|`.
+    /// `100 (max T - min T) / |mean T|` (NaN, JSON null, when the mean is zero: see `warnings`).
     pub torque_ripple_pp_percent: f64,
+    /// `max T - min T` (N·m or N).
+    pub torque_ripple_pp: f64,
     /// Largest switching frequency over phases (Hz): changes of the applied voltage / 2 / time span.
     pub max_switching_hz: f64,
     /// Mean `r Σ i²` (W).
@@ -268,6 +270,19 @@ pub struct SimSummary {
     pub energy_residual_percent: f64,
     /// How many times the controller was rebuilt on an identified model.
     pub adaptations: usize,
+    /// Share of controller periods (whole run, percent) in which the inner loop demanded more than
+    /// the bus from some phase (the inverter clipped it).
+    pub saturated_percent: f64,
+    /// Share of controller periods (percent) whose torque command the feedforward clamped to its
+    /// design torque.
+    pub clamped_percent: f64,
+    /// Share of controller periods (percent) in which some phase's current was above the motor's
+    /// current limit (for a flux map: beyond its data).
+    pub over_current_limit_percent: f64,
+    /// Time-weighted mean torque command over the statistics window.
+    pub torque_command_mean: f64,
+    /// What the run could not do, in words (empty when it did what it was asked).
+    pub warnings: Vec<String>,
 }
 
 /// A recorded trace, one row per recorded integration step.
@@ -431,6 +446,10 @@ impl<M: MagneticModel> Drive<M> {
         let mut seg_cmd = vec![0.0; p];
         let mut held = vec![0.0; p];
         let mut flux_start = vec![0.0; p];
+        let bus = self.inverter.bus_voltage_v;
+        let current_limit = self.plant.current_limit_a().unwrap_or(f64::INFINITY);
+        let (mut saturated, mut clamped, mut over_limit) = (0usize, 0usize, 0usize);
+        let (mut cmd_sum, mut ipk_all) = (0.0, 0.0f64);
         for k in 0..periods {
             let t0 = k as f64 * period;
             let x = y[p + 1];
@@ -488,7 +507,15 @@ impl<M: MagneticModel> Drive<M> {
                     rec.current_a.extend_from_slice(&measured);
                 }
             }
-            self.feedforward.flux_set_points(tq, xm, w, &mut flux_ref);
+            if current.iter().any(|i| i.abs() > current_limit * (1.0 + 1e-9)) {
+                over_limit += 1;
+            }
+            if t0 >= t_stats {
+                cmd_sum += tq * period;
+            }
+            if self.feedforward.flux_set_points(tq, xm, w, &mut flux_ref) {
+                clamped += 1;
+            }
             self.feedforward.flux_set_points(tq, xm + w * period, w, &mut flux_next);
             if self.computation_delay {
                 self.feedforward.flux_set_points(tq, xm + 2.0 * w * period, w, &mut flux_next2);
@@ -509,6 +536,11 @@ impl<M: MagneticModel> Drive<M> {
                 bus_voltage_v: self.inverter.bus_voltage_v,
             };
             self.inner.step(&input, &mut cmds);
+            if cmds.iter().any(|c| match *c {
+                PhaseCommand::Level(v) | PhaseCommand::Pwm(v) => !(v.abs() <= bus * (1.0 + 1e-9)),
+            }) {
+                saturated += 1;
+            }
             if self.computation_delay {
                 // What was computed last period acts now; what was computed now waits a period.
                 std::mem::swap(&mut cmds, &mut pending);
@@ -603,6 +635,7 @@ impl<M: MagneticModel> Drive<M> {
                         }
                         last_level[j] = applied[j];
                     }
+                    ipk_all = current.iter().fold(ipk_all, |m, i| m.max(i.abs()));
                     if in_stats {
                         tmin = tmin.min(torque);
                         tmax = tmax.max(torque);
@@ -672,9 +705,49 @@ impl<M: MagneticModel> Drive<M> {
         let dw = self.plant.magnetic_energy(y[p + 1], &y[..p]) - w0;
         let energy_residual_percent = 100.0 * (e_in - (e_cu + dw + e_mech)).abs() / e_in_abs.max(1e-300);
         let mean = if span > 0.0 { tsum / span } else { 0.0 };
+        let pct = |n: usize| 100.0 * n as f64 / periods as f64;
+        let command_mean = if span > 0.0 { cmd_sum / span } else { 0.0 };
+        let mut warnings = Vec::new();
+        if saturated > 0 {
+            warnings.push(format!(
+                "bus saturated: the inner loop demanded more than the {bus} V bus in {:.1} % of controller periods, \
+                 so the fluxes did not follow their set points there (raise the bus, lower the speed, or design the \
+                 profile for this bus)",
+                pct(saturated)
+            ));
+        }
+        if clamped > 0 {
+            warnings.push(format!(
+                "command clamped: in {:.1} % of controller periods the torque command was above the feedforward's \
+                 design torque and was clamped to it",
+                pct(clamped)
+            ));
+        }
+        if command_mean != 0.0 && (mean - command_mean).abs() > 0.01 * command_mean.abs() {
+            warnings.push(format!(
+                "mean torque {mean:.4} is {:.1} % off the mean command {command_mean:.4}",
+                100.0 * (mean - command_mean).abs() / command_mean.abs()
+            ));
+        }
+        if over_limit > 0 || ipk_all > current_limit * (1.0 + 1e-9) {
+            warnings.push(format!(
+                "current {ipk_all:.3} A above the motor's current limit {current_limit} A (in {:.1} % of controller \
+                 periods at the sample): beyond it a flux map has no data and the model is extrapolated",
+                pct(over_limit)
+            ));
+        }
+        let torque_ripple_pp_percent = if mean != 0.0 { 100.0 * (tmax - tmin) / mean.abs() } else { f64::NAN };
+        if mean == 0.0 {
+            warnings.push(
+                "zero mean torque: the ripple in percent of the mean is not defined (null); torque_ripple_pp gives it \
+                 in N·m or N"
+                    .into(),
+            );
+        }
         let summary = SimSummary {
             torque_mean: mean,
-            torque_ripple_pp_percent: if mean != 0.0 { 100.0 * (tmax - tmin) / mean.abs() } else { f64::NAN },
+            torque_ripple_pp_percent,
+            torque_ripple_pp: if span > 0.0 { tmax - tmin } else { 0.0 },
             max_switching_hz: changes.iter().map(|c| *c as f64 / 2.0 / span.max(1e-300)).fold(0.0, f64::max),
             copper_loss_w: lsum / span.max(1e-300),
             peak_current_a: ipk,
@@ -686,6 +759,11 @@ impl<M: MagneticModel> Drive<M> {
             final_speed_error: last_speed_err,
             energy_residual_percent,
             adaptations,
+            saturated_percent: pct(saturated),
+            clamped_percent: pct(clamped),
+            over_current_limit_percent: pct(over_limit),
+            torque_command_mean: command_mean,
+            warnings,
         };
         Ok((summary, trace))
     }
