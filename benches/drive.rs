@@ -60,6 +60,26 @@ fn bench(c: &mut Criterion) {
             black_box(d.run(None).expect("runs"))
         })
     });
+    // The drive step on a flux map against the separable model: the shipped deadbeat drives (flux map:
+    // 8/6, 4 phases, 20 kHz; separable: RS-1410, 3 phases, 25 kHz), 1 µs steps, 0.05 s each.
+    let configs = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs");
+    for (name, file) in [("flux map 8/6", "srm-8-6-deadbeat.ron"), ("separable RS-1410", "rs1410-best.ron")] {
+        let text = std::fs::read_to_string(configs.join(file)).expect("config");
+        let df = vr_drive::control::drive::parse_drive_file(&text).expect("drive file");
+        // Built once (the flux map's design is not what is measured); each run starts afresh from the
+        // start position.
+        let mut d = df
+            .into_drive(|src| match src {
+                vr_drive::control::drive::MotorSource::File(f) => {
+                    Ok(vr_drive::tables::load_motor(&configs.join(f)).expect("motor"))
+                }
+                _ => Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON).expect("motor")),
+            })
+            .expect("drive");
+        g.bench_function(format!("0.05 s deadbeat drive, {name}, RK4 1 µs"), |b| {
+            b.iter(|| black_box(d.run(None).expect("runs")))
+        });
+    }
     g.finish();
 }
 

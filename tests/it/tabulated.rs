@@ -488,3 +488,41 @@ fn vrd_identify_writes_a_flux_map_motor_that_loads_and_matches_the_original() {
     assert!(!ok && err.contains("also an input"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn the_constant_speed_flux_map_stepper_is_the_generic_rk4() {
+    // The drive's fast path against the generic RK4 on the motor ODE, at 30 rad/s under voltages
+    // that drive every phase through saturation and beyond the table's top current: the same
+    // integration, to rounding.
+    use vr_drive::core::tabulated::ConstantSpeedTabulated;
+    use vr_drive::core::SpeedMode;
+    let m = srm();
+    let p = m.n_phases();
+    let tab = m.magnetics().as_tabulated().expect("a flux map");
+    let (w, h) = (30.0, 1e-6);
+    let mut fast = ConstantSpeedTabulated::new(tab, m.layout(), m.resistance_ohm(), 0.1, w);
+    let mut ode = MotorOde::new(&m);
+    ode.speed_mode = SpeedMode::Constant;
+    let mut rk = Rk4::new(p + 2);
+    let mut y = vec![0.0; p + 2];
+    (y[p], y[p + 1]) = (w, 0.1);
+    let mut flux = vec![0.0; p];
+    let (mut cur, mut applied, mut generic) = (vec![0.0; p], vec![0.0; p], vec![0.0; p]);
+    let mut worst = 0.0f64;
+    for k in 0..30_000 {
+        let v: Vec<f64> = (0..p)
+            .map(|j| 300.0 * (2.0 * std::f64::consts::PI * k as f64 / 9000.0 + j as f64).sin().signum())
+            .collect();
+        let tf = fast.substep(&mut flux, |j, _| v[j], h, &mut cur, &mut applied);
+        let tg = m.currents_and_torque(y[p + 1], &y[..p], &mut generic);
+        ode.voltages_v.copy_from_slice(&v);
+        rk.step(&ode, k as f64 * h, &mut y, h);
+        worst = worst.max((tf - tg).abs());
+        for j in 0..p {
+            worst = worst.max((cur[j] - generic[j]).abs()).max((flux[j] - y[j]).abs());
+        }
+    }
+    assert!(flux.iter().any(|f| f.abs() > 0.6), "reaches beyond the table: {flux:?}");
+    assert!((fast.position() - y[p + 1]).abs() < 1e-12);
+    assert!(worst < 1e-9, "largest difference {worst:e}");
+}

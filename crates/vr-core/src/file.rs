@@ -292,6 +292,12 @@ impl MagneticModel for Magnetics {
     fn current_limit_a(&self) -> Option<f64> {
         dispatch!(self, m => m.current_limit_a())
     }
+    fn as_tabulated(&self) -> Option<&TabulatedModel> {
+        match self {
+            Magnetics::Tabulated(m) => Some(m),
+            Magnetics::Separable(_) => None,
+        }
+    }
 }
 
 impl TorqueCoefficient for Magnetics {

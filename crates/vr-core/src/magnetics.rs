@@ -125,6 +125,12 @@ pub trait MagneticModel {
     fn as_separable(&self) -> Option<&crate::SeparableModel> {
         None
     }
+
+    /// The model as a flux map, when it is one: lets the drive take its constant-speed fast path
+    /// ([`crate::tabulated::ConstantSpeedTabulated`]). `None` by default.
+    fn as_tabulated(&self) -> Option<&crate::tabulated::TabulatedModel> {
+        None
+    }
 }
 
 macro_rules! forward_magnetic_model {
@@ -144,6 +150,9 @@ macro_rules! forward_magnetic_model {
             }
             fn as_separable(&self) -> Option<&crate::SeparableModel> {
                 (**self).as_separable()
+            }
+            fn as_tabulated(&self) -> Option<&crate::tabulated::TabulatedModel> {
+                (**self).as_tabulated()
             }
             fn current_limit_a(&self) -> Option<f64> {
                 (**self).current_limit_a()

@@ -5,6 +5,7 @@ use std::time::Instant;
 use serde::Serialize;
 use vr_core::identify::{fit_running, RunningFit, RunningRecord};
 use vr_core::math::{self, GaussianNoise};
+use vr_core::tabulated::ConstantSpeedTabulated;
 use vr_core::{
     AdaptiveOptions, ConstantSpeedRk4, DormandPrince, MagneticModel, Motor, MotorOde, OdeSystem, Rk4, SpeedMode,
 };
@@ -393,9 +394,16 @@ impl<M: MagneticModel> Drive<M> {
         // At constant speed with the separable model and fixed steps: the specialized RK4 (the same
         // integration, to rounding, at about half the cost).
         let mut fast = match (&self.integration, mode) {
-            (Integration::Rk4, SpeedMode::Constant) => self.plant.magnetics().as_separable().and_then(|m| {
-                ConstantSpeedRk4::new(m, self.plant.layout(), self.plant.resistance_ohm(), y[p + 1], y[p], self.step_s)
-            }),
+            (Integration::Rk4, SpeedMode::Constant) => {
+                let (mag, layout, r) = (self.plant.magnetics(), self.plant.layout(), self.plant.resistance_ohm());
+                match (mag.as_separable(), mag.as_tabulated()) {
+                    (Some(m), _) => {
+                        ConstantSpeedRk4::new(m, layout, r, y[p + 1], y[p], self.step_s).map(Fast::Separable)
+                    }
+                    (None, Some(m)) => Some(Fast::Tabulated(ConstantSpeedTabulated::new(m, layout, r, y[p + 1], y[p]))),
+                    _ => None,
+                }
+            }
             _ => None,
         };
         let mut dp = match self.integration {
@@ -766,6 +774,41 @@ impl<M: MagneticModel> Drive<M> {
             warnings,
         };
         Ok((summary, trace))
+    }
+}
+
+/// The constant-speed fast paths: the same RK4 as the generic one, specialized to the model.
+enum Fast {
+    Separable(ConstantSpeedRk4),
+    Tabulated(ConstantSpeedTabulated),
+}
+
+impl Fast {
+    fn position(&self) -> f64 {
+        match self {
+            Fast::Separable(f) => f.position(),
+            Fast::Tabulated(f) => f.position(),
+        }
+    }
+    fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64 {
+        match self {
+            Fast::Separable(f) => f.currents_and_torque(flux, current),
+            Fast::Tabulated(f) => f.currents_and_torque(flux, current),
+        }
+    }
+    #[inline]
+    fn substep<A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64],
+        apply: A,
+        h: f64,
+        current: &mut [f64],
+        applied: &mut [f64],
+    ) -> f64 {
+        match self {
+            Fast::Separable(f) => f.substep(flux, apply, h, current, applied),
+            Fast::Tabulated(f) => f.substep(flux, apply, h, current, applied),
+        }
     }
 }
 

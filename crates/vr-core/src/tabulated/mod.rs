@@ -34,6 +34,9 @@ use crate::magnetics::{MagneticModel, PhaseLayout};
 use crate::separable::TorqueCoefficient;
 use crate::{CoreError, Result};
 
+mod stepper;
+pub use stepper::ConstantSpeedTabulated;
+
 /// One row of a table: position, current and a value (flux linkage in Wb, or torque in N·m / N), in
 /// SI units, with the line of the file it came from (for messages).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -953,6 +956,9 @@ impl MagneticModel for TabulatedModel {
     }
     fn current_limit_a(&self) -> Option<f64> {
         Some(self.currents[self.ni - 1])
+    }
+    fn as_tabulated(&self) -> Option<&TabulatedModel> {
+        Some(self)
     }
 }
 
