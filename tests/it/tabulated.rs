@@ -526,3 +526,49 @@ fn the_constant_speed_flux_map_stepper_is_the_generic_rk4() {
     assert!((fast.position() - y[p + 1]).abs() < 1e-12);
     assert!(worst < 1e-9, "largest difference {worst:e}");
 }
+
+#[test]
+fn a_speed_scheduled_feedforward_on_a_flux_map_is_leveled_not_scaled() {
+    // `Scheduled` on a flux map: a family at each torque level (sqrt(K) would be wrong here), so a
+    // command between levels, at a speed between the family's speeds, stays nearly ripple-free in
+    // the model.
+    let text = format!(
+        r#"Drive(
+            motor: File("{}"),
+            estimate: Exact,
+            feedforward: Scheduled(torque: 16.0, speeds: [10.0, 30.0, 60.0], samples: 240, interpolation: Linear),
+            inner_loop: DeadbeatFlux(pwm_hz: 20000.0, observer: Model),
+            inverter: Inverter(bus_voltage_v: 300.0, bridge: AsymmetricHalfBridge),
+            load: ConstantSpeed(speed: 30.0),
+            torque_command: Constant(9.0),
+            step_s: 1e-6,
+            duration_s: 0.01,
+        )"#,
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/motors/srm-8-6.ron").display()
+    );
+    let f = vr_drive::control::drive::parse_drive_file(&text).unwrap();
+    let d = f
+        .into_drive(|src| match src {
+            vr_drive::control::drive::MotorSource::File(p) => {
+                Ok(vr_drive::tables::load_motor(std::path::Path::new(p)).unwrap())
+            }
+            _ => unreachable!(),
+        })
+        .unwrap();
+    let m = srm();
+    for (command, speed) in [(9.0, 20.0), (5.0, 30.0), (13.0, 45.0)] {
+        let mut flux = vec![0.0; 4];
+        let torques: Vec<f64> = (0..600)
+            .map(|k| {
+                let x = m.period() * k as f64 / 600.0;
+                d.feedforward.flux_set_points(command, x, speed, &mut flux);
+                m.torque(x, &flux)
+            })
+            .collect();
+        let mean = torques.iter().sum::<f64>() / 600.0;
+        let (mx, mn) = torques.iter().fold((f64::MIN, f64::MAX), |(a, b), t| (a.max(*t), b.min(*t)));
+        eprintln!("command {command} at {speed}: mean {mean:.4}, ripple {:.3} % p-p", 100.0 * (mx - mn) / command);
+        assert!((mean - command).abs() < 0.01 * command, "command {command}: mean {mean}");
+        assert!(100.0 * (mx - mn) / command < 2.0, "command {command}: ripple {} %", 100.0 * (mx - mn) / command);
+    }
+}

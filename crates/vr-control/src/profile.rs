@@ -26,6 +26,10 @@ pub struct SampledProfile {
     pub design_speed: f64,
     /// `Phi(x_n)` (Wb), `N` samples.
     pub flux_wb: Vec<f64>,
+    /// What the design could not do as asked, in words (a fallback to another strategy, say); empty
+    /// when it did.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub notes: Vec<String>,
 }
 
 /// The figures of a profile (CONTRACT.md, "Figures, defined once").
@@ -487,12 +491,23 @@ pub fn torque_coefficients<M: TorqueCoefficient>(motor: &Motor<M>, n: usize) -> 
 pub struct LeveledFeedforward {
     name: String,
     levels: Vec<f64>,
-    tables: Vec<ProfileTable>,
+    parts: Vec<LevelPart>,
     shift: f64,
+    n_phases: usize,
     /// The worst torque error between levels found when building, percent of the command:
     /// `(ripple p-p, |mean - command|)`.
     error: (f64, f64),
 }
+
+/// What gives the fluxes of one torque level: one profile, or a speed-scheduled family.
+#[derive(Debug, Clone)]
+enum LevelPart {
+    Table(ProfileTable),
+    Scheduled(ScheduledFeedforward),
+}
+
+/// Most phases a leveled feedforward takes (its blend works on stack buffers).
+pub const MAX_LEVELED_PHASES: usize = 16;
 
 impl LeveledFeedforward {
     /// From profiles at increasing positive design torques on one grid; the error between levels is
@@ -502,16 +517,57 @@ impl LeveledFeedforward {
         profiles: Vec<SampledProfile>,
         motor: &Motor<M>,
     ) -> Result<Self> {
-        if profiles.is_empty() || profiles.windows(2).any(|w| !(w[1].design_torque > w[0].design_torque)) {
-            return Err(ControlError::out_of_range("levels", profiles.len(), "profiles at increasing design torques"));
-        }
         let levels: Vec<f64> = profiles.iter().map(|p| p.design_torque).collect();
-        let first = profiles[0].clone();
-        let shift = first.period / first.n_phases as f64;
-        let tables = profiles.into_iter().map(ProfileTable::new).collect::<Result<Vec<_>>>()?;
-        let mut ff = LeveledFeedforward { name: name.into(), levels, tables, shift, error: (0.0, 0.0) };
-        let n = first.samples();
+        let first = profiles.first().cloned().ok_or_else(|| ControlError::out_of_range("levels", 0, "at least one"))?;
+        let parts = profiles.into_iter().map(|p| ProfileTable::new(p).map(LevelPart::Table)).collect::<Result<_>>()?;
+        Self::from_parts(name.into(), levels, parts, &first, motor, 0.0)
+    }
+
+    /// From speed-scheduled families ([`crate::design::ScheduledFamily::feedforward`]) at increasing
+    /// positive design torques `levels`, `first` one of their profiles (for the grid); the error between
+    /// levels is measured on `motor` at the families' lowest speed.
+    pub fn scheduled<M: MagneticModel>(
+        name: impl Into<String>,
+        levels: Vec<f64>,
+        families: Vec<ScheduledFeedforward>,
+        first: &SampledProfile,
+        motor: &Motor<M>,
+    ) -> Result<Self> {
+        let speed = families.first().and_then(|f| f.speeds.first().copied()).unwrap_or(0.0);
+        let parts = families.into_iter().map(LevelPart::Scheduled).collect();
+        Self::from_parts(name.into(), levels, parts, first, motor, speed)
+    }
+
+    fn from_parts<M: MagneticModel>(
+        name: String,
+        levels: Vec<f64>,
+        parts: Vec<LevelPart>,
+        first: &SampledProfile,
+        motor: &Motor<M>,
+        speed: f64,
+    ) -> Result<Self> {
+        if levels.is_empty()
+            || levels.len() != parts.len()
+            || levels.windows(2).any(|w| !(w[1] > w[0]))
+            || !(levels[0] > 0.0)
+        {
+            return Err(ControlError::out_of_range(
+                "levels",
+                levels.len(),
+                "profiles at increasing positive design torques",
+            ));
+        }
         let p = first.n_phases;
+        if p > MAX_LEVELED_PHASES {
+            return Err(ControlError::out_of_range(
+                "phases",
+                p,
+                format!("at most {MAX_LEVELED_PHASES} for a leveled feedforward"),
+            ));
+        }
+        let shift = first.period / p as f64;
+        let mut ff = LeveledFeedforward { name, levels, parts, shift, n_phases: p, error: (0.0, 0.0) };
+        let n = first.samples();
         let mut flux = alloc::vec![0.0; p];
         let mut worst = (0.0f64, 0.0f64);
         let mut lo = 0.0;
@@ -521,7 +577,7 @@ impl LeveledFeedforward {
             let mut torques = Vec::with_capacity(n);
             for k in 0..n {
                 let x = k as f64 * first.period / n as f64;
-                ff.flux_set_points(t, x, 0.0, &mut flux);
+                ff.flux_set_points(t, x, speed, &mut flux);
                 torques.push(motor.torque(x, &flux));
             }
             let (mx, mn) = torques.iter().fold((f64::MIN, f64::MAX), |(a, b), v| (a.max(*v), b.min(*v)));
@@ -540,13 +596,26 @@ impl LeveledFeedforward {
     pub fn interpolation_error(&self) -> (f64, f64) {
         self.error
     }
+    /// Level `k`'s fluxes at its own design torque (signed) into `out`.
+    fn level_flux(&self, k: usize, torque: f64, x: f64, speed: f64, out: &mut [f64]) {
+        match &self.parts[k] {
+            LevelPart::Table(t) => {
+                for (j, o) in out.iter_mut().enumerate() {
+                    *o = t.flux(x + j as f64 * self.shift, torque).0;
+                }
+            }
+            LevelPart::Scheduled(f) => {
+                f.flux_set_points(torque, x, speed, out);
+            }
+        }
+    }
 }
 
 impl FeedforwardStrategy for LeveledFeedforward {
     fn name(&self) -> &str {
         &self.name
     }
-    fn flux_set_points(&self, torque: f64, x: f64, _speed: f64, flux: &mut [f64]) -> bool {
+    fn flux_set_points(&self, torque: f64, x: f64, speed: f64, flux: &mut [f64]) -> bool {
         let a = torque.abs();
         let sign = if torque < 0.0 { -1.0 } else { 1.0 };
         let top = self.levels.len() - 1;
@@ -554,11 +623,14 @@ impl FeedforwardStrategy for LeveledFeedforward {
         let k = self.levels.partition_point(|l| *l < a).min(top);
         let (t0, t1) = if k == 0 { (0.0, self.levels[0]) } else { (self.levels[k - 1], self.levels[k]) };
         let w = if saturated { 1.0 } else { ((a - t0) / (t1 - t0)).clamp(0.0, 1.0) };
-        for (j, f) in flux.iter_mut().enumerate() {
-            let xj = x + j as f64 * self.shift;
-            let fb = self.tables[k].flux(xj, sign * self.levels[k]).0;
-            let fa = if k == 0 { 0.0 } else { self.tables[k - 1].flux(xj, sign * self.levels[k - 1]).0 };
-            *f = math::sqrt(((1.0 - w) * fa * fa + w * fb * fb).max(0.0));
+        let p = self.n_phases.min(flux.len());
+        let (mut fa, mut fb) = ([0.0; MAX_LEVELED_PHASES], [0.0; MAX_LEVELED_PHASES]);
+        self.level_flux(k, sign * self.levels[k], x, speed, &mut fb[..p]);
+        if k > 0 {
+            self.level_flux(k - 1, sign * self.levels[k - 1], x, speed, &mut fa[..p]);
+        }
+        for j in 0..p {
+            flux[j] = math::sqrt(((1.0 - w) * fa[j] * fa[j] + w * fb[j] * fb[j]).max(0.0));
         }
         saturated
     }

@@ -34,6 +34,8 @@ struct ProfileJson {
     min_flux_wb: f64,
     peak_current_a: f64,
     seconds: f64,
+    /// What the design could not do as asked (a fallback, say); empty when it did.
+    warnings: Vec<String>,
 }
 
 /// Design and time one profile.
@@ -87,6 +89,9 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
     let s = Strategy::from_cli_name(&a.strategy)?;
     let (p, secs) = design_timed(&motor, s, &point)?;
     let j = json_of(&motor, &p, a.speed, secs);
+    for w in &j.warnings {
+        eprintln!("warning: {w}");
+    }
     if let Some(f) = &args.csv {
         write_csv(&motor, &p, f)?;
     }
@@ -100,7 +105,10 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         println!("{} profile of {} at {} {tu}, {} samples", p.strategy, motor.name(), a.torque, a.samples);
         println!("  torque ripple      {:.3e} % p-p", j.torque_ripple_pp_percent);
         println!("  mean copper loss   {:.3} W", j.mean_copper_loss_w);
-        println!("  peak voltage       {:.2} V at speed {}", j.peak_voltage_v, a.speed);
+        println!(
+            "  peak voltage       {:.2} V at speed {} (bus, ohmic drop included: {:.2} V)",
+            j.peak_voltage_v, a.speed, j.peak_bus_voltage_v
+        );
         println!("  flux               {:.4} .. {:.4} Wb", j.min_flux_wb, j.max_flux_wb);
         println!("  peak current       {:.3} A", j.peak_current_a);
         println!("  designed in        {:.4} s", j.seconds);
@@ -184,6 +192,7 @@ fn json_of(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64, seconds: f6
         min_flux_wb: m.min_flux_wb,
         peak_current_a: m.peak_current_a,
         seconds,
+        warnings: p.notes.clone(),
     }
 }
 

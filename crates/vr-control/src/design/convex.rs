@@ -104,9 +104,15 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
             qp.p_diag[k] = weight * h;
             qp.q[k] = weight * (g - h * yk);
         }
-        let sol =
-            qp.solve_or_infeasible().map_err(|reason| ControlError::Solver { strategy: strategy.into(), reason })?;
-        let Some(sol) = sol else { return Ok(None) };
+        let sol = match qp.solve_or_infeasible() {
+            Ok(Some(sol)) => sol,
+            // A general model's linearized torque rows can be inconsistent far from the optimum:
+            // after a feasible iterate, stop there; before one, no solution found.
+            Ok(None) | Err(_) if feasible => break,
+            Ok(None) => return Ok(None),
+            Err(_) if grid.general() => return Ok(None),
+            Err(reason) => return Err(ControlError::Solver { strategy: strategy.into(), reason }),
+        };
         let mut target: Vec<f64> = sol[..n].iter().map(|v| v.clamp(0.0, lim2)).collect();
         if grid.general() && !project(&mut target) {
             break;

@@ -264,6 +264,7 @@ impl Grid {
             design_torque: torque,
             design_speed: speed,
             flux_wb: flux,
+            notes: Vec::new(),
         }
     }
 }

@@ -56,7 +56,26 @@ pub fn speed_scheduled<M: MagneticModel>(
     if needed > bus_voltage_v {
         return Err(ControlError::BusTooLow { bus_voltage_v, speed, needed_v: needed });
     }
-    Ok(SampledProfile { strategy: STRATEGY.into(), ..voltage })
+    // A general model's linearization about the minimum-copper profile can miss the feasible set;
+    // about the voltage optimum (feasible, under the bus) it cannot.
+    if grid.general() {
+        for margin in [1e-5, 1e-4, 1e-3] {
+            let aim = difference * (1.0 - margin);
+            let solved =
+                min_loss_convex(motor, &grid, &voltage.flux_wb, torque, aim, options.max_iterations, STRATEGY)?;
+            if let Some(phi) = solved.filter(|phi| super::peak_difference(phi) <= difference) {
+                let p = grid.profile(STRATEGY, torque, speed, phi);
+                if super::mean_loss(motor, &grid, &p.flux_wb) <= super::mean_loss(motor, &grid, &voltage.flux_wb) {
+                    return Ok(p);
+                }
+            }
+        }
+    }
+    let note = format!(
+        "fallback: the minimum-loss problem under the {bus_voltage_v} V bus found no solution, so this is the \
+         minimum-peak-voltage profile ({needed:.1} V), not the least lossy one under the bus"
+    );
+    Ok(SampledProfile { strategy: STRATEGY.into(), notes: vec![note], ..voltage })
 }
 
 /// A family of speed-scheduled profiles over speeds, interpolated by a drive: `Phi²` is interpolated

@@ -349,7 +349,28 @@ fn build_feedforward(
         }
         FeedforwardFile::Scheduled { torque, speeds, samples, bus_voltage_v, interpolation, blend } => {
             let bus = bus_voltage_v.unwrap_or(bus);
-            let family = ScheduledFamily::design(estimate, *torque, speeds, bus, *samples, &SlpOptions::default())?;
+            let o = SlpOptions::default();
+            if crate::design::separable_torque(estimate).is_none() {
+                // Not Phi² h(x): a family at each torque level, Phi² interpolated between levels.
+                let levels: Vec<f64> =
+                    (1..=FEEDFORWARD_LEVELS).map(|l| *torque * l as f64 / FEEDFORWARD_LEVELS as f64).collect();
+                let mut first = None;
+                let mut families = Vec::with_capacity(levels.len());
+                for &t in &levels {
+                    let family = ScheduledFamily::design(estimate, t, speeds, bus, *samples, &o)?;
+                    first = first.or_else(|| family.profiles.first().cloned());
+                    families.push(family.feedforward(*interpolation, *blend)?);
+                }
+                let first = first.ok_or_else(|| ControlError::out_of_range("feedforward.speeds", "none", "a speed"))?;
+                return Ok(Box::new(LeveledFeedforward::scheduled(
+                    "speed-scheduled",
+                    levels,
+                    families,
+                    &first,
+                    estimate,
+                )?));
+            }
+            let family = ScheduledFamily::design(estimate, *torque, speeds, bus, *samples, &o)?;
             Box::new(family.feedforward(*interpolation, *blend)?)
         }
     })

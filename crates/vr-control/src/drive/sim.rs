@@ -716,7 +716,8 @@ impl<M: MagneticModel> Drive<M> {
         let pct = |n: usize| 100.0 * n as f64 / periods as f64;
         let command_mean = if span > 0.0 { cmd_sum / span } else { 0.0 };
         let mut warnings = Vec::new();
-        if saturated > 0 {
+        // A period or two at the start (the loop catching its first set points) is not worth a warning.
+        if pct(saturated) > 1.0 {
             warnings.push(format!(
                 "bus saturated: the inner loop demanded more than the {bus} V bus in {:.1} % of controller periods, \
                  so the fluxes did not follow their set points there (raise the bus, lower the speed, or design the \

@@ -461,12 +461,15 @@ impl TabulatedModel {
                         ),
                     ));
                 }
-                warnings.push(format!(
-                    "dropped the repeated end point at position {} (table units; largest flux difference from the \
-                     first position {dmax:.3e} Wb, {:.3} %)",
-                    positions[nx - 1] / flux.position_scale,
-                    100.0 * dmax / scale
-                ));
+                // The same flux to the table's own precision is a plain repeat: dropped silently.
+                if dmax > 1e-9 * scale {
+                    warnings.push(format!(
+                        "dropped the repeated end point at position {} (table units; largest flux difference from \
+                         the first position {dmax:.3e} Wb, {:.3} %)",
+                        positions[nx - 1] / flux.position_scale,
+                        100.0 * dmax / scale
+                    ));
+                }
                 values.pop();
                 lines.pop();
                 positions.pop();
@@ -1043,7 +1046,15 @@ mod tests {
     fn end_point_is_dropped_and_a_half_table_mirrored() {
         let full = TabulatedModel::from_table(&data(rows(24, 21, false)), P6, Alignment::At(0.0), None).unwrap();
         let end = TabulatedModel::from_table(&data(rows(24, 21, true)), P6, Alignment::At(0.0), None).unwrap();
-        assert!(end.warnings().iter().any(|w| w.contains("repeated end point")));
+        // An exact repeat is dropped silently; one that differs a little, with a warning.
+        assert!(end.warnings().is_empty(), "{:?}", end.warnings());
+        let mut off = rows(24, 21, true);
+        let last = off.iter().map(|r| r.position).fold(f64::MIN, f64::max);
+        for r in off.iter_mut().filter(|r| r.position == last) {
+            r.value *= 1.001;
+        }
+        let near = TabulatedModel::from_table(&data(off), P6, Alignment::At(0.0), None).unwrap();
+        assert!(near.warnings().iter().any(|w| w.contains("repeated end point")), "{:?}", near.warnings());
         let half_rows: Vec<TableRow> =
             rows(24, 21, false).into_iter().filter(|r| r.position <= 0.5 * P6 + 1e-12).collect();
         let half = TabulatedModel::from_table(&data(half_rows), P6, Alignment::Auto, None).unwrap();
