@@ -98,6 +98,8 @@ pub struct TabulatedModel {
     /// θ = k x of node 0, and 1 / (θ spacing).
     theta0: f64,
     inv_htheta: f64,
+    /// 1 / nx.
+    inv_nx: f64,
     /// k / hθ: d/dx from d/ds.
     dsdx: f64,
     currents: Vec<f64>,
@@ -602,6 +604,7 @@ impl TabulatedModel {
             ni,
             theta0,
             inv_htheta: 1.0 / htheta,
+            inv_nx: 1.0 / nx as f64,
             dsdx: k / htheta,
             currents,
             cells,
@@ -730,7 +733,8 @@ impl TabulatedModel {
     fn locate_x(&self, x: f64) -> (usize, f64) {
         let u = (self.k * x - self.theta0) * self.inv_htheta;
         let n = self.nx as f64;
-        let w = u - crate::math::floor_fast(u / n) * n;
+        // u / n as a product: the nodes cover 2π exactly, so 1 / n is hθ / 2π.
+        let w = u - crate::math::floor_fast(u * self.inv_nx) * n;
         let a = (w as usize).min(self.nx - 1);
         (a, (w - a as f64).clamp(0.0, 1.0))
     }
@@ -879,7 +883,19 @@ fn solve_cubic(c: &[f64; 4], f: f64) -> f64 {
     let p1 = c[0] + c[1] + c[2] + c[3];
     let (mut lo, mut hi) = (0.0, 1.0);
     let span = p1 - c[0];
-    let mut t = if span > 0.0 { ((f - c[0]) / span).clamp(0.0, 1.0) } else { 0.0 };
+    // The start: the inverse function t(Phi) as the cubic Hermite through the cell's ends with the
+    // inverse slopes there (fourth-order close on smooth data, so two or three Newton steps follow).
+    let (d0, d1) = (c[1], c[1] + 2.0 * c[2] + 3.0 * c[3]);
+    let mut t = if span > 0.0 && d0 > 0.0 && d1 > 0.0 {
+        let u = ((f - c[0]) / span).clamp(0.0, 1.0);
+        let (m0, m1) = (span / d0, span / d1);
+        let g = u * u * (3.0 - 2.0 * u) + (m0 * (u - 1.0) * (u - 1.0) + m1 * u * (u - 1.0)) * u;
+        g.clamp(0.0, 1.0)
+    } else if span > 0.0 {
+        ((f - c[0]) / span).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     for _ in 0..40 {
         let v = c[0] + t * (c[1] + t * (c[2] + t * c[3])) - f;
         if v > 0.0 {
