@@ -23,6 +23,9 @@ pub struct MapPoint {
     pub closed_loop_switching_hz: Option<f64>,
 }
 
+/// Most points along one axis of a range.
+pub const MAX_RANGE_POINTS: usize = 1000;
+
 /// `A:B:N`: N values from A to B (N >= 1, A <= B).
 pub fn parse_range(name: &str, s: &str) -> Result<Vec<f64>, String> {
     let parts: Vec<&str> = s.split(':').collect();
@@ -35,6 +38,9 @@ pub fn parse_range(name: &str, s: &str) -> Result<Vec<f64>, String> {
         parts[2].trim().parse().map_err(|_| format!("--{name} {s}: N = '{}' is not a whole number", parts[2]))?;
     if n < 1 {
         return Err(format!("--{name} {s}: N must be at least 1"));
+    }
+    if n > MAX_RANGE_POINTS {
+        return Err(format!("--{name} {s}: N = {n}: at most {MAX_RANGE_POINTS} points (a map is read by eye)"));
     }
     if !(a.is_finite() && b.is_finite()) || a > b {
         return Err(format!("--{name} {s}: A must be at most B"));

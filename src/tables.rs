@@ -166,7 +166,7 @@ pub fn read_limited(path: &Path, limit: u64) -> std::result::Result<String, Stri
     let mut s = String::new();
     f.take(limit + 1).read_to_string(&mut s).map_err(|e| format!("cannot read: {e}"))?;
     if s.len() as u64 > limit {
-        return Err(format!("larger than {} MB: not a table this tool reads", limit >> 20));
+        return Err(format!("larger than {} MB: not a file this tool reads", limit >> 20));
     }
     Ok(s)
 }

@@ -59,6 +59,10 @@ pub enum ControlError {
         /// What the parser said.
         message: String,
     },
+    /// An error inside another file (a motor file a drive file names): the message carries that
+    /// file's name and, for a syntax error, its line and column.
+    #[error("{0}")]
+    InFile(String),
     /// The simulation diverged.
     #[error("simulation diverged at t = {t} s: {reason}")]
     Diverged {
@@ -72,7 +76,11 @@ pub enum ControlError {
 impl ControlError {
     /// Shorthand for [`ControlError::OutOfRange`].
     pub fn out_of_range(field: impl Into<String>, value: impl ToString, expected: impl Into<String>) -> Self {
-        ControlError::OutOfRange { field: field.into(), value: value.to_string(), expected: expected.into() }
+        ControlError::OutOfRange {
+            field: field.into(),
+            value: vr_core::error::readable(value.to_string()),
+            expected: expected.into(),
+        }
     }
 }
 

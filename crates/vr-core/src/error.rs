@@ -84,7 +84,16 @@ pub enum CoreError {
 impl CoreError {
     /// Shorthand for [`CoreError::OutOfRange`].
     pub fn out_of_range(field: impl Into<String>, value: impl ToString, expected: impl Into<String>) -> Self {
-        CoreError::OutOfRange { field: field.into(), value: value.to_string(), expected: expected.into() }
+        CoreError::OutOfRange { field: field.into(), value: readable(value.to_string()), expected: expected.into() }
+    }
+}
+
+/// A number as a person reads it: `1e200` and `5e-324` in scientific notation, not as the hundreds
+/// of digits `f64`'s `Display` writes; any other text unchanged.
+pub fn readable(s: String) -> String {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && s.len() > 14 => format!("{v:e}"),
+        _ => s,
     }
 }
 

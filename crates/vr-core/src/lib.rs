@@ -23,7 +23,7 @@ extern crate alloc;
 
 #[cfg(feature = "std")]
 pub mod conformance;
-mod error;
+pub mod error;
 mod fast;
 #[cfg(feature = "std")]
 pub mod file;

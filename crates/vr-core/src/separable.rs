@@ -354,9 +354,19 @@ impl TorqueCoefficient for SeparableModel {
     }
 }
 
+/// Most coefficients of a polynomial or a Fourier series in a motor file.
+pub const MAX_COEFFICIENTS: usize = 64;
+
 pub(crate) fn check_list(field: &str, values: &[f64]) -> Result<()> {
     if values.is_empty() {
         return Err(CoreError::out_of_range(field, "[]", "a non-empty list of finite coefficients"));
+    }
+    if values.len() > MAX_COEFFICIENTS {
+        return Err(CoreError::out_of_range(
+            field,
+            alloc::format!("{} coefficients", values.len()),
+            alloc::format!("at most {MAX_COEFFICIENTS} (a model with more terms than that is a table: use a flux map)"),
+        ));
     }
     if let Some((n, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         return Err(CoreError::out_of_range(format!("{field}[{n}]"), v, "a finite number"));

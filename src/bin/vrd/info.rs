@@ -174,11 +174,17 @@ pub fn info(path: &Path, json: bool) -> Result<()> {
 
 pub fn check(path: &Path) -> Result<()> {
     let text = crate::read_text(path)?;
-    let is_drive = text
-        .lines()
-        .map(str::trim)
-        .find(|l| !l.is_empty() && !l.starts_with("//"))
-        .is_some_and(|l| l.starts_with("Drive"));
+    // What the file is: whichever of the two shapes it parses as (comments, `/* */` blocks and
+    // `#![enable(...)]` attributes allowed, as `simulate` allows them); when neither, the one it names.
+    let is_drive =
+        match (vr_drive::control::drive::parse_drive_file(&text), vr_drive::core::file::parse_motor_file(&text)) {
+            (Ok(_), _) => true,
+            (Err(_), Ok(_)) => false,
+            _ => match (text.find("Drive("), text.find("Motor(")) {
+                (Some(d), Some(m)) => d < m,
+                (d, _) => d.is_some(),
+            },
+        };
     if is_drive {
         let file = crate::simulate::load_drive_file(path)?;
         let d = crate::simulate::build(path, file)?;

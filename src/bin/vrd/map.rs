@@ -43,6 +43,9 @@ pub struct MapArgs {
     pub json: bool,
 }
 
+/// Most points of one map (designs run at about a millisecond each, closed loops far longer).
+const MAX_MAP_POINTS: usize = 20_000;
+
 pub fn run(a: &MapArgs) -> Result<()> {
     if !(a.bus_voltage.is_finite() && a.bus_voltage > 0.0) {
         return Err(anyhow!("--bus-voltage {}: must be above zero", a.bus_voltage));
@@ -57,6 +60,16 @@ pub fn run(a: &MapArgs) -> Result<()> {
         Some(s) => vec![Strategy::from_cli_name(s)?],
         None => Strategy::ALL.to_vec(),
     };
+    let points = strategies.len() * torques.len() * speeds.len();
+    if points > MAX_MAP_POINTS {
+        return Err(anyhow!(
+            "{points} map points ({} strategies x {} torques x {} speeds): at most {MAX_MAP_POINTS}; use fewer \
+             points or one --strategy",
+            strategies.len(),
+            torques.len(),
+            speeds.len()
+        ));
+    }
     let drive = match &a.closed_loop {
         Some(p) => Some((p.clone(), crate::simulate::load_drive_file(p)?)),
         None => None,

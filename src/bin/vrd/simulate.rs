@@ -34,6 +34,9 @@ pub struct SimulateArgs {
     /// Record every N-th integration step.
     #[arg(long)]
     pub decimate: Option<usize>,
+    /// The most integration steps the run may take (raises the default cap of 2e9).
+    #[arg(long)]
+    pub max_steps: Option<u64>,
 }
 
 /// Resolve a drive file's motor source relative to the file's folder.
@@ -53,14 +56,15 @@ pub fn resolver(base: &Path) -> impl Fn(&MotorSource) -> vr_drive::control::Resu
             },
             MotorSource::File(f) => {
                 let p = base.join(f);
-                let text = std::fs::read_to_string(&p).map_err(|e| {
-                    vr_drive::control::ControlError::out_of_range(
-                        "motor.File",
-                        p.display(),
-                        format!("a readable motor file ({e})"),
-                    )
-                })?;
-                (text, p.parent().map(Path::to_path_buf).unwrap_or_default())
+                return vr_drive::tables::load_motor(&p).map_err(|e| {
+                    let m = e.to_string();
+                    vr_drive::control::ControlError::InFile(match e {
+                        // A table error names its own file already.
+                        vr_drive::core::CoreError::Table { .. } => m,
+                        _ if m.starts_with(|c: char| c.is_ascii_digit()) => format!("{}:{m}", p.display()),
+                        _ => format!("{}: {m}", p.display()),
+                    })
+                });
             }
             MotorSource::Inline(m) => {
                 return Ok(m.clone().into_motor_with(|f, kind| vr_drive::tables::read_table(&base.join(f), kind))?)
@@ -79,7 +83,10 @@ pub fn load_drive_file(path: &Path) -> Result<DriveFile> {
 /// Build a drive from its file.
 pub fn build(path: &Path, file: DriveFile) -> Result<Drive<Magnetics>> {
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    file.into_drive(resolver(&base)).map_err(|e| anyhow!("{}: {e}", path.display()))
+    file.into_drive(resolver(&base)).map_err(|e| match e {
+        vr_drive::control::ControlError::InFile(m) => anyhow!("{m} (the motor of {})", path.display()),
+        e => anyhow!("{}: {e}", path.display()),
+    })
 }
 
 pub fn run(a: &SimulateArgs) -> Result<()> {
@@ -106,6 +113,30 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
         file.duration_s = d;
     }
     let mut drive = build(&a.drive, file)?;
+    if let Some(n) = a.max_steps {
+        drive.max_steps = n;
+    }
+    drive.validate().map_err(|e| anyhow!("{}: {e}", a.drive.display()))?;
+    let steps = drive.planned_steps();
+    // About 500 ns a step on a flux map at the fast path, less on the separable model.
+    let estimate_s = steps as f64 * 5e-7;
+    if estimate_s > 5.0 {
+        eprintln!("this run takes {steps} integration steps: about {estimate_s:.0} s");
+    }
+    use std::io::IsTerminal;
+    if !a.json && std::io::stderr().is_terminal() && estimate_s > 1.0 {
+        let bar = indicatif::ProgressBar::new(1000);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:30} {percent:>3} % of the run, {eta} left")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        drive.progress = Some(Box::new(move |f| {
+            bar.set_position((f * 1000.0) as u64);
+            if f >= 0.99 {
+                bar.finish_and_clear();
+            }
+        }));
+    }
     let want_trace = a.csv.is_some() || a.plot.is_some();
     let decimate = if want_trace { Some(a.decimate.unwrap_or(1)) } else { None };
     let (s, trace) = drive.run(decimate)?;

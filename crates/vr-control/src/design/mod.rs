@@ -123,9 +123,19 @@ pub(crate) struct Grid {
     pub phases: Vec<general::PhaseTorque>,
 }
 
+/// Most samples per tooth period a design takes.
+pub const MAX_SAMPLES: usize = 20_000;
+
 impl Grid {
     pub fn new<M: MagneticModel>(motor: &Motor<M>, torque: f64, speed: f64, samples: usize) -> Result<Self> {
         let p = motor.n_phases();
+        if samples > MAX_SAMPLES {
+            return Err(ControlError::out_of_range(
+                "samples",
+                samples,
+                format!("at most {MAX_SAMPLES} (finer grids change no figure; the optimizers' time grows with it)"),
+            ));
+        }
         if samples < p || samples % p != 0 {
             return Err(ControlError::out_of_range(
                 "samples",

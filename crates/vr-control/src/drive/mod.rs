@@ -9,6 +9,8 @@ mod loops;
 mod outer;
 #[cfg(feature = "std")]
 mod sim;
+#[cfg(feature = "std")]
+mod validate;
 
 #[cfg(feature = "std")]
 pub use file::{
@@ -25,6 +27,8 @@ pub use sim::{
     Adaptation, Drive, Integration, Load, LoadTorque, Measurement, RebuildFn, Rebuilt, SimSummary, TorqueCommand,
     Trace, MAX_TRACE_ROWS,
 };
+#[cfg(feature = "std")]
+pub use validate::MAX_STEPS;
 
 #[cfg(feature = "std")]
 use alloc::boxed::Box;
@@ -55,6 +59,9 @@ pub struct DriveBuilder<M> {
     computation_delay: bool,
     integration: Integration,
     adaptation: Option<Adaptation<M>>,
+    /// The first invalid field given to a setter that cannot fail (reported by `build`).
+    invalid: Option<ControlError>,
+    max_steps: u64,
 }
 
 #[cfg(feature = "std")]
@@ -76,7 +83,14 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
             computation_delay: false,
             integration: Integration::Rk4,
             adaptation: None,
+            invalid: None,
+            max_steps: MAX_STEPS,
         }
+    }
+    /// The most integration steps a run may take ([`MAX_STEPS`] unless raised).
+    pub fn max_steps(mut self, n: u64) -> Self {
+        self.max_steps = n;
+        self
     }
     /// Online re-identification of the controller's model (none by default).
     pub fn adaptation(mut self, a: Option<Adaptation<M>>) -> Self {
@@ -125,6 +139,9 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
     }
     /// The torque command (open, or velocity or position loop).
     pub fn torque_command(mut self, c: TorqueCommand) -> Self {
+        if let Err(e) = validate::torque_command(&c) {
+            self.invalid.get_or_insert(e);
+        }
         self.outer = c.into_outer();
         self
     }
@@ -154,11 +171,14 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
     }
     /// Check and assemble.
     pub fn build(self) -> Result<Drive<M>> {
+        if let Some(e) = self.invalid {
+            return Err(e);
+        }
         let feedforward = self
             .feedforward
             .ok_or_else(|| ControlError::out_of_range("feedforward", "none", "a feedforward strategy"))?;
         let inner = self.inner.ok_or_else(|| ControlError::out_of_range("inner_loop", "none", "an inner loop"))?;
-        Ok(Drive {
+        (Drive {
             estimate: self.estimate.unwrap_or_else(|| self.plant.clone()),
             plant: self.plant,
             feedforward,
@@ -173,6 +193,9 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
             computation_delay: self.computation_delay,
             integration: self.integration,
             adaptation: self.adaptation,
+            max_steps: self.max_steps,
+            progress: None,
         })
+        .validated()
     }
 }

@@ -153,7 +153,7 @@ impl OuterLoop for VelocityPi {
     fn torque(&mut self, t: f64, _x: f64, w: f64, dt: f64) -> f64 {
         let e = self.speed_ref(t) - w;
         let raw = self.kp * e + self.integral + self.ki * e * dt;
-        let out = raw.clamp(-self.torque_limit, self.torque_limit);
+        let out = raw.max(-self.torque_limit).min(self.torque_limit);
         // Integrate only while the output is not saturated (or the error pulls it back).
         if raw == out || raw.signum() != e.signum() {
             self.integral += self.ki * e * dt;
@@ -214,7 +214,7 @@ impl OuterLoop for PositionPid {
             + self.kd * (v - w)
             + self.integral
             + self.ki * e * dt;
-        let out = raw.clamp(-self.torque_limit, self.torque_limit);
+        let out = raw.max(-self.torque_limit).min(self.torque_limit);
         if raw == out || raw.signum() != e.signum() {
             self.integral += self.ki * e * dt;
         }

@@ -174,6 +174,10 @@ pub struct Drive<M> {
     pub integration: Integration,
     /// Online re-identification of the controller's model, if any.
     pub adaptation: Option<Adaptation<M>>,
+    /// The most integration steps a run may take ([`super::MAX_STEPS`] unless raised).
+    pub max_steps: u64,
+    /// Called with the fraction of the run done, about every percent of it (a progress bar).
+    pub progress: Option<Box<dyn FnMut(f64) + Send>>,
 }
 
 /// What the controller becomes on an identified model.
@@ -314,46 +318,28 @@ impl Trace {
 pub const MAX_TRACE_ROWS: usize = 4_000_000;
 
 impl<M: MagneticModel> Drive<M> {
+    /// Integration steps a run takes (PWM edges can split some of them further).
+    pub fn planned_steps(&self) -> u64 {
+        let rate = self.inner.sample_rate_hz();
+        let period = 1.0 / rate;
+        let subs = (period / self.step_s).round();
+        ((self.duration_s / period).round() * subs) as u64
+    }
+
+    /// Checked, or the error naming the field.
+    pub(crate) fn validated(self) -> Result<Self> {
+        self.validate()?;
+        Ok(self)
+    }
+
     /// Run; `decimate = Some(n)` records every n-th integration step.
     pub fn run(&mut self, decimate: Option<usize>) -> Result<(SimSummary, Option<Trace>)> {
         let wall = Instant::now();
+        self.validate()?;
         let p = self.plant.n_phases();
         let rate = self.inner.sample_rate_hz();
-        if !(rate.is_finite() && rate > 0.0) {
-            return Err(ControlError::out_of_range("inner_loop.sample_rate_hz", rate, "a positive rate in Hz"));
-        }
-        if !(self.step_s.is_finite() && self.step_s > 0.0) {
-            return Err(ControlError::out_of_range("integration.step_s", self.step_s, "a positive step in s"));
-        }
-        if !(self.inverter.bus_voltage_v.is_finite() && self.inverter.bus_voltage_v > 0.0) {
-            return Err(ControlError::out_of_range(
-                "inverter.bus_voltage_v",
-                self.inverter.bus_voltage_v,
-                "a positive voltage",
-            ));
-        }
-        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
-            return Err(ControlError::out_of_range("duration_s", self.duration_s, "a positive time in s"));
-        }
-        let m = self.measurement;
-        for (f, v) in [
-            ("measurement.current_noise_a", m.current_noise_a),
-            ("measurement.current_quantum_a", m.current_quantum_a),
-            ("measurement.position_quantum", m.position_quantum),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(ControlError::out_of_range(f, v, "a non-negative finite number"));
-            }
-        }
         let period = 1.0 / rate;
         let subs = (period / self.step_s).round() as usize;
-        if subs == 0 || ((subs as f64) * self.step_s - period).abs() > 1e-9 * period {
-            return Err(ControlError::out_of_range(
-                "inner_loop.sample_rate_hz",
-                rate,
-                format!("a rate whose period is a whole number of integration steps ({} s)", self.step_s),
-            ));
-        }
         let periods = (self.duration_s / period).round().max(1.0) as usize;
         let total_steps = periods * subs;
         if let Some(d) = decimate {
@@ -458,7 +444,13 @@ impl<M: MagneticModel> Drive<M> {
         let current_limit = self.plant.current_limit_a().unwrap_or(f64::INFINITY);
         let (mut saturated, mut clamped, mut over_limit) = (0usize, 0usize, 0usize);
         let (mut cmd_sum, mut ipk_all) = (0.0, 0.0f64);
+        let report_every = (periods / 100).max(1);
         for k in 0..periods {
+            if k % report_every == 0 {
+                if let Some(p) = self.progress.as_mut() {
+                    p(k as f64 / periods as f64);
+                }
+            }
             let t0 = k as f64 * period;
             let x = y[p + 1];
             let w = y[p];

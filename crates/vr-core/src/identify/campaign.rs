@@ -62,6 +62,11 @@ impl Default for CampaignOptions {
     }
 }
 
+/// Most blocked positions of an experiment.
+pub const MAX_POSITIONS: usize = 10_000;
+/// Most samples of a flux experiment (recorded and settling).
+pub const MAX_SAMPLES: usize = 50_000_000;
+
 /// One RK4 step of `dPhi/dt = f(Phi, t)`.
 fn rk4_step(f: &impl Fn(f64, f64) -> f64, phi: &mut f64, t: &mut f64, h: f64) {
     let k1 = f(*phi, *t);
@@ -97,6 +102,51 @@ pub fn campaign<M: MagneticModel>(
     }
     if o.flux_positions < 3 || o.periods_recorded < 1 {
         return Err(bad("flux_positions", o.flux_positions, "at least 3 positions and 1 recorded period"));
+    }
+    for (f, v) in [
+        ("voltage_noise_v", o.voltage_noise_v),
+        ("current_noise_a", o.current_noise_a),
+        ("torque_noise", o.torque_noise.0),
+        ("torque_noise_rel", o.torque_noise.1),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(bad(f, v, "a non-negative finite noise level"));
+        }
+    }
+    if !o.current_offset_a.is_finite() {
+        return Err(bad("current_offset_a", o.current_offset_a, "a finite current in A"));
+    }
+    if let Some(c) = o.currents_a.iter().find(|c| !c.is_finite()) {
+        return Err(bad("currents_a", c, "finite currents in A"));
+    }
+    for (f, n) in [("flux_positions", o.flux_positions), ("torque_positions", o.torque_positions)] {
+        if n > MAX_POSITIONS {
+            return Err(bad(f, n, &format!("at most {MAX_POSITIONS} blocked positions")));
+        }
+    }
+    if o.currents_a.len() > 1000 {
+        return Err(bad("currents_a", o.currents_a.len(), "at most 1000 DC currents"));
+    }
+    let per = o.sample_rate_hz / o.frequency_hz;
+    if !(8.0..=1e7).contains(&per) {
+        return Err(bad(
+            "frequency_hz",
+            o.frequency_hz,
+            &format!(
+                "a frequency with 8 to 10 million samples per period at {} Hz sampling ({} to {} Hz)",
+                o.sample_rate_hz,
+                o.sample_rate_hz / 1e7,
+                o.sample_rate_hz / 8.0
+            ),
+        ));
+    }
+    let total = o.flux_positions as f64 * (o.settle_periods + o.periods_recorded) as f64 * per;
+    if total > MAX_SAMPLES as f64 {
+        return Err(bad(
+            "flux experiment",
+            format!("{total:.3e} samples"),
+            &format!("at most {MAX_SAMPLES} samples (positions x periods x samples per period)"),
+        ));
     }
     let mut noise = crate::math::GaussianNoise::new(o.seed);
     let w = 2.0 * std::f64::consts::PI * o.frequency_hz;

@@ -6,8 +6,8 @@ use crate::Result;
 /// Group the flux rows by position (consecutive rows with the same position) and compute each
 /// position's flux by (37).
 pub fn flux_curves(rows: &[FluxRow], resistance_ohm: f64) -> Result<Vec<FluxCurve>> {
-    if !(resistance_ohm.is_finite() && resistance_ohm > 0.0) {
-        return Err(bad("resistance", resistance_ohm, "a positive resistance in Ω"));
+    if !(resistance_ohm.is_finite() && resistance_ohm > 0.0 && resistance_ohm <= 1e6) {
+        return Err(bad("resistance", resistance_ohm, "a positive resistance in Ω, at most 1 MΩ"));
     }
     let mut curves = Vec::new();
     let mut start = 0;
@@ -73,6 +73,13 @@ fn one_curve(rows: &[FluxRow], first_row: usize, r: f64) -> Result<FluxCurve> {
     let k = -0.5 * (mx + mn);
     for p in phi.iter_mut() {
         *p += k;
+    }
+    if phi.iter().any(|p| !p.is_finite()) || !offset.is_finite() {
+        return Err(bad(
+            &format!("flux experiment at position {}", rows[0].position),
+            "a flux by (37) that overflows",
+            "voltages, currents and times whose integral is a finite number",
+        ));
     }
     Ok(FluxCurve {
         position: rows[0].position,

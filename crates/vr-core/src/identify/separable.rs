@@ -12,6 +12,19 @@ use crate::{CoreError, Result};
 
 /// Least squares `min |A c - b|` by SVD; refuses a rank-deficient system.
 pub(super) fn least_squares(a: &DMatrix<f64>, b: &DVector<f64>, what: &str) -> Result<DVector<f64>> {
+    // nalgebra's SVD panics on an empty matrix and on a non-finite entry: refuse them first.
+    if a.nrows() == 0 || a.ncols() == 0 || a.nrows() < a.ncols() {
+        return Err(CoreError::Inconsistent {
+            field: what.into(),
+            reason: format!("{} equations for {} unknowns: not enough data for this fit", a.nrows(), a.ncols()),
+        });
+    }
+    if a.iter().chain(b.iter()).any(|v| !v.is_finite()) {
+        return Err(CoreError::Inconsistent {
+            field: what.into(),
+            reason: "the data overflow to a non-finite number (check the resistance and the measured values)".into(),
+        });
+    }
     let svd = a.clone().svd(true, true);
     let smax = svd.singular_values.max();
     let smin = svd.singular_values.min();
@@ -180,6 +193,9 @@ fn monotone(iron: &IronPolynomial, airgap: &FourierReluctance, max_flux: f64) ->
     (0..=400).all(|n| iron.derivative(max_flux * n as f64 / 400.0) + rmin > 0.0)
 }
 
+/// The highest polynomial order `H` a fit takes.
+pub const MAX_POLY: usize = 20;
+
 /// Choose `H`: among the monotone fits of orders `lo..=9`, the smallest whose RMS residual is within 1 %
 /// of the best (a plain information criterion keeps adding terms on tens of thousands of samples).
 fn fit_iron(
@@ -191,8 +207,14 @@ fn fit_iron(
     max_flux: f64,
 ) -> Result<Vec<f64>> {
     let orders: Vec<usize> = match given {
-        Some(h) if h >= lo => vec![h],
-        Some(h) => return Err(bad("poly", h, &format!("at least {lo}"))),
+        Some(h) if (lo..=MAX_POLY).contains(&h) => vec![h],
+        Some(h) => {
+            return Err(bad(
+                "poly",
+                h,
+                &format!("an order from {lo} to {MAX_POLY} (higher orders are rank-deficient in floating point)"),
+            ))
+        }
         None => (lo.max(1)..=9).collect(),
     };
     let mut fits: Vec<(f64, Vec<f64>)> = Vec::new();
