@@ -254,3 +254,26 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn monotonicity_is_proved_not_sampled() {
+    // A 96th harmonic of 20 A/Wb makes the incremental reluctance negative between the points of
+    // any fixed 96-position grid: the bound sees it; the RS-1410 itself passes.
+    let motor = |cos: Vec<f64>| {
+        let list = cos.iter().map(|c| format!("{c:?}")).collect::<Vec<_>>().join(", ");
+        vr_drive::core::file::parse_motor(&format!(
+            "Motor(name: \"m\", geometry: Rotating(teeth: 150, phases: 3), resistance_ohm: 1.5, \
+             magnetics: Separable(iron: Polynomial([9.0, 0.0, 3.0, 0.0, 10.0]), airgap: Fourier(r0: 0.0, cos: [{list}])), \
+             flux_limit_wb: 0.85, mechanics: Rotor(inertia_kg_m2: 0.05, damping_nm_s_per_rad: 0.02))"
+        ))
+    };
+    assert!(motor(vec![-6.0, 0.9, -0.2]).is_ok());
+    let mut cos = vec![0.0; 96];
+    cos[..3].copy_from_slice(&[-6.0, 0.9, -0.2]);
+    cos[95] = 20.0;
+    let e = motor(cos.clone()).unwrap_err().to_string();
+    assert!(e.contains("increasing") || e.contains("monoton"), "{e}");
+    // R >= -(6 + 0.9 + 0.2 + 1.5) = -8.6 > -F_1: monotone, accepted.
+    cos[95] = 1.5;
+    assert!(motor(cos).is_ok());
+}

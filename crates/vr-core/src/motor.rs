@@ -68,15 +68,20 @@ impl<M: MagneticModel> Motor<M> {
     /// Validate `params` into a motor; the error names the field, the value and what is allowed.
     pub fn new(params: MotorParams<M>) -> Result<Self> {
         let MotorParams { name, geometry, magnetics, resistance_ohm, flux_limit_wb, mechanics } = params;
-        positive("resistance_ohm", resistance_ohm, "a positive finite resistance in Ω")?;
-        positive("flux_limit_wb", flux_limit_wb, "a positive finite flux linkage in Wb")?;
+        // Bounds far outside any machine, so that products like r i and the energies stay finite.
+        bounded("resistance_ohm", resistance_ohm, 1e6, "a positive resistance in Ω, at most 1 MΩ")?;
+        bounded("flux_limit_wb", flux_limit_wb, 1e4, "a positive flux linkage in Wb, at most 1e4")?;
         let (inertia_field, damping_field) = match geometry.kind() {
             MotionKind::Rotating => ("mechanics.inertia_kg_m2", "mechanics.damping_nm_s_per_rad"),
             MotionKind::Linear => ("mechanics.mass_kg", "mechanics.damping_n_s_per_m"),
         };
-        positive(inertia_field, mechanics.inertia, "a positive finite number")?;
-        if !(mechanics.damping.is_finite() && mechanics.damping >= 0.0) {
-            return Err(CoreError::out_of_range(damping_field, mechanics.damping, "a non-negative finite number"));
+        bounded(inertia_field, mechanics.inertia, 1e12, "a positive number, at most 1e12")?;
+        if !(mechanics.damping.is_finite() && (0.0..=1e12).contains(&mechanics.damping)) {
+            return Err(CoreError::out_of_range(
+                damping_field,
+                mechanics.damping,
+                "a non-negative number, at most 1e12",
+            ));
         }
         let period = geometry.period();
         check_monotone(&magnetics, period, flux_limit_wb)?;
@@ -98,7 +103,7 @@ impl<M: MagneticModel> Motor<M> {
     /// if any). A limit above the data of a tabulated model is kept, with a warning.
     pub fn with_current_limit(mut self, limit_a: Option<f64>) -> Result<Self> {
         if let Some(l) = limit_a {
-            positive("current_limit_a", l, "a positive finite current in A")?;
+            bounded("current_limit_a", l, 1e9, "a positive current in A")?;
             if let Some(d) = self.magnetics.current_limit_a() {
                 if l > d * (1.0 + 1e-9) {
                     self.warnings.push(alloc::format!(
@@ -267,8 +272,8 @@ impl<M: TorqueCoefficient> Motor<M> {
     }
 }
 
-fn positive(field: &str, value: f64, expected: &str) -> Result<()> {
-    if value.is_finite() && value > 0.0 {
+fn bounded(field: &str, value: f64, max: f64, expected: &str) -> Result<()> {
+    if value.is_finite() && value > 0.0 && value <= max {
         Ok(())
     } else {
         Err(CoreError::out_of_range(field, value, expected))
@@ -278,6 +283,9 @@ fn positive(field: &str, value: f64, expected: &str) -> Result<()> {
 /// Check that the current is strictly increasing in flux on a grid of 96 positions over a step and 128
 /// fluxes in `[-limit, limit]`, by the sign of `∂i/∂Phi` and of the current differences.
 pub fn check_monotone<M: MagneticModel + ?Sized>(model: &M, period: f64, flux_limit_wb: f64) -> Result<()> {
+    if let Some(sep) = model.as_separable() {
+        return check_monotone_separable(sep, period, flux_limit_wb);
+    }
     let (nx, nf) = (96, 128);
     for a in 0..nx {
         let x = period * a as f64 / nx as f64;
@@ -293,6 +301,50 @@ pub fn check_monotone<M: MagneticModel + ?Sized>(model: &M, period: f64, flux_li
         }
     }
     Ok(())
+}
+
+/// The separable model's `∂i/∂Phi = F'(|Phi|) + R(x)` is a sum of a function of the flux and one of
+/// the position, so its minimum is `min F' + min R`, each bounded rigorously: the minimum over a grid
+/// less a Lipschitz margin (`Σ m k |R_m|` for `R`, `Σ r (r-1) |F_r| Phi_max^(r-2)` for `F'`) times half
+/// the spacing; the grid is refined until the bound decides (positive everywhere, or not positive at
+/// a sample), up to about a million points.
+fn check_monotone_separable(m: &crate::SeparableModel, period: f64, lim: f64) -> Result<()> {
+    let (airgap, f) = (m.airgap(), m.iron().coeffs());
+    let lip_r: f64 = airgap.cos().iter().enumerate().map(|(j, c)| (j + 1) as f64 * airgap.k() * c.abs()).sum();
+    let lip_f: f64 = f
+        .iter()
+        .enumerate()
+        .skip(1)
+        .map(|(j, c)| (j * (j + 1)) as f64 * c.abs() * crate::math::powi(lim, j as i32 - 1))
+        .sum();
+    let dfdphi = |a: f64| f.iter().enumerate().rev().fold(0.0, |acc, (j, c)| acc * a + (j + 1) as f64 * c);
+    let mut n = 16 * (airgap.cos().len() + f.len()) + 256;
+    loop {
+        let (mut rmin, mut xr) = (f64::INFINITY, 0.0);
+        for a in 0..n {
+            let x = period * a as f64 / n as f64;
+            let r = airgap.value(x);
+            if r < rmin {
+                (rmin, xr) = (r, x);
+            }
+        }
+        let (mut fmin, mut pf) = (f64::INFINITY, 0.0);
+        for b in 0..=n {
+            let phi = lim * b as f64 / n as f64;
+            let d = dfdphi(phi);
+            if d < fmin {
+                (fmin, pf) = (d, phi);
+            }
+        }
+        let lower = rmin - lip_r * 0.5 * period / n as f64 + fmin - lip_f * 0.5 * lim / n as f64;
+        if lower > 0.0 && (rmin + fmin).is_finite() {
+            return Ok(());
+        }
+        if !(rmin + fmin > 0.0) || n >= 1 << 20 {
+            return Err(CoreError::NotMonotone { position: xr, flux_wb: pf, slope: rmin + fmin });
+        }
+        n *= 4;
+    }
 }
 
 /// How the moving part is driven in a simulation.

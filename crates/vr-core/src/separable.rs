@@ -355,7 +355,7 @@ impl TorqueCoefficient for SeparableModel {
 }
 
 /// Most coefficients of a polynomial or a Fourier series in a motor file.
-pub const MAX_COEFFICIENTS: usize = 64;
+pub const MAX_COEFFICIENTS: usize = 256;
 
 pub(crate) fn check_list(field: &str, values: &[f64]) -> Result<()> {
     if values.is_empty() {

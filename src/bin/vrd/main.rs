@@ -230,7 +230,15 @@ pub fn read_text(path: &Path) -> Result<String> {
 pub fn load_motor(path: &Path) -> Result<vr_drive::core::Motor<vr_drive::core::Magnetics>> {
     let m = vr_drive::tables::load_motor(path).map_err(|e| match e {
         vr_drive::core::CoreError::Table { .. } => anyhow::anyhow!("{e}"),
-        e => anyhow::anyhow!("{}:{e}", path.display()),
+        e => {
+            let m = e.to_string();
+            // A syntax error carries its line and column ("3:5: ..."); anything else is a sentence.
+            if m.starts_with(|c: char| c.is_ascii_digit()) {
+                anyhow::anyhow!("{}:{m}", path.display())
+            } else {
+                anyhow::anyhow!("{}: {m}", path.display())
+            }
+        }
     })?;
     for w in m.warnings() {
         eprintln!("warning: {}: {w}", path.display());
