@@ -562,7 +562,7 @@ impl LeveledFeedforward {
             return Err(ControlError::out_of_range(
                 "phases",
                 p,
-                format!("at most {MAX_LEVELED_PHASES} for a leveled feedforward"),
+                alloc::format!("at most {MAX_LEVELED_PHASES} for a leveled feedforward"),
             ));
         }
         let shift = first.period / p as f64;

@@ -92,7 +92,7 @@ impl CoreError {
 /// of digits `f64`'s `Display` writes; any other text unchanged.
 pub fn readable(s: String) -> String {
     match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && s.len() > 14 => format!("{v:e}"),
+        Ok(v) if v.is_finite() && s.len() > 14 => alloc::format!("{v:e}"),
         _ => s,
     }
 }

@@ -128,6 +128,7 @@ pub trait MagneticModel {
 
     /// The model as a flux map, when it is one: lets the drive take its constant-speed fast path
     /// ([`crate::tabulated::ConstantSpeedTabulated`]). `None` by default.
+    #[cfg(feature = "std")]
     fn as_tabulated(&self) -> Option<&crate::tabulated::TabulatedModel> {
         None
     }
@@ -151,6 +152,7 @@ macro_rules! forward_magnetic_model {
             fn as_separable(&self) -> Option<&crate::SeparableModel> {
                 (**self).as_separable()
             }
+            #[cfg(feature = "std")]
             fn as_tabulated(&self) -> Option<&crate::tabulated::TabulatedModel> {
                 (**self).as_tabulated()
             }
