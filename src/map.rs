@@ -18,6 +18,8 @@ pub struct MapPoint {
     pub reason: String,
     pub mean_copper_loss_w: f64,
     pub peak_voltage_v: f64,
+    /// The inverter's peak: back-EMF and ohmic drop.
+    pub peak_bus_voltage_v: f64,
     pub peak_current_a: f64,
     pub closed_loop_ripple_pp_percent: Option<f64>,
     pub closed_loop_switching_hz: Option<f64>,
@@ -61,6 +63,7 @@ pub fn point_of(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, 
         reason: String::new(),
         mean_copper_loss_w: f64::NAN,
         peak_voltage_v: f64::NAN,
+        peak_bus_voltage_v: f64::NAN,
         peak_current_a: f64::NAN,
         closed_loop_ripple_pp_percent: None,
         closed_loop_switching_hz: None,
@@ -69,15 +72,26 @@ pub fn point_of(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, 
         p.reason = "torque must be positive".into();
         return p;
     }
-    match design(motor, s, &DesignPoint { torque, speed, samples, bus_voltage_v: Some(bus) }) {
+    let point = DesignPoint { torque, speed, samples, bus_voltage_v: Some(bus) };
+    match design(motor, s, &point) {
         Ok(prof) => {
             let m = prof.metrics(motor, speed);
             p.mean_copper_loss_w = m.mean_copper_loss_w;
-            p.peak_voltage_v = m.peak_voltage_v;
             p.peak_current_a = m.peak_current_a;
-            p.feasible = m.peak_voltage_v <= bus * (1.0 + 1e-9);
-            if !p.feasible {
-                p.reason = format!("needs {:.1} V", m.peak_voltage_v);
+            // A profile with a jump or an infinite slope has no peak voltage at any speed above zero.
+            let unbounded = speed != 0.0
+                && !matches!(s, Strategy::MinVoltage | Strategy::SpeedScheduled)
+                && design(motor, s, &DesignPoint { samples: 2 * samples, ..point })
+                    .map_or(true, |fine| vr_control::design::jumps(&prof, &fine));
+            if unbounded {
+                p.reason = "unbounded peak voltage: the profile jumps (a grid artifact)".into();
+            } else {
+                p.peak_voltage_v = m.peak_voltage_v;
+                p.peak_bus_voltage_v = m.peak_bus_voltage_v;
+                p.feasible = m.peak_bus_voltage_v <= bus * (1.0 + 1e-9);
+                if !p.feasible {
+                    p.reason = format!("needs {:.1} V (ohmic drop included)", m.peak_bus_voltage_v);
+                }
             }
         }
         Err(e) => p.reason = e.to_string(),

@@ -70,7 +70,7 @@ fn profile_family_gives_the_table_over_speed_and_its_top_speed() {
     let loss: Vec<f64> = profiles.iter().filter_map(|p| p["mean_copper_loss_w"].as_f64()).collect();
     assert!(loss.windows(2).all(|w| w[1] > w[0]), "the loss grows with speed: {loss:?}");
     for (p, w) in profiles.iter().zip(&speeds) {
-        assert!(p["peak_voltage_v"].as_f64().unwrap() <= 300.0, "at {w}: {p}");
+        assert!(p["peak_bus_voltage_v"].as_f64().unwrap() <= 300.0, "at {w}: {p}");
         assert!(p["torque_ripple_pp_percent"].as_f64().unwrap() <= 1e-4);
     }
     let (ok, _, err) = vrd(&["profile", "crates/vr-rs1410/rs1410.ron", "--torque", "170", "--family", "0:9:4"]);

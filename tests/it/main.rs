@@ -7,6 +7,7 @@ mod drive;
 mod examples;
 mod files;
 mod identify;
+mod limits;
 mod model;
 mod tabulated;
 

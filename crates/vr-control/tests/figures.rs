@@ -67,7 +67,8 @@ fn speed_scheduled_lies_between_the_two() {
     let f = p.metrics(&m, PI);
     let copper = min_copper(&m, 170.0, 360).unwrap().metrics(&m, PI);
     let volt = min_voltage(&m, 170.0, PI, 360, &SlpOptions::default()).unwrap().metrics(&m, PI);
-    assert!(f.peak_voltage_v <= 300.0, "{f:?}");
+    // The bus as the inverter sees it: the back-EMF and the ohmic drop together.
+    assert!(f.peak_bus_voltage_v <= 300.0, "{f:?}");
     assert!(f.torque_ripple_pp_percent <= 1e-4);
     assert!(f.mean_copper_loss_w >= copper.mean_copper_loss_w - 1e-9);
     assert!(f.mean_copper_loss_w <= volt.mean_copper_loss_w, "{} vs {}", f.mean_copper_loss_w, volt.mean_copper_loss_w);
@@ -90,14 +91,16 @@ fn speed_scheduled_is_the_minimum_of_a_convex_problem() {
     let (bus, n) = (260.0, 120);
     let best = speed_scheduled(&m, 170.0, W, bus, n, &SlpOptions::default()).unwrap();
     let fb = best.metrics(&m, W);
-    assert!(fb.peak_voltage_v <= bus && fb.torque_ripple_pp_percent <= 1e-4, "{fb:?}");
+    assert!(fb.peak_bus_voltage_v <= bus && fb.torque_ripple_pp_percent <= 1e-4, "{fb:?}");
     let others = [
         min_voltage(&m, 170.0, W, n, &SlpOptions::default()).unwrap(),
         min_voltage(&m, 170.0, W, n, &SlpOptions { polish_loss: false, ..SlpOptions::default() }).unwrap(),
         speed_scheduled(&m, 170.0, W, 250.0, n, &SlpOptions::default()).unwrap(),
     ];
-    for other in &others {
-        assert!(other.metrics(&m, W).peak_voltage_v <= bus);
+    // Those under the bus with the ohmic drop (the paper's voltage optimum bounds only the back-EMF).
+    let under: Vec<_> = others.iter().filter(|o| o.metrics(&m, W).peak_bus_voltage_v <= bus).collect();
+    assert!(!under.is_empty());
+    for other in under {
         for k in 1..10 {
             let t = k as f64 / 10.0;
             let mut blend = best.clone();
@@ -105,7 +108,7 @@ fn speed_scheduled_is_the_minimum_of_a_convex_problem() {
                 *b = ((1.0 - t) * *b * *b + t * o * o).sqrt();
             }
             let f = blend.metrics(&m, W);
-            assert!(f.peak_voltage_v <= bus * (1.0 + 1e-9), "blend {t} of {}: {f:?}", other.strategy);
+            assert!(f.peak_bus_voltage_v <= bus * (1.0 + 1e-9), "blend {t} of {}: {f:?}", other.strategy);
             assert!(f.torque_ripple_pp_percent <= 1e-6, "{f:?}");
             assert!(f.mean_copper_loss_w >= fb.mean_copper_loss_w * (1.0 - 1e-9), "blend {t}: {f:?} beats {fb:?}");
         }
@@ -150,7 +153,7 @@ fn a_scheduled_family_blends_ripple_free_between_speeds() {
                 ff.flux_set_points(170.0, k as f64 * period / n as f64, speed, &mut flux);
                 *f = flux[0];
             }
-            let v = profile.metrics(&m, speed).peak_voltage_v;
+            let v = profile.metrics(&m, speed).peak_bus_voltage_v;
             let below = fam.speeds.iter().copied().filter(|w| *w <= speed).fold(0.0, f64::max);
             let bound = match blend {
                 SpeedBlend::NextFaster => 300.0,

@@ -73,7 +73,7 @@ pub fn run(out: &Path) -> Result<()> {
     for (s, speed) in [(Strategy::MinCopper, w), (Strategy::MinVoltage, w), (Strategy::SpeedScheduled, PI)] {
         bar.set_message(format!("profile {}", s.cli_name()));
         let point = DesignPoint { torque: 170.0, speed, samples: 360, bus_voltage_v: Some(300.0) };
-        let (p, secs) = design_timed(&identified, s, &point)?;
+        let (p, secs, _) = design_timed(&identified, s, &point)?;
         // Figures of the profile on the real (reference) motor.
         let m = p.metrics(&motor, speed);
         write_csv(&motor, &p, &out.join(format!("profile-{}.csv", s.cli_name())))?;

@@ -28,8 +28,12 @@ struct ProfileJson {
     torque_mean: f64,
     torque_ripple_pp_percent: f64,
     mean_copper_loss_w: f64,
-    peak_voltage_v: f64,
-    peak_bus_voltage_v: f64,
+    /// `null` when the profile jumps (see `peak_voltage_reason`).
+    peak_voltage_v: Option<f64>,
+    peak_bus_voltage_v: Option<f64>,
+    /// Why the peak voltages are `null`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    peak_voltage_reason: Option<String>,
     max_flux_wb: f64,
     min_flux_wb: f64,
     peak_current_a: f64,
@@ -38,12 +42,30 @@ struct ProfileJson {
     warnings: Vec<String>,
 }
 
-/// Design and time one profile.
-pub fn design_timed(motor: &Motor<Magnetics>, s: Strategy, point: &DesignPoint) -> Result<(SampledProfile, f64)> {
+/// Design and time one profile; the flag tells whether it jumps (twice the samples double its peak
+/// slope), so that its peak voltage is unbounded.
+pub fn design_timed(motor: &Motor<Magnetics>, s: Strategy, point: &DesignPoint) -> Result<(SampledProfile, f64, bool)> {
     let t0 = Instant::now();
     let p = design(motor, s, point)?;
-    Ok((p, t0.elapsed().as_secs_f64()))
+    let seconds = t0.elapsed().as_secs_f64();
+    let jump = match s {
+        Strategy::MinVoltage | Strategy::SpeedScheduled => false,
+        _ => vr_drive::control::design::jumps(
+            &p,
+            &design(motor, s, &DesignPoint { samples: 2 * point.samples, ..*point })?,
+        ),
+    };
+    Ok((p, seconds, jump))
 }
+
+/// A peak voltage for a table: one decimal, or "unbounded".
+fn shown_v(v: Option<f64>) -> String {
+    v.map_or_else(|| "unbounded".to_string(), |v| format!("{v:.1}"))
+}
+
+/// Why a jumping profile has no peak voltage.
+const JUMP_REASON: &str = "the profile has a jump or an infinite slope: its peak voltage grows without bound as the \
+                           samples are refined (a grid artifact), so no bus carries it at any speed above zero";
 
 pub fn run(args: &ProfileArgs) -> Result<()> {
     let a = &args.design;
@@ -58,7 +80,7 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         let mut rows = Vec::new();
         for s in Strategy::ALL {
             match design_timed(&motor, s, &point) {
-                Ok((p, secs)) => rows.push(json_of(&motor, &p, a.speed, secs)),
+                Ok((p, secs, jump)) => rows.push(json_of(&motor, &p, a.speed, secs, jump)),
                 Err(e) => eprintln!("{}: {e}", s.cli_name()),
             }
         }
@@ -69,14 +91,14 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
             println!("{} at {} {tu}, speed {}, bus {} V, {} samples", motor.name(), a.torque, a.speed, bus, a.samples);
             println!(
                 "{:16} {:>12} {:>12} {:>10} {:>12} {:>10} {:>9}",
-                "strategy", "loss (W)", "peak V", "peak A", "ripple %", "min Wb", "time s"
+                "strategy", "loss (W)", "peak bus V", "peak A", "ripple %", "min Wb", "time s"
             );
             for r in &rows {
                 println!(
-                    "{:16} {:12.2} {:12.1} {:10.2} {:12.2e} {:10.4} {:9.4}",
+                    "{:16} {:12.2} {:>12} {:10.2} {:12.2e} {:10.4} {:9.4}",
                     r.strategy,
                     r.mean_copper_loss_w,
-                    r.peak_voltage_v,
+                    shown_v(r.peak_bus_voltage_v),
                     r.peak_current_a,
                     r.torque_ripple_pp_percent,
                     r.min_flux_wb,
@@ -87,8 +109,8 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         return Ok(());
     }
     let s = Strategy::from_cli_name(&a.strategy)?;
-    let (p, secs) = design_timed(&motor, s, &point)?;
-    let j = json_of(&motor, &p, a.speed, secs);
+    let (p, secs, jump) = design_timed(&motor, s, &point)?;
+    let j = json_of(&motor, &p, a.speed, secs, jump);
     for w in &j.warnings {
         eprintln!("warning: {w}");
     }
@@ -105,10 +127,12 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         println!("{} profile of {} at {} {tu}, {} samples", p.strategy, motor.name(), a.torque, a.samples);
         println!("  torque ripple      {:.3e} % p-p", j.torque_ripple_pp_percent);
         println!("  mean copper loss   {:.3} W", j.mean_copper_loss_w);
-        println!(
-            "  peak voltage       {:.2} V at speed {} (bus, ohmic drop included: {:.2} V)",
-            j.peak_voltage_v, a.speed, j.peak_bus_voltage_v
-        );
+        match (j.peak_voltage_v, j.peak_bus_voltage_v) {
+            (Some(v), Some(b)) => {
+                println!("  peak voltage       {v:.2} V at speed {} (the bus, ohmic drop included: {b:.2} V)", a.speed)
+            }
+            _ => println!("  peak voltage       unbounded: {JUMP_REASON}"),
+        }
         println!("  flux               {:.4} .. {:.4} Wb", j.min_flux_wb, j.max_flux_wb);
         println!("  peak current       {:.3} A", j.peak_current_a);
         println!("  designed in        {:.4} s", j.seconds);
@@ -138,7 +162,7 @@ fn run_family(args: &ProfileArgs, motor: &Motor<Magnetics>, range: &str) -> Resu
     let family = ScheduledFamily::design(motor, a.torque, &speeds, bus, a.samples, &SlpOptions::default())?;
     let seconds = t0.elapsed().as_secs_f64();
     let profiles: Vec<ProfileJson> =
-        family.profiles.iter().zip(&family.speeds).map(|(p, w)| json_of(motor, p, *w, 0.0)).collect();
+        family.profiles.iter().zip(&family.speeds).map(|(p, w)| json_of(motor, p, *w, 0.0, false)).collect();
     if let Some(path) = &args.csv {
         let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot write {}", path.display()))?;
         let mut header = vec!["position".to_string()];
@@ -165,11 +189,14 @@ fn run_family(args: &ProfileArgs, motor: &Motor<Magnetics>, range: &str) -> Resu
         return Ok(());
     }
     println!("speed-scheduled family of {} at {} under {bus} V, {} samples", motor.name(), a.torque, a.samples);
-    println!("{:>10} {:>12} {:>12} {:>10} {:>10}", "speed", "loss (W)", "peak V", "peak A", "min Wb");
+    println!("{:>10} {:>12} {:>12} {:>10} {:>10}", "speed", "loss (W)", "peak bus V", "peak A", "min Wb");
     for (w, r) in family.speeds.iter().zip(&profiles) {
         println!(
-            "{w:10.4} {:12.2} {:12.1} {:10.2} {:10.4}",
-            r.mean_copper_loss_w, r.peak_voltage_v, r.peak_current_a, r.min_flux_wb
+            "{w:10.4} {:12.2} {:>12} {:10.2} {:10.4}",
+            r.mean_copper_loss_w,
+            shown_v(r.peak_bus_voltage_v),
+            r.peak_current_a,
+            r.min_flux_wb
         );
     }
     if family.speeds.len() < speeds.len() {
@@ -179,15 +206,18 @@ fn run_family(args: &ProfileArgs, motor: &Motor<Magnetics>, range: &str) -> Resu
     Ok(())
 }
 
-fn json_of(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64, seconds: f64) -> ProfileJson {
+fn json_of(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64, seconds: f64, jump: bool) -> ProfileJson {
     let m = p.metrics(motor, speed);
+    // At speed zero there is no back-EMF: the figure is the ohmic drop, jump or not.
+    let unbounded = jump && speed != 0.0;
     ProfileJson {
         strategy: p.strategy.clone(),
         torque_mean: m.mean_torque,
         torque_ripple_pp_percent: m.torque_ripple_pp_percent,
         mean_copper_loss_w: m.mean_copper_loss_w,
-        peak_voltage_v: m.peak_voltage_v,
-        peak_bus_voltage_v: m.peak_bus_voltage_v,
+        peak_voltage_v: (!unbounded).then_some(m.peak_voltage_v),
+        peak_bus_voltage_v: (!unbounded).then_some(m.peak_bus_voltage_v),
+        peak_voltage_reason: unbounded.then(|| JUMP_REASON.to_string()),
         max_flux_wb: m.max_flux_wb,
         min_flux_wb: m.min_flux_wb,
         peak_current_a: m.peak_current_a,

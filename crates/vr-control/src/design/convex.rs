@@ -37,15 +37,32 @@ fn sample_terms<M: MagneticModel>(motor: &Motor<M>, x: f64, y: f64) -> (f64, f64
     (g, curv.max(1e-9 * r))
 }
 
-/// Minimum mean copper loss subject to exact torque, the flux limit and a peak slope of `difference`
-/// (`2 |Phi(n+1) - Phi(n)| <= difference`, hence `|Phi(n+1) - Phi(n-1)| <= difference`), from the expansion point
-/// `start` (feasibility not needed). `Ok(None)` when no profile meets the bound.
+/// How far the flux may rise and fall from each sample `k` to the next (Wb): `Phi(k+1) - Phi(k) <=
+/// up[k]` and `Phi(k) - Phi(k+1) <= down[k]`. Two neighbouring steps bound the central difference,
+/// so `up[k] = (V - r i) spacing / w` over both ends of step `k` bounds the voltage
+/// `w (Phi(n+1) - Phi(n-1)) / (2 spacing) + r i(n)` by the bus `V` (and `down` with `+ r i`).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct SlopeBudget {
+    pub up: Vec<f64>,
+    pub down: Vec<f64>,
+}
+
+impl SlopeBudget {
+    /// The same rise and fall everywhere: `2 |Phi(n+1) - Phi(n)| <= difference`, hence
+    /// `|Phi(n+1) - Phi(n-1)| <= difference` (the paper's back-EMF bound, ohmic drop left out).
+    pub fn uniform(n: usize, difference: f64) -> Self {
+        SlopeBudget { up: vec![0.5 * difference; n], down: vec![0.5 * difference; n] }
+    }
+}
+
+/// Minimum mean copper loss subject to exact torque, the flux limit and the slope budget, from the
+/// expansion point `start` (feasibility not needed). `Ok(None)` when no profile meets the bound.
 pub(crate) fn min_loss_convex<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
     start: &[f64],
     torque: f64,
-    difference: f64,
+    budget: &SlopeBudget,
     max_iterations: usize,
     strategy: &str,
 ) -> Result<Option<Vec<f64>>> {
@@ -60,13 +77,12 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
             base.eq(grid.group(g).map(|i| (i, grid.h[i])).collect(), torque);
         }
     }
-    // Twice the forward difference bounded (which bounds the central difference too, see
-    // [`super::peak_difference`]).
-    let c = 0.5 * difference;
+    // Each step's rise and fall bounded (two neighbouring steps then bound the central difference).
     for k in 0..n {
         let (a, b) = ((k + 1) % n, k);
-        base.le(vec![(a, 1.0), (b, -1.0), (n + b, -2.0 * c)], c * c);
-        base.le(vec![(b, 1.0), (a, -1.0), (n + a, -2.0 * c)], c * c);
+        let (up, down) = (budget.up[k], budget.down[k]);
+        base.le(vec![(a, 1.0), (b, -1.0), (n + b, -2.0 * up)], up * up);
+        base.le(vec![(b, 1.0), (a, -1.0), (n + a, -2.0 * down)], down * down);
     }
     for k in 0..n {
         base.le(vec![(k, 1.0)], lim2.min(grid.cap[k] * grid.cap[k]));

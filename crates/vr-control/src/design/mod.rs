@@ -98,6 +98,25 @@ pub fn design<M: MagneticModel>(motor: &Motor<M>, strategy: Strategy, point: &De
     }
 }
 
+/// Whether a strategy's profile has a jump or an infinite slope, so that its peak voltage is a grid
+/// artifact (it grows without bound as the samples are refined, and no speed above zero is really
+/// within any bus). Min-voltage and speed-scheduled bound their slope; the others are designed
+/// again on twice the samples: a smooth profile keeps its peak slope (to second order), a jump
+/// doubles it, a square-root edge (`sqrt(T / h)` where `h` vanishes) multiplies it by 1.41.
+pub fn has_jump<M: MagneticModel>(motor: &Motor<M>, strategy: Strategy, point: &DesignPoint) -> Result<bool> {
+    if matches!(strategy, Strategy::MinVoltage | Strategy::SpeedScheduled) {
+        return Ok(false);
+    }
+    let coarse = design(motor, strategy, point)?;
+    let fine = design(motor, strategy, &DesignPoint { samples: 2 * point.samples, ..*point })?;
+    Ok(jumps(&coarse, &fine))
+}
+
+/// `fine` (twice the samples of `coarse`) has a peak slope 20 % larger or more: unbounded.
+pub fn jumps(coarse: &SampledProfile, fine: &SampledProfile) -> bool {
+    fine.peak_slope() > 1.2 * coarse.peak_slope()
+}
+
 /// The paper's separable model, when a design may use its torque `Phi² h(x)` (and the `sqrt(K)`
 /// scaling of eq. (20)): the model is separable and no current limit cuts the flux below the flux
 /// limit. `None` for every other model, whose own torque `T(x, Phi)` is used instead.

@@ -10,7 +10,7 @@
 
 use vr_core::{MagneticModel, Motor};
 
-use super::convex::min_loss_convex;
+use super::convex::{min_loss_convex, SlopeBudget};
 use super::{Grid, SlpOptions};
 use crate::profile::{Interpolation, ProfileTable, SampledProfile, ScheduledFeedforward, SpeedBlend};
 use crate::{ControlError, Result};
@@ -30,52 +30,104 @@ pub fn speed_scheduled<M: MagneticModel>(
         return Err(ControlError::out_of_range("bus_voltage_v", bus_voltage_v, "a positive voltage in V"));
     }
     let grid = Grid::new(motor, torque, speed, samples)?;
-    let spacing2 = 2.0 * grid.period / grid.n as f64;
     let copper = super::min_copper(motor, torque, samples)?;
-    if speed * copper.peak_slope() <= bus_voltage_v {
+    let bus_peak = |p: &[f64]| peak_bus_voltage(motor, &grid, speed, p);
+    if bus_peak(&copper.flux_wb) <= bus_voltage_v {
         return Ok(SampledProfile { strategy: STRATEGY.into(), design_speed: speed, ..copper });
     }
-    let difference = bus_voltage_v * spacing2 / speed;
-    // The solver meets its cones to about 1e-6 of the slope (less when it ends `AlmostSolved`): aim
-    // that much below the bus, and further below if the result still passes it.
-    for margin in [1e-5, 1e-4, 1e-3] {
-        let aim = difference * (1.0 - margin);
-        let solved = min_loss_convex(motor, &grid, &copper.flux_wb, torque, aim, options.max_iterations, STRATEGY)?;
-        match solved {
-            Some(phi) if super::peak_difference(&phi) <= difference => {
-                return Ok(grid.profile(STRATEGY, torque, speed, phi));
+    // The true bus bound, ohmic drop included: the drop `r i` of the iterate sets each step's budget;
+    // re-solved with the currents of every solution so far (the largest for rises, the smallest for
+    // falls) until the profile itself fits. The solver meets its cones to about 1e-6 of the slope
+    // (less when it ends `AlmostSolved`): aim that much below the bus, and further if needed.
+    let attempt = |start: &[f64]| -> Result<Option<Vec<f64>>> {
+        for margin in [1e-5, 1e-4, 1e-3] {
+            let mut hi = currents(motor, &grid, start);
+            let mut lo = hi.clone();
+            let mut from = start.to_vec();
+            for _ in 0..8 {
+                let Some(budget) = budget(motor, &grid, speed, bus_voltage_v * (1.0 - margin), &hi, &lo) else {
+                    break;
+                };
+                let solved = min_loss_convex(motor, &grid, &from, torque, &budget, options.max_iterations, STRATEGY)?;
+                let Some(phi) = solved else { break };
+                if bus_peak(&phi) <= bus_voltage_v {
+                    return Ok(Some(phi));
+                }
+                for (n, i) in currents(motor, &grid, &phi).into_iter().enumerate() {
+                    hi[n] = hi[n].max(i);
+                    lo[n] = lo[n].min(i);
+                }
+                from = phi;
             }
-            Some(_) => continue,
-            None => break,
         }
+        Ok(None)
+    };
+    if let Some(phi) = attempt(&copper.flux_wb)? {
+        return Ok(grid.profile(STRATEGY, torque, speed, phi));
     }
     // No profile under the bus (or the solver could not tell): the voltage optimum says how much
     // is needed, and is the answer itself if it fits after all.
     let voltage = super::min_voltage(motor, torque, speed, samples, options)?;
-    let needed = speed * voltage.peak_slope();
+    let needed = bus_peak(&voltage.flux_wb);
     if needed > bus_voltage_v {
         return Err(ControlError::BusTooLow { bus_voltage_v, speed, needed_v: needed });
     }
-    // A general model's linearization about the minimum-copper profile can miss the feasible set;
-    // about the voltage optimum (feasible, under the bus) it cannot.
-    if grid.general() {
-        for margin in [1e-5, 1e-4, 1e-3] {
-            let aim = difference * (1.0 - margin);
-            let solved =
-                min_loss_convex(motor, &grid, &voltage.flux_wb, torque, aim, options.max_iterations, STRATEGY)?;
-            if let Some(phi) = solved.filter(|phi| super::peak_difference(phi) <= difference) {
-                let p = grid.profile(STRATEGY, torque, speed, phi);
-                if super::mean_loss(motor, &grid, &p.flux_wb) <= super::mean_loss(motor, &grid, &voltage.flux_wb) {
-                    return Ok(p);
-                }
-            }
+    // A linearization about the minimum-copper profile can miss the feasible set; about the
+    // voltage optimum (feasible, under the bus) it cannot.
+    if let Some(phi) = attempt(&voltage.flux_wb)? {
+        if super::mean_loss(motor, &grid, &phi) <= super::mean_loss(motor, &grid, &voltage.flux_wb) {
+            return Ok(grid.profile(STRATEGY, torque, speed, phi));
         }
     }
     let note = format!(
         "fallback: the minimum-loss problem under the {bus_voltage_v} V bus found no solution, so this is the \
-         minimum-peak-voltage profile ({needed:.1} V), not the least lossy one under the bus"
+         minimum-peak-voltage profile ({needed:.1} V with the ohmic drop), not the least lossy one under the bus"
     );
     Ok(SampledProfile { strategy: STRATEGY.into(), notes: vec![note], ..voltage })
+}
+
+/// Phase current at each sample of a profile (A).
+fn currents<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> Vec<f64> {
+    phi.iter().enumerate().map(|(n, f)| motor.magnetics().current(grid.position(n), *f)).collect()
+}
+
+/// The inverter's peak, `max_n |w (Phi(n+1) - Phi(n-1)) / (2 spacing) + r i(n)|` (V).
+pub(crate) fn peak_bus_voltage<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, speed: f64, phi: &[f64]) -> f64 {
+    let n = phi.len();
+    let spacing2 = 2.0 * grid.period / n as f64;
+    let r = motor.resistance_ohm();
+    (0..n)
+        .map(|k| {
+            let d = phi[(k + 1) % n] - phi[(k + n - 1) % n];
+            (speed * d / spacing2 + r * motor.magnetics().current(grid.position(k), phi[k])).abs()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Each step's rise and fall under the bus `v`, the ohmic drop of currents `hi` (rises) and `lo`
+/// (falls); `None` when the drop alone uses the bus up somewhere.
+fn budget<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    speed: f64,
+    v: f64,
+    hi: &[f64],
+    lo: &[f64],
+) -> Option<SlopeBudget> {
+    let n = hi.len();
+    let spacing = grid.period / n as f64;
+    let r = motor.resistance_ohm();
+    let w = speed.abs().max(1e-300);
+    let mut b = SlopeBudget { up: vec![0.0; n], down: vec![0.0; n] };
+    for k in 0..n {
+        let (i_hi, i_lo) = (hi[k].max(hi[(k + 1) % n]), lo[k].min(lo[(k + 1) % n]));
+        b.up[k] = (v - r * i_hi) * spacing / w;
+        b.down[k] = (v + r * i_lo) * spacing / w;
+        if !(b.up[k] > 0.0 && b.down[k] > 0.0) {
+            return None;
+        }
+    }
+    Some(b)
 }
 
 /// A family of speed-scheduled profiles over speeds, interpolated by a drive: `Phi²` is interpolated

@@ -20,7 +20,7 @@
 
 use vr_core::{MagneticModel, Motor};
 
-use super::convex::min_loss_convex;
+use super::convex::{min_loss_convex, SlopeBudget};
 use super::lp::Problem;
 use super::{peak_difference, Grid};
 use crate::profile::SampledProfile;
@@ -148,7 +148,15 @@ pub fn min_voltage<M: MagneticModel>(
     if options.polish_loss && coarsest {
         // The minimum peak is reached by many profiles: keep the one with the least copper loss (on
         // the coarsest grid; the finer grids inherit it through their start).
-        if let Some(p) = min_loss_convex(motor, &grid, &phi, torque, best * (1.0 + POLISH_SLACK), 8, STRATEGY)? {
+        if let Some(p) = min_loss_convex(
+            motor,
+            &grid,
+            &phi,
+            torque,
+            &SlopeBudget::uniform(grid.n, best * (1.0 + POLISH_SLACK)),
+            8,
+            STRATEGY,
+        )? {
             phi = p;
         }
     }
