@@ -22,7 +22,7 @@ use vr_core::{MagneticModel, Motor};
 
 use super::convex::{min_loss_convex, SlopeBudget};
 use super::lp::Problem;
-use super::{peak_difference, Grid};
+use super::{mean_loss, peak_difference, Grid};
 use crate::profile::SampledProfile;
 use crate::{ControlError, Result};
 
@@ -145,19 +145,27 @@ pub fn min_voltage<M: MagneticModel>(
             ),
         });
     }
-    if options.polish_loss && coarsest {
-        // The minimum peak is reached by many profiles: keep the one with the least copper loss (on
-        // the coarsest grid; the finer grids inherit it through their start).
-        if let Some(p) = min_loss_convex(
+    if options.polish_loss {
+        // The minimum peak is reached by many profiles: keep the one with the least copper loss, on
+        // every grid (the finer grids' LPs would otherwise drift to any vertex at the same peak, and
+        // the loss would jump about with the torque).
+        let slack = if coarsest { POLISH_SLACK } else { POLISH_SLACK_FINE };
+        // A solver failure in the polish leaves the minimum-peak profile as it is.
+        if let Ok(Some(p)) = min_loss_convex(
             motor,
             &grid,
             &phi,
             torque,
-            &SlopeBudget::uniform(grid.n, best * (1.0 + POLISH_SLACK)),
-            8,
+            &SlopeBudget::uniform(grid.n, best * (1.0 + slack)),
+            POLISH_ITERATIONS,
             STRATEGY,
-        )? {
-            phi = p;
+        ) {
+            // The solver meets its cones to about 1e-6 of the slope: a little over the slack is its rounding.
+            if peak_difference(&p) <= best * (1.0 + 2.0 * slack)
+                && mean_loss(motor, &grid, &p) < mean_loss(motor, &grid, &phi)
+            {
+                phi = p;
+            }
         }
     }
     Ok(grid.profile(STRATEGY, torque, speed, phi))
@@ -166,8 +174,11 @@ pub fn min_voltage<M: MagneticModel>(
 /// The coarsest grid of the coarse-to-fine solution (samples).
 const COARSEST: usize = 60;
 
-/// Relative slack on the minimum peak within which the loss is polished.
+/// Relative slack on the minimum peak within which the loss is polished (coarsest grid, and finer).
 const POLISH_SLACK: f64 = 1e-4;
+const POLISH_SLACK_FINE: f64 = 1e-5;
+/// QP iterations of the polish.
+const POLISH_ITERATIONS: usize = 50;
 
 /// The optimum on `coarse` samples, loss-polished, interpolated onto `grid` (`Phi²` linear in
 /// position, periodic) and projected onto the exact torque; `None` if the projection fails.
