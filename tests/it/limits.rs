@@ -81,3 +81,19 @@ fn a_profile_that_jumps_has_no_peak_voltage() {
     let j = run("min-voltage", "6.283185307179586");
     assert!((j["peak_voltage_v"].as_f64().unwrap() - 248.35).abs() < 0.01, "{j}");
 }
+
+#[test]
+fn min_bus_voltage_needs_less_bus_than_the_papers_objective() {
+    // The paper's (29)-(36) bound the back-EMF; min-bus-voltage bounds what the inverter supplies.
+    use vr_drive::control::design::min_bus_voltage;
+    let m = vr_drive::rs1410::rs1410();
+    let w = 2.0 * std::f64::consts::PI;
+    let o = SlpOptions::default();
+    let paper = min_voltage(&m, 170.0, w, 120, &o).unwrap().metrics(&m, w);
+    let bus = min_bus_voltage(&m, 170.0, w, 120, &o).unwrap().metrics(&m, w);
+    assert!(bus.peak_bus_voltage_v < paper.peak_bus_voltage_v, "{bus:?} vs {paper:?}");
+    assert!(bus.torque_ripple_pp_percent < 1e-6);
+    // Just below it, no speed-scheduled profile fits.
+    let below = 0.99 * bus.peak_bus_voltage_v;
+    assert!(speed_scheduled(&m, 170.0, w, below, 120, &o).map_or(true, |p| !p.notes.is_empty()));
+}

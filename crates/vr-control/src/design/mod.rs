@@ -14,7 +14,7 @@ mod voltage;
 
 pub use classic::{classic, ClassicOptions, ClassicShape};
 pub use copper::min_copper;
-pub use scheduled::{speed_scheduled, ScheduledFamily};
+pub use scheduled::{min_bus_voltage, speed_scheduled, ScheduledFamily};
 pub use voltage::{min_voltage, SlpOptions};
 
 use vr_core::{MagneticModel, Motor, SeparableModel, TorqueCoefficient};
@@ -31,6 +31,10 @@ pub enum Strategy {
     MinVoltage,
     /// Minimum copper loss under the bus voltage at a speed (the paper's "combined approach").
     SpeedScheduled,
+    /// The smallest peak of what the inverter really supplies, `|w dPhi/dx + r i|` (the ohmic drop
+    /// included, which (29)-(36) leave out), and the least lossy profile there. Not in
+    /// [`Strategy::ALL`] (it solves a speed-scheduled problem per bisection step).
+    MinBusVoltage,
     /// A classic torque-sharing shape.
     Classic(ClassicShape),
 }
@@ -52,6 +56,7 @@ impl Strategy {
             Strategy::MinCopper => "min-copper",
             Strategy::MinVoltage => "min-voltage",
             Strategy::SpeedScheduled => "speed-scheduled",
+            Strategy::MinBusVoltage => "min-bus-voltage",
             Strategy::Classic(ClassicShape::Linear) => "linear",
             Strategy::Classic(ClassicShape::Cubic) => "cubic",
             Strategy::Classic(ClassicShape::Sinusoidal) => "sinusoidal",
@@ -60,11 +65,12 @@ impl Strategy {
     }
     /// From the command-line name.
     pub fn from_cli_name(s: &str) -> Result<Self> {
-        Strategy::ALL.into_iter().find(|k| k.cli_name() == s).ok_or_else(|| {
+        Strategy::ALL.into_iter().chain([Strategy::MinBusVoltage]).find(|k| k.cli_name() == s).ok_or_else(|| {
             ControlError::out_of_range(
                 "strategy",
                 s,
-                "one of min-copper, min-voltage, speed-scheduled, linear, cubic, sinusoidal, exponential",
+                "one of min-copper, min-voltage, speed-scheduled, min-bus-voltage, linear, cubic, sinusoidal, \
+                 exponential",
             )
         })
     }
@@ -94,6 +100,9 @@ pub fn design<M: MagneticModel>(motor: &Motor<M>, strategy: Strategy, point: &De
             })?;
             speed_scheduled(motor, point.torque, point.speed, bus, point.samples, &SlpOptions::default())
         }
+        Strategy::MinBusVoltage => {
+            scheduled::min_bus_voltage(motor, point.torque, point.speed, point.samples, &SlpOptions::default())
+        }
         Strategy::Classic(shape) => classic(motor, shape, point.torque, point.samples, &ClassicOptions::default()),
     }
 }
@@ -104,7 +113,7 @@ pub fn design<M: MagneticModel>(motor: &Motor<M>, strategy: Strategy, point: &De
 /// again on twice the samples: a smooth profile keeps its peak slope (to second order), a jump
 /// doubles it, a square-root edge (`sqrt(T / h)` where `h` vanishes) multiplies it by 1.41.
 pub fn has_jump<M: MagneticModel>(motor: &Motor<M>, strategy: Strategy, point: &DesignPoint) -> Result<bool> {
-    if matches!(strategy, Strategy::MinVoltage | Strategy::SpeedScheduled) {
+    if matches!(strategy, Strategy::MinVoltage | Strategy::SpeedScheduled | Strategy::MinBusVoltage) {
         return Ok(false);
     }
     let coarse = design(motor, strategy, point)?;

@@ -86,6 +86,37 @@ pub fn speed_scheduled<M: MagneticModel>(
     Ok(SampledProfile { strategy: STRATEGY.into(), notes: vec![note], ..voltage })
 }
 
+/// The smallest true bus peak `max |w dPhi/dx + r i|` at `speed`, and the least lossy profile there
+/// ([`crate::design::Strategy::MinBusVoltage`]): bisection on the bus between what the ohmic drop of
+/// the copper optimum alone needs and the peak of the paper's voltage optimum, each step a
+/// speed-scheduled design (feasible or not), to 0.1 % of the bus.
+pub fn min_bus_voltage<M: MagneticModel>(
+    motor: &Motor<M>,
+    torque: f64,
+    speed: f64,
+    samples: usize,
+    options: &SlpOptions,
+) -> Result<SampledProfile> {
+    const NAME: &str = "min-bus-voltage";
+    let grid = Grid::new(motor, torque, speed, samples)?;
+    let voltage = super::min_voltage(motor, torque, speed, samples, options)?;
+    let mut hi = peak_bus_voltage(motor, &grid, speed, &voltage.flux_wb);
+    let mut best = SampledProfile { strategy: NAME.into(), ..voltage };
+    let mut lo = 0.0;
+    while hi - lo > 1e-3 * hi {
+        let mid = 0.5 * (lo + hi);
+        match speed_scheduled(motor, torque, speed, mid, samples, options) {
+            Ok(p) if p.notes.is_empty() && peak_bus_voltage(motor, &grid, speed, &p.flux_wb) <= mid => {
+                hi = peak_bus_voltage(motor, &grid, speed, &p.flux_wb);
+                best = SampledProfile { strategy: NAME.into(), ..p };
+            }
+            Ok(_) | Err(ControlError::BusTooLow { .. }) => lo = mid,
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(best)
+}
+
 /// Phase current at each sample of a profile (A).
 fn currents<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> Vec<f64> {
     phi.iter().enumerate().map(|(n, f)| motor.magnetics().current(grid.position(n), *f)).collect()
