@@ -287,3 +287,17 @@ fn a_run_says_what_it_could_not_do() {
     assert!(zero.torque_ripple_pp_percent.is_nan() && zero.torque_ripple_pp.is_finite());
     assert!(zero.warnings.iter().any(|w| w.starts_with("zero mean torque")), "{:?}", zero.warnings);
 }
+
+#[test]
+fn coulomb_friction_holds_the_rotor_instead_of_driving_it_backwards() {
+    // The velocity-step example: 20 N·m of friction, the reference 0 until 10 ms. A constant 20 N·m
+    // load drove the rotor to -1.2 rad/s before the step; friction cannot.
+    let f = file("rs1410-velocity-step.ron");
+    let mut d = f.into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?)).unwrap();
+    let (s, trace) = d.run(Some(50)).unwrap();
+    let trace = trace.unwrap();
+    let w = trace.header().iter().position(|h| h == "velocity").unwrap();
+    let min = trace.rows.iter().map(|r| r[w]).fold(f64::INFINITY, f64::min);
+    assert!(min >= -1e-6, "the rotor turned backwards: {min} rad/s");
+    assert!(s.final_speed_error < 0.01, "{s:?}");
+}

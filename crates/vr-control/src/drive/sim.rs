@@ -51,6 +51,15 @@ pub enum LoadTorque {
         /// N·m·s/rad or N·s/m.
         coefficient: f64,
     },
+    /// Coulomb friction: `torque` against the motion, `torque * sign(speed)`, taken up linearly
+    /// within `band` of standstill (a stiction band: at rest the friction holds a motor torque
+    /// below it and cannot drive the rotor backwards, as a constant load would).
+    Coulomb {
+        /// Friction torque or force (N·m or N), non-negative.
+        torque: f64,
+        /// Speed band of the linear take-up (rad/s or m/s), positive.
+        band: f64,
+    },
     /// `amplitude * sin(2π x / wavelength)`: a position-dependent load (e.g. gravity on a link).
     Position {
         /// Peak (N·m or N).
@@ -72,6 +81,7 @@ impl LoadTorque {
                 }
             }
             LoadTorque::Viscous { coefficient } => coefficient * w,
+            LoadTorque::Coulomb { torque, band } => torque * (w / band).clamp(-1.0, 1.0),
             LoadTorque::Position { amplitude, wavelength } => {
                 amplitude * (2.0 * std::f64::consts::PI * x / wavelength).sin()
             }

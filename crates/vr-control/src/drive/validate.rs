@@ -94,6 +94,10 @@ pub fn load(l: &Load) -> Result<()> {
                     non_negative("load.Inertia.torque.Step.at_s", at_s, "time in s")
                 }
                 LoadTorque::Viscous { coefficient } => finite("load.Inertia.torque.Viscous.coefficient", coefficient),
+                LoadTorque::Coulomb { torque, band } => {
+                    non_negative("load.Inertia.torque.Coulomb.torque", torque, "friction torque")?;
+                    positive("load.Inertia.torque.Coulomb.band", band, "speed band")
+                }
                 LoadTorque::Position { amplitude, wavelength } => {
                     finite("load.Inertia.torque.Position.amplitude", amplitude)?;
                     positive("load.Inertia.torque.Position.wavelength", wavelength, "length")
