@@ -81,3 +81,28 @@ fn identified_motor_file_is_valid_and_errors_name_file_and_line() {
     let (ok, _, err) = identify(&f, &t, "-1", &[]);
     assert!(!ok && err.contains("resistance"), "{err}");
 }
+
+#[test]
+fn a_tooth_count_the_data_contradict_is_reported_and_strict_refuses_a_poor_fit() {
+    let Some((f, t)) = campaign("rs1410") else {
+        eprintln!("shared campaigns not present: skipped");
+        return;
+    };
+    let run = |teeth: &str, more: &[&str]| {
+        let mut a = vec!["identify", "--flux", f.to_str().unwrap(), "--torque", t.to_str().unwrap()];
+        a.extend(["--teeth", teeth, "--phases", "3", "--resistance", "1.5"]);
+        a.extend_from_slice(more);
+        vrd(&a)
+    };
+    // 50 teeth: the positions cover a third of the period it implies.
+    let (ok, _, err) = run("50", &[]);
+    assert!(err.contains("contradict"), "{ok} {err}");
+    // 300 teeth: positions half a (true) step apart fall at one phase with different currents.
+    let (ok, _, err) = run("300", &[]);
+    assert!(ok && err.contains("contradict"), "{err}");
+    let (ok, _, err) = run("300", &["--strict"]);
+    assert!(!ok && err.contains("--strict"), "{err}");
+    // The right count: no warning, and --strict passes.
+    let (ok, _, err) = run("150", &["--strict"]);
+    assert!(ok && !err.contains("warning"), "{err}");
+}

@@ -71,6 +71,10 @@ pub struct IdentifyArgs {
     /// One JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Make a poor fit an error instead of a warning (torque error above 5 %, a tooth count the data
+    /// contradict), so that nothing is written with --out.
+    #[arg(long)]
+    pub strict: bool,
 }
 
 #[derive(Serialize)]
@@ -186,9 +190,17 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
         harmonics: a.harmonics,
         poly: a.poly,
     };
+    // A tooth count the data contradict makes any fit meaningless: say so with the fit's error.
+    let periodic = vr_drive::core::identify::flux_curves(&flux_rows, a.resistance)
+        .map(|c| vr_drive::core::identify::periodicity_warnings(&c, geometry.period()))
+        .unwrap_or_default();
     let id = identify(&flux_rows, &torque_rows, &opts).map_err(|e| {
         // Row indices from the library become CSV lines (header is line 1).
-        anyhow!("{}", relabel(&e.to_string(), &a.flux, a.torque.as_deref()))
+        let msg = relabel(&e.to_string(), &a.flux, a.torque.as_deref());
+        match periodic.first() {
+            Some(p) => anyhow!("{msg}; and {p}"),
+            None => anyhow!("{msg}"),
+        }
     })?;
     let seconds = t0.elapsed().as_secs_f64();
     // Fig. 10 at the aligned position (the curve nearest x = 0).
@@ -212,7 +224,17 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
         max_flux_wb: id.max_flux_wb,
         seconds,
     };
+    let mut poor = vr_drive::core::identify::periodicity_warnings(&id.curves, geometry.period());
     if j.torque_error_percent > 5.0 {
+        poor.push(format!("the separable model's torque error is {:.1} % (above 5 %)", j.torque_error_percent));
+    }
+    if a.strict && !poor.is_empty() {
+        return Err(anyhow!("{} (--strict)", poor.join("; ")));
+    }
+    for w in poor.iter().filter(|w| !w.starts_with("the separable model's torque error") || !periodic.is_empty()) {
+        eprintln!("warning: {w}");
+    }
+    if j.torque_error_percent > 5.0 && periodic.is_empty() {
         eprintln!(
             "warning: the separable model's torque error is {:.1} % (above 5 %): this motor is not separable \
              (saturation changes the torque shape); identify its flux map instead: `vrd identify --model \
@@ -316,6 +338,14 @@ fn run_flux_map(
         warnings: id.warnings.clone(),
         seconds,
     };
+    let mut poor = vr_drive::core::identify::periodicity_warnings(&id.curves, geometry.period());
+    if j.torque_error_percent.is_some_and(|e| e > 5.0) {
+        poor.push(format!("the flux map's torque error is {:.1} % (above 5 %)", id.torque_error_percent));
+    }
+    if a.strict && !poor.is_empty() {
+        return Err(anyhow!("{} (--strict)", poor.join("; ")));
+    }
+    let j = FluxMapJson { warnings: j.warnings.iter().cloned().chain(poor).collect(), ..j };
     for w in &j.warnings {
         eprintln!("warning: {w}");
     }

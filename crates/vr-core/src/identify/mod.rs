@@ -130,6 +130,55 @@ pub struct Identification {
     pub poly: usize,
 }
 
+/// What the flux experiment's positions say about the tooth period `period` they are said to have:
+/// warnings, empty when they agree. Positions covering well under one period (too few teeth given),
+/// or two positions one period apart (or nearly the same phase) whose flux curves differ (too many),
+/// contradict it.
+pub fn periodicity_warnings(curves: &[FluxCurve], period: f64) -> Vec<alloc::string::String> {
+    let mut out = Vec::new();
+    if curves.len() < 2 || !(period > 0.0) {
+        return out;
+    }
+    let xs: Vec<f64> = curves.iter().map(|c| c.position).collect();
+    let (lo, hi) = xs.iter().fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(*x), b.max(*x)));
+    let spacing = (hi - lo) / (xs.len() - 1) as f64;
+    let covered = hi - lo + spacing;
+    if covered < 0.8 * period {
+        out.push(alloc::format!(
+            "the flux experiment's positions cover {covered:.6} of the tooth period {period:.6} ({:.0} %): the \
+             teeth or pitch given contradict the data, which look periodic over {covered:.6}",
+            100.0 * covered / period
+        ));
+        return out;
+    }
+    // The peak current of each curve (the position's signature under the same voltage), against the
+    // others at the same phase.
+    let peak = |c: &FluxCurve| c.current_corrected_a.iter().fold(0.0f64, |m, p| m.max(p.abs()));
+    let scale = curves.iter().map(peak).fold(0.0f64, f64::max).max(1e-300);
+    let mut worst = (0.0f64, 0.0, 0.0);
+    for (a, ca) in curves.iter().enumerate() {
+        for cb in &curves[a + 1..] {
+            let d = (cb.position - ca.position).rem_euclid(period);
+            if d.min(period - d) < 0.02 * period {
+                let diff = (peak(ca) - peak(cb)).abs() / scale;
+                if diff > worst.0 {
+                    worst = (diff, ca.position, cb.position);
+                }
+            }
+        }
+    }
+    if worst.0 > 0.05 {
+        out.push(alloc::format!(
+            "positions {} and {} are at the same phase of the tooth period {period:.6}, but their peak currents \
+             differ by {:.0} %: the teeth or pitch given contradict the data",
+            worst.1,
+            worst.2,
+            100.0 * worst.0
+        ));
+    }
+    out
+}
+
 fn bad(field: &str, value: impl ToString, expected: &str) -> CoreError {
     CoreError::out_of_range(field, value, expected)
 }
