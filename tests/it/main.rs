@@ -6,6 +6,7 @@ mod design_tools;
 mod drive;
 mod examples;
 mod files;
+mod hardening;
 mod identify;
 mod limits;
 mod model;

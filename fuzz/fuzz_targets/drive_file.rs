@@ -1,0 +1,20 @@
+//! A drive file, any text, on the built-in RS-1410: parsed, validated and, when valid and short,
+//! built and run for at most a few milliseconds; never a panic.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+use vr_drive::control::drive::{parse_drive_file, MotorSource};
+
+fuzz_target!(|data: &[u8]| {
+    let Ok(text) = std::str::from_utf8(data) else { return };
+    let Ok(mut f) = parse_drive_file(text) else { return };
+    // Bounded work per input: a short run, small designs.
+    f.duration_s = f.duration_s.min(2e-3);
+    f.motor = MotorSource::Builtin("rs1410".into());
+    let Ok(mut d) = f.into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?)) else {
+        return;
+    };
+    if d.planned_steps() <= 20_000 {
+        let _ = d.run(None);
+    }
+});
