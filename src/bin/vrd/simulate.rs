@@ -152,12 +152,22 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
     if a.json {
         println!("{}", serde_json::to_string(&s)?);
     } else {
+        let kind = vr_drive::core::PhaseGeometry::kind(drive.plant.geometry());
+        let (tu, su) = (kind.torque_unit(), kind.speed_unit());
+        let load = match drive.load {
+            Load::ConstantSpeed { speed } => format!("held at {speed} {su}"),
+            Load::Inertia { .. } => format!("free (mean {:.4} {su})", s.speed_mean),
+        };
         println!("{} + {} on {}", drive.feedforward.name(), drive.inner.name(), drive.plant.name());
-        println!("  torque mean        {:.3}", s.torque_mean);
+        println!(
+            "  {} s, speed {load}, bus {} V, mean command {:.3} {tu}",
+            drive.duration_s, drive.inverter.bus_voltage_v, s.torque_command_mean
+        );
+        println!("  torque mean        {:.3} {tu}", s.torque_mean);
         if s.torque_ripple_pp_percent.is_finite() {
             println!("  torque ripple      {:.3} % p-p", s.torque_ripple_pp_percent);
         } else {
-            println!("  torque ripple      {:.4} p-p (zero mean: no percentage)", s.torque_ripple_pp);
+            println!("  torque ripple      {:.4} {tu} p-p (zero mean: no percentage)", s.torque_ripple_pp);
         }
         println!("  max switching      {:.0} Hz", s.max_switching_hz);
         println!("  copper loss        {:.2} W", s.copper_loss_w);
