@@ -17,6 +17,8 @@
 
 use std::path::Path;
 
+use vr_control::drive::{Drive, DriveFile, MotorSource};
+
 use vr_core::file::TableKind;
 use vr_core::tabulated::{TableData, TableRow};
 use vr_core::{CoreError, Magnetics, Motor, Result};
@@ -216,4 +218,66 @@ mod tests {
         let e = parse_table("position_mdeg,current_a,flux_wb\n0,0,0\n", "f.csv", TableKind::Flux).unwrap_err();
         assert!(e.to_string().contains("mdeg"), "{e}");
     }
+}
+
+/// The motor of a drive file, resolved as the command line resolves it: a `File` relative to the
+/// drive file's folder `base` (flux maps relative to the motor file), a `Builtin` by name
+/// (`rs1410`, `linear-example`), an `Inline` motor (its tables relative to `base`). An error inside
+/// a motor file names that file (and its line and column).
+pub fn motor_resolver(base: &Path) -> impl Fn(&MotorSource) -> vr_control::Result<Motor<Magnetics>> + '_ {
+    move |src| match src {
+        MotorSource::Builtin(name) => {
+            let text = match name.as_str() {
+                "rs1410" => vr_rs1410::RS1410_RON,
+                "linear-example" => vr_linear::LINEAR_EXAMPLE_RON,
+                other => {
+                    return Err(vr_control::ControlError::out_of_range(
+                        "motor.Builtin",
+                        other,
+                        "rs1410 or linear-example",
+                    ))
+                }
+            };
+            Ok(motor_from_text(text, base)?)
+        }
+        MotorSource::File(f) => {
+            let p = base.join(f);
+            load_motor(&p).map_err(|e| {
+                let m = e.to_string();
+                vr_control::ControlError::InFile(match e {
+                    // A table error names its own file already.
+                    vr_core::CoreError::Table { .. } => m,
+                    _ if m.starts_with(|c: char| c.is_ascii_digit()) => format!("{}:{m}", p.display()),
+                    _ => format!("{}: {m}", p.display()),
+                })
+            })
+        }
+        MotorSource::Inline(m) => Ok(m.clone().into_motor_with(|f, kind| read_table(&base.join(f), kind))?),
+    }
+}
+
+/// Read and parse a drive file (at most 16 MB); errors are `FILE:LINE:COLUMN: ...`.
+pub fn read_drive_file(path: &Path) -> std::result::Result<DriveFile, String> {
+    let text = read_limited(path, 16 << 20).map_err(|e| format!("{}: {e}", path.display()))?;
+    vr_control::drive::parse_drive_file(&text).map_err(|e| format!("{}:{e}", path.display()))
+}
+
+/// Build the drive of a parsed drive file read from `path` (motor files relative to it).
+pub fn build_drive(path: &Path, file: DriveFile) -> std::result::Result<Drive<Magnetics>, String> {
+    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    file.into_drive(motor_resolver(&base)).map_err(|e| match e {
+        vr_control::ControlError::InFile(m) => format!("{m} (the motor of {})", path.display()),
+        e => format!("{}: {e}", path.display()),
+    })
+}
+
+/// Load a drive file from disk and build it, as `vrd simulate` does.
+///
+/// ```
+/// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs/rs1410-best.ron");
+/// let drive = vr_drive::tables::load_drive(&path).unwrap();
+/// assert_eq!(drive.plant.n_phases(), 3);
+/// ```
+pub fn load_drive(path: &Path) -> std::result::Result<Drive<Magnetics>, String> {
+    build_drive(path, read_drive_file(path)?)
 }

@@ -100,7 +100,7 @@ pub fn run(out: &Path) -> Result<()> {
             f.load = Load::ConstantSpeed { speed };
             // The adaptive drive fits its model every 10 ms: let it settle within the first quarter.
             f.duration_s = if text == MISMATCH { 0.08 } else { 0.04 };
-            let mut d = f.into_drive(crate::simulate::resolver(Path::new(".")))?;
+            let mut d = f.into_drive(vr_drive::tables::motor_resolver(Path::new(".")))?;
             let trace_it = speed == PI && (text == SLIDING || text == BEST);
             let (s, trace) = d.run(if trace_it { Some(1) } else { None })?;
             if let Some(tr) = trace {

@@ -3,8 +3,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, Context, Result};
-use vr_drive::control::drive::{parse_drive_file, Drive, DriveFile, Load, MotorSource, TorqueCommand, Trace};
-use vr_drive::core::{Magnetics, Motor};
+use vr_drive::control::drive::{Drive, DriveFile, Load, TorqueCommand, Trace};
+use vr_drive::core::Magnetics;
 
 use crate::plot::{draw, Panel, Series};
 
@@ -39,54 +39,14 @@ pub struct SimulateArgs {
     pub max_steps: Option<u64>,
 }
 
-/// Resolve a drive file's motor source relative to the file's folder.
-pub fn resolver(base: &Path) -> impl Fn(&MotorSource) -> vr_drive::control::Result<Motor<Magnetics>> + '_ {
-    move |src| {
-        let (text, dir) = match src {
-            MotorSource::Builtin(name) => match name.as_str() {
-                "rs1410" => (vr_drive::rs1410::RS1410_RON.to_string(), base.to_path_buf()),
-                "linear-example" => (vr_drive::linear::LINEAR_EXAMPLE_RON.to_string(), base.to_path_buf()),
-                other => {
-                    return Err(vr_drive::control::ControlError::out_of_range(
-                        "motor.Builtin",
-                        other,
-                        "rs1410 or linear-example",
-                    ))
-                }
-            },
-            MotorSource::File(f) => {
-                let p = base.join(f);
-                return vr_drive::tables::load_motor(&p).map_err(|e| {
-                    let m = e.to_string();
-                    vr_drive::control::ControlError::InFile(match e {
-                        // A table error names its own file already.
-                        vr_drive::core::CoreError::Table { .. } => m,
-                        _ if m.starts_with(|c: char| c.is_ascii_digit()) => format!("{}:{m}", p.display()),
-                        _ => format!("{}: {m}", p.display()),
-                    })
-                });
-            }
-            MotorSource::Inline(m) => {
-                return Ok(m.clone().into_motor_with(|f, kind| vr_drive::tables::read_table(&base.join(f), kind))?)
-            }
-        };
-        Ok(vr_drive::tables::motor_from_text(&text, &dir)?)
-    }
-}
-
-/// Parse a drive file with the command-line overrides applied.
+/// Read and parse a drive file (the facade's loader: size-capped, line and column on error).
 pub fn load_drive_file(path: &Path) -> Result<DriveFile> {
-    let text = crate::read_text(path)?;
-    parse_drive_file(&text).map_err(|e| anyhow!("{}:{e}", path.display()))
+    vr_drive::tables::read_drive_file(path).map_err(|e| anyhow!("{e}"))
 }
 
-/// Build a drive from its file.
+/// Build a drive from its file (motor files relative to it, flux maps, built-in motors by name).
 pub fn build(path: &Path, file: DriveFile) -> Result<Drive<Magnetics>> {
-    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    file.into_drive(resolver(&base)).map_err(|e| match e {
-        vr_drive::control::ControlError::InFile(m) => anyhow!("{m} (the motor of {})", path.display()),
-        e => anyhow!("{}: {e}", path.display()),
-    })
+    vr_drive::tables::build_drive(path, file).map_err(|e| anyhow!("{e}"))
 }
 
 pub fn run(a: &SimulateArgs) -> Result<()> {
