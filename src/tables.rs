@@ -186,40 +186,6 @@ pub fn load_motor(path: &Path) -> Result<Motor<Magnetics>> {
     motor_from_text(&text, &base)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn columns_and_units_are_found_by_name() {
-        let t =
-            parse_table("Moving1.Position[deg],I_aa[A],FluxLinkage(A)[Wb]\n10,0,0\n10,2,0.1\n", "f", TableKind::Flux)
-                .unwrap();
-        assert!((t.rows[1].position - 10f64.to_radians()).abs() < 1e-15);
-        assert_eq!((t.rows[1].current_a, t.rows[1].value, t.rows[1].line), (2.0, 0.1, 3));
-        let t = parse_table("flux_mwb;current_a;position_mm\n1.5;2;3\n", "f", TableKind::Flux).unwrap();
-        assert_eq!(t.rows[0].value, 1.5e-3);
-        assert!((t.rows[0].position - 3e-3).abs() < 1e-18);
-        let t = parse_table("position_rad,current_a,flux_wb\n0.5,1,0.2\n", "f", TableKind::Flux).unwrap();
-        assert_eq!(t.position_scale, 1.0);
-        let t = parse_table("pos (deg),i (A),torque [Nm]\n1,2,3\n", "f", TableKind::Torque).unwrap();
-        assert_eq!(t.rows[0].value, 3.0);
-    }
-
-    #[test]
-    fn bad_files_name_the_line() {
-        let e = parse_table("position_deg,current_a,flux_wb\n0,0,0\n0,1,x\n", "f.csv", TableKind::Flux).unwrap_err();
-        assert!(e.to_string().starts_with("f.csv:3:"), "{e}");
-        let e = parse_table("a,b,c\n0,0,0\n", "f.csv", TableKind::Flux).unwrap_err();
-        assert!(e.to_string().contains("no flux-linkage column"), "{e}");
-        let e = parse_table("position_furlong,current_a,flux_wb\n0,0,0\n", "f.csv", TableKind::Flux).unwrap_err();
-        assert!(e.to_string().contains("furlong"), "{e}");
-        // Millidegrees are not degrees: refused rather than read 1000 times too large.
-        let e = parse_table("position_mdeg,current_a,flux_wb\n0,0,0\n", "f.csv", TableKind::Flux).unwrap_err();
-        assert!(e.to_string().contains("mdeg"), "{e}");
-    }
-}
-
 /// The motor of a drive file, resolved as the command line resolves it: a `File` relative to the
 /// drive file's folder `base` (flux maps relative to the motor file), a `Builtin` by name
 /// (`rs1410`, `linear-example`), an `Inline` motor (its tables relative to `base`). An error inside
@@ -280,4 +246,38 @@ pub fn build_drive(path: &Path, file: DriveFile) -> std::result::Result<Drive<Ma
 /// ```
 pub fn load_drive(path: &Path) -> std::result::Result<Drive<Magnetics>, String> {
     build_drive(path, read_drive_file(path)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn columns_and_units_are_found_by_name() {
+        let t =
+            parse_table("Moving1.Position[deg],I_aa[A],FluxLinkage(A)[Wb]\n10,0,0\n10,2,0.1\n", "f", TableKind::Flux)
+                .unwrap();
+        assert!((t.rows[1].position - 10f64.to_radians()).abs() < 1e-15);
+        assert_eq!((t.rows[1].current_a, t.rows[1].value, t.rows[1].line), (2.0, 0.1, 3));
+        let t = parse_table("flux_mwb;current_a;position_mm\n1.5;2;3\n", "f", TableKind::Flux).unwrap();
+        assert_eq!(t.rows[0].value, 1.5e-3);
+        assert!((t.rows[0].position - 3e-3).abs() < 1e-18);
+        let t = parse_table("position_rad,current_a,flux_wb\n0.5,1,0.2\n", "f", TableKind::Flux).unwrap();
+        assert_eq!(t.position_scale, 1.0);
+        let t = parse_table("pos (deg),i (A),torque [Nm]\n1,2,3\n", "f", TableKind::Torque).unwrap();
+        assert_eq!(t.rows[0].value, 3.0);
+    }
+
+    #[test]
+    fn bad_files_name_the_line() {
+        let e = parse_table("position_deg,current_a,flux_wb\n0,0,0\n0,1,x\n", "f.csv", TableKind::Flux).unwrap_err();
+        assert!(e.to_string().starts_with("f.csv:3:"), "{e}");
+        let e = parse_table("a,b,c\n0,0,0\n", "f.csv", TableKind::Flux).unwrap_err();
+        assert!(e.to_string().contains("no flux-linkage column"), "{e}");
+        let e = parse_table("position_furlong,current_a,flux_wb\n0,0,0\n", "f.csv", TableKind::Flux).unwrap_err();
+        assert!(e.to_string().contains("furlong"), "{e}");
+        // Millidegrees are not degrees: refused rather than read 1000 times too large.
+        let e = parse_table("position_mdeg,current_a,flux_wb\n0,0,0\n", "f.csv", TableKind::Flux).unwrap_err();
+        assert!(e.to_string().contains("mdeg"), "{e}");
+    }
 }
