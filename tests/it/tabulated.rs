@@ -572,3 +572,33 @@ fn a_speed_scheduled_feedforward_on_a_flux_map_is_leveled_not_scaled() {
         assert!(100.0 * (mx - mn) / command < 2.0, "command {command}: ripple {} %", 100.0 * (mx - mn) / command);
     }
 }
+
+#[test]
+fn vrd_info_reports_the_torque_file_cross_check_of_a_motor_file() {
+    // A motor file with `torque_file`, the tool's torque written with the opposite sign convention:
+    // `vrd info --json` compares it with the model's co-energy torque and says the sign is flipped.
+    let dir = std::env::temp_dir().join(format!("vrd-tqfile-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let a = AnalyticSrm::SRM_8_6;
+    std::fs::write(dir.join("flux.csv"), a.table(60, 21, 0.0)).unwrap();
+    let mut t = String::from("position_deg,current_a,torque_nm\n");
+    for k in 0..60 {
+        let deg = k as f64;
+        for i in [4.0, 8.0, 12.0, 16.0, 20.0] {
+            t.push_str(&format!("{deg},{i},{}\n", -a.torque(f64::to_radians(deg), i)));
+        }
+    }
+    std::fs::write(dir.join("torque.csv"), t).unwrap();
+    let motor = "Motor(name: \"8/6 with torque\", geometry: Rotating(teeth: 6, phases: 4), resistance_ohm: 0.5, \
+                 magnetics: Tabulated(file: \"flux.csv\", torque_file: \"torque.csv\"), flux_limit_wb: 0.6, \
+                 mechanics: Rotor(inertia_kg_m2: 0.01, damping_nm_s_per_rad: 0.0))";
+    std::fs::write(dir.join("m.ron"), motor).unwrap();
+    let (ok, out, err) = crate::cli::vrd(&["info", dir.join("m.ron").to_str().unwrap(), "--json"]);
+    assert!(ok, "{err}");
+    let j: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let c = &j["torque_check"];
+    assert_eq!(c["points"], 300, "{j}");
+    assert_eq!(c["sign_flipped"], true, "{j}");
+    assert!(c["rms_percent"].as_f64().unwrap() < 1.0, "{j}");
+    std::fs::remove_dir_all(&dir).ok();
+}
