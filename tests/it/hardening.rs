@@ -228,3 +228,26 @@ fn every_reproducer_of_the_hardening_issue_is_refused_by_name() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn outputs_never_replace_an_input_and_a_failed_write_names_the_file() {
+    let dir = std::env::temp_dir().join(format!("vrd-out-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let m = dir.join("m.ron");
+    std::fs::write(&m, vr_drive::rs1410::RS1410_RON).unwrap();
+    let ms = m.to_str().unwrap();
+    let (ok, _, err) = vrd(&["profile", ms, "--strategy", "min-copper", "--torque", "100", "--csv", ms]);
+    assert!(!ok && err.contains("also an input"), "{err}");
+    assert_eq!(std::fs::read_to_string(&m).unwrap(), vr_drive::rs1410::RS1410_RON);
+    // A device is written in place (never renamed over), and its failure names it.
+    if std::path::Path::new("/dev/full").exists() {
+        let (ok, _, err) = vrd(&["profile", ms, "--strategy", "min-copper", "--torque", "100", "--csv", "/dev/full"]);
+        assert!(!ok && err.contains("/dev/full"), "{err}");
+        assert!(!std::fs::metadata("/dev/full").unwrap().is_file(), "/dev/full was replaced by a file");
+    }
+    // A write that cannot happen leaves no partial file behind.
+    let (ok, _, _) =
+        vrd(&["profile", ms, "--strategy", "min-copper", "--torque", "100", "--csv", "/nonexistent-dir/p.csv"]);
+    assert!(!ok);
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -30,7 +30,8 @@ pub fn run<M: MagneticModel>(
         MotionKind::Linear => ("position_m", "force_n"),
     };
     let path = out.join("flux_experiment.csv");
-    let mut w = csv::Writer::from_path(&path).with_context(|| format!("cannot write {}", path.display()))?;
+    let mut w = crate::output::csv_writer();
+    let out_path = &path;
     w.write_record([pos, "time_s", "voltage_v", "current_a"])?;
     for r in &flux {
         w.write_record([
@@ -40,13 +41,14 @@ pub fn run<M: MagneticModel>(
             format!("{:.6}", r.current_a),
         ])?;
     }
-    w.flush()?;
+    crate::output::finish_csv(w, out_path)?;
     let path = out.join("torque_experiment.csv");
-    let mut w = csv::Writer::from_path(&path).with_context(|| format!("cannot write {}", path.display()))?;
+    let mut w = crate::output::csv_writer();
+    let out_path = &path;
     w.write_record([pos, "current_a", tq])?;
     for r in &torque {
         w.write_record([format!("{}", r.position), format!("{:.6}", r.current_a), format!("{:.6}", r.torque)])?;
     }
-    w.flush()?;
+    crate::output::finish_csv(w, out_path)?;
     Ok((flux, torque))
 }

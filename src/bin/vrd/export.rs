@@ -3,7 +3,7 @@
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, Result};
 use vr_drive::control::design::{design, DesignPoint, Strategy};
 use vr_drive::core::PhaseGeometry;
 
@@ -211,7 +211,7 @@ fn listf(v: &[f64]) -> String {
 pub fn run(a: &ExportArgs) -> Result<()> {
     let text = render(a)?;
     match &a.out {
-        Some(f) => std::fs::write(f, text).with_context(|| format!("cannot write {}", f.display()))?,
+        Some(f) => crate::output::write_atomic(f, &[], text.as_bytes())?,
         None => print!("{text}"),
     }
     Ok(())

@@ -99,6 +99,7 @@ const MAX_CSV_BYTES: u64 = 512 << 20;
 /// Read a CSV whose header must be exactly `columns` (the first may also be `alt_first`, the last `alt_last`).
 fn read_csv(path: &Path, columns: &[&str], alts: &[(usize, &str)]) -> Result<Vec<Vec<f64>>> {
     // 512 MB is some 13 million samples, hundreds of times a real campaign.
+    output::register_input(path);
     let text = vr_drive::tables::read_limited(path, MAX_CSV_BYTES).map_err(|e| anyhow!("{}: {e}", path.display()))?;
     let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
     let header = rdr.headers().with_context(|| format!("{}: cannot read the header", path.display()))?.clone();

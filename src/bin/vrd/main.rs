@@ -157,6 +157,16 @@ pub struct DesignArgs {
 }
 
 fn main() -> ExitCode {
+    // A reader that closes the pipe early (`vrd ... | head`) ends the output, not the program with a
+    // panic: `println!` panics on a closed stdout, and this quiet exit is what Unix tools do.
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let msg = info.payload().downcast_ref::<String>().map(String::as_str).unwrap_or("");
+        if msg.contains("failed printing to stdout") {
+            std::process::exit(0);
+        }
+        default_hook(info);
+    }));
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo { out } => demo::run(&out),
@@ -228,6 +238,7 @@ pub fn read_text(path: &Path) -> Result<String> {
 /// Load and validate a motor file; errors are prefixed with the file name (and line:column), and
 /// what building it noticed goes to stderr.
 pub fn load_motor(path: &Path) -> Result<vr_drive::core::Motor<vr_drive::core::Magnetics>> {
+    output::register_input(path);
     let m = vr_drive::tables::load_motor(path).map_err(|e| match e {
         vr_drive::core::CoreError::Table { .. } => anyhow::anyhow!("{e}"),
         e => {

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
 use vr_drive::control::design::Strategy;
@@ -96,11 +96,12 @@ pub fn run(a: &MapArgs) -> Result<()> {
     let points = compute(&motor, &strategies, &torques, &speeds, a.bus_voltage, a.samples, &each);
     bar.finish_and_clear();
     if let Some(f) = &a.csv {
-        let mut w = csv::Writer::from_path(f).with_context(|| format!("cannot write {}", f.display()))?;
+        let mut w = crate::output::csv_writer();
+        let out_path = f;
         for p in &points {
             w.serialize(p)?;
         }
-        w.flush()?;
+        crate::output::finish_csv(w, out_path)?;
     }
     if let Some(f) = &a.plot {
         plot(&points, &strategies, &torques, &speeds, a.bus_voltage, f)?;
@@ -146,60 +147,64 @@ fn plot(
     path: &Path,
 ) -> Result<()> {
     let rows = strategies.len() as u32;
-    let root = SVGBackend::new(path, (800, 320 * rows)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
-    let areas = root.split_evenly((strategies.len(), 1));
-    let (w0, w1) = (speeds[0], *speeds.last().unwrap_or(&speeds[0]));
-    let (t0, t1) = (torques[0], *torques.last().unwrap_or(&torques[0]));
-    let dw = if speeds.len() > 1 { (w1 - w0) / (speeds.len() - 1) as f64 } else { 1.0 };
-    let dt = if torques.len() > 1 { (t1 - t0) / (torques.len() - 1) as f64 } else { 1.0 };
-    for (area, s) in areas.iter().zip(strategies) {
-        let pts: Vec<&MapPoint> = points.iter().filter(|p| p.strategy == s.cli_name()).collect();
-        let (lmin, lmax) = pts
-            .iter()
-            .filter(|p| p.feasible)
-            .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.mean_copper_loss_w), b.max(p.mean_copper_loss_w)));
-        let mut chart = ChartBuilder::on(area)
-            .caption(
-                format!("{}: mean copper loss (W), grey = infeasible at {bus} V", s.cli_name()),
-                ("sans-serif", 15),
-            )
-            .margin(8)
-            .x_label_area_size(32)
-            .y_label_area_size(56)
-            .build_cartesian_2d((w0 - 0.5 * dw)..(w1 + 0.5 * dw), (t0 - 0.5 * dt)..(t1 + 0.5 * dt))
-            .map_err(|e| anyhow!("plot: {e}"))?;
-        chart
-            .configure_mesh()
-            .x_desc("speed")
-            .y_desc("torque")
-            .disable_mesh()
-            .draw()
-            .map_err(|e| anyhow!("plot: {e}"))?;
-        chart
-            .draw_series(pts.iter().map(|p| {
-                let color = if p.feasible {
-                    let f = if lmax > lmin { (p.mean_copper_loss_w - lmin) / (lmax - lmin) } else { 0.5 };
-                    HSLColor(0.66 - 0.66 * f, 0.8, 0.5).to_rgba()
-                } else {
-                    RGBAColor(200, 200, 200, 1.0)
-                };
-                Rectangle::new(
-                    [(p.speed - 0.5 * dw, p.torque - 0.5 * dt), (p.speed + 0.5 * dw, p.torque + 0.5 * dt)],
-                    color.filled(),
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (800, 320 * rows)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
+        let areas = root.split_evenly((strategies.len(), 1));
+        let (w0, w1) = (speeds[0], *speeds.last().unwrap_or(&speeds[0]));
+        let (t0, t1) = (torques[0], *torques.last().unwrap_or(&torques[0]));
+        let dw = if speeds.len() > 1 { (w1 - w0) / (speeds.len() - 1) as f64 } else { 1.0 };
+        let dt = if torques.len() > 1 { (t1 - t0) / (torques.len() - 1) as f64 } else { 1.0 };
+        for (area, s) in areas.iter().zip(strategies) {
+            let pts: Vec<&MapPoint> = points.iter().filter(|p| p.strategy == s.cli_name()).collect();
+            let (lmin, lmax) = pts
+                .iter()
+                .filter(|p| p.feasible)
+                .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.mean_copper_loss_w), b.max(p.mean_copper_loss_w)));
+            let mut chart = ChartBuilder::on(area)
+                .caption(
+                    format!("{}: mean copper loss (W), grey = infeasible at {bus} V", s.cli_name()),
+                    ("sans-serif", 15),
                 )
-            }))
-            .map_err(|e| anyhow!("plot: {e}"))?;
-        // The feasibility boundary: the highest feasible speed at each torque.
-        let boundary: Vec<(f64, f64)> = torques
-            .iter()
-            .filter_map(|t| {
-                let w = pts.iter().filter(|p| p.torque == *t && p.feasible).map(|p| p.speed).fold(f64::NAN, f64::max);
-                (!w.is_nan()).then_some((w + 0.5 * dw, *t))
-            })
-            .collect();
-        chart.draw_series(LineSeries::new(boundary, BLACK.stroke_width(3))).map_err(|e| anyhow!("plot: {e}"))?;
+                .margin(8)
+                .x_label_area_size(32)
+                .y_label_area_size(56)
+                .build_cartesian_2d((w0 - 0.5 * dw)..(w1 + 0.5 * dw), (t0 - 0.5 * dt)..(t1 + 0.5 * dt))
+                .map_err(|e| anyhow!("plot: {e}"))?;
+            chart
+                .configure_mesh()
+                .x_desc("speed")
+                .y_desc("torque")
+                .disable_mesh()
+                .draw()
+                .map_err(|e| anyhow!("plot: {e}"))?;
+            chart
+                .draw_series(pts.iter().map(|p| {
+                    let color = if p.feasible {
+                        let f = if lmax > lmin { (p.mean_copper_loss_w - lmin) / (lmax - lmin) } else { 0.5 };
+                        HSLColor(0.66 - 0.66 * f, 0.8, 0.5).to_rgba()
+                    } else {
+                        RGBAColor(200, 200, 200, 1.0)
+                    };
+                    Rectangle::new(
+                        [(p.speed - 0.5 * dw, p.torque - 0.5 * dt), (p.speed + 0.5 * dw, p.torque + 0.5 * dt)],
+                        color.filled(),
+                    )
+                }))
+                .map_err(|e| anyhow!("plot: {e}"))?;
+            // The feasibility boundary: the highest feasible speed at each torque.
+            let boundary: Vec<(f64, f64)> = torques
+                .iter()
+                .filter_map(|t| {
+                    let w =
+                        pts.iter().filter(|p| p.torque == *t && p.feasible).map(|p| p.speed).fold(f64::NAN, f64::max);
+                    (!w.is_nan()).then_some((w + 0.5 * dw, *t))
+                })
+                .collect();
+            chart.draw_series(LineSeries::new(boundary, BLACK.stroke_width(3))).map_err(|e| anyhow!("plot: {e}"))?;
+        }
+        root.present().map_err(|e| anyhow!("plot: {e}"))?;
     }
-    root.present().map_err(|e| anyhow!("plot: {e}"))?;
-    Ok(())
+    crate::output::write_atomic(path, &[], svg.as_bytes())
 }

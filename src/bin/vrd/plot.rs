@@ -31,54 +31,57 @@ const COLORS: [RGBColor; 6] = [
 /// Draw `panels` one above the other into an SVG file.
 pub fn draw(path: &Path, panels: &[Panel]) -> Result<()> {
     let height = 260 * panels.len() as u32;
-    let root = SVGBackend::new(path, (900, height)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
-    let areas = root.split_evenly((panels.len(), 1));
-    for (area, panel) in areas.iter().zip(panels) {
-        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-        for s in &panel.series {
-            for &(x, y) in &s.points {
-                if x.is_finite() && y.is_finite() {
-                    x0 = x0.min(x);
-                    x1 = x1.max(x);
-                    y0 = y0.min(y);
-                    y1 = y1.max(y);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
+        let areas = root.split_evenly((panels.len(), 1));
+        for (area, panel) in areas.iter().zip(panels) {
+            let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+            for s in &panel.series {
+                for &(x, y) in &s.points {
+                    if x.is_finite() && y.is_finite() {
+                        x0 = x0.min(x);
+                        x1 = x1.max(x);
+                        y0 = y0.min(y);
+                        y1 = y1.max(y);
+                    }
                 }
             }
-        }
-        if !(x1 > x0) {
-            x1 = x0 + 1.0;
-        }
-        let pad = 0.05 * (y1 - y0).max(1e-9);
-        let (y0, y1) = (y0 - pad, y1 + pad);
-        let mut chart = ChartBuilder::on(area)
-            .caption(&panel.title, ("sans-serif", 16))
-            .margin(8)
-            .x_label_area_size(32)
-            .y_label_area_size(64)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|e| anyhow!("plot: {e}"))?;
-        chart
-            .configure_mesh()
-            .x_desc(&panel.x_label)
-            .y_desc(&panel.y_label)
-            .draw()
-            .map_err(|e| anyhow!("plot: {e}"))?;
-        for (k, s) in panel.series.iter().enumerate() {
-            let c = COLORS[k % COLORS.len()];
+            if !(x1 > x0) {
+                x1 = x0 + 1.0;
+            }
+            let pad = 0.05 * (y1 - y0).max(1e-9);
+            let (y0, y1) = (y0 - pad, y1 + pad);
+            let mut chart = ChartBuilder::on(area)
+                .caption(&panel.title, ("sans-serif", 16))
+                .margin(8)
+                .x_label_area_size(32)
+                .y_label_area_size(64)
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(|e| anyhow!("plot: {e}"))?;
             chart
-                .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
-                .map_err(|e| anyhow!("plot: {e}"))?
-                .label(s.label.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+                .configure_mesh()
+                .x_desc(&panel.x_label)
+                .y_desc(&panel.y_label)
+                .draw()
+                .map_err(|e| anyhow!("plot: {e}"))?;
+            for (k, s) in panel.series.iter().enumerate() {
+                let c = COLORS[k % COLORS.len()];
+                chart
+                    .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
+                    .map_err(|e| anyhow!("plot: {e}"))?
+                    .label(s.label.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| anyhow!("plot: {e}"))?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| anyhow!("plot: {e}"))?;
+        root.present().map_err(|e| anyhow!("plot: {e}"))?;
     }
-    root.present().map_err(|e| anyhow!("plot: {e}"))?;
-    Ok(())
+    crate::output::write_atomic(path, &[], svg.as_bytes())
 }

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, Result};
 use serde::Serialize;
 use vr_drive::control::design::{design, DesignPoint, ScheduledFamily, SlpOptions, Strategy};
 use vr_drive::control::SampledProfile;
@@ -164,7 +164,8 @@ fn run_family(args: &ProfileArgs, motor: &Motor<Magnetics>, range: &str) -> Resu
     let profiles: Vec<ProfileJson> =
         family.profiles.iter().zip(&family.speeds).map(|(p, w)| json_of(motor, p, *w, 0.0, false)).collect();
     if let Some(path) = &args.csv {
-        let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot write {}", path.display()))?;
+        let mut w = crate::output::csv_writer();
+        let out_path = path;
         let mut header = vec!["position".to_string()];
         header.extend(family.speeds.iter().map(|s| format!("flux_wb_at_{s}")));
         w.write_record(&header)?;
@@ -174,7 +175,7 @@ fn run_family(args: &ProfileArgs, motor: &Motor<Magnetics>, range: &str) -> Resu
             row.extend(family.profiles.iter().map(|p| p.flux_wb[n].to_string()));
             w.write_record(&row)?;
         }
-        w.flush()?;
+        crate::output::finish_csv(w, out_path)?;
     }
     if args.json {
         let j = FamilyJson {
@@ -228,13 +229,14 @@ fn json_of(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64, seconds: f6
 
 /// The contract's profile CSV: `position,flux_wb,current_a` for phase 0.
 pub fn write_csv(motor: &Motor<Magnetics>, p: &SampledProfile, path: &Path) -> Result<()> {
-    let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot write {}", path.display()))?;
+    let mut w = crate::output::csv_writer();
+    let out_path = path;
     w.write_record(["position", "flux_wb", "current_a"])?;
     let i = p.current_a(motor);
     for (n, (f, c)) in p.flux_wb.iter().zip(&i).enumerate() {
         w.write_record([format!("{}", p.position(n)), format!("{f}"), format!("{c}")])?;
     }
-    w.flush()?;
+    crate::output::finish_csv(w, out_path)?;
     Ok(())
 }
 

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, Result};
 use vr_drive::control::drive::{Drive, DriveFile, Load, TorqueCommand, Trace};
 use vr_drive::core::Magnetics;
 
@@ -41,6 +41,7 @@ pub struct SimulateArgs {
 
 /// Read and parse a drive file (the facade's loader: size-capped, line and column on error).
 pub fn load_drive_file(path: &Path) -> Result<DriveFile> {
+    crate::output::register_input(path);
     vr_drive::tables::read_drive_file(path).map_err(|e| anyhow!("{e}"))
 }
 
@@ -154,12 +155,13 @@ fn command_kind(c: &TorqueCommand) -> String {
 
 /// The contract's trace CSV.
 pub fn write_trace(tr: &Trace, path: &Path) -> Result<()> {
-    let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot write {}", path.display()))?;
+    let mut w = crate::output::csv_writer();
+    let out_path = path;
     w.write_record(tr.header())?;
     for row in &tr.rows {
         w.write_record(row.iter().map(|v| format!("{v}")))?;
     }
-    w.flush()?;
+    crate::output::finish_csv(w, out_path)?;
     Ok(())
 }
 
