@@ -72,9 +72,13 @@ fn speed_scheduled_lies_between_the_two() {
     assert!(f.torque_ripple_pp_percent <= 1e-4);
     assert!(f.mean_copper_loss_w >= copper.mean_copper_loss_w - 1e-9);
     assert!(f.mean_copper_loss_w <= volt.mean_copper_loss_w, "{} vs {}", f.mean_copper_loss_w, volt.mean_copper_loss_w);
-    // At low speed the copper optimum already fits under the bus, and is returned.
-    let slow = speed_scheduled(&m, 170.0, 0.02, 300.0, 360, &SlpOptions::default()).unwrap();
-    assert!((slow.metrics(&m, 0.02).mean_copper_loss_w - copper.mean_copper_loss_w).abs() < 1e-9);
+    // At zero speed the copper optimum is returned; it jumps, so above zero it fits no bus, and the
+    // loss rises continuously from it: at 0.02 rad/s within 1e-4 of it, the profile under the bus.
+    let still = speed_scheduled(&m, 170.0, 0.0, 300.0, 360, &SlpOptions::default()).unwrap();
+    assert!((still.metrics(&m, 0.0).mean_copper_loss_w - copper.mean_copper_loss_w).abs() < 1e-9);
+    let slow = speed_scheduled(&m, 170.0, 0.02, 300.0, 360, &SlpOptions::default()).unwrap().metrics(&m, 0.02);
+    assert!(slow.peak_bus_voltage_v <= 300.0, "{slow:?}");
+    assert!((slow.mean_copper_loss_w - copper.mean_copper_loss_w).abs() < 1e-4 * copper.mean_copper_loss_w);
     // Above the top speed: the bus is too low, and the error says what would be needed.
     match speed_scheduled(&m, 170.0, 20.0, 300.0, 360, &SlpOptions::default()) {
         Err(ControlError::BusTooLow { needed_v, .. }) => assert!(needed_v > 300.0),

@@ -32,7 +32,10 @@ pub fn speed_scheduled<M: MagneticModel>(
     let grid = Grid::new(motor, torque, speed, samples)?;
     let copper = super::min_copper(motor, torque, samples)?;
     let bus_peak = |p: &[f64]| peak_bus_voltage(motor, &grid, speed, p);
-    if bus_peak(&copper.flux_wb) <= bus_voltage_v {
+    // The copper optimum is the answer where it fits under the bus; if it jumps (its peak slope grows
+    // with the samples) it fits at no speed above zero, whatever the grid says.
+    let copper_jumps = speed != 0.0 && super::jumps(&copper, &super::min_copper(motor, torque, 2 * samples)?);
+    if !copper_jumps && bus_peak(&copper.flux_wb) <= bus_voltage_v {
         return Ok(SampledProfile { strategy: STRATEGY.into(), design_speed: speed, ..copper });
     }
     // The true bus bound, ohmic drop included: the drop `r i` of the iterate sets each step's budget;
