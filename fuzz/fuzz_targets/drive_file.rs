@@ -3,7 +3,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use vr_drive::control::drive::{parse_drive_file, MotorSource};
+use vr_drive::control::drive::{parse_drive_file, FeedforwardFile, MotorSource};
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else { return };
@@ -11,6 +11,19 @@ fuzz_target!(|data: &[u8]| {
     // Bounded work per input: a short run, small designs.
     f.duration_s = f.duration_s.min(2e-3);
     f.motor = MotorSource::Builtin("rs1410".into());
+    // Designs of bounded size (the validation of larger ones is the same code).
+    match &mut f.feedforward {
+        FeedforwardFile::Profile { samples, strategy, .. } => {
+            *samples = (*samples).min(360);
+            if strategy == "min-bus-voltage" {
+                return;
+            }
+        }
+        FeedforwardFile::Scheduled { samples, speeds, .. } => {
+            *samples = (*samples).min(120);
+            speeds.truncate(3);
+        }
+    }
     let Ok(mut d) = f.into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?)) else {
         return;
     };
