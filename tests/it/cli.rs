@@ -76,3 +76,41 @@ fn profile_family_gives_the_table_over_speed_and_its_top_speed() {
     let (ok, _, err) = vrd(&["profile", "crates/vr-rs1410/rs1410.ron", "--torque", "170", "--family", "0:9:4"]);
     assert!(!ok && err.contains("--bus-voltage"), "{err}");
 }
+
+#[test]
+fn speeds_take_units_torques_take_signs_and_check_speaks_json() {
+    // 30 rpm is π rad/s; a negative torque command is a value, not an option.
+    let (ok, out, err) = vrd(&[
+        "simulate",
+        "examples/configs/rs1410-best.ron",
+        "--speed",
+        "30rpm",
+        "--torque",
+        "-50",
+        "--duration",
+        "0.01",
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!((v["speed_mean"].as_f64().unwrap() - std::f64::consts::PI).abs() < 1e-9, "{v}");
+    assert!((v["torque_mean"].as_f64().unwrap() + 50.0).abs() < 0.5, "{v}");
+    let (ok, _, err) = vrd(&["profile", "crates/vr-rs1410/rs1410.ron", "--torque", "100", "--speed", "fast"]);
+    assert!(!ok && err.contains("not a speed"), "{err}");
+    let (ok, out, err) = vrd(&["check", "crates/vr-rs1410/rs1410.ron", "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["kind"], "motor");
+    assert_eq!(v["phases"], 3);
+}
+
+#[test]
+fn a_drive_picture_is_decimated_to_what_it_can_show() {
+    // 50 000 integration steps recorded, one SVG: under 300 kB.
+    let path = std::env::temp_dir().join(format!("vrd-plot-{}.svg", std::process::id()));
+    let (ok, _, err) = vrd(&["simulate", "examples/configs/rs1410-best.ron", "--plot", path.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let size = std::fs::metadata(&path).unwrap().len();
+    assert!(size < 300_000, "{size} bytes");
+    std::fs::remove_file(&path).ok();
+}

@@ -172,7 +172,7 @@ pub fn info(path: &Path, json: bool) -> Result<()> {
     Ok(())
 }
 
-pub fn check(path: &Path) -> Result<()> {
+pub fn check(path: &Path, json: bool) -> Result<()> {
     let text = crate::read_text(path)?;
     // What the file is: whichever of the two shapes it parses as (comments, `/* */` blocks and
     // `#![enable(...)]` attributes allowed, as `simulate` allows them); when neither, the one it names.
@@ -189,6 +189,22 @@ pub fn check(path: &Path) -> Result<()> {
         let file = crate::simulate::load_drive_file(path)?;
         let d = crate::simulate::build(path, file)?;
         let adaptive = d.adaptation.as_ref().map_or(String::new(), |a| format!(", adaptive (every {} s)", a.window_s));
+        if json {
+            let j = serde_json::json!({
+                "file": path.display().to_string(),
+                "kind": "drive",
+                "feedforward": d.feedforward.name(),
+                "inner_loop": d.inner.name(),
+                "motor": d.plant.name(),
+                "bus_voltage_v": d.inverter.bus_voltage_v,
+                "duration_s": d.duration_s,
+                "step_s": d.step_s,
+                "planned_steps": d.planned_steps(),
+                "adaptation_window_s": d.adaptation.as_ref().map(|a| a.window_s),
+            });
+            println!("{j}");
+            return Ok(());
+        }
         println!(
             "{}: ok, drive: {} + {} on \"{}\", bus {} V, {} s{adaptive}",
             path.display(),
@@ -201,6 +217,21 @@ pub fn check(path: &Path) -> Result<()> {
         return Ok(());
     }
     let m = load_motor(path)?;
+    if json {
+        let j = serde_json::json!({
+            "file": path.display().to_string(),
+            "kind": "motor",
+            "name": m.name(),
+            "geometry": format!("{:?}", m.geometry().kind()),
+            "phases": m.n_phases(),
+            "period": m.period(),
+            "flux_limit_wb": m.flux_limit_wb(),
+            "current_limit_a": m.current_limit_a(),
+            "warnings": m.warnings(),
+        });
+        println!("{j}");
+        return Ok(());
+    }
     println!(
         "{}: ok, motor \"{}\" ({:?}, {} phases, {} teeth period {:.6} {})",
         path.display(),

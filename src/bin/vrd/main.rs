@@ -36,6 +36,9 @@ enum Command {
     Check {
         /// The RON file.
         file: PathBuf,
+        /// One JSON object on stdout: the file, what it is, and its main figures.
+        #[arg(long)]
+        json: bool,
     },
     /// A torque-sharing flux profile: figures, CSV, plot; or every strategy compared.
     Profile {
@@ -143,10 +146,11 @@ pub struct DesignArgs {
     #[arg(long, default_value = "min-voltage")]
     pub strategy: String,
     /// Design torque (N·m, or N for a linear motor).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub torque: f64,
-    /// Speed (rad/s or m/s) where the peak voltage is evaluated (and designed for).
-    #[arg(long, default_value_t = 0.0)]
+    /// Speed where the peak voltage is evaluated (and designed for): rad/s (m/s for a linear motor),
+    /// or with a unit, `750rpm`, `78.5rad/s`, `0.5m/s`.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, value_parser = parse_speed)]
     pub speed: f64,
     /// Samples per step, a multiple of the phase count.
     #[arg(long, default_value_t = 360)]
@@ -170,7 +174,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo { out } => demo::run(&out),
-        Command::Check { file } => info::check(&file),
+        Command::Check { file, json } => info::check(&file, json),
         Command::Info { motor, json } => info::info(&motor, json),
         Command::Export { design, format, fixed_point, out } => {
             export::run(&export::ExportArgs { design, format, fixed_point, out })
@@ -228,6 +232,22 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// A speed: a number in rad/s (or m/s), or with its unit: `rpm`, `rad/s`, `m/s`, `mm/s`.
+pub fn parse_speed(s: &str) -> std::result::Result<f64, String> {
+    let t = s.trim();
+    let (num, scale) = [("rpm", 2.0 * std::f64::consts::PI / 60.0), ("rad/s", 1.0), ("mm/s", 1e-3), ("m/s", 1.0)]
+        .iter()
+        .find_map(|(u, k)| t.strip_suffix(u).map(|n| (n.trim(), *k)))
+        .unwrap_or((t, 1.0));
+    let v: f64 = num
+        .parse()
+        .map_err(|_| format!("'{s}' is not a speed: a number (rad/s or m/s) or one with rpm, rad/s, m/s"))?;
+    if !v.is_finite() {
+        return Err(format!("'{s}' is not a finite speed"));
+    }
+    Ok(v * scale)
 }
 
 /// Read a file to a string, naming it on failure.

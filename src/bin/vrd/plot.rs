@@ -28,6 +28,31 @@ const COLORS: [RGBColor; 6] = [
     RGBColor(23, 190, 207),
 ];
 
+/// Most points drawn per series: two per pixel of the 900-pixel width.
+const MAX_POINTS: usize = 1800;
+
+/// `points` reduced to what a picture can show: above `max`, each run of points keeps its lowest and
+/// its highest (in their order), so peaks and the envelope survive and the file stays small.
+pub fn decimate(points: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
+    if points.len() <= max || max < 2 {
+        return points.to_vec();
+    }
+    let bucket = points.len().div_ceil(max / 2);
+    let mut out = Vec::with_capacity(max + 2);
+    for chunk in points.chunks(bucket) {
+        let lo = chunk.iter().enumerate().min_by(|a, b| a.1 .1.total_cmp(&b.1 .1));
+        let hi = chunk.iter().enumerate().max_by(|a, b| a.1 .1.total_cmp(&b.1 .1));
+        if let (Some((a, pa)), Some((b, pb))) = (lo, hi) {
+            if a <= b {
+                out.extend([*pa, *pb]);
+            } else {
+                out.extend([*pb, *pa]);
+            }
+        }
+    }
+    out
+}
+
 /// Draw `panels` one above the other into an SVG file.
 pub fn draw(path: &Path, panels: &[Panel]) -> Result<()> {
     let height = 260 * panels.len() as u32;
@@ -69,7 +94,7 @@ pub fn draw(path: &Path, panels: &[Panel]) -> Result<()> {
             for (k, s) in panel.series.iter().enumerate() {
                 let c = COLORS[k % COLORS.len()];
                 chart
-                    .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
+                    .draw_series(LineSeries::new(decimate(&s.points, MAX_POINTS), c.stroke_width(2)))
                     .map_err(|e| anyhow!("plot: {e}"))?
                     .label(s.label.clone())
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));

@@ -13,11 +13,11 @@ use crate::plot::{draw, Panel, Series};
 pub struct SimulateArgs {
     /// The drive file (RON).
     pub drive: PathBuf,
-    /// Override the constant-speed load (rad/s or m/s).
-    #[arg(long)]
+    /// Override the constant-speed load: rad/s (m/s), or with a unit (`750rpm`).
+    #[arg(long, allow_negative_numbers = true, value_parser = crate::parse_speed)]
     pub speed: Option<f64>,
     /// Override the torque command (constant).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub torque: Option<f64>,
     /// Override the run length (s).
     #[arg(long)]
