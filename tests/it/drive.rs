@@ -296,8 +296,8 @@ fn coulomb_friction_holds_the_rotor_instead_of_driving_it_backwards() {
     let mut d = f.into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?)).unwrap();
     let (s, trace) = d.run(Some(50)).unwrap();
     let trace = trace.unwrap();
-    let w = trace.header().iter().position(|h| h == "velocity").unwrap();
-    let min = trace.rows.iter().map(|r| r[w]).fold(f64::INFINITY, f64::min);
+    let min = trace.column("velocity").unwrap().fold(f64::INFINITY, f64::min);
+    assert!(trace.column("no such column").is_none());
     assert!(min >= -1e-6, "the rotor turned backwards: {min} rad/s");
     assert!(s.final_speed_error < 0.01, "{s:?}");
 }

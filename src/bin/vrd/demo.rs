@@ -106,7 +106,8 @@ pub fn run(out: &Path) -> Result<()> {
             if let Some(tr) = trace {
                 let tag = if text == SLIDING { "sliding-mode" } else { "best" };
                 crate::simulate::write_trace(&tr, &out.join(format!("drive-{tag}.csv")))?;
-                crate::simulate::plot_trace(&tr, &out.join(format!("drive-{tag}.svg")))?;
+                let kind = vr_drive::core::PhaseGeometry::kind(d.plant.geometry());
+                crate::simulate::plot_trace(&tr, kind, &out.join(format!("drive-{tag}.svg")))?;
             }
             runs.push((name, speed, s));
             bar.inc(1);

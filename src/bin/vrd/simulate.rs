@@ -108,7 +108,7 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
         write_trace(tr, f)?;
     }
     if let (Some(f), Some(tr)) = (&a.plot, &trace) {
-        plot_trace(tr, f)?;
+        plot_trace(tr, vr_drive::core::PhaseGeometry::kind(drive.plant.geometry()), f)?;
     }
     if a.json {
         println!("{}", serde_json::to_string(&s)?);
@@ -159,7 +159,8 @@ pub fn write_trace(tr: &Trace, path: &Path) -> Result<()> {
     let out_path = path;
     w.write_record(tr.header())?;
     for row in &tr.rows {
-        w.write_record(row.iter().map(|v| format!("{v}")))?;
+        // No reference (an open torque command): an empty field, not "NaN".
+        w.write_record(row.iter().map(|v| if v.is_finite() { format!("{v}") } else { String::new() }))?;
     }
     crate::output::finish_csv(w, out_path)?;
     Ok(())
@@ -169,9 +170,18 @@ fn finite(v: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     v.into_iter().filter(|p| p.1.is_finite()).collect()
 }
 
-/// Fig. 13: torque, phase-0 current error, phase-0 current set point and actual.
-pub fn plot_trace(tr: &Trace, path: &Path) -> Result<()> {
+/// Fig. 13: torque, phase-0 current error, phase-0 current set point and actual; units from the motor's
+/// kind, references drawn only where there are any.
+pub fn plot_trace(tr: &Trace, kind: vr_drive::core::MotionKind, path: &Path) -> Result<()> {
     let p = tr.n_phases;
+    let (tu, su, pu) = (kind.torque_unit(), kind.speed_unit(), kind.position_unit());
+    let with_reference = |label: &str, own: Vec<(f64, f64)>, reference: Vec<(f64, f64)>| {
+        let mut v = vec![Series { label: label.into(), points: own }];
+        if !reference.is_empty() {
+            v.push(Series { label: "reference".into(), points: reference });
+        }
+        v
+    };
     let col = |c: usize| -> Vec<(f64, f64)> { tr.rows.iter().map(|r| (r[0] * 1e3, r[c])).collect() };
     let err: Vec<(f64, f64)> = tr.rows.iter().map(|r| (r[0] * 1e3, r[4 + 3 * p] - r[4 + p])).collect();
     draw(
@@ -180,17 +190,17 @@ pub fn plot_trace(tr: &Trace, path: &Path) -> Result<()> {
             Panel {
                 title: "torque".into(),
                 x_label: "time (ms)".into(),
-                y_label: "N·m".into(),
+                y_label: tu.into(),
                 series: vec![Series { label: "torque".into(), points: col(3) }],
             },
             Panel {
-                title: "phase 0 current error (set point - actual)".into(),
+                title: "phase A current error (set point - actual)".into(),
                 x_label: "time (ms)".into(),
                 y_label: "A".into(),
                 series: vec![Series { label: "error".into(), points: err }],
             },
             Panel {
-                title: "phase 0 current".into(),
+                title: "phase A current".into(),
                 x_label: "time (ms)".into(),
                 y_label: "A".into(),
                 series: vec![
@@ -201,20 +211,14 @@ pub fn plot_trace(tr: &Trace, path: &Path) -> Result<()> {
             Panel {
                 title: "speed".into(),
                 x_label: "time (ms)".into(),
-                y_label: "rad/s or m/s".into(),
-                series: vec![
-                    Series { label: "speed".into(), points: col(2) },
-                    Series { label: "reference".into(), points: finite(col(6 + 4 * p)) },
-                ],
+                y_label: su.into(),
+                series: with_reference("speed", col(2), finite(col(6 + 4 * p))),
             },
             Panel {
                 title: "position".into(),
                 x_label: "time (ms)".into(),
-                y_label: "rad or m".into(),
-                series: vec![
-                    Series { label: "position".into(), points: col(1) },
-                    Series { label: "reference".into(), points: finite(col(5 + 4 * p)) },
-                ],
+                y_label: pu.into(),
+                series: with_reference("position", col(1), finite(col(5 + 4 * p))),
             },
         ],
     )

@@ -322,6 +322,11 @@ impl Trace {
         h.push("velocity_ref".into());
         h
     }
+    /// The column named `name` (one of [`Trace::header`]), one value per row; `None` for an unknown name.
+    pub fn column(&self, name: &str) -> Option<impl Iterator<Item = f64> + '_> {
+        let c = self.header().iter().position(|h| h == name)?;
+        Some(self.rows.iter().map(move |r| r[c]))
+    }
 }
 
 /// Most trace rows kept in memory.

@@ -84,6 +84,14 @@ pub struct IdentifyOptions {
     pub poly: Option<usize>,
 }
 
+impl IdentifyOptions {
+    /// Method B with the orders chosen from the data, for teeth of spatial frequency `k` and winding
+    /// resistance `resistance_ohm` (the two things only the user knows).
+    pub fn new(k: f64, resistance_ohm: f64) -> Self {
+        IdentifyOptions { method: Method::B, k, resistance_ohm, harmonics: None, poly: None }
+    }
+}
+
 /// One position's flux curve.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FluxCurve {
