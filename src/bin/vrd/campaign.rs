@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use vr_drive::core::identify::{campaign, CampaignOptions, FluxRow, TorqueRow};
+use vr_drive::core::identify::{campaign_with_progress, CampaignOptions, FluxRow, TorqueRow};
 use vr_drive::core::{MagneticModel, MotionKind, Motor, PhaseGeometry};
 
 /// Make both experiments and write them in the format of the shared campaigns.
@@ -12,7 +12,18 @@ pub fn run<M: MagneticModel>(
     out: &Path,
     o: &CampaignOptions,
 ) -> Result<(Vec<FluxRow>, Vec<TorqueRow>)> {
-    let (flux, torque) = campaign(motor.magnetics(), motor.period(), motor.resistance_ohm(), o)?;
+    // A bar on a terminal (stderr), for campaigns of more than a few seconds.
+    let bar = crate::progress_bar(1000, "of the flux experiment");
+    let mut tick = |f: f64| {
+        if let Some(b) = &bar {
+            b.set_position((f * 1000.0) as u64);
+        }
+    };
+    let result = campaign_with_progress(motor.magnetics(), motor.period(), motor.resistance_ohm(), o, &mut tick);
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let (flux, torque) = result?;
     if let Some(limit) = motor.current_limit_a() {
         let peak =
             flux.iter().map(|r| r.current_a.abs()).chain(torque.iter().map(|r| r.current_a.abs())).fold(0.0, f64::max);

@@ -195,7 +195,12 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
     let periodic = vr_drive::core::identify::flux_curves(&flux_rows, a.resistance)
         .map(|c| vr_drive::core::identify::periodicity_warnings(&c, geometry.period()))
         .unwrap_or_default();
-    let id = identify(&flux_rows, &torque_rows, &opts).map_err(|e| {
+    let spin = if a.json { None } else { crate::spinner("identifying") };
+    let result = identify(&flux_rows, &torque_rows, &opts);
+    if let Some(s) = spin {
+        s.finish_and_clear();
+    }
+    let id = result.map_err(|e| {
         // Row indices from the library become CSV lines (header is line 1).
         let msg = relabel(&e.to_string(), &a.flux, a.torque.as_deref());
         match periodic.first() {
@@ -315,8 +320,12 @@ fn run_flux_map(
 ) -> Result<()> {
     let mut o = FluxMapOptions::new(geometry.period(), a.resistance);
     o.current_levels = a.levels;
-    let id = identify_flux_map(flux_rows, torque_rows, &o)
-        .map_err(|e| anyhow!("{}", relabel(&e.to_string(), &a.flux, a.torque.as_deref())))?;
+    let spin = if a.json { None } else { crate::spinner("identifying the flux map") };
+    let result = identify_flux_map(flux_rows, torque_rows, &o);
+    if let Some(s) = spin {
+        s.finish_and_clear();
+    }
+    let id = result.map_err(|e| anyhow!("{}", relabel(&e.to_string(), &a.flux, a.torque.as_deref())))?;
     let seconds = t0.elapsed().as_secs_f64();
     let aligned = id
         .curves

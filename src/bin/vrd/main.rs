@@ -234,6 +234,36 @@ fn main() -> ExitCode {
     }
 }
 
+/// A progress bar on stderr when it is a terminal (never otherwise, so never in `--json` output
+/// captured by a program), showing `what` and the time left; `None` when not a terminal.
+pub fn progress_bar(len: u64, what: &str) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!("{{bar:30}} {{percent:>3}} % {what}, {{eta}} left"))
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    Some(bar)
+}
+
+/// A spinner with the elapsed time on stderr when it is a terminal, for work of unknown length.
+pub fn spinner(what: &str) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!("{{spinner}} {what} {{elapsed}}"))
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+    );
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+    Some(bar)
+}
+
 /// A speed: a number in rad/s (or m/s), or with its unit: `rpm`, `rad/s`, `m/s`, `mm/s`.
 pub fn parse_speed(s: &str) -> std::result::Result<f64, String> {
     let t = s.trim();

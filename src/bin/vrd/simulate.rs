@@ -84,13 +84,7 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
     if estimate_s > 5.0 {
         eprintln!("this run takes {steps} integration steps: about {estimate_s:.0} s");
     }
-    use std::io::IsTerminal;
-    if !a.json && std::io::stderr().is_terminal() && estimate_s > 1.0 {
-        let bar = indicatif::ProgressBar::new(1000);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template("{bar:30} {percent:>3} % of the run, {eta} left")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
+    if let Some(bar) = (!a.json && estimate_s > 1.0).then(|| crate::progress_bar(1000, "of the run")).flatten() {
         drive.progress = Some(Box::new(move |f| {
             bar.set_position((f * 1000.0) as u64);
             if f >= 0.99 {

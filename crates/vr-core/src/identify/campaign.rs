@@ -84,6 +84,17 @@ pub fn campaign<M: MagneticModel>(
     resistance_ohm: f64,
     o: &CampaignOptions,
 ) -> Result<(Vec<FluxRow>, Vec<TorqueRow>)> {
+    campaign_with_progress(model, period, resistance_ohm, o, &mut |_| {})
+}
+
+/// [`campaign`], calling `progress` with the fraction of the flux experiment done after each position.
+pub fn campaign_with_progress<M: MagneticModel>(
+    model: &M,
+    period: f64,
+    resistance_ohm: f64,
+    o: &CampaignOptions,
+    progress: &mut dyn FnMut(f64),
+) -> Result<(Vec<FluxRow>, Vec<TorqueRow>)> {
     for (f, v) in [
         ("resistance_ohm", resistance_ohm),
         ("voltage_amplitude_v", o.voltage_amplitude_v),
@@ -154,6 +165,7 @@ pub fn campaign<M: MagneticModel>(
     let per_period = (o.sample_rate_hz / o.frequency_hz).round() as usize;
     let mut flux = Vec::new();
     for p in 0..o.flux_positions {
+        progress(p as f64 / o.flux_positions as f64);
         let x = period * p as f64 / o.flux_positions as f64;
         let sub = 8;
         let h = dt / sub as f64;

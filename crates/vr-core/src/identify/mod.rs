@@ -30,7 +30,7 @@ mod flux_map;
 mod running;
 mod separable;
 
-pub use campaign::{campaign, CampaignOptions};
+pub use campaign::{campaign, campaign_with_progress, CampaignOptions};
 pub use flux::flux_curves;
 pub use flux_map::{identify_flux_map, FluxMapIdentification, FluxMapOptions};
 pub use running::{fit_running, RunningFit, RunningRecord};
