@@ -114,3 +114,17 @@ fn a_drive_picture_is_decimated_to_what_it_can_show() {
     assert!(size < 300_000, "{size} bytes");
     std::fs::remove_file(&path).ok();
 }
+
+#[test]
+fn vrd_plot_draws_a_motors_static_characteristics() {
+    for motor in ["examples/motors/srm-8-6.ron", "crates/vr-rs1410/rs1410.ron"] {
+        let path = std::env::temp_dir().join(format!("vrd-motor-{}-{}.svg", std::process::id(), motor.len()));
+        let (ok, _, err) = vrd(&["plot", motor, "--out", path.to_str().unwrap()]);
+        assert!(ok, "{err}");
+        let svg = std::fs::read_to_string(&path).unwrap();
+        for title in ["flux linkage against current", "static torque of one phase", "inductance against position"] {
+            assert!(svg.contains(title), "{motor}: no '{title}'");
+        }
+        std::fs::remove_file(&path).ok();
+    }
+}

@@ -127,6 +127,15 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// A motor's static characteristics, the first pictures of an SRM: flux linkage against current at
+    /// several positions, torque against position at several currents, inductance against position.
+    Plot {
+        /// The motor file (RON).
+        motor: PathBuf,
+        /// The SVG to write.
+        #[arg(long, default_value = "motor.svg")]
+        out: PathBuf,
+    },
     /// Derived figures of a motor.
     Info {
         /// The motor file (RON).
@@ -175,6 +184,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Demo { out } => demo::run(&out),
         Command::Check { file, json } => info::check(&file, json),
+        Command::Plot { motor, out } => load_motor(&motor).and_then(|m| plot::motor(&m, &out)),
         Command::Info { motor, json } => info::info(&motor, json),
         Command::Export { design, format, fixed_point, out } => {
             export::run(&export::ExportArgs { design, format, fixed_point, out })

@@ -110,3 +110,93 @@ pub fn draw(path: &Path, panels: &[Panel]) -> Result<()> {
     }
     crate::output::write_atomic(path, &[], svg.as_bytes())
 }
+
+/// A motor's static characteristics (`vrd plot`), from its model, within its flux and current limits:
+/// flux linkage against current at positions from alignment to non-alignment; torque against
+/// position (one phase, from alignment) at fractions of the top current; incremental and chord
+/// inductance against position at a small current.
+pub fn motor(m: &vr_drive::core::Motor<vr_drive::core::Magnetics>, path: &Path) -> Result<()> {
+    use vr_drive::core::{MagneticModel, PhaseGeometry};
+    let kind = m.geometry().kind();
+    let tu = kind.torque_unit();
+    let mag = m.magnetics();
+    let period = m.period();
+    // The top current: the motor's current limit, or the current at the flux limit where it is smallest.
+    let top = m.current_limit_a().unwrap_or_else(|| {
+        (0..72).map(|k| mag.current(period * k as f64 / 72.0, m.flux_limit_wb())).fold(f64::INFINITY, f64::min)
+    });
+    let cap = |x: f64, i: f64| mag.flux_at_current(x, i).min(m.flux_limit_wb());
+    let (deg, scale) = match kind {
+        vr_drive::core::MotionKind::Rotating => ("°", 180.0 / std::f64::consts::PI),
+        vr_drive::core::MotionKind::Linear => ("mm", 1e3),
+    };
+    let flux = (0..=4)
+        .map(|k| {
+            let x = 0.5 * period * k as f64 / 4.0;
+            let points = (0..=100)
+                .map(|n| {
+                    let i = top * n as f64 / 100.0;
+                    (i, cap(x, i))
+                })
+                .collect();
+            Series { label: format!("{:.1}{deg} from alignment", x * scale), points }
+        })
+        .collect();
+    let torque = [0.25, 0.5, 0.75, 1.0]
+        .iter()
+        .map(|f| {
+            let i = top * f;
+            let points = (0..=360)
+                .map(|n| {
+                    let x = period * n as f64 / 360.0;
+                    (x * scale, mag.torque(x, cap(x, i)))
+                })
+                .collect();
+            Series { label: format!("{i:.3} A"), points }
+        })
+        .collect();
+    let small = 0.02 * top;
+    let inductance = vec![
+        Series {
+            label: format!("chord Phi/i at {small:.3} A"),
+            points: (0..=360)
+                .map(|n| {
+                    let x = period * n as f64 / 360.0;
+                    (x * scale, cap(x, small) / small)
+                })
+                .collect(),
+        },
+        Series {
+            label: format!("chord Phi/i at {top:.3} A"),
+            points: (0..=360)
+                .map(|n| {
+                    let x = period * n as f64 / 360.0;
+                    (x * scale, cap(x, top) / top)
+                })
+                .collect(),
+        },
+    ];
+    draw(
+        path,
+        &[
+            Panel {
+                title: format!("{}: flux linkage against current", m.name()),
+                x_label: "current (A)".into(),
+                y_label: "flux linkage (Wb)".into(),
+                series: flux,
+            },
+            Panel {
+                title: "static torque of one phase against position".into(),
+                x_label: format!("position from alignment ({deg})"),
+                y_label: tu.into(),
+                series: torque,
+            },
+            Panel {
+                title: "inductance against position".into(),
+                x_label: format!("position from alignment ({deg})"),
+                y_label: "H".into(),
+                series: inductance,
+            },
+        ],
+    )
+}
