@@ -128,3 +128,22 @@ fn vrd_plot_draws_a_motors_static_characteristics() {
         std::fs::remove_file(&path).ok();
     }
 }
+
+#[test]
+fn demo_and_campaign_speak_json_with_their_inputs() {
+    let dir = std::env::temp_dir().join(format!("vrd-json-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let (ok, out, err) = vrd(&["campaign", "crates/vr-rs1410/rs1410.ron", "--out", d, "--positions", "6", "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["positions"], 6);
+    assert_eq!(v["options"]["frequency_hz"], 20.0);
+    let (ok, out, err) = vrd(&["demo", "--out", d, "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["profiles"].as_array().unwrap().len(), 3);
+    for r in v["runs"].as_array().unwrap() {
+        assert!(r["summary"]["torque_mean"].as_f64().unwrap() > 150.0, "{r}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

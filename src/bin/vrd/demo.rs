@@ -21,12 +21,14 @@ const MISMATCH: &str = include_str!("../../../examples/configs/rs1410-best-misma
 const SLIDING_PLAIN: &str = include_str!("../../../examples/configs/rs1410-sliding-mode-plain.ron");
 const BEST: &str = include_str!("../../../examples/configs/rs1410-best.ron");
 
-pub fn run(out: &Path) -> Result<()> {
+pub fn run(out: &Path, json: bool) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let motor = parse_motor(vr_drive::rs1410::RS1410_RON)?;
-    crate::info::print_info(&crate::info::motor_info(&motor));
-    println!("  (reference parameters of MODEL.md, not manufacturer data)\n");
-    let bar = ProgressBar::new(12);
+    if !json {
+        crate::info::print_info(&crate::info::motor_info(&motor));
+        println!("  (reference parameters of MODEL.md, not manufacturer data)\n");
+    }
+    let bar = if json { ProgressBar::hidden() } else { ProgressBar::new(12) };
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
@@ -114,6 +116,31 @@ pub fn run(out: &Path) -> Result<()> {
         }
     }
     bar.finish_and_clear();
+    if json {
+        let j = serde_json::json!({
+            "motor": motor.name(),
+            "out": out.display().to_string(),
+            "identification": {
+                "method": "b",
+                "reluctance_cos": id.model.airgap().cos(),
+                "iron_poly": id.model.iron().coeffs(),
+                "torque_error_percent": id.torque_error_percent,
+                "current_error_percent": id.current_error_percent,
+                "seconds": id_secs,
+            },
+            "profiles": rows.iter().map(|(name, speed, m, _)| serde_json::json!({
+                "strategy": name, "speed": speed, "torque": 170.0, "samples": 360,
+                "mean_copper_loss_w": m.mean_copper_loss_w, "peak_voltage_v": m.peak_voltage_v,
+                "peak_bus_voltage_v": m.peak_bus_voltage_v, "torque_ripple_pp_percent": m.torque_ripple_pp_percent,
+                "min_flux_wb": m.min_flux_wb,
+            })).collect::<Vec<_>>(),
+            "runs": runs.iter().map(|(name, speed, s)| serde_json::json!({
+                "drive": name, "speed": speed, "torque_command": 170.0, "bus_voltage_v": 300.0, "summary": s,
+            })).collect::<Vec<_>>(),
+        });
+        println!("{j}");
+        return Ok(());
+    }
 
     println!("identification (virtual test bench, method B, {id_secs:.3} s)");
     println!(

@@ -31,6 +31,9 @@ enum Command {
         /// Where pictures and CSV go.
         #[arg(long, default_value = "vrd-demo")]
         out: PathBuf,
+        /// One JSON object on stdout: the identification, the profiles and the runs, with their inputs.
+        #[arg(long)]
+        json: bool,
     },
     /// Parse and validate a motor or drive file.
     Check {
@@ -91,6 +94,9 @@ enum Command {
         /// value (A): the flux experiment of a saturating motor (for `identify --model flux-map`).
         #[arg(long, conflicts_with = "voltage")]
         peak_current: Option<f64>,
+        /// One JSON object on stdout: what was written, and the options used.
+        #[arg(long)]
+        json: bool,
         /// Frequency of the voltage (Hz).
         #[arg(long, default_value_t = 20.0)]
         frequency: f64,
@@ -182,7 +188,7 @@ fn main() -> ExitCode {
     }));
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Demo { out } => demo::run(&out),
+        Command::Demo { out, json } => demo::run(&out, json),
         Command::Check { file, json } => info::check(&file, json),
         Command::Plot { motor, out } => load_motor(&motor).and_then(|m| plot::motor(&m, &out)),
         Command::Info { motor, json } => info::info(&motor, json),
@@ -199,6 +205,7 @@ fn main() -> ExitCode {
             currents,
             voltage,
             peak_current,
+            json,
             frequency,
             voltage_noise,
             current_noise,
@@ -221,6 +228,26 @@ fn main() -> ExitCode {
                 ..Default::default()
             };
             let (f, t) = campaign::run(&m, &out, &o)?;
+            if json {
+                let peak = f.iter().map(|r| r.current_a.abs()).fold(0.0, f64::max);
+                let j = serde_json::json!({
+                    "motor": motor.display().to_string(),
+                    "out": out.display().to_string(),
+                    "flux_samples": f.len(),
+                    "positions": positions,
+                    "torque_samples": t.len(),
+                    "peak_current_a": peak,
+                    "options": {
+                        "seed": o.seed, "torque_positions": o.torque_positions, "currents_a": o.currents_a,
+                        "voltage_amplitude_v": o.voltage_amplitude_v, "peak_current_a": o.peak_current_a,
+                        "frequency_hz": o.frequency_hz, "voltage_noise_v": o.voltage_noise_v,
+                        "current_noise_a": o.current_noise_a, "current_offset_a": o.current_offset_a,
+                        "torque_noise": o.torque_noise,
+                    },
+                });
+                println!("{j}");
+                return Ok(());
+            }
             println!(
                 "{}: {} flux samples at {positions} positions, {} torque samples",
                 out.display(),
