@@ -95,6 +95,9 @@ fn speeds_take_units_torques_take_signs_and_check_speaks_json() {
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert!((v["speed_mean"].as_f64().unwrap() - std::f64::consts::PI).abs() < 1e-9, "{v}");
     assert!((v["torque_mean"].as_f64().unwrap() + 50.0).abs() < 0.5, "{v}");
+    // The JSON echoes the inputs it used.
+    assert_eq!(v["inputs"]["drive"], "examples/configs/rs1410-best.ron");
+    assert_eq!(v["inputs"]["torque_override"], -50.0);
     let (ok, _, err) = vrd(&["profile", "crates/vr-rs1410/rs1410.ron", "--torque", "100", "--speed", "fast"]);
     assert!(!ok && err.contains("not a speed"), "{err}");
     let (ok, out, err) = vrd(&["check", "crates/vr-rs1410/rs1410.ron", "--json"]);

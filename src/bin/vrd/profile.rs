@@ -121,7 +121,17 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         plot_profile(&motor, &p, a.speed, f)?;
     }
     if args.json {
-        println!("{}", serde_json::to_string(&j)?);
+        let mut v = serde_json::to_value(&j)?;
+        if let Some(o) = v.as_object_mut() {
+            o.insert(
+                "inputs".into(),
+                serde_json::json!({
+                    "motor": a.motor.display().to_string(), "strategy": a.strategy, "torque": a.torque,
+                    "speed": a.speed, "samples": a.samples, "bus_voltage_v": a.bus_voltage,
+                }),
+            );
+        }
+        println!("{v}");
     } else {
         let tu = motor.geometry().kind().torque_unit();
         println!("{} profile of {} at {} {tu}, {} samples", p.strategy, motor.name(), a.torque, a.samples);

@@ -105,7 +105,22 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
         plot_trace(tr, vr_drive::core::PhaseGeometry::kind(drive.plant.geometry()), f)?;
     }
     if a.json {
-        println!("{}", serde_json::to_string(&s)?);
+        // The summary, and the inputs it came from (the file and the overrides given).
+        let mut j = serde_json::to_value(&s)?;
+        if let Some(o) = j.as_object_mut() {
+            o.insert(
+                "inputs".into(),
+                serde_json::json!({
+                    "drive": a.drive.display().to_string(),
+                    "speed_override": a.speed,
+                    "torque_override": a.torque,
+                    "duration_s": drive.duration_s,
+                    "step_s": drive.step_s,
+                    "bus_voltage_v": drive.inverter.bus_voltage_v,
+                }),
+            );
+        }
+        println!("{j}");
     } else {
         let kind = vr_drive::core::PhaseGeometry::kind(drive.plant.geometry());
         let (tu, su) = (kind.torque_unit(), kind.speed_unit());
