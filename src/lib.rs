@@ -1,7 +1,21 @@
 //! # vr-drive
 //!
 //! Variable-reluctance motors: model, identify, control ripple-free, simulate. One facade over the
-//! workspace crates.
+//! workspace crates, and the loading of files as the `vrd` command line loads them ([`tables`]).
+//! With `default-features = false` the library comes without the command line's dependencies.
+//!
+//! ## Example
+//! A shipped flux-map motor and a shipped drive file, one call each; then the drive's run.
+//!
+//! ```
+//! let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+//! let motor = vr_drive::tables::load_motor(&root.join("examples/motors/srm-6-4.ron")).unwrap();
+//! assert_eq!(motor.n_phases(), 3);
+//! let mut drive = vr_drive::tables::load_drive(&root.join("examples/configs/rs1410-best.ron")).unwrap();
+//! drive.duration_s = 0.004;
+//! let (summary, _) = drive.run(None).unwrap();
+//! assert!((summary.torque_mean - 170.0).abs() < 5.0);
+//! ```
 pub use vr_control as control;
 pub use vr_core as core;
 pub use vr_linear as linear;

@@ -16,6 +16,23 @@
 //! the contract into a `Motor<Magnetics>`.
 //!
 //! Units are SI: positions rad (rotating) or m (linear), torque N·m or N, flux Wb, current A.
+//!
+//! ## Example
+//! The paper's separable model of the RS-1410 (reference parameters): current and torque of one phase,
+//! and the torque as the energy's derivative at constant flux (eq. 6).
+//!
+//! ```
+//! use vr_core::{MagneticModel, SeparableModel};
+//!
+//! let k = 150.0; // rotor teeth: the spatial frequency of R(x) in 1/rad
+//! let m = SeparableModel::new(vec![9.0, 0.0, 3.0, 0.0, 10.0], 0.0, vec![-6.0, 0.9, -0.2], k).unwrap();
+//! let (x, phi) = (0.004, 0.6);
+//! let i = m.current(x, phi); // eq. (5)
+//! assert!(i > 0.0);
+//! let h = 1e-7;
+//! let dw_dx = (m.energy(x + h, phi) - m.energy(x - h, phi)) / (2.0 * h);
+//! assert!((m.torque(x, phi) + dw_dx).abs() < 1e-5 * m.torque(x, phi).abs().max(1.0));
+//! ```
 
 #![cfg_attr(not(feature = "std"), no_std)]
 
