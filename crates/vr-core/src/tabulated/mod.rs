@@ -949,12 +949,11 @@ fn dcolumn(c: &[f64; 20], s: f64) -> [f64; 4] {
 #[inline]
 fn solve_cubic(c: &[f64; 4], f: f64) -> f64 {
     let p1 = c[0] + c[1] + c[2] + c[3];
-    let (mut lo, mut hi) = (0.0, 1.0);
     let span = p1 - c[0];
     // The start: the inverse function t(Phi) as the cubic Hermite through the cell's ends with the
     // inverse slopes there (fourth-order close on smooth data, so two or three Newton steps follow).
     let (d0, d1) = (c[1], c[1] + 2.0 * c[2] + 3.0 * c[3]);
-    let mut t = if span > 0.0 && d0 > 0.0 && d1 > 0.0 {
+    let t = if span > 0.0 && d0 > 0.0 && d1 > 0.0 {
         let u = ((f - c[0]) / span).clamp(0.0, 1.0);
         let (m0, m1) = (span / d0, span / d1);
         let g = u * u * (3.0 - 2.0 * u) + (m0 * (u - 1.0) * (u - 1.0) + m1 * u * (u - 1.0)) * u;
@@ -964,6 +963,17 @@ fn solve_cubic(c: &[f64; 4], f: f64) -> f64 {
     } else {
         0.0
     };
+    // Newton converges quadratically: after a Newton step below 1e-9 the error is below 1e-17.
+    newton_cubic(c, f, t, 1e-9)
+}
+
+/// `t` in `[0, 1]` with `Σ c_n t^n = f` by Newton from `t0`, kept in a shrinking bracket (a step
+/// leaving it bisects instead), returning after a Newton step smaller than `tol` (quadratic
+/// convergence: the error after it is of order `tol²`).
+#[inline]
+pub(super) fn newton_cubic(c: &[f64; 4], f: f64, t0: f64, tol: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0, 1.0);
+    let mut t = t0.clamp(0.0, 1.0);
     for _ in 0..40 {
         let v = c[0] + t * (c[1] + t * (c[2] + t * c[3])) - f;
         if v > 0.0 {
@@ -977,8 +987,7 @@ fn solve_cubic(c: &[f64; 4], f: f64) -> f64 {
         if !newton {
             next = 0.5 * (lo + hi);
         }
-        // Newton converges quadratically: after a Newton step below 1e-9 the error is below 1e-17.
-        if (newton && (next - t).abs() <= 1e-9) || hi - lo <= 1e-16 {
+        if (newton && (next - t).abs() <= tol) || hi - lo <= 1e-16 {
             return next;
         }
         t = next;

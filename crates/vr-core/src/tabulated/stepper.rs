@@ -11,7 +11,7 @@
 use alloc::vec;
 use alloc::vec::Vec;
 
-use super::{column, Patch, TabulatedModel};
+use super::{column, newton_cubic, Patch, TabulatedModel};
 use crate::magnetics::PhaseLayout;
 
 /// One phase's memory: the cell row `b` last used, and the fraction `t` through it.
@@ -132,7 +132,7 @@ impl CellAt {
             hint.t = 1.0;
             m.currents[top] + (f - p1) / slope
         } else {
-            let t = newton_from(&cn, f, if b == hint.b { hint.t } else { 0.5 }, TOL_STAGE);
+            let t = newton_cubic(&cn, f, if b == hint.b { hint.t } else { 0.5 }, TOL_STAGE);
             hint.t = t;
             m.currents[b] + hi * t
         };
@@ -147,34 +147,6 @@ const TOL_START: f64 = 1e-7;
 /// Newton tolerance in `t` at the inner stages: the error after the last step is below about `1e-10`
 /// of the cell's current span, far below the RK4 truncation error.
 const TOL_STAGE: f64 = 1e-5;
-
-/// `t` in `[0, 1]` with `Σ c_n t^n = f` by Newton from `t0`, bracketed as [`super::solve_cubic`],
-/// returning after a Newton step smaller than `tol` (quadratic convergence: the error after it is of
-/// order `tol²`).
-#[inline]
-fn newton_from(c: &[f64; 4], f: f64, t0: f64, tol: f64) -> f64 {
-    let (mut lo, mut hi) = (0.0, 1.0);
-    let mut t = t0.clamp(0.0, 1.0);
-    for _ in 0..40 {
-        let v = c[0] + t * (c[1] + t * (c[2] + t * c[3])) - f;
-        if v > 0.0 {
-            hi = t;
-        } else {
-            lo = t;
-        }
-        let d = c[1] + t * (2.0 * c[2] + 3.0 * t * c[3]);
-        let mut next = t - v / d;
-        let newton = next >= lo && next <= hi;
-        if !newton {
-            next = 0.5 * (lo + hi);
-        }
-        if (newton && (next - t).abs() <= tol) || hi - lo <= 1e-16 {
-            return next;
-        }
-        t = next;
-    }
-    t
-}
 
 impl TabulatedModel {
     /// The cell row at fraction `s` of position row `row` holding flux `f >= 0`, walking from `b`.
@@ -212,7 +184,7 @@ impl TabulatedModel {
             i = self.currents[top] + e;
             hint.t = 1.0;
         } else {
-            let t = newton_from(&patch.cn, f, if b == hint.b { hint.t } else { 0.5 }, TOL_START);
+            let t = newton_cubic(&patch.cn, f, if b == hint.b { hint.t } else { 0.5 }, TOL_START);
             wco_s = patch.coenergy(t).1;
             i = self.currents[b] + hi * t;
             hint.t = t;
