@@ -79,10 +79,7 @@ pub fn point_of(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, 
             p.mean_copper_loss_w = m.mean_copper_loss_w;
             p.peak_current_a = m.peak_current_a;
             // A profile with a jump or an infinite slope has no peak voltage at any speed above zero.
-            let unbounded = speed != 0.0
-                && !matches!(s, Strategy::MinVoltage | Strategy::SpeedScheduled)
-                && design(motor, s, &DesignPoint { samples: 2 * samples, ..point })
-                    .map_or(true, |fine| vr_control::design::jumps(&prof, &fine));
+            let unbounded = speed != 0.0 && vr_control::design::has_jump(motor, s, &point, &prof).unwrap_or(true);
             if unbounded {
                 p.reason = "unbounded peak voltage: the profile jumps (a grid artifact)".into();
             } else {

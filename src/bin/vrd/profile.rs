@@ -48,13 +48,7 @@ pub fn design_timed(motor: &Motor<Magnetics>, s: Strategy, point: &DesignPoint) 
     let t0 = Instant::now();
     let p = design(motor, s, point)?;
     let seconds = t0.elapsed().as_secs_f64();
-    let jump = match s {
-        Strategy::MinVoltage | Strategy::SpeedScheduled => false,
-        _ => vr_drive::control::design::jumps(
-            &p,
-            &design(motor, s, &DesignPoint { samples: 2 * point.samples, ..*point })?,
-        ),
-    };
+    let jump = vr_drive::control::design::has_jump(motor, s, point, &p)?;
     Ok((p, seconds, jump))
 }
 

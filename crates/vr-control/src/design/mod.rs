@@ -107,18 +107,23 @@ pub fn design<M: MagneticModel>(motor: &Motor<M>, strategy: Strategy, point: &De
     }
 }
 
-/// Whether a strategy's profile has a jump or an infinite slope, so that its peak voltage is a grid
-/// artifact (it grows without bound as the samples are refined, and no speed above zero is really
-/// within any bus). Min-voltage and speed-scheduled bound their slope; the others are designed
-/// again on twice the samples: a smooth profile keeps its peak slope (to second order), a jump
-/// doubles it, a square-root edge (`sqrt(T / h)` where `h` vanishes) multiplies it by 1.41.
-pub fn has_jump<M: MagneticModel>(motor: &Motor<M>, strategy: Strategy, point: &DesignPoint) -> Result<bool> {
+/// Whether `profile`, designed by `strategy` at `point`, has a jump or an infinite slope, so that its
+/// peak voltage is a grid artifact (it grows without bound as the samples are refined, and no speed
+/// above zero is really within any bus). Min-voltage, speed-scheduled and min-bus-voltage bound
+/// their slope; the others are designed again on twice the samples: a smooth profile keeps its peak
+/// slope (to second order), a jump doubles it, a square-root edge (`sqrt(T / h)` where `h` vanishes)
+/// multiplies it by 1.41.
+pub fn has_jump<M: MagneticModel>(
+    motor: &Motor<M>,
+    strategy: Strategy,
+    point: &DesignPoint,
+    profile: &SampledProfile,
+) -> Result<bool> {
     if matches!(strategy, Strategy::MinVoltage | Strategy::SpeedScheduled | Strategy::MinBusVoltage) {
         return Ok(false);
     }
-    let coarse = design(motor, strategy, point)?;
     let fine = design(motor, strategy, &DesignPoint { samples: 2 * point.samples, ..*point })?;
-    Ok(jumps(&coarse, &fine))
+    Ok(jumps(profile, &fine))
 }
 
 /// `fine` (twice the samples of `coarse`) has a peak slope 20 % larger or more: unbounded.

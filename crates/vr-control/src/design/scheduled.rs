@@ -34,7 +34,8 @@ pub fn speed_scheduled<M: MagneticModel>(
     let bus_peak = |p: &[f64]| peak_bus_voltage(motor, &grid, speed, p);
     // The copper optimum is the answer where it fits under the bus; if it jumps (its peak slope grows
     // with the samples) it fits at no speed above zero, whatever the grid says.
-    let copper_jumps = speed != 0.0 && super::jumps(&copper, &super::min_copper(motor, torque, 2 * samples)?);
+    let point = super::DesignPoint { torque, speed, samples, bus_voltage_v: None };
+    let copper_jumps = speed != 0.0 && super::has_jump(motor, super::Strategy::MinCopper, &point, &copper)?;
     if !copper_jumps && bus_peak(&copper.flux_wb) <= bus_voltage_v {
         return Ok(SampledProfile { strategy: STRATEGY.into(), design_speed: speed, ..copper });
     }
