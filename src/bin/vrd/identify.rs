@@ -6,8 +6,8 @@ use anyhow::{anyhow, Context, Result};
 use serde::Serialize;
 use vr_drive::core::file::{AlignedAt, GeometryFile, MagneticsFile, MechanicsFile, MotorFile};
 use vr_drive::core::identify::{
-    identify, identify_flux_map, simulate_current, FluxMapOptions, FluxRow, Identification, IdentifyOptions, Method,
-    TorqueRow,
+    identify, identify_flux_map, simulate_current, FluxCurve, FluxMapOptions, FluxRow, Identification, IdentifyOptions,
+    Method, TorqueRow,
 };
 use vr_drive::core::{Geometry, MagneticModel, Mechanics, MotionKind, Motor, MotorParams, PhaseGeometry};
 
@@ -191,30 +191,27 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
         harmonics: a.harmonics,
         poly: a.poly,
     };
-    // A tooth count the data contradict makes any fit meaningless: say so with the fit's error.
-    let periodic = vr_drive::core::identify::flux_curves(&flux_rows, a.resistance)
-        .map(|c| vr_drive::core::identify::periodicity_warnings(&c, geometry.period()))
-        .unwrap_or_default();
     let spin = if a.json { None } else { crate::spinner("identifying") };
     let result = identify(&flux_rows, &torque_rows, &opts);
     if let Some(s) = spin {
         s.finish_and_clear();
     }
     let id = result.map_err(|e| {
-        // Row indices from the library become CSV lines (header is line 1).
+        // Row indices from the library become CSV lines (header is line 1). A tooth count the data
+        // contradict makes any fit meaningless: say so with the fit's error.
         let msg = relabel(&e.to_string(), &a.flux, a.torque.as_deref());
+        let periodic = vr_drive::core::identify::flux_curves(&flux_rows, a.resistance)
+            .map(|c| vr_drive::core::identify::periodicity_warnings(&c, geometry.period()))
+            .unwrap_or_default();
         match periodic.first() {
             Some(p) => anyhow!("{msg}; and {p}"),
             None => anyhow!("{msg}"),
         }
     })?;
+    let periodic = vr_drive::core::identify::periodicity_warnings(&id.curves, geometry.period());
     let seconds = t0.elapsed().as_secs_f64();
     // Fig. 10 at the aligned position (the curve nearest x = 0).
-    let aligned = id
-        .curves
-        .iter()
-        .min_by(|p, q| dist(p.position, geometry.period()).total_cmp(&dist(q.position, geometry.period())))
-        .ok_or_else(|| anyhow!("no flux curves"))?;
+    let aligned = aligned_curve(&id.curves, geometry.period())?;
     let aligned_err = aligned_error(&id.model, aligned, a.resistance, None);
     let j = IdentifyJson {
         method: method_name.to_string(),
@@ -230,7 +227,7 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
         max_flux_wb: id.max_flux_wb,
         seconds,
     };
-    let mut poor = vr_drive::core::identify::periodicity_warnings(&id.curves, geometry.period());
+    let mut poor = periodic.clone();
     if j.torque_error_percent > 5.0 {
         poor.push(format!("the separable model's torque error is {:.1} % (above 5 %)", j.torque_error_percent));
     }
@@ -327,11 +324,7 @@ fn run_flux_map(
     }
     let id = result.map_err(|e| anyhow!("{}", relabel(&e.to_string(), &a.flux, a.torque.as_deref())))?;
     let seconds = t0.elapsed().as_secs_f64();
-    let aligned = id
-        .curves
-        .iter()
-        .min_by(|p, q| dist(p.position, geometry.period()).total_cmp(&dist(q.position, geometry.period())))
-        .ok_or_else(|| anyhow!("no flux curves"))?;
+    let aligned = aligned_curve(&id.curves, geometry.period())?;
     let aligned_err = aligned_error(&id.model, aligned, a.resistance, Some(id.top_current_a));
     let j = FluxMapJson {
         model: "flux-map",
@@ -440,12 +433,7 @@ fn run_flux_map(
 
 /// Fig. 10's figure: RMS of simulated less measured current at one position, percent of the largest
 /// measured current; with `top`, over the samples within the model's data only.
-fn aligned_error<M: MagneticModel>(
-    model: &M,
-    c: &vr_drive::core::identify::FluxCurve,
-    r: f64,
-    top: Option<f64>,
-) -> f64 {
+fn aligned_error<M: MagneticModel>(model: &M, c: &FluxCurve, r: f64, top: Option<f64>) -> f64 {
     let sim = simulate_current(model, c, r);
     let keep = |k: &usize| top.map_or(true, |t| c.current_corrected_a[*k].abs() <= t);
     let idx: Vec<usize> = (0..sim.len()).filter(keep).collect();
@@ -456,13 +444,17 @@ fn aligned_error<M: MagneticModel>(
 
 /// Every identification plot, with the Fig. 10 simulation at the curve nearest alignment.
 pub fn plot_all(id: &Identification, torque: &[TorqueRow], resistance_ohm: f64, period: f64, dir: &Path) -> Result<()> {
-    let aligned = id
-        .curves
-        .iter()
-        .min_by(|p, q| dist(p.position, period).total_cmp(&dist(q.position, period)))
-        .ok_or_else(|| anyhow!("no flux curves"))?;
+    let aligned = aligned_curve(&id.curves, period)?;
     let sim = simulate_current(&id.model, aligned, resistance_ohm);
     plot(id, torque, aligned, &sim, period, dir)
+}
+
+/// The flux curve nearest alignment (x = 0 modulo the period): Fig. 10's.
+fn aligned_curve(curves: &[FluxCurve], period: f64) -> Result<&FluxCurve> {
+    curves
+        .iter()
+        .min_by(|p, q| dist(p.position, period).total_cmp(&dist(q.position, period)))
+        .ok_or_else(|| anyhow!("no flux curves"))
 }
 
 fn dist(x: f64, period: f64) -> f64 {
@@ -492,7 +484,7 @@ fn relabel(msg: &str, flux: &Path, torque: Option<&Path>) -> String {
 fn plot(
     id: &Identification,
     torque: &[TorqueRow],
-    aligned: &vr_drive::core::identify::FluxCurve,
+    aligned: &FluxCurve,
     sim: &[f64],
     period: f64,
     dir: &Path,
@@ -565,9 +557,9 @@ fn plot(
 /// under the measured voltage (Fig. 10).
 fn plot_common<M: MagneticModel>(
     m: &M,
-    curves: &[vr_drive::core::identify::FluxCurve],
+    curves: &[FluxCurve],
     torque: &[TorqueRow],
-    aligned: &vr_drive::core::identify::FluxCurve,
+    aligned: &FluxCurve,
     sim: &[f64],
     period: f64,
     dir: &Path,

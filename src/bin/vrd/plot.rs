@@ -155,27 +155,17 @@ pub fn motor(m: &vr_drive::core::Motor<vr_drive::core::Magnetics>, path: &Path) 
             Series { label: format!("{i:.3} A"), points }
         })
         .collect();
-    let small = 0.02 * top;
-    let inductance = vec![
-        Series {
-            label: format!("chord Phi/i at {small:.3} A"),
-            points: (0..=360)
-                .map(|n| {
-                    let x = period * n as f64 / 360.0;
-                    (x * scale, cap(x, small) / small)
-                })
-                .collect(),
-        },
-        Series {
-            label: format!("chord Phi/i at {top:.3} A"),
-            points: (0..=360)
-                .map(|n| {
-                    let x = period * n as f64 / 360.0;
-                    (x * scale, cap(x, top) / top)
-                })
-                .collect(),
-        },
-    ];
+    // Chord inductance Phi / i at a current, over a step.
+    let chord = |i: f64| Series {
+        label: format!("chord Phi/i at {i:.3} A"),
+        points: (0..=360)
+            .map(|n| {
+                let x = period * n as f64 / 360.0;
+                (x * scale, cap(x, i) / i)
+            })
+            .collect(),
+    };
+    let inductance = vec![chord(0.02 * top), chord(top)];
     draw(
         path,
         &[
