@@ -10,6 +10,7 @@ mod hardening;
 mod identify;
 mod limits;
 mod model;
+mod stepping;
 mod tabulated;
 
 use vr_drive::core::{Magnetics, Motor};

@@ -8,6 +8,8 @@ mod file;
 mod loops;
 mod outer;
 #[cfg(feature = "std")]
+mod running;
+#[cfg(feature = "std")]
 mod sim;
 #[cfg(feature = "std")]
 mod validate;
@@ -22,6 +24,8 @@ pub use loops::{
     PredictiveSlidingMode, SlidingModeCurrent,
 };
 pub use outer::{OpenTorque, OuterLoop, PositionPid, Trajectory, VelocityPi};
+#[cfg(feature = "std")]
+pub use running::{DriveState, RunningDrive};
 #[cfg(feature = "std")]
 pub use sim::{
     Adaptation, Drive, Integration, Load, LoadTorque, Measurement, RebuildFn, Rebuilt, SimSummary, TorqueCommand,

@@ -1,0 +1,861 @@
+//! A drive advanced one controller period at a time: [`RunningDrive`]. [`Drive::run`] is a loop over
+//! [`RunningDrive::step_period`]; co-simulation, hardware-in-the-loop and learning loops call it
+//! themselves and change the command, the speed or the load between periods.
+
+use core::borrow::BorrowMut;
+use core::marker::PhantomData;
+use std::time::Instant;
+
+use vr_core::identify::{fit_running, RunningRecord};
+use vr_core::math::{self, GaussianNoise};
+use vr_core::tabulated::ConstantSpeedTabulated;
+use vr_core::{
+    AdaptiveOptions, ConstantSpeedRk4, DormandPrince, MagneticModel, Motor, MotorOde, OdeSystem, Rk4, SpeedMode,
+};
+
+use super::loops::{LoopInput, PhaseCommand};
+use super::sim::{Drive, Integration, Load, SimSummary, TorqueCommand, Trace, MAX_TRACE_ROWS};
+use super::validate;
+use crate::profile::current_set_points;
+use crate::{ControlError, Result};
+
+/// The state of a running drive at a controller sample (the end of the last period).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub struct DriveState<'a> {
+    /// Time since the start (s).
+    pub time_s: f64,
+    /// Position (rad or m).
+    pub position: f64,
+    /// Speed (rad/s or m/s).
+    pub speed: f64,
+    /// Phase fluxes (Wb).
+    pub flux_wb: &'a [f64],
+    /// Phase currents (A), of the plant (what the sensors measure before noise).
+    pub current_a: &'a [f64],
+    /// Phase voltages (V) the inverter applied, averaged over the last period.
+    pub voltage_v: &'a [f64],
+    /// Electromagnetic torque (N·m or N).
+    pub torque: f64,
+    /// The torque command of the last period (N·m or N).
+    pub torque_command: f64,
+    /// The current set points of the last period (A).
+    pub current_ref_a: &'a [f64],
+    /// Controller periods done.
+    pub periods: usize,
+}
+
+/// A drive in the middle of a run, advanced by [`RunningDrive::step_period`] or
+/// [`RunningDrive::advance`]; made by [`Drive::start`] (borrowing the drive) or
+/// [`Drive::into_running`] (owning it).
+///
+/// Between periods the torque command, the speed and the load may change; every change is checked as
+/// the builder checks it. The figures ([`RunningDrive::summary`]) are those of [`Drive::run`]: over
+/// the run after the first quarter of the drive's `duration_s` (the statistics window), with the
+/// energy audit over the whole run.
+///
+/// ```
+/// use vr_control::drive::{DriveBuilder, Load, SlidingModeCurrent, TorqueCommand};
+/// use vr_control::{design::min_copper, ProfileTable, TableFeedforward};
+///
+/// let motor = vr_rs1410::rs1410();
+/// let profile = min_copper(&motor, 100.0, 360).unwrap();
+/// let mut drive = DriveBuilder::new(motor)
+///     .feedforward(Box::new(TableFeedforward::new("min-copper", ProfileTable::new(profile).unwrap())))
+///     .inner_loop(Box::new(SlidingModeCurrent { sample_rate_hz: 50_000.0 }))
+///     .load(Load::ConstantSpeed { speed: 1.0 })
+///     .torque_command(TorqueCommand::Constant(50.0))
+///     .duration_s(0.02)
+///     .build()
+///     .unwrap();
+/// let mut running = drive.start(None).unwrap();
+/// running.advance(0.01).unwrap();
+/// assert!((running.state().time_s - 0.01).abs() < 1e-12);
+/// running.set_torque_command(TorqueCommand::Constant(80.0)).unwrap();
+/// running.advance(0.01).unwrap();
+/// let s = running.state();
+/// assert!((s.torque - 80.0).abs() < 10.0, "{}", s.torque);
+/// ```
+pub struct RunningDrive<M, D = Drive<M>> {
+    drive: D,
+    s: RunState,
+    _model: PhantomData<fn() -> M>,
+}
+
+/// The constant-speed fast paths: the same RK4 as the generic one, specialized to the model.
+enum Fast {
+    Separable(ConstantSpeedRk4),
+    Tabulated(ConstantSpeedTabulated),
+}
+
+impl Fast {
+    /// The fast path for this drive at constant speed `w` from `x`, if there is one.
+    fn new<M: MagneticModel>(d: &Drive<M>, mode: SpeedMode, x: f64, w: f64) -> Option<Fast> {
+        if !(matches!(d.integration, Integration::Rk4) && mode == SpeedMode::Constant) {
+            return None;
+        }
+        let (mag, layout, r) = (d.plant.magnetics(), d.plant.layout(), d.plant.resistance_ohm());
+        match (mag.as_separable(), mag.as_tabulated()) {
+            (Some(m), _) => ConstantSpeedRk4::new(m, layout, r, x, w, d.step_s).map(Fast::Separable),
+            (None, Some(m)) => Some(Fast::Tabulated(ConstantSpeedTabulated::new(m, layout, r, x, w))),
+            _ => None,
+        }
+    }
+    fn position(&self) -> f64 {
+        match self {
+            Fast::Separable(f) => f.position(),
+            Fast::Tabulated(f) => f.position(),
+        }
+    }
+    fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64 {
+        match self {
+            Fast::Separable(f) => f.currents_and_torque(flux, current),
+            Fast::Tabulated(f) => f.currents_and_torque(flux, current),
+        }
+    }
+    #[inline]
+    fn substep<A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64],
+        apply: A,
+        h: f64,
+        current: &mut [f64],
+        applied: &mut [f64],
+    ) -> f64 {
+        match self {
+            Fast::Separable(f) => f.substep(flux, apply, h, current, applied),
+            Fast::Tabulated(f) => f.substep(flux, apply, h, current, applied),
+        }
+    }
+}
+
+/// The motor ODE with the acceleration scaled by `J / (J + J_load)`.
+struct Scaled<'a, 'm, M> {
+    inner: &'a MotorOde<'m, M>,
+    scale: f64,
+    p: usize,
+}
+
+impl<M: MagneticModel> OdeSystem for Scaled<'_, '_, M> {
+    fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) {
+        self.inner.rhs(t, y, dy);
+        dy[self.p] *= self.scale;
+    }
+}
+
+fn quantize(v: f64, q: f64) -> f64 {
+    if q > 0.0 {
+        (v / q).round() * q
+    } else {
+        v
+    }
+}
+
+/// The running sums of the figures (a `Copy` block, held in locals through a period).
+#[derive(Clone, Copy)]
+struct Stats {
+    tmin: f64,
+    tmax: f64,
+    tsum: f64,
+    wsum: f64,
+    lsum: f64,
+    span: f64,
+    ipk: f64,
+    vpk: f64,
+    ipk_all: f64,
+    e_in: f64,
+    e_in_abs: f64,
+    e_cu: f64,
+    e_mech: f64,
+    cmd_sum: f64,
+    /// `(h, Σ v i at start, r Σ i², T w)` of the last substep.
+    prev: Option<(f64, f64, f64, f64)>,
+    steps: usize,
+}
+
+struct RunState {
+    p: usize,
+    period: f64,
+    planned_periods: usize,
+    /// Periods done.
+    k: usize,
+    t_stats: f64,
+    /// `flux.., speed, position`.
+    y: Vec<f64>,
+    mode: SpeedMode,
+    inertia_scale: f64,
+    /// The ODE's voltage buffer, lent to a `MotorOde` for each period.
+    ode_v: Vec<f64>,
+    rk: Rk4,
+    dp: Option<DormandPrince>,
+    fast: Option<Fast>,
+    noise: GaussianNoise,
+    record: Option<RunningRecord>,
+    adapt_samples: usize,
+    adaptations: usize,
+    adapt_done: bool,
+    measured: Vec<f64>,
+    pending: Vec<PhaseCommand>,
+    cmds: Vec<PhaseCommand>,
+    flux_ref: Vec<f64>,
+    flux_next: Vec<f64>,
+    flux_next2: Vec<f64>,
+    pending_avg: Vec<f64>,
+    current: Vec<f64>,
+    current_ref: Vec<f64>,
+    applied: Vec<f64>,
+    avg_applied: Vec<f64>,
+    last_level: Vec<f64>,
+    changes: Vec<usize>,
+    edges: Vec<f64>,
+    on_at: Vec<(f64, f64, f64)>,
+    seg_cmd: Vec<f64>,
+    held: Vec<f64>,
+    flux_start: Vec<f64>,
+    /// The plant's currents and torque at `y` (the next sample).
+    sample_current: Vec<f64>,
+    sample_torque: f64,
+    torque_command: f64,
+    trace: Option<Trace>,
+    decimate: Option<usize>,
+    trace_truncated: bool,
+    w0: f64,
+    max_pos_err: f64,
+    last_speed_err: f64,
+    saturated: usize,
+    clamped: usize,
+    over_limit: usize,
+    stats: Stats,
+    wall: Instant,
+    failed: Option<ControlError>,
+}
+
+impl<M: MagneticModel> Drive<M> {
+    /// Start a run that borrows the drive: steady state at the first command's set points, at the
+    /// start position. `decimate = Some(n)` records every n-th integration step.
+    pub fn start(&mut self, decimate: Option<usize>) -> Result<RunningDrive<M, &mut Drive<M>>> {
+        let s = RunState::new(self, decimate)?;
+        Ok(RunningDrive { drive: self, s, _model: PhantomData })
+    }
+    /// Start a run that owns the drive ([`RunningDrive::into_inner`] gives it back).
+    pub fn into_running(mut self, decimate: Option<usize>) -> Result<RunningDrive<M>> {
+        let s = RunState::new(&mut self, decimate)?;
+        Ok(RunningDrive { drive: self, s, _model: PhantomData })
+    }
+}
+
+impl RunState {
+    fn new<M: MagneticModel>(d: &mut Drive<M>, decimate: Option<usize>) -> Result<RunState> {
+        let wall = Instant::now();
+        d.validate()?;
+        let p = d.plant.n_phases();
+        let period = 1.0 / d.inner.sample_rate_hz();
+        let subs = (period / d.step_s).round() as usize;
+        let planned_periods = (d.duration_s / period).round().max(1.0) as usize;
+        if let Some(n) = decimate {
+            if n == 0 {
+                return Err(ControlError::out_of_range("decimate", 0, "at least 1"));
+            }
+            let total_steps = planned_periods * subs;
+            if total_steps / n > MAX_TRACE_ROWS {
+                return Err(ControlError::out_of_range(
+                    "decimate",
+                    n,
+                    format!(
+                        "at least {} for a trace of at most {MAX_TRACE_ROWS} rows",
+                        total_steps / MAX_TRACE_ROWS + 1
+                    ),
+                ));
+            }
+        }
+        let mut y = vec![0.0; p + 2];
+        y[p + 1] = d.start_position;
+        let (mode, inertia_scale) = load_mode(&d.plant, &d.load, &mut y);
+        // Start in steady state: the fluxes at their set points.
+        let mut flux_ref = vec![0.0; p];
+        let first = d.outer.torque(0.0, y[p + 1], y[p], 0.0);
+        d.feedforward.flux_set_points(first, y[p + 1], y[p], &mut flux_ref);
+        y[..p].copy_from_slice(&flux_ref);
+        let fast = Fast::new(d, mode, y[p + 1], y[p]);
+        let dp = match d.integration {
+            Integration::Rk4 => None,
+            Integration::Adaptive { rtol, atol } => {
+                Some(DormandPrince::new(p + 2, AdaptiveOptions { rtol, atol, h_max: d.step_s, ..Default::default() }))
+            }
+        };
+        // Online re-identification: the record of one window, allocated here.
+        let adapt_samples = d.adaptation.as_ref().map_or(0, |a| (a.window_s / period).round().max(1.0) as usize);
+        let record = d.adaptation.as_ref().map(|_| RunningRecord::with_capacity(p, period, adapt_samples + 1));
+        let mut sample_current = vec![0.0; p];
+        let sample_torque = match &fast {
+            Some(f) => f.currents_and_torque(&y[..p], &mut sample_current),
+            None => d.plant.currents_and_torque(y[p + 1], &y[..p], &mut sample_current),
+        };
+        let w0 = d.plant.magnetic_energy(y[p + 1], &y[..p]);
+        Ok(RunState {
+            p,
+            period,
+            planned_periods,
+            k: 0,
+            // The statistics window starts on a period boundary after the first quarter of the run.
+            t_stats: (planned_periods / 4) as f64 * period,
+            y,
+            mode,
+            inertia_scale,
+            ode_v: vec![0.0; p],
+            rk: Rk4::new(p + 2),
+            dp,
+            fast,
+            noise: GaussianNoise::new(d.measurement.seed),
+            record,
+            adapt_samples,
+            adaptations: 0,
+            adapt_done: false,
+            measured: vec![0.0; p],
+            pending: vec![PhaseCommand::Level(0.0); p],
+            cmds: vec![PhaseCommand::Level(0.0); p],
+            flux_ref,
+            flux_next: vec![0.0; p],
+            flux_next2: vec![0.0; p],
+            pending_avg: vec![0.0; p],
+            current: vec![0.0; p],
+            current_ref: vec![0.0; p],
+            applied: vec![0.0; p],
+            avg_applied: vec![0.0; p],
+            last_level: vec![f64::NAN; p],
+            changes: vec![0; p],
+            edges: Vec::with_capacity(2 * p + 2),
+            on_at: vec![(0.0, 0.0, 0.0); p],
+            seg_cmd: vec![0.0; p],
+            held: vec![0.0; p],
+            flux_start: vec![0.0; p],
+            sample_current,
+            sample_torque,
+            torque_command: first,
+            trace: decimate.map(|_| Trace { n_phases: p, rows: Vec::new() }),
+            decimate,
+            trace_truncated: false,
+            w0,
+            max_pos_err: 0.0,
+            last_speed_err: 0.0,
+            saturated: 0,
+            clamped: 0,
+            over_limit: 0,
+            stats: Stats {
+                tmin: f64::INFINITY,
+                tmax: f64::NEG_INFINITY,
+                tsum: 0.0,
+                wsum: 0.0,
+                lsum: 0.0,
+                span: 0.0,
+                ipk: 0.0,
+                vpk: 0.0,
+                ipk_all: 0.0,
+                e_in: 0.0,
+                e_in_abs: 0.0,
+                e_cu: 0.0,
+                e_mech: 0.0,
+                cmd_sum: 0.0,
+                prev: None,
+                steps: 0,
+            },
+            wall,
+            failed: None,
+        })
+    }
+}
+
+/// The speed mode and inertia scale of a load; a held speed is written into `y`.
+fn load_mode<M: MagneticModel>(plant: &Motor<M>, load: &Load, y: &mut [f64]) -> (SpeedMode, f64) {
+    let p = y.len() - 2;
+    match *load {
+        Load::ConstantSpeed { speed } => {
+            y[p] = speed;
+            (SpeedMode::Constant, 1.0)
+        }
+        Load::Inertia { extra_inertia, .. } => {
+            let j = plant.mechanics().inertia;
+            (SpeedMode::Free, j / (j + extra_inertia))
+        }
+    }
+}
+
+impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
+    /// The drive (its fields as they are now: an adaptation may have rebuilt the controller).
+    pub fn drive(&self) -> &Drive<M> {
+        self.drive.borrow()
+    }
+    /// The drive back, the run abandoned.
+    pub fn into_inner(self) -> D {
+        self.drive
+    }
+    /// The controller period (s).
+    pub fn period_s(&self) -> f64 {
+        self.s.period
+    }
+    /// The periods in the drive's `duration_s` (what [`Drive::run`] takes).
+    pub fn planned_periods(&self) -> usize {
+        self.s.planned_periods
+    }
+    /// The state at the present sample.
+    pub fn state(&self) -> DriveState<'_> {
+        let (s, p) = (&self.s, self.s.p);
+        DriveState {
+            time_s: s.k as f64 * s.period,
+            position: s.y[p + 1],
+            speed: s.y[p],
+            flux_wb: &s.y[..p],
+            current_a: &s.sample_current,
+            voltage_v: &s.avg_applied,
+            torque: s.sample_torque,
+            torque_command: s.torque_command,
+            current_ref_a: &s.current_ref,
+            periods: s.k,
+        }
+    }
+    /// The trace so far, if one is recorded.
+    pub fn trace(&self) -> Option<&Trace> {
+        self.s.trace.as_ref()
+    }
+
+    /// A new torque command from the next period on (an open command, or a velocity or position
+    /// loop, starting afresh; its times are times of the run).
+    pub fn set_torque_command(&mut self, c: TorqueCommand) -> Result<()> {
+        validate::torque_command(&c)?;
+        self.drive.borrow_mut().outer = c.into_outer();
+        Ok(())
+    }
+
+    /// The speed from now on: the speed the dynamometer holds ([`Load::ConstantSpeed`]), or, on a free
+    /// load, the rotor's present speed (the dynamics go on from it).
+    pub fn set_speed(&mut self, speed: f64) -> Result<()> {
+        let load = match self.drive().load {
+            Load::ConstantSpeed { .. } => Load::ConstantSpeed { speed },
+            free @ Load::Inertia { .. } => {
+                if !speed.is_finite() {
+                    return Err(ControlError::out_of_range("speed", speed, "a finite number"));
+                }
+                let p = self.s.p;
+                self.s.y[p] = speed;
+                free
+            }
+        };
+        self.set_load(load)
+    }
+
+    /// A new load from now on, checked as the builder checks it (on a [`Load::ConstantSpeed`] the
+    /// speed jumps to the one held; from a held speed to a free load the rotor goes on at its speed).
+    pub fn set_load(&mut self, load: Load) -> Result<()> {
+        let d = self.drive.borrow_mut();
+        let old = core::mem::replace(&mut d.load, load);
+        if let Err(e) = d.validate() {
+            d.load = old;
+            return Err(e);
+        }
+        let s = &mut self.s;
+        let (mode, scale) = load_mode(&d.plant, &d.load, &mut s.y);
+        s.mode = mode;
+        s.inertia_scale = scale;
+        let p = s.p;
+        s.fast = Fast::new(d, mode, s.y[p + 1], s.y[p]);
+        Ok(())
+    }
+
+    /// Advance by whole controller periods, the fewest that cover `dt_s` (to 1e-9 of a period);
+    /// returns how many were taken.
+    pub fn advance(&mut self, dt_s: f64) -> Result<usize> {
+        if !(dt_s.is_finite() && dt_s >= 0.0) {
+            return Err(ControlError::out_of_range("dt_s", dt_s, "a non-negative finite time in s"));
+        }
+        let n = (dt_s / self.s.period - 1e-9).ceil().max(0.0) as usize;
+        for _ in 0..n {
+            self.step_period()?;
+        }
+        Ok(n)
+    }
+
+    /// Advance one controller period: sample, outer loop, feedforward, (11a), inner loop, then the
+    /// plant through the inverter over the period.
+    pub fn step_period(&mut self) -> Result<()> {
+        if let Some(e) = &self.s.failed {
+            return Err(e.clone());
+        }
+        let r = self.period_inner();
+        if let Err(e) = &r {
+            self.s.failed = Some(e.clone());
+        }
+        r
+    }
+
+    fn period_inner(&mut self) -> Result<()> {
+        let d: &mut Drive<M> = self.drive.borrow_mut();
+        let s = &mut self.s;
+        let p = s.p;
+        let period = s.period;
+        let t0 = s.k as f64 * period;
+        let (x, w) = (s.y[p + 1], s.y[p]);
+        let tq = d.outer.torque(t0, x, w, period);
+        s.torque_command = tq;
+        let reference = d.outer.reference(t0);
+        let m = d.measurement;
+        for (mi, ci) in s.measured.iter_mut().zip(&s.sample_current) {
+            *mi = quantize(
+                ci + m.current_noise_a * if m.current_noise_a > 0.0 { s.noise.gauss() } else { 0.0 },
+                m.current_quantum_a,
+            );
+        }
+        let xm = quantize(x, m.position_quantum);
+        if let (Some(rec), false) = (s.record.as_mut(), s.adapt_done) {
+            // The voltage of the period that just ended belongs to the previous sample.
+            if rec.position.len() > rec.len() {
+                rec.voltage_v.extend_from_slice(&s.avg_applied);
+            }
+            rec.position.push(xm);
+            rec.current_a.extend_from_slice(&s.measured);
+            if rec.len() + 1 >= s.adapt_samples {
+                if let (Some(a), Some(guess)) = (d.adaptation.as_mut(), d.estimate.magnetics().as_separable()) {
+                    let old_r = d.estimate.resistance_ohm();
+                    let old: Vec<f64> =
+                        core::iter::once(guess.airgap().r0()).chain(guess.airgap().cos().iter().copied()).collect();
+                    if let Ok(fit) = fit_running(rec, d.estimate.layout().shift, guess, old_r) {
+                        let new: Vec<f64> = core::iter::once(fit.model.airgap().r0())
+                            .chain(fit.model.airgap().cos().iter().copied())
+                            .collect();
+                        let scale = old.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-12);
+                        let change = old
+                            .iter()
+                            .zip(&new)
+                            .fold((fit.resistance_ohm - old_r).abs() / old_r, |m, (a, b)| m.max((a - b).abs() / scale));
+                        let rebuilt = (a.rebuild)(&d.estimate, &fit)?;
+                        d.estimate = rebuilt.estimate;
+                        d.feedforward = rebuilt.feedforward;
+                        d.inner = rebuilt.inner;
+                        s.adaptations += 1;
+                        s.adapt_done = change < 1e-3;
+                    }
+                }
+                rec.clear();
+                rec.position.push(xm);
+                rec.current_a.extend_from_slice(&s.measured);
+            }
+        }
+        let current_limit = d.plant.current_limit_a().unwrap_or(f64::INFINITY);
+        if s.sample_current.iter().any(|i| i.abs() > current_limit * (1.0 + 1e-9)) {
+            s.over_limit += 1;
+        }
+        if t0 >= s.t_stats {
+            s.stats.cmd_sum += tq * period;
+        }
+        if d.feedforward.flux_set_points(tq, xm, w, &mut s.flux_ref) {
+            s.clamped += 1;
+        }
+        d.feedforward.flux_set_points(tq, xm + w * period, w, &mut s.flux_next);
+        if d.computation_delay {
+            d.feedforward.flux_set_points(tq, xm + 2.0 * w * period, w, &mut s.flux_next2);
+        }
+        current_set_points(&d.estimate, xm, &s.flux_ref, &mut s.current_ref);
+        let bus = d.inverter.bus_voltage_v;
+        let input = LoopInput {
+            t: t0,
+            x: xm,
+            speed: w,
+            current_a: &s.measured,
+            delayed: d.computation_delay,
+            pending_v: &s.pending_avg,
+            flux_ref_after_next: &s.flux_next2,
+            flux_ref: &s.flux_ref,
+            flux_ref_next: &s.flux_next,
+            current_ref: &s.current_ref,
+            applied_v: &s.avg_applied,
+            bus_voltage_v: bus,
+        };
+        d.inner.step(&input, &mut s.cmds);
+        if s.cmds.iter().any(|c| match *c {
+            PhaseCommand::Level(v) | PhaseCommand::Pwm(v) => !(v.abs() <= bus * (1.0 + 1e-9)),
+        }) {
+            s.saturated += 1;
+        }
+        if d.computation_delay {
+            // What was computed last period acts now; what was computed now waits a period.
+            core::mem::swap(&mut s.cmds, &mut s.pending);
+            for (pa, c) in s.pending_avg.iter_mut().zip(&s.pending) {
+                *pa = match *c {
+                    PhaseCommand::Level(v) | PhaseCommand::Pwm(v) => v.clamp(-bus, bus),
+                };
+            }
+        }
+        // Each phase's pulse within the period: level, on at a, off at b (relative times).
+        s.edges.clear();
+        s.edges.push(0.0);
+        for (j, c) in s.cmds.iter().enumerate() {
+            s.on_at[j] = match *c {
+                PhaseCommand::Level(v) => (v.clamp(-bus, bus), 0.0, period),
+                PhaseCommand::Pwm(v) => {
+                    let v = v.clamp(-bus, bus);
+                    let duty = v.abs() / bus;
+                    let (a, b) = (0.5 * period * (1.0 - duty), 0.5 * period * (1.0 + duty));
+                    s.edges.push(a);
+                    s.edges.push(b);
+                    (bus * v.signum(), a, b)
+                }
+            };
+            s.avg_applied[j] = 0.0;
+        }
+        s.edges.push(period);
+        if s.edges.len() > 2 {
+            s.edges.sort_by(f64::total_cmp);
+            s.edges.dedup_by(|a, b| (*a - *b).abs() < 1e-15);
+        }
+        let d: &Drive<M> = d;
+        let mut ode = MotorOde {
+            motor: &d.plant,
+            voltages_v: core::mem::take(&mut s.ode_v),
+            load_torque: 0.0,
+            speed_mode: s.mode,
+        };
+        let result = s.substeps(d, &mut ode, t0, tq, reference);
+        s.ode_v = ode.voltages_v;
+        result?;
+        if let Some((pr, vr)) = reference {
+            if pr.is_finite() {
+                s.max_pos_err = s.max_pos_err.max((pr - s.y[p + 1]).abs());
+            }
+            s.last_speed_err = (vr - s.y[p]).abs();
+        }
+        s.k += 1;
+        if s.y.iter().any(|v| !v.is_finite()) || s.y[..p].iter().any(|f| f.abs() > 100.0 * d.plant.flux_limit_wb()) {
+            return Err(ControlError::Diverged { t: t0 + period, reason: format!("state {:?}", s.y) });
+        }
+        // The next sample's currents (the state's, and the closing point of the energy audit).
+        s.sample_torque = match &s.fast {
+            Some(f) => f.currents_and_torque(&s.y[..p], &mut s.sample_current),
+            None => d.plant.currents_and_torque(s.y[p + 1], &s.y[..p], &mut s.sample_current),
+        };
+        Ok(())
+    }
+
+    /// The figures so far ([`Drive::run`]'s, on the periods done).
+    pub fn summary(&self) -> SimSummary {
+        self.s.summary(self.drive.borrow())
+    }
+
+    /// End the run: its figures and its trace.
+    pub fn finish(mut self) -> (SimSummary, Option<Trace>) {
+        let summary = self.summary();
+        (summary, self.s.trace.take())
+    }
+}
+
+impl RunState {
+    /// The plant over one period, segment by segment between the PWM edges.
+    fn substeps<M: MagneticModel>(
+        &mut self,
+        d: &Drive<M>,
+        ode: &mut MotorOde<'_, M>,
+        t0: f64,
+        tq: f64,
+        reference: Option<(f64, f64)>,
+    ) -> Result<()> {
+        let s = self;
+        let p = s.p;
+        let period = s.period;
+        let r = d.plant.resistance_ohm();
+        let in_stats = t0 >= s.t_stats;
+        let mut st = s.stats;
+        let y = &mut s.y;
+        for e in 0..s.edges.len() - 1 {
+            let (sa, sb) = (s.edges[e], s.edges[e + 1]);
+            if sb - sa <= 1e-15 {
+                continue;
+            }
+            let mid = 0.5 * (sa + sb);
+            // RK4: substeps of at most step_s; adaptive: the whole segment, its own steps inside.
+            let n =
+                if s.dp.is_some() { 1 } else { (-math::floor_fast(-((sb - sa) / d.step_s - 1e-9))).max(1.0) as usize };
+            let h = (sb - sa) / n as f64;
+            let h_share = h / period;
+            // The inverter's command of each phase over this segment.
+            for (sc, &(level, a, b)) in s.seg_cmd.iter_mut().zip(&s.on_at) {
+                *sc = if mid >= a && mid < b { level } else { 0.0 };
+            }
+            for sub in 0..n {
+                let t = t0 + sa + sub as f64 * h;
+                let x = y[p + 1];
+                // The fused path (constant speed) steps here already: currents, inverter and RK4 in
+                // one; the flux at the start is kept for the trace.
+                let fused = s.fast.is_some();
+                if fused && s.trace.is_some() {
+                    s.flux_start.copy_from_slice(&y[..p]);
+                }
+                let torque = match s.fast.as_mut() {
+                    Some(f) => {
+                        core::mem::swap(&mut s.applied, &mut s.held);
+                        let (inv, cmd) = (&d.inverter, &s.seg_cmd);
+                        f.substep(&mut y[..p], |j, i| inv.apply_held(cmd[j], i), h, &mut s.current, &mut s.applied)
+                    }
+                    None => d.plant.currents_and_torque(x, &y[..p], &mut s.current),
+                };
+                // Energy audit by the trapezoidal rule: the voltage held over the last substep
+                // against the current at both of its ends.
+                let cu_now = r * s.current.iter().map(|i| i * i).sum::<f64>();
+                let mech_now = torque * y[p];
+                if let Some((hp, vi_start, cu_start, mech_start)) = st.prev {
+                    let last = if fused { &s.held } else { &s.applied };
+                    let vi_end: f64 = last.iter().zip(&s.current).map(|(v, i)| v * i).sum();
+                    st.e_in += 0.5 * (vi_start + vi_end) * hp;
+                    st.e_in_abs += 0.5 * (vi_start + vi_end).abs() * hp;
+                    st.e_cu += 0.5 * (cu_start + cu_now) * hp;
+                    st.e_mech += 0.5 * (mech_start + mech_now) * hp;
+                }
+                for j in 0..p {
+                    if !fused {
+                        s.applied[j] = d.inverter.apply_held(s.seg_cmd[j], s.current[j]);
+                    }
+                    s.avg_applied[j] += s.applied[j] * h_share;
+                    if in_stats && s.applied[j] != s.last_level[j] && !s.last_level[j].is_nan() {
+                        s.changes[j] += 1;
+                    }
+                    s.last_level[j] = s.applied[j];
+                }
+                st.ipk_all = s.current.iter().fold(st.ipk_all, |m, i| m.max(i.abs()));
+                if in_stats {
+                    st.tmin = st.tmin.min(torque);
+                    st.tmax = st.tmax.max(torque);
+                    st.tsum += torque * h;
+                    st.wsum += y[p] * h;
+                    st.lsum += cu_now * h;
+                    st.span += h;
+                    st.ipk = s.current.iter().fold(st.ipk, |m, i| m.max(i.abs()));
+                    st.vpk = s.applied.iter().fold(st.vpk, |m, v| m.max(v.abs()));
+                }
+                if let (Some(tr), Some(every)) = (s.trace.as_mut(), s.decimate) {
+                    if st.steps % every == 0 {
+                        if tr.rows.len() < MAX_TRACE_ROWS {
+                            let mut row = Vec::with_capacity(7 + 4 * p);
+                            row.extend([t, x, y[p], torque]);
+                            row.extend_from_slice(if fused { &s.flux_start } else { &y[..p] });
+                            row.extend_from_slice(&s.current);
+                            row.extend_from_slice(&s.applied);
+                            row.extend_from_slice(&s.current_ref);
+                            row.push(tq);
+                            row.push(reference.map_or(f64::NAN, |r| r.0));
+                            row.push(reference.map_or(f64::NAN, |r| r.1));
+                            tr.rows.push(row);
+                        } else {
+                            s.trace_truncated = true;
+                        }
+                    }
+                }
+                st.prev = Some((h, s.applied.iter().zip(&s.current).map(|(v, i)| v * i).sum(), cu_now, mech_now));
+                st.steps += 1;
+                if let Some(f) = s.fast.as_ref() {
+                    y[p + 1] = f.position();
+                    continue;
+                }
+                ode.voltages_v.copy_from_slice(&s.applied);
+                ode.load_torque = match d.load {
+                    Load::ConstantSpeed { .. } => 0.0,
+                    Load::Inertia { torque: lt, .. } => lt.at(t, x, y[p]),
+                };
+                let scaled = Scaled { inner: &*ode, scale: s.inertia_scale, p };
+                match s.dp.as_mut() {
+                    Some(dp) => {
+                        if let Err(e) = dp.integrate(&scaled, t, y, t + h) {
+                            s.stats = st;
+                            return Err(ControlError::Diverged { t, reason: e.to_string() });
+                        }
+                    }
+                    None if s.inertia_scale != 1.0 => s.rk.step(&scaled, t, y, h),
+                    None => s.rk.step(&*ode, t, y, h),
+                }
+            }
+        }
+        s.stats = st;
+        Ok(())
+    }
+
+    fn summary<M: MagneticModel>(&self, d: &Drive<M>) -> SimSummary {
+        let (s, p) = (self, self.p);
+        let mut st = s.stats;
+        // Close the audit with the last substep.
+        if let Some((hp, vi_start, cu_start, mech_start)) = st.prev {
+            let r = d.plant.resistance_ohm();
+            let vi_end: f64 = s.applied.iter().zip(&s.sample_current).map(|(v, i)| v * i).sum();
+            st.e_in += 0.5 * (vi_start + vi_end) * hp;
+            st.e_in_abs += 0.5 * (vi_start + vi_end).abs() * hp;
+            st.e_cu += 0.5 * (cu_start + r * s.sample_current.iter().map(|i| i * i).sum::<f64>()) * hp;
+            st.e_mech += 0.5 * (mech_start + s.sample_torque * s.y[p]) * hp;
+        }
+        let dw = d.plant.magnetic_energy(s.y[p + 1], &s.y[..p]) - s.w0;
+        let energy_residual_percent = 100.0 * (st.e_in - (st.e_cu + dw + st.e_mech)).abs() / st.e_in_abs.max(1e-300);
+        let span = st.span;
+        let mean = if span > 0.0 { st.tsum / span } else { 0.0 };
+        let periods = s.k.max(1);
+        let pct = |n: usize| 100.0 * n as f64 / periods as f64;
+        let command_mean = if span > 0.0 { st.cmd_sum / span } else { 0.0 };
+        let bus = d.inverter.bus_voltage_v;
+        let current_limit = d.plant.current_limit_a().unwrap_or(f64::INFINITY);
+        let mut warnings = Vec::new();
+        // A period or two at the start (the loop catching its first set points) is not worth a warning.
+        if pct(s.saturated) > 1.0 {
+            warnings.push(format!(
+                "bus saturated: the inner loop demanded more than the {bus} V bus in {:.1} % of controller periods, \
+                 so the fluxes did not follow their set points there (raise the bus, lower the speed, or design the \
+                 profile for this bus)",
+                pct(s.saturated)
+            ));
+        }
+        if s.clamped > 0 {
+            warnings.push(format!(
+                "command clamped: in {:.1} % of controller periods the torque command was above the feedforward's \
+                 design torque and was clamped to it",
+                pct(s.clamped)
+            ));
+        }
+        if command_mean != 0.0 && (mean - command_mean).abs() > 0.01 * command_mean.abs() {
+            warnings.push(format!(
+                "mean torque {mean:.4} is {:.1} % off the mean command {command_mean:.4}",
+                100.0 * (mean - command_mean).abs() / command_mean.abs()
+            ));
+        }
+        if s.over_limit > 0 || st.ipk_all > current_limit * (1.0 + 1e-9) {
+            warnings.push(format!(
+                "current {:.3} A above the motor's current limit {current_limit} A (in {:.1} % of controller \
+                 periods at the sample): beyond it a flux map has no data and the model is extrapolated",
+                st.ipk_all,
+                pct(s.over_limit)
+            ));
+        }
+        if span > 0.0 && mean == 0.0 {
+            warnings.push(
+                "zero mean torque: the ripple in percent of the mean is not defined (null); torque_ripple_pp gives it \
+                 in N·m or N"
+                    .into(),
+            );
+        }
+        if s.trace_truncated {
+            warnings.push(format!("trace truncated at {MAX_TRACE_ROWS} rows (decimate more)"));
+        }
+        SimSummary {
+            torque_mean: mean,
+            torque_ripple_pp_percent: if mean != 0.0 { 100.0 * (st.tmax - st.tmin) / mean.abs() } else { f64::NAN },
+            torque_ripple_pp: if span > 0.0 { st.tmax - st.tmin } else { 0.0 },
+            max_switching_hz: s.changes.iter().map(|c| *c as f64 / 2.0 / span.max(1e-300)).fold(0.0, f64::max),
+            copper_loss_w: st.lsum / span.max(1e-300),
+            peak_current_a: st.ipk,
+            peak_voltage_v: st.vpk,
+            steps: st.steps,
+            seconds: s.wall.elapsed().as_secs_f64(),
+            speed_mean: st.wsum / span.max(1e-300),
+            max_position_error: s.max_pos_err,
+            final_speed_error: s.last_speed_err,
+            energy_residual_percent,
+            adaptations: s.adaptations,
+            saturated_percent: pct(s.saturated),
+            clamped_percent: pct(s.clamped),
+            over_current_limit_percent: pct(s.over_limit),
+            torque_command_mean: command_mean,
+            warnings,
+        }
+    }
+}
