@@ -301,3 +301,38 @@ fn coulomb_friction_holds_the_rotor_instead_of_driving_it_backwards() {
     assert!(min >= -1e-6, "the rotor turned backwards: {min} rad/s");
     assert!(s.final_speed_error < 0.01, "{s:?}");
 }
+
+#[test]
+fn the_ripple_is_judged_against_what_the_loop_expects_of_its_own_switching() {
+    // The shipped loops stay within twice their own expectation (about the command, for the outer
+    // loops' varying commands) and do not warn; the sliding mode's ripple, which is its switching,
+    // scales as the expectation does with the sample rate.
+    for name in ["rs1410-best.ron", "rs1410-sliding-mode.ron", "rs1410-sliding-mode-plain.ron"] {
+        let s = run(file(name), PI).unwrap();
+        let ratio = s.torque_ripple_about_command_pp / s.torque_ripple_expected_pp;
+        assert!(ratio > 0.2 && ratio <= 2.0, "{name}: {ratio} {s:?}");
+        assert!(!s.warnings.iter().any(|w| w.starts_with("torque ripple")), "{name}: {:?}", s.warnings);
+        assert_eq!(s.torque_ripple_about_command_pp, s.torque_ripple_pp, "constant command");
+    }
+    for rate in [25_000.0, 100_000.0] {
+        let mut f = file("rs1410-sliding-mode-plain.ron");
+        f.inner_loop =
+            vr_drive::control::drive::InnerLoopFile::SlidingModeCurrent { sample_rate_hz: rate, predictive: false };
+        let s = run(f, PI).unwrap();
+        let ratio = s.torque_ripple_pp / s.torque_ripple_expected_pp;
+        assert!(ratio > 0.3 && ratio <= 2.0, "{rate} Hz: {ratio} {s:?}");
+    }
+    // A controller whose model is 10 % off (no adaptation): the ripple is the feedforward's, not the
+    // loop's, and the run says so.
+    let mut f = file("rs1410-best-mismatch.ron");
+    f.adaptation = None;
+    let s = run(f, PI).unwrap();
+    assert!(s.torque_ripple_pp > 2.0 * s.torque_ripple_expected_pp, "{s:?}");
+    let w = s.warnings.iter().find(|w| w.starts_with("torque ripple about the command")).expect("a warning");
+    assert!(w.contains("deadbeat flux") && w.contains("25000 Hz"), "{w}");
+    // The PI loop's lag is tracking error, not switching ripple: it is named too.
+    let pi = vr_drive::control::drive::InnerLoopFile::PiCurrent { pwm_hz: 25_000.0, kp: 300.0, ki: 200_000.0 };
+    let s = run(with_loop("rs1410-best.ron", pi), PI).unwrap();
+    assert!(s.torque_ripple_pp > 2.0 * s.torque_ripple_expected_pp, "{s:?}");
+    assert!(s.warnings.iter().any(|w| w.contains("PI current") && w.contains("tracking lag")), "{:?}", s.warnings);
+}

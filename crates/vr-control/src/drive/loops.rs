@@ -88,6 +88,22 @@ pub trait InnerLoop: Send {
     fn sample_rate_hz(&self) -> f64;
     /// Commands for the next period into `out`.
     fn step(&mut self, input: &LoopInput<'_>, out: &mut [PhaseCommand]);
+    /// The flux ripple (Wb, peak to peak) the loop's own switching leaves on a phase of incremental
+    /// inductance `inductance_h` (H) under `bus_voltage_v`: what the loop expects of itself, against
+    /// which a run's torque ripple is judged (`SimSummary::torque_ripple_expected_pp`). The default is
+    /// a sampled two-level loop's at its worst: the error may just have changed sign at a sample, and
+    /// a whole period at the bus carries the flux up to `V / f` past the set point on either side,
+    /// `2 V / f` peak to peak.
+    fn expected_flux_ripple_wb(&self, bus_voltage_v: f64, inductance_h: f64) -> f64 {
+        let _ = inductance_h;
+        2.0 * bus_voltage_v / self.sample_rate_hz()
+    }
+}
+
+/// The flux ripple of centre-aligned PWM at its worst duty (one half): the flux leaves the
+/// period's straight line by `V d (1 - d) / f` peak to peak, at most `V / (4 f)`.
+fn pwm_flux_ripple_wb(bus_voltage_v: f64, pwm_hz: f64) -> f64 {
+    0.25 * bus_voltage_v / pwm_hz
 }
 
 /// The paper's sampled current sliding mode: the sign of the current error picks `+V` or `-V` each
@@ -184,6 +200,11 @@ impl InnerLoop for HysteresisCurrent {
             *o = PhaseCommand::Level(self.state[j]);
         }
     }
+    /// The band (twice its half-width, through the inductance) plus a period's overshoot at the bus
+    /// on either side.
+    fn expected_flux_ripple_wb(&self, bus_voltage_v: f64, inductance_h: f64) -> f64 {
+        2.0 * self.band_a * inductance_h + 2.0 * bus_voltage_v / self.sample_rate_hz
+    }
 }
 
 /// PI current control with centre-aligned PWM, back-calculation anti-windup from the voltage really
@@ -227,6 +248,9 @@ impl InnerLoop for PiCurrent {
             self.last_unclamped[j] = v;
             *o = PhaseCommand::Pwm(v);
         }
+    }
+    fn expected_flux_ripple_wb(&self, bus_voltage_v: f64, _inductance_h: f64) -> f64 {
+        pwm_flux_ripple_wb(bus_voltage_v, self.pwm_hz)
     }
 }
 
@@ -299,5 +323,8 @@ impl<M: MagneticModel + Send> InnerLoop for DeadbeatFlux<M> {
             *o = PhaseCommand::Pwm(v);
         }
         self.started = true;
+    }
+    fn expected_flux_ripple_wb(&self, bus_voltage_v: f64, _inductance_h: f64) -> f64 {
+        pwm_flux_ripple_wb(bus_voltage_v, self.pwm_hz)
     }
 }

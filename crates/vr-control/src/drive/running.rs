@@ -10,7 +10,8 @@ use vr_core::identify::{fit_running, RunningRecord};
 use vr_core::math::{self, GaussianNoise};
 use vr_core::tabulated::ConstantSpeedTabulated;
 use vr_core::{
-    AdaptiveOptions, ConstantSpeedRk4, DormandPrince, MagneticModel, Motor, MotorOde, OdeSystem, Rk4, SpeedMode,
+    AdaptiveOptions, ConstantSpeedRk4, DormandPrince, MagneticModel, Motor, MotorOde, OdeSystem, PhaseGeometry, Rk4,
+    SpeedMode,
 };
 
 use super::loops::{LoopInput, PhaseCommand};
@@ -168,6 +169,9 @@ struct Stats {
     e_cu: f64,
     e_mech: f64,
     cmd_sum: f64,
+    /// Range of the torque's distance from the band of the last three periods' commands.
+    dev_min: f64,
+    dev_max: f64,
     /// `(h, Σ v i at start, r Σ i², T w)` of the last substep.
     prev: Option<(f64, f64, f64, f64)>,
     steps: usize,
@@ -225,6 +229,10 @@ struct RunState {
     saturated: usize,
     clamped: usize,
     over_limit: usize,
+    /// The largest torque ripple (p-p) the inner loop's own flux ripple gives at a sample.
+    ripple_expected: f64,
+    /// The commands of the last three periods (the present one first).
+    recent_commands: [f64; 3],
     stats: Stats,
     wall: Instant,
     failed: Option<ControlError>,
@@ -341,6 +349,8 @@ impl RunState {
             saturated: 0,
             clamped: 0,
             over_limit: 0,
+            ripple_expected: 0.0,
+            recent_commands: [first; 3],
             stats: Stats {
                 tmin: f64::INFINITY,
                 tmax: f64::NEG_INFINITY,
@@ -356,6 +366,8 @@ impl RunState {
                 e_cu: 0.0,
                 e_mech: 0.0,
                 cmd_sum: 0.0,
+                dev_min: f64::INFINITY,
+                dev_max: f64::NEG_INFINITY,
                 prev: None,
                 steps: 0,
             },
@@ -363,6 +375,30 @@ impl RunState {
             failed: None,
         })
     }
+}
+
+/// The torque ripple (p-p) the inner loop's own flux ripple gives at this sample: over the phases,
+/// the range of the plant's phase torque with the flux within half the loop's expected ripple of
+/// where it is (not below zero from a positive flux: the bridge holds the current at zero there).
+fn expected_torque_ripple<M: MagneticModel>(d: &Drive<M>, x: f64, flux: &[f64]) -> f64 {
+    let (mag, bus) = (d.plant.magnetics(), d.inverter.bus_voltage_v);
+    let mut total = 0.0;
+    for (j, &phi) in flux.iter().enumerate() {
+        let xj = d.plant.phase_position(x, j);
+        let l = 1.0 / mag.dcurrent_dflux(xj, phi);
+        let half = 0.5 * d.inner.expected_flux_ripple_wb(bus, if l.is_finite() && l > 0.0 { l } else { 0.0 });
+        if !(half.is_finite() && half > 0.0) {
+            continue;
+        }
+        let (lo, hi) =
+            if phi >= 0.0 { ((phi - half).max(0.0), phi + half) } else { (phi - half, (phi + half).min(0.0)) };
+        let t = [mag.torque(xj, lo), mag.torque(xj, phi), mag.torque(xj, hi)];
+        let range = t.iter().fold(f64::NEG_INFINITY, |m, v| m.max(*v)) - t.iter().fold(f64::INFINITY, |m, v| m.min(*v));
+        if range.is_finite() {
+            total += range;
+        }
+    }
+    total
 }
 
 /// The speed mode and inertia scale of a load; a held speed is written into `y`.
@@ -496,6 +532,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         let (x, w) = (s.y[p + 1], s.y[p]);
         let tq = d.outer.torque(t0, x, w, period);
         s.torque_command = tq;
+        s.recent_commands = [tq, s.recent_commands[0], s.recent_commands[1]];
         let reference = d.outer.reference(t0);
         let m = d.measurement;
         for (mi, ci) in s.measured.iter_mut().zip(&s.sample_current) {
@@ -570,6 +607,9 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
             bus_voltage_v: bus,
         };
         d.inner.step(&input, &mut s.cmds);
+        if t0 >= s.t_stats && s.k % 4 == 0 {
+            s.ripple_expected = s.ripple_expected.max(expected_torque_ripple(d, x, &s.y[..p]));
+        }
         if s.cmds.iter().any(|c| match *c {
             PhaseCommand::Level(v) | PhaseCommand::Pwm(v) => !(v.abs() <= bus * (1.0 + 1e-9)),
         }) {
@@ -662,6 +702,8 @@ impl RunState {
         let r = d.plant.resistance_ohm();
         let in_stats = t0 >= s.t_stats;
         let mut st = s.stats;
+        let c = s.recent_commands;
+        let (band_lo, band_hi) = (c[0].min(c[1]).min(c[2]), c[0].max(c[1]).max(c[2]));
         let y = &mut s.y;
         for e in 0..s.edges.len() - 1 {
             let (sa, sb) = (s.edges[e], s.edges[e + 1]);
@@ -721,6 +763,9 @@ impl RunState {
                 if in_stats {
                     st.tmin = st.tmin.min(torque);
                     st.tmax = st.tmax.max(torque);
+                    let dev = torque - torque.clamp(band_lo, band_hi);
+                    st.dev_min = st.dev_min.min(dev);
+                    st.dev_max = st.dev_max.max(dev);
                     st.tsum += torque * h;
                     st.wsum += y[p] * h;
                     st.lsum += cu_now * h;
@@ -833,13 +878,31 @@ impl RunState {
                     .into(),
             );
         }
+        let ripple_pp = if span > 0.0 { st.tmax - st.tmin } else { 0.0 };
+        // The ripple about the command: the torque's distance from the band of the last three
+        // periods' commands (for a constant command, the ripple itself).
+        let about_command = if span > 0.0 { st.dev_max - st.dev_min } else { 0.0 };
+        if s.ripple_expected > 0.0 && about_command > 2.0 * s.ripple_expected {
+            let unit = d.plant.geometry().kind().torque_unit();
+            warnings.push(format!(
+                "torque ripple about the command {about_command:.4} {unit} p-p is {:.1} times what the {} loop \
+                 expects of its own switching ({:.4} {unit} p-p at {bus} V and {} Hz): the rest is not switching \
+                 ripple (the loop's tracking lag, the feedforward, the controller's estimate of the motor, the bus)",
+                about_command / s.ripple_expected,
+                d.inner.name(),
+                s.ripple_expected,
+                d.inner.sample_rate_hz()
+            ));
+        }
         if s.trace_truncated {
             warnings.push(format!("trace truncated at {MAX_TRACE_ROWS} rows (decimate more)"));
         }
         SimSummary {
             torque_mean: mean,
             torque_ripple_pp_percent: if mean != 0.0 { 100.0 * (st.tmax - st.tmin) / mean.abs() } else { f64::NAN },
-            torque_ripple_pp: if span > 0.0 { st.tmax - st.tmin } else { 0.0 },
+            torque_ripple_pp: ripple_pp,
+            torque_ripple_expected_pp: s.ripple_expected,
+            torque_ripple_about_command_pp: about_command,
             max_switching_hz: s.changes.iter().map(|c| *c as f64 / 2.0 / span.max(1e-300)).fold(0.0, f64::max),
             copper_loss_w: st.lsum / span.max(1e-300),
             peak_current_a: st.ipk,

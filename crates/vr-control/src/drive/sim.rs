@@ -249,6 +249,14 @@ pub struct SimSummary {
     pub torque_ripple_pp_percent: f64,
     /// `max T - min T` (N·m or N).
     pub torque_ripple_pp: f64,
+    /// The torque ripple (N·m or N, p-p) the inner loop expects of its own switching: the largest,
+    /// over the samples of the statistics window, of `Σ_j` the range of the phase torque with the
+    /// flux within half the loop's expected flux ripple (`InnerLoop::expected_flux_ripple_wb`).
+    /// A run whose ripple about the command is more than twice it warns.
+    pub torque_ripple_expected_pp: f64,
+    /// The torque's ripple about the command (N·m or N, p-p): the range of its distance from the band
+    /// of the last three periods' commands; for a constant command, `torque_ripple_pp`.
+    pub torque_ripple_about_command_pp: f64,
     /// Largest switching frequency over phases (Hz): changes of the applied voltage / 2 / time span.
     pub max_switching_hz: f64,
     /// Mean `r Σ i²` (W).
