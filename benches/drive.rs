@@ -15,7 +15,7 @@ fn bench(c: &mut Criterion) {
     let motor = vr_drive::rs1410::rs1410();
     let profile = min_voltage(&motor, 170.0, 2.0 * PI, 360, &SlpOptions::default()).expect("profile");
     let ff = TableFeedforward::new("min-voltage", ProfileTable::new(profile).expect("table"));
-    let mut sm = SlidingModeCurrent { sample_rate_hz: 50_000.0 };
+    let mut sm = SlidingModeCurrent::new(50_000.0);
     let (mut flux, mut iref, mut cmds) = ([0.0; 3], [0.0; 3], [PhaseCommand::Level(0.0); 3]);
     let measured = [3.0, 4.0, 10.0];
     let mut x = 0.0;
@@ -25,6 +25,7 @@ fn bench(c: &mut Criterion) {
             ff.flux_set_points(black_box(150.0), x, PI, &mut flux);
             current_set_points(&motor, x, &flux, &mut iref);
             let u = LoopInput {
+                estimate: &motor,
                 t: 0.0,
                 x,
                 speed: PI,
@@ -50,7 +51,7 @@ fn bench(c: &mut Criterion) {
             let profile = table.profile().clone();
             let mut d = DriveBuilder::new(motor.clone())
                 .feedforward(Box::new(TableFeedforward::new("min-voltage", ProfileTable::new(profile).expect("table"))))
-                .inner_loop(Box::new(SlidingModeCurrent { sample_rate_hz: 50_000.0 }))
+                .inner_loop(Box::new(SlidingModeCurrent::new(50_000.0)))
                 .inverter(Inverter { bus_voltage_v: 300.0, bridge: Bridge::AsymmetricHalfBridge })
                 .load(Load::ConstantSpeed { speed: PI })
                 .torque_command(TorqueCommand::Constant(170.0))

@@ -80,7 +80,7 @@ pub fn main() -> anyhow::Result<()> {
     );
     let mut drive = DriveBuilder::new(motor.clone())
         .feedforward(Box::new(TableFeedforward::new("min-copper", ProfileTable::new(profile)?)))
-        .inner_loop(Box::new(DeadbeatFlux::new(25_000.0, FluxObserver::Model, motor)))
+        .inner_loop(Box::new(DeadbeatFlux::new(25_000.0, FluxObserver::Model)))
         .inverter(Inverter { bus_voltage_v: 300.0, bridge: Bridge::FullBridge })
         .load(Load::ConstantSpeed { speed: 0.5 })
         .torque_command(TorqueCommand::Constant(torque))

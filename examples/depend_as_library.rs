@@ -21,7 +21,7 @@ pub fn main() -> anyhow::Result<()> {
     // scaled by sqrt(K) (20) for lower torques; a deadbeat flux loop with centred PWM at 25 kHz.
     let profile = min_voltage(&motor, 170.0, 2.0 * PI, 360, &SlpOptions::default())?;
     let feedforward = TableFeedforward::new("min-voltage", ProfileTable::new(profile)?);
-    let inner = DeadbeatFlux::new(25_000.0, FluxObserver::Model, motor.clone());
+    let inner = DeadbeatFlux::new(25_000.0, FluxObserver::Model);
 
     // Reference and load: 120 N·m at a constant π rad/s (a dynamometer).
     let mut drive = DriveBuilder::new(motor)

@@ -36,12 +36,16 @@ fn controller_step_does_not_allocate() {
     let profile = min_voltage(&motor, 170.0, 2.0 * PI, 180, &SlpOptions::default()).expect("profile");
     let ff = TableFeedforward::new("min-voltage", ProfileTable::new(profile).expect("table"));
     let mut loops: Vec<Box<dyn InnerLoop>> = vec![
-        Box::new(SlidingModeCurrent { sample_rate_hz: 50_000.0 }),
-        Box::new(PredictiveSlidingMode { sample_rate_hz: 50_000.0, estimate: motor.clone() }),
-        Box::new(HysteresisCurrent::new(50_000.0, 0.05, 3)),
-        Box::new(PiCurrent::new(25_000.0, 300.0, 2e5, 3)),
-        Box::new(DeadbeatFlux::new(25_000.0, FluxObserver::Model, motor.clone())),
+        Box::new(SlidingModeCurrent::new(50_000.0)),
+        Box::new(PredictiveSlidingMode::new(50_000.0)),
+        Box::new(HysteresisCurrent::new(50_000.0, 0.05)),
+        Box::new(PiCurrent::new(25_000.0, 300.0, 2e5)),
+        Box::new(DeadbeatFlux::new(25_000.0, FluxObserver::Model)),
     ];
+    // The drive prepares each loop for its phase count when a run starts.
+    for l in loops.iter_mut() {
+        l.prepare(3);
+    }
     let (mut flux, mut next, mut iref) = ([0.0; 3], [0.0; 3], [0.0; 3]);
     let mut cmds = [PhaseCommand::Level(0.0); 3];
     let measured = [3.0, 4.0, 10.0];
@@ -52,6 +56,7 @@ fn controller_step_does_not_allocate() {
         ff.flux_set_points(150.0, x + PI * 4e-5, PI, &mut next);
         current_set_points(&motor, x, &flux, &mut iref);
         let u = LoopInput {
+            estimate: &motor,
             t: k as f64 * 4e-5,
             x,
             speed: PI,

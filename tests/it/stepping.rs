@@ -139,3 +139,40 @@ fn bad_changes_are_refused_and_leave_the_run_as_it_was() {
     assert!(matches!(running.drive().load, Load::ConstantSpeed { .. }));
     running.advance(0.001).unwrap();
 }
+
+#[test]
+fn every_loop_is_built_from_its_own_parameters_on_any_phase_count() {
+    use vr_drive::control::drive::{
+        DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, PiCurrent, PredictiveSlidingMode,
+        SlidingModeCurrent,
+    };
+    // The 4-phase flux-map drive with each loop built as every other is: its own parameters only,
+    // the phase count and the controller's model from the drive.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs/srm-8-6-deadbeat.ron");
+    let mut d = vr_drive::tables::load_drive(&path).unwrap();
+    d.duration_s = 0.01;
+    let loops: Vec<(Box<dyn InnerLoop>, f64)> = vec![
+        (Box::new(SlidingModeCurrent::new(40_000.0)), 0.10),
+        (Box::new(PredictiveSlidingMode::new(40_000.0)), 0.10),
+        (Box::new(HysteresisCurrent::new(40_000.0, 0.1)), 0.10),
+        (Box::new(PiCurrent::new(20_000.0, 100.0, 50_000.0)), 0.10),
+        (Box::new(DeadbeatFlux::new(20_000.0, FluxObserver::Model)), 0.01),
+        (Box::new(DeadbeatFlux::new(20_000.0, FluxObserver::Integrator)), 0.01),
+    ];
+    for (inner, tolerance) in loops {
+        let name = inner.name().to_string();
+        d.inner = inner;
+        let (s, trace) = d.run(Some(25)).unwrap();
+        assert!((s.torque_mean - 9.0).abs() <= tolerance * 9.0, "{name}: {s:?}");
+        assert!(s.energy_residual_percent < 1e-3, "{name}: {s:?}");
+        // The trace, row by row and by name: four phases, a fifth is none, and the rows agree with
+        // the named columns.
+        let trace = trace.unwrap();
+        let row = trace.iter().nth(10).unwrap();
+        assert!(row.flux_wb(3).is_some() && row.flux_wb(4).is_none());
+        assert_eq!(row.torque_command(), 9.0);
+        let currents: Vec<f64> = trace.column("current_3").unwrap().collect();
+        assert_eq!(trace.iter().map(|r| r.current_a(3).unwrap()).collect::<Vec<_>>(), currents);
+        assert_eq!(trace.len(), currents.len());
+    }
+}

@@ -125,7 +125,7 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
         let kind = vr_drive::core::PhaseGeometry::kind(drive.plant.geometry());
         let (tu, su) = (kind.torque_unit(), kind.speed_unit());
         let load = match drive.load {
-            Load::ConstantSpeed { speed } => format!("held at {speed} {su}"),
+            Load::ConstantSpeed { speed } => format!("held at {speed:.4} {su}"),
             Load::Inertia { .. } => format!("free (mean {:.4} {su})", s.speed_mean),
         };
         println!("{} + {} on {}", drive.feedforward.name(), drive.inner.name(), drive.plant.name());
@@ -139,6 +139,10 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
         } else {
             println!("  torque ripple      {:.4} {tu} p-p (zero mean: no percentage)", s.torque_ripple_pp);
         }
+        println!(
+            "  ripple expected    {:.4} {tu} p-p of the loop's switching ({:.4} {tu} p-p about the command)",
+            s.torque_ripple_expected_pp, s.torque_ripple_about_command_pp
+        );
         println!("  max switching      {:.0} Hz", s.max_switching_hz);
         println!("  copper loss        {:.2} W", s.copper_loss_w);
         println!("  peak current       {:.3} A", s.peak_current_a);

@@ -269,7 +269,7 @@ impl DriveFile {
         let bus = self.inverter.bus_voltage_v;
         let (ff_file, loop_file) = (self.feedforward.clone(), self.inner_loop.clone());
         let ff = build_feedforward(&ff_file, &estimate, bus)?;
-        let inner = build_inner_loop(&loop_file, &estimate)?;
+        let inner = build_inner_loop(&loop_file)?;
         let adaptation = match self.adaptation {
             None => None,
             Some(AdaptationFile { window_s }) => {
@@ -291,8 +291,7 @@ impl DriveFile {
                         mechanics: old.mechanics(),
                     })?;
                     let feedforward = build_feedforward(&ff_file, &estimate, bus)?;
-                    let inner = build_inner_loop(&loop_file, &estimate)?;
-                    Ok(Rebuilt { estimate, feedforward, inner })
+                    Ok(Rebuilt { estimate, feedforward, inner: None })
                 };
                 Some(Adaptation { window_s, rebuild: Box::new(rebuild) })
             }
@@ -377,21 +376,20 @@ fn build_feedforward(
 }
 
 /// The inner loop a drive file asks for, on the controller's model `estimate`.
-fn build_inner_loop(f: &InnerLoopFile, estimate: &Motor<Magnetics>) -> Result<Box<dyn InnerLoop>> {
-    let n = estimate.n_phases();
+fn build_inner_loop(f: &InnerLoopFile) -> Result<Box<dyn InnerLoop>> {
     Ok(match *f {
         InnerLoopFile::SlidingModeCurrent { sample_rate_hz, predictive } => {
             positive("inner_loop.sample_rate_hz", sample_rate_hz)?;
             if predictive {
-                Box::new(PredictiveSlidingMode { sample_rate_hz, estimate: estimate.clone() })
+                Box::new(PredictiveSlidingMode::new(sample_rate_hz))
             } else {
-                Box::new(SlidingModeCurrent { sample_rate_hz })
+                Box::new(SlidingModeCurrent::new(sample_rate_hz))
             }
         }
         InnerLoopFile::HysteresisCurrent { sample_rate_hz, band_a } => {
             positive("inner_loop.sample_rate_hz", sample_rate_hz)?;
             positive("inner_loop.band_a", band_a)?;
-            Box::new(HysteresisCurrent::new(sample_rate_hz, band_a, n))
+            Box::new(HysteresisCurrent::new(sample_rate_hz, band_a))
         }
         InnerLoopFile::PiCurrent { pwm_hz, kp, ki } => {
             positive("inner_loop.pwm_hz", pwm_hz)?;
@@ -399,11 +397,11 @@ fn build_inner_loop(f: &InnerLoopFile, estimate: &Motor<Magnetics>) -> Result<Bo
             if !(ki.is_finite() && ki >= 0.0) {
                 return Err(ControlError::out_of_range("inner_loop.ki", ki, "a non-negative finite gain"));
             }
-            Box::new(PiCurrent::new(pwm_hz, kp, ki, n))
+            Box::new(PiCurrent::new(pwm_hz, kp, ki))
         }
         InnerLoopFile::DeadbeatFlux { pwm_hz, observer } => {
             positive("inner_loop.pwm_hz", pwm_hz)?;
-            Box::new(DeadbeatFlux::new(pwm_hz, observer, estimate.clone()))
+            Box::new(DeadbeatFlux::new(pwm_hz, observer))
         }
     })
 }

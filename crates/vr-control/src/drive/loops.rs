@@ -7,9 +7,10 @@ use alloc::vec::Vec;
 use vr_core::{MagneticModel, Motor};
 
 /// Bridge topology of each phase.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
 pub enum Bridge {
-    /// Asymmetric half-bridge: +V, 0, -V; the current cannot reverse (no -V once it reaches zero).
+    /// Asymmetric half-bridge (the default: the SRM's usual converter): +V, 0, -V; the current cannot reverse (no -V once it reaches zero).
+    #[default]
     AsymmetricHalfBridge,
     /// Full bridge: +V, 0, -V in either current direction.
     FullBridge,
@@ -22,6 +23,13 @@ pub struct Inverter {
     pub bus_voltage_v: f64,
     /// Bridge of each phase.
     pub bridge: Bridge,
+}
+
+impl Default for Inverter {
+    /// A 300 V bus (the paper's) on asymmetric half-bridges.
+    fn default() -> Self {
+        Inverter { bus_voltage_v: 300.0, bridge: Bridge::AsymmetricHalfBridge }
+    }
 }
 
 impl Inverter {
@@ -50,9 +58,44 @@ pub enum PhaseCommand {
     Pwm(f64),
 }
 
+/// The controller's model of the motor as an inner loop sees it: the drive's estimate, passed in
+/// every [`LoopInput`], so no loop keeps a copy of its own (object-safe; implemented for every
+/// [`Motor`]). Positions are phase-local, as [`MagneticModel`]'s.
+pub trait ControllerModel {
+    /// Phase-local position of phase `j` at motor position `x`.
+    fn phase_position(&self, x: f64, j: usize) -> f64;
+    /// Phase current (A) at phase-local `x` and flux `phi`, eq. (11a).
+    fn current(&self, x: f64, phi: f64) -> f64;
+    /// `∂i/∂Phi` (1/H).
+    fn dcurrent_dflux(&self, x: f64, phi: f64) -> f64;
+    /// The flux (Wb) that carries current `i` at `x` (the inverse of (11a)).
+    fn flux_at_current(&self, x: f64, i: f64) -> f64;
+    /// Phase resistance (Ω).
+    fn resistance_ohm(&self) -> f64;
+}
+
+impl<M: MagneticModel> ControllerModel for Motor<M> {
+    fn phase_position(&self, x: f64, j: usize) -> f64 {
+        Motor::phase_position(self, x, j)
+    }
+    fn current(&self, x: f64, phi: f64) -> f64 {
+        self.magnetics().current(x, phi)
+    }
+    fn dcurrent_dflux(&self, x: f64, phi: f64) -> f64 {
+        self.magnetics().dcurrent_dflux(x, phi)
+    }
+    fn flux_at_current(&self, x: f64, i: f64) -> f64 {
+        self.magnetics().flux_at_current(x, i)
+    }
+    fn resistance_ohm(&self) -> f64 {
+        Motor::resistance_ohm(self)
+    }
+}
+
 /// What an inner loop knows at a sample.
-#[derive(Debug)]
 pub struct LoopInput<'a> {
+    /// The controller's model of the motor (the drive's estimate, which may differ from the plant).
+    pub estimate: &'a dyn ControllerModel,
     /// Time (s).
     pub t: f64,
     /// Position (rad or m), measured.
@@ -81,9 +124,19 @@ pub struct LoopInput<'a> {
 }
 
 /// A closed inner loop: each control period, a command per phase. Object-safe, chosen by drive files.
+///
+/// Every shipped loop is built the same way, from its own parameters only (`X::new(rate, ..)`): the
+/// phase count comes from the drive ([`InnerLoop::prepare`], called when a run starts) and the
+/// controller's model from each [`LoopInput`].
 pub trait InnerLoop: Send {
     /// A short name for reports.
     fn name(&self) -> &str;
+    /// Size the per-phase state for `n_phases` phases and start afresh (the drive calls it when a run
+    /// starts, so that [`InnerLoop::step`] allocates nothing). A loop that was not prepared sizes
+    /// itself on its first step.
+    fn prepare(&mut self, n_phases: usize) {
+        let _ = n_phases;
+    }
     /// Control (and PWM) rate (Hz).
     fn sample_rate_hz(&self) -> f64;
     /// Commands for the next period into `out`.
@@ -114,6 +167,13 @@ pub struct SlidingModeCurrent {
     pub sample_rate_hz: f64,
 }
 
+impl SlidingModeCurrent {
+    /// A loop sampled at `sample_rate_hz`.
+    pub fn new(sample_rate_hz: f64) -> Self {
+        SlidingModeCurrent { sample_rate_hz }
+    }
+}
+
 impl InnerLoop for SlidingModeCurrent {
     fn name(&self) -> &str {
         "sliding-mode current"
@@ -136,14 +196,20 @@ impl InnerLoop for SlidingModeCurrent {
 /// error, biased by the flux the set point needs over the period. Where the bus leaves little
 /// margin over the back-EMF (high speed) the plain sign of the error overshoots on one side and
 /// recovers slowly; the prediction does not.
-pub struct PredictiveSlidingMode<M> {
+#[derive(Debug, Clone)]
+pub struct PredictiveSlidingMode {
     /// Sample rate (Hz).
     pub sample_rate_hz: f64,
-    /// The controller's model of the motor (may differ from the plant).
-    pub estimate: Motor<M>,
 }
 
-impl<M: MagneticModel + Send> InnerLoop for PredictiveSlidingMode<M> {
+impl PredictiveSlidingMode {
+    /// A loop sampled at `sample_rate_hz`.
+    pub fn new(sample_rate_hz: f64) -> Self {
+        PredictiveSlidingMode { sample_rate_hz }
+    }
+}
+
+impl InnerLoop for PredictiveSlidingMode {
     fn name(&self) -> &str {
         "predictive sliding-mode current"
     }
@@ -152,10 +218,10 @@ impl<M: MagneticModel + Send> InnerLoop for PredictiveSlidingMode<M> {
     }
     fn step(&mut self, u: &LoopInput<'_>, out: &mut [PhaseCommand]) {
         let dt = 1.0 / self.sample_rate_hz;
-        let r = self.estimate.resistance_ohm();
+        let r = u.estimate.resistance_ohm();
         for (j, o) in out.iter_mut().enumerate() {
-            let xj = self.estimate.phase_position(u.x, j);
-            let d = self.estimate.magnetics().dcurrent_dflux(xj, u.flux_ref[j]);
+            let xj = u.estimate.phase_position(u.x, j);
+            let d = u.estimate.dcurrent_dflux(xj, u.flux_ref[j]);
             let s = (u.current_ref[j] - u.current_a[j]) / d
                 + (u.flux_ref_next[j] - u.flux_ref[j])
                 + r * u.current_a[j] * dt;
@@ -176,9 +242,9 @@ pub struct HysteresisCurrent {
 }
 
 impl HysteresisCurrent {
-    /// A loop for `n_phases` phases.
-    pub fn new(sample_rate_hz: f64, band_a: f64, n_phases: usize) -> Self {
-        HysteresisCurrent { sample_rate_hz, band_a, state: vec![0.0; n_phases] }
+    /// A loop sampled at `sample_rate_hz` with a band of half-width `band_a` (A).
+    pub fn new(sample_rate_hz: f64, band_a: f64) -> Self {
+        HysteresisCurrent { sample_rate_hz, band_a, state: Vec::new() }
     }
 }
 
@@ -189,7 +255,13 @@ impl InnerLoop for HysteresisCurrent {
     fn sample_rate_hz(&self) -> f64 {
         self.sample_rate_hz
     }
+    fn prepare(&mut self, n_phases: usize) {
+        self.state = vec![0.0; n_phases];
+    }
     fn step(&mut self, u: &LoopInput<'_>, out: &mut [PhaseCommand]) {
+        if self.state.len() != out.len() {
+            self.prepare(out.len());
+        }
         for (j, o) in out.iter_mut().enumerate() {
             let e = u.current_ref[j] - u.current_a[j];
             if e > self.band_a {
@@ -222,9 +294,9 @@ pub struct PiCurrent {
 }
 
 impl PiCurrent {
-    /// A loop for `n_phases` phases.
-    pub fn new(pwm_hz: f64, kp: f64, ki: f64, n_phases: usize) -> Self {
-        PiCurrent { pwm_hz, kp, ki, integral: vec![0.0; n_phases], last_unclamped: vec![0.0; n_phases] }
+    /// A loop with PWM at `pwm_hz` and gains `kp` (V/A), `ki` (V/(A·s)).
+    pub fn new(pwm_hz: f64, kp: f64, ki: f64) -> Self {
+        PiCurrent { pwm_hz, kp, ki, integral: Vec::new(), last_unclamped: Vec::new() }
     }
 }
 
@@ -235,7 +307,14 @@ impl InnerLoop for PiCurrent {
     fn sample_rate_hz(&self) -> f64 {
         self.pwm_hz
     }
+    fn prepare(&mut self, n_phases: usize) {
+        self.integral = vec![0.0; n_phases];
+        self.last_unclamped = vec![0.0; n_phases];
+    }
     fn step(&mut self, u: &LoopInput<'_>, out: &mut [PhaseCommand]) {
+        if self.integral.len() != out.len() {
+            self.prepare(out.len());
+        }
         let dt = 1.0 / self.pwm_hz;
         for (j, o) in out.iter_mut().enumerate() {
             // Anti-windup: take back what the inverter could not deliver last period.
@@ -255,9 +334,10 @@ impl InnerLoop for PiCurrent {
 }
 
 /// How the flux loop knows the flux.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
 pub enum FluxObserver {
-    /// Invert the controller's model (11a) at the measured current and position.
+    /// Invert the controller's model (11a) at the measured current and position (the default).
+    #[default]
     Model,
     /// Integrate the applied voltage less the estimated ohmic drop, eq. (37).
     Integrator,
@@ -267,44 +347,50 @@ pub enum FluxObserver {
 /// observed flux to the set point one period ahead, `v = (Phi*(x + w T) - Phi^) / T + r^ i`; with a
 /// one-period computation delay, from the flux predicted at the start of the period the voltage acts
 /// over to the set point two periods ahead.
-pub struct DeadbeatFlux<M> {
+#[derive(Debug, Clone)]
+pub struct DeadbeatFlux {
     /// PWM and control rate (Hz).
     pub pwm_hz: f64,
     /// Flux observer.
     pub observer: FluxObserver,
-    /// The controller's model of the motor (may differ from the plant).
-    pub estimate: Motor<M>,
     flux: Vec<f64>,
     started: bool,
 }
 
-impl<M: MagneticModel> DeadbeatFlux<M> {
-    /// A loop with the controller's motor model `estimate`.
-    pub fn new(pwm_hz: f64, observer: FluxObserver, estimate: Motor<M>) -> Self {
-        let n = estimate.n_phases();
-        DeadbeatFlux { pwm_hz, observer, estimate, flux: vec![0.0; n], started: false }
+impl DeadbeatFlux {
+    /// A loop with PWM at `pwm_hz` and the flux from `observer`.
+    pub fn new(pwm_hz: f64, observer: FluxObserver) -> Self {
+        DeadbeatFlux { pwm_hz, observer, flux: Vec::new(), started: false }
     }
 }
 
-impl<M: MagneticModel + Send> InnerLoop for DeadbeatFlux<M> {
+impl InnerLoop for DeadbeatFlux {
     fn name(&self) -> &str {
         "deadbeat flux"
     }
     fn sample_rate_hz(&self) -> f64 {
         self.pwm_hz
     }
+    fn prepare(&mut self, n_phases: usize) {
+        self.flux = vec![0.0; n_phases];
+        self.started = false;
+    }
     fn step(&mut self, u: &LoopInput<'_>, out: &mut [PhaseCommand]) {
+        if self.flux.len() != out.len() {
+            self.prepare(out.len());
+        }
         let dt = 1.0 / self.pwm_hz;
-        let r = self.estimate.resistance_ohm();
+        let est = u.estimate;
+        let r = est.resistance_ohm();
         for (j, o) in out.iter_mut().enumerate() {
-            let xj = self.estimate.phase_position(u.x, j);
+            let xj = est.phase_position(u.x, j);
             let phi = match self.observer {
-                FluxObserver::Model => self.estimate.magnetics().flux_at_current(xj, u.current_a[j]),
+                FluxObserver::Model => est.flux_at_current(xj, u.current_a[j]),
                 FluxObserver::Integrator => {
                     if self.started {
                         self.flux[j] + (u.applied_v[j] - r * u.current_a[j]) * dt
                     } else {
-                        self.estimate.magnetics().flux_at_current(xj, u.current_a[j])
+                        est.flux_at_current(xj, u.current_a[j])
                     }
                 }
             };
@@ -317,8 +403,7 @@ impl<M: MagneticModel + Send> InnerLoop for DeadbeatFlux<M> {
                 (phi, u.flux_ref_next[j], 1.0)
             };
             // The ohmic drop over the period, at the mean of the present and the target current.
-            let i_next =
-                self.estimate.magnetics().current(self.estimate.phase_position(u.x + ahead * u.speed * dt, j), target);
+            let i_next = est.current(est.phase_position(u.x + ahead * u.speed * dt, j), target);
             let v = (target - from) / dt + r * 0.5 * (u.current_a[j] + i_next);
             *o = PhaseCommand::Pwm(v);
         }

@@ -20,8 +20,8 @@ pub use file::{
     MotorSource,
 };
 pub use loops::{
-    Bridge, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, LoopInput, PhaseCommand, PiCurrent,
-    PredictiveSlidingMode, SlidingModeCurrent,
+    Bridge, ControllerModel, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, LoopInput,
+    PhaseCommand, PiCurrent, PredictiveSlidingMode, SlidingModeCurrent,
 };
 pub use outer::{OpenTorque, OuterLoop, PositionPid, Trajectory, VelocityPi};
 #[cfg(feature = "std")]
@@ -29,7 +29,7 @@ pub use running::{DriveState, RunningDrive};
 #[cfg(feature = "std")]
 pub use sim::{
     Adaptation, Drive, Integration, Load, LoadTorque, Measurement, RebuildFn, Rebuilt, SimSummary, TorqueCommand,
-    Trace, MAX_TRACE_ROWS,
+    Trace, TraceRow, MAX_TRACE_ROWS,
 };
 #[cfg(feature = "std")]
 pub use validate::MAX_STEPS;
@@ -70,14 +70,30 @@ pub struct DriveBuilder<M> {
 
 #[cfg(feature = "std")]
 impl<M: MagneticModel + Clone> DriveBuilder<M> {
-    /// Start from the plant; the controller's estimate defaults to the plant itself.
+    /// Start from the plant. Everything but the feedforward and the inner loop (which `build`
+    /// requires) has a default:
+    ///
+    /// | setter | default |
+    /// |---|---|
+    /// | `estimate` | the plant itself |
+    /// | `inverter` | [`Inverter::default`]: 300 V, asymmetric half-bridges |
+    /// | `load` | `Load::ConstantSpeed { speed: 0.0 }` (a locked rotor) |
+    /// | `torque_command` | `TorqueCommand::Constant(0.0)` |
+    /// | `step_s` | 1e-6 s (RK4) |
+    /// | `duration_s` | 0.05 s |
+    /// | `start_position` | 0 |
+    /// | `measurement` | [`Measurement::default`]: no noise, no quantization |
+    /// | `computation_delay` | off |
+    /// | `integration` | `Integration::Rk4` |
+    /// | `adaptation` | none |
+    /// | `max_steps` | [`MAX_STEPS`] |
     pub fn new(plant: Motor<M>) -> Self {
         DriveBuilder {
             plant,
             estimate: None,
             feedforward: None,
             inner: None,
-            inverter: Inverter { bus_voltage_v: 300.0, bridge: Bridge::AsymmetricHalfBridge },
+            inverter: Inverter::default(),
             load: Load::ConstantSpeed { speed: 0.0 },
             outer: TorqueCommand::Constant(0.0).into_outer(),
             step_s: 1e-6,

@@ -63,7 +63,7 @@ pub struct DriveState<'a> {
 /// let profile = min_copper(&motor, 100.0, 360).unwrap();
 /// let mut drive = DriveBuilder::new(motor)
 ///     .feedforward(Box::new(TableFeedforward::new("min-copper", ProfileTable::new(profile).unwrap())))
-///     .inner_loop(Box::new(SlidingModeCurrent { sample_rate_hz: 50_000.0 }))
+///     .inner_loop(Box::new(SlidingModeCurrent::new(50_000.0)))
 ///     .load(Load::ConstantSpeed { speed: 1.0 })
 ///     .torque_command(TorqueCommand::Constant(50.0))
 ///     .duration_s(0.02)
@@ -257,6 +257,7 @@ impl RunState {
         let wall = Instant::now();
         d.validate()?;
         let p = d.plant.n_phases();
+        d.inner.prepare(p);
         let period = 1.0 / d.inner.sample_rate_hz();
         let subs = (period / d.step_s).round() as usize;
         let planned_periods = (d.duration_s / period).round().max(1.0) as usize;
@@ -566,7 +567,10 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
                         let rebuilt = (a.rebuild)(&d.estimate, &fit)?;
                         d.estimate = rebuilt.estimate;
                         d.feedforward = rebuilt.feedforward;
-                        d.inner = rebuilt.inner;
+                        if let Some(inner) = rebuilt.inner {
+                            d.inner = inner;
+                            d.inner.prepare(p);
+                        }
                         s.adaptations += 1;
                         s.adapt_done = change < 1e-3;
                     }
@@ -593,6 +597,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         current_set_points(&d.estimate, xm, &s.flux_ref, &mut s.current_ref);
         let bus = d.inverter.bus_voltage_v;
         let input = LoopInput {
+            estimate: &d.estimate,
             t: t0,
             x: xm,
             speed: w,

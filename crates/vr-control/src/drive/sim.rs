@@ -190,8 +190,9 @@ pub struct Rebuilt<M> {
     pub estimate: Motor<M>,
     /// The feedforward designed on it.
     pub feedforward: Box<dyn FeedforwardStrategy>,
-    /// The inner loop built on it.
-    pub inner: Box<dyn InnerLoop>,
+    /// A new inner loop, or `None` to keep the present one (every loop reads the controller's model
+    /// from its input, so the new estimate reaches it either way).
+    pub inner: Option<Box<dyn InnerLoop>>,
 }
 
 /// Builds the controller anew from a fitted model: the old estimate and the fit in, the new parts out.
@@ -294,7 +295,8 @@ pub struct SimSummary {
     pub warnings: Vec<String>,
 }
 
-/// A recorded trace, one row per recorded integration step.
+/// A recorded trace, one row per recorded integration step; read it by column name
+/// ([`Trace::column`]) or row by row ([`Trace::iter`]).
 #[derive(Debug, Clone, Default)]
 pub struct Trace {
     /// Phases.
@@ -302,6 +304,70 @@ pub struct Trace {
     /// Rows: `time, position, velocity, torque, flux_0.., current_0.., voltage_0.., current_ref_0..,
     /// torque_command, position_ref, velocity_ref`.
     pub rows: Vec<Vec<f64>>,
+}
+
+/// One row of a [`Trace`], by name. Per-phase values are `None` for a phase the motor does not have.
+#[derive(Debug, Clone, Copy)]
+pub struct TraceRow<'a> {
+    n: usize,
+    row: &'a [f64],
+}
+
+impl<'a> TraceRow<'a> {
+    fn at(&self, c: usize) -> f64 {
+        self.row.get(c).copied().unwrap_or(f64::NAN)
+    }
+    fn phase(&self, block: usize, j: usize) -> Option<f64> {
+        (j < self.n).then(|| self.at(4 + block * self.n + j))
+    }
+    /// Time (s).
+    pub fn time_s(&self) -> f64 {
+        self.at(0)
+    }
+    /// Position (rad or m).
+    pub fn position(&self) -> f64 {
+        self.at(1)
+    }
+    /// Speed (rad/s or m/s).
+    pub fn velocity(&self) -> f64 {
+        self.at(2)
+    }
+    /// Electromagnetic torque (N·m or N).
+    pub fn torque(&self) -> f64 {
+        self.at(3)
+    }
+    /// Flux of phase `j` (Wb).
+    pub fn flux_wb(&self, j: usize) -> Option<f64> {
+        self.phase(0, j)
+    }
+    /// Current of phase `j` (A).
+    pub fn current_a(&self, j: usize) -> Option<f64> {
+        self.phase(1, j)
+    }
+    /// Voltage applied to phase `j` (V).
+    pub fn voltage_v(&self, j: usize) -> Option<f64> {
+        self.phase(2, j)
+    }
+    /// Current set point of phase `j` (A).
+    pub fn current_ref_a(&self, j: usize) -> Option<f64> {
+        self.phase(3, j)
+    }
+    /// The torque command (N·m or N).
+    pub fn torque_command(&self) -> f64 {
+        self.at(4 + 4 * self.n)
+    }
+    /// The position reference (NaN without one).
+    pub fn position_ref(&self) -> f64 {
+        self.at(5 + 4 * self.n)
+    }
+    /// The speed reference (NaN without one).
+    pub fn velocity_ref(&self) -> f64 {
+        self.at(6 + 4 * self.n)
+    }
+    /// The values, in the order of [`Trace::header`].
+    pub fn values(&self) -> &'a [f64] {
+        self.row
+    }
 }
 
 impl Trace {
@@ -319,7 +385,19 @@ impl Trace {
     /// The column named `name` (one of [`Trace::header`]), one value per row; `None` for an unknown name.
     pub fn column(&self, name: &str) -> Option<impl Iterator<Item = f64> + '_> {
         let c = self.header().iter().position(|h| h == name)?;
-        Some(self.rows.iter().map(move |r| r[c]))
+        Some(self.rows.iter().map(move |r| r.get(c).copied().unwrap_or(f64::NAN)))
+    }
+    /// The rows, each read by name.
+    pub fn iter(&self) -> impl Iterator<Item = TraceRow<'_>> + '_ {
+        self.rows.iter().map(move |r| TraceRow { n: self.n_phases, row: r })
+    }
+    /// Rows recorded.
+    pub fn len(&self) -> usize {
+        self.rows.len()
+    }
+    /// No rows.
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
     }
 }
 
