@@ -1,5 +1,5 @@
 //! Reading table files as FEA tools and test benches write them: flux-linkage maps and torque
-//! tables (CONTRACT.md, "Flux-map motors"), and motor files that name them.
+//! tables (docs/CONTRACT.md, "Flux-map motors"), and motor files that name them.
 //!
 //! Long format, one row per sample, a header naming the columns. Columns are found by name,
 //! case-insensitive: position (a name containing `pos`), current (containing `current`, or starting

@@ -150,3 +150,39 @@ fn demo_and_campaign_speak_json_with_their_inputs() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn profile_needs_a_speed_for_a_peak_voltage_and_json_echoes_its_inputs() {
+    let m = "crates/vr-rs1410/rs1410.ron";
+    // No speed: no peak voltage (null, and why), not "0.00 V".
+    let (ok, out, err) = vrd(&["profile", m, "--strategy", "min-voltage", "--torque", "100", "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["peak_voltage_v"].is_null() && v["peak_bus_voltage_v"].is_null(), "{v}");
+    assert!(v["peak_voltage_reason"].as_str().unwrap().contains("--speed"), "{v}");
+    assert!(v["inputs"]["speed"].is_null());
+    let (ok, out, _) = vrd(&["profile", m, "--strategy", "min-voltage", "--torque", "100"]);
+    assert!(ok && out.contains("not computed") && !out.contains("0.00 V"), "{out}");
+    // A strategy whose design depends on the speed refuses without one, naming the flag.
+    let (ok, _, err) = vrd(&["profile", m, "--strategy", "speed-scheduled", "--torque", "100", "--bus-voltage", "300"]);
+    assert!(!ok && err.contains("--speed"), "{err}");
+    // With a speed in rpm: the figure, at 750 rpm = 78.54 rad/s, is the one at that speed in rad/s.
+    let at = |w: &str| -> serde_json::Value {
+        let (ok, out, err) = vrd(&["profile", m, "--strategy", "min-voltage", "--torque", "100", "--speed", w, "--json"]);
+        assert!(ok, "{err}");
+        serde_json::from_str(&out).unwrap()
+    };
+    let (a, b) = (at("750rpm"), at(&format!("{}", 750.0 * std::f64::consts::PI / 30.0)));
+    assert!((a["peak_voltage_v"].as_f64().unwrap() - b["peak_voltage_v"].as_f64().unwrap()).abs() < 1e-9);
+    // --compare: an object with its inputs, the profiles and what was refused.
+    let (ok, out, err) =
+        vrd(&["profile", m, "--compare", "--torque", "100", "--speed", "3", "--samples", "180", "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["inputs"]["speed"], 3.0);
+    assert_eq!(v["inputs"]["samples"], 180);
+    assert!(v["profiles"].as_array().unwrap().len() >= 3, "{v}");
+    assert!(v["refused"].is_array());
+    let (ok, _, err) = vrd(&["profile", m, "--compare", "--torque", "100"]);
+    assert!(!ok && err.contains("--speed"), "{err}");
+}

@@ -152,7 +152,9 @@ fn map_finds_the_top_speed_of_each_strategy() {
     ]);
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    let pts = v.as_array().unwrap();
+    assert_eq!(v["inputs"]["bus_voltage_v"], 300.0);
+    assert_eq!(v["inputs"]["strategies"][0], "min-voltage");
+    let pts = v["points"].as_array().unwrap();
     // 248.35 V at 2π rad/s: feasible up to 300/248.35*2π = 7.59 rad/s.
     for p in pts {
         let w = p["speed"].as_f64().unwrap();

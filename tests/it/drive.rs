@@ -30,7 +30,7 @@ fn sliding_mode_drive_matches_the_paper_figures() {
         assert!(s.max_switching_hz <= 25_000.0, "w {w}: {s:?}");
         assert!(s.peak_voltage_v <= 300.0);
     }
-    // The literal sign rule against MODEL.md's independent run (6.3, 6.7, 7.1 % p-p, 22-7 kHz):
+    // The literal sign rule against docs/MODEL.md's independent run (6.3, 6.7, 7.1 % p-p, 22-7 kHz):
     // within one point, and the mean torque within 2 %.
     for (w, reference) in [(0.2 * PI, 6.3), (PI, 6.7), (2.0 * PI, 7.1)] {
         let s = run(file("rs1410-sliding-mode-plain.ron"), w).unwrap();

@@ -32,7 +32,7 @@ pub struct SampledProfile {
     pub notes: Vec<String>,
 }
 
-/// The figures of a profile (CONTRACT.md, "Figures, defined once").
+/// The figures of a profile (docs/CONTRACT.md, "Figures, defined once").
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ProfileMetrics {
     /// `100 (max T - min T) / |T~|` over the samples.

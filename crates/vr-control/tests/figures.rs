@@ -1,4 +1,4 @@
-//! Profile figures on the RS-1410 against MODEL.md, and the physics every strategy must keep.
+//! Profile figures on the RS-1410 against docs/MODEL.md, and the physics every strategy must keep.
 #![allow(clippy::unwrap_used, missing_docs)]
 
 use std::f64::consts::PI;

@@ -82,7 +82,7 @@ pub enum MagneticsFile {
         airgap: AirgapFile,
     },
     /// A flux map (FEA or measured): CSV, long format, columns found by name with units in the name
-    /// (CONTRACT.md, "Flux-map motors"); the path is relative to the motor file.
+    /// (docs/CONTRACT.md, "Flux-map motors"); the path is relative to the motor file.
     Tabulated {
         /// The CSV file.
         file: String,

@@ -46,7 +46,7 @@ impl MotionKind {
 /// Where the phases of a motor sit along the tooth period.
 ///
 /// Phase `j` sees the phase-local position `x_j = x + j * shift`, with `shift = period / n_phases`
-/// and `period = 2π / k`; `x_j = 0` is full alignment of phase `j`'s teeth (MODEL.md).
+/// and `period = 2π / k`; `x_j = 0` is full alignment of phase `j`'s teeth (docs/MODEL.md).
 ///
 /// ```
 /// use vr_core::{Geometry, PhaseGeometry};

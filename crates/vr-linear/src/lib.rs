@@ -1,7 +1,7 @@
 //! # vr-linear: linear variable-reluctance motors
 //!
 //! A linear VR motor is the paper's model with the mover position `x` (m) for the rotor angle, force
-//! (N) for torque, mass (kg) for inertia and `k = 2π / pitch` for the number of teeth (MODEL.md). It
+//! (N) for torque, mass (kg) for inertia and `k = 2π / pitch` for the number of teeth (docs/MODEL.md). It
 //! goes through the same [`vr_core::PhaseGeometry`] and [`vr_core::MagneticModel`] traits as the
 //! rotating RS-1410; nothing downstream knows which it has.
 //!

@@ -4,7 +4,7 @@
 //! magnetically decoupled phases, double stator.
 //!
 //! **Reference parameters, not manufacturer data.** The paper gives the structure and the figures but
-//! no numbers for `F` and `R`; the set here (MODEL.md) is a plausible stand-in chosen so that the
+//! no numbers for `F` and `R`; the set here (docs/MODEL.md) is a plausible stand-in chosen so that the
 //! paper's qualitative results hold: about 170 N·m ripple-free, saturation at alignment, a copper-loss
 //! profile infeasible at high speed.
 //!

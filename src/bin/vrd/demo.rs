@@ -26,7 +26,7 @@ pub fn run(out: &Path, json: bool) -> Result<()> {
     let motor = parse_motor(vr_drive::rs1410::RS1410_RON)?;
     if !json {
         crate::info::print_info(&crate::info::motor_info(&motor));
-        println!("  (reference parameters of MODEL.md, not manufacturer data)\n");
+        println!("  (reference parameters of docs/MODEL.md, not manufacturer data)\n");
     }
     let bar = if json { ProgressBar::hidden() } else { ProgressBar::new(12) };
     bar.set_style(
@@ -160,7 +160,7 @@ pub fn run(out: &Path, json: bool) -> Result<()> {
         );
     }
     let ratio = rows[1].2.mean_copper_loss_w / rows[0].2.mean_copper_loss_w;
-    println!("loss ratio voltage-optimal / copper-optimal: {ratio:.2} (paper: about 1.7; MODEL.md reference 1.81)\n");
+    println!("loss ratio voltage-optimal / copper-optimal: {ratio:.2} (paper: about 1.7; docs/MODEL.md reference 1.81)\n");
     println!("closed loop at 170 N·m, constant speed, 300 V bus");
     println!("{:36} {:>9} {:>10} {:>10} {:>11}", "drive", "speed", "T mean", "ripple %", "switch kHz");
     for (name, speed, s) in &runs {

@@ -44,7 +44,12 @@ pub fn render(args: &ExportArgs) -> Result<String> {
     let p = design(
         &motor,
         s,
-        &DesignPoint { torque: a.torque, speed: a.speed, samples: a.samples, bus_voltage_v: a.bus_voltage },
+        &DesignPoint {
+            torque: a.torque,
+            speed: a.design_speed(&a.strategy, "export")?,
+            samples: a.samples,
+            bus_voltage_v: a.bus_voltage,
+        },
     )?;
     let current = p.current_a(&motor);
     let n = p.samples();

@@ -1,4 +1,4 @@
-//! `vrd`: the command line of vr-drive (CONTRACT.md).
+//! `vrd`: the command line of vr-drive (docs/CONTRACT.md).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -164,15 +164,31 @@ pub struct DesignArgs {
     #[arg(long, allow_negative_numbers = true)]
     pub torque: f64,
     /// Speed where the peak voltage is evaluated (and designed for): rad/s (m/s for a linear motor),
-    /// or with a unit, `750rpm`, `78.5rad/s`, `0.5m/s`.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, value_parser = parse_speed)]
-    pub speed: f64,
+    /// or with a unit, `750rpm`, `78.5rad/s`, `0.5m/s`. Without it no peak voltage is reported, and
+    /// the strategies whose design depends on the speed (speed-scheduled, min-bus-voltage) refuse.
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_speed)]
+    pub speed: Option<f64>,
     /// Samples per step, a multiple of the phase count.
     #[arg(long, default_value_t = 360)]
     pub samples: usize,
     /// Inverter bus voltage (V), for speed-scheduled (and profile --compare).
     #[arg(long)]
     pub bus_voltage: Option<f64>,
+}
+
+impl DesignArgs {
+    /// The speed to design at: the one given, or (for a strategy whose design does not depend on
+    /// it) zero; `what` names the command for the error.
+    pub fn design_speed(&self, strategy: &str, what: &str) -> anyhow::Result<f64> {
+        match self.speed {
+            Some(w) => Ok(w),
+            None if matches!(strategy, "speed-scheduled" | "min-bus-voltage") => Err(anyhow::anyhow!(
+                "{what} --strategy {strategy} needs --speed W: its design depends on the speed (rad/s, m/s, or \
+                 with a unit, e.g. 750rpm)"
+            )),
+            None => Ok(0.0),
+        }
+    }
 }
 
 fn main() -> ExitCode {

@@ -107,7 +107,13 @@ pub fn run(a: &MapArgs) -> Result<()> {
         plot(&points, &strategies, &torques, &speeds, a.bus_voltage, f)?;
     }
     if a.json {
-        println!("{}", serde_json::to_string(&points)?);
+        let inputs = serde_json::json!({
+            "motor": a.motor.display().to_string(), "torque": a.torque, "speed": a.speed,
+            "bus_voltage_v": a.bus_voltage, "samples": a.samples,
+            "strategies": strategies.iter().map(|s| s.cli_name()).collect::<Vec<_>>(),
+            "closed_loop": a.closed_loop.as_ref().map(|p| p.display().to_string()),
+        });
+        println!("{}", serde_json::json!({"inputs": inputs, "points": points}));
         return Ok(());
     }
     let tu = motor.geometry().kind();

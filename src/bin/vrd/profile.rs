@@ -61,28 +61,41 @@ fn shown_v(v: Option<f64>) -> String {
 const JUMP_REASON: &str = "the profile has a jump or an infinite slope: its peak voltage grows without bound as the \
                            samples are refined (a grid artifact), so no bus carries it at any speed above zero";
 
+/// Why a profile designed without `--speed` has no peak voltage.
+const NO_SPEED_REASON: &str = "no --speed given: the peak voltage is w max |dPhi/dx| (plus the ohmic drop), so it needs a speed";
+
 pub fn run(args: &ProfileArgs) -> Result<()> {
     let a = &args.design;
     let motor = crate::load_motor(&a.motor)?;
-    let point = DesignPoint { torque: a.torque, speed: a.speed, samples: a.samples, bus_voltage_v: a.bus_voltage };
     let bus = a.bus_voltage.unwrap_or(300.0);
     if let Some(range) = &args.family {
         return run_family(args, &motor, range);
     }
     if args.compare {
-        let point = DesignPoint { bus_voltage_v: Some(bus), ..point };
+        let speed = a.speed.ok_or_else(|| {
+            anyhow!("profile --compare needs --speed W: speed-scheduled's design and every peak voltage depend on it")
+        })?;
+        let point = DesignPoint { torque: a.torque, speed, samples: a.samples, bus_voltage_v: Some(bus) };
         let mut rows = Vec::new();
+        let mut refused = Vec::new();
         for s in Strategy::ALL {
             match design_timed(&motor, s, &point) {
-                Ok((p, secs, jump)) => rows.push(json_of(&motor, &p, a.speed, secs, jump)),
-                Err(e) => eprintln!("{}: {e}", s.cli_name()),
+                Ok((p, secs, jump)) => rows.push(json_of(&motor, &p, Some(speed), secs, jump)),
+                Err(e) => {
+                    eprintln!("{}: {e}", s.cli_name());
+                    refused.push(serde_json::json!({"strategy": s.cli_name(), "error": e.to_string()}));
+                }
             }
         }
         if args.json {
-            println!("{}", serde_json::to_string(&rows)?);
+            let inputs = serde_json::json!({
+                "motor": a.motor.display().to_string(), "torque": a.torque, "speed": speed,
+                "samples": a.samples, "bus_voltage_v": bus,
+            });
+            println!("{}", serde_json::json!({"inputs": inputs, "profiles": rows, "refused": refused}));
         } else {
             let tu = motor.geometry().kind().torque_unit();
-            println!("{} at {} {tu}, speed {}, bus {} V, {} samples", motor.name(), a.torque, a.speed, bus, a.samples);
+            println!("{} at {} {tu}, speed {speed}, bus {bus} V, {} samples", motor.name(), a.torque, a.samples);
             println!(
                 "{:16} {:>12} {:>12} {:>10} {:>12} {:>10} {:>9}",
                 "strategy", "loss (W)", "peak bus V", "peak A", "ripple %", "min Wb", "time s"
@@ -103,6 +116,8 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         return Ok(());
     }
     let s = Strategy::from_cli_name(&a.strategy)?;
+    let speed = a.design_speed(&a.strategy, "profile")?;
+    let point = DesignPoint { torque: a.torque, speed, samples: a.samples, bus_voltage_v: a.bus_voltage };
     let (p, secs, jump) = design_timed(&motor, s, &point)?;
     let j = json_of(&motor, &p, a.speed, secs, jump);
     for w in &j.warnings {
@@ -112,7 +127,7 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         write_csv(&motor, &p, f)?;
     }
     if let Some(f) = &args.plot {
-        plot_profile(&motor, &p, a.speed, f)?;
+        plot_profile(&motor, &p, speed, f)?;
     }
     if args.json {
         let mut v = serde_json::to_value(&j)?;
@@ -131,10 +146,12 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         println!("{} profile of {} at {} {tu}, {} samples", p.strategy, motor.name(), a.torque, a.samples);
         println!("  torque ripple      {:.3e} % p-p", j.torque_ripple_pp_percent);
         println!("  mean copper loss   {:.3} W", j.mean_copper_loss_w);
-        match (j.peak_voltage_v, j.peak_bus_voltage_v) {
-            (Some(v), Some(b)) => {
-                println!("  peak voltage       {v:.2} V at speed {} (the bus, ohmic drop included: {b:.2} V)", a.speed)
+        match (j.peak_voltage_v, j.peak_bus_voltage_v, a.speed) {
+            (Some(v), Some(b), Some(w)) => {
+                let su = motor.geometry().kind().speed_unit();
+                println!("  peak voltage       {v:.2} V at {w:.4} {su} (the bus, ohmic drop included: {b:.2} V)")
             }
+            (_, _, None) => println!("  peak voltage       not computed: {NO_SPEED_REASON}"),
             _ => println!("  peak voltage       unbounded: {JUMP_REASON}"),
         }
         println!("  flux               {:.4} .. {:.4} Wb", j.min_flux_wb, j.max_flux_wb);
@@ -166,7 +183,7 @@ fn run_family(args: &ProfileArgs, motor: &Motor<Magnetics>, range: &str) -> Resu
     let family = ScheduledFamily::design(motor, a.torque, &speeds, bus, a.samples, &SlpOptions::default())?;
     let seconds = t0.elapsed().as_secs_f64();
     let profiles: Vec<ProfileJson> =
-        family.profiles.iter().zip(&family.speeds).map(|(p, w)| json_of(motor, p, *w, 0.0, false)).collect();
+        family.profiles.iter().zip(&family.speeds).map(|(p, w)| json_of(motor, p, Some(*w), 0.0, false)).collect();
     if let Some(path) = &args.csv {
         let mut w = crate::output::csv_writer();
         let out_path = path;
@@ -211,18 +228,24 @@ fn run_family(args: &ProfileArgs, motor: &Motor<Magnetics>, range: &str) -> Resu
     Ok(())
 }
 
-fn json_of(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64, seconds: f64, jump: bool) -> ProfileJson {
-    let m = p.metrics(motor, speed);
+fn json_of(motor: &Motor<Magnetics>, p: &SampledProfile, speed: Option<f64>, seconds: f64, jump: bool) -> ProfileJson {
+    let m = p.metrics(motor, speed.unwrap_or(0.0));
     // At speed zero there is no back-EMF: the figure is the ohmic drop, jump or not.
-    let unbounded = jump && speed != 0.0;
+    let unbounded = jump && speed != Some(0.0);
+    let reason = match speed {
+        None => Some(NO_SPEED_REASON.to_string()),
+        Some(_) if unbounded => Some(JUMP_REASON.to_string()),
+        Some(_) => None,
+    };
+    let shown = reason.is_none();
     ProfileJson {
         strategy: p.strategy.clone(),
         torque_mean: m.mean_torque,
         torque_ripple_pp_percent: m.torque_ripple_pp_percent,
         mean_copper_loss_w: m.mean_copper_loss_w,
-        peak_voltage_v: (!unbounded).then_some(m.peak_voltage_v),
-        peak_bus_voltage_v: (!unbounded).then_some(m.peak_bus_voltage_v),
-        peak_voltage_reason: unbounded.then(|| JUMP_REASON.to_string()),
+        peak_voltage_v: shown.then_some(m.peak_voltage_v),
+        peak_bus_voltage_v: shown.then_some(m.peak_bus_voltage_v),
+        peak_voltage_reason: reason,
         max_flux_wb: m.max_flux_wb,
         min_flux_wb: m.min_flux_wb,
         peak_current_a: m.peak_current_a,

@@ -241,7 +241,7 @@ pub enum Integration {
     },
 }
 
-/// Figures of a run (CONTRACT.md), over the run after its first quarter.
+/// Figures of a run (docs/CONTRACT.md), over the run after its first quarter.
 #[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct SimSummary {
     /// Time-weighted mean torque.
