@@ -168,7 +168,8 @@ fn profile_needs_a_speed_for_a_peak_voltage_and_json_echoes_its_inputs() {
     assert!(!ok && err.contains("--speed"), "{err}");
     // With a speed in rpm: the figure, at 750 rpm = 78.54 rad/s, is the one at that speed in rad/s.
     let at = |w: &str| -> serde_json::Value {
-        let (ok, out, err) = vrd(&["profile", m, "--strategy", "min-voltage", "--torque", "100", "--speed", w, "--json"]);
+        let (ok, out, err) =
+            vrd(&["profile", m, "--strategy", "min-voltage", "--torque", "100", "--speed", w, "--json"]);
         assert!(ok, "{err}");
         serde_json::from_str(&out).unwrap()
     };

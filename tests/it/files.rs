@@ -124,3 +124,35 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn drive_files_take_speeds_in_rpm_for_rotating_motors_only() {
+    use vr_drive::control::drive::{parse_drive_file, Load, TorqueCommand};
+    let text = |motor: &str, speed: &str| {
+        format!(
+            "Drive(motor: Builtin(\"{motor}\"),
+              feedforward: Profile(strategy: \"min-copper\", torque: 50.0, speed: {speed}, samples: 60),
+              inner_loop: DeadbeatFlux(pwm_hz: 25000.0, observer: Model),
+              inverter: Inverter(bus_voltage_v: 300.0, bridge: AsymmetricHalfBridge),
+              load: ConstantSpeed(speed: {speed}),
+              torque_command: Velocity(kp: 1.0, ki: 0.0, before: 0.0, after: {speed}, at_s: 0.0, torque_limit: 50.0),
+              duration_s: 0.01)"
+        )
+    };
+    // 750 rpm is 78.54 rad/s, in every speed field; a number stays rad/s.
+    let f = parse_drive_file(&text("rs1410", "Rpm(750)")).unwrap();
+    let w = 750.0 * std::f64::consts::PI / 30.0;
+    assert!(matches!(f.load, Load::ConstantSpeed { speed } if (speed - w).abs() < 1e-12), "{:?}", f.load);
+    assert!(matches!(f.torque_command, TorqueCommand::Velocity { before, after, .. }
+        if before == 0.0 && (after - w).abs() < 1e-12));
+    assert!(f.uses_rpm);
+    let g = parse_drive_file(&text("rs1410", "78.5")).unwrap();
+    assert!(matches!(g.load, Load::ConstantSpeed { speed } if speed == 78.5) && !g.uses_rpm);
+    // A linear motor refuses Rpm, naming what it needs.
+    let lin = parse_drive_file(&text("linear-example", "Rpm(60)")).unwrap();
+    let e = lin.into_drive(vr_drive::tables::motor_resolver(std::path::Path::new("."))).err().unwrap().to_string();
+    assert!(e.contains("m/s") && e.contains("Rpm"), "{e}");
+    // Anything else is a parse error with its line and column.
+    let e = parse_drive_file(&text("rs1410", "Rpm(\"fast\")")).unwrap_err().to_string();
+    assert!(e.contains("Rpm(n)") && e.contains(':'), "{e}");
+}

@@ -143,8 +143,7 @@ fn bad_changes_are_refused_and_leave_the_run_as_it_was() {
 #[test]
 fn every_loop_is_built_from_its_own_parameters_on_any_phase_count() {
     use vr_drive::control::drive::{
-        DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, PiCurrent, PredictiveSlidingMode,
-        SlidingModeCurrent,
+        DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, PiCurrent, PredictiveSlidingMode, SlidingModeCurrent,
     };
     // The 4-phase flux-map drive with each loop built as every other is: its own parameters only,
     // the phase count and the controller's model from the drive.

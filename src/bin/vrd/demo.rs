@@ -160,7 +160,9 @@ pub fn run(out: &Path, json: bool) -> Result<()> {
         );
     }
     let ratio = rows[1].2.mean_copper_loss_w / rows[0].2.mean_copper_loss_w;
-    println!("loss ratio voltage-optimal / copper-optimal: {ratio:.2} (paper: about 1.7; docs/MODEL.md reference 1.81)\n");
+    println!(
+        "loss ratio voltage-optimal / copper-optimal: {ratio:.2} (paper: about 1.7; docs/MODEL.md reference 1.81)\n"
+    );
     println!("closed loop at 170 N·m, constant speed, 300 V bus");
     println!("{:36} {:>9} {:>10} {:>10} {:>11}", "drive", "speed", "T mean", "ripple %", "switch kHz");
     for (name, speed, s) in &runs {

@@ -62,7 +62,8 @@ const JUMP_REASON: &str = "the profile has a jump or an infinite slope: its peak
                            samples are refined (a grid artifact), so no bus carries it at any speed above zero";
 
 /// Why a profile designed without `--speed` has no peak voltage.
-const NO_SPEED_REASON: &str = "no --speed given: the peak voltage is w max |dPhi/dx| (plus the ohmic drop), so it needs a speed";
+const NO_SPEED_REASON: &str =
+    "no --speed given: the peak voltage is w max |dPhi/dx| (plus the ohmic drop), so it needs a speed";
 
 pub fn run(args: &ProfileArgs) -> Result<()> {
     let a = &args.design;

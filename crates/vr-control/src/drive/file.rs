@@ -68,6 +68,9 @@ pub struct DriveFile {
     pub adaptation: Option<AdaptationFile>,
     /// Run length (s).
     pub duration_s: f64,
+    /// The file gave a speed as `Rpm(n)` (which a linear motor refuses).
+    #[serde(skip)]
+    pub uses_rpm: bool,
 }
 
 /// Online re-identification: every `window_s` the controller fits the resistance and `R(x)` to what it
@@ -123,7 +126,8 @@ pub enum FeedforwardFile {
         strategy: String,
         /// Design torque.
         torque: f64,
-        /// Design speed.
+        /// Design speed (a number, or `Rpm(n)` for a rotating motor).
+        #[serde(deserialize_with = "super::units::speed")]
         speed: f64,
         /// Samples per step.
         samples: usize,
@@ -206,11 +210,14 @@ pub struct InverterFile {
 
 /// Parse the text of a drive file (syntax and shape).
 pub fn parse_drive_file(text: &str) -> Result<DriveFile> {
-    ron::from_str(text).map_err(|e| ControlError::Parse {
+    let (parsed, uses_rpm) = super::units::watching_rpm(|| ron::from_str::<DriveFile>(text));
+    let mut f = parsed.map_err(|e| ControlError::Parse {
         line: e.span.start.line,
         column: e.span.start.col,
         message: e.code.to_string(),
-    })
+    })?;
+    f.uses_rpm = uses_rpm;
+    Ok(f)
 }
 
 fn positive(field: &str, v: f64) -> Result<()> {
@@ -228,6 +235,13 @@ impl DriveFile {
             MotorSource::Inline(f) => f.clone().into_motor()?,
             other => resolve(other)?,
         };
+        if self.uses_rpm && vr_core::PhaseGeometry::kind(plant.geometry()) == vr_core::MotionKind::Linear {
+            return Err(ControlError::out_of_range(
+                "speed",
+                "Rpm(..)",
+                "a number in m/s: the motor is linear, and Rpm is for rotating motors",
+            ));
+        }
         positive("inverter.bus_voltage_v", self.inverter.bus_voltage_v)?;
         positive("duration_s", self.duration_s)?;
         positive("step_s", self.step_s)?;

@@ -12,6 +12,8 @@ mod running;
 #[cfg(feature = "std")]
 mod sim;
 #[cfg(feature = "std")]
+mod units;
+#[cfg(feature = "std")]
 mod validate;
 
 #[cfg(feature = "std")]

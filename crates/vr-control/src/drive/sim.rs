@@ -14,7 +14,8 @@ use crate::Result;
 pub enum Load {
     /// A dynamometer holds the speed (rad/s or m/s).
     ConstantSpeed {
-        /// Speed held.
+        /// Speed held (in a drive file a number, or `Rpm(n)` for a rotating motor).
+        #[serde(deserialize_with = "super::units::speed")]
         speed: f64,
     },
     /// A free load: extra inertia and a load torque.
@@ -103,9 +104,11 @@ pub enum TorqueCommand {
         kp: f64,
         /// N·m/rad.
         ki: f64,
-        /// Speed before the step.
+        /// Speed before the step (in a drive file a number, or `Rpm(n)`).
+        #[serde(deserialize_with = "super::units::speed")]
         before: f64,
-        /// Speed after the step.
+        /// Speed after the step (in a drive file a number, or `Rpm(n)`).
+        #[serde(deserialize_with = "super::units::speed")]
         after: f64,
         /// Step time (s).
         at_s: f64,
