@@ -22,3 +22,9 @@ pub use vr_linear as linear;
 pub use vr_rs1410 as rs1410;
 pub mod map;
 pub mod tables;
+
+/// The guides of `docs/`, whose Rust blocks are compiled and run as doctests.
+pub mod guide {
+    #[doc = include_str!("../docs/how-to-add-a-motor.md")]
+    pub mod how_to_add_a_motor {}
+}

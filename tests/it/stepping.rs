@@ -175,3 +175,26 @@ fn every_loop_is_built_from_its_own_parameters_on_any_phase_count() {
         assert_eq!(trace.len(), currents.len());
     }
 }
+
+#[test]
+fn a_stepped_library_drive_matches_vrd_simulate() {
+    let rel = "examples/configs/srm-8-6-deadbeat.ron";
+    let (ok, out, err) = crate::cli::vrd(&["simulate", rel, "--duration", "0.01", "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let mut d = vr_drive::tables::load_drive(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)).unwrap();
+    d.duration_s = 0.01;
+    let mut running = d.start(None).unwrap();
+    running.advance(0.01).unwrap();
+    let s = running.summary();
+    for (key, mine) in [
+        ("torque_mean", s.torque_mean),
+        ("torque_ripple_pp_percent", s.torque_ripple_pp_percent),
+        ("copper_loss_w", s.copper_loss_w),
+        ("peak_current_a", s.peak_current_a),
+        ("max_switching_hz", s.max_switching_hz),
+    ] {
+        let theirs = v[key].as_f64().unwrap_or_else(|| panic!("{key} in {v}"));
+        assert!((theirs - mine).abs() <= 1e-12 * mine.abs().max(1.0), "{key}: vrd {theirs}, library {mine}");
+    }
+}
