@@ -187,3 +187,32 @@ fn profile_needs_a_speed_for_a_peak_voltage_and_json_echoes_its_inputs() {
     let (ok, _, err) = vrd(&["profile", m, "--compare", "--torque", "100"]);
     assert!(!ok && err.contains("--speed"), "{err}");
 }
+
+#[test]
+fn map_heatmaps_have_units_and_a_colour_bar() {
+    let path = std::env::temp_dir().join(format!("vrd-map-{}.svg", std::process::id()));
+    let (ok, _, err) = vrd(&[
+        "map",
+        "crates/vr-rs1410/rs1410.ron",
+        "--torque",
+        "60:180:3",
+        "--speed",
+        "0:8:3",
+        "--bus-voltage",
+        "300",
+        "--samples",
+        "60",
+        "--strategy",
+        "min-voltage",
+        "--plot",
+        path.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let svg = std::fs::read_to_string(&path).unwrap();
+    for text in ["speed (rad/s)", "torque (N·m)", "loss (W)"] {
+        assert!(svg.contains(text), "{text} missing");
+    }
+    // The bar's 64 colour steps are drawn beside the 9 cells.
+    assert!(svg.matches("<rect").count() >= 64 + 9);
+    std::fs::remove_file(&path).ok();
+}

@@ -66,7 +66,14 @@ pub fn run(out: &Path, json: bool) -> Result<()> {
         mechanics: Mechanics { inertia: 0.05, damping: 0.02 },
     })?);
     std::fs::write(out.join("identified.ron"), file.to_ron())?;
-    crate::identify::plot_all(&id, &torque, 1.5, motor.period(), &out.join("identification"))?;
+    crate::identify::plot_all(
+        &id,
+        &torque,
+        1.5,
+        motor.period(),
+        vr_drive::core::PhaseGeometry::kind(motor.geometry()),
+        &out.join("identification"),
+    )?;
     bar.inc(1);
 
     // 2. Profiles from the identified model.

@@ -265,7 +265,7 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
     }
     if let Some(dir) = &a.plot {
         let sim = simulate_current(&id.model, aligned, a.resistance);
-        plot(&id, &torque_rows, aligned, &sim, geometry.period(), dir)?;
+        plot(&id, &torque_rows, aligned, &sim, geometry.period(), geometry.kind(), dir)?;
     }
     if a.json {
         println!("{}", serde_json::to_string(&j)?);
@@ -403,7 +403,7 @@ fn run_flux_map(
     }
     if let Some(dir) = &a.plot {
         let sim = simulate_current(&id.model, aligned, a.resistance);
-        plot_common(&id.model, &id.curves, torque_rows, aligned, &sim, geometry.period(), dir)?;
+        plot_common(&id.model, &id.curves, torque_rows, aligned, &sim, geometry.period(), geometry.kind(), dir)?;
     }
     if a.json {
         println!("{}", serde_json::to_string(&j)?);
@@ -443,10 +443,17 @@ fn aligned_error<M: MagneticModel>(model: &M, c: &FluxCurve, r: f64, top: Option
 }
 
 /// Every identification plot, with the Fig. 10 simulation at the curve nearest alignment.
-pub fn plot_all(id: &Identification, torque: &[TorqueRow], resistance_ohm: f64, period: f64, dir: &Path) -> Result<()> {
+pub fn plot_all(
+    id: &Identification,
+    torque: &[TorqueRow],
+    resistance_ohm: f64,
+    period: f64,
+    kind: MotionKind,
+    dir: &Path,
+) -> Result<()> {
     let aligned = aligned_curve(&id.curves, period)?;
     let sim = simulate_current(&id.model, aligned, resistance_ohm);
-    plot(id, torque, aligned, &sim, period, dir)
+    plot(id, torque, aligned, &sim, period, kind, dir)
 }
 
 /// The flux curve nearest alignment (x = 0 modulo the period): Fig. 10's.
@@ -487,9 +494,11 @@ fn plot(
     aligned: &FluxCurve,
     sim: &[f64],
     period: f64,
+    kind: MotionKind,
     dir: &Path,
 ) -> Result<()> {
-    plot_common(&id.model, &id.curves, torque, aligned, sim, period, dir)?;
+    plot_common(&id.model, &id.curves, torque, aligned, sim, period, kind, dir)?;
+    let pu = kind.position_unit();
     let m = &id.model;
     // Fig. 7: R and dR/dx over a step, with the samples.
     let xs: Vec<f64> = (0..=360).map(|n| period * n as f64 / 360.0).collect();
@@ -514,14 +523,14 @@ fn plot(
         &[
             Panel {
                 title: format!("R(x) over a step ({title})"),
-                x_label: "position".into(),
+                x_label: format!("position ({pu})"),
                 y_label: "A/Wb".into(),
                 series: panel_r,
             },
             Panel {
                 title: "dR/dx".into(),
-                x_label: "position".into(),
-                y_label: "A/Wb per unit".into(),
+                x_label: format!("position ({pu})"),
+                y_label: format!("A/Wb per {pu}"),
                 series: panel_d,
             },
         ],
@@ -562,15 +571,17 @@ fn plot_common<M: MagneticModel>(
     aligned: &FluxCurve,
     sim: &[f64],
     period: f64,
+    kind: MotionKind,
     dir: &Path,
 ) -> Result<()> {
+    let (pu, tu) = (kind.position_unit(), kind.torque_unit());
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     // Fig. 6: flux against current at each position (every third curve for legibility).
     let series = curves
         .iter()
         .step_by((curves.len() / 6).max(1))
         .map(|c| Series {
-            label: format!("x = {:.4}", c.position),
+            label: format!("x = {:.4} {pu}", c.position),
             points: c.current_corrected_a.iter().copied().zip(c.flux_wb.iter().copied()).collect(),
         })
         .collect();
@@ -602,8 +613,8 @@ fn plot_common<M: MagneticModel>(
             &dir.join("fig9-torque.svg"),
             &[Panel {
                 title: "torque, measured and estimated".into(),
-                x_label: "position".into(),
-                y_label: "torque".into(),
+                x_label: format!("position ({pu})"),
+                y_label: format!("torque ({tu})"),
                 series,
             }],
         )?;
@@ -614,7 +625,7 @@ fn plot_common<M: MagneticModel>(
     draw(
         &dir.join("fig10-current.svg"),
         &[Panel {
-            title: format!("current under the measured voltage at x = {}", aligned.position),
+            title: format!("current under the measured voltage at x = {:.4} {pu}", aligned.position),
             x_label: "time (s)".into(),
             y_label: "A".into(),
             series: vec![

@@ -104,7 +104,7 @@ pub fn run(a: &MapArgs) -> Result<()> {
         crate::output::finish_csv(w, out_path)?;
     }
     if let Some(f) = &a.plot {
-        plot(&points, &strategies, &torques, &speeds, a.bus_voltage, f)?;
+        plot(&points, &strategies, &torques, &speeds, a.bus_voltage, motor.geometry().kind(), f)?;
     }
     if a.json {
         let inputs = serde_json::json!({
@@ -143,15 +143,23 @@ pub fn run(a: &MapArgs) -> Result<()> {
     Ok(())
 }
 
-/// One heatmap of the mean copper loss per strategy, infeasible points grey, the boundary drawn.
+/// The heatmap's colour for a fraction `f` of the loss range: blue (least) to red (most).
+fn heat(f: f64) -> RGBAColor {
+    HSLColor(0.66 - 0.66 * f.clamp(0.0, 1.0), 0.8, 0.5).to_rgba()
+}
+
+/// One heatmap of the mean copper loss per strategy, infeasible points grey, the boundary drawn,
+/// with a colour bar in W beside it.
 fn plot(
     points: &[MapPoint],
     strategies: &[Strategy],
     torques: &[f64],
     speeds: &[f64],
     bus: f64,
+    kind: vr_drive::core::MotionKind,
     path: &Path,
 ) -> Result<()> {
+    let (su, tu) = (kind.speed_unit(), kind.torque_unit());
     let rows = strategies.len() as u32;
     let mut svg = String::new();
     {
@@ -162,15 +170,41 @@ fn plot(
         let (t0, t1) = (torques[0], *torques.last().unwrap_or(&torques[0]));
         let dw = if speeds.len() > 1 { (w1 - w0) / (speeds.len() - 1) as f64 } else { 1.0 };
         let dt = if torques.len() > 1 { (t1 - t0) / (torques.len() - 1) as f64 } else { 1.0 };
-        for (area, s) in areas.iter().zip(strategies) {
+        for (row, s) in areas.iter().zip(strategies) {
+            let (area, bar) = row.split_horizontally(680);
             let pts: Vec<&MapPoint> = points.iter().filter(|p| p.strategy == s.cli_name()).collect();
             let (lmin, lmax) = pts
                 .iter()
                 .filter(|p| p.feasible)
                 .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.mean_copper_loss_w), b.max(p.mean_copper_loss_w)));
-            let mut chart = ChartBuilder::on(area)
+            // The colour bar: the loss range of the feasible points, in W.
+            if lmin <= lmax {
+                let (b0, b1) = if lmax > lmin { (lmin, lmax) } else { (lmin - 0.5, lmin + 0.5) };
+                let mut cb = ChartBuilder::on(&bar)
+                    .caption("loss (W)", ("sans-serif", 13))
+                    .margin_top(40)
+                    .margin_bottom(40)
+                    .margin_right(8)
+                    .y_label_area_size(52)
+                    .build_cartesian_2d(0.0..1.0, b0..b1)
+                    .map_err(|e| anyhow!("plot: {e}"))?;
+                cb.configure_mesh()
+                    .disable_x_mesh()
+                    .disable_x_axis()
+                    .disable_y_mesh()
+                    .y_labels(5)
+                    .draw()
+                    .map_err(|e| anyhow!("plot: {e}"))?;
+                let steps = 64;
+                cb.draw_series((0..steps).map(|k| {
+                    let (f0, f1) = (k as f64 / steps as f64, (k + 1) as f64 / steps as f64);
+                    Rectangle::new([(0.0, b0 + f0 * (b1 - b0)), (1.0, b0 + f1 * (b1 - b0))], heat(f0).filled())
+                }))
+                .map_err(|e| anyhow!("plot: {e}"))?;
+            }
+            let mut chart = ChartBuilder::on(&area)
                 .caption(
-                    format!("{}: mean copper loss (W), grey = infeasible at {bus} V", s.cli_name()),
+                    format!("{}: mean copper loss, grey = infeasible at {bus} V", s.cli_name()),
                     ("sans-serif", 15),
                 )
                 .margin(8)
@@ -180,8 +214,8 @@ fn plot(
                 .map_err(|e| anyhow!("plot: {e}"))?;
             chart
                 .configure_mesh()
-                .x_desc("speed")
-                .y_desc("torque")
+                .x_desc(format!("speed ({su})"))
+                .y_desc(format!("torque ({tu})"))
                 .disable_mesh()
                 .draw()
                 .map_err(|e| anyhow!("plot: {e}"))?;
@@ -189,7 +223,7 @@ fn plot(
                 .draw_series(pts.iter().map(|p| {
                     let color = if p.feasible {
                         let f = if lmax > lmin { (p.mean_copper_loss_w - lmin) / (lmax - lmin) } else { 0.5 };
-                        HSLColor(0.66 - 0.66 * f, 0.8, 0.5).to_rgba()
+                        heat(f)
                     } else {
                         RGBAColor(200, 200, 200, 1.0)
                     };

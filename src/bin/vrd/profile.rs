@@ -317,7 +317,7 @@ pub fn plot_profile(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64, pa
                 series: torque,
             },
             Panel {
-                title: format!("voltage w dPhi/dx at speed {speed}"),
+                title: format!("voltage w dPhi/dx at {speed:.4} {}", kind.speed_unit()),
                 x_label: x_label.into(),
                 y_label: "V".into(),
                 series: voltage,
