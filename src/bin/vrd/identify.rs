@@ -403,7 +403,7 @@ fn run_flux_map(
     }
     if let Some(dir) = &a.plot {
         let sim = simulate_current(&id.model, aligned, a.resistance);
-        plot_common(&id.model, &id.curves, torque_rows, aligned, &sim, geometry.period(), geometry.kind(), dir)?;
+        plot_common(&id.model, &id.curves, torque_rows, (aligned, &sim), geometry.period(), geometry.kind(), dir)?;
     }
     if a.json {
         println!("{}", serde_json::to_string(&j)?);
@@ -497,7 +497,7 @@ fn plot(
     kind: MotionKind,
     dir: &Path,
 ) -> Result<()> {
-    plot_common(&id.model, &id.curves, torque, aligned, sim, period, kind, dir)?;
+    plot_common(&id.model, &id.curves, torque, (aligned, sim), period, kind, dir)?;
     let pu = kind.position_unit();
     let m = &id.model;
     // Fig. 7: R and dR/dx over a step, with the samples.
@@ -568,12 +568,12 @@ fn plot_common<M: MagneticModel>(
     m: &M,
     curves: &[FluxCurve],
     torque: &[TorqueRow],
-    aligned: &FluxCurve,
-    sim: &[f64],
+    fig10: (&FluxCurve, &[f64]),
     period: f64,
     kind: MotionKind,
     dir: &Path,
 ) -> Result<()> {
+    let (aligned, sim) = fig10;
     let (pu, tu) = (kind.position_unit(), kind.torque_unit());
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     // Fig. 6: flux against current at each position (every third curve for legibility).
