@@ -216,3 +216,62 @@ fn map_heatmaps_have_units_and_a_colour_bar() {
     assert!(svg.matches("<rect").count() >= 64 + 9);
     std::fs::remove_file(&path).ok();
 }
+
+#[test]
+fn every_command_answers_in_json_and_echoes_its_inputs() {
+    let dir = std::env::temp_dir().join(format!("vrd-json-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let d = |f: &str| dir.join(f).to_str().unwrap().to_string();
+    let m = "crates/vr-rs1410/rs1410.ron";
+    let (svg, out_c, camp) = (d("motor.svg"), d("table.h"), d("campaign"));
+    let (flux, torque) = (d("campaign/flux_experiment.csv"), d("campaign/torque_experiment.csv"));
+    let runs: Vec<Vec<&str>> = vec![
+        vec!["check", m, "--json"],
+        vec!["info", m, "--json"],
+        vec!["profile", m, "--torque", "100", "--speed", "1", "--samples", "60", "--json"],
+        vec!["simulate", "examples/configs/rs1410-best.ron", "--duration", "0.002", "--json"],
+        vec![
+            "map",
+            m,
+            "--torque",
+            "100:100:1",
+            "--speed",
+            "1:1:1",
+            "--bus-voltage",
+            "300",
+            "--samples",
+            "60",
+            "--json",
+        ],
+        vec!["export", m, "--strategy", "min-copper", "--torque", "100", "--samples", "60", "--out", &out_c, "--json"],
+        vec!["plot", m, "--out", &svg, "--json"],
+        vec!["campaign", m, "--out", &camp, "--positions", "12", "--json"],
+        vec![
+            "identify",
+            "--flux",
+            &flux,
+            "--torque",
+            &torque,
+            "--method",
+            "b",
+            "--teeth",
+            "150",
+            "--phases",
+            "3",
+            "--resistance",
+            "1.5",
+            "--json",
+        ],
+    ];
+    for args in runs {
+        let (ok, out, err) = vrd(&args);
+        assert!(ok, "{args:?}: {err}");
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{args:?}: {e}: {out}"));
+        // The campaign echoes its motor and options, check its file; the rest under `inputs`.
+        let echoed = v.get("inputs").is_some() || v.get("file").is_some() || v.get("options").is_some();
+        assert!(echoed, "{args:?}: no inputs in {v}");
+    }
+    assert!(std::fs::read_to_string(&out_c).unwrap().contains("flux"));
+    assert!(std::fs::metadata(&svg).unwrap().len() > 1000);
+    std::fs::remove_dir_all(&dir).ok();
+}

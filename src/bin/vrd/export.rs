@@ -13,6 +13,7 @@ pub struct ExportArgs {
     pub format: String,
     pub fixed_point: Option<String>,
     pub out: Option<PathBuf>,
+    pub json: bool,
 }
 
 /// Fixed-point formats: bits after the sign, and the integer type.
@@ -215,9 +216,23 @@ fn listf(v: &[f64]) -> String {
 
 pub fn run(a: &ExportArgs) -> Result<()> {
     let text = render(a)?;
-    match &a.out {
-        Some(f) => crate::output::write_atomic(f, &[], text.as_bytes())?,
-        None => print!("{text}"),
+    if let Some(f) = &a.out {
+        crate::output::write_atomic(f, &[], text.as_bytes())?;
+    }
+    if a.json {
+        let d = &a.design;
+        let v = serde_json::json!({
+            "inputs": {
+                "motor": d.motor.display().to_string(), "strategy": d.strategy, "torque": d.torque,
+                "speed": d.speed, "samples": d.samples, "bus_voltage_v": d.bus_voltage,
+                "format": a.format, "fixed_point": a.fixed_point,
+            },
+            "written": a.out.as_ref().map(|f| f.display().to_string()),
+            "text": if a.out.is_none() { Some(&text) } else { None },
+        });
+        println!("{v}");
+    } else if a.out.is_none() {
+        print!("{text}");
     }
     Ok(())
 }

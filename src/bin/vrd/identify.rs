@@ -268,7 +268,7 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
         plot(&id, &torque_rows, aligned, &sim, geometry.period(), geometry.kind(), dir)?;
     }
     if a.json {
-        println!("{}", serde_json::to_string(&j)?);
+        println!("{}", with_inputs(&j, a)?);
     } else {
         println!("identified (method {}, L = {}, H = {}) in {:.3} s", j.method, j.harmonics, j.poly, seconds);
         println!("  R0                 {:.5} A/Wb", j.r0);
@@ -406,7 +406,7 @@ fn run_flux_map(
         plot_common(&id.model, &id.curves, torque_rows, (aligned, &sim), geometry.period(), geometry.kind(), dir)?;
     }
     if a.json {
-        println!("{}", serde_json::to_string(&j)?);
+        println!("{}", with_inputs(&j, a)?);
     } else {
         println!(
             "identified a flux map ({} positions x {} levels up to {:.3} A) in {:.3} s",
@@ -440,6 +440,24 @@ fn aligned_error<M: MagneticModel>(model: &M, c: &FluxCurve, r: f64, top: Option
     let mx = idx.iter().fold(0.0f64, |m, &k| m.max(c.current_a[k].abs()));
     let ss: f64 = idx.iter().map(|&k| (sim[k] - c.current_a[k]).powi(2)).sum();
     100.0 * (ss / idx.len().max(1) as f64).sqrt() / mx.max(1e-300)
+}
+
+/// The JSON of a result with the inputs it used.
+fn with_inputs<T: Serialize>(j: &T, a: &IdentifyArgs) -> Result<serde_json::Value> {
+    let mut v = serde_json::to_value(j)?;
+    if let Some(o) = v.as_object_mut() {
+        let path = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string());
+        o.insert(
+            "inputs".into(),
+            serde_json::json!({
+                "flux": a.flux.display().to_string(), "torque": path(&a.torque), "model": a.model,
+                "method": a.method, "levels": a.levels, "teeth": a.teeth, "pitch_m": a.pitch, "phases": a.phases,
+                "resistance_ohm": a.resistance, "harmonics": a.harmonics, "poly": a.poly,
+                "flux_limit_wb": a.flux_limit, "out": path(&a.out), "strict": a.strict,
+            }),
+        );
+    }
+    Ok(v)
 }
 
 /// Every identification plot, with the Fig. 10 simulation at the curve nearest alignment.

@@ -165,7 +165,11 @@ pub fn info(path: &Path, json: bool) -> Result<()> {
     let m = load_motor(path)?;
     let i = motor_info(&m);
     if json {
-        println!("{}", serde_json::to_string(&i)?);
+        let mut v = serde_json::to_value(&i)?;
+        if let Some(o) = v.as_object_mut() {
+            o.insert("inputs".into(), serde_json::json!({"motor": path.display().to_string()}));
+        }
+        println!("{v}");
     } else {
         print_info(&i);
     }

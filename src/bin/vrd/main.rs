@@ -132,6 +132,9 @@ enum Command {
         /// Output file (default: stdout).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// One JSON object on stdout: the inputs, and the generated text (or the file written).
+        #[arg(long)]
+        json: bool,
     },
     /// A motor's static characteristics, the first pictures of an SRM: flux linkage against current at
     /// several positions, torque against position at several currents, inductance against position.
@@ -141,6 +144,9 @@ enum Command {
         /// The SVG to write.
         #[arg(long, default_value = "motor.svg")]
         out: PathBuf,
+        /// One JSON object on stdout: the inputs and the file written.
+        #[arg(long)]
+        json: bool,
     },
     /// Derived figures of a motor.
     Info {
@@ -206,10 +212,21 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Demo { out, json } => demo::run(&out, json),
         Command::Check { file, json } => info::check(&file, json),
-        Command::Plot { motor, out } => load_motor(&motor).and_then(|m| plot::motor(&m, &out)),
+        Command::Plot { motor, out, json } => load_motor(&motor).and_then(|m| {
+            plot::motor(&m, &out)?;
+            if json {
+                let v = serde_json::json!({
+                    "inputs": {"motor": motor.display().to_string(), "out": out.display().to_string()},
+                    "written": out.display().to_string(),
+                    "motor": m.name(),
+                });
+                println!("{v}");
+            }
+            Ok(())
+        }),
         Command::Info { motor, json } => info::info(&motor, json),
-        Command::Export { design, format, fixed_point, out } => {
-            export::run(&export::ExportArgs { design, format, fixed_point, out })
+        Command::Export { design, format, fixed_point, out, json } => {
+            export::run(&export::ExportArgs { design, format, fixed_point, out, json })
         }
         Command::Map(a) => map::run(&a),
         Command::Campaign {
