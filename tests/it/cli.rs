@@ -115,6 +115,11 @@ fn a_drive_picture_is_decimated_to_what_it_can_show() {
     assert!(ok, "{err}");
     let size = std::fs::metadata(&path).unwrap().len();
     assert!(size < 300_000, "{size} bytes");
+    // At a held speed the speed trace is a labelled constant; a reference the run did not have is not
+    // listed; the legend sits beside the traces, in its own column.
+    let svg = std::fs::read_to_string(&path).unwrap();
+    assert!(svg.contains("speed = 3.142, constant"), "no constant label");
+    assert!(!svg.contains("reference"));
     std::fs::remove_file(&path).ok();
 }
 
@@ -219,7 +224,7 @@ fn map_heatmaps_have_units_and_a_colour_bar() {
 
 #[test]
 fn every_command_answers_in_json_and_echoes_its_inputs() {
-    let dir = std::env::temp_dir().join(format!("vrd-json-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("vrd-every-json-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let d = |f: &str| dir.join(f).to_str().unwrap().to_string();
     let m = "crates/vr-rs1410/rs1410.ron";

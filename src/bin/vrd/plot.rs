@@ -53,32 +53,79 @@ pub fn decimate(points: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
     out
 }
 
-/// Draw `panels` one above the other into an SVG file.
+/// Width of the legend column beside each panel (pixels), outside the traces.
+const LEGEND_W: u32 = 190;
+
+/// `points` without the non-finite ones (a series of NaN, say a reference the run did not have, is
+/// not drawn at all).
+fn finite(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()).collect()
+}
+
+/// The value of a series that does not vary (to 1e-9 of its size), if it does not.
+fn constant_value(points: &[(f64, f64)]) -> Option<f64> {
+    let (lo, hi) = points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    (hi - lo <= 1e-9 * lo.abs().max(hi.abs()).max(1e-300)).then_some(0.5 * (lo + hi))
+}
+
+/// A number for a legend: 4 significant digits.
+fn short(v: f64) -> String {
+    if v != 0.0 && (v.abs() >= 1e5 || v.abs() < 1e-3) {
+        format!("{v:.3e}")
+    } else {
+        let digits = (3 - v.abs().max(1e-300).log10().floor() as i32).clamp(0, 6) as usize;
+        format!("{v:.digits$}")
+    }
+}
+
+/// Draw `panels` one above the other into an SVG file. Each panel's legend sits in a column beside
+/// it; only series with something to draw are listed; a series that does not vary is listed with
+/// its value ("= 3.142, constant") and the axis is widened around it; every second series is dashed,
+/// so that curves drawn over each other stay distinguishable.
 pub fn draw(path: &Path, panels: &[Panel]) -> Result<()> {
     let height = 260 * panels.len() as u32;
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (900, height)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (900 + LEGEND_W, height)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
         let areas = root.split_evenly((panels.len(), 1));
         for (area, panel) in areas.iter().zip(panels) {
+            let (plot_area, legend_area) = area.split_horizontally(900);
+            let drawn: Vec<(usize, &Series, Vec<(f64, f64)>)> = panel
+                .series
+                .iter()
+                .enumerate()
+                .filter_map(|(k, s)| {
+                    let pts = finite(&s.points);
+                    (!pts.is_empty()).then_some((k, s, pts))
+                })
+                .collect();
             let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-            for s in &panel.series {
-                for &(x, y) in &s.points {
-                    if x.is_finite() && y.is_finite() {
-                        x0 = x0.min(x);
-                        x1 = x1.max(x);
-                        y0 = y0.min(y);
-                        y1 = y1.max(y);
-                    }
+            for (_, _, pts) in &drawn {
+                for &(x, y) in pts {
+                    x0 = x0.min(x);
+                    x1 = x1.max(x);
+                    y0 = y0.min(y);
+                    y1 = y1.max(y);
                 }
+            }
+            if drawn.is_empty() {
+                (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
             }
             if !(x1 > x0) {
                 x1 = x0 + 1.0;
             }
-            let pad = 0.05 * (y1 - y0).max(1e-9);
-            let (y0, y1) = (y0 - pad, y1 + pad);
-            let mut chart = ChartBuilder::on(area)
+            // An axis that shows the data: a constant panel gets a range around its value (its ticks
+            // would otherwise all read the same number).
+            let (y0, y1) = if y1 - y0 <= 1e-9 * y0.abs().max(y1.abs()).max(1e-300) {
+                let c = 0.5 * (y0 + y1);
+                let half = if c != 0.0 { 0.1 * c.abs() } else { 1.0 };
+                (c - half, c + half)
+            } else {
+                let pad = 0.05 * (y1 - y0);
+                (y0 - pad, y1 + pad)
+            };
+            let mut chart = ChartBuilder::on(&plot_area)
                 .caption(&panel.title, ("sans-serif", 16))
                 .margin(8)
                 .x_label_area_size(32)
@@ -91,20 +138,32 @@ pub fn draw(path: &Path, panels: &[Panel]) -> Result<()> {
                 .y_desc(&panel.y_label)
                 .draw()
                 .map_err(|e| anyhow!("plot: {e}"))?;
-            for (k, s) in panel.series.iter().enumerate() {
-                let c = COLORS[k % COLORS.len()];
-                chart
-                    .draw_series(LineSeries::new(decimate(&s.points, MAX_POINTS), c.stroke_width(2)))
-                    .map_err(|e| anyhow!("plot: {e}"))?
-                    .label(s.label.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+            for (row, (k, s, pts)) in drawn.iter().enumerate() {
+                let style = COLORS[k % COLORS.len()].stroke_width(2);
+                let dashed = k % 2 == 1;
+                let pts = decimate(pts, MAX_POINTS);
+                if dashed {
+                    chart.draw_series(DashedLineSeries::new(pts, 8, 5, style)).map_err(|e| anyhow!("plot: {e}"))?;
+                } else {
+                    chart.draw_series(LineSeries::new(pts, style)).map_err(|e| anyhow!("plot: {e}"))?;
+                }
+                let y = 40 + 18 * row as i32;
+                let sample: Vec<Vec<(i32, i32)>> = if dashed {
+                    vec![vec![(6, y), (14, y)], vec![(19, y), (27, y)]]
+                } else {
+                    vec![vec![(6, y), (27, y)]]
+                };
+                for seg in sample {
+                    legend_area.draw(&PathElement::new(seg, style)).map_err(|e| anyhow!("plot: {e}"))?;
+                }
+                let label = match constant_value(&s.points) {
+                    Some(v) => format!("{} = {}, constant", s.label, short(v)),
+                    None => s.label.clone(),
+                };
+                legend_area
+                    .draw(&Text::new(label, (32, y - 7), ("sans-serif", 13)))
+                    .map_err(|e| anyhow!("plot: {e}"))?;
             }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| anyhow!("plot: {e}"))?;
         }
         root.present().map_err(|e| anyhow!("plot: {e}"))?;
     }
