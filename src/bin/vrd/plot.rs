@@ -53,6 +53,9 @@ pub fn decimate(points: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
     out
 }
 
+/// A series to draw: its index (for its colour and dash), the series, its finite points.
+type Drawn<'a> = (usize, &'a Series, Vec<(f64, f64)>);
+
 /// Width of the legend column beside each panel (pixels), outside the traces.
 const LEGEND_W: u32 = 190;
 
@@ -91,7 +94,7 @@ pub fn draw(path: &Path, panels: &[Panel]) -> Result<()> {
         let areas = root.split_evenly((panels.len(), 1));
         for (area, panel) in areas.iter().zip(panels) {
             let (plot_area, legend_area) = area.split_horizontally(900);
-            let drawn: Vec<(usize, &Series, Vec<(f64, f64)>)> = panel
+            let drawn: Vec<Drawn> = panel
                 .series
                 .iter()
                 .enumerate()
