@@ -280,3 +280,27 @@ fn every_command_answers_in_json_and_echoes_its_inputs() {
     assert!(std::fs::metadata(&svg).unwrap().len() > 1000);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_profile_picture_names_its_phases_and_its_speed() {
+    let path = std::env::temp_dir().join(format!("vrd-profile-plot-{}.svg", std::process::id()));
+    let (ok, _, err) = vrd(&[
+        "profile",
+        "crates/vr-rs1410/rs1410.ron",
+        "--torque",
+        "100",
+        "--speed",
+        "6.283185307179586",
+        "--samples",
+        "90",
+        "--plot",
+        path.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let svg = std::fs::read_to_string(&path).unwrap();
+    for text in ["phase A", "phase B", "phase C", "at 6.2832 rad/s"] {
+        assert!(svg.contains(text), "{text} missing");
+    }
+    assert!(!svg.contains("phase 0") && !svg.contains("6.283185307179586"));
+    std::fs::remove_file(&path).ok();
+}

@@ -28,6 +28,15 @@ const COLORS: [RGBColor; 6] = [
     RGBColor(23, 190, 207),
 ];
 
+/// A phase as engineers name it: A, B, C, … (past Z, its number from 1).
+pub fn phase_label(j: usize) -> String {
+    if j < 26 {
+        char::from(b'A' + j as u8).to_string()
+    } else {
+        (j + 1).to_string()
+    }
+}
+
 /// Most points drawn per series: two per pixel of the 900-pixel width.
 const MAX_POINTS: usize = 1800;
 

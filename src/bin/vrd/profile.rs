@@ -278,7 +278,10 @@ pub fn plot_profile(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64, pa
     let phases = p.n_phases;
     let per_phase = |f: &dyn Fn(usize, usize) -> f64, name: &str| -> Vec<Series> {
         (0..phases)
-            .map(|j| Series { label: format!("{name} {j}"), points: (0..n).map(|k| (xs(k), f(k, j))).collect() })
+            .map(|j| Series {
+                label: format!("{name} {}", crate::plot::phase_label(j)),
+                points: (0..n).map(|k| (xs(k), f(k, j))).collect(),
+            })
             .collect()
     };
     let flux = per_phase(&|k, j| p.phase_flux(k, j), "phase");
