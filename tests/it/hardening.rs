@@ -251,3 +251,33 @@ fn outputs_never_replace_an_input_and_a_failed_write_names_the_file() {
     assert!(!ok);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+    /// A running drive given any changes between periods: each is taken or refused with an error,
+    /// never a panic, and the run goes on (or reports why it cannot).
+    #[test]
+    fn a_running_drive_takes_or_refuses_any_change(
+        actions in proptest::collection::vec((0usize..5, wild()), 1..8),
+    ) {
+        use vr_drive::control::drive::{Load, LoadTorque, TorqueCommand};
+        let mut d = base().into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?)).unwrap();
+        // A small cap, so that a wild time step is refused rather than run for minutes.
+        d.max_steps = 50_000;
+        let mut running = d.start(None).unwrap();
+        for (what, v) in actions {
+            let r = match what {
+                0 => running.advance(v.abs().min(2e-4)).map(|_| ()),
+                1 => running.set_speed(v),
+                2 => running.set_torque_command(TorqueCommand::Constant(v)),
+                3 => running.set_load(Load::Inertia { extra_inertia: v, torque: LoadTorque::Coulomb { torque: 5.0, band: 0.1 } }),
+                _ => running.advance(v).map(|_| ()),
+            };
+            if let Err(e) = r {
+                prop_assert!(!e.to_string().is_empty());
+            }
+        }
+        let s = running.summary();
+        prop_assert!(s.steps > 0 || s.torque_mean == 0.0);
+    }
+}

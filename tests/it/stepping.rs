@@ -135,6 +135,8 @@ fn bad_changes_are_refused_and_leave_the_run_as_it_was() {
     let e = running.set_torque_command(TorqueCommand::Constant(f64::INFINITY)).unwrap_err().to_string();
     assert!(e.contains("torque_command.Constant"), "{e}");
     assert!(running.advance(-1.0).is_err() && running.advance(f64::NAN).is_err());
+    let e = running.advance(1e300).unwrap_err().to_string();
+    assert!(e.contains("dt_s") && e.contains("max_steps"), "{e}");
     assert_eq!(running.state().position, before);
     assert!(matches!(running.drive().load, Load::ConstantSpeed { .. }));
     running.advance(0.001).unwrap();

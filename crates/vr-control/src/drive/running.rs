@@ -504,7 +504,23 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         if !(dt_s.is_finite() && dt_s >= 0.0) {
             return Err(ControlError::out_of_range("dt_s", dt_s, "a non-negative finite time in s"));
         }
-        let n = (dt_s / self.s.period - 1e-9).ceil().max(0.0) as usize;
+        let n = (dt_s / self.s.period - 1e-9).ceil().max(0.0);
+        // The drive's cap on integration steps bounds one call, as it bounds a run.
+        let d = self.drive.borrow();
+        let steps_per_period = (self.s.period / d.step_s).round().max(1.0);
+        let most = (d.max_steps as f64 / steps_per_period).floor();
+        if n > most {
+            return Err(ControlError::out_of_range(
+                "dt_s",
+                dt_s,
+                format!(
+                    "at most {:.6e} s in one call ({most} periods of {} integration steps, the drive's max_steps)",
+                    most * self.s.period,
+                    steps_per_period
+                ),
+            ));
+        }
+        let n = n as usize;
         for _ in 0..n {
             self.step_period()?;
         }
