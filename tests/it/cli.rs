@@ -107,20 +107,27 @@ fn speeds_take_units_torques_take_signs_and_check_speaks_json() {
     assert_eq!(v["phases"], 3);
 }
 
+/// Run `vrd` with `--plot` into a scratch SVG named after `tag`; the picture's text.
+fn plotted(tag: &str, args: &[&str]) -> String {
+    let path = std::env::temp_dir().join(format!("vrd-{tag}-{}.svg", std::process::id()));
+    let mut all = args.to_vec();
+    all.extend(["--plot", path.to_str().unwrap()]);
+    let (ok, _, err) = vrd(&all);
+    assert!(ok, "{args:?}: {err}");
+    let svg = std::fs::read_to_string(&path).unwrap();
+    std::fs::remove_file(&path).ok();
+    svg
+}
+
 #[test]
 fn a_drive_picture_is_decimated_to_what_it_can_show() {
     // 50 000 integration steps recorded, one SVG: under 300 kB.
-    let path = std::env::temp_dir().join(format!("vrd-plot-{}.svg", std::process::id()));
-    let (ok, _, err) = vrd(&["simulate", "examples/configs/rs1410-best.ron", "--plot", path.to_str().unwrap()]);
-    assert!(ok, "{err}");
-    let size = std::fs::metadata(&path).unwrap().len();
-    assert!(size < 300_000, "{size} bytes");
+    let svg = plotted("plot", &["simulate", "examples/configs/rs1410-best.ron"]);
+    assert!(svg.len() < 300_000, "{} bytes", svg.len());
     // At a held speed the speed trace is a labelled constant; a reference the run did not have is not
     // listed; the legend sits beside the traces, in its own column.
-    let svg = std::fs::read_to_string(&path).unwrap();
     assert!(svg.contains("speed = 3.142, constant"), "no constant label");
     assert!(!svg.contains("reference"));
-    std::fs::remove_file(&path).ok();
 }
 
 #[test]
@@ -195,31 +202,28 @@ fn profile_needs_a_speed_for_a_peak_voltage_and_json_echoes_its_inputs() {
 
 #[test]
 fn map_heatmaps_have_units_and_a_colour_bar() {
-    let path = std::env::temp_dir().join(format!("vrd-map-{}.svg", std::process::id()));
-    let (ok, _, err) = vrd(&[
+    let svg = plotted(
         "map",
-        "crates/vr-rs1410/rs1410.ron",
-        "--torque",
-        "60:180:3",
-        "--speed",
-        "0:8:3",
-        "--bus-voltage",
-        "300",
-        "--samples",
-        "60",
-        "--strategy",
-        "min-voltage",
-        "--plot",
-        path.to_str().unwrap(),
-    ]);
-    assert!(ok, "{err}");
-    let svg = std::fs::read_to_string(&path).unwrap();
+        &[
+            "map",
+            "crates/vr-rs1410/rs1410.ron",
+            "--torque",
+            "60:180:3",
+            "--speed",
+            "0:8:3",
+            "--bus-voltage",
+            "300",
+            "--samples",
+            "60",
+            "--strategy",
+            "min-voltage",
+        ],
+    );
     for text in ["speed (rad/s)", "torque (N·m)", "loss (W)"] {
         assert!(svg.contains(text), "{text} missing");
     }
     // The bar's 64 colour steps are drawn beside the 9 cells.
     assert!(svg.matches("<rect").count() >= 64 + 9);
-    std::fs::remove_file(&path).ok();
 }
 
 #[test]
@@ -283,24 +287,11 @@ fn every_command_answers_in_json_and_echoes_its_inputs() {
 
 #[test]
 fn a_profile_picture_names_its_phases_and_its_speed() {
-    let path = std::env::temp_dir().join(format!("vrd-profile-plot-{}.svg", std::process::id()));
-    let (ok, _, err) = vrd(&[
-        "profile",
-        "crates/vr-rs1410/rs1410.ron",
-        "--torque",
-        "100",
-        "--speed",
-        "6.283185307179586",
-        "--samples",
-        "90",
-        "--plot",
-        path.to_str().unwrap(),
-    ]);
-    assert!(ok, "{err}");
-    let svg = std::fs::read_to_string(&path).unwrap();
+    let m = "crates/vr-rs1410/rs1410.ron";
+    let svg =
+        plotted("profile-plot", &["profile", m, "--torque", "100", "--speed", "6.283185307179586", "--samples", "90"]);
     for text in ["phase A", "phase B", "phase C", "at 6.2832 rad/s"] {
         assert!(svg.contains(text), "{text} missing");
     }
     assert!(!svg.contains("phase 0") && !svg.contains("6.283185307179586"));
-    std::fs::remove_file(&path).ok();
 }
