@@ -219,7 +219,8 @@ struct RunState {
     /// The plant's currents and torque at `y` (the next sample).
     sample_current: Vec<f64>,
     sample_torque: f64,
-    torque_command: f64,
+    /// The plant's current limit (A), infinite without one.
+    current_limit: f64,
     trace: Option<Trace>,
     decimate: Option<usize>,
     trace_truncated: bool,
@@ -340,7 +341,7 @@ impl RunState {
             flux_start: vec![0.0; p],
             sample_current,
             sample_torque,
-            torque_command: first,
+            current_limit: d.plant.current_limit_a().unwrap_or(f64::INFINITY),
             trace: decimate.map(|_| Trace { n_phases: p, rows: Vec::new() }),
             decimate,
             trace_truncated: false,
@@ -445,7 +446,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
             current_a: &s.sample_current,
             voltage_v: &s.avg_applied,
             torque: s.sample_torque,
-            torque_command: s.torque_command,
+            torque_command: s.recent_commands[0],
             current_ref_a: &s.current_ref,
             periods: s.k,
         }
@@ -548,7 +549,6 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         let t0 = s.k as f64 * period;
         let (x, w) = (s.y[p + 1], s.y[p]);
         let tq = d.outer.torque(t0, x, w, period);
-        s.torque_command = tq;
         s.recent_commands = [tq, s.recent_commands[0], s.recent_commands[1]];
         let reference = d.outer.reference(t0);
         let m = d.measurement;
@@ -596,8 +596,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
                 rec.current_a.extend_from_slice(&s.measured);
             }
         }
-        let current_limit = d.plant.current_limit_a().unwrap_or(f64::INFINITY);
-        if s.sample_current.iter().any(|i| i.abs() > current_limit * (1.0 + 1e-9)) {
+        if s.sample_current.iter().any(|i| i.abs() > s.current_limit * (1.0 + 1e-9)) {
             s.over_limit += 1;
         }
         if t0 >= s.t_stats {
@@ -860,7 +859,7 @@ impl RunState {
         let pct = |n: usize| 100.0 * n as f64 / periods as f64;
         let command_mean = if span > 0.0 { st.cmd_sum / span } else { 0.0 };
         let bus = d.inverter.bus_voltage_v;
-        let current_limit = d.plant.current_limit_a().unwrap_or(f64::INFINITY);
+        let current_limit = s.current_limit;
         let mut warnings = Vec::new();
         // A period or two at the start (the loop catching its first set points) is not worth a warning.
         if pct(s.saturated) > 1.0 {
