@@ -8,7 +8,7 @@
 //! `u`; cubic `3u² - 2u³`; sinusoidal `(1 - cos πu)/2`; exponential `(1 - e^{-5u²}) / (1 - e^{-5})`
 //! (normalized to reach 1). The fall is `1 - f`.
 
-use vr_core::{MagneticModel, Motor, TorqueCoefficient};
+use vr_core::{MagneticModel, Motor};
 
 use super::Grid;
 use crate::profile::SampledProfile;
@@ -69,85 +69,120 @@ pub fn classic<M: MagneticModel>(
     if !(options.overlap_fraction > 0.0 && options.overlap_fraction <= 1.0) {
         return Err(ControlError::out_of_range("overlap_fraction", options.overlap_fraction, "a fraction in (0, 1]"));
     }
-    let period = grid.period;
-    let shift = period / grid.p as f64;
-    let ov = options.overlap_fraction * shift;
-    let share = |x: f64, on: f64| -> f64 {
-        let t = (x - on).rem_euclid(period);
-        if t < ov {
-            shape.rise(t / ov)
-        } else if t <= shift {
-            1.0
-        } else if t < shift + ov {
-            1.0 - shape.rise((t - shift) / ov)
-        } else {
-            0.0
-        }
-    };
     let on = match options.turn_on {
         Some(v) if v.is_finite() => v,
         Some(v) => return Err(ControlError::out_of_range("turn_on", v, "a finite position")),
-        None => {
-            // The window [on, on + shift + ov] with the largest smallest h.
-            let cands = 720;
-            (0..cands)
-                .map(|c| c as f64 * period / cands as f64)
-                .map(|on| {
-                    let worst = (0..=64)
-                        .map(|k| {
-                            let x = on + (shift + ov) * k as f64 / 64.0;
-                            match super::separable_torque(motor) {
-                                Some(sep) => sep.torque_coefficient(x),
-                                None => motor.magnetics().torque(x, motor.flux_cap(x)),
-                            }
-                        })
-                        .fold(f64::INFINITY, f64::min);
-                    (on, worst)
-                })
-                .fold((0.0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a })
-                .0
-        }
+        None => best_turn_on(motor, grid.period, grid.p, options.overlap_fraction),
     };
-    if grid.general() {
-        // Shape the per-phase torque, then invert the model's own torque.
-        return match super::general::classic_fluxes(motor, &grid, torque, |x| share(x, on)) {
-            Ok(phi) => Ok(grid.profile(name, torque, 0.0, phi)),
-            Err((largest, x)) => Err(ControlError::InfeasibleTorque {
-                strategy: name.into(),
-                requested: torque,
-                largest_feasible: largest.max(0.0),
-                reason: format!("a conducting phase reaches its flux or current limit at x = {x:.6}"),
-            }),
-        };
-    }
-    let lim = motor.flux_limit_wb();
-    let mut phi = vec![0.0; grid.n];
-    let mut largest = f64::INFINITY;
-    for (n, f) in phi.iter_mut().enumerate() {
-        let x = grid.position(n);
-        let s = share(x, on);
-        if s <= 0.0 {
-            continue;
-        }
-        let h = grid.h[n];
-        if !(h > 0.0) {
-            return Err(ControlError::InfeasibleTorque {
-                strategy: name.into(),
-                requested: torque,
-                largest_feasible: 0.0,
-                reason: format!("the conduction window reaches x = {x:.6} where the phase gives no positive torque"),
-            });
-        }
-        largest = largest.min(lim * lim * h / s);
-        *f = (s * torque / h).sqrt();
-    }
-    if torque > largest {
-        return Err(ControlError::InfeasibleTorque {
+    match shaped(&grid, shape, options.overlap_fraction, on, torque) {
+        Ok(phi) => Ok(grid.profile(name, torque, 0.0, phi)),
+        Err((largest, x)) => Err(ControlError::InfeasibleTorque {
             strategy: name.into(),
             requested: torque,
-            largest_feasible: largest,
-            reason: "a conducting phase reaches the flux limit".into(),
-        });
+            largest_feasible: largest.max(0.0),
+            reason: if largest > 0.0 {
+                format!("a conducting phase reaches its flux or current limit at x = {x:.6}")
+            } else {
+                format!("the conduction window reaches x = {x:.6} where the phase gives no positive torque")
+            },
+        }),
     }
-    Ok(grid.profile(name, torque, 0.0, phi))
+}
+
+/// Share of the torque of a phase at phase-local position `x`: rises over the overlap `ov` from
+/// `on`, 1 for one phase shift less the overlap, falls over the overlap.
+fn share(shape: ClassicShape, period: f64, shift: f64, ov: f64, on: f64, x: f64) -> f64 {
+    let t = (x - on).rem_euclid(period);
+    if t < ov {
+        shape.rise(t / ov)
+    } else if t <= shift {
+        1.0
+    } else if t < shift + ov {
+        1.0 - shape.rise((t - shift) / ov)
+    } else {
+        0.0
+    }
+}
+
+/// The turn-on whose conduction window `[on, on + shift + ov]` has the largest smallest torque
+/// capacity (the phase's torque at its flux cap).
+fn best_turn_on<M: MagneticModel>(motor: &Motor<M>, period: f64, phases: usize, overlap_fraction: f64) -> f64 {
+    let shift = period / phases as f64;
+    let ov = overlap_fraction * shift;
+    let cands = 720;
+    (0..cands)
+        .map(|c| c as f64 * period / cands as f64)
+        .map(|on| {
+            let worst = (0..=64)
+                .map(|k| {
+                    let x = on + (shift + ov) * k as f64 / 64.0;
+                    motor.magnetics().torque(x, motor.flux_cap(x))
+                })
+                .fold(f64::INFINITY, f64::min);
+            (on, worst)
+        })
+        .fold((0.0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a })
+        .0
+}
+
+/// The fluxes of a classic shape on `grid`: each sample's torque share inverted through the
+/// model's own torque. `Err((largest feasible torque, where))` when a conducting phase cannot carry
+/// its share.
+fn shaped(
+    grid: &Grid,
+    shape: ClassicShape,
+    overlap_fraction: f64,
+    on: f64,
+    torque: f64,
+) -> core::result::Result<Vec<f64>, (f64, f64)> {
+    let shift = grid.period / grid.p as f64;
+    let ov = overlap_fraction * shift;
+    let mut largest = f64::INFINITY;
+    let mut worst_x = 0.0;
+    let mut shares = vec![0.0; grid.n];
+    for (n, s) in shares.iter_mut().enumerate() {
+        let x = grid.position(n);
+        *s = share(shape, grid.period, shift, ov, on, x);
+        if *s <= 1e-9 {
+            // The very edge of the conduction window: no torque asked.
+            *s = 0.0;
+            continue;
+        }
+        let l = grid.capacity[n].max(0.0) / *s;
+        if l < largest {
+            largest = l;
+            worst_x = x;
+        }
+    }
+    if torque > largest {
+        return Err((largest, worst_x));
+    }
+    Ok(shares.iter().enumerate().map(|(n, s)| if *s > 0.0 { grid.flux_for(n, s * torque) } else { 0.0 }).collect())
+}
+
+/// Every classic shape at every overlap and turn-on of a scan (the overlaps 0.1 to 1 of the phase
+/// shift, 24 turn-ons per step and each overlap's best turn-on), where it carries `torque`: the
+/// baselines the voltage-limited designs start from and are checked against.
+pub(crate) fn candidates<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque: f64) -> Vec<Vec<f64>> {
+    const OVERLAPS: [f64; 9] = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0];
+    const TURN_ONS: usize = 24;
+    let mut out = Vec::new();
+    for ov in OVERLAPS {
+        let ons = (0..TURN_ONS).map(|c| c as f64 * grid.period / TURN_ONS as f64).chain([best_turn_on(
+            motor,
+            grid.period,
+            grid.p,
+            ov,
+        )]);
+        for on in ons {
+            for shape in
+                [ClassicShape::Linear, ClassicShape::Cubic, ClassicShape::Sinusoidal, ClassicShape::Exponential]
+            {
+                if let Ok(phi) = shaped(grid, shape, ov, on, torque) {
+                    out.push(phi);
+                }
+            }
+        }
+    }
+    out
 }

@@ -69,14 +69,10 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
     let n = grid.n;
     let lim2 = motor.flux_limit_wb().powi(2);
     let weight = grid.p as f64 / n as f64;
-    // The fixed part of the problem: variables [y_0..y_{N-1}, s_0..s_{N-1}]. For a general model the
-    // torque rows are the model's torque linearized about the iterate, renewed every iteration.
+    // The fixed part of the problem: variables [y_0..y_{N-1}, s_0..s_{N-1}]. The torque rows are the
+    // model's torque linearized in `y` about the iterate, renewed every iteration (exact, and the
+    // same every time, for the separable model).
     let mut base = Problem::new(2 * n);
-    if !grid.general() {
-        for g in 0..grid.k {
-            base.eq(grid.group(g).map(|i| (i, grid.h[i])).collect(), torque);
-        }
-    }
     // Each step's rise and fall bounded (two neighbouring steps then bound the central difference).
     for k in 0..n {
         let (a, b) = ((k + 1) % n, k);
@@ -100,19 +96,17 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
     let mut loss = f64::INFINITY;
     let project = |y: &mut Vec<f64>| -> bool {
         let mut phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
-        let ok = grid.project_model(motor, &mut phi, torque);
+        let ok = grid.project(&mut phi, torque);
         *y = phi.iter().map(|f| f * f).collect();
         ok
     };
     for _ in 0..max_iterations {
         let mut qp = base.clone();
-        if grid.general() {
-            let phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
-            let lin = grid.linearize(motor, &phi);
-            for g in 0..grid.k {
-                let (row, rhs) = super::voltage::squared_torque_row(grid, &lin, &phi, g, torque);
-                qp.eq(row, rhs);
-            }
+        let phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
+        let lin = grid.linearize(&phi);
+        for g in 0..grid.k {
+            let (row, rhs) = grid.torque_row_squared(&lin, &phi, g, torque);
+            qp.eq(row, rhs);
         }
         qp.p_diag = vec![0.0; 2 * n];
         for (k, yk) in y.iter().enumerate() {
@@ -126,11 +120,12 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
             // after a feasible iterate, stop there; before one, no solution found.
             Ok(None) | Err(_) if feasible => break,
             Ok(None) => return Ok(None),
-            Err(_) if grid.general() => return Ok(None),
+            // Only a convex problem's solver failure is an error; a linearization's is not.
+            Err(_) if !grid.linear_in_flux_squared() => return Ok(None),
             Err(reason) => return Err(ControlError::Solver { strategy: strategy.into(), reason }),
         };
         let mut target: Vec<f64> = sol[..n].iter().map(|v| v.clamp(0.0, lim2)).collect();
-        if grid.general() && !project(&mut target) {
+        if !project(&mut target) {
             break;
         }
         if !feasible {
@@ -154,7 +149,7 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
         let mut accepted = false;
         for _ in 0..20 {
             let mut cand: Vec<f64> = (0..n).map(|k| y[k] + step * (target[k] - y[k])).collect();
-            if grid.general() && !project(&mut cand) {
+            if !project(&mut cand) {
                 step *= 0.5;
                 continue;
             }
@@ -173,6 +168,6 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
     }
     let mut phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
     // Remove the solver's last 1e-9 of torque error (a scaling per group, far below the slope margin).
-    grid.project_model(motor, &mut phi, torque);
+    grid.project(&mut phi, torque);
     Ok(Some(phi))
 }

@@ -1,9 +1,10 @@
 //! Minimum copper loss, eqs. (21)-(25), generalized to any number of phases.
 //!
-//! At each group of samples only the phases with positive torque coefficient share the torque (a
-//! phase with `h <= 0` would cost copper and oppose the torque). With `u_j = Phi_j²` the constraint
-//! `Σ h_j u_j = T~` is linear; the loss `Σ i_j(√u_j)²` is not convex (it is linear in `u` where the
-//! iron is linear), so the sharing problem can have several local minima. One phase alone: eq. (21).
+//! At each group of samples only the phases with positive torque capacity share the torque (a
+//! phase with `h <= 0` would cost copper and oppose the torque). In the torque shares `τ_j` (for the
+//! separable model `τ_j = h_j Phi_j²`) the constraint `Σ τ_j = T~` is linear; the loss `Σ i_j²` is not
+//! convex in them (it is linear in `Phi²` where the iron is linear), so the sharing problem can have
+//! several local minima. One phase alone: eq. (21).
 //! Two or more: pairwise exchanges, each a global 1-D search (a grid bracket, then golden-section
 //! refinement), repeated until no exchange lowers the loss: for two phases that is eq. (25) solved
 //! globally.
@@ -19,48 +20,43 @@ const GRID_POINTS: usize = 48;
 
 /// The minimum-copper-loss profile at torque `torque` on `samples` samples per step.
 ///
-/// For a model other than the separable one, at each group `min Σ i_j²` subject to
-/// `Σ_j T_j(x_j, Phi_j) = T` with the model's own torque, within the flux and current limits
-/// (`general`).
+/// At each group `min Σ i_j²` subject to `Σ_j T_j(x_j, Phi_j) = T` with the model's own torque
+/// (`Phi² h` for the separable model: eqs. (21)-(25)), each phase within its flux cap, solved over
+/// the per-phase torque shares `τ_j` (the constraint is linear in them): pairwise exchanges, each a
+/// global 1-D search, repeated until no exchange lowers the loss; the fluxes follow exactly.
 pub fn min_copper<M: MagneticModel>(motor: &Motor<M>, torque: f64, samples: usize) -> Result<SampledProfile> {
     let grid = Grid::new(motor, torque, 0.0, samples)?;
-    let lim = motor.flux_limit_wb();
-    grid.check_feasible(STRATEGY, torque, lim)?;
-    if grid.general() {
-        let phi = super::general::min_copper(motor, &grid, torque);
-        return Ok(grid.profile(STRATEGY, torque, 0.0, phi));
-    }
-    let umax = lim * lim;
+    grid.check_feasible(STRATEGY, torque)?;
+    let m = motor.magnetics();
     let mut phi = vec![0.0; grid.n];
     let mut idx = Vec::with_capacity(grid.p);
-    let mut u = Vec::with_capacity(grid.p);
+    let mut tau = Vec::with_capacity(grid.p);
     for g in 0..grid.k {
         idx.clear();
-        idx.extend(grid.group(g).filter(|&i| grid.h[i] > 0.0));
+        idx.extend(grid.group(g).filter(|&i| grid.capacity[i] > 0.0));
         // Feasible start: torque shared in proportion to each phase's capacity.
-        let cap: f64 = idx.iter().map(|&i| grid.h[i] * umax).sum();
-        u.clear();
-        u.extend(idx.iter().map(|_| umax * torque / cap));
+        let total: f64 = idx.iter().map(|&i| grid.capacity[i]).sum();
+        tau.clear();
+        tau.extend(idx.iter().map(|&i| grid.capacity[i] * torque / total));
+        let cost = |i: usize, t: f64| -> f64 {
+            let c = m.current(grid.position(i), grid.flux_for(i, t));
+            c * c
+        };
         if idx.len() >= 2 {
-            let cost = |a: usize, ua: f64| -> f64 {
-                let phi = ua.max(0.0).sqrt();
-                let i = motor.magnetics().current(grid.position(idx[a]), phi);
-                i * i
-            };
             for _sweep in 0..20 {
                 let mut improved = false;
                 for a in 0..idx.len() {
                     for b in a + 1..idx.len() {
-                        let (ha, hb) = (grid.h[idx[a]], grid.h[idx[b]]);
-                        let tau = ha * u[a] + hb * u[b];
-                        let lo = ((tau - hb * umax) / ha).max(0.0);
-                        let hi = (tau / ha).min(umax);
-                        let f = |ua: f64| cost(a, ua) + cost(b, ((tau - ha * ua) / hb).clamp(0.0, umax));
-                        let before = f(u[a]);
+                        let (ia, ib) = (idx[a], idx[b]);
+                        let both = tau[a] + tau[b];
+                        let lo = (both - grid.capacity[ib]).max(0.0);
+                        let hi = both.min(grid.capacity[ia]);
+                        let f = |ta: f64| cost(ia, ta) + cost(ib, (both - ta).clamp(0.0, grid.capacity[ib]));
+                        let before = f(tau[a]);
                         let best = minimize_1d(&f, lo, hi);
-                        if f(best) < before - 1e-15 * before.abs().max(1.0) {
-                            u[a] = best;
-                            u[b] = ((tau - ha * best) / hb).clamp(0.0, umax);
+                        if f(best) < before - 1e-13 * before.abs().max(1e-12) {
+                            tau[a] = best;
+                            tau[b] = (both - best).clamp(0.0, grid.capacity[ib]);
                             improved = true;
                         }
                     }
@@ -70,12 +66,12 @@ pub fn min_copper<M: MagneticModel>(motor: &Motor<M>, torque: f64, samples: usiz
                 }
             }
         }
-        for (&i, &ui) in idx.iter().zip(&u) {
-            phi[i] = ui.max(0.0).sqrt();
+        for (&i, &t) in idx.iter().zip(&tau) {
+            phi[i] = grid.flux_for(i, t);
         }
     }
     // Exact torque in every group (removes the rounding of the searches).
-    grid.project(&mut phi, torque, lim);
+    grid.project(&mut phi, torque);
     Ok(grid.profile(STRATEGY, torque, 0.0, phi))
 }
 

@@ -7,7 +7,8 @@
 mod classic;
 mod convex;
 mod copper;
-mod general;
+mod grid;
+mod kernel;
 mod lp;
 pub(crate) mod scheduled;
 mod voltage;
@@ -17,7 +18,10 @@ pub use copper::min_copper;
 pub use scheduled::{min_bus_voltage, speed_scheduled, ScheduledFamily};
 pub use voltage::{min_voltage, SlpOptions};
 
-use vr_core::{MagneticModel, Motor, SeparableModel, TorqueCoefficient};
+use vr_core::{MagneticModel, Motor, SeparableModel};
+
+pub(crate) use grid::Grid;
+pub use grid::MAX_SAMPLES;
 
 use crate::profile::SampledProfile;
 use crate::{ControlError, Result};
@@ -136,180 +140,6 @@ pub fn jumps(coarse: &SampledProfile, fine: &SampledProfile) -> bool {
 /// limit. `None` for every other model, whose own torque `T(x, Phi)` is used instead.
 pub fn separable_torque<M: MagneticModel>(motor: &Motor<M>) -> Option<&SeparableModel> {
     motor.magnetics().as_separable().filter(|_| motor.current_limit_a().is_none())
-}
-
-/// The sample grid and its torque groups.
-///
-/// For the separable model the torque is `Phi² h(x)` (`h` exact: the paper's convex fast paths).
-/// For any other model ([`Grid::general`]), `h` is a proxy (`capacity / cap²`) used only to shape
-/// starting points, `phases` hold each sample's flux cap, torque capacity and torque inverse, and
-/// the optimizers linearize the model's own torque about their iterate ([`general::linearize`]).
-pub(crate) struct Grid {
-    pub n: usize,
-    pub p: usize,
-    pub k: usize,
-    pub h: Vec<f64>,
-    pub period: f64,
-    /// Flux cap of every sample (Wb).
-    pub cap: Vec<f64>,
-    /// Every sample's phase torque (general models only; empty for the separable model).
-    pub phases: Vec<general::PhaseTorque>,
-}
-
-/// Most samples per tooth period a design takes.
-pub const MAX_SAMPLES: usize = 20_000;
-
-impl Grid {
-    pub fn new<M: MagneticModel>(motor: &Motor<M>, torque: f64, speed: f64, samples: usize) -> Result<Self> {
-        let p = motor.n_phases();
-        if samples > MAX_SAMPLES {
-            return Err(ControlError::out_of_range(
-                "samples",
-                samples,
-                format!("at most {MAX_SAMPLES} (finer grids change no figure; the optimizers' time grows with it)"),
-            ));
-        }
-        if samples < p || samples % p != 0 {
-            return Err(ControlError::out_of_range(
-                "samples",
-                samples,
-                format!("a positive multiple of the phase count ({p})"),
-            ));
-        }
-        if !(torque.is_finite() && torque > 0.0) {
-            return Err(ControlError::out_of_range("torque", torque, "a positive finite design torque"));
-        }
-        if !(speed.is_finite() && speed >= 0.0) {
-            return Err(ControlError::out_of_range("speed", speed, "a non-negative finite speed"));
-        }
-        let period = motor.period();
-        let mut grid =
-            Grid { n: samples, p, k: samples / p, h: Vec::new(), period, cap: Vec::new(), phases: Vec::new() };
-        match separable_torque(motor) {
-            Some(sep) => {
-                grid.h = (0..samples).map(|n| sep.torque_coefficient(grid.position(n))).collect();
-                grid.cap = vec![motor.flux_limit_wb(); samples];
-            }
-            None => {
-                grid.phases = general::phases(motor, &grid);
-                grid.cap = grid.phases.iter().map(|p| p.cap).collect();
-                grid.h = grid.phases.iter().map(|p| p.capacity / (p.cap * p.cap).max(1e-300)).collect();
-            }
-        }
-        Ok(grid)
-    }
-    /// True for a model whose torque is not `Phi² h(x)`: designs use the model's own torque.
-    pub fn general(&self) -> bool {
-        !self.phases.is_empty()
-    }
-    /// The torque linearization at `phi` the optimizers use (empty for the separable model).
-    pub fn linearize<M: MagneticModel>(&self, motor: &Motor<M>, phi: &[f64]) -> Vec<(f64, f64)> {
-        if self.general() {
-            general::linearize(motor, self, phi)
-        } else {
-            Vec::new()
-        }
-    }
-    /// Exact torque in every group, for either kind of model.
-    pub fn project_model<M: MagneticModel>(&self, motor: &Motor<M>, phi: &mut [f64], torque: f64) -> bool {
-        if self.general() {
-            general::project(motor, self, phi, torque)
-        } else {
-            self.project(phi, torque, motor.flux_limit_wb())
-        }
-    }
-    /// Refuse a torque above the largest ripple-free one on this grid (positive-torque phases at
-    /// their caps), naming the largest feasible one.
-    pub fn check_feasible(&self, strategy: &str, torque: f64, flux_limit: f64) -> Result<()> {
-        let (largest, reason) = if self.general() {
-            (
-                general::largest_feasible(self),
-                "positive-torque phases at their flux or current limit, the model's own torque",
-            )
-        } else {
-            (self.largest_feasible(flux_limit), "positive-torque phases at the flux limit")
-        };
-        if torque > largest {
-            return Err(ControlError::InfeasibleTorque {
-                strategy: strategy.into(),
-                requested: torque,
-                largest_feasible: largest,
-                reason: reason.into(),
-            });
-        }
-        Ok(())
-    }
-    /// Sample indices of group `g`.
-    #[inline]
-    pub fn group(&self, g: usize) -> impl Iterator<Item = usize> + '_ {
-        (0..self.p).map(move |j| g + j * self.k)
-    }
-    pub fn position(&self, n: usize) -> f64 {
-        n as f64 * self.period / self.n as f64
-    }
-    /// Torque of group `g` with fluxes `phi`.
-    pub fn group_torque(&self, phi: &[f64], g: usize) -> f64 {
-        self.group(g).map(|i| phi[i] * phi[i] * self.h[i]).sum()
-    }
-    /// The largest torque with only positive-torque phases at the flux limit, on this grid.
-    pub fn largest_feasible(&self, flux_limit: f64) -> f64 {
-        (0..self.k)
-            .map(|g| self.group(g).map(|i| self.h[i].max(0.0) * flux_limit * flux_limit).sum::<f64>())
-            .fold(f64::INFINITY, f64::min)
-    }
-    /// Make every group deliver exactly `torque` by scaling its fluxes, holding phases that reach the
-    /// flux limit there; returns false if a group cannot.
-    pub fn project(&self, phi: &mut [f64], torque: f64, flux_limit: f64) -> bool {
-        let mut ok = true;
-        for g in 0..self.k {
-            for _ in 0..=self.p {
-                let mut held = 0.0;
-                let mut free = 0.0;
-                for i in self.group(g) {
-                    let t = phi[i] * phi[i] * self.h[i];
-                    if phi[i] >= flux_limit && self.h[i] > 0.0 {
-                        held += t;
-                    } else {
-                        free += t;
-                    }
-                }
-                let s2 = (torque - held) / free;
-                if !(s2.is_finite() && s2 > 0.0) {
-                    break;
-                }
-                let s = s2.sqrt();
-                let mut clamped = false;
-                for i in self.group(g) {
-                    if !(phi[i] >= flux_limit && self.h[i] > 0.0) {
-                        phi[i] *= s;
-                        if phi[i] > flux_limit {
-                            phi[i] = flux_limit;
-                            clamped = true;
-                        }
-                    }
-                }
-                if !clamped {
-                    break;
-                }
-            }
-            let t = self.group_torque(phi, g);
-            if !((t - torque).abs() <= 1e-9 * torque.abs()) {
-                ok = false;
-            }
-        }
-        ok
-    }
-    pub fn profile(&self, strategy: &str, torque: f64, speed: f64, flux: Vec<f64>) -> SampledProfile {
-        SampledProfile {
-            strategy: strategy.into(),
-            period: self.period,
-            n_phases: self.p,
-            design_torque: torque,
-            design_speed: speed,
-            flux_wb: flux,
-            notes: Vec::new(),
-        }
-    }
 }
 
 /// The slope the optimizers bound: `max_n max(|Phi(n+1) - Phi(n-1)|, 2 |Phi(n+1) - Phi(n)|)` on a

@@ -11,6 +11,7 @@
 use vr_core::{MagneticModel, Motor};
 
 use super::convex::{min_loss_convex, SlopeBudget};
+use super::voltage::{slp, Peak};
 use super::{Grid, SlpOptions};
 use crate::profile::{Interpolation, ProfileTable, SampledProfile, ScheduledFeedforward, SpeedBlend};
 use crate::{ControlError, Result};
@@ -18,6 +19,13 @@ use crate::{ControlError, Result};
 const STRATEGY: &str = "speed-scheduled";
 
 /// The speed-scheduled profile at `speed` under `bus_voltage_v`.
+///
+/// Candidates, the least lossy one that fits under the bus taken: the minimum-copper profile where
+/// it fits; the convex minimum-loss problem from it; the best classic shape that fits (every shape at
+/// every overlap and turn-on of a scan) and the minimum-loss problem from it; the minimum-peak-voltage
+/// profile and the problem from it. So the result is never lossier than a classic shape that fits,
+/// and an error ([`ControlError::BusTooLow`]) only where neither the voltage optimum nor any
+/// classic shape fits.
 pub fn speed_scheduled<M: MagneticModel>(
     motor: &Motor<M>,
     torque: f64,
@@ -39,61 +47,99 @@ pub fn speed_scheduled<M: MagneticModel>(
     if !copper_jumps && bus_peak(&copper.flux_wb) <= bus_voltage_v {
         return Ok(SampledProfile { strategy: STRATEGY.into(), design_speed: speed, ..copper });
     }
-    // The true bus bound, ohmic drop included: the drop `r i` of the iterate sets each step's budget;
-    // re-solved with the currents of every solution so far (the largest for rises, the smallest for
-    // falls) until the profile itself fits. The solver meets its cones to about 1e-6 of the slope
-    // (less when it ends `AlmostSolved`): aim that much below the bus, and further if needed.
-    let attempt = |start: &[f64]| -> Result<Option<Vec<f64>>> {
-        for margin in [1e-5, 1e-4, 1e-3] {
-            let mut hi = currents(motor, &grid, start);
-            let mut lo = hi.clone();
-            let mut from = start.to_vec();
-            for _ in 0..8 {
-                let Some(budget) = budget(motor, &grid, speed, bus_voltage_v * (1.0 - margin), &hi, &lo) else {
-                    break;
-                };
-                let solved = min_loss_convex(motor, &grid, &from, torque, &budget, options.max_iterations, STRATEGY)?;
-                let Some(phi) = solved else { break };
-                if bus_peak(&phi) <= bus_voltage_v {
-                    return Ok(Some(phi));
-                }
-                for (n, i) in currents(motor, &grid, &phi).into_iter().enumerate() {
-                    hi[n] = hi[n].max(i);
-                    lo[n] = lo[n].min(i);
-                }
-                from = phi;
-            }
+    let loss = |p: &[f64]| super::mean_loss(motor, &grid, p);
+    let mut best: Option<Vec<f64>> = None;
+    let consider = |p: Vec<f64>, best: &mut Option<Vec<f64>>| {
+        if bus_peak(&p) <= bus_voltage_v && !matches!(best, Some(b) if loss(b) <= loss(&p)) {
+            *best = Some(p);
         }
-        Ok(None)
     };
-    if let Some(phi) = attempt(&copper.flux_wb)? {
+    if let Some(phi) = fit_under_bus(motor, &grid, &copper.flux_wb, torque, speed, bus_voltage_v, options)? {
+        consider(phi, &mut best);
+    }
+    // The classic shapes that fit: the least lossy one, and the minimum-loss problem from it.
+    let classic = super::classic::candidates(motor, &grid, torque)
+        .into_iter()
+        .filter(|p| bus_peak(p) <= bus_voltage_v)
+        .min_by(|a, b| loss(a).total_cmp(&loss(b)));
+    if let Some(c) = classic {
+        if !matches!(&best, Some(b) if loss(b) <= loss(&c)) {
+            if let Some(phi) = fit_under_bus(motor, &grid, &c, torque, speed, bus_voltage_v, options)? {
+                consider(phi, &mut best);
+            }
+            consider(c, &mut best);
+        }
+    }
+    if let Some(phi) = best {
         return Ok(grid.profile(STRATEGY, torque, speed, phi));
     }
-    // No profile under the bus (or the solver could not tell): the voltage optimum says how much
-    // is needed, and is the answer itself if it fits after all.
+    // Nothing under the bus yet: the voltage optimum says how much is needed, and is the answer
+    // itself (or the start of one) if it fits after all.
     let voltage = super::min_voltage(motor, torque, speed, samples, options)?;
     let needed = bus_peak(&voltage.flux_wb);
     if needed > bus_voltage_v {
         return Err(ControlError::BusTooLow { bus_voltage_v, speed, needed_v: needed });
     }
-    // A linearization about the minimum-copper profile can miss the feasible set; about the
-    // voltage optimum (feasible, under the bus) it cannot.
-    if let Some(phi) = attempt(&voltage.flux_wb)? {
-        if super::mean_loss(motor, &grid, &phi) <= super::mean_loss(motor, &grid, &voltage.flux_wb) {
-            return Ok(grid.profile(STRATEGY, torque, speed, phi));
+    let mut best = None;
+    if let Some(phi) = fit_under_bus(motor, &grid, &voltage.flux_wb, torque, speed, bus_voltage_v, options)? {
+        consider(phi, &mut best);
+    }
+    match best {
+        Some(phi) if loss(&phi) <= loss(&voltage.flux_wb) => Ok(grid.profile(STRATEGY, torque, speed, phi)),
+        _ => {
+            let note = format!(
+                "the minimum-loss problem under the {bus_voltage_v} V bus found no better solution, so this is the \
+                 minimum-peak-voltage profile ({needed:.1} V with the ohmic drop), not the least lossy one under the bus"
+            );
+            let mut notes = voltage.notes.clone();
+            notes.push(note);
+            Ok(SampledProfile { strategy: STRATEGY.into(), notes, ..voltage })
         }
     }
-    let note = format!(
-        "fallback: the minimum-loss problem under the {bus_voltage_v} V bus found no solution, so this is the \
-         minimum-peak-voltage profile ({needed:.1} V with the ohmic drop), not the least lossy one under the bus"
-    );
-    Ok(SampledProfile { strategy: STRATEGY.into(), notes: vec![note], ..voltage })
+}
+
+/// The least lossy profile under the bus from `start`, the ohmic drop included: the drop `r i` of
+/// the iterate sets each step's budget; re-solved with the currents of every solution so far (the
+/// largest for rises, the smallest for falls) until the profile itself fits. The solver meets its
+/// cones to about 1e-6 of the slope (less when it ends `AlmostSolved`): aim that much below the
+/// bus, and further if needed. `None` when no solution under the bus was found.
+fn fit_under_bus<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    start: &[f64],
+    torque: f64,
+    speed: f64,
+    bus_voltage_v: f64,
+    options: &SlpOptions,
+) -> Result<Option<Vec<f64>>> {
+    for margin in [1e-5, 1e-4, 1e-3] {
+        let mut hi = currents(motor, grid, start);
+        let mut lo = hi.clone();
+        let mut from = start.to_vec();
+        for _ in 0..8 {
+            let Some(budget) = budget(motor, grid, speed, bus_voltage_v * (1.0 - margin), &hi, &lo) else {
+                break;
+            };
+            let solved = min_loss_convex(motor, grid, &from, torque, &budget, options.max_iterations, STRATEGY)?;
+            let Some(phi) = solved else { break };
+            if peak_bus_voltage(motor, grid, speed, &phi) <= bus_voltage_v {
+                return Ok(Some(phi));
+            }
+            for (n, i) in currents(motor, grid, &phi).into_iter().enumerate() {
+                hi[n] = hi[n].max(i);
+                lo[n] = lo[n].min(i);
+            }
+            from = phi;
+        }
+    }
+    Ok(None)
 }
 
 /// The smallest true bus peak `max |w dPhi/dx + r i|` at `speed`, and the least lossy profile there
-/// ([`crate::design::Strategy::MinBusVoltage`]): bisection on the bus between what the ohmic drop of
-/// the copper optimum alone needs and the peak of the paper's voltage optimum, each step a
-/// speed-scheduled design (feasible or not), to 0.1 % of the bus.
+/// ([`crate::design::Strategy::MinBusVoltage`]): a sequential LP on the bus peak itself, from the
+/// best of the paper's voltage optimum and every classic shape of the scan, then the least lossy
+/// profile within 0.1 % of that peak (the speed-scheduled problem there). Never above any of those
+/// starts' bus peak.
 pub fn min_bus_voltage<M: MagneticModel>(
     motor: &Motor<M>,
     torque: f64,
@@ -104,21 +150,29 @@ pub fn min_bus_voltage<M: MagneticModel>(
     const NAME: &str = "min-bus-voltage";
     let grid = Grid::new(motor, torque, speed, samples)?;
     let voltage = super::min_voltage(motor, torque, speed, samples, options)?;
-    let mut hi = peak_bus_voltage(motor, &grid, speed, &voltage.flux_wb);
-    let mut best = SampledProfile { strategy: NAME.into(), ..voltage };
-    let mut lo = 0.0;
-    while hi - lo > 1e-3 * hi {
-        let mid = 0.5 * (lo + hi);
-        match speed_scheduled(motor, torque, speed, mid, samples, options) {
-            Ok(p) if p.notes.is_empty() && peak_bus_voltage(motor, &grid, speed, &p.flux_wb) <= mid => {
-                hi = peak_bus_voltage(motor, &grid, speed, &p.flux_wb);
-                best = SampledProfile { strategy: NAME.into(), ..p };
-            }
-            Ok(_) | Err(ControlError::BusTooLow { .. }) => lo = mid,
-            Err(e) => return Err(e),
+    let bus_peak = |p: &[f64]| peak_bus_voltage(motor, &grid, speed, p);
+    let mut starts = super::classic::candidates(motor, &grid, torque);
+    starts.push(voltage.flux_wb.clone());
+    let Some(start) = starts.into_iter().min_by(|a, b| bus_peak(a).total_cmp(&bus_peak(b))) else {
+        return Ok(SampledProfile { strategy: NAME.into(), ..voltage });
+    };
+    let lim = grid.flux_limit;
+    let run = slp(motor, &grid, start.clone(), torque, Peak::Bus { speed }, options, true, 0.01 * lim);
+    let mut phi = if bus_peak(&run.phi) <= bus_peak(&start) { run.phi } else { start };
+    let mut notes = voltage.notes.clone();
+    if let Some(why) = run.short {
+        notes.push(format!(
+            "{NAME} on {samples} samples: {why}; this is the best feasible profile found, not a certified minimum"
+        ));
+    }
+    // The least lossy profile at (nearly) that peak.
+    let peak = bus_peak(&phi);
+    if let Some(p) = fit_under_bus(motor, &grid, &phi, torque, speed, peak * (1.0 + 1e-3), options)? {
+        if super::mean_loss(motor, &grid, &p) < super::mean_loss(motor, &grid, &phi) {
+            phi = p;
         }
     }
-    Ok(best)
+    Ok(SampledProfile { notes, ..grid.profile(NAME, torque, speed, phi) })
 }
 
 /// Phase current at each sample of a profile (A).

@@ -24,7 +24,7 @@ use super::convex::{min_loss_convex, SlopeBudget};
 use super::lp::Problem;
 use super::{mean_loss, peak_difference, Grid};
 use crate::profile::SampledProfile;
-use crate::{ControlError, Result};
+use crate::Result;
 
 const STRATEGY: &str = "min-voltage";
 
@@ -51,18 +51,147 @@ impl Default for SlpOptions {
 }
 
 /// A smooth feasible start: `Phi² ∝ h - h_min + margin` in every group, scaled to the torque; the
-/// minimum-copper profile where that passes the flux limit.
+/// minimum-copper profile where that passes the flux cap.
 pub(crate) fn feasible_start<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque: f64) -> Result<Vec<f64>> {
     let hmax = grid.h.iter().copied().fold(f64::MIN, f64::max);
     let hmin = grid.h.iter().copied().fold(f64::MAX, f64::min);
     let mut phi: Vec<f64> = grid.h.iter().map(|h| (h - hmin + 0.05 * (hmax - hmin)).sqrt()).collect();
-    if grid.project_model(motor, &mut phi, torque) && phi.iter().zip(&grid.cap).all(|(f, c)| *f <= *c) {
+    if grid.project(&mut phi, torque) && phi.iter().zip(&grid.cap).all(|(f, c)| *f <= *c) {
         return Ok(phi);
     }
     Ok(super::min_copper(motor, torque, grid.n)?.flux_wb)
 }
 
+/// The peak a sequential LP minimizes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Peak {
+    /// The paper's (29)-(36): `E`, with `2 |Phi(n+1) - Phi(n)| <= E` (Wb per sample).
+    BackEmf,
+    /// What the inverter supplies, ohmic drop included: `|w (Phi(n+1) - Phi(n)) / spacing + r i|` at
+    /// both ends of every step (V), which bounds the contract's central-difference bus peak.
+    Bus { speed: f64 },
+}
+
+impl Peak {
+    /// The true value of the peak for `phi`.
+    pub fn of<M: MagneticModel>(self, motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> f64 {
+        match self {
+            Peak::BackEmf => peak_difference(phi),
+            Peak::Bus { speed } => {
+                let n = phi.len();
+                let gain = speed / (grid.period / n as f64);
+                let r = motor.resistance_ohm();
+                let i: Vec<f64> = (0..n).map(|k| motor.magnetics().current(grid.position(k), phi[k])).collect();
+                (0..n)
+                    .map(|k| {
+                        let a = (k + 1) % n;
+                        let v = gain * (phi[a] - phi[k]);
+                        (v + r * i[k]).abs().max((v + r * i[a]).abs())
+                    })
+                    .fold(0.0, f64::max)
+            }
+        }
+    }
+}
+
+/// `max_n |Phi(n+1) - Phi(n-1)|`: the contract's peak voltage per unit speed, in samples.
+pub(crate) fn central_difference(phi: &[f64]) -> f64 {
+    let n = phi.len();
+    (0..n).map(|k| (phi[(k + 1) % n] - phi[(k + n - 1) % n]).abs()).fold(0.0, f64::max)
+}
+
+/// The outcome of one sequential LP.
+pub(crate) struct Slp {
+    pub phi: Vec<f64>,
+    /// Why it stopped short of its tolerance, if it did.
+    pub short: Option<String>,
+}
+
+/// LPs without a relative improvement of the tolerance before the loop counts as stalled.
+const STALL_WINDOW: usize = 25;
+
+/// Sequential LP on `peak` from the feasible `phi` (exact torque), in the fluxes (`squared` false:
+/// the torque linearized) or in `y = Phi²` (the slopes linearized). Never fails once started: when
+/// an LP cannot be solved or the iterations run out, the best feasible profile so far is returned
+/// with the reason and the gap the last LP still predicted.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn slp<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    mut phi: Vec<f64>,
+    torque: f64,
+    peak: Peak,
+    options: &SlpOptions,
+    squared: bool,
+    mut trust: f64,
+) -> Slp {
+    let lim = grid.flux_limit;
+    let n = grid.n;
+    let mut best = peak.of(motor, grid, &phi);
+    let mut history = vec![best];
+    let mut last_predicted = f64::NAN;
+    for it in 0..options.max_iterations {
+        if trust < options.min_trust * lim {
+            return Slp { phi, short: None }; // no step, however small, improves the peak
+        }
+        if it >= STALL_WINDOW && history[it - STALL_WINDOW] - best <= options.tolerance * best {
+            return Slp { phi, short: None }; // the peak no longer moves
+        }
+        let lin = grid.linearize(&phi);
+        let lp = match (peak, squared) {
+            (Peak::BackEmf, false) => build_lp(grid, &lin, &phi, torque, trust),
+            (Peak::BackEmf, true) => build_lp_squared(grid, &lin, &phi, torque, trust),
+            (Peak::Bus { speed }, _) => build_lp_bus(motor, grid, &lin, &phi, torque, trust, speed),
+        };
+        let x = match lp.solve() {
+            Ok(x) => x,
+            // A linearized LP can be badly scaled far from its optimum: a smaller region.
+            Err(_) if trust > 1e3 * options.min_trust * lim => {
+                trust *= 0.25;
+                history.push(best);
+                continue;
+            }
+            Err(reason) => {
+                return Slp { phi, short: Some(format!("its LP could not be solved ({reason})")) };
+            }
+        };
+        let predicted = best - x[n];
+        last_predicted = predicted / best;
+        if predicted <= options.tolerance * best {
+            return Slp { phi, short: None }; // the linear model sees no further descent
+        }
+        let mut cand: Vec<f64> = if squared || matches!(peak, Peak::Bus { .. }) {
+            x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, c * c).sqrt()).collect()
+        } else {
+            x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, *c)).collect()
+        };
+        if !grid.project(&mut cand, torque) {
+            trust *= 0.25;
+            history.push(best);
+            continue;
+        }
+        let e = peak.of(motor, grid, &cand);
+        let ratio = (best - e) / predicted;
+        if ratio > 0.0 {
+            phi = cand;
+            best = e;
+        }
+        history.push(best);
+        trust = next_trust(trust, ratio, lim);
+    }
+    let short = format!(
+        "it stopped after {} LPs with the last LP still predicting {:.2e} of the peak (tolerance {:.1e})",
+        options.max_iterations, last_predicted, options.tolerance
+    );
+    Slp { phi, short: Some(short) }
+}
+
 /// The minimum-peak-voltage profile at torque `torque`; `speed` only scales the reported voltage.
+///
+/// Never worse than a classic shape: every classic shape at every overlap and turn-on of a scan
+/// (`classic::candidates`) is a baseline, and the descent is restarted from the best of them when
+/// it beats the sequential LP's result. Never an error once the torque is feasible: a sequential LP
+/// that stops short returns its best feasible profile with a note stating the remaining gap.
 pub fn min_voltage<M: MagneticModel>(
     motor: &Motor<M>,
     torque: f64,
@@ -71,126 +200,168 @@ pub fn min_voltage<M: MagneticModel>(
     options: &SlpOptions,
 ) -> Result<SampledProfile> {
     let grid = Grid::new(motor, torque, speed, samples)?;
-    let lim = motor.flux_limit_wb();
-    grid.check_feasible(STRATEGY, torque, lim)?;
+    let (mut phi, mut notes) = min_voltage_on(motor, &grid, torque, speed, options, true)?;
+    if options.polish_loss {
+        polish(motor, &grid, &mut phi, torque, POLISH_SLACK_FINE);
+    }
+    notes.dedup();
+    Ok(SampledProfile { notes, ..grid.profile(STRATEGY, torque, speed, phi) })
+}
+
+/// The minimum peak on `grid` (not polished at this level), with the notes of a descent that
+/// stopped short; `baselines` adds the classic shapes' check (the top level only).
+fn min_voltage_on<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    torque: f64,
+    speed: f64,
+    options: &SlpOptions,
+    baselines: bool,
+) -> Result<(Vec<f64>, Vec<String>)> {
+    let lim = grid.flux_limit;
+    grid.check_feasible(STRATEGY, torque)?;
+    let samples = grid.n;
     // Coarse to fine: start from the (loss-polished) optimum on a grid a quarter (or half) as fine,
     // with a small trust region; only the coarsest grid starts from scratch.
     let quarter = (samples / 4 / grid.p) * grid.p;
     let coarse = if quarter >= COARSEST { quarter } else { (samples / 2 / grid.p) * grid.p };
-    let (mut phi, mut trust, squared) =
-        match (coarse >= COARSEST).then(|| coarse_start(motor, &grid, torque, speed, coarse, options)) {
-            Some(Ok(Some(f))) => (f, 0.01 * lim, true),
-            Some(Err(e)) => return Err(e),
-            _ => (feasible_start(motor, &grid, torque)?, options.initial_trust * lim, false),
-        };
-    // A general model's torque is far closer to linear in Phi² than in Phi (and its flux
-    // derivative vanishes at zero flux): its LPs are in Phi² on every grid.
-    let coarsest = !squared;
-    let squared = squared || grid.general();
-    let mut best = peak_difference(&phi);
-    let n = grid.n;
-    let mut converged = false;
-    let mut last_predicted = f64::NAN;
-    for _ in 0..options.max_iterations {
-        if trust < options.min_trust * lim {
-            converged = true; // no step, however small, improves the peak
-            break;
-        }
-        let lin = grid.linearize(motor, &phi);
-        let lp = if squared {
-            build_lp_squared(&grid, &lin, &phi, torque, lim, trust)
-        } else {
-            build_lp(&grid, &lin, &phi, torque, lim, trust)
-        };
-        let x = match lp.solve() {
-            Ok(x) => x,
-            // A general model's linearized LP can be badly scaled far from its optimum: a smaller
-            // region, not an error.
-            Err(_) if grid.general() && trust > 1e3 * options.min_trust * lim => {
-                trust *= 0.25;
-                continue;
-            }
-            Err(reason) => return Err(ControlError::Solver { strategy: STRATEGY.into(), reason }),
-        };
-        let predicted = best - x[n];
-        last_predicted = predicted / best;
-        if predicted <= options.tolerance * best {
-            converged = true; // the linear model sees no further descent
-            break;
-        }
-        let mut cand: Vec<f64> = if squared {
-            x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, c * c).sqrt()).collect()
-        } else {
-            x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, *c)).collect()
-        };
-        if !grid.project_model(motor, &mut cand, torque) {
-            trust *= 0.25;
-            continue;
-        }
-        let e = peak_difference(&cand);
-        let ratio = (best - e) / predicted;
-        if ratio > 0.0 {
-            phi = cand;
-            best = e;
-        }
-        trust = next_trust(trust, ratio, lim);
+    let mut notes = Vec::new();
+    let mut from_coarse = None;
+    if coarse >= COARSEST {
+        let cg = Grid::new(motor, torque, speed, coarse)?;
+        let (mut c, n) = min_voltage_on(motor, &cg, torque, speed, options, false)?;
+        notes.extend(n);
+        // Always polished: the finer grids' LPs would otherwise drift to any vertex at the same
+        // peak, and the loss would jump about with the torque.
+        polish(motor, &cg, &mut c, torque, POLISH_SLACK);
+        from_coarse = interpolate(grid, &c, torque);
     }
-    if !converged {
-        return Err(ControlError::Solver {
-            strategy: STRATEGY.into(),
-            reason: format!(
-                "sequential LP did not converge in {} LPs on {n} samples (the last LP still predicted {:.2e} \
-                 of the peak; tolerance {:.1e}): raise max_iterations or the tolerance",
-                options.max_iterations, last_predicted, options.tolerance
-            ),
-        });
-    }
-    if options.polish_loss {
-        // The minimum peak is reached by many profiles: keep the one with the least copper loss, on
-        // every grid (the finer grids' LPs would otherwise drift to any vertex at the same peak, and
-        // the loss would jump about with the torque).
-        let slack = if coarsest { POLISH_SLACK } else { POLISH_SLACK_FINE };
-        // A solver failure in the polish leaves the minimum-peak profile as it is.
-        if let Ok(Some(p)) = min_loss_convex(
-            motor,
-            &grid,
-            &phi,
-            torque,
-            &SlopeBudget::uniform(grid.n, best * (1.0 + slack)),
-            POLISH_ITERATIONS,
-            STRATEGY,
-        ) {
-            // The solver meets its cones to about 1e-6 of the slope: a little over the slack is its rounding.
-            if peak_difference(&p) <= best * (1.0 + 2.0 * slack)
-                && mean_loss(motor, &grid, &p) < mean_loss(motor, &grid, &phi)
-            {
-                phi = p;
+    // The coarsest grid's LPs are in the fluxes (the slope rows exact, the torque linearized), the
+    // finer ones in Phi² from the coarse optimum (the torque exact or nearly so, the slopes
+    // linearized about a good start).
+    let squared = from_coarse.is_some();
+    let (start, trust) = match from_coarse {
+        Some(f) => (f, 0.01 * lim),
+        None => (feasible_start(motor, grid, torque)?, options.initial_trust * lim),
+    };
+    let mut run = slp(motor, grid, start, torque, Peak::BackEmf, options, squared, trust);
+    if baselines {
+        let cands = super::classic::candidates(motor, grid, torque);
+        if let Some(c) = cands.into_iter().min_by(|a, b| central_difference(a).total_cmp(&central_difference(b))) {
+            if central_difference(&c) < central_difference(&run.phi) {
+                let again = slp(motor, grid, c.clone(), torque, Peak::BackEmf, options, true, 0.01 * lim);
+                let best = if central_difference(&again.phi) <= central_difference(&c) {
+                    again
+                } else {
+                    Slp { phi: c, short: again.short }
+                };
+                if central_difference(&best.phi) < central_difference(&run.phi) {
+                    run = best;
+                }
             }
         }
     }
-    Ok(grid.profile(STRATEGY, torque, speed, phi))
+    let mut phi = run.phi;
+    if baselines {
+        let (p, gap) = descend(motor, grid, phi, torque, CERTIFY);
+        phi = p;
+        if gap > CERTIFY {
+            if let Some(why) = run.short {
+                notes.push(format!("{STRATEGY} on {samples} samples: {why}"));
+            }
+            notes.push(format!(
+                "{STRATEGY} on {samples} samples: this is the best feasible profile found; no profile with a peak \
+                 {:.2} % lower was found, but the bisection could not prove a bound closer than that",
+                100.0 * gap
+            ));
+        } else if !grid.linear_in_flux_squared() {
+            // Global for the convex problem about this profile: the model's torque is linearized there.
+        }
+    } else if let Some(why) = run.short {
+        notes.push(format!(
+            "{STRATEGY} on {samples} samples: {why}; this is the best feasible profile found, not a certified minimum"
+        ));
+    }
+    Ok((phi, notes))
+}
+
+/// Among the profiles within `slack` of the minimum peak of `phi`, the one with the least copper
+/// loss (a convex problem in `Phi²`, see `convex`); `phi` is kept when the polish finds nothing
+/// better (or its solver fails).
+fn polish<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &mut Vec<f64>, torque: f64, slack: f64) {
+    let best = peak_difference(phi);
+    if let Ok(Some(p)) = min_loss_convex(
+        motor,
+        grid,
+        phi,
+        torque,
+        &SlopeBudget::uniform(grid.n, best * (1.0 + slack)),
+        POLISH_ITERATIONS,
+        STRATEGY,
+    ) {
+        // The solver meets its cones to about 1e-6 of the slope: a little over the slack is its rounding.
+        if peak_difference(&p) <= best * (1.0 + 2.0 * slack) && mean_loss(motor, grid, &p) < mean_loss(motor, grid, phi)
+        {
+            *phi = p;
+        }
+    }
+}
+
+/// Relative gap on the peak within which the minimum is certified.
+const CERTIFY: f64 = 1e-3;
+
+/// Bisection on the peak `E` below that of the feasible `phi`, each step a feasibility problem
+/// solved globally: in `y = Phi²` the slope bound is convex (see `convex`) and the torque rows are
+/// linear (exactly for the separable model, linearized about the best profile so far for any other),
+/// so the solver either finds a profile at `E` or proves that none exists. The first trial is just
+/// below the start's peak (one solve certifies a start that is already optimal); after a success the
+/// next trial is 20 % lower, after a failure half-way. Returns the best profile and the remaining
+/// relative gap between it and the largest peak proved infeasible (1 when none was).
+pub(crate) fn descend<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    mut best: Vec<f64>,
+    torque: f64,
+    tolerance: f64,
+) -> (Vec<f64>, f64) {
+    let mut hi = peak_difference(&best);
+    let mut lo = 0.0f64;
+    let mut e = hi * (1.0 - tolerance);
+    for _ in 0..40 {
+        if !(hi > 0.0) || hi - lo <= tolerance * hi {
+            break;
+        }
+        let solved = min_loss_convex(motor, grid, &best, torque, &SlopeBudget::uniform(grid.n, e), 1, STRATEGY);
+        match solved {
+            Ok(Some(p)) if peak_difference(&p) <= e * (1.0 + 1e-4) && peak_difference(&p) < hi => {
+                hi = peak_difference(&p);
+                best = p;
+                e = if lo > 0.0 { 0.5 * (lo + hi) } else { 0.8 * hi };
+            }
+            _ => {
+                lo = lo.max(e);
+                e = 0.5 * (lo + hi);
+            }
+        }
+    }
+    let gap = if lo > 0.0 { (hi - lo) / hi } else { 1.0 };
+    (best, gap)
 }
 
 /// The coarsest grid of the coarse-to-fine solution (samples).
 const COARSEST: usize = 60;
 
-/// Relative slack on the minimum peak within which the loss is polished (coarsest grid, and finer).
+/// Relative slack on the minimum peak within which the loss is polished (coarser grids, and the
+/// finest).
 const POLISH_SLACK: f64 = 1e-4;
 const POLISH_SLACK_FINE: f64 = 1e-5;
 /// QP iterations of the polish.
 const POLISH_ITERATIONS: usize = 50;
 
-/// The optimum on `coarse` samples, loss-polished, interpolated onto `grid` (`Phi²` linear in
-/// position, periodic) and projected onto the exact torque; `None` if the projection fails.
-fn coarse_start<M: MagneticModel>(
-    motor: &Motor<M>,
-    grid: &Grid,
-    torque: f64,
-    speed: f64,
-    coarse: usize,
-    options: &SlpOptions,
-) -> Result<Option<Vec<f64>>> {
-    let c = min_voltage(motor, torque, speed, coarse, &SlpOptions { polish_loss: true, ..*options })?.flux_wb;
+/// A coarse optimum `c` interpolated onto `grid` (`Phi²` linear in position, periodic) and
+/// projected onto the exact torque; `None` if the projection fails.
+fn interpolate(grid: &Grid, c: &[f64], torque: f64) -> Option<Vec<f64>> {
+    let coarse = c.len();
     let mut f: Vec<f64> = (0..grid.n)
         .map(|k| {
             let u = k as f64 * coarse as f64 / grid.n as f64;
@@ -200,7 +371,7 @@ fn coarse_start<M: MagneticModel>(
             (ya + t * (yb - ya)).sqrt()
         })
         .collect();
-    Ok(grid.project_model(motor, &mut f, torque).then_some(f))
+    grid.project(&mut f, torque).then_some(f)
 }
 
 /// Trust-region update from the ratio of actual to predicted improvement.
@@ -214,24 +385,19 @@ pub(crate) fn next_trust(trust: f64, ratio: f64, lim: f64) -> f64 {
     }
 }
 
-/// The LP about `phi`: variables `[Phi_0..Phi_{N-1}, E]`, the torque (34b) linearized (for a
-/// general model through `lin`, [`Grid::linearize`]).
-pub(crate) fn build_lp(grid: &Grid, lin: &[(f64, f64)], phi: &[f64], torque: f64, lim: f64, trust: f64) -> Problem {
+/// The LP about `phi`: variables `[Phi_0..Phi_{N-1}, E]`, the torque (34b) linearized through
+/// `lin` ([`Grid::linearize`]).
+pub(crate) fn build_lp(grid: &Grid, lin: &[(f64, f64)], phi: &[f64], torque: f64, trust: f64) -> Problem {
     let n = grid.n;
     let mut lp = Problem::new(n + 1);
-    // Linearized torque, one row per group (34b): the model's own torque for a general model.
+    // Linearized torque, one row per group (34b).
     for g in 0..grid.k {
         let mut row = Vec::with_capacity(grid.p);
         let mut rhs = torque;
         for i in grid.group(g) {
-            if grid.general() {
-                let (t, dt) = lin[i];
-                row.push((i, dt));
-                rhs -= t - dt * phi[i];
-            } else {
-                row.push((i, 2.0 * grid.h[i] * phi[i]));
-                rhs += grid.h[i] * phi[i] * phi[i];
-            }
+            let (t, dt) = lin[i];
+            row.push((i, dt));
+            rhs -= t - dt * phi[i];
         }
         lp.eq(row, rhs);
     }
@@ -243,77 +409,103 @@ pub(crate) fn build_lp(grid: &Grid, lin: &[(f64, f64)], phi: &[f64], torque: f64
     }
     // Box (34a) within the trust region (the flux cap: the flux or the current limit).
     for (k, f) in phi.iter().enumerate() {
-        let lim = grid.cap[k].min(lim);
-        lp.le(vec![(k, 1.0)], (f + trust).min(lim));
+        let cap = grid.cap[k];
+        lp.le(vec![(k, 1.0)], (f + trust).min(cap));
         lp.le(vec![(k, -1.0)], -(f - trust).max(0.0));
     }
     lp.q[n] = 1.0;
     lp
 }
 
-/// The LP about `phi` in the squared fluxes `y = Phi²`: variables `[y_0..y_{N-1}, E]`. The torque
-/// (34b) is exact there (linear in `y`); the slopes (36) are linearized,
-/// `Phi ≈ Phi_k + (y - Phi_k²) / (2 Phi_k)`; the trust region is `|Phi_k| * trust` wide in `y`-units
-/// times two, the same width in flux to first order.
-pub(crate) fn build_lp_squared(
-    grid: &Grid,
-    lin: &[(f64, f64)],
-    phi: &[f64],
-    torque: f64,
-    lim: f64,
-    trust: f64,
-) -> Problem {
-    let n = grid.n;
-    let mut lp = Problem::new(n + 1);
-    for g in 0..grid.k {
-        if grid.general() {
-            let (row, rhs) = squared_torque_row(grid, lin, phi, g, torque);
-            lp.eq(row, rhs);
-        } else {
-            lp.eq(grid.group(g).map(|i| (i, grid.h[i])).collect(), torque);
-        }
-    }
-    // d Phi / d y at the iterate, and the constant part of the linearized flux.
-    let floor = 1e-3 * lim;
+/// `Phi ≈ offset + slope y` about `phi` (`y = Phi²`), for every sample.
+fn flux_in_squared(grid: &Grid, phi: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let floor = 1e-3 * grid.flux_limit;
     let slope: Vec<f64> = phi.iter().map(|f| 0.5 / f.max(floor)).collect();
     let offset: Vec<f64> = phi.iter().zip(&slope).map(|(f, d)| f - d * f * f).collect();
+    (slope, offset)
+}
+
+/// The torque rows (34b) in `y` and the trust-region box, shared by the LPs in `y`.
+fn squared_rows(grid: &Grid, lin: &[(f64, f64)], phi: &[f64], torque: f64, trust: f64, lp: &mut Problem) {
+    for g in 0..grid.k {
+        let (row, rhs) = grid.torque_row_squared(lin, phi, g, torque);
+        lp.eq(row, rhs);
+    }
+    let floor = 1e-3 * grid.flux_limit;
+    for (k, f) in phi.iter().enumerate() {
+        let cap = grid.cap[k];
+        let y = f * f;
+        let width = 2.0 * f.max(floor) * trust;
+        lp.le(vec![(k, 1.0)], (y + width).min(cap * cap));
+        lp.le(vec![(k, -1.0)], -(y - width).max(0.0));
+    }
+}
+
+/// The LP about `phi` in the squared fluxes `y = Phi²`: variables `[y_0..y_{N-1}, E]`. The torque
+/// (34b) is exact there for the separable model (linear in `y`), linearized for any other; the
+/// slopes (36) are linearized, `Phi ≈ Phi_k + (y - Phi_k²) / (2 Phi_k)`; the trust region is
+/// `|Phi_k| * trust` wide in `y`-units times two, the same width in flux to first order.
+pub(crate) fn build_lp_squared(grid: &Grid, lin: &[(f64, f64)], phi: &[f64], torque: f64, trust: f64) -> Problem {
+    let n = grid.n;
+    let mut lp = Problem::new(n + 1);
+    squared_rows(grid, lin, phi, torque, trust, &mut lp);
+    let (slope, offset) = flux_in_squared(grid, phi);
     for k in 0..n {
         let a = (k + 1) % n;
         let c = 2.0 * (offset[a] - offset[k]);
         lp.le(vec![(a, 2.0 * slope[a]), (k, -2.0 * slope[k]), (n, -1.0)], -c);
         lp.le(vec![(a, -2.0 * slope[a]), (k, 2.0 * slope[k]), (n, -1.0)], c);
     }
-    for (k, f) in phi.iter().enumerate() {
-        let lim = grid.cap[k].min(lim);
-        let y = f * f;
-        let width = 2.0 * f.max(floor) * trust;
-        lp.le(vec![(k, 1.0)], (y + width).min(lim * lim));
-        lp.le(vec![(k, -1.0)], -(y - width).max(0.0));
-    }
     lp.q[n] = 1.0;
     lp
 }
 
-/// The torque of group `g` linearized in `y = Phi²` about `phi` (general models, `lin` from
-/// [`Grid::linearize`]): `T_i ≈ t_i + g_i (y_i - Phi_i²)`, `g_i = dt_i / (2 Phi_i)` (the small-flux
-/// proxy `h_i` near zero).
-pub(crate) fn squared_torque_row(
+/// The LP of the bus peak ([`Peak::Bus`]) about `phi`, in `y = Phi²`: variables `[y_0..y_{N-1}, V]`,
+/// rows `±(w (Phi(k+1) - Phi(k)) / spacing + r i(e)) <= V` at both ends `e` of every step, flux and
+/// current linearized in `y`.
+fn build_lp_bus<M: MagneticModel>(
+    motor: &Motor<M>,
     grid: &Grid,
     lin: &[(f64, f64)],
     phi: &[f64],
-    g: usize,
     torque: f64,
-) -> (Vec<(usize, f64)>, f64) {
-    let mut row = Vec::with_capacity(grid.p);
-    let mut rhs = torque;
-    for i in grid.group(g) {
-        let (t, dt) = lin[i];
-        let f = phi[i];
-        let slope = if f > 1e-3 * grid.cap[i] { dt / (2.0 * f) } else { grid.h[i] };
-        row.push((i, slope));
-        rhs -= t - slope * f * f;
+    trust: f64,
+    speed: f64,
+) -> Problem {
+    let n = grid.n;
+    let mut lp = Problem::new(n + 1);
+    squared_rows(grid, lin, phi, torque, trust, &mut lp);
+    let (slope, offset) = flux_in_squared(grid, phi);
+    let gain = speed / (grid.period / n as f64);
+    let r = motor.resistance_ohm();
+    let m = motor.magnetics();
+    // i ≈ ci + di y.
+    let (mut ci, mut di) = (vec![0.0; n], vec![0.0; n]);
+    for k in 0..n {
+        let x = grid.position(k);
+        let (i, d) = (m.current(x, phi[k]), m.dcurrent_dflux(x, phi[k]));
+        di[k] = d * slope[k];
+        ci[k] = i + d * (offset[k] - phi[k]);
     }
-    (row, rhs)
+    for k in 0..n {
+        let a = (k + 1) % n;
+        for e in [k, a] {
+            // gain (sl_a y_a - sl_k y_k) + r di_e y_e + [gain (off_a - off_k) + r ci_e] <= V, and its negative.
+            let mut row = vec![(a, gain * slope[a]), (k, -gain * slope[k])];
+            if let Some(c) = row.iter_mut().find(|(j, _)| *j == e) {
+                c.1 += r * di[e];
+            }
+            let c0 = gain * (offset[a] - offset[k]) + r * ci[e];
+            let mut pos = row.clone();
+            pos.push((n, -1.0));
+            lp.le(pos, -c0);
+            let mut neg: Vec<(usize, f64)> = row.iter().map(|(j, v)| (*j, -v)).collect();
+            neg.push((n, -1.0));
+            lp.le(neg, c0);
+        }
+    }
+    lp.q[n] = 1.0;
+    lp
 }
 
 #[cfg(test)]
@@ -329,10 +521,12 @@ mod tests {
         let lim = motor.flux_limit_wb();
         let start = feasible_start(&motor, &grid, 170.0).unwrap();
         let near = min_voltage(&motor, 170.0, 1.0, 60, &SlpOptions::default()).unwrap().flux_wb;
+        let (ls, ln) = (grid.linearize(&start), grid.linearize(&near));
         for (lp, what) in [
-            (build_lp(&grid, &[], &start, 170.0, lim, 0.1 * lim), "flux LP at the start"),
-            (build_lp(&grid, &[], &near, 170.0, lim, 0.01 * lim), "flux LP near the optimum"),
-            (build_lp_squared(&grid, &[], &near, 170.0, lim, 0.01 * lim), "squared-flux LP near the optimum"),
+            (build_lp(&grid, &ls, &start, 170.0, 0.1 * lim), "flux LP at the start"),
+            (build_lp(&grid, &ln, &near, 170.0, 0.01 * lim), "flux LP near the optimum"),
+            (build_lp_squared(&grid, &ln, &near, 170.0, 0.01 * lim), "squared-flux LP near the optimum"),
+            (build_lp_bus(&motor, &grid, &ln, &near, 170.0, 0.01 * lim, 6.0), "bus LP near the optimum"),
         ] {
             let ipm = lp.objective(&lp.solve().unwrap());
             let simplex = lp.solve_microlp().unwrap();
@@ -340,11 +534,25 @@ mod tests {
         }
     }
 
+    /// An SLP cut short returns its best feasible profile with the reason, not an error; the
+    /// bisection after it (a convex feasibility problem per step, for the separable model a proof)
+    /// then takes the design to the certified minimum all the same.
     #[test]
-    fn an_slp_that_does_not_converge_says_so() {
+    fn an_slp_cut_short_says_so_and_the_bisection_completes_it() {
         let motor = vr_rs1410::rs1410();
+        let grid = Grid::new(&motor, 170.0, 1.0, 60).unwrap();
         let o = SlpOptions { max_iterations: 2, ..SlpOptions::default() };
-        let e = min_voltage(&motor, 170.0, 1.0, 60, &o).unwrap_err().to_string();
-        assert!(e.contains("did not converge in 2 LPs on 60 samples"), "{e}");
+        let start = feasible_start(&motor, &grid, 170.0).unwrap();
+        let run = slp(&motor, &grid, start, 170.0, Peak::BackEmf, &o, false, 0.1 * grid.flux_limit);
+        let why = run.short.unwrap_or_default();
+        assert!(why.contains("stopped after 2 LPs"), "{why}");
+        let mut p = run.phi.clone();
+        assert!(grid.project(&mut p, 170.0) && p.iter().zip(&run.phi).all(|(a, b)| (a - b).abs() < 1e-9));
+        let short = min_voltage(&motor, 170.0, 1.0, 60, &o).unwrap();
+        let full = min_voltage(&motor, 170.0, 1.0, 60, &SlpOptions::default()).unwrap();
+        assert!(full.notes.is_empty() && short.notes.is_empty(), "{:?} {:?}", full.notes, short.notes);
+        let (a, b) = (short.peak_slope(), full.peak_slope());
+        assert!((a - b).abs() <= 2e-3 * b, "cut short {a} vs full {b}");
+        assert!(short.metrics(&motor, 1.0).torque_ripple_pp_percent < 1e-6);
     }
 }
