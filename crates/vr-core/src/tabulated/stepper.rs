@@ -11,7 +11,8 @@
 use alloc::vec;
 use alloc::vec::Vec;
 
-use super::{column, newton_cubic, Patch, TabulatedModel};
+use super::patches::{column, newton_cubic, Patch};
+use super::TabulatedModel;
 use crate::magnetics::PhaseLayout;
 
 /// One phase's memory: the cell row `b` last used, and the fraction `t` through it.

@@ -1,0 +1,240 @@
+//! The model: evaluation on the patches (flux state and current state), co-energy torque, the
+//! [`MagneticModel`] implementation, and the cross-check with a torque table.
+
+use alloc::vec::Vec;
+
+use super::patches::{column, dcolumn, solve_cubic, Patch};
+use super::{table_err, TableData, TabulatedModel, TorqueCheck};
+use crate::magnetics::{MagneticModel, PhaseLayout};
+use crate::separable::TorqueCoefficient;
+use crate::Result;
+
+impl TabulatedModel {
+    pub(super) fn compare_torque(&self, t: &TableData, aligned: f64, period: f64) -> Result<TorqueCheck> {
+        let i_max = self.currents[self.ni - 1];
+        let mut pairs = Vec::new();
+        for r in &t.rows {
+            if !(r.position.is_finite() && r.current_a.is_finite() && r.value.is_finite()) {
+                return Err(table_err(&t.source, r.line, "a number is not finite"));
+            }
+            if r.current_a.abs() <= i_max * (1.0 + 1e-9) {
+                let x = (r.position - aligned).rem_euclid(period);
+                pairs.push((self.torque_at_current(x, r.current_a.abs()), r.value));
+            }
+        }
+        if pairs.is_empty() {
+            return Err(table_err(
+                &t.source,
+                0,
+                format!("no torque rows within the flux map's currents (up to {i_max} A)"),
+            ));
+        }
+        let scale = pairs.iter().map(|p| p.1.abs()).fold(0.0, f64::max).max(1e-300);
+        let stats = |sign: f64| {
+            let (mut s2, mut mx) = (0.0, 0.0f64);
+            for (m, v) in &pairs {
+                let d = m - sign * v;
+                s2 += d * d;
+                mx = mx.max(d.abs());
+            }
+            ((s2 / pairs.len() as f64).sqrt(), mx)
+        };
+        let (plus, minus) = (stats(1.0), stats(-1.0));
+        let (sign_flipped, (rms, mx)) = if minus.0 < plus.0 { (true, minus) } else { (false, plus) };
+        Ok(TorqueCheck {
+            points: pairs.len(),
+            rms_percent: 100.0 * rms / scale,
+            max_percent: 100.0 * mx / scale,
+            sign_flipped,
+        })
+    }
+
+    /// What building the model noted (end point dropped, table mirrored, half folded, ...).
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+    /// The comparison with the tool's own torque table, if one was given.
+    pub fn torque_check(&self) -> Option<&TorqueCheck> {
+        self.torque_check.as_ref()
+    }
+    /// Positions and currents of the grid (after folding, mirroring and the implied 0 A row).
+    pub fn grid_size(&self) -> (usize, usize) {
+        (self.nx, self.ni)
+    }
+    /// The tabulated currents (A), from 0.
+    pub fn table_currents(&self) -> &[f64] {
+        &self.currents
+    }
+    /// Model position (from alignment) of grid node `a`.
+    pub fn node_position(&self, a: usize) -> f64 {
+        (self.theta0 + a as f64 / self.inv_htheta) / self.k
+    }
+    /// The tabulated flux (Wb) at node `a` (position) and `b` (current).
+    pub fn node_flux(&self, a: usize, b: usize) -> f64 {
+        self.nodes[a * self.ni + b]
+    }
+    /// The smallest flux the top current reaches over positions (Wb): up to it, every position is
+    /// inside the data.
+    pub fn max_table_flux(&self) -> f64 {
+        self.min_top_flux
+    }
+    /// The largest flux of the table (Wb), at alignment and the top current.
+    pub fn peak_table_flux(&self) -> f64 {
+        self.max_top_flux
+    }
+
+    /// Cell along position: index `a` and fraction `s`.
+    #[inline]
+    pub(super) fn locate_x(&self, x: f64) -> (usize, f64) {
+        let u = (self.k * x - self.theta0) * self.inv_htheta;
+        let n = self.nx as f64;
+        // u / n as a product: the nodes cover 2π exactly, so 1 / n is hθ / 2π.
+        let w = u - crate::math::floor_fast(u * self.inv_nx) * n;
+        let a = (w as usize).min(self.nx - 1);
+        (a, (w - a as f64).clamp(0.0, 1.0))
+    }
+
+    /// The cell along current holding `i >= 0` at position `x` (the top cell above the table), the
+    /// fraction `t` of the way through it, and the current beyond the table's top (`<= 0` inside).
+    #[inline]
+    pub(super) fn patch_at_current(&self, x: f64, i: f64) -> (Patch, f64, f64) {
+        let (a, s) = self.locate_x(x);
+        let top = self.ni - 1;
+        let b = (self.currents.partition_point(|c| *c <= i).max(1) - 1).min(top - 1);
+        let hi = self.currents[b + 1] - self.currents[b];
+        (Patch::new(&self.cells[a * top + b], s, hi), (i - self.currents[b]) / hi, i - self.currents[top])
+    }
+
+    /// Torque (co-energy derivative) at position `x` and current `i`, without inversion.
+    pub fn torque_at_current(&self, x: f64, i: f64) -> f64 {
+        let (patch, t, beyond) = self.patch_at_current(x, i.abs());
+        let wco_s = if beyond <= 0.0 { patch.coenergy(t).1 } else { patch.beyond(beyond).3 };
+        wco_s * self.dsdx
+    }
+
+    /// `(i, ∂i/∂Phi, W, T)` at `(x, Phi)`.
+    #[inline]
+    pub fn evaluate(&self, x: f64, phi: f64) -> (f64, f64, f64, f64) {
+        let (a, s) = self.locate_x(x);
+        let f = phi.abs();
+        let top = self.ni - 1;
+        let q = ((f * self.inv_bin) as usize).min(self.nbins - 1);
+        let a_near = if s < 0.5 { a } else { (a + 1) % self.nx };
+        let mut b = self.bins[a_near * self.nbins + q] as usize;
+        let row = a * top;
+        // Node flux at current b along this position: Σ_m C[m][0] s^m.
+        let base = |b: usize| {
+            let c = &self.cells[row + b];
+            c[0] + s * (c[4] + s * (c[8] + s * c[12]))
+        };
+        while b > 0 && base(b) > f {
+            b -= 1;
+        }
+        while b + 1 < top && base(b + 1) <= f {
+            b += 1;
+        }
+        let hi = self.currents[b + 1] - self.currents[b];
+        let patch = Patch::new(&self.cells[row + b], s, hi);
+        let (i, didphi, wco, wco_s);
+        if b + 1 == top && f > patch.top_flux() {
+            // Beyond the largest current: linear with the last slope.
+            let e = (f - patch.top_flux()) / patch.top_slope();
+            let (_, l, w, w_s) = patch.beyond(e);
+            i = self.currents[top] + e;
+            didphi = 1.0 / l;
+            (wco, wco_s) = (w, w_s);
+        } else {
+            let cn = &patch.cn;
+            let t = solve_cubic(cn, f);
+            let d = cn[1] + t * (2.0 * cn[2] + 3.0 * t * cn[3]);
+            i = self.currents[b] + hi * t;
+            didphi = hi / d;
+            (wco, wco_s) = patch.coenergy(t);
+        }
+        let w = f * i - wco;
+        (i.copysign(phi), didphi, w, wco_s * self.dsdx)
+    }
+}
+
+impl MagneticModel for TabulatedModel {
+    fn current(&self, x: f64, phi: f64) -> f64 {
+        self.evaluate(x, phi).0
+    }
+    fn dcurrent_dflux(&self, x: f64, phi: f64) -> f64 {
+        self.evaluate(x, phi).1
+    }
+    fn torque(&self, x: f64, phi: f64) -> f64 {
+        self.evaluate(x, phi).3
+    }
+    fn energy(&self, x: f64, phi: f64) -> f64 {
+        self.evaluate(x, phi).2
+    }
+    fn flux_at_current(&self, x: f64, i: f64) -> f64 {
+        if !i.is_finite() {
+            return f64::NAN;
+        }
+        let (patch, t, beyond) = self.patch_at_current(x, i.abs());
+        let cn = &patch.cn;
+        let phi = if beyond <= 0.0 { cn[0] + t * (cn[1] + t * (cn[2] + t * cn[3])) } else { patch.beyond(beyond).0 };
+        phi.copysign(i)
+    }
+    fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {
+        let mut torque = 0.0;
+        for (j, (phi, i)) in flux.iter().zip(current.iter_mut()).enumerate() {
+            let e = self.evaluate(x + j as f64 * layout.shift, *phi);
+            *i = e.0;
+            torque += e.3;
+        }
+        torque
+    }
+    fn currents(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
+        for (j, (phi, i)) in flux.iter().zip(current.iter_mut()).enumerate() {
+            *i = self.evaluate(x + j as f64 * layout.shift, *phi).0;
+        }
+    }
+    fn current_limit_a(&self) -> Option<f64> {
+        Some(self.currents[self.ni - 1])
+    }
+    fn as_tabulated(&self) -> Option<&TabulatedModel> {
+        Some(self)
+    }
+}
+
+impl TorqueCoefficient for TabulatedModel {
+    /// The small-flux limit `lim T / Phi² = -1/2 d(∂i/∂Phi at 0)/dx`: exact for the unsaturated motor,
+    /// an approximation once the iron saturates (the torque of a tabulated model is not `Phi² h(x)`).
+    fn torque_coefficient(&self, x: f64) -> f64 {
+        let (a, s) = self.locate_x(x);
+        let c = &self.cells[a * (self.ni - 1)];
+        let hi = self.currents[1];
+        let l = column(c, s)[1] / hi;
+        let l_x = dcolumn(c, s)[1] / hi * self.dsdx;
+        0.5 * l_x / (l * l)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::testdata::*;
+    use super::super::*;
+    use crate::conformance;
+    use crate::MagneticModel;
+
+    #[test]
+    fn passes_the_conformance_kit_and_reproduces_the_table() {
+        let m = TabulatedModel::from_table(&data(rows(24, 21, false)), P6, Alignment::At(0.0), None).unwrap();
+        conformance::check(
+            &m,
+            P6,
+            m.peak_table_flux() * 1.1,
+            &conformance::ConformanceOptions { derivative_tolerance: 2e-5, ..Default::default() },
+        )
+        .unwrap();
+        for r in rows(24, 21, false) {
+            let phi = m.flux_at_current(r.position, r.current_a);
+            assert!((phi - r.value).abs() < 1e-12, "{r:?}: {phi}");
+            let i = m.current(r.position, r.value);
+            assert!((i - r.current_a).abs() < 1e-9, "{r:?}: {i}");
+        }
+    }
+}
