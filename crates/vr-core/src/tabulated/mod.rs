@@ -25,6 +25,7 @@
 //! positions so that `x = 0` is full alignment, and refuses anything else naming the file, the line
 //! and the reason.
 
+use alloc::format;
 use alloc::string::{String, ToString};
 use alloc::vec;
 use alloc::vec::Vec;
@@ -34,6 +35,7 @@ use crate::{CoreError, Result};
 mod model;
 mod patches;
 mod proof;
+mod repair;
 mod stepper;
 mod table;
 pub use stepper::ConstantSpeedTabulated;
@@ -136,7 +138,7 @@ impl TabulatedModel {
         let k = 2.0 * core::f64::consts::PI / period;
         let htheta = 2.0 * core::f64::consts::PI / nx as f64;
         let theta0 = k * (positions[0] - aligned);
-        let cells = patches::cells(&values, &currents, htheta);
+        let cells = patches::cells(&values, &currents, htheta, false);
         let nodes: Vec<f64> = values.iter().flatten().copied().collect();
         let min_top_flux = values.iter().map(|c| c[ni - 1]).fold(f64::INFINITY, f64::min);
         let max_top_flux = values.iter().map(|c| c[ni - 1]).fold(0.0, f64::max);
@@ -170,7 +172,18 @@ impl TabulatedModel {
             warnings,
             torque_check: None,
         };
-        model.check_increasing(source, &positions, aligned, &lines)?;
+        if let Err(e) = model.check_increasing(source, &positions, aligned, &lines) {
+            // A curve that barely rises next to ones that rise well: the spline cross slopes may
+            // dip below zero between them; Hyman-limited ones keep the slope between its nodes.
+            model.cells = patches::cells(&values, &model.currents, htheta, true);
+            if model.check_increasing(source, &positions, aligned, &lines).is_err() {
+                return Err(e);
+            }
+            model.warnings.push(format!(
+                "{e}; so the cross slopes d2Phi/dx di are limited (Hyman's filter) instead of the spline's, which \
+                 proves the interpolant increasing (the torque is a little less smooth there)"
+            ));
+        }
         if let Some(t) = torque {
             model.torque_check = Some(model.compare_torque(t, aligned, period)?);
         }

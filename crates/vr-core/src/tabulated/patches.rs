@@ -59,13 +59,29 @@ fn monotone_slopes(x: &[f64], y: &[f64]) -> Vec<f64> {
     m
 }
 
+/// Hyman's monotonicity filter of the slope `m` at node `a` of the periodic sequence `y` (spacing
+/// `h`): zero at a local extremum, else of the sign of both secants and at most three times the
+/// smaller one.
+fn hyman(y: &[f64], a: usize, m: f64, h: f64) -> f64 {
+    let n = y.len();
+    let (dl, dr) = ((y[a] - y[(a + n - 1) % n]) / h, (y[(a + 1) % n] - y[a]) / h);
+    if dl * dr <= 0.0 {
+        0.0
+    } else {
+        m.abs().min(3.0 * dl.abs().min(dr.abs())).copysign(dl)
+    }
+}
+
 /// Monomial coefficients of the cubic Hermite on `[0, 1]` from `[p0, m0, p1, m1]` (slopes scaled).
 const HERMITE: [[f64; 4]; 4] =
     [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [-3.0, -2.0, 3.0, -1.0], [2.0, 1.0, -2.0, 1.0]];
 
 /// The cells of the model (`TabulatedModel::cells`) over the flux `values[a][b]`, the positions at
-/// spacing `htheta` in θ, the currents `currents` from 0 A.
-pub(super) fn cells(values: &[Vec<f64>], currents: &[f64], htheta: f64) -> Vec<[f64; 20]> {
+/// spacing `htheta` in θ, the currents `currents` from 0 A. With `limit_cross`, the cross slopes
+/// `∂²Phi/∂θ∂i` are limited after Hyman (1983) so that the slope in current, interpolated along
+/// position on the cell edges, stays between its values at the nodes (kept positive where a curve
+/// barely rises next to curves that rise well).
+pub(super) fn cells(values: &[Vec<f64>], currents: &[f64], htheta: f64, limit_cross: bool) -> Vec<[f64; 20]> {
     let (nx, ni) = (values.len(), currents.len());
     // Slopes: in current (monotone), in θ (periodic spline), and the cross slope.
     let fi: Vec<Vec<f64>> = values.iter().map(|col| monotone_slopes(currents, col)).collect();
@@ -78,7 +94,7 @@ pub(super) fn cells(values: &[Vec<f64>], currents: &[f64], htheta: f64) -> Vec<[
             periodic_spline_slopes(&col, htheta).into_iter().zip(periodic_spline_slopes(&sl, htheta)).enumerate()
         {
             fx[a][b] = v;
-            fxi[a][b] = w;
+            fxi[a][b] = if limit_cross { hyman(&sl, a, w, htheta) } else { w };
         }
     }
     let mut cells = Vec::with_capacity(nx * (ni - 1));

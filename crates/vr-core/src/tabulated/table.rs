@@ -10,7 +10,7 @@ use super::{table_err, Alignment, TableData, TableRow, MERGE};
 use crate::{CoreError, Result};
 
 /// Distinct sorted values, merged within `tol`.
-fn distinct(mut v: Vec<f64>, tol: f64) -> Vec<f64> {
+pub(super) fn distinct(mut v: Vec<f64>, tol: f64) -> Vec<f64> {
     v.sort_by(f64::total_cmp);
     let mut out: Vec<f64> = Vec::with_capacity(v.len());
     for x in v {
@@ -22,21 +22,41 @@ fn distinct(mut v: Vec<f64>, tol: f64) -> Vec<f64> {
     out
 }
 
-fn index_of(sorted: &[f64], x: f64, tol: f64) -> Option<usize> {
+pub(super) fn index_of(sorted: &[f64], x: f64, tol: f64) -> Option<usize> {
     let k = sorted.partition_point(|v| *v < x - tol);
     (k < sorted.len() && (sorted[k] - x).abs() <= tol).then_some(k)
 }
 
 /// The rectangular grid of a table: positions, currents and values (`grid[a][b]`), and the line of
 /// each node.
-struct Grid {
-    positions: Vec<f64>,
-    currents: Vec<f64>,
-    values: Vec<Vec<f64>>,
-    lines: Vec<Vec<usize>>,
+pub(super) struct Grid {
+    pub positions: Vec<f64>,
+    pub currents: Vec<f64>,
+    pub values: Vec<Vec<f64>>,
+    pub lines: Vec<Vec<usize>>,
 }
 
-fn rectangular(source: &str, rows: &[TableRow], what: &str) -> Result<Grid> {
+/// The grid of `rows`, with a note when a noisy current column was grouped into grid currents
+/// ([`super::repair::cluster_currents`]).
+fn rectangular(source: &str, rows: &[TableRow], what: &str) -> Result<(Grid, Option<String>)> {
+    match exact_grid(source, rows, what) {
+        Ok(g) => Ok((g, None)),
+        Err(e) => {
+            let pspan = rows.iter().map(|r| r.position.abs()).fold(0.0, f64::max).max(1e-300);
+            let ispan = rows.iter().map(|r| r.current_a.abs()).fold(0.0, f64::max).max(1e-300);
+            let (ptol, itol) = (MERGE * pspan.max(1.0), MERGE * ispan);
+            let positions = distinct(rows.iter().map(|r| r.position).collect(), ptol);
+            match super::repair::cluster_currents(source, rows, &positions, ptol, itol) {
+                Some(Ok((g, note))) => Ok((g, Some(note))),
+                Some(Err(e)) => Err(e),
+                None => Err(e),
+            }
+        }
+    }
+}
+
+/// The grid of `rows` whose currents are the same at every position.
+fn exact_grid(source: &str, rows: &[TableRow], what: &str) -> Result<Grid> {
     if rows.is_empty() {
         return Err(table_err(source, 0, format!("no {what} rows")));
     }
@@ -181,7 +201,8 @@ pub(super) fn prepare(flux: &TableData, period: f64, alignment: Alignment) -> Re
         return Err(CoreError::out_of_range("period", period, "a positive tooth period"));
     }
     let mut warnings: Vec<String> = flux.notes.clone();
-    let mut g = rectangular(source, &flux.rows, "flux")?;
+    let (mut g, clustered) = rectangular(source, &flux.rows, "flux")?;
+    warnings.extend(clustered);
     // An odd negative-current half is folded.
     if g.currents[0] < 0.0 {
         g.fold_negative_half(source)?;
@@ -203,24 +224,8 @@ pub(super) fn prepare(flux: &TableData, period: f64, alignment: Alignment) -> Re
     if ni < 3 {
         return Err(table_err(source, 0, "need at least 2 non-zero currents"));
     }
-    for a in 0..nx {
-        for b in 1..ni {
-            if !(g.values[a][b] > g.values[a][b - 1]) {
-                return Err(table_err(
-                    source,
-                    g.lines[a][b],
-                    format!(
-                        "flux not increasing in current at position {}: {} Wb at {} A after {} Wb at {} A",
-                        g.positions[a],
-                        g.values[a][b],
-                        g.currents[b],
-                        g.values[a][b - 1],
-                        g.currents[b - 1]
-                    ),
-                ));
-            }
-        }
-    }
+    // Increasing in current: a little noise where the flux barely rises is repaired, more is refused.
+    warnings.extend(super::repair::make_increasing(source, &mut g, flux.position_scale)?);
     // Equal spacing.
     let spacing = (g.positions[nx - 1] - g.positions[0]) / (nx - 1) as f64;
     let (mut worst, mut worst_a) = (0.0, 0);
@@ -299,21 +304,46 @@ pub(super) fn prepare(flux: &TableData, period: f64, alignment: Alignment) -> Re
                     ),
                 ));
             }
-            // The same flux to the table's own precision is a plain repeat: dropped silently.
+            // The same flux to the table's own precision is a plain repeat: dropped silently. Else
+            // the one of the two that agrees better with the positions on either side is kept.
             if dmax > 1e-9 * scale {
-                warnings.push(format!(
-                    "dropped the repeated end point at position {} (table units; largest flux difference from \
-                     the first position {dmax:.3e} Wb, {:.3} %)",
-                    positions[nx - 1] / flux.position_scale,
-                    100.0 * dmax / scale
-                ));
+                let keep_end = end_agrees_better(&values);
+                let units = |p: f64| p / flux.position_scale;
+                let pct = 100.0 * dmax / scale;
+                if keep_end {
+                    values[0] = values[nx - 1].clone();
+                    lines[0] = lines[nx - 1].clone();
+                    warnings.push(format!(
+                        "dropped the first position {} in favour of the repeated end point {} one period later \
+                         (table units; largest flux difference {dmax:.3e} Wb, {pct:.3} %; the end point agrees \
+                         better with the positions on either side)",
+                        units(positions[0]),
+                        units(positions[nx - 1])
+                    ));
+                } else {
+                    warnings.push(format!(
+                        "dropped the repeated end point at position {} (table units; largest flux difference from \
+                         the first position {dmax:.3e} Wb, {pct:.3} %; the first position agrees better with the \
+                         positions on either side)",
+                        units(positions[nx - 1])
+                    ));
+                }
             }
             values.pop();
             lines.pop();
             positions.pop();
+            let found = resolve_alignment(alignment, &positions, spacing, |a| small_l(&values[a]));
+            warnings.extend(alignment_note(alignment, &positions, spacing, period, flux.position_scale, |a| {
+                small_l(&values[a])
+            }));
+            found
+        }
+        Cover::Full => {
+            warnings.extend(alignment_note(alignment, &positions, spacing, period, flux.position_scale, |a| {
+                small_l(&values[a])
+            }));
             resolve_alignment(alignment, &positions, spacing, |a| small_l(&values[a]))
         }
-        Cover::Full => resolve_alignment(alignment, &positions, spacing, |a| small_l(&values[a])),
         Cover::Half => {
             let at_first = match alignment {
                 Alignment::Auto => small_l(&values[0]) >= small_l(&values[nx - 1]),
@@ -363,6 +393,53 @@ pub(super) fn prepare(flux: &TableData, period: f64, alignment: Alignment) -> Re
         return Err(table_err(source, 0, format!("{nx} x {ni} nodes: at most 65535 on each axis")));
     }
     Ok(Prepared { positions, currents: g.currents, values, lines, aligned, warnings })
+}
+
+/// True when the last of `values` (a repeated end point) is closer than the first to the cubic
+/// through the two positions on either side of the period's end (RMS over the currents, by at least
+/// a factor 2: ties keep the first).
+fn end_agrees_better(values: &[Vec<f64>]) -> bool {
+    let n = values.len();
+    if n < 5 {
+        return false;
+    }
+    let (mut e_first, mut e_end) = (0.0, 0.0);
+    for b in 0..values[0].len() {
+        let v = |a: usize| values[a][b];
+        let predicted = (-v(n - 3) + 4.0 * v(n - 2) + 4.0 * v(1) - v(2)) / 6.0;
+        e_first += (v(0) - predicted).powi(2);
+        e_end += (v(n - 1) - predicted).powi(2);
+    }
+    4.0 * e_end < e_first
+}
+
+/// The fraction of the period by which a stated alignment may differ from the one the table shows
+/// before it is noted.
+const ALIGNMENT_NOTE: f64 = 0.005;
+
+/// A note when the stated alignment differs from the table's own (half a period from the smallest
+/// small-current inductance) by more than [`ALIGNMENT_NOTE`] of the period.
+fn alignment_note(
+    alignment: Alignment,
+    positions: &[f64],
+    spacing: f64,
+    period: f64,
+    position_scale: f64,
+    l: impl Fn(usize) -> f64,
+) -> Option<String> {
+    let Alignment::At(stated) = alignment else { return None };
+    let found = resolve_alignment(Alignment::Auto, positions, spacing, l);
+    let d = (found - stated + 0.5 * period).rem_euclid(period) - 0.5 * period;
+    (d.abs() > ALIGNMENT_NOTE * period).then(|| {
+        format!(
+            "aligned_at is {} but the table's alignment (half a period from its smallest small-current \
+             inductance) is at {} (table units, {:.2} % of the period away): positions are counted from the \
+             stated one, and the torque is the co-energy's of the table as it is; check aligned_at (or use Auto)",
+            stated / position_scale,
+            (stated + d) / position_scale,
+            100.0 * d.abs() / period
+        )
+    })
 }
 
 fn resolve_alignment(alignment: Alignment, positions: &[f64], spacing: f64, l: impl Fn(usize) -> f64) -> f64 {
@@ -442,10 +519,16 @@ mod tests {
 
     #[test]
     fn bad_tables_are_refused_naming_the_line() {
+        // Flux that falls back to that of a current two steps below: far beyond what noise does.
+        let mut r = rows(8, 6, false);
+        r[9].value = r[7].value;
+        let e = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap_err().to_string();
+        assert!(e.contains("test.csv:11") && e.contains("not increasing") && e.contains("more than the 1 %"), "{e}");
+        // A plateau of one step that changes the flux by less than 1 % is repaired, with a warning.
         let mut r = rows(8, 6, false);
         r[9].value = r[8].value;
-        let e = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap_err().to_string();
-        assert!(e.contains("test.csv:11") && e.contains("not increasing"), "{e}");
+        let m = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap();
+        assert!(m.warnings().iter().any(|w| w.contains("made the flux increasing") && w.contains("line 1")));
         let mut r = rows(8, 6, false);
         r.remove(13);
         let e = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap_err().to_string();
