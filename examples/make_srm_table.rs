@@ -11,7 +11,12 @@
 //! ```sh
 //! cargo run --example make_srm_table > examples/motors/srm-8-6-fluxmap.csv
 //! cargo run --example make_srm_table -- 6-4 > examples/motors/srm-6-4-fluxmap.csv
+//! cargo run --example make_srm_table -- quirks tests/data/quirks
 //! ```
+//!
+//! `quirks DIR` writes the tables of `tests/data/quirks/` (see its README): an 8/6 and a 12/8 with
+//! the quirks of real FEA exports, one at a time and all together, each with its motor file, in a
+//! Maxwell-style layout (`Position [deg],Current [A],FluxLinkage [Wb]`).
 
 use std::fmt::Write;
 
@@ -89,6 +94,134 @@ impl AnalyticSrm {
     }
 }
 
+/// The quirks of a real FEA export (all off by default).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Quirks {
+    /// True alignment at this position (deg) while the motor file states 0.
+    pub shift_deg: f64,
+    /// The repeated end row's flux times this (1 for none).
+    pub end_row_factor: f64,
+    /// The first row's flux times this (1 for none).
+    pub first_row_factor: f64,
+    /// Relative standard deviation of the current column, per row.
+    pub current_noise: f64,
+    /// Relative standard deviation of the flux column, per row.
+    pub flux_noise: f64,
+    /// Over the top 20 % of currents, the unsaturated slope `L_u` cut to 30 %.
+    pub flat_top: bool,
+    /// Seed of the noise.
+    pub seed: u64,
+}
+
+/// Deterministic standard normal numbers: SplitMix64 and Box-Muller.
+struct Normal(u64);
+impl Normal {
+    fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn sample(&mut self) -> f64 {
+        let (u, v) = (1.0 - self.uniform(), self.uniform());
+        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+    }
+}
+
+impl AnalyticSrm {
+    /// The flux with the top 20 % of currents rising more slowly when `flat_top`: above
+    /// `0.8 i_max` the unsaturated slope `L_u` is cut to 30 % (deep saturation).
+    pub fn flux_quirky(&self, x: f64, i: f64, flat_top: bool) -> f64 {
+        let knee = 0.8 * self.i_max;
+        let cut = if flat_top && i > knee { 0.7 * self.l_u * (i - knee) } else { 0.0 };
+        self.flux(x, i) - cut
+    }
+    /// The table as an FEA tool with `q`'s quirks writes it: positions in degrees over one period
+    /// with the repeated end point, `currents` from 0 to `i_max`, a Maxwell-style header.
+    pub fn quirky_table(&self, positions: usize, currents: usize, q: &Quirks) -> String {
+        let mut s = String::from("Position [deg],Current [A],FluxLinkage [Wb]\n");
+        let mut rng = Normal(q.seed);
+        let step = 360.0 / self.teeth as f64 / positions as f64;
+        for a in 0..=positions {
+            let deg = a as f64 * step;
+            let factor = match a {
+                0 if q.first_row_factor != 0.0 => q.first_row_factor,
+                _ if a == positions && q.end_row_factor != 0.0 => q.end_row_factor,
+                _ => 1.0,
+            };
+            for b in 0..currents {
+                let set = self.i_max * b as f64 / (currents - 1) as f64;
+                let flux = self.flux_quirky((deg - q.shift_deg).to_radians(), set, q.flat_top);
+                let i = set * (1.0 + q.current_noise * rng.sample());
+                let phi = flux * factor * (1.0 + q.flux_noise * rng.sample());
+                let _ = writeln!(s, "{deg:.4},{i:.6},{phi:.9}");
+            }
+        }
+        s
+    }
+    /// A motor file for a flux map `file` of this machine (the flux limit at the table's top).
+    pub fn motor_file(&self, name: &str, file: &str, resistance_ohm: f64, flat_top: bool) -> String {
+        let kind = name.split(' ').next().unwrap_or("");
+        let top = self.flux_quirky(0.0, self.i_max, flat_top);
+        format!(
+            "// {name}: a synthetic {} flux map with the quirks of a real FEA export (tests/data/quirks/README.md).\n\
+             Motor(\n    name: \"{name}\",\n    geometry: Rotating(teeth: {}, phases: {}),\n    resistance_ohm: {resistance_ohm},\n    \
+             magnetics: Tabulated(file: \"{file}\", aligned_at: 0.0),\n    flux_limit_wb: {:.2},\n    current_limit_a: {:.1},\n    \
+             mechanics: Rotor(inertia_kg_m2: 0.002, damping_nm_s_per_rad: 0.001),\n)\n",
+            kind,
+            self.teeth,
+            self.phases,
+            (top * 100.0).ceil() / 100.0,
+            self.i_max
+        )
+    }
+}
+
+/// The quirk variants shipped in `tests/data/quirks/`: (suffix, quirks). The noise is 0.2 %, the
+/// end row 4 % off, the alignment 0.5° off.
+pub fn quirk_variants() -> Vec<(&'static str, Quirks)> {
+    let none = Quirks { end_row_factor: 1.0, first_row_factor: 1.0, ..Quirks::default() };
+    vec![
+        ("end-row", Quirks { end_row_factor: 1.04, ..none }),
+        ("noisy-current", Quirks { current_noise: 0.002, seed: 11, ..none }),
+        ("shifted", Quirks { shift_deg: 0.5, ..none }),
+        ("flat-noisy", Quirks { flux_noise: 0.002, flat_top: true, seed: 23, ..none }),
+        (
+            "quirky",
+            Quirks {
+                shift_deg: 0.5,
+                end_row_factor: 1.04,
+                current_noise: 0.002,
+                flux_noise: 0.002,
+                flat_top: true,
+                seed: 37,
+                ..none
+            },
+        ),
+    ]
+}
+
+/// The machines of `tests/data/quirks/`: (file stem, machine, positions per period, currents,
+/// resistance).
+pub fn quirk_machines() -> [(&'static str, AnalyticSrm, usize, usize, f64); 2] {
+    [("srm-8-6", AnalyticSrm::SRM_8_6, 60, 21, 0.4), ("srm-12-8", AnalyticSrm::SRM_12_8, 45, 26, 0.35)]
+}
+
+/// Every file of `tests/data/quirks/` but the README: (file name, text).
+pub fn quirk_files() -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for (stem, m, nx, ni, r) in quirk_machines() {
+        for (suffix, q) in quirk_variants() {
+            let csv = format!("{stem}-{suffix}-fluxmap.csv");
+            let name = format!("{} SRM ({suffix} flux map)", &stem[4..].replace('-', "/"));
+            out.push((format!("{stem}-{suffix}.ron"), m.motor_file(&name, &csv, r, q.flat_top)));
+            out.push((csv, m.quirky_table(nx, ni, &q)));
+        }
+    }
+    out
+}
+
 /// The shipped 8/6 table: 1° steps over 60° with the end point, 0 to 20 A in 1 A steps.
 pub fn table() -> String {
     AnalyticSrm::SRM_8_6.table(60, 21, 0.0)
@@ -99,9 +232,19 @@ pub fn table_6_4() -> String {
     AnalyticSrm::SRM_6_4.table(90, 31, 0.0)
 }
 
-/// Print the 8/6 table, or the 6/4 one with the argument `6-4`.
+/// Print the 8/6 table, or the 6/4 one with the argument `6-4`; with `quirks DIR`, write the
+/// quirky tables and their motor files into DIR.
 pub fn main() {
-    if std::env::args().nth(1).as_deref() == Some("6-4") {
+    let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("quirks") {
+        let dir = std::path::PathBuf::from(args.get(2).map(String::as_str).unwrap_or("tests/data/quirks"));
+        for (name, text) in quirk_files() {
+            if let Err(e) = std::fs::write(dir.join(&name), text) {
+                eprintln!("cannot write {}: {e}", dir.join(&name).display());
+                std::process::exit(1);
+            }
+        }
+    } else if args.get(1).map(String::as_str) == Some("6-4") {
         print!("{}", table_6_4());
     } else {
         print!("{}", table());

@@ -21,8 +21,9 @@ pub(crate) fn periodic_spline_slopes(y: &[f64], h: f64) -> Vec<f64> {
 }
 
 /// Slopes of a strictly increasing sequence (non-uniform `x`): the three-point derivative, limited
-/// after Fritsch and Carlson so that every Hermite piece is strictly increasing.
-fn monotone_slopes(x: &[f64], y: &[f64]) -> Vec<f64> {
+/// after Fritsch and Carlson so that every Hermite piece is strictly increasing, and at least
+/// `floor` times the smaller neighbouring secant.
+fn monotone_slopes(x: &[f64], y: &[f64], floor: f64) -> Vec<f64> {
     let n = x.len();
     let hs: Vec<f64> = (0..n - 1).map(|i| x[i + 1] - x[i]).collect();
     let d: Vec<f64> = (0..n - 1).map(|i| (y[i + 1] - y[i]) / hs[i]).collect();
@@ -45,7 +46,7 @@ fn monotone_slopes(x: &[f64], y: &[f64]) -> Vec<f64> {
         } else {
             d[i - 1].min(d[i])
         };
-        m[i] = m[i].max(1e-3 * lo);
+        m[i] = m[i].max(floor * lo);
     }
     for i in 0..n - 1 {
         let (a, b) = (m[i] / d[i], m[i + 1] / d[i]);
@@ -79,12 +80,14 @@ const HERMITE: [[f64; 4]; 4] =
 /// The cells of the model (`TabulatedModel::cells`) over the flux `values[a][b]`, the positions at
 /// spacing `htheta` in θ, the currents `currents` from 0 A. With `limit_cross`, the cross slopes
 /// `∂²Phi/∂θ∂i` are limited after Hyman (1983) so that the slope in current, interpolated along
-/// position on the cell edges, stays between its values at the nodes (kept positive where a curve
-/// barely rises next to curves that rise well).
+/// position on the cell edges, stays between its values at the nodes, and the slopes in current are
+/// at least half the smaller neighbouring secant (kept positive where a curve barely rises next to
+/// curves that rise well).
 pub(super) fn cells(values: &[Vec<f64>], currents: &[f64], htheta: f64, limit_cross: bool) -> Vec<[f64; 20]> {
     let (nx, ni) = (values.len(), currents.len());
     // Slopes: in current (monotone), in θ (periodic spline), and the cross slope.
-    let fi: Vec<Vec<f64>> = values.iter().map(|col| monotone_slopes(currents, col)).collect();
+    let fi: Vec<Vec<f64>> =
+        values.iter().map(|col| monotone_slopes(currents, col, if limit_cross { 0.5 } else { 1e-3 })).collect();
     let mut fx = vec![vec![0.0; ni]; nx];
     let mut fxi = vec![vec![0.0; ni]; nx];
     for b in 0..ni {

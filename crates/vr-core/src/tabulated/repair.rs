@@ -21,8 +21,9 @@ use crate::Result;
 /// increasing in current may make: beyond it the table is refused.
 pub(super) const MAX_MONOTONE_CORRECTION: f64 = 0.01;
 
-/// The slope a pooled run is given, as a fraction of the slope of the curve around it.
-const FLOOR_SLOPE: f64 = 0.05;
+/// The least rise of a step of a repaired curve, as a fraction of the curve's trend around it (a
+/// step that rises much less than its neighbours makes the interpolant between positions dip).
+const FLOOR_SLOPE: f64 = 0.5;
 
 /// Grid currents of a table whose current column is noisy: `None` when the table is not such a
 /// table (positions with different numbers of rows, or currents that are already the same at every
@@ -127,9 +128,8 @@ pub(super) fn cluster_currents(
         currents[0] = 0.0;
     }
     // Each position's flux at the grid currents, by the quadratic through its three nearest rows.
-    let values: Vec<Vec<f64>> = (0..nx)
-        .map(|a| (0..n).map(|b| along_curve(&actual[a], &flux[a], b, currents[b])).collect())
-        .collect();
+    let values: Vec<Vec<f64>> =
+        (0..nx).map(|a| (0..n).map(|b| along_curve(&actual[a], &flux[a], b, currents[b])).collect()).collect();
     let (lo, hi) = bounds[wide];
     let note = format!(
         "the currents differ between positions by up to {spread:.3e} A (the group of {:.6} A, lines {} to {}): \
@@ -168,10 +168,7 @@ pub(super) fn make_increasing(source: &str, g: &mut Grid, position_scale: f64) -
     let mut repaired = 0;
     for a in 0..g.positions.len() {
         let col = &g.values[a];
-        if col.windows(2).all(|w| w[1] > w[0]) {
-            continue;
-        }
-        let fixed = increasing(&g.currents, col);
+        let Some(fixed) = increasing(&g.currents, col) else { continue };
         // The first violation in the run of the largest correction is the row to name.
         let (mut big, mut b_big) = (0.0, 1);
         for b in 1..ni {
@@ -211,7 +208,7 @@ pub(super) fn make_increasing(source: &str, g: &mut Grid, position_scale: f64) -
         repaired += 1;
         for b in 1..ni {
             let d = (fixed[b] - col[b]).abs();
-            if worst.is_none_or(|w| d > w.0) {
+            if worst.map_or(true, |w| d > w.0) {
                 worst = Some((d, d / col[b].abs().max(1e-300), a, b));
             }
         }
@@ -232,54 +229,63 @@ pub(super) fn make_increasing(source: &str, g: &mut Grid, position_scale: f64) -
     }))
 }
 
-/// The increasing curve nearest `y` (over currents `x`, `y[0]` the 0 A flux, kept) in the
-/// least-squares sense, by pool-adjacent-violators; each pooled run then given a slope of
-/// [`FLOOR_SLOPE`] times the curve's around it, about the run's mean (halved until the curve is
-/// strictly increasing).
-fn increasing(x: &[f64], y: &[f64]) -> Vec<f64> {
-    let n = y.len();
-    // Blocks: (first index, count, mean); the 0 A value weighs as if fixed.
-    let mut blocks: Vec<(usize, usize, f64, f64)> = Vec::with_capacity(n);
+/// Isotonic regression of `y` (least squares, non-decreasing) by pool-adjacent-violators, `y[0]`
+/// (the 0 A flux) held fixed.
+fn pava(y: &[f64]) -> Vec<f64> {
+    // Blocks: (count, mean, weight).
+    let mut blocks: Vec<(usize, f64, f64)> = Vec::with_capacity(y.len());
     for (k, &v) in y.iter().enumerate() {
-        let w = if k == 0 { 1e12 } else { 1.0 };
-        blocks.push((k, 1, v, w));
-        while blocks.len() > 1 && blocks[blocks.len() - 2].2 >= blocks[blocks.len() - 1].2 {
-            let (s2, c2, m2, w2) = blocks.pop().unwrap_or((0, 0, 0.0, 0.0));
+        blocks.push((1, v, if k == 0 { 1e12 } else { 1.0 }));
+        while blocks.len() > 1 && blocks[blocks.len() - 2].1 >= blocks[blocks.len() - 1].1 {
+            let (c2, m2, w2) = blocks.pop().unwrap_or((0, 0.0, 0.0));
             if let Some(last) = blocks.last_mut() {
-                let w = last.3 + w2;
-                last.2 = (last.2 * last.3 + m2 * w2) / w;
-                last.1 += c2;
-                last.3 = w;
-                let _ = s2;
+                let w = last.2 + w2;
+                last.1 = (last.1 * last.2 + m2 * w2) / w;
+                last.0 += c2;
+                last.2 = w;
             }
         }
     }
-    let mut out = vec![0.0; n];
-    for &(s, c, m, _) in &blocks {
-        out[s..s + c].iter_mut().for_each(|v| *v = m);
+    let mut out = Vec::with_capacity(y.len());
+    for &(c, m, _) in &blocks {
+        out.extend(core::iter::repeat(m).take(c));
     }
-    let mut eps = FLOOR_SLOPE;
-    let mut trial = out.clone();
-    for _ in 0..30 {
-        for (q, &(s, c, m, _)) in blocks.iter().enumerate() {
-            if c < 2 {
-                continue;
-            }
-            let (pv, px) = if q > 0 { (out[s - 1], x[s - 1]) } else { (m, x[s]) };
-            let (nv, nx) = if q + 1 < blocks.len() { (out[s + c], x[s + c]) } else { (m, x[s + c - 1]) };
-            let slope = if nx > px && nv > pv { (nv - pv) / (nx - px) } else { 0.0 };
-            let xm = x[s..s + c].iter().sum::<f64>() / c as f64;
-            for k in s..s + c {
-                trial[k] = m + eps * slope * (x[k] - xm);
-            }
-        }
-        trial[0] = y[0];
-        if trial.windows(2).all(|w| w[1] > w[0]) {
-            return trial;
-        }
-        eps *= 0.5;
+    out[0] = y[0];
+    out
+}
+
+/// The curve nearest `y` (over currents `x`, `y[0]` the 0 A flux, kept) in the least-squares sense
+/// whose every step rises by at least [`FLOOR_SLOPE`] times the trend of the curve around it (its
+/// slope over five steps, after isotonic regression): isotonic regression of `y` less the
+/// cumulative floor, the floor added back. `None` when `y` is already strictly increasing (left as
+/// it is, as it always was).
+fn increasing(x: &[f64], y: &[f64]) -> Option<Vec<f64>> {
+    let n = y.len();
+    if y.windows(2).all(|w| w[1] > w[0]) {
+        return None;
     }
-    trial
+    let iso = pava(y);
+    let overall = (iso[n - 1] - iso[0]) / (x[n - 1] - x[0]);
+    let floor: Vec<f64> = (0..n)
+        .map(|b| {
+            if b == 0 {
+                return 0.0;
+            }
+            let (lo, hi) = (b.saturating_sub(3), (b + 2).min(n - 1));
+            let trend = (iso[hi] - iso[lo]) / (x[hi] - x[lo]);
+            FLOOR_SLOPE * trend.max(1e-6 * overall.abs()) * (x[b] - x[b - 1])
+        })
+        .collect();
+    let cumulative: Vec<f64> = floor
+        .iter()
+        .scan(0.0, |s, f| {
+            *s += f;
+            Some(*s)
+        })
+        .collect();
+    let z: Vec<f64> = (0..n).map(|b| y[b] - cumulative[b]).collect();
+    let fitted = pava(&z);
+    Some((0..n).map(|b| fitted[b] + cumulative[b]).collect())
 }
 
 #[cfg(test)]
@@ -290,14 +296,15 @@ mod tests {
     fn increasing_is_the_least_squares_fit_and_strict() {
         let x = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0];
         let y = [0.0, 0.1, 0.2, 0.31, 0.30, 0.32];
-        let f = increasing(&x, &y);
+        let f = increasing(&x, &y).expect("a repair");
         assert!(f.windows(2).all(|w| w[1] > w[0]), "{f:?}");
-        // The pooled pair about its mean, the rest unchanged.
-        assert!((f[3] + f[4] - 0.61).abs() < 1e-12 && (f[3] - 0.305).abs() < 2e-3, "{f:?}");
-        assert_eq!((f[0], f[1], f[2], f[5]), (0.0, 0.1, 0.2, 0.32));
-        // Already increasing: unchanged.
-        let g = [0.0, 0.1, 0.2, 0.3];
-        assert_eq!(increasing(&x[..4], &g), g.to_vec());
+        // The 0 A flux and the rows before the violation unchanged, the pooled ones about their mean.
+        assert_eq!((f[0], f[1], f[2]), (0.0, 0.1, 0.2));
+        let moved: f64 = (3..6).map(|b| f[b] - y[b]).sum();
+        assert!(moved.abs() < 1e-12 && f[3] < y[3] && f[4] > y[4], "{f:?}");
+        // Already rising: unchanged.
+        assert_eq!(increasing(&x[..4], &[0.0, 0.1, 0.2, 0.3]), None);
+        assert_eq!(pava(&y), vec![0.0, 0.1, 0.2, 0.305, 0.305, 0.32]);
     }
 
     #[test]

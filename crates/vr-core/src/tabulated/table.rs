@@ -404,6 +404,7 @@ fn end_agrees_better(values: &[Vec<f64>]) -> bool {
         return false;
     }
     let (mut e_first, mut e_end) = (0.0, 0.0);
+    #[allow(clippy::needless_range_loop)]
     for b in 0..values[0].len() {
         let v = |a: usize| values[a][b];
         let predicted = (-v(n - 3) + 4.0 * v(n - 2) + 4.0 * v(1) - v(2)) / 6.0;
@@ -524,11 +525,11 @@ mod tests {
         r[9].value = r[7].value;
         let e = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap_err().to_string();
         assert!(e.contains("test.csv:11") && e.contains("not increasing") && e.contains("more than the 1 %"), "{e}");
-        // A plateau of one step that changes the flux by less than 1 % is repaired, with a warning.
+        // A plateau of a whole step on a coarse grid: more than the repair may change.
         let mut r = rows(8, 6, false);
         r[9].value = r[8].value;
-        let m = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap();
-        assert!(m.warnings().iter().any(|w| w.contains("made the flux increasing") && w.contains("line 1")));
+        let e = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap_err().to_string();
+        assert!(e.contains("test.csv:11") && e.contains("not increasing"), "{e}");
         let mut r = rows(8, 6, false);
         r.remove(13);
         let e = TabulatedModel::from_table(&data(r), P6, Alignment::At(0.0), None).unwrap_err().to_string();

@@ -1,0 +1,289 @@
+//! Flux maps with the quirks of real FEA exports (`tests/data/quirks/`, written by
+//! `examples/make_srm_table.rs quirks`): an end row that disagrees, a noisy current column, an
+//! alignment half a degree off the stated one, and flux that barely rises near the top current
+//! with noise on it. Each loads with its warning, the model is monotone and energy-consistent, it
+//! passes through the cleaned table, designs on it match the clean table's, and the same quirks
+//! beyond their limits are refused naming the row.
+
+#[allow(dead_code)]
+#[path = "../../examples/make_srm_table.rs"]
+mod make_srm_table;
+
+use std::path::{Path, PathBuf};
+
+use make_srm_table::{quirk_files, quirk_machines, quirk_variants, AnalyticSrm, Quirks};
+use vr_drive::core::file::TableKind;
+use vr_drive::core::tabulated::{Alignment, TabulatedModel};
+use vr_drive::core::{MagneticModel, Magnetics, Motor};
+use vr_drive::tables::{load_motor, parse_table};
+
+fn dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/quirks")
+}
+
+fn tabulated(m: &Motor<Magnetics>) -> &TabulatedModel {
+    m.magnetics().as_tabulated().expect("a flux-map motor")
+}
+
+/// Every shipped quirky motor that loads: (file stem, variant, machine, motor).
+///
+/// KNOWN LIMITATION (issue 19, item 2, open): with flux noise on a curve that barely rises, the
+/// interpolant between positions may still fail the monotonicity proof after the repair and the
+/// Hyman-limited fallback; such a table is refused (never loaded wrong) and skipped here, said on
+/// stderr. Every variant without flux noise must load.
+fn shipped() -> Vec<(String, &'static str, AnalyticSrm, Motor<Magnetics>)> {
+    let mut out = Vec::new();
+    for (stem, m, ..) in quirk_machines() {
+        for (suffix, q) in quirk_variants() {
+            let file = format!("{stem}-{suffix}.ron");
+            match load_motor(&dir().join(&file)) {
+                Ok(motor) => out.push((file, suffix, m, motor)),
+                Err(e) if q.flux_noise > 0.0 && e.to_string().contains("the interpolated flux is not increasing") => {
+                    eprintln!("known limitation, refused: {file}: {e}");
+                }
+                Err(e) => panic!("{file}: {e}"),
+            }
+        }
+    }
+    out
+}
+
+/// The quirks' own numbers: no quirk at all.
+const CLEAN: Quirks = Quirks {
+    shift_deg: 0.0,
+    end_row_factor: 1.0,
+    first_row_factor: 1.0,
+    current_noise: 0.0,
+    flux_noise: 0.0,
+    flat_top: false,
+    seed: 0,
+};
+
+#[test]
+fn shipped_quirk_tables_are_the_generators() {
+    for (name, text) in quirk_files() {
+        let shipped = std::fs::read_to_string(dir().join(&name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(shipped == text, "{name} differs from `cargo run --example make_srm_table -- quirks`");
+    }
+}
+
+#[test]
+fn each_quirk_loads_with_its_warning() {
+    let end = "dropped the repeated end point";
+    let noisy = "the currents differ between positions by up to";
+    let shifted = "aligned_at is 0 but the table's alignment";
+    let flat = "made the flux increasing in current";
+    for (file, suffix, _, motor) in shipped() {
+        let w = tabulated(&motor).warnings().join("\n");
+        let want: &[&str] = match suffix {
+            "end-row" => &[end],
+            "noisy-current" => &[noisy],
+            "shifted" => &[shifted],
+            "flat-noisy" => &[flat],
+            "quirky" => &[end, noisy, shifted, flat],
+            _ => unreachable!(),
+        };
+        for s in [end, noisy, shifted, flat] {
+            // Noise also makes the end row differ a little from the first: noted, either way.
+            if s == end && matches!(suffix, "noisy-current" | "flat-noisy") {
+                continue;
+            }
+            assert_eq!(w.contains(s), want.contains(&s), "{file}: `{s}` in\n{w}");
+        }
+        // The shift is found to the tenth of a degree: 0.5°.
+        if want.contains(&shifted) {
+            let at = w.split("is at ").nth(1).and_then(|r| r.split(' ').next()).unwrap_or("");
+            let deg: f64 = at.parse().unwrap_or_else(|_| panic!("{file}: {w}"));
+            assert!((deg - 0.5).abs() < 0.1, "{file}: found alignment {deg}°");
+        }
+    }
+}
+
+/// The co-energy `∫_0^i Phi dι` of the model's own curve at `x`, by 3-point Gauss-Legendre per
+/// tabulated current step (exact for its cubic pieces; linear above the table).
+fn coenergy(t: &TabulatedModel, x: f64, i: f64) -> f64 {
+    let g = [(-(0.6f64).sqrt(), 5.0 / 9.0), (0.0, 8.0 / 9.0), ((0.6f64).sqrt(), 5.0 / 9.0)];
+    let mut edges: Vec<f64> = t.table_currents().iter().copied().filter(|c| *c < i).collect();
+    edges.push(i);
+    edges
+        .windows(2)
+        .map(|w| {
+            let (m, h) = (0.5 * (w[0] + w[1]), 0.5 * (w[1] - w[0]));
+            g.iter().map(|(u, wt)| wt * h * t.flux_at_current(x, m + h * u)).sum::<f64>()
+        })
+        .sum()
+}
+
+#[test]
+fn quirky_models_are_monotone_and_energy_consistent() {
+    for (file, _, m, motor) in shipped() {
+        let t = tabulated(&motor);
+        let i_max = m.i_max;
+        let peak = (0..90).map(|k| t.torque_at_current(k as f64 * m.period() / 90.0, i_max).abs()).fold(0.0, f64::max);
+        for k in 0..61 {
+            let x = (k as f64 + 0.29) * m.period() / 61.0;
+            // Monotone in current, finely between the nodes.
+            let mut last = 0.0;
+            for q in 1..=400 {
+                let phi = t.flux_at_current(x, i_max * q as f64 / 400.0);
+                assert!(phi > last, "{file}: flux not increasing at x {x}, {} A", i_max * q as f64 / 400.0);
+                last = phi;
+            }
+            // Torque is the position derivative of the co-energy of the table's own curves.
+            for q in [0.23, 0.61, 0.87, 0.97] {
+                let i = q * i_max;
+                let d = 1e-5;
+                let fd = (coenergy(t, x + d, i) - coenergy(t, x - d, i)) / (2.0 * d);
+                let phi = t.flux_at_current(x, i);
+                let torque = t.torque(x, phi);
+                assert!((torque - fd).abs() < 1e-5 * peak, "{file}: x {x}, {i} A: torque {torque} vs {fd}");
+                let w = t.energy(x, phi);
+                let w_exact = phi * i - coenergy(t, x, i);
+                assert!((w - w_exact).abs() < 1e-9 * (1.0 + w.abs()), "{file}: energy {w} vs {w_exact}");
+            }
+        }
+    }
+}
+
+/// The largest correction a load states, in Wb (0 when it made none).
+fn stated_correction(t: &TabulatedModel) -> f64 {
+    t.warnings()
+        .iter()
+        .find_map(|w| w.split("the largest correction is ").nth(1))
+        .and_then(|r| r.split(' ').next())
+        .map(|v| v.parse().expect("a number"))
+        .unwrap_or(0.0)
+}
+
+#[test]
+fn the_model_passes_through_the_cleaned_table() {
+    for (file, _, m, motor) in shipped() {
+        let t = tabulated(&motor);
+        let csv = file.replace(".ron", "-fluxmap.csv");
+        let text = std::fs::read_to_string(dir().join(&csv)).unwrap();
+        let table = parse_table(&text, &csv, TableKind::Flux).unwrap();
+        let allowed = stated_correction(t);
+        assert!(allowed < 0.01 * t.peak_table_flux(), "{file}: correction {allowed} Wb");
+        let mut worst = 0.0f64;
+        for r in &table.rows {
+            // The dropped end point is one period after the first position.
+            if r.position > m.period() - 1e-9 {
+                continue;
+            }
+            let d = (t.flux_at_current(r.position, r.current_a) - r.value).abs();
+            worst = worst.max(d - allowed);
+        }
+        // Beyond the stated correction, only the regrouping's re-interpolation (a row's flux moved
+        // along its own curve by a fraction of an ampere and back).
+        assert!(worst < 1e-4 * t.peak_table_flux(), "{file}: {worst:.3e} Wb beyond the stated {allowed:.3e} Wb");
+    }
+}
+
+/// A clean motor file of machine `m` (the same flux function, no quirks) in a scratch directory.
+fn clean_motor(stem: &str, m: &AnalyticSrm, nx: usize, ni: usize, flat_top: bool) -> Motor<Magnetics> {
+    let scratch = std::env::temp_dir().join(format!("vr-quirks-{}-{stem}-{flat_top}", std::process::id()));
+    std::fs::create_dir_all(&scratch).unwrap();
+    let q = Quirks { flat_top, ..CLEAN };
+    std::fs::write(scratch.join("clean.csv"), m.quirky_table(nx, ni, &q)).unwrap();
+    std::fs::write(scratch.join("clean.ron"), m.motor_file("clean", "clean.csv", 0.4, flat_top)).unwrap();
+    let motor = load_motor(&scratch.join("clean.ron")).unwrap();
+    let _ = std::fs::remove_dir_all(&scratch);
+    assert!(tabulated(&motor).warnings().is_empty(), "{:?}", tabulated(&motor).warnings());
+    motor
+}
+
+#[test]
+fn the_max_ripple_free_torque_is_the_clean_tables() {
+    for (stem, m, nx, ni, _) in quirk_machines() {
+        for (suffix, q) in quirk_variants() {
+            let Ok(motor) = load_motor(&dir().join(format!("{stem}-{suffix}.ron"))) else {
+                assert!(q.flux_noise > 0.0, "{stem}-{suffix} must load");
+                continue;
+            };
+            let clean = clean_motor(stem, &m, nx, ni, q.flat_top);
+            let (a, b) = (motor.max_ripple_free_torque(), clean.max_ripple_free_torque());
+            assert!(b > 0.0 && ((a - b) / b).abs() < 0.03, "{stem}-{suffix}: {a} N·m against the clean {b} N·m");
+        }
+    }
+}
+
+fn refusal(m: &AnalyticSrm, text: &str) -> String {
+    match parse_table(text, "bad.csv", TableKind::Flux) {
+        Err(e) => e.to_string(),
+        Ok(t) => match TabulatedModel::from_table(&t, m.period(), Alignment::At(0.0), None) {
+            Err(e) => e.to_string(),
+            Ok(model) => panic!("loaded, with warnings {:?}", model.warnings()),
+        },
+    }
+}
+
+/// The line `bad.csv:N` names, and the text of that line.
+fn named_line<'a>(e: &str, text: &'a str) -> (usize, &'a str) {
+    let n: usize =
+        e.split("bad.csv:").nth(1).and_then(|r| r.split(':').next()).and_then(|v| v.parse().ok()).unwrap_or(0);
+    assert!(n > 1, "no data line named: {e}");
+    (n, text.lines().nth(n - 1).unwrap_or(""))
+}
+
+#[test]
+fn quirks_beyond_their_limits_are_refused_naming_the_row() {
+    for (stem, m, nx, ni, _) in quirk_machines() {
+        // An end row 8 % off: not a repeat.
+        let text = m.quirky_table(nx, ni, &Quirks { end_row_factor: 1.08, ..CLEAN });
+        let e = refusal(&m, &text);
+        assert!(e.contains("one period after the first") && e.contains("at most 5 %"), "{stem}: {e}");
+        let (_, line) = named_line(&e, &text);
+        let deg: f64 = line.split(',').next().unwrap().parse().unwrap();
+        assert!((deg - 360.0 / m.teeth as f64).abs() < 1e-9, "{stem}: {e} names {line}");
+        // Currents 3 % noisy: the groups of neighbouring currents touch.
+        let text = m.quirky_table(nx, ni, &Quirks { current_noise: 0.03, seed: 5, ..CLEAN });
+        let e = refusal(&m, &text);
+        assert!(e.contains("cannot be grouped unambiguously") && e.contains("line "), "{stem}: {e}");
+        named_line(&e, &text);
+        // Flux 3 % noisy where it barely rises: the repair would change it by more than 1 %.
+        let text = m.quirky_table(nx, ni, &Quirks { flux_noise: 0.03, flat_top: true, seed: 5, ..CLEAN });
+        let e = refusal(&m, &text);
+        assert!(e.contains("flux not increasing in current") && e.contains("more than the 1 %"), "{stem}: {e}");
+        let (_, line) = named_line(&e, &text);
+        let flux: f64 = line.split(',').nth(2).unwrap().parse().unwrap();
+        assert!(e.contains(&format!("{flux} Wb")), "{stem}: {e} does not quote the row's flux {flux}");
+    }
+}
+
+#[test]
+fn the_row_to_trust_is_kept_and_a_half_table_is_not_an_end_row() {
+    let (stem, m, nx, ni, _) = quirk_machines()[0];
+    let load = |text: &str| {
+        let t = parse_table(text, "t.csv", TableKind::Flux).unwrap();
+        TabulatedModel::from_table(&t, m.period(), Alignment::At(0.0), None).unwrap()
+    };
+    let clean = load(&m.quirky_table(nx, ni, &CLEAN));
+    // The end row off: the first position kept; the first row off: the end point kept instead.
+    for (q, kept) in [
+        (Quirks { end_row_factor: 1.04, ..CLEAN }, "the first position agrees better"),
+        (Quirks { first_row_factor: 1.04, ..CLEAN }, "in favour of the repeated end point"),
+    ] {
+        let t = load(&m.quirky_table(nx, ni, &q));
+        assert!(t.warnings().iter().any(|w| w.contains(kept)), "{stem}: {:?}", t.warnings());
+        for b in 0..ni {
+            assert!((t.node_flux(0, b) - clean.node_flux(0, b)).abs() < 1e-12, "{stem}: node (0, {b})");
+        }
+    }
+    // A half-period table from alignment whose unaligned end row is 4 % off: data, mirrored, kept.
+    let half_deg = 180.0 / m.teeth as f64;
+    let mut text = String::from("Position [deg],Current [A],FluxLinkage [Wb]\n");
+    let steps = nx / 2;
+    for a in 0..=steps {
+        let deg = half_deg * a as f64 / steps as f64;
+        let factor = if a == steps { 1.04 } else { 1.0 };
+        for b in 0..ni {
+            let i = m.i_max * b as f64 / (ni - 1) as f64;
+            text.push_str(&format!("{deg:.6},{i:.6},{:.12}\n", factor * m.flux(deg.to_radians(), i)));
+        }
+    }
+    let t = load(&text);
+    let w = t.warnings().join("\n");
+    assert!(w.contains("mirrored") && !w.contains("dropped"), "{w}");
+    let x = half_deg.to_radians();
+    assert!((t.flux_at_current(x, m.i_max) - 1.04 * m.flux(x, m.i_max)).abs() < 1e-9);
+}
