@@ -5,13 +5,9 @@
 //! passes through the cleaned table, designs on it match the clean table's, and the same quirks
 //! beyond their limits are refused naming the row.
 
-#[allow(dead_code)]
-#[path = "../../examples/make_srm_table.rs"]
-mod make_srm_table;
-
 use std::path::{Path, PathBuf};
 
-use make_srm_table::{quirk_files, quirk_machines, quirk_variants, AnalyticSrm, Quirks};
+use crate::tabulated::make_srm_table::{quirk_files, quirk_machines, quirk_variants, AnalyticSrm, Quirks};
 use vr_drive::core::file::TableKind;
 use vr_drive::core::tabulated::{Alignment, TabulatedModel};
 use vr_drive::core::{MagneticModel, Magnetics, Motor};

@@ -5,7 +5,7 @@
 
 #[allow(dead_code)]
 #[path = "../../examples/make_srm_table.rs"]
-mod make_srm_table;
+pub(crate) mod make_srm_table;
 
 use make_srm_table::AnalyticSrm;
 use vr_drive::core::conformance::{self, ConformanceOptions};
