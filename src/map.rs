@@ -4,8 +4,10 @@
 
 use rayon::prelude::*;
 use serde::Serialize;
-use vr_control::design::{design, DesignPoint, Strategy};
+use vr_control::design::{DesignPoint, Strategy};
 use vr_core::{Magnetics, Motor};
+
+use crate::figures::design_with_figures;
 
 /// One point of a map.
 #[derive(Debug, Clone, Serialize)]
@@ -17,9 +19,13 @@ pub struct MapPoint {
     pub feasible: bool,
     pub reason: String,
     pub mean_copper_loss_w: f64,
-    pub peak_voltage_v: f64,
-    /// The inverter's peak: back-EMF and ohmic drop.
-    pub peak_bus_voltage_v: f64,
+    /// The back-EMF peak `w max |dPhi/dx|` (the paper's figure); `None` (JSON `null`, an empty CSV
+    /// field) when the profile jumps or the design failed.
+    pub peak_voltage_v: Option<f64>,
+    /// The inverter's peak: back-EMF and ohmic drop, `max |w dPhi/dx + r i|`; `None` as above.
+    pub peak_bus_voltage_v: Option<f64>,
+    /// Why the peaks are `None` for a profile that was designed (it jumps); as `vrd profile --json`.
+    pub peak_voltage_reason: Option<String>,
     pub peak_current_a: f64,
     pub closed_loop_ripple_pp_percent: Option<f64>,
     pub closed_loop_switching_hz: Option<f64>,
@@ -53,7 +59,8 @@ pub fn parse_range(name: &str, s: &str) -> Result<Vec<f64>, String> {
     Ok((0..n).map(|k| if n == 1 { a } else { a + (b - a) * k as f64 / (n - 1) as f64 }).collect())
 }
 
-/// One point: design the strategy at `torque` and `speed`, check it against the bus.
+/// One point: design the strategy at `torque` and `speed`, check it against the bus. Its figures
+/// are those of `vrd profile --json` at the same point ([`crate::figures`]).
 pub fn point_of(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, bus: f64, samples: usize) -> MapPoint {
     let mut p = MapPoint {
         strategy: s.cli_name().into(),
@@ -62,8 +69,9 @@ pub fn point_of(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, 
         feasible: false,
         reason: String::new(),
         mean_copper_loss_w: f64::NAN,
-        peak_voltage_v: f64::NAN,
-        peak_bus_voltage_v: f64::NAN,
+        peak_voltage_v: None,
+        peak_bus_voltage_v: None,
+        peak_voltage_reason: None,
         peak_current_a: f64::NAN,
         closed_loop_ripple_pp_percent: None,
         closed_loop_switching_hz: None,
@@ -73,23 +81,19 @@ pub fn point_of(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, 
         return p;
     }
     let point = DesignPoint { torque, speed, samples, bus_voltage_v: Some(bus) };
-    match design(motor, s, &point) {
-        Ok(prof) => {
-            let m = prof.metrics(motor, speed);
-            p.mean_copper_loss_w = m.mean_copper_loss_w;
-            p.peak_current_a = m.peak_current_a;
-            // A profile with a jump or an infinite slope has no peak voltage at any speed above zero.
-            let unbounded = speed != 0.0 && vr_control::design::has_jump(motor, s, &point, &prof).unwrap_or(true);
-            if unbounded {
-                p.reason = "unbounded peak voltage: the profile jumps (a grid artifact)".into();
-            } else {
-                p.peak_voltage_v = m.peak_voltage_v;
-                p.peak_bus_voltage_v = m.peak_bus_voltage_v;
-                p.feasible = m.peak_bus_voltage_v <= bus * (1.0 + 1e-9);
-                if !p.feasible {
-                    p.reason = format!("needs {:.1} V (ohmic drop included)", m.peak_bus_voltage_v);
-                }
+    match design_with_figures(motor, s, &point, Some(speed)) {
+        Ok((_, f)) => {
+            p.mean_copper_loss_w = f.mean_copper_loss_w;
+            p.peak_current_a = f.peak_current_a;
+            p.peak_voltage_v = f.peak_voltage_v;
+            p.peak_bus_voltage_v = f.peak_bus_voltage_v;
+            match f.peak_bus_voltage_v {
+                // A profile with a jump or an infinite slope has no peak voltage at any speed above zero.
+                None => p.reason = "unbounded peak voltage: the profile jumps (a grid artifact)".into(),
+                Some(v) if v <= bus * (1.0 + 1e-9) => p.feasible = true,
+                Some(v) => p.reason = format!("needs {v:.1} V (ohmic drop included)"),
             }
+            p.peak_voltage_reason = f.peak_voltage_reason;
         }
         Err(e) => p.reason = e.to_string(),
     }

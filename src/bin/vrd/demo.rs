@@ -12,14 +12,19 @@ use vr_drive::control::design::{DesignPoint, Strategy};
 use vr_drive::control::drive::{parse_drive_file, EstimateFile, Load, MotorSource};
 use vr_drive::core::file::{parse_motor, MotorFile};
 use vr_drive::core::identify::{identify, CampaignOptions, IdentifyOptions, Method};
-use vr_drive::core::{Magnetics, Mechanics, Motor, MotorParams, PhaseGeometry};
+use vr_drive::core::{Mechanics, Motor, MotorParams, PhaseGeometry};
 
-use crate::profile::{design_timed, plot_profile, write_csv};
+use vr_drive::figures::design_with_figures;
+
+use crate::profile::{peak_cells, peak_header, plot_profile, with_inputs, write_csv, PEAK_LEGEND};
 
 const SLIDING: &str = include_str!("../../../examples/configs/rs1410-sliding-mode.ron");
 const MISMATCH: &str = include_str!("../../../examples/configs/rs1410-best-mismatch.ron");
 const SLIDING_PLAIN: &str = include_str!("../../../examples/configs/rs1410-sliding-mode-plain.ron");
 const BEST: &str = include_str!("../../../examples/configs/rs1410-best.ron");
+
+/// The bus of the profiles and the closed-loop runs (V).
+const BUS_V: f64 = 300.0;
 
 pub fn run(out: &Path, json: bool) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
@@ -49,23 +54,19 @@ pub fn run(out: &Path, json: bool) -> Result<()> {
     };
     let id = identify(&flux, &torque, &opts)?;
     let id_secs = t0.elapsed().as_secs_f64();
-    let identified = Motor::new(MotorParams {
-        name: "RS-1410 identified by the demo".into(),
-        geometry: *motor.geometry(),
-        magnetics: Magnetics::Separable(id.model.clone()),
-        resistance_ohm: 1.5,
-        flux_limit_wb: motor.flux_limit_wb(),
-        mechanics: Mechanics { inertia: 0.05, damping: 0.02 },
-    })?;
     let file = MotorFile::from_separable(&Motor::new(MotorParams {
-        name: identified.name().into(),
+        name: "RS-1410 identified by the demo".into(),
         geometry: *motor.geometry(),
         magnetics: id.model.clone(),
         resistance_ohm: 1.5,
         flux_limit_wb: motor.flux_limit_wb(),
         mechanics: Mechanics { inertia: 0.05, damping: 0.02 },
     })?);
-    std::fs::write(out.join("identified.ron"), file.to_ron())?;
+    let identified_ron = out.join("identified.ron");
+    std::fs::write(&identified_ron, file.to_ron())?;
+    // The profiles are designed on the motor read back from that file, as `vrd profile` reads it:
+    // the table's figures are the ones `vrd profile DIR/identified.ron --json` gives.
+    let identified = parse_motor(&file.to_ron())?;
     crate::identify::plot_all(
         &id,
         &torque,
@@ -76,18 +77,19 @@ pub fn run(out: &Path, json: bool) -> Result<()> {
     )?;
     bar.inc(1);
 
-    // 2. Profiles from the identified model.
+    // 2. Profiles from the identified model, reported as `vrd profile` reports them.
     let w = 2.0 * PI;
     let mut rows = Vec::new();
     for (s, speed) in [(Strategy::MinCopper, w), (Strategy::MinVoltage, w), (Strategy::SpeedScheduled, PI)] {
         bar.set_message(format!("profile {}", s.cli_name()));
-        let point = DesignPoint { torque: 170.0, speed, samples: 360, bus_voltage_v: Some(300.0) };
-        let (p, secs, _) = design_timed(&identified, s, &point)?;
-        // Figures of the profile on the real (reference) motor.
-        let m = p.metrics(&motor, speed);
+        let point = DesignPoint { torque: 170.0, speed, samples: 360, bus_voltage_v: Some(BUS_V) };
+        let (p, f) = design_with_figures(&identified, s, &point, Some(speed))?;
+        // The ripple the reference motor (the plant) gives with that profile: what the identification
+        // error costs.
+        let on_reference = p.metrics(&motor, speed).torque_ripple_pp_percent;
         write_csv(&motor, &p, &out.join(format!("profile-{}.csv", s.cli_name())))?;
         plot_profile(&motor, &p, speed, &out.join(format!("profile-{}.svg", s.cli_name())))?;
-        rows.push((s.cli_name(), speed, m, secs));
+        rows.push((point, f, on_reference));
         bar.inc(1);
     }
 
@@ -135,12 +137,20 @@ pub fn run(out: &Path, json: bool) -> Result<()> {
                 "current_error_percent": id.current_error_percent,
                 "seconds": id_secs,
             },
-            "profiles": rows.iter().map(|(name, speed, m, _)| serde_json::json!({
-                "strategy": name, "speed": speed, "torque": 170.0, "samples": 360,
-                "mean_copper_loss_w": m.mean_copper_loss_w, "peak_voltage_v": m.peak_voltage_v,
-                "peak_bus_voltage_v": m.peak_bus_voltage_v, "torque_ripple_pp_percent": m.torque_ripple_pp_percent,
-                "min_flux_wb": m.min_flux_wb,
-            })).collect::<Vec<_>>(),
+            "profiles": rows.iter().map(|(point, f, on_reference)| {
+                let inputs = serde_json::json!({
+                    "motor": identified_ron.display().to_string(), "strategy": f.strategy, "torque": point.torque,
+                    "speed": point.speed, "samples": point.samples, "bus_voltage_v": point.bus_voltage_v,
+                });
+                let mut v = with_inputs(f, inputs)?;
+                if let Some(o) = v.as_object_mut() {
+                    for (k, x) in [("speed", point.speed), ("torque", point.torque), ("samples", point.samples as f64)] {
+                        o.insert(k.into(), x.into());
+                    }
+                    o.insert("reference_motor_torque_ripple_pp_percent".into(), (*on_reference).into());
+                }
+                Ok(v)
+            }).collect::<Result<Vec<_>>>()?,
             "runs": runs.iter().map(|(name, speed, s)| serde_json::json!({
                 "drive": name, "speed": speed, "torque_command": 170.0, "bus_voltage_v": 300.0, "summary": s,
             })).collect::<Vec<_>>(),
@@ -158,15 +168,35 @@ pub fn run(out: &Path, json: bool) -> Result<()> {
         "  torque error {:.2} %   current error {:.2} %   (paper: 6.1 % torque, 4.2 % current, on the real motor)\n",
         id.torque_error_percent, id.current_error_percent
     );
-    println!("profiles at 170 N·m, 360 samples, designed on the identified model, figures on the reference motor");
-    println!("{:16} {:>9} {:>10} {:>10} {:>10} {:>9}", "profile", "speed", "loss W", "peak V", "ripple %", "min Wb");
-    for (name, speed, m, _) in &rows {
+    println!(
+        "profiles at 170 N·m, {BUS_V} V bus, 360 samples, designed on the identified model: the figures of `vrd \
+         profile {} --json`",
+        identified_ron.display()
+    );
+    println!(
+        "{:16} {:>9} {:>10} {} {:>10} {:>9} {:>12}",
+        "profile",
+        "speed",
+        "loss W",
+        peak_header(),
+        "ripple %",
+        "min Wb",
+        "ref ripple %"
+    );
+    for (point, f, on_reference) in &rows {
         println!(
-            "{:16} {:9.4} {:10.2} {:10.1} {:10.2e} {:9.3}",
-            name, speed, m.mean_copper_loss_w, m.peak_voltage_v, m.torque_ripple_pp_percent, m.min_flux_wb
+            "{:16} {:9.4} {:10.2} {} {:10.2e} {:9.3} {:12.2e}",
+            f.strategy,
+            point.speed,
+            f.mean_copper_loss_w,
+            peak_cells(f),
+            f.torque_ripple_pp_percent,
+            f.min_flux_wb,
+            on_reference
         );
     }
-    let ratio = rows[1].2.mean_copper_loss_w / rows[0].2.mean_copper_loss_w;
+    println!("{PEAK_LEGEND}\nref ripple %: the same profile's torque ripple on the reference motor (the plant)");
+    let ratio = rows[1].1.mean_copper_loss_w / rows[0].1.mean_copper_loss_w;
     println!(
         "loss ratio voltage-optimal / copper-optimal: {ratio:.2} (paper: about 1.7; docs/MODEL.md reference 1.81)\n"
     );

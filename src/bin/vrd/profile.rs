@@ -5,9 +5,10 @@ use std::time::Instant;
 
 use anyhow::{anyhow, Result};
 use serde::Serialize;
-use vr_drive::control::design::{design, DesignPoint, ScheduledFamily, SlpOptions, Strategy};
+use vr_drive::control::design::{DesignPoint, ScheduledFamily, SlpOptions, Strategy};
 use vr_drive::control::SampledProfile;
 use vr_drive::core::{MagneticModel, Magnetics, Motor, PhaseGeometry};
+use vr_drive::figures::{design_with_figures, ProfileFigures, JUMP_REASON, NO_SPEED_REASON};
 use vr_drive::map::parse_range;
 
 use crate::plot::{draw, Panel, Series};
@@ -22,48 +23,34 @@ pub struct ProfileArgs {
     pub family: Option<String>,
 }
 
-#[derive(Serialize)]
-struct ProfileJson {
-    strategy: String,
-    torque_mean: f64,
-    torque_ripple_pp_percent: f64,
-    mean_copper_loss_w: f64,
-    /// `null` when the profile jumps (see `peak_voltage_reason`).
-    peak_voltage_v: Option<f64>,
-    peak_bus_voltage_v: Option<f64>,
-    /// Why the peak voltages are `null`.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    peak_voltage_reason: Option<String>,
-    max_flux_wb: f64,
-    min_flux_wb: f64,
-    peak_current_a: f64,
-    seconds: f64,
-    /// What the design could not do as asked (a fallback, say); empty when it did.
-    warnings: Vec<String>,
-}
-
-/// Design and time one profile; the flag tells whether it jumps (twice the samples double its peak
-/// slope), so that its peak voltage is unbounded.
-pub fn design_timed(motor: &Motor<Magnetics>, s: Strategy, point: &DesignPoint) -> Result<(SampledProfile, f64, bool)> {
-    let t0 = Instant::now();
-    let p = design(motor, s, point)?;
-    let seconds = t0.elapsed().as_secs_f64();
-    let jump = vr_drive::control::design::has_jump(motor, s, point, &p)?;
-    Ok((p, seconds, jump))
-}
-
 /// A peak voltage for a table: one decimal, or "unbounded".
 fn shown_v(v: Option<f64>) -> String {
     v.map_or_else(|| "unbounded".to_string(), |v| format!("{v:.1}"))
 }
 
-/// Why a jumping profile has no peak voltage.
-const JUMP_REASON: &str = "the profile has a jump or an infinite slope: its peak voltage grows without bound as the \
-                           samples are refined (a grid artifact), so no bus carries it at any speed above zero";
+/// The two peak columns of a table's header, each named for what it is (see [`PEAK_LEGEND`]).
+pub fn peak_header() -> String {
+    format!("{:>11} {:>9}", "back-EMF V", "bus V")
+}
 
-/// Why a profile designed without `--speed` has no peak voltage.
-const NO_SPEED_REASON: &str =
-    "no --speed given: the peak voltage is w max |dPhi/dx| (plus the ohmic drop), so it needs a speed";
+/// A profile's two peaks as table cells under [`peak_header`]: the back-EMF peak and the bus peak.
+pub fn peak_cells(f: &ProfileFigures) -> String {
+    format!("{:>11} {:>9}", shown_v(f.peak_voltage_v), shown_v(f.peak_bus_voltage_v))
+}
+
+/// What the two peak columns of a table are.
+pub const PEAK_LEGEND: &str = "back-EMF V = w max|dPhi/dx|, the paper's peak (ohmic drop left out); bus V = max|w \
+                               dPhi/dx + r i|, what the inverter supplies\nunbounded: the profile jumps, its peak \
+                               voltage is a grid artifact";
+
+/// `figures` as a JSON object with what it was designed from under `inputs` (`vrd profile --json`).
+pub fn with_inputs(figures: &ProfileFigures, inputs: serde_json::Value) -> Result<serde_json::Value> {
+    let mut v = serde_json::to_value(figures)?;
+    if let Some(o) = v.as_object_mut() {
+        o.insert("inputs".into(), inputs);
+    }
+    Ok(v)
+}
 
 pub fn run(args: &ProfileArgs) -> Result<()> {
     let a = &args.design;
@@ -80,8 +67,8 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         let mut rows = Vec::new();
         let mut refused = Vec::new();
         for s in Strategy::ALL {
-            match design_timed(&motor, s, &point) {
-                Ok((p, secs, jump)) => rows.push(json_of(&motor, &p, Some(speed), secs, jump)),
+            match design_with_figures(&motor, s, &point, Some(speed)) {
+                Ok((_, f)) => rows.push(f),
                 Err(e) => {
                     eprintln!("{}: {e}", s.cli_name());
                     refused.push(serde_json::json!({"strategy": s.cli_name(), "error": e.to_string()}));
@@ -98,29 +85,35 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
             let tu = motor.geometry().kind().torque_unit();
             println!("{} at {} {tu}, speed {speed}, bus {bus} V, {} samples", motor.name(), a.torque, a.samples);
             println!(
-                "{:16} {:>12} {:>12} {:>10} {:>12} {:>10} {:>9}",
-                "strategy", "loss (W)", "peak bus V", "peak A", "ripple %", "min Wb", "time s"
+                "{:16} {:>12} {} {:>10} {:>12} {:>10} {:>9}",
+                "strategy",
+                "loss (W)",
+                peak_header(),
+                "peak A",
+                "ripple %",
+                "min Wb",
+                "time s"
             );
             for r in &rows {
                 println!(
-                    "{:16} {:12.2} {:>12} {:10.2} {:12.2e} {:10.4} {:9.4}",
+                    "{:16} {:12.2} {} {:10.2} {:12.2e} {:10.4} {:9.4}",
                     r.strategy,
                     r.mean_copper_loss_w,
-                    shown_v(r.peak_bus_voltage_v),
+                    peak_cells(r),
                     r.peak_current_a,
                     r.torque_ripple_pp_percent,
                     r.min_flux_wb,
                     r.seconds
                 );
             }
+            println!("{PEAK_LEGEND}");
         }
         return Ok(());
     }
     let s = Strategy::from_cli_name(&a.strategy)?;
     let speed = a.design_speed(&a.strategy, "profile")?;
     let point = DesignPoint { torque: a.torque, speed, samples: a.samples, bus_voltage_v: a.bus_voltage };
-    let (p, secs, jump) = design_timed(&motor, s, &point)?;
-    let j = json_of(&motor, &p, a.speed, secs, jump);
+    let (p, j) = design_with_figures(&motor, s, &point, a.speed)?;
     for w in &j.warnings {
         eprintln!("warning: {w}");
     }
@@ -131,17 +124,11 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         plot_profile(&motor, &p, speed, f)?;
     }
     if args.json {
-        let mut v = serde_json::to_value(&j)?;
-        if let Some(o) = v.as_object_mut() {
-            o.insert(
-                "inputs".into(),
-                serde_json::json!({
-                    "motor": a.motor.display().to_string(), "strategy": a.strategy, "torque": a.torque,
-                    "speed": a.speed, "samples": a.samples, "bus_voltage_v": a.bus_voltage,
-                }),
-            );
-        }
-        println!("{v}");
+        let inputs = serde_json::json!({
+            "motor": a.motor.display().to_string(), "strategy": a.strategy, "torque": a.torque,
+            "speed": a.speed, "samples": a.samples, "bus_voltage_v": a.bus_voltage,
+        });
+        println!("{}", with_inputs(&j, inputs)?);
     } else {
         let tu = motor.geometry().kind().torque_unit();
         println!("{} profile of {} at {} {tu}, {} samples", p.strategy, motor.name(), a.torque, a.samples);
@@ -150,10 +137,11 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         match (j.peak_voltage_v, j.peak_bus_voltage_v, a.speed) {
             (Some(v), Some(b), Some(w)) => {
                 let su = motor.geometry().kind().speed_unit();
-                println!("  peak voltage       {v:.2} V at {w:.4} {su} (the bus, ohmic drop included: {b:.2} V)")
+                println!("  back-EMF peak      {v:.2} V at {w:.4} {su} (w max|dPhi/dx|, the paper's peak voltage)");
+                println!("  bus peak           {b:.2} V (max|w dPhi/dx + r i|, the ohmic drop included)");
             }
             (_, _, None) => println!("  peak voltage       not computed: {NO_SPEED_REASON}"),
-            _ => println!("  peak voltage       unbounded: {JUMP_REASON}"),
+            _ => println!("  peak voltage       unbounded (back-EMF and bus): {JUMP_REASON}"),
         }
         println!("  flux               {:.4} .. {:.4} Wb", j.min_flux_wb, j.max_flux_wb);
         println!("  peak current       {:.3} A", j.peak_current_a);
@@ -168,7 +156,7 @@ struct FamilyJson {
     bus_voltage_v: f64,
     top_speed: f64,
     speeds: Vec<f64>,
-    profiles: Vec<ProfileJson>,
+    profiles: Vec<ProfileFigures>,
     seconds: f64,
 }
 
@@ -183,8 +171,13 @@ fn run_family(args: &ProfileArgs, motor: &Motor<Magnetics>, range: &str) -> Resu
     let t0 = Instant::now();
     let family = ScheduledFamily::design(motor, a.torque, &speeds, bus, a.samples, &SlpOptions::default())?;
     let seconds = t0.elapsed().as_secs_f64();
-    let profiles: Vec<ProfileJson> =
-        family.profiles.iter().zip(&family.speeds).map(|(p, w)| json_of(motor, p, Some(*w), 0.0, false)).collect();
+    // A speed-scheduled profile bounds its slope: it never jumps.
+    let profiles: Vec<ProfileFigures> = family
+        .profiles
+        .iter()
+        .zip(&family.speeds)
+        .map(|(p, w)| ProfileFigures::of(motor, p, Some(*w), false, 0.0))
+        .collect();
     if let Some(path) = &args.csv {
         let mut w = crate::output::csv_writer();
         let out_path = path;
@@ -212,47 +205,22 @@ fn run_family(args: &ProfileArgs, motor: &Motor<Magnetics>, range: &str) -> Resu
         return Ok(());
     }
     println!("speed-scheduled family of {} at {} under {bus} V, {} samples", motor.name(), a.torque, a.samples);
-    println!("{:>10} {:>12} {:>12} {:>10} {:>10}", "speed", "loss (W)", "peak bus V", "peak A", "min Wb");
+    println!("{:>10} {:>12} {} {:>10} {:>10}", "speed", "loss (W)", peak_header(), "peak A", "min Wb");
     for (w, r) in family.speeds.iter().zip(&profiles) {
         println!(
-            "{w:10.4} {:12.2} {:>12} {:10.2} {:10.4}",
+            "{w:10.4} {:12.2} {} {:10.2} {:10.4}",
             r.mean_copper_loss_w,
-            shown_v(r.peak_bus_voltage_v),
+            peak_cells(r),
             r.peak_current_a,
             r.min_flux_wb
         );
     }
+    println!("{PEAK_LEGEND}");
     if family.speeds.len() < speeds.len() {
         println!("above {:.4} even the minimum-peak-voltage profile needs more than {bus} V", family.top_speed);
     }
     println!("designed in {seconds:.3} s");
     Ok(())
-}
-
-fn json_of(motor: &Motor<Magnetics>, p: &SampledProfile, speed: Option<f64>, seconds: f64, jump: bool) -> ProfileJson {
-    let m = p.metrics(motor, speed.unwrap_or(0.0));
-    // At speed zero there is no back-EMF: the figure is the ohmic drop, jump or not.
-    let unbounded = jump && speed != Some(0.0);
-    let reason = match speed {
-        None => Some(NO_SPEED_REASON.to_string()),
-        Some(_) if unbounded => Some(JUMP_REASON.to_string()),
-        Some(_) => None,
-    };
-    let shown = reason.is_none();
-    ProfileJson {
-        strategy: p.strategy.clone(),
-        torque_mean: m.mean_torque,
-        torque_ripple_pp_percent: m.torque_ripple_pp_percent,
-        mean_copper_loss_w: m.mean_copper_loss_w,
-        peak_voltage_v: shown.then_some(m.peak_voltage_v),
-        peak_bus_voltage_v: shown.then_some(m.peak_bus_voltage_v),
-        peak_voltage_reason: reason,
-        max_flux_wb: m.max_flux_wb,
-        min_flux_wb: m.min_flux_wb,
-        peak_current_a: m.peak_current_a,
-        seconds,
-        warnings: p.notes.clone(),
-    }
 }
 
 /// The contract's profile CSV: `position,flux_wb,current_a` for phase 0.

@@ -1,0 +1,116 @@
+//! The figures a torque-sharing profile is reported with, computed in one place for every command
+//! that shows them (`vrd profile` and its `--compare` and `--family`, `vrd demo`, `vrd map`), so
+//! that each prints the same numbers for the same design point (docs/CONTRACT.md, "Figures, defined
+//! once").
+//!
+//! Two peaks are reported, each named for what it is: `peak_voltage_v`, the back-EMF peak
+//! `w max |dPhi/dx|` (the paper's figure, eq. 28, the ohmic drop left out), and `peak_bus_voltage_v`,
+//! what the inverter must supply, `max |w dPhi/dx + r i|`. A profile with a jump has neither: its
+//! peak grows without bound as the samples are refined, so both are `None` with the reason.
+//!
+//! ```
+//! use vr_drive::control::design::{DesignPoint, Strategy};
+//! let motor = vr_drive::tables::load_motor(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("crates/vr-rs1410/rs1410.ron")).unwrap();
+//! let point = DesignPoint { torque: 170.0, speed: 6.283185307179586, samples: 120, bus_voltage_v: Some(300.0) };
+//! let (_, f) = vr_drive::figures::design_with_figures(&motor, Strategy::MinCopper, &point, Some(point.speed)).unwrap();
+//! assert!(f.peak_voltage_v.is_none() && f.peak_voltage_reason.is_some());
+//! ```
+
+use std::time::Instant;
+
+use serde::Serialize;
+use vr_control::design::{design, has_jump, DesignPoint, Strategy};
+use vr_control::SampledProfile;
+use vr_core::{Magnetics, Motor};
+
+/// Why a profile with a jump has no peak voltage.
+pub const JUMP_REASON: &str = "the profile has a jump or an infinite slope: its peak voltage grows without bound as \
+                               the samples are refined (a grid artifact), so no bus carries it at any speed above \
+                               zero";
+
+/// Why a profile reported without a speed has no peak voltage.
+pub const NO_SPEED_REASON: &str =
+    "no --speed given: the peak voltage is w max |dPhi/dx| (plus the ohmic drop), so it needs a speed";
+
+/// A profile's reported figures: the keys of `vrd profile --json` (docs/CONTRACT.md).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ProfileFigures {
+    /// The strategy that designed the profile (its command-line name, or the design's own label).
+    pub strategy: String,
+    /// Mean of the summed phase torque over the samples (N·m or N).
+    pub torque_mean: f64,
+    /// `100 (max T - min T) / |T~|` over the samples.
+    pub torque_ripple_pp_percent: f64,
+    /// Mean over the samples of `r sum_j i_j²` (W).
+    pub mean_copper_loss_w: f64,
+    /// The back-EMF peak `w max |dPhi/dx|` (V), the ohmic drop left out; `None` when the profile
+    /// jumps or no speed was given (see `peak_voltage_reason`).
+    pub peak_voltage_v: Option<f64>,
+    /// The bus peak `max |w dPhi/dx + r i|` (V), what the inverter supplies; `None` as above.
+    pub peak_bus_voltage_v: Option<f64>,
+    /// Why the peak voltages are `None`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub peak_voltage_reason: Option<String>,
+    /// Largest flux of the profile (Wb).
+    pub max_flux_wb: f64,
+    /// Smallest flux of the profile (Wb).
+    pub min_flux_wb: f64,
+    /// Largest phase current (A).
+    pub peak_current_a: f64,
+    /// Time spent designing (s), the jump check left out.
+    pub seconds: f64,
+    /// What the design could not do as asked (a fallback, say); empty when it did.
+    pub warnings: Vec<String>,
+}
+
+impl ProfileFigures {
+    /// The figures of `profile` at `speed` (`None`: no peak voltage, with the reason); `jump` says
+    /// whether the profile jumps ([`has_jump`]), so that its peaks are unbounded at any speed above
+    /// zero. At speed zero there is no back-EMF: the figure is the ohmic drop, jump or not.
+    pub fn of(
+        motor: &Motor<Magnetics>,
+        profile: &SampledProfile,
+        speed: Option<f64>,
+        jump: bool,
+        seconds: f64,
+    ) -> Self {
+        let m = profile.metrics(motor, speed.unwrap_or(0.0));
+        let reason = match speed {
+            None => Some(NO_SPEED_REASON.to_string()),
+            Some(w) if jump && w != 0.0 => Some(JUMP_REASON.to_string()),
+            Some(_) => None,
+        };
+        let shown = reason.is_none();
+        ProfileFigures {
+            strategy: profile.strategy.clone(),
+            torque_mean: m.mean_torque,
+            torque_ripple_pp_percent: m.torque_ripple_pp_percent,
+            mean_copper_loss_w: m.mean_copper_loss_w,
+            peak_voltage_v: shown.then_some(m.peak_voltage_v),
+            peak_bus_voltage_v: shown.then_some(m.peak_bus_voltage_v),
+            peak_voltage_reason: reason,
+            max_flux_wb: m.max_flux_wb,
+            min_flux_wb: m.min_flux_wb,
+            peak_current_a: m.peak_current_a,
+            seconds,
+            warnings: profile.notes.clone(),
+        }
+    }
+}
+
+/// Design `strategy` at `point`, check it for a jump, and report it as `vrd profile --json` does,
+/// the peaks at `speed` (`None`: not computed, with the reason). The one path from a design point
+/// to reported figures.
+pub fn design_with_figures(
+    motor: &Motor<Magnetics>,
+    strategy: Strategy,
+    point: &DesignPoint,
+    speed: Option<f64>,
+) -> vr_control::Result<(SampledProfile, ProfileFigures)> {
+    let t0 = Instant::now();
+    let profile = design(motor, strategy, point)?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let jump = has_jump(motor, strategy, point, &profile)?;
+    let figures = ProfileFigures::of(motor, &profile, speed, jump, seconds);
+    Ok((profile, figures))
+}
