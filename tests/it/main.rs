@@ -5,6 +5,7 @@ mod cli;
 mod design_tools;
 mod drive;
 mod examples;
+mod figures_cli;
 mod files;
 mod hardening;
 mod identify;
