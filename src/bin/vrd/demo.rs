@@ -144,10 +144,13 @@ pub fn run(out: &Path, json: bool) -> Result<()> {
                 });
                 let mut v = with_inputs(f, inputs)?;
                 if let Some(o) = v.as_object_mut() {
-                    for (k, x) in [("speed", point.speed), ("torque", point.torque), ("samples", point.samples as f64)] {
-                        o.insert(k.into(), x.into());
-                    }
-                    o.insert("reference_motor_torque_ripple_pp_percent".into(), (*on_reference).into());
+                    let keys = [
+                        ("speed", point.speed.into()),
+                        ("torque", point.torque.into()),
+                        ("samples", point.samples.into()),
+                        ("reference_motor_torque_ripple_pp_percent", (*on_reference).into()),
+                    ];
+                    o.extend(keys.into_iter().map(|(k, x): (&str, serde_json::Value)| (k.to_string(), x)));
                 }
                 Ok(v)
             }).collect::<Result<Vec<_>>>()?,
