@@ -12,9 +12,11 @@
 //! 2. `examples/motors/srm-8-6.ron` (4 phases, flux map) at 360 samples: min-voltage,
 //!    speed-scheduled (300 V bus; points where the bus is too low are skipped) and min-bus-voltage at
 //!    50 % and 90 % of its largest ripple-free torque, at 7.85 and 78.54 rad/s. The issue's target is
-//!    any of these within 1 s; min-bus-voltage took about 20 s a design when this bench was written,
-//!    so every group here has criterion's smallest sample size (10) and a short measurement time:
-//!    criterion then warns that it cannot finish in the time and runs the 10 samples anyway.
+//!    any of these within 1 s. The group has criterion's smallest sample size (10, flat sampling) and a
+//!    short measurement time: criterion warns that it cannot finish in the time and runs the 10
+//!    samples anyway. Min-bus-voltage took about 40 s a design when this bench was written (10
+//!    samples of 4 points: half an hour), so it is timed once per point outside criterion and listed
+//!    at the end; `VERSUS_SCIPY_FULL=1 cargo bench --bench versus_scipy` puts it under criterion.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -124,7 +126,7 @@ fn versus_scipy(c: &mut Criterion) {
 
     let mut rust_s = std::mem::take(&mut *RUST_SECONDS.lock().expect("lock"));
     // Criterion's test mode (`cargo test --benches`) and a filter that leaves the Rust run out: no comparison.
-    if rust_s.is_empty() || !std::env::args().any(|a| a == "--bench") {
+    if rust_s.is_empty() || !bench_mode() {
         return;
     }
     let rust_t = median(&mut rust_s);
@@ -132,7 +134,8 @@ fn versus_scipy(c: &mut Criterion) {
     let rust_e = peak_difference(&rust.flux_wb);
     println!("\nRust min-voltage: median {rust_t:.4} s, peak {rust_v:.3} V at {SPEED:.4} rad/s (E {rust_e:.6e} Wb)");
 
-    let scipy_ok = Command::new("python3").args(["-c", "import scipy, numpy"]).output().is_ok_and(|o| o.status.success());
+    let scipy_ok =
+        Command::new("python3").args(["-c", "import scipy, numpy"]).output().is_ok_and(|o| o.status.success());
     if !scipy_ok {
         println!(
             "SciPy baseline skipped: `python3 -c \"import scipy, numpy\"` fails. Install them with \
@@ -181,34 +184,97 @@ fn check(what: &str, r: vr_drive::control::Result<SampledProfile>) -> bool {
     }
 }
 
+/// Whether criterion runs benchmark `id` (no filter on the command line, or one it contains; a
+/// substring stands in for criterion's regex): the work done outside criterion follows the filter.
+fn selected(id: &str) -> bool {
+    const WITH_VALUE: [&str; 12] = [
+        "--save-baseline",
+        "--baseline",
+        "--baseline-lenient",
+        "--load-baseline",
+        "--measurement-time",
+        "--warm-up-time",
+        "--sample-size",
+        "--nresamples",
+        "--noise-threshold",
+        "--confidence-level",
+        "--significance-level",
+        "--profile-time",
+    ];
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut filters = Vec::new();
+    let mut i = 0;
+    while i < args.len() {
+        if WITH_VALUE.contains(&args[i].as_str()) {
+            i += 1;
+        } else if !args[i].starts_with('-') {
+            filters.push(args[i].as_str());
+        }
+        i += 1;
+    }
+    filters.is_empty() || filters.iter().any(|f| id.contains(f))
+}
+
+/// `cargo bench` (not criterion's test mode, `cargo test --benches`, which runs every benchmark once).
+fn bench_mode() -> bool {
+    std::env::args().any(|a| a == "--bench")
+}
+
+const GROUP: &str = "srm-8-6 flux map, 360 samples";
+
 fn flux_map(c: &mut Criterion) {
     let motor = vr_drive::tables::load_motor(&root().join("examples/motors/srm-8-6.ron")).expect("srm-8-6.ron");
     let o = SlpOptions::default();
-    let mut g = c.benchmark_group("srm-8-6 flux map, 360 samples");
-    // Flat: every sample the same iteration count, so a 20 s design runs 10 times, not 55.
+    let mut g = c.benchmark_group(GROUP);
+    // Flat: every sample the same iteration count, so a 1 s design runs 10 times, not 55.
     g.sample_size(10).sampling_mode(SamplingMode::Flat);
     g.measurement_time(Duration::from_secs(2));
     g.warm_up_time(Duration::from_millis(1));
+    let full = std::env::var_os("VERSUS_SCIPY_FULL").is_some();
+    let mut one_shots = Vec::new();
     for share in [0.5, 0.9] {
         let t = share * SRM86_MAX_TORQUE;
+        let pct = format!("{:.0}% torque", 100.0 * share);
         // The speed only scales min-voltage's reported voltage: one speed is enough.
-        g.bench_with_input(BenchmarkId::new("min-voltage", format!("{:.0}% torque", 100.0 * share)), &t, |b, &t| {
+        g.bench_with_input(BenchmarkId::new("min-voltage", &pct), &t, |b, &t| {
             b.iter(|| min_voltage(&motor, t, SRM86_SPEEDS[0], SAMPLES, &o))
         });
         for w in SRM86_SPEEDS {
-            let id = format!("{:.0}% torque, {w} rad/s", 100.0 * share);
-            let name = format!("speed-scheduled {SRM86_BUS_V} V, {id}");
-            if check(&name, speed_scheduled(&motor, t, w, SRM86_BUS_V, SAMPLES, &o)) {
-                g.bench_with_input(BenchmarkId::new("speed-scheduled 300 V", &id), &(t, w), |b, &(t, w)| {
+            let id = format!("{pct}, {w} rad/s");
+            let name = format!("speed-scheduled {SRM86_BUS_V} V");
+            if selected(&format!("{GROUP}/{name}/{id}"))
+                && check(&format!("{name}, {id}"), speed_scheduled(&motor, t, w, SRM86_BUS_V, SAMPLES, &o))
+            {
+                g.bench_with_input(BenchmarkId::new(&name, &id), &(t, w), |b, &(t, w)| {
                     b.iter(|| speed_scheduled(&motor, t, w, SRM86_BUS_V, SAMPLES, &o))
                 });
             }
-            g.bench_with_input(BenchmarkId::new("min-bus-voltage", &id), &(t, w), |b, &(t, w)| {
-                b.iter(|| min_bus_voltage(&motor, t, w, SAMPLES, &o))
-            });
+            // About 40 s a design when this was written: 10 criterion samples of the four points
+            // would take half an hour. One timed design each instead, unless VERSUS_SCIPY_FULL is set.
+            if full {
+                g.bench_with_input(BenchmarkId::new("min-bus-voltage", &id), &(t, w), |b, &(t, w)| {
+                    b.iter(|| min_bus_voltage(&motor, t, w, SAMPLES, &o))
+                });
+            } else if bench_mode() && selected(&format!("{GROUP}/min-bus-voltage/{id}")) {
+                let start = Instant::now();
+                let r = min_bus_voltage(&motor, t, w, SAMPLES, &o);
+                let s = start.elapsed().as_secs_f64();
+                let v = match &r {
+                    Ok(p) => format!("{:.2} V bus", p.metrics(&motor, w).peak_bus_voltage_v),
+                    Err(e) => format!("error: {e}"),
+                };
+                println!("{GROUP}/min-bus-voltage/{id}: one design {s:.2} s ({v})");
+                one_shots.push((id, s, v));
+            }
         }
     }
     g.finish();
+    if !one_shots.is_empty() {
+        println!("\nmin-bus-voltage on {GROUP}, one timed design each (target: within 1 s; VERSUS_SCIPY_FULL=1 for criterion):");
+        for (id, s, v) in one_shots {
+            println!("  {id}: {s:.2} s ({v})");
+        }
+    }
 }
 
 criterion_group!(benches, versus_scipy, flux_map);
