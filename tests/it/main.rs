@@ -14,6 +14,7 @@ mod model;
 mod quirks;
 mod stepping;
 mod tabulated;
+mod voltage_limited;
 
 use vr_drive::core::{Magnetics, Motor};
 

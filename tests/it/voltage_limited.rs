@@ -1,0 +1,155 @@
+//! Issue 19: the voltage-limited designs (min-voltage, min-bus-voltage, speed-scheduled) on saturated
+//! flux maps, clean and with the quirks of real FEA tables, against an independent baseline: every
+//! classic torque-sharing shape at a spread of overlaps and turn-ons, designed by its own code path
+//! (`classic`), and the figures recomputed from the profiles' fluxes here.
+
+use vr_drive::control::design::{
+    classic, min_bus_voltage, min_voltage, speed_scheduled, ClassicOptions, ClassicShape, SlpOptions,
+};
+use vr_drive::control::SampledProfile;
+use vr_drive::core::{Magnetics, Motor};
+
+const SAMPLES: usize = 120;
+
+fn load(path: &str) -> Motor<Magnetics> {
+    vr_drive::tables::load_motor(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path).as_path())
+        .unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+/// The flux maps: the shipped 6/4 and 8/6, and quirky 12/8 and 8/6 tables (alignment half a degree
+/// off the stated one; a noisy current column).
+fn motors() -> Vec<(&'static str, Motor<Magnetics>)> {
+    [
+        "examples/motors/srm-6-4.ron",
+        "examples/motors/srm-8-6.ron",
+        "tests/data/quirks/srm-12-8-shifted.ron",
+        "tests/data/quirks/srm-8-6-noisy-current.ron",
+    ]
+    .into_iter()
+    .map(|p| (p, load(p)))
+    .collect()
+}
+
+/// Peak back-EMF per unit speed, `max |Phi(n+1) - Phi(n-1)|` over the period (computed here).
+fn central(p: &SampledProfile) -> f64 {
+    let f = &p.flux_wb;
+    let n = f.len();
+    (0..n).map(|k| (f[(k + 1) % n] - f[(k + n - 1) % n]).abs()).fold(0.0, f64::max)
+}
+
+/// The bus peak `max |w dPhi/dx + r i|` at `speed` (computed here from the fluxes and the model).
+fn bus(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64) -> f64 {
+    use vr_drive::core::MagneticModel;
+    let f = &p.flux_wb;
+    let n = f.len();
+    let dx = p.period / n as f64;
+    (0..n)
+        .map(|k| {
+            let slope = (f[(k + 1) % n] - f[(k + n - 1) % n]) / (2.0 * dx);
+            let i = motor.magnetics().current(k as f64 * dx, f[k]);
+            (speed * slope + motor.resistance_ohm() * i).abs()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Every classic shape that carries `torque`, at overlaps from a quarter to the whole phase shift
+/// and at the automatic and three other turn-ons.
+fn classics(motor: &Motor<Magnetics>, torque: f64) -> Vec<SampledProfile> {
+    let period = motor.period();
+    let mut out = Vec::new();
+    for shape in [ClassicShape::Linear, ClassicShape::Cubic, ClassicShape::Sinusoidal, ClassicShape::Exponential] {
+        for overlap_fraction in [0.15, 0.35, 0.5, 0.75, 1.0] {
+            for turn_on in [None, Some(0.13 * period), Some(0.41 * period), Some(0.77 * period)] {
+                if let Ok(p) = classic(motor, shape, torque, SAMPLES, &ClassicOptions { turn_on, overlap_fraction }) {
+                    out.push(p);
+                }
+            }
+        }
+    }
+    out
+}
+
+fn ripple(motor: &Motor<Magnetics>, p: &SampledProfile) -> f64 {
+    p.metrics(motor, 1.0).torque_ripple_pp_percent
+}
+
+#[test]
+fn min_voltage_converges_and_is_no_higher_than_any_classic_shape() {
+    for (name, motor) in motors() {
+        let top = motor.max_ripple_free_torque();
+        for fraction in [0.05, 0.5, 0.9] {
+            let t = fraction * top;
+            let v = min_voltage(&motor, t, 10.0, SAMPLES, &SlpOptions::default())
+                .unwrap_or_else(|e| panic!("{name} at {t}: {e}"));
+            assert!(ripple(&motor, &v) < 1e-6, "{name} at {t}: ripple {}", ripple(&motor, &v));
+            let e = central(&v);
+            for c in classics(&motor, t) {
+                assert!(
+                    e <= central(&c) * (1.0 + 1e-9),
+                    "{name} at {t}: min-voltage {e} above a classic {}",
+                    central(&c)
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn min_bus_voltage_is_no_higher_than_any_classic_shape_or_the_voltage_optimum() {
+    for (name, motor) in motors().into_iter().skip(1).take(2) {
+        let t = 0.5 * motor.max_ripple_free_torque();
+        let w = 40.0;
+        let b = min_bus_voltage(&motor, t, w, SAMPLES, &SlpOptions::default()).unwrap();
+        let v = min_voltage(&motor, t, w, SAMPLES, &SlpOptions::default()).unwrap();
+        assert!(ripple(&motor, &b) < 1e-6);
+        let peak = bus(&motor, &b, w);
+        assert!(peak <= bus(&motor, &v, w) * (1.0 + 1e-9), "{name}: {peak} vs min-voltage's {}", bus(&motor, &v, w));
+        for c in classics(&motor, t) {
+            assert!(peak <= bus(&motor, &c, w) * (1.0 + 1e-9), "{name}: {peak} above a classic {}", bus(&motor, &c, w));
+        }
+        // The paper's figure: the voltage optimum's back-EMF peak is no higher than min-bus-voltage's.
+        assert!(central(&v) <= central(&b) * (1.0 + 1e-3), "{name}: {} vs {}", central(&v), central(&b));
+    }
+}
+
+#[test]
+fn speed_scheduled_fits_where_a_classic_shape_fits_and_is_no_lossier() {
+    for (name, motor) in motors() {
+        let t = 0.5 * motor.max_ripple_free_torque();
+        let w = 40.0;
+        let cs = classics(&motor, t);
+        // A bus a little above the smallest classic bus peak: at least one classic shape fits.
+        let Some(smallest) = cs.iter().map(|c| bus(&motor, c, w)).min_by(f64::total_cmp) else { continue };
+        let v_bus = 1.02 * smallest;
+        let s = speed_scheduled(&motor, t, w, v_bus, SAMPLES, &SlpOptions::default())
+            .unwrap_or_else(|e| panic!("{name} at {v_bus} V: {e}"));
+        assert!(ripple(&motor, &s) < 1e-6);
+        assert!(bus(&motor, &s, w) <= v_bus * (1.0 + 1e-9), "{name}: {} over {v_bus}", bus(&motor, &s, w));
+        let loss = s.metrics(&motor, w).mean_copper_loss_w;
+        let best = cs
+            .iter()
+            .filter(|c| bus(&motor, c, w) <= v_bus)
+            .map(|c| c.metrics(&motor, w).mean_copper_loss_w)
+            .fold(f64::INFINITY, f64::min);
+        assert!(loss <= best * (1.0 + 1e-9), "{name}: loss {loss} above the best fitting classic {best}");
+    }
+}
+
+/// Continuous in speed: the loss of the speed-scheduled profile under a fixed bus changes little
+/// between neighbouring speeds and never falls as the speed rises (the bound only tightens).
+#[test]
+fn speed_scheduled_loss_is_continuous_and_non_decreasing_in_speed() {
+    let motor = load("examples/motors/srm-8-6.ron");
+    let t = 0.5 * motor.max_ripple_free_torque();
+    let losses: Vec<f64> = [30.0, 31.0, 32.0]
+        .iter()
+        .map(|w| {
+            let p = speed_scheduled(&motor, t, *w, 150.0, SAMPLES, &SlpOptions::default()).unwrap();
+            p.metrics(&motor, *w).mean_copper_loss_w
+        })
+        .collect();
+    for pair in losses.windows(2) {
+        assert!(pair[1] >= pair[0] * (1.0 - 1e-3), "{losses:?}");
+        assert!(pair[1] <= pair[0] * 1.05, "{losses:?}");
+    }
+}
