@@ -386,7 +386,9 @@ fn a_closed_loop_drive_on_a_flux_map_delivers_its_command() {
     assert!((mean - 5.0).abs() < 0.02 * 5.0, "mean torque {mean}");
     assert!(v["torque_ripple_pp_percent"].as_f64().unwrap() < 5.0);
     assert!(v["energy_residual_percent"].as_f64().unwrap().abs() < 1e-4, "{v}");
-    assert!(v["peak_current_a"].as_f64().unwrap() <= 20.0);
+    // The minimum-peak-voltage profile rides the 20 A current limit (the flux cap) near alignment;
+    // the deadbeat loop's own PWM ripple may pass it by a little, never more than 0.2 %.
+    assert!(v["peak_current_a"].as_f64().unwrap() <= 20.0 * 1.002, "{v}");
 }
 
 #[test]
