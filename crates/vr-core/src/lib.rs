@@ -51,6 +51,7 @@ mod magnetics;
 pub mod math;
 mod motor;
 pub mod ode;
+mod psi;
 mod separable;
 #[cfg(feature = "std")]
 pub mod tabulated;
@@ -65,4 +66,5 @@ pub use motor::{check_monotone, Mechanics, Motor, MotorOde, MotorParams, SpeedMo
 #[cfg(feature = "std")]
 pub use ode::{AdaptiveOptions, AdaptiveStats, DormandPrince};
 pub use ode::{OdeSystem, Rk4};
+pub use psi::{FluxLinkage, FluxLinkageModel};
 pub use separable::{fast_sin_cos, FourierReluctance, IronPolynomial, SeparableModel, TorqueCoefficient};
