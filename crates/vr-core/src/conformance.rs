@@ -1,15 +1,30 @@
-//! A conformance kit any [`MagneticModel`] runs on itself.
+//! A conformance kit any [`MagneticModel`] runs on itself: [`check_motor`] on a built [`Motor`] (its
+//! period and flux limit), or [`check`] on a bare model.
 //!
 //! ```
-//! use vr_core::{conformance, SeparableModel};
+//! use vr_core::{conformance, Geometry, Mechanics, Motor, MotorParams, SeparableModel};
 //! let m = SeparableModel::new(vec![9.0, 0.0, 3.0, 0.0, 10.0], 0.0, vec![-6.0, 0.9, -0.2], 150.0).unwrap();
-//! let report = conformance::check(&m, 2.0 * std::f64::consts::PI / 150.0, 0.85, &Default::default()).unwrap();
+//! let motor = Motor::new(MotorParams {
+//!     name: "rs1410".into(),
+//!     geometry: Geometry::rotating(150, 3).unwrap(),
+//!     magnetics: m,
+//!     resistance_ohm: 1.5,
+//!     flux_limit_wb: 0.85,
+//!     mechanics: Mechanics { inertia: 0.05, damping: 0.02 },
+//! })
+//! .unwrap();
+//! let report = conformance::check_motor(&motor, &Default::default()).unwrap();
 //! assert!(report.torque_energy_error < 1e-5);
 //! ```
 
-use crate::magnetics::MagneticModel;
+use alloc::string::String;
 
-/// Grid sizes and tolerances. Errors are relative to the largest magnitude seen on the grid.
+use crate::magnetics::MagneticModel;
+use crate::motor::Motor;
+
+/// Grid sizes and tolerances. Each error is relative to its local scale: the larger of the two
+/// values compared, and at least [`LOCAL_SCALE_FLOOR`] times the largest magnitude on the grid (so
+/// that rounding where both vanish, at alignment, is not a failure).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ConformanceOptions {
     /// Positions over one step.
@@ -28,7 +43,11 @@ impl Default for ConformanceOptions {
     }
 }
 
-/// The largest relative error each check found.
+/// The smallest local scale, as a fraction of the largest magnitude of the quantity on the grid.
+pub const LOCAL_SCALE_FLOOR: f64 = 1e-3;
+
+/// The largest relative error each check found, each relative to its local scale
+/// (see [`ConformanceOptions`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ConformanceReport {
     /// `|T + ∂W/∂x|` (central differences at constant flux).
@@ -43,9 +62,9 @@ pub struct ConformanceReport {
     pub min_dcurrent_dflux: f64,
 }
 
-/// Which check failed and where.
+/// Which check failed and where, with both values compared.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("conformance check '{check}' failed at x = {position}, Phi = {flux_wb} Wb: relative error {error:.3e} > {tolerance:.1e}")]
+#[error("{}", describe(self))]
 pub struct ConformanceFailure {
     /// Name of the check.
     pub check: &'static str,
@@ -53,12 +72,43 @@ pub struct ConformanceFailure {
     pub position: f64,
     /// Flux linkage (Wb).
     pub flux_wb: f64,
+    /// What the model gives (e.g. its torque `T`).
+    pub value: f64,
+    /// What it is compared with (e.g. `-dW/dx` at constant flux).
+    pub reference: f64,
+    /// Name of `value`.
+    pub value_name: &'static str,
+    /// Name of `reference`.
+    pub reference_name: &'static str,
     /// Relative error found.
     pub error: f64,
     /// Tolerance.
     pub tolerance: f64,
+    /// What the failure likely means (empty, or starting with "; ").
+    pub note: String,
     /// What was measured before the failure.
     pub report: ConformanceReport,
+}
+
+fn describe(f: &ConformanceFailure) -> String {
+    let head = alloc::format!("conformance check '{}' failed at x = {}, Phi = {} Wb", f.check, f.position, f.flux_wb);
+    if f.tolerance == 0.0 {
+        // Monotonicity: no relative error, the two values say it.
+        alloc::format!("{head}: {} = {:.6e}, {} = {:.6e}{}", f.value_name, f.value, f.reference_name, f.reference, f.note)
+    } else {
+        alloc::format!(
+            "{head}: {} = {:.6e} but {} = {:.6e}, relative error {:.3e} > {:.1e} (relative to the larger of the two){}",
+            f.value_name, f.value, f.reference_name, f.reference, f.error, f.tolerance, f.note
+        )
+    }
+}
+
+/// Run every check on the model of `motor`, over its tooth period and up to its flux limit.
+pub fn check_motor<M: MagneticModel>(
+    motor: &Motor<M>,
+    options: &ConformanceOptions,
+) -> Result<ConformanceReport, ConformanceFailure> {
+    check(motor.magnetics(), motor.period(), motor.flux_limit_wb(), options)
 }
 
 /// Run every check on `model` over one step `period` and fluxes up to `flux_limit_wb`.
@@ -88,41 +138,65 @@ pub fn check<M: MagneticModel + ?Sized>(
     let dx = period * 1e-5;
     let dphi = flux_limit_wb * 1e-5;
     let tol = options.derivative_tolerance;
+    // |a - b| relative to the larger of the two, at least LOCAL_SCALE_FLOOR of the grid's scale.
+    let rel = |a: f64, b: f64, scale: f64| (a - b).abs() / a.abs().max(b.abs()).max(LOCAL_SCALE_FLOOR * scale);
     for a in 0..options.positions {
         for b in 0..options.fluxes {
             let (x, phi) = grid(a, b);
-            let fail = |check, error, tolerance, rep| ConformanceFailure {
-                check,
-                position: x,
-                flux_wb: phi,
-                error,
-                tolerance,
-                report: rep,
+            let fail = |check, names: (&'static str, &'static str), v: (f64, f64), error, tolerance, rep, note| {
+                ConformanceFailure {
+                    check,
+                    position: x,
+                    flux_wb: phi,
+                    value: v.0,
+                    reference: v.1,
+                    value_name: names.0,
+                    reference_name: names.1,
+                    error,
+                    tolerance,
+                    note,
+                    report: rep,
+                }
             };
-            let dw_dx = (model.energy(x + dx, phi) - model.energy(x - dx, phi)) / (2.0 * dx);
-            let e = (model.torque(x, phi) + dw_dx).abs() / t_scale;
+            let t = model.torque(x, phi);
+            let minus_dw_dx = -(model.energy(x + dx, phi) - model.energy(x - dx, phi)) / (2.0 * dx);
+            let e = rel(t, minus_dw_dx, t_scale);
             rep.torque_energy_error = rep.torque_energy_error.max(e);
             if !(e <= tol) {
-                return Err(fail("torque = -dW/dx at constant flux", e, tol, rep));
+                let note = if t * minus_dw_dx < 0.0 {
+                    "; the signs are opposite: eq. (6) wants T = -dW/dx (a torque toward alignment at x = 0)".into()
+                } else {
+                    String::new()
+                };
+                return Err(fail("torque = -dW/dx at constant flux", ("T", "-dW/dx"), (t, minus_dw_dx), e, tol, rep, note));
             }
             let di = (model.current(x, phi + dphi) - model.current(x, phi - dphi)) / (2.0 * dphi);
             let slope = model.dcurrent_dflux(x, phi);
-            let e = (slope - di).abs() / s_scale;
+            let e = rel(slope, di, s_scale);
             rep.dcurrent_error = rep.dcurrent_error.max(e);
             if !(e <= tol) {
-                return Err(fail("dcurrent_dflux = di/dPhi", e, tol, rep));
+                let names = ("dcurrent_dflux", "di/dPhi (central difference)");
+                return Err(fail("dcurrent_dflux = di/dPhi", names, (slope, di), e, tol, rep, String::new()));
             }
             let dw = (model.energy(x, phi + dphi) - model.energy(x, phi - dphi)) / (2.0 * dphi);
-            let e = (dw - model.current(x, phi)).abs() / i_scale;
+            let i = model.current(x, phi);
+            let e = rel(dw, i, i_scale);
             rep.energy_current_error = rep.energy_current_error.max(e);
             if !(e <= tol) {
-                return Err(fail("dW/dPhi = current", e, tol, rep));
+                return Err(fail("dW/dPhi = current", ("dW/dPhi", "current"), (dw, i), e, tol, rep, String::new()));
             }
-            let e = ((model.current(x + period, phi) - model.current(x, phi)).abs() / i_scale)
-                .max((model.torque(x + period, phi) - model.torque(x, phi)).abs() / t_scale);
+            let (i1, t1) = (model.current(x + period, phi), model.torque(x + period, phi));
+            let (ei, et) = (rel(i1, i, i_scale), rel(t1, t, t_scale));
+            let e = ei.max(et);
             rep.periodicity_error = rep.periodicity_error.max(e);
             if !(e <= options.periodicity_tolerance) {
-                return Err(fail("periodic over one step", e, options.periodicity_tolerance, rep));
+                let (names, v) = if ei >= et {
+                    (("current(x + period)", "current(x)"), (i1, i))
+                } else {
+                    (("torque(x + period)", "torque(x)"), (t1, t))
+                };
+                let note = alloc::format!("; period = {period}: is it the geometry's tooth period 2π/teeth?");
+                return Err(fail("periodic over one step", names, v, e, options.periodicity_tolerance, rep, note));
             }
         }
         // Monotone: slope positive and current increasing on a fine flux grid over [-limit, limit].
@@ -135,12 +209,28 @@ pub fn check<M: MagneticModel + ?Sized>(
             let i = model.current(x, phi);
             rep.min_dcurrent_dflux = rep.min_dcurrent_dflux.min(slope);
             if !(slope > 0.0 && i > prev) {
+                let negative = if phi < 0.0 {
+                    "; negative flux is evaluated too (a phase being demagnetized passes below zero): the current \
+                     must be odd in flux, i(x, -Phi) = -i(x, Phi), not 0 A"
+                } else {
+                    ""
+                };
+                let (value_name, reference_name, value, reference) = if slope > 0.0 {
+                    ("current", "the current at the flux before (it must be larger)", i, prev)
+                } else {
+                    ("dcurrent_dflux", "the bound it must exceed", slope, 0.0)
+                };
                 return Err(ConformanceFailure {
                     check: "current strictly increasing in flux",
                     position: x,
                     flux_wb: phi,
+                    value,
+                    reference,
+                    value_name,
+                    reference_name,
                     error: slope,
                     tolerance: 0.0,
+                    note: negative.into(),
                     report: rep,
                 });
             }

@@ -27,7 +27,8 @@ pub enum CoreError {
     /// The current is not strictly increasing in flux somewhere below the flux limit.
     #[error(
         "magnetics: current is not strictly increasing in flux at position {position} and flux {flux_wb} Wb \
-         (d current / d flux = {slope} A/Wb); the model must be monotone up to flux_limit_wb"
+         (d current / d flux = {slope} A/Wb); the model must be monotone up to flux_limit_wb{}",
+        negative_flux_note(*flux_wb)
     )]
     NotMonotone {
         /// Phase-local position (rad or m).
@@ -94,6 +95,16 @@ pub fn readable(s: String) -> String {
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() && s.len() > 14 => alloc::format!("{v:e}"),
         _ => s,
+    }
+}
+
+/// What a failure at negative flux means: models are evaluated on `[-flux_limit_wb, flux_limit_wb]`.
+fn negative_flux_note(flux_wb: f64) -> &'static str {
+    if flux_wb < 0.0 {
+        ", in negative flux too: a phase's flux is evaluated below zero (while it is demagnetized, and \
+         by the checks), and the current must be odd in flux there, i(x, -Phi) = -i(x, Phi), not 0 A"
+    } else {
+        ""
     }
 }
 

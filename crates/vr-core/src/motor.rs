@@ -84,7 +84,9 @@ impl<M: MagneticModel> Motor<M> {
             ));
         }
         let period = geometry.period();
+        check_period(&magnetics, &geometry, flux_limit_wb)?;
         check_monotone(&magnetics, period, flux_limit_wb)?;
+        let warning = check_torque_sign(&magnetics, &geometry, flux_limit_wb)?;
         let layout = PhaseLayout::new(geometry.n_phases(), period);
         Ok(Motor {
             name,
@@ -95,7 +97,7 @@ impl<M: MagneticModel> Motor<M> {
             mechanics,
             layout,
             current_limit_a: None,
-            warnings: Vec::new(),
+            warnings: warning.into_iter().collect(),
         })
     }
 
@@ -278,6 +280,158 @@ fn bounded(field: &str, value: f64, max: f64, expected: &str) -> Result<()> {
     } else {
         Err(CoreError::out_of_range(field, value, expected))
     }
+}
+
+/// The samples of the quick checks [`check_period`] and [`check_torque_sign`] use: fractions of a
+/// period away from alignment and unalignment, and fractions of the flux limit.
+const QUICK_POSITIONS: [f64; 3] = [0.113, 0.371, 0.709];
+const QUICK_FLUXES: [f64; 3] = [0.3, 0.7, 1.0];
+
+/// Whether `current(x + t) = current(x)` within 1e-6 of the largest current at the quick samples;
+/// the first sample that differs, `(x, phi, i(x), i(x + t))`, if not.
+fn periodic_with<M: MagneticModel + ?Sized>(m: &M, base: f64, t: f64, lim: f64) -> Option<(f64, f64, f64, f64)> {
+    let mut worst: Option<(f64, f64, f64, f64)> = None;
+    let (mut scale, mut err) = (0.0f64, 0.0f64);
+    for a in QUICK_POSITIONS {
+        for b in QUICK_FLUXES {
+            let (x, phi) = (a * base, b * lim);
+            let (i0, i1) = (m.current(x, phi), m.current(x + t, phi));
+            scale = scale.max(i0.abs()).max(i1.abs());
+            let e = (i1 - i0).abs();
+            if !(e <= err) {
+                err = e;
+                worst = Some((x, phi, i0, i1));
+            }
+        }
+    }
+    if err <= 1e-6 * scale {
+        None
+    } else {
+        worst
+    }
+}
+
+/// Check that the model repeats with the geometry's tooth period (compare the current at `x` and
+/// `x + period` at 9 samples); if it does not, look for the period it does repeat with (a rotor of
+/// 1 to 360 teeth, or a simple fraction of a linear pitch) and name both. A model that also repeats
+/// with half or a third of the period (and is not constant in `x`) is refused too: the geometry then
+/// counts too few teeth, and the phases sit at the wrong shifts.
+pub fn check_period<M: MagneticModel + ?Sized>(model: &M, geometry: &Geometry, flux_limit_wb: f64) -> Result<()> {
+    let period = geometry.period();
+    let (what, unit) = match *geometry {
+        Geometry::Rotating { teeth, .. } => (alloc::format!("Rotating(teeth: {teeth})"), "rad"),
+        Geometry::Linear { pitch_m, .. } => (alloc::format!("Linear(pitch_m: {pitch_m})"), "m"),
+    };
+    let describe = |t: f64| match geometry.kind() {
+        MotionKind::Rotating => {
+            let teeth = crate::math::round(2.0 * core::f64::consts::PI / t);
+            alloc::format!("{t:.6} rad ({:.4}°), the period of {teeth} rotor teeth: set teeth: {teeth}", t.to_degrees())
+        }
+        MotionKind::Linear => alloc::format!("{t:.6} m: set pitch_m: {t}"),
+    };
+    let candidates: Vec<f64> = match *geometry {
+        Geometry::Rotating { teeth, .. } => (1..=360u32)
+            .rev()
+            .filter(|m| *m != teeth)
+            .map(|m| 2.0 * core::f64::consts::PI / f64::from(m))
+            .collect(),
+        Geometry::Linear { pitch_m, .. } => {
+            [0.25, 1.0 / 3.0, 0.5, 2.0 / 3.0, 0.75, 4.0 / 3.0, 1.5, 2.0, 3.0, 4.0].iter().map(|r| r * pitch_m).collect()
+        }
+    };
+    if let Some((x, phi, i0, i1)) = periodic_with(model, period, period, flux_limit_wb) {
+        let found = candidates.iter().find(|t| periodic_with(model, period, **t, flux_limit_wb).is_none());
+        let hint = match (found, geometry.kind()) {
+            (Some(t), MotionKind::Rotating) => alloc::format!(
+                "; it repeats every {} (teeth counts the rotor's teeth: the 4 of a 6/4 motor, not the 6 \
+                 stator poles)",
+                describe(*t)
+            ),
+            (Some(t), MotionKind::Linear) => alloc::format!("; it repeats every {}", describe(*t)),
+            (None, _) => "; it repeats with no rotor of 1 to 360 teeth (or simple fraction of the pitch) either: \
+                          make the model periodic in x with the tooth period"
+                .into(),
+        };
+        return Err(CoreError::Inconsistent {
+            field: "geometry".into(),
+            reason: alloc::format!(
+                "{what} has a tooth period of {period:.6} {unit}, but the model is not periodic with it: current \
+                 {i0} A at x = {x:.6} {unit} and {i1} A at x + {period:.6} {unit}, flux {phi} Wb{hint}"
+            ),
+        });
+    }
+    // Periodic with a fraction of the period too, and not constant in x?
+    let varies = {
+        let phi = flux_limit_wb;
+        let (a, b) = (model.current(0.0, phi), model.current(0.5 * period, phi));
+        (a - b).abs() > 1e-6 * a.abs().max(b.abs())
+    };
+    if varies {
+        for m in [2.0, 3.0] {
+            if periodic_with(model, period, period / m, flux_limit_wb).is_none() {
+                return Err(CoreError::Inconsistent {
+                    field: "geometry".into(),
+                    reason: alloc::format!(
+                        "{what} has a tooth period of {period:.6} {unit}, but the model repeats every {} already: \
+                         the phases would sit at the wrong shifts",
+                        describe(period / m)
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The quick energy-consistency check of [`Motor::new`]: the model's torque against `-∂W/∂x` at
+/// constant flux (eq. 6, central differences with step `1e-5 period`) at 9 samples (3 positions, 3
+/// fluxes up to the limit). A torque of the opposite sign at every sample where either is more than
+/// 1 % of the largest is refused; a torque off by more than 10 % somewhere is a warning (the
+/// conformance kit, [`crate::conformance::check_motor`], then says where and how much).
+pub fn check_torque_sign<M: MagneticModel + ?Sized>(
+    model: &M,
+    geometry: &Geometry,
+    flux_limit_wb: f64,
+) -> Result<Option<String>> {
+    let period = geometry.period();
+    let (unit, tunit) = (geometry.kind().position_unit(), geometry.kind().torque_unit());
+    let h = 1e-5 * period;
+    let mut samples = [(0.0, 0.0, 0.0, 0.0); 9];
+    let mut scale = 0.0f64;
+    for (k, s) in samples.iter_mut().enumerate() {
+        let (x, phi) = (QUICK_POSITIONS[k / 3] * period, QUICK_FLUXES[k % 3] * flux_limit_wb);
+        let t = model.torque(x, phi);
+        let d = -(model.energy(x + h, phi) - model.energy(x - h, phi)) / (2.0 * h);
+        scale = scale.max(t.abs()).max(d.abs());
+        *s = (x, phi, t, d);
+    }
+    if !(scale > 0.0 && scale.is_finite()) {
+        return Ok(None);
+    }
+    let significant: Vec<_> = samples.iter().filter(|s| s.2.abs().max(s.3.abs()) > 0.01 * scale).collect();
+    if significant.len() >= 2 && significant.iter().all(|s| s.2 * s.3 < 0.0) {
+        let (x, phi, t, d) = *significant[significant.len() - 1];
+        return Err(CoreError::Inconsistent {
+            field: "magnetics".into(),
+            reason: alloc::format!(
+                "the model's torque has the opposite sign of -dW/dx at constant flux: T = {t:.6} {tunit} but \
+                 -dW/dx = {d:.6} {tunit} at x = {x:.6} {unit}, flux {phi} Wb (and at every other sample); eq. (6) \
+                 wants T = -dW/dx, a torque that pulls each phase toward alignment at x = 0: negate the torque"
+            ),
+        });
+    }
+    let worst = significant
+        .iter()
+        .map(|s| ((s.2 - s.3).abs() / s.2.abs().max(s.3.abs()), *s))
+        .fold((0.0, None), |a, (e, s)| if e > a.0 { (e, Some(s)) } else { a });
+    Ok(match worst {
+        (e, Some((x, phi, t, d))) if e > 0.1 => Some(alloc::format!(
+            "magnetics: the model's torque differs from -dW/dx at constant flux by {:.0} %: T = {t:.6} {tunit} but \
+             -dW/dx = {d:.6} {tunit} at x = {x:.6} {unit}, flux {phi} Wb; run vr_core::conformance::check_motor",
+            100.0 * e
+        )),
+        _ => None,
+    })
 }
 
 /// Check that the current is strictly increasing in flux on a grid of 96 positions over a step and 128
