@@ -1,6 +1,8 @@
-//! Implement a motor of your own: a magnetically linear VR motor whose inductance varies as
-//! `L(x) = L0 + L1 cos(k x)`, so that `i = Phi / L(x)` and `T = -1/2 d(1/L)/dx Phi²`. It implements
-//! the two traits, passes the conformance kit, gets an optimal profile and runs in a drive.
+//! A motor of one's own, written as its flux linkage: a saturating 6/4 switched-reluctance motor with
+//! `psi(i, x) = a(x) (1 - exp(-b i)) + L_u i`, `a(x) = a0 + a1 cos(4 x)` (x = 0 at alignment). The
+//! adapter `FluxLinkageModel` inverts it, computes its co-energy and torque; the motor passes the
+//! conformance kit, gets ripple-free profiles at several torque levels (the model is not separable,
+//! so the feedforward interpolates between levels) and runs in a closed loop.
 //!
 //! ```sh
 //! cargo run --release --example custom_motor
@@ -8,86 +10,64 @@
 
 use vr_drive::control::design::min_copper;
 use vr_drive::control::drive::{Bridge, DeadbeatFlux, DriveBuilder, FluxObserver, Inverter, Load, TorqueCommand};
-use vr_drive::control::{ProfileTable, TableFeedforward};
-use vr_drive::core::conformance::{self, ConformanceOptions};
-use vr_drive::core::{Geometry, MagneticModel, Mechanics, Motor, MotorParams, TorqueCoefficient};
+use vr_drive::control::profile::LeveledFeedforward;
+use vr_drive::core::{conformance, FluxLinkage, FluxLinkageModel, Geometry, Mechanics, Motor, MotorParams};
 
-/// One phase: `i = Phi / L(x)`, `L(x) = l0 + l1 cos(k x)` (H).
+/// One phase of the 6/4: `psi(x, i)` (Wb) at position `x` (rad) and current `i ≥ 0` (A). A drive
+/// clones its motor (the plant and the estimate), hence `Clone`.
 #[derive(Debug, Clone)]
-struct CosineInductance {
-    l0: f64,
-    l1: f64,
-    k: f64,
+struct Srm64 {
+    /// Mean and swing of the saturation flux `a(x)` (Wb).
+    a0_wb: f64,
+    a1_wb: f64,
+    /// Saturation rate `b` (1/A).
+    b_per_a: f64,
+    /// Unsaturated (leakage) inductance `L_u` (H).
+    lu_h: f64,
 }
 
-impl CosineInductance {
-    fn inv_l(&self, x: f64) -> f64 {
-        1.0 / (self.l0 + self.l1 * (self.k * x).cos())
-    }
-    fn dinv_l(&self, x: f64) -> f64 {
-        let l = self.l0 + self.l1 * (self.k * x).cos();
-        self.l1 * self.k * (self.k * x).sin() / (l * l)
-    }
-}
-
-impl MagneticModel for CosineInductance {
-    fn current(&self, x: f64, phi: f64) -> f64 {
-        phi * self.inv_l(x)
-    }
-    fn dcurrent_dflux(&self, x: f64, _phi: f64) -> f64 {
-        self.inv_l(x)
-    }
-    fn torque(&self, x: f64, phi: f64) -> f64 {
-        -0.5 * self.dinv_l(x) * phi * phi
-    }
-    fn energy(&self, x: f64, phi: f64) -> f64 {
-        0.5 * self.inv_l(x) * phi * phi
-    }
-}
-
-impl TorqueCoefficient for CosineInductance {
-    fn torque_coefficient(&self, x: f64) -> f64 {
-        -0.5 * self.dinv_l(x)
+impl FluxLinkage for Srm64 {
+    fn flux_linkage(&self, x: f64, i: f64) -> f64 {
+        let a = self.a0_wb + self.a1_wb * (4.0 * x).cos();
+        a * (1.0 - (-self.b_per_a * i).exp()) + self.lu_h * i
     }
 }
 
 /// Run the example.
 pub fn main() -> anyhow::Result<()> {
-    let teeth = 50;
-    let model = CosineInductance { l0: 0.12, l1: 0.06, k: f64::from(teeth) };
-    let geometry = Geometry::rotating(teeth, 4)?;
-    let period = 2.0 * std::f64::consts::PI / f64::from(teeth);
-    // The conformance kit: torque against the energy, derivatives, periodicity, monotonicity.
-    let report =
-        conformance::check(&model, period, 0.6, &ConformanceOptions::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
-    println!("conformance: torque vs -dW/dx {:.1e}, di/dPhi {:.1e}", report.torque_energy_error, report.dcurrent_error);
+    let psi = Srm64 { a0_wb: 0.25, a1_wb: 0.2, b_per_a: 0.1, lu_h: 0.01 };
+    // 4 rotor teeth: the tooth period is 2π/4; 10 A is a typical current (sets numerical steps).
+    let magnetics = FluxLinkageModel::new(psi, std::f64::consts::TAU / 4.0, 10.0)?;
     let motor = Motor::new(MotorParams {
-        name: "my cosine-inductance motor".into(),
-        geometry,
-        magnetics: model,
-        resistance_ohm: 0.8,
+        name: "my 6/4".into(),
+        geometry: Geometry::rotating(4, 3)?, // 4 rotor teeth, 3 phases
+        magnetics,
+        resistance_ohm: 0.5,
         flux_limit_wb: 0.6,
-        mechanics: Mechanics { inertia: 0.01, damping: 0.005 },
+        mechanics: Mechanics { inertia: 0.002, damping: 0.001 },
     })?;
-    println!("largest ripple-free torque {:.1} N·m", motor.max_ripple_free_torque());
-    // An optimal profile for it, and a drive.
-    let torque = 0.6 * motor.max_ripple_free_torque();
-    let profile = min_copper(&motor, torque, 240)?;
-    let m = profile.metrics(&motor, 1.0);
-    println!(
-        "min-copper at {torque:.1} N·m: {:.2} W, ripple {:.1e} %",
-        m.mean_copper_loss_w, m.torque_ripple_pp_percent
-    );
-    let mut drive = DriveBuilder::new(motor.clone())
-        .feedforward(Box::new(TableFeedforward::new("min-copper", ProfileTable::new(profile)?)))
+    // The conformance kit: torque against -dW/dx, derivatives, dW/dPhi = i, periodicity, monotonicity.
+    let report = conformance::check_motor(&motor, &Default::default())?;
+    println!("conformance: torque vs -dW/dx {:.1e}, di/dPhi {:.1e}", report.torque_energy_error, report.dcurrent_error);
+    let top = 0.8 * motor.max_ripple_free_torque();
+    println!("largest ripple-free torque {:.2} N·m; designing up to {top:.2} N·m", motor.max_ripple_free_torque());
+    // Not separable: ripple-free profiles at 8 torque levels, Phi² interpolated between them.
+    let levels = (1..=8).map(|l| min_copper(&motor, top * l as f64 / 8.0, 120)).collect::<Result<Vec<_>, _>>()?;
+    let m = levels[7].metrics(&motor, 1.0);
+    println!("min-copper at {top:.2} N·m: {:.2} W, ripple {:.1e} %", m.mean_copper_loss_w, m.torque_ripple_pp_percent);
+    let ff = LeveledFeedforward::new("min-copper", levels, &motor)?;
+    println!("between levels: ripple {:.2} %, mean {:.2} %", ff.interpolation_error().0, ff.interpolation_error().1);
+    let torque = 0.5 * top; // between two levels
+    let mut drive = DriveBuilder::new(motor)
+        .feedforward(Box::new(ff))
         .inner_loop(Box::new(DeadbeatFlux::new(25_000.0, FluxObserver::Model)))
         .inverter(Inverter { bus_voltage_v: 300.0, bridge: Bridge::FullBridge })
-        .load(Load::ConstantSpeed { speed: 0.5 })
+        .load(Load::ConstantSpeed { speed: 5.0 })
         .torque_command(TorqueCommand::Constant(torque))
         .duration_s(0.04)
         .build()?;
     let (s, _) = drive.run(None)?;
-    println!("closed loop: {:.2} N·m, ripple {:.2} % p-p", s.torque_mean, s.torque_ripple_pp_percent);
+    println!("closed loop: {:.3} N·m, ripple {:.2} % p-p", s.torque_mean, s.torque_ripple_pp_percent);
     anyhow::ensure!((s.torque_mean - torque).abs() < 0.02 * torque, "the drive should deliver the command");
     Ok(())
 }

@@ -10,6 +10,7 @@ mod hardening;
 mod identify;
 mod limits;
 mod model;
+mod own_motor;
 mod stepping;
 mod tabulated;
 

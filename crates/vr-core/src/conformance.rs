@@ -135,71 +135,9 @@ pub fn check<M: MagneticModel + ?Sized>(
         }
     }
     let (t_scale, i_scale, s_scale) = (t_scale.max(1e-300), i_scale.max(1e-300), s_scale.max(1e-300));
-    let dx = period * 1e-5;
-    let dphi = flux_limit_wb * 1e-5;
-    let tol = options.derivative_tolerance;
-    // |a - b| relative to the larger of the two, at least LOCAL_SCALE_FLOOR of the grid's scale.
-    let rel = |a: f64, b: f64, scale: f64| (a - b).abs() / a.abs().max(b.abs()).max(LOCAL_SCALE_FLOOR * scale);
+    // Monotone first (the other checks mean little without it): slope positive and current
+    // increasing on a fine flux grid over [-limit, limit].
     for a in 0..options.positions {
-        for b in 0..options.fluxes {
-            let (x, phi) = grid(a, b);
-            let fail = |check, names: (&'static str, &'static str), v: (f64, f64), error, tolerance, rep, note| {
-                ConformanceFailure {
-                    check,
-                    position: x,
-                    flux_wb: phi,
-                    value: v.0,
-                    reference: v.1,
-                    value_name: names.0,
-                    reference_name: names.1,
-                    error,
-                    tolerance,
-                    note,
-                    report: rep,
-                }
-            };
-            let t = model.torque(x, phi);
-            let minus_dw_dx = -(model.energy(x + dx, phi) - model.energy(x - dx, phi)) / (2.0 * dx);
-            let e = rel(t, minus_dw_dx, t_scale);
-            rep.torque_energy_error = rep.torque_energy_error.max(e);
-            if !(e <= tol) {
-                let note = if t * minus_dw_dx < 0.0 {
-                    "; the signs are opposite: eq. (6) wants T = -dW/dx (a torque toward alignment at x = 0)".into()
-                } else {
-                    String::new()
-                };
-                return Err(fail("torque = -dW/dx at constant flux", ("T", "-dW/dx"), (t, minus_dw_dx), e, tol, rep, note));
-            }
-            let di = (model.current(x, phi + dphi) - model.current(x, phi - dphi)) / (2.0 * dphi);
-            let slope = model.dcurrent_dflux(x, phi);
-            let e = rel(slope, di, s_scale);
-            rep.dcurrent_error = rep.dcurrent_error.max(e);
-            if !(e <= tol) {
-                let names = ("dcurrent_dflux", "di/dPhi (central difference)");
-                return Err(fail("dcurrent_dflux = di/dPhi", names, (slope, di), e, tol, rep, String::new()));
-            }
-            let dw = (model.energy(x, phi + dphi) - model.energy(x, phi - dphi)) / (2.0 * dphi);
-            let i = model.current(x, phi);
-            let e = rel(dw, i, i_scale);
-            rep.energy_current_error = rep.energy_current_error.max(e);
-            if !(e <= tol) {
-                return Err(fail("dW/dPhi = current", ("dW/dPhi", "current"), (dw, i), e, tol, rep, String::new()));
-            }
-            let (i1, t1) = (model.current(x + period, phi), model.torque(x + period, phi));
-            let (ei, et) = (rel(i1, i, i_scale), rel(t1, t, t_scale));
-            let e = ei.max(et);
-            rep.periodicity_error = rep.periodicity_error.max(e);
-            if !(e <= options.periodicity_tolerance) {
-                let (names, v) = if ei >= et {
-                    (("current(x + period)", "current(x)"), (i1, i))
-                } else {
-                    (("torque(x + period)", "torque(x)"), (t1, t))
-                };
-                let note = alloc::format!("; period = {period}: is it the geometry's tooth period 2π/teeth?");
-                return Err(fail("periodic over one step", names, v, e, options.periodicity_tolerance, rep, note));
-            }
-        }
-        // Monotone: slope positive and current increasing on a fine flux grid over [-limit, limit].
         let x = period * a as f64 / options.positions as f64;
         let nf = 8 * options.fluxes;
         let mut prev = f64::NEG_INFINITY;
@@ -235,6 +173,75 @@ pub fn check<M: MagneticModel + ?Sized>(
                 });
             }
             prev = i;
+        }
+    }
+    let dx = period * 1e-5;
+    let dphi = flux_limit_wb * 1e-5;
+    let tol = options.derivative_tolerance;
+    // |a - b| relative to the larger of the two, at least LOCAL_SCALE_FLOOR of the grid's scale.
+    let rel = |a: f64, b: f64, scale: f64| (a - b).abs() / a.abs().max(b.abs()).max(LOCAL_SCALE_FLOOR * scale);
+    // The worst point of each check: (error, x, phi, value, reference, names).
+    type Worst = (f64, f64, f64, f64, f64, (&'static str, &'static str));
+    let mut worst: [Worst; 4] = [(0.0, 0.0, 0.0, 0.0, 0.0, ("", "")); 4];
+    let mut keep = |k: usize, e: f64, x: f64, phi: f64, v: (f64, f64), names| {
+        if !(e <= worst[k].0) {
+            worst[k] = (e, x, phi, v.0, v.1, names);
+        }
+    };
+    for a in 0..options.positions {
+        for b in 0..options.fluxes {
+            let (x, phi) = grid(a, b);
+            let t = model.torque(x, phi);
+            let minus_dw_dx = -(model.energy(x + dx, phi) - model.energy(x - dx, phi)) / (2.0 * dx);
+            keep(0, rel(t, minus_dw_dx, t_scale), x, phi, (t, minus_dw_dx), ("T", "-dW/dx"));
+            let di = (model.current(x, phi + dphi) - model.current(x, phi - dphi)) / (2.0 * dphi);
+            let slope = model.dcurrent_dflux(x, phi);
+            keep(1, rel(slope, di, s_scale), x, phi, (slope, di), ("dcurrent_dflux", "di/dPhi (central difference)"));
+            let dw = (model.energy(x, phi + dphi) - model.energy(x, phi - dphi)) / (2.0 * dphi);
+            let i = model.current(x, phi);
+            keep(2, rel(dw, i, i_scale), x, phi, (dw, i), ("dW/dPhi", "current"));
+            let (i1, t1) = (model.current(x + period, phi), model.torque(x + period, phi));
+            let (ei, et) = (rel(i1, i, i_scale), rel(t1, t, t_scale));
+            if ei >= et {
+                keep(3, ei, x, phi, (i1, i), ("current(x + period)", "current(x)"));
+            } else {
+                keep(3, et, x, phi, (t1, t), ("torque(x + period)", "torque(x)"));
+            }
+        }
+    }
+    rep.torque_energy_error = worst[0].0;
+    rep.dcurrent_error = worst[1].0;
+    rep.energy_current_error = worst[2].0;
+    rep.periodicity_error = worst[3].0;
+    let checks = [
+        ("torque = -dW/dx at constant flux", tol),
+        ("dcurrent_dflux = di/dPhi", tol),
+        ("dW/dPhi = current", tol),
+        ("periodic over one step", options.periodicity_tolerance),
+    ];
+    for (k, (check, tolerance)) in checks.into_iter().enumerate() {
+        let (error, x, phi, value, reference, names) = worst[k];
+        if !(error <= tolerance) {
+            let note = match k {
+                0 if value * reference < 0.0 => {
+                    "; the signs are opposite: eq. (6) wants T = -dW/dx (a torque toward alignment at x = 0)".into()
+                }
+                3 => alloc::format!("; period = {period}: is it the geometry's tooth period 2π/teeth?"),
+                _ => String::new(),
+            };
+            return Err(ConformanceFailure {
+                check,
+                position: x,
+                flux_wb: phi,
+                value,
+                reference,
+                value_name: names.0,
+                reference_name: names.1,
+                error,
+                tolerance,
+                note,
+                report: rep,
+            });
         }
     }
     Ok(rep)

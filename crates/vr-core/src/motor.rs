@@ -362,9 +362,9 @@ pub fn check_period<M: MagneticModel + ?Sized>(model: &M, geometry: &Geometry, f
     }
     // Periodic with a fraction of the period too, and not constant in x?
     let varies = {
-        let phi = flux_limit_wb;
-        let (a, b) = (model.current(0.0, phi), model.current(0.5 * period, phi));
-        (a - b).abs() > 1e-6 * a.abs().max(b.abs())
+        let i: Vec<f64> = (0..12).map(|a| model.current(period * a as f64 / 12.0, flux_limit_wb)).collect();
+        let (lo, hi) = i.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(*v), h.max(*v)));
+        hi - lo > 1e-6 * hi.abs().max(lo.abs())
     };
     if varies {
         for m in [2.0, 3.0] {
