@@ -149,16 +149,16 @@ impl MagneticModel for Broken {
         }
     }
     fn torque(&self, x: f64, phi: f64) -> f64 {
-        if self.defect == 0 {
-            -self.inner.torque(x, phi) // wrong sign
-        } else {
-            self.inner.torque(x, phi)
+        match self.defect {
+            0 => -self.inner.torque(x, phi), // wrong sign
+            2 => self.inner.torque(x, phi) - 0.3 * phi, // -d/dx of the energy's 0.3 x phi
+            _ => self.inner.torque(x, phi),
         }
     }
     fn energy(&self, x: f64, phi: f64) -> f64 {
         let w = self.inner.energy(x, phi);
         match self.defect {
-            2 => w + 0.15 * x * phi * phi,
+            2 => w + 0.3 * x * phi, // the integral of the current's 0.3 x: consistent, only not periodic
             3 => w - 20.0 / 3.0 * phi.abs().powi(3),
             _ => w,
         }
