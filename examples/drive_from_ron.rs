@@ -20,7 +20,7 @@ pub fn default_file() -> PathBuf {
 /// Load the drive file at `path` (its motor resolved as the command line does: files relative to it,
 /// flux maps, built-in motors by name) and run it.
 pub fn run(path: &Path) -> anyhow::Result<()> {
-    let mut drive = vr_drive::tables::load_drive(path).map_err(|e| anyhow::anyhow!(e))?;
+    let mut drive = vr_drive::tables::load_drive(path)?;
     let (s, _) = drive.run(None)?;
     println!("{}: {} + {}", path.display(), drive.feedforward.name(), drive.inner.name());
     println!(

@@ -48,6 +48,10 @@ pub enum CoreError {
         /// Why, and what to do.
         reason: String,
     },
+    /// An error in a file a loader read (a drive file, or the motor file it names): the message
+    /// names the file and, for a syntax error, its line and column (`FILE:LINE:COLUMN: ...`).
+    #[error("{0}")]
+    InFile(String),
     /// A RON syntax or shape error.
     #[error("{line}:{column}: {message}")]
     Parse {

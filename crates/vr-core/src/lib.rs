@@ -5,10 +5,14 @@
 //! the torque is `T = -1/2 dR/dx Phi²` (7), (11b); `J dω/dt = Σ T_j - D ω - T_load` (9).
 //!
 //! ## Implementing a motor
-//! Implement [`MagneticModel`] for one phase (current, its flux derivative, torque, energy), and
-//! [`TorqueCoefficient`] if the torque is `Phi² h(x)`. Describe the phases with a [`Geometry`] (or
-//! your own [`PhaseGeometry`]), then run [`conformance::check`] on the model: it tests the torque
-//! against the energy, the derivatives, periodicity and monotonicity.
+//! Write the flux linkage `psi(x, i)` as a [`FluxLinkage`] and wrap it in a [`FluxLinkageModel`]
+//! (inversion, co-energy and torque done for you), or implement [`MagneticModel`] for one phase
+//! directly (current, its flux derivative, torque, energy). Describe the phases with a [`Geometry`]
+//! (or your own [`PhaseGeometry`]); [`Motor::new`] checks the model's period against it, the
+//! monotonicity and the torque's sign, and [`conformance::check_motor`] tests the torque against the
+//! energy, the derivatives, periodicity and monotonicity on a grid. [`TorqueCoefficient`] (a torque
+//! `Phi² h(x)`) is optional: the profile optimizers' fast paths use only [`SeparableModel`]
+//! (through [`MagneticModel::as_separable`]).
 //!
 //! ## Using a motor
 //! [`Motor::new`] validates a [`MotorParams`]; [`MotorOde`] is its state equations as an
