@@ -178,10 +178,11 @@ pub fn motor_from_text(text: &str, base: &Path) -> Result<Motor<Magnetics>> {
     vr_core::file::parse_motor_file(text)?.into_motor_with(|f, kind| read_table(&base.join(f), kind))
 }
 
-/// Load and validate a motor file (flux maps relative to its folder). Its errors, like those of
+/// Load and validate a motor file (flux maps relative to its folder): `path` is anything that is a
+/// path (`&str`, `&Path`, `&PathBuf`, ...). Its errors, like those of
 /// [`load_drive`], are a [`CoreError`]: a table error names its file and line, a syntax error
 /// `LINE:COLUMN`, a validation error the field.
-pub fn load_motor(path: impl AsRef<Path>) -> Result<Motor<Magnetics>> {
+pub fn load_motor(path: &(impl AsRef<Path> + ?Sized)) -> Result<Motor<Magnetics>> {
     let path = path.as_ref();
     let name = path.display().to_string();
     let text = read_limited(path, 16 << 20).map_err(|reason| err(&name, 0, reason))?;
@@ -227,7 +228,7 @@ pub fn motor_resolver(base: &Path) -> impl Fn(&MotorSource) -> vr_control::Resul
 
 /// Read and parse a drive file (at most 16 MB); errors are [`CoreError::InFile`],
 /// `FILE:LINE:COLUMN: ...`.
-pub fn read_drive_file(path: impl AsRef<Path>) -> Result<DriveFile> {
+pub fn read_drive_file(path: &(impl AsRef<Path> + ?Sized)) -> Result<DriveFile> {
     let path = path.as_ref();
     let text = read_limited(path, 16 << 20).map_err(|e| CoreError::InFile(format!("{}: {e}", path.display())))?;
     vr_control::drive::parse_drive_file(&text).map_err(|e| CoreError::InFile(format!("{}:{e}", path.display())))
@@ -235,7 +236,7 @@ pub fn read_drive_file(path: impl AsRef<Path>) -> Result<DriveFile> {
 
 /// Build the drive of a parsed drive file read from `path` (motor files relative to it); errors are
 /// [`CoreError::InFile`], naming the drive file (and the motor file when the error is there).
-pub fn build_drive(path: impl AsRef<Path>, file: DriveFile) -> Result<Drive<Magnetics>> {
+pub fn build_drive(path: &(impl AsRef<Path> + ?Sized), file: DriveFile) -> Result<Drive<Magnetics>> {
     let path = path.as_ref();
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
     file.into_drive(motor_resolver(&base)).map_err(|e| {
@@ -256,7 +257,7 @@ pub fn build_drive(path: impl AsRef<Path>, file: DriveFile) -> Result<Drive<Magn
 /// let e = vr_drive::tables::load_drive("no/such/drive.ron").err().unwrap();
 /// assert!(matches!(e, vr_drive::core::CoreError::InFile(_)) && e.to_string().starts_with("no/such/drive.ron"));
 /// ```
-pub fn load_drive(path: impl AsRef<Path>) -> Result<Drive<Magnetics>> {
+pub fn load_drive(path: &(impl AsRef<Path> + ?Sized)) -> Result<Drive<Magnetics>> {
     let path = path.as_ref();
     build_drive(path, read_drive_file(path)?)
 }

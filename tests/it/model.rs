@@ -150,7 +150,7 @@ impl MagneticModel for Broken {
     }
     fn torque(&self, x: f64, phi: f64) -> f64 {
         match self.defect {
-            0 => -self.inner.torque(x, phi), // wrong sign
+            0 => -self.inner.torque(x, phi),            // wrong sign
             2 => self.inner.torque(x, phi) - 0.3 * phi, // -d/dx of the energy's 0.3 x phi
             _ => self.inner.torque(x, phi),
         }

@@ -222,12 +222,7 @@ fn every_shipped_motor_passes_the_checks_of_motor_new_and_the_kit() {
             let path = entry.unwrap().path();
             if path.extension().is_some_and(|e| e == "ron") {
                 let m = vr_drive::tables::load_motor(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-                assert!(
-                    m.warnings().iter().all(|w| !w.contains("-dW/dx")),
-                    "{}: {:?}",
-                    path.display(),
-                    m.warnings()
-                );
+                assert!(m.warnings().iter().all(|w| !w.contains("-dW/dx")), "{}: {:?}", path.display(), m.warnings());
                 n += 1;
             }
         }

@@ -94,15 +94,31 @@ fn describe(f: &ConformanceFailure) -> String {
     let head = alloc::format!("conformance check '{}' failed at x = {}, Phi = {} Wb", f.check, f.position, f.flux_wb);
     if f.tolerance == 0.0 {
         // Monotonicity: no relative error, the two values say it.
-        alloc::format!("{head}: {} = {:.6e}, {} = {:.6e}{}", f.value_name, f.value, f.reference_name, f.reference, f.note)
+        alloc::format!(
+            "{head}: {} = {:.6e}, {} = {:.6e}{}",
+            f.value_name,
+            f.value,
+            f.reference_name,
+            f.reference,
+            f.note
+        )
     } else {
         alloc::format!(
             "{head}: {} = {:.6e} but {} = {:.6e}, relative error {:.3e} > {:.1e} (relative to the larger of the two){}",
-            f.value_name, f.value, f.reference_name, f.reference, f.error, f.tolerance, f.note
+            f.value_name,
+            f.value,
+            f.reference_name,
+            f.reference,
+            f.error,
+            f.tolerance,
+            f.note
         )
     }
 }
 
+// The failure carries both values, their names and the report: a cold path of a test tool, where a
+// large error costs nothing.
+#[allow(clippy::result_large_err)]
 /// Run every check on the model of `motor`, over its tooth period and up to its flux limit.
 pub fn check_motor<M: MagneticModel>(
     motor: &Motor<M>,
@@ -112,6 +128,7 @@ pub fn check_motor<M: MagneticModel>(
 }
 
 /// Run every check on `model` over one step `period` and fluxes up to `flux_limit_wb`.
+#[allow(clippy::result_large_err)]
 pub fn check<M: MagneticModel + ?Sized>(
     model: &M,
     period: f64,

@@ -330,11 +330,9 @@ pub fn check_period<M: MagneticModel + ?Sized>(model: &M, geometry: &Geometry, f
         MotionKind::Linear => alloc::format!("{t:.6} m: set pitch_m: {t}"),
     };
     let candidates: Vec<f64> = match *geometry {
-        Geometry::Rotating { teeth, .. } => (1..=360u32)
-            .rev()
-            .filter(|m| *m != teeth)
-            .map(|m| 2.0 * core::f64::consts::PI / f64::from(m))
-            .collect(),
+        Geometry::Rotating { teeth, .. } => {
+            (1..=360u32).rev().filter(|m| *m != teeth).map(|m| 2.0 * core::f64::consts::PI / f64::from(m)).collect()
+        }
         Geometry::Linear { pitch_m, .. } => {
             [0.25, 1.0 / 3.0, 0.5, 2.0 / 3.0, 0.75, 4.0 / 3.0, 1.5, 2.0, 3.0, 4.0].iter().map(|r| r * pitch_m).collect()
         }

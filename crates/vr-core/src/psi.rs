@@ -94,8 +94,10 @@ impl<P: FluxLinkage + ?Sized> FluxLinkage for &P {
 const CBRT_EPS: f64 = 6.055_454_452_393_343e-6;
 
 /// 8-point Gauss–Legendre nodes (positive half) and weights on `[-1, 1]`.
-const GL8_X: [f64; 4] = [0.183_434_642_495_649_8, 0.525_532_409_916_329, 0.796_666_477_413_626_7, 0.960_289_856_497_536_3];
-const GL8_W: [f64; 4] = [0.362_683_783_378_362, 0.313_706_645_877_887_3, 0.222_381_034_453_374_5, 0.101_228_536_290_376_3];
+const GL8_X: [f64; 4] =
+    [0.183_434_642_495_649_8, 0.525_532_409_916_329, 0.796_666_477_413_626_7, 0.960_289_856_497_536_3];
+const GL8_W: [f64; 4] =
+    [0.362_683_783_378_362, 0.313_706_645_877_887_3, 0.222_381_034_453_374_5, 0.101_228_536_290_376_3];
 
 /// A [`FluxLinkage`] as a [`MagneticModel`]: the flux-state model `i(x, Phi)` of a motor written as
 /// `psi(x, i)`.
@@ -134,7 +136,8 @@ impl<P: FluxLinkage> FluxLinkageModel<P> {
                 "a positive typical current in A (e.g. the rated current)",
             ));
         }
-        let m = FluxLinkageModel { psi, period, current_scale_a, dx: CBRT_EPS * period / (2.0 * core::f64::consts::PI) };
+        let m =
+            FluxLinkageModel { psi, period, current_scale_a, dx: CBRT_EPS * period / (2.0 * core::f64::consts::PI) };
         for x in [0.0, 0.25 * period, 0.5 * period] {
             let p0 = m.psi.flux_linkage(x, 0.0);
             if !(p0.abs() <= 1e-12 * (1.0 + m.psi.flux_linkage(x, current_scale_a).abs())) {
