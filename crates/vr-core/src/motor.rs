@@ -370,8 +370,8 @@ pub fn check_period<M: MagneticModel + ?Sized>(model: &M, geometry: &Geometry, f
                 return Err(CoreError::Inconsistent {
                     field: "geometry".into(),
                     reason: alloc::format!(
-                        "{what} has a tooth period of {period:.6} {unit}, but the model repeats every {} already: \
-                         the phases would sit at the wrong shifts",
+                        "{what} has a tooth period of {period:.6} {unit}, but the model repeats within it already, \
+                         every {} (the phases would sit at the wrong shifts)",
                         describe(period / m)
                     ),
                 });
