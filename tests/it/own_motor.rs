@@ -129,7 +129,7 @@ fn the_stator_pole_count_as_teeth_is_refused_naming_both_periods() {
     }
     // Too few teeth: the model repeats within the geometry's period already.
     let e = Motor::new(params(model(), 2)).unwrap_err().to_string();
-    assert!(e.contains("repeats every") && e.contains("set teeth: 4"), "{e}");
+    assert!(e.contains("repeats within it already") && e.contains("set teeth: 4"), "{e}");
 }
 
 /// A model with one mistake, switched by `defect`.
