@@ -11,6 +11,7 @@ mod hardening;
 mod identify;
 mod limits;
 mod model;
+mod own_motor;
 mod quirks;
 mod stepping;
 mod tabulated;

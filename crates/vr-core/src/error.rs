@@ -27,7 +27,8 @@ pub enum CoreError {
     /// The current is not strictly increasing in flux somewhere below the flux limit.
     #[error(
         "magnetics: current is not strictly increasing in flux at position {position} and flux {flux_wb} Wb \
-         (d current / d flux = {slope} A/Wb); the model must be monotone up to flux_limit_wb"
+         (d current / d flux = {slope} A/Wb); the model must be monotone up to flux_limit_wb{}",
+        negative_flux_note(*flux_wb)
     )]
     NotMonotone {
         /// Phase-local position (rad or m).
@@ -47,6 +48,10 @@ pub enum CoreError {
         /// Why, and what to do.
         reason: String,
     },
+    /// An error in a file a loader read (a drive file, or the motor file it names): the message
+    /// names the file and, for a syntax error, its line and column (`FILE:LINE:COLUMN: ...`).
+    #[error("{0}")]
+    InFile(String),
     /// A RON syntax or shape error.
     #[error("{line}:{column}: {message}")]
     Parse {
@@ -94,6 +99,16 @@ pub fn readable(s: String) -> String {
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() && s.len() > 14 => alloc::format!("{v:e}"),
         _ => s,
+    }
+}
+
+/// What a failure at negative flux means: models are evaluated on `[-flux_limit_wb, flux_limit_wb]`.
+fn negative_flux_note(flux_wb: f64) -> &'static str {
+    if flux_wb < 0.0 {
+        ", in negative flux too: a phase's flux is evaluated below zero (while it is demagnetized, and \
+         by the checks), and the current must be odd in flux there, i(x, -Phi) = -i(x, Phi), not 0 A"
+    } else {
+        ""
     }
 }
 
