@@ -10,7 +10,7 @@
 //!   through the tabulated positions (C², fourth-order accurate): the torque, a position
 //!   derivative, is then accurate to third order.
 //! - Above the largest tabulated current, the flux goes on linearly with its last slope (C¹); such a
-//!   state is outside the data, which [`MagneticModel::current_limit_a`] tells a design or a drive.
+//!   state is outside the data, which [`crate::MagneticModel::current_limit_a`] tells a design or a drive.
 //!
 //! The model is energy-consistent by construction: the co-energy `W'(x, i) = ∫_0^i Phi dι` is
 //! integrated exactly from the patches (a quartic in `i` per cell, cumulative sums kept per cell as
