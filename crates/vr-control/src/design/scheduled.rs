@@ -11,7 +11,7 @@
 use vr_core::{MagneticModel, Motor};
 
 use super::convex::{min_loss_convex, SlopeBudget};
-use super::voltage::{slp, Peak};
+use super::voltage::{min_voltage_with, slp, stopped_short, Peak};
 use super::{Grid, SlpOptions};
 use crate::profile::{Interpolation, ProfileTable, SampledProfile, ScheduledFeedforward, SpeedBlend};
 use crate::{ControlError, Result};
@@ -58,16 +58,14 @@ pub fn speed_scheduled<M: MagneticModel>(
         consider(phi, &mut best);
     }
     // The classic shapes that fit: the least lossy one, and the minimum-loss problem from it.
-    let classic = super::classic::candidates(motor, &grid, torque)
-        .into_iter()
-        .filter(|p| bus_peak(p) <= bus_voltage_v)
-        .min_by(|a, b| loss(a).total_cmp(&loss(b)));
+    let classics = super::classic::candidates(motor, &grid, torque);
+    let classic = classics.iter().filter(|p| bus_peak(p) <= bus_voltage_v).min_by(|a, b| loss(a).total_cmp(&loss(b)));
     if let Some(c) = classic {
-        if !matches!(&best, Some(b) if loss(b) <= loss(&c)) {
-            if let Some(phi) = fit_under_bus(motor, &grid, &c, torque, speed, bus_voltage_v, options)? {
+        if !matches!(&best, Some(b) if loss(b) <= loss(c)) {
+            if let Some(phi) = fit_under_bus(motor, &grid, c, torque, speed, bus_voltage_v, options)? {
                 consider(phi, &mut best);
             }
-            consider(c, &mut best);
+            consider(c.clone(), &mut best);
         }
     }
     if let Some(phi) = best {
@@ -75,7 +73,7 @@ pub fn speed_scheduled<M: MagneticModel>(
     }
     // Nothing under the bus yet: the voltage optimum says how much is needed, and is the answer
     // itself (or the start of one) if it fits after all.
-    let voltage = super::min_voltage(motor, torque, speed, samples, options)?;
+    let voltage = min_voltage_with(motor, &grid, torque, speed, options, &classics)?;
     let needed = bus_peak(&voltage.flux_wb);
     if needed > bus_voltage_v {
         return Err(ControlError::BusTooLow { bus_voltage_v, speed, needed_v: needed });
@@ -149,21 +147,21 @@ pub fn min_bus_voltage<M: MagneticModel>(
 ) -> Result<SampledProfile> {
     const NAME: &str = "min-bus-voltage";
     let grid = Grid::new(motor, torque, speed, samples)?;
-    let voltage = super::min_voltage(motor, torque, speed, samples, options)?;
+    let classics = super::classic::candidates(motor, &grid, torque);
+    let voltage = min_voltage_with(motor, &grid, torque, speed, options, &classics)?;
     let bus_peak = |p: &[f64]| peak_bus_voltage(motor, &grid, speed, p);
-    let mut starts = super::classic::candidates(motor, &grid, torque);
-    starts.push(voltage.flux_wb.clone());
-    let Some(start) = starts.into_iter().min_by(|a, b| bus_peak(a).total_cmp(&bus_peak(b))) else {
-        return Ok(SampledProfile { strategy: NAME.into(), ..voltage });
-    };
+    let start = classics
+        .iter()
+        .chain([&voltage.flux_wb])
+        .min_by(|a, b| bus_peak(a).total_cmp(&bus_peak(b)))
+        .unwrap_or(&voltage.flux_wb)
+        .clone();
     let lim = grid.flux_limit;
     let run = slp(motor, &grid, start.clone(), torque, Peak::Bus { speed }, options, true, 0.01 * lim);
     let mut phi = if bus_peak(&run.phi) <= bus_peak(&start) { run.phi } else { start };
     let mut notes = voltage.notes.clone();
     if let Some(why) = run.short {
-        notes.push(format!(
-            "{NAME} on {samples} samples: {why}; this is the best feasible profile found, not a certified minimum"
-        ));
+        notes.push(stopped_short(NAME, samples, &why));
     }
     // The least lossy profile at (nearly) that peak.
     let peak = bus_peak(&phi);

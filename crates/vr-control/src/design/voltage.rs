@@ -200,23 +200,42 @@ pub fn min_voltage<M: MagneticModel>(
     options: &SlpOptions,
 ) -> Result<SampledProfile> {
     let grid = Grid::new(motor, torque, speed, samples)?;
-    let (mut phi, mut notes) = min_voltage_on(motor, &grid, torque, speed, options, true)?;
+    let classics = super::classic::candidates(motor, &grid, torque);
+    min_voltage_with(motor, &grid, torque, speed, options, &classics)
+}
+
+/// [`min_voltage`] on `grid`, with the classic shapes of its scan already made (`classics`).
+pub(crate) fn min_voltage_with<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    torque: f64,
+    speed: f64,
+    options: &SlpOptions,
+    classics: &[Vec<f64>],
+) -> Result<SampledProfile> {
+    let (mut phi, mut notes) = min_voltage_on(motor, grid, torque, speed, options, Some(classics))?;
     if options.polish_loss {
-        polish(motor, &grid, &mut phi, torque, POLISH_SLACK_FINE);
+        polish(motor, grid, &mut phi, torque, POLISH_SLACK_FINE);
     }
     notes.dedup();
     Ok(SampledProfile { notes, ..grid.profile(STRATEGY, torque, speed, phi) })
 }
 
+/// The note of a design that stopped short of its tolerance.
+pub(crate) fn stopped_short(strategy: &str, samples: usize, why: &str) -> String {
+    format!("{strategy} on {samples} samples: {why}; this is the best feasible profile found, not a certified minimum")
+}
+
 /// The minimum peak on `grid` (not polished at this level), with the notes of a descent that
-/// stopped short; `baselines` adds the classic shapes' check (the top level only).
+/// stopped short; `baselines` (the top level only) are the classic shapes it is checked against and
+/// restarted from, and add the bisection.
 fn min_voltage_on<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
     torque: f64,
     speed: f64,
     options: &SlpOptions,
-    baselines: bool,
+    baselines: Option<&[Vec<f64>]>,
 ) -> Result<(Vec<f64>, Vec<String>)> {
     let lim = grid.flux_limit;
     grid.check_feasible(STRATEGY, torque)?;
@@ -229,7 +248,7 @@ fn min_voltage_on<M: MagneticModel>(
     let mut from_coarse = None;
     if coarse >= COARSEST {
         let cg = Grid::new(motor, torque, speed, coarse)?;
-        let (mut c, n) = min_voltage_on(motor, &cg, torque, speed, options, false)?;
+        let (mut c, n) = min_voltage_on(motor, &cg, torque, speed, options, None)?;
         notes.extend(n);
         // Always polished: the finer grids' LPs would otherwise drift to any vertex at the same
         // peak, and the loss would jump about with the torque.
@@ -245,15 +264,14 @@ fn min_voltage_on<M: MagneticModel>(
         None => (feasible_start(motor, grid, torque)?, options.initial_trust * lim),
     };
     let mut run = slp(motor, grid, start, torque, Peak::BackEmf, options, squared, trust);
-    if baselines {
-        let cands = super::classic::candidates(motor, grid, torque);
-        if let Some(c) = cands.into_iter().min_by(|a, b| central_difference(a).total_cmp(&central_difference(b))) {
-            if central_difference(&c) < central_difference(&run.phi) {
+    if let Some(classics) = baselines {
+        if let Some(c) = classics.iter().min_by(|a, b| central_difference(a).total_cmp(&central_difference(b))) {
+            if central_difference(c) < central_difference(&run.phi) {
                 let again = slp(motor, grid, c.clone(), torque, Peak::BackEmf, options, true, 0.01 * lim);
-                let best = if central_difference(&again.phi) <= central_difference(&c) {
+                let best = if central_difference(&again.phi) <= central_difference(c) {
                     again
                 } else {
-                    Slp { phi: c, short: again.short }
+                    Slp { phi: c.clone(), short: again.short }
                 };
                 if central_difference(&best.phi) < central_difference(&run.phi) {
                     run = best;
@@ -262,7 +280,7 @@ fn min_voltage_on<M: MagneticModel>(
         }
     }
     let mut phi = run.phi;
-    if baselines {
+    if baselines.is_some() {
         let (p, gap) = descend(motor, grid, phi, torque, CERTIFY);
         phi = p;
         if gap > CERTIFY {
@@ -274,13 +292,9 @@ fn min_voltage_on<M: MagneticModel>(
                  {:.2} % lower was found, but the bisection could not prove a bound closer than that",
                 100.0 * gap
             ));
-        } else if !grid.linear_in_flux_squared() {
-            // Global for the convex problem about this profile: the model's torque is linearized there.
         }
     } else if let Some(why) = run.short {
-        notes.push(format!(
-            "{STRATEGY} on {samples} samples: {why}; this is the best feasible profile found, not a certified minimum"
-        ));
+        notes.push(stopped_short(STRATEGY, samples, &why));
     }
     Ok((phi, notes))
 }
