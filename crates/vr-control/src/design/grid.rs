@@ -112,9 +112,10 @@ impl<'a> Grid<'a> {
         Ok(())
     }
     /// Make every group deliver exactly `torque`: the torques of the phases that can give more (a
-    /// positive torque and a positive capacity) are scaled together, those reaching their capacity
-    /// held there, the others taking the rest, and their fluxes follow exactly. The other phases
-    /// (negative torque, or past alignment where the torque changes sign with the flux) keep their
+    /// positive torque, at most the positive capacity) are scaled together, those reaching their
+    /// capacity held there, the others taking the rest, and their fluxes follow exactly. The other phases
+    /// (negative torque, past alignment where the torque changes sign with the flux, or above the
+    /// torque at the cap where a table's torque is not monotone in the flux) keep their
     /// flux, unless the first cannot make up for them even at their capacity: then those are held at
     /// capacity and the others' fluxes are scaled down together until the group's torque is exact (a
     /// bisection on the factor, where the torque is monotone in it: the separable model), or reduced
@@ -131,7 +132,9 @@ impl<'a> Grid<'a> {
             for i in self.group(g) {
                 phi[i] = phi[i].clamp(0.0, self.cap[i]);
                 let v = self.torque(i, phi[i]);
-                if v > 0.0 && self.capacity[i] > 0.0 {
+                // Only a torque the inverse reaches can be scaled: positive, and not above the
+                // torque at the cap (a noisy table's torque may peak below its cap near alignment).
+                if v > 0.0 && self.capacity[i] > 0.0 && v <= self.capacity[i] {
                     t.push((i, v));
                 } else {
                     others.push((i, phi[i]));
