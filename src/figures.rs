@@ -114,3 +114,26 @@ pub fn design_with_figures(
     let figures = ProfileFigures::of(motor, &profile, speed, jump, seconds);
     Ok((profile, figures))
 }
+
+/// The best classic shape of the design scan at `point` by `objective`
+/// ([`vr_control::design::best_classic`]), reported as `vrd profile --json` does, with the same jump
+/// check (the same shape, overlap and turn-on on twice the samples). `None` when no shape carries
+/// the torque (or fits under the bus).
+pub fn best_classic_with_figures(
+    motor: &Motor<Magnetics>,
+    point: &DesignPoint,
+    objective: vr_control::design::ClassicObjective,
+    speed: Option<f64>,
+) -> vr_control::Result<Option<(SampledProfile, ProfileFigures)>> {
+    let t0 = Instant::now();
+    let found = vr_control::design::best_classic(motor, point.torque, point.speed, point.samples, objective)?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let Some((profile, shape, options)) = found else { return Ok(None) };
+    // The jump check of `has_jump`: the same shape on twice, then four times the samples.
+    let refined = |k: usize| vr_control::design::classic(motor, shape, point.torque, k * point.samples, &options);
+    let (fine, finer) = (refined(2)?, refined(4)?);
+    let jump =
+        point.speed != 0.0 && vr_control::design::jumps(&profile, &fine) && vr_control::design::jumps(&fine, &finer);
+    let figures = ProfileFigures::of(motor, &profile, speed, jump, seconds);
+    Ok(Some((profile, figures)))
+}

@@ -85,7 +85,8 @@ fn table_shows(out: &str, header: &str, rows: &[Value], loss: usize) {
     for r in rows {
         let s = r["strategy"].as_str().unwrap();
         let line = out.lines().find(|l| l.starts_with(&format!("{s} "))).unwrap_or_else(|| panic!("{s}: {out}"));
-        let cells: Vec<&str> = line.split_whitespace().collect();
+        // The cells after the strategy's own words (a scan's best shape is named in several).
+        let cells: Vec<&str> = line.split_whitespace().skip(s.split_whitespace().count() - 1).collect();
         assert_eq!(cells[loss], format!("{:.2}", r["mean_copper_loss_w"].as_f64().unwrap()), "{line}");
         assert_eq!(cells[loss + 1], cell(&r["peak_voltage_v"]), "{line}");
         assert_eq!(cells[loss + 2], cell(&r["peak_bus_voltage_v"]), "{line}");
@@ -134,8 +135,28 @@ fn compare_rows_are_those_of_vrd_profile_at_the_same_point() {
         let v = json(&[&args[..], &["300", "--json"]].concat());
         let rows = v["profiles"].as_array().unwrap();
         assert!(rows.len() >= 3, "{motor}: {v}");
+        let row = |name: &str| rows.iter().find(|r| r["strategy"].as_str().is_some_and(|s| s.starts_with(name)));
+        let figure = |name: &str, key: &str| row(name).and_then(|r| r[key].as_f64());
+        // The best classic shapes of the scan: min-voltage's back-EMF peak and speed-scheduled's
+        // loss are at most theirs.
+        if let (Some(c), Some(v)) = (figure("best back-EMF", "peak_voltage_v"), figure("min-voltage", "peak_voltage_v"))
+        {
+            assert!(v <= c * (1.0 + 1e-6), "{motor}: min-voltage {v} V above the best classic shape's {c} V");
+        }
+        if let (Some(c), Some(v)) =
+            (figure("best fitting", "mean_copper_loss_w"), figure("speed-scheduled", "mean_copper_loss_w"))
+        {
+            assert!(
+                v <= c * (1.0 + 1e-6),
+                "{motor}: speed-scheduled {v} W above the best fitting classic shape's {c} W"
+            );
+            within_bus(row("best fitting").unwrap(), 300.0, &format!("{motor} compare best fitting"));
+        }
         for r in rows {
             let s = r["strategy"].as_str().unwrap();
+            if s.starts_with("best ") {
+                continue; // a scan's shape at its own overlap and turn-on: no `vrd profile` row to match
+            }
             same_figures(r, &profile(motor, s, torque, speed, 120, 300.0), &format!("{motor} compare {s}"));
             if s == "speed-scheduled" {
                 within_bus(r, 300.0, &format!("{motor} compare"));

@@ -153,3 +153,34 @@ fn speed_scheduled_loss_is_continuous_and_non_decreasing_in_speed() {
         assert!(pair[1] <= pair[0] * 1.05, "{losses:?}");
     }
 }
+
+/// A closed loop at the motor's own bus: the shipped 8/6 at 10 % of its rated speed under 24 V (its
+/// rated bus is 298 V), the minimum-peak-voltage profiles on its flux map. The bus is tight: the
+/// profile needs more than half of it (ohmic drop included). The inner loop runs out of bus only
+/// while it builds the flux up from zero, the mean torque is the command, and the torque ripple is
+/// that of the loop's own switching.
+#[test]
+fn a_closed_loop_at_the_motors_own_bus_is_ripple_free_within_its_pwm_ripple() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let path = root.join("examples/configs/srm-8-6-tight-bus.ron");
+    let file = vr_drive::tables::read_drive_file(&path).unwrap();
+    let bus = 24.0;
+    // What the design needs of the bus at this speed: the profile at the top level, 16 N·m.
+    let motor = vr_drive::tables::load_motor(&root.join("examples/motors/srm-8-6.ron")).unwrap();
+    let speed = 7.854;
+    let profile = vr_drive::control::design::min_voltage(&motor, 16.0, speed, 240, &Default::default()).unwrap();
+    let needed = profile.metrics(&motor, speed).peak_bus_voltage_v;
+    assert!(needed > 0.5 * bus && needed < bus, "the profile needs {needed} V of the {bus} V bus");
+    let mut drive = vr_drive::tables::build_drive(&path, file).unwrap();
+    let (s, _) = drive.run(None).unwrap();
+    // Only the first periods, which build the flux up from zero, may use the whole bus.
+    assert!(s.saturated_percent < 0.5, "the loop ran out of bus: {s:?}");
+    assert!((s.torque_mean - 10.0).abs() < 5e-4 * 10.0, "mean torque {}", s.torque_mean);
+    assert!(
+        s.torque_ripple_pp <= 1.1 * s.torque_ripple_expected_pp,
+        "ripple {} N·m p-p against the loop's own switching {} N·m p-p",
+        s.torque_ripple_pp,
+        s.torque_ripple_expected_pp
+    );
+    assert!(s.energy_residual_percent.abs() < 1e-4, "{s:?}");
+}

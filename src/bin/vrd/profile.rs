@@ -75,6 +75,25 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
                 }
             }
         }
+        // The best classic shapes of the scan the voltage-limited designs are checked against, by
+        // each of their objectives.
+        use vr_control::design::ClassicObjective;
+        for (objective, label) in [
+            (ClassicObjective::BackEmf, "best back-EMF"),
+            (ClassicObjective::BusPeak, "best bus"),
+            (ClassicObjective::LossUnderBus(bus), "best fitting"),
+        ] {
+            match vr_drive::figures::best_classic_with_figures(&motor, &point, objective, Some(speed)) {
+                Ok(Some((_, mut f))) => {
+                    f.strategy = format!("{label} {}", f.strategy);
+                    rows.push(f);
+                }
+                Ok(None) => {
+                    refused.push(serde_json::json!({"strategy": label, "error": "no classic shape of the scan fits"}))
+                }
+                Err(e) => refused.push(serde_json::json!({"strategy": label, "error": e.to_string()})),
+            }
+        }
         if args.json {
             let inputs = serde_json::json!({
                 "motor": a.motor.display().to_string(), "torque": a.torque, "speed": speed,
@@ -85,7 +104,7 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
             let tu = motor.geometry().kind().torque_unit();
             println!("{} at {} {tu}, speed {speed}, bus {bus} V, {} samples", motor.name(), a.torque, a.samples);
             println!(
-                "{:16} {:>12} {} {:>10} {:>12} {:>10} {:>9}",
+                "{:26} {:>12} {} {:>10} {:>12} {:>10} {:>9}",
                 "strategy",
                 "loss (W)",
                 peak_header(),
@@ -96,7 +115,7 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
             );
             for r in &rows {
                 println!(
-                    "{:16} {:12.2} {} {:10.2} {:12.2e} {:10.4} {:9.4}",
+                    "{:26} {:12.2} {} {:10.2} {:12.2e} {:10.4} {:9.4}",
                     r.strategy,
                     r.mean_copper_loss_w,
                     peak_cells(r),

@@ -164,6 +164,67 @@ fn shaped(
 /// shift, 24 turn-ons per step and each overlap's best turn-on), where it carries `torque`: the
 /// baselines the voltage-limited designs start from and are checked against.
 pub(crate) fn candidates<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque: f64) -> Vec<Vec<f64>> {
+    scan(motor, grid, torque).into_iter().map(|c| c.flux).collect()
+}
+
+/// One classic shape of the scan: its shape, overlap (fraction of the phase shift), turn-on and fluxes.
+struct Candidate {
+    shape: ClassicShape,
+    overlap_fraction: f64,
+    turn_on: f64,
+    flux: Vec<f64>,
+}
+
+/// What the best classic shape of a scan is best at ([`best_classic`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ClassicObjective {
+    /// The least back-EMF peak `w max |dPhi/dx|` (what min-voltage minimizes).
+    BackEmf,
+    /// The least bus peak `max |w dPhi/dx + r i|` (what min-bus-voltage minimizes).
+    BusPeak,
+    /// The least copper loss among the shapes whose bus peak fits under this bus (V) (what
+    /// speed-scheduled minimizes).
+    LossUnderBus(f64),
+}
+
+/// The best classic shape of the scan the voltage-limited designs are checked against (every
+/// shape at the overlaps 0.1 to 1 of the phase shift and 25 turn-ons each) at `torque` and `speed`
+/// on `samples` samples, by `objective`; `None` when no shape carries the torque (or, for
+/// [`ClassicObjective::LossUnderBus`], fits under the bus). Its note names the shape's overlap and
+/// turn-on; [`classic`] with the shape and options returned gives the same profile.
+pub fn best_classic<M: MagneticModel>(
+    motor: &Motor<M>,
+    torque: f64,
+    speed: f64,
+    samples: usize,
+    objective: ClassicObjective,
+) -> Result<Option<(SampledProfile, ClassicShape, ClassicOptions)>> {
+    let grid = Grid::new(motor, torque, speed, samples)?;
+    let all = scan(motor, &grid, torque);
+    let bus = |p: &[f64]| super::scheduled::peak_bus_voltage(motor, &grid, speed, p);
+    let loss = |p: &[f64]| super::mean_loss(motor, &grid, p);
+    let cost = |c: &Candidate| -> f64 {
+        match objective {
+            ClassicObjective::BackEmf => super::voltage::central_difference(&c.flux),
+            ClassicObjective::BusPeak => bus(&c.flux),
+            ClassicObjective::LossUnderBus(v) if bus(&c.flux) <= v => loss(&c.flux),
+            ClassicObjective::LossUnderBus(_) => f64::INFINITY,
+        }
+    };
+    let best = all.into_iter().map(|c| (cost(&c), c)).filter(|(v, _)| v.is_finite()).min_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(best.map(|(_, c)| {
+        let name = super::Strategy::Classic(c.shape).cli_name();
+        let mut p = grid.profile(name, torque, speed, c.flux);
+        p.notes.push(format!(
+            "the best classic shape of the scan: {name} at an overlap of {} of the phase shift, turn-on {:.6}",
+            c.overlap_fraction, c.turn_on
+        ));
+        (p, c.shape, ClassicOptions { turn_on: Some(c.turn_on), overlap_fraction: c.overlap_fraction })
+    }))
+}
+
+/// The scan of [`candidates`], each with its shape, overlap and turn-on.
+fn scan<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque: f64) -> Vec<Candidate> {
     const OVERLAPS: [f64; 9] = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0];
     const TURN_ONS: usize = 24;
     let mut out = Vec::new();
@@ -178,8 +239,8 @@ pub(crate) fn candidates<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque
             for shape in
                 [ClassicShape::Linear, ClassicShape::Cubic, ClassicShape::Sinusoidal, ClassicShape::Exponential]
             {
-                if let Ok(phi) = shaped(grid, shape, ov, on, torque) {
-                    out.push(phi);
+                if let Ok(flux) = shaped(grid, shape, ov, on, torque) {
+                    out.push(Candidate { shape, overlap_fraction: ov, turn_on: on, flux });
                 }
             }
         }

@@ -86,7 +86,7 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
         // (y + 1, 2 s, y - 1) in the cone: s² <= y.
         base.soc([(vec![(k, -1.0)], 1.0), (vec![(n + k, -2.0)], 0.0), (vec![(k, -1.0)], -1.0)]);
     }
-    base.tolerance = 1e-9;
+    base.tolerance = 1e-8;
     let loss_of = |y: &[f64]| {
         let phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
         mean_loss(motor, grid, &phi)
@@ -170,4 +170,67 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
     // Remove the solver's last 1e-9 of torque error (a scaling per group, far below the slope margin).
     grid.project(&mut phi, torque);
     Ok(Some(phi))
+}
+
+/// One minimum-peak problem (29)-(36) in `y = Phi²`, solved as a single convex program.
+///
+/// The slope bound `|Phi_a - Phi_b| <= E/2` reads `y_a <= y_b + E sqrt(y_b) + E²/4` (see the
+/// module). In `u = E²` the middle term is the geometric mean `sqrt(u y_b)`, which is concave in
+/// `(u, y_b)` jointly: with `t_b² <= u y_b` (a rotated second-order cone) each bound is the linear
+/// row `y_a - y_b - t_b - u/4 <= 0`, exact because it only loosens as `t_b` grows. Minimizing `u`
+/// over that set is convex; with the torque rows linear in `y` (the separable model, eq. 11b) it is
+/// the whole problem, and its solution is the global minimum peak. For any other model the torque
+/// rows are linearized about `about` and `trust` (flux units) bounds the step.
+///
+/// `scale` (Wb per sample, a peak of the order of the solution's) keeps the solver's variables of
+/// order one. Returns the fluxes and the predicted peak `E`, or `None` when no profile meets the
+/// (linearized) rows.
+pub(crate) fn min_peak_convex(
+    grid: &Grid,
+    about: &[f64],
+    torque: f64,
+    trust: Option<f64>,
+    scale: f64,
+) -> std::result::Result<Option<(Vec<f64>, f64)>, String> {
+    let n = grid.n;
+    // Variables: [y_0..y_{N-1}, t_0..t_{N-1}, w], u = s w with s = scale², t = sqrt(s) t'.
+    let s = scale * scale;
+    let rs = scale;
+    let w = 2 * n;
+    let mut qp = Problem::new(2 * n + 1);
+    for k in 0..n {
+        let (a, b) = ((k + 1) % n, k);
+        // y_a - y_b - sqrt(s) t'_b - s w / 4 <= 0, and a, b swapped.
+        qp.le(vec![(a, 1.0), (b, -1.0), (n + b, -rs), (w, -0.25 * s)], 0.0);
+        qp.le(vec![(b, 1.0), (a, -1.0), (n + a, -rs), (w, -0.25 * s)], 0.0);
+    }
+    let lin = grid.linearize(about);
+    for g in 0..grid.k {
+        let (row, rhs) = grid.torque_row_squared(&lin, about, g, torque);
+        qp.eq(row, rhs);
+    }
+    let floor = 1e-3 * grid.flux_limit;
+    for (k, &f) in about.iter().enumerate() {
+        let cap2 = grid.cap[k] * grid.cap[k];
+        let (mut lo, mut hi) = (0.0, cap2);
+        if let Some(trust) = trust {
+            let y = f * f;
+            let width = 2.0 * f.max(floor) * trust;
+            lo = (y - width).max(0.0);
+            hi = (y + width).min(cap2);
+        }
+        qp.le(vec![(k, 1.0)], hi);
+        if lo > 0.0 {
+            qp.le(vec![(k, -1.0)], -lo);
+        }
+        // (w + y, 2 t', w - y) in the cone: t'² <= w y (and so y, w >= 0).
+        qp.soc([(vec![(w, -1.0), (k, -1.0)], 0.0), (vec![(n + k, -2.0)], 0.0), (vec![(w, -1.0), (k, 1.0)], 0.0)]);
+    }
+    qp.q[w] = 1.0;
+    // The peak to 1e-8 of itself: far inside the 1e-3 to which a design's minimum is certified.
+    qp.tolerance = 1e-8;
+    Ok(qp.solve_or_infeasible()?.map(|x| {
+        let phi = x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, c * c).sqrt()).collect();
+        (phi, scale * x[w].max(0.0).sqrt())
+    }))
 }

@@ -84,6 +84,12 @@ impl<'a> Grid<'a> {
     pub fn flux_for(&self, n: usize, tau: f64) -> f64 {
         self.kernel.flux_for(n, tau, self.cap[n], self.capacity[n])
     }
+    /// The flux at sample `n` that gives the torque share `tau`, reached from the flux `from`
+    /// (torque `at`) by the least move ([`Kernel::flux_near`]).
+    #[inline]
+    pub fn flux_near(&self, n: usize, tau: f64, from: f64, at: f64) -> f64 {
+        self.kernel.flux_near(n, tau, self.cap[n], self.capacity[n], from, at)
+    }
     /// Torque of group `g` with fluxes `phi`.
     pub fn group_torque(&self, phi: &[f64], g: usize) -> f64 {
         self.group(g).map(|i| self.torque(i, phi[i])).sum()
@@ -125,9 +131,11 @@ impl<'a> Grid<'a> {
         let mut ok = true;
         let mut t = Vec::with_capacity(self.p);
         let mut others = Vec::with_capacity(self.p);
+        let mut from = Vec::with_capacity(self.p);
         for g in 0..self.k {
             t.clear();
             others.clear();
+            from.clear();
             let mut fixed = 0.0;
             for i in self.group(g) {
                 phi[i] = phi[i].clamp(0.0, self.cap[i]);
@@ -136,6 +144,7 @@ impl<'a> Grid<'a> {
                 // torque at the cap (a noisy table's torque may peak below its cap near alignment).
                 if v > 0.0 && self.capacity[i] > 0.0 && v <= self.capacity[i] {
                     t.push((i, v));
+                    from.push((phi[i], v));
                 } else {
                     others.push((i, phi[i]));
                     fixed += v;
@@ -144,8 +153,8 @@ impl<'a> Grid<'a> {
             let room: f64 = t.iter().map(|(i, _)| self.capacity[*i]).sum();
             if room >= torque - fixed {
                 self.share_out(&mut t, torque - fixed);
-                for (i, v) in &t {
-                    phi[*i] = self.flux_for(*i, *v);
+                for ((i, v), (f, a)) in t.iter().zip(&from) {
+                    phi[*i] = self.flux_near(*i, *v, *f, *a);
                 }
             } else if self.linear_in_flux_squared() {
                 // The others' torque at a fraction `b` of their flux (monotone for this model).
@@ -172,8 +181,8 @@ impl<'a> Grid<'a> {
                     *v = self.capacity[*i];
                 }
                 self.share_out(&mut t, torque - fixed);
-                for (i, v) in &t {
-                    phi[*i] = self.flux_for(*i, *v);
+                for ((i, v), (f, a)) in t.iter().zip(&from) {
+                    phi[*i] = self.flux_near(*i, *v, *f, *a);
                 }
             } else {
                 // Even at capacity the first cannot make up for the others: reduce the others' flux
@@ -189,8 +198,8 @@ impl<'a> Grid<'a> {
                     }
                 }
                 self.share_out(&mut t, torque - fixed);
-                for (i, v) in &t {
-                    phi[*i] = self.flux_for(*i, *v);
+                for ((i, v), (f, a)) in t.iter().zip(&from) {
+                    phi[*i] = self.flux_near(*i, *v, *f, *a);
                 }
             }
             let sum = self.group_torque(phi, g);

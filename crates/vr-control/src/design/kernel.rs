@@ -22,6 +22,16 @@ pub(crate) trait Kernel {
     /// The flux in `[0, cap]` at which the phase at sample `n` gives torque `tau`; 0 for `tau <= 0`,
     /// the cap for `tau` at or above the capacity.
     fn flux_for(&self, n: usize, tau: f64, cap: f64, capacity: f64) -> f64;
+    /// The flux in `[0, cap]` at which the phase at sample `n` gives torque `tau`, found from the
+    /// phase's present flux `from` (torque `at`): on the side of `from` where the torque moves
+    /// towards `tau` (`[from, cap]` to give more, `[0, from]` to give less), and from `from`. Where
+    /// a table's torque is not monotone in the flux (near the unaligned and aligned positions,
+    /// from noise in the table), several fluxes give the same torque; this is the one the phase
+    /// reaches by moving its flux the least way, so that a projected profile stays continuous.
+    fn flux_near(&self, n: usize, tau: f64, cap: f64, capacity: f64, from: f64, at: f64) -> f64 {
+        let _ = (from, at);
+        self.flux_for(n, tau, cap, capacity)
+    }
     /// True when the torque is exactly `Phi² h(x)`: linear in `Phi²`, so that the designs' problems
     /// in `Phi²` are convex and their solutions global.
     fn linear_in_flux_squared(&self) -> bool;
@@ -72,16 +82,84 @@ impl<M: MagneticModel> Kernel for GeneralKernel<'_, M> {
         (m.torque(self.x[n], b) - m.torque(self.x[n], a)) / (b - a)
     }
     fn flux_for(&self, n: usize, tau: f64, cap: f64, capacity: f64) -> f64 {
-        let (m, x) = (self.motor.magnetics(), self.x[n]);
         if !(tau > 0.0) || !(capacity > 0.0) {
             return 0.0;
         }
         if tau >= capacity {
             return cap;
         }
-        let (mut lo, mut hi) = (0.0, cap);
         // Start from the square-root law between 0 and the cap.
-        let mut phi = cap * (tau / capacity).sqrt();
+        self.invert(n, tau, 0.0, cap, cap * (tau / capacity).sqrt(), capacity)
+    }
+    fn flux_near(&self, n: usize, tau: f64, cap: f64, capacity: f64, from: f64, at: f64) -> f64 {
+        if !(tau > 0.0) || !(capacity > 0.0) {
+            return 0.0;
+        }
+        if tau >= capacity {
+            return cap;
+        }
+        let from = from.clamp(0.0, cap);
+        // Walk from `from` the way the local slope says the torque moves towards `tau`, in steps
+        // that double, to the first crossing; bracket it and invert there. T(0) = 0 < tau <= T(cap)
+        // = capacity, so walking to an end that does not cross leaves the other way, which does.
+        let slope = self.dtorque(n, from);
+        let up = if slope != 0.0 { (tau > at) == (slope > 0.0) } else { tau > at };
+        let mut step = ((tau - at).abs() / slope.abs().max(1e-12)).clamp(1e-9 * cap, cap);
+        let (mut a, mut ta) = (from, at);
+        for _ in 0..64 {
+            let b = if up { (a + step).min(cap) } else { (a - step).max(0.0) };
+            let tb = self.torque(n, b);
+            if (ta - tau) * (tb - tau) <= 0.0 {
+                let (below, above) = if ta <= tb { (a, b) } else { (b, a) };
+                return self.invert_bracket(n, tau, below, above, a, capacity);
+            }
+            if b == cap || b == 0.0 {
+                break;
+            }
+            (a, ta) = (b, tb);
+            step *= 2.0;
+        }
+        // The walk reached an end without crossing: the side from `from` that holds a root.
+        if at <= tau {
+            self.invert(n, tau, from, cap, from, capacity)
+        } else {
+            self.invert(n, tau, 0.0, from, from, capacity)
+        }
+    }
+    fn linear_in_flux_squared(&self) -> bool {
+        false
+    }
+}
+
+impl<M: MagneticModel> GeneralKernel<'_, M> {
+    /// The flux between `below` (torque at most `tau`) and `above` (at least `tau`), in either
+    /// order of flux, with torque `tau`.
+    fn invert_bracket(&self, n: usize, tau: f64, below: f64, above: f64, phi: f64, scale: f64) -> f64 {
+        if below <= above {
+            return self.invert(n, tau, below, above, phi, scale);
+        }
+        // Torque falling with the flux across the bracket: bisect on the sign.
+        let (mut a, mut b) = (above, below); // a < b, T(a) >= tau >= T(b)
+        for _ in 0..100 {
+            let m = 0.5 * (a + b);
+            if b - a <= 1e-15 * b.max(1e-300) {
+                break;
+            }
+            if self.torque(n, m) >= tau {
+                a = m;
+            } else {
+                b = m;
+            }
+        }
+        0.5 * (a + b)
+    }
+    /// The flux in `[lo, hi]` (`T(lo) <= tau <= T(hi)`) with torque `tau`, by Newton from `phi`
+    /// safeguarded by bisection; `scale` is the torque the tolerance is relative to.
+    fn invert(&self, n: usize, tau: f64, mut lo: f64, mut hi: f64, phi: f64, scale: f64) -> f64 {
+        let (m, x) = (self.motor.magnetics(), self.x[n]);
+        let cap = hi.max(1e-300);
+        let capacity = scale;
+        let mut phi = if phi >= lo && phi <= hi { phi } else { 0.5 * (lo + hi) };
         for _ in 0..100 {
             let t = m.torque(x, phi) - tau;
             if t > 0.0 {
@@ -101,9 +179,6 @@ impl<M: MagneticModel> Kernel for GeneralKernel<'_, M> {
             phi = next;
         }
         phi
-    }
-    fn linear_in_flux_squared(&self) -> bool {
-        false
     }
 }
 

@@ -13,7 +13,7 @@ mod lp;
 pub(crate) mod scheduled;
 mod voltage;
 
-pub use classic::{classic, ClassicOptions, ClassicShape};
+pub use classic::{best_classic, classic, ClassicObjective, ClassicOptions, ClassicShape};
 pub use copper::min_copper;
 pub use scheduled::{min_bus_voltage, speed_scheduled, ScheduledFamily};
 pub use voltage::{min_voltage, SlpOptions};
@@ -114,9 +114,10 @@ pub fn design<M: MagneticModel>(motor: &Motor<M>, strategy: Strategy, point: &De
 /// Whether `profile`, designed by `strategy` at `point`, has a jump or an infinite slope, so that its
 /// peak voltage is a grid artifact (it grows without bound as the samples are refined, and no speed
 /// above zero is really within any bus). Min-voltage, speed-scheduled and min-bus-voltage bound
-/// their slope; the others are designed again on twice the samples: a smooth profile keeps its peak
-/// slope (to second order), a jump doubles it, a square-root edge (`sqrt(T / h)` where `h` vanishes)
-/// multiplies it by 1.41.
+/// their slope; the others are designed again on twice and four times the samples: a smooth profile
+/// keeps its peak slope (to second order), a jump doubles it at every refinement, a square-root edge
+/// (`sqrt(T / h)` where `h` vanishes) multiplies it by 1.41; a steep edge the grid does not resolve
+/// grows at the first refinement only.
 pub fn has_jump<M: MagneticModel>(
     motor: &Motor<M>,
     strategy: Strategy,
@@ -127,7 +128,16 @@ pub fn has_jump<M: MagneticModel>(
         return Ok(false);
     }
     let fine = design(motor, strategy, &DesignPoint { samples: 2 * point.samples, ..*point })?;
-    Ok(jumps(profile, &fine))
+    if !jumps(profile, &fine) {
+        return Ok(false);
+    }
+    // A steep but finite slope that the coarse grid does not resolve also grows at the first
+    // refinement; it stops growing at the next, where a jump or a square-root edge goes on.
+    if 4 * point.samples > MAX_SAMPLES {
+        return Ok(true);
+    }
+    let finer = design(motor, strategy, &DesignPoint { samples: 4 * point.samples, ..*point })?;
+    Ok(jumps(&fine, &finer))
 }
 
 /// `fine` (twice the samples of `coarse`) has a peak slope 20 % larger or more: unbounded.

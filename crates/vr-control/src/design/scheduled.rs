@@ -110,11 +110,27 @@ fn fit_under_bus<M: MagneticModel>(
     bus_voltage_v: f64,
     options: &SlpOptions,
 ) -> Result<Option<Vec<f64>>> {
-    for margin in [1e-5, 1e-4, 1e-3] {
+    fit_under_bus_with(motor, grid, start, torque, speed, bus_voltage_v, options, &[1e-5, 1e-4, 1e-3], 8)
+}
+
+/// [`fit_under_bus`] with the margins below the bus to try and the rounds of currents per margin.
+#[allow(clippy::too_many_arguments)]
+fn fit_under_bus_with<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    start: &[f64],
+    torque: f64,
+    speed: f64,
+    bus_voltage_v: f64,
+    options: &SlpOptions,
+    margins: &[f64],
+    rounds: usize,
+) -> Result<Option<Vec<f64>>> {
+    for &margin in margins {
         let mut hi = currents(motor, grid, start);
         let mut lo = hi.clone();
         let mut from = start.to_vec();
-        for _ in 0..8 {
+        for _ in 0..rounds {
             let Some(budget) = budget(motor, grid, speed, bus_voltage_v * (1.0 - margin), &hi, &lo) else {
                 break;
             };
@@ -157,7 +173,11 @@ pub fn min_bus_voltage<M: MagneticModel>(
         .unwrap_or(&voltage.flux_wb)
         .clone();
     let lim = grid.flux_limit;
-    let run = slp(motor, &grid, start.clone(), torque, Peak::Bus { speed }, options, true, 0.01 * lim);
+    // The bus LP's rows are linearized in both the slope and the ohmic drop: its steps are short
+    // and the last of 200 gain about 1 % of the peak on the 8/6 flux map (13.94 V after 40, 13.80 V
+    // after 200): 40 of them, and the note below says what is left.
+    let bus_options = SlpOptions { max_iterations: options.max_iterations.min(BUS_ITERATIONS), ..*options };
+    let run = slp(motor, &grid, start.clone(), torque, Peak::Bus { speed }, &bus_options, true, 0.01 * lim);
     let mut phi = if bus_peak(&run.phi) <= bus_peak(&start) { run.phi } else { start };
     let mut notes = voltage.notes.clone();
     if let Some(why) = run.short {
@@ -165,13 +185,19 @@ pub fn min_bus_voltage<M: MagneticModel>(
     }
     // The least lossy profile at (nearly) that peak.
     let peak = bus_peak(&phi);
-    if let Some(p) = fit_under_bus(motor, &grid, &phi, torque, speed, peak * (1.0 + 1e-3), options)? {
+    let polish = SlpOptions { max_iterations: options.max_iterations.min(POLISH_ITERATIONS), ..*options };
+    // One margin, three rounds of currents: a polish that does not fit at once is not worth more.
+    if let Some(p) = fit_under_bus_with(motor, &grid, &phi, torque, speed, peak * (1.0 + 1e-3), &polish, &[1e-4], 3)? {
         if super::mean_loss(motor, &grid, &p) < super::mean_loss(motor, &grid, &phi) {
             phi = p;
         }
     }
     Ok(SampledProfile { notes, ..grid.profile(NAME, torque, speed, phi) })
 }
+
+/// Most LPs of min-bus-voltage's descent, and QPs per round of its loss polish.
+const BUS_ITERATIONS: usize = 40;
+const POLISH_ITERATIONS: usize = 10;
 
 /// Phase current at each sample of a profile (A).
 fn currents<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> Vec<f64> {

@@ -20,7 +20,7 @@
 
 use vr_core::{MagneticModel, Motor};
 
-use super::convex::{min_loss_convex, SlopeBudget};
+use super::convex::{min_loss_convex, min_peak_convex, SlopeBudget};
 use super::lp::Problem;
 use super::{mean_loss, peak_difference, Grid};
 use crate::profile::SampledProfile;
@@ -109,6 +109,9 @@ pub(crate) struct Slp {
 
 /// LPs without a relative improvement of the tolerance before the loop counts as stalled.
 const STALL_WINDOW: usize = 25;
+/// Convex steps, and their relative improvement together, below which [`scp`] counts as stalled.
+const SCP_STALL_WINDOW: usize = 5;
+const SCP_STALL: f64 = 1e-3;
 
 /// Sequential LP on `peak` from the feasible `phi` (exact torque), in the fluxes (`squared` false:
 /// the torque linearized) or in `y = Phi²` (the slopes linearized). Never fails once started: when
@@ -186,6 +189,64 @@ pub(crate) fn slp<M: MagneticModel>(
     Slp { phi, short: Some(short) }
 }
 
+/// Sequential convex programming on the back-EMF peak from the feasible `phi` (exact torque): each
+/// step is [`min_peak_convex`], where the slope bounds are exact and only the torque rows are
+/// linearized (about the iterate, in `Phi²`), inside a trust region; its solution is projected onto
+/// the exact torque and accepted when the true peak falls. For the separable model one step from
+/// anywhere is the global minimum; for any other model the steps are long where the torque is
+/// nearly linear in `Phi²`, which is most of a profile. Never fails once started, like [`slp`].
+pub(crate) fn scp(grid: &Grid, mut phi: Vec<f64>, torque: f64, options: &SlpOptions, mut trust: f64) -> Slp {
+    let lim = grid.flux_limit;
+    let mut best = peak_difference(&phi);
+    let mut history = vec![best];
+    let mut last_predicted = f64::NAN;
+    for it in 0..options.max_iterations {
+        if trust < options.min_trust * lim {
+            return Slp { phi, short: None };
+        }
+        // Each step is a whole convex problem: five of them that gain less than 0.1 % of the peak
+        // together are a crawl along a curved constraint, which the bisection after it finishes.
+        if it >= SCP_STALL_WINDOW && history[it - SCP_STALL_WINDOW] - best <= SCP_STALL * best {
+            return Slp { phi, short: None };
+        }
+        let scale = best.max(1e-6 * lim);
+        let (cand, e_model) = match min_peak_convex(grid, &phi, torque, Some(trust), scale) {
+            Ok(Some(sol)) => sol,
+            Ok(None) | Err(_) if trust > 1e3 * options.min_trust * lim => {
+                trust *= 0.25;
+                history.push(best);
+                continue;
+            }
+            Ok(None) => return Slp { phi, short: None },
+            Err(reason) => return Slp { phi, short: Some(format!("its convex step could not be solved ({reason})")) },
+        };
+        let predicted = best - e_model;
+        last_predicted = predicted / best;
+        if predicted <= options.tolerance * best {
+            return Slp { phi, short: None };
+        }
+        let mut cand = cand;
+        if !grid.project(&mut cand, torque) {
+            trust *= 0.25;
+            history.push(best);
+            continue;
+        }
+        let e = peak_difference(&cand);
+        let ratio = (best - e) / predicted;
+        if ratio > 0.0 {
+            phi = cand;
+            best = e;
+        }
+        history.push(best);
+        trust = next_trust(trust, ratio, lim);
+    }
+    let short = format!(
+        "it stopped after {} convex steps with the last still predicting {:.2e} of the peak (tolerance {:.1e})",
+        options.max_iterations, last_predicted, options.tolerance
+    );
+    Slp { phi, short: Some(short) }
+}
+
 /// The minimum-peak-voltage profile at torque `torque`; `speed` only scales the reported voltage.
 ///
 /// Never worse than a classic shape: every classic shape at every overlap and turn-on of a scan
@@ -200,7 +261,9 @@ pub fn min_voltage<M: MagneticModel>(
     options: &SlpOptions,
 ) -> Result<SampledProfile> {
     let grid = Grid::new(motor, torque, speed, samples)?;
-    let classics = super::classic::candidates(motor, &grid, torque);
+    // The separable model's minimum is global (one convex problem): no classic shape can beat it.
+    let classics =
+        if grid.linear_in_flux_squared() { Vec::new() } else { super::classic::candidates(motor, &grid, torque) };
     min_voltage_with(motor, &grid, torque, speed, options, &classics)
 }
 
@@ -213,12 +276,31 @@ pub(crate) fn min_voltage_with<M: MagneticModel>(
     options: &SlpOptions,
     classics: &[Vec<f64>],
 ) -> Result<SampledProfile> {
-    let (mut phi, mut notes) = min_voltage_on(motor, grid, torque, speed, options, Some(classics))?;
+    let (mut phi, mut notes) = match global_min_peak(motor, grid, torque)? {
+        Some(phi) => (phi, Vec::new()),
+        None => min_voltage_on(motor, grid, torque, speed, options, Some(classics))?,
+    };
     if options.polish_loss {
         polish(motor, grid, &mut phi, torque, POLISH_SLACK_FINE);
     }
     notes.dedup();
     Ok(SampledProfile { notes, ..grid.profile(STRATEGY, torque, speed, phi) })
+}
+
+/// The separable model's minimum peak in one convex problem ([`min_peak_convex`]): global, so
+/// neither the sequential LPs nor the classic shapes add anything. `None` for any other model (or
+/// if the solver fails, which the sequential path then covers).
+fn global_min_peak<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque: f64) -> Result<Option<Vec<f64>>> {
+    if !grid.linear_in_flux_squared() {
+        return Ok(None);
+    }
+    grid.check_feasible(STRATEGY, torque)?;
+    let start = feasible_start(motor, grid, torque)?;
+    let scale = peak_difference(&start).max(1e-6 * grid.flux_limit);
+    match min_peak_convex(grid, &start, torque, None, scale) {
+        Ok(Some((mut phi, _))) => Ok(grid.project(&mut phi, torque).then_some(phi)),
+        _ => Ok(None),
+    }
 }
 
 /// The note of a design that stopped short of its tolerance.
@@ -248,8 +330,11 @@ fn min_voltage_on<M: MagneticModel>(
     let mut from_coarse = None;
     if coarse >= COARSEST {
         let cg = Grid::new(motor, torque, speed, coarse)?;
-        let (mut c, n) = min_voltage_on(motor, &cg, torque, speed, options, None)?;
-        notes.extend(n);
+        // A coarse grid only gives the finer one its start: a coarse descent cut short is no
+        // defect of the design (the finer grids' descent and bisection go on from it), nor is its
+        // note one of the result's.
+        let coarse_options = SlpOptions { max_iterations: options.max_iterations.min(COARSE_ITERATIONS), ..*options };
+        let (mut c, _) = min_voltage_on(motor, &cg, torque, speed, &coarse_options, None)?;
         // Always polished: the finer grids' LPs would otherwise drift to any vertex at the same
         // peak, and the loss would jump about with the torque.
         polish(motor, &cg, &mut c, torque, POLISH_SLACK);
@@ -263,11 +348,15 @@ fn min_voltage_on<M: MagneticModel>(
         Some(f) => (f, 0.01 * lim),
         None => (feasible_start(motor, grid, torque)?, options.initial_trust * lim),
     };
-    let mut run = slp(motor, grid, start, torque, Peak::BackEmf, options, squared, trust);
+    let mut run = if squared {
+        scp(grid, start, torque, options, trust)
+    } else {
+        slp(motor, grid, start, torque, Peak::BackEmf, options, false, trust)
+    };
     if let Some(classics) = baselines {
         if let Some(c) = classics.iter().min_by(|a, b| central_difference(a).total_cmp(&central_difference(b))) {
             if central_difference(c) < central_difference(&run.phi) {
-                let again = slp(motor, grid, c.clone(), torque, Peak::BackEmf, options, true, 0.01 * lim);
+                let again = scp(grid, c.clone(), torque, options, 0.01 * lim);
                 let best = if central_difference(&again.phi) <= central_difference(c) {
                     again
                 } else {
@@ -310,7 +399,10 @@ fn polish<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &mut Vec<f64>, t
         phi,
         torque,
         &SlopeBudget::uniform(grid.n, best * (1.0 + slack)),
-        POLISH_ITERATIONS,
+        // The separable model's loss is a polynomial in `Phi²` that the QP's second-order model
+        // meets to 1e-9 of the loss after one solve (RS-1410: a second solve gains 7e-8 W of
+        // 201.8 W); any other model's loss is followed to convergence.
+        if grid.linear_in_flux_squared() { 1 } else { POLISH_ITERATIONS },
         STRATEGY,
     ) {
         // The solver meets its cones to about 1e-6 of the slope: a little over the slack is its rounding.
@@ -364,6 +456,8 @@ pub(crate) fn descend<M: MagneticModel>(
 
 /// The coarsest grid of the coarse-to-fine solution (samples).
 const COARSEST: usize = 60;
+/// Most LPs on a coarse grid.
+const COARSE_ITERATIONS: usize = 60;
 
 /// Relative slack on the minimum peak within which the loss is polished (coarser grids, and the
 /// finest).
@@ -545,6 +639,35 @@ mod tests {
             let ipm = lp.objective(&lp.solve().unwrap());
             let simplex = lp.solve_microlp().unwrap();
             assert!((ipm - simplex).abs() <= 1e-6 * simplex.abs(), "{what}: clarabel {ipm} vs microlp {simplex}");
+        }
+    }
+
+    /// The separable model's minimum peak in one convex problem is global: no sequential LP from
+    /// any start (the smooth start, every classic shape of the scan) gets below it, and the other
+    /// convex formulation (a slope budget with `s² <= y`, the bisection's) proves that no profile
+    /// has a peak 0.2 % lower.
+    #[test]
+    fn the_separable_minimum_peak_is_global() {
+        let motor = vr_rs1410::rs1410();
+        for (torque, samples) in [(170.0, 60), (100.0, 120)] {
+            let grid = Grid::new(&motor, torque, 1.0, samples).unwrap();
+            let phi = global_min_peak(&motor, &grid, torque).unwrap().unwrap();
+            let e = peak_difference(&phi);
+            assert!(grid.project(&mut phi.clone(), torque));
+            let o = SlpOptions::default();
+            let mut starts = vec![feasible_start(&motor, &grid, torque).unwrap()];
+            starts.extend(super::super::classic::candidates(&motor, &grid, torque).into_iter().step_by(37));
+            for start in starts {
+                let run = slp(&motor, &grid, start, torque, Peak::BackEmf, &o, false, 0.1 * grid.flux_limit);
+                assert!(
+                    peak_difference(&run.phi) >= e * (1.0 - 1e-6),
+                    "SLP {} below the convex {e}",
+                    peak_difference(&run.phi)
+                );
+            }
+            let below = SlopeBudget::uniform(grid.n, e * (1.0 - 2e-3));
+            let none = min_loss_convex(&motor, &grid, &phi, torque, &below, 1, STRATEGY).unwrap();
+            assert!(none.is_none(), "a profile below the convex minimum {e}");
         }
     }
 
