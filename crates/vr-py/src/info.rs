@@ -1,0 +1,252 @@
+//! Motors: `load_motor`, `Motor.info()` (the keys of `vrd info --json`), and `profile` (the keys of
+//! `vrd profile --json`, with the profile CSV's columns as numpy arrays).
+
+use std::path::{Path, PathBuf};
+
+use numpy::PyArray1;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+use serde::Serialize;
+use vr_drive::control::design::{DesignPoint, Strategy};
+use vr_drive::core::{MagneticModel, Magnetics, Motor as CoreMotor, PhaseGeometry};
+use vr_drive::figures::design_with_figures;
+
+use crate::{guard, json_to_py, to_dict};
+
+/// Load a motor file as `vrd` loads it, with `vrd`'s message on error (the file name, and line and
+/// column for a syntax error).
+pub(crate) fn load_core_motor(path: &Path) -> Result<CoreMotor<Magnetics>, String> {
+    vr_drive::tables::load_motor(path).map_err(|e| match e {
+        vr_drive::core::CoreError::Table { .. } => e.to_string(),
+        e => {
+            let m = e.to_string();
+            if m.starts_with(|c: char| c.is_ascii_digit()) {
+                format!("{}:{m}", path.display())
+            } else {
+                format!("{}: {m}", path.display())
+            }
+        }
+    })
+}
+
+/// A motor (any file `vrd` reads: separable, flux map, psi model, linear). Made by
+/// `vrdrive.load_motor(path)`; it pickles (by its path, loaded again where it lands).
+#[pyclass(module = "vrdrive._vrdrive", frozen)]
+pub struct Motor {
+    pub(crate) path: PathBuf,
+    pub(crate) motor: CoreMotor<Magnetics>,
+}
+
+/// Load and validate a motor file (RON), as `vrd` does; raises `VrdError` with `vrd`'s message.
+#[pyfunction]
+pub fn load_motor(py: Python<'_>, path: PathBuf) -> PyResult<Motor> {
+    let p = path.clone();
+    let motor = py.detach(|| guard("load_motor", || load_core_motor(&p)))?;
+    Ok(Motor { path, motor })
+}
+
+#[pymethods]
+impl Motor {
+    /// The derived figures of `vrd info --json` as a dict (the same keys and values).
+    fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let i = py.detach(|| guard("info", || Ok(motor_info(&self.motor))))?;
+        let d = to_dict(py, &i)?;
+        let inputs = PyDict::new(py);
+        inputs.set_item("motor", self.path.display().to_string())?;
+        d.set_item("inputs", inputs)?;
+        Ok(d)
+    }
+    /// The motor's name.
+    #[getter]
+    fn name(&self) -> String {
+        self.motor.name().to_string()
+    }
+    /// The file it was loaded from.
+    #[getter]
+    fn path(&self) -> String {
+        self.path.display().to_string()
+    }
+    /// Phases.
+    #[getter]
+    fn phases(&self) -> usize {
+        self.motor.n_phases()
+    }
+    /// The warnings loading it gave (what `vrd` prints as `warning: ...`).
+    #[getter]
+    fn warnings(&self) -> Vec<String> {
+        self.motor.warnings().to_vec()
+    }
+    /// The phase current `i(x, Phi)` (A) of phase-local position `x` (rad or m) and flux (Wb).
+    fn current(&self, x: f64, flux_wb: f64) -> f64 {
+        self.motor.magnetics().current(x, flux_wb)
+    }
+    /// The phase torque `T(x, Phi)` (N·m or N).
+    fn torque(&self, x: f64, flux_wb: f64) -> f64 {
+        self.motor.magnetics().torque(x, flux_wb)
+    }
+    fn __repr__(&self) -> String {
+        format!("vrdrive.Motor({:?}: {})", self.path.display().to_string(), self.motor.name())
+    }
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let f = py.import("vrdrive._pickle")?.getattr("_motor")?;
+        Ok((f, PyTuple::new(py, [self.path.display().to_string()])?))
+    }
+}
+
+/// Derived figures of a motor: the JSON of `vrd info` (src/bin/vrd/info.rs, the same fields in the
+/// same order, from the same model calls).
+#[derive(Serialize)]
+pub struct MotorInfo {
+    name: String,
+    kind: vr_drive::core::MotionKind,
+    model: &'static str,
+    phases: usize,
+    spatial_frequency: f64,
+    period: f64,
+    phase_shift: f64,
+    resistance_ohm: f64,
+    flux_limit_wb: f64,
+    current_limit_a: Option<f64>,
+    table_current_a: Option<f64>,
+    aligned_position: f64,
+    aligned_inductance_h: f64,
+    unaligned_inductance_h: f64,
+    peak_torque: f64,
+    peak_torque_position: f64,
+    peak_torque_coefficient: f64,
+    max_ripple_free_torque: f64,
+    table_grid: Option<[usize; 2]>,
+    torque_check: Option<vr_drive::core::tabulated::TorqueCheck>,
+    warnings: Vec<String>,
+    position_unit: &'static str,
+    torque_unit: &'static str,
+}
+
+/// Inductance `Phi / i` at the smallest non-zero current of the data (tabulated), or the small-flux
+/// limit `1 / (∂i/∂Phi)` at zero flux (any other model): CONTRACT.md, "Peak torque".
+fn small_signal_inductance(m: &CoreMotor<Magnetics>, x: f64) -> f64 {
+    match m.magnetics() {
+        Magnetics::Tabulated(t) => {
+            let i1 = t.table_currents()[1];
+            t.flux_at_current(x, i1) / i1
+        }
+        other => 1.0 / other.dcurrent_dflux(x, 0.0),
+    }
+}
+
+/// `vrd info`'s figures.
+pub fn motor_info(m: &CoreMotor<Magnetics>) -> MotorInfo {
+    let g = m.geometry();
+    let period = m.period();
+    let n = 720;
+    let (mut sc, mut ss) = (0.0, 0.0);
+    for k in 0..n {
+        let th = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
+        let l = small_signal_inductance(m, th / g.spatial_frequency());
+        sc += l * th.cos();
+        ss += l * th.sin();
+    }
+    let aligned = ss.atan2(sc) / g.spatial_frequency();
+    let (peak_torque, peak_torque_position) = m.peak_torque();
+    let (table_grid, torque_check, table_current_a) = match m.magnetics() {
+        Magnetics::Tabulated(t) => {
+            let (a, b) = t.grid_size();
+            (Some([a, b]), t.torque_check().copied(), t.current_limit_a())
+        }
+        _ => (None, None, None),
+    };
+    MotorInfo {
+        name: m.name().to_string(),
+        kind: g.kind(),
+        model: match m.magnetics() {
+            Magnetics::Separable(_) => "separable",
+            Magnetics::Tabulated(_) => "flux map",
+            _ => "other",
+        },
+        phases: m.n_phases(),
+        spatial_frequency: g.spatial_frequency(),
+        period,
+        phase_shift: g.phase_shift(),
+        resistance_ohm: m.resistance_ohm(),
+        flux_limit_wb: m.flux_limit_wb(),
+        current_limit_a: m.current_limit_a(),
+        table_current_a,
+        aligned_position: aligned,
+        aligned_inductance_h: small_signal_inductance(m, aligned),
+        unaligned_inductance_h: small_signal_inductance(m, aligned + 0.5 * period),
+        peak_torque,
+        peak_torque_position,
+        peak_torque_coefficient: m.peak_torque_coefficient(),
+        max_ripple_free_torque: m.max_ripple_free_torque(),
+        table_grid,
+        torque_check,
+        warnings: m.warnings().to_vec(),
+        position_unit: g.kind().position_unit(),
+        torque_unit: g.kind().torque_unit(),
+    }
+}
+
+/// A torque-sharing flux profile, as `vrd profile MOTOR --strategy S --torque T [--speed W]
+/// --samples N [--bus-voltage V] --json`: that dict (its keys and `inputs`), and the profile CSV's
+/// columns `position`, `flux_wb`, `current_a` (phase 0) as numpy arrays.
+#[pyfunction]
+#[pyo3(signature = (motor, strategy = "min-voltage", torque = None, speed = None, samples = 360, bus_voltage = None))]
+pub fn profile<'py>(
+    py: Python<'py>,
+    motor: &Bound<'py, PyAny>,
+    strategy: &str,
+    torque: Option<f64>,
+    speed: Option<f64>,
+    samples: usize,
+    bus_voltage: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let torque = torque.ok_or_else(|| {
+        pyo3::exceptions::PyTypeError::new_err("profile(): missing the design torque: torque=T (N·m, or N)")
+    })?;
+    // A motor object, or a path to a motor file.
+    let owned;
+    let m: &Motor = if let Ok(m) = motor.cast::<Motor>() {
+        owned = m.clone().unbind();
+        owned.get()
+    } else if let Ok(p) = motor.extract::<PathBuf>() {
+        owned = Py::new(py, load_motor(py, p)?)?;
+        owned.get()
+    } else {
+        return Err(pyo3::exceptions::PyTypeError::new_err(format!(
+            "profile(): motor must be a vrdrive.Motor or a path to a motor file, not {}",
+            motor.get_type().name()?
+        )));
+    };
+    let strategy_name = strategy.to_string();
+    let (p, figures, currents) = py.detach(|| {
+        guard("profile", || {
+            let s = Strategy::from_cli_name(&strategy_name).map_err(|e| e.to_string())?;
+            // As `vrd profile`: a strategy whose design depends on the speed needs it.
+            let design_speed = match speed {
+                Some(w) => w,
+                None if matches!(strategy_name.as_str(), "speed-scheduled" | "min-bus-voltage") => {
+                    return Err(format!(
+                        "profile --strategy {strategy_name} needs --speed W: its design depends on the speed \
+                         (rad/s, m/s, or with a unit, e.g. 750rpm)"
+                    ))
+                }
+                None => 0.0,
+            };
+            let point = DesignPoint { torque, speed: design_speed, samples, bus_voltage_v: bus_voltage };
+            let (p, f) = design_with_figures(&m.motor, s, &point, speed).map_err(|e| e.to_string())?;
+            let i = p.current_a(&m.motor);
+            Ok((p, f, i))
+        })
+    })?;
+    let d = to_dict(py, &figures)?;
+    let inputs = serde_json::json!({
+        "motor": m.path.display().to_string(), "strategy": strategy, "torque": torque,
+        "speed": speed, "samples": samples, "bus_voltage_v": bus_voltage,
+    });
+    d.set_item("inputs", json_to_py(py, &inputs)?)?;
+    let position: Vec<f64> = (0..p.samples()).map(|n| p.position(n)).collect();
+    d.set_item("position", PyArray1::from_vec(py, position))?;
+    d.set_item("flux_wb", PyArray1::from_vec(py, p.flux_wb.clone()))?;
+    d.set_item("current_a", PyArray1::from_vec(py, currents))?;
+    Ok(d)
+}
