@@ -156,6 +156,8 @@ pub struct EnvCore {
     episode_steps: usize,
     flux_stop_wb: f64,
     scales: Scales,
+    /// The torque action's full scale (N·m or N), whether or not the observation is normalized.
+    action_torque: f64,
     phases: usize,
     period_x: f64,
     resistance_ohm: f64,
@@ -365,6 +367,7 @@ impl EnvCore {
             episode_steps,
             flux_stop_wb: flux_stop * m.flux_limit_wb(),
             scales,
+            action_torque: torque_s,
             phases,
             period_x: m.period(),
             resistance_ohm: m.resistance_ohm(),
@@ -376,7 +379,8 @@ impl EnvCore {
             last_error: None,
             buf: Vec::new(),
         };
-        let d = py.detach(|| guard("SRM-v0", || env.make_drive()))?;
+        let mut d = base;
+        env.configure(&mut d).map_err(vrd_err)?;
         *env.drive.lock().map_err(|_| vrd_err("poisoned"))? = Some(d);
         Ok(env)
     }
@@ -464,7 +468,7 @@ impl EnvCore {
         if a.iter().any(|v| v.is_nan()) {
             return Err(PyValueError::new_err(format!("action: {a:?} holds NaN")));
         }
-        let torque_cmd = self.scales.torque * a[0].clamp(-1.0, 1.0);
+        let torque_cmd = self.action_torque * a[0].clamp(-1.0, 1.0);
         if self.voltage_action {
             if let Ok(mut s) = self.shared.lock() {
                 for (f, v) in s.fractions.iter_mut().zip(&a) {

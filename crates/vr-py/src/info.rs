@@ -84,6 +84,10 @@ impl Motor {
     fn torque(&self, x: f64, flux_wb: f64) -> f64 {
         self.motor.magnetics().torque(x, flux_wb)
     }
+    /// Phase `j`'s own position at the motor position `x` (rad or m).
+    fn phase_position(&self, x: f64, j: usize) -> f64 {
+        self.motor.phase_position(x, j)
+    }
     fn __repr__(&self) -> String {
         format!("vrdrive.Motor({:?}: {})", self.path.display().to_string(), self.motor.name())
     }

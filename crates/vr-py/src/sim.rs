@@ -127,6 +127,60 @@ pub fn simulate_file<'py>(
 pub struct Drive {
     path: PathBuf,
     file: DriveFile,
+    /// The drive as built from the file, kept between calls: building designs the profile, which
+    /// on a flux map takes seconds. A call takes it, sets what a run changes (load, command,
+    /// length) from the file and its overrides, and puts it back after the run.
+    cache: Mutex<Option<CoreDrive<Magnetics>>>,
+}
+
+/// `d`, built from `file`, reset to it with `o` applied: what a run changes (load, command) and
+/// what the overrides set, checked with `vrd simulate`'s messages.
+fn reuse(
+    mut d: CoreDrive<Magnetics>,
+    path: &Path,
+    file: &DriveFile,
+    o: Overrides,
+) -> Result<CoreDrive<Magnetics>, String> {
+    d.load = match (o.speed, file.load) {
+        (Some(w), Load::ConstantSpeed { .. }) => Load::ConstantSpeed { speed: w },
+        (Some(_), other) => return Err(format!("--speed overrides a constant-speed load, and this drive has {other:?}")),
+        (None, l) => l,
+    };
+    d.outer = match (o.torque, file.torque_command) {
+        (Some(t), TorqueCommand::Constant(_)) => TorqueCommand::Constant(t).into_outer(),
+        (Some(_), ref other) => {
+            return Err(format!(
+                "--torque overrides a constant torque command, and this drive's command is {}: edit its \
+                 torque_command to run it open-loop",
+                command_kind(other)
+            ))
+        }
+        (None, c) => c.into_outer(),
+    };
+    d.duration_s = o.duration.unwrap_or(file.duration_s);
+    d.progress = None;
+    d.validate().map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(d)
+}
+
+impl Drive {
+    /// The drive with `o` applied: the kept one when there is one (and it does not adapt, which
+    /// rebuilds its controller as it runs), else built anew.
+    fn take(&self, o: Overrides) -> Result<CoreDrive<Magnetics>, String> {
+        let kept = self.cache.lock().ok().and_then(|mut c| c.take());
+        match kept {
+            // An error is reported as a fresh build reports it (`vrd`'s message, word for word).
+            Some(d) if d.adaptation.is_none() => {
+                reuse(d, &self.path, &self.file, o).or_else(|_| build(&self.path, self.file.clone(), o))
+            }
+            _ => build(&self.path, self.file.clone(), o),
+        }
+    }
+    fn keep(&self, d: CoreDrive<Magnetics>) {
+        if let Ok(mut c) = self.cache.lock() {
+            *c = Some(d);
+        }
+    }
 }
 
 /// Load a drive file (RON) as `vrd simulate` does; raises `VrdError` with `vrd`'s message.
@@ -136,12 +190,13 @@ pub fn load_drive(py: Python<'_>, path: PathBuf) -> PyResult<Drive> {
     let file = py.detach(|| {
         guard("load_drive", || {
             let f = read_file(&p)?;
-            // Built once here so that a bad motor or loop is reported at load time.
-            build(&p, f.clone(), Overrides::default())?;
-            Ok(f)
+            // Built here, so that a bad motor or loop is reported at load time.
+            let d = build(&p, f.clone(), Overrides::default())?;
+            Ok((f, d))
         })
     })?;
-    Ok(Drive { path, file })
+    let (file, d) = file;
+    Ok(Drive { path, file, cache: Mutex::new(Some(d)) })
 }
 
 #[pymethods]
@@ -166,9 +221,11 @@ impl Drive {
         let o = Overrides { speed, torque, duration };
         let (j, tr) = py.detach(|| {
             guard("simulate", || {
-                let mut d = build(&self.path, self.file.clone(), o)?;
+                let mut d = self.take(o)?;
                 let (s, tr) = d.run(trace.then_some(decimate)).map_err(|e| e.to_string())?;
-                Ok((summary_json(&s, &self.path, o, &d)?, tr))
+                let j = summary_json(&s, &self.path, o, &d)?;
+                self.keep(d);
+                Ok((j, tr))
             })
         })?;
         let d = json_to_py(py, &j)?.cast_into::<PyDict>()?;
@@ -190,15 +247,21 @@ impl Drive {
         decimate: Option<usize>,
     ) -> PyResult<Run> {
         let o = Overrides { speed, torque, duration };
-        Run::new(py, self.path.clone(), self.file.clone(), o, decimate)
+        if decimate == Some(0) {
+            return Err(vrd_err("decimate = 0: expected a whole number of integration steps, 1 or more"));
+        }
+        let running = py.detach(|| {
+            guard("start", || self.take(o)?.into_running(decimate).map_err(|e| e.to_string()))
+        })?;
+        Ok(Run { path: self.path.clone(), overrides: o, decimate, ops: Vec::new(), run: Mutex::new(running) })
     }
 
     /// What `vrd check FILE --json` says of the drive: its parts, bus, step and length.
     fn check<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let j = py.detach(|| {
             guard("check", || {
-                let d = build(&self.path, self.file.clone(), Overrides::default())?;
-                Ok(serde_json::json!({
+                let d = self.take(Overrides::default())?;
+                let j = serde_json::json!({
                     "file": self.path.display().to_string(),
                     "kind": "drive",
                     "feedforward": d.feedforward.name(),
@@ -209,7 +272,9 @@ impl Drive {
                     "step_s": d.step_s,
                     "planned_steps": d.planned_steps(),
                     "adaptation_window_s": d.adaptation.as_ref().map(|a| a.window_s),
-                }))
+                });
+                self.keep(d);
+                Ok(j)
             })
         })?;
         Ok(json_to_py(py, &j)?.cast_into::<PyDict>()?)
@@ -256,16 +321,6 @@ pub struct Run {
 }
 
 impl Run {
-    fn new(py: Python<'_>, path: PathBuf, file: DriveFile, o: Overrides, decimate: Option<usize>) -> PyResult<Run> {
-        if decimate == Some(0) {
-            return Err(vrd_err("decimate = 0: expected a whole number of integration steps, 1 or more"));
-        }
-        let running = py.detach(|| {
-            guard("start", || build(&path, file.clone(), o)?.into_running(decimate).map_err(|e| e.to_string()))
-        })?;
-        Ok(Run { path, overrides: o, decimate, ops: Vec::new(), run: Mutex::new(running) })
-    }
-
     fn with<T>(&mut self, what: &str, f: impl FnOnce(&mut Running) -> Result<T, String>) -> PyResult<T> {
         let r = self.run.get_mut().map_err(|_| vrd_err(format!("{what}: the run failed earlier")))?;
         guard(what, || f(r))
