@@ -225,9 +225,9 @@ impl EnvCore {
                 Obs::Torque => self.buf.push((s.torque / sc.torque) as f32),
                 Obs::Reference => self.buf.push((self.reference / sc.torque) as f32),
                 Obs::CurrentRef => self.buf.extend(s.current_ref_a.iter().map(|v| (v / sc.current_a) as f32)),
-                Obs::FluxRef => self.buf.extend(
-                    (0..self.phases).map(|j| (fr.get(j).copied().unwrap_or(0.0) / sc.flux_wb) as f32),
-                ),
+                Obs::FluxRef => {
+                    self.buf.extend((0..self.phases).map(|j| (fr.get(j).copied().unwrap_or(0.0) / sc.flux_wb) as f32))
+                }
             }
         }
         Ok(())
@@ -293,7 +293,8 @@ impl EnvCore {
         if let Some(e) = episode_s {
             check(e.is_finite() && e > 0.0, "episode_s", e.to_string(), "a positive time in s")?;
         }
-        let names = observation.unwrap_or_else(|| vec!["angle".into(), "speed".into(), "flux".into(), "current".into()]);
+        let names =
+            observation.unwrap_or_else(|| vec!["angle".into(), "speed".into(), "flux".into(), "current".into()]);
         if names.is_empty() {
             return Err(PyValueError::new_err("observation: an empty list (name at least one quantity)"));
         }

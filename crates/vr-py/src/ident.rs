@@ -83,7 +83,12 @@ fn read_csv(path: &Path, columns: &[&str], alts: &[(usize, &str)]) -> Result<Vec
                 .parse()
                 .map_err(|_| format!("{}:{line}:{}: '{f}' is not a number ({})", path.display(), c + 1, columns[c]))?;
             if !v.is_finite() {
-                return Err(format!("{}:{line}:{}: '{f}' is not a finite number ({})", path.display(), c + 1, columns[c]));
+                return Err(format!(
+                    "{}:{line}:{}: '{f}' is not a finite number ({})",
+                    path.display(),
+                    c + 1,
+                    columns[c]
+                ));
             }
             row.push(v);
         }

@@ -9,8 +9,9 @@ use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
 use vr_drive::control::drive::{
-    Drive as CoreDrive, DriveFile, Load, LoadTorque, RunningDrive, SimSummary, TorqueCommand, Trace,
+    Drive as CoreDrive, DriveFile, Load, LoadTorque, MotorSource, RunningDrive, SimSummary, TorqueCommand, Trace,
 };
+use vr_drive::core::file::MagneticsFile;
 use vr_drive::core::Magnetics;
 
 use crate::{guard, json_to_py, vrd_err};
@@ -98,6 +99,42 @@ fn trace_dict<'py>(py: Python<'py>, tr: &Trace) -> PyResult<Bound<'py, PyDict>> 
     Ok(d)
 }
 
+/// Drives built by [`simulate_file`] in this process (a sweep's worker), with the fingerprint of
+/// the files they were built from: the drive file, its motor file, and the motor's tables. A sweep
+/// over overrides of one file designs its profile once per process, not once per run.
+#[allow(clippy::type_complexity)]
+static BUILT: Mutex<Vec<(PathBuf, String, DriveFile, CoreDrive<Magnetics>)>> = Mutex::new(Vec::new());
+
+/// What the drive at `path` is built from: the drive file's and its motor file's text, and the
+/// size and time of each table the motor reads; `None` when any of it cannot be read (the build
+/// then reports it).
+fn fingerprint(path: &Path) -> Option<String> {
+    use std::fmt::Write;
+    let text = vr_drive::tables::read_limited(path, 16 << 20).ok()?;
+    let file = vr_drive::control::drive::parse_drive_file(&text).ok()?;
+    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let mut fp = text;
+    let (motor, motor_base) = match &file.motor {
+        MotorSource::File(f) => {
+            let p = base.join(f);
+            let t = vr_drive::tables::read_limited(&p, 16 << 20).ok()?;
+            let _ = write!(fp, "\n--motor {}\n{t}", p.display());
+            (vr_drive::core::file::parse_motor_file(&t).ok()?, p.parent().map(Path::to_path_buf).unwrap_or_default())
+        }
+        MotorSource::Inline(m) => (m.clone(), base.clone()),
+        MotorSource::Builtin(_) => return Some(fp),
+    };
+    if let MagneticsFile::Tabulated { file, torque_file, .. } = &motor.magnetics {
+        for t in std::iter::once(file).chain(torque_file) {
+            let p = motor_base.join(t);
+            let m = std::fs::metadata(&p).ok()?;
+            let when = m.modified().ok()?.duration_since(std::time::UNIX_EPOCH).ok()?;
+            let _ = write!(fp, "\n--table {} {} {}", p.display(), m.len(), when.as_nanos());
+        }
+    }
+    Some(fp)
+}
+
 /// One closed-loop run of a drive file, as `vrd simulate FILE [--speed] [--torque] [--duration]
 /// --json` (without the trace): the dict it prints. Module-level so that a sweep can send it to a
 /// worker by name.
@@ -113,9 +150,32 @@ pub fn simulate_file<'py>(
     let o = Overrides { speed, torque, duration };
     let j = py.detach(|| {
         guard("simulate", || {
-            let mut d = build(&path, read_file(&path)?, o)?;
+            let fp = fingerprint(&path);
+            let kept = fp.as_ref().and_then(|fp| {
+                let mut c = BUILT.lock().ok()?;
+                let k = c.iter().position(|(p, f, _, _)| p == &path && f == fp)?;
+                Some(c.swap_remove(k))
+            });
+            let (file, mut d) = match kept {
+                Some((_, _, file, d)) if d.adaptation.is_none() => {
+                    let d = reuse(d, &path, &file, o).or_else(|_| build(&path, file.clone(), o))?;
+                    (file, d)
+                }
+                _ => {
+                    let file = read_file(&path)?;
+                    let d = build(&path, file.clone(), o)?;
+                    (file, d)
+                }
+            };
             let (s, _) = d.run(None).map_err(|e| e.to_string())?;
-            summary_json(&s, &path, o, &d)
+            let j = summary_json(&s, &path, o, &d)?;
+            if let (Some(fp), Ok(mut c)) = (fp, BUILT.lock()) {
+                if c.len() >= 8 {
+                    c.remove(0);
+                }
+                c.push((path.clone(), fp, file, d));
+            }
+            Ok(j)
         })
     })?;
     Ok(json_to_py(py, &j)?.cast_into::<PyDict>()?)
@@ -143,7 +203,9 @@ fn reuse(
 ) -> Result<CoreDrive<Magnetics>, String> {
     d.load = match (o.speed, file.load) {
         (Some(w), Load::ConstantSpeed { .. }) => Load::ConstantSpeed { speed: w },
-        (Some(_), other) => return Err(format!("--speed overrides a constant-speed load, and this drive has {other:?}")),
+        (Some(_), other) => {
+            return Err(format!("--speed overrides a constant-speed load, and this drive has {other:?}"))
+        }
         (None, l) => l,
     };
     d.outer = match (o.torque, file.torque_command) {
@@ -250,9 +312,8 @@ impl Drive {
         if decimate == Some(0) {
             return Err(vrd_err("decimate = 0: expected a whole number of integration steps, 1 or more"));
         }
-        let running = py.detach(|| {
-            guard("start", || self.take(o)?.into_running(decimate).map_err(|e| e.to_string()))
-        })?;
+        let running =
+            py.detach(|| guard("start", || self.take(o)?.into_running(decimate).map_err(|e| e.to_string())))?;
         Ok(Run { path: self.path.clone(), overrides: o, decimate, ops: Vec::new(), run: Mutex::new(running) })
     }
 

@@ -82,7 +82,8 @@ def test_simulate_equals_vrd_simulate(path, overrides, vrd, tmp_path):
         np.testing.assert_array_equal(trace[k], cols[k], err_msg=k)
     # The module-level call (what a sweep sends to a worker) gives the same figures, and so does
     # the same drive object again (it keeps its built drive between calls).
-    again = vrdrive._vrdrive.simulate_file(path, **overrides)
+    for o in (overrides, {"duration": 0.001}, overrides):  # the second and third from its per-process cache
+        again = vrdrive._vrdrive.simulate_file(path, **o)
     assert without_seconds(again) == without_seconds(want)
     d = vrdrive.load_drive(path)
     first = d.simulate(**overrides, trace=False)
@@ -218,3 +219,22 @@ def test_long_runs_release_the_interpreter():
     # With the interpreter held through the run this loop could not turn while it lasts (a few
     # tens of ms, at least a million turns of this loop when free).
     assert counted > 10_000, counted
+
+
+def test_cached_build_follows_its_files(vrd, tmp_path):
+    """simulate_file keeps built drives per process; a changed motor file is built anew."""
+    import shutil
+
+    shutil.copy("crates/vr-rs1410/rs1410.ron", tmp_path / "m.ron")
+    text = open("examples/configs/rs1410-best.ron").read().replace('File("../../crates/vr-rs1410/rs1410.ron")',
+                                                                    'File("m.ron")')
+    (tmp_path / "d.ron").write_text(text)
+    path = str(tmp_path / "d.ron")
+    a = vrdrive._vrdrive.simulate_file(path, duration=0.002)
+    motor = (tmp_path / "m.ron").read_text()
+    (tmp_path / "m.ron").write_text(motor.replace("resistance_ohm: 1.5", "resistance_ohm: 2.5"))
+    b = vrdrive._vrdrive.simulate_file(path, duration=0.002)
+    code, want, err = vrd("simulate", path, "--duration", "0.002", "--json")
+    assert code == 0, err
+    assert without_seconds(b) == without_seconds(want)
+    assert b["copper_loss_w"] > 1.5 * a["copper_loss_w"]
