@@ -37,6 +37,9 @@ def monte_carlo(client, n=8, seed=1):
     text = open(MISMATCH).read()
     motor = os.path.join(ROOT, "crates/vr-rs1410/rs1410.ron")
     text = text.replace('File("../../crates/vr-rs1410/rs1410.ron")', f"File({motor!r})".replace("'", '"'))
+    # 140 N·m, designed and commanded: a controller whose R_1 is 10 % low cannot design 170 N·m within
+    # its flux limit (its model says so, correctly for itself).
+    text = text.replace("torque: 170.0,", "torque: 140.0,").replace("Constant(170.0)", "Constant(140.0)")
     tmp = tempfile.mkdtemp(prefix="vrdrive-mc-")
     files, factors = [], []
     for k in range(n):
@@ -51,7 +54,7 @@ def monte_carlo(client, n=8, seed=1):
                 f.write(body)
             files.append(path)
     res = vrdrive.sweep(files, client=client)
-    print(f"Monte-Carlo: controller resistance and R_1 each N(1, 0.1) times the plant's, {n} draws, 80 ms runs")
+    print(f"Monte-Carlo at 140 N·m: controller resistance and R_1 each N(1, 0.1) times the plant's, {n} draws, 80 ms runs")
     print(f"{'r factor':>9} {'R_1 factor':>10} {'fixed ripple %':>15} {'adaptive ripple %':>18}")
     for k, (rf, r1f) in enumerate(factors):
         fixed, adaptive = res[2 * k], res[2 * k + 1]
