@@ -139,3 +139,18 @@ def test_env_pickles():
     a, _ = episode(env, seed=4, steps=20)
     b, _ = episode(e2, seed=4, steps=20)
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
+def test_episode_ends_when_a_flux_leaves_the_limit():
+    """The whole bus on every phase: the fluxes climb at most at the bus voltage until one passes
+    1.5 times the flux limit (0.85 Wb), which ends the episode (terminated, not truncated)."""
+    env = SRMEnv(BEST, normalize=False, observation=["flux"], random_start=False)
+    env.reset(seed=0)
+    for k in range(1000):
+        obs, _, term, trunc, _ = env.step(np.ones(3, np.float32))
+        if term:
+            break
+    assert term and not trunc
+    assert np.max(np.abs(obs)) > 1.5 * 0.85
+    # Flux grows at the bus voltage less the ohmic drop: no sooner than 0.42 Wb / 300 V.
+    assert (k + 1) * env.step_s >= (1.5 * 0.85 - 0.85) / 300.0

@@ -1,5 +1,7 @@
 """vrdrive.sweep: sequential, and on a two-worker Dask LocalCluster, the same results in order."""
 
+import types
+
 import pytest
 
 import vrdrive
@@ -48,3 +50,38 @@ def test_bad_sweeps_name_the_argument():
     # One drive file and many overrides: that file with each.
     res = vrdrive.sweep(BEST, [{"duration": 0.001}, {"duration": 0.001, "torque": 100.0}])
     assert [r["inputs"]["torque_override"] for r in res] == [None, 100.0]
+
+
+class _Future:
+    def __init__(self, value=None, error=None):
+        self.value, self.error = value, error
+
+    def result(self):
+        if self.error is not None:
+            raise self.error
+        return self.value
+
+
+class _DyingClient:
+    """A client whose third task's worker died (what distributed raises then: KilledWorker)."""
+
+    def __init__(self):
+        self.cancelled = None
+
+    def map(self, fn, paths, overrides, key, pure):
+        assert pure is False and len(set(key)) == len(key)
+        from distributed.scheduler import KilledWorker
+
+        return [_Future(error=KilledWorker(k, types.SimpleNamespace(address="tcp://127.0.0.1:1"), 3)) if i == 2 else _Future(value={"i": i})
+                for i, k in enumerate(key)]
+
+    def cancel(self, futures):
+        self.cancelled = futures
+
+
+def test_a_dead_worker_names_the_configuration_and_returns_nothing():
+    pytest.importorskip("distributed")
+    client = _DyingClient()
+    with pytest.raises(vrdrive.VrdError, match=r"configuration 2 \(.*sliding-mode.ron, speed=2.0\): KilledWorker"):
+        vrdrive.sweep([BEST, BEST, SLIDING, BEST], [{}, {}, {"speed": 2.0}, {}], client=client)
+    assert client.cancelled is not None and len(client.cancelled) == 4

@@ -47,6 +47,14 @@ def _configs(drives, overrides):
     return list(zip(drives, checked))
 
 
+def _describe(e):
+    try:
+        text = str(e)
+    except Exception:  # an exception whose message cannot be made still has a type
+        text = repr(type(e))
+    return f"{type(e).__name__}: {text}" if not isinstance(e, VrdError) else text
+
+
 def _name(i, path, override):
     shown = ", ".join(f"{k}={v}" for k, v in override.items())
     return f"configuration {i} ({path}{', ' + shown if shown else ''})"
@@ -91,7 +99,7 @@ def sweep(drives, overrides=None, client=None):
             try:
                 out.append(f.result())
             except Exception as e:  # a VrdError, or the cluster's (a worker that died: KilledWorker)
-                raise VrdError(f"sweep: {_name(i, path, o)}: {type(e).__name__}: {e}") from e
+                raise VrdError(f"sweep: {_name(i, path, o)}: {_describe(e)}") from e
     finally:
         if len(out) < len(futures):
             client.cancel(futures)
