@@ -80,6 +80,13 @@ pub(crate) fn to_dict<'py, T: serde::Serialize>(py: Python<'py>, v: &T) -> PyRes
     Ok(json_to_py(py, &j)?.cast_into::<PyDict>()?)
 }
 
+/// A panic inside a guarded call, for the test that checks it becomes a `VrdError` (no call of the
+/// package is expected to panic, so nothing else can show it).
+#[pyfunction]
+fn _panic_inside_rust() -> PyResult<()> {
+    guard("_panic_inside_rust", || -> Result<(), String> { panic!("a deliberate panic") })
+}
+
 /// The compiled core of the `vrdrive` package (the package re-exports it; use `vrdrive`).
 #[pymodule]
 fn _vrdrive(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -93,6 +100,7 @@ fn _vrdrive(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sim::load_drive, m)?)?;
     m.add_function(wrap_pyfunction!(sim::simulate_file, m)?)?;
     m.add_function(wrap_pyfunction!(ident::identify, m)?)?;
+    m.add_function(wrap_pyfunction!(_panic_inside_rust, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

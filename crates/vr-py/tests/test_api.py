@@ -238,3 +238,16 @@ def test_cached_build_follows_its_files(vrd, tmp_path):
     assert code == 0, err
     assert without_seconds(b) == without_seconds(want)
     assert b["copper_loss_w"] > 1.5 * a["copper_loss_w"]
+
+
+def test_a_panic_inside_rust_is_a_vrd_error():
+    with pytest.raises(vrdrive.VrdError, match="internal error .*a deliberate panic"):
+        vrdrive._vrdrive._panic_inside_rust()
+    assert vrdrive.load_motor("crates/vr-rs1410/rs1410.ron").phases == 3  # and Python goes on
+
+
+@pytest.mark.parametrize("path", ["examples/configs/rs1410-best.ron", "examples/configs/rs1410-best-mismatch.ron"])
+def test_check_equals_vrd_check(path, vrd):
+    code, want, err = vrd("check", path, "--json")
+    assert code == 0, err
+    assert vrdrive.load_drive(path).check() == want
