@@ -429,8 +429,13 @@ pub(crate) fn state_dict<'py>(py: Python<'py>, r: &Running) -> PyResult<Bound<'p
     d.set_item("time_s", s.time_s)?;
     d.set_item("position", s.position)?;
     d.set_item("speed", s.speed)?;
-    d.set_item("flux_wb", PyArray1::from_slice(py, s.flux_wb))?;
-    d.set_item("current_a", PyArray1::from_slice(py, s.current_a))?;
+    // `flux` and `current` (CONTRACT.md's names) are the same arrays as `flux_wb` and `current_a`.
+    let flux = PyArray1::from_slice(py, s.flux_wb);
+    let current = PyArray1::from_slice(py, s.current_a);
+    d.set_item("flux", &flux)?;
+    d.set_item("current", &current)?;
+    d.set_item("flux_wb", flux)?;
+    d.set_item("current_a", current)?;
     d.set_item("voltage_v", PyArray1::from_slice(py, s.voltage_v))?;
     d.set_item("torque", s.torque)?;
     d.set_item("torque_command", s.torque_command)?;
@@ -475,7 +480,8 @@ impl Run {
         self.op(py, "set_load", Op::Load(torque, extra_inertia))
     }
 
-    /// The state at the present sample: `time_s`, `position`, `speed`, `flux_wb`, `current_a`,
+    /// The state at the present sample: `time_s`, `position`, `speed`, `flux_wb` (also `flux`),
+    /// `current_a` (also `current`),
     /// `voltage_v` (the mean over the last period), `torque`, `torque_command`, `current_ref_a`,
     /// `periods`.
     fn state<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {

@@ -117,6 +117,7 @@ def test_stepping_api_is_the_run(root):
     s = run.state()
     assert s["periods"] == 100 and abs(s["time_s"] - 0.004) < 1e-12
     assert s["flux_wb"].shape == (3,) and s["current_a"].shape == (3,)
+    assert s["flux"] is s["flux_wb"] and s["current"] is s["current_a"]
     # The state's torque is the motor's torque at the state's fluxes (the model, called directly).
     m = vrdrive.load_motor("crates/vr-rs1410/rs1410.ron")
     t = sum(m.torque(m.phase_position(s["position"], j), f) for j, f in enumerate(s["flux_wb"]))
