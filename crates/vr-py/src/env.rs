@@ -519,8 +519,8 @@ impl EnvCore {
         for o in &self.obs {
             let w = o.width(self.phases);
             let b = if *o == Obs::Angle { 1.0 } else { f32::INFINITY };
-            lo.extend(std::iter::repeat(-b).take(w));
-            hi.extend(std::iter::repeat(b).take(w));
+            lo.extend(std::iter::repeat_n(-b, w));
+            hi.extend(std::iter::repeat_n(b, w));
         }
         (lo, hi)
     }
@@ -615,6 +615,6 @@ trait PositiveOpt {
 
 impl PositiveOpt for Option<usize> {
     fn is_none_or_positive(&self) -> bool {
-        self.map_or(true, |n| n >= 1)
+        self.is_none_or(|n| n >= 1)
     }
 }

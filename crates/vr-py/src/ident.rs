@@ -102,7 +102,7 @@ fn read_csv(path: &Path, columns: &[&str], alts: &[(usize, &str)]) -> Result<Vec
 
 fn aligned_error<M: MagneticModel>(model: &M, c: &FluxCurve, r: f64, top: Option<f64>) -> f64 {
     let sim = simulate_current(model, c, r);
-    let keep = |k: &usize| top.map_or(true, |t| c.current_corrected_a[*k].abs() <= t);
+    let keep = |k: &usize| top.is_none_or(|t| c.current_corrected_a[*k].abs() <= t);
     let idx: Vec<usize> = (0..sim.len()).filter(keep).collect();
     let mx = idx.iter().fold(0.0f64, |m, &k| m.max(c.current_a[k].abs()));
     let ss: f64 = idx.iter().map(|&k| (sim[k] - c.current_a[k]).powi(2)).sum();
