@@ -23,6 +23,11 @@ fuzz_target!(|data: &[u8]| {
             *samples = (*samples).min(120);
             speeds.truncate(3);
         }
+        FeedforwardFile::Angles { .. } => {}
+        FeedforwardFile::AngleTable { torques, angles, .. } => {
+            torques.truncate(8);
+            angles.truncate(64);
+        }
     }
     let Ok(mut d) = f.into_drive(|_| Ok(vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON)?)) else {
         return;

@@ -95,7 +95,10 @@ fn every_inner_loop_tracks_and_keeps_the_energy_balance() {
     let loops = [
         (InnerLoopFile::SlidingModeCurrent { sample_rate_hz: 50_000.0, predictive: false }, 9.0),
         (InnerLoopFile::SlidingModeCurrent { sample_rate_hz: 50_000.0, predictive: true }, 7.0),
-        (InnerLoopFile::HysteresisCurrent { sample_rate_hz: 50_000.0, band_a: 0.05 }, 10.0),
+        (
+            InnerLoopFile::HysteresisCurrent { sample_rate_hz: 50_000.0, band_a: 0.05, chopping: Default::default() },
+            10.0,
+        ),
         (InnerLoopFile::PiCurrent { pwm_hz: 25_000.0, kp: 300.0, ki: 200_000.0 }, 12.0),
         (InnerLoopFile::DeadbeatFlux { pwm_hz: 25_000.0, observer: FluxObserver::Model }, 1.5),
         (InnerLoopFile::DeadbeatFlux { pwm_hz: 25_000.0, observer: FluxObserver::Integrator }, 1.5),
@@ -237,7 +240,11 @@ fn every_inner_loop_follows_a_torque_step() {
     let loops = [
         (InnerLoopFile::SlidingModeCurrent { sample_rate_hz: 50_000.0, predictive: false }, 0.05, 1.0e-3),
         (InnerLoopFile::SlidingModeCurrent { sample_rate_hz: 50_000.0, predictive: true }, 0.05, 1.0e-3),
-        (InnerLoopFile::HysteresisCurrent { sample_rate_hz: 50_000.0, band_a: 0.05 }, 0.05, 1.0e-3),
+        (
+            InnerLoopFile::HysteresisCurrent { sample_rate_hz: 50_000.0, band_a: 0.05, chopping: Default::default() },
+            0.05,
+            1.0e-3,
+        ),
         (InnerLoopFile::PiCurrent { pwm_hz: 25_000.0, kp: 300.0, ki: 200_000.0 }, 0.12, 3.0e-3),
         (InnerLoopFile::DeadbeatFlux { pwm_hz: 25_000.0, observer: FluxObserver::Model }, 0.02, 1.0e-3),
         (InnerLoopFile::DeadbeatFlux { pwm_hz: 25_000.0, observer: FluxObserver::Integrator }, 0.02, 1.0e-3),

@@ -1,6 +1,7 @@
 //! The integration tests of vr-drive: one binary, data-driven where it can be.
 #![allow(clippy::unwrap_used)]
 
+mod angles;
 mod cli;
 mod design_tools;
 mod drive;

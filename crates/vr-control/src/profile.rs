@@ -314,6 +314,18 @@ pub trait FeedforwardStrategy: Send + Sync {
     /// Flux set points (Wb) of every phase at motor position `x` into `flux`; returns true when the
     /// torque was saturated.
     fn flux_set_points(&self, torque: f64, x: f64, speed: f64, flux: &mut [f64]) -> bool;
+    /// True for conventional angle control ([`crate::drive::AngleFeedforward`]): its torque ripple is
+    /// its own (not the inner loop's switching, so a run does not judge it against the loop), and a
+    /// phase current past the flux map's largest current stops the run with an error instead of
+    /// being extrapolated. False by default.
+    fn angle_control(&self) -> bool {
+        false
+    }
+    /// What the strategy could not do as asked, or should be told, in words (a run adds them to its
+    /// warnings). None by default.
+    fn notes(&self) -> Vec<String> {
+        Vec::new()
+    }
 }
 
 /// A [`ProfileTable`] as a feedforward strategy.

@@ -20,9 +20,10 @@ use vr_core::file::MotorFile;
 use vr_core::identify::RunningFit;
 use vr_core::{Magnetics, Motor, MotorParams, SeparableModel};
 
+use super::angles::{AngleFeedforward, AngleTable, Angles};
 use super::loops::{
-    Bridge, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, PiCurrent, PredictiveSlidingMode,
-    SlidingModeCurrent,
+    Bridge, Chopping, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, PiCurrent,
+    PredictiveSlidingMode, SlidingModeCurrent,
 };
 use super::sim::{Adaptation, Integration, Load, Measurement, Rebuilt, TorqueCommand};
 use super::{Drive, DriveBuilder};
@@ -49,7 +50,9 @@ pub struct DriveFile {
     pub inverter: InverterFile,
     /// The load.
     pub load: Load,
-    /// The torque command.
+    /// The torque command (may be left out with fixed `Angles`: then zero, and the angles and the
+    /// current set the torque).
+    #[serde(default = "no_command")]
     pub torque_command: TorqueCommand,
     /// RK4 step (s), or the largest adaptive step.
     #[serde(default = "default_step")]
@@ -85,6 +88,10 @@ pub struct AdaptationFile {
 
 fn default_step() -> f64 {
     1e-6
+}
+
+fn no_command() -> TorqueCommand {
+    TorqueCommand::Constant(0.0)
 }
 
 /// Where the plant comes from.
@@ -158,6 +165,27 @@ pub enum FeedforwardFile {
         #[serde(default)]
         blend: SpeedBlend,
     },
+    /// Conventional angle control ([`AngleFeedforward`]): every phase on at `turn_on_deg` and off
+    /// at `turn_off_deg` of its own position (degrees, 0 at alignment), chopped at `current_a` in
+    /// between, or single pulse with `None`.
+    Angles {
+        /// Turn-on (degrees).
+        turn_on_deg: f64,
+        /// Turn-off (degrees).
+        turn_off_deg: f64,
+        /// Chopping current (A), `None` for single pulse.
+        current_a: Option<f64>,
+    },
+    /// Angle control following the torque command: angles and current from a table over torque and
+    /// speed ([`AngleTable`]), bilinear between its nodes.
+    AngleTable {
+        /// Torques of the nodes, increasing (negative for generating).
+        torques: Vec<f64>,
+        /// Speeds of the nodes, increasing, non-negative.
+        speeds: Vec<f64>,
+        /// One `Angles(...)` per node, torque-major.
+        angles: Vec<Angles>,
+    },
 }
 
 /// The inner loop.
@@ -179,6 +207,9 @@ pub enum InnerLoopFile {
         sample_rate_hz: f64,
         /// Half-width of the band (A).
         band_a: f64,
+        /// `Hard` (default: +bus / -bus) or `Soft` (+bus / 0, freewheeling).
+        #[serde(default)]
+        chopping: Chopping,
     },
     /// PI current with centred PWM and anti-windup.
     PiCurrent {
@@ -282,7 +313,8 @@ impl DriveFile {
         // adaptation it does both again on each model it identifies.
         let bus = self.inverter.bus_voltage_v;
         let (ff_file, loop_file) = (self.feedforward.clone(), self.inner_loop.clone());
-        let ff = build_feedforward(&ff_file, &estimate, bus)?;
+        let loop_file_for_rebuild = loop_file.clone();
+        let ff = build_feedforward(&ff_file, &estimate, bus, &loop_file)?;
         let inner = build_inner_loop(&loop_file)?;
         let adaptation = match self.adaptation {
             None => None,
@@ -304,7 +336,7 @@ impl DriveFile {
                         flux_limit_wb: old.flux_limit_wb(),
                         mechanics: old.mechanics(),
                     })?;
-                    let feedforward = build_feedforward(&ff_file, &estimate, bus)?;
+                    let feedforward = build_feedforward(&ff_file, &estimate, bus, &loop_file_for_rebuild)?;
                     Ok(Rebuilt { estimate, feedforward, inner: None })
                 };
                 Some(Adaptation { window_s, rebuild: Box::new(rebuild) })
@@ -335,8 +367,10 @@ fn build_feedforward(
     f: &FeedforwardFile,
     estimate: &Motor<Magnetics>,
     bus: f64,
+    inner: &InnerLoopFile,
 ) -> Result<Box<dyn FeedforwardStrategy>> {
     Ok(match f {
+        FeedforwardFile::Angles { .. } | FeedforwardFile::AngleTable { .. } => angle_feedforward(f, estimate, inner)?,
         FeedforwardFile::Profile { strategy, torque, speed, samples, bus_voltage_v, interpolation } => {
             let s = Strategy::from_cli_name(strategy)?;
             let point = DesignPoint {
@@ -389,6 +423,54 @@ fn build_feedforward(
     })
 }
 
+/// Angle control on `estimate`, checked against the inner loop's band; soft chopping with angles
+/// after alignment (generating) warns.
+fn angle_feedforward(
+    f: &FeedforwardFile,
+    estimate: &Motor<Magnetics>,
+    inner: &InnerLoopFile,
+) -> Result<Box<dyn FeedforwardStrategy>> {
+    let (band, soft) = match *inner {
+        InnerLoopFile::HysteresisCurrent { band_a, chopping, .. } => (band_a.max(0.0), chopping == Chopping::Soft),
+        _ => (0.0, false),
+    };
+    let ff = match f {
+        FeedforwardFile::Angles { turn_on_deg, turn_off_deg, current_a } => AngleFeedforward::fixed(
+            estimate.clone(),
+            Angles { turn_on_deg: *turn_on_deg, turn_off_deg: *turn_off_deg, current_a: *current_a },
+            band,
+        )
+        .map_err(|e| prefix_field(e, "feedforward.Angles"))?,
+        FeedforwardFile::AngleTable { torques, speeds, angles } => AngleFeedforward::table(
+            estimate.clone(),
+            AngleTable { torques: torques.clone(), speeds: speeds.clone(), angles: angles.clone() },
+            band,
+        )
+        .map_err(|e| prefix_field(e, "feedforward.AngleTable"))?,
+        _ => return Err(ControlError::out_of_range("feedforward", "a profile", "Angles or AngleTable")),
+    };
+    let ff = if soft && ff.generating() {
+        ff.with_note(
+            "soft chopping while generating: with the angles after alignment the back-EMF drives the current up \
+             even while the phase freewheels, so soft chopping cannot hold it at its set point (hard chopping can); \
+             if the current runs past the flux map the run stops"
+                .into(),
+        )
+    } else {
+        ff
+    };
+    Ok(Box::new(ff))
+}
+
+fn prefix_field(e: ControlError, prefix: &str) -> ControlError {
+    match e {
+        ControlError::OutOfRange { field, value, expected } => {
+            ControlError::OutOfRange { field: format!("{prefix}.{field}"), value, expected }
+        }
+        other => other,
+    }
+}
+
 /// The inner loop a drive file asks for, on the controller's model `estimate`.
 fn build_inner_loop(f: &InnerLoopFile) -> Result<Box<dyn InnerLoop>> {
     Ok(match *f {
@@ -400,10 +482,10 @@ fn build_inner_loop(f: &InnerLoopFile) -> Result<Box<dyn InnerLoop>> {
                 Box::new(SlidingModeCurrent::new(sample_rate_hz))
             }
         }
-        InnerLoopFile::HysteresisCurrent { sample_rate_hz, band_a } => {
+        InnerLoopFile::HysteresisCurrent { sample_rate_hz, band_a, chopping } => {
             positive("inner_loop.sample_rate_hz", sample_rate_hz)?;
             positive("inner_loop.band_a", band_a)?;
-            Box::new(HysteresisCurrent::new(sample_rate_hz, band_a))
+            Box::new(HysteresisCurrent::new(sample_rate_hz, band_a).with_chopping(chopping))
         }
         InnerLoopFile::PiCurrent { pwm_hz, kp, ki } => {
             positive("inner_loop.pwm_hz", pwm_hz)?;

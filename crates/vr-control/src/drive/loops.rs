@@ -230,27 +230,52 @@ impl InnerLoop for PredictiveSlidingMode {
     }
 }
 
-/// Hysteresis-band current control: switch to `+V` below the band, `-V` above it, keep the state
-/// inside it (sampled).
+/// What a hysteresis loop applies when the current leaves its band on the high side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+pub enum Chopping {
+    /// `+V` below the band, `-V` above it (both switches open: the current returns through the
+    /// diodes). The default, and the loop's old behaviour.
+    #[default]
+    Hard,
+    /// `+V` below the band, `0` above it (one switch open: the current freewheels through a switch
+    /// and a diode), and `-V` where the set point is zero (the phase switched off, demagnetized
+    /// through the diodes). Less ripple and fewer losses when motoring; when generating the back-EMF
+    /// drives the current up even at `0`, so it cannot hold it.
+    Soft,
+}
+
+/// Hysteresis-band current control: switch to `+V` below the band, `-V` (hard chopping) or `0`
+/// (soft chopping, see [`Chopping`]) above it, keep the state inside it (sampled).
 #[derive(Debug, Clone)]
 pub struct HysteresisCurrent {
     /// Sample rate (Hz).
     pub sample_rate_hz: f64,
     /// Half-width of the band (A).
     pub band_a: f64,
+    /// Hard or soft chopping.
+    pub chopping: Chopping,
     state: Vec<f64>,
 }
 
 impl HysteresisCurrent {
-    /// A loop sampled at `sample_rate_hz` with a band of half-width `band_a` (A).
+    /// A loop sampled at `sample_rate_hz` with a band of half-width `band_a` (A), hard chopping.
     pub fn new(sample_rate_hz: f64, band_a: f64) -> Self {
-        HysteresisCurrent { sample_rate_hz, band_a, state: Vec::new() }
+        HysteresisCurrent { sample_rate_hz, band_a, chopping: Chopping::Hard, state: Vec::new() }
+    }
+    /// Choose hard or soft chopping.
+    #[must_use]
+    pub fn with_chopping(mut self, chopping: Chopping) -> Self {
+        self.chopping = chopping;
+        self
     }
 }
 
 impl InnerLoop for HysteresisCurrent {
     fn name(&self) -> &str {
-        "hysteresis current"
+        match self.chopping {
+            Chopping::Hard => "hysteresis current",
+            Chopping::Soft => "hysteresis current (soft chopping)",
+        }
     }
     fn sample_rate_hz(&self) -> f64 {
         self.sample_rate_hz
@@ -262,12 +287,19 @@ impl InnerLoop for HysteresisCurrent {
         if self.state.len() != out.len() {
             self.prepare(out.len());
         }
+        let high = match self.chopping {
+            Chopping::Hard => -u.bus_voltage_v,
+            Chopping::Soft => 0.0,
+        };
         for (j, o) in out.iter_mut().enumerate() {
             let e = u.current_ref[j] - u.current_a[j];
-            if e > self.band_a {
+            if self.chopping == Chopping::Soft && u.current_ref[j] <= 0.0 {
+                // Switched off: both switches open, the diodes return the energy to the bus.
+                self.state[j] = -u.bus_voltage_v;
+            } else if e > self.band_a {
                 self.state[j] = u.bus_voltage_v;
             } else if e < -self.band_a {
-                self.state[j] = -u.bus_voltage_v;
+                self.state[j] = high;
             }
             *o = PhaseCommand::Level(self.state[j]);
         }

@@ -3,6 +3,7 @@
 //! Build one in code with [`DriveBuilder`] (consuming setters), or from a drive file ([`DriveFile`],
 //! RON), which goes through the same builder.
 
+pub mod angles;
 #[cfg(feature = "std")]
 mod file;
 mod loops;
@@ -16,13 +17,14 @@ mod units;
 #[cfg(feature = "std")]
 mod validate;
 
+pub use angles::{AngleFeedforward, AngleTable, Angles};
 #[cfg(feature = "std")]
 pub use file::{
     parse_drive_file, AdaptationFile, DriveFile, EstimateFile, FeedforwardFile, InnerLoopFile, InverterFile,
     MotorSource,
 };
 pub use loops::{
-    Bridge, ControllerModel, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, LoopInput,
+    Bridge, Chopping, ControllerModel, DeadbeatFlux, FluxObserver, HysteresisCurrent, InnerLoop, Inverter, LoopInput,
     PhaseCommand, PiCurrent, PredictiveSlidingMode, SlidingModeCurrent,
 };
 pub use outer::{OpenTorque, OuterLoop, PositionPid, Trajectory, VelocityPi};

@@ -598,6 +598,19 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         }
         if s.sample_current.iter().any(|i| i.abs() > s.current_limit * (1.0 + 1e-9)) {
             s.over_limit += 1;
+            // Angle control: past the flux map's data the run stops, never extrapolated in silence.
+            if let (true, Some(table)) = (d.feedforward.angle_control(), d.plant.magnetics().current_limit_a()) {
+                if let Some(i) = s.sample_current.iter().find(|i| i.abs() > table * (1.0 + 1e-9)) {
+                    return Err(ControlError::Diverged {
+                        t: t0,
+                        reason: format!(
+                            "a phase current of {i:.4} A ran past the flux map's largest current {table} A (soft \
+                             chopping while generating cannot hold the current; use hard chopping or a lower set \
+                             point): the model is not extrapolated"
+                        ),
+                    });
+                }
+            }
         }
         if t0 >= s.t_stats {
             s.stats.cmd_sum += tq * period;
@@ -902,7 +915,8 @@ impl RunState {
         // The ripple about the command: the torque's distance from the band of the last three
         // periods' commands (for a constant command, the ripple itself).
         let about_command = if span > 0.0 { st.dev_max - st.dev_min } else { 0.0 };
-        if s.ripple_expected > 0.0 && about_command > 2.0 * s.ripple_expected {
+        warnings.extend(d.feedforward.notes());
+        if s.ripple_expected > 0.0 && about_command > 2.0 * s.ripple_expected && !d.feedforward.angle_control() {
             let unit = d.plant.geometry().kind().torque_unit();
             warnings.push(format!(
                 "torque ripple about the command {about_command:.4} {unit} p-p is {:.1} times what the {} loop \
