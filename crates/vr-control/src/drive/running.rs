@@ -604,9 +604,9 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
                     return Err(ControlError::Diverged {
                         t: t0,
                         reason: format!(
-                            "a phase current of {i:.4} A ran past the flux map's largest current {table} A (soft \
-                             chopping while generating cannot hold the current; use hard chopping or a lower set \
-                             point): the model is not extrapolated"
+                            "a phase current of {i:.4} A ran past the flux map's largest current {table} A (a set \
+                             point too close to it, or soft chopping while generating, which cannot hold the \
+                             current): the model is not extrapolated"
                         ),
                     });
                 }

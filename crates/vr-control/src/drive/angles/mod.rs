@@ -122,19 +122,19 @@ pub enum SetPoint {
 }
 
 /// The largest chopping current angle control may ask of `motor` with a band of `band_a`: its current
-/// limit less the band, or, without a limit, the smallest current that reaches the flux limit
+/// limit less twice the band (the band and the overshoot of a sample), or, without a limit, the smallest current that reaches the flux limit
 /// anywhere (so the flux stays within it at every position). Single pulse chops there: the
 /// converter's over-current protection.
 pub fn ceiling_current<M: MagneticModel>(motor: &Motor<M>, band_a: f64) -> f64 {
     match motor.current_limit_a() {
-        Some(l) => (l - band_a).max(0.5 * l),
+        Some(l) => (l - 2.0 * band_a).max(0.5 * l),
         None => {
             let n = 72;
             let lim = motor.flux_limit_wb();
             let least = (0..n)
                 .map(|k| motor.magnetics().current(k as f64 * motor.period() / n as f64, lim).abs())
                 .fold(f64::INFINITY, f64::min);
-            (least - band_a).max(0.5 * least)
+            (least - 2.0 * band_a).max(0.5 * least)
         }
     }
 }
@@ -237,7 +237,7 @@ pub struct AngleFeedforward<M> {
 }
 
 impl<M: MagneticModel> AngleFeedforward<M> {
-    /// The ceiling of single pulse on `motor`: its current limit less the band, or, without a
+    /// The ceiling of single pulse on `motor` ([`ceiling_current`]): its current limit less twice the band, or, without a
     /// current limit, its flux limit (the converter's over-current protection chops there).
     fn ceiling(motor: &Motor<M>, band_a: f64) -> SetPoint {
         SetPoint::Current(ceiling_current(motor, band_a))
