@@ -48,6 +48,11 @@ pub struct MotorFile {
     pub current_limit_a: Option<f64>,
     /// `Rotor(...)` or `Mover(...)`.
     pub mechanics: MechanicsFile,
+    /// Optional Steinmetz-type iron loss of each phase, `IronLoss(hysteresis_j_per_wb_beta: ..,
+    /// beta: .., eddy_w_per_v2: ..)` ([`crate::motor::IronLoss`] gives its definition); without it
+    /// no iron loss is counted.
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "bare_or_some")]
+    pub iron_loss: Option<crate::motor::IronLoss>,
 }
 
 /// Geometry as written in a file.
@@ -378,7 +383,8 @@ impl MotorFile {
             flux_limit_wb: self.flux_limit_wb,
             mechanics,
         })?
-        .with_current_limit(self.current_limit_a)?;
+        .with_current_limit(self.current_limit_a)?
+        .with_iron_loss(self.iron_loss)?;
         Ok(notes.into_iter().fold(motor, |m, n| m.with_warning(n)))
     }
 
@@ -400,6 +406,7 @@ impl MotorFile {
             },
             flux_limit_wb: motor.flux_limit_wb(),
             current_limit_a: motor.explicit_current_limit_a(),
+            iron_loss: motor.iron_loss(),
             mechanics: match motor.geometry().kind() {
                 MotionKind::Rotating => {
                     MechanicsFile::Rotor { inertia_kg_m2: mech.inertia, damping_nm_s_per_rad: mech.damping }

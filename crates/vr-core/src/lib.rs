@@ -66,7 +66,7 @@ pub use fast::{ConstantSpeedRk4, MAX_IRON, RESEED_STEPS};
 pub use file::{Magnetics, MotorFile};
 pub use geometry::{Geometry, MotionKind, PhaseGeometry};
 pub use magnetics::{MagneticModel, PhaseLayout};
-pub use motor::{check_monotone, Mechanics, Motor, MotorOde, MotorParams, SpeedMode};
+pub use motor::{check_monotone, IronLoss, Mechanics, Motor, MotorOde, MotorParams, SpeedMode};
 #[cfg(feature = "std")]
 pub use ode::{AdaptiveOptions, AdaptiveStats, DormandPrince};
 pub use ode::{OdeSystem, Rk4};

@@ -61,7 +61,53 @@ pub struct Motor<M> {
     mechanics: Mechanics,
     layout: PhaseLayout,
     current_limit_a: Option<f64>,
+    iron_loss: Option<IronLoss>,
     warnings: Vec<String>,
+}
+
+/// A Steinmetz-type iron-loss law of one phase, on its flux waveform `Phi(t)` over one electrical
+/// period `T` (one tooth period of travel, `f = 1/T`):
+///
+/// `P_fe = k_h f (Phi_max - Phi_min)^beta + k_e (1/T) ∫ (dPhi/dt)² dt`
+///
+/// a hysteresis term from the flux's peak-to-peak excursion and a classical eddy-current term from
+/// its rate of change (`1/k_e` is the equivalent core-loss resistance across the phase, in Ω). The
+/// coefficients are per phase and in flux linkage (Wb), not flux density: they fold in the iron's
+/// volume, cross-section and turns. The model's own energy balance does not include it: it is a
+/// figure computed from the simulated flux (a post-processing loss estimate).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename = "IronLoss", deny_unknown_fields)]
+pub struct IronLoss {
+    /// `k_h`: energy per cycle at 1 Wb peak to peak (J/Wb^beta).
+    pub hysteresis_j_per_wb_beta: f64,
+    /// `beta`: the Steinmetz exponent of the flux excursion (1 to 3, typically 1.6-2.2).
+    pub beta: f64,
+    /// `k_e`: eddy loss per squared EMF `(dPhi/dt)²` (W/V²).
+    pub eddy_w_per_v2: f64,
+}
+
+impl IronLoss {
+    /// Check the coefficients; the error names the field.
+    pub fn check(&self) -> Result<()> {
+        if !(self.hysteresis_j_per_wb_beta.is_finite() && self.hysteresis_j_per_wb_beta >= 0.0) {
+            return Err(CoreError::out_of_range(
+                "iron_loss.hysteresis_j_per_wb_beta",
+                self.hysteresis_j_per_wb_beta,
+                "a non-negative coefficient in J/Wb^beta",
+            ));
+        }
+        if !(self.beta >= 1.0 && self.beta <= 3.0) {
+            return Err(CoreError::out_of_range("iron_loss.beta", self.beta, "an exponent from 1 to 3"));
+        }
+        if !(self.eddy_w_per_v2.is_finite() && self.eddy_w_per_v2 >= 0.0) {
+            return Err(CoreError::out_of_range(
+                "iron_loss.eddy_w_per_v2",
+                self.eddy_w_per_v2,
+                "a non-negative coefficient in W/V²",
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl<M: MagneticModel> Motor<M> {
@@ -97,6 +143,7 @@ impl<M: MagneticModel> Motor<M> {
             mechanics,
             layout,
             current_limit_a: None,
+            iron_loss: None,
             warnings: warning.into_iter().collect(),
         })
     }
@@ -117,6 +164,20 @@ impl<M: MagneticModel> Motor<M> {
         }
         self.current_limit_a = limit_a;
         Ok(self)
+    }
+
+    /// Set the iron-loss law of each phase (checked; `None` for none).
+    pub fn with_iron_loss(mut self, iron_loss: Option<IronLoss>) -> Result<Self> {
+        if let Some(l) = &iron_loss {
+            l.check()?;
+        }
+        self.iron_loss = iron_loss;
+        Ok(self)
+    }
+
+    /// The iron-loss law of each phase, if the motor has one.
+    pub fn iron_loss(&self) -> Option<IronLoss> {
+        self.iron_loss
     }
 
     /// Add a note for the user (what building the motor noticed).

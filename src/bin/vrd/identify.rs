@@ -378,6 +378,7 @@ fn run_flux_map(
             },
             flux_limit_wb: a.flux_limit.unwrap_or(id.max_flux_wb),
             current_limit_a: Some(id.top_current_a),
+            iron_loss: None,
             mechanics: match geometry.kind() {
                 MotionKind::Rotating => {
                     MechanicsFile::Rotor { inertia_kg_m2: a.inertia, damping_nm_s_per_rad: a.damping }

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
+mod angles;
 mod campaign;
 mod demo;
 mod export;
@@ -148,6 +149,8 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Conventional angle control: the best turn-on, turn-off and current at a torque and speed.
+    Angles(angles::AnglesArgs),
     /// Derived figures of a motor.
     Info {
         /// The motor file (RON).
@@ -290,6 +293,7 @@ fn main() -> ExitCode {
             Ok(())
         }),
         Command::Identify(a) => identify::run(&a),
+        Command::Angles(a) => angles::run(&a),
         Command::Simulate(a) => simulate::run(&a),
         Command::Profile { design, csv, plot, json, compare, family } => {
             profile::run(&profile::ProfileArgs { design, csv, plot, json, compare, family })

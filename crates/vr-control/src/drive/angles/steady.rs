@@ -5,6 +5,7 @@
 use std::time::Instant;
 
 use serde::Serialize;
+pub use vr_core::IronLoss;
 use vr_core::{MagneticModel, Motor};
 
 use super::{ceiling_current, AngleFeedforward, Angles};
@@ -12,48 +13,6 @@ use crate::drive::loops::{Bridge, Chopping, HysteresisCurrent, Inverter};
 use crate::drive::sim::Load;
 use crate::drive::DriveBuilder;
 use crate::{ControlError, Result};
-
-/// A Steinmetz-type iron loss law on each phase's flux waveform `Phi(t)` over one electrical period
-/// `T` (one tooth period of travel, `f = 1 / T`):
-/// `P_fe = Σ_phases [ k_h f (Phi_max - Phi_min)^beta + k_e (1/T) ∫ (dPhi/dt)² dt ]`:
-/// a hysteresis term from the flux's peak-to-peak excursion and a classical eddy term from its rate
-/// of change (with `k_e` in W/V², `1/k_e` is the equivalent core-loss resistance across the phase).
-/// Coefficients are per phase, in flux (Wb) rather than flux density, so they fold in the iron's
-/// volume and cross-section.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, Serialize)]
-#[serde(rename = "IronLoss", deny_unknown_fields)]
-pub struct IronLoss {
-    /// `k_h` (J per cycle at 1 Wb peak to peak, J/Wb^beta).
-    pub hysteresis_j_per_wb_beta: f64,
-    /// `beta`, the Steinmetz exponent of the flux excursion (typically 1.6-2.2).
-    pub beta: f64,
-    /// `k_e` (W/V²: the eddy loss per squared EMF `dPhi/dt`).
-    pub eddy_w_per_v2: f64,
-}
-
-impl IronLoss {
-    /// Check the coefficients (non-negative, `beta` in `[1, 3]`).
-    pub fn check(&self) -> Result<()> {
-        if !(self.hysteresis_j_per_wb_beta.is_finite() && self.hysteresis_j_per_wb_beta >= 0.0) {
-            return Err(ControlError::out_of_range(
-                "iron_loss.hysteresis_j_per_wb_beta",
-                self.hysteresis_j_per_wb_beta,
-                "a non-negative coefficient in J/Wb^beta",
-            ));
-        }
-        if !(self.beta >= 1.0 && self.beta <= 3.0) {
-            return Err(ControlError::out_of_range("iron_loss.beta", self.beta, "an exponent between 1 and 3"));
-        }
-        if !(self.eddy_w_per_v2.is_finite() && self.eddy_w_per_v2 >= 0.0) {
-            return Err(ControlError::out_of_range(
-                "iron_loss.eddy_w_per_v2",
-                self.eddy_w_per_v2,
-                "a non-negative coefficient in W/V²",
-            ));
-        }
-        Ok(())
-    }
-}
 
 /// Losses beside the copper's: iron (optional) and the converter's.
 ///
@@ -64,7 +23,7 @@ impl IronLoss {
 /// are counted as losses only, not fed back into the simulated phase voltages.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct Losses {
-    /// Iron loss law, if the motor has one.
+    /// Iron loss law ([`IronLoss`], the motor file's `iron_loss`), if the motor has one.
     pub iron: Option<IronLoss>,
     /// Forward drop of a switch (V).
     pub switch_drop_v: f64,
@@ -95,7 +54,8 @@ pub struct SteadyOptions {
 }
 
 impl SteadyOptions {
-    /// Hard chopping on `bus_voltage_v`, the default band and rate, at most 10 periods, 0.2 %.
+    /// Hard chopping on `bus_voltage_v`, the default band and rate, no losses beside the copper's, at
+    /// most 10 periods, 0.2 %.
     pub fn new(bus_voltage_v: f64) -> Self {
         SteadyOptions {
             bus_voltage_v,
