@@ -28,7 +28,8 @@ struct OnePhase {
 
 /// One phase of the motor turning at `speed`, on its own: the flux integrated by the midpoint rule
 /// in 8 substeps per sample (`dPhi/dt = v - r i(x, Phi)`), a hysteresis band sampled at `rate` as the
-/// contract defines it (on between the angles at the set point or, single pulse, at `ceiling`; hard:
+/// contract defines it (on between the angles at the set point or, single pulse, at `ceiling`, never
+/// above the current of the flux limit; hard:
 /// +V below the band, -V above; soft: 0 above, -V once off), the half bridge's diodes blocking a
 /// negative current (the flux held at zero under -V). Three tooth periods; the last one measured.
 /// The total torque of `P` identical phases shifted by a `P`-th of a period is `P` times the mean of
@@ -73,7 +74,8 @@ fn one_phase(
             i2sum += i * i;
             ipk = ipk.max(i.abs());
         }
-        let iref = if conducting(x) { set } else { 0.0 };
+        // The set point, held to the flux limit as the contract's designs are.
+        let iref = if conducting(x) { set.min(mag.current(x, m.flux_limit_wb())) } else { 0.0 };
         let e = iref - i;
         if chopping == Chopping::Soft && iref <= 0.0 {
             v = -bus;

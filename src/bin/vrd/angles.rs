@@ -50,7 +50,7 @@ pub struct AnglesArgs {
 /// How each steady-state point is simulated, and the losses beside the copper's.
 #[derive(clap::Args, Clone)]
 pub struct SimArgs {
-    /// Half-width of the hysteresis band (A); default 2 % of the single-pulse ceiling.
+    /// Half-width of the hysteresis band (A); default 2 % of the current limit (without one, of the current at the flux limit at alignment).
     #[arg(long)]
     pub band: Option<f64>,
     /// Sample rate of the hysteresis loop (Hz); default 4000 samples per tooth period (50 kHz-1 MHz).

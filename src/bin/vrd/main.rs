@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 mod angles;
 mod campaign;
 mod demo;
+mod envelope;
 mod export;
 mod identify;
 mod info;
@@ -151,6 +152,9 @@ enum Command {
     },
     /// Conventional angle control: the best turn-on, turn-off and current at a torque and speed.
     Angles(angles::AnglesArgs),
+    /// The torque-speed envelope: angle control's largest torque beside the ripple-free torque of the
+    /// torque-sharing profiles under the same bus, the base speed, and a picture.
+    Envelope(envelope::EnvelopeArgs),
     /// Derived figures of a motor.
     Info {
         /// The motor file (RON).
@@ -294,6 +298,7 @@ fn main() -> ExitCode {
         }),
         Command::Identify(a) => identify::run(&a),
         Command::Angles(a) => angles::run(&a),
+        Command::Envelope(a) => envelope::run(&a),
         Command::Simulate(a) => simulate::run(&a),
         Command::Profile { design, csv, plot, json, compare, family } => {
             profile::run(&profile::ProfileArgs { design, csv, plot, json, compare, family })

@@ -122,19 +122,19 @@ pub enum SetPoint {
 }
 
 /// The largest chopping current angle control may ask of `motor` with a band of `band_a`: its current
-/// limit less twice the band (the band and the overshoot of a sample), or, without a limit, the smallest current that reaches the flux limit
-/// anywhere (so the flux stays within it at every position). Single pulse chops there: the
-/// converter's over-current protection.
+/// limit less twice the band (the band and the overshoot of a sample), or, without a limit, the
+/// largest current the flux limit allows anywhere. Single pulse chops there: the converter's
+/// over-current protection. At every position the set point is also held to the flux limit (the
+/// flux set point is never above it), as the torque-sharing designs are.
 pub fn ceiling_current<M: MagneticModel>(motor: &Motor<M>, band_a: f64) -> f64 {
     match motor.current_limit_a() {
         Some(l) => (l - 2.0 * band_a).max(0.5 * l),
         None => {
             let n = 72;
             let lim = motor.flux_limit_wb();
-            let least = (0..n)
+            (0..n)
                 .map(|k| motor.magnetics().current(k as f64 * motor.period() / n as f64, lim).abs())
-                .fold(f64::INFINITY, f64::min);
-            (least - 2.0 * band_a).max(0.5 * least)
+                .fold(0.0, f64::max)
         }
     }
 }
@@ -237,8 +237,7 @@ pub struct AngleFeedforward<M> {
 }
 
 impl<M: MagneticModel> AngleFeedforward<M> {
-    /// The ceiling of single pulse on `motor` ([`ceiling_current`]): its current limit less twice the band, or, without a
-    /// current limit, its flux limit (the converter's over-current protection chops there).
+    /// The ceiling of single pulse on `motor` ([`ceiling_current`]).
     fn ceiling(motor: &Motor<M>, band_a: f64) -> SetPoint {
         SetPoint::Current(ceiling_current(motor, band_a))
     }
@@ -345,8 +344,10 @@ impl<M: MagneticModel + Send + Sync> FeedforwardStrategy for AngleFeedforward<M>
             let u = xj - w.on;
             let u = u - period * math::floor_fast(u * inv);
             *f = if u < w.dwell {
+                // The current set point, and never above the flux limit (where the torque-sharing
+                // designs stop too).
                 let SetPoint::Current(i) = w.set;
-                self.estimate.magnetics().flux_at_current(xj, i)
+                self.estimate.magnetics().flux_at_current(xj, i).min(self.estimate.flux_limit_wb())
             } else {
                 0.0
             };

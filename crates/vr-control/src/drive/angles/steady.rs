@@ -40,7 +40,8 @@ pub struct SteadyOptions {
     pub bus_voltage_v: f64,
     /// Hard or soft chopping.
     pub chopping: Chopping,
-    /// Half-width of the hysteresis band (A); `None`: 2 % of the single-pulse ceiling.
+    /// Half-width of the hysteresis band (A); `None`: 2 % of the current limit (without one, of the
+    /// least current that reaches the flux limit, the aligned position's).
     pub band_a: Option<f64>,
     /// Sample rate of the loop (Hz), one RK4 step per sample; `None`: 4000 samples per tooth period
     /// at the speed, within 50 kHz to 1 MHz.
@@ -69,7 +70,18 @@ impl SteadyOptions {
     }
     /// The band on `motor` (A).
     pub fn band<M: MagneticModel>(&self, motor: &Motor<M>) -> f64 {
-        self.band_a.unwrap_or_else(|| 0.02 * ceiling_current(motor, 0.0))
+        self.band_a.unwrap_or_else(|| {
+            // 2 % of the current limit, or of the least current that reaches the flux limit.
+            let typical = motor.current_limit_a().unwrap_or_else(|| {
+                let n = 72;
+                (0..n)
+                    .map(|k| {
+                        motor.magnetics().current(k as f64 * motor.period() / n as f64, motor.flux_limit_wb()).abs()
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            });
+            0.02 * typical
+        })
     }
     /// The loop's rate at `speed` (Hz).
     pub fn rate<M: MagneticModel>(&self, motor: &Motor<M>, speed: f64) -> f64 {
