@@ -126,3 +126,107 @@ pub fn envelope(motor: &Motor<Magnetics>, speeds: &[f64], o: &SteadyOptions, sam
     };
     Ok(Envelope { points, base_speed })
 }
+
+/// One point of an angle-control efficiency map (`vrd map --angle-control`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AngleMapPoint {
+    /// Torque (N·m or N).
+    pub torque: f64,
+    /// Speed (rad/s or m/s).
+    pub speed: f64,
+    /// Angle control reaches the torque here.
+    pub feasible: bool,
+    /// Why not, when it does not.
+    pub reason: String,
+    /// The most efficient angles' turn-on (degrees).
+    pub turn_on_deg: f64,
+    /// Their turn-off (degrees).
+    pub turn_off_deg: f64,
+    /// Their chopping current (A); `None`: single pulse.
+    pub current_a: Option<f64>,
+    /// Efficiency (motoring `T w / (T w + losses)`).
+    pub efficiency: f64,
+    /// Copper + iron + converter loss (W).
+    pub loss_w: f64,
+    /// Copper loss (W).
+    pub copper_loss_w: f64,
+    /// Iron loss (W).
+    pub iron_loss_w: f64,
+    /// Converter loss (W).
+    pub converter_loss_w: f64,
+    /// Torque ripple (percent p-p of the mean).
+    pub torque_ripple_pp_percent: f64,
+    /// The copper loss of the speed-scheduled torque-sharing profile at the same point, where one
+    /// delivers the torque ripple-free under the bus (W); `None` where none does.
+    pub torque_sharing_loss_w: Option<f64>,
+}
+
+/// The angle-control map over `torques x speeds` (positive), in parallel: at each point the most
+/// efficient angles ([`AngleObjective::Efficiency`], a lighter search: a 5 x 5 grid and 30 local
+/// steps), and beside it the speed-scheduled profile's loss where it works.
+pub fn angle_map(
+    motor: &Motor<Magnetics>,
+    torques: &[f64],
+    speeds: &[f64],
+    o: &SteadyOptions,
+    samples: usize,
+    each: &(dyn Fn() + Sync),
+) -> Vec<AngleMapPoint> {
+    use rayon::prelude::*;
+    let jobs: Vec<(f64, f64)> = torques.iter().flat_map(|t| speeds.iter().map(move |w| (*t, *w))).collect();
+    let search = AngleSearch { coarse: 5, max_local: 30, ..AngleSearch::default() };
+    jobs.par_iter()
+        .map(|&(t, w)| {
+            let mut p = AngleMapPoint {
+                torque: t,
+                speed: w,
+                feasible: false,
+                reason: String::new(),
+                turn_on_deg: f64::NAN,
+                turn_off_deg: f64::NAN,
+                current_a: None,
+                efficiency: f64::NAN,
+                loss_w: f64::NAN,
+                copper_loss_w: f64::NAN,
+                iron_loss_w: f64::NAN,
+                converter_loss_w: f64::NAN,
+                torque_ripple_pp_percent: f64::NAN,
+                torque_sharing_loss_w: None,
+            };
+            if !(t > 0.0 && w > 0.0) {
+                p.reason = "angle control maps motoring: positive torques and speeds".into();
+                each();
+                return p;
+            }
+            match best_angles(motor, w, AngleTarget::Torque(t), AngleObjective::Efficiency, o, search) {
+                Ok(b) => {
+                    let s = &b.best.state;
+                    p.feasible = true;
+                    p.turn_on_deg = s.angles.turn_on_deg;
+                    p.turn_off_deg = s.angles.turn_off_deg;
+                    p.current_a = s.angles.current_a;
+                    p.efficiency = s.efficiency;
+                    p.copper_loss_w = s.copper_loss_w;
+                    p.iron_loss_w = s.iron_loss_w;
+                    p.converter_loss_w = s.converter_loss_w;
+                    p.loss_w = s.copper_loss_w + s.iron_loss_w + s.converter_loss_w;
+                    p.torque_ripple_pp_percent = s.torque_ripple_pp_percent;
+                }
+                Err(e) => p.reason = e.to_string(),
+            }
+            let ts = crate::map::point_of(
+                motor,
+                vr_control::design::Strategy::SpeedScheduled,
+                t,
+                w,
+                o.bus_voltage_v,
+                samples,
+            );
+            if ts.feasible {
+                p.torque_sharing_loss_w = Some(ts.mean_copper_loss_w);
+            }
+            each();
+            p
+        })
+        .collect()
+}

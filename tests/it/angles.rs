@@ -176,3 +176,201 @@ fn chopping_single_pulse_and_generating_on_the_rs1410_match_a_plain_loop() {
     );
     assert!(s.torque_mean < 0.0, "{s:?}");
 }
+
+/// A cheaper simulation for the searches: 1500 samples per tooth period.
+fn coarse(m: &Motor<Magnetics>, speed: f64) -> SteadyOptions {
+    let mut o = SteadyOptions::new(300.0);
+    o.sample_rate_hz = Some(1500.0 * speed / m.period());
+    o
+}
+
+#[test]
+fn best_angles_within_two_percent_of_a_fine_grid() {
+    let m = motor(SRM86);
+    let speed = 150.0;
+    let o = coarse(&m, speed);
+    // The largest torque: every grid point is one simulation.
+    let target = AngleTarget::MaxTorque { generating: false };
+    let best = best_angles(&m, speed, target, AngleObjective::TorquePerAmp, &o, AngleSearch::default()).unwrap();
+    let grid = grid_search(&m, speed, target, AngleObjective::TorquePerAmp, &o, 24).unwrap();
+    let (b, g) = (best.best.state.torque_mean, grid.best.state.torque_mean);
+    eprintln!("max torque: search {b:.4} ({} sims), grid 24x24 {g:.4} ({} sims)", best.simulations, grid.simulations);
+    assert!(b >= 0.98 * g, "search {b} grid {g}");
+    assert!(best.simulations < grid.simulations / 2);
+    // A torque at the least RMS current: each point solves its current.
+    let target = AngleTarget::Torque(8.0);
+    let best = best_angles(&m, speed, target, AngleObjective::TorquePerAmp, &o, AngleSearch::default()).unwrap();
+    let grid = grid_search(&m, speed, target, AngleObjective::TorquePerAmp, &o, 12).unwrap();
+    let (b, g) = (best.best.state.rms_current_a, grid.best.state.rms_current_a);
+    eprintln!(
+        "8 N·m rms current: search {b:.4} A ({} sims), grid 12x12 {g:.4} A ({} sims)",
+        best.simulations, grid.simulations
+    );
+    assert!((best.best.state.torque_mean - 8.0).abs() < 0.01 * 8.0, "{:?}", best.best.state);
+    assert!(b <= 1.02 * g, "search {b} grid {g}");
+    // Generating: a negative torque finds angles after alignment.
+    let gen =
+        best_angles(&m, speed, AngleTarget::Torque(-5.0), AngleObjective::TorquePerAmp, &o, AngleSearch::default())
+            .unwrap();
+    assert!((gen.best.state.torque_mean + 5.0).abs() < 0.05, "{:?}", gen.best.state);
+    assert!(gen.best.state.angles.turn_on_deg > -10.0, "{:?}", gen.best.state.angles);
+    assert!(gen.best.state.energy_residual_percent < 0.05);
+}
+
+#[test]
+fn an_unreachable_torque_is_refused_with_the_largest_reachable() {
+    let m = motor(SRM86);
+    let speed = 400.0;
+    let o = coarse(&m, speed);
+    let e = best_angles(&m, speed, AngleTarget::Torque(80.0), AngleObjective::TorquePerAmp, &o, AngleSearch::default())
+        .unwrap_err();
+    let msg = e.to_string();
+    match e {
+        vr_drive::control::ControlError::InfeasibleTorque { largest_feasible, .. } => {
+            assert!(largest_feasible > 5.0 && largest_feasible < 80.0, "{msg}")
+        }
+        _ => panic!("{msg}"),
+    }
+}
+
+#[test]
+fn the_envelopes_angle_control_curve_is_never_below_the_ripple_free_one() {
+    for (rel, speeds) in [(SRM86, [60.0, 250.0, 500.0]), (RS1410, [1.0, 4.0, 8.0])] {
+        let m = motor(rel);
+        let mut o = SteadyOptions::new(300.0);
+        o.sample_rate_hz = None;
+        let env = vr_drive::angles::envelope(&m, &speeds, &o, 60).unwrap();
+        for p in &env.points {
+            eprintln!(
+                "{rel} at {}: angle control {:.3}, ripple-free {:.3}",
+                p.speed, p.angle_control_max_torque, p.ripple_free_max_torque
+            );
+            assert!(p.angle_control_max_torque >= p.ripple_free_max_torque, "{p:?}");
+            assert!(p.ripple_free_max_torque > 0.0 || p.speed > speeds[0], "{p:?}");
+        }
+        // Both fall with speed at the top.
+        let (first, last) = (&env.points[0], &env.points[env.points.len() - 1]);
+        assert!(last.angle_control_max_torque < first.angle_control_max_torque);
+        assert!(env.base_speed.is_some_and(|w| w > speeds[0] && w < speeds[2]), "{:?}", env.base_speed);
+    }
+}
+
+#[test]
+fn bad_angles_are_refused_naming_them() {
+    use vr_drive::control::drive::angles::AngleFeedforward;
+    let m = motor(SRM86);
+    let err = |a: Angles| AngleFeedforward::fixed(m.clone(), a, 0.2).unwrap_err().to_string();
+    let e = err(Angles { turn_on_deg: -5.0, turn_off_deg: -28.0, current_a: Some(5.0) });
+    assert!(e.contains("turn_off_deg = -28") && e.contains("no phase ever conducts"), "{e}");
+    let e = err(Angles { turn_on_deg: -40.0, turn_off_deg: 25.0, current_a: Some(5.0) });
+    assert!(e.contains("turn_off_deg = 25") && e.contains("overlaps itself"), "{e}");
+    let e = err(Angles { turn_on_deg: -28.0, turn_off_deg: -5.0, current_a: Some(25.0) });
+    assert!(e.contains("current_a = 25") && e.contains("current limit 20 A"), "{e}");
+    let e = err(Angles { turn_on_deg: f64::NAN, turn_off_deg: -5.0, current_a: Some(5.0) });
+    assert!(e.contains("turn_on_deg"), "{e}");
+}
+
+/// The drive file of the shipped example, with `edit` applied to its text.
+fn drive_text(edit: impl Fn(&str) -> String) -> String {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs/srm-8-6-angles.ron");
+    edit(&std::fs::read_to_string(path).unwrap())
+}
+
+fn run_text(text: &str) -> vr_drive::control::Result<vr_drive::control::drive::SimSummary> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs");
+    let file = vr_drive::control::drive::parse_drive_file(text)?;
+    let mut d = file.into_drive(vr_drive::tables::motor_resolver(&dir))?;
+    d.duration_s = 0.02;
+    d.run(None).map(|(s, _)| s)
+}
+
+#[test]
+fn angle_drive_files_run_and_refuse_bad_input() {
+    // The shipped file: chopping, energy balanced, the torque the steady state finds.
+    let s = run_text(&drive_text(|t| t.to_string())).unwrap();
+    assert!(s.energy_residual_percent < 0.05, "{s:?}");
+    assert!((s.torque_mean - 9.1).abs() < 0.3, "{s:?}");
+    assert!(s.warnings.is_empty(), "{:?}", s.warnings);
+    // Bad angles in the file name the field.
+    let e = run_text(&drive_text(|t| t.replace("turn_off_deg: -5.0", "turn_off_deg: -30.0"))).unwrap_err().to_string();
+    assert!(e.contains("feedforward.Angles.turn_off_deg"), "{e}");
+    let e = run_text(&drive_text(|t| t.replace("Some(10.0)", "Some(30.0)"))).unwrap_err().to_string();
+    assert!(e.contains("current limit 20 A"), "{e}");
+    // Soft chopping while generating: a warning; and when the back-EMF drives the current past
+    // the table, the run stops with an error naming it.
+    let gen = |t: &str| {
+        t.replace("turn_on_deg: -28.0, turn_off_deg: -5.0", "turn_on_deg: 2.0, turn_off_deg: 26.0")
+            .replace("chopping: Hard", "chopping: Soft")
+    };
+    let s = run_text(&drive_text(|t| gen(t).replace("Some(10.0)", "Some(4.0)")));
+    match s {
+        Ok(s) => assert!(s.warnings.iter().any(|w| w.contains("soft chopping while generating")), "{:?}", s.warnings),
+        Err(e) => assert!(e.to_string().contains("ran past the flux map's largest current"), "{e}"),
+    }
+    let e = run_text(&drive_text(|t| gen(t).replace("Some(10.0)", "Some(19.0)").replace("100.0", "300.0")))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("ran past the flux map's largest current 20 A"), "{e}");
+    // Hard chopping holds the same generating point.
+    let s = run_text(&drive_text(|t| {
+        t.replace("turn_on_deg: -28.0, turn_off_deg: -5.0", "turn_on_deg: 2.0, turn_off_deg: 26.0")
+            .replace("Some(10.0)", "Some(15.0)")
+    }))
+    .unwrap();
+    assert!(s.torque_mean < 0.0 && s.energy_residual_percent < 0.05, "{s:?}");
+}
+
+#[test]
+fn an_angle_table_follows_the_torque_command() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs");
+    let text = std::fs::read_to_string(dir.join("srm-8-6-angle-table.ron")).unwrap();
+    let mut last = 0.0;
+    for cmd in [4.0, 6.0, 8.0] {
+        let s = run_text(&text.replace("Constant(6.0)", &format!("Constant({cmd})"))).unwrap();
+        eprintln!("command {cmd}: torque {:.3}", s.torque_mean);
+        // The table's nodes are the search's answers (within 3 % of theirs at the nodes); between
+        // them the angles and current are bilinear, and the torque within 8 % of the command.
+        let tol = if cmd == 6.0 { 0.08 } else { 0.03 };
+        assert!((s.torque_mean - cmd).abs() < tol * cmd, "{cmd}: {s:?}");
+        assert!(s.torque_mean > last);
+        last = s.torque_mean;
+        assert!(s.energy_residual_percent < 0.05);
+    }
+    // A command beyond the table is clamped and reported.
+    let s = run_text(&text.replace("Constant(6.0)", "Constant(12.0)")).unwrap();
+    assert!(s.clamped_percent > 99.0, "{s:?}");
+}
+
+#[test]
+fn vrd_angles_and_envelope_on_the_command_line() {
+    let (ok, out, err) =
+        crate::cli::vrd(&["angles", SRM86, "--speed", "200", "--bus-voltage", "300", "--torque", "-4", "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    for k in [
+        "turn_on_deg",
+        "turn_off_deg",
+        "current_a",
+        "band_a",
+        "chopping",
+        "torque_mean",
+        "torque_ripple_pp_percent",
+        "rms_current_a",
+        "peak_current_a",
+        "copper_loss_w",
+        "iron_loss_w",
+        "converter_loss_w",
+        "efficiency",
+        "inputs",
+    ] {
+        assert!(v.get(k).is_some(), "{k} missing: {out}");
+    }
+    assert!((v["torque_mean"].as_f64().unwrap() + 4.0).abs() < 0.05, "{out}");
+    let (ok, _, err) = crate::cli::vrd(&["angles", SRM86, "--speed", "300", "--bus-voltage", "300", "--torque", "500"]);
+    assert!(!ok && err.contains("largest feasible"), "{err}");
+    let (ok, out, err) =
+        crate::cli::vrd(&["profile", RS1410, "--torque", "-100", "--strategy", "min-copper", "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!((v["torque_mean"].as_f64().unwrap() + 100.0).abs() < 1e-6 * 100.0, "{out}");
+}

@@ -53,7 +53,7 @@ pub struct SimArgs {
     /// Half-width of the hysteresis band (A); default 2 % of the current limit (without one, of the current at the flux limit at alignment).
     #[arg(long)]
     pub band: Option<f64>,
-    /// Sample rate of the hysteresis loop (Hz); default 4000 samples per tooth period (50 kHz-1 MHz).
+    /// Sample rate of the hysteresis loop (Hz); default 2000 samples per tooth period (20 kHz-1 MHz).
     #[arg(long)]
     pub sample_rate: Option<f64>,
     /// Forward drop of a converter switch (V).

@@ -41,6 +41,194 @@ pub struct MapArgs {
     /// JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Conventional angle control instead of the profiles: at each point the most efficient angles
+    /// and current, the efficiency heatmap, and beside each point the speed-scheduled profile's loss
+    /// where it works.
+    #[arg(long, conflicts_with_all = ["strategy", "closed_loop"])]
+    pub angle_control: bool,
+    /// With --angle-control: hard (default) or soft chopping.
+    #[arg(long, default_value = "hard")]
+    pub chopping: String,
+    #[command(flatten)]
+    pub sim: crate::angles::SimArgs,
+}
+
+/// Most points of an angle-control map (each is an angle search).
+const MAX_ANGLE_POINTS: usize = 400;
+
+/// `vrd map --angle-control`.
+fn run_angles(a: &MapArgs, motor: &vr_drive::core::Motor<vr_drive::core::Magnetics>) -> Result<()> {
+    let torques = parse_range("torque", &a.torque).map_err(|e| anyhow!(e))?;
+    let speeds = parse_range("speed", &a.speed).map_err(|e| anyhow!(e))?;
+    if speeds.iter().chain(&torques).any(|v| *v <= 0.0) {
+        return Err(anyhow!("--angle-control maps motoring: torques and speeds must be positive"));
+    }
+    let n = torques.len() * speeds.len();
+    if n > MAX_ANGLE_POINTS {
+        return Err(anyhow!("{n} points: at most {MAX_ANGLE_POINTS} for --angle-control (each is an angle search)"));
+    }
+    let chopping = crate::angles::parse_chopping(&a.chopping)?;
+    let o = a.sim.options(motor, a.bus_voltage, chopping)?;
+    let bar = ProgressBar::new(n as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} points {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let points = vr_drive::angles::angle_map(motor, &torques, &speeds, &o, a.samples, &|| bar.inc(1));
+    bar.finish_and_clear();
+    if let Some(f) = &a.csv {
+        let mut w = crate::output::csv_writer();
+        for p in &points {
+            w.serialize(p)?;
+        }
+        crate::output::finish_csv(w, f)?;
+    }
+    let kind = motor.geometry().kind();
+    if let Some(f) = &a.plot {
+        plot_efficiency(&points, &torques, &speeds, a.bus_voltage, kind, f)?;
+    }
+    if a.json {
+        let inputs = serde_json::json!({
+            "motor": a.motor.display().to_string(), "torque": a.torque, "speed": a.speed,
+            "bus_voltage_v": a.bus_voltage, "samples": a.samples, "angle_control": true, "chopping": a.chopping,
+            "band_a": a.sim.band, "sample_rate_hz": a.sim.sample_rate, "switch_drop_v": a.sim.switch_drop,
+            "diode_drop_v": a.sim.diode_drop, "switching_energy_j_per_a": a.sim.switching_energy,
+            "iron_loss": o.losses.iron,
+        });
+        println!("{}", serde_json::json!({"inputs": inputs, "points": points}));
+        return Ok(());
+    }
+    let (su, tu) = (kind.speed_unit(), kind.torque_unit());
+    println!(
+        "{}: angle control, {} torques x {} speeds, bus {} V",
+        motor.name(),
+        torques.len(),
+        speeds.len(),
+        a.bus_voltage
+    );
+    println!("efficiency % (and the speed-scheduled profile's loss beside angle control's, W) at each torque ({tu}) and speed ({su}):");
+    print!("{:>10}", "torque");
+    for w in &speeds {
+        print!(" {:>22}", format!("{w:.4}"));
+    }
+    println!();
+    for t in &torques {
+        print!("{t:10.3}");
+        for w in &speeds {
+            let cell = points.iter().find(|p| p.torque == *t && p.speed == *w).map_or_else(String::new, |p| {
+                if !p.feasible {
+                    "none".into()
+                } else {
+                    match p.torque_sharing_loss_w {
+                        Some(l) => format!("{:.1} ({:.1} vs {:.1})", 100.0 * p.efficiency, p.loss_w, l),
+                        None => format!("{:.1} ({:.1})", 100.0 * p.efficiency, p.loss_w),
+                    }
+                }
+            });
+            print!(" {cell:>22}");
+        }
+        println!();
+    }
+    Ok(())
+}
+
+/// The efficiency heatmap of angle control, a colour bar in percent, points it cannot reach grey,
+/// and a ring on the points where a ripple-free torque-sharing profile also works.
+fn plot_efficiency(
+    points: &[vr_drive::angles::AngleMapPoint],
+    torques: &[f64],
+    speeds: &[f64],
+    bus: f64,
+    kind: vr_drive::core::MotionKind,
+    path: &Path,
+) -> Result<()> {
+    let (su, tu) = (kind.speed_unit(), kind.torque_unit());
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (820, 420)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
+        let (area, bar) = root.split_horizontally(700);
+        let (w0, w1) = (speeds[0], *speeds.last().unwrap_or(&speeds[0]));
+        let (t0, t1) = (torques[0], *torques.last().unwrap_or(&torques[0]));
+        let dw = if speeds.len() > 1 { (w1 - w0) / (speeds.len() - 1) as f64 } else { 1.0 };
+        let dt = if torques.len() > 1 { (t1 - t0) / (torques.len() - 1) as f64 } else { 1.0 };
+        let (emin, emax) = points
+            .iter()
+            .filter(|p| p.feasible)
+            .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(100.0 * p.efficiency), b.max(100.0 * p.efficiency)));
+        let (b0, b1) = if emin > emax {
+            (0.0, 100.0)
+        } else if emax > emin {
+            (emin, emax)
+        } else {
+            (emin - 0.5, emin + 0.5)
+        };
+        let mut cb = ChartBuilder::on(&bar)
+            .caption("efficiency (%)", ("sans-serif", 13))
+            .margin_top(40)
+            .margin_bottom(40)
+            .margin_right(8)
+            .y_label_area_size(52)
+            .build_cartesian_2d(0.0..1.0, b0..b1)
+            .map_err(|e| anyhow!("plot: {e}"))?;
+        cb.configure_mesh()
+            .disable_x_mesh()
+            .disable_x_axis()
+            .disable_y_mesh()
+            .y_labels(5)
+            .draw()
+            .map_err(|e| anyhow!("plot: {e}"))?;
+        let steps = 64;
+        // Least efficient red, most blue.
+        cb.draw_series((0..steps).map(|k| {
+            let (f0, f1) = (k as f64 / steps as f64, (k + 1) as f64 / steps as f64);
+            Rectangle::new([(0.0, b0 + f0 * (b1 - b0)), (1.0, b0 + f1 * (b1 - b0))], heat(1.0 - f0).filled())
+        }))
+        .map_err(|e| anyhow!("plot: {e}"))?;
+        let mut chart = ChartBuilder::on(&area)
+            .caption(
+                format!(
+                    "angle control: efficiency at {bus} V (grey: unreachable; ring: ripple-free profile works too)"
+                ),
+                ("sans-serif", 14),
+            )
+            .margin(8)
+            .x_label_area_size(32)
+            .y_label_area_size(56)
+            .build_cartesian_2d((w0 - 0.5 * dw)..(w1 + 0.5 * dw), (t0 - 0.5 * dt)..(t1 + 0.5 * dt))
+            .map_err(|e| anyhow!("plot: {e}"))?;
+        chart
+            .configure_mesh()
+            .x_desc(format!("speed ({su})"))
+            .y_desc(format!("torque ({tu})"))
+            .disable_mesh()
+            .draw()
+            .map_err(|e| anyhow!("plot: {e}"))?;
+        chart
+            .draw_series(points.iter().map(|p| {
+                let color = if p.feasible {
+                    let f = if b1 > b0 { (100.0 * p.efficiency - b0) / (b1 - b0) } else { 0.5 };
+                    heat(1.0 - f)
+                } else {
+                    RGBAColor(200, 200, 200, 1.0)
+                };
+                Rectangle::new(
+                    [(p.speed - 0.5 * dw, p.torque - 0.5 * dt), (p.speed + 0.5 * dw, p.torque + 0.5 * dt)],
+                    color.filled(),
+                )
+            }))
+            .map_err(|e| anyhow!("plot: {e}"))?;
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .filter(|p| p.torque_sharing_loss_w.is_some())
+                    .map(|p| Circle::new((p.speed, p.torque), 5, BLACK.stroke_width(2))),
+            )
+            .map_err(|e| anyhow!("plot: {e}"))?;
+        root.present().map_err(|e| anyhow!("plot: {e}"))?;
+    }
+    crate::output::write_atomic(path, &[], svg.as_bytes())
 }
 
 /// Most points of one map (designs run at about a millisecond each, closed loops far longer).
@@ -51,6 +239,9 @@ pub fn run(a: &MapArgs) -> Result<()> {
         return Err(anyhow!("--bus-voltage {}: must be above zero", a.bus_voltage));
     }
     let motor = crate::load_motor(&a.motor)?;
+    if a.angle_control {
+        return run_angles(a, &motor);
+    }
     let torques = parse_range("torque", &a.torque).map_err(|e| anyhow!(e))?;
     let speeds = parse_range("speed", &a.speed).map_err(|e| anyhow!(e))?;
     if speeds.iter().any(|w| *w < 0.0) {

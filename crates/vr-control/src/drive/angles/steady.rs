@@ -43,8 +43,8 @@ pub struct SteadyOptions {
     /// Half-width of the hysteresis band (A); `None`: 2 % of the current limit (without one, of the
     /// least current that reaches the flux limit, the aligned position's).
     pub band_a: Option<f64>,
-    /// Sample rate of the loop (Hz), one RK4 step per sample; `None`: 4000 samples per tooth period
-    /// at the speed, within 50 kHz to 1 MHz.
+    /// Sample rate of the loop (Hz), one RK4 step per sample; `None`: 2000 samples per tooth period
+    /// at the speed, within 20 kHz to 1 MHz.
     pub sample_rate_hz: Option<f64>,
     /// Losses beside the copper's.
     pub losses: Losses,
@@ -85,7 +85,7 @@ impl SteadyOptions {
     }
     /// The loop's rate at `speed` (Hz).
     pub fn rate<M: MagneticModel>(&self, motor: &Motor<M>, speed: f64) -> f64 {
-        self.sample_rate_hz.unwrap_or_else(|| (4000.0 * speed.abs() / motor.period()).clamp(5e4, 1e6))
+        self.sample_rate_hz.unwrap_or_else(|| (2000.0 * speed.abs() / motor.period()).clamp(2e4, 1e6))
     }
 }
 
@@ -351,7 +351,7 @@ pub struct BestAngles {
 fn bounds<M: MagneticModel>(motor: &Motor<M>, generating: bool) -> (f64, f64, f64, f64) {
     let pd = motor.period() * super::degrees_per_unit(motor);
     if generating {
-        (-0.15 * pd, 0.6 * pd, 0.02 * pd, 0.85 * pd)
+        (-0.35 * pd, 0.6 * pd, 0.0, 0.85 * pd)
     } else {
         (-0.85 * pd, -0.02 * pd, -0.6 * pd, 0.15 * pd)
     }
@@ -406,7 +406,18 @@ impl<M: MagneticModel + Clone + Send + Sync + 'static> Search<'_, M> {
             return None;
         }
         self.evals += 1;
-        let top = self.sim(on, off, self.ceiling)?;
+        // The ceiling current, or where that runs past the flux map (generating: the back-EMF drives
+        // the current up after turn-off), the largest of a few lower ones that does not.
+        let mut top = None;
+        let mut top_current = self.ceiling;
+        for f in [1.0, 0.8, 0.6, 0.4] {
+            top_current = f * self.ceiling;
+            top = self.sim(on, off, top_current);
+            if top.is_some() {
+                break;
+            }
+        }
+        let top = top?;
         let goal = match self.target {
             AngleTarget::MaxTorque { generating } => {
                 let right_sign = (top.torque_mean < 0.0) == generating;
@@ -425,16 +436,14 @@ impl<M: MagneticModel + Clone + Send + Sync + 'static> Search<'_, M> {
         }
         // g(0) = 0 and g(ceiling) >= want: Illinois regula falsi on g(I) - want, from a guess.
         let (mut lo, mut glo) = (0.0, 0.0);
-        let (mut hi, mut ghi) = (self.ceiling, g(&top));
+        let (mut hi, mut ghi) = (top_current, g(&top));
         let mut best = top;
         if (ghi - want).abs() <= tol {
             let score = self.score(&best);
             return Some(AnglePoint { feasible: true, score, state: best });
         }
-        let mut guess = self
-            .last_current
-            .filter(|i| *i > 0.0 && *i < self.ceiling)
-            .unwrap_or(self.ceiling * (want / ghi).powf(0.67));
+        let mut guess =
+            self.last_current.filter(|i| *i > 0.0 && *i < top_current).unwrap_or(top_current * (want / ghi).powf(0.67));
         let mut side = 0i32;
         for _ in 0..12 {
             let st = self.sim(on, off, guess)?;
@@ -463,7 +472,7 @@ impl<M: MagneticModel + Clone + Send + Sync + 'static> Search<'_, M> {
                 side = 1;
             }
             guess = lo + (want - glo) * (hi - lo) / (ghi - glo);
-            if !(guess > lo && guess < hi) || hi - lo < 1e-6 * self.ceiling {
+            if !(guess > lo && guess < hi) || hi - lo < 1e-6 * top_current {
                 guess = 0.5 * (lo + hi);
             }
         }
