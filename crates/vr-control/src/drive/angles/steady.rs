@@ -691,31 +691,30 @@ where
         let refl = [2.0 * cen[0] - w[0], 2.0 * cen[1] - w[1]];
         let (vr, pr) = eval(&mut s, refl);
         let fr = score_of(&pr);
-        if fr < simplex[0].1.score {
+        if let (true, Some(pr)) = (fr < simplex[0].1.score, pr.clone()) {
             let (ve, pe) = eval(&mut s, [3.0 * cen[0] - 2.0 * w[0], 3.0 * cen[1] - 2.0 * w[1]]);
-            if score_of(&pe) < fr {
-                simplex[2] = (ve, pe.expect("scored"));
-            } else {
-                simplex[2] = (vr, pr.expect("scored"));
-            }
+            simplex[2] = match pe {
+                Some(pe) if pe.score < fr => (ve, pe),
+                _ => (vr, pr),
+            };
             continue;
         }
-        if fr < simplex[1].1.score {
-            simplex[2] = (vr, pr.expect("scored"));
+        if let (true, Some(pr)) = (fr < simplex[1].1.score, pr) {
+            simplex[2] = (vr, pr);
             continue;
         }
         let (vc, pc) = eval(&mut s, [0.5 * (cen[0] + w[0]), 0.5 * (cen[1] + w[1])]);
-        if score_of(&pc) < simplex[2].1.score {
-            simplex[2] = (vc, pc.expect("scored"));
+        if let Some(pc) = pc.filter(|p| p.score < simplex[2].1.score) {
+            simplex[2] = (vc, pc);
             continue;
         }
         // Shrink towards the best.
         let b0 = simplex[0].0;
-        for k in 1..3 {
-            let v = [0.5 * (b0[0] + simplex[k].0[0]), 0.5 * (b0[1] + simplex[k].0[1])];
+        for vertex in simplex.iter_mut().skip(1) {
+            let v = [0.5 * (b0[0] + vertex.0[0]), 0.5 * (b0[1] + vertex.0[1])];
             let (v, pt) = eval(&mut s, v);
-            let pt = pt.unwrap_or_else(|| AnglePoint { score: worst_score, ..simplex[k].1.clone() });
-            simplex[k] = (v, pt);
+            let pt = pt.unwrap_or_else(|| AnglePoint { score: worst_score, ..vertex.1.clone() });
+            *vertex = (v, pt);
         }
     }
     simplex.sort_by(|x, y| x.1.score.total_cmp(&y.1.score));
