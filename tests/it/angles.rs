@@ -5,8 +5,8 @@
 use std::path::Path;
 
 use vr_drive::control::drive::angles::{
-    best_angles, ceiling_current, grid_search, steady_state, AngleObjective, AngleSearch, AngleTarget, SteadyOptions,
-    SteadyState,
+    best_angles, ceiling_current, grid_search, steady_state, AngleObjective, AngleSearch, AngleTarget, Losses,
+    SteadyOptions, SteadyState,
 };
 use vr_drive::control::drive::{Angles, Chopping};
 use vr_drive::core::{MagneticModel, Magnetics, Motor, PhaseGeometry};
@@ -24,6 +24,12 @@ struct OnePhase {
     torque_mean: f64,
     rms_current_a: f64,
     peak_current_a: f64,
+    /// Mean current of the phase (A).
+    mean_current_a: f64,
+    /// `Phi_max - Phi_min` over the period (Wb).
+    flux_pp_wb: f64,
+    /// `(1/T) ∫ (dPhi/dt)² dt` from the sampled flux (V²).
+    mean_emf_squared: f64,
 }
 
 /// One phase of the motor turning at `speed`, on its own: the flux integrated by the midpoint rule
@@ -62,7 +68,8 @@ fn one_phase(
         u < off - on
     };
     let (mut phi, mut v) = (0.0f64, 0.0f64);
-    let (mut tsum, mut i2sum, mut ipk) = (0.0, 0.0, 0.0f64);
+    let (mut tsum, mut i2sum, mut ipk, mut isum) = (0.0, 0.0, 0.0f64, 0.0);
+    let (mut fmax, mut fmin, mut e2, mut last) = (f64::MIN, f64::MAX, 0.0, f64::NAN);
     let sub = 8;
     let h = dt / sub as f64;
     for k in 0..3 * n {
@@ -72,7 +79,14 @@ fn one_phase(
         if k >= 2 * n {
             tsum += mag.torque(x, phi);
             i2sum += i * i;
+            isum += i;
             ipk = ipk.max(i.abs());
+            fmax = fmax.max(phi);
+            fmin = fmin.min(phi);
+            if last.is_finite() {
+                e2 += (phi - last) * (phi - last) / (dt * dt);
+            }
+            last = phi;
         }
         // The set point, held to the flux limit as the contract's designs are.
         let iref = if conducting(x) { set.min(mag.current(x, m.flux_limit_wb())) } else { 0.0 };
@@ -100,14 +114,28 @@ fn one_phase(
         torque_mean: m.n_phases() as f64 * tsum / n as f64,
         rms_current_a: (i2sum / n as f64).sqrt(),
         peak_current_a: ipk,
+        mean_current_a: isum / n as f64,
+        flux_pp_wb: fmax - fmin,
+        mean_emf_squared: e2 / n as f64,
     }
 }
 
 /// The drive's steady state at a point and the plain loop's, compared; both returned.
 fn against_plain_loop(rel: &str, a: Angles, speed: f64, chopping: Chopping) -> (SteadyState, OnePhase) {
+    against_plain_loop_with(rel, a, speed, chopping, Losses::default())
+}
+
+fn against_plain_loop_with(
+    rel: &str,
+    a: Angles,
+    speed: f64,
+    chopping: Chopping,
+    losses: Losses,
+) -> (SteadyState, OnePhase) {
     let m = motor(rel);
     let mut o = SteadyOptions::new(300.0);
     o.chopping = chopping;
+    o.losses = losses;
     let s = steady_state(&m, a, speed, &o).unwrap();
     let ceiling = ceiling_current(&m, s.band_a);
     let q = one_phase(&m, a, speed, o.bus_voltage_v, s.sample_rate_hz, s.band_a, chopping, ceiling);
@@ -135,6 +163,34 @@ fn chopping_on_the_flux_map_matches_a_plain_loop() {
     assert!(s.peak_current_a < 10.0 + 2.0 * s.band_a, "{s:?}");
     let (soft, _) = against_plain_loop(SRM86, a, 100.0, Chopping::Soft);
     assert!(soft.torque_mean > 0.0);
+}
+
+#[test]
+fn iron_and_converter_losses_match_their_definitions_on_the_plain_loops_waveform() {
+    // The motor file's optional iron-loss law, read and checked.
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/motors");
+    let text = std::fs::read_to_string(dir.join("srm-8-6.ron")).unwrap().replace(
+        "mechanics:",
+        "iron_loss: Some(IronLoss(hysteresis_j_per_wb_beta: 3.0, beta: 1.8, eddy_w_per_v2: 2e-4)),\n    mechanics:",
+    );
+    let m = vr_drive::tables::motor_from_text(&text, &dir).unwrap();
+    let iron = m.iron_loss().unwrap();
+    let bad = vr_drive::tables::motor_from_text(&text.replace("beta: 1.8", "beta: 7.0"), &dir).unwrap_err().to_string();
+    assert!(bad.contains("iron_loss.beta"), "{bad}");
+    let a = Angles { turn_on_deg: -28.0, turn_off_deg: -5.0, current_a: Some(10.0) };
+    let losses = Losses { iron: Some(iron), switch_drop_v: 1.0, diode_drop_v: 1.0, switching_energy_j_per_a: 0.0 };
+    let (s, q) = against_plain_loop_with(SRM86, a, 100.0, Chopping::Hard, losses);
+    let p = m.n_phases() as f64;
+    let f = 100.0 / m.period();
+    let want_fe = p
+        * (iron.hysteresis_j_per_wb_beta * f * q.flux_pp_wb.powf(iron.beta) + iron.eddy_w_per_v2 * q.mean_emf_squared);
+    eprintln!("iron: drive {:.4} W, from the plain loop's flux {want_fe:.4} W", s.iron_loss_w);
+    assert!((s.iron_loss_w - want_fe).abs() < 0.03 * want_fe, "{} vs {want_fe}", s.iron_loss_w);
+    // Every state drops 2 V while the phase carries current: 2 V times the mean current, per phase.
+    let want_conv = p * 2.0 * q.mean_current_a;
+    eprintln!("converter: drive {:.4} W, 2 V x mean current {want_conv:.4} W", s.converter_loss_w);
+    assert!((s.converter_loss_w - want_conv).abs() < 0.02 * want_conv);
+    assert!(s.efficiency < 1.0 && s.efficiency > 0.5);
 }
 
 #[test]

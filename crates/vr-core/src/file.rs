@@ -48,10 +48,10 @@ pub struct MotorFile {
     pub current_limit_a: Option<f64>,
     /// `Rotor(...)` or `Mover(...)`.
     pub mechanics: MechanicsFile,
-    /// Optional Steinmetz-type iron loss of each phase, `IronLoss(hysteresis_j_per_wb_beta: ..,
-    /// beta: .., eddy_w_per_v2: ..)` ([`crate::motor::IronLoss`] gives its definition); without it
+    /// Optional Steinmetz-type iron loss of each phase, `Some(IronLoss(hysteresis_j_per_wb_beta: ..,
+    /// beta: .., eddy_w_per_v2: ..))` ([`crate::motor::IronLoss`] gives its definition); without it
     /// no iron loss is counted.
-    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "bare_or_some")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub iron_loss: Option<crate::motor::IronLoss>,
 }
 
