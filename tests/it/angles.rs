@@ -430,3 +430,40 @@ fn vrd_angles_and_envelope_on_the_command_line() {
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert!((v["torque_mean"].as_f64().unwrap() + 100.0).abs() < 1e-6 * 100.0, "{out}");
 }
+
+#[test]
+fn vrd_map_angle_control_draws_an_efficiency_map_beside_the_profiles_loss() {
+    let dir = std::env::temp_dir().join(format!("vrd-angle-map-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let svg = dir.join("eff.svg");
+    let (ok, out, err) = crate::cli::vrd(&[
+        "map",
+        SRM86,
+        "--torque",
+        "4:8:2",
+        "--speed",
+        "150:150:1",
+        "--bus-voltage",
+        "300",
+        "--angle-control",
+        "--json",
+        "--plot",
+        svg.to_str().unwrap(),
+        "--samples",
+        "60",
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let points = v["points"].as_array().unwrap();
+    assert_eq!(points.len(), 2);
+    for p in points {
+        assert_eq!(p["feasible"], true, "{p}");
+        let e = p["efficiency"].as_f64().unwrap();
+        assert!(e > 0.5 && e < 1.0, "{p}");
+        // Below the ripple-free limit at this speed the profile works too: its loss is beside.
+        assert!(p["torque_sharing_loss_w"].as_f64().is_some_and(|l| l > 0.0), "{p}");
+    }
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(text.contains("efficiency (%)") && text.contains("speed (rad/s)"), "colour bar and units");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -163,17 +163,20 @@ fn plot(env: &Envelope, bus: f64, kind: MotionKind, name: &str, path: &Path) -> 
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(30, 90, 200).stroke_width(3)));
         chart.draw_series(ac.iter().map(|p| Circle::new(*p, 3, RGBColor(200, 80, 20).filled()))).map_err(|x| e(&x))?;
         chart.draw_series(rf.iter().map(|p| Circle::new(*p, 3, RGBColor(30, 90, 200).filled()))).map_err(|x| e(&x))?;
-        // Region names, placed at the middle speed.
-        let mid = env.points.len() / 2;
-        if let Some(p) = env.points.get(mid) {
-            let style = ("sans-serif", 14).into_font().color(&BLACK);
+        // Region names: the ripple-free one where it is tallest, the other at the middle speed.
+        let tallest = env.points.iter().max_by(|a, b| a.ripple_free_max_torque.total_cmp(&b.ripple_free_max_torque));
+        let style = ("sans-serif", 14).into_font().color(&BLACK);
+        if let Some(p) = tallest {
             chart
                 .draw_series(std::iter::once(Text::new(
                     "ripple-free region (torque sharing)",
-                    (p.speed, 0.45 * p.ripple_free_max_torque),
+                    (p.speed + 0.02 * (w1 - w0), 0.45 * p.ripple_free_max_torque),
                     style.clone(),
                 )))
                 .map_err(|x| e(&x))?;
+        }
+        let mid = env.points.len() / 2;
+        if let Some(p) = env.points.get(mid) {
             chart
                 .draw_series(std::iter::once(Text::new(
                     "angle control only (torque ripple)",
