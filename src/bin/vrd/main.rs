@@ -6,8 +6,10 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
+mod angles;
 mod campaign;
 mod demo;
+mod envelope;
 mod export;
 mod identify;
 mod info;
@@ -148,6 +150,11 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Conventional angle control: the best turn-on, turn-off and current at a torque and speed.
+    Angles(angles::AnglesArgs),
+    /// The torque-speed envelope: angle control's largest torque beside the ripple-free torque of the
+    /// torque-sharing profiles under the same bus, the base speed, and a picture.
+    Envelope(envelope::EnvelopeArgs),
     /// Derived figures of a motor.
     Info {
         /// The motor file (RON).
@@ -290,6 +297,8 @@ fn main() -> ExitCode {
             Ok(())
         }),
         Command::Identify(a) => identify::run(&a),
+        Command::Angles(a) => angles::run(&a),
+        Command::Envelope(a) => envelope::run(&a),
         Command::Simulate(a) => simulate::run(&a),
         Command::Profile { design, csv, plot, json, compare, family } => {
             profile::run(&profile::ProfileArgs { design, csv, plot, json, compare, family })
