@@ -260,7 +260,7 @@ fn flux_map(c: &mut Criterion) {
                 let r = min_bus_voltage(&motor, t, w, SAMPLES, &o);
                 let s = start.elapsed().as_secs_f64();
                 let v = match &r {
-                    Ok(p) => format!("{:.2} V bus", p.metrics(&motor, w).peak_bus_voltage_v),
+                    Ok(p) => format!("{:.2} V bus", p.metrics(&motor, w).peak_bus_voltage_v.unwrap_or(f64::INFINITY)),
                     Err(e) => format!("error: {e}"),
                 };
                 println!("{GROUP}/min-bus-voltage/{id}: one design {s:.2} s ({v})");

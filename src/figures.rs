@@ -6,7 +6,9 @@
 //! Two peaks are reported, each named for what it is: `peak_voltage_v`, the back-EMF peak
 //! `w max |dPhi/dx|` (the paper's figure, eq. 28, the ohmic drop left out), and `peak_bus_voltage_v`,
 //! what the inverter must supply, `max |w dPhi/dx + r i|`. A profile with a jump has neither: its
-//! peak grows without bound as the samples are refined, so both are `None` with the reason.
+//! peak grows without bound as the samples are refined, so both are `None` with the reason. These
+//! are the library's own [`vr_control::ProfileMetrics`] (`SampledProfile::metrics_with_jump`), the one
+//! source of the numbers.
 //!
 //! ```
 //! use vr_drive::control::design::{DesignPoint, Strategy};
@@ -21,16 +23,9 @@ use std::time::Instant;
 use serde::Serialize;
 use vr_control::design::{design, has_jump, DesignPoint, Strategy};
 use vr_control::SampledProfile;
-use vr_core::{Magnetics, Motor};
+use vr_core::{MagneticModel, Motor};
 
-/// Why a profile with a jump has no peak voltage.
-pub const JUMP_REASON: &str = "the profile has a jump or an infinite slope: its peak voltage grows without bound as \
-                               the samples are refined (a grid artifact), so no bus carries it at any speed above \
-                               zero";
-
-/// Why a profile reported without a speed has no peak voltage.
-pub const NO_SPEED_REASON: &str =
-    "no --speed given: the peak voltage is w max |dPhi/dx| (plus the ohmic drop), so it needs a speed";
+pub use vr_control::profile::{JUMP_REASON, NO_SPEED_REASON};
 
 /// A profile's reported figures: the keys of `vrd profile --json` (docs/CONTRACT.md).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -67,28 +62,23 @@ impl ProfileFigures {
     /// The figures of `profile` at `speed` (`None`: no peak voltage, with the reason); `jump` says
     /// whether the profile jumps ([`has_jump`]), so that its peaks are unbounded at any speed above
     /// zero. At speed zero there is no back-EMF: the figure is the ohmic drop, jump or not.
-    pub fn of(
-        motor: &Motor<Magnetics>,
+    pub fn of<M: MagneticModel>(
+        motor: &Motor<M>,
         profile: &SampledProfile,
         speed: Option<f64>,
         jump: bool,
         seconds: f64,
     ) -> Self {
-        let m = profile.metrics(motor, speed.unwrap_or(0.0));
-        let reason = match speed {
-            None => Some(NO_SPEED_REASON.to_string()),
-            Some(w) if jump && w != 0.0 => Some(JUMP_REASON.to_string()),
-            Some(_) => None,
-        };
-        let shown = reason.is_none();
+        // The library's figures are the one source: its peaks are `None` with the reason.
+        let m = profile.metrics_with_jump(motor, speed, jump);
         ProfileFigures {
             strategy: profile.strategy.clone(),
             torque_mean: m.mean_torque,
             torque_ripple_pp_percent: m.torque_ripple_pp_percent,
             mean_copper_loss_w: m.mean_copper_loss_w,
-            peak_voltage_v: shown.then_some(m.peak_voltage_v),
-            peak_bus_voltage_v: shown.then_some(m.peak_bus_voltage_v),
-            peak_voltage_reason: reason,
+            peak_voltage_v: m.peak_voltage_v,
+            peak_bus_voltage_v: m.peak_bus_voltage_v,
+            peak_voltage_reason: m.peak_voltage_reason.map(str::to_string),
             max_flux_wb: m.max_flux_wb,
             min_flux_wb: m.min_flux_wb,
             peak_current_a: m.peak_current_a,
@@ -101,8 +91,8 @@ impl ProfileFigures {
 /// Design `strategy` at `point`, check it for a jump, and report it as `vrd profile --json` does,
 /// the peaks at `speed` (`None`: not computed, with the reason). The one path from a design point
 /// to reported figures.
-pub fn design_with_figures(
-    motor: &Motor<Magnetics>,
+pub fn design_with_figures<M: MagneticModel>(
+    motor: &Motor<M>,
     strategy: Strategy,
     point: &DesignPoint,
     speed: Option<f64>,

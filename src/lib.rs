@@ -24,6 +24,27 @@ pub mod figures;
 pub mod map;
 pub mod tables;
 
+/// What a program on the facade uses most, one `use vr_drive::prelude::*;` away: the motor types and
+/// the `psi(i, x)` adapter, the design entry points, the feedforwards (the leveled one for any model
+/// whose torque is not `Phi² h(x)`), the drive builder and its parts, and the loaders.
+pub mod prelude {
+    pub use crate::tables::{load_drive, load_drive_with, load_motor, MotorRegistry};
+    pub use vr_control::design::{design, DesignPoint, Strategy};
+    pub use vr_control::drive::{
+        Bridge, DeadbeatFlux, Drive, DriveBuilder, DriveFile, FluxObserver, Inverter, Load, MotorSource,
+        RunningDrive, SimSummary, SlidingModeCurrent, TorqueCommand,
+    };
+    pub use vr_control::profile::FEEDFORWARD_LEVELS;
+    pub use vr_control::{
+        design_feedforward, FeedforwardStrategy, Interpolation, LeveledFeedforward, ProfileTable, SampledProfile,
+        TableFeedforward,
+    };
+    pub use vr_core::conformance;
+    pub use vr_core::{
+        FluxLinkage, FluxLinkageModel, Geometry, MagneticModel, Magnetics, Mechanics, Motor, MotorParams,
+    };
+}
+
 /// The guides of `docs/`, whose Rust blocks are compiled and run as doctests.
 pub mod guide {
     #[doc = include_str!("../docs/how-to-add-a-motor.md")]

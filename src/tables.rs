@@ -18,6 +18,7 @@
 use std::path::Path;
 
 use vr_control::drive::{Drive, DriveFile, MotorSource};
+use vr_control::profile::ProgressFn;
 
 use vr_core::file::TableKind;
 use vr_core::tabulated::{TableData, TableRow};
@@ -190,11 +191,91 @@ pub fn load_motor(path: &(impl AsRef<Path> + ?Sized)) -> Result<Motor<Magnetics>
     motor_from_text(&text, &base)
 }
 
+/// Motors supplied by code, by name: what a drive file's `motor: Custom("name")` resolves to
+/// ([`load_drive_with`]). A motor of any model type is registered (a `psi(i, x)` model of one's own,
+/// a shipped one under another name); it becomes a `Motor<Magnetics>` ([`Magnetics::Custom`]), so the
+/// drive, the stepping API and the figures are those of a shipped motor.
+///
+/// ```
+/// use vr_drive::tables::MotorRegistry;
+/// let mut motors = MotorRegistry::new();
+/// motors.register("paper", vr_drive::rs1410::rs1410()).unwrap();
+/// assert_eq!(motors.names().collect::<Vec<_>>(), ["paper"]);
+/// let e = motors.register("paper", vr_drive::rs1410::rs1410()).unwrap_err().to_string();
+/// assert!(e.contains("registered already"), "{e}");
+/// ```
+#[derive(Debug, Clone, Default)]
+pub struct MotorRegistry {
+    motors: std::collections::BTreeMap<String, Motor<Magnetics>>,
+}
+
+impl MotorRegistry {
+    /// No motors.
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// Register `motor` under `name` (non-empty, not registered yet). The motor's checks of
+    /// `Motor::new` run again on the wrapped model.
+    pub fn register<M: vr_core::MagneticModel + Clone + Send + Sync + 'static>(
+        &mut self,
+        name: impl Into<String>,
+        motor: Motor<M>,
+    ) -> Result<&mut Self> {
+        let name = name.into();
+        if name.trim().is_empty() {
+            return Err(CoreError::out_of_range("motor name", format!("{name:?}"), "a non-empty name"));
+        }
+        if self.motors.contains_key(&name) {
+            return Err(CoreError::out_of_range(
+                "motor name",
+                format!("{name:?}"),
+                "a name not registered already (each Custom(\"name\") names one motor)",
+            ));
+        }
+        let motor = vr_core::CustomMagnetics::motor(motor)?;
+        self.motors.insert(name, motor);
+        Ok(self)
+    }
+    /// The motor registered under `name`.
+    pub fn get(&self, name: &str) -> Option<&Motor<Magnetics>> {
+        self.motors.get(name)
+    }
+    /// The registered names, in order.
+    pub fn names(&self) -> impl Iterator<Item = &str> + '_ {
+        self.motors.keys().map(String::as_str)
+    }
+    /// The motor `Custom(name)` names, or an error naming it and the registered ones.
+    pub fn resolve(&self, name: &str) -> vr_control::Result<Motor<Magnetics>> {
+        self.get(name).cloned().ok_or_else(|| {
+            let known: Vec<String> = self.names().map(|n| format!("{n:?}")).collect();
+            vr_control::ControlError::out_of_range(
+                "motor",
+                format!("Custom({name:?})"),
+                format!(
+                    "a motor registered by code: {} (register it with vr_drive::tables::MotorRegistry::register and \
+                     load the drive file with vr_drive::tables::load_drive_with; vrd itself has no custom motors)",
+                    if known.is_empty() { "none is registered".to_string() } else { format!("registered are {}", known.join(", ")) }
+                ),
+            )
+        })
+    }
+}
+
 /// The motor of a drive file, resolved as the command line resolves it: a `File` relative to the
 /// drive file's folder `base` (flux maps relative to the motor file), a `Builtin` by name
 /// (`rs1410`, `linear-example`), an `Inline` motor (its tables relative to `base`). An error inside
-/// a motor file names that file (and its line and column).
+/// a motor file names that file (and its line and column). A `Custom` motor is refused (none is
+/// registered): see [`motor_resolver_with`].
 pub fn motor_resolver(base: &Path) -> impl Fn(&MotorSource) -> vr_control::Result<Motor<Magnetics>> + '_ {
+    static NONE: std::sync::OnceLock<MotorRegistry> = std::sync::OnceLock::new();
+    motor_resolver_with(base, NONE.get_or_init(MotorRegistry::new))
+}
+
+/// [`motor_resolver`], with `Custom("name")` resolved in `registry`.
+pub fn motor_resolver_with<'a>(
+    base: &'a Path,
+    registry: &'a MotorRegistry,
+) -> impl Fn(&MotorSource) -> vr_control::Result<Motor<Magnetics>> + 'a {
     move |src| match src {
         MotorSource::Builtin(name) => {
             let text = match name.as_str() {
@@ -223,6 +304,7 @@ pub fn motor_resolver(base: &Path) -> impl Fn(&MotorSource) -> vr_control::Resul
             })
         }
         MotorSource::Inline(m) => Ok(m.clone().into_motor_with(|f, kind| read_table(&base.join(f), kind))?),
+        MotorSource::Custom(name) => registry.resolve(name),
     }
 }
 
@@ -237,9 +319,20 @@ pub fn read_drive_file(path: &(impl AsRef<Path> + ?Sized)) -> Result<DriveFile> 
 /// Build the drive of a parsed drive file read from `path` (motor files relative to it); errors are
 /// [`CoreError::InFile`], naming the drive file (and the motor file when the error is there).
 pub fn build_drive(path: &(impl AsRef<Path> + ?Sized), file: DriveFile) -> Result<Drive<Magnetics>> {
+    build_drive_observed(path, file, &MotorRegistry::new(), None)
+}
+
+/// [`build_drive`] with `Custom` motors from `registry`, and `progress` told of each profile design
+/// (see [`DriveFile::into_drive_observed`]).
+pub fn build_drive_observed(
+    path: &(impl AsRef<Path> + ?Sized),
+    file: DriveFile,
+    registry: &MotorRegistry,
+    progress: Option<ProgressFn<'_>>,
+) -> Result<Drive<Magnetics>> {
     let path = path.as_ref();
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    file.into_drive(motor_resolver(&base)).map_err(|e| {
+    file.into_drive_observed(motor_resolver_with(&base, registry), progress).map_err(|e| {
         CoreError::InFile(match e {
             vr_control::ControlError::InFile(m) => format!("{m} (the motor of {})", path.display()),
             e => format!("{}: {e}", path.display()),
@@ -260,6 +353,31 @@ pub fn build_drive(path: &(impl AsRef<Path> + ?Sized), file: DriveFile) -> Resul
 pub fn load_drive(path: &(impl AsRef<Path> + ?Sized)) -> Result<Drive<Magnetics>> {
     let path = path.as_ref();
     build_drive(path, read_drive_file(path)?)
+}
+
+/// [`load_drive`] with the drive file's `Custom("name")` motors taken from `registry`: a motor of
+/// one's own, named by a drive file. The drive is the one a shipped motor gives (`Drive<Magnetics>`).
+pub fn load_drive_with(path: &(impl AsRef<Path> + ?Sized), registry: &MotorRegistry) -> Result<Drive<Magnetics>> {
+    load_drive_observed(path, registry, None)
+}
+
+/// [`load_drive_with`], `progress` told of each profile design as the drive's feedforward is designed
+/// (a flux-map or custom motor: one per torque level, seconds each).
+///
+/// ```
+/// let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs/rs1410-best.ron");
+/// let mut reports = Vec::new();
+/// let registry = vr_drive::tables::MotorRegistry::new();
+/// vr_drive::tables::load_drive_observed(&path, &registry, Some(&mut |p| reports.push((p.done, p.total)))).unwrap();
+/// assert_eq!(reports, [(0, 1), (1, 1)]); // the separable RS-1410: one profile
+/// ```
+pub fn load_drive_observed(
+    path: &(impl AsRef<Path> + ?Sized),
+    registry: &MotorRegistry,
+    progress: Option<ProgressFn<'_>>,
+) -> Result<Drive<Magnetics>> {
+    let path = path.as_ref();
+    build_drive_observed(path, read_drive_file(path)?, registry, progress)
 }
 
 #[cfg(test)]

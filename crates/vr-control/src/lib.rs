@@ -6,7 +6,10 @@
 //!
 //! ## Using a drive
 //! Design a profile with [`design::design`] (or one strategy's function), wrap it in a
-//! [`ProfileTable`] and a [`TableFeedforward`], and look up set points at run time.
+//! [`ProfileTable`] and a [`TableFeedforward`], and look up set points at run time. That `sqrt(K)`
+//! scaling (eq. 20) is exact only for the separable model: for any other (a flux map, a model of
+//! one's own) use a [`LeveledFeedforward`]; `design_feedforward` picks the right one for the model,
+//! as drive files do.
 //!
 //! ```
 //! use vr_control::design::{min_copper};
@@ -27,7 +30,9 @@ mod error;
 pub mod profile;
 
 pub use error::{ControlError, Result};
+#[cfg(feature = "std")]
+pub use profile::{design_feedforward, design_scheduled_feedforward};
 pub use profile::{
-    current_set_points, AboveDesign, FeedforwardStrategy, Interpolation, ProfileMetrics, ProfileTable, SampledProfile,
-    ScheduledFeedforward, SpeedBlend, TableFeedforward,
+    current_set_points, AboveDesign, DesignProgress, FeedforwardStrategy, Interpolation, LeveledFeedforward,
+    ProfileMetrics, ProfileTable, SampledProfile, ScalingError, ScheduledFeedforward, SpeedBlend, TableFeedforward,
 };

@@ -32,17 +32,46 @@ pub struct SampledProfile {
     pub notes: Vec<String>,
 }
 
-/// The figures of a profile (docs/CONTRACT.md, "Figures, defined once").
+/// Why a profile with a jump has no peak voltage (the text `vrd profile --json` gives).
+pub const JUMP_REASON: &str = "the profile has a jump or an infinite slope: its peak voltage grows without bound as \
+                               the samples are refined (a grid artifact), so no bus carries it at any speed above \
+                               zero";
+
+/// Why a profile reported without a speed has no peak voltage.
+pub const NO_SPEED_REASON: &str =
+    "no --speed given: the peak voltage is w max |dPhi/dx| (plus the ohmic drop), so it needs a speed";
+
+/// The figures of a profile (docs/CONTRACT.md, "Figures, defined once"); `vrd profile --json`
+/// reports these.
+///
+/// A profile with a jump (min-copper's switch-on edge, a classic shape's corner) has no peak voltage:
+/// its sampled slope grows without bound as the samples are refined, so the number on one grid is a
+/// grid artifact. Both peaks are then `None`, and `peak_voltage_reason` says why.
+///
+/// ```
+/// use vr_control::design::{min_copper, min_voltage, SlpOptions};
+/// let motor = vr_rs1410::rs1410();
+/// let w = 2.0 * std::f64::consts::PI;
+/// let jumps = min_copper(&motor, 170.0, 120).unwrap().metrics(&motor, w);
+/// assert_eq!((jumps.peak_voltage_v, jumps.peak_voltage_reason), (None, Some(vr_control::profile::JUMP_REASON)));
+/// let smooth = min_voltage(&motor, 170.0, w, 120, &SlpOptions::default()).unwrap().metrics(&motor, w);
+/// assert!(smooth.peak_voltage_v.is_some_and(|v| v < 250.0) && smooth.peak_voltage_reason.is_none());
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ProfileMetrics {
     /// `100 (max T - min T) / |T~|` over the samples.
     pub torque_ripple_pp_percent: f64,
     /// Mean over samples of `r Σ_j i_j²`, `i_j` from (11a) (W).
     pub mean_copper_loss_w: f64,
-    /// `w max_n |Phi(n+1) - Phi(n-1)| / (2 period / N)` (V), ohmic drop left out as in eq. (28).
-    pub peak_voltage_v: f64,
-    /// What the inverter must really supply: `max_n |w (Phi(n+1) - Phi(n-1)) / (2 period / N) + r i(n)|` (V).
-    pub peak_bus_voltage_v: f64,
+    /// `w max_n |Phi(n+1) - Phi(n-1)| / (2 period / N)` (V), ohmic drop left out as in eq. (28);
+    /// `None` for a profile with a jump at a speed above zero (unbounded), see `peak_voltage_reason`.
+    pub peak_voltage_v: Option<f64>,
+    /// What the inverter must really supply: `max_n |w (Phi(n+1) - Phi(n-1)) / (2 period / N) + r i(n)|`
+    /// (V); `None` as `peak_voltage_v`.
+    pub peak_bus_voltage_v: Option<f64>,
+    /// Why the peaks are `None` ([`JUMP_REASON`], [`NO_SPEED_REASON`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub peak_voltage_reason: Option<&'static str>,
     /// Largest flux (Wb).
     pub max_flux_wb: f64,
     /// Smallest flux (Wb).
@@ -94,8 +123,41 @@ impl SampledProfile {
     pub fn peak_slope(&self) -> f64 {
         (0..self.samples()).map(|n| self.central_slope(n).abs()).fold(0.0, f64::max)
     }
-    /// The figures of the contract at speed `speed`.
+    /// The figures of the contract at speed `speed`. Whether the profile jumps (so that its peaks
+    /// are `None`, unbounded) is found as [`crate::design::has_jump`] finds it: a profile of a
+    /// strategy that bounds its slope (min-voltage, speed-scheduled, min-bus-voltage) does not; one
+    /// of min-copper or a classic shape is designed again on twice the samples, a jump doubling its
+    /// peak slope. A profile whose `strategy` is none of these names (made by hand) is not checked:
+    /// use [`SampledProfile::metrics_with_jump`] to say.
     pub fn metrics<M: MagneticModel>(&self, motor: &Motor<M>, speed: f64) -> ProfileMetrics {
+        let jump = speed != 0.0 && self.has_jump(motor).unwrap_or(false);
+        self.metrics_with_jump(motor, Some(speed), jump)
+    }
+
+    /// Whether the profile has a jump (see [`SampledProfile::metrics`]); `None` when its strategy is
+    /// not a known one (or its redesign on twice the samples fails), so that it cannot be checked.
+    #[cfg(feature = "std")]
+    pub fn has_jump<M: MagneticModel>(&self, motor: &Motor<M>) -> Option<bool> {
+        let strategy = crate::design::Strategy::from_cli_name(&self.strategy).ok()?;
+        let point = crate::design::DesignPoint {
+            torque: self.design_torque,
+            speed: self.design_speed,
+            samples: self.samples(),
+            bus_voltage_v: None,
+        };
+        crate::design::has_jump(motor, strategy, &point, self).ok()
+    }
+
+    /// Without `std` there is no design to check against: `None`.
+    #[cfg(not(feature = "std"))]
+    pub fn has_jump<M: MagneticModel>(&self, _motor: &Motor<M>) -> Option<bool> {
+        None
+    }
+
+    /// The figures at `speed` (`None`: no peaks, [`NO_SPEED_REASON`]), the caller saying whether the
+    /// profile jumps (then the peaks are `None` at any speed above zero, [`JUMP_REASON`]; at speed zero
+    /// there is no back-EMF and the peak is the ohmic drop, jump or not). No design is run.
+    pub fn metrics_with_jump<M: MagneticModel>(&self, motor: &Motor<M>, speed: Option<f64>, jump: bool) -> ProfileMetrics {
         let torque = self.torque_at_samples(motor);
         let current = self.current_a(motor);
         let n = self.samples() as f64;
@@ -103,13 +165,22 @@ impl SampledProfile {
         let scale = if self.design_torque != 0.0 { self.design_torque.abs() } else { 1.0 };
         // Every phase carries the same profile, so the mean of Σ_j i_j² is P times the mean of i_0².
         let loss = motor.resistance_ohm() * self.n_phases as f64 * current.iter().map(|i| i * i).sum::<f64>() / n;
+        let reason = match speed {
+            None => Some(NO_SPEED_REASON),
+            Some(w) if jump && w != 0.0 => Some(JUMP_REASON),
+            Some(_) => None,
+        };
+        let w = speed.filter(|_| reason.is_none());
         ProfileMetrics {
             torque_ripple_pp_percent: 100.0 * (tmax - tmin) / scale,
             mean_copper_loss_w: loss,
-            peak_voltage_v: speed.abs() * self.peak_slope(),
-            peak_bus_voltage_v: (0..self.samples())
-                .map(|n| (speed * self.central_slope(n) + motor.resistance_ohm() * current[n]).abs())
-                .fold(0.0, f64::max),
+            peak_voltage_v: w.map(|w| w.abs() * self.peak_slope()),
+            peak_bus_voltage_v: w.map(|w| {
+                (0..self.samples())
+                    .map(|n| (w * self.central_slope(n) + motor.resistance_ohm() * current[n]).abs())
+                    .fold(0.0, f64::max)
+            }),
+            peak_voltage_reason: reason,
             max_flux_wb: self.flux_wb.iter().copied().fold(f64::MIN, f64::max),
             min_flux_wb: self.flux_wb.iter().copied().fold(f64::MAX, f64::min),
             peak_current_a: current.iter().map(|i| i.abs()).fold(0.0, f64::max),
@@ -314,14 +385,120 @@ pub trait FeedforwardStrategy: Send + Sync {
     /// Flux set points (Wb) of every phase at motor position `x` into `flux`; returns true when the
     /// torque was saturated.
     fn flux_set_points(&self, torque: f64, x: f64, speed: f64, flux: &mut [f64]) -> bool;
+    /// The table this feedforward scales by `sqrt(K)` (eq. 20) for torques below its design torque,
+    /// if it does: [`crate::drive::DriveBuilder::build`] measures the error this makes on the
+    /// controller's model ([`sqrt_scaling_error`]) and refuses a feedforward that is wrong there.
+    /// `None` (the default) for a feedforward that does not scale, or accepts the error.
+    fn sqrt_scaled_table(&self) -> Option<&ProfileTable> {
+        None
+    }
 }
 
-/// A [`ProfileTable`] as a feedforward strategy.
+/// How far the `sqrt(K)` scaling of eq. (20) is from the command on a model: exact for a torque
+/// `Phi² h(x)` (the paper's separable model), wrong once the iron saturates (a flux map, a `psi(i, x)`
+/// model of one's own). Measured by [`sqrt_scaling_error`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ScalingError {
+    /// The command `K T~` (N·m or N).
+    pub command: f64,
+    /// The mean torque the scaled profile gives on the model over the table's samples.
+    pub mean_torque: f64,
+    /// `100 |mean - command| / command`.
+    pub mean_error_percent: f64,
+    /// `100 (max T - min T) / command` over the samples.
+    pub ripple_pp_percent: f64,
+    /// The profile's own ripple at its design torque (percent), for comparison.
+    pub design_ripple_pp_percent: f64,
+}
+
+impl ScalingError {
+    /// Worse than 1 % in the mean, or more than 1 % (p-p) of ripple added to the profile's own.
+    pub fn is_significant(&self) -> bool {
+        !(self.mean_error_percent <= 1.0 && self.ripple_pp_percent <= self.design_ripple_pp_percent + 1.0)
+    }
+}
+
+/// The torque `table`'s `sqrt(K)` scaling gives on `motor` at `fraction` of its design torque, at the
+/// table's samples: `(mean, ripple)` against the command (see [`ScalingError`]).
+///
+/// ```
+/// use vr_control::profile::{sqrt_scaling_error, ProfileTable};
+/// let motor = vr_rs1410::rs1410(); // separable: Phi² h(x), sqrt(K) exact
+/// let table = ProfileTable::new(vr_control::design::min_copper(&motor, 170.0, 120).unwrap()).unwrap();
+/// let e = sqrt_scaling_error(&table, &motor, 0.5);
+/// assert!(e.mean_error_percent < 1e-9 && !e.is_significant());
+/// ```
+pub fn sqrt_scaling_error<M: MagneticModel>(table: &ProfileTable, motor: &Motor<M>, fraction: f64) -> ScalingError {
+    let p = table.profile();
+    let measure = |command: f64| {
+        let mut flux = alloc::vec![0.0; p.n_phases];
+        let torques: Vec<f64> = (0..p.samples())
+            .map(|k| {
+                let x = p.position(k);
+                table.phase_fluxes(x, command, &mut flux);
+                motor.torque(x, &flux)
+            })
+            .collect();
+        let (mx, mn) = torques.iter().fold((f64::MIN, f64::MAX), |(a, b), v| (a.max(*v), b.min(*v)));
+        (torques.iter().sum::<f64>() / torques.len() as f64, 100.0 * (mx - mn) / command.abs())
+    };
+    let command = fraction * table.design_torque();
+    let (mean, ripple) = measure(command);
+    let (_, design_ripple) = measure(table.design_torque());
+    ScalingError {
+        command,
+        mean_torque: mean,
+        mean_error_percent: 100.0 * (mean - command).abs() / command.abs(),
+        ripple_pp_percent: ripple,
+        design_ripple_pp_percent: design_ripple,
+    }
+}
+
+/// The `sqrt(K)` error of `ff` on the controller's model `motor`, as an error when it is significant
+/// at a quarter, half or three quarters of the design torque (the figures at half, or at the worst
+/// fraction if half is fine). Called by [`crate::drive::DriveBuilder::build`].
+pub fn check_sqrt_scaling<M: MagneticModel>(ff: &dyn FeedforwardStrategy, motor: &Motor<M>) -> Result<()> {
+    let Some(table) = ff.sqrt_scaled_table() else { return Ok(()) };
+    if table.profile().n_phases != motor.n_phases() {
+        return Ok(());
+    }
+    let errors = [0.25, 0.5, 0.75].map(|f| sqrt_scaling_error(table, motor, f));
+    let Some(bad) = (if errors[1].is_significant() { Some(errors[1]) } else { errors.into_iter().find(|e| e.is_significant()) })
+    else {
+        return Ok(());
+    };
+    let unit = vr_core::PhaseGeometry::kind(motor.geometry()).torque_unit();
+    Err(ControlError::out_of_range(
+        "feedforward",
+        alloc::format!("\"{}\", one profile scaled by sqrt(K)", ff.name()),
+        alloc::format!(
+            "a feedforward exact on this model: sqrt(K) scaling (eq. 20) is exact only for a torque Phi² h(x), \
+             and on {:?} at {:.0} % of the design torque {:.4} {unit} it gives {:.4} instead of {:.4} {unit} ({:.1} % \
+             off) with {:.1} % p-p ripple (the profile has {:.2} % at its design torque); use a LeveledFeedforward, \
+             profiles at several torque levels (vr_control::profile::design_feedforward builds the right one for any \
+             model), or TableFeedforward::accept_scaling_error to run this one anyway",
+            motor.name(),
+            100.0 * bad.command / table.design_torque(),
+            table.design_torque(),
+            bad.mean_torque,
+            bad.command,
+            bad.mean_error_percent,
+            bad.ripple_pp_percent,
+            bad.design_ripple_pp_percent,
+        ),
+    ))
+}
+
+/// A [`ProfileTable`] as a feedforward strategy: one profile, scaled by `sqrt(K)` (eq. 20) below its
+/// design torque. Exact for the paper's separable model (torque `Phi² h(x)`); on any other model a
+/// drive refuses it when the scaling is off by more than 1 % ([`check_sqrt_scaling`]): use
+/// [`LeveledFeedforward`] there, or [`design_feedforward`], which chooses.
 #[derive(Debug, Clone)]
 pub struct TableFeedforward {
     name: String,
     table: ProfileTable,
     shift: f64,
+    accept_scaling_error: bool,
 }
 
 impl TableFeedforward {
@@ -329,7 +506,14 @@ impl TableFeedforward {
     pub fn new(name: impl Into<String>, table: ProfileTable) -> Self {
         let p = table.profile();
         let shift = p.period / p.n_phases as f64;
-        TableFeedforward { name: name.into(), table, shift }
+        TableFeedforward { name: name.into(), table, shift, accept_scaling_error: false }
+    }
+    /// Run this table on a model where its `sqrt(K)` scaling is wrong (a study of that error): the
+    /// drive's check ([`check_sqrt_scaling`]) is skipped.
+    #[must_use]
+    pub fn accept_scaling_error(mut self) -> Self {
+        self.accept_scaling_error = true;
+        self
     }
     /// The table.
     pub fn table(&self) -> &ProfileTable {
@@ -340,6 +524,9 @@ impl TableFeedforward {
 impl FeedforwardStrategy for TableFeedforward {
     fn name(&self) -> &str {
         &self.name
+    }
+    fn sqrt_scaled_table(&self) -> Option<&ProfileTable> {
+        (!self.accept_scaling_error).then_some(&self.table)
     }
     #[inline]
     fn flux_set_points(&self, torque: f64, x: f64, _speed: f64, flux: &mut [f64]) -> bool {
@@ -453,6 +640,10 @@ impl ScheduledFeedforward {
 impl FeedforwardStrategy for ScheduledFeedforward {
     fn name(&self) -> &str {
         &self.name
+    }
+    /// The slowest speed's table: every table of the family is scaled by `sqrt(K)` alike.
+    fn sqrt_scaled_table(&self) -> Option<&ProfileTable> {
+        self.tables.first()
     }
     #[inline]
     fn flux_set_points(&self, torque: f64, x: f64, speed: f64, flux: &mut [f64]) -> bool {
@@ -634,4 +825,231 @@ impl FeedforwardStrategy for LeveledFeedforward {
         }
         saturated
     }
+}
+
+/// Torque levels of the leveled feedforward that drive files and [`design_feedforward`] build for a
+/// model whose torque is not `Phi² h(x)`.
+pub const FEEDFORWARD_LEVELS: usize = 8;
+
+/// One design of a feedforward done, as told to a progress observer (see [`design_feedforward`]).
+/// The first report, `done == 0`, comes before the first design.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub struct DesignProgress<'a> {
+    /// Designs done (0 before the first).
+    pub done: usize,
+    /// Designs in all (one per torque level).
+    pub total: usize,
+    /// The design torque of the design just done (N·m or N); before the first, the top one.
+    pub torque: f64,
+    /// The strategy's name.
+    pub strategy: &'a str,
+    /// Seconds since the feedforward's design began.
+    pub elapsed_s: f64,
+}
+
+/// A progress observer: called once before the first design and once after each.
+#[cfg(feature = "std")]
+pub type ProgressFn<'a> = &'a mut dyn FnMut(&DesignProgress<'_>);
+
+/// Calls the observer, timing from its creation.
+#[cfg(feature = "std")]
+struct Reporter<'a, 'b> {
+    observer: Option<ProgressFn<'b>>,
+    strategy: &'a str,
+    total: usize,
+    done: usize,
+    start: std::time::Instant,
+}
+
+#[cfg(feature = "std")]
+impl<'a, 'b> Reporter<'a, 'b> {
+    fn new(observer: Option<ProgressFn<'b>>, strategy: &'a str, total: usize, top: f64) -> Self {
+        let mut r = Reporter { observer, strategy, total, done: 0, start: std::time::Instant::now() };
+        r.report(top);
+        r
+    }
+    fn report(&mut self, torque: f64) {
+        if let Some(o) = self.observer.as_mut() {
+            o(&DesignProgress {
+                done: self.done,
+                total: self.total,
+                torque,
+                strategy: self.strategy,
+                elapsed_s: self.start.elapsed().as_secs_f64(),
+            });
+        }
+    }
+    fn step(&mut self, torque: f64) {
+        self.done += 1;
+        self.report(torque);
+    }
+}
+
+/// The torques `top l / levels`, `l = 1..=levels`.
+#[cfg(feature = "std")]
+fn level_torques(top: f64, levels: usize) -> Result<Vec<f64>> {
+    if levels == 0 || levels > 1000 {
+        return Err(ControlError::out_of_range("levels", levels, "1 to 1000 torque levels"));
+    }
+    if !(top.is_finite() && top > 0.0) {
+        return Err(ControlError::out_of_range("torque", top, "a positive design torque"));
+    }
+    Ok((1..=levels).map(|l| top * l as f64 / levels as f64).collect())
+}
+
+/// Design `f(torque)` at every level, the top one first (an infeasible torque fails before the
+/// other levels are designed), reporting each.
+#[cfg(feature = "std")]
+fn design_levels<T>(levels: &[f64], reporter: &mut Reporter<'_, '_>, mut f: impl FnMut(f64) -> Result<T>) -> Result<Vec<T>> {
+    let top = levels.len() - 1;
+    let last = f(levels[top])?;
+    reporter.step(levels[top]);
+    let mut out = Vec::with_capacity(levels.len());
+    for &t in &levels[..top] {
+        out.push(f(t)?);
+        reporter.step(t);
+    }
+    out.push(last);
+    Ok(out)
+}
+
+#[cfg(feature = "std")]
+impl LeveledFeedforward {
+    /// Design `strategy` at `levels` torque levels up to `point.torque` on `motor` (the controller's
+    /// model), each table interpolated by `interpolation`, and build the feedforward: what drive files
+    /// build for a model whose torque is not `Phi² h(x)` ([`FEEDFORWARD_LEVELS`] levels). `progress`
+    /// hears of each design.
+    ///
+    /// ```
+    /// use vr_control::design::{DesignPoint, Strategy};
+    /// use vr_control::profile::{Interpolation, LeveledFeedforward};
+    /// let motor = vr_rs1410::rs1410();
+    /// let point = DesignPoint { torque: 170.0, speed: 6.28, samples: 60, bus_voltage_v: None };
+    /// let mut seen = Vec::new();
+    /// let ff = LeveledFeedforward::design(&motor, Strategy::MinCopper, &point, 4, Interpolation::Linear,
+    ///     Some(&mut |p| seen.push((p.done, p.total)))).unwrap();
+    /// assert_eq!(ff.levels(), &[42.5, 85.0, 127.5, 170.0]);
+    /// assert_eq!(seen, [(0, 4), (1, 4), (2, 4), (3, 4), (4, 4)]);
+    /// ```
+    pub fn design<M: MagneticModel>(
+        motor: &Motor<M>,
+        strategy: crate::design::Strategy,
+        point: &crate::design::DesignPoint,
+        levels: usize,
+        interpolation: Interpolation,
+        progress: Option<ProgressFn<'_>>,
+    ) -> Result<Self> {
+        let torques = level_torques(point.torque, levels)?;
+        let name = strategy.cli_name();
+        let mut reporter = Reporter::new(progress, name, levels, point.torque);
+        let profiles = design_levels(&torques, &mut reporter, |t| {
+            crate::design::design(motor, strategy, &crate::design::DesignPoint { torque: t, ..*point })
+        })?;
+        let first = profiles[0].clone();
+        let parts = profiles
+            .into_iter()
+            .map(|p| ProfileTable::new(p).map(|t| LevelPart::Table(t.interpolation(interpolation))))
+            .collect::<Result<_>>()?;
+        Self::from_parts(name.into(), torques, parts, &first, motor, 0.0)
+    }
+
+    /// Design a speed-scheduled family ([`crate::design::ScheduledFamily`], minimum copper loss
+    /// under `bus_voltage_v` at each of `speeds`) at `levels` torque levels up to `torque`, and build
+    /// the feedforward: what a drive file's `Scheduled` feedforward builds for a model whose torque is
+    /// not `Phi² h(x)`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn design_scheduled<M: MagneticModel>(
+        motor: &Motor<M>,
+        torque: f64,
+        speeds: &[f64],
+        bus_voltage_v: f64,
+        samples: usize,
+        levels: usize,
+        tables: (Interpolation, SpeedBlend),
+        progress: Option<ProgressFn<'_>>,
+    ) -> Result<Self> {
+        let torques = level_torques(torque, levels)?;
+        let name = crate::design::Strategy::SpeedScheduled.cli_name();
+        let mut reporter = Reporter::new(progress, name, levels, torque);
+        let o = crate::design::SlpOptions::default();
+        let families = design_levels(&torques, &mut reporter, |t| {
+            crate::design::ScheduledFamily::design(motor, t, speeds, bus_voltage_v, samples, &o)
+        })?;
+        let first = families
+            .iter()
+            .find_map(|f| f.profiles.first().cloned())
+            .ok_or_else(|| ControlError::out_of_range("feedforward.speeds", "none", "a speed"))?;
+        let parts = families.iter().map(|f| f.feedforward(tables.0, tables.1)).collect::<Result<Vec<_>>>()?;
+        Self::scheduled(name, torques, parts, &first, motor)
+    }
+}
+
+/// The feedforward for `strategy` at `point` on `motor` (the controller's model), the right one for
+/// the model: one table scaled by `sqrt(K)` ([`TableFeedforward`], eq. 20) when the torque is
+/// `Phi² h(x)` (the paper's separable model without a current limit), else a [`LeveledFeedforward`]
+/// over [`FEEDFORWARD_LEVELS`] torque levels. Drive files build their `Profile` feedforward with it.
+/// `progress` hears of each design (one, or one per level).
+///
+/// ```
+/// use vr_control::design::{DesignPoint, Strategy};
+/// use vr_control::profile::{design_feedforward, Interpolation};
+/// let motor = vr_rs1410::rs1410();
+/// let point = DesignPoint { torque: 170.0, speed: 6.28, samples: 120, bus_voltage_v: None };
+/// let ff = design_feedforward(&motor, Strategy::MinCopper, &point, Interpolation::Linear, None).unwrap();
+/// let mut flux = [0.0; 3];
+/// ff.flux_set_points(85.0, 0.001, 0.0, &mut flux);
+/// assert!((motor.torque(0.001, &flux) - 85.0).abs() < 1e-6);
+/// ```
+#[cfg(feature = "std")]
+pub fn design_feedforward<M: MagneticModel>(
+    motor: &Motor<M>,
+    strategy: crate::design::Strategy,
+    point: &crate::design::DesignPoint,
+    interpolation: Interpolation,
+    progress: Option<ProgressFn<'_>>,
+) -> Result<alloc::boxed::Box<dyn FeedforwardStrategy>> {
+    if crate::design::separable_torque(motor).is_none() {
+        let ff = LeveledFeedforward::design(motor, strategy, point, FEEDFORWARD_LEVELS, interpolation, progress)?;
+        return Ok(alloc::boxed::Box::new(ff));
+    }
+    let mut reporter = Reporter::new(progress, strategy.cli_name(), 1, point.torque);
+    let profile = crate::design::design(motor, strategy, point)?;
+    reporter.step(point.torque);
+    let table = ProfileTable::new(profile)?.interpolation(interpolation);
+    Ok(alloc::boxed::Box::new(TableFeedforward::new(strategy.cli_name(), table)))
+}
+
+/// The speed-scheduled feedforward at `torque` on `motor`, the right one for the model: one family
+/// ([`ScheduledFeedforward`]) for a torque `Phi² h(x)`, else a [`LeveledFeedforward`] over
+/// [`FEEDFORWARD_LEVELS`] families. Drive files build their `Scheduled` feedforward with it.
+#[cfg(feature = "std")]
+pub fn design_scheduled_feedforward<M: MagneticModel>(
+    motor: &Motor<M>,
+    torque: f64,
+    speeds: &[f64],
+    bus_voltage_v: f64,
+    samples: usize,
+    tables: (Interpolation, SpeedBlend),
+    progress: Option<ProgressFn<'_>>,
+) -> Result<alloc::boxed::Box<dyn FeedforwardStrategy>> {
+    if crate::design::separable_torque(motor).is_none() {
+        let ff = LeveledFeedforward::design_scheduled(
+            motor,
+            torque,
+            speeds,
+            bus_voltage_v,
+            samples,
+            FEEDFORWARD_LEVELS,
+            tables,
+            progress,
+        )?;
+        return Ok(alloc::boxed::Box::new(ff));
+    }
+    let name = crate::design::Strategy::SpeedScheduled.cli_name();
+    let mut reporter = Reporter::new(progress, name, 1, torque);
+    let o = crate::design::SlpOptions::default();
+    let family = crate::design::ScheduledFamily::design(motor, torque, speeds, bus_voltage_v, samples, &o)?;
+    reporter.step(torque);
+    Ok(alloc::boxed::Box::new(family.feedforward(tables.0, tables.1)?))
 }

@@ -39,8 +39,11 @@ fn min_copper_meets_model_md() {
     assert!(f.mean_copper_loss_w >= 111.0, "{f:?}");
     assert!(f.torque_ripple_pp_percent <= 1e-4);
     assert!(f.min_flux_wb == 0.0 && (f.max_flux_wb - 0.844).abs() < 0.001, "{f:?}");
-    // Steep switch-on edges: thousands of volts at full speed (MODEL.md: about 7400 V).
-    assert!(f.peak_voltage_v > 6000.0 && f.peak_voltage_v < 9000.0, "{f:?}");
+    // Steep switch-on edges: thousands of volts at full speed on this grid (MODEL.md: about 7400 V),
+    // a jump whose sampled slope grows without bound as the grid is refined: the library says so.
+    assert_eq!((f.peak_voltage_v, f.peak_voltage_reason), (None, Some(vr_control::profile::JUMP_REASON)), "{f:?}");
+    let on_grid = W * p.peak_slope();
+    assert!(on_grid > 6000.0 && on_grid < 9000.0, "{on_grid}");
 }
 
 #[test]
@@ -49,7 +52,7 @@ fn min_voltage_meets_model_md() {
     let p = min_voltage(&m, 170.0, W, 360, &SlpOptions::default()).unwrap();
     let f = p.metrics(&m, W);
     let copper = min_copper(&m, 170.0, 360).unwrap().metrics(&m, W);
-    assert!(f.peak_voltage_v <= 248.4, "{f:?}");
+    assert!(f.peak_voltage_v.expect("bounded") <= 248.4, "{f:?}");
     assert!(f.torque_ripple_pp_percent <= 1e-4);
     // MODEL.md: minimum flux 0.175 Wb, never zero.
     assert!(f.min_flux_wb > 0.15, "never zero: {f:?}");
@@ -68,7 +71,7 @@ fn speed_scheduled_lies_between_the_two() {
     let copper = min_copper(&m, 170.0, 360).unwrap().metrics(&m, PI);
     let volt = min_voltage(&m, 170.0, PI, 360, &SlpOptions::default()).unwrap().metrics(&m, PI);
     // The bus as the inverter sees it: the back-EMF and the ohmic drop together.
-    assert!(f.peak_bus_voltage_v <= 300.0, "{f:?}");
+    assert!(f.peak_bus_voltage_v.expect("bounded") <= 300.0, "{f:?}");
     assert!(f.torque_ripple_pp_percent <= 1e-4);
     assert!(f.mean_copper_loss_w >= copper.mean_copper_loss_w - 1e-9);
     assert!(f.mean_copper_loss_w <= volt.mean_copper_loss_w, "{} vs {}", f.mean_copper_loss_w, volt.mean_copper_loss_w);
@@ -77,7 +80,7 @@ fn speed_scheduled_lies_between_the_two() {
     let still = speed_scheduled(&m, 170.0, 0.0, 300.0, 360, &SlpOptions::default()).unwrap();
     assert!((still.metrics(&m, 0.0).mean_copper_loss_w - copper.mean_copper_loss_w).abs() < 1e-9);
     let slow = speed_scheduled(&m, 170.0, 0.02, 300.0, 360, &SlpOptions::default()).unwrap().metrics(&m, 0.02);
-    assert!(slow.peak_bus_voltage_v <= 300.0, "{slow:?}");
+    assert!(slow.peak_bus_voltage_v.expect("bounded") <= 300.0, "{slow:?}");
     assert!((slow.mean_copper_loss_w - copper.mean_copper_loss_w).abs() < 1e-4 * copper.mean_copper_loss_w);
     // Above the top speed: the bus is too low, and the error says what would be needed.
     match speed_scheduled(&m, 170.0, 20.0, 300.0, 360, &SlpOptions::default()) {
@@ -95,14 +98,14 @@ fn speed_scheduled_is_the_minimum_of_a_convex_problem() {
     let (bus, n) = (260.0, 120);
     let best = speed_scheduled(&m, 170.0, W, bus, n, &SlpOptions::default()).unwrap();
     let fb = best.metrics(&m, W);
-    assert!(fb.peak_bus_voltage_v <= bus && fb.torque_ripple_pp_percent <= 1e-4, "{fb:?}");
+    assert!(fb.peak_bus_voltage_v.expect("bounded") <= bus && fb.torque_ripple_pp_percent <= 1e-4, "{fb:?}");
     let others = [
         min_voltage(&m, 170.0, W, n, &SlpOptions::default()).unwrap(),
         min_voltage(&m, 170.0, W, n, &SlpOptions { polish_loss: false, ..SlpOptions::default() }).unwrap(),
         speed_scheduled(&m, 170.0, W, 250.0, n, &SlpOptions::default()).unwrap(),
     ];
     // Those under the bus with the ohmic drop (the paper's voltage optimum bounds only the back-EMF).
-    let under: Vec<_> = others.iter().filter(|o| o.metrics(&m, W).peak_bus_voltage_v <= bus).collect();
+    let under: Vec<_> = others.iter().filter(|o| o.metrics(&m, W).peak_bus_voltage_v.is_some_and(|v| v <= bus)).collect();
     assert!(!under.is_empty());
     for other in under {
         for k in 1..10 {
@@ -112,7 +115,7 @@ fn speed_scheduled_is_the_minimum_of_a_convex_problem() {
                 *b = ((1.0 - t) * *b * *b + t * o * o).sqrt();
             }
             let f = blend.metrics(&m, W);
-            assert!(f.peak_bus_voltage_v <= bus * (1.0 + 1e-9), "blend {t} of {}: {f:?}", other.strategy);
+            assert!(f.peak_bus_voltage_v.expect("bounded") <= bus * (1.0 + 1e-9), "blend {t} of {}: {f:?}", other.strategy);
             assert!(f.torque_ripple_pp_percent <= 1e-6, "{f:?}");
             assert!(f.mean_copper_loss_w >= fb.mean_copper_loss_w * (1.0 - 1e-9), "blend {t}: {f:?} beats {fb:?}");
         }
@@ -157,7 +160,7 @@ fn a_scheduled_family_blends_ripple_free_between_speeds() {
                 ff.flux_set_points(170.0, k as f64 * period / n as f64, speed, &mut flux);
                 *f = flux[0];
             }
-            let v = profile.metrics(&m, speed).peak_bus_voltage_v;
+            let v = profile.metrics(&m, speed).peak_bus_voltage_v.expect("bounded");
             let below = fam.speeds.iter().copied().filter(|w| *w <= speed).fold(0.0, f64::max);
             let bound = match blend {
                 SpeedBlend::NextFaster => 300.0,

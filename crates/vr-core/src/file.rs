@@ -237,6 +237,78 @@ pub enum Magnetics {
     Separable(SeparableModel),
     /// A tabulated flux map.
     Tabulated(TabulatedModel),
+    /// A model supplied by code (a type of one's own, e.g. a [`crate::FluxLinkageModel`]), so that a
+    /// drive file can name it (`motor: Custom("name")`) and it goes wherever a shipped model goes.
+    Custom(CustomMagnetics),
+}
+
+/// A magnetic model of one's own behind a shared pointer: one of [`Magnetics`], so that a drive,
+/// the figures and the loaders take it like a shipped model. Made by [`CustomMagnetics::motor`] from a
+/// validated `Motor<M>`; equal to another only when both share the same model.
+#[derive(Clone)]
+pub struct CustomMagnetics {
+    name: String,
+    period: f64,
+    model: std::sync::Arc<dyn MagneticModel + Send + Sync>,
+}
+
+impl core::fmt::Debug for CustomMagnetics {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("CustomMagnetics").field("name", &self.name).field("period", &self.period).finish()
+    }
+}
+
+impl PartialEq for CustomMagnetics {
+    fn eq(&self, other: &Self) -> bool {
+        std::sync::Arc::ptr_eq(&self.model, &other.model)
+    }
+}
+
+impl CustomMagnetics {
+    /// `motor` (validated by [`Motor::new`]) as a `Motor<Magnetics>`: the same name, geometry,
+    /// resistance, flux and current limits, mechanics and warnings, its model behind an `Arc`. The
+    /// checks of [`Motor::new`] run again (a few hundred model evaluations).
+    ///
+    /// ```
+    /// use vr_core::{file::{CustomMagnetics, Magnetics}, Geometry, Mechanics, Motor, MotorParams, SeparableModel};
+    /// let own = Motor::new(MotorParams {
+    ///     name: "mine".into(),
+    ///     geometry: Geometry::rotating(4, 3).unwrap(),
+    ///     magnetics: SeparableModel::new(vec![6.0, 0.0, 1.0], 0.0, vec![-4.0], 4.0).unwrap(),
+    ///     resistance_ohm: 0.8,
+    ///     flux_limit_wb: 1.0,
+    ///     mechanics: Mechanics { inertia: 0.002, damping: 0.001 },
+    /// }).unwrap();
+    /// let m = CustomMagnetics::motor(own.clone()).unwrap();
+    /// assert!(matches!(m.magnetics(), Magnetics::Custom(c) if c.name() == "mine"));
+    /// assert_eq!(m.torque(0.3, &[0.4, 0.1, 0.2]), own.torque(0.3, &[0.4, 0.1, 0.2]));
+    /// ```
+    pub fn motor<M: MagneticModel + Clone + Send + Sync + 'static>(motor: Motor<M>) -> Result<Motor<Magnetics>> {
+        let limit = motor.explicit_current_limit_a();
+        let warnings = motor.warnings().to_vec();
+        let (name, geometry, r, flux_limit, mechanics) =
+            (motor.name().to_string(), *motor.geometry(), motor.resistance_ohm(), motor.flux_limit_wb(), motor.mechanics());
+        let custom = CustomMagnetics { name: name.clone(), period: geometry.period(), model: std::sync::Arc::new(motor.magnetics().clone()) };
+        let m = Motor::new(MotorParams {
+            name,
+            geometry,
+            magnetics: Magnetics::Custom(custom),
+            resistance_ohm: r,
+            flux_limit_wb: flux_limit,
+            mechanics,
+        })?
+        .with_current_limit(limit)?;
+        let known = m.warnings().to_vec();
+        Ok(warnings.into_iter().filter(|w| !known.contains(w)).fold(m, |m, w| m.with_warning(w)))
+    }
+    /// The motor's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// The model.
+    pub fn model(&self) -> &(dyn MagneticModel + Send + Sync) {
+        &*self.model
+    }
 }
 
 impl Magnetics {
@@ -244,7 +316,7 @@ impl Magnetics {
     pub fn as_separable(&self) -> Option<&SeparableModel> {
         match self {
             Magnetics::Separable(m) => Some(m),
-            Magnetics::Tabulated(_) => None,
+            _ => None,
         }
     }
 }
@@ -254,6 +326,10 @@ macro_rules! dispatch {
         match $self {
             Magnetics::Separable($m) => $e,
             Magnetics::Tabulated($m) => $e,
+            Magnetics::Custom(c) => {
+                let $m = c.model();
+                $e
+            }
         }
     };
 }
@@ -286,6 +362,8 @@ impl MagneticModel for Magnetics {
     fn as_separable(&self) -> Option<&SeparableModel> {
         match self {
             Magnetics::Separable(m) => Some(m),
+            // A custom model that is the paper's separable one keeps its fast paths.
+            Magnetics::Custom(c) => c.model().as_separable(),
             Magnetics::Tabulated(_) => None,
         }
     }
@@ -295,14 +373,25 @@ impl MagneticModel for Magnetics {
     fn as_tabulated(&self) -> Option<&TabulatedModel> {
         match self {
             Magnetics::Tabulated(m) => Some(m),
+            Magnetics::Custom(c) => c.model().as_tabulated(),
             Magnetics::Separable(_) => None,
         }
     }
 }
 
 impl TorqueCoefficient for Magnetics {
+    /// The separable model's `h(x)`; for a flux map and a custom model the small-flux limit
+    /// `lim T / Phi² = -1/2 d(∂i/∂Phi at 0)/dx` (a central difference over 1e-5 of the period for a
+    /// custom model), an approximation once the iron saturates.
     fn torque_coefficient(&self, x: f64) -> f64 {
-        dispatch!(self, m => m.torque_coefficient(x))
+        match self {
+            Magnetics::Separable(m) => m.torque_coefficient(x),
+            Magnetics::Tabulated(m) => m.torque_coefficient(x),
+            Magnetics::Custom(c) => {
+                let h = 1e-5 * c.period;
+                -0.5 * (c.model().dcurrent_dflux(x + h, 0.0) - c.model().dcurrent_dflux(x - h, 0.0)) / (2.0 * h)
+            }
+        }
     }
 }
 

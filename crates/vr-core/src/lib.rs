@@ -63,7 +63,7 @@ pub mod tabulated;
 pub use error::{CoreError, Result};
 pub use fast::{ConstantSpeedRk4, MAX_IRON, RESEED_STEPS};
 #[cfg(feature = "std")]
-pub use file::{Magnetics, MotorFile};
+pub use file::{CustomMagnetics, Magnetics, MotorFile};
 pub use geometry::{Geometry, MotionKind, PhaseGeometry};
 pub use magnetics::{MagneticModel, PhaseLayout};
 pub use motor::{check_monotone, Mechanics, Motor, MotorOde, MotorParams, SpeedMode};

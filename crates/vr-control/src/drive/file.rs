@@ -2,7 +2,7 @@
 //!
 //! ```ron
 //! Drive(
-//!     motor: Builtin("rs1410"),                 // or File("motor.ron"), or Inline(Motor(...))
+//!     motor: Builtin("rs1410"),                 // or File("motor.ron"), Inline(Motor(...)), Custom("my-srm")
 //!     estimate: Exact,                          // or Scaled(resistance_factor: 1.1, r1_factor: 1.1)
 //!     feedforward: Profile(strategy: "min-voltage", torque: 170.0, speed: 6.283185307179586,
 //!                          samples: 360, bus_voltage_v: None, interpolation: Linear),
@@ -26,9 +26,9 @@ use super::loops::{
 };
 use super::sim::{Adaptation, Integration, Load, Measurement, Rebuilt, TorqueCommand};
 use super::{Drive, DriveBuilder};
-use crate::design::{design, DesignPoint, ScheduledFamily, SlpOptions, Strategy};
+use crate::design::{DesignPoint, Strategy};
 use crate::profile::{
-    FeedforwardStrategy, Interpolation, LeveledFeedforward, ProfileTable, SpeedBlend, TableFeedforward,
+    design_feedforward, design_scheduled_feedforward, FeedforwardStrategy, Interpolation, ProgressFn, SpeedBlend,
 };
 use crate::{ControlError, Result};
 
@@ -96,6 +96,9 @@ pub enum MotorSource {
     File(String),
     /// The motor written out in place.
     Inline(MotorFile),
+    /// A motor supplied by code under this name (a model of one's own, e.g. a `psi(i, x)` model),
+    /// resolved by the caller: `vr_drive::tables::MotorRegistry` and `load_drive_with`.
+    Custom(String),
 }
 
 /// The controller's estimate of the motor.
@@ -229,8 +232,19 @@ fn positive(field: &str, v: f64) -> Result<()> {
 }
 
 impl DriveFile {
-    /// Validate into a drive; `resolve` turns `Builtin` and `File` sources into motors.
+    /// Validate into a drive; `resolve` turns `Builtin`, `File` and `Custom` sources into motors.
     pub fn into_drive(self, resolve: impl Fn(&MotorSource) -> Result<Motor<Magnetics>>) -> Result<Drive<Magnetics>> {
+        self.into_drive_observed(resolve, None)
+    }
+
+    /// [`DriveFile::into_drive`], telling `progress` of each profile design as the feedforward is
+    /// designed (one, or one per torque level: [`crate::profile::FEEDFORWARD_LEVELS`] for a model
+    /// whose torque is not `Phi² h(x)`, seconds each for a flux map).
+    pub fn into_drive_observed(
+        self,
+        resolve: impl Fn(&MotorSource) -> Result<Motor<Magnetics>>,
+        progress: Option<ProgressFn<'_>>,
+    ) -> Result<Drive<Magnetics>> {
         let plant = match &self.motor {
             MotorSource::Inline(f) => f.clone().into_motor()?,
             other => resolve(other)?,
@@ -282,7 +296,7 @@ impl DriveFile {
         // adaptation it does both again on each model it identifies.
         let bus = self.inverter.bus_voltage_v;
         let (ff_file, loop_file) = (self.feedforward.clone(), self.inner_loop.clone());
-        let ff = build_feedforward(&ff_file, &estimate, bus)?;
+        let ff = build_feedforward(&ff_file, &estimate, bus, progress)?;
         let inner = build_inner_loop(&loop_file)?;
         let adaptation = match self.adaptation {
             None => None,
@@ -304,7 +318,7 @@ impl DriveFile {
                         flux_limit_wb: old.flux_limit_wb(),
                         mechanics: old.mechanics(),
                     })?;
-                    let feedforward = build_feedforward(&ff_file, &estimate, bus)?;
+                    let feedforward = build_feedforward(&ff_file, &estimate, bus, None)?;
                     Ok(Rebuilt { estimate, feedforward, inner: None })
                 };
                 Some(Adaptation { window_s, rebuild: Box::new(rebuild) })
@@ -327,66 +341,30 @@ impl DriveFile {
     }
 }
 
-/// Torque levels of the feedforward table of a model whose torque is not `Phi² h(x)`.
-pub const FEEDFORWARD_LEVELS: usize = 8;
-
-/// The feedforward a drive file asks for, designed on `estimate`.
+/// The feedforward a drive file asks for, designed on `estimate` by the public functions code uses
+/// too ([`design_feedforward`], [`design_scheduled_feedforward`]): one table for a torque `Phi² h(x)`,
+/// a leveled feedforward otherwise.
 fn build_feedforward(
     f: &FeedforwardFile,
     estimate: &Motor<Magnetics>,
     bus: f64,
+    progress: Option<ProgressFn<'_>>,
 ) -> Result<Box<dyn FeedforwardStrategy>> {
-    Ok(match f {
+    match f {
         FeedforwardFile::Profile { strategy, torque, speed, samples, bus_voltage_v, interpolation } => {
-            let s = Strategy::from_cli_name(strategy)?;
             let point = DesignPoint {
                 torque: *torque,
                 speed: *speed,
                 samples: *samples,
                 bus_voltage_v: Some(bus_voltage_v.unwrap_or(bus)),
             };
-            if crate::design::separable_torque(estimate).is_none() {
-                // The torque is not Phi² h(x): profiles at several torque levels, interpolated.
-                let levels = FEEDFORWARD_LEVELS;
-                let profiles = (1..=levels)
-                    .map(|l| {
-                        let t = *torque * l as f64 / levels as f64;
-                        design(estimate, s, &DesignPoint { torque: t, ..point })
-                    })
-                    .collect::<Result<Vec<_>>>()?;
-                return Ok(Box::new(LeveledFeedforward::new(strategy.clone(), profiles, estimate)?));
-            }
-            let profile = design(estimate, s, &point)?;
-            let table = ProfileTable::new(profile)?.interpolation(*interpolation);
-            Box::new(TableFeedforward::new(strategy.clone(), table))
+            design_feedforward(estimate, Strategy::from_cli_name(strategy)?, &point, *interpolation, progress)
         }
         FeedforwardFile::Scheduled { torque, speeds, samples, bus_voltage_v, interpolation, blend } => {
             let bus = bus_voltage_v.unwrap_or(bus);
-            let o = SlpOptions::default();
-            if crate::design::separable_torque(estimate).is_none() {
-                // Not Phi² h(x): a family at each torque level, Phi² interpolated between levels.
-                let levels: Vec<f64> =
-                    (1..=FEEDFORWARD_LEVELS).map(|l| *torque * l as f64 / FEEDFORWARD_LEVELS as f64).collect();
-                let mut first = None;
-                let mut families = Vec::with_capacity(levels.len());
-                for &t in &levels {
-                    let family = ScheduledFamily::design(estimate, t, speeds, bus, *samples, &o)?;
-                    first = first.or_else(|| family.profiles.first().cloned());
-                    families.push(family.feedforward(*interpolation, *blend)?);
-                }
-                let first = first.ok_or_else(|| ControlError::out_of_range("feedforward.speeds", "none", "a speed"))?;
-                return Ok(Box::new(LeveledFeedforward::scheduled(
-                    "speed-scheduled",
-                    levels,
-                    families,
-                    &first,
-                    estimate,
-                )?));
-            }
-            let family = ScheduledFamily::design(estimate, *torque, speeds, bus, *samples, &o)?;
-            Box::new(family.feedforward(*interpolation, *blend)?)
+            design_scheduled_feedforward(estimate, *torque, speeds, bus, *samples, (*interpolation, *blend), progress)
         }
-    })
+    }
 }
 
 /// The inner loop a drive file asks for, on the controller's model `estimate`.

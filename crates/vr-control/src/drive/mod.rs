@@ -219,5 +219,29 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
             progress: None,
         })
         .validated()
+        .and_then(|d| {
+            // A table scaled by sqrt(K) on a model where that is wrong: refused with the error it makes.
+            crate::profile::check_sqrt_scaling(&*d.feedforward, &d.estimate)?;
+            Ok(d)
+        })
+    }
+}
+
+#[cfg(feature = "std")]
+impl<M> Drive<M> {
+    /// The torque command, as a drive file writes it (`Constant`, `Step`, `Velocity`, `Position`):
+    /// the builder's, or the last [`RunningDrive::set_torque_command`]; `None` for an outer loop of
+    /// one's own ([`DriveBuilder::outer_loop`]).
+    ///
+    /// ```
+    /// use vr_control::drive::TorqueCommand;
+    /// let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/configs/rs1410-velocity-step.ron");
+    /// let file = vr_control::drive::parse_drive_file(&std::fs::read_to_string(path).unwrap()).unwrap();
+    /// let command = file.torque_command;
+    /// let drive = file.into_drive(|_| Ok(vr_core::file::parse_motor(vr_rs1410::RS1410_RON)?)).unwrap();
+    /// assert_eq!(drive.torque_command(), Some(command));
+    /// ```
+    pub fn torque_command(&self) -> Option<TorqueCommand> {
+        self.outer.command()
     }
 }

@@ -14,6 +14,12 @@ pub trait OuterLoop: Send {
     fn reference(&self, _t: f64) -> Option<(f64, f64)> {
         None
     }
+    /// The torque command this loop realizes, as a drive file writes it (`Drive::torque_command`
+    /// reads it back); `None` for an outer loop of one's own.
+    #[cfg(feature = "std")]
+    fn command(&self) -> Option<super::TorqueCommand> {
+        None
+    }
 }
 
 /// A position reference: position, speed and acceleration at a time.
@@ -105,6 +111,14 @@ impl OuterLoop for OpenTorque {
     fn name(&self) -> &str {
         "torque command"
     }
+    #[cfg(feature = "std")]
+    fn command(&self) -> Option<super::TorqueCommand> {
+        Some(if self.before == self.after && self.at_s == 0.0 {
+            super::TorqueCommand::Constant(self.after)
+        } else {
+            super::TorqueCommand::Step { before: self.before, after: self.after, at_s: self.at_s }
+        })
+    }
     fn torque(&mut self, t: f64, _x: f64, _w: f64, _dt: f64) -> f64 {
         if t < self.at_s {
             self.before
@@ -149,6 +163,11 @@ impl VelocityPi {
 impl OuterLoop for VelocityPi {
     fn name(&self) -> &str {
         "velocity PI"
+    }
+    #[cfg(feature = "std")]
+    fn command(&self) -> Option<super::TorqueCommand> {
+        let VelocityPi { kp, ki, before, after, at_s, torque_limit, .. } = *self;
+        Some(super::TorqueCommand::Velocity { kp, ki, before, after, at_s, torque_limit })
     }
     fn torque(&mut self, t: f64, _x: f64, w: f64, dt: f64) -> f64 {
         let e = self.speed_ref(t) - w;
@@ -204,6 +223,11 @@ impl PositionPid {
 impl OuterLoop for PositionPid {
     fn name(&self) -> &str {
         "position PID"
+    }
+    #[cfg(feature = "std")]
+    fn command(&self) -> Option<super::TorqueCommand> {
+        let PositionPid { kp, ki, kd, inertia_ff, damping_ff, trajectory, torque_limit, .. } = *self;
+        Some(super::TorqueCommand::Position { kp, ki, kd, inertia_ff, damping_ff, trajectory, torque_limit })
     }
     fn torque(&mut self, t: f64, x: f64, w: f64, dt: f64) -> f64 {
         let (p, v, a) = self.trajectory.at(t);

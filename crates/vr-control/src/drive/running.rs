@@ -152,6 +152,32 @@ fn quantize(v: f64, q: f64) -> f64 {
     }
 }
 
+impl Stats {
+    /// Nothing counted yet; `steps` integration steps done.
+    fn fresh(steps: usize) -> Stats {
+        Stats {
+            tmin: f64::INFINITY,
+            tmax: f64::NEG_INFINITY,
+            tsum: 0.0,
+            wsum: 0.0,
+            lsum: 0.0,
+            span: 0.0,
+            ipk: 0.0,
+            vpk: 0.0,
+            ipk_all: 0.0,
+            e_in: 0.0,
+            e_in_abs: 0.0,
+            e_cu: 0.0,
+            e_mech: 0.0,
+            cmd_sum: 0.0,
+            dev_min: f64::INFINITY,
+            dev_max: f64::NEG_INFINITY,
+            prev: None,
+            steps,
+        }
+    }
+}
+
 /// The running sums of the figures (a `Copy` block, held in locals through a period).
 #[derive(Clone, Copy)]
 struct Stats {
@@ -235,6 +261,8 @@ struct RunState {
     /// The commands of the last three periods (the present one first).
     recent_commands: [f64; 3],
     stats: Stats,
+    /// The period the statistics started at (0, or the last `restart_statistics`).
+    k_stats: usize,
     wall: Instant,
     failed: Option<ControlError>,
 }
@@ -353,26 +381,8 @@ impl RunState {
             over_limit: 0,
             ripple_expected: 0.0,
             recent_commands: [first; 3],
-            stats: Stats {
-                tmin: f64::INFINITY,
-                tmax: f64::NEG_INFINITY,
-                tsum: 0.0,
-                wsum: 0.0,
-                lsum: 0.0,
-                span: 0.0,
-                ipk: 0.0,
-                vpk: 0.0,
-                ipk_all: 0.0,
-                e_in: 0.0,
-                e_in_abs: 0.0,
-                e_cu: 0.0,
-                e_mech: 0.0,
-                cmd_sum: 0.0,
-                dev_min: f64::INFINITY,
-                dev_max: f64::NEG_INFINITY,
-                prev: None,
-                steps: 0,
-            },
+            stats: Stats::fresh(0),
+            k_stats: 0,
             wall,
             failed: None,
         })
@@ -694,6 +704,52 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         Ok(())
     }
 
+    /// Start the statistics afresh from the present sample: [`RunningDrive::summary`] then covers
+    /// only the periods from here on (every figure, the shares of saturated, clamped and over-limit
+    /// periods, the expected ripple and the energy audit, from the magnetic energy now), so that the
+    /// transient of a command change is not counted against the steady state after it. Call it
+    /// after the transient; a summary before it gives the segment before. The integration steps
+    /// and the trace go on.
+    ///
+    /// ```
+    /// use vr_control::drive::{DriveBuilder, Load, SlidingModeCurrent, TorqueCommand};
+    /// use vr_control::{design::min_copper, ProfileTable, TableFeedforward};
+    /// let motor = vr_rs1410::rs1410();
+    /// let table = ProfileTable::new(min_copper(&motor, 170.0, 360).unwrap()).unwrap();
+    /// let mut drive = DriveBuilder::new(motor)
+    ///     .feedforward(Box::new(TableFeedforward::new("min-copper", table)))
+    ///     .inner_loop(Box::new(SlidingModeCurrent::new(50_000.0)))
+    ///     .load(Load::ConstantSpeed { speed: 1.0 })
+    ///     .torque_command(TorqueCommand::Constant(50.0))
+    ///     .build()
+    ///     .unwrap();
+    /// let mut running = drive.start(None).unwrap();
+    /// running.advance(0.004).unwrap();
+    /// let before = running.summary();
+    /// running.set_torque_command(TorqueCommand::Constant(120.0)).unwrap();
+    /// running.advance(0.002).unwrap(); // the step's transient
+    /// running.restart_statistics();
+    /// running.advance(0.004).unwrap();
+    /// let after = running.summary();
+    /// assert!((before.torque_mean - 50.0).abs() < 2.0 && (after.torque_mean - 120.0).abs() < 2.0, "{after:?}");
+    /// assert!((after.torque_command_mean - 120.0).abs() < 1e-9);
+    /// ```
+    pub fn restart_statistics(&mut self) {
+        let d = self.drive.borrow();
+        let p = self.s.p;
+        let s = &mut self.s;
+        s.stats = Stats::fresh(s.stats.steps);
+        s.k_stats = s.k;
+        s.t_stats = s.k as f64 * s.period;
+        s.saturated = 0;
+        s.clamped = 0;
+        s.over_limit = 0;
+        s.changes.fill(0);
+        s.ripple_expected = 0.0;
+        s.max_pos_err = 0.0;
+        s.w0 = d.plant.magnetic_energy(s.y[p + 1], &s.y[..p]);
+    }
+
     /// The figures so far ([`Drive::run`]'s, on the periods done).
     pub fn summary(&self) -> SimSummary {
         self.s.summary(self.drive.borrow())
@@ -855,7 +911,7 @@ impl RunState {
         let energy_residual_percent = 100.0 * (st.e_in - (st.e_cu + dw + st.e_mech)).abs() / st.e_in_abs.max(1e-300);
         let span = st.span;
         let mean = if span > 0.0 { st.tsum / span } else { 0.0 };
-        let periods = s.k.max(1);
+        let periods = (s.k - s.k_stats).max(1);
         let pct = |n: usize| 100.0 * n as f64 / periods as f64;
         let command_mean = if span > 0.0 { st.cmd_sum / span } else { 0.0 };
         let bus = d.inverter.bus_voltage_v;
