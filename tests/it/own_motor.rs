@@ -233,3 +233,248 @@ fn every_shipped_motor_passes_the_checks_of_motor_new_and_the_kit() {
             .unwrap_or_else(|e| panic!("{}: {e}", motor.name()));
     }
 }
+
+// ---- From a psi(i, x) model to a drive file: the own motor everywhere a shipped motor goes. ----
+
+use vr_drive::control::design::{min_copper, DesignPoint, Strategy};
+use vr_drive::control::drive::{DeadbeatFlux, DriveBuilder, FluxObserver, Load, TorqueCommand};
+use vr_drive::control::profile::{sqrt_scaling_error, DesignProgress, FEEDFORWARD_LEVELS};
+use vr_drive::control::{
+    design_feedforward, FeedforwardStrategy, Interpolation, LeveledFeedforward, ProfileTable, TableFeedforward,
+};
+use vr_drive::core::Magnetics;
+use vr_drive::tables::MotorRegistry;
+
+fn own_motor() -> Motor<FluxLinkageModel<Srm64>> {
+    Motor::new(params(model(), 4)).unwrap()
+}
+
+/// The design torque of the tests: 80 % of the largest ripple-free torque.
+fn top(motor: &Motor<impl MagneticModel>) -> f64 {
+    0.8 * motor.max_ripple_free_torque()
+}
+
+/// The torque `flux` gives at every sample of `profile`'s grid, summed over the phases by hand
+/// (phase j at x + j period / 3), with `scale` on every flux: a plain loop, not the library's.
+fn plain_torques(motor: &Motor<FluxLinkageModel<Srm64>>, flux_wb: &[f64], scale: f64) -> Vec<f64> {
+    let n = flux_wb.len();
+    (0..n)
+        .map(|k| (0..3).map(|j| motor.magnetics().torque((k + j * n / 3) as f64 * PERIOD / n as f64, scale * flux_wb[(k + j * n / 3) % n])).sum())
+        .collect()
+}
+
+#[test]
+fn sqrt_scaling_on_the_own_motor_is_refused_with_the_error_it_makes() {
+    let motor = own_motor();
+    let t = top(&motor);
+    let profile = min_copper(&motor, t, 60).unwrap();
+    // sqrt(K) at half the design torque, by hand: every flux times sqrt(1/2), summed torque.
+    let torques = plain_torques(&motor, &profile.flux_wb, 0.5f64.sqrt());
+    let mean = torques.iter().sum::<f64>() / torques.len() as f64;
+    let (mx, mn) = torques.iter().fold((f64::MIN, f64::MAX), |(a, b), v| (a.max(*v), b.min(*v)));
+    let table = ProfileTable::new(profile).unwrap();
+    let e = sqrt_scaling_error(&table, &motor, 0.5);
+    assert!((e.mean_torque - mean).abs() < 1e-9 * mean, "{e:?} vs {mean}");
+    assert!((e.ripple_pp_percent - 100.0 * (mx - mn) / (0.5 * t)).abs() < 1e-6, "{e:?}");
+    // The saturating model: sqrt(K) is far off (the issue measured 4.78 instead of 5.33 N·m).
+    assert!(e.mean_error_percent > 5.0 && e.ripple_pp_percent > 10.0, "{e:?}");
+    let build = |ff: TableFeedforward| {
+        DriveBuilder::new(own_motor())
+            .feedforward(Box::new(ff))
+            .inner_loop(Box::new(DeadbeatFlux::new(25_000.0, FluxObserver::Model)))
+            .build()
+    };
+    let msg = build(TableFeedforward::new("min-copper", table.clone())).err().unwrap().to_string();
+    for key in [
+        "feedforward",
+        "sqrt(K) scaling (eq. 20) is exact only for a torque Phi² h(x)",
+        "at 50 % of the design torque",
+        &format!("it gives {:.4} instead of {:.4} N·m", e.mean_torque, e.command),
+        "LeveledFeedforward",
+        "design_feedforward",
+        "accept_scaling_error",
+    ] {
+        assert!(msg.contains(key), "{key:?} missing from: {msg}");
+    }
+    // Accepted on purpose (a study of the error): it builds.
+    assert!(build(TableFeedforward::new("min-copper", table).accept_scaling_error()).is_ok());
+    // On the separable RS-1410 the same scaling is exact and nothing is refused.
+    let rs = vr_drive::rs1410::rs1410();
+    let t = ProfileTable::new(min_copper(&rs, 170.0, 120).unwrap()).unwrap();
+    for f in [0.25, 0.5, 0.75] {
+        let e = sqrt_scaling_error(&t, &rs, f);
+        assert!(e.mean_error_percent < 1e-9 && !e.is_significant(), "{e:?}");
+    }
+}
+
+#[test]
+fn design_feedforward_chooses_the_leveled_one_for_the_own_motor_and_reports_progress() {
+    let motor = own_motor();
+    let t = top(&motor);
+    let point = DesignPoint { torque: t, speed: 5.0, samples: 60, bus_voltage_v: None };
+    let mut seen: Vec<(usize, usize, f64)> = Vec::new();
+    let mut observe = |p: &DesignProgress<'_>| seen.push((p.done, p.total, p.torque));
+    let ff = design_feedforward(&motor, Strategy::MinCopper, &point, Interpolation::Linear, Some(&mut observe)).unwrap();
+    assert!(ff.sqrt_scaled_table().is_none(), "the own motor is not Phi² h(x): no sqrt(K) table");
+    // One report before the first design, one after each; the top level first (fails fast).
+    assert_eq!(seen.len(), FEEDFORWARD_LEVELS + 1);
+    assert!(seen.iter().enumerate().all(|(k, s)| s.0 == k && s.1 == FEEDFORWARD_LEVELS), "{seen:?}");
+    assert_eq!(seen[1].2, t);
+    // Between levels the fluxes are Phi²-interpolated: the error the table states midway between
+    // levels is the one a plain sum over the phases finds, and at a level the torque is exact.
+    let leveled = LeveledFeedforward::design(&motor, Strategy::MinCopper, &point, 8, Interpolation::Linear, None).unwrap();
+    let torque_at = |command: f64| -> Vec<f64> {
+        let mut flux = [0.0; 3];
+        (0..60)
+            .map(|k| {
+                let x = k as f64 * PERIOD / 60.0;
+                leveled.flux_set_points(command, x, 0.0, &mut flux);
+                (0..3).map(|j| motor.magnetics().torque(x + j as f64 * PERIOD / 3.0, flux[j])).sum::<f64>()
+            })
+            .collect()
+    };
+    let (mut ripple, mut mean_err) = (0.0f64, 0.0f64);
+    let mut lo = 0.0;
+    for &level in leveled.levels() {
+        let exact = torque_at(level);
+        assert!(exact.iter().all(|v| (v - level).abs() < 1e-8 * level), "at level {level}: {exact:?}");
+        let mid = 0.5 * (lo + level);
+        lo = level;
+        let tq = torque_at(mid);
+        let (mx, mn) = tq.iter().fold((f64::MIN, f64::MAX), |(a, b), v| (a.max(*v), b.min(*v)));
+        ripple = ripple.max(100.0 * (mx - mn) / mid);
+        mean_err = mean_err.max(100.0 * (tq.iter().sum::<f64>() / 60.0 - mid).abs() / mid);
+    }
+    let stated = leveled.interpolation_error();
+    assert!((stated.0 - ripple).abs() < 1e-9 * ripple && (stated.1 - mean_err).abs() < 1e-9 * mean_err.max(1e-3), "{stated:?} vs {ripple} {mean_err}");
+    // And far better than one table scaled by sqrt(K) at half the design torque.
+    let one = sqrt_scaling_error(&ProfileTable::new(min_copper(&motor, t, 60).unwrap()).unwrap(), &motor, 0.5);
+    let half = torque_at(0.5 * t);
+    let half_err = 100.0 * (half.iter().sum::<f64>() / 60.0 - 0.5 * t).abs() / (0.5 * t);
+    assert!(half_err < 0.5 * one.mean_error_percent, "leveled {half_err} % vs sqrt(K) {one:?}");
+}
+
+/// The drive file of the tests: the own motor by name, a min-copper feedforward designed in the file.
+fn custom_drive_text(name: &str, torque: f64) -> String {
+    format!(
+        r#"Drive(
+    motor: Custom("{name}"),
+    feedforward: Profile(strategy: "min-copper", torque: {torque}, speed: 5.0, samples: 60),
+    inner_loop: DeadbeatFlux(pwm_hz: 25000.0, observer: Model),
+    inverter: Inverter(bus_voltage_v: 300.0, bridge: AsymmetricHalfBridge),
+    load: ConstantSpeed(speed: 5.0),
+    torque_command: Constant({command}),
+    duration_s: 0.008,
+)"#,
+        command = 0.6 * torque
+    )
+}
+
+fn temp_dir(tag: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("vr-own-motor-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn a_drive_file_names_the_own_motor_and_gives_the_same_drive_as_code() {
+    let motor = own_motor();
+    let t = top(&motor);
+    let mut registry = MotorRegistry::new();
+    registry.register("my-6-4", own_motor()).unwrap();
+    let dir = temp_dir("file");
+    let path = dir.join("my-drive.ron");
+    std::fs::write(&path, custom_drive_text("my-6-4", t)).unwrap();
+    let mut reports = 0;
+    let mut from_file =
+        vr_drive::tables::load_drive_observed(&path, &registry, Some(&mut |_: &DesignProgress<'_>| reports += 1)).unwrap();
+    assert_eq!(reports, FEEDFORWARD_LEVELS + 1);
+    assert!(matches!(from_file.plant.magnetics(), Magnetics::Custom(c) if c.name() == "my 6/4"));
+    assert_eq!(from_file.torque_command(), Some(TorqueCommand::Constant(0.6 * t)));
+    // The same drive built in code on the model itself (no registry, no wrapper).
+    let point = DesignPoint { torque: t, speed: 5.0, samples: 60, bus_voltage_v: Some(300.0) };
+    let ff = design_feedforward(&motor, Strategy::MinCopper, &point, Interpolation::Linear, None).unwrap();
+    let mut from_code = DriveBuilder::new(motor)
+        .feedforward(ff)
+        .inner_loop(Box::new(DeadbeatFlux::new(25_000.0, FluxObserver::Model)))
+        .load(Load::ConstantSpeed { speed: 5.0 })
+        .torque_command(TorqueCommand::Constant(0.6 * t))
+        .duration_s(0.008)
+        .build()
+        .unwrap();
+    let (a, _) = from_file.run(None).unwrap();
+    let (b, _) = from_code.run(None).unwrap();
+    assert_eq!((a.torque_mean, a.torque_ripple_pp, a.copper_loss_w), (b.torque_mean, b.torque_ripple_pp, b.copper_loss_w));
+    assert!((a.torque_mean - 0.6 * t).abs() < 0.02 * 0.6 * t, "{a:?}");
+    assert!(a.energy_residual_percent < 1e-3, "{a:?}");
+    // An unknown name is named, with the registered ones; without a registry (as vrd loads) too.
+    std::fs::write(&path, custom_drive_text("my-8-6", t)).unwrap();
+    let e = vr_drive::tables::load_drive_with(&path, &registry).err().unwrap().to_string();
+    for key in [path.display().to_string().as_str(), "Custom(\"my-8-6\")", "registered are \"my-6-4\"", "MotorRegistry"] {
+        assert!(e.contains(key), "{key:?} missing from: {e}");
+    }
+    let e = vr_drive::tables::load_drive(&path).err().unwrap().to_string();
+    assert!(e.contains("Custom(\"my-8-6\")") && e.contains("none is registered"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_own_motor_steps_and_restarts_its_statistics_after_a_command_change() {
+    let motor = own_motor();
+    let t = top(&motor);
+    let mut registry = MotorRegistry::new();
+    registry.register("my-6-4", own_motor()).unwrap();
+    let dir = temp_dir("step");
+    let path = dir.join("my-drive.ron");
+    std::fs::write(&path, custom_drive_text("my-6-4", t)).unwrap();
+    let drive = vr_drive::tables::load_drive_with(&path, &registry).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    let mut running = drive.into_running(None).unwrap();
+    running.advance(0.004).unwrap();
+    let (low, high) = (0.6 * t, 0.9 * t);
+    running.set_torque_command(TorqueCommand::Constant(high)).unwrap();
+    assert_eq!(running.drive().torque_command(), Some(TorqueCommand::Constant(high)));
+    running.advance(0.001).unwrap();
+    let mixed = running.summary();
+    running.restart_statistics();
+    running.advance(0.004).unwrap();
+    let after = running.summary();
+    // The mixed window averages both commands; the restarted one sees the new command alone, as a
+    // run at that command from the start does.
+    assert!(mixed.torque_command_mean < high - 0.05 * (high - low), "{mixed:?}");
+    assert!((after.torque_command_mean - high).abs() < 1e-9 * high, "{after:?}");
+    assert!((after.torque_mean - high).abs() < 0.02 * high, "{after:?}");
+    let mut steady = vr_drive::tables::load_drive_with(&{
+        let d = temp_dir("steady");
+        let p = d.join("d.ron");
+        std::fs::write(&p, custom_drive_text("my-6-4", t).replace(&format!("Constant({low})"), &format!("Constant({high})"))).unwrap();
+        p
+    }, &registry)
+    .unwrap();
+    let (s, _) = steady.run(None).unwrap();
+    assert!((after.torque_mean - s.torque_mean).abs() < 0.005 * high, "{after:?} vs {s:?}");
+    assert!(after.torque_ripple_pp < 2.0 * s.torque_ripple_pp.max(1e-3 * high), "{after:?} vs {s:?}");
+    assert!(after.energy_residual_percent < 1e-3, "the audit restarts too: {after:?}");
+    assert!(after.warnings.iter().all(|w| !w.contains("off the mean command")), "{:?}", after.warnings);
+}
+
+#[test]
+fn the_own_motors_figures_say_unbounded_for_a_jump_and_the_jump_is_real() {
+    let motor = vr_drive::core::CustomMagnetics::motor(own_motor()).unwrap();
+    let t = top(&motor);
+    let point = DesignPoint { torque: t, speed: 5.0, samples: 60, bus_voltage_v: None };
+    let (p, f) = vr_drive::figures::design_with_figures(&motor, Strategy::MinCopper, &point, Some(5.0)).unwrap();
+    let m = p.metrics(&motor, 5.0);
+    assert_eq!(m.peak_voltage_v, f.peak_voltage_v);
+    assert_eq!(m.peak_voltage_reason.map(str::to_string), f.peak_voltage_reason);
+    if m.peak_voltage_v.is_none() {
+        // Unbounded indeed: refining the grid keeps raising the sampled slope.
+        let slope = |n| min_copper(&motor, t, n).unwrap().peak_slope();
+        let (a, b, c) = (slope(60), slope(120), slope(240));
+        // (The own motor's min-copper edge: 1.41 then 1.24 times per doubling, a square-root edge.)
+        assert!(b > 1.2 * a && c > 1.1 * b, "{a} {b} {c}");
+    } else {
+        assert!(m.peak_voltage_reason.is_none());
+    }
+    assert!(m.torque_ripple_pp_percent < 1e-6, "{m:?}");
+}

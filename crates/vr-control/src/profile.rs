@@ -997,9 +997,10 @@ impl LeveledFeedforward {
 /// let motor = vr_rs1410::rs1410();
 /// let point = DesignPoint { torque: 170.0, speed: 6.28, samples: 120, bus_voltage_v: None };
 /// let ff = design_feedforward(&motor, Strategy::MinCopper, &point, Interpolation::Linear, None).unwrap();
-/// let mut flux = [0.0; 3];
-/// ff.flux_set_points(85.0, 0.001, 0.0, &mut flux);
-/// assert!((motor.torque(0.001, &flux) - 85.0).abs() < 1e-6);
+/// // The separable RS-1410: one table, sqrt(K) exact; at half torque, on the grid, ripple-free.
+/// let (mut flux, x) = ([0.0; 3], 7.0 * motor.period() / 120.0);
+/// ff.flux_set_points(85.0, x, 0.0, &mut flux);
+/// assert!((motor.torque(x, &flux) - 85.0).abs() < 1e-9);
 /// ```
 #[cfg(feature = "std")]
 pub fn design_feedforward<M: MagneticModel>(

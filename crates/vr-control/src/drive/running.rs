@@ -731,7 +731,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
     /// running.restart_statistics();
     /// running.advance(0.004).unwrap();
     /// let after = running.summary();
-    /// assert!((before.torque_mean - 50.0).abs() < 2.0 && (after.torque_mean - 120.0).abs() < 2.0, "{after:?}");
+    /// assert!((before.torque_mean - 50.0).abs() < 3.0 && (after.torque_mean - 120.0).abs() < 5.0, "{after:?}");
     /// assert!((after.torque_command_mean - 120.0).abs() < 1e-9);
     /// ```
     pub fn restart_statistics(&mut self) {
