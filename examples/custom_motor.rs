@@ -9,9 +9,8 @@
 //! ```
 
 use vr_drive::control::design::min_copper;
-use vr_drive::control::drive::{Bridge, DeadbeatFlux, DriveBuilder, FluxObserver, Inverter, Load, TorqueCommand};
-use vr_drive::control::profile::LeveledFeedforward;
-use vr_drive::core::{conformance, FluxLinkage, FluxLinkageModel, Geometry, Mechanics, Motor, MotorParams};
+use vr_drive::control::profile::sqrt_scaling_error;
+use vr_drive::prelude::*;
 
 /// One phase of the 6/4: `psi(x, i)` (Wb) at position `x` (rad) and current `i ≥ 0` (A). A drive
 /// clones its motor (the plant and the estimate), hence `Clone`.
@@ -51,14 +50,20 @@ pub fn main() -> anyhow::Result<()> {
     println!("conformance: torque vs -dW/dx {:.1e}, di/dPhi {:.1e}", report.torque_energy_error, report.dcurrent_error);
     let top = 0.8 * motor.max_ripple_free_torque();
     println!("largest ripple-free torque {:.2} N·m; designing up to {top:.2} N·m", motor.max_ripple_free_torque());
-    // Not separable: ripple-free profiles at 8 torque levels, Phi² interpolated between them.
-    let levels = (1..=8).map(|l| min_copper(&motor, top * l as f64 / 8.0, 120)).collect::<Result<Vec<_>, _>>()?;
-    let m = levels[7].metrics(&motor, 1.0);
+    let m = min_copper(&motor, top, 120)?.metrics(&motor, 5.0);
     println!("min-copper at {top:.2} N·m: {:.2} W, ripple {:.1e} %", m.mean_copper_loss_w, m.torque_ripple_pp_percent);
-    let ff = LeveledFeedforward::new("min-copper", levels, &motor)?;
+    // One table scaled by sqrt(K) would be wrong on this saturating model (a drive refuses it):
+    let e = sqrt_scaling_error(&ProfileTable::new(min_copper(&motor, top, 120)?)?, &motor, 0.5);
+    println!(
+        "sqrt(K) at half torque: {:.3} instead of {:.3} N·m ({:.1} % off), {:.1} % p-p",
+        e.mean_torque, e.command, e.mean_error_percent, e.ripple_pp_percent
+    );
+    // The right one for the model, as a drive file builds it: 8 torque levels, Phi² between them.
+    let point = DesignPoint { torque: top, speed: 5.0, samples: 120, bus_voltage_v: None };
+    let ff = LeveledFeedforward::design(&motor, Strategy::MinCopper, &point, 8, Interpolation::Linear, None)?;
     println!("between levels: ripple {:.2} %, mean {:.2} %", ff.interpolation_error().0, ff.interpolation_error().1);
     let torque = 0.5 * top; // between two levels
-    let mut drive = DriveBuilder::new(motor)
+    let mut drive = DriveBuilder::new(motor.clone())
         .feedforward(Box::new(ff))
         .inner_loop(Box::new(DeadbeatFlux::new(25_000.0, FluxObserver::Model)))
         .inverter(Inverter { bus_voltage_v: 300.0, bridge: Bridge::FullBridge })
@@ -69,5 +74,49 @@ pub fn main() -> anyhow::Result<()> {
     let (s, _) = drive.run(None)?;
     println!("closed loop: {:.3} N·m, ripple {:.2} % p-p", s.torque_mean, s.torque_ripple_pp_percent);
     anyhow::ensure!((s.torque_mean - torque).abs() < 0.02 * torque, "the drive should deliver the command");
+
+    // The same motor named by a drive file: registered by name, `motor: Custom("my-6-4")`.
+    let mut motors = MotorRegistry::new();
+    motors.register("my-6-4", motor)?;
+    let dir = std::env::temp_dir().join(format!("vr-custom-motor-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join("my-6-4-drive.ron");
+    std::fs::write(
+        &path,
+        format!(
+            r#"Drive(
+    motor: Custom("my-6-4"),
+    feedforward: Profile(strategy: "min-copper", torque: {top}, speed: 5.0, samples: 120),
+    inner_loop: DeadbeatFlux(pwm_hz: 25000.0, observer: Model),
+    inverter: Inverter(bus_voltage_v: 300.0, bridge: FullBridge),
+    load: ConstantSpeed(speed: 5.0),
+    torque_command: Constant({torque}),
+    duration_s: 0.02,
+)"#
+        ),
+    )?;
+    let mut progress = |p: &vr_drive::control::DesignProgress<'_>| {
+        if p.done > 0 {
+            println!("  designed {} of {} ({:.2} N·m, {:.1} s)", p.done, p.total, p.torque, p.elapsed_s);
+        }
+    };
+    let drive = vr_drive::tables::load_drive_observed(&path, &motors, Some(&mut progress))?;
+    std::fs::remove_dir_all(&dir)?;
+    let mut running = drive.into_running(None)?;
+    running.advance(0.01)?;
+    // A command step; the statistics restart after its transient.
+    let new = 0.8 * top;
+    running.set_torque_command(TorqueCommand::Constant(new))?;
+    running.advance(0.002)?;
+    running.restart_statistics();
+    running.advance(0.01)?;
+    let s = running.summary();
+    println!(
+        "drive file, after a step to {new:.3} N·m: {:.3} N·m, ripple {:.2} % p-p (command read back: {:?})",
+        s.torque_mean,
+        s.torque_ripple_pp_percent,
+        running.drive().torque_command()
+    );
+    anyhow::ensure!((s.torque_mean - new).abs() < 0.02 * new, "the drive file's drive should deliver the command");
     Ok(())
 }

@@ -31,8 +31,8 @@ pub mod prelude {
     pub use crate::tables::{load_drive, load_drive_with, load_motor, MotorRegistry};
     pub use vr_control::design::{design, DesignPoint, Strategy};
     pub use vr_control::drive::{
-        Bridge, DeadbeatFlux, Drive, DriveBuilder, DriveFile, FluxObserver, Inverter, Load, MotorSource,
-        RunningDrive, SimSummary, SlidingModeCurrent, TorqueCommand,
+        Bridge, DeadbeatFlux, Drive, DriveBuilder, DriveFile, FluxObserver, Inverter, Load, MotorSource, RunningDrive,
+        SimSummary, SlidingModeCurrent, TorqueCommand,
     };
     pub use vr_control::profile::FEEDFORWARD_LEVELS;
     pub use vr_control::{
@@ -49,4 +49,6 @@ pub mod prelude {
 pub mod guide {
     #[doc = include_str!("../docs/how-to-add-a-motor.md")]
     pub mod how_to_add_a_motor {}
+    #[doc = include_str!("../docs/drive-files.md")]
+    pub mod drive_files {}
 }

@@ -254,7 +254,11 @@ impl MotorRegistry {
                 format!(
                     "a motor registered by code: {} (register it with vr_drive::tables::MotorRegistry::register and \
                      load the drive file with vr_drive::tables::load_drive_with; vrd itself has no custom motors)",
-                    if known.is_empty() { "none is registered".to_string() } else { format!("registered are {}", known.join(", ")) }
+                    if known.is_empty() {
+                        "none is registered".to_string()
+                    } else {
+                        format!("registered are {}", known.join(", "))
+                    }
                 ),
             )
         })

@@ -18,7 +18,10 @@ fn speed_scheduled_bounds_the_ohmic_drop_too() {
         let f = p.metrics(&m, 0.5);
         assert!(p.notes.is_empty(), "{:?}", p.notes);
         assert!(f.peak_bus_voltage_v.expect("bounded") <= bus, "bus {bus}: {f:?}");
-        assert!(f.peak_voltage_v.expect("bounded") > f.peak_bus_voltage_v.expect("bounded"), "the drop helps the falling flux: {f:?}");
+        assert!(
+            f.peak_voltage_v.expect("bounded") > f.peak_bus_voltage_v.expect("bounded"),
+            "the drop helps the falling flux: {f:?}"
+        );
         assert!(f.torque_ripple_pp_percent < 1e-6);
     }
     let v = min_voltage(&m, 200.0, 0.5, 360, &SlpOptions::default()).unwrap().metrics(&m, 0.5);
@@ -91,7 +94,10 @@ fn min_bus_voltage_needs_less_bus_than_the_papers_objective() {
     let o = SlpOptions::default();
     let paper = min_voltage(&m, 170.0, w, 120, &o).unwrap().metrics(&m, w);
     let bus = min_bus_voltage(&m, 170.0, w, 120, &o).unwrap().metrics(&m, w);
-    assert!(bus.peak_bus_voltage_v.expect("bounded") < paper.peak_bus_voltage_v.expect("bounded"), "{bus:?} vs {paper:?}");
+    assert!(
+        bus.peak_bus_voltage_v.expect("bounded") < paper.peak_bus_voltage_v.expect("bounded"),
+        "{bus:?} vs {paper:?}"
+    );
     assert!(bus.torque_ripple_pp_percent < 1e-6);
     // Just below it, no speed-scheduled profile fits.
     let below = 0.99 * bus.peak_bus_voltage_v.expect("bounded");

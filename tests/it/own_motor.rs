@@ -259,7 +259,15 @@ fn top(motor: &Motor<impl MagneticModel>) -> f64 {
 fn plain_torques(motor: &Motor<FluxLinkageModel<Srm64>>, flux_wb: &[f64], scale: f64) -> Vec<f64> {
     let n = flux_wb.len();
     (0..n)
-        .map(|k| (0..3).map(|j| motor.magnetics().torque((k + j * n / 3) as f64 * PERIOD / n as f64, scale * flux_wb[(k + j * n / 3) % n])).sum())
+        .map(|k| {
+            (0..3)
+                .map(|j| {
+                    motor
+                        .magnetics()
+                        .torque((k + j * n / 3) as f64 * PERIOD / n as f64, scale * flux_wb[(k + j * n / 3) % n])
+                })
+                .sum()
+        })
         .collect()
 }
 
@@ -314,7 +322,8 @@ fn design_feedforward_chooses_the_leveled_one_for_the_own_motor_and_reports_prog
     let point = DesignPoint { torque: t, speed: 5.0, samples: 60, bus_voltage_v: None };
     let mut seen: Vec<(usize, usize, f64)> = Vec::new();
     let mut observe = |p: &DesignProgress<'_>| seen.push((p.done, p.total, p.torque));
-    let ff = design_feedforward(&motor, Strategy::MinCopper, &point, Interpolation::Linear, Some(&mut observe)).unwrap();
+    let ff =
+        design_feedforward(&motor, Strategy::MinCopper, &point, Interpolation::Linear, Some(&mut observe)).unwrap();
     assert!(ff.sqrt_scaled_table().is_none(), "the own motor is not Phi² h(x): no sqrt(K) table");
     // One report before the first design, one after each; the top level first (fails fast).
     assert_eq!(seen.len(), FEEDFORWARD_LEVELS + 1);
@@ -322,7 +331,8 @@ fn design_feedforward_chooses_the_leveled_one_for_the_own_motor_and_reports_prog
     assert_eq!(seen[1].2, t);
     // Between levels the fluxes are Phi²-interpolated: the error the table states midway between
     // levels is the one a plain sum over the phases finds, and at a level the torque is exact.
-    let leveled = LeveledFeedforward::design(&motor, Strategy::MinCopper, &point, 8, Interpolation::Linear, None).unwrap();
+    let leveled =
+        LeveledFeedforward::design(&motor, Strategy::MinCopper, &point, 8, Interpolation::Linear, None).unwrap();
     let torque_at = |command: f64| -> Vec<f64> {
         let mut flux = [0.0; 3];
         (0..60)
@@ -346,7 +356,10 @@ fn design_feedforward_chooses_the_leveled_one_for_the_own_motor_and_reports_prog
         mean_err = mean_err.max(100.0 * (tq.iter().sum::<f64>() / 60.0 - mid).abs() / mid);
     }
     let stated = leveled.interpolation_error();
-    assert!((stated.0 - ripple).abs() < 1e-9 * ripple && (stated.1 - mean_err).abs() < 1e-9 * mean_err.max(1e-3), "{stated:?} vs {ripple} {mean_err}");
+    assert!(
+        (stated.0 - ripple).abs() < 1e-9 * ripple && (stated.1 - mean_err).abs() < 1e-9 * mean_err.max(1e-3),
+        "{stated:?} vs {ripple} {mean_err}"
+    );
     // And far better than one table scaled by sqrt(K) at half the design torque.
     let one = sqrt_scaling_error(&ProfileTable::new(min_copper(&motor, t, 60).unwrap()).unwrap(), &motor, 0.5);
     let half = torque_at(0.5 * t);
@@ -387,7 +400,8 @@ fn a_drive_file_names_the_own_motor_and_gives_the_same_drive_as_code() {
     std::fs::write(&path, custom_drive_text("my-6-4", t)).unwrap();
     let mut reports = 0;
     let mut from_file =
-        vr_drive::tables::load_drive_observed(&path, &registry, Some(&mut |_: &DesignProgress<'_>| reports += 1)).unwrap();
+        vr_drive::tables::load_drive_observed(&path, &registry, Some(&mut |_: &DesignProgress<'_>| reports += 1))
+            .unwrap();
     assert_eq!(reports, FEEDFORWARD_LEVELS + 1);
     assert!(matches!(from_file.plant.magnetics(), Magnetics::Custom(c) if c.name() == "my 6/4"));
     assert_eq!(from_file.torque_command(), Some(TorqueCommand::Constant(0.6 * t)));
@@ -404,13 +418,17 @@ fn a_drive_file_names_the_own_motor_and_gives_the_same_drive_as_code() {
         .unwrap();
     let (a, _) = from_file.run(None).unwrap();
     let (b, _) = from_code.run(None).unwrap();
-    assert_eq!((a.torque_mean, a.torque_ripple_pp, a.copper_loss_w), (b.torque_mean, b.torque_ripple_pp, b.copper_loss_w));
+    assert_eq!(
+        (a.torque_mean, a.torque_ripple_pp, a.copper_loss_w),
+        (b.torque_mean, b.torque_ripple_pp, b.copper_loss_w)
+    );
     assert!((a.torque_mean - 0.6 * t).abs() < 0.02 * 0.6 * t, "{a:?}");
     assert!(a.energy_residual_percent < 1e-3, "{a:?}");
     // An unknown name is named, with the registered ones; without a registry (as vrd loads) too.
     std::fs::write(&path, custom_drive_text("my-8-6", t)).unwrap();
     let e = vr_drive::tables::load_drive_with(&path, &registry).err().unwrap().to_string();
-    for key in [path.display().to_string().as_str(), "Custom(\"my-8-6\")", "registered are \"my-6-4\"", "MotorRegistry"] {
+    for key in [path.display().to_string().as_str(), "Custom(\"my-8-6\")", "registered are \"my-6-4\"", "MotorRegistry"]
+    {
         assert!(e.contains(key), "{key:?} missing from: {e}");
     }
     let e = vr_drive::tables::load_drive(&path).err().unwrap().to_string();
@@ -444,12 +462,19 @@ fn the_own_motor_steps_and_restarts_its_statistics_after_a_command_change() {
     assert!(mixed.torque_command_mean < high - 0.05 * (high - low), "{mixed:?}");
     assert!((after.torque_command_mean - high).abs() < 1e-9 * high, "{after:?}");
     assert!((after.torque_mean - high).abs() < 0.02 * high, "{after:?}");
-    let mut steady = vr_drive::tables::load_drive_with(&{
-        let d = temp_dir("steady");
-        let p = d.join("d.ron");
-        std::fs::write(&p, custom_drive_text("my-6-4", t).replace(&format!("Constant({low})"), &format!("Constant({high})"))).unwrap();
-        p
-    }, &registry)
+    let mut steady = vr_drive::tables::load_drive_with(
+        &{
+            let d = temp_dir("steady");
+            let p = d.join("d.ron");
+            std::fs::write(
+                &p,
+                custom_drive_text("my-6-4", t).replace(&format!("Constant({low})"), &format!("Constant({high})")),
+            )
+            .unwrap();
+            p
+        },
+        &registry,
+    )
     .unwrap();
     let (s, _) = steady.run(None).unwrap();
     assert!((after.torque_mean - s.torque_mean).abs() < 0.005 * high, "{after:?} vs {s:?}");
@@ -477,4 +502,24 @@ fn the_own_motors_figures_say_unbounded_for_a_jump_and_the_jump_is_real() {
         assert!(m.peak_voltage_reason.is_none());
     }
     assert!(m.torque_ripple_pp_percent < 1e-6, "{m:?}");
+}
+
+#[test]
+fn the_docs_list_every_shipped_motor_and_drive_file() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let drive_files = std::fs::read_to_string(root.join("docs/drive-files.md")).unwrap();
+    let mut n = 0;
+    for (dir, docs) in [("examples/motors", vec![&readme]), ("examples/configs", vec![&readme, &drive_files])] {
+        for entry in std::fs::read_dir(root.join(dir)).unwrap() {
+            let name = entry.unwrap().file_name().to_string_lossy().into_owned();
+            if name.ends_with(".ron") {
+                for doc in &docs {
+                    assert!(doc.contains(&name), "{dir}/{name} is not listed in the docs");
+                }
+                n += 1;
+            }
+        }
+    }
+    assert!(n >= 9, "{n} shipped files");
 }

@@ -30,9 +30,9 @@ mod error;
 pub mod profile;
 
 pub use error::{ControlError, Result};
-#[cfg(feature = "std")]
-pub use profile::{design_feedforward, design_scheduled_feedforward};
 pub use profile::{
     current_set_points, AboveDesign, DesignProgress, FeedforwardStrategy, Interpolation, LeveledFeedforward,
     ProfileMetrics, ProfileTable, SampledProfile, ScalingError, ScheduledFeedforward, SpeedBlend, TableFeedforward,
 };
+#[cfg(feature = "std")]
+pub use profile::{design_feedforward, design_scheduled_feedforward};

@@ -157,7 +157,12 @@ impl SampledProfile {
     /// The figures at `speed` (`None`: no peaks, [`NO_SPEED_REASON`]), the caller saying whether the
     /// profile jumps (then the peaks are `None` at any speed above zero, [`JUMP_REASON`]; at speed zero
     /// there is no back-EMF and the peak is the ohmic drop, jump or not). No design is run.
-    pub fn metrics_with_jump<M: MagneticModel>(&self, motor: &Motor<M>, speed: Option<f64>, jump: bool) -> ProfileMetrics {
+    pub fn metrics_with_jump<M: MagneticModel>(
+        &self,
+        motor: &Motor<M>,
+        speed: Option<f64>,
+        jump: bool,
+    ) -> ProfileMetrics {
         let torque = self.torque_at_samples(motor);
         let current = self.current_a(motor);
         let n = self.samples() as f64;
@@ -463,7 +468,8 @@ pub fn check_sqrt_scaling<M: MagneticModel>(ff: &dyn FeedforwardStrategy, motor:
         return Ok(());
     }
     let errors = [0.25, 0.5, 0.75].map(|f| sqrt_scaling_error(table, motor, f));
-    let Some(bad) = (if errors[1].is_significant() { Some(errors[1]) } else { errors.into_iter().find(|e| e.is_significant()) })
+    let Some(bad) =
+        (if errors[1].is_significant() { Some(errors[1]) } else { errors.into_iter().find(|e| e.is_significant()) })
     else {
         return Ok(());
     };
@@ -901,7 +907,11 @@ fn level_torques(top: f64, levels: usize) -> Result<Vec<f64>> {
 /// Design `f(torque)` at every level, the top one first (an infeasible torque fails before the
 /// other levels are designed), reporting each.
 #[cfg(feature = "std")]
-fn design_levels<T>(levels: &[f64], reporter: &mut Reporter<'_, '_>, mut f: impl FnMut(f64) -> Result<T>) -> Result<Vec<T>> {
+fn design_levels<T>(
+    levels: &[f64],
+    reporter: &mut Reporter<'_, '_>,
+    mut f: impl FnMut(f64) -> Result<T>,
+) -> Result<Vec<T>> {
     let top = levels.len() - 1;
     let last = f(levels[top])?;
     reporter.step(levels[top]);

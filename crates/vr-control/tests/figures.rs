@@ -105,7 +105,8 @@ fn speed_scheduled_is_the_minimum_of_a_convex_problem() {
         speed_scheduled(&m, 170.0, W, 250.0, n, &SlpOptions::default()).unwrap(),
     ];
     // Those under the bus with the ohmic drop (the paper's voltage optimum bounds only the back-EMF).
-    let under: Vec<_> = others.iter().filter(|o| o.metrics(&m, W).peak_bus_voltage_v.is_some_and(|v| v <= bus)).collect();
+    let under: Vec<_> =
+        others.iter().filter(|o| o.metrics(&m, W).peak_bus_voltage_v.is_some_and(|v| v <= bus)).collect();
     assert!(!under.is_empty());
     for other in under {
         for k in 1..10 {
@@ -115,7 +116,11 @@ fn speed_scheduled_is_the_minimum_of_a_convex_problem() {
                 *b = ((1.0 - t) * *b * *b + t * o * o).sqrt();
             }
             let f = blend.metrics(&m, W);
-            assert!(f.peak_bus_voltage_v.expect("bounded") <= bus * (1.0 + 1e-9), "blend {t} of {}: {f:?}", other.strategy);
+            assert!(
+                f.peak_bus_voltage_v.expect("bounded") <= bus * (1.0 + 1e-9),
+                "blend {t} of {}: {f:?}",
+                other.strategy
+            );
             assert!(f.torque_ripple_pp_percent <= 1e-6, "{f:?}");
             assert!(f.mean_copper_loss_w >= fb.mean_copper_loss_w * (1.0 - 1e-9), "blend {t}: {f:?} beats {fb:?}");
         }

@@ -286,9 +286,18 @@ impl CustomMagnetics {
     pub fn motor<M: MagneticModel + Clone + Send + Sync + 'static>(motor: Motor<M>) -> Result<Motor<Magnetics>> {
         let limit = motor.explicit_current_limit_a();
         let warnings = motor.warnings().to_vec();
-        let (name, geometry, r, flux_limit, mechanics) =
-            (motor.name().to_string(), *motor.geometry(), motor.resistance_ohm(), motor.flux_limit_wb(), motor.mechanics());
-        let custom = CustomMagnetics { name: name.clone(), period: geometry.period(), model: std::sync::Arc::new(motor.magnetics().clone()) };
+        let (name, geometry, r, flux_limit, mechanics) = (
+            motor.name().to_string(),
+            *motor.geometry(),
+            motor.resistance_ohm(),
+            motor.flux_limit_wb(),
+            motor.mechanics(),
+        );
+        let custom = CustomMagnetics {
+            name: name.clone(),
+            period: geometry.period(),
+            model: std::sync::Arc::new(motor.magnetics().clone()),
+        };
         let m = Motor::new(MotorParams {
             name,
             geometry,
