@@ -325,9 +325,11 @@ fn design_feedforward_chooses_the_leveled_one_for_the_own_motor_and_reports_prog
     let ff =
         design_feedforward(&motor, Strategy::MinCopper, &point, Interpolation::Linear, Some(&mut observe)).unwrap();
     assert!(ff.sqrt_scaled_table().is_none(), "the own motor is not Phi² h(x): no sqrt(K) table");
-    // One report before the first design, one after each; the top level first (fails fast).
-    assert_eq!(seen.len(), FEEDFORWARD_LEVELS + 1);
-    assert!(seen.iter().enumerate().all(|(k, s)| s.0 == k && s.1 == FEEDFORWARD_LEVELS), "{seen:?}");
+    // One report before the first design, one after each; the top level first (fails fast), the
+    // levels added below the lowest last, each raising the total.
+    let last = *seen.last().unwrap();
+    assert!(seen.len() > FEEDFORWARD_LEVELS && last.0 == last.1, "{seen:?}");
+    assert!(seen.iter().enumerate().all(|(k, s)| s.0 == k && s.1 >= FEEDFORWARD_LEVELS), "{seen:?}");
     assert_eq!(seen[1].2, t);
     // Between levels the fluxes are Phi²-interpolated: the error the table states midway between
     // levels is the one a plain sum over the phases finds, and at a level the torque is exact.
@@ -360,11 +362,21 @@ fn design_feedforward_chooses_the_leveled_one_for_the_own_motor_and_reports_prog
         (stated.0 - ripple).abs() < 1e-9 * ripple && (stated.1 - mean_err).abs() < 1e-9 * mean_err.max(1e-3),
         "{stated:?} vs {ripple} {mean_err}"
     );
-    // And far better than one table scaled by sqrt(K) at half the design torque.
-    let one = sqrt_scaling_error(&ProfileTable::new(min_copper(&motor, t, 60).unwrap()).unwrap(), &motor, 0.5);
-    let half = torque_at(0.5 * t);
-    let half_err = 100.0 * (half.iter().sum::<f64>() / 60.0 - 0.5 * t).abs() / (0.5 * t);
-    assert!(half_err < 0.5 * one.mean_error_percent, "leveled {half_err} % vs sqrt(K) {one:?}");
+    // The levels it added below T/8 (the model saturates there already): the sqrt(K) scaling of
+    // the lowest is close midway down to zero.
+    let levels = leveled.levels();
+    assert!(levels.len() > FEEDFORWARD_LEVELS && levels[0] < t / 8.0, "{levels:?}");
+    let lowest = ProfileTable::new(min_copper(&motor, levels[0], 60).unwrap()).unwrap();
+    let e = sqrt_scaling_error(&lowest, &motor, 0.5);
+    assert!(e.mean_error_percent < 1.0, "{levels:?}: {e:?}");
+    // Everywhere between levels far better than one table scaled by sqrt(K): at 3/4 of a band.
+    let one = ProfileTable::new(min_copper(&motor, t, 60).unwrap()).unwrap();
+    for f in [0.03, 0.09, 0.34, 0.59] {
+        let tq = torque_at(f * t);
+        let err = 100.0 * (tq.iter().sum::<f64>() / 60.0 - f * t).abs() / (f * t);
+        let scaled = sqrt_scaling_error(&one, &motor, f).mean_error_percent;
+        assert!(err < 1.0 && err < 0.2 * scaled, "at {f} T: leveled {err} % vs sqrt(K) {scaled} %");
+    }
 }
 
 /// The drive file of the tests: the own motor by name, a min-copper feedforward designed in the file.
@@ -398,11 +410,11 @@ fn a_drive_file_names_the_own_motor_and_gives_the_same_drive_as_code() {
     let dir = temp_dir("file");
     let path = dir.join("my-drive.ron");
     std::fs::write(&path, custom_drive_text("my-6-4", t)).unwrap();
-    let mut reports = 0;
-    let mut from_file =
-        vr_drive::tables::load_drive_observed(&path, &registry, Some(&mut |_: &DesignProgress<'_>| reports += 1))
-            .unwrap();
-    assert_eq!(reports, FEEDFORWARD_LEVELS + 1);
+    let mut reports = Vec::new();
+    let mut observe = |p: &DesignProgress<'_>| reports.push((p.done, p.total));
+    let mut from_file = vr_drive::tables::load_drive_observed(&path, &registry, Some(&mut observe)).unwrap();
+    let last = *reports.last().unwrap();
+    assert!(reports.len() > FEEDFORWARD_LEVELS && last.0 == last.1, "{reports:?}");
     assert!(matches!(from_file.plant.magnetics(), Magnetics::Custom(c) if c.name() == "my 6/4"));
     assert_eq!(from_file.torque_command(), Some(TorqueCommand::Constant(0.6 * t)));
     // The same drive built in code on the model itself (no registry, no wrapper).

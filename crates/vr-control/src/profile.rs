@@ -417,9 +417,15 @@ pub struct ScalingError {
 }
 
 impl ScalingError {
-    /// Worse than 1 % in the mean, or more than 1 % (p-p) of ripple added to the profile's own.
+    /// Worse than 1 % in the mean, or more than 1 % (p-p) of ripple added to the profile's own: what
+    /// a drive refuses.
     pub fn is_significant(&self) -> bool {
-        !(self.mean_error_percent <= 1.0 && self.ripple_pp_percent <= self.design_ripple_pp_percent + 1.0)
+        self.exceeds(1.0)
+    }
+    /// Worse than `percent` in the mean, or more than `percent` (p-p) of ripple added to the
+    /// profile's own.
+    pub fn exceeds(&self, percent: f64) -> bool {
+        !(self.mean_error_percent <= percent && self.ripple_pp_percent <= self.design_ripple_pp_percent + percent)
     }
 }
 
@@ -837,6 +843,10 @@ impl FeedforwardStrategy for LeveledFeedforward {
 /// model whose torque is not `Phi² h(x)`.
 pub const FEEDFORWARD_LEVELS: usize = 8;
 
+/// Most levels [`LeveledFeedforward::design`] adds below its lowest, each at half the torque of the
+/// one above, where `sqrt(K)` scaling of the lowest level is off by more than 0.25 %.
+pub const SUB_LEVELS: usize = 6;
+
 /// One design of a feedforward done, as told to a progress observer (see [`design_feedforward`]).
 /// The first report, `done == 0`, comes before the first design.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -844,7 +854,8 @@ pub const FEEDFORWARD_LEVELS: usize = 8;
 pub struct DesignProgress<'a> {
     /// Designs done (0 before the first).
     pub done: usize,
-    /// Designs in all (one per torque level).
+    /// Designs in all, as planned so far (one per torque level; a level added below the lowest
+    /// raises it by one).
     pub total: usize,
     /// The design torque of the design just done (N·m or N); before the first, the top one.
     pub torque: f64,
@@ -926,10 +937,14 @@ fn design_levels<T>(
 
 #[cfg(feature = "std")]
 impl LeveledFeedforward {
-    /// Design `strategy` at `levels` torque levels up to `point.torque` on `motor` (the controller's
-    /// model), each table interpolated by `interpolation`, and build the feedforward: what drive files
-    /// build for a model whose torque is not `Phi² h(x)` ([`FEEDFORWARD_LEVELS`] levels). `progress`
-    /// hears of each design.
+    /// Design `strategy` at `levels` torque levels `point.torque l / levels` on `motor` (the
+    /// controller's model), each table interpolated by `interpolation`, and build the feedforward:
+    /// what drive files build for a model whose torque is not `Phi² h(x)` ([`FEEDFORWARD_LEVELS`]
+    /// levels). Below the lowest level the command scales its fluxes by `sqrt(K)`; where that is off
+    /// by more than 0.25 % on `motor` (a motor saturated at the lowest level already), up to
+    /// [`SUB_LEVELS`] levels are added, each at half the torque of the lowest, as long as each cuts the
+    /// error to 80 % or less (the error of a model saturating from zero current falls as the square
+    /// root of the torque, as the current does). `progress` hears of each design.
     ///
     /// ```
     /// use vr_control::design::{DesignPoint, Strategy};
@@ -950,12 +965,29 @@ impl LeveledFeedforward {
         interpolation: Interpolation,
         progress: Option<ProgressFn<'_>>,
     ) -> Result<Self> {
-        let torques = level_torques(point.torque, levels)?;
+        let mut torques = level_torques(point.torque, levels)?;
         let name = strategy.cli_name();
         let mut reporter = Reporter::new(progress, name, levels, point.torque);
-        let profiles = design_levels(&torques, &mut reporter, |t| {
-            crate::design::design(motor, strategy, &crate::design::DesignPoint { torque: t, ..*point })
-        })?;
+        let at = |t: f64| crate::design::design(motor, strategy, &crate::design::DesignPoint { torque: t, ..*point });
+        let mut profiles = design_levels(&torques, &mut reporter, at)?;
+        // Below the lowest level the fluxes are its own scaled by sqrt(K): where that is off (the iron
+        // saturates already at the lowest level), levels at half the lowest torque are added, until
+        // the scaling is within 0.25 % midway, SUB_LEVELS are added, or a level added did not cut the
+        // error to 80 % (a flux map whose small-current torque is not Phi² h(x) on its first cell).
+        let mut last_error = f64::INFINITY;
+        for _ in 0..SUB_LEVELS {
+            let e = sqrt_scaling_error(&ProfileTable::new(profiles[0].clone())?, motor, 0.5);
+            let error = e.mean_error_percent.max(e.ripple_pp_percent - e.design_ripple_pp_percent);
+            if !e.exceeds(0.25) || error > 0.8 * last_error {
+                break;
+            }
+            last_error = error;
+            let t = 0.5 * torques[0];
+            reporter.total += 1;
+            profiles.insert(0, at(t)?);
+            torques.insert(0, t);
+            reporter.step(t);
+        }
         let first = profiles[0].clone();
         let parts = profiles
             .into_iter()
