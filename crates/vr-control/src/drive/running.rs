@@ -712,18 +712,23 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
     /// and the trace go on.
     ///
     /// ```
-    /// use vr_control::drive::{DriveBuilder, Load, SlidingModeCurrent, TorqueCommand};
-    /// use vr_control::{design::min_copper, ProfileTable, TableFeedforward};
+    /// use vr_control::drive::{DeadbeatFlux, DriveBuilder, FluxObserver, Load, TorqueCommand};
+    /// use vr_control::design::{design, ClassicShape, DesignPoint, Strategy};
+    /// use vr_control::{ProfileTable, TableFeedforward};
     /// let motor = vr_rs1410::rs1410();
-    /// let table = ProfileTable::new(min_copper(&motor, 170.0, 360).unwrap()).unwrap();
+    /// let point = DesignPoint { torque: 170.0, speed: 1.0, samples: 360, bus_voltage_v: None };
+    /// let table = ProfileTable::new(design(&motor, Strategy::Classic(ClassicShape::Cubic), &point).unwrap()).unwrap();
     /// let mut drive = DriveBuilder::new(motor)
-    ///     .feedforward(Box::new(TableFeedforward::new("min-copper", table)))
-    ///     .inner_loop(Box::new(SlidingModeCurrent::new(50_000.0)))
+    ///     .feedforward(Box::new(TableFeedforward::new("cubic", table)))
+    ///     .inner_loop(Box::new(DeadbeatFlux::new(25_000.0, FluxObserver::Model)))
     ///     .load(Load::ConstantSpeed { speed: 1.0 })
     ///     .torque_command(TorqueCommand::Constant(50.0))
     ///     .build()
     ///     .unwrap();
     /// let mut running = drive.start(None).unwrap();
+    /// // Count from the start (the run starts in steady state; by default the window opens after
+    /// // a quarter of `duration_s`).
+    /// running.restart_statistics();
     /// running.advance(0.004).unwrap();
     /// let before = running.summary();
     /// running.set_torque_command(TorqueCommand::Constant(120.0)).unwrap();
@@ -731,7 +736,8 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
     /// running.restart_statistics();
     /// running.advance(0.004).unwrap();
     /// let after = running.summary();
-    /// assert!((before.torque_mean - 50.0).abs() < 3.0 && (after.torque_mean - 120.0).abs() < 5.0, "{after:?}");
+    /// assert!((before.torque_mean - 50.0).abs() < 1.0, "{before:?}");
+    /// assert!((after.torque_mean - 120.0).abs() < 2.0, "{after:?}");
     /// assert!((after.torque_command_mean - 120.0).abs() < 1e-9);
     /// ```
     pub fn restart_statistics(&mut self) {
