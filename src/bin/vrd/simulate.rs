@@ -45,9 +45,23 @@ pub fn load_drive_file(path: &Path) -> Result<DriveFile> {
     vr_drive::tables::read_drive_file(path).map_err(|e| anyhow!("{e}"))
 }
 
-/// Build a drive from its file (motor files relative to it, flux maps, built-in motors by name).
+/// Build a drive from its file (motor files relative to it, flux maps, built-in motors by name),
+/// the design of its feedforward shown as a progress bar on a terminal (a flux map's 8 torque levels
+/// take seconds).
 pub fn build(path: &Path, file: DriveFile) -> Result<Drive<Magnetics>> {
-    vr_drive::tables::build_drive(path, file).map_err(|e| anyhow!("{e}"))
+    let bar = crate::progress_bar(1, "designing the feedforward's profiles");
+    let mut observe = |p: &vr_drive::control::DesignProgress<'_>| {
+        if let Some(b) = &bar {
+            b.set_length(p.total as u64);
+            b.set_position(p.done as u64);
+        }
+    };
+    let registry = vr_drive::tables::MotorRegistry::new();
+    let drive = vr_drive::tables::build_drive_observed(path, file, &registry, Some(&mut observe));
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    drive.map_err(|e| anyhow!("{e}"))
 }
 
 pub fn run(a: &SimulateArgs) -> Result<()> {
