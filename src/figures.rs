@@ -109,8 +109,8 @@ pub fn design_with_figures<M: MagneticModel>(
 /// ([`vr_control::design::best_classic`]), reported as `vrd profile --json` does, with the same jump
 /// check (the same shape, overlap and turn-on on twice the samples). `None` when no shape carries
 /// the torque (or fits under the bus).
-pub fn best_classic_with_figures(
-    motor: &Motor<Magnetics>,
+pub fn best_classic_with_figures<M: MagneticModel>(
+    motor: &Motor<M>,
     point: &DesignPoint,
     objective: vr_control::design::ClassicObjective,
     speed: Option<f64>,

@@ -169,7 +169,7 @@ fn a_closed_loop_at_the_motors_own_bus_is_ripple_free_within_its_pwm_ripple() {
     let motor = vr_drive::tables::load_motor(&root.join("examples/motors/srm-8-6.ron")).unwrap();
     let speed = 7.854;
     let profile = vr_drive::control::design::min_voltage(&motor, 16.0, speed, 240, &Default::default()).unwrap();
-    let needed = profile.metrics(&motor, speed).peak_bus_voltage_v;
+    let needed = profile.metrics(&motor, speed).peak_bus_voltage_v.expect("bounded");
     assert!(needed > 0.5 * bus && needed < bus, "the profile needs {needed} V of the {bus} V bus");
     let mut drive = vr_drive::tables::build_drive(&path, file).unwrap();
     let (s, _) = drive.run(None).unwrap();

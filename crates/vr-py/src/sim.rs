@@ -122,7 +122,8 @@ fn fingerprint(path: &Path) -> Option<String> {
             (vr_drive::core::file::parse_motor_file(&t).ok()?, p.parent().map(Path::to_path_buf).unwrap_or_default())
         }
         MotorSource::Inline(m) => (m.clone(), base.clone()),
-        MotorSource::Builtin(_) => return Some(fp),
+        // A built-in motor is in the text; a custom one is refused by the build (no registry here).
+        MotorSource::Builtin(_) | MotorSource::Custom(_) => return Some(fp),
     };
     if let MagneticsFile::Tabulated { file, torque_file, .. } = &motor.magnetics {
         for t in std::iter::once(file).chain(torque_file) {
