@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 mod campaign;
 mod demo;
 mod export;
+mod fmu;
 mod identify;
 mod info;
 mod map;
@@ -66,6 +67,8 @@ enum Command {
     },
     /// A closed-loop drive run from a drive file.
     Simulate(simulate::SimulateArgs),
+    /// An FMI 3.0 co-simulation FMU of a drive file (the closed loop) or a motor file (the plant).
+    Fmu(fmu::FmuArgs),
     /// Fit F and R from locked-rotor measurements (paper, Sections III and VI).
     Identify(identify::IdentifyArgs),
     /// A virtual locked-rotor test bench: campaigns in the format of the shared ones, from any motor.
@@ -291,6 +294,7 @@ fn main() -> ExitCode {
         }),
         Command::Identify(a) => identify::run(&a),
         Command::Simulate(a) => simulate::run(&a),
+        Command::Fmu(a) => fmu::run(&a),
         Command::Profile { design, csv, plot, json, compare, family } => {
             profile::run(&profile::ProfileArgs { design, csv, plot, json, compare, family })
         }

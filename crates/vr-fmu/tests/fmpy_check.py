@@ -1,0 +1,194 @@
+"""The FMUs of `vrd fmu` in fmpy (issue 24; run by .ci/run, docs/fmu.md).
+
+usage: python fmpy_check.py VRD LIB OUTDIR   (from the repository root)
+
+- validate_fmu is clean for a drive FMU and a motor FMU;
+- the drive FMU equals `vrd simulate` at the communication points (whole controller periods) on the
+  RS-1410 best drive and the 8/6 flux-map drive: flux_j and torque to 1e-6 of their largest magnitude;
+- a torque-command step between communication points reaches the drive at the next period;
+- the plant FMU under constant voltage on a locked rotor: d flux/dt = v - r i (integrated by the
+  trapezoid rule over the outputs) and energy (the input energy minus copper loss equals the stored
+  magnetic energy the model reports);
+- bad input: a NaN input makes doStep fail (fmi3Error), the host goes on; a drive file with a
+  velocity loop is refused naming torque_command.
+"""
+import csv
+import math
+import os
+import re
+import subprocess
+import sys
+import time
+
+import fmpy
+from fmpy import extract, read_model_description
+from fmpy.fmi3 import FMU3Slave
+
+VRD, LIB, OUT = sys.argv[1], sys.argv[2], sys.argv[3]
+os.makedirs(OUT, exist_ok=True)
+failures = []
+
+
+def check(cond, what):
+    print(("ok   " if cond else "FAIL ") + what)
+    if not cond:
+        failures.append(what)
+
+
+def make_fmu(src, name, *extra):
+    out = os.path.join(OUT, name)
+    subprocess.run([VRD, "fmu", src, "--out", out, "--lib", LIB, *extra], check=True)
+    return out
+
+
+class Unit:
+    def __init__(self, path, params=None):
+        self.md = read_model_description(path)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.dir = extract(path)
+        self.s = FMU3Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                           modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="check")
+        self.s.instantiate()
+        self.s.enterInitializationMode(startTime=0.0)
+        for k, v in (params or {}).items():
+            self.set(k, v)
+        self.s.exitInitializationMode()
+        self.t = 0.0
+
+    def set(self, name, value):
+        self.s.setFloat64([self.vr[name]], [float(value)])
+
+    def get(self, *names):
+        return self.s.getFloat64([self.vr[n] for n in names], len(names))
+
+    def step(self, h):
+        self.s.doStep(currentCommunicationPoint=self.t, communicationStepSize=h)
+        self.t += h
+
+    def close(self):
+        self.s.terminate()
+        self.s.freeInstance()
+
+
+def n_phases(md):
+    return sum(1 for v in md.modelVariables if v.name.startswith("flux_"))
+
+
+def period_of(md):
+    return float(md.defaultExperiment.stepSize)
+
+
+# --- validation -----------------------------------------------------------------------------------
+drives = {"rs1410": "examples/configs/rs1410-best.ron", "srm86": "examples/configs/srm-8-6-deadbeat.ron"}
+fmus = {k: make_fmu(v, f"{k}-drive.fmu") for k, v in drives.items()}
+fmus["motor86"] = make_fmu("examples/motors/srm-8-6.ron", "srm86-motor.fmu", "--speed-input")
+fmus["motor64"] = make_fmu("examples/motors/srm-6-4.ron", "srm64-motor.fmu")
+for k, f in fmus.items():
+    problems = fmpy.validate_fmu(f)
+    check(problems == [], f"validate_fmu {k}: {problems}")
+
+# --- the drive FMU equals `vrd simulate` ------------------------------------------------------------
+for k, src in drives.items():
+    duration = 0.01
+    trace = os.path.join(OUT, f"{k}-trace.csv")
+    t0 = time.perf_counter()
+    subprocess.run([VRD, "simulate", src, "--duration", str(duration), "--csv", trace], check=True,
+                   stdout=subprocess.DEVNULL)
+    t_sim = time.perf_counter() - t0
+    with open(trace) as f:
+        rows = list(csv.DictReader(f))
+    u = Unit(fmus[k])
+    p, per = n_phases(u.md), period_of(u.md)
+    every = 5  # communication step: 5 controller periods
+    by_time = {round(float(r["time_s"]) / per): r for r in rows}
+    names = [f"flux_{j}" for j in range(p)] + ["torque"]
+    worst = {n: 0.0 for n in names}
+    scale = {n: max(abs(float(r[n])) for r in rows) for n in names}
+    steps = round(duration / per / every)
+    t0 = time.perf_counter()
+    compared = 0
+    for i in range(steps):
+        u.step(every * per)
+        k_period = (i + 1) * every
+        if k_period not in by_time:
+            continue
+        r = by_time[k_period]
+        vals = u.get(*names)
+        for n, v in zip(names, vals):
+            worst[n] = max(worst[n], abs(v - float(r[n])) / scale[n])
+        compared += 1
+    t_fmu = time.perf_counter() - t0
+    u.close()
+    check(compared >= steps - 1, f"{k}: {compared} communication points found in the trace")
+    for n in names:
+        check(worst[n] <= 1e-6, f"{k}: {n} FMU vs vrd simulate, worst {worst[n]:.2e} of its largest magnitude")
+    print(f"     {k}: FMU run {t_fmu:.2f} s, vrd simulate {t_sim:.2f} s (with process start and CSV)")
+
+# --- a torque-command step reaches the drive at the next period ----------------------------------
+u_a, u_b = Unit(fmus["rs1410"]), Unit(fmus["rs1410"])
+per = period_of(u_a.md)
+c0 = u_a.get("torque")  # nothing yet; the command from the file:
+c_file = [v for v in u_a.md.modelVariables if v.name == "torque_command"][0].start
+c1 = 0.5 * float(c_file)
+for u in (u_a, u_b):
+    u.step(200 * per)
+u_b.set("torque_command", c1)
+same_now = u_a.get("torque", "flux_0") == u_b.get("torque", "flux_0")
+for u in (u_a, u_b):
+    u.step(per)
+diff_next = abs(u_a.get("flux_0")[0] - u_b.get("flux_0")[0]) + abs(u_a.get("flux_1")[0] - u_b.get("flux_1")[0])
+tq = []
+for i in range(200):
+    u_b.step(per)
+    tq.append(u_b.get("torque")[0])
+check(same_now, "torque step: the two runs agree up to the communication point of the step")
+check(diff_next > 0.0, f"torque step: the flux differs one period later ({diff_next:.3e} Wb)")
+mean_after = sum(tq[100:]) / len(tq[100:])
+check(abs(mean_after - c1) < 0.05 * abs(float(c_file)), f"torque step: torque settles at the new command {c1} ({mean_after:.3f})")
+u_b.set("torque_command", float("nan"))
+try:
+    u_b.step(per)
+    check(False, "a NaN torque_command is refused")
+except Exception as e:  # fmpy raises on fmi3Error
+    check("Error" in type(e).__name__ or "rror" in str(e), f"a NaN torque_command is refused: {e}")
+u_a.close()
+
+# --- the plant on a locked rotor --------------------------------------------------------------------
+text = open("examples/motors/srm-8-6.ron").read()
+r_ohm = float(re.search(r"resistance_ohm:\s*([0-9.eE+-]+)", text).group(1))
+u = Unit(fmus["motor86"], {"initial_position": 0.2})
+p = n_phases(u.md)
+u.set("speed", 0.0)
+v0 = 5.0
+u.set("voltage_0", v0)
+h, n = 1e-5, 2000
+names = [f"flux_{j}" for j in range(p)] + [f"current_{j}" for j in range(p)] + ["magnetic_energy", "position"]
+hist = [u.get(*names)]
+for _ in range(n):
+    u.step(h)
+    hist.append(u.get(*names))
+flux0 = [x[0] for x in hist]
+cur0 = [x[p] for x in hist]
+w = [x[2 * p] for x in hist]
+trap = sum(0.5 * h * ((v0 - r_ohm * cur0[i]) + (v0 - r_ohm * cur0[i + 1])) for i in range(n))
+check(abs((flux0[-1] - flux0[0]) - trap) <= 1e-4 * abs(flux0[-1]),
+      f"locked rotor: flux {flux0[-1]:.6f} Wb vs the integral of v - r i {trap:.6f} Wb")
+e_in = sum(0.5 * h * ((v0 - r_ohm * cur0[i]) * cur0[i] + (v0 - r_ohm * cur0[i + 1]) * cur0[i + 1]) for i in range(n))
+check(abs(e_in - (w[-1] - w[0])) <= 1e-3 * abs(w[-1]),
+      f"locked rotor: energy in minus copper loss {e_in:.6f} J vs stored magnetic energy {w[-1] - w[0]:.6f} J")
+others = max(abs(x[j]) for x in hist for j in range(1, p))
+check(others == 0.0, f"locked rotor: the other phases stay at zero flux ({others})")
+check(all(x[-1] == 0.2 for x in hist), "locked rotor: the position stays at initial_position")
+check(cur0[-1] > 0.5 * v0 / r_ohm, f"locked rotor: the current rises toward v/r ({cur0[-1]:.3f} A of {v0 / r_ohm} A)")
+u.close()
+
+# --- a file that cannot become an FMU --------------------------------------------------------------
+bad = subprocess.run([VRD, "fmu", "examples/configs/rs1410-velocity-step.ron", "--out", os.path.join(OUT, "bad.fmu"),
+                      "--lib", LIB], capture_output=True, text=True)
+check(bad.returncode != 0 and "torque_command" in bad.stderr and not os.path.exists(os.path.join(OUT, "bad.fmu")),
+      f"a velocity-loop drive is refused naming torque_command: {bad.stderr.strip()}")
+
+if failures:
+    print(f"{len(failures)} failed")
+    sys.exit(1)
+print("fmu: all checks passed")
