@@ -186,6 +186,8 @@ impl VrFmu {
         let text = std::fs::read_to_string(&entry).map_err(|e| format!("{}: {e}", entry.display()))?;
         let mut lines = text.lines();
         let (kind, file) = (lines.next().unwrap_or(""), lines.next().unwrap_or(""));
+        // `vrd fmu --speed-input`: the model description declares `speed` an input.
+        self.speed_input = lines.next() == Some("speed_input");
         let path = resources.join(vars::FILES_DIR).join(file);
         let nonneg = |name: &str, v: f64| {
             if v.is_finite() {

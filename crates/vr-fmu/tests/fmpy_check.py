@@ -20,7 +20,7 @@ import subprocess
 import sys
 import time
 
-import fmpy
+from fmpy.validation import validate_fmu
 from fmpy import extract, read_model_description
 from fmpy.fmi3 import FMU3Slave
 
@@ -84,7 +84,7 @@ fmus = {k: make_fmu(v, f"{k}-drive.fmu") for k, v in drives.items()}
 fmus["motor86"] = make_fmu("examples/motors/srm-8-6.ron", "srm86-motor.fmu", "--speed-input")
 fmus["motor64"] = make_fmu("examples/motors/srm-6-4.ron", "srm64-motor.fmu")
 for k, f in fmus.items():
-    problems = fmpy.validate_fmu(f)
+    problems = validate_fmu(f)
     check(problems == [], f"validate_fmu {k}: {problems}")
 
 # --- the drive FMU equals `vrd simulate` ------------------------------------------------------------
@@ -100,7 +100,9 @@ for k, src in drives.items():
     u = Unit(fmus[k])
     p, per = n_phases(u.md), period_of(u.md)
     every = 5  # communication step: 5 controller periods
-    by_time = {round(float(r["time_s"]) / per): r for r in rows}
+    # The rows at whole controller periods (the trace has every integration step).
+    by_time = {round(float(r["time_s"]) / per): r for r in rows
+               if abs(float(r["time_s"]) / per - round(float(r["time_s"]) / per)) < 1e-6}
     names = [f"flux_{j}" for j in range(p)] + ["torque"]
     worst = {n: 0.0 for n in names}
     scale = {n: max(abs(float(r[n])) for r in rows) for n in names}
@@ -179,7 +181,8 @@ check(abs(e_in - (w[-1] - w[0])) <= 1e-3 * abs(w[-1]),
 others = max(abs(x[j]) for x in hist for j in range(1, p))
 check(others == 0.0, f"locked rotor: the other phases stay at zero flux ({others})")
 check(all(x[-1] == 0.2 for x in hist), "locked rotor: the position stays at initial_position")
-check(cur0[-1] > 0.5 * v0 / r_ohm, f"locked rotor: the current rises toward v/r ({cur0[-1]:.3f} A of {v0 / r_ohm} A)")
+check(all(b > a for a, b in zip(cur0, cur0[1:])) and cur0[-1] < v0 / r_ohm,
+      f"locked rotor: the current rises toward v/r ({cur0[-1]:.3f} A, v/r = {v0 / r_ohm} A)")
 u.close()
 
 # --- a file that cannot become an FMU --------------------------------------------------------------

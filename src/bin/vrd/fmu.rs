@@ -91,15 +91,15 @@ fn find_lib(given: Option<&Path>) -> Result<PathBuf> {
 
 /// The files a motor file (or an inline motor with tables relative to `base`) reads.
 fn motor_tables(m: &vr_drive::core::file::MotorFile, base: &Path, files: &mut Vec<PathBuf>) -> Result<()> {
-    let mut seen = Vec::new();
+    let seen = std::cell::RefCell::new(Vec::new());
     m.clone()
         .into_motor_with(|f, kind| {
             let p = base.join(f);
-            seen.push(p.clone());
+            seen.borrow_mut().push(p.clone());
             vr_drive::tables::read_table(&p, kind)
         })
         .map_err(|e| anyhow!("{e}"))?;
-    files.extend(seen);
+    files.extend(seen.into_inner());
     Ok(())
 }
 
@@ -138,7 +138,7 @@ pub fn run(a: &FmuArgs) -> Result<()> {
     let mut vars = vec![Var::new("time", 0, "independent", "s", None, "time")];
     let n_phases;
     let kind;
-    let mut experiment = (0.05, 1e-4);
+    let experiment;
     let model_name;
     if is_drive {
         if a.speed_input {
