@@ -9,8 +9,8 @@
 //! co-simulation step ([`UserModel::do_step`]) and the loading at the end of initialization
 //! ([`UserModel::configurate`]).
 
-pub mod vars;
 mod plant;
+pub mod vars;
 
 use std::path::Path;
 
@@ -238,14 +238,8 @@ impl VrFmu {
                 };
                 drive.validate().map_err(|e| e.to_string())?;
                 let run = drive.into_running(None).map_err(|e| e.to_string())?;
-                let mut d = DriveSim {
-                    run,
-                    constant_speed,
-                    extra_inertia,
-                    command: f64::NAN,
-                    load: f64::NAN,
-                    speed: f64::NAN,
-                };
+                let mut d =
+                    DriveSim { run, constant_speed, extra_inertia, command: f64::NAN, load: f64::NAN, speed: f64::NAN };
                 self.apply_drive_inputs(&mut d)?;
                 let s = d.run.state();
                 let (flux, current, voltage) = (s.flux_wb.to_vec(), s.current_a.to_vec(), s.voltage_v.to_vec());
@@ -408,7 +402,10 @@ impl UserModel for VrFmu {
         _no_set_fmu_state_prior_to_current_point: bool,
     ) -> Result<CSDoStepResult, Fmi3Error> {
         if !(communication_step_size.is_finite() && communication_step_size >= 0.0) {
-            log_error(context, &format!("communication step {communication_step_size}: a non-negative finite time is allowed"));
+            log_error(
+                context,
+                &format!("communication step {communication_step_size}: a non-negative finite time is allowed"),
+            );
             return Err(Fmi3Error::Error);
         }
         let elapsed = current_communication_point - self.start_time;
@@ -427,7 +424,6 @@ fmi_export::export_fmu!(VrFmu);
 #[cfg(test)]
 mod tests {
     use super::*;
-    use fmi::schema::fmi3::AbstractVariableTrait;
     use fmi_export::fmi3::Model;
 
     /// The value references `vrd fmu` writes (vars.rs) are those the library answers to: the derive

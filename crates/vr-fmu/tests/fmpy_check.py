@@ -80,6 +80,14 @@ def period_of(md):
 
 # --- validation -----------------------------------------------------------------------------------
 drives = {"rs1410": "examples/configs/rs1410-best.ron", "srm86": "examples/configs/srm-8-6-deadbeat.ron"}
+# The best drive on a free load (speed an output, load_torque an input), the motor path made absolute.
+free = open(drives["rs1410"]).read()
+free = free.replace('File("../../crates/vr-rs1410/rs1410.ron")', 'File("%s")' % os.path.abspath("crates/vr-rs1410/rs1410.ron"))
+free = free.replace("load: ConstantSpeed(speed: 3.141592653589793)", "load: Inertia(extra_inertia: 0.05, torque: Constant(100.0))")
+assert "Inertia" in free
+drives["rs1410free"] = os.path.join(OUT, "rs1410-free.ron")
+with open(drives["rs1410free"], "w") as f:
+    f.write(free)
 fmus = {k: make_fmu(v, f"{k}-drive.fmu") for k, v in drives.items()}
 fmus["motor86"] = make_fmu("examples/motors/srm-8-6.ron", "srm86-motor.fmu", "--speed-input")
 fmus["motor64"] = make_fmu("examples/motors/srm-6-4.ron", "srm64-motor.fmu")
@@ -97,15 +105,25 @@ for k, src in drives.items():
     t_sim = time.perf_counter() - t0
     with open(trace) as f:
         rows = list(csv.DictReader(f))
-    u = Unit(fmus[k])
+    t0 = time.perf_counter()
+    subprocess.run([VRD, "simulate", src, "--duration", str(duration), "--json"], check=True, stdout=subprocess.DEVNULL)
+    t_sim = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    u = Unit(fmus[k])  # loads the files and designs the profiles, as `vrd simulate` does
+    t_init = time.perf_counter() - t0
     p, per = n_phases(u.md), period_of(u.md)
     every = 5  # communication step: 5 controller periods
     # The rows at whole controller periods (the trace has every integration step).
     by_time = {round(float(r["time_s"]) / per): r for r in rows
                if abs(float(r["time_s"]) / per - round(float(r["time_s"]) / per)) < 1e-6}
     names = [f"flux_{j}" for j in range(p)] + ["torque"]
+    if k == "rs1410free":
+        names.append("speed")
+        check([v.causality for v in u.md.modelVariables if v.name == "speed"] == ["output"], "free load: speed is an output")
+        check("load_torque" in u.vr, "free load: load_torque is an input")
+    tcol = {"speed": "velocity"}
     worst = {n: 0.0 for n in names}
-    scale = {n: max(abs(float(r[n])) for r in rows) for n in names}
+    scale = {n: max(abs(float(r[tcol.get(n, n)])) for r in rows) for n in names}
     steps = round(duration / per / every)
     t0 = time.perf_counter()
     compared = 0
@@ -117,14 +135,15 @@ for k, src in drives.items():
         r = by_time[k_period]
         vals = u.get(*names)
         for n, v in zip(names, vals):
-            worst[n] = max(worst[n], abs(v - float(r[n])) / scale[n])
+            worst[n] = max(worst[n], abs(v - float(r[tcol.get(n, n)])) / scale[n])
         compared += 1
-    t_fmu = time.perf_counter() - t0
+    t_fmu = time.perf_counter() - t0 + t_init
     u.close()
     check(compared >= steps - 1, f"{k}: {compared} communication points found in the trace")
     for n in names:
         check(worst[n] <= 1e-6, f"{k}: {n} FMU vs vrd simulate, worst {worst[n]:.2e} of its largest magnitude")
-    print(f"     {k}: FMU run {t_fmu:.2f} s, vrd simulate {t_sim:.2f} s (with process start and CSV)")
+    print(f"     {k}: {duration} s of drive: FMU {t_fmu:.3f} s (instantiation and steps), "
+          f"vrd simulate --json {t_sim:.3f} s (process and all): ratio {t_fmu / t_sim:.2f}")
 
 # --- a torque-command step reaches the drive at the next period ----------------------------------
 u_a, u_b = Unit(fmus["rs1410"]), Unit(fmus["rs1410"])
@@ -184,6 +203,22 @@ check(all(x[-1] == 0.2 for x in hist), "locked rotor: the position stays at init
 check(all(b > a for a, b in zip(cur0, cur0[1:])) and cur0[-1] < v0 / r_ohm,
       f"locked rotor: the current rises toward v/r ({cur0[-1]:.3f} A, v/r = {v0 / r_ohm} A)")
 u.close()
+
+# --- out-of-range and non-finite inputs: fmi3Error, the host goes on ------------------------------
+for what, kind, params in [("a negative bus_voltage", "rs1410", {"bus_voltage": -1.0}),
+                           ("a NaN initial_position", "motor86", {"initial_position": float("nan")})]:
+    try:
+        Unit(fmus[kind], params)
+        check(False, f"{what} is refused at the end of initialization")
+    except Exception as e:
+        check(True, f"{what} is refused at the end of initialization: {e}")
+u = Unit(fmus["motor64"])
+u.set("voltage_1", float("inf"))
+try:
+    u.step(1e-5)
+    check(False, "an infinite voltage_1 is refused")
+except Exception as e:
+    check(True, f"an infinite voltage_1 is refused: {e}")
 
 # --- a file that cannot become an FMU --------------------------------------------------------------
 bad = subprocess.run([VRD, "fmu", "examples/configs/rs1410-velocity-step.ron", "--out", os.path.join(OUT, "bad.fmu"),

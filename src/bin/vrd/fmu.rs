@@ -46,7 +46,14 @@ struct Var {
 }
 
 impl Var {
-    fn new(name: impl Into<String>, vr: u32, causality: &'static str, unit: &'static str, start: Option<f64>, d: impl Into<String>) -> Self {
+    fn new(
+        name: impl Into<String>,
+        vr: u32,
+        causality: &'static str,
+        unit: &'static str,
+        start: Option<f64>,
+        d: impl Into<String>,
+    ) -> Self {
         let variability = if causality == "parameter" { "fixed" } else { "continuous" };
         Var { name: name.into(), vr, causality, variability, unit, start, description: d.into() }
     }
@@ -124,14 +131,15 @@ fn common_root(paths: &[PathBuf]) -> PathBuf {
 pub fn run(a: &FmuArgs) -> Result<()> {
     let text = crate::read_text(&a.file)?;
     crate::output::register_input(&a.file);
-    let is_drive = match (vr_drive::control::drive::parse_drive_file(&text), vr_drive::core::file::parse_motor_file(&text)) {
-        (Ok(_), _) => true,
-        (Err(_), Ok(_)) => false,
-        _ => match (text.find("Drive("), text.find("Motor(")) {
-            (Some(d), Some(m)) => d < m,
-            (d, _) => d.is_some(),
-        },
-    };
+    let is_drive =
+        match (vr_drive::control::drive::parse_drive_file(&text), vr_drive::core::file::parse_motor_file(&text)) {
+            (Ok(_), _) => true,
+            (Err(_), Ok(_)) => false,
+            _ => match (text.find("Drive("), text.find("Motor(")) {
+                (Some(d), Some(m)) => d < m,
+                (d, _) => d.is_some(),
+            },
+        };
     let entry = a.file.canonicalize().with_context(|| format!("cannot read {}", a.file.display()))?;
     let base = entry.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut files = vec![entry.clone()];
@@ -156,13 +164,11 @@ pub fn run(a: &FmuArgs) -> Result<()> {
         }
         let command = match &file.torque_command {
             TorqueCommand::Constant(c) => *c,
-            _ => {
-                return Err(anyhow!(
-                    "{}: torque_command: the FMU's input torque_command replaces a Constant command, and this one is not \
+            _ => return Err(anyhow!(
+                "{}: torque_command: the FMU's input torque_command replaces a Constant command, and this one is not \
                      (a velocity or position loop, or a timed command, stays in `vrd simulate`)",
-                    a.file.display()
-                ))
-            }
+                a.file.display()
+            )),
         };
         let drive = crate::simulate::build(&a.file, file.clone())?;
         drive.validate().map_err(|e| anyhow!("{}: {e}", a.file.display()))?;
@@ -173,9 +179,30 @@ pub fn run(a: &FmuArgs) -> Result<()> {
         experiment = (drive.duration_s, period);
         model_name = format!("{} + {} on {}", drive.feedforward.name(), drive.inner.name(), drive.plant.name());
         kind = "drive";
-        vars.push(Var::new("bus_voltage", vars::VR_BUS_VOLTAGE, "parameter", "V", Some(drive.inverter.bus_voltage_v), "inverter bus voltage"));
-        vars.push(Var::new("initial_position", vars::VR_INITIAL_POSITION, "parameter", pu, Some(0.0), "rotor position at the start"));
-        vars.push(Var::new("torque_command", vars::VR_TORQUE_COMMAND, "input", tu, Some(command), "torque command, taken at the next controller period"));
+        vars.push(Var::new(
+            "bus_voltage",
+            vars::VR_BUS_VOLTAGE,
+            "parameter",
+            "V",
+            Some(drive.inverter.bus_voltage_v),
+            "inverter bus voltage",
+        ));
+        vars.push(Var::new(
+            "initial_position",
+            vars::VR_INITIAL_POSITION,
+            "parameter",
+            pu,
+            Some(0.0),
+            "rotor position at the start",
+        ));
+        vars.push(Var::new(
+            "torque_command",
+            vars::VR_TORQUE_COMMAND,
+            "input",
+            tu,
+            Some(command),
+            "torque command, taken at the next controller period",
+        ));
         match drive.load {
             Load::ConstantSpeed { speed } => {
                 vars.push(Var::new("speed", vars::VR_SPEED, "input", su, Some(speed), "speed the dynamometer holds"));
@@ -190,7 +217,14 @@ pub fn run(a: &FmuArgs) -> Result<()> {
                         ))
                     }
                 };
-                vars.push(Var::new("load_torque", vars::VR_LOAD_TORQUE, "input", tu, Some(t), "load torque opposing motion"));
+                vars.push(Var::new(
+                    "load_torque",
+                    vars::VR_LOAD_TORQUE,
+                    "input",
+                    tu,
+                    Some(t),
+                    "load torque opposing motion",
+                ));
                 vars.push(Var::new("speed", vars::VR_SPEED, "output", su, None, "rotor speed"));
             }
         }
@@ -204,8 +238,22 @@ pub fn run(a: &FmuArgs) -> Result<()> {
         model_name = format!("plant: {}", m.name());
         kind = "motor";
         experiment = (0.01, 1e-5);
-        vars.push(Var::new("initial_position", vars::VR_INITIAL_POSITION, "parameter", pu, Some(0.0), "rotor position at the start"));
-        vars.push(Var::new("max_step", vars::VR_MAX_STEP, "parameter", "s", Some(1e-6), "the longest integration step (RK4 substeps of a communication step)"));
+        vars.push(Var::new(
+            "initial_position",
+            vars::VR_INITIAL_POSITION,
+            "parameter",
+            pu,
+            Some(0.0),
+            "rotor position at the start",
+        ));
+        vars.push(Var::new(
+            "max_step",
+            vars::VR_MAX_STEP,
+            "parameter",
+            "s",
+            Some(1e-6),
+            "the longest integration step (RK4 substeps of a communication step)",
+        ));
         vars.push(Var::new("load_torque", vars::VR_LOAD_TORQUE, "input", tu, Some(0.0), "load torque opposing motion"));
         if a.speed_input {
             vars.push(Var::new("speed", vars::VR_SPEED, "input", su, Some(0.0), "the speed the rotor turns at"));
@@ -237,7 +285,10 @@ pub fn run(a: &FmuArgs) -> Result<()> {
     entries.push(("modelDescription.xml".into(), model_description(&model_name, &vars, experiment).into_bytes()));
     entries.push((format!("binaries/x86_64-linux/{}.so", vars::MODEL_IDENTIFIER), so));
     let speed_flag = if a.speed_input { "speed_input" } else { "" };
-    entries.push((format!("resources/{}", vars::ENTRY_FILE), format!("{kind}\n{}\n{speed_flag}\n", rel(&entry)?).into_bytes()));
+    entries.push((
+        format!("resources/{}", vars::ENTRY_FILE),
+        format!("{kind}\n{}\n{speed_flag}\n", rel(&entry)?).into_bytes(),
+    ));
     for c in &canon {
         let bytes = std::fs::read(c).with_context(|| format!("cannot read {}", c.display()))?;
         entries.push((format!("resources/{}/{}", vars::FILES_DIR, rel(c)?), bytes));
@@ -261,7 +312,11 @@ pub fn run(a: &FmuArgs) -> Result<()> {
         });
         println!("{j}");
     } else {
-        println!("{}: FMI 3.0 co-simulation FMU of the {kind} \"{model_name}\", {n_phases} phases, {} bytes", a.out.display(), zip.len());
+        println!(
+            "{}: FMI 3.0 co-simulation FMU of the {kind} \"{model_name}\", {n_phases} phases, {} bytes",
+            a.out.display(),
+            zip.len()
+        );
     }
     Ok(())
 }
@@ -276,16 +331,44 @@ fn units(k: MotionKind) -> (&'static str, &'static str, &'static str) {
 fn push_outputs(vars: &mut Vec<Var>, n: usize, tu: &'static str, pu: &'static str, voltage: &'static str, vdesc: &str) {
     vars.push(Var::new("torque", vars::VR_TORQUE, "output", tu, None, "electromagnetic torque"));
     vars.push(Var::new("position", vars::VR_POSITION, "output", pu, None, "rotor position"));
-    vars.push(Var::new("magnetic_energy", vars::VR_MAGNETIC_ENERGY, "output", "J", None, "magnetic energy stored in the phases"));
+    vars.push(Var::new(
+        "magnetic_energy",
+        vars::VR_MAGNETIC_ENERGY,
+        "output",
+        "J",
+        None,
+        "magnetic energy stored in the phases",
+    ));
     for j in 0..n {
-        vars.push(Var::new(format!("flux_{j}"), vars::vr_flux(j), "output", "Wb", None, format!("phase {j} flux linkage")));
+        vars.push(Var::new(
+            format!("flux_{j}"),
+            vars::vr_flux(j),
+            "output",
+            "Wb",
+            None,
+            format!("phase {j} flux linkage"),
+        ));
     }
     for j in 0..n {
-        vars.push(Var::new(format!("current_{j}"), vars::vr_current(j), "output", "A", None, format!("phase {j} current")));
+        vars.push(Var::new(
+            format!("current_{j}"),
+            vars::vr_current(j),
+            "output",
+            "A",
+            None,
+            format!("phase {j} current"),
+        ));
     }
     for j in 0..n {
         let start = (voltage == "input").then_some(0.0);
-        vars.push(Var::new(format!("voltage_{j}"), vars::vr_voltage(j), voltage, "V", start, format!("{vdesc} (phase {j})")));
+        vars.push(Var::new(
+            format!("voltage_{j}"),
+            vars::vr_voltage(j),
+            voltage,
+            "V",
+            start,
+            format!("{vdesc} (phase {j})"),
+        ));
     }
 }
 
