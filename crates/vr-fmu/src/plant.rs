@@ -90,17 +90,11 @@ impl Plant {
             for _ in 0..n as usize {
                 let [k1, k2, k3, k4] = &mut self.k;
                 Self::rhs(&self.motor, v, load, held, &self.y, &mut self.cur, k1);
-                for i in 0..p + 2 {
-                    self.tmp[i] = self.y[i] + 0.5 * h * k1[i];
-                }
+                axpy(&mut self.tmp, &self.y, 0.5 * h, k1);
                 Self::rhs(&self.motor, v, load, held, &self.tmp, &mut self.cur, k2);
-                for i in 0..p + 2 {
-                    self.tmp[i] = self.y[i] + 0.5 * h * k2[i];
-                }
+                axpy(&mut self.tmp, &self.y, 0.5 * h, k2);
                 Self::rhs(&self.motor, v, load, held, &self.tmp, &mut self.cur, k3);
-                for i in 0..p + 2 {
-                    self.tmp[i] = self.y[i] + h * k3[i];
-                }
+                axpy(&mut self.tmp, &self.y, h, k3);
                 Self::rhs(&self.motor, v, load, held, &self.tmp, &mut self.cur, k4);
                 for i in 0..p + 2 {
                     self.y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
@@ -112,5 +106,12 @@ impl Plant {
         }
         self.refresh();
         Ok(())
+    }
+}
+
+/// `out = y + a k`.
+fn axpy(out: &mut [f64], y: &[f64], a: f64, k: &[f64]) {
+    for ((o, y), k) in out.iter_mut().zip(y).zip(k) {
+        *o = y + a * k;
     }
 }
