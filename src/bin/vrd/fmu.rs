@@ -164,11 +164,13 @@ pub fn run(a: &FmuArgs) -> Result<()> {
         }
         let command = match &file.torque_command {
             TorqueCommand::Constant(c) => *c,
-            _ => return Err(anyhow!(
+            _ => {
+                return Err(anyhow!(
                 "{}: torque_command: the FMU's input torque_command replaces a Constant command, and this one is not \
                      (a velocity or position loop, or a timed command, stays in `vrd simulate`)",
                 a.file.display()
-            )),
+            ))
+            }
         };
         let drive = crate::simulate::build(&a.file, file.clone())?;
         drive.validate().map_err(|e| anyhow!("{}: {e}", a.file.display()))?;
