@@ -13,6 +13,7 @@ mod limits;
 mod model;
 mod own_motor;
 mod quirks;
+mod speed;
 mod stepping;
 mod tabulated;
 mod voltage_limited;

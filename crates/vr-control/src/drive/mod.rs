@@ -86,7 +86,7 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
     /// | `start_position` | 0 |
     /// | `measurement` | [`Measurement::default`]: no noise, no quantization |
     /// | `computation_delay` | off |
-    /// | `integration` | `Integration::Rk4` |
+    /// | `integration` | `Integration::Segments` |
     /// | `adaptation` | none |
     /// | `max_steps` | [`MAX_STEPS`] |
     pub fn new(plant: Motor<M>) -> Self {
@@ -103,7 +103,7 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
             start_position: 0.0,
             measurement: Measurement::default(),
             computation_delay: false,
-            integration: Integration::Rk4,
+            integration: Integration::Segments,
             adaptation: None,
             invalid: None,
             max_steps: MAX_STEPS,

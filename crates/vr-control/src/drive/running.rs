@@ -14,7 +14,7 @@ use vr_core::{
     SpeedMode,
 };
 
-use super::loops::{LoopInput, PhaseCommand};
+use super::loops::{Bridge, LoopInput, PhaseCommand};
 use super::sim::{Drive, Integration, Load, SimSummary, TorqueCommand, Trace, MAX_TRACE_ROWS};
 use super::validate;
 use crate::profile::current_set_points;
@@ -92,7 +92,7 @@ enum Fast {
 impl Fast {
     /// The fast path for this drive at constant speed `w` from `x`, if there is one.
     fn new<M: MagneticModel>(d: &Drive<M>, mode: SpeedMode, x: f64, w: f64) -> Option<Fast> {
-        if !(matches!(d.integration, Integration::Rk4) && mode == SpeedMode::Constant) {
+        if !(matches!(d.integration, Integration::Rk4 | Integration::Segments) && mode == SpeedMode::Constant) {
             return None;
         }
         let (mag, layout, r) = (d.plant.magnetics(), d.plant.layout(), d.plant.resistance_ohm());
@@ -172,9 +172,22 @@ struct Stats {
     /// Range of the torque's distance from the band of the last three periods' commands.
     dev_min: f64,
     dev_max: f64,
-    /// `(h, Σ v i at start, r Σ i², T w)` of the last substep.
-    prev: Option<(f64, f64, f64, f64)>,
+    /// The last substep's start, closed by the next one's (the trapezoidal rule).
+    prev: Option<Prev>,
     steps: usize,
+}
+
+/// What the trapezoidal sums need of a substep's start: its length, `Σ v i` (the voltage held over
+/// it), `r Σ i²`, `T w`, `T`, the speed, and whether it is in the statistics window.
+#[derive(Clone, Copy)]
+struct Prev {
+    h: f64,
+    vi: f64,
+    cu: f64,
+    mech: f64,
+    torque: f64,
+    speed: f64,
+    in_stats: bool,
 }
 
 struct RunState {
@@ -216,6 +229,12 @@ struct RunState {
     seg_cmd: Vec<f64>,
     held: Vec<f64>,
     flux_start: Vec<f64>,
+    /// `Integration::Segments`: the longest step the flux dynamics allow (s), and the plant's tooth
+    /// period (the longest step at a speed is a 256th of it over the speed).
+    h_flux: f64,
+    tooth_period: f64,
+    /// The bridge cannot drive a current below zero (a demagnetizing phase stops at zero flux).
+    half_bridge: bool,
     /// The plant's currents and torque at `y` (the next sample).
     sample_current: Vec<f64>,
     sample_torque: f64,
@@ -237,6 +256,25 @@ struct RunState {
     stats: Stats,
     wall: Instant,
     failed: Option<ControlError>,
+}
+
+impl Stats {
+    /// Close the substep `pv` with the values at its end: the energy audit over the whole run, the
+    /// means over the statistics window, each by the trapezoidal rule.
+    #[inline]
+    fn close(&mut self, pv: &Prev, vi_end: f64, cu_end: f64, mech_end: f64, torque_end: f64, speed_end: f64) {
+        let h = pv.h;
+        self.e_in += 0.5 * (pv.vi + vi_end) * h;
+        self.e_in_abs += 0.5 * (pv.vi + vi_end).abs() * h;
+        self.e_cu += 0.5 * (pv.cu + cu_end) * h;
+        self.e_mech += 0.5 * (pv.mech + mech_end) * h;
+        if pv.in_stats {
+            self.tsum += 0.5 * (pv.torque + torque_end) * h;
+            self.wsum += 0.5 * (pv.speed + speed_end) * h;
+            self.lsum += 0.5 * (pv.cu + cu_end) * h;
+            self.span += h;
+        }
+    }
 }
 
 impl<M: MagneticModel> Drive<M> {
@@ -288,7 +326,7 @@ impl RunState {
         y[..p].copy_from_slice(&flux_ref);
         let fast = Fast::new(d, mode, y[p + 1], y[p]);
         let dp = match d.integration {
-            Integration::Rk4 => None,
+            Integration::Rk4 | Integration::Segments => None,
             Integration::Adaptive { rtol, atol } => {
                 Some(DormandPrince::new(p + 2, AdaptiveOptions { rtol, atol, h_max: d.step_s, ..Default::default() }))
             }
@@ -339,6 +377,9 @@ impl RunState {
             seg_cmd: vec![0.0; p],
             held: vec![0.0; p],
             flux_start: vec![0.0; p],
+            h_flux: flux_step_bound(&d.plant),
+            tooth_period: d.plant.period(),
+            half_bridge: d.inverter.bridge == Bridge::AsymmetricHalfBridge,
             sample_current,
             sample_torque,
             current_limit: d.plant.current_limit_a().unwrap_or(f64::INFINITY),
@@ -401,6 +442,43 @@ fn expected_torque_ripple<M: MagneticModel>(d: &Drive<M>, x: f64, flux: &[f64]) 
         }
     }
     total
+}
+
+/// The longest `Integration::Segments` step the flux dynamics allow: a 20th of the shortest
+/// electrical time constant `1 / (r dI/dPhi)`, over positions and fluxes up to the flux limit.
+fn flux_step_bound<M: MagneticModel>(plant: &Motor<M>) -> f64 {
+    let (mag, r, lim) = (plant.magnetics(), plant.resistance_ohm(), plant.flux_limit_wb());
+    let mut most = 0.0f64;
+    for k in 0..64 {
+        let x = plant.period() * k as f64 / 64.0;
+        for f in [0.0, 0.25, 0.5, 0.75, 1.0] {
+            let g = mag.dcurrent_dflux(x, f * lim);
+            if g.is_finite() {
+                most = most.max(g.abs());
+            }
+        }
+    }
+    if most * r > 0.0 {
+        1.0 / (20.0 * r * most)
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// A half-bridge phase driven down through zero flux in the last step: its diodes stopped it at
+/// zero (`i(x, 0) = 0`, and at zero current the bridge applies nothing, so it stays there). The
+/// phases' flux equations are uncoupled, so this is the exact end of the step for that phase
+/// whatever the step's length.
+#[inline]
+fn stop_at_zero_flux(half_bridge: bool, applied: &[f64], start: &[f64], flux: &mut [f64]) {
+    if !half_bridge {
+        return;
+    }
+    for ((f, &f0), &v) in flux.iter_mut().zip(start).zip(applied) {
+        if v < 0.0 && f0 > 0.0 && *f < 0.0 {
+            *f = 0.0;
+        }
+    }
 }
 
 /// The speed mode and inertia scale of a load; a held speed is written into `y`.
@@ -725,15 +803,20 @@ impl RunState {
         let c = s.recent_commands;
         let (band_lo, band_hi) = (c[0].min(c[1]).min(c[2]), c[0].max(c[1]).max(c[2]));
         let y = &mut s.y;
+        let h_most = if y[p] != 0.0 { s.h_flux.min(s.tooth_period / (256.0 * y[p].abs())) } else { s.h_flux };
         for e in 0..s.edges.len() - 1 {
             let (sa, sb) = (s.edges[e], s.edges[e + 1]);
             if sb - sa <= 1e-15 {
                 continue;
             }
             let mid = 0.5 * (sa + sb);
-            // RK4: substeps of at most step_s; adaptive: the whole segment, its own steps inside.
-            let n =
-                if s.dp.is_some() { 1 } else { (-math::floor_fast(-((sb - sa) / d.step_s - 1e-9))).max(1.0) as usize };
+            // RK4: substeps of at most step_s; adaptive: the whole segment, its own steps inside;
+            // segments: the whole segment unless the motor's dynamics ask for shorter steps.
+            let n = match d.integration {
+                Integration::Adaptive { .. } => 1,
+                Integration::Rk4 => (-math::floor_fast(-((sb - sa) / d.step_s - 1e-9))).max(1.0) as usize,
+                Integration::Segments => (-math::floor_fast(-((sb - sa) / h_most - 1e-9))).max(1.0) as usize,
+            };
             let h = (sb - sa) / n as f64;
             let h_share = h / period;
             // The inverter's command of each phase over this segment.
@@ -746,8 +829,8 @@ impl RunState {
                 // The fused path (constant speed) steps here already: currents, inverter and RK4 in
                 // one; the flux at the start is kept for the trace.
                 let fused = s.fast.is_some();
-                if fused && s.trace.is_some() {
-                    s.flux_start.copy_from_slice(&y[..p]);
+                for (f0, f) in s.flux_start.iter_mut().zip(&y[..p]) {
+                    *f0 = *f;
                 }
                 let torque = match s.fast.as_mut() {
                     Some(f) => {
@@ -761,13 +844,10 @@ impl RunState {
                 // against the current at both of its ends.
                 let cu_now = r * s.current.iter().map(|i| i * i).sum::<f64>();
                 let mech_now = torque * y[p];
-                if let Some((hp, vi_start, cu_start, mech_start)) = st.prev {
+                if let Some(pv) = st.prev {
                     let last = if fused { &s.held } else { &s.applied };
                     let vi_end: f64 = last.iter().zip(&s.current).map(|(v, i)| v * i).sum();
-                    st.e_in += 0.5 * (vi_start + vi_end) * hp;
-                    st.e_in_abs += 0.5 * (vi_start + vi_end).abs() * hp;
-                    st.e_cu += 0.5 * (cu_start + cu_now) * hp;
-                    st.e_mech += 0.5 * (mech_start + mech_now) * hp;
+                    st.close(&pv, vi_end, cu_now, mech_now, torque, y[p]);
                 }
                 for j in 0..p {
                     if !fused {
@@ -786,10 +866,6 @@ impl RunState {
                     let dev = torque - torque.clamp(band_lo, band_hi);
                     st.dev_min = st.dev_min.min(dev);
                     st.dev_max = st.dev_max.max(dev);
-                    st.tsum += torque * h;
-                    st.wsum += y[p] * h;
-                    st.lsum += cu_now * h;
-                    st.span += h;
                     st.ipk = s.current.iter().fold(st.ipk, |m, i| m.max(i.abs()));
                     st.vpk = s.applied.iter().fold(st.vpk, |m, v| m.max(v.abs()));
                 }
@@ -811,10 +887,19 @@ impl RunState {
                         }
                     }
                 }
-                st.prev = Some((h, s.applied.iter().zip(&s.current).map(|(v, i)| v * i).sum(), cu_now, mech_now));
+                st.prev = Some(Prev {
+                    h,
+                    vi: s.applied.iter().zip(&s.current).map(|(v, i)| v * i).sum(),
+                    cu: cu_now,
+                    mech: mech_now,
+                    torque,
+                    speed: y[p],
+                    in_stats,
+                });
                 st.steps += 1;
                 if let Some(f) = s.fast.as_ref() {
                     y[p + 1] = f.position();
+                    stop_at_zero_flux(s.half_bridge, &s.applied, &s.flux_start, &mut y[..p]);
                     continue;
                 }
                 ode.voltages_v.copy_from_slice(&s.applied);
@@ -833,6 +918,7 @@ impl RunState {
                     None if s.inertia_scale != 1.0 => s.rk.step(&scaled, t, y, h),
                     None => s.rk.step(&*ode, t, y, h),
                 }
+                stop_at_zero_flux(s.half_bridge, &s.applied, &s.flux_start, &mut y[..p]);
             }
         }
         s.stats = st;
@@ -842,14 +928,12 @@ impl RunState {
     fn summary<M: MagneticModel>(&self, d: &Drive<M>) -> SimSummary {
         let (s, p) = (self, self.p);
         let mut st = s.stats;
-        // Close the audit with the last substep.
-        if let Some((hp, vi_start, cu_start, mech_start)) = st.prev {
+        // Close the sums with the last substep.
+        if let Some(pv) = st.prev {
             let r = d.plant.resistance_ohm();
             let vi_end: f64 = s.applied.iter().zip(&s.sample_current).map(|(v, i)| v * i).sum();
-            st.e_in += 0.5 * (vi_start + vi_end) * hp;
-            st.e_in_abs += 0.5 * (vi_start + vi_end).abs() * hp;
-            st.e_cu += 0.5 * (cu_start + r * s.sample_current.iter().map(|i| i * i).sum::<f64>()) * hp;
-            st.e_mech += 0.5 * (mech_start + s.sample_torque * s.y[p]) * hp;
+            let cu_end = r * s.sample_current.iter().map(|i| i * i).sum::<f64>();
+            st.close(&pv, vi_end, cu_end, s.sample_torque * s.y[p], s.sample_torque, s.y[p]);
         }
         let dw = d.plant.magnetic_energy(s.y[p + 1], &s.y[..p]) - s.w0;
         let energy_residual_percent = 100.0 * (st.e_in - (st.e_cu + dw + st.e_mech)).abs() / st.e_in_abs.max(1e-300);

@@ -232,8 +232,16 @@ pub struct Measurement {
 /// The plant's integrator.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Deserialize, serde::Serialize)]
 pub enum Integration {
-    /// Fixed-step RK4 at `step_s`, the PWM edges resolved exactly.
+    /// The default: each segment of constant inverter voltage (between the controller's samples and
+    /// the PWM edges) in one RK4 step, split only where the motor's own dynamics ask for it (more
+    /// than 1/256 of a tooth period at the present speed, or more than 1/20 of the fastest
+    /// electrical time constant `1 / (r max dI/dPhi)`); a half-bridge's current reaching zero
+    /// inside a segment ends that phase's flux at zero, as the bridge's diodes do. `step_s` is not the
+    /// step here: it is the step of the reference this path matches (docs/MODEL.md, "Integrating the
+    /// drive": mean torque within 0.01 % and ripple within 0.05 points of `Rk4` at 1 µs).
     #[default]
+    Segments,
+    /// Fixed-step RK4 at `step_s`, the PWM edges resolved exactly (the reference of `Segments`).
     Rk4,
     /// Adaptive Dormand-Prince 5(4) between PWM edges, with these tolerances (`step_s` the largest step).
     Adaptive {

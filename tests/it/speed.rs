@@ -1,0 +1,61 @@
+//! The default integration (`Integration::Segments`: one step per constant-voltage segment) against
+//! the reference, the same drive forced to `Rk4` at 1 µs (issue 22): mean torque within 0.01 % and
+//! torque ripple within 0.05 points, on the paper's drive, the best loop and the 8/6 flux-map drive,
+//! with far fewer integration steps.
+
+use std::path::Path;
+
+use vr_drive::control::drive::{Integration, Load, SimSummary};
+
+fn run(file: &str, integration: Integration, speed: Option<f64>, duration_s: f64) -> SimSummary {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+    let mut f = vr_drive::tables::read_drive_file(&path).unwrap();
+    f.integration = integration;
+    f.step_s = 1e-6;
+    f.duration_s = duration_s;
+    if let Some(w) = speed {
+        f.load = Load::ConstantSpeed { speed: w };
+    }
+    let mut d = vr_drive::tables::build_drive(&path, f).unwrap();
+    d.run(None).unwrap().0
+}
+
+fn matches_reference(file: &str, speed: Option<f64>, duration_s: f64) {
+    let fast = run(file, Integration::Segments, speed, duration_s);
+    let reference = run(file, Integration::Rk4, speed, duration_s);
+    let mean_err = 100.0 * (fast.torque_mean - reference.torque_mean).abs() / reference.torque_mean.abs();
+    let ripple_err = (fast.torque_ripple_pp_percent - reference.torque_ripple_pp_percent).abs();
+    eprintln!(
+        "{file} at {speed:?}: mean {:.6} vs {:.6} ({mean_err:.2e} %), ripple {:.4} vs {:.4} % ({ripple_err:.2e} points), \
+         steps {} vs {}, energy residual {:.2e} vs {:.2e} %",
+        fast.torque_mean,
+        reference.torque_mean,
+        fast.torque_ripple_pp_percent,
+        reference.torque_ripple_pp_percent,
+        fast.steps,
+        reference.steps,
+        fast.energy_residual_percent,
+        reference.energy_residual_percent
+    );
+    assert!(mean_err < 0.01, "{file}: mean torque {mean_err:e} % off the reference");
+    assert!(ripple_err < 0.05, "{file}: ripple {ripple_err:e} points off the reference");
+    assert!(fast.steps * 5 < reference.steps, "{file}: {} steps against {}", fast.steps, reference.steps);
+    assert!(fast.energy_residual_percent < 0.1, "{file}: energy residual {} %", fast.energy_residual_percent);
+    assert!((fast.copper_loss_w - reference.copper_loss_w).abs() < 1e-3 * reference.copper_loss_w);
+    assert!((fast.peak_current_a - reference.peak_current_a).abs() < 1e-3 * reference.peak_current_a);
+}
+
+#[test]
+fn segments_match_rk4_at_1us_on_the_paper_drive() {
+    matches_reference("examples/configs/rs1410-sliding-mode.ron", None, 0.05);
+}
+
+#[test]
+fn segments_match_rk4_at_1us_on_the_best_loop() {
+    matches_reference("examples/configs/rs1410-best.ron", None, 0.05);
+}
+
+#[test]
+fn segments_match_rk4_at_1us_on_the_flux_map_drive() {
+    matches_reference("examples/configs/srm-8-6-deadbeat.ron", None, 0.05);
+}
