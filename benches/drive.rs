@@ -7,7 +7,8 @@ use std::hint::black_box;
 use criterion::{criterion_group, criterion_main, Criterion};
 use vr_drive::control::design::{min_voltage, SlpOptions};
 use vr_drive::control::drive::{
-    Bridge, DriveBuilder, InnerLoop, Inverter, Load, LoopInput, PhaseCommand, SlidingModeCurrent, TorqueCommand,
+    Bridge, DriveBuilder, InnerLoop, Integration, Inverter, Load, LoopInput, PhaseCommand, SlidingModeCurrent,
+    TorqueCommand,
 };
 use vr_drive::control::{current_set_points, FeedforwardStrategy, ProfileTable, TableFeedforward};
 
@@ -56,6 +57,7 @@ fn bench(c: &mut Criterion) {
                 .load(Load::ConstantSpeed { speed: PI })
                 .torque_command(TorqueCommand::Constant(170.0))
                 .duration_s(2.0)
+                .integration(Integration::Rk4)
                 .build()
                 .expect("drive");
             black_box(d.run(None).expect("runs"))
@@ -66,7 +68,9 @@ fn bench(c: &mut Criterion) {
     let configs = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs");
     for (name, file) in [("flux map 8/6", "srm-8-6-deadbeat.ron"), ("separable RS-1410", "rs1410-best.ron")] {
         let text = std::fs::read_to_string(configs.join(file)).expect("config");
-        let df = vr_drive::control::drive::parse_drive_file(&text).expect("drive file");
+        let mut df = vr_drive::control::drive::parse_drive_file(&text).expect("drive file");
+        // What this benchmark measured before the default integration came in (issue 22).
+        df.integration = Integration::Rk4;
         // Built once (the flux map's design is not what is measured); each run starts afresh from the
         // start position.
         let mut d = df

@@ -20,6 +20,7 @@ pub use vr_control as control;
 pub use vr_core as core;
 pub use vr_linear as linear;
 pub use vr_rs1410 as rs1410;
+pub mod cache;
 pub mod figures;
 pub mod map;
 pub mod tables;

@@ -41,6 +41,10 @@ pub struct MapArgs {
     /// JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Keep the closed loop's designed profiles in this directory and reuse them in later runs
+    /// (default: `$VRD_PROFILE_CACHE` when set; within one map each profile is designed once either way).
+    #[arg(long)]
+    pub profile_cache: Option<PathBuf>,
 }
 
 /// Most points of one map (designs run at about a millisecond each, closed loops far longer).
@@ -50,6 +54,7 @@ pub fn run(a: &MapArgs) -> Result<()> {
     if !(a.bus_voltage.is_finite() && a.bus_voltage > 0.0) {
         return Err(anyhow!("--bus-voltage {}: must be above zero", a.bus_voltage));
     }
+    crate::simulate::use_profile_cache(a.profile_cache.as_deref())?;
     let motor = crate::load_motor(&a.motor)?;
     let torques = parse_range("torque", &a.torque).map_err(|e| anyhow!(e))?;
     let speeds = parse_range("speed", &a.speed).map_err(|e| anyhow!(e))?;

@@ -37,6 +37,17 @@ pub struct SimulateArgs {
     /// The most integration steps the run may take (raises the default cap of 2e9).
     #[arg(long)]
     pub max_steps: Option<u64>,
+    /// Keep designed profiles in this directory and reuse them in later runs (default:
+    /// `$VRD_PROFILE_CACHE` when set, else none).
+    #[arg(long)]
+    pub profile_cache: Option<PathBuf>,
+}
+
+/// Back the design cache with a directory: `dir`, or `$VRD_PROFILE_CACHE` when it is set.
+pub fn use_profile_cache(dir: Option<&Path>) -> Result<()> {
+    vr_drive::cache::use_disk_store(dir).map(|_| ()).map_err(|e| {
+        anyhow!("--profile-cache {}: {e}", dir.map_or_else(|| "$VRD_PROFILE_CACHE".into(), |d| d.display().to_string()))
+    })
 }
 
 /// Read and parse a drive file (the facade's loader: size-capped, line and column on error).
@@ -51,6 +62,7 @@ pub fn build(path: &Path, file: DriveFile) -> Result<Drive<Magnetics>> {
 }
 
 pub fn run(a: &SimulateArgs) -> Result<()> {
+    use_profile_cache(a.profile_cache.as_deref())?;
     let mut file = load_drive_file(&a.drive)?;
     if let Some(w) = a.speed {
         file.load = match file.load {
@@ -79,10 +91,17 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
     }
     drive.validate().map_err(|e| anyhow!("{}: {e}", a.drive.display()))?;
     let steps = drive.planned_steps();
-    // About 500 ns a step on a flux map at the fast path, less on the separable model.
-    let estimate_s = steps as f64 * 5e-7;
+    // About 500 ns a step on a flux map at the fast path, less on the separable model; the default
+    // integration takes one step per segment, at most 2 P + 1 segments in a period.
+    let estimate_s = match drive.integration {
+        vr_drive::control::drive::Integration::Segments => {
+            let periods = drive.duration_s * drive.inner.sample_rate_hz();
+            periods * (2 * drive.plant.n_phases() + 1) as f64 * 5e-7
+        }
+        _ => steps as f64 * 5e-7,
+    };
     if estimate_s > 5.0 {
-        eprintln!("this run takes {steps} integration steps: about {estimate_s:.0} s");
+        eprintln!("this run takes about {estimate_s:.0} s");
     }
     if let Some(bar) = (!a.json && estimate_s > 1.0).then(|| crate::progress_bar(1000, "of the run")).flatten() {
         drive.progress = Some(Box::new(move |f| {

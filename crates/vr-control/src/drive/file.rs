@@ -26,7 +26,7 @@ use super::loops::{
 };
 use super::sim::{Adaptation, Integration, Load, Measurement, Rebuilt, TorqueCommand};
 use super::{Drive, DriveBuilder};
-use crate::design::{design, DesignPoint, ScheduledFamily, SlpOptions, Strategy};
+use crate::design::{DesignPoint, ScheduledFamily, SlpOptions, Strategy};
 use crate::profile::{
     FeedforwardStrategy, Interpolation, LeveledFeedforward, ProfileTable, SpeedBlend, TableFeedforward,
 };
@@ -351,12 +351,12 @@ fn build_feedforward(
                 let profiles = (1..=levels)
                     .map(|l| {
                         let t = *torque * l as f64 / levels as f64;
-                        design(estimate, s, &DesignPoint { torque: t, ..point })
+                        super::design_cached(estimate, s, &DesignPoint { torque: t, ..point })
                     })
                     .collect::<Result<Vec<_>>>()?;
                 return Ok(Box::new(LeveledFeedforward::new(strategy.clone(), profiles, estimate)?));
             }
-            let profile = design(estimate, s, &point)?;
+            let profile = super::design_cached(estimate, s, &point)?;
             let table = ProfileTable::new(profile)?.interpolation(*interpolation);
             Box::new(TableFeedforward::new(strategy.clone(), table))
         }

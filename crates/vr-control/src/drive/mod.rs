@@ -4,6 +4,8 @@
 //! RON), which goes through the same builder.
 
 #[cfg(feature = "std")]
+mod cache;
+#[cfg(feature = "std")]
 mod file;
 mod loops;
 mod outer;
@@ -16,6 +18,11 @@ mod units;
 #[cfg(feature = "std")]
 mod validate;
 
+#[cfg(feature = "std")]
+pub use cache::{
+    clear_profile_cache, design_cached, profile_cache_counts, profile_key, set_profile_store, ProfileStore,
+    MAX_CACHED_PROFILES,
+};
 #[cfg(feature = "std")]
 pub use file::{
     parse_drive_file, AdaptationFile, DriveFile, EstimateFile, FeedforwardFile, InnerLoopFile, InverterFile,
@@ -161,7 +168,7 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
     }
     /// The torque command (open, or velocity or position loop).
     pub fn torque_command(mut self, c: TorqueCommand) -> Self {
-        if let Err(e) = validate::torque_command(&c) {
+        if let Err(e) = validate::torque_command(&c, validate::torque_bound(&self.plant)) {
             self.invalid.get_or_insert(e);
         }
         self.outer = c.into_outer();

@@ -177,12 +177,12 @@ struct Stats {
     steps: usize,
 }
 
-/// What the trapezoidal sums need of a substep's start: its length, `Σ v i` (the voltage held over
-/// it), `r Σ i²`, `T w`, `T`, the speed, and whether it is in the statistics window.
+/// What the trapezoidal sums need of a substep's start: its length, `r Σ i²`, `T w`, `T`, the
+/// speed, and whether it is in the statistics window.
 #[derive(Clone, Copy)]
 struct Prev {
     h: f64,
-    vi: f64,
+    x: f64,
     cu: f64,
     mech: f64,
     torque: f64,
@@ -233,6 +233,16 @@ struct RunState {
     /// period (the longest step at a speed is a 256th of it over the speed).
     h_flux: f64,
     tooth_period: f64,
+    /// The figures by Simpson's rule, at each step's midpoint (`Integration::Segments`, whose steps
+    /// are long), and what the midpoint needs: the last step's start and the held voltage.
+    simpson: bool,
+    prev_flux: Vec<f64>,
+    prev_current: Vec<f64>,
+    prev_voltage: Vec<f64>,
+    mid_flux: Vec<f64>,
+    mid_current: Vec<f64>,
+    /// The largest torque a command may ask ([`validate::torque_bound`]).
+    torque_bound: f64,
     /// The bridge cannot drive a current below zero (a demagnetizing phase stops at zero flux).
     half_bridge: bool,
     /// The plant's currents and torque at `y` (the next sample).
@@ -259,20 +269,37 @@ struct RunState {
 }
 
 impl Stats {
-    /// Close the substep `pv` with the values at its end: the energy audit over the whole run, the
-    /// means over the statistics window, each by the trapezoidal rule.
+    /// Close the substep `pv` with the values at its end: the energy audit's losses and work over the
+    /// whole run, the means over the statistics window, by the trapezoidal rule, or by Simpson's
+    /// with `mid = (r Σ i², T, w)` at the step's midpoint (the input is summed exactly at each step:
+    /// `end_of_step`). The midpoint's torque counts among the ripple's samples.
     #[inline]
-    fn close(&mut self, pv: &Prev, vi_end: f64, cu_end: f64, mech_end: f64, torque_end: f64, speed_end: f64) {
+    fn close(
+        &mut self,
+        pv: &Prev,
+        cu_end: f64,
+        mech_end: f64,
+        torque_end: f64,
+        speed_end: f64,
+        mid: Option<(f64, f64, f64)>,
+    ) {
         let h = pv.h;
-        self.e_in += 0.5 * (pv.vi + vi_end) * h;
-        self.e_in_abs += 0.5 * (pv.vi + vi_end).abs() * h;
-        self.e_cu += 0.5 * (pv.cu + cu_end) * h;
-        self.e_mech += 0.5 * (pv.mech + mech_end) * h;
+        // The weights of the ends and of the midpoint.
+        let (we, wm, (cu_mid, t_mid, w_mid)) = match mid {
+            Some(m) => (h / 6.0, 4.0 * h / 6.0, m),
+            None => (0.5 * h, 0.0, (0.0, 0.0, 0.0)),
+        };
+        self.e_cu += we * (pv.cu + cu_end) + wm * cu_mid;
+        self.e_mech += we * (pv.mech + mech_end) + wm * t_mid * w_mid;
         if pv.in_stats {
-            self.tsum += 0.5 * (pv.torque + torque_end) * h;
-            self.wsum += 0.5 * (pv.speed + speed_end) * h;
-            self.lsum += 0.5 * (pv.cu + cu_end) * h;
+            self.tsum += we * (pv.torque + torque_end) + wm * t_mid;
+            self.wsum += we * (pv.speed + speed_end) + wm * w_mid;
+            self.lsum += we * (pv.cu + cu_end) + wm * cu_mid;
             self.span += h;
+            if mid.is_some() {
+                self.tmin = self.tmin.min(t_mid);
+                self.tmax = self.tmax.max(t_mid);
+            }
         }
     }
 }
@@ -380,6 +407,13 @@ impl RunState {
             h_flux: flux_step_bound(&d.plant),
             tooth_period: d.plant.period(),
             half_bridge: d.inverter.bridge == Bridge::AsymmetricHalfBridge,
+            torque_bound: validate::torque_bound(&d.plant),
+            simpson: matches!(d.integration, Integration::Segments),
+            prev_flux: vec![0.0; p],
+            prev_current: vec![0.0; p],
+            prev_voltage: vec![0.0; p],
+            mid_flux: vec![0.0; p],
+            mid_current: vec![0.0; p],
             sample_current,
             sample_torque,
             current_limit: d.plant.current_limit_a().unwrap_or(f64::INFINITY),
@@ -465,20 +499,72 @@ fn flux_step_bound<M: MagneticModel>(plant: &Motor<M>) -> f64 {
     }
 }
 
-/// A half-bridge phase driven down through zero flux in the last step: its diodes stopped it at
-/// zero (`i(x, 0) = 0`, and at zero current the bridge applies nothing, so it stays there). The
-/// phases' flux equations are uncoupled, so this is the exact end of the step for that phase
-/// whatever the step's length.
-#[inline]
-fn stop_at_zero_flux(half_bridge: bool, applied: &[f64], start: &[f64], flux: &mut [f64]) {
-    if !half_bridge {
-        return;
+/// A step's midpoint from its ends (fluxes, currents, the voltage held over it): the flux by the
+/// cubic Hermite interpolant, `Phi(h/2) = (Phi_0 + Phi_1) / 2 + h (Phi'_0 - Phi'_1) / 8` with
+/// `Phi' = v - r i` (fourth-order, as RK4), a phase stopped at zero flux within the step on its
+/// straight line clipped at zero.
+struct Midpoint<'a> {
+    h: f64,
+    x: f64,
+    flux0: &'a [f64],
+    current0: &'a [f64],
+    voltage: &'a [f64],
+    flux1: &'a [f64],
+    current1: &'a [f64],
+}
+
+impl Midpoint<'_> {
+    /// `(r Σ i², T)` at the midpoint; its fluxes and currents into `flux`, `current`.
+    #[inline]
+    fn eval<M: MagneticModel>(&self, plant: &Motor<M>, r: f64, flux: &mut [f64], current: &mut [f64]) -> (f64, f64) {
+        for (j, f) in flux.iter_mut().enumerate() {
+            let (f0, f1, v) = (self.flux0[j], self.flux1[j], self.voltage[j]);
+            let (d0, d1) = (v - r * self.current0[j], v - r * self.current1[j]);
+            *f = if v < 0.0 && f0 > 0.0 && f1 == 0.0 {
+                (f0 + 0.5 * self.h * d0).max(0.0)
+            } else {
+                0.5 * (f0 + f1) + 0.125 * self.h * (d0 - d1)
+            };
+        }
+        let t = plant.currents_and_torque(self.x, flux, current);
+        (r * current.iter().map(|i| i * i).sum::<f64>(), t)
     }
-    for ((f, &f0), &v) in flux.iter_mut().zip(start).zip(applied) {
-        if v < 0.0 && f0 > 0.0 && *f < 0.0 {
+}
+
+/// The end of a step of `h` under the held voltages `applied`, from the fluxes `start` and currents
+/// `current` to `flux`: returns the electrical input `∫ Σ v_j i_j` over it and what the step's
+/// trapezoidal `∫ r Σ i²` counted beyond a current's end (below).
+///
+/// The input is exact for the integrated trajectory: the voltage is held, so by (1)
+/// `∫ v_j i_j = v_j ∫ i_j = v_j (v_j h - ΔPhi_j) / r`. A half-bridge phase driven down through
+/// zero flux is set to zero flux at the end of the step, which is exact too: its diodes stopped it
+/// at zero (`i(x, 0) = 0`, and at zero current the bridge applies nothing, so it stays there), and
+/// the phases' flux equations are uncoupled, so this holds whatever the step's length. It crossed
+/// zero at about `t_c = h Phi_0 / (Phi_0 - Phi_1)` (linear in between): its input is `v i_0 t_c / 2`,
+/// and `(h - t_c) r i_0² / 2` is what the trapezoidal copper sum, which held `i_0` over the whole
+/// step, counted beyond.
+#[inline]
+fn end_of_step(
+    half_bridge: bool,
+    applied: &[f64],
+    start: &[f64],
+    current: &[f64],
+    flux: &mut [f64],
+    h: f64,
+    r: f64,
+) -> (f64, f64) {
+    let (mut e_in, mut cu_over) = (0.0, 0.0);
+    for (((f, &f0), &v), &i0) in flux.iter_mut().zip(start).zip(applied).zip(current) {
+        if half_bridge && v < 0.0 && f0 > 0.0 && *f < 0.0 {
+            let t_c = h * f0 / (f0 - *f);
+            e_in += 0.5 * v * i0 * t_c;
+            cu_over += 0.5 * (h - t_c) * r * i0 * i0;
             *f = 0.0;
+        } else if v != 0.0 {
+            e_in += v * (v * h - (*f - f0)) / r;
         }
     }
+    (e_in, cu_over)
 }
 
 /// The speed mode and inertia scale of a load; a held speed is written into `y`.
@@ -537,7 +623,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
     /// A new torque command from the next period on (an open command, or a velocity or position
     /// loop, starting afresh; its times are times of the run).
     pub fn set_torque_command(&mut self, c: TorqueCommand) -> Result<()> {
-        validate::torque_command(&c)?;
+        validate::torque_command(&c, self.s.torque_bound)?;
         self.drive.borrow_mut().outer = c.into_outer();
         Ok(())
     }
@@ -845,9 +931,20 @@ impl RunState {
                 let cu_now = r * s.current.iter().map(|i| i * i).sum::<f64>();
                 let mech_now = torque * y[p];
                 if let Some(pv) = st.prev {
-                    let last = if fused { &s.held } else { &s.applied };
-                    let vi_end: f64 = last.iter().zip(&s.current).map(|(v, i)| v * i).sum();
-                    st.close(&pv, vi_end, cu_now, mech_now, torque, y[p]);
+                    let mid = s.simpson.then(|| {
+                        let m = Midpoint {
+                            h: pv.h,
+                            x: 0.5 * (pv.x + x),
+                            flux0: &s.prev_flux,
+                            current0: &s.prev_current,
+                            voltage: &s.prev_voltage,
+                            flux1: &s.flux_start,
+                            current1: &s.current,
+                        };
+                        let (cu, t) = m.eval(&d.plant, r, &mut s.mid_flux, &mut s.mid_current);
+                        (cu, t, 0.5 * (pv.speed + y[p]))
+                    });
+                    st.close(&pv, cu_now, mech_now, torque, y[p], mid);
                 }
                 for j in 0..p {
                     if !fused {
@@ -887,19 +984,20 @@ impl RunState {
                         }
                     }
                 }
-                st.prev = Some(Prev {
-                    h,
-                    vi: s.applied.iter().zip(&s.current).map(|(v, i)| v * i).sum(),
-                    cu: cu_now,
-                    mech: mech_now,
-                    torque,
-                    speed: y[p],
-                    in_stats,
-                });
+                if s.simpson {
+                    s.prev_flux.copy_from_slice(&s.flux_start);
+                    s.prev_current.copy_from_slice(&s.current);
+                    s.prev_voltage.copy_from_slice(&s.applied);
+                }
+                st.prev = Some(Prev { h, x, cu: cu_now, mech: mech_now, torque, speed: y[p], in_stats });
                 st.steps += 1;
                 if let Some(f) = s.fast.as_ref() {
                     y[p + 1] = f.position();
-                    stop_at_zero_flux(s.half_bridge, &s.applied, &s.flux_start, &mut y[..p]);
+                    let (e_in, cu_over) =
+                        end_of_step(s.half_bridge, &s.applied, &s.flux_start, &s.current, &mut y[..p], h, r);
+                    st.e_in += e_in;
+                    st.e_in_abs += e_in.abs();
+                    st.e_cu -= cu_over;
                     continue;
                 }
                 ode.voltages_v.copy_from_slice(&s.applied);
@@ -918,7 +1016,11 @@ impl RunState {
                     None if s.inertia_scale != 1.0 => s.rk.step(&scaled, t, y, h),
                     None => s.rk.step(&*ode, t, y, h),
                 }
-                stop_at_zero_flux(s.half_bridge, &s.applied, &s.flux_start, &mut y[..p]);
+                let (e_in, cu_over) =
+                    end_of_step(s.half_bridge, &s.applied, &s.flux_start, &s.current, &mut y[..p], h, r);
+                st.e_in += e_in;
+                st.e_in_abs += e_in.abs();
+                st.e_cu -= cu_over;
             }
         }
         s.stats = st;
@@ -931,9 +1033,22 @@ impl RunState {
         // Close the sums with the last substep.
         if let Some(pv) = st.prev {
             let r = d.plant.resistance_ohm();
-            let vi_end: f64 = s.applied.iter().zip(&s.sample_current).map(|(v, i)| v * i).sum();
             let cu_end = r * s.sample_current.iter().map(|i| i * i).sum::<f64>();
-            st.close(&pv, vi_end, cu_end, s.sample_torque * s.y[p], s.sample_torque, s.y[p]);
+            let mid = s.simpson.then(|| {
+                let m = Midpoint {
+                    h: pv.h,
+                    x: 0.5 * (pv.x + s.y[p + 1]),
+                    flux0: &s.prev_flux,
+                    current0: &s.prev_current,
+                    voltage: &s.prev_voltage,
+                    flux1: &s.y[..p],
+                    current1: &s.sample_current,
+                };
+                let (mut f, mut i) = (vec![0.0; p], vec![0.0; p]);
+                let (cu, t) = m.eval(&d.plant, r, &mut f, &mut i);
+                (cu, t, 0.5 * (pv.speed + s.y[p]))
+            });
+            st.close(&pv, cu_end, s.sample_torque * s.y[p], s.sample_torque, s.y[p], mid);
         }
         let dw = d.plant.magnetic_energy(s.y[p + 1], &s.y[..p]) - s.w0;
         let energy_residual_percent = 100.0 * (st.e_in - (st.e_cu + dw + st.e_mech)).abs() / st.e_in_abs.max(1e-300);
@@ -961,11 +1076,14 @@ impl RunState {
                 pct(s.clamped)
             ));
         }
+        let off = 100.0 * (mean - command_mean).abs() / command_mean.abs();
         if command_mean != 0.0 && (mean - command_mean).abs() > 0.01 * command_mean.abs() {
-            warnings.push(format!(
-                "mean torque {mean:.4} is {:.1} % off the mean command {command_mean:.4}",
-                100.0 * (mean - command_mean).abs() / command_mean.abs()
-            ));
+            // Every number a message prints is finite (an overflowing ratio is said in words).
+            warnings.push(if off.is_finite() {
+                format!("mean torque {mean:.4} is {off:.1} % off the mean command {command_mean:.4}")
+            } else {
+                format!("mean torque {mean:.4} is far off the mean command {command_mean:.4e}")
+            });
         }
         if s.over_limit > 0 || st.ipk_all > current_limit * (1.0 + 1e-9) {
             warnings.push(format!(

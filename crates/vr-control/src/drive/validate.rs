@@ -3,7 +3,7 @@
 
 use alloc::format;
 
-use vr_core::MagneticModel;
+use vr_core::{MagneticModel, Motor};
 
 use super::outer::Trajectory;
 use super::sim::{Drive, Integration, Load, LoadTorque, TorqueCommand};
@@ -37,13 +37,37 @@ fn non_negative(field: &str, v: f64, unit: &str) -> Result<()> {
     }
 }
 
-/// A torque command's fields.
-pub fn torque_command(c: &TorqueCommand) -> Result<()> {
+/// The largest torque a command may ask of `plant` (N·m or N): 100 times all its phases at their
+/// peak torque ([`Motor::peak_torque`]), far above anything it gives (the feedforward clamps a
+/// command above its design torque) and small enough that every figure of the run stays finite.
+pub fn torque_bound<M: MagneticModel>(plant: &Motor<M>) -> f64 {
+    let peak = plant.peak_torque().0.abs() * plant.n_phases() as f64;
+    if peak.is_finite() && peak > 0.0 {
+        100.0 * peak
+    } else {
+        f64::MAX
+    }
+}
+
+fn torque(field: &str, v: f64, bound: f64) -> Result<()> {
+    if v.is_finite() && v.abs() <= bound {
+        Ok(())
+    } else {
+        Err(ControlError::out_of_range(
+            field,
+            v,
+            format!("a torque within ±{bound:.4e} (100 times the motor's phases at their peak torque)"),
+        ))
+    }
+}
+
+/// A torque command's fields, its torques within `bound` ([`torque_bound`]) in magnitude.
+pub fn torque_command(c: &TorqueCommand, bound: f64) -> Result<()> {
     match *c {
-        TorqueCommand::Constant(v) => finite("torque_command.Constant", v),
+        TorqueCommand::Constant(v) => torque("torque_command.Constant", v, bound),
         TorqueCommand::Step { before, after, at_s } => {
-            finite("torque_command.Step.before", before)?;
-            finite("torque_command.Step.after", after)?;
+            torque("torque_command.Step.before", before, bound)?;
+            torque("torque_command.Step.after", after, bound)?;
             non_negative("torque_command.Step.at_s", at_s, "time in s")
         }
         TorqueCommand::Velocity { kp, ki, before, after, at_s, torque_limit } => {
@@ -52,7 +76,8 @@ pub fn torque_command(c: &TorqueCommand) -> Result<()> {
             finite("torque_command.Velocity.before", before)?;
             finite("torque_command.Velocity.after", after)?;
             non_negative("torque_command.Velocity.at_s", at_s, "time in s")?;
-            positive("torque_command.Velocity.torque_limit", torque_limit, "torque")
+            positive("torque_command.Velocity.torque_limit", torque_limit, "torque")?;
+            torque("torque_command.Velocity.torque_limit", torque_limit, bound)
         }
         TorqueCommand::Position { kp, ki, kd, inertia_ff, damping_ff, ref trajectory, torque_limit } => {
             non_negative("torque_command.Position.kp", kp, "gain")?;
@@ -61,6 +86,7 @@ pub fn torque_command(c: &TorqueCommand) -> Result<()> {
             finite("torque_command.Position.inertia_ff", inertia_ff)?;
             finite("torque_command.Position.damping_ff", damping_ff)?;
             positive("torque_command.Position.torque_limit", torque_limit, "torque")?;
+            torque("torque_command.Position.torque_limit", torque_limit, bound)?;
             match *trajectory {
                 Trajectory::Trapezoidal { start, end, max_speed, max_acceleration, t0_s } => {
                     finite("trajectory.Trapezoidal.start", start)?;

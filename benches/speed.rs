@@ -1,0 +1,212 @@
+//! Issue 22's targets, side by side in one run (`cargo bench --bench speed`):
+//!
+//! - the 2 s paper drive (`vrd simulate examples/configs/rs1410-sliding-mode.ron --speed 3.14159
+//!   --duration 2.0`), whole process (file, design, run), against `numba_drive.py` (RK4 at 1 µs,
+//!   compiled with numba; found at `$NUMBA_DRIVE` or `../shared/bench/numba_drive.py`, skipped when
+//!   it or numba is missing);
+//! - the best loop (deadbeat, 25 kHz, `rs1410-best.ron`) for 2 s the same way;
+//! - the flux-map deadbeat drive against the separable one, per phase and step (drives built once);
+//! - a 21 x 21 closed-loop map of the best loop (0.05 s per point, `vrd map ... --closed-loop`)
+//!   against one single run of that drive (file, design, 0.05 s).
+//!
+//! After criterion's figures it prints the ratios, each from pairs timed one after the other.
+
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use vr_drive::control::design::Strategy;
+use vr_drive::control::drive::{clear_profile_cache, Drive, Load, SimSummary, TorqueCommand};
+use vr_drive::core::Magnetics;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn config(name: &str) -> PathBuf {
+    root().join("examples/configs").join(name)
+}
+
+/// Build a drive file with the CLI's overrides; `cold` forgets every designed profile first.
+fn build(name: &str, speed: Option<f64>, torque: Option<f64>, duration_s: Option<f64>, cold: bool) -> Drive<Magnetics> {
+    if cold {
+        clear_profile_cache();
+    }
+    let path = config(name);
+    let mut f = vr_drive::tables::read_drive_file(&path).expect("drive file");
+    if let Some(w) = speed {
+        f.load = Load::ConstantSpeed { speed: w };
+    }
+    if let Some(t) = torque {
+        f.torque_command = TorqueCommand::Constant(t);
+    }
+    if let Some(d) = duration_s {
+        f.duration_s = d;
+    }
+    vr_drive::tables::build_drive(&path, f).expect("drive")
+}
+
+/// `vrd simulate NAME --speed 3.14159 --duration 2.0`, in process, designing afresh.
+fn whole_2s(name: &str) -> SimSummary {
+    build(name, Some(3.14159), None, Some(2.0), true).run(None).expect("runs").0
+}
+
+/// Phase 0's profile at 360 samples as a NumPy `.npy` file (format 1.0, little-endian f64).
+fn write_npy(path: &Path, data: &[f64]) {
+    let mut header = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': ({},), }}", data.len());
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    for v in data {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    std::fs::write(path, bytes).expect("npy");
+}
+
+/// The numba loop's own timing of 2 million RK4 steps (s), or why it cannot run.
+fn numba_seconds(script: &Path, npy: &Path) -> Result<f64, String> {
+    let out = Command::new("python3")
+        .arg(script)
+        .arg(npy)
+        .args(["3.14159", "2000000", "numba"])
+        .output()
+        .map_err(|e| format!("python3: {e}"))?;
+    if !out.status.success() {
+        return Err(String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("failed").to_string());
+    }
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).map_err(|e| e.to_string())?;
+    j["seconds"].as_f64().ok_or_else(|| "no seconds in its output".into())
+}
+
+fn numba_script() -> Option<PathBuf> {
+    let p = std::env::var_os("NUMBA_DRIVE")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("../shared/bench/numba_drive.py"));
+    p.exists().then_some(p)
+}
+
+fn map_closed_loop() -> usize {
+    let motor = vr_drive::tables::load_motor(&root().join("crates/vr-rs1410/rs1410.ron")).expect("motor");
+    let torques: Vec<f64> = (0..21).map(|k| 20.0 + 9.0 * k as f64).collect();
+    let speeds: Vec<f64> = (0..21).map(|k| 0.5 + 0.3 * k as f64).collect();
+    let ran = std::sync::atomic::AtomicUsize::new(0);
+    let each = |p: &mut vr_drive::map::MapPoint| {
+        if p.feasible {
+            let mut d = build("rs1410-best.ron", Some(p.speed), Some(p.torque), None, false);
+            if let Ok((s, _)) = d.run(None) {
+                p.closed_loop_ripple_pp_percent = Some(s.torque_ripple_pp_percent);
+                ran.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
+        }
+    };
+    clear_profile_cache();
+    let points = vr_drive::map::compute(&motor, &[Strategy::SpeedScheduled], &torques, &speeds, 300.0, 360, &each);
+    black_box(points);
+    ran.into_inner()
+}
+
+fn bench(c: &mut Criterion) {
+    let mut g = c.benchmark_group("issue 22");
+    g.sample_size(10);
+    g.bench_function("2 s paper drive, whole process, default integration", |b| {
+        b.iter(|| black_box(whole_2s("rs1410-sliding-mode.ron")))
+    });
+    g.bench_function("2 s best loop, whole process, default integration", |b| {
+        b.iter(|| black_box(whole_2s("rs1410-best.ron")))
+    });
+    let npy = std::env::temp_dir().join(format!("vrd-bench-profile-{}.npy", std::process::id()));
+    let profile = vr_drive::control::design::min_voltage(
+        &vr_drive::rs1410::rs1410(),
+        170.0,
+        2.0 * std::f64::consts::PI,
+        360,
+        &vr_drive::control::design::SlpOptions::default(),
+    )
+    .expect("profile");
+    write_npy(&npy, &profile.flux_wb);
+    let numba = numba_script().ok_or_else(|| "numba_drive.py not found".to_string()).and_then(|s| {
+        numba_seconds(&s, &npy).map(|_| s) // one run to find out whether it runs at all
+    });
+    match &numba {
+        Ok(script) => {
+            g.bench_function("numba_drive.py, 2 s paper drive, RK4 1 µs (its own timing)", |b| {
+                b.iter_custom(|n| {
+                    (0..n)
+                        .map(|_| std::time::Duration::from_secs_f64(numba_seconds(script, &npy).unwrap_or(f64::NAN)))
+                        .sum()
+                })
+            });
+        }
+        Err(e) => eprintln!("numba_drive.py skipped: {e}"),
+    }
+    let mut map86 = build("srm-8-6-deadbeat.ron", None, None, None, false);
+    let mut sep = build("rs1410-best.ron", None, None, None, false);
+    g.bench_function("0.05 s deadbeat drive, flux map 8/6, default integration", |b| {
+        b.iter(|| black_box(map86.run(None).expect("runs")))
+    });
+    g.bench_function("0.05 s deadbeat drive, separable RS-1410, default integration", |b| {
+        b.iter(|| black_box(sep.run(None).expect("runs")))
+    });
+    g.bench_function("single run of the best loop, 0.05 s, whole process", |b| {
+        b.iter(|| black_box(build("rs1410-best.ron", None, None, None, true).run(None).expect("runs")))
+    });
+    g.bench_function("21 x 21 closed-loop map of the best loop, speed-scheduled, both cores", |b| {
+        b.iter(|| black_box(map_closed_loop()))
+    });
+    g.finish();
+
+    // The ratios, from pairs timed one after the other.
+    let time = |f: &mut dyn FnMut()| {
+        let t = Instant::now();
+        f();
+        t.elapsed().as_secs_f64()
+    };
+    for pair in 0..3 {
+        let ours = time(&mut || {
+            black_box(whole_2s("rs1410-sliding-mode.ron"));
+        });
+        let best = time(&mut || {
+            black_box(whole_2s("rs1410-best.ron"));
+        });
+        match &numba {
+            Ok(script) => match numba_seconds(script, &npy) {
+                Ok(nb) => eprintln!(
+                    "pair {pair}: paper drive 2 s whole process {ours:.3} s, best loop {best:.3} s, numba {nb:.3} s: \
+                     {:.1}x and {:.1}x numba",
+                    nb / ours,
+                    nb / best
+                ),
+                Err(e) => eprintln!("pair {pair}: numba failed: {e}"),
+            },
+            Err(_) => eprintln!("pair {pair}: paper drive 2 s whole process {ours:.3} s, best loop {best:.3} s"),
+        }
+        let (s86, p86) = (map86.run(None).expect("runs").0, map86.plant.n_phases());
+        let (ssep, psep) = (sep.run(None).expect("runs").0, sep.plant.n_phases());
+        let per = |s: &SimSummary, p: usize| s.seconds / (s.steps as f64 * p as f64);
+        eprintln!(
+            "pair {pair}: per phase and step: flux map {:.1} ns, separable {:.1} ns: {:.2}x",
+            1e9 * per(&s86, p86),
+            1e9 * per(&ssep, psep),
+            per(&s86, p86) / per(&ssep, psep)
+        );
+        let single = time(&mut || {
+            black_box(build("rs1410-best.ron", None, None, None, true).run(None).expect("runs"));
+        });
+        let mut ran = 0;
+        let map = time(&mut || ran = map_closed_loop());
+        eprintln!(
+            "pair {pair}: 21 x 21 closed-loop map {map:.3} s ({ran} closed loops), single run {single:.3} s: {:.1} single runs",
+            map / single
+        );
+    }
+    let _ = std::fs::remove_file(&npy);
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,168 @@
+//! Designed profiles cached by the hash of their inputs, so that sweeps, maps and repeated runs design
+//! each profile once: [`design_cached`] is [`design`] behind a process-wide cache.
+//!
+//! The key is a 128-bit FNV-1a hash of the inputs written out in full (`{:?}` of the motor, the
+//! strategy, the design point and the default design options; `{:?}` of an `f64` is its exact
+//! shortest form), with the crate version. Concurrent callers of the same key wait for the first one's
+//! design instead of designing it again. A [`ProfileStore`] set by [`set_profile_store`] backs the
+//! cache (the facade's `vr_drive::cache::DiskStore` keeps profiles on disk across runs: it is keyed by
+//! the inputs, not by the design code, so clear it after changing that code).
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock, RwLock};
+
+use alloc::boxed::Box;
+use alloc::format;
+use alloc::string::String;
+use core::fmt::Debug;
+use core::sync::atomic::{AtomicUsize, Ordering};
+
+use vr_core::{MagneticModel, Motor};
+
+use crate::design::{design, DesignPoint, SlpOptions, Strategy};
+use crate::profile::SampledProfile;
+use crate::Result;
+
+/// A place the cache keeps profiles beyond the process (a directory, say).
+pub trait ProfileStore: Send + Sync {
+    /// The profile stored under `key` (a 32-digit hex hash), if any.
+    fn load(&self, key: &str) -> Option<SampledProfile>;
+    /// Store `profile` under `key` (failures are the store's to ignore: the cache works without it).
+    fn save(&self, key: &str, profile: &SampledProfile);
+}
+
+/// Most profiles kept in memory (each a few kB); beyond it new designs are not kept.
+pub const MAX_CACHED_PROFILES: usize = 4096;
+
+type Slot = Arc<OnceLock<Result<SampledProfile>>>;
+
+fn memory() -> &'static Mutex<HashMap<u128, Slot>> {
+    static MEMORY: OnceLock<Mutex<HashMap<u128, Slot>>> = OnceLock::new();
+    MEMORY.get_or_init(|| Mutex::new(HashMap::new()))
+}
+
+fn store() -> &'static RwLock<Option<Box<dyn ProfileStore>>> {
+    static STORE: RwLock<Option<Box<dyn ProfileStore>>> = RwLock::new(None);
+    &STORE
+}
+
+static DESIGNS: AtomicUsize = AtomicUsize::new(0);
+static HITS: AtomicUsize = AtomicUsize::new(0);
+
+/// Back the cache with `s` (or with nothing).
+pub fn set_profile_store(s: Option<Box<dyn ProfileStore>>) {
+    if let Ok(mut g) = store().write() {
+        *g = s;
+    }
+}
+
+/// `(designs made, designs served from the cache or its store)` since the start of the process.
+pub fn profile_cache_counts() -> (usize, usize) {
+    (DESIGNS.load(Ordering::Relaxed), HITS.load(Ordering::Relaxed))
+}
+
+/// Forget every profile kept in memory (the store keeps its own).
+pub fn clear_profile_cache() {
+    if let Ok(mut m) = memory().lock() {
+        m.clear();
+    }
+}
+
+/// FNV-1a, 128 bits.
+fn fnv1a_128(bytes: &[u8]) -> u128 {
+    const OFFSET: u128 = 0x6c62_272e_07bb_0142_62b8_2175_6295_c58d;
+    const PRIME: u128 = 0x0000_0000_0100_0000_0000_0000_0000_013b;
+    bytes.iter().fold(OFFSET, |h, b| (h ^ u128::from(*b)).wrapping_mul(PRIME))
+}
+
+/// The key of a design: the hash of its inputs written out in full.
+pub fn profile_key<M: Debug>(motor: &Motor<M>, strategy: Strategy, point: &DesignPoint) -> u128 {
+    let text = format!(
+        "vr-control {} | {motor:?} | {strategy:?} | {point:?} | {:?}",
+        env!("CARGO_PKG_VERSION"),
+        SlpOptions::default()
+    );
+    fnv1a_128(text.as_bytes())
+}
+
+/// [`design`], each set of inputs designed once per process (and once per store).
+pub fn design_cached<M: MagneticModel + Debug>(
+    motor: &Motor<M>,
+    strategy: Strategy,
+    point: &DesignPoint,
+) -> Result<SampledProfile> {
+    let key = profile_key(motor, strategy, point);
+    let hex: String = format!("{key:032x}");
+    let slot = match memory().lock() {
+        Ok(mut m) => {
+            if let Some(s) = m.get(&key) {
+                Some(s.clone())
+            } else if m.len() < MAX_CACHED_PROFILES {
+                let s: Slot = Arc::new(OnceLock::new());
+                m.insert(key, s.clone());
+                Some(s)
+            } else {
+                None
+            }
+        }
+        Err(_) => None,
+    };
+    let make = || -> Result<SampledProfile> {
+        if let Some(p) = store().read().ok().and_then(|g| g.as_ref().and_then(|s| s.load(&hex))) {
+            HITS.fetch_add(1, Ordering::Relaxed);
+            return Ok(p);
+        }
+        DESIGNS.fetch_add(1, Ordering::Relaxed);
+        let p = design(motor, strategy, point)?;
+        if let Some(s) = store().read().ok().as_ref().and_then(|g| g.as_ref()) {
+            s.save(&hex, &p);
+        }
+        Ok(p)
+    };
+    match slot {
+        Some(slot) => {
+            let mut made = false;
+            let r = slot.get_or_init(|| {
+                made = true;
+                make()
+            });
+            if !made && r.is_ok() {
+                HITS.fetch_add(1, Ordering::Relaxed);
+            }
+            r.clone()
+        }
+        None => make(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_design_is_made_once_and_served_equal() {
+        let motor = vr_core::Motor::new(vr_core::MotorParams {
+            name: "cache test".into(),
+            geometry: vr_core::Geometry::rotating(150, 3).unwrap(),
+            magnetics: vr_core::SeparableModel::new(vec![9.0, 0.0, 3.0, 0.0, 10.0], 0.0, vec![-6.0, 0.9, -0.2], 150.0)
+                .unwrap(),
+            resistance_ohm: 1.5,
+            flux_limit_wb: 0.85,
+            mechanics: vr_core::Mechanics { inertia: 0.05, damping: 0.02 },
+        })
+        .unwrap();
+        let point = DesignPoint { torque: 77.0, speed: 0.0, samples: 120, bus_voltage_v: None };
+        let a = design_cached(&motor, Strategy::MinCopper, &point).unwrap();
+        // Kept: the slot of its key holds the design.
+        let key = profile_key(&motor, Strategy::MinCopper, &point);
+        let kept = memory().lock().unwrap().get(&key).and_then(|s| s.get().cloned());
+        assert_eq!(kept, Some(Ok(a.clone())));
+        let b = design_cached(&motor, Strategy::MinCopper, &point).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(a, design(&motor, Strategy::MinCopper, &point).unwrap());
+        // A different input is a different key.
+        let other = DesignPoint { torque: 77.000000001, ..point };
+        assert_ne!(profile_key(&motor, Strategy::MinCopper, &point), profile_key(&motor, Strategy::MinCopper, &other));
+        assert_ne!(design_cached(&motor, Strategy::MinCopper, &other).unwrap(), a);
+    }
+}
