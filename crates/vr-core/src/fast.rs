@@ -38,6 +38,13 @@ pub struct ConstantSpeedRk4 {
     r_now: Vec<f64>,
     dr_now: Vec<f64>,
     r_mid: Vec<f64>,
+    /// `dR/dx` at the midpoint, and `R`, `dR/dx` at the midpoint of the step before (kept for
+    /// [`Self::previous_midpoint`]); `prev_valid` once there was a step before.
+    dr_mid: Vec<f64>,
+    r_mid_prev: Vec<f64>,
+    dr_mid_prev: Vec<f64>,
+    prev_valid: bool,
+    has_mid: bool,
     r_end: Vec<f64>,
     dr_end: Vec<f64>,
 }
@@ -83,6 +90,11 @@ impl ConstantSpeedRk4 {
             r_now: alloc::vec![0.0; n],
             dr_now: alloc::vec![0.0; n],
             r_mid: alloc::vec![0.0; n],
+            dr_mid: alloc::vec![0.0; n],
+            r_mid_prev: alloc::vec![0.0; n],
+            dr_mid_prev: alloc::vec![0.0; n],
+            prev_valid: false,
+            has_mid: false,
             r_end: alloc::vec![0.0; n],
             dr_end: alloc::vec![0.0; n],
         };
@@ -102,6 +114,24 @@ impl ConstantSpeedRk4 {
         let (a, b) = (self.step_cos, self.step_sin);
         fill(&self.model, self.cs, (a, b), &mut self.r_now, Some(&mut self.dr_now));
         self.since_seed = 0;
+    }
+
+    /// Phase currents (11a) into `current` and the total torque (11b) at the midpoint of the step
+    /// before the last one (the step a drive closes when the last one has begun), at fluxes `flux`;
+    /// `None` before there were two steps. The midpoint's `R` and `dR/dx` come from that step's own
+    /// RK4 stages, so this costs the iron polynomial alone.
+    #[inline]
+    pub fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
+        if !self.prev_valid {
+            return None;
+        }
+        let mut torque = 0.0;
+        for j in 0..flux.len() {
+            let phi = flux[j];
+            current[j] = self.iron.value(phi) + self.r_mid_prev[j] * phi;
+            torque -= 0.5 * self.dr_mid_prev[j] * phi * phi;
+        }
+        Some(torque)
     }
 
     /// Phase currents (11a) into `current` and the total torque (11b) at the present position.
@@ -129,14 +159,18 @@ impl ConstantSpeedRk4 {
         let mid = rot(self.cs, self.half);
         let end = rot(mid, self.half);
         let phase = (self.step_cos, self.step_sin);
+        core::mem::swap(&mut self.r_mid, &mut self.r_mid_prev);
+        core::mem::swap(&mut self.dr_mid, &mut self.dr_mid_prev);
+        self.prev_valid = self.has_mid;
+        self.has_mid = true;
         if n == 3 {
             // Three phases (the common case): midpoint and end, six lanes in one pass.
-            let (rm, re, dre) = fill_mid_end_3(&self.model, mid, end, phase);
+            let (rm, drm, re, dre) = fill_mid_end_3(&self.model, mid, end, phase);
             for j in 0..3 {
-                (self.r_mid[j], self.r_end[j], self.dr_end[j]) = (rm[j], re[j], dre[j]);
+                (self.r_mid[j], self.dr_mid[j], self.r_end[j], self.dr_end[j]) = (rm[j], drm[j], re[j], dre[j]);
             }
         } else {
-            fill(&self.model, mid, phase, &mut self.r_mid, None);
+            fill(&self.model, mid, phase, &mut self.r_mid, Some(&mut self.dr_mid));
             fill(&self.model, end, phase, &mut self.r_end, Some(&mut self.dr_end));
         }
         end
@@ -325,7 +359,7 @@ impl Lanes<'_> {
     }
 }
 
-/// `R` of three phases at the midpoint `mid` and `R`, `dR/dx` at the end `end` (phase 0's
+/// `R`, `dR/dx` of three phases at the midpoint `mid` and at the end `end` (phase 0's
 /// `(cos, sin)(k x)`, the others rotated by `phase`): six lanes through one harmonic recurrence.
 #[inline(always)]
 fn fill_mid_end_3(
@@ -333,13 +367,13 @@ fn fill_mid_end_3(
     mid: (f64, f64),
     end: (f64, f64),
     phase: (f64, f64),
-) -> ([f64; 3], [f64; 3], [f64; 3]) {
+) -> ([f64; 3], [f64; 3], [f64; 3], [f64; 3]) {
     let (cm, sm, _) = rotated_lanes::<3>(mid, phase, 3);
     let (ce, se, _) = rotated_lanes::<3>(end, phase, 3);
     let c1 = [cm[0], cm[1], cm[2], ce[0], ce[1], ce[2]];
     let s1 = [sm[0], sm[1], sm[2], se[0], se[1], se[2]];
     let (v, d) = model.airgap().value_and_slope_lanes(&c1, &s1);
-    ([v[0], v[1], v[2]], [v[3], v[4], v[5]], [d[3], d[4], d[5]])
+    ([v[0], v[1], v[2]], [d[0], d[1], d[2]], [v[3], v[4], v[5]], [d[3], d[4], d[5]])
 }
 
 /// `R` (and `dR/dx`) of every phase, phase 0 at `(cos, sin)(k x) = cs`, the others rotated by `phase`:
@@ -444,5 +478,25 @@ mod tests {
             assert_eq!((ta, fa, ca, va), (tb, fb, cb, vb));
         }
         assert!(motor.magnetics().as_separable().is_some());
+        // The previous step's midpoint: the generic model at the midpoint's position.
+        let mut a = ConstantSpeedRk4::new(&model, motor.layout(), 1.5, 0.2, w, h).unwrap();
+        let f = [0.3, 0.5, 0.7];
+        let (mut ca, mut cb) = ([0.0; 3], [0.0; 3]);
+        assert_eq!(a.previous_midpoint(&f, &mut ca), None);
+        let mut flux = f;
+        let mut x = 0.2;
+        for k in 0..40 {
+            let hk = h * (1.0 + 0.3 * (k % 3) as f64);
+            a.substep(&mut flux, |_, _| 100.0, hk, &mut ca, &mut cb);
+            if k > 0 {
+                let t = a.previous_midpoint(&f, &mut ca).unwrap();
+                let tg = motor.currents_and_torque(x - 0.5 * w * h * (1.0 + 0.3 * ((k - 1) % 3) as f64), &f, &mut cb);
+                assert!((t - tg).abs() < 1e-9 * tg.abs(), "{t} vs {tg}");
+                for j in 0..3 {
+                    assert!((ca[j] - cb[j]).abs() < 1e-9 * cb[j].abs());
+                }
+            }
+            x += w * hk;
+        }
     }
 }

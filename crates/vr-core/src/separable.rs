@@ -280,6 +280,43 @@ impl MagneticModel for SeparableModel {
     fn energy(&self, x: f64, phi: f64) -> f64 {
         self.iron.integral(phi) + 0.5 * self.airgap.value(x) * phi * phi
     }
+    /// The generic safeguarded Newton iteration ([`MagneticModel::flux_at_current`]) with `R(x)`
+    /// evaluated once instead of at every iterate: the same iterates, to the bit, without their
+    /// harmonics (a deadbeat loop's flux observer calls it for every phase at every sample).
+    fn flux_at_current(&self, x: f64, i: f64) -> f64 {
+        if i == 0.0 || !i.is_finite() {
+            return if i.is_finite() { 0.0 } else { f64::NAN };
+        }
+        let r = self.airgap.value(x);
+        let current = |phi: f64| self.iron.value(phi) + r * phi;
+        let mut hi = 1.0_f64;
+        while current(hi) < i && hi < 1e9 {
+            hi *= 2.0;
+        }
+        let mut lo = -1.0_f64;
+        while current(lo) > i && lo > -1e9 {
+            lo *= 2.0;
+        }
+        let mut phi = if i > 0.0 { 0.5 * hi } else { 0.5 * lo };
+        for _ in 0..200 {
+            let f = current(phi) - i;
+            if f > 0.0 {
+                hi = phi;
+            } else {
+                lo = phi;
+            }
+            let d = self.iron.derivative(phi) + r;
+            let mut next = if d > 0.0 { phi - f / d } else { f64::NAN };
+            if !(next > lo && next < hi) {
+                next = 0.5 * (lo + hi);
+            }
+            if (next - phi).abs() <= 1e-15 * (1.0 + phi.abs()) {
+                return next;
+            }
+            phi = next;
+        }
+        phi
+    }
     #[inline]
     fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {
         // One sine and cosine for phase 0, the other phases by rotation through 2π/n_phases; then the
@@ -380,6 +417,42 @@ mod tests {
 
     fn rs() -> SeparableModel {
         SeparableModel::new(vec![9.0, 0.0, 3.0, 0.0, 10.0], 0.0, vec![-6.0, 0.9, -0.2], 150.0).unwrap()
+    }
+
+    #[test]
+    fn flux_at_current_is_the_generic_inverse_to_the_bit() {
+        // The model behind a wrapper that keeps only the required methods: the trait's own inverse.
+        struct Generic(SeparableModel);
+        impl MagneticModel for Generic {
+            fn current(&self, x: f64, phi: f64) -> f64 {
+                self.0.current(x, phi)
+            }
+            fn dcurrent_dflux(&self, x: f64, phi: f64) -> f64 {
+                self.0.dcurrent_dflux(x, phi)
+            }
+            fn torque(&self, x: f64, phi: f64) -> f64 {
+                self.0.torque(x, phi)
+            }
+            fn energy(&self, x: f64, phi: f64) -> f64 {
+                self.0.energy(x, phi)
+            }
+        }
+        for m in [
+            rs(),
+            SeparableModel::new(vec![8.99, 0.12, 2.61, 0.5, 9.78], 0.1, vec![-6.0, 0.9, -0.2, 0.05], 150.0).unwrap(),
+        ] {
+            let g = Generic(m.clone());
+            for k in 0..200 {
+                let x = 0.0419 * k as f64 / 200.0 - 0.01;
+                let i = -30.0 + 60.0 * ((k * 37) % 200) as f64 / 200.0;
+                let (a, b) = (m.flux_at_current(x, i), g.flux_at_current(x, i));
+                assert_eq!(a.to_bits(), b.to_bits(), "x {x}, i {i}: {a} vs {b}");
+                // And it is the inverse: the current at the flux is i.
+                assert!((m.current(x, a) - i).abs() < 1e-12 * (1.0 + i.abs()), "x {x}, i {i}");
+            }
+            assert_eq!(m.flux_at_current(0.0, 0.0), 0.0);
+            assert!(m.flux_at_current(0.0, f64::NAN).is_nan());
+        }
     }
 
     #[test]

@@ -108,6 +108,14 @@ impl Fast {
             Fast::Tabulated(f) => f.position(),
         }
     }
+    /// Currents and torque at the midpoint of the step before the last, if the kernel keeps it.
+    #[inline]
+    fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
+        match self {
+            Fast::Separable(f) => f.previous_midpoint(flux, current),
+            Fast::Tabulated(_) => None,
+        }
+    }
     fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64 {
         match self {
             Fast::Separable(f) => f.currents_and_torque(flux, current),
@@ -514,9 +522,17 @@ struct Midpoint<'a> {
 }
 
 impl Midpoint<'_> {
-    /// `(r Σ i², T)` at the midpoint; its fluxes and currents into `flux`, `current`.
+    /// `(r Σ i², T)` at the midpoint; its fluxes and currents into `flux`, `current`. With `fast`,
+    /// the step's kernel gives the model at its midpoint (it evaluated it for its own stages).
     #[inline]
-    fn eval<M: MagneticModel>(&self, plant: &Motor<M>, r: f64, flux: &mut [f64], current: &mut [f64]) -> (f64, f64) {
+    fn eval<M: MagneticModel>(
+        &self,
+        plant: &Motor<M>,
+        fast: Option<&Fast>,
+        r: f64,
+        flux: &mut [f64],
+        current: &mut [f64],
+    ) -> (f64, f64) {
         for (j, f) in flux.iter_mut().enumerate() {
             let (f0, f1, v) = (self.flux0[j], self.flux1[j], self.voltage[j]);
             let (d0, d1) = (v - r * self.current0[j], v - r * self.current1[j]);
@@ -526,7 +542,10 @@ impl Midpoint<'_> {
                 0.5 * (f0 + f1) + 0.125 * self.h * (d0 - d1)
             };
         }
-        let t = plant.currents_and_torque(self.x, flux, current);
+        let t = match fast.and_then(|f| f.previous_midpoint(flux, current)) {
+            Some(t) => t,
+            None => plant.currents_and_torque(self.x, flux, current),
+        };
         (r * current.iter().map(|i| i * i).sum::<f64>(), t)
     }
 }
@@ -941,7 +960,7 @@ impl RunState {
                             flux1: &s.flux_start,
                             current1: &s.current,
                         };
-                        let (cu, t) = m.eval(&d.plant, r, &mut s.mid_flux, &mut s.mid_current);
+                        let (cu, t) = m.eval(&d.plant, s.fast.as_ref(), r, &mut s.mid_flux, &mut s.mid_current);
                         (cu, t, 0.5 * (pv.speed + y[p]))
                     });
                     st.close(&pv, cu_now, mech_now, torque, y[p], mid);
@@ -1045,7 +1064,7 @@ impl RunState {
                     current1: &s.sample_current,
                 };
                 let (mut f, mut i) = (vec![0.0; p], vec![0.0; p]);
-                let (cu, t) = m.eval(&d.plant, r, &mut f, &mut i);
+                let (cu, t) = m.eval(&d.plant, None, r, &mut f, &mut i);
                 (cu, t, 0.5 * (pv.speed + s.y[p]))
             });
             st.close(&pv, cu_end, s.sample_torque * s.y[p], s.sample_torque, s.y[p], mid);
