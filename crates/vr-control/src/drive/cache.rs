@@ -68,21 +68,65 @@ pub fn clear_profile_cache() {
     }
 }
 
-/// FNV-1a, 128 bits.
-fn fnv1a_128(bytes: &[u8]) -> u128 {
+/// FNV-1a, 128 bits, fed as a `fmt::Write` (text) or with numbers' bits.
+struct Fnv(u128);
+
+impl Fnv {
     const OFFSET: u128 = 0x6c62_272e_07bb_0142_62b8_2175_6295_c58d;
     const PRIME: u128 = 0x0000_0000_0100_0000_0000_0000_0000_013b;
-    bytes.iter().fold(OFFSET, |h, b| (h ^ u128::from(*b)).wrapping_mul(PRIME))
+    fn bytes(&mut self, b: &[u8]) {
+        for x in b {
+            self.0 = (self.0 ^ u128::from(*x)).wrapping_mul(Self::PRIME);
+        }
+    }
+    fn f64(&mut self, v: f64) {
+        self.bytes(&v.to_bits().to_le_bytes());
+    }
 }
 
-/// The key of a design: the hash of its inputs written out in full.
-pub fn profile_key<M: Debug>(motor: &Motor<M>, strategy: Strategy, point: &DesignPoint) -> u128 {
-    let text = format!(
-        "vr-control {} | {motor:?} | {strategy:?} | {point:?} | {:?}",
+impl core::fmt::Write for Fnv {
+    fn write_str(&mut self, s: &str) -> core::fmt::Result {
+        self.bytes(s.as_bytes());
+        Ok(())
+    }
+}
+
+/// The key of a design: the hash of its inputs written out in full (`{:?}`), a flux map's table by
+/// the bits of its nodes (what its model is built from: writing out its cells is slow).
+pub fn profile_key<M: MagneticModel + Debug>(motor: &Motor<M>, strategy: Strategy, point: &DesignPoint) -> u128 {
+    use core::fmt::Write as _;
+    let mut h = Fnv(Fnv::OFFSET);
+    let _ = write!(
+        h,
+        "vr-control {} | {strategy:?} | {point:?} | {:?} | ",
         env!("CARGO_PKG_VERSION"),
         SlpOptions::default()
     );
-    fnv1a_128(text.as_bytes())
+    match motor.magnetics().as_tabulated() {
+        Some(t) => {
+            let _ = write!(
+                h,
+                "{:?} {:?} {:?} {:?} {:?} tabulated ",
+                motor.name(),
+                motor.geometry(),
+                motor.resistance_ohm(),
+                motor.flux_limit_wb(),
+                motor.mechanics()
+            );
+            let (nx, ni) = t.grid_size();
+            h.bytes(&(nx as u64).to_le_bytes());
+            h.bytes(&(ni as u64).to_le_bytes());
+            t.table_currents().iter().for_each(|c| h.f64(*c));
+            for a in 0..nx {
+                h.f64(t.node_position(a));
+                (0..ni).for_each(|b| h.f64(t.node_flux(a, b)));
+            }
+        }
+        None => {
+            let _ = write!(h, "{motor:?}");
+        }
+    }
+    h.0
 }
 
 /// [`design`], each set of inputs designed once per process (and once per store).
