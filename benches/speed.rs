@@ -91,24 +91,44 @@ fn numba_script() -> Option<PathBuf> {
     p.exists().then_some(p)
 }
 
-fn map_closed_loop() -> usize {
+/// The closed loop of `vrd map --closed-loop` at one point (what its `each` does).
+fn closed_loop_point(p: &mut vr_drive::map::MapPoint) -> bool {
+    if !p.feasible {
+        return false;
+    }
+    let mut d = build("rs1410-best.ron", Some(p.speed), Some(p.torque), None, false);
+    match d.run(None) {
+        Ok((s, _)) => {
+            p.closed_loop_ripple_pp_percent = Some(s.torque_ripple_pp_percent);
+            true
+        }
+        Err(_) => false,
+    }
+}
+
+/// `vrd map crates/vr-rs1410/rs1410.ron --strategy speed-scheduled --closed-loop
+/// examples/configs/rs1410-best.ron --torque 20:200:21 --speed 0.5:6.5:21 --bus-voltage 300`, or
+/// without `closed_loop` its open-loop part alone (the designs of the map's own strategy).
+fn map_21(closed_loop: bool) -> (Vec<vr_drive::map::MapPoint>, usize) {
     let motor = vr_drive::tables::load_motor(&root().join("crates/vr-rs1410/rs1410.ron")).expect("motor");
     let torques: Vec<f64> = (0..21).map(|k| 20.0 + 9.0 * k as f64).collect();
     let speeds: Vec<f64> = (0..21).map(|k| 0.5 + 0.3 * k as f64).collect();
     let ran = std::sync::atomic::AtomicUsize::new(0);
     let each = |p: &mut vr_drive::map::MapPoint| {
-        if p.feasible {
-            let mut d = build("rs1410-best.ron", Some(p.speed), Some(p.torque), None, false);
-            if let Ok((s, _)) = d.run(None) {
-                p.closed_loop_ripple_pp_percent = Some(s.torque_ripple_pp_percent);
-                ran.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            }
+        if closed_loop && closed_loop_point(p) {
+            ran.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         }
     };
     clear_profile_cache();
     let points = vr_drive::map::compute(&motor, &[Strategy::SpeedScheduled], &torques, &speeds, 300.0, 360, &each);
-    black_box(points);
-    ran.into_inner()
+    (points, ran.into_inner())
+}
+
+/// The closed loops of the map at its feasible points, across cores (the profile designed once).
+fn closed_loops(points: &[vr_drive::map::MapPoint]) -> usize {
+    use rayon::prelude::*;
+    clear_profile_cache();
+    points.par_iter().filter(|p| closed_loop_point(&mut (*p).clone())).count()
 }
 
 fn bench(c: &mut Criterion) {
@@ -156,8 +176,11 @@ fn bench(c: &mut Criterion) {
     g.bench_function("single run of the best loop, 0.05 s, whole process", |b| {
         b.iter(|| black_box(build("rs1410-best.ron", None, None, None, true).run(None).expect("runs")))
     });
-    g.bench_function("21 x 21 closed-loop map of the best loop, speed-scheduled, both cores", |b| {
-        b.iter(|| black_box(map_closed_loop()))
+    // The whole map takes minutes, nearly all of it the map's own speed-scheduled designs (one a
+    // point): timed once below; criterion times its closed loops.
+    let (open_points, _) = map_21(false);
+    g.bench_function("21 x 21 closed-loop map of the best loop: its closed loops, both cores", |b| {
+        b.iter(|| black_box(closed_loops(&open_points)))
     });
     g.finish();
 
@@ -199,11 +222,18 @@ fn bench(c: &mut Criterion) {
             black_box(build("rs1410-best.ron", None, None, None, true).run(None).expect("runs"));
         });
         let mut ran = 0;
-        let map = time(&mut || ran = map_closed_loop());
+        let loops = time(&mut || ran = closed_loops(&open_points));
         eprintln!(
-            "pair {pair}: 21 x 21 closed-loop map {map:.3} s ({ran} closed loops), single run {single:.3} s: {:.1} single runs",
-            map / single
+            "pair {pair}: the 21 x 21 map's {ran} closed loops {loops:.3} s, single run {single:.3} s: {:.1} single runs",
+            loops / single
         );
+        if pair == 0 {
+            let whole = time(&mut || ran = map_21(true).1);
+            eprintln!(
+                "pair {pair}: the whole 21 x 21 closed-loop map {whole:.1} s ({ran} closed loops): {:.1} single runs",
+                whole / single
+            );
+        }
     }
     let _ = std::fs::remove_file(&npy);
 }

@@ -59,3 +59,54 @@ fn segments_match_rk4_at_1us_on_the_best_loop() {
 fn segments_match_rk4_at_1us_on_the_flux_map_drive() {
     matches_reference("examples/configs/srm-8-6-deadbeat.ron", None, 0.05);
 }
+
+#[test]
+fn segments_match_rk4_at_1us_on_a_free_rotor() {
+    // The velocity step on a free load (inertia and Coulomb friction): the whole state, speed and
+    // position too, in one step per segment, against RK4 at 1 µs.
+    let fast = run("examples/configs/rs1410-velocity-step.ron", Integration::Segments, None, 0.1);
+    let reference = run("examples/configs/rs1410-velocity-step.ron", Integration::Rk4, None, 0.1);
+    eprintln!(
+        "free rotor: mean speed {:.9} vs {:.9}, final speed error {:.3e} vs {:.3e}, mean torque {:.6} vs {:.6}, \
+         energy residual {:.2e} vs {:.2e} %, steps {} vs {}",
+        fast.speed_mean,
+        reference.speed_mean,
+        fast.final_speed_error,
+        reference.final_speed_error,
+        fast.torque_mean,
+        reference.torque_mean,
+        fast.energy_residual_percent,
+        reference.energy_residual_percent,
+        fast.steps,
+        reference.steps
+    );
+    assert!((fast.speed_mean - reference.speed_mean).abs() < 1e-4 * reference.speed_mean.abs());
+    assert!((fast.torque_mean - reference.torque_mean).abs() < 1e-4 * reference.torque_mean.abs());
+    assert!((fast.final_speed_error - reference.final_speed_error).abs() < 1e-4);
+    assert!(fast.energy_residual_percent < 1e-3, "{}", fast.energy_residual_percent);
+    assert!(fast.steps * 5 < reference.steps);
+}
+
+#[test]
+fn a_torque_command_beyond_any_motor_torque_is_refused_by_name() {
+    use vr_drive::control::drive::TorqueCommand;
+    // Issue 22: -1e77 ran and printed "inf %"; it is refused, naming the field and the bound.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs/rs1410-best.ron");
+    let mut f = vr_drive::tables::read_drive_file(&path).unwrap();
+    f.torque_command = TorqueCommand::Constant(-1e77);
+    let e = vr_drive::tables::build_drive(&path, f).err().expect("refused").to_string();
+    assert!(e.contains("torque_command.Constant") && e.contains("within"), "{e}");
+    assert!(!e.contains("inf") && !e.contains("NaN"), "{e}");
+    // A command above the design torque is still a command (the feedforward clamps it, and says so).
+    let mut d = vr_drive::tables::load_drive(&path).unwrap();
+    d.duration_s = 0.004;
+    let mut r = d.start(None).unwrap();
+    assert!(r.set_torque_command(TorqueCommand::Step { before: 0.0, after: 1e30, at_s: 0.0 }).is_err());
+    r.set_torque_command(TorqueCommand::Constant(250.0)).unwrap();
+    r.advance(0.004).unwrap();
+    let s = r.summary();
+    assert!(s.clamped_percent > 50.0, "{s:?}");
+    for w in &s.warnings {
+        assert!(!w.contains("inf") && !w.contains("NaN"), "{w}");
+    }
+}
