@@ -48,7 +48,9 @@ fn build(name: &str, speed: Option<f64>, torque: Option<f64>, duration_s: Option
     vr_drive::tables::build_drive(&path, f).expect("drive")
 }
 
-/// `vrd simulate NAME --speed 3.14159 --duration 2.0`, in process, designing afresh.
+/// `vrd simulate NAME --speed 3.14159 --duration 2.0`, in process, designing afresh (3.14159 is the
+/// speed of the command line and of the numba run, not π).
+#[allow(clippy::approx_constant)]
 fn whole_2s(name: &str) -> SimSummary {
     build(name, Some(3.14159), None, Some(2.0), true).run(None).expect("runs").0
 }

@@ -1,5 +1,5 @@
 //! Designed profiles kept on disk across runs: [`DiskStore`], a
-//! [`ProfileStore`](vr_control::drive::ProfileStore) behind the process-wide cache of
+//! [`ProfileStore`] behind the process-wide cache of
 //! [`vr_control::drive::design_cached`] (which drive files design through). `vrd simulate` and
 //! `vrd map` use one when given `--profile-cache DIR` or the environment variable
 //! `VRD_PROFILE_CACHE=DIR`.
