@@ -45,6 +45,9 @@ pub struct ConstantSpeedRk4 {
     dr_mid_prev: Vec<f64>,
     prev_valid: bool,
     has_mid: bool,
+    /// Keep each step's midpoint for [`Self::previous_midpoint`] (off unless asked: it costs the
+    /// fixed-step paths a little).
+    keep_midpoints: bool,
     r_end: Vec<f64>,
     dr_end: Vec<f64>,
 }
@@ -95,6 +98,7 @@ impl ConstantSpeedRk4 {
             dr_mid_prev: alloc::vec![0.0; n],
             prev_valid: false,
             has_mid: false,
+            keep_midpoints: false,
             r_end: alloc::vec![0.0; n],
             dr_end: alloc::vec![0.0; n],
         };
@@ -116,9 +120,14 @@ impl ConstantSpeedRk4 {
         self.since_seed = 0;
     }
 
+    /// Keep each step's midpoint from now on, for [`Self::previous_midpoint`].
+    pub fn keep_midpoints(&mut self) {
+        self.keep_midpoints = true;
+    }
+
     /// Phase currents (11a) into `current` and the total torque (11b) at the midpoint of the step
     /// before the last one (the step a drive closes when the last one has begun), at fluxes `flux`;
-    /// `None` before there were two steps. The midpoint's `R` and `dR/dx` come from that step's own
+    /// `None` before there were two steps, or without [`Self::keep_midpoints`]. The midpoint's `R` and `dR/dx` come from that step's own
     /// RK4 stages, so this costs the iron polynomial alone.
     #[inline]
     pub fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
@@ -159,18 +168,26 @@ impl ConstantSpeedRk4 {
         let mid = rot(self.cs, self.half);
         let end = rot(mid, self.half);
         let phase = (self.step_cos, self.step_sin);
-        core::mem::swap(&mut self.r_mid, &mut self.r_mid_prev);
-        core::mem::swap(&mut self.dr_mid, &mut self.dr_mid_prev);
-        self.prev_valid = self.has_mid;
-        self.has_mid = true;
+        let keep = self.keep_midpoints;
+        if keep {
+            core::mem::swap(&mut self.r_mid, &mut self.r_mid_prev);
+            core::mem::swap(&mut self.dr_mid, &mut self.dr_mid_prev);
+            self.prev_valid = self.has_mid;
+            self.has_mid = true;
+        }
         if n == 3 {
             // Three phases (the common case): midpoint and end, six lanes in one pass.
             let (rm, drm, re, dre) = fill_mid_end_3(&self.model, mid, end, phase);
             for j in 0..3 {
-                (self.r_mid[j], self.dr_mid[j], self.r_end[j], self.dr_end[j]) = (rm[j], drm[j], re[j], dre[j]);
+                (self.r_mid[j], self.r_end[j], self.dr_end[j]) = (rm[j], re[j], dre[j]);
+            }
+            if keep {
+                for j in 0..3 {
+                    self.dr_mid[j] = drm[j];
+                }
             }
         } else {
-            fill(&self.model, mid, phase, &mut self.r_mid, Some(&mut self.dr_mid));
+            fill(&self.model, mid, phase, &mut self.r_mid, keep.then_some(&mut self.dr_mid));
             fill(&self.model, end, phase, &mut self.r_end, Some(&mut self.dr_end));
         }
         end
@@ -480,6 +497,7 @@ mod tests {
         assert!(motor.magnetics().as_separable().is_some());
         // The previous step's midpoint: the generic model at the midpoint's position.
         let mut a = ConstantSpeedRk4::new(&model, motor.layout(), 1.5, 0.2, w, h).unwrap();
+        a.keep_midpoints();
         let f = [0.3, 0.5, 0.7];
         let (mut ca, mut cb) = ([0.0; 3], [0.0; 3]);
         assert_eq!(a.previous_midpoint(&f, &mut ca), None);

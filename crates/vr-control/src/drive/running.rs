@@ -97,7 +97,13 @@ impl Fast {
         }
         let (mag, layout, r) = (d.plant.magnetics(), d.plant.layout(), d.plant.resistance_ohm());
         match (mag.as_separable(), mag.as_tabulated()) {
-            (Some(m), _) => ConstantSpeedRk4::new(m, layout, r, x, w, d.step_s).map(Fast::Separable),
+            (Some(m), _) => ConstantSpeedRk4::new(m, layout, r, x, w, d.step_s).map(|mut f| {
+                // The default path's Simpson sums take each step's midpoint from the kernel.
+                if matches!(d.integration, Integration::Segments) {
+                    f.keep_midpoints();
+                }
+                Fast::Separable(f)
+            }),
             (None, Some(m)) => Some(Fast::Tabulated(ConstantSpeedTabulated::new(m, layout, r, x, w))),
             _ => None,
         }
