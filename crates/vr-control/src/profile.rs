@@ -977,10 +977,25 @@ impl LeveledFeedforward {
         interpolation: Interpolation,
         progress: Option<ProgressFn<'_>>,
     ) -> Result<Self> {
+        let designer = |s: crate::design::Strategy, p: &crate::design::DesignPoint| crate::design::design(motor, s, p);
+        Self::design_with(motor, strategy, point, levels, interpolation, progress, &designer)
+    }
+
+    /// [`LeveledFeedforward::design`] with the profiles made by `designer` (drive files: the
+    /// profile cache, `crate::drive::design_cached`).
+    pub(crate) fn design_with<M: MagneticModel>(
+        motor: &Motor<M>,
+        strategy: crate::design::Strategy,
+        point: &crate::design::DesignPoint,
+        levels: usize,
+        interpolation: Interpolation,
+        progress: Option<ProgressFn<'_>>,
+        designer: Designer<'_>,
+    ) -> Result<Self> {
         let mut torques = level_torques(point.torque, levels)?;
         let name = strategy.cli_name();
         let mut reporter = Reporter::new(progress, name, levels, point.torque);
-        let at = |t: f64| crate::design::design(motor, strategy, &crate::design::DesignPoint { torque: t, ..*point });
+        let at = |t: f64| designer(strategy, &crate::design::DesignPoint { torque: t, ..*point });
         let mut profiles = design_levels(&torques, &mut reporter, at)?;
         // Below the lowest level the fluxes are its own scaled by sqrt(K): where that is off (the iron
         // saturates already at the lowest level), levels at half the lowest torque are added, until
@@ -1064,12 +1079,39 @@ pub fn design_feedforward<M: MagneticModel>(
     interpolation: Interpolation,
     progress: Option<ProgressFn<'_>>,
 ) -> Result<alloc::boxed::Box<dyn FeedforwardStrategy>> {
+    let designer = |s: crate::design::Strategy, p: &crate::design::DesignPoint| crate::design::design(motor, s, p);
+    design_feedforward_with(motor, strategy, point, interpolation, progress, &designer)
+}
+
+/// Makes a profile for a strategy at a design point (the design itself, or a cache of designs).
+#[cfg(feature = "std")]
+pub(crate) type Designer<'a> =
+    &'a dyn Fn(crate::design::Strategy, &crate::design::DesignPoint) -> Result<crate::SampledProfile>;
+
+/// [`design_feedforward`] with the profiles made by `designer`.
+#[cfg(feature = "std")]
+pub(crate) fn design_feedforward_with<M: MagneticModel>(
+    motor: &Motor<M>,
+    strategy: crate::design::Strategy,
+    point: &crate::design::DesignPoint,
+    interpolation: Interpolation,
+    progress: Option<ProgressFn<'_>>,
+    designer: Designer<'_>,
+) -> Result<alloc::boxed::Box<dyn FeedforwardStrategy>> {
     if crate::design::separable_torque(motor).is_none() {
-        let ff = LeveledFeedforward::design(motor, strategy, point, FEEDFORWARD_LEVELS, interpolation, progress)?;
+        let ff = LeveledFeedforward::design_with(
+            motor,
+            strategy,
+            point,
+            FEEDFORWARD_LEVELS,
+            interpolation,
+            progress,
+            designer,
+        )?;
         return Ok(alloc::boxed::Box::new(ff));
     }
     let mut reporter = Reporter::new(progress, strategy.cli_name(), 1, point.torque);
-    let profile = crate::design::design(motor, strategy, point)?;
+    let profile = designer(strategy, point)?;
     reporter.step(point.torque);
     let table = ProfileTable::new(profile)?.interpolation(interpolation);
     Ok(alloc::boxed::Box::new(TableFeedforward::new(strategy.cli_name(), table)))

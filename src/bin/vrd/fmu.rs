@@ -158,6 +158,13 @@ pub fn run(a: &FmuArgs) -> Result<()> {
             MotorSource::File(f) => motor_file_and_tables(&base.join(f), &mut files)?,
             MotorSource::Inline(m) => motor_tables(m, &base, &mut files)?,
             MotorSource::Builtin(_) => {}
+            MotorSource::Custom(name) => {
+                return Err(anyhow!(
+                    "{}: motor = Custom({name:?}): an FMU carries its motor's files, and a motor that code supplies \
+                     has none (use a motor file)",
+                    a.file.display()
+                ))
+            }
         }
         if let vr_drive::control::drive::EstimateFile::Motor(m) = &file.estimate {
             motor_tables(m, &base, &mut files)?;

@@ -51,6 +51,10 @@ pub struct MapArgs {
     pub chopping: String,
     #[command(flatten)]
     pub sim: crate::angles::SimArgs,
+    /// Keep the closed loop's designed profiles in this directory and reuse them in later runs
+    /// (default: `$VRD_PROFILE_CACHE` when set; within one map each profile is designed once either way).
+    #[arg(long)]
+    pub profile_cache: Option<PathBuf>,
 }
 
 /// Most points of an angle-control map (each is an angle search).
@@ -238,6 +242,7 @@ pub fn run(a: &MapArgs) -> Result<()> {
     if !(a.bus_voltage.is_finite() && a.bus_voltage > 0.0) {
         return Err(anyhow!("--bus-voltage {}: must be above zero", a.bus_voltage));
     }
+    crate::simulate::use_profile_cache(a.profile_cache.as_deref())?;
     let motor = crate::load_motor(&a.motor)?;
     if a.angle_control {
         return run_angles(a, &motor);

@@ -29,7 +29,7 @@ use super::sim::{Adaptation, Integration, Load, Measurement, Rebuilt, TorqueComm
 use super::{Drive, DriveBuilder};
 use crate::design::{DesignPoint, Strategy};
 use crate::profile::{
-    design_feedforward, design_scheduled_feedforward, FeedforwardStrategy, Interpolation, ProgressFn, SpeedBlend,
+    design_feedforward_with, design_scheduled_feedforward, FeedforwardStrategy, Interpolation, ProgressFn, SpeedBlend,
 };
 use crate::{ControlError, Result};
 
@@ -374,7 +374,7 @@ impl DriveFile {
 }
 
 /// The feedforward a drive file asks for, designed on `estimate` by the public functions code uses
-/// too ([`design_feedforward`], [`design_scheduled_feedforward`]): one table for a torque `Phi² h(x)`,
+/// too ([`crate::profile::design_feedforward`], [`design_scheduled_feedforward`]): one table for a torque `Phi² h(x)`,
 /// a leveled feedforward otherwise.
 fn build_feedforward(
     f: &FeedforwardFile,
@@ -392,7 +392,16 @@ fn build_feedforward(
                 samples: *samples,
                 bus_voltage_v: Some(bus_voltage_v.unwrap_or(bus)),
             };
-            design_feedforward(estimate, Strategy::from_cli_name(strategy)?, &point, *interpolation, progress)
+            // Through the profile cache: a sweep or a map designs each profile once.
+            let designer = |s: Strategy, p: &DesignPoint| super::design_cached(estimate, s, p);
+            design_feedforward_with(
+                estimate,
+                Strategy::from_cli_name(strategy)?,
+                &point,
+                *interpolation,
+                progress,
+                &designer,
+            )
         }
         FeedforwardFile::Scheduled { torque, speeds, samples, bus_voltage_v, interpolation, blend } => {
             let bus = bus_voltage_v.unwrap_or(bus);

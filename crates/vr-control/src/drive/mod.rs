@@ -5,6 +5,8 @@
 
 pub mod angles;
 #[cfg(feature = "std")]
+mod cache;
+#[cfg(feature = "std")]
 mod file;
 mod loops;
 mod outer;
@@ -18,6 +20,11 @@ mod units;
 mod validate;
 
 pub use angles::{AngleFeedforward, AngleTable, Angles};
+#[cfg(feature = "std")]
+pub use cache::{
+    clear_profile_cache, design_cached, profile_cache_counts, profile_key, set_profile_store, ProfileStore,
+    MAX_CACHED_PROFILES,
+};
 #[cfg(feature = "std")]
 pub use file::{
     parse_drive_file, AdaptationFile, DriveFile, EstimateFile, FeedforwardFile, InnerLoopFile, InverterFile,
@@ -88,7 +95,7 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
     /// | `start_position` | 0 |
     /// | `measurement` | [`Measurement::default`]: no noise, no quantization |
     /// | `computation_delay` | off |
-    /// | `integration` | `Integration::Rk4` |
+    /// | `integration` | `Integration::Segments` |
     /// | `adaptation` | none |
     /// | `max_steps` | [`MAX_STEPS`] |
     pub fn new(plant: Motor<M>) -> Self {
@@ -105,7 +112,7 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
             start_position: 0.0,
             measurement: Measurement::default(),
             computation_delay: false,
-            integration: Integration::Rk4,
+            integration: Integration::Segments,
             adaptation: None,
             invalid: None,
             max_steps: MAX_STEPS,
@@ -163,7 +170,7 @@ impl<M: MagneticModel + Clone> DriveBuilder<M> {
     }
     /// The torque command (open, or velocity or position loop).
     pub fn torque_command(mut self, c: TorqueCommand) -> Self {
-        if let Err(e) = validate::torque_command(&c) {
+        if let Err(e) = validate::torque_command(&c, validate::torque_bound(&self.plant)) {
             self.invalid.get_or_insert(e);
         }
         self.outer = c.into_outer();

@@ -14,7 +14,7 @@ use vr_core::{
     SpeedMode,
 };
 
-use super::loops::{LoopInput, PhaseCommand};
+use super::loops::{Bridge, LoopInput, PhaseCommand};
 use super::sim::{Drive, Integration, Load, SimSummary, TorqueCommand, Trace, MAX_TRACE_ROWS};
 use super::validate;
 use crate::profile::current_set_points;
@@ -92,12 +92,18 @@ enum Fast {
 impl Fast {
     /// The fast path for this drive at constant speed `w` from `x`, if there is one.
     fn new<M: MagneticModel>(d: &Drive<M>, mode: SpeedMode, x: f64, w: f64) -> Option<Fast> {
-        if !(matches!(d.integration, Integration::Rk4) && mode == SpeedMode::Constant) {
+        if !(matches!(d.integration, Integration::Rk4 | Integration::Segments) && mode == SpeedMode::Constant) {
             return None;
         }
         let (mag, layout, r) = (d.plant.magnetics(), d.plant.layout(), d.plant.resistance_ohm());
         match (mag.as_separable(), mag.as_tabulated()) {
-            (Some(m), _) => ConstantSpeedRk4::new(m, layout, r, x, w, d.step_s).map(Fast::Separable),
+            (Some(m), _) => ConstantSpeedRk4::new(m, layout, r, x, w, d.step_s).map(|mut f| {
+                // The default path's Simpson sums take each step's midpoint from the kernel.
+                if matches!(d.integration, Integration::Segments) {
+                    f.keep_midpoints();
+                }
+                Fast::Separable(f)
+            }),
             (None, Some(m)) => Some(Fast::Tabulated(ConstantSpeedTabulated::new(m, layout, r, x, w))),
             _ => None,
         }
@@ -106,6 +112,14 @@ impl Fast {
         match self {
             Fast::Separable(f) => f.position(),
             Fast::Tabulated(f) => f.position(),
+        }
+    }
+    /// Currents and torque at the midpoint of the step before the last, if the kernel keeps it.
+    #[inline]
+    fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
+        match self {
+            Fast::Separable(f) => f.previous_midpoint(flux, current),
+            Fast::Tabulated(_) => None,
         }
     }
     fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64 {
@@ -198,9 +212,22 @@ struct Stats {
     /// Range of the torque's distance from the band of the last three periods' commands.
     dev_min: f64,
     dev_max: f64,
-    /// `(h, Σ v i at start, r Σ i², T w)` of the last substep.
-    prev: Option<(f64, f64, f64, f64)>,
+    /// The last substep's start, closed by the next one's (the trapezoidal rule).
+    prev: Option<Prev>,
     steps: usize,
+}
+
+/// What the trapezoidal sums need of a substep's start: its length, `r Σ i²`, `T w`, `T`, the
+/// speed, and whether it is in the statistics window.
+#[derive(Clone, Copy)]
+struct Prev {
+    h: f64,
+    x: f64,
+    cu: f64,
+    mech: f64,
+    torque: f64,
+    speed: f64,
+    in_stats: bool,
 }
 
 struct RunState {
@@ -242,6 +269,22 @@ struct RunState {
     seg_cmd: Vec<f64>,
     held: Vec<f64>,
     flux_start: Vec<f64>,
+    /// `Integration::Segments`: the longest step the flux dynamics allow (s), and the plant's tooth
+    /// period (the longest step at a speed is a 256th of it over the speed).
+    h_flux: f64,
+    tooth_period: f64,
+    /// The figures by Simpson's rule, at each step's midpoint (`Integration::Segments`, whose steps
+    /// are long), and what the midpoint needs: the last step's start and the held voltage.
+    simpson: bool,
+    prev_flux: Vec<f64>,
+    prev_current: Vec<f64>,
+    prev_voltage: Vec<f64>,
+    mid_flux: Vec<f64>,
+    mid_current: Vec<f64>,
+    /// The largest torque a command may ask ([`validate::torque_bound`]).
+    torque_bound: f64,
+    /// The bridge cannot drive a current below zero (a demagnetizing phase stops at zero flux).
+    half_bridge: bool,
     /// The plant's currents and torque at `y` (the next sample).
     sample_current: Vec<f64>,
     sample_torque: f64,
@@ -265,6 +308,42 @@ struct RunState {
     k_stats: usize,
     wall: Instant,
     failed: Option<ControlError>,
+}
+
+impl Stats {
+    /// Close the substep `pv` with the values at its end: the energy audit's losses and work over the
+    /// whole run, the means over the statistics window, by the trapezoidal rule, or by Simpson's
+    /// with `mid = (r Σ i², T, w)` at the step's midpoint (the input is summed exactly at each step:
+    /// `end_of_step`). The midpoint's torque counts among the ripple's samples.
+    #[inline]
+    fn close(
+        &mut self,
+        pv: &Prev,
+        cu_end: f64,
+        mech_end: f64,
+        torque_end: f64,
+        speed_end: f64,
+        mid: Option<(f64, f64, f64)>,
+    ) {
+        let h = pv.h;
+        // The weights of the ends and of the midpoint.
+        let (we, wm, (cu_mid, t_mid, w_mid)) = match mid {
+            Some(m) => (h / 6.0, 4.0 * h / 6.0, m),
+            None => (0.5 * h, 0.0, (0.0, 0.0, 0.0)),
+        };
+        self.e_cu += we * (pv.cu + cu_end) + wm * cu_mid;
+        self.e_mech += we * (pv.mech + mech_end) + wm * t_mid * w_mid;
+        if pv.in_stats {
+            self.tsum += we * (pv.torque + torque_end) + wm * t_mid;
+            self.wsum += we * (pv.speed + speed_end) + wm * w_mid;
+            self.lsum += we * (pv.cu + cu_end) + wm * cu_mid;
+            self.span += h;
+            if mid.is_some() {
+                self.tmin = self.tmin.min(t_mid);
+                self.tmax = self.tmax.max(t_mid);
+            }
+        }
+    }
 }
 
 impl<M: MagneticModel> Drive<M> {
@@ -316,7 +395,7 @@ impl RunState {
         y[..p].copy_from_slice(&flux_ref);
         let fast = Fast::new(d, mode, y[p + 1], y[p]);
         let dp = match d.integration {
-            Integration::Rk4 => None,
+            Integration::Rk4 | Integration::Segments => None,
             Integration::Adaptive { rtol, atol } => {
                 Some(DormandPrince::new(p + 2, AdaptiveOptions { rtol, atol, h_max: d.step_s, ..Default::default() }))
             }
@@ -367,6 +446,16 @@ impl RunState {
             seg_cmd: vec![0.0; p],
             held: vec![0.0; p],
             flux_start: vec![0.0; p],
+            h_flux: flux_step_bound(&d.plant),
+            tooth_period: d.plant.period(),
+            half_bridge: d.inverter.bridge == Bridge::AsymmetricHalfBridge,
+            torque_bound: validate::torque_bound(&d.plant),
+            simpson: matches!(d.integration, Integration::Segments),
+            prev_flux: vec![0.0; p],
+            prev_current: vec![0.0; p],
+            prev_voltage: vec![0.0; p],
+            mid_flux: vec![0.0; p],
+            mid_current: vec![0.0; p],
             sample_current,
             sample_torque,
             current_limit: d.plant.current_limit_a().unwrap_or(f64::INFINITY),
@@ -411,6 +500,106 @@ fn expected_torque_ripple<M: MagneticModel>(d: &Drive<M>, x: f64, flux: &[f64]) 
         }
     }
     total
+}
+
+/// The longest `Integration::Segments` step the flux dynamics allow: a 20th of the shortest
+/// electrical time constant `1 / (r dI/dPhi)`, over positions and fluxes up to the flux limit.
+fn flux_step_bound<M: MagneticModel>(plant: &Motor<M>) -> f64 {
+    let (mag, r, lim) = (plant.magnetics(), plant.resistance_ohm(), plant.flux_limit_wb());
+    let mut most = 0.0f64;
+    for k in 0..64 {
+        let x = plant.period() * k as f64 / 64.0;
+        for f in [0.0, 0.25, 0.5, 0.75, 1.0] {
+            let g = mag.dcurrent_dflux(x, f * lim);
+            if g.is_finite() {
+                most = most.max(g.abs());
+            }
+        }
+    }
+    if most * r > 0.0 {
+        1.0 / (20.0 * r * most)
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// A step's midpoint from its ends (fluxes, currents, the voltage held over it): the flux by the
+/// cubic Hermite interpolant, `Phi(h/2) = (Phi_0 + Phi_1) / 2 + h (Phi'_0 - Phi'_1) / 8` with
+/// `Phi' = v - r i` (fourth-order, as RK4), a phase stopped at zero flux within the step on its
+/// straight line clipped at zero.
+struct Midpoint<'a> {
+    h: f64,
+    x: f64,
+    flux0: &'a [f64],
+    current0: &'a [f64],
+    voltage: &'a [f64],
+    flux1: &'a [f64],
+    current1: &'a [f64],
+}
+
+impl Midpoint<'_> {
+    /// `(r Σ i², T)` at the midpoint; its fluxes and currents into `flux`, `current`. With `fast`,
+    /// the step's kernel gives the model at its midpoint (it evaluated it for its own stages).
+    #[inline]
+    fn eval<M: MagneticModel>(
+        &self,
+        plant: &Motor<M>,
+        fast: Option<&Fast>,
+        r: f64,
+        flux: &mut [f64],
+        current: &mut [f64],
+    ) -> (f64, f64) {
+        for (j, f) in flux.iter_mut().enumerate() {
+            let (f0, f1, v) = (self.flux0[j], self.flux1[j], self.voltage[j]);
+            let (d0, d1) = (v - r * self.current0[j], v - r * self.current1[j]);
+            *f = if v < 0.0 && f0 > 0.0 && f1 == 0.0 {
+                (f0 + 0.5 * self.h * d0).max(0.0)
+            } else {
+                0.5 * (f0 + f1) + 0.125 * self.h * (d0 - d1)
+            };
+        }
+        let t = match fast.and_then(|f| f.previous_midpoint(flux, current)) {
+            Some(t) => t,
+            None => plant.currents_and_torque(self.x, flux, current),
+        };
+        (r * current.iter().map(|i| i * i).sum::<f64>(), t)
+    }
+}
+
+/// The end of a step of `h` under the held voltages `applied`, from the fluxes `start` and currents
+/// `current` to `flux`: returns the electrical input `∫ Σ v_j i_j` over it and what the step's
+/// trapezoidal `∫ r Σ i²` counted beyond a current's end (below).
+///
+/// The input is exact for the integrated trajectory: the voltage is held, so by (1)
+/// `∫ v_j i_j = v_j ∫ i_j = v_j (v_j h - ΔPhi_j) / r`. A half-bridge phase driven down through
+/// zero flux is set to zero flux at the end of the step, which is exact too: its diodes stopped it
+/// at zero (`i(x, 0) = 0`, and at zero current the bridge applies nothing, so it stays there), and
+/// the phases' flux equations are uncoupled, so this holds whatever the step's length. It crossed
+/// zero at about `t_c = h Phi_0 / (Phi_0 - Phi_1)` (linear in between): its input is `v i_0 t_c / 2`,
+/// and `(h - t_c) r i_0² / 2` is what the trapezoidal copper sum, which held `i_0` over the whole
+/// step, counted beyond.
+#[inline]
+fn end_of_step(
+    half_bridge: bool,
+    applied: &[f64],
+    start: &[f64],
+    current: &[f64],
+    flux: &mut [f64],
+    h: f64,
+    r: f64,
+) -> (f64, f64) {
+    let (mut e_in, mut cu_over) = (0.0, 0.0);
+    for (((f, &f0), &v), &i0) in flux.iter_mut().zip(start).zip(applied).zip(current) {
+        if half_bridge && v < 0.0 && f0 > 0.0 && *f < 0.0 {
+            let t_c = h * f0 / (f0 - *f);
+            e_in += 0.5 * v * i0 * t_c;
+            cu_over += 0.5 * (h - t_c) * r * i0 * i0;
+            *f = 0.0;
+        } else if v != 0.0 {
+            e_in += v * (v * h - (*f - f0)) / r;
+        }
+    }
+    (e_in, cu_over)
 }
 
 /// The speed mode and inertia scale of a load; a held speed is written into `y`.
@@ -469,7 +658,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
     /// A new torque command from the next period on (an open command, or a velocity or position
     /// loop, starting afresh; its times are times of the run).
     pub fn set_torque_command(&mut self, c: TorqueCommand) -> Result<()> {
-        validate::torque_command(&c)?;
+        validate::torque_command(&c, self.s.torque_bound)?;
         self.drive.borrow_mut().outer = c.into_outer();
         Ok(())
     }
@@ -800,15 +989,20 @@ impl RunState {
         let c = s.recent_commands;
         let (band_lo, band_hi) = (c[0].min(c[1]).min(c[2]), c[0].max(c[1]).max(c[2]));
         let y = &mut s.y;
+        let h_most = if y[p] != 0.0 { s.h_flux.min(s.tooth_period / (256.0 * y[p].abs())) } else { s.h_flux };
         for e in 0..s.edges.len() - 1 {
             let (sa, sb) = (s.edges[e], s.edges[e + 1]);
             if sb - sa <= 1e-15 {
                 continue;
             }
             let mid = 0.5 * (sa + sb);
-            // RK4: substeps of at most step_s; adaptive: the whole segment, its own steps inside.
-            let n =
-                if s.dp.is_some() { 1 } else { (-math::floor_fast(-((sb - sa) / d.step_s - 1e-9))).max(1.0) as usize };
+            // RK4: substeps of at most step_s; adaptive: the whole segment, its own steps inside;
+            // segments: the whole segment unless the motor's dynamics ask for shorter steps.
+            let n = match d.integration {
+                Integration::Adaptive { .. } => 1,
+                Integration::Rk4 => (-math::floor_fast(-((sb - sa) / d.step_s - 1e-9))).max(1.0) as usize,
+                Integration::Segments => (-math::floor_fast(-((sb - sa) / h_most - 1e-9))).max(1.0) as usize,
+            };
             let h = (sb - sa) / n as f64;
             let h_share = h / period;
             // The inverter's command of each phase over this segment.
@@ -821,8 +1015,8 @@ impl RunState {
                 // The fused path (constant speed) steps here already: currents, inverter and RK4 in
                 // one; the flux at the start is kept for the trace.
                 let fused = s.fast.is_some();
-                if fused && s.trace.is_some() {
-                    s.flux_start.copy_from_slice(&y[..p]);
+                for (f0, f) in s.flux_start.iter_mut().zip(&y[..p]) {
+                    *f0 = *f;
                 }
                 let torque = match s.fast.as_mut() {
                     Some(f) => {
@@ -836,13 +1030,21 @@ impl RunState {
                 // against the current at both of its ends.
                 let cu_now = r * s.current.iter().map(|i| i * i).sum::<f64>();
                 let mech_now = torque * y[p];
-                if let Some((hp, vi_start, cu_start, mech_start)) = st.prev {
-                    let last = if fused { &s.held } else { &s.applied };
-                    let vi_end: f64 = last.iter().zip(&s.current).map(|(v, i)| v * i).sum();
-                    st.e_in += 0.5 * (vi_start + vi_end) * hp;
-                    st.e_in_abs += 0.5 * (vi_start + vi_end).abs() * hp;
-                    st.e_cu += 0.5 * (cu_start + cu_now) * hp;
-                    st.e_mech += 0.5 * (mech_start + mech_now) * hp;
+                if let Some(pv) = st.prev {
+                    let mid = s.simpson.then(|| {
+                        let m = Midpoint {
+                            h: pv.h,
+                            x: 0.5 * (pv.x + x),
+                            flux0: &s.prev_flux,
+                            current0: &s.prev_current,
+                            voltage: &s.prev_voltage,
+                            flux1: &s.flux_start,
+                            current1: &s.current,
+                        };
+                        let (cu, t) = m.eval(&d.plant, s.fast.as_ref(), r, &mut s.mid_flux, &mut s.mid_current);
+                        (cu, t, 0.5 * (pv.speed + y[p]))
+                    });
+                    st.close(&pv, cu_now, mech_now, torque, y[p], mid);
                 }
                 for j in 0..p {
                     if !fused {
@@ -861,10 +1063,6 @@ impl RunState {
                     let dev = torque - torque.clamp(band_lo, band_hi);
                     st.dev_min = st.dev_min.min(dev);
                     st.dev_max = st.dev_max.max(dev);
-                    st.tsum += torque * h;
-                    st.wsum += y[p] * h;
-                    st.lsum += cu_now * h;
-                    st.span += h;
                     st.ipk = s.current.iter().fold(st.ipk, |m, i| m.max(i.abs()));
                     st.vpk = s.applied.iter().fold(st.vpk, |m, v| m.max(v.abs()));
                 }
@@ -886,10 +1084,20 @@ impl RunState {
                         }
                     }
                 }
-                st.prev = Some((h, s.applied.iter().zip(&s.current).map(|(v, i)| v * i).sum(), cu_now, mech_now));
+                if s.simpson {
+                    s.prev_flux.copy_from_slice(&s.flux_start);
+                    s.prev_current.copy_from_slice(&s.current);
+                    s.prev_voltage.copy_from_slice(&s.applied);
+                }
+                st.prev = Some(Prev { h, x, cu: cu_now, mech: mech_now, torque, speed: y[p], in_stats });
                 st.steps += 1;
                 if let Some(f) = s.fast.as_ref() {
                     y[p + 1] = f.position();
+                    let (e_in, cu_over) =
+                        end_of_step(s.half_bridge, &s.applied, &s.flux_start, &s.current, &mut y[..p], h, r);
+                    st.e_in += e_in;
+                    st.e_in_abs += e_in.abs();
+                    st.e_cu -= cu_over;
                     continue;
                 }
                 ode.voltages_v.copy_from_slice(&s.applied);
@@ -908,6 +1116,11 @@ impl RunState {
                     None if s.inertia_scale != 1.0 => s.rk.step(&scaled, t, y, h),
                     None => s.rk.step(&*ode, t, y, h),
                 }
+                let (e_in, cu_over) =
+                    end_of_step(s.half_bridge, &s.applied, &s.flux_start, &s.current, &mut y[..p], h, r);
+                st.e_in += e_in;
+                st.e_in_abs += e_in.abs();
+                st.e_cu -= cu_over;
             }
         }
         s.stats = st;
@@ -917,14 +1130,25 @@ impl RunState {
     fn summary<M: MagneticModel>(&self, d: &Drive<M>) -> SimSummary {
         let (s, p) = (self, self.p);
         let mut st = s.stats;
-        // Close the audit with the last substep.
-        if let Some((hp, vi_start, cu_start, mech_start)) = st.prev {
+        // Close the sums with the last substep.
+        if let Some(pv) = st.prev {
             let r = d.plant.resistance_ohm();
-            let vi_end: f64 = s.applied.iter().zip(&s.sample_current).map(|(v, i)| v * i).sum();
-            st.e_in += 0.5 * (vi_start + vi_end) * hp;
-            st.e_in_abs += 0.5 * (vi_start + vi_end).abs() * hp;
-            st.e_cu += 0.5 * (cu_start + r * s.sample_current.iter().map(|i| i * i).sum::<f64>()) * hp;
-            st.e_mech += 0.5 * (mech_start + s.sample_torque * s.y[p]) * hp;
+            let cu_end = r * s.sample_current.iter().map(|i| i * i).sum::<f64>();
+            let mid = s.simpson.then(|| {
+                let m = Midpoint {
+                    h: pv.h,
+                    x: 0.5 * (pv.x + s.y[p + 1]),
+                    flux0: &s.prev_flux,
+                    current0: &s.prev_current,
+                    voltage: &s.prev_voltage,
+                    flux1: &s.y[..p],
+                    current1: &s.sample_current,
+                };
+                let (mut f, mut i) = (vec![0.0; p], vec![0.0; p]);
+                let (cu, t) = m.eval(&d.plant, None, r, &mut f, &mut i);
+                (cu, t, 0.5 * (pv.speed + s.y[p]))
+            });
+            st.close(&pv, cu_end, s.sample_torque * s.y[p], s.sample_torque, s.y[p], mid);
         }
         let dw = d.plant.magnetic_energy(s.y[p + 1], &s.y[..p]) - s.w0;
         let energy_residual_percent = 100.0 * (st.e_in - (st.e_cu + dw + st.e_mech)).abs() / st.e_in_abs.max(1e-300);
@@ -952,11 +1176,14 @@ impl RunState {
                 pct(s.clamped)
             ));
         }
+        let off = 100.0 * (mean - command_mean).abs() / command_mean.abs();
         if command_mean != 0.0 && (mean - command_mean).abs() > 0.01 * command_mean.abs() {
-            warnings.push(format!(
-                "mean torque {mean:.4} is {:.1} % off the mean command {command_mean:.4}",
-                100.0 * (mean - command_mean).abs() / command_mean.abs()
-            ));
+            // Every number a message prints is finite (an overflowing ratio is said in words).
+            warnings.push(if off.is_finite() {
+                format!("mean torque {mean:.4} is {off:.1} % off the mean command {command_mean:.4}")
+            } else {
+                format!("mean torque {mean:.4} is far off the mean command {command_mean:.4e}")
+            });
         }
         if s.over_limit > 0 || st.ipk_all > current_limit * (1.0 + 1e-9) {
             warnings.push(format!(
