@@ -110,3 +110,41 @@ fn a_torque_command_beyond_any_motor_torque_is_refused_by_name() {
         assert!(!w.contains("inf") && !w.contains("NaN"), "{w}");
     }
 }
+
+/// The summary's `rms_current_a` (each phase's RMS current over the statistics window, the largest
+/// over the phases) against the trace's own currents summed by the trapezoidal rule here, on the
+/// best loop at 1 µs; and the default integration gives the same figure.
+#[test]
+fn the_rms_current_is_that_of_the_traces_currents() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs/rs1410-best.ron");
+    let mut f = vr_drive::tables::read_drive_file(&path).unwrap();
+    f.integration = Integration::Rk4;
+    f.step_s = 1e-6;
+    f.duration_s = 0.02;
+    let mut d = vr_drive::tables::build_drive(&path, f).unwrap();
+    let t_stats = {
+        let r = d.start(None).unwrap();
+        (r.planned_periods() / 4) as f64 * r.period_s()
+    };
+    let (s, trace) = d.run(Some(1)).unwrap();
+    let trace = trace.unwrap();
+    let t: Vec<f64> = trace.column("time_s").unwrap().collect();
+    let rms = (0..3)
+        .map(|j| {
+            let i: Vec<f64> = trace.column(&format!("current_{j}")).unwrap().collect();
+            let (mut sum, mut span) = (0.0, 0.0);
+            for k in 1..t.len() {
+                if t[k - 1] >= t_stats - 1e-12 {
+                    let h = t[k] - t[k - 1];
+                    sum += 0.5 * h * (i[k - 1] * i[k - 1] + i[k] * i[k]);
+                    span += h;
+                }
+            }
+            (sum / span).sqrt()
+        })
+        .fold(0.0, f64::max);
+    assert!(rms > 1.0, "{rms}");
+    assert!((s.rms_current_a - rms).abs() < 2e-3 * rms, "summary {} A against the trace's {rms} A", s.rms_current_a);
+    let fast = run("examples/configs/rs1410-best.ron", Integration::Segments, None, 0.02);
+    assert!((fast.rms_current_a - s.rms_current_a).abs() < 1e-4 * rms, "{} vs {}", fast.rms_current_a, s.rms_current_a);
+}

@@ -281,6 +281,10 @@ struct RunState {
     prev_voltage: Vec<f64>,
     mid_flux: Vec<f64>,
     mid_current: Vec<f64>,
+    /// Each phase's `∫ i² dt` over the statistics window (A² s), and its `i²` at the last substep's
+    /// end (the RMS current's trapezoidal, or Simpson's, sum).
+    isq: Vec<f64>,
+    prev_i2: Vec<f64>,
     /// The largest torque a command may ask ([`validate::torque_bound`]).
     torque_bound: f64,
     /// The bridge cannot drive a current below zero (a demagnetizing phase stops at zero flux).
@@ -456,6 +460,8 @@ impl RunState {
             prev_voltage: vec![0.0; p],
             mid_flux: vec![0.0; p],
             mid_current: vec![0.0; p],
+            isq: vec![0.0; p],
+            prev_i2: vec![0.0; p],
             sample_current,
             sample_torque,
             current_limit: d.plant.current_limit_a().unwrap_or(f64::INFINITY),
@@ -953,6 +959,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         s.clamped = 0;
         s.over_limit = 0;
         s.changes.fill(0);
+        s.isq.fill(0.0);
         s.ripple_expected = 0.0;
         s.max_pos_err = 0.0;
         s.w0 = d.plant.magnetic_energy(s.y[p + 1], &s.y[..p]);
@@ -1045,6 +1052,16 @@ impl RunState {
                         (cu, t, 0.5 * (pv.speed + y[p]))
                     });
                     st.close(&pv, cu_now, mech_now, torque, y[p], mid);
+                    if pv.in_stats {
+                        let (we, wm) = if mid.is_some() { (pv.h / 6.0, 4.0 * pv.h / 6.0) } else { (0.5 * pv.h, 0.0) };
+                        for j in 0..p {
+                            let m2 = if mid.is_some() { s.mid_current[j] * s.mid_current[j] } else { 0.0 };
+                            s.isq[j] += we * (s.prev_i2[j] + s.current[j] * s.current[j]) + wm * m2;
+                        }
+                    }
+                }
+                for (i2, i) in s.prev_i2.iter_mut().zip(&s.current) {
+                    *i2 = i * i;
                 }
                 for j in 0..p {
                     if !fused {
@@ -1130,6 +1147,7 @@ impl RunState {
     fn summary<M: MagneticModel>(&self, d: &Drive<M>) -> SimSummary {
         let (s, p) = (self, self.p);
         let mut st = s.stats;
+        let mut isq = s.isq.clone();
         // Close the sums with the last substep.
         if let Some(pv) = st.prev {
             let r = d.plant.resistance_ohm();
@@ -1149,7 +1167,15 @@ impl RunState {
                 (cu, t, 0.5 * (pv.speed + s.y[p]))
             });
             st.close(&pv, cu_end, s.sample_torque * s.y[p], s.sample_torque, s.y[p], mid);
+            if pv.in_stats {
+                for (j, i) in s.sample_current.iter().enumerate() {
+                    isq[j] += 0.5 * pv.h * (s.prev_i2[j] + i * i);
+                }
+            }
         }
+        // The RMS current of the phase that carries the most (the contract's `rms_current_a`).
+        let rms_current_a =
+            if st.span > 0.0 { isq.iter().map(|v| (v.max(0.0) / st.span).sqrt()).fold(0.0, f64::max) } else { 0.0 };
         let dw = d.plant.magnetic_energy(s.y[p + 1], &s.y[..p]) - s.w0;
         let energy_residual_percent = 100.0 * (st.e_in - (st.e_cu + dw + st.e_mech)).abs() / st.e_in_abs.max(1e-300);
         let span = st.span;
@@ -1228,6 +1254,7 @@ impl RunState {
             torque_ripple_about_command_pp: about_command,
             max_switching_hz: s.changes.iter().map(|c| *c as f64 / 2.0 / span.max(1e-300)).fold(0.0, f64::max),
             copper_loss_w: st.lsum / span.max(1e-300),
+            rms_current_a,
             peak_current_a: st.ipk,
             peak_voltage_v: st.vpk,
             steps: st.steps,

@@ -273,6 +273,8 @@ pub struct SimSummary {
     pub max_switching_hz: f64,
     /// Mean `r Σ i²` (W).
     pub copper_loss_w: f64,
+    /// Each phase's RMS current over the statistics window, the largest over the phases (A).
+    pub rms_current_a: f64,
     /// Largest phase current (A).
     pub peak_current_a: f64,
     /// Largest applied voltage (V).
