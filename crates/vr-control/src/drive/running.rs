@@ -1006,10 +1006,24 @@ impl RunState {
             // RK4: substeps of at most step_s; adaptive: the whole segment, its own steps inside;
             // segments: the whole segment unless the motor's dynamics ask for shorter steps.
             let n = match d.integration {
-                Integration::Adaptive { .. } => 1,
-                Integration::Rk4 => (-math::floor_fast(-((sb - sa) / d.step_s - 1e-9))).max(1.0) as usize,
-                Integration::Segments => (-math::floor_fast(-((sb - sa) / h_most - 1e-9))).max(1.0) as usize,
+                Integration::Adaptive { .. } => 1.0,
+                Integration::Rk4 => (-math::floor_fast(-((sb - sa) / d.step_s - 1e-9))).max(1.0),
+                Integration::Segments => (-math::floor_fast(-((sb - sa) / h_most - 1e-9))).max(1.0),
             };
+            // A speed so high that the rotor's steps exceed the run's whole budget (or not a number):
+            // an error, never a loop without end.
+            if !(st.steps as f64 + n <= d.max_steps as f64) {
+                return Err(ControlError::out_of_range(
+                    "speed",
+                    y[p],
+                    format!(
+                        "a speed whose integration steps fit the drive's max_steps ({}): at this speed one PWM \
+                         segment alone takes {n:.3e} steps (1/256 of a tooth period each)",
+                        d.max_steps
+                    ),
+                ));
+            }
+            let n = n as usize;
             let h = (sb - sa) / n as f64;
             let h_share = h / period;
             // The inverter's command of each phase over this segment.
