@@ -177,7 +177,7 @@ pub fn min_bus_voltage<M: MagneticModel>(
     // and the last of 200 gain about 1 % of the peak on the 8/6 flux map (13.94 V after 40, 13.80 V
     // after 200): 40 of them, and the note below says what is left.
     let bus_options = SlpOptions { max_iterations: options.max_iterations.min(BUS_ITERATIONS), ..*options };
-    let run = slp(motor, &grid, start.clone(), torque, Peak::Bus { speed }, &bus_options, true, 0.01 * lim);
+    let run = slp(motor, &grid, start.clone(), torque, Peak::Bus { speed }, &bus_options, 0.01 * lim);
     let mut phi = if bus_peak(&run.phi) <= bus_peak(&start) { run.phi } else { start };
     let mut notes = voltage.notes.clone();
     if let Some(why) = run.short {

@@ -15,8 +15,10 @@
 //!   what puts the profile in the low-loss family (about 1.8 times the copper optimum on the
 //!   RS-1410) rather than wherever the LP's vertices lead.
 //! - On each finer grid (four times, or twice, the previous), the coarse optimum is interpolated in
-//!   `Phi²` and refined by LPs in `y = Phi²`, where the torque is exact and only the slope is
-//!   linearized: two or three LPs suffice.
+//!   `Phi²` and refined by sequential convex steps ([`scp`]: the slopes exact in `y = Phi²`, the
+//!   torque rows linearized), then bisected on the peak ([`descend`]).
+//! - The separable model skips all of it: its minimum peak is one convex problem
+//!   ([`min_peak_convex`]), global.
 
 use vr_core::{MagneticModel, Motor};
 
@@ -113,23 +115,81 @@ const STALL_WINDOW: usize = 25;
 const SCP_STALL_WINDOW: usize = 5;
 const SCP_STALL: f64 = 1e-3;
 
-/// Sequential LP on `peak` from the feasible `phi` (exact torque), in the fluxes (`squared` false:
-/// the torque linearized) or in `y = Phi²` (the slopes linearized). Never fails once started: when
-/// an LP cannot be solved or the iterations run out, the best feasible profile so far is returned
-/// with the reason and the gap the last LP still predicted.
-#[allow(clippy::too_many_arguments)]
+/// Sequential LP on `peak` from the feasible `phi` (exact torque): for the back-EMF peak in the
+/// fluxes (the torque linearized), for the bus peak in `y = Phi²` (the slopes and the ohmic drop
+/// linearized). Never fails once started: when an LP cannot be solved or the iterations run out, the
+/// best feasible profile so far is returned with the reason and the gap the last LP still predicted.
 pub(crate) fn slp<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    phi: Vec<f64>,
+    torque: f64,
+    peak: Peak,
+    options: &SlpOptions,
+    trust: f64,
+) -> Slp {
+    let n = grid.n;
+    let step = |phi: &[f64], trust: f64| {
+        let lin = grid.linearize(phi);
+        let lp = match peak {
+            Peak::BackEmf => build_lp(grid, &lin, phi, torque, trust),
+            Peak::Bus { speed } => build_lp_bus(motor, grid, &lin, phi, torque, trust, speed),
+        };
+        let x = lp.solve()?;
+        let cand = match peak {
+            Peak::BackEmf => x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, *c)).collect(),
+            Peak::Bus { .. } => x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, c * c).sqrt()).collect(),
+        };
+        Ok(Some((cand, x[n])))
+    };
+    let stall = (STALL_WINDOW, options.tolerance);
+    descent(motor, grid, phi, torque, peak, options, trust, stall, ["LP", "LPs", "the last LP"], step)
+}
+
+/// Sequential convex programming on the back-EMF peak from the feasible `phi` (exact torque): each
+/// step is [`min_peak_convex`], where the slope bounds are exact and only the torque rows are
+/// linearized (about the iterate, in `Phi²`), inside a trust region; its solution is projected onto
+/// the exact torque and accepted when the true peak falls. For the separable model one step from
+/// anywhere is the global minimum; for any other model the steps are long where the torque is
+/// nearly linear in `Phi²`, which is most of a profile. Never fails once started, like [`slp`].
+pub(crate) fn scp<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    phi: Vec<f64>,
+    torque: f64,
+    options: &SlpOptions,
+    trust: f64,
+) -> Slp {
+    let lim = grid.flux_limit;
+    let step =
+        |phi: &[f64], trust: f64| min_peak_convex(grid, phi, torque, Some(trust), peak_difference(phi).max(1e-6 * lim));
+    // Each step is a whole convex problem: five of them that gain less than 0.1 % of the peak
+    // together are a crawl along a curved constraint, which the bisection after it finishes.
+    let stall = (SCP_STALL_WINDOW, SCP_STALL);
+    let names = ["convex step", "convex steps", "the last"];
+    descent(motor, grid, phi, torque, Peak::BackEmf, options, trust, stall, names, step)
+}
+
+/// The trust-region loop of [`slp`] and [`scp`]: `step(phi, trust)` solves the local problem about
+/// `phi` (its candidate fluxes and the peak it predicts; `Ok(None)` when it finds no solution), the
+/// candidate is projected onto the exact torque and accepted when the true `peak` falls, the region
+/// grows after a success and shrinks after a failure. It stops when the region is negligible, the
+/// peak has moved less than `stall.1` (relative) over `stall.0` steps, or the step predicts no
+/// further descent; `names` (one step, several, the last one) word the note of a loop cut short.
+#[allow(clippy::too_many_arguments)]
+fn descent<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
     mut phi: Vec<f64>,
     torque: f64,
     peak: Peak,
     options: &SlpOptions,
-    squared: bool,
     mut trust: f64,
+    stall: (usize, f64),
+    names: [&str; 3],
+    step: impl Fn(&[f64], f64) -> std::result::Result<Option<(Vec<f64>, f64)>, String>,
 ) -> Slp {
     let lim = grid.flux_limit;
-    let n = grid.n;
     let mut best = peak.of(motor, grid, &phi);
     let mut history = vec![best];
     let mut last_predicted = f64::NAN;
@@ -137,37 +197,27 @@ pub(crate) fn slp<M: MagneticModel>(
         if trust < options.min_trust * lim {
             return Slp { phi, short: None }; // no step, however small, improves the peak
         }
-        if it >= STALL_WINDOW && history[it - STALL_WINDOW] - best <= options.tolerance * best {
+        if it >= stall.0 && history[it - stall.0] - best <= stall.1 * best {
             return Slp { phi, short: None }; // the peak no longer moves
         }
-        let lin = grid.linearize(&phi);
-        let lp = match (peak, squared) {
-            (Peak::BackEmf, false) => build_lp(grid, &lin, &phi, torque, trust),
-            (Peak::BackEmf, true) => build_lp_squared(grid, &lin, &phi, torque, trust),
-            (Peak::Bus { speed }, _) => build_lp_bus(motor, grid, &lin, &phi, torque, trust, speed),
-        };
-        let x = match lp.solve() {
-            Ok(x) => x,
-            // A linearized LP can be badly scaled far from its optimum: a smaller region.
-            Err(_) if trust > 1e3 * options.min_trust * lim => {
+        let (mut cand, model) = match step(&phi, trust) {
+            Ok(Some(sol)) => sol,
+            // A linearized problem can be badly scaled far from its optimum: a smaller region.
+            Ok(None) | Err(_) if trust > 1e3 * options.min_trust * lim => {
                 trust *= 0.25;
                 history.push(best);
                 continue;
             }
+            Ok(None) => return Slp { phi, short: None },
             Err(reason) => {
-                return Slp { phi, short: Some(format!("its LP could not be solved ({reason})")) };
+                return Slp { phi, short: Some(format!("its {} could not be solved ({reason})", names[0])) };
             }
         };
-        let predicted = best - x[n];
+        let predicted = best - model;
         last_predicted = predicted / best;
         if predicted <= options.tolerance * best {
-            return Slp { phi, short: None }; // the linear model sees no further descent
+            return Slp { phi, short: None }; // the local model sees no further descent
         }
-        let mut cand: Vec<f64> = if squared || matches!(peak, Peak::Bus { .. }) {
-            x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, c * c).sqrt()).collect()
-        } else {
-            x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, *c)).collect()
-        };
         if !grid.project(&mut cand, torque) {
             trust *= 0.25;
             history.push(best);
@@ -183,66 +233,8 @@ pub(crate) fn slp<M: MagneticModel>(
         trust = next_trust(trust, ratio, lim);
     }
     let short = format!(
-        "it stopped after {} LPs with the last LP still predicting {:.2e} of the peak (tolerance {:.1e})",
-        options.max_iterations, last_predicted, options.tolerance
-    );
-    Slp { phi, short: Some(short) }
-}
-
-/// Sequential convex programming on the back-EMF peak from the feasible `phi` (exact torque): each
-/// step is [`min_peak_convex`], where the slope bounds are exact and only the torque rows are
-/// linearized (about the iterate, in `Phi²`), inside a trust region; its solution is projected onto
-/// the exact torque and accepted when the true peak falls. For the separable model one step from
-/// anywhere is the global minimum; for any other model the steps are long where the torque is
-/// nearly linear in `Phi²`, which is most of a profile. Never fails once started, like [`slp`].
-pub(crate) fn scp(grid: &Grid, mut phi: Vec<f64>, torque: f64, options: &SlpOptions, mut trust: f64) -> Slp {
-    let lim = grid.flux_limit;
-    let mut best = peak_difference(&phi);
-    let mut history = vec![best];
-    let mut last_predicted = f64::NAN;
-    for it in 0..options.max_iterations {
-        if trust < options.min_trust * lim {
-            return Slp { phi, short: None };
-        }
-        // Each step is a whole convex problem: five of them that gain less than 0.1 % of the peak
-        // together are a crawl along a curved constraint, which the bisection after it finishes.
-        if it >= SCP_STALL_WINDOW && history[it - SCP_STALL_WINDOW] - best <= SCP_STALL * best {
-            return Slp { phi, short: None };
-        }
-        let scale = best.max(1e-6 * lim);
-        let (cand, e_model) = match min_peak_convex(grid, &phi, torque, Some(trust), scale) {
-            Ok(Some(sol)) => sol,
-            Ok(None) | Err(_) if trust > 1e3 * options.min_trust * lim => {
-                trust *= 0.25;
-                history.push(best);
-                continue;
-            }
-            Ok(None) => return Slp { phi, short: None },
-            Err(reason) => return Slp { phi, short: Some(format!("its convex step could not be solved ({reason})")) },
-        };
-        let predicted = best - e_model;
-        last_predicted = predicted / best;
-        if predicted <= options.tolerance * best {
-            return Slp { phi, short: None };
-        }
-        let mut cand = cand;
-        if !grid.project(&mut cand, torque) {
-            trust *= 0.25;
-            history.push(best);
-            continue;
-        }
-        let e = peak_difference(&cand);
-        let ratio = (best - e) / predicted;
-        if ratio > 0.0 {
-            phi = cand;
-            best = e;
-        }
-        history.push(best);
-        trust = next_trust(trust, ratio, lim);
-    }
-    let short = format!(
-        "it stopped after {} convex steps with the last still predicting {:.2e} of the peak (tolerance {:.1e})",
-        options.max_iterations, last_predicted, options.tolerance
+        "it stopped after {} {} with {} still predicting {:.2e} of the peak (tolerance {:.1e})",
+        options.max_iterations, names[1], names[2], last_predicted, options.tolerance
     );
     Slp { phi, short: Some(short) }
 }
@@ -349,14 +341,14 @@ fn min_voltage_on<M: MagneticModel>(
         None => (feasible_start(motor, grid, torque)?, options.initial_trust * lim),
     };
     let mut run = if squared {
-        scp(grid, start, torque, options, trust)
+        scp(motor, grid, start, torque, options, trust)
     } else {
-        slp(motor, grid, start, torque, Peak::BackEmf, options, false, trust)
+        slp(motor, grid, start, torque, Peak::BackEmf, options, trust)
     };
     if let Some(classics) = baselines {
         if let Some(c) = classics.iter().min_by(|a, b| central_difference(a).total_cmp(&central_difference(b))) {
             if central_difference(c) < central_difference(&run.phi) {
-                let again = scp(grid, c.clone(), torque, options, 0.01 * lim);
+                let again = scp(motor, grid, c.clone(), torque, options, 0.01 * lim);
                 let best = if central_difference(&again.phi) <= central_difference(c) {
                     again
                 } else {
@@ -533,7 +525,7 @@ fn flux_in_squared(grid: &Grid, phi: &[f64]) -> (Vec<f64>, Vec<f64>) {
     (slope, offset)
 }
 
-/// The torque rows (34b) in `y` and the trust-region box, shared by the LPs in `y`.
+/// The torque rows (34b) in `y` and the trust-region box of the bus LP.
 fn squared_rows(grid: &Grid, lin: &[(f64, f64)], phi: &[f64], torque: f64, trust: f64, lp: &mut Problem) {
     for g in 0..grid.k {
         let (row, rhs) = grid.torque_row_squared(lin, phi, g, torque);
@@ -547,25 +539,6 @@ fn squared_rows(grid: &Grid, lin: &[(f64, f64)], phi: &[f64], torque: f64, trust
         lp.le(vec![(k, 1.0)], (y + width).min(cap * cap));
         lp.le(vec![(k, -1.0)], -(y - width).max(0.0));
     }
-}
-
-/// The LP about `phi` in the squared fluxes `y = Phi²`: variables `[y_0..y_{N-1}, E]`. The torque
-/// (34b) is exact there for the separable model (linear in `y`), linearized for any other; the
-/// slopes (36) are linearized, `Phi ≈ Phi_k + (y - Phi_k²) / (2 Phi_k)`; the trust region is
-/// `|Phi_k| * trust` wide in `y`-units times two, the same width in flux to first order.
-pub(crate) fn build_lp_squared(grid: &Grid, lin: &[(f64, f64)], phi: &[f64], torque: f64, trust: f64) -> Problem {
-    let n = grid.n;
-    let mut lp = Problem::new(n + 1);
-    squared_rows(grid, lin, phi, torque, trust, &mut lp);
-    let (slope, offset) = flux_in_squared(grid, phi);
-    for k in 0..n {
-        let a = (k + 1) % n;
-        let c = 2.0 * (offset[a] - offset[k]);
-        lp.le(vec![(a, 2.0 * slope[a]), (k, -2.0 * slope[k]), (n, -1.0)], -c);
-        lp.le(vec![(a, -2.0 * slope[a]), (k, 2.0 * slope[k]), (n, -1.0)], c);
-    }
-    lp.q[n] = 1.0;
-    lp
 }
 
 /// The LP of the bus peak ([`Peak::Bus`]) about `phi`, in `y = Phi²`: variables `[y_0..y_{N-1}, V]`,
@@ -633,7 +606,6 @@ mod tests {
         for (lp, what) in [
             (build_lp(&grid, &ls, &start, 170.0, 0.1 * lim), "flux LP at the start"),
             (build_lp(&grid, &ln, &near, 170.0, 0.01 * lim), "flux LP near the optimum"),
-            (build_lp_squared(&grid, &ln, &near, 170.0, 0.01 * lim), "squared-flux LP near the optimum"),
             (build_lp_bus(&motor, &grid, &ln, &near, 170.0, 0.01 * lim, 6.0), "bus LP near the optimum"),
         ] {
             let ipm = lp.objective(&lp.solve().unwrap());
@@ -658,7 +630,7 @@ mod tests {
             let mut starts = vec![feasible_start(&motor, &grid, torque).unwrap()];
             starts.extend(super::super::classic::candidates(&motor, &grid, torque).into_iter().step_by(37));
             for start in starts {
-                let run = slp(&motor, &grid, start, torque, Peak::BackEmf, &o, false, 0.1 * grid.flux_limit);
+                let run = slp(&motor, &grid, start, torque, Peak::BackEmf, &o, 0.1 * grid.flux_limit);
                 assert!(
                     peak_difference(&run.phi) >= e * (1.0 - 1e-6),
                     "SLP {} below the convex {e}",
@@ -680,7 +652,7 @@ mod tests {
         let grid = Grid::new(&motor, 170.0, 1.0, 60).unwrap();
         let o = SlpOptions { max_iterations: 2, ..SlpOptions::default() };
         let start = feasible_start(&motor, &grid, 170.0).unwrap();
-        let run = slp(&motor, &grid, start, 170.0, Peak::BackEmf, &o, false, 0.1 * grid.flux_limit);
+        let run = slp(&motor, &grid, start, 170.0, Peak::BackEmf, &o, 0.1 * grid.flux_limit);
         let why = run.short.unwrap_or_default();
         assert!(why.contains("stopped after 2 LPs"), "{why}");
         let mut p = run.phi.clone();
