@@ -167,28 +167,8 @@ fn plot_efficiency(
         } else {
             (emin - 0.5, emin + 0.5)
         };
-        let mut cb = ChartBuilder::on(&bar)
-            .caption("efficiency (%)", ("sans-serif", 13))
-            .margin_top(40)
-            .margin_bottom(40)
-            .margin_right(8)
-            .y_label_area_size(52)
-            .build_cartesian_2d(0.0..1.0, b0..b1)
-            .map_err(|e| anyhow!("plot: {e}"))?;
-        cb.configure_mesh()
-            .disable_x_mesh()
-            .disable_x_axis()
-            .disable_y_mesh()
-            .y_labels(5)
-            .draw()
-            .map_err(|e| anyhow!("plot: {e}"))?;
-        let steps = 64;
         // Least efficient red, most blue.
-        cb.draw_series((0..steps).map(|k| {
-            let (f0, f1) = (k as f64 / steps as f64, (k + 1) as f64 / steps as f64);
-            Rectangle::new([(0.0, b0 + f0 * (b1 - b0)), (1.0, b0 + f1 * (b1 - b0))], heat(1.0 - f0).filled())
-        }))
-        .map_err(|e| anyhow!("plot: {e}"))?;
+        colour_bar(&bar, "efficiency (%)", (b0, b1), |f| heat(1.0 - f))?;
         let mut chart = ChartBuilder::on(&area)
             .caption(
                 format!(
@@ -340,6 +320,37 @@ pub fn run(a: &MapArgs) -> Result<()> {
 }
 
 /// The heatmap's colour for a fraction `f` of the loss range: blue (least) to red (most).
+/// A vertical colour bar over `range` on `area`, its colour at each fraction `f` of the range.
+fn colour_bar(
+    area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+    caption: &str,
+    (b0, b1): (f64, f64),
+    colour: impl Fn(f64) -> RGBAColor,
+) -> Result<()> {
+    let mut cb = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 13))
+        .margin_top(40)
+        .margin_bottom(40)
+        .margin_right(8)
+        .y_label_area_size(52)
+        .build_cartesian_2d(0.0..1.0, b0..b1)
+        .map_err(|e| anyhow!("plot: {e}"))?;
+    cb.configure_mesh()
+        .disable_x_mesh()
+        .disable_x_axis()
+        .disable_y_mesh()
+        .y_labels(5)
+        .draw()
+        .map_err(|e| anyhow!("plot: {e}"))?;
+    let steps = 64;
+    cb.draw_series((0..steps).map(|k| {
+        let (f0, f1) = (k as f64 / steps as f64, (k + 1) as f64 / steps as f64);
+        Rectangle::new([(0.0, b0 + f0 * (b1 - b0)), (1.0, b0 + f1 * (b1 - b0))], colour(f0).filled())
+    }))
+    .map_err(|e| anyhow!("plot: {e}"))?;
+    Ok(())
+}
+
 fn heat(f: f64) -> RGBAColor {
     HSLColor(0.66 - 0.66 * f.clamp(0.0, 1.0), 0.8, 0.5).to_rgba()
 }
@@ -376,27 +387,7 @@ fn plot(
             // The colour bar: the loss range of the feasible points, in W.
             if lmin <= lmax {
                 let (b0, b1) = if lmax > lmin { (lmin, lmax) } else { (lmin - 0.5, lmin + 0.5) };
-                let mut cb = ChartBuilder::on(&bar)
-                    .caption("loss (W)", ("sans-serif", 13))
-                    .margin_top(40)
-                    .margin_bottom(40)
-                    .margin_right(8)
-                    .y_label_area_size(52)
-                    .build_cartesian_2d(0.0..1.0, b0..b1)
-                    .map_err(|e| anyhow!("plot: {e}"))?;
-                cb.configure_mesh()
-                    .disable_x_mesh()
-                    .disable_x_axis()
-                    .disable_y_mesh()
-                    .y_labels(5)
-                    .draw()
-                    .map_err(|e| anyhow!("plot: {e}"))?;
-                let steps = 64;
-                cb.draw_series((0..steps).map(|k| {
-                    let (f0, f1) = (k as f64 / steps as f64, (k + 1) as f64 / steps as f64);
-                    Rectangle::new([(0.0, b0 + f0 * (b1 - b0)), (1.0, b0 + f1 * (b1 - b0))], heat(f0).filled())
-                }))
-                .map_err(|e| anyhow!("plot: {e}"))?;
+                colour_bar(&bar, "loss (W)", (b0, b1), heat)?;
             }
             let mut chart = ChartBuilder::on(&area)
                 .caption(
