@@ -281,10 +281,9 @@ struct RunState {
     prev_voltage: Vec<f64>,
     mid_flux: Vec<f64>,
     mid_current: Vec<f64>,
-    /// Each phase's `∫ i² dt` over the statistics window (A² s), and its `i²` at the last substep's
-    /// end (the RMS current's trapezoidal, or Simpson's, sum).
+    /// Each phase's `∫ i² dt` over the statistics window (A² s): the RMS current's trapezoidal, or
+    /// Simpson's, sum with the currents at the last substep's end (`prev_current`).
     isq: Vec<f64>,
-    prev_i2: Vec<f64>,
     /// The largest torque a command may ask ([`validate::torque_bound`]).
     torque_bound: f64,
     /// The bridge cannot drive a current below zero (a demagnetizing phase stops at zero flux).
@@ -461,7 +460,6 @@ impl RunState {
             mid_flux: vec![0.0; p],
             mid_current: vec![0.0; p],
             isq: vec![0.0; p],
-            prev_i2: vec![0.0; p],
             sample_current,
             sample_torque,
             current_limit: d.plant.current_limit_a().unwrap_or(f64::INFINITY),
@@ -1070,12 +1068,10 @@ impl RunState {
                         let (we, wm) = if mid.is_some() { (pv.h / 6.0, 4.0 * pv.h / 6.0) } else { (0.5 * pv.h, 0.0) };
                         for j in 0..p {
                             let m2 = if mid.is_some() { s.mid_current[j] * s.mid_current[j] } else { 0.0 };
-                            s.isq[j] += we * (s.prev_i2[j] + s.current[j] * s.current[j]) + wm * m2;
+                            let i0 = s.prev_current[j];
+                            s.isq[j] += we * (i0 * i0 + s.current[j] * s.current[j]) + wm * m2;
                         }
                     }
-                }
-                for (i2, i) in s.prev_i2.iter_mut().zip(&s.current) {
-                    *i2 = i * i;
                 }
                 for j in 0..p {
                     if !fused {
@@ -1115,9 +1111,10 @@ impl RunState {
                         }
                     }
                 }
+                // The currents always (the RMS sum), the flux and voltage for Simpson's midpoint.
+                s.prev_current.copy_from_slice(&s.current);
                 if s.simpson {
                     s.prev_flux.copy_from_slice(&s.flux_start);
-                    s.prev_current.copy_from_slice(&s.current);
                     s.prev_voltage.copy_from_slice(&s.applied);
                 }
                 st.prev = Some(Prev { h, x, cu: cu_now, mech: mech_now, torque, speed: y[p], in_stats });
@@ -1183,7 +1180,7 @@ impl RunState {
             st.close(&pv, cu_end, s.sample_torque * s.y[p], s.sample_torque, s.y[p], mid);
             if pv.in_stats {
                 for (j, i) in s.sample_current.iter().enumerate() {
-                    isq[j] += 0.5 * pv.h * (s.prev_i2[j] + i * i);
+                    isq[j] += 0.5 * pv.h * (s.prev_current[j] * s.prev_current[j] + i * i);
                 }
             }
         }
