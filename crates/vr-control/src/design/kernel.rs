@@ -157,8 +157,8 @@ impl<M: MagneticModel> GeneralKernel<'_, M> {
     /// safeguarded by bisection; `scale` is the torque the tolerance is relative to.
     fn invert(&self, n: usize, tau: f64, mut lo: f64, mut hi: f64, phi: f64, scale: f64) -> f64 {
         let (m, x) = (self.motor.magnetics(), self.x[n]);
-        let cap = hi.max(1e-300);
-        let capacity = scale;
+        // The bracket's upper end sets the flux tolerance and the difference step.
+        let top = hi.max(1e-300);
         let mut phi = if phi >= lo && phi <= hi { phi } else { 0.5 * (lo + hi) };
         for _ in 0..100 {
             let t = m.torque(x, phi) - tau;
@@ -167,10 +167,10 @@ impl<M: MagneticModel> GeneralKernel<'_, M> {
             } else {
                 lo = phi;
             }
-            if t.abs() <= 1e-13 * capacity || hi - lo <= 1e-15 * cap {
+            if t.abs() <= 1e-13 * scale || hi - lo <= 1e-15 * top {
                 return phi;
             }
-            let d = 1e-7 * cap;
+            let d = 1e-7 * top;
             let slope = (m.torque(x, phi + d) - m.torque(x, phi - d)) / (2.0 * d);
             let mut next = phi - t / slope;
             if !(next > lo && next < hi) {
