@@ -6,7 +6,9 @@
 //!
 //! Each profile is one text file `DIR/<32 hex digits>.profile`, the hash of the design's inputs
 //! (motor, strategy, design point, options, crate version), written to a temporary name and
-//! renamed, so concurrent runs never read half a file. The store is keyed by the inputs, not by the
+//! renamed, so concurrent runs never read half a file. A design that found the bus too low (after
+//! trying every candidate: as slow as a design) is kept as `DIR/<hash>.error`, so that a map made
+//! again does not design its infeasible corner again. The store is keyed by the inputs, not by the
 //! design code: clear the directory after changing that code. A file that does not parse is ignored
 //! (designed again and rewritten).
 //!
@@ -20,6 +22,12 @@
 //! store.save("0123", &p);
 //! assert_eq!(store.load("0123"), Some(p));
 //! assert_eq!(store.load("4567"), None);
+//! // The bus too low at a point: kept, its numbers exact; other errors are not.
+//! let e = vr_drive::control::ControlError::BusTooLow { bus_voltage_v: 300.0, speed: 6.5, needed_v: 0.1 + 0.2 };
+//! store.save_error("89ab", &e);
+//! assert_eq!(store.load_error("89ab").map(|e| e.to_string()), Some(e.to_string()));
+//! store.save_error("cdef", &vr_drive::control::ControlError::out_of_range("samples", 7, "a multiple of 3"));
+//! assert!(store.load_error("cdef").is_none());
 //! std::fs::remove_dir_all(&dir).unwrap();
 //! ```
 
@@ -27,7 +35,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use vr_control::drive::ProfileStore;
-use vr_control::SampledProfile;
+use vr_control::{ControlError, SampledProfile};
 
 /// The first line of a stored profile.
 const MAGIC: &str = "vr-drive profile cache 1";
@@ -48,7 +56,20 @@ impl DiskStore {
     fn path(&self, key: &str) -> PathBuf {
         self.dir.join(format!("{key}.profile"))
     }
+    fn error_path(&self, key: &str) -> PathBuf {
+        self.dir.join(format!("{key}.error"))
+    }
+    /// Write `text` to `path` through a temporary name (a concurrent reader never sees half of it).
+    fn write(&self, key: &str, path: &Path, text: &str) {
+        let tmp = self.dir.join(format!("{key}.{}.tmp", std::process::id()));
+        if std::fs::write(&tmp, text).is_ok() && std::fs::rename(&tmp, path).is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+    }
 }
+
+/// The first line of a stored design error.
+const ERROR_MAGIC: &str = "vr-drive design error 1";
 
 fn one_line(s: &str) -> String {
     s.replace(['\n', '\r'], " ")
@@ -100,9 +121,22 @@ impl ProfileStore for DiskStore {
         read_profile(key, &text)
     }
     fn save(&self, key: &str, profile: &SampledProfile) {
-        let tmp = self.dir.join(format!("{key}.{}.tmp", std::process::id()));
-        if std::fs::write(&tmp, write_profile(key, profile)).is_ok() && std::fs::rename(&tmp, self.path(key)).is_err() {
-            let _ = std::fs::remove_file(&tmp);
+        self.write(key, &self.path(key), &write_profile(key, profile));
+    }
+    /// A stored [`ControlError::BusTooLow`] (`DIR/<key>.error`: its three numbers, exact).
+    fn load_error(&self, key: &str) -> Option<ControlError> {
+        let text = std::fs::read_to_string(self.error_path(key)).ok()?;
+        let mut l = text.lines();
+        if l.next()? != ERROR_MAGIC || l.next()? != key || l.next()? != "BusTooLow" {
+            return None;
+        }
+        let mut num = || l.next()?.parse::<f64>().ok();
+        Some(ControlError::BusTooLow { bus_voltage_v: num()?, speed: num()?, needed_v: num()? })
+    }
+    fn save_error(&self, key: &str, error: &ControlError) {
+        if let ControlError::BusTooLow { bus_voltage_v, speed, needed_v } = error {
+            let text = format!("{ERROR_MAGIC}\n{key}\nBusTooLow\n{bus_voltage_v}\n{speed}\n{needed_v}\n");
+            self.write(key, &self.error_path(key), &text);
         }
     }
 }

@@ -1,13 +1,40 @@
 //! Operating maps: at each torque and speed, whether a strategy delivers the torque ripple-free under
-//! the bus voltage and the flux limit, with its loss, peak voltage and peak current. Points run in
-//! parallel (rayon).
+//! the bus voltage and the flux limit, with its loss, peak voltage and peak current; and, with a
+//! drive file, the closed loop's ripple and switching at each feasible point.
+//!
+//! What a map shares, all of it exact (each cell is what `vrd profile --json` and `vrd simulate
+//! --speed W --torque T --json` give at that point; `tests/it/map.rs` checks sampled cells):
+//!
+//! - **One design per torque for the strategies whose profile does not depend on the speed.**
+//!   Min-copper (eqs. 21-25) and the classic shapes take no speed at all; min-voltage (eqs. 29-36)
+//!   minimizes `max |dPhi/dx|`, which the speed only scales (its `design_speed` is a label). Their
+//!   profile and its jump check are made once per torque; each speed only evaluates the figures
+//!   ([`ProfileFigures::of`]). Speed-scheduled and min-bus-voltage, whose constraint `|w dPhi/dx +
+//!   r i| <= V` mixes speed and ohmic drop, are designed at every point: no scaling maps one speed's
+//!   optimum onto another's.
+//! - **Every design through the profile cache** ([`vr_control::drive::design_cached`]): within one
+//!   process each design is made once, and with a disk store (`--profile-cache DIR`) a map made
+//!   again designs nothing.
+//! - **Only what is printed**: the text table (the highest feasible speed at each torque) needs each
+//!   torque's points from the top speed down to the first feasible one ([`frontier`]), not the
+//!   whole map ([`compute`]).
+//! - **One closed loop per operating point** ([`closed_loops`]): the run depends on the torque and
+//!   speed only, so a point feasible for several strategies runs once; the runs go in lanes across
+//!   cores, each lane building the drive once and running it again at each of its points.
+//!
+//! Points run in parallel (rayon).
+
+use std::collections::HashMap;
+use std::path::Path;
 
 use rayon::prelude::*;
 use serde::Serialize;
-use vr_control::design::{DesignPoint, Strategy};
+use vr_control::design::{has_jump, DesignPoint, Strategy};
+use vr_control::drive::{design_cached, Drive, DriveFile, Load, SimSummary, TorqueCommand};
+use vr_control::SampledProfile;
 use vr_core::{Magnetics, Motor};
 
-use crate::figures::design_with_figures;
+use crate::figures::ProfileFigures;
 
 /// One point of a map.
 #[derive(Debug, Clone, Serialize)]
@@ -59,10 +86,31 @@ pub fn parse_range(name: &str, s: &str) -> Result<Vec<f64>, String> {
     Ok((0..n).map(|k| if n == 1 { a } else { a + (b - a) * k as f64 / (n - 1) as f64 }).collect())
 }
 
-/// One point: design the strategy at `torque` and `speed`, check it against the bus. Its figures
-/// are those of `vrd profile --json` at the same point ([`crate::figures`]).
-pub fn point_of(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, bus: f64, samples: usize) -> MapPoint {
-    let mut p = MapPoint {
+/// Whether `s` designs the same profile at every speed: min-copper and the classic shapes take no
+/// speed, min-voltage's speed only scales its reported peak ([`vr_control::design::min_voltage`]).
+pub fn speed_free(s: Strategy) -> bool {
+    matches!(s, Strategy::MinCopper | Strategy::MinVoltage | Strategy::Classic(_))
+}
+
+/// A design and its jump check ([`has_jump`]), through the profile cache.
+type Designed = vr_control::Result<(SampledProfile, bool)>;
+
+/// The design of `s` at `point` and its jump check, through the profile cache; a speed-free
+/// strategy ([`speed_free`]) is designed at speed zero without a bus (its cache key then serves
+/// every speed and bus) and its profile labelled with the point's speed.
+fn designed(motor: &Motor<Magnetics>, s: Strategy, point: &DesignPoint) -> Designed {
+    let at = if speed_free(s) { DesignPoint { speed: 0.0, bus_voltage_v: None, ..*point } } else { *point };
+    let mut profile = design_cached(motor, s, &at)?;
+    let jump = has_jump(motor, s, &at, &profile)?;
+    if s == Strategy::MinVoltage {
+        profile.design_speed = point.speed;
+    }
+    Ok((profile, jump))
+}
+
+/// A point of `s` at `torque` and `speed` with no figures yet.
+fn blank(s: Strategy, torque: f64, speed: f64) -> MapPoint {
+    MapPoint {
         strategy: s.cli_name().into(),
         torque,
         speed,
@@ -75,14 +123,17 @@ pub fn point_of(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, 
         peak_current_a: f64::NAN,
         closed_loop_ripple_pp_percent: None,
         closed_loop_switching_hz: None,
-    };
-    if torque <= 0.0 {
-        p.reason = "torque must be positive".into();
-        return p;
     }
-    let point = DesignPoint { torque, speed, samples, bus_voltage_v: Some(bus) };
-    match design_with_figures(motor, s, &point, Some(speed)) {
-        Ok((_, f)) => {
+}
+
+/// A map point of `s` at `torque` and `speed` from its design (or the design's error).
+fn point_from(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, bus: f64, design: &Designed) -> MapPoint {
+    let mut p = blank(s, torque, speed);
+    match design {
+        Ok((profile, jump)) => {
+            // The figures of `vrd profile --json` at this point (crate::figures), the design's time
+            // left out (a map does not show it).
+            let f = ProfileFigures::of(motor, profile, Some(speed), *jump, 0.0);
             p.mean_copper_loss_w = f.mean_copper_loss_w;
             p.peak_current_a = f.peak_current_a;
             p.peak_voltage_v = f.peak_voltage_v;
@@ -100,8 +151,64 @@ pub fn point_of(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, 
     p
 }
 
-/// Every point of `strategies x torques x speeds`, in parallel; `each` is called after each point
-/// (a progress bar, say).
+/// One point: design the strategy at `torque` and `speed` (through the profile cache), check it
+/// against the bus. Its figures are those of `vrd profile --json` at the same point
+/// ([`crate::figures`]).
+pub fn point_of(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, bus: f64, samples: usize) -> MapPoint {
+    point_at(motor, s, torque, speed, bus, samples, None)
+}
+
+/// [`point_of`], with the row's speed-free design already made.
+fn point_at(
+    motor: &Motor<Magnetics>,
+    s: Strategy,
+    torque: f64,
+    speed: f64,
+    bus: f64,
+    samples: usize,
+    row: Option<&Designed>,
+) -> MapPoint {
+    if torque <= 0.0 {
+        let mut p = blank(s, torque, speed);
+        p.reason = "torque must be positive".into();
+        return p;
+    }
+    let point = DesignPoint { torque, speed, samples, bus_voltage_v: Some(bus) };
+    match row {
+        Some(d) => {
+            let d = match d {
+                Ok((profile, jump)) => {
+                    let mut profile = profile.clone();
+                    if s == Strategy::MinVoltage {
+                        profile.design_speed = speed;
+                    }
+                    Ok((profile, *jump))
+                }
+                Err(e) => Err(e.clone()),
+            };
+            point_from(motor, s, torque, speed, bus, &d)
+        }
+        None => point_from(motor, s, torque, speed, bus, &designed(motor, s, &point)),
+    }
+}
+
+/// The design a speed-free row shares, `None` for a strategy designed at every point (or a torque
+/// that is not positive, which is refused at each point).
+fn row_design(motor: &Motor<Magnetics>, s: Strategy, torque: f64, bus: f64, samples: usize) -> Option<Designed> {
+    (speed_free(s) && torque > 0.0).then(|| {
+        let point = DesignPoint { torque, speed: 0.0, samples, bus_voltage_v: Some(bus) };
+        designed(motor, s, &point)
+    })
+}
+
+/// One unit of a map's work: a speed-free strategy's whole row (one design), or one point.
+enum Job {
+    Row(Strategy, f64),
+    Point(Strategy, f64, f64),
+}
+
+/// Every point of `strategies x torques x speeds` (in that order), in parallel; `each` is called
+/// after each point (a progress bar, say). Speed-free strategies are designed once per torque.
 pub fn compute(
     motor: &Motor<Magnetics>,
     strategies: &[Strategy],
@@ -111,19 +218,164 @@ pub fn compute(
     samples: usize,
     each: &(dyn Fn(&mut MapPoint) + Sync),
 ) -> Vec<MapPoint> {
-    let mut jobs: Vec<(Strategy, f64, f64)> = Vec::new();
+    let mut jobs = Vec::new();
     for s in strategies {
         for t in torques {
-            for w in speeds {
-                jobs.push((*s, *t, *w));
+            if speed_free(*s) {
+                jobs.push(Job::Row(*s, *t));
+            } else {
+                jobs.extend(speeds.iter().map(|w| Job::Point(*s, *t, *w)));
             }
         }
     }
-    jobs.par_iter()
-        .map(|&(s, t, w)| {
-            let mut p = point_of(motor, s, t, w, bus_voltage_v, samples);
-            each(&mut p);
-            p
+    let done = |mut p: MapPoint| {
+        each(&mut p);
+        p
+    };
+    let chunks: Vec<Vec<MapPoint>> = jobs
+        .par_iter()
+        .map(|job| match *job {
+            Job::Row(s, t) => {
+                let row = row_design(motor, s, t, bus_voltage_v, samples);
+                speeds.iter().map(|w| done(point_at(motor, s, t, *w, bus_voltage_v, samples, row.as_ref()))).collect()
+            }
+            Job::Point(s, t, w) => vec![done(point_at(motor, s, t, w, bus_voltage_v, samples, None))],
         })
+        .collect();
+    chunks.into_iter().flatten().collect()
+}
+
+/// The points the table of highest feasible speeds needs: for each strategy and torque, from the
+/// top speed down to the first feasible point (all of them where none is), in increasing speed,
+/// rows in the order of `strategies x torques`. The highest feasible speed at each torque is
+/// exactly that of the whole map ([`compute`]), at a fraction of its designs.
+pub fn frontier(
+    motor: &Motor<Magnetics>,
+    strategies: &[Strategy],
+    torques: &[f64],
+    speeds: &[f64],
+    bus_voltage_v: f64,
+    samples: usize,
+    each: &(dyn Fn(&mut MapPoint) + Sync),
+) -> Vec<MapPoint> {
+    let rows: Vec<(Strategy, f64)> = strategies.iter().flat_map(|s| torques.iter().map(move |t| (*s, *t))).collect();
+    let chunks: Vec<Vec<MapPoint>> = rows
+        .par_iter()
+        .map(|&(s, t)| {
+            let row = row_design(motor, s, t, bus_voltage_v, samples);
+            let mut out = Vec::new();
+            for w in speeds.iter().rev() {
+                let mut p = point_at(motor, s, t, *w, bus_voltage_v, samples, row.as_ref());
+                each(&mut p);
+                let feasible = p.feasible;
+                out.push(p);
+                if feasible {
+                    break;
+                }
+            }
+            out.reverse();
+            out
+        })
+        .collect();
+    chunks.into_iter().flatten().collect()
+}
+
+/// `file` at one operating point: its load held at `speed`, a constant torque command `torque`
+/// (what `vrd map --closed-loop` runs at each point, and `vrd simulate --speed W --torque T` on a
+/// constant-speed, constant-command file).
+pub fn drive_file_at(file: &DriveFile, torque: f64, speed: f64) -> DriveFile {
+    let mut f = file.clone();
+    f.load = Load::ConstantSpeed { speed };
+    f.torque_command = TorqueCommand::Constant(torque);
+    f
+}
+
+/// The closed loop of `file` (read from `path`: motor files are relative to it) at each `(torque,
+/// speed)` of `points`, in lanes across cores; `each` is called after each run. Each lane builds the
+/// drive once and runs it again at each of its points, the load and command set afresh: a run
+/// starts from the drive's parts alone (the inner loop is prepared afresh, the feedforward keeps no
+/// state), so the summary is the one a drive built for that point gives (`seconds` aside). A drive
+/// that adapts its controller's model during a run (`adaptation`) is built afresh at every point.
+pub fn closed_loops(
+    path: &Path,
+    file: &DriveFile,
+    points: &[(f64, f64)],
+    each: &(dyn Fn() + Sync),
+) -> Vec<Result<SimSummary, String>> {
+    let fresh = |t: f64, w: f64| crate::tables::build_drive(path, drive_file_at(file, t, w)).map_err(|e| e.to_string());
+    points
+        .par_iter()
+        .map_init(
+            || None::<Drive<Magnetics>>,
+            |lane, &(t, w)| {
+                let r = match lane.take() {
+                    Some(mut d) if reusable(&d, t) => {
+                        d.load = Load::ConstantSpeed { speed: w };
+                        d.outer = TorqueCommand::Constant(t).into_outer();
+                        let r = d.run(None).map(|(s, _)| s).map_err(|e| format!("{}: {e}", path.display()));
+                        *lane = Some(d);
+                        r
+                    }
+                    _ => fresh(t, w).and_then(|mut d| {
+                        let r = d.run(None).map(|(s, _)| s).map_err(|e| format!("{}: {e}", path.display()));
+                        if d.adaptation.is_none() {
+                            *lane = Some(d);
+                        }
+                        r
+                    }),
+                };
+                each();
+                r
+            },
+        )
         .collect()
+}
+
+/// Whether a built drive runs a constant command `torque` as a drive built for it would: no
+/// adaptation, and the command within the builder's bound (100 x the phases' peak torque; a
+/// command past it is refused by a fresh build, with its message).
+fn reusable(d: &Drive<Magnetics>, torque: f64) -> bool {
+    let peak = d.plant.peak_torque().0.abs() * d.plant.n_phases() as f64;
+    let bound = if peak.is_finite() && peak > 0.0 { 100.0 * peak } else { f64::MAX };
+    d.adaptation.is_none() && torque.is_finite() && torque.abs() <= bound
+}
+
+/// The distinct `(torque, speed)` of the feasible points of a map, in the order met: where its
+/// closed loops run (the run depends on the operating point only, not on the strategy).
+pub fn operating_points(points: &[MapPoint]) -> Vec<(f64, f64)> {
+    let mut seen = std::collections::HashSet::new();
+    points
+        .iter()
+        .filter(|p| p.feasible && seen.insert((p.torque.to_bits(), p.speed.to_bits())))
+        .map(|p| (p.torque, p.speed))
+        .collect()
+}
+
+/// Set each feasible point's closed-loop ripple and switching from `runs`, the closed loops at
+/// `ops` ([`operating_points`] of `points`); a run that failed leaves them `None`.
+pub fn set_closed_loops(points: &mut [MapPoint], ops: &[(f64, f64)], runs: &[Result<SimSummary, String>]) {
+    let index: HashMap<(u64, u64), usize> =
+        ops.iter().enumerate().map(|(k, (t, w))| ((t.to_bits(), w.to_bits()), k)).collect();
+    for p in points.iter_mut().filter(|p| p.feasible) {
+        if let Some(Ok(s)) = index.get(&(p.torque.to_bits(), p.speed.to_bits())).and_then(|&k| runs.get(k)) {
+            p.closed_loop_ripple_pp_percent = Some(s.torque_ripple_pp_percent);
+            p.closed_loop_switching_hz = Some(s.max_switching_hz);
+        }
+    }
+}
+
+/// Run `file`'s closed loop at every feasible point of `points`, once per distinct torque and speed
+/// ([`operating_points`], [`closed_loops`]), and set each point's closed-loop figures
+/// ([`set_closed_loops`]). Returns the operating points and their runs.
+#[allow(clippy::type_complexity)]
+pub fn add_closed_loops(
+    path: &Path,
+    file: &DriveFile,
+    points: &mut [MapPoint],
+    each: &(dyn Fn() + Sync),
+) -> (Vec<(f64, f64)>, Vec<Result<SimSummary, String>>) {
+    let ops = operating_points(points);
+    let runs = closed_loops(path, file, &ops, each);
+    set_closed_loops(points, &ops, &runs);
+    (ops, runs)
 }

@@ -7,7 +7,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
 use vr_drive::control::design::Strategy;
 use vr_drive::core::PhaseGeometry;
-use vr_drive::map::{compute, parse_range, MapPoint};
+use vr_drive::map::{closed_loops, compute, frontier, operating_points, parse_range, set_closed_loops, MapPoint};
 
 /// Options of `vrd map`.
 #[derive(clap::Args)]
@@ -250,26 +250,39 @@ pub fn run(a: &MapArgs) -> Result<()> {
         Some(p) => Some((p.clone(), crate::simulate::load_drive_file(p)?)),
         None => None,
     };
-    let bar = ProgressBar::new((strategies.len() * torques.len() * speeds.len()) as u64);
+    // The text table shows the highest feasible speed at each torque: the points from the top speed
+    // down to the first feasible one are all it needs; the CSV, JSON and plot show every point.
+    let whole = a.json || a.csv.is_some() || a.plot.is_some();
+    let bar = ProgressBar::new(if whole { points as u64 } else { 0 });
     bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} points {eta}")
+        ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let each = |p: &mut MapPoint| {
-        if let (true, Some((path, file))) = (p.feasible, &drive) {
-            let mut f = file.clone();
-            f.load = vr_drive::control::drive::Load::ConstantSpeed { speed: p.speed };
-            f.torque_command = vr_drive::control::drive::TorqueCommand::Constant(p.torque);
-            if let Ok(mut d) = crate::simulate::build(path, f) {
-                if let Ok((sum, _)) = d.run(None) {
-                    p.closed_loop_ripple_pp_percent = Some(sum.torque_ripple_pp_percent);
-                    p.closed_loop_switching_hz = Some(sum.max_switching_hz);
-                }
-            }
+    bar.set_message("points");
+    let each = |_: &mut MapPoint| {
+        if !whole {
+            bar.inc_length(1);
         }
         bar.inc(1);
     };
-    let points = compute(&motor, &strategies, &torques, &speeds, a.bus_voltage, a.samples, &each);
+    let mut points = if whole {
+        compute(&motor, &strategies, &torques, &speeds, a.bus_voltage, a.samples, &each)
+    } else {
+        frontier(&motor, &strategies, &torques, &speeds, a.bus_voltage, a.samples, &each)
+    };
+    if let Some((path, file)) = &drive {
+        let ops = operating_points(&points);
+        bar.set_position(0);
+        bar.set_length(ops.len() as u64);
+        bar.set_message("closed loops");
+        let runs = closed_loops(path, file, &ops, &|| bar.inc(1));
+        set_closed_loops(&mut points, &ops, &runs);
+        // One error for the runs that failed, not one per point.
+        if let Some(Err(e)) = runs.iter().find(|r| r.is_err()) {
+            let failed = runs.iter().filter(|r| r.is_err()).count();
+            eprintln!("warning: {failed} of {} closed loops failed (their figures are empty): {e}", runs.len());
+        }
+    }
     bar.finish_and_clear();
     if let Some(f) = &a.csv {
         let mut w = crate::output::csv_writer();
@@ -300,21 +313,44 @@ pub fn run(a: &MapArgs) -> Result<()> {
         print!(" {:>16}", s.cli_name());
     }
     println!();
+    // The feasible point of the highest speed, per torque and strategy.
+    let top = |t: f64, s: &Strategy| {
+        points
+            .iter()
+            .filter(|p| p.strategy == s.cli_name() && p.torque == t && p.feasible)
+            .max_by(|a, b| a.speed.total_cmp(&b.speed))
+    };
     for t in &torques {
         print!("{t:10.2}");
         for s in &strategies {
-            let best = points
-                .iter()
-                .filter(|p| p.strategy == s.cli_name() && p.torque == *t && p.feasible)
-                .map(|p| p.speed)
-                .fold(f64::NAN, f64::max);
-            if best.is_nan() {
-                print!(" {:>16}", "none");
-            } else {
-                print!(" {best:16.4}");
+            match top(*t, s) {
+                Some(p) => print!(" {:16.4}", p.speed),
+                None => print!(" {:>16}", "none"),
             }
         }
         println!();
+    }
+    if let Some(path) = &a.closed_loop {
+        println!("closed loop ({}) at that speed: torque ripple (% p-p) and max switching (kHz):", path.display());
+        print!("{:>10}", "torque");
+        for s in &strategies {
+            print!(" {:>16}", s.cli_name());
+        }
+        println!();
+        for t in &torques {
+            print!("{t:10.2}");
+            for s in &strategies {
+                let cell = match top(*t, s) {
+                    None => "none".to_string(),
+                    Some(p) => match (p.closed_loop_ripple_pp_percent, p.closed_loop_switching_hz) {
+                        (Some(r), Some(f)) => format!("{r:.2} {:.1}", f / 1e3),
+                        _ => "failed".to_string(),
+                    },
+                };
+                print!(" {cell:>16}");
+            }
+            println!();
+        }
     }
     Ok(())
 }

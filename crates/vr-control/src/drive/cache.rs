@@ -21,7 +21,7 @@ use vr_core::{MagneticModel, Motor};
 
 use crate::design::{design, DesignPoint, SlpOptions, Strategy};
 use crate::profile::SampledProfile;
-use crate::Result;
+use crate::{ControlError, Result};
 
 /// A place the cache keeps profiles beyond the process (a directory, say).
 pub trait ProfileStore: Send + Sync {
@@ -29,6 +29,18 @@ pub trait ProfileStore: Send + Sync {
     fn load(&self, key: &str) -> Option<SampledProfile>;
     /// Store `profile` under `key` (failures are the store's to ignore: the cache works without it).
     fn save(&self, key: &str, profile: &SampledProfile);
+    /// The design error stored under `key`, if any. Only [`ControlError::BusTooLow`] is kept (see
+    /// [`ProfileStore::save_error`]); none by default.
+    fn load_error(&self, key: &str) -> Option<ControlError> {
+        let _ = key;
+        None
+    }
+    /// Store the error a design of `key` ended in. The cache passes only
+    /// [`ControlError::BusTooLow`]: it is found after a whole design (every candidate tried), where
+    /// the other errors are found at once. Ignored by default.
+    fn save_error(&self, key: &str, error: &ControlError) {
+        let _ = (key, error);
+    }
 }
 
 /// Most profiles kept in memory (each a few kB); beyond it new designs are not kept.
@@ -152,16 +164,28 @@ pub fn design_cached<M: MagneticModel + Debug>(
         Err(_) => None,
     };
     let make = || -> Result<SampledProfile> {
-        if let Some(p) = store().read().ok().and_then(|g| g.as_ref().and_then(|s| s.load(&hex))) {
-            HITS.fetch_add(1, Ordering::Relaxed);
-            return Ok(p);
+        if let Ok(g) = store().read() {
+            if let Some(s) = g.as_ref() {
+                if let Some(p) = s.load(&hex) {
+                    HITS.fetch_add(1, Ordering::Relaxed);
+                    return Ok(p);
+                }
+                if let Some(e) = s.load_error(&hex) {
+                    HITS.fetch_add(1, Ordering::Relaxed);
+                    return Err(e);
+                }
+            }
         }
         DESIGNS.fetch_add(1, Ordering::Relaxed);
-        let p = design(motor, strategy, point)?;
+        let made = design(motor, strategy, point);
         if let Some(s) = store().read().ok().as_ref().and_then(|g| g.as_ref()) {
-            s.save(&hex, &p);
+            match &made {
+                Ok(p) => s.save(&hex, p),
+                Err(e @ ControlError::BusTooLow { .. }) => s.save_error(&hex, e),
+                Err(_) => {}
+            }
         }
-        Ok(p)
+        made
     };
     match slot {
         Some(slot) => {
