@@ -1,18 +1,148 @@
-//! A 21 x 21 operating map of the RS-1410 (minimum copper loss, 120 samples per design), both cores.
+//! Operating maps (`cargo bench --bench map`), side by side in one run:
+//!
+//! - a 21 x 21 map of the RS-1410, minimum copper loss, 120 samples per design, cold (the profile
+//!   cache cleared at each iteration), both cores;
+//! - issue 22's target: the 21 x 21 closed-loop map of the best loop (`vrd map
+//!   crates/vr-rs1410/rs1410.ron --strategy speed-scheduled --closed-loop
+//!   examples/configs/rs1410-best.ron --torque 20:200:21 --speed 0.5:6.5:21 --bus-voltage 300
+//!   --json`: every point designed and, where feasible, run for 0.05 s) against **one single run**
+//!   of that drive, as `benches/speed.rs` times it: in process, the drive file read, its profile
+//!   designed afresh (the profile cache cleared), built and run for 0.05 s, one core. The map is
+//!   timed with a warm disk profile cache (`--profile-cache`, made again: nothing to design),
+//!   criterion's figure; cold (every speed-scheduled design made) once, it takes a minute; and as
+//!   the text table needs it (`vrd map` without `--json`: the frontier points and their closed
+//!   loops), cold, once.
+//!
+//! After criterion's figures it prints each map's time in single runs, from pairs timed one after
+//! the other, and the closed loops' throughput in simulated seconds per wall second per core.
+
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use vr_drive::control::design::Strategy;
+use vr_drive::control::drive::{clear_profile_cache, set_profile_store, DriveFile};
+use vr_drive::core::{Magnetics, Motor};
+use vr_drive::map::MapPoint;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The best loop's drive file.
+fn best() -> (PathBuf, DriveFile) {
+    let path = root().join("examples/configs/rs1410-best.ron");
+    let file = vr_drive::tables::read_drive_file(&path).expect("drive file");
+    (path, file)
+}
+
+/// One single run of the best loop: the file read, its profile designed afresh, 0.05 s.
+fn single_run() -> f64 {
+    clear_profile_cache();
+    let (path, file) = best();
+    let mut d = vr_drive::tables::build_drive(&path, file).expect("drive");
+    d.run(None).expect("runs").0.torque_mean
+}
+
+/// What the map's closed loops did: runs, and the simulated seconds they cover.
+struct Loops {
+    runs: usize,
+    simulated_s: f64,
+}
+
+/// The 21 x 21 closed-loop map of the best loop, every point (`--json`) or the frontier (the text
+/// table); the memory cache cleared first (a fresh process), the disk store as set.
+fn map_21(motor: &Motor<Magnetics>, every: bool) -> (Vec<MapPoint>, Loops) {
+    clear_profile_cache();
+    let torques: Vec<f64> = (0..21).map(|k| 20.0 + 9.0 * k as f64).collect();
+    let speeds: Vec<f64> = (0..21).map(|k| 0.5 + 0.3 * k as f64).collect();
+    let s = [Strategy::SpeedScheduled];
+    let mut points = if every {
+        vr_drive::map::compute(motor, &s, &torques, &speeds, 300.0, 360, &|_| {})
+    } else {
+        vr_drive::map::frontier(motor, &s, &torques, &speeds, 300.0, 360, &|_| {})
+    };
+    let (path, file) = best();
+    let (_, runs) = vr_drive::map::add_closed_loops(&path, &file, &mut points, &|| {});
+    let ok = runs.iter().filter(|r| r.is_ok()).count();
+    (points, Loops { runs: ok, simulated_s: ok as f64 * file.duration_s })
+}
+
+/// Back the profile cache with a disk store in `dir` (`None`: no store).
+fn disk(dir: Option<&Path>) {
+    set_profile_store(None);
+    if let Some(d) = dir {
+        vr_drive::cache::use_disk_store(Some(d)).expect("disk store");
+    }
+}
 
 fn bench(c: &mut Criterion) {
     let motor = vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON).expect("motor");
-    let torques: Vec<f64> = (0..21).map(|k| 10.0 + 9.0 * k as f64).collect();
-    let speeds: Vec<f64> = (0..21).map(|k| 0.4 * k as f64).collect();
     let mut g = c.benchmark_group("map");
     g.sample_size(10);
+    let torques: Vec<f64> = (0..21).map(|k| 10.0 + 9.0 * k as f64).collect();
+    let speeds: Vec<f64> = (0..21).map(|k| 0.4 * k as f64).collect();
     g.bench_function("21 x 21 map, min-copper, 120 samples", |b| {
-        b.iter(|| vr_drive::map::compute(&motor, &[Strategy::MinCopper], &torques, &speeds, 300.0, 120, &|_| {}))
+        b.iter(|| {
+            clear_profile_cache();
+            vr_drive::map::compute(&motor, &[Strategy::MinCopper], &torques, &speeds, 300.0, 120, &|_| {})
+        })
     });
+    g.bench_function("single run of the best loop, 0.05 s, design included", |b| b.iter(|| black_box(single_run())));
+    // A store made once: the warm map designs nothing.
+    let dir = std::env::temp_dir().join(format!("vrd-bench-map-{}", std::process::id()));
+    disk(Some(&dir));
+    let (cold_points, _) = map_21(&motor, true);
+    g.bench_function("21 x 21 closed-loop map of the best loop, warm profile cache, both cores", |b| {
+        b.iter(|| black_box(map_21(&motor, true).1.runs))
+    });
+    disk(None);
     g.finish();
+
+    let time = |f: &mut dyn FnMut()| {
+        let t = Instant::now();
+        f();
+        t.elapsed().as_secs_f64()
+    };
+    let cores = rayon::current_num_threads();
+    let per_core = |l: &Loops, s: f64| l.simulated_s / (s * cores as f64);
+    for pair in 0..3 {
+        let single = time(&mut || {
+            black_box(single_run());
+        });
+        disk(Some(&dir));
+        let mut loops = Loops { runs: 0, simulated_s: 0.0 };
+        let warm = time(&mut || loops = map_21(&motor, true).1);
+        disk(None);
+        eprintln!(
+            "pair {pair}: single run {single:.3} s; 21 x 21 closed-loop map, warm profile cache {warm:.3} s ({} closed \
+             loops, {cores} cores): {:.1} single runs; {:.2} simulated s per wall s per core",
+            loops.runs,
+            warm / single,
+            per_core(&loops, warm)
+        );
+        if pair == 0 {
+            let mut points = Vec::new();
+            let cold = time(&mut || (points, loops) = map_21(&motor, true));
+            let same = points.len() == cold_points.len()
+                && points.iter().zip(&cold_points).all(|(a, b)| format!("{a:?}") == format!("{b:?}"));
+            eprintln!(
+                "pair {pair}: the same map cold (every design made) {cold:.1} s: {:.1} single runs (points as with the \
+                 store: {same})",
+                cold / single
+            );
+            let text = time(&mut || (points, loops) = map_21(&motor, false));
+            eprintln!(
+                "pair {pair}: the text table's map cold ({} points designed, {} closed loops) {text:.2} s: {:.1} \
+                 single runs",
+                points.len(),
+                loops.runs,
+                text / single
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 criterion_group!(benches, bench);

@@ -11,6 +11,7 @@ mod files;
 mod hardening;
 mod identify;
 mod limits;
+mod map;
 mod model;
 mod own_motor;
 mod quirks;

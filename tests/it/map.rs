@@ -1,0 +1,246 @@
+//! Operating maps at scale, every shortcut checked against the unshared computation: a map's cells
+//! are what `vrd profile --json` and `vrd simulate --speed W --torque T --json` print at that point;
+//! the text table (its frontier points only) is the whole map's; the designs a map shares across
+//! speeds are the designs at each speed, bit for bit, on the separable RS-1410, the saturated 8/6
+//! flux map and a quirky FEA-like table; a drive run again in a lane is a drive built afresh; a
+//! map made again from its disk store designs nothing.
+
+use serde_json::Value;
+use vr_drive::control::design::{design, ClassicShape, DesignPoint, Strategy};
+use vr_drive::control::drive::SimSummary;
+use vr_drive::map::{closed_loops, drive_file_at, speed_free};
+
+use crate::cli::vrd;
+
+const RS1410: &str = "crates/vr-rs1410/rs1410.ron";
+const SRM86: &str = "examples/motors/srm-8-6.ron";
+const QUIRKY: &str = "tests/data/quirks/srm-8-6-flat-noisy.ron";
+
+fn root() -> std::path::PathBuf {
+    std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn json(args: &[&str]) -> Value {
+    let (ok, out, err) = vrd(args);
+    assert!(ok, "{args:?}: {err}");
+    serde_json::from_str(&out).unwrap_or_else(|e| panic!("{args:?}: {e}: {out}"))
+}
+
+/// The strategies whose profile does not depend on the speed design the same profile at every
+/// speed (their `design_speed` label aside); those whose bus constraint mixes speed and ohmic drop
+/// do not, so a map designs them at every point.
+#[test]
+fn a_speed_free_design_is_the_design_at_every_speed() {
+    for (file, torque, speeds, bus) in [
+        (RS1410, 150.0, [0.5, 3.0, 6.0], 300.0),
+        (SRM86, 10.0, [20.0, 60.0, 120.0], 300.0),
+        (QUIRKY, 5.0, [20.0, 60.0, 120.0], 300.0),
+    ] {
+        let motor = vr_drive::tables::load_motor(&root().join(file)).unwrap();
+        let at = |s: Strategy, speed: f64| {
+            design(&motor, s, &DesignPoint { torque, speed, samples: 60, bus_voltage_v: Some(bus) })
+        };
+        for s in [Strategy::MinCopper, Strategy::MinVoltage, Strategy::Classic(ClassicShape::Cubic)] {
+            assert!(speed_free(s));
+            let shared = design(&motor, s, &DesignPoint { torque, speed: 0.0, samples: 60, bus_voltage_v: None });
+            for w in speeds {
+                match (&shared, at(s, w)) {
+                    (Ok(a), Ok(b)) => {
+                        assert_eq!(a.flux_wb, b.flux_wb, "{file} {s:?} at {w}");
+                        assert_eq!((&a.strategy, &a.notes, a.design_torque), (&b.strategy, &b.notes, b.design_torque));
+                    }
+                    (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string(), "{file} {s:?} at {w}"),
+                    (a, b) => panic!("{file} {s:?} at {w}: {a:?} vs {b:?}"),
+                }
+            }
+        }
+        // Speed-scheduled is not speed-free: where the bus binds, its profile changes with the speed.
+        assert!(!speed_free(Strategy::SpeedScheduled) && !speed_free(Strategy::MinBusVoltage));
+        let profiles: Vec<_> = speeds.iter().filter_map(|w| at(Strategy::SpeedScheduled, *w).ok()).collect();
+        assert!(profiles.windows(2).any(|p| p[0].flux_wb != p[1].flux_wb), "{file}");
+    }
+}
+
+/// Each closed-loop cell of `vrd map --closed-loop` (its lanes run one built drive again at each
+/// point) is what `vrd simulate --speed W --torque T --json` prints there (a drive built for that
+/// point, in a process of its own): sampled cells, on the RS-1410's best loop and the 8/6 flux map's
+/// deadbeat drive.
+#[test]
+fn closed_loop_cells_are_those_of_vrd_simulate() {
+    for (motor, drive, torques, speeds) in [
+        (RS1410, "examples/configs/rs1410-best.ron", "60:180:3", "1:6:3"),
+        (SRM86, "examples/configs/srm-8-6-deadbeat.ron", "6:12:2", "20:60:2"),
+    ] {
+        let args = [
+            "map",
+            motor,
+            "--strategy",
+            "speed-scheduled",
+            "--torque",
+            torques,
+            "--speed",
+            speeds,
+            "--bus-voltage",
+            "300",
+            "--samples",
+            "60",
+            "--closed-loop",
+            drive,
+            "--json",
+        ];
+        let v = json(&args);
+        let points = v["points"].as_array().unwrap();
+        let feasible: Vec<&Value> = points.iter().filter(|p| p["feasible"].as_bool().unwrap()).collect();
+        assert!(feasible.len() >= 3, "{motor}: {v}");
+        for p in points {
+            // A closed loop at every feasible point and only there.
+            assert_eq!(p["feasible"].as_bool().unwrap(), !p["closed_loop_ripple_pp_percent"].is_null(), "{p}");
+        }
+        // The first, the last and a middle feasible cell.
+        for p in [feasible[0], feasible[feasible.len() / 2], feasible[feasible.len() - 1]] {
+            let (t, w) = (p["torque"].as_f64().unwrap().to_string(), p["speed"].as_f64().unwrap().to_string());
+            let s = json(&["simulate", drive, "--speed", &w, "--torque", &t, "--json"]);
+            assert_eq!(p["closed_loop_ripple_pp_percent"], s["torque_ripple_pp_percent"], "{drive} at {t}, {w}: {s}");
+            assert_eq!(p["closed_loop_switching_hz"], s["max_switching_hz"], "{drive} at {t}, {w}: {s}");
+        }
+    }
+}
+
+/// The summary of a run, its wall time left out.
+fn summary(mut s: SimSummary) -> String {
+    s.seconds = 0.0;
+    format!("{s:?}")
+}
+
+/// A lane runs one built drive at point after point; every run is the run of a drive built for its
+/// point: the paper's sliding-mode loop, the best loop (deadbeat, PWM) and the 8/6 flux map's
+/// deadbeat drive, points out of order.
+#[test]
+fn a_lane_runs_each_point_as_a_fresh_drive_would() {
+    for (name, ops) in [
+        ("rs1410-sliding-mode.ron", vec![(170.0, 3.0), (60.0, 0.5), (120.0, 6.0), (170.0, 3.0)]),
+        ("rs1410-best.ron", vec![(150.0, 6.0), (30.0, 1.0), (100.0, 3.0)]),
+        ("srm-8-6-deadbeat.ron", vec![(12.0, 60.0), (6.0, 20.0), (9.0, 40.0)]),
+    ] {
+        let path = root().join("examples/configs").join(name);
+        let mut file = vr_drive::tables::read_drive_file(&path).unwrap();
+        file.duration_s = 0.01;
+        // More points than cores: a lane runs several.
+        let runs = closed_loops(&path, &file, &ops, &|| {});
+        assert_eq!(runs.len(), ops.len());
+        for ((t, w), r) in ops.iter().zip(runs) {
+            let mut fresh = vr_drive::tables::build_drive(&path, drive_file_at(&file, *t, *w)).unwrap();
+            let want = fresh.run(None).unwrap().0;
+            assert_eq!(summary(r.unwrap()), summary(want), "{name} at {t}, {w}");
+        }
+    }
+}
+
+/// The text table of `vrd map` is computed from the frontier points only (each torque's top speed
+/// down to its first feasible point): it is the table of the whole map (`--json`), on the RS-1410
+/// (where the bus ends the speed-scheduled range below the top speed) and on the 8/6 flux map with
+/// three strategies; with `--closed-loop`, its closed-loop table is the whole map's cells there.
+#[test]
+fn the_text_table_is_that_of_the_whole_map() {
+    for (motor, torques, speeds, strategies, drive) in [
+        (RS1410, "150:197:3", "4:8:5", vec!["speed-scheduled"], Some("examples/configs/rs1410-best.ron")),
+        (SRM86, "5:15:3", "100:300:3", vec!["min-copper", "min-voltage", "speed-scheduled"], None),
+    ] {
+        for s in &strategies {
+            let mut args = vec!["map", motor, "--strategy", s, "--torque", torques, "--speed", speeds];
+            args.extend(["--bus-voltage", "300", "--samples", "60"]);
+            if let Some(d) = drive {
+                args.extend(["--closed-loop", d]);
+            }
+            let (ok, text, err) = vrd(&args);
+            assert!(ok, "{err}");
+            let whole = json(&[&args[..], &["--json"]].concat());
+            let points = whole["points"].as_array().unwrap();
+            // The tables' rows: a torque, then the cells.
+            let mut rows =
+                text.lines().filter(|l| l.split_whitespace().next().is_some_and(|w| w.parse::<f64>().is_ok()));
+            let torques: Vec<f64> = vr_drive::map::parse_range("torque", torques).unwrap();
+            let mut frontier_points = Vec::new();
+            for t in &torques {
+                let top = points
+                    .iter()
+                    .filter(|p| p["torque"].as_f64() == Some(*t) && p["feasible"].as_bool().unwrap())
+                    .max_by(|a, b| a["speed"].as_f64().unwrap().total_cmp(&b["speed"].as_f64().unwrap()));
+                let row = rows.next().unwrap_or_else(|| panic!("{motor} {s}: no row for {t}:\n{text}"));
+                let cell = row.split_whitespace().nth(1).unwrap();
+                match top {
+                    Some(p) => assert_eq!(cell, format!("{:.4}", p["speed"].as_f64().unwrap()), "{motor} {s} {t}"),
+                    None => assert_eq!(cell, "none", "{motor} {s} {t}"),
+                }
+                frontier_points.push(top);
+            }
+            if drive.is_some() {
+                for (t, top) in torques.iter().zip(frontier_points) {
+                    let row = rows.next().unwrap_or_else(|| panic!("{motor} {s}: no closed-loop row for {t}:\n{text}"));
+                    let cells: Vec<&str> = row.split_whitespace().skip(1).collect();
+                    match top {
+                        Some(p) => {
+                            let r = p["closed_loop_ripple_pp_percent"].as_f64().unwrap();
+                            let f = p["closed_loop_switching_hz"].as_f64().unwrap();
+                            assert_eq!(cells, [format!("{r:.2}"), format!("{:.1}", f / 1e3)], "{motor} {s} {t}");
+                        }
+                        None => assert_eq!(cells, ["none"], "{motor} {s} {t}"),
+                    }
+                }
+            }
+            // Below some torque's top speed the map is infeasible: the frontier is not trivially the top.
+            if motor == RS1410 {
+                assert!(text.contains("none") || points.iter().any(|p| !p["feasible"].as_bool().unwrap()), "{text}");
+            }
+        }
+    }
+}
+
+/// A map made again with `--profile-cache` designs nothing: every file of the store (the profiles,
+/// and the points where the bus is too low) is read, none written again, and the map is the same.
+#[test]
+fn a_map_made_again_from_its_store_designs_nothing() {
+    let dir = std::env::temp_dir().join(format!("vrd-map-store-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let d = dir.to_str().unwrap();
+    let args = [
+        "map",
+        RS1410,
+        "--strategy",
+        "speed-scheduled",
+        "--torque",
+        "150:190:2",
+        "--speed",
+        "5:8:2",
+        "--bus-voltage",
+        "300",
+        "--samples",
+        "60",
+        "--json",
+        "--profile-cache",
+        d,
+    ];
+    let first = json(&args);
+    let stamps = || {
+        let mut v: Vec<(String, std::time::SystemTime)> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap())
+            .map(|e| (e.file_name().to_string_lossy().into_owned(), e.metadata().unwrap().modified().unwrap()))
+            .collect();
+        v.sort();
+        v
+    };
+    let before = stamps();
+    let profiles = before.iter().filter(|(n, _)| n.ends_with(".profile")).count();
+    let errors = before.iter().filter(|(n, _)| n.ends_with(".error")).count();
+    let points = first["points"].as_array().unwrap();
+    let too_low = points.iter().filter(|p| p["reason"].as_str().unwrap().contains("too low")).count();
+    assert!(too_low >= 1, "{first}");
+    assert_eq!(errors, too_low, "{before:?}");
+    assert_eq!(profiles + errors, points.len(), "{before:?}");
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    let again = json(&args);
+    assert_eq!(again, first);
+    assert_eq!(stamps(), before, "a file of the store was written again: a design was made");
+    std::fs::remove_dir_all(&dir).ok();
+}
