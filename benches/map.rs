@@ -14,7 +14,9 @@
 //!   loops), cold, once.
 //!
 //! After criterion's figures it prints each map's time in single runs, from pairs timed one after
-//! the other, and the closed loops' throughput in simulated seconds per wall second per core.
+//! the other, and the closed loops' throughput in simulated seconds per wall second per core; then
+//! the same ratio in CPU time (the map's split over the cores), which the machine's other load does
+//! not change.
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -67,6 +69,18 @@ fn map_21(motor: &Motor<Magnetics>, every: bool) -> (Vec<MapPoint>, Loops) {
     let (_, runs) = vr_drive::map::add_closed_loops(&path, &file, &mut points, &|| {});
     let ok = runs.iter().filter(|r| r.is_ok()).count();
     (points, Loops { runs: ok, simulated_s: ok as f64 * file.duration_s })
+}
+
+/// The process's CPU time so far (user and system, s), from `/proc/self/stat` (Linux, in clock
+/// ticks of 10 ms); `None` elsewhere. On a shared machine it counts this process's work alone,
+/// where wall time counts the other processes' too.
+fn cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // The fields after the command's closing parenthesis: utime and stime are the 12th and 13th.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
 }
 
 /// Back the profile cache with a disk store in `dir` (`None`: no store).
@@ -141,6 +155,26 @@ fn bench(c: &mut Criterion) {
                 text / single
             );
         }
+    }
+    // CPU time, robust to the machine's other load: ten single runs against one warm map, the map's
+    // CPU time split over the cores (what it takes on them if they split evenly).
+    if let Some(c0) = cpu_s() {
+        (0..10).for_each(|_| {
+            black_box(single_run());
+        });
+        let single = (cpu_s().unwrap_or(c0) - c0) / 10.0;
+        disk(Some(&dir));
+        let c1 = cpu_s().unwrap_or(c0);
+        let (_, loops) = map_21(&motor, true);
+        let map = cpu_s().unwrap_or(c1) - c1;
+        disk(None);
+        eprintln!(
+            "CPU time: single run {single:.3} s; 21 x 21 closed-loop map, warm profile cache {map:.2} s, {:.2} s a core \
+             on {cores}: {:.1} single runs; {:.2} simulated s per CPU s",
+            map / cores as f64,
+            map / cores as f64 / single,
+            loops.simulated_s / map
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

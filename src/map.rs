@@ -291,44 +291,84 @@ pub fn drive_file_at(file: &DriveFile, torque: f64, speed: f64) -> DriveFile {
 }
 
 /// The closed loop of `file` (read from `path`: motor files are relative to it) at each `(torque,
-/// speed)` of `points`, in lanes across cores; `each` is called after each run. Each lane builds the
-/// drive once and runs it again at each of its points, the load and command set afresh: a run
-/// starts from the drive's parts alone (the inner loop is prepared afresh, the feedforward keeps no
-/// state), so the summary is the one a drive built for that point gives (`seconds` aside). A drive
-/// that adapts its controller's model during a run (`adaptation`) is built afresh at every point.
+/// speed)` of `points`, in lanes across cores ([`closed_loops_in`], one lane per thread of rayon's
+/// pool: `RAYON_NUM_THREADS` sets it); `each` is called after each run.
 pub fn closed_loops(
     path: &Path,
     file: &DriveFile,
     points: &[(f64, f64)],
     each: &(dyn Fn() + Sync),
 ) -> Vec<Result<SimSummary, String>> {
-    let fresh = |t: f64, w: f64| crate::tables::build_drive(path, drive_file_at(file, t, w)).map_err(|e| e.to_string());
-    points
-        .par_iter()
-        .map_init(
-            || None::<Drive<Magnetics>>,
-            |lane, &(t, w)| {
-                let r = match lane.take() {
-                    Some(mut d) if reusable(&d, t) => {
-                        d.load = Load::ConstantSpeed { speed: w };
-                        d.outer = TorqueCommand::Constant(t).into_outer();
-                        let r = d.run(None).map(|(s, _)| s).map_err(|e| format!("{}: {e}", path.display()));
-                        *lane = Some(d);
-                        r
-                    }
-                    _ => fresh(t, w).and_then(|mut d| {
-                        let r = d.run(None).map(|(s, _)| s).map_err(|e| format!("{}: {e}", path.display()));
-                        if d.adaptation.is_none() {
-                            *lane = Some(d);
-                        }
-                        r
-                    }),
-                };
-                each();
-                r
-            },
-        )
-        .collect()
+    closed_loops_in(rayon::current_num_threads(), path, file, points, each)
+}
+
+/// [`closed_loops`] in `lanes` threads, each taking the next point not yet taken. A lane builds the
+/// drive once and runs it again at each of its points, the load and command set afresh: a run starts
+/// from the drive's parts alone (the inner loop is prepared afresh, the feedforward keeps no state),
+/// so the summary is the one a drive built for that point gives (`seconds` aside). A drive that
+/// adapts its controller's model during a run (`adaptation`) is built afresh at every point.
+pub fn closed_loops_in(
+    lanes: usize,
+    path: &Path,
+    file: &DriveFile,
+    points: &[(f64, f64)],
+    each: &(dyn Fn() + Sync),
+) -> Vec<Result<SimSummary, String>> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    // One lane: the points not yet taken, in turn, on one drive.
+    let lane = || {
+        let mut drive: Option<Drive<Magnetics>> = None;
+        let mut done = Vec::new();
+        loop {
+            let k = next.fetch_add(1, Ordering::Relaxed);
+            let Some(&(t, w)) = points.get(k) else { break };
+            done.push((k, run_at(&mut drive, path, file, t, w)));
+            each();
+        }
+        done
+    };
+    let lanes = lanes.clamp(1, points.len().max(1));
+    let done: Vec<(usize, Result<SimSummary, String>)> = if lanes == 1 {
+        lane()
+    } else {
+        std::thread::scope(|sc| {
+            let handles: Vec<_> = (0..lanes).map(|_| sc.spawn(lane)).collect();
+            handles
+                .into_iter()
+                .flat_map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
+                .collect()
+        })
+    };
+    let mut out: Vec<Option<Result<SimSummary, String>>> = (0..points.len()).map(|_| None).collect();
+    for (k, r) in done {
+        out[k] = Some(r);
+    }
+    out.into_iter().map(|r| r.unwrap_or_else(|| Err("not run".into()))).collect()
+}
+
+/// One closed loop at `torque` and `speed` on the lane's `drive` (built here if there is none yet,
+/// or if it cannot serve this point), kept for the lane's next point.
+fn run_at(
+    drive: &mut Option<Drive<Magnetics>>,
+    path: &Path,
+    file: &DriveFile,
+    torque: f64,
+    speed: f64,
+) -> Result<SimSummary, String> {
+    let mut d = match drive.take() {
+        Some(mut d) if reusable(&d, torque) => {
+            d.load = Load::ConstantSpeed { speed };
+            d.outer = TorqueCommand::Constant(torque).into_outer();
+            d
+        }
+        _ => crate::tables::build_drive(path, drive_file_at(file, torque, speed)).map_err(|e| e.to_string())?,
+    };
+    let r = d.run(None).map(|(s, _)| s).map_err(|e| format!("{}: {e}", path.display()));
+    if d.adaptation.is_none() {
+        *drive = Some(d);
+    }
+    r
 }
 
 /// Whether a built drive runs a constant command `torque` as a drive built for it would: no

@@ -8,7 +8,7 @@
 use serde_json::Value;
 use vr_drive::control::design::{design, ClassicShape, DesignPoint, Strategy};
 use vr_drive::control::drive::SimSummary;
-use vr_drive::map::{closed_loops, drive_file_at, speed_free};
+use vr_drive::map::{closed_loops_in, drive_file_at, speed_free};
 
 use crate::cli::vrd;
 
@@ -64,9 +64,12 @@ fn a_speed_free_design_is_the_design_at_every_speed() {
 /// Each closed-loop cell of `vrd map --closed-loop` (its lanes run one built drive again at each
 /// point) is what `vrd simulate --speed W --torque T --json` prints there (a drive built for that
 /// point, in a process of its own): sampled cells, on the RS-1410's best loop and the 8/6 flux map's
-/// deadbeat drive.
+/// deadbeat drive. The processes share a profile store (the 8/6 feedforward's design takes seconds;
+/// a stored profile reads back bit for bit).
 #[test]
 fn closed_loop_cells_are_those_of_vrd_simulate() {
+    let dir = std::env::temp_dir().join(format!("vrd-map-cells-{}", std::process::id()));
+    let store = dir.to_str().unwrap();
     for (motor, drive, torques, speeds) in [
         (RS1410, "examples/configs/rs1410-best.ron", "60:180:3", "1:6:3"),
         (SRM86, "examples/configs/srm-8-6-deadbeat.ron", "6:12:2", "20:60:2"),
@@ -87,6 +90,8 @@ fn closed_loop_cells_are_those_of_vrd_simulate() {
             "--closed-loop",
             drive,
             "--json",
+            "--profile-cache",
+            store,
         ];
         let v = json(&args);
         let points = v["points"].as_array().unwrap();
@@ -99,11 +104,12 @@ fn closed_loop_cells_are_those_of_vrd_simulate() {
         // The first, the last and a middle feasible cell.
         for p in [feasible[0], feasible[feasible.len() / 2], feasible[feasible.len() - 1]] {
             let (t, w) = (p["torque"].as_f64().unwrap().to_string(), p["speed"].as_f64().unwrap().to_string());
-            let s = json(&["simulate", drive, "--speed", &w, "--torque", &t, "--json"]);
+            let s = json(&["simulate", drive, "--speed", &w, "--torque", &t, "--json", "--profile-cache", store]);
             assert_eq!(p["closed_loop_ripple_pp_percent"], s["torque_ripple_pp_percent"], "{drive} at {t}, {w}: {s}");
             assert_eq!(p["closed_loop_switching_hz"], s["max_switching_hz"], "{drive} at {t}, {w}: {s}");
         }
     }
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// The summary of a run, its wall time left out.
@@ -125,13 +131,20 @@ fn a_lane_runs_each_point_as_a_fresh_drive_would() {
         let path = root().join("examples/configs").join(name);
         let mut file = vr_drive::tables::read_drive_file(&path).unwrap();
         file.duration_s = 0.01;
-        // More points than cores: a lane runs several.
-        let runs = closed_loops(&path, &file, &ops, &|| {});
-        assert_eq!(runs.len(), ops.len());
-        for ((t, w), r) in ops.iter().zip(runs) {
-            let mut fresh = vr_drive::tables::build_drive(&path, drive_file_at(&file, *t, *w)).unwrap();
-            let want = fresh.run(None).unwrap().0;
-            assert_eq!(summary(r.unwrap()), summary(want), "{name} at {t}, {w}");
+        let fresh: Vec<String> = ops
+            .iter()
+            .map(|(t, w)| {
+                let mut d = vr_drive::tables::build_drive(&path, drive_file_at(&file, *t, *w)).unwrap();
+                summary(d.run(None).unwrap().0)
+            })
+            .collect();
+        // One lane runs every point on one drive; two share them out.
+        for lanes in [1, 2] {
+            let runs = closed_loops_in(lanes, &path, &file, &ops, &|| {});
+            assert_eq!(runs.len(), ops.len());
+            for (((t, w), r), want) in ops.iter().zip(runs).zip(&fresh) {
+                assert_eq!(&summary(r.unwrap()), want, "{name} at {t}, {w}, {lanes} lanes");
+            }
         }
     }
 }
