@@ -257,3 +257,23 @@ fn a_map_made_again_from_its_store_designs_nothing() {
     assert_eq!(stamps(), before, "a file of the store was written again: a design was made");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A closed-loop drive file that does not build is refused before the map is made, with the
+/// build's own error (the file named, the largest feasible torque given), not a map of empty cells.
+#[test]
+fn a_closed_loop_file_that_does_not_build_is_refused() {
+    let dir = std::env::temp_dir().join(format!("vrd-map-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = std::fs::read_to_string(root().join("examples/configs/rs1410-best.ron")).unwrap();
+    let motor = root().join("crates/vr-rs1410/rs1410.ron");
+    let bad = text
+        .replace("torque: 170.0,", "torque: 250.0,")
+        .replace("\"../../crates/vr-rs1410/rs1410.ron\"", &format!("{:?}", motor.to_str().unwrap()));
+    let path = dir.join("bad.ron");
+    std::fs::write(&path, bad).unwrap();
+    let args = ["map", RS1410, "--strategy", "min-voltage", "--torque", "100:150:2", "--speed", "1:2:2"];
+    let (ok, out, err) = vrd(&[&args[..], &["--bus-voltage", "300", "--closed-loop", path.to_str().unwrap()]].concat());
+    assert!(!ok && out.is_empty(), "{out}");
+    assert!(err.contains("bad.ron") && err.contains("largest feasible is 197.0966"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -29,7 +29,8 @@ pub struct MapArgs {
     /// Samples per step of each design.
     #[arg(long, default_value_t = 360)]
     pub samples: usize,
-    /// Also simulate this drive file at every feasible point (ripple, switching).
+    /// Also simulate this drive file at every feasible point (ripple, switching: in the CSV and JSON;
+    /// the text table shows them at each torque's highest feasible speed), once per torque and speed.
     #[arg(long)]
     pub closed_loop: Option<PathBuf>,
     /// Write the points as CSV.
@@ -51,8 +52,9 @@ pub struct MapArgs {
     pub chopping: String,
     #[command(flatten)]
     pub sim: crate::angles::SimArgs,
-    /// Keep the closed loop's designed profiles in this directory and reuse them in later runs
-    /// (default: `$VRD_PROFILE_CACHE` when set; within one map each profile is designed once either way).
+    /// Keep the map's designed profiles (its points' and the closed loop's) in this directory and
+    /// reuse them in later runs: a map made again designs nothing (default: `$VRD_PROFILE_CACHE` when
+    /// set; within one map each profile is designed once either way).
     #[arg(long)]
     pub profile_cache: Option<PathBuf>,
 }
@@ -247,7 +249,13 @@ pub fn run(a: &MapArgs) -> Result<()> {
         ));
     }
     let drive = match &a.closed_loop {
-        Some(p) => Some((p.clone(), crate::simulate::load_drive_file(p)?)),
+        Some(p) => {
+            let file = crate::simulate::load_drive_file(p)?;
+            // A file that does not build is refused before the map (its profile, designed here, is
+            // in the cache for the closed loops).
+            crate::simulate::build(p, file.clone())?;
+            Some((p.clone(), file))
+        }
         None => None,
     };
     // The text table shows the highest feasible speed at each torque: the points from the top speed
