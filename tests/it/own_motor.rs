@@ -331,8 +331,10 @@ fn design_feedforward_chooses_the_leveled_one_for_the_own_motor_and_reports_prog
     assert!(seen.len() > FEEDFORWARD_LEVELS && last.0 == last.1, "{seen:?}");
     assert!(seen.iter().enumerate().all(|(k, s)| s.0 == k && s.1 >= FEEDFORWARD_LEVELS), "{seen:?}");
     assert_eq!(seen[1].2, t);
-    // Between levels the fluxes are Phi²-interpolated: the error the table states midway between
-    // levels is the one a plain sum over the phases finds, and at a level the torque is exact.
+    // Between levels the fluxes are blended through the profile midway in torque: the error the
+    // table states at a quarter, a half and three quarters of each band is the one a plain sum over
+    // the phases finds there; at a level the torque is exact, and midway too but for the phases
+    // whose torque barely changes across the band (they keep the Phi² blend).
     let leveled =
         LeveledFeedforward::design(&motor, Strategy::MinCopper, &point, 8, Interpolation::Linear, None).unwrap();
     let torque_at = |command: f64| -> Vec<f64> {
@@ -350,12 +352,21 @@ fn design_feedforward_chooses_the_leveled_one_for_the_own_motor_and_reports_prog
     for &level in leveled.levels() {
         let exact = torque_at(level);
         assert!(exact.iter().all(|v| (v - level).abs() < 1e-8 * level), "at level {level}: {exact:?}");
-        let mid = 0.5 * (lo + level);
+        for w in [0.25, 0.5, 0.75] {
+            let mid = lo + w * (level - lo);
+            let tq = torque_at(mid);
+            let (mx, mn) = tq.iter().fold((f64::MIN, f64::MAX), |(a, b), v| (a.max(*v), b.min(*v)));
+            ripple = ripple.max(100.0 * (mx - mn) / mid);
+            mean_err = mean_err.max(100.0 * (tq.iter().sum::<f64>() / 60.0 - mid).abs() / mid);
+            if w == 0.5 {
+                assert!(
+                    tq.iter().all(|v| (v - mid).abs() < 1e-4 * mid),
+                    "midway to {level}: {mid} vs {:?}",
+                    tq.iter().map(|v| v - mid).fold(0.0f64, |a, b| if b.abs() > a.abs() { b } else { a })
+                );
+            }
+        }
         lo = level;
-        let tq = torque_at(mid);
-        let (mx, mn) = tq.iter().fold((f64::MIN, f64::MAX), |(a, b), v| (a.max(*v), b.min(*v)));
-        ripple = ripple.max(100.0 * (mx - mn) / mid);
-        mean_err = mean_err.max(100.0 * (tq.iter().sum::<f64>() / 60.0 - mid).abs() / mid);
     }
     let stated = leveled.interpolation_error();
     assert!(

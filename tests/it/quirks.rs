@@ -283,3 +283,62 @@ fn the_row_to_trust_is_kept_and_a_half_table_is_not_an_end_row() {
     let x = half_deg.to_radians();
     assert!((t.flux_at_current(x, m.i_max) - 1.04 * m.flux(x, m.i_max)).abs() < 1e-9);
 }
+
+/// Between two torque levels a leveled feedforward blends through the profile midway in torque: on
+/// the shipped 8/6 flux map and on the table with the noisy current column, a plain sum of the
+/// model's phase torques at its fluxes (at positions off the design grid, and at commands off the
+/// points where the table measures its own error) meets the command within 0.3 % of the levels'
+/// own error off their grid (a blend linear in `Phi²` misses it by 1.6 % on the 8/6), adds less
+/// than 1.5 % p-p to the ripple the levels' tables have there, and the blend is as continuous as
+/// the levels' own profiles (no step more than 1.5 times theirs where the noisy table's torque
+/// bends with the flux: the voltage it needs stays theirs).
+#[test]
+fn the_leveled_blend_meets_the_command_between_levels_on_clean_and_noisy_maps() {
+    use vr_drive::control::design::{DesignPoint, Strategy};
+    use vr_drive::control::profile::{Interpolation, LeveledFeedforward};
+    use vr_drive::control::FeedforwardStrategy;
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/motors/srm-8-6.ron");
+    for path in [shipped, dir().join("srm-8-6-noisy-current.ron")] {
+        let motor = load_motor(&path).unwrap();
+        let point = DesignPoint { torque: 16.0, speed: 7.854, samples: 120, bus_voltage_v: None };
+        let ff =
+            LeveledFeedforward::design(&motor, Strategy::MinVoltage, &point, 8, Interpolation::Linear, None).unwrap();
+        let (period, p) = (motor.period(), motor.n_phases());
+        let fine = 480;
+        // Torques (mean, p-p) and the largest flux step between neighbouring fine positions.
+        let run = |command: f64| {
+            let mut flux = vec![0.0; p];
+            let mut prev = vec![0.0; p];
+            ff.flux_set_points(command, -period / fine as f64, 0.0, &mut prev);
+            let (mut sum, mut mx, mut mn, mut step) = (0.0, f64::MIN, f64::MAX, 0.0f64);
+            for k in 0..fine {
+                let x = (k as f64 + 0.37) * period / fine as f64;
+                ff.flux_set_points(command, x, 0.0, &mut flux);
+                let t = motor.torque(x, &flux);
+                (sum, mx, mn) = (sum + t, mx.max(t), mn.min(t));
+                step = step.max(flux.iter().zip(&prev).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max));
+                prev.clone_from(&flux);
+            }
+            (sum / fine as f64, mx - mn, step)
+        };
+        let levels = ff.levels().to_vec();
+        for pair in levels.windows(2) {
+            let (mean_a, pp_a, step_a) = run(pair[0]);
+            let (mean_b, pp_b, step_b) = run(pair[1]);
+            // The levels' own mean error off their grid (their tables interpolated between samples).
+            let off = ((mean_a - pair[0]) / pair[0]).abs().max(((mean_b - pair[1]) / pair[1]).abs());
+            for w in [0.3, 0.7] {
+                let command = pair[0] + w * (pair[1] - pair[0]);
+                let (mean, pp, step) = run(command);
+                let name = path.display();
+                assert!(
+                    (mean - command).abs() < (off + 3e-3) * command,
+                    "{name}: mean {mean} at {command} (levels {off})"
+                );
+                let own = (pp_a / pair[0]).max(pp_b / pair[1]) * command;
+                assert!(pp < own + 1.5e-2 * command, "{name}: {pp} N·m p-p at {command} (levels {own})");
+                assert!(step < 1.5 * step_a.max(step_b), "{name}: flux step {step} at {command} ({step_a}, {step_b})");
+            }
+        }
+    }
+}

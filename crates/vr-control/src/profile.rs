@@ -697,16 +697,30 @@ pub fn torque_coefficients<M: TorqueCoefficient>(motor: &Motor<M>, n: usize) -> 
 }
 
 /// A feedforward for models whose torque is not `Phi² h(x)` (flux maps, saturation): profiles at
-/// several torque levels `T~ l / L`, `l = 1..L`, each ripple-free in the model, and `Phi²` linear in
-/// the command between the two nearest levels (level 0 is zero flux). The `sqrt(K)` scaling of
-/// eq. (20) is exact only for the separable model; here the error between levels is measured when
-/// the table is built ([`LeveledFeedforward::interpolation_error`]). Above the top level the command
-/// saturates; negative torque uses the mirror image, as [`ProfileTable`] does.
+/// several torque levels `T~ l / L`, `l = 1..L`, each ripple-free in the model, and between the two
+/// nearest levels (level 0 is zero flux) a blend of the two. The `sqrt(K)` scaling of eq. (20) is
+/// exact only for the separable model, and so is a blend linear in `Phi²`: under saturation the
+/// phase torque is not linear in `Phi²`, and such a blend misses the command between levels.
+///
+/// So between two table levels `a` and `b` a third profile is built, midway in torque: at every
+/// sample each phase's flux is the one at which the model's own phase torque is the mean of its
+/// torques at the two levels (found by bisection, the model's torque being continuous in the flux).
+/// Its phase torques sum to the mean of the two levels' torques exactly. The command's `Phi²` is then
+/// the quadratic through the three (`w` the command's fraction of the way from `a` to `b`):
+/// `Phi² = Phi_a² (1-w)(1-2w) + 4 Phi_m² w(1-w) + Phi_b² w(2w-1)`, exact at `w = 0, 1/2, 1`, and
+/// off by the third-order remainder elsewhere. The error is measured when the table is built, at
+/// a quarter, a half and three quarters of each band ([`LeveledFeedforward::interpolation_error`]).
+/// Speed-scheduled levels blend linearly in `Phi²` (their profiles change with the speed). Above
+/// the top level the command saturates; negative torque uses the mirror image, as [`ProfileTable`]
+/// does.
 #[derive(Debug, Clone)]
 pub struct LeveledFeedforward {
     name: String,
     levels: Vec<f64>,
     parts: Vec<LevelPart>,
+    /// Per level `k`, the profile midway in torque between level `k - 1` (zero flux for `k = 0`)
+    /// and level `k`, where both are tables.
+    mids: Vec<Option<ProfileTable>>,
     shift: f64,
     n_phases: usize,
     /// The worst torque error between levels found when building, percent of the command:
@@ -781,27 +795,108 @@ impl LeveledFeedforward {
             ));
         }
         let shift = first.period / p as f64;
-        let mut ff = LeveledFeedforward { name, levels, parts, shift, n_phases: p, error: (0.0, 0.0) };
+        let mids = (0..levels.len()).map(|k| Self::midway(&parts, &levels, k, motor)).collect::<Result<_>>()?;
+        let mut ff = LeveledFeedforward { name, levels, parts, mids, shift, n_phases: p, error: (0.0, 0.0) };
         let n = first.samples();
         let mut flux = alloc::vec![0.0; p];
         let mut worst = (0.0f64, 0.0f64);
         let mut lo = 0.0;
         for &hi in &ff.levels {
-            let t = 0.5 * (lo + hi);
-            lo = hi;
-            let mut torques = Vec::with_capacity(n);
-            for k in 0..n {
-                let x = k as f64 * first.period / n as f64;
-                ff.flux_set_points(t, x, speed, &mut flux);
-                torques.push(motor.torque(x, &flux));
+            for w in [0.25, 0.5, 0.75] {
+                let t = lo + w * (hi - lo);
+                let mut torques = Vec::with_capacity(n);
+                for k in 0..n {
+                    let x = k as f64 * first.period / n as f64;
+                    ff.flux_set_points(t, x, speed, &mut flux);
+                    torques.push(motor.torque(x, &flux));
+                }
+                let (mx, mn) = torques.iter().fold((f64::MIN, f64::MAX), |(a, b), v| (a.max(*v), b.min(*v)));
+                let mean = torques.iter().sum::<f64>() / n as f64;
+                worst.0 = worst.0.max(100.0 * (mx - mn) / t);
+                worst.1 = worst.1.max(100.0 * (mean - t).abs() / t);
             }
-            let (mx, mn) = torques.iter().fold((f64::MIN, f64::MAX), |(a, b), v| (a.max(*v), b.min(*v)));
-            let mean = torques.iter().sum::<f64>() / n as f64;
-            worst.0 = worst.0.max(100.0 * (mx - mn) / t);
-            worst.1 = worst.1.max(100.0 * (mean - t).abs() / t);
+            lo = hi;
         }
         ff.error = worst;
         Ok(ff)
+    }
+
+    /// The profile midway in torque between level `k - 1` (zero flux for `k = 0`) and level `k`, when
+    /// both are tables on one grid: at each sample the flux between the two levels' fluxes at which
+    /// the phase's torque `motor.torque(x, Phi)` is the mean of its torques at the two (such a flux
+    /// exists: the mean lies between the two, and the torque is continuous in the flux), when the
+    /// torque is monotone in the flux across the band ([`monotone_root`]). Where it is not (a
+    /// table's noise near the unaligned and aligned positions, where the torque is nearly zero at
+    /// every flux), several fluxes give it and the noise places them anywhere in the band: the
+    /// phase keeps the `Phi²` blend of the two levels there, which is continuous in the position.
+    /// So does a phase whose torque changes across the band by less than 1 % of the band's torque
+    /// step (it carries none of the change worth placing), and so do both ends of any step of the
+    /// midway profile more than 1.5 times as steep as the levels' own there (its slope, hence the
+    /// voltage it needs, stays that of the levels).
+    fn midway<M: MagneticModel>(
+        parts: &[LevelPart],
+        levels: &[f64],
+        k: usize,
+        motor: &Motor<M>,
+    ) -> Result<Option<ProfileTable>> {
+        let LevelPart::Table(b) = &parts[k] else { return Ok(None) };
+        let pb = b.profile();
+        let below = match k.checked_sub(1).map(|i| &parts[i]) {
+            None => None,
+            Some(LevelPart::Table(a)) => Some(a.profile()),
+            Some(LevelPart::Scheduled(_)) => return Ok(None),
+        };
+        if below.is_some_and(|a| a.samples() != pb.samples() || a.period != pb.period) {
+            return Ok(None);
+        }
+        let n = pb.samples();
+        let m = motor.magnetics();
+        // A phase whose own torque changes across the band by less than 1 % of the band's torque
+        // step carries none of the change worth placing: it is near the aligned or unaligned
+        // position, where the torque is nearly zero at every flux and a table's noise bends its
+        // level sets. It keeps the `Phi²` blend (continuous in the position); every other phase
+        // meets its share to 1e-9 of the level's torque.
+        let step = levels[k] - k.checked_sub(1).map_or(0.0, |i| levels[i]);
+        let level = |i: usize| (below.map_or(0.0, |a| a.flux_wb[i % n]), pb.flux_wb[i % n]);
+        let blend: Vec<f64> = (0..n)
+            .map(|i| {
+                let (fa, fb) = level(i);
+                math::sqrt(0.5 * (fa * fa + fb * fb))
+            })
+            .collect();
+        let mut flux_wb: Vec<f64> = (0..n)
+            .map(|i| {
+                let x = i as f64 * pb.period / n as f64;
+                let (fa, fb) = level(i);
+                let (ta, tb) = (m.torque(x, fa), m.torque(x, fb));
+                if (tb - ta).abs() < 1e-2 * step {
+                    return blend[i];
+                }
+                let target = 0.5 * (ta + tb);
+                monotone_root(|f| m.torque(x, f) - target, fa.min(fb), fa.max(fb)).unwrap_or(blend[i])
+            })
+            .collect();
+        // No steeper than the levels: where a step of the midway profile is more than 1.5 times the
+        // larger of the two levels' steps there (a noisy table's torque placing neighbouring roots
+        // apart), both its ends keep the blend, until no step is (at worst the blend everywhere).
+        for _ in 0..n {
+            let mut changed = false;
+            for i in 0..n {
+                let j = (i + 1) % n;
+                let ((a0, b0), (a1, b1)) = (level(i), level(j));
+                let limit = 1.5 * (a1 - a0).abs().max((b1 - b0).abs()) + 1e-12 * b0.abs().max(b1.abs());
+                if (flux_wb[j] - flux_wb[i]).abs() > limit && (flux_wb[i] != blend[i] || flux_wb[j] != blend[j]) {
+                    (flux_wb[i], flux_wb[j]) = (blend[i], blend[j]);
+                    changed = true;
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        let torque = 0.5 * (k.checked_sub(1).map_or(0.0, |i| levels[i]) + levels[k]);
+        let profile = SampledProfile { design_torque: torque, flux_wb, notes: Vec::new(), ..pb.clone() };
+        Ok(Some(ProfileTable::new(profile)?.interpolation(b.interpolation)))
     }
     /// The design torques of the levels.
     pub fn levels(&self) -> &[f64] {
@@ -826,6 +921,39 @@ impl LeveledFeedforward {
     }
 }
 
+/// The flux in `[lo, hi]` at which the continuous `g` is zero when `g` is monotone on the band
+/// (checked at 33 points, up to wiggles of 2 % of its change across the band, a table's noise),
+/// found by bisection to 4e-15 of the band; `None` when it is not monotone there.
+fn monotone_root(g: impl Fn(f64) -> f64, lo: f64, hi: f64) -> Option<f64> {
+    if !(hi > lo) {
+        return Some(lo);
+    }
+    let (g_lo, g_hi) = (g(lo), g(hi));
+    let rising = g_hi > g_lo;
+    let wiggle = 0.02 * (g_hi - g_lo).abs();
+    // The running extreme in the direction of `g`'s change: no point may fall back below it by more
+    // than the wiggle.
+    let mut extreme = g_lo;
+    for i in 1..=32 {
+        let v = g(lo + (hi - lo) * i as f64 / 32.0);
+        let back = if rising { extreme - v } else { v - extreme };
+        if back > wiggle {
+            return None;
+        }
+        extreme = if rising { extreme.max(v) } else { extreme.min(v) };
+    }
+    let (mut a, mut b) = (lo, hi);
+    for _ in 0..48 {
+        let mid = 0.5 * (a + b);
+        if (g(mid) < 0.0) == rising {
+            a = mid;
+        } else {
+            b = mid;
+        }
+    }
+    Some(0.5 * (a + b))
+}
+
 impl FeedforwardStrategy for LeveledFeedforward {
     fn name(&self) -> &str {
         &self.name
@@ -844,8 +972,21 @@ impl FeedforwardStrategy for LeveledFeedforward {
         if k > 0 {
             self.level_flux(k - 1, sign * self.levels[k - 1], x, speed, &mut fa[..p]);
         }
-        for j in 0..p {
-            flux[j] = math::sqrt(((1.0 - w) * fa[j] * fa[j] + w * fb[j] * fb[j]).max(0.0));
+        match &self.mids[k] {
+            Some(mid) if !saturated => {
+                // The quadratic in `w` through the two levels and the profile midway between them.
+                let (ca, cm, cb) = ((1.0 - w) * (1.0 - 2.0 * w), 4.0 * w * (1.0 - w), w * (2.0 * w - 1.0));
+                let t = sign * mid.design_torque();
+                for j in 0..p {
+                    let fm = mid.flux(x + j as f64 * self.shift, t).0;
+                    flux[j] = math::sqrt((ca * fa[j] * fa[j] + cm * fm * fm + cb * fb[j] * fb[j]).max(0.0));
+                }
+            }
+            _ => {
+                for j in 0..p {
+                    flux[j] = math::sqrt(((1.0 - w) * fa[j] * fa[j] + w * fb[j] * fb[j]).max(0.0));
+                }
+            }
         }
         saturated
     }

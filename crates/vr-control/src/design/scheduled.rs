@@ -164,7 +164,9 @@ pub fn min_bus_voltage<M: MagneticModel>(
     const NAME: &str = "min-bus-voltage";
     let grid = Grid::new(motor, torque, speed, samples)?;
     let classics = super::classic::candidates(motor, &grid, torque);
-    let voltage = min_voltage_with(motor, &grid, torque, speed, options, &classics)?;
+    // Min-voltage is only a start here (the bus LPs reshape it): its loss polish would be undone.
+    let start_options = SlpOptions { polish_loss: false, ..*options };
+    let voltage = min_voltage_with(motor, &grid, torque, speed, &start_options, &classics)?;
     let bus_peak = |p: &[f64]| peak_bus_voltage(motor, &grid, speed, p);
     let start = classics
         .iter()
