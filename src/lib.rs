@@ -22,6 +22,7 @@ pub use vr_linear as linear;
 pub use vr_rs1410 as rs1410;
 pub mod angles;
 pub mod cache;
+pub mod commands;
 pub mod figures;
 pub mod map;
 pub mod tables;

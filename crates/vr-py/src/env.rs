@@ -9,12 +9,13 @@ use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
+use vr_drive::commands::simulate::Overrides;
 use vr_drive::control::drive::{
     Drive as CoreDrive, DriveFile, InnerLoop, Load, LoopInput, PhaseCommand, RunningDrive, TorqueCommand,
 };
 use vr_drive::core::{MagneticModel, Magnetics, Motor as CoreMotor};
 
-use crate::sim::{build, read_file, state_dict, summary_json, Overrides};
+use crate::sim::{build, read_file, state_dict, summary_json};
 use crate::{guard, json_to_py, vrd_err};
 
 /// What the inner loop saw and what the agent asked, shared between the environment and the loop.
@@ -601,7 +602,7 @@ impl EnvCore {
         let g = self.running.get_mut().map_err(|_| vrd_err("poisoned"))?;
         match g.as_ref() {
             Some(r) => {
-                let j = summary_json(&r.summary(), &path, Overrides::default(), r.drive()).map_err(vrd_err)?;
+                let j = summary_json(&r.summary(), &path, Overrides::default(), r.drive());
                 Ok(Some(json_to_py(py, &j)?.cast_into::<PyDict>()?))
             }
             None => Ok(None),

@@ -6,9 +6,10 @@ use std::path::{Path, PathBuf};
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
-use serde::Serialize;
+use vr_drive::commands::design_speed;
+use vr_drive::commands::info::{info_json, motor_info};
 use vr_drive::control::design::{DesignPoint, Strategy};
-use vr_drive::core::{MagneticModel, Magnetics, Motor as CoreMotor, PhaseGeometry};
+use vr_drive::core::{MagneticModel, Magnetics, Motor as CoreMotor};
 use vr_drive::figures::design_with_figures;
 
 use crate::{guard, json_to_py, to_dict};
@@ -16,17 +17,7 @@ use crate::{guard, json_to_py, to_dict};
 /// Load a motor file as `vrd` loads it, with `vrd`'s message on error (the file name, and line and
 /// column for a syntax error).
 pub(crate) fn load_core_motor(path: &Path) -> Result<CoreMotor<Magnetics>, String> {
-    vr_drive::tables::load_motor(path).map_err(|e| match e {
-        vr_drive::core::CoreError::Table { .. } => e.to_string(),
-        e => {
-            let m = e.to_string();
-            if m.starts_with(|c: char| c.is_ascii_digit()) {
-                format!("{}:{m}", path.display())
-            } else {
-                format!("{}: {m}", path.display())
-            }
-        }
-    })
+    vr_drive::commands::load_motor(path).map_err(|e| e.to_string())
 }
 
 /// A motor (any file `vrd` reads: separable, flux map, psi model, linear). Made by
@@ -49,12 +40,8 @@ pub fn load_motor(py: Python<'_>, path: PathBuf) -> PyResult<Motor> {
 impl Motor {
     /// The derived figures of `vrd info --json` as a dict (the same keys and values).
     fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let i = py.detach(|| guard("info", || Ok(motor_info(&self.motor))))?;
-        let d = to_dict(py, &i)?;
-        let inputs = PyDict::new(py);
-        inputs.set_item("motor", self.path.display().to_string())?;
-        d.set_item("inputs", inputs)?;
-        Ok(d)
+        let j = py.detach(|| guard("info", || Ok(info_json(&motor_info(&self.motor), &self.path))))?;
+        Ok(json_to_py(py, &j)?.cast_into::<PyDict>()?)
     }
     /// The motor's name.
     #[getter]
@@ -97,99 +84,6 @@ impl Motor {
     }
 }
 
-/// Derived figures of a motor: the JSON of `vrd info` (src/bin/vrd/info.rs, the same fields in the
-/// same order, from the same model calls).
-#[derive(Serialize)]
-pub struct MotorInfo {
-    name: String,
-    kind: vr_drive::core::MotionKind,
-    model: &'static str,
-    phases: usize,
-    spatial_frequency: f64,
-    period: f64,
-    phase_shift: f64,
-    resistance_ohm: f64,
-    flux_limit_wb: f64,
-    current_limit_a: Option<f64>,
-    table_current_a: Option<f64>,
-    aligned_position: f64,
-    aligned_inductance_h: f64,
-    unaligned_inductance_h: f64,
-    peak_torque: f64,
-    peak_torque_position: f64,
-    peak_torque_coefficient: f64,
-    max_ripple_free_torque: f64,
-    table_grid: Option<[usize; 2]>,
-    torque_check: Option<vr_drive::core::tabulated::TorqueCheck>,
-    warnings: Vec<String>,
-    position_unit: &'static str,
-    torque_unit: &'static str,
-}
-
-/// Inductance `Phi / i` at the smallest non-zero current of the data (tabulated), or the small-flux
-/// limit `1 / (∂i/∂Phi)` at zero flux (any other model): CONTRACT.md, "Peak torque".
-fn small_signal_inductance(m: &CoreMotor<Magnetics>, x: f64) -> f64 {
-    match m.magnetics() {
-        Magnetics::Tabulated(t) => {
-            let i1 = t.table_currents()[1];
-            t.flux_at_current(x, i1) / i1
-        }
-        other => 1.0 / other.dcurrent_dflux(x, 0.0),
-    }
-}
-
-/// `vrd info`'s figures.
-pub fn motor_info(m: &CoreMotor<Magnetics>) -> MotorInfo {
-    let g = m.geometry();
-    let period = m.period();
-    let n = 720;
-    let (mut sc, mut ss) = (0.0, 0.0);
-    for k in 0..n {
-        let th = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
-        let l = small_signal_inductance(m, th / g.spatial_frequency());
-        sc += l * th.cos();
-        ss += l * th.sin();
-    }
-    let aligned = ss.atan2(sc) / g.spatial_frequency();
-    let (peak_torque, peak_torque_position) = m.peak_torque();
-    let (table_grid, torque_check, table_current_a) = match m.magnetics() {
-        Magnetics::Tabulated(t) => {
-            let (a, b) = t.grid_size();
-            (Some([a, b]), t.torque_check().copied(), t.current_limit_a())
-        }
-        _ => (None, None, None),
-    };
-    MotorInfo {
-        name: m.name().to_string(),
-        kind: g.kind(),
-        model: match m.magnetics() {
-            Magnetics::Separable(_) => "separable",
-            Magnetics::Tabulated(_) => "flux map",
-            _ => "other",
-        },
-        phases: m.n_phases(),
-        spatial_frequency: g.spatial_frequency(),
-        period,
-        phase_shift: g.phase_shift(),
-        resistance_ohm: m.resistance_ohm(),
-        flux_limit_wb: m.flux_limit_wb(),
-        current_limit_a: m.current_limit_a(),
-        table_current_a,
-        aligned_position: aligned,
-        aligned_inductance_h: small_signal_inductance(m, aligned),
-        unaligned_inductance_h: small_signal_inductance(m, aligned + 0.5 * period),
-        peak_torque,
-        peak_torque_position,
-        peak_torque_coefficient: m.peak_torque_coefficient(),
-        max_ripple_free_torque: m.max_ripple_free_torque(),
-        table_grid,
-        torque_check,
-        warnings: m.warnings().to_vec(),
-        position_unit: g.kind().position_unit(),
-        torque_unit: g.kind().torque_unit(),
-    }
-}
-
 /// A torque-sharing flux profile, as `vrd profile MOTOR --strategy S --torque T [--speed W]
 /// --samples N [--bus-voltage V] --json`: that dict (its keys and `inputs`), and the profile CSV's
 /// columns `position`, `flux_wb`, `current_a` (phase 0) as numpy arrays.
@@ -226,16 +120,7 @@ pub fn profile<'py>(
         guard("profile", || {
             let s = Strategy::from_cli_name(&strategy_name).map_err(|e| e.to_string())?;
             // As `vrd profile`: a strategy whose design depends on the speed needs it.
-            let design_speed = match speed {
-                Some(w) => w,
-                None if matches!(strategy_name.as_str(), "speed-scheduled" | "min-bus-voltage") => {
-                    return Err(format!(
-                        "profile --strategy {strategy_name} needs --speed W: its design depends on the speed \
-                         (rad/s, m/s, or with a unit, e.g. 750rpm)"
-                    ))
-                }
-                None => 0.0,
-            };
+            let design_speed = design_speed(&strategy_name, speed, "profile").map_err(|e| e.to_string())?;
             let point = DesignPoint { torque, speed: design_speed, samples, bus_voltage_v: bus_voltage };
             let (p, f) = design_with_figures(&m.motor, s, &point, speed).map_err(|e| e.to_string())?;
             let i = p.current_a(&m.motor);

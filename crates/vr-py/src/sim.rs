@@ -8,6 +8,8 @@ use numpy::PyArray1;
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
+use vr_drive::commands::info::drive_check_json;
+use vr_drive::commands::simulate::{self, Overrides};
 use vr_drive::control::drive::{
     Drive as CoreDrive, DriveFile, Load, LoadTorque, MotorSource, RunningDrive, SimSummary, TorqueCommand, Trace,
 };
@@ -17,17 +19,8 @@ use vr_drive::core::Magnetics;
 use crate::{guard, json_to_py, vrd_err};
 
 /// What a call may override in a drive file: `vrd simulate`'s `--speed`, `--torque`, `--duration`.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub(crate) struct Overrides {
-    pub speed: Option<f64>,
-    pub torque: Option<f64>,
-    pub duration: Option<f64>,
-}
-
-/// The variant name of a torque command, for messages (as `vrd simulate` names it).
-fn command_kind(c: &TorqueCommand) -> String {
-    let d = format!("{c:?}");
-    d.split(|ch: char| !ch.is_alphanumeric()).next().unwrap_or("another command").to_string()
+pub(crate) fn overrides(speed: Option<f64>, torque: Option<f64>, duration: Option<f64>) -> Overrides {
+    Overrides { speed, torque, duration_s: duration, max_steps: None }
 }
 
 /// Read a drive file as `vrd simulate` reads it (its message on error).
@@ -37,31 +30,8 @@ pub(crate) fn read_file(path: &Path) -> Result<DriveFile, String> {
 
 /// Build the drive of `file` (read from `path`) with `o` applied as `vrd simulate` applies its
 /// options, checked as it checks them: the same messages.
-pub(crate) fn build(path: &Path, mut file: DriveFile, o: Overrides) -> Result<CoreDrive<Magnetics>, String> {
-    if let Some(w) = o.speed {
-        file.load = match file.load {
-            Load::ConstantSpeed { .. } => Load::ConstantSpeed { speed: w },
-            other => return Err(format!("--speed overrides a constant-speed load, and this drive has {other:?}")),
-        };
-    }
-    if let Some(t) = o.torque {
-        match file.torque_command {
-            TorqueCommand::Constant(_) => file.torque_command = TorqueCommand::Constant(t),
-            ref other => {
-                return Err(format!(
-                    "--torque overrides a constant torque command, and this drive's command is {}: edit its \
-                     torque_command to run it open-loop",
-                    command_kind(other)
-                ))
-            }
-        }
-    }
-    if let Some(d) = o.duration {
-        file.duration_s = d;
-    }
-    let drive = vr_drive::tables::build_drive(path, file).map_err(|e| e.to_string())?;
-    drive.validate().map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok(drive)
+pub(crate) fn build(path: &Path, file: DriveFile, o: Overrides) -> Result<CoreDrive<Magnetics>, String> {
+    simulate::build(path, file, &o, None).map_err(|e| e.to_string())
 }
 
 /// The JSON object of `vrd simulate --json`: the summary, and the inputs it came from.
@@ -70,22 +40,8 @@ pub(crate) fn summary_json(
     path: &Path,
     o: Overrides,
     drive: &CoreDrive<Magnetics>,
-) -> Result<serde_json::Value, String> {
-    let mut j = serde_json::to_value(s).map_err(|e| e.to_string())?;
-    if let Some(m) = j.as_object_mut() {
-        m.insert(
-            "inputs".into(),
-            serde_json::json!({
-                "drive": path.display().to_string(),
-                "speed_override": o.speed,
-                "torque_override": o.torque,
-                "duration_s": drive.duration_s,
-                "step_s": drive.step_s,
-                "bus_voltage_v": drive.inverter.bus_voltage_v,
-            }),
-        );
-    }
-    Ok(j)
+) -> serde_json::Value {
+    simulate::summary_json(s, path, &o, drive)
 }
 
 /// The trace as a dict of numpy arrays, one per column of the trace CSV (NaN where the CSV has an
@@ -148,7 +104,7 @@ pub fn simulate_file<'py>(
     torque: Option<f64>,
     duration: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let o = Overrides { speed, torque, duration };
+    let o = overrides(speed, torque, duration);
     let j = py.detach(|| {
         guard("simulate", || {
             let fp = fingerprint(&path);
@@ -169,7 +125,7 @@ pub fn simulate_file<'py>(
                 }
             };
             let (s, _) = d.run(None).map_err(|e| e.to_string())?;
-            let j = summary_json(&s, &path, o, &d)?;
+            let j = summary_json(&s, &path, o, &d);
             if let (Some(fp), Ok(mut c)) = (fp, BUILT.lock()) {
                 if c.len() >= 8 {
                     c.remove(0);
@@ -202,27 +158,7 @@ fn reuse(
     file: &DriveFile,
     o: Overrides,
 ) -> Result<CoreDrive<Magnetics>, String> {
-    d.load = match (o.speed, file.load) {
-        (Some(w), Load::ConstantSpeed { .. }) => Load::ConstantSpeed { speed: w },
-        (Some(_), other) => {
-            return Err(format!("--speed overrides a constant-speed load, and this drive has {other:?}"))
-        }
-        (None, l) => l,
-    };
-    d.outer = match (o.torque, file.torque_command) {
-        (Some(t), TorqueCommand::Constant(_)) => TorqueCommand::Constant(t).into_outer(),
-        (Some(_), ref other) => {
-            return Err(format!(
-                "--torque overrides a constant torque command, and this drive's command is {}: edit its \
-                 torque_command to run it open-loop",
-                command_kind(other)
-            ))
-        }
-        (None, c) => c.into_outer(),
-    };
-    d.duration_s = o.duration.unwrap_or(file.duration_s);
-    d.progress = None;
-    d.validate().map_err(|e| format!("{}: {e}", path.display()))?;
+    o.reapply(&mut d, file, path).map_err(|e| e.to_string())?;
     Ok(d)
 }
 
@@ -281,12 +217,12 @@ impl Drive {
         if decimate == 0 {
             return Err(vrd_err("decimate = 0: expected a whole number of integration steps, 1 or more"));
         }
-        let o = Overrides { speed, torque, duration };
+        let o = overrides(speed, torque, duration);
         let (j, tr) = py.detach(|| {
             guard("simulate", || {
                 let mut d = self.take(o)?;
                 let (s, tr) = d.run(trace.then_some(decimate)).map_err(|e| e.to_string())?;
-                let j = summary_json(&s, &self.path, o, &d)?;
+                let j = summary_json(&s, &self.path, o, &d);
                 self.keep(d);
                 Ok((j, tr))
             })
@@ -309,7 +245,7 @@ impl Drive {
         torque: Option<f64>,
         decimate: Option<usize>,
     ) -> PyResult<Run> {
-        let o = Overrides { speed, torque, duration };
+        let o = overrides(speed, torque, duration);
         if decimate == Some(0) {
             return Err(vrd_err("decimate = 0: expected a whole number of integration steps, 1 or more"));
         }
@@ -323,18 +259,7 @@ impl Drive {
         let j = py.detach(|| {
             guard("check", || {
                 let d = self.take(Overrides::default())?;
-                let j = serde_json::json!({
-                    "file": self.path.display().to_string(),
-                    "kind": "drive",
-                    "feedforward": d.feedforward.name(),
-                    "inner_loop": d.inner.name(),
-                    "motor": d.plant.name(),
-                    "bus_voltage_v": d.inverter.bus_voltage_v,
-                    "duration_s": d.duration_s,
-                    "step_s": d.step_s,
-                    "planned_steps": d.planned_steps(),
-                    "adaptation_window_s": d.adaptation.as_ref().map(|a| a.window_s),
-                });
+                let j = drive_check_json(&d, &self.path);
                 self.keep(d);
                 Ok(j)
             })
@@ -493,7 +418,7 @@ impl Run {
     /// The figures so far (the keys of `vrd simulate --json`, over the periods done).
     fn summary<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let (path, o) = (self.path.clone(), self.overrides);
-        let j = self.with("summary", |r| summary_json(&r.summary(), &path, o, r.drive()))?;
+        let j = self.with("summary", |r| Ok(summary_json(&r.summary(), &path, o, r.drive())))?;
         Ok(json_to_py(py, &j)?.cast_into::<PyDict>()?)
     }
 
@@ -528,7 +453,7 @@ impl Run {
             ops.append(t)?;
         }
         let o = self.overrides;
-        let args = (self.path.display().to_string(), o.duration, o.speed, o.torque, self.decimate, ops);
+        let args = (self.path.display().to_string(), o.duration_s, o.speed, o.torque, self.decimate, ops);
         Ok((f, args.into_pyobject(py)?))
     }
 

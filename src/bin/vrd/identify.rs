@@ -3,12 +3,11 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, Context, Result};
-use serde::Serialize;
-use vr_drive::core::file::{AlignedAt, GeometryFile, MagneticsFile, MechanicsFile, MotorFile};
-use vr_drive::core::identify::{
-    identify, identify_flux_map, simulate_current, FluxCurve, FluxMapOptions, FluxRow, Identification, IdentifyOptions,
-    Method, TorqueRow,
+use vr_drive::commands::identify::{
+    aligned_curve, read_measurements, FitKind, Fitted, FluxMapFigures, IdentifyRequest, SeparableFigures,
 };
+use vr_drive::core::file::{AlignedAt, GeometryFile, MagneticsFile, MechanicsFile, MotorFile};
+use vr_drive::core::identify::{simulate_current, FluxCurve, FluxMapIdentification, Identification, TorqueRow};
 use vr_drive::core::{Geometry, MagneticModel, Mechanics, MotionKind, Motor, MotorParams, PhaseGeometry};
 
 use crate::output;
@@ -77,178 +76,70 @@ pub struct IdentifyArgs {
     pub strict: bool,
 }
 
-#[derive(Serialize)]
-struct IdentifyJson {
-    method: String,
-    r0: f64,
-    reluctance_cos: Vec<f64>,
-    iron_poly: Vec<f64>,
-    torque_error_percent: f64,
-    torque_error_by_current: Vec<(f64, f64)>,
-    current_error_percent: f64,
-    aligned_current_error_percent: f64,
-    harmonics: usize,
-    poly: usize,
-    max_flux_wb: f64,
-    seconds: f64,
-}
-
-/// Largest measurement CSV read (bytes).
-const MAX_CSV_BYTES: u64 = 512 << 20;
-
-/// Read a CSV whose header must be exactly `columns` (the first may also be `alt_first`, the last `alt_last`).
-fn read_csv(path: &Path, columns: &[&str], alts: &[(usize, &str)]) -> Result<Vec<Vec<f64>>> {
-    // 512 MB is some 13 million samples, hundreds of times a real campaign.
-    output::register_input(path);
-    let text = vr_drive::tables::read_limited(path, MAX_CSV_BYTES).map_err(|e| anyhow!("{}: {e}", path.display()))?;
-    let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
-    let header = rdr.headers().with_context(|| format!("{}: cannot read the header", path.display()))?.clone();
-    if header.len() != columns.len() {
-        return Err(anyhow!(
-            "{}:1: expected the columns {}, found {}",
-            path.display(),
-            columns.join(","),
-            header.iter().collect::<Vec<_>>().join(",")
-        ));
-    }
-    for (c, (want, got)) in columns.iter().zip(header.iter()).enumerate() {
-        let ok = *want == got || alts.iter().any(|(k, a)| *k == c && *a == got);
-        if !ok {
-            return Err(anyhow!("{}:1:{}: expected column '{want}', found '{got}'", path.display(), c + 1));
+impl IdentifyArgs {
+    /// The options the fit depends on.
+    fn request(&self) -> IdentifyRequest {
+        IdentifyRequest {
+            flux: self.flux.clone(),
+            torque: self.torque.clone(),
+            model: self.model.clone(),
+            method: self.method.clone(),
+            levels: self.levels,
+            teeth: self.teeth,
+            pitch_m: self.pitch,
+            phases: self.phases,
+            resistance_ohm: self.resistance,
+            harmonics: self.harmonics,
+            poly: self.poly,
+            flux_limit_wb: self.flux_limit,
+            strict: self.strict,
         }
     }
-    let mut rows = Vec::new();
-    for (n, rec) in rdr.records().enumerate() {
-        let line = n + 2;
-        let rec = rec.map_err(|e| anyhow!("{}:{line}: {e}", path.display()))?;
-        if rec.len() != columns.len() {
-            return Err(anyhow!("{}:{line}: expected {} fields, found {}", path.display(), columns.len(), rec.len()));
-        }
-        let mut row = Vec::with_capacity(columns.len());
-        for (c, f) in rec.iter().enumerate() {
-            let v: f64 = f
-                .parse()
-                .map_err(|_| anyhow!("{}:{line}:{}: '{f}' is not a number ({})", path.display(), c + 1, columns[c]))?;
-            if !v.is_finite() {
-                return Err(anyhow!(
-                    "{}:{line}:{}: '{f}' is not a finite number ({})",
-                    path.display(),
-                    c + 1,
-                    columns[c]
-                ));
-            }
-            row.push(v);
-        }
-        rows.push(row);
-    }
-    if rows.is_empty() {
-        return Err(anyhow!("{}: no data rows", path.display()));
-    }
-    Ok(rows)
 }
 
 pub fn run(a: &IdentifyArgs) -> Result<()> {
-    let t0 = std::time::Instant::now();
-    let flux_map = match a.model.as_str() {
-        "separable" => false,
-        "flux-map" => true,
-        m => return Err(anyhow!("--model {m}: expected separable or flux-map")),
-    };
-    let method = match (a.method.as_deref(), flux_map) {
-        (None | Some("b" | "B"), false) => Method::B,
-        (Some("a" | "A"), false) => Method::A,
-        (Some(m), false) => return Err(anyhow!("--method {m}: expected a or b")),
-        (Some(_), true) => return Err(anyhow!("--method chooses a separable fit; --model flux-map has none")),
-        (None, true) => Method::A,
-    };
-    if flux_map && (a.harmonics.is_some() || a.poly.is_some()) {
-        return Err(anyhow!("--harmonics and --poly are orders of the separable fit; --model flux-map has none"));
+    let r = a.request();
+    output::register_input(&a.flux);
+    if let Some(t) = &a.torque {
+        output::register_input(t);
     }
-    let geometry = match (a.teeth, a.pitch) {
-        (Some(t), None) => Geometry::rotating(t, a.phases)?,
-        (None, Some(p)) => Geometry::linear(p, a.phases)?,
-        _ => return Err(anyhow!("give exactly one of --teeth (rotating) or --pitch (linear)")),
+    let m = read_measurements(&r)?;
+    let spin = if a.json {
+        None
+    } else {
+        crate::spinner(if m.kind == FitKind::FluxMap { "identifying the flux map" } else { "identifying" })
     };
-    let flux = read_csv(&a.flux, &["position_rad", "time_s", "voltage_v", "current_a"], &[(0, "position_m")])?;
-    let flux_rows: Vec<FluxRow> =
-        flux.iter().map(|r| FluxRow { position: r[0], time_s: r[1], voltage_v: r[2], current_a: r[3] }).collect();
-    let torque_rows: Vec<TorqueRow> = match &a.torque {
-        Some(p) => read_csv(p, &["position_rad", "current_a", "torque_nm"], &[(0, "position_m"), (2, "force_n")])?
-            .iter()
-            .map(|r| TorqueRow { position: r[0], current_a: r[1], torque: r[2] })
-            .collect(),
-        None if method == Method::B && !flux_map => return Err(anyhow!("--method b needs --torque FILE")),
-        None => Vec::new(),
-    };
-    if flux_map {
-        return run_flux_map(a, &geometry, &flux_rows, &torque_rows, t0);
-    }
-    let method_name = if method == Method::A { "a" } else { "b" };
-    let opts = IdentifyOptions {
-        method,
-        k: geometry.spatial_frequency(),
-        resistance_ohm: a.resistance,
-        harmonics: a.harmonics,
-        poly: a.poly,
-    };
-    let spin = if a.json { None } else { crate::spinner("identifying") };
-    let result = identify(&flux_rows, &torque_rows, &opts);
+    let result = m.fit(&r);
     if let Some(s) = spin {
         s.finish_and_clear();
     }
-    let id = result.map_err(|e| {
-        // Row indices from the library become CSV lines (header is line 1). A tooth count the data
-        // contradict makes any fit meaningless: say so with the fit's error.
-        let msg = relabel(&e.to_string(), &a.flux, a.torque.as_deref());
-        let periodic = vr_drive::core::identify::flux_curves(&flux_rows, a.resistance)
-            .map(|c| vr_drive::core::identify::periodicity_warnings(&c, geometry.period()))
-            .unwrap_or_default();
-        match periodic.first() {
-            Some(p) => anyhow!("{msg}; and {p}"),
-            None => anyhow!("{msg}"),
-        }
-    })?;
-    let periodic = vr_drive::core::identify::periodicity_warnings(&id.curves, geometry.period());
-    let seconds = t0.elapsed().as_secs_f64();
-    // Fig. 10 at the aligned position (the curve nearest x = 0).
-    let aligned = aligned_curve(&id.curves, geometry.period())?;
-    let aligned_err = aligned_error(&id.model, aligned, a.resistance, None);
-    let j = IdentifyJson {
-        method: method_name.to_string(),
-        r0: id.model.airgap().r0(),
-        reluctance_cos: id.model.airgap().cos().to_vec(),
-        iron_poly: id.model.iron().coeffs().to_vec(),
-        torque_error_percent: id.torque_error_percent,
-        torque_error_by_current: id.torque_error_by_current.clone(),
-        current_error_percent: id.current_error_percent,
-        aligned_current_error_percent: aligned_err,
-        harmonics: id.harmonics,
-        poly: id.poly,
-        max_flux_wb: id.max_flux_wb,
-        seconds,
-    };
-    let mut poor = periodic.clone();
-    if j.torque_error_percent > 5.0 {
-        poor.push(format!("the separable model's torque error is {:.1} % (above 5 %)", j.torque_error_percent));
-    }
-    if a.strict && !poor.is_empty() {
-        return Err(anyhow!("{} (--strict)", poor.join("; ")));
-    }
-    for w in poor.iter().filter(|w| !w.starts_with("the separable model's torque error") || !periodic.is_empty()) {
+    let identified = result?;
+    for w in &identified.warnings {
         eprintln!("warning: {w}");
     }
-    if j.torque_error_percent > 5.0 && periodic.is_empty() {
-        eprintln!(
-            "warning: the separable model's torque error is {:.1} % (above 5 %): this motor is not separable \
-             (saturation changes the torque shape); identify its flux map instead: `vrd identify --model \
-             flux-map` (with a campaign to a current peak, `vrd campaign --peak-current`)",
-            j.torque_error_percent
-        );
+    match &identified.fitted {
+        Fitted::Separable { id, figures } => run_separable(a, &m.geometry, &m.torque_rows, id, figures)?,
+        Fitted::FluxMap { id, figures } => run_flux_map(a, &m.geometry, &m.torque_rows, id, figures)?,
     }
+    if a.json {
+        println!("{}", identified.json(&r, a.out.as_deref()));
+    }
+    Ok(())
+}
+
+/// The separable fit's motor file (`--out`), plots and text.
+fn run_separable(
+    a: &IdentifyArgs,
+    geometry: &Geometry,
+    torque_rows: &[TorqueRow],
+    id: &Identification,
+    j: &SeparableFigures,
+) -> Result<()> {
+    let aligned = aligned_curve(&id.curves, geometry.period())?;
     if let Some(out) = &a.out {
         let motor = Motor::new(MotorParams {
             name: format!("identified from {} (method {})", a.flux.display(), j.method),
-            geometry,
+            geometry: *geometry,
             magnetics: id.model.clone(),
             resistance_ohm: a.resistance,
             flux_limit_wb: a.flux_limit.unwrap_or(id.max_flux_wb),
@@ -265,12 +156,10 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
     }
     if let Some(dir) = &a.plot {
         let sim = simulate_current(&id.model, aligned, a.resistance);
-        plot(&id, &torque_rows, aligned, &sim, geometry.period(), geometry.kind(), dir)?;
+        plot(id, torque_rows, aligned, &sim, geometry.period(), geometry.kind(), dir)?;
     }
-    if a.json {
-        println!("{}", with_inputs(&j, a)?);
-    } else {
-        println!("identified (method {}, L = {}, H = {}) in {:.3} s", j.method, j.harmonics, j.poly, seconds);
+    if !a.json {
+        println!("identified (method {}, L = {}, H = {}) in {:.3} s", j.method, j.harmonics, j.poly, j.seconds);
         println!("  R0                 {:.5} A/Wb", j.r0);
         println!(
             "  R_1..R_L           {:?}",
@@ -290,68 +179,15 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
     Ok(())
 }
 
-#[derive(Serialize)]
-struct FluxMapJson {
-    model: &'static str,
-    positions: usize,
-    current_levels: usize,
-    top_current_a: f64,
-    max_flux_wb: f64,
-    torque_error_percent: Option<f64>,
-    torque_error_by_current: Vec<(f64, f64)>,
-    torque_points: usize,
-    torque_points_left_out: usize,
-    current_error_percent: f64,
-    aligned_current_error_percent: f64,
-    warnings: Vec<String>,
-    seconds: f64,
-}
-
-/// `--model flux-map`: a tabulated motor straight from the flux curves, checked on the torque experiment.
+/// The flux map's motor file and table (`--out`), plots and text.
 fn run_flux_map(
     a: &IdentifyArgs,
     geometry: &Geometry,
-    flux_rows: &[FluxRow],
     torque_rows: &[TorqueRow],
-    t0: std::time::Instant,
+    id: &FluxMapIdentification,
+    j: &FluxMapFigures,
 ) -> Result<()> {
-    let mut o = FluxMapOptions::new(geometry.period(), a.resistance);
-    o.current_levels = a.levels;
-    let spin = if a.json { None } else { crate::spinner("identifying the flux map") };
-    let result = identify_flux_map(flux_rows, torque_rows, &o);
-    if let Some(s) = spin {
-        s.finish_and_clear();
-    }
-    let id = result.map_err(|e| anyhow!("{}", relabel(&e.to_string(), &a.flux, a.torque.as_deref())))?;
-    let seconds = t0.elapsed().as_secs_f64();
     let aligned = aligned_curve(&id.curves, geometry.period())?;
-    let aligned_err = aligned_error(&id.model, aligned, a.resistance, Some(id.top_current_a));
-    let j = FluxMapJson {
-        model: "flux-map",
-        positions: id.curves.len(),
-        current_levels: a.levels,
-        top_current_a: id.top_current_a,
-        max_flux_wb: id.max_flux_wb,
-        torque_error_percent: id.torque_error_percent.is_finite().then_some(id.torque_error_percent),
-        torque_error_by_current: id.torque_error_by_current.clone(),
-        torque_points: id.torque_points.0,
-        torque_points_left_out: id.torque_points.1,
-        current_error_percent: id.current_error_percent,
-        aligned_current_error_percent: aligned_err,
-        warnings: id.warnings.clone(),
-        seconds,
-    };
-    let mut poor = vr_drive::core::identify::periodicity_warnings(&id.curves, geometry.period());
-    if j.torque_error_percent.is_some_and(|e| e > 5.0) {
-        poor.push(format!("the flux map's torque error is {:.1} % (above 5 %)", id.torque_error_percent));
-    }
-    if a.strict && !poor.is_empty() {
-        return Err(anyhow!("{} (--strict)", poor.join("; ")));
-    }
-    let j = FluxMapJson { warnings: j.warnings.iter().cloned().chain(poor).collect(), ..j };
-    for w in &j.warnings {
-        eprintln!("warning: {w}");
-    }
     if let Some(out) = &a.out {
         let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "identified".into());
         let csv_path = out.with_file_name(format!("{stem}-flux.csv"));
@@ -406,12 +242,10 @@ fn run_flux_map(
         let sim = simulate_current(&id.model, aligned, a.resistance);
         plot_common(&id.model, &id.curves, torque_rows, (aligned, &sim), geometry.period(), geometry.kind(), dir)?;
     }
-    if a.json {
-        println!("{}", with_inputs(&j, a)?);
-    } else {
+    if !a.json {
         println!(
             "identified a flux map ({} positions x {} levels up to {:.3} A) in {:.3} s",
-            j.positions, j.current_levels, j.top_current_a, seconds
+            j.positions, j.current_levels, j.top_current_a, j.seconds
         );
         println!("  largest flux       {:.5} Wb", j.max_flux_wb);
         match j.torque_error_percent {
@@ -427,38 +261,12 @@ fn run_flux_map(
             None => println!("  torque error       not checked (no torque samples within the table)"),
         }
         println!("  current error      {:.3} % (model at measured flux)", j.current_error_percent);
-        println!("  aligned, simulated {:.3} % (model integrated under the measured voltage)", aligned_err);
-    }
-    Ok(())
-}
-
-/// Fig. 10's figure: RMS of simulated less measured current at one position, percent of the largest
-/// measured current; with `top`, over the samples within the model's data only.
-fn aligned_error<M: MagneticModel>(model: &M, c: &FluxCurve, r: f64, top: Option<f64>) -> f64 {
-    let sim = simulate_current(model, c, r);
-    let keep = |k: &usize| top.map_or(true, |t| c.current_corrected_a[*k].abs() <= t);
-    let idx: Vec<usize> = (0..sim.len()).filter(keep).collect();
-    let mx = idx.iter().fold(0.0f64, |m, &k| m.max(c.current_a[k].abs()));
-    let ss: f64 = idx.iter().map(|&k| (sim[k] - c.current_a[k]).powi(2)).sum();
-    100.0 * (ss / idx.len().max(1) as f64).sqrt() / mx.max(1e-300)
-}
-
-/// The JSON of a result with the inputs it used.
-fn with_inputs<T: Serialize>(j: &T, a: &IdentifyArgs) -> Result<serde_json::Value> {
-    let mut v = serde_json::to_value(j)?;
-    if let Some(o) = v.as_object_mut() {
-        let path = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string());
-        o.insert(
-            "inputs".into(),
-            serde_json::json!({
-                "flux": a.flux.display().to_string(), "torque": path(&a.torque), "model": a.model,
-                "method": a.method, "levels": a.levels, "teeth": a.teeth, "pitch_m": a.pitch, "phases": a.phases,
-                "resistance_ohm": a.resistance, "harmonics": a.harmonics, "poly": a.poly,
-                "flux_limit_wb": a.flux_limit, "out": path(&a.out), "strict": a.strict,
-            }),
+        println!(
+            "  aligned, simulated {:.3} % (model integrated under the measured voltage)",
+            j.aligned_current_error_percent
         );
     }
-    Ok(v)
+    Ok(())
 }
 
 /// Every identification plot, with the Fig. 10 simulation at the curve nearest alignment.
@@ -473,38 +281,6 @@ pub fn plot_all(
     let aligned = aligned_curve(&id.curves, period)?;
     let sim = simulate_current(&id.model, aligned, resistance_ohm);
     plot(id, torque, aligned, &sim, period, kind, dir)
-}
-
-/// The flux curve nearest alignment (x = 0 modulo the period): Fig. 10's.
-fn aligned_curve(curves: &[FluxCurve], period: f64) -> Result<&FluxCurve> {
-    curves
-        .iter()
-        .min_by(|p, q| dist(p.position, period).total_cmp(&dist(q.position, period)))
-        .ok_or_else(|| anyhow!("no flux curves"))
-}
-
-fn dist(x: f64, period: f64) -> f64 {
-    let r = x.rem_euclid(period);
-    r.min(period - r)
-}
-
-fn relabel(msg: &str, flux: &Path, torque: Option<&Path>) -> String {
-    // "flux row N" -> "FILE:LINE", "torque row N" -> "FILE:LINE".
-    let mut out = msg.to_string();
-    for (tag, file) in [("flux row ", Some(flux)), ("torque row ", torque)] {
-        let Some(file) = file else { continue };
-        if let Some(p) = out.find(tag) {
-            let rest = &out[p + tag.len()..];
-            let digits: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
-            if let Ok(n) = digits.parse::<usize>() {
-                out = format!("{}{}:{}{}", &out[..p], file.display(), n + 2, &rest[digits.len()..]);
-            }
-        }
-    }
-    if !out.contains(&flux.display().to_string()) {
-        out = format!("{}: {out}", flux.display());
-    }
-    out
 }
 
 fn plot(

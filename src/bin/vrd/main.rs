@@ -196,14 +196,7 @@ impl DesignArgs {
     /// The speed to design at: the one given, or (for a strategy whose design does not depend on
     /// it) zero; `what` names the command for the error.
     pub fn design_speed(&self, strategy: &str, what: &str) -> anyhow::Result<f64> {
-        match self.speed {
-            Some(w) => Ok(w),
-            None if matches!(strategy, "speed-scheduled" | "min-bus-voltage") => Err(anyhow::anyhow!(
-                "{what} --strategy {strategy} needs --speed W: its design depends on the speed (rad/s, m/s, or \
-                 with a unit, e.g. 750rpm)"
-            )),
-            None => Ok(0.0),
-        }
+        Ok(vr_drive::commands::design_speed(strategy, self.speed, what)?)
     }
 }
 
@@ -372,18 +365,7 @@ pub fn read_text(path: &Path) -> Result<String> {
 /// what building it noticed goes to stderr.
 pub fn load_motor(path: &Path) -> Result<vr_drive::core::Motor<vr_drive::core::Magnetics>> {
     output::register_input(path);
-    let m = vr_drive::tables::load_motor(path).map_err(|e| match e {
-        vr_drive::core::CoreError::Table { .. } => anyhow::anyhow!("{e}"),
-        e => {
-            let m = e.to_string();
-            // A syntax error carries its line and column ("3:5: ..."); anything else is a sentence.
-            if m.starts_with(|c: char| c.is_ascii_digit()) {
-                anyhow::anyhow!("{}:{m}", path.display())
-            } else {
-                anyhow::anyhow!("{}: {m}", path.display())
-            }
-        }
-    })?;
+    let m = vr_drive::commands::load_motor(path)?;
     for w in m.warnings() {
         eprintln!("warning: {}: {w}", path.display());
     }

@@ -3,7 +3,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, Result};
-use vr_drive::control::drive::{Drive, DriveFile, Load, TorqueCommand, Trace};
+use vr_drive::commands::simulate::{self, Overrides};
+use vr_drive::control::drive::{Drive, DriveFile, Load, Trace};
 use vr_drive::core::Magnetics;
 
 use crate::plot::{draw, Panel, Series};
@@ -56,10 +57,11 @@ pub fn load_drive_file(path: &Path) -> Result<DriveFile> {
     vr_drive::tables::read_drive_file(path).map_err(|e| anyhow!("{e}"))
 }
 
-/// Build a drive from its file (motor files relative to it, flux maps, built-in motors by name),
-/// the design of its feedforward shown as a progress bar on a terminal (a flux map's 8 torque levels
-/// take seconds).
-pub fn build(path: &Path, file: DriveFile) -> Result<Drive<Magnetics>> {
+/// Run `build` with a progress bar on a terminal for the design of the feedforward's profiles (a
+/// flux map's 8 torque levels take seconds).
+fn with_design_bar<T, E: Into<anyhow::Error>>(
+    build: impl FnOnce(vr_drive::control::profile::ProgressFn<'_>) -> std::result::Result<T, E>,
+) -> Result<T> {
     let bar = crate::progress_bar(1, "designing the feedforward's profiles");
     let mut observe = |p: &vr_drive::control::DesignProgress<'_>| {
         if let Some(b) = &bar {
@@ -67,43 +69,25 @@ pub fn build(path: &Path, file: DriveFile) -> Result<Drive<Magnetics>> {
             b.set_position(p.done as u64);
         }
     };
-    let registry = vr_drive::tables::MotorRegistry::new();
-    let drive = vr_drive::tables::build_drive_observed(path, file, &registry, Some(&mut observe));
+    let drive = build(&mut observe);
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    drive.map_err(|e| anyhow!("{e}"))
+    drive.map_err(Into::into)
+}
+
+/// Build a drive from its file (motor files relative to it, flux maps, built-in motors by name),
+/// the design of its feedforward shown as a progress bar on a terminal.
+pub fn build(path: &Path, file: DriveFile) -> Result<Drive<Magnetics>> {
+    let registry = vr_drive::tables::MotorRegistry::new();
+    with_design_bar(|observe| vr_drive::tables::build_drive_observed(path, file, &registry, Some(observe)))
 }
 
 pub fn run(a: &SimulateArgs) -> Result<()> {
     use_profile_cache(a.profile_cache.as_deref())?;
-    let mut file = load_drive_file(&a.drive)?;
-    if let Some(w) = a.speed {
-        file.load = match file.load {
-            Load::ConstantSpeed { .. } => Load::ConstantSpeed { speed: w },
-            other => return Err(anyhow!("--speed overrides a constant-speed load, and this drive has {other:?}")),
-        };
-    }
-    if let Some(t) = a.torque {
-        match file.torque_command {
-            TorqueCommand::Constant(_) => file.torque_command = TorqueCommand::Constant(t),
-            ref other => {
-                return Err(anyhow!(
-                    "--torque overrides a constant torque command, and this drive's command is {}: edit its \
-                     torque_command to run it open-loop",
-                    command_kind(other)
-                ))
-            }
-        }
-    }
-    if let Some(d) = a.duration {
-        file.duration_s = d;
-    }
-    let mut drive = build(&a.drive, file)?;
-    if let Some(n) = a.max_steps {
-        drive.max_steps = n;
-    }
-    drive.validate().map_err(|e| anyhow!("{}: {e}", a.drive.display()))?;
+    let file = load_drive_file(&a.drive)?;
+    let o = Overrides { speed: a.speed, torque: a.torque, duration_s: a.duration, max_steps: a.max_steps };
+    let mut drive = with_design_bar(|observe| simulate::build(&a.drive, file, &o, Some(observe)))?;
     let steps = drive.planned_steps();
     // About 500 ns a step on a flux map at the fast path, less on the separable model; the default
     // integration takes one step per segment, at most 2 P + 1 segments in a period.
@@ -139,20 +123,7 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
     }
     if a.json {
         // The summary, and the inputs it came from (the file and the overrides given).
-        let mut j = serde_json::to_value(&s)?;
-        if let Some(o) = j.as_object_mut() {
-            o.insert(
-                "inputs".into(),
-                serde_json::json!({
-                    "drive": a.drive.display().to_string(),
-                    "speed_override": a.speed,
-                    "torque_override": a.torque,
-                    "duration_s": drive.duration_s,
-                    "step_s": drive.step_s,
-                    "bus_voltage_v": drive.inverter.bus_voltage_v,
-                }),
-            );
-        }
+        let j = simulate::summary_json(&s, &a.drive, &o, &drive);
         println!("{j}");
     } else {
         let kind = vr_drive::core::PhaseGeometry::kind(drive.plant.geometry());
@@ -191,12 +162,6 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// The variant name of a torque command, for messages.
-fn command_kind(c: &TorqueCommand) -> String {
-    let d = format!("{c:?}");
-    d.split(|ch: char| !ch.is_alphanumeric()).next().unwrap_or("another command").to_string()
 }
 
 /// The contract's trace CSV.
