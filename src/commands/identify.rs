@@ -108,47 +108,47 @@ pub struct Measurements {
 /// real campaign.
 const MAX_CSV_BYTES: u64 = 512 << 20;
 
-/// A table error of `path` (`line` 0: the whole file).
-fn table_err(path: &Path, line: usize, reason: String) -> CommandError {
-    CommandError::Core(CoreError::Table { file: path.display().to_string(), line, reason })
+/// An error of the measurement file `path`, `FILE: ...` (or `FILE:LINE:...` when `at` begins with the place).
+fn csv_err(path: &Path, at: String) -> CommandError {
+    let sep = if at.starts_with(|c: char| c.is_ascii_digit()) { ":" } else { ": " };
+    CommandError::Core(CoreError::InFile(format!("{}{sep}{at}", path.display())))
 }
 
 /// Read a measurement CSV whose header must be exactly `columns`, column `k` also `alt` for each
 /// `(k, alt)` of `alts`; every field a finite number. Errors name the file, line and column.
 pub fn read_measurement_csv(path: &Path, columns: &[&str], alts: &[(usize, &str)]) -> Result<Vec<Vec<f64>>> {
-    let text = crate::tables::read_limited(path, MAX_CSV_BYTES).map_err(|e| table_err(path, 0, e))?;
+    let text = crate::tables::read_limited(path, MAX_CSV_BYTES).map_err(|e| csv_err(path, e))?;
     let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
-    let header = rdr.headers().map_err(|e| table_err(path, 0, format!("cannot read the header: {e}")))?.clone();
+    let header = rdr.headers().map_err(|e| csv_err(path, format!("cannot read the header: {e}")))?.clone();
     if header.len() != columns.len() {
         let found = header.iter().collect::<Vec<_>>().join(",");
-        return Err(table_err(path, 1, format!("expected the columns {}, found {found}", columns.join(","))));
+        return Err(csv_err(path, format!("1: expected the columns {}, found {found}", columns.join(","))));
     }
     for (c, (want, got)) in columns.iter().zip(header.iter()).enumerate() {
         if !(*want == got || alts.iter().any(|(k, a)| *k == c && *a == got)) {
-            return Err(table_err(path, 1, format!("{}: expected column '{want}', found '{got}'", c + 1)));
+            return Err(csv_err(path, format!("1:{}: expected column '{want}', found '{got}'", c + 1)));
         }
     }
     let mut rows = Vec::new();
     for (n, rec) in rdr.records().enumerate() {
         let line = n + 2;
-        let rec = rec.map_err(|e| table_err(path, line, e.to_string()))?;
+        let rec = rec.map_err(|e| csv_err(path, format!("{line}: {e}")))?;
         if rec.len() != columns.len() {
-            return Err(table_err(path, line, format!("expected {} fields, found {}", columns.len(), rec.len())));
+            return Err(csv_err(path, format!("{line}: expected {} fields, found {}", columns.len(), rec.len())));
         }
         let mut row = Vec::with_capacity(columns.len());
         for (c, f) in rec.iter().enumerate() {
-            let v: f64 = f
-                .parse()
-                .map_err(|_| table_err(path, line, format!("{}: '{f}' is not a number ({})", c + 1, columns[c])))?;
+            let at = |what: &str| csv_err(path, format!("{line}:{}: '{f}' is not {what} ({})", c + 1, columns[c]));
+            let v: f64 = f.parse().map_err(|_| at("a number"))?;
             if !v.is_finite() {
-                return Err(table_err(path, line, format!("{}: '{f}' is not a finite number ({})", c + 1, columns[c])));
+                return Err(at("a finite number"));
             }
             row.push(v);
         }
         rows.push(row);
     }
     if rows.is_empty() {
-        return Err(table_err(path, 0, "no data rows".into()));
+        return Err(csv_err(path, "no data rows".into()));
     }
     Ok(rows)
 }
@@ -469,4 +469,215 @@ impl Measurements {
 /// Check `r`, read its measurements and fit them: [`read_measurements`] then [`Measurements::fit`].
 pub fn identify(r: &IdentifyRequest) -> Result<Identified> {
     read_measurements(r)?.fit(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vr_core::identify::{campaign, CampaignOptions};
+    use vr_core::{Magnetics, Motor};
+
+    fn root() -> &'static Path {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+    }
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("vr-drive-identify-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// A noise-free locked-rotor campaign of `motor` written as the shared campaigns are: the flux and
+    /// torque experiment CSVs in `dir`.
+    fn write_campaign(motor: &Motor<Magnetics>, o: &CampaignOptions, dir: &Path) -> (PathBuf, PathBuf) {
+        let (flux, torque) = campaign(motor.magnetics(), motor.period(), motor.resistance_ohm(), o).unwrap();
+        let mut f = String::from("position_rad,time_s,voltage_v,current_a\n");
+        for r in &flux {
+            f += &format!("{},{},{},{}\n", r.position, r.time_s, r.voltage_v, r.current_a);
+        }
+        let mut t = String::from("position_rad,current_a,torque_nm\n");
+        for r in &torque {
+            t += &format!("{},{},{}\n", r.position, r.current_a, r.torque);
+        }
+        let (fp, tp) = (dir.join("flux_experiment.csv"), dir.join("torque_experiment.csv"));
+        std::fs::write(&fp, f).unwrap();
+        std::fs::write(&tp, t).unwrap();
+        (fp, tp)
+    }
+
+    fn noise_free(positions: usize) -> CampaignOptions {
+        CampaignOptions {
+            flux_positions: positions,
+            torque_positions: 2 * positions,
+            voltage_noise_v: 0.0,
+            current_noise_a: 0.0,
+            current_offset_a: 0.0,
+            torque_noise: (0.0, 0.0),
+            ..Default::default()
+        }
+    }
+
+    /// The RS-1410's own campaign, fitted by method b, gives back its current `i(x, Phi)` over a step
+    /// and the flux range (to 1 % of the largest current there), and the JSON names what was asked.
+    #[test]
+    fn the_separable_fit_of_a_noise_free_rs1410_campaign_is_the_motor() {
+        let motor = crate::tables::load_motor(&root().join("crates/vr-rs1410/rs1410.ron")).unwrap();
+        let dir = scratch("rs1410");
+        let (flux, torque) = write_campaign(&motor, &noise_free(12), &dir);
+        let r = IdentifyRequest {
+            torque: Some(torque),
+            teeth: Some(150),
+            resistance_ohm: 1.5,
+            ..IdentifyRequest::new(&flux)
+        };
+        let id = identify(&r).unwrap();
+        let Fitted::Separable { id: fit, figures } = &id.fitted else { panic!("not separable") };
+        assert!(id.warnings.is_empty(), "{:?}", id.warnings);
+        assert!(figures.torque_error_percent < 1.0, "{}", figures.torque_error_percent);
+        let top = 0.8 * motor.flux_limit_wb().min(figures.max_flux_wb);
+        let (mut worst, mut largest) = (0.0f64, 0.0f64);
+        for kx in 0..24 {
+            let x = motor.period() * kx as f64 / 24.0;
+            for kp in 0..=10 {
+                let phi = top * kp as f64 / 10.0;
+                let want = motor.magnetics().current(x, phi);
+                worst = worst.max((fit.model.current(x, phi) - want).abs());
+                largest = largest.max(want.abs());
+            }
+        }
+        assert!(worst < 0.01 * largest, "{worst} A off, of {largest} A");
+        let j = id.json(&r, None);
+        assert_eq!((&j["method"], &j["inputs"]["teeth"], &j["inputs"]["out"]), (&"b".into(), &150.into(), &().into()));
+        assert_eq!(j["inputs"]["torque"], r.torque.as_ref().unwrap().display().to_string());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// The saturating 8/6 motor's campaign to a 20 A peak, fitted as a flux map, gives back its
+    /// `Phi(x, i)` (to 2 % of the largest flux) within the table's current; a separable fit of the
+    /// same data says it is not separable.
+    #[test]
+    fn the_flux_map_of_a_saturating_motor_is_the_motor_and_the_separable_fit_says_it_is_not_one() {
+        let motor = crate::tables::load_motor(&root().join("examples/motors/srm-8-6.ron")).unwrap();
+        let dir = scratch("srm86");
+        let o = CampaignOptions { peak_current_a: Some(20.0), ..noise_free(12) };
+        let (flux, torque) = write_campaign(&motor, &o, &dir);
+        let base = IdentifyRequest {
+            torque: Some(torque),
+            teeth: Some(6),
+            phases: 4,
+            resistance_ohm: motor.resistance_ohm(),
+            ..IdentifyRequest::new(&flux)
+        };
+        let r = IdentifyRequest { model: "flux-map".into(), levels: 10, ..base.clone() };
+        let id = identify(&r).unwrap();
+        let Fitted::FluxMap { id: fit, figures } = &id.fitted else { panic!("not a flux map") };
+        assert_eq!((figures.positions, figures.current_levels), (12, 10));
+        let (mut worst, mut largest) = (0.0f64, 0.0f64);
+        for c in &fit.curves {
+            for k in 1..=8 {
+                let i = figures.top_current_a * k as f64 / 8.0;
+                let want = motor.magnetics().flux_at_current(c.position, i);
+                worst = worst.max((fit.model.flux_at_current(c.position, i) - want).abs());
+                largest = largest.max(want);
+            }
+        }
+        assert!(worst < 0.02 * largest, "{worst} Wb off, of {largest} Wb");
+        assert_eq!(id.json(&r, None)["model"], "flux-map");
+        let sep = identify(&base).unwrap();
+        assert!(sep.warnings.iter().any(|w| w.contains("this motor is not separable")), "{:?}", sep.warnings);
+        let strict = identify(&IdentifyRequest { strict: true, ..base }).unwrap_err();
+        assert!(matches!(strict, CommandError::Option { option: "--strict", .. }), "{strict:?}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Every refused option names itself: in the error's `option`, and in its message.
+    #[test]
+    fn bad_options_name_the_option() {
+        let dir = scratch("options");
+        let flux = dir.join("flux.csv");
+        std::fs::write(&flux, "position_rad,time_s,voltage_v,current_a\n0,0,1,0\n").unwrap();
+        let r = IdentifyRequest { teeth: Some(150), resistance_ohm: 1.5, ..IdentifyRequest::new(&flux) };
+        let cases: [(IdentifyRequest, &str, &str); 8] = [
+            (
+                IdentifyRequest { model: "fem".into(), ..r.clone() },
+                "--model",
+                "--model fem: expected separable or flux-map",
+            ),
+            (IdentifyRequest { method: Some("c".into()), ..r.clone() }, "--method", "--method c: expected a or b"),
+            (
+                IdentifyRequest { model: "flux-map".into(), method: Some("a".into()), ..r.clone() },
+                "--method",
+                "--method chooses a separable fit; --model flux-map has none",
+            ),
+            (
+                IdentifyRequest { model: "flux-map".into(), poly: Some(3), ..r.clone() },
+                "--poly",
+                "--harmonics and --poly are orders of the separable fit; --model flux-map has none",
+            ),
+            (
+                IdentifyRequest { model: "flux-map".into(), harmonics: Some(3), ..r.clone() },
+                "--harmonics",
+                "--harmonics and --poly are orders",
+            ),
+            (
+                IdentifyRequest { pitch_m: Some(0.01), ..r.clone() },
+                "--teeth",
+                "give exactly one of --teeth (rotating) or --pitch",
+            ),
+            (IdentifyRequest { teeth: None, ..r.clone() }, "--teeth", "give exactly one of --teeth"),
+            (IdentifyRequest { method: Some("b".into()), ..r.clone() }, "--torque", "--method b needs --torque FILE"),
+        ];
+        for (req, option, message) in cases {
+            let e = read_measurements(&req).unwrap_err();
+            assert!(matches!(&e, CommandError::Option { option: o, .. } if *o == option), "{e:?}");
+            assert!(e.to_string().starts_with(message), "{e}");
+        }
+        // A geometry vr-core refuses: its field, value and what is allowed.
+        let e = read_measurements(&IdentifyRequest { teeth: Some(0), method: Some("a".into()), ..r }).unwrap_err();
+        assert!(
+            matches!(&e, CommandError::Core(CoreError::OutOfRange { field, .. }) if field.contains("teeth")),
+            "{e:?}"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// A measurement CSV's errors name the file, the line and the column (the header is line 1).
+    #[test]
+    fn bad_measurement_files_name_the_file_line_and_column() {
+        let dir = scratch("csv");
+        let cols = ["position_rad", "current_a", "torque_nm"];
+        let alts = [(0, "position_m"), (2, "force_n")];
+        let cases = [
+            (
+                "position_rad,current_a\n0,1\n",
+                ":1: expected the columns position_rad,current_a,torque_nm, found position_rad,current_a",
+            ),
+            ("position_rad,current_a,torque\n0,1,2\n", ":1:3: expected column 'torque_nm', found 'torque'"),
+            ("position_m,current_a,force_n\n0,1,2\n0,1,x\n", ":3:3: 'x' is not a number (torque_nm)"),
+            ("position_rad,current_a,torque_nm\n0,inf,2\n", ":2:2: 'inf' is not a finite number (current_a)"),
+            ("position_rad,current_a,torque_nm\n0,1,2\n0,1\n", ":3: "),
+            ("position_rad,current_a,torque_nm\n", ": no data rows"),
+        ];
+        for (k, (text, want)) in cases.iter().enumerate() {
+            let p = dir.join(format!("t{k}.csv"));
+            std::fs::write(&p, text).unwrap();
+            let e = read_measurement_csv(&p, &cols, &alts).unwrap_err().to_string();
+            assert_eq!(e.strip_prefix(&p.display().to_string()).map(|r| r.starts_with(want)), Some(true), "{e}");
+        }
+        let ok = dir.join("ok.csv");
+        std::fs::write(&ok, "position_m, current_a ,force_n\n0.5,1,-2e-3\n").unwrap();
+        assert_eq!(read_measurement_csv(&ok, &cols, &alts).unwrap(), vec![vec![0.5, 1.0, -2e-3]]);
+        let e = read_measurement_csv(&dir.join("none.csv"), &cols, &alts).unwrap_err().to_string();
+        assert!(e.starts_with(&format!("{}: cannot read", dir.join("none.csv").display())), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// A fit's row numbers become the CSV's lines, and a message naming no file gets the flux file's name.
+    #[test]
+    fn a_fit_error_names_the_line_of_its_file() {
+        let (f, t) = (Path::new("f.csv"), Path::new("t.csv"));
+        assert_eq!(relabel("flux row 3: bad", f, Some(t)), "f.csv:5: bad");
+        assert_eq!(relabel("torque row 0 is odd", f, Some(t)), "f.csv: t.csv:2 is odd");
+        assert_eq!(relabel("too few positions", f, None), "f.csv: too few positions");
+    }
 }

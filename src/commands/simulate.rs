@@ -128,3 +128,69 @@ pub fn summary_json(s: &SimSummary, path: &Path, o: &Overrides, drive: &Drive<Ma
     }
     j
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file(name: &str) -> (std::path::PathBuf, DriveFile) {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs").join(name);
+        let f = crate::tables::read_drive_file(&path).unwrap();
+        (path, f)
+    }
+
+    /// `--speed` overrides only a held speed and `--torque` only a constant command: otherwise the
+    /// error names the option and what the drive has instead.
+    #[test]
+    fn an_override_the_drive_cannot_take_names_the_option() {
+        let (path, f) = file("rs1410-velocity-step.ron");
+        let o = Overrides { torque: Some(5.0), ..Default::default() };
+        let e = build(&path, f.clone(), &o, None).err().unwrap();
+        assert!(matches!(e, CommandError::Option { option: "--torque", .. }), "{e:?}");
+        let kind = command_kind(&f.torque_command);
+        assert!(e.to_string().contains(&format!("this drive's command is {kind}: edit its torque_command")), "{e}");
+        assert!(kind.chars().all(char::is_alphanumeric) && !kind.is_empty(), "{kind}");
+        let held = matches!(f.load, Load::ConstantSpeed { .. });
+        let e = Overrides { speed: Some(5.0), ..Default::default() }.load(f.load);
+        assert_eq!(e.is_ok(), held);
+        if let Err(e) = e {
+            assert!(matches!(e, CommandError::Option { option: "--speed", .. }), "{e:?}");
+            assert!(
+                e.to_string().starts_with("--speed overrides a constant-speed load, and this drive has Inertia"),
+                "{e}"
+            );
+        }
+    }
+
+    /// A length the drive refuses is an error naming the drive file and the field.
+    #[test]
+    fn a_bad_length_names_the_file_and_the_field() {
+        let (path, f) = file("rs1410-best.ron");
+        let e = build(&path, f, &Overrides { duration_s: Some(-1.0), ..Default::default() }, None).err().unwrap();
+        let m = e.to_string();
+        assert!(m.starts_with(&format!("{}: ", path.display())) && m.contains("duration_s"), "{m}");
+    }
+
+    /// The overrides reach the run (the mean torque follows the overridden command; the held speed
+    /// is the overridden one), a drive reset by `reapply` runs as one built afresh with the same
+    /// overrides (bit for bit, wall time aside), and the JSON says what was overridden.
+    #[test]
+    fn overrides_reach_the_run_and_a_reapplied_drive_runs_as_a_fresh_one() {
+        let (path, f) = file("rs1410-best.ron");
+        let first = Overrides { duration_s: Some(0.004), ..Default::default() };
+        let second = Overrides { speed: Some(2.0), torque: Some(100.0), duration_s: Some(0.004), max_steps: None };
+        let mut kept = build(&path, f.clone(), &first, None).unwrap();
+        kept.run(None).unwrap();
+        second.reapply(&mut kept, &f, &path).unwrap();
+        let (again, _) = kept.run(None).unwrap();
+        let mut fresh = build(&path, f.clone(), &second, None).unwrap();
+        let (want, _) = fresh.run(None).unwrap();
+        assert_eq!(SimSummary { seconds: 0.0, ..again.clone() }, SimSummary { seconds: 0.0, ..want.clone() });
+        assert!((want.torque_mean - 100.0).abs() < 1.0, "{}", want.torque_mean);
+        assert!((want.speed_mean - 2.0).abs() < 1e-9, "{}", want.speed_mean);
+        let j = summary_json(&want, &path, &second, &fresh);
+        assert_eq!((&j["inputs"]["torque_override"], &j["inputs"]["speed_override"]), (&100.0.into(), &2.0.into()));
+        assert_eq!((&j["inputs"]["duration_s"], &j["torque_mean"]), (&0.004.into(), &want.torque_mean.into()));
+        assert_eq!(j["inputs"]["drive"], path.display().to_string());
+    }
+}
