@@ -1,7 +1,9 @@
 //! # vr-drive
 //!
 //! Variable-reluctance motors: model, identify, control ripple-free, simulate. One facade over the
-//! workspace crates, and the loading of files as the `vrd` command line loads them ([`tables`]).
+//! workspace crates, the loading of files as the `vrd` command line loads them ([`tables`]), and what
+//! its commands `info`, `check`, `identify` and `simulate` compute behind their options
+//! ([`commands`]: the command line and the Python package both call it).
 //! With `default-features = false` the library comes without the command line's dependencies.
 //!
 //! ## Example

@@ -295,3 +295,53 @@ fn a_profile_picture_names_its_phases_and_its_speed() {
     }
     assert!(!svg.contains("phase 0") && !svg.contains("6.283185307179586"));
 }
+
+/// `vrd identify`'s errors, word for word (they are the Python package's too): an option names
+/// itself, a measurement file its line and column.
+#[test]
+fn identify_errors_name_the_option_or_the_file_line_and_column() {
+    let dir = std::env::temp_dir().join(format!("vrd-identify-errors-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let flux = dir.join("flux.csv");
+    std::fs::write(&flux, "position_rad,time_s,voltage_v,current_a\n0,0,1,0\n").expect("write");
+    let torque = dir.join("torque.csv");
+    std::fs::write(&torque, "position_rad,current_a,torque\n0,1,2\n").expect("write");
+    let (f, t) = (flux.to_str().unwrap_or_default(), torque.to_str().unwrap_or_default());
+    let cases: [(&[&str], String); 4] = [
+        (&["--model", "fem"], "error: --model fem: expected separable or flux-map\n".into()),
+        (&["--method", "b"], "error: --method b needs --torque FILE\n".into()),
+        (&["--pitch", "0.01"], "error: give exactly one of --teeth (rotating) or --pitch (linear)\n".into()),
+        (&["--torque", t], format!("error: {t}:1:3: expected column 'torque_nm', found 'torque'\n")),
+    ];
+    for (extra, want) in cases {
+        let mut args = vec!["identify", "--flux", f, "--teeth", "150", "--resistance", "1.5"];
+        args.extend_from_slice(extra);
+        let (ok, out, err) = vrd(&args);
+        assert!(!ok && out.is_empty(), "{extra:?}");
+        assert_eq!(err, want, "{extra:?}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `vrd simulate --json` prints the facade's JSON (`vr_drive::commands::simulate`, what the Python
+/// package returns): the same summary of the same run with the same `inputs`, the wall time aside.
+#[test]
+fn simulate_json_is_the_facades_summary_of_the_same_run() {
+    use vr_drive::commands::simulate::{build, summary_json, Overrides};
+    let file = "examples/configs/rs1410-best.ron";
+    let (ok, out, err) = vrd(&["simulate", file, "--duration", "0.002", "--torque", "120", "--speed", "1.5", "--json"]);
+    assert!(ok, "{err}");
+    let mut got: serde_json::Value = serde_json::from_str(&out).expect("one JSON object on stdout");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let drive_file = vr_drive::tables::read_drive_file(&root.join(file)).expect("drive file");
+    let o = Overrides { speed: Some(1.5), torque: Some(120.0), duration_s: Some(0.002), max_steps: None };
+    let path = std::path::Path::new(file);
+    let mut d = build(&root.join(file), drive_file, &o, None).expect("builds");
+    let (s, _) = d.run(None).expect("runs");
+    let mut want = summary_json(&s, path, &o, &d);
+    for v in [&mut got, &mut want] {
+        v["seconds"] = serde_json::Value::Null;
+    }
+    assert_eq!(got, want);
+    assert_eq!(got["inputs"]["torque_override"], 120.0);
+}

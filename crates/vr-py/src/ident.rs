@@ -1,6 +1,6 @@
-//! `identify`: fit a motor from locked-rotor measurements, as `vrd identify ... --json` (the same
-//! CSV checks, the same fit calls, the same keys; the motor file `--out` and the plots stay with
-//! `vrd`).
+//! `identify`: fit a motor from locked-rotor measurements, as `vrd identify ... --json`: both call
+//! `vr_drive::commands::identify` (the same option and CSV checks, the same fit, the same JSON; the
+//! motor file `--out` and the plots stay with `vrd`).
 
 use std::path::PathBuf;
 

@@ -1,5 +1,5 @@
-//! Motors: `load_motor`, `Motor.info()` (the keys of `vrd info --json`), and `profile` (the keys of
-//! `vrd profile --json`, with the profile CSV's columns as numpy arrays).
+//! Motors: `load_motor`, `Motor.info()` (`vrd info --json`, both from `vr_drive::commands::info`),
+//! and `profile` (the keys of `vrd profile --json`, with the profile CSV's columns as numpy arrays).
 
 use std::path::{Path, PathBuf};
 

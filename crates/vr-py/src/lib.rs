@@ -1,9 +1,10 @@
 //! `vrdrive`: the Python package of vr-drive (docs/python.md, CONTRACT.md "Python package").
 //!
 //! A thin layer over the facade crate `vr_drive`: files load through `vr_drive::tables` as `vrd`
-//! loads them, the figures are the same structs serialized the same way (so the dicts have the keys
-//! of `vrd ... --json`), and every error is the message `vrd` prints, raised as `vrdrive.VrdError`
-//! (a `ValueError`). Long runs release the interpreter (`Python::detach`). A panic inside Rust is
+//! loads them, and `vr_drive::commands` checks the options of `info`, `identify` and `simulate`
+//! and makes their JSON for both (so the dicts are those of `vrd ... --json`, figures of the same
+//! structs through the same serializer), and every error is the message `vrd` prints, raised as
+//! `vrdrive.VrdError` (a `ValueError`). Long runs release the interpreter (`Python::detach`). A panic inside Rust is
 //! caught and becomes a `VrdError` too: Python never crashes on user input.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};

@@ -1,5 +1,7 @@
-//! Drives: `load_drive`, `Drive.simulate` (the keys of `vrd simulate --json`, and the trace CSV's
-//! columns as numpy arrays), and the stepping API `Drive.start()` -> `Run`.
+//! Drives: `load_drive`, `Drive.simulate` (`vrd simulate --json`, both from
+//! `vr_drive::commands::simulate`: the overrides, their checks, the JSON; and the trace CSV's
+//! columns as numpy arrays), `Drive.check()` (`vrd check --json`), and the stepping API
+//! `Drive.start()` -> `Run`.
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
