@@ -184,3 +184,27 @@ fn a_closed_loop_at_the_motors_own_bus_is_ripple_free_within_its_pwm_ripple() {
     );
     assert!(s.energy_residual_percent.abs() < 1e-4, "{s:?}");
 }
+
+/// The convex relaxation's certified lower bound (`min_voltage_lower_bound`: the torque's concave
+/// hull in `Phi²`) is at or below the peak of every profile it bounds, on the saturated 8/6 flux
+/// map and on the table with the noisy current column: min-voltage's and every classic shape's of
+/// the scan. It is how far from global min-voltage can be at most (stated in the closing note).
+#[test]
+fn the_certified_lower_bound_is_below_every_profile_on_flux_maps() {
+    use vr_drive::control::design::{best_classic, min_voltage, min_voltage_lower_bound, ClassicObjective, SlpOptions};
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    for path in [root.join("examples/motors/srm-8-6.ron"), root.join("tests/data/quirks/srm-8-6-noisy-current.ron")] {
+        let motor = vr_drive::tables::load_motor(&path).unwrap();
+        let (torque, speed, samples) = (9.0, 7.854, 120);
+        let bound = min_voltage_lower_bound(&motor, torque, speed, samples).unwrap();
+        let design = min_voltage(&motor, torque, speed, samples, &SlpOptions::default()).unwrap();
+        let peak = design.metrics(&motor, speed).peak_voltage_v.unwrap();
+        assert!(bound > 0.0 && bound <= peak, "{}: bound {bound} V above min-voltage's {peak} V", path.display());
+        eprintln!("{}: bound {bound:.3} V, min-voltage {peak:.3} V", path.display());
+        if let Some((c, _, _)) = best_classic(&motor, torque, speed, samples, ClassicObjective::BackEmf).unwrap() {
+            if let Some(v) = c.metrics(&motor, speed).peak_voltage_v {
+                assert!(bound <= v, "{}: bound {bound} V above a classic shape's {v} V", path.display());
+            }
+        }
+    }
+}

@@ -234,3 +234,79 @@ pub(crate) fn min_peak_convex(
         (phi, scale * x[w].max(0.0).sqrt())
     }))
 }
+
+/// A certified lower bound on the minimum peak (29)-(36) for any model: the largest central
+/// difference `|Phi(k+1) - Phi(k-1)|` (Wb), the peak voltage's measure (`ProfileMetrics`); `None`
+/// if the solver fails.
+///
+/// At every sample the phase torque `f(y) = T(x, sqrt(y))` is replaced by the least concave
+/// function above it on `[0, cap²]` (its upper concave hull, from 65 points, raised by an eighth of
+/// the largest second difference there, which bounds what the curve can rise above a chord between
+/// two points). Every feasible profile meets the relaxed torque rows `Σ τ <= Σ hull(y)`, `Σ τ >= T~`
+/// with `τ` its own phase torques, and the slope rows are exact in `y` (as in [`min_peak_convex`]). So
+/// the relaxation's minimum, one convex problem, is at or below every feasible profile's peak, the
+/// global minimum's included. For the separable model the hull is the torque itself (linear in
+/// `y`) and the bound is the minimum.
+///
+/// On a flux map the bound is weak (the 8/6 at 50 % and 90 % of its largest ripple-free torque:
+/// 64 % and 26 % below the designed minimum), the torque being strongly convex in `y` where the
+/// iron saturates. It bounds how far from global a design can be; it does not certify it.
+pub(crate) fn peak_lower_bound(grid: &Grid, torque: f64, scale: f64) -> Option<f64> {
+    const POINTS: usize = 64;
+    let n = grid.n;
+    let s = scale * scale;
+    let rs = scale;
+    // Variables: [y (n), t' (n), w, tau (n)].
+    let (w, tau) = (2 * n, 2 * n + 1);
+    let mut qp = Problem::new(3 * n + 1);
+    // The central difference `|Phi(k+1) - Phi(k-1)| <= E`: `y_a <= y_b + 2 sqrt(u y_b) + u`.
+    for k in 0..n {
+        let (a, b) = ((k + 1) % n, (k + n - 1) % n);
+        qp.le(vec![(a, 1.0), (b, -1.0), (n + b, -2.0 * rs), (w, -s)], 0.0);
+        qp.le(vec![(b, 1.0), (a, -1.0), (n + a, -2.0 * rs), (w, -s)], 0.0);
+    }
+    for g in 0..grid.k {
+        qp.le(grid.group(g).map(|i| (tau + i, -1.0)).collect(), -torque);
+    }
+    for k in 0..n {
+        let cap2 = grid.cap[k] * grid.cap[k];
+        qp.le(vec![(k, 1.0)], cap2);
+        qp.soc([(vec![(w, -1.0), (k, -1.0)], 0.0), (vec![(n + k, -2.0)], 0.0), (vec![(w, -1.0), (k, 1.0)], 0.0)]);
+        let pts: Vec<(f64, f64)> = (0..=POINTS)
+            .map(|m| {
+                let y = cap2 * m as f64 / POINTS as f64;
+                (y, grid.torque(k, y.sqrt()))
+            })
+            .collect();
+        let margin = pts.windows(3).map(|p| (p[2].1 - 2.0 * p[1].1 + p[0].1).abs()).fold(0.0, f64::max) / 8.0;
+        // The upper hull (monotone chain, left to right).
+        let mut hull: Vec<(f64, f64)> = Vec::with_capacity(pts.len());
+        for &p in &pts {
+            while hull.len() >= 2 {
+                let (o, a) = (hull[hull.len() - 2], hull[hull.len() - 1]);
+                // Drop `a` while it lies on or below the chord from `o` to `p`.
+                if (a.0 - o.0) * (p.1 - o.1) - (a.1 - o.1) * (p.0 - o.0) >= 0.0 {
+                    hull.pop();
+                } else {
+                    break;
+                }
+            }
+            hull.push(p);
+        }
+        if hull.len() < 2 {
+            // A zero cap: the phase gives its torque at zero flux only.
+            qp.le(vec![(tau + k, 1.0)], pts[0].1 + margin);
+            continue;
+        }
+        for seg in hull.windows(2) {
+            let slope = (seg[1].1 - seg[0].1) / (seg[1].0 - seg[0].0);
+            // tau <= f0 + slope (y - y0) + margin.
+            qp.le(vec![(tau + k, 1.0), (k, -slope)], seg[0].1 - slope * seg[0].0 + margin);
+        }
+    }
+    qp.q[w] = 1.0;
+    qp.tolerance = 1e-8;
+    // The solver's own tolerance on the objective, below the bound: 1e-6 of it is far below.
+    let x = qp.solve_or_infeasible().ok()??;
+    Some(scale * x[w].max(0.0).sqrt() * (1.0 - 1e-6))
+}

@@ -22,11 +22,11 @@
 
 use vr_core::{MagneticModel, Motor};
 
-use super::convex::{min_loss_convex, min_peak_convex, SlopeBudget};
+use super::convex::{min_loss_convex, min_peak_convex, peak_lower_bound, SlopeBudget};
 use super::lp::Problem;
 use super::{mean_loss, peak_difference, Grid};
 use crate::profile::SampledProfile;
-use crate::Result;
+use crate::{ControlError, Result};
 
 const STRATEGY: &str = "min-voltage";
 
@@ -257,6 +257,46 @@ pub fn min_voltage<M: MagneticModel>(
     let classics =
         if grid.linear_in_flux_squared() { Vec::new() } else { super::classic::candidates(motor, &grid, torque) };
     min_voltage_with(motor, &grid, torque, speed, options, &classics)
+}
+
+/// A certified lower bound on the peak back-EMF (V, as [`crate::profile::ProfileMetrics`]'s
+/// `peak_voltage_v`) of every ripple-free profile at `torque` and `speed` on `samples` samples: no
+/// profile, [`min_voltage`]'s included, has a lower peak. One convex problem: the slope bounds exact
+/// in `Phi²`, each phase's torque replaced by its upper concave hull in `Phi²` (see
+/// `convex::peak_lower_bound`). For the paper's separable model it is the minimum of the central
+/// differences (a little below [`min_voltage`]'s, which bounds every step: 0.2 % on 120 samples); on a
+/// saturated flux map it is weak (the 8/6 at half its largest ripple-free torque: about 64 % below
+/// the designed minimum), because the torque is strongly convex in `Phi²` where the iron saturates.
+/// It tells how far from global a design can be at most.
+///
+/// ```
+/// use vr_control::design::{min_voltage, min_voltage_lower_bound, SlpOptions};
+/// let motor = vr_rs1410::rs1410();
+/// let w = 2.0 * std::f64::consts::PI;
+/// let bound = min_voltage_lower_bound(&motor, 170.0, w, 120).unwrap();
+/// let peak = min_voltage(&motor, 170.0, w, 120, &SlpOptions::default()).unwrap().metrics(&motor, w).peak_voltage_v.unwrap();
+/// // min_voltage bounds every step, the bound only the central differences: 0.2 % apart here.
+/// assert!(bound <= peak && peak < 1.003 * bound, "{bound} {peak}");
+/// ```
+pub fn min_voltage_lower_bound<M: MagneticModel>(
+    motor: &Motor<M>,
+    torque: f64,
+    speed: f64,
+    samples: usize,
+) -> Result<f64> {
+    let grid = Grid::new(motor, torque, speed, samples)?;
+    grid.check_feasible(STRATEGY, torque)?;
+    let start = feasible_start(motor, &grid, torque)?;
+    let scale = peak_difference(&start).max(1e-6 * grid.flux_limit);
+    let failed = || ControlError::Solver {
+        strategy: STRATEGY.into(),
+        reason: "the relaxation's convex problem could not be solved".into(),
+    };
+    // Solved again scaled by its own first answer: the solver's variables of order one, so that its
+    // tolerance is one of the bound, not of the start's far larger peak.
+    let first = peak_lower_bound(&grid, torque, scale).ok_or_else(failed)?;
+    let bound = peak_lower_bound(&grid, torque, first.max(1e-9 * scale)).ok_or_else(failed)?;
+    Ok(speed * bound / (2.0 * grid.period / grid.n as f64))
 }
 
 /// [`min_voltage`] on `grid`, with the classic shapes of its scan already made (`classics`).
