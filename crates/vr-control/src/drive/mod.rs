@@ -15,6 +15,8 @@ mod running;
 #[cfg(feature = "std")]
 mod sim;
 #[cfg(feature = "std")]
+mod tunable;
+#[cfg(feature = "std")]
 mod units;
 #[cfg(feature = "std")]
 mod validate;
