@@ -9,6 +9,7 @@
 //! co-simulation step ([`UserModel::do_step`]) and the loading at the end of initialization
 //! ([`UserModel::configurate`]).
 
+mod fmi2;
 mod plant;
 pub mod vars;
 
@@ -28,9 +29,12 @@ enum Sim {
     Plant(Box<plant::Plant>),
 }
 
+/// The running drive and the values of the inputs and tunable parameters it has taken (NaN: none
+/// yet), so that only a change reaches it.
 struct DriveSim {
     run: RunningDrive<Magnetics>,
     constant_speed: bool,
+    bus: f64,
     extra_inertia: f64,
     command: f64,
     load: f64,
@@ -42,13 +46,13 @@ struct DriveSim {
 #[derive(FmuModel, Default)]
 #[model(model_exchange = false, co_simulation = true, user_model = false)]
 pub struct VrFmu {
-    #[variable(causality = Parameter, variability = Fixed, start = f64::NAN)]
+    #[variable(causality = Parameter, variability = Tunable, start = f64::NAN)]
     bus_voltage: f64,
     #[variable(causality = Parameter, variability = Fixed, start = 0.0)]
     initial_position: f64,
     #[variable(causality = Parameter, variability = Fixed, start = false)]
     speed_input: bool,
-    #[variable(causality = Parameter, variability = Fixed, start = 1e-6)]
+    #[variable(causality = Parameter, variability = Tunable, start = 1e-6)]
     max_step: f64,
     #[variable(causality = Input, variability = Continuous, start = f64::NAN)]
     torque_command: f64,
@@ -110,10 +114,15 @@ pub struct VrFmu {
     voltage_6: f64,
     #[variable(causality = Input, variability = Continuous, start = 0.0)]
     voltage_7: f64,
+    #[variable(causality = Parameter, variability = Tunable, start = f64::NAN)]
+    extra_inertia: f64,
     #[variable(skip = true)]
     sim: Option<Sim>,
     #[variable(skip = true)]
     start_time: f64,
+    /// The initial position the run started from (a fixed parameter: a later change is an error).
+    #[variable(skip = true)]
+    x0: f64,
 }
 
 impl VrFmu {
@@ -197,6 +206,7 @@ impl VrFmu {
             }
         };
         let x0 = nonneg("initial_position", self.initial_position)?;
+        self.x0 = x0;
         match kind {
             "drive" => {
                 let file = vr_drive::tables::read_drive_file(&path).map_err(|e| e.to_string())?;
@@ -205,13 +215,9 @@ impl VrFmu {
                     _ => None,
                 };
                 let mut drive = vr_drive::tables::build_drive(&path, file).map_err(|e| e.to_string())?;
-                if !self.bus_voltage.is_nan() {
-                    if !(self.bus_voltage.is_finite() && self.bus_voltage > 0.0) {
-                        return Err(format!("bus_voltage = {}: a positive voltage is allowed", self.bus_voltage));
-                    }
-                    drive.inverter.bus_voltage_v = self.bus_voltage;
+                if self.bus_voltage.is_nan() {
+                    self.bus_voltage = drive.inverter.bus_voltage_v;
                 }
-                self.bus_voltage = drive.inverter.bus_voltage_v;
                 drive.start_position = x0;
                 if self.torque_command.is_nan() {
                     self.torque_command = match file_command {
@@ -219,12 +225,12 @@ impl VrFmu {
                         None => return Err("torque_command: the drive's command is not Constant".into()),
                     };
                 }
-                let (constant_speed, extra_inertia) = match drive.load {
+                let constant_speed = match drive.load {
                     Load::ConstantSpeed { speed } => {
                         if self.speed.is_nan() {
                             self.speed = speed;
                         }
-                        (true, 0.0)
+                        true
                     }
                     Load::Inertia { extra_inertia, torque } => {
                         if self.load_torque.is_nan() {
@@ -233,13 +239,26 @@ impl VrFmu {
                                 _ => return Err("load.torque: only a Constant load torque becomes an FMU input".into()),
                             };
                         }
-                        (false, extra_inertia)
+                        if self.extra_inertia.is_nan() {
+                            self.extra_inertia = extra_inertia;
+                        }
+                        false
                     }
                 };
+                // The file's bus, checked when the drive starts; the parameter's, by `apply_drive_inputs`.
+                let file_bus = drive.inverter.bus_voltage_v;
                 drive.validate().map_err(|e| e.to_string())?;
                 let run = drive.into_running(None).map_err(|e| e.to_string())?;
-                let mut d =
-                    DriveSim { run, constant_speed, extra_inertia, command: f64::NAN, load: f64::NAN, speed: f64::NAN };
+                let nan = f64::NAN;
+                let mut d = DriveSim {
+                    run,
+                    constant_speed,
+                    bus: file_bus,
+                    extra_inertia: nan,
+                    command: nan,
+                    load: nan,
+                    speed: nan,
+                };
                 self.apply_drive_inputs(&mut d)?;
                 let s = d.run.state();
                 let (flux, current, voltage) = (s.flux_wb.to_vec(), s.current_a.to_vec(), s.voltage_v.to_vec());
@@ -277,7 +296,9 @@ impl VrFmu {
         Ok(())
     }
 
-    /// The inputs into the running drive, each checked (from the next controller period on).
+    /// The inputs and tunable parameters into the running drive, each checked, from the next
+    /// controller period on (the drive's setters: `RunningDrive::set_torque_command`, `set_speed`,
+    /// `set_load`, `set_bus_voltage`).
     fn apply_drive_inputs(&self, d: &mut DriveSim) -> Result<(), String> {
         let finite = |name: &str, v: f64| {
             if v.is_finite() {
@@ -286,6 +307,11 @@ impl VrFmu {
                 Err(format!("{name} = {v}: a finite number is allowed"))
             }
         };
+        let bus = self.bus_voltage;
+        if bus != d.bus {
+            d.run.set_bus_voltage(bus).map_err(|e| format!("bus_voltage: {e}"))?;
+            d.bus = bus;
+        }
         let c = finite("torque_command", self.torque_command)?;
         if c != d.command {
             d.run.set_torque_command(TorqueCommand::Constant(c)).map_err(|e| format!("torque_command: {e}"))?;
@@ -299,16 +325,48 @@ impl VrFmu {
             }
         } else {
             let t = finite("load_torque", self.load_torque)?;
-            if t != d.load {
-                let load = Load::Inertia { extra_inertia: d.extra_inertia, torque: LoadTorque::Constant(t) };
-                d.run.set_load(load).map_err(|e| format!("load_torque: {e}"))?;
+            let j = self.extra_inertia;
+            if t != d.load || j != d.extra_inertia {
+                let load = Load::Inertia { extra_inertia: j, torque: LoadTorque::Constant(t) };
+                let name = if t != d.load { "load_torque" } else { "extra_inertia" };
+                d.run.set_load(load).map_err(|e| format!("{name}: {e}"))?;
                 d.load = t;
+                d.extra_inertia = j;
             }
         }
         Ok(())
     }
 
+    /// The variable of a Float64 value reference (`vars.rs`), for the FMI 2.0 layer.
+    fn real_mut(&mut self, vr: u32) -> Option<&mut f64> {
+        let j = vr.wrapping_sub(11) as usize % MAX_PHASES;
+        Some(match vr {
+            vars::VR_BUS_VOLTAGE => &mut self.bus_voltage,
+            vars::VR_INITIAL_POSITION => &mut self.initial_position,
+            vars::VR_MAX_STEP => &mut self.max_step,
+            vars::VR_TORQUE_COMMAND => &mut self.torque_command,
+            vars::VR_LOAD_TORQUE => &mut self.load_torque,
+            vars::VR_SPEED => &mut self.speed,
+            vars::VR_TORQUE => &mut self.torque,
+            vars::VR_POSITION => &mut self.position,
+            vars::VR_MAGNETIC_ENERGY => &mut self.magnetic_energy,
+            vars::VR_EXTRA_INERTIA => &mut self.extra_inertia,
+            v if (vars::vr_flux(0)..vars::vr_current(0)).contains(&v) => self.flux_mut().into_iter().nth(j)?,
+            v if (vars::vr_current(0)..vars::vr_voltage(0)).contains(&v) => self.current_mut().into_iter().nth(j)?,
+            v if (vars::vr_voltage(0)..vars::vr_voltage(MAX_PHASES)).contains(&v) => {
+                self.voltage_mut().into_iter().nth(j)?
+            }
+            _ => return None,
+        })
+    }
+
     fn step(&mut self, elapsed_s: f64, dt_s: f64) -> Result<(), String> {
+        if self.sim.is_some() && self.initial_position.to_bits() != self.x0.to_bits() {
+            return Err(format!(
+                "initial_position = {}: a fixed parameter, set before the end of initialization (the run started at {})",
+                self.initial_position, self.x0
+            ));
+        }
         let mut sim = self.sim.take().ok_or("do_step before the end of initialization")?;
         let r = match &mut sim {
             Sim::Drive(d) => self.step_drive(d, elapsed_s + dt_s),
@@ -357,6 +415,9 @@ impl VrFmu {
         }
         if !self.load_torque.is_finite() {
             return Err(format!("load_torque = {}: a finite number is allowed", self.load_torque));
+        }
+        if !(self.max_step.is_finite() && self.max_step > 0.0) {
+            return Err(format!("max_step = {}: a positive time in s is allowed", self.max_step));
         }
         let speed = if self.speed_input {
             if !self.speed.is_finite() {
@@ -443,6 +504,7 @@ mod tests {
             ("torque".into(), vars::VR_TORQUE),
             ("position".into(), vars::VR_POSITION),
             ("magnetic_energy".into(), vars::VR_MAGNETIC_ENERGY),
+            ("extra_inertia".into(), vars::VR_EXTRA_INERTIA),
         ];
         for j in 0..MAX_PHASES {
             expected.push((format!("flux_{j}"), vars::vr_flux(j)));

@@ -13,13 +13,13 @@ pub const ENTRY_FILE: &str = "vr-fmu.txt";
 /// The folder in `resources/` that holds the drive or motor file and the files it refers to.
 pub const FILES_DIR: &str = "files";
 
-/// Parameter: bus voltage (V) of a drive.
+/// Tunable parameter: bus voltage (V) of a drive.
 pub const VR_BUS_VOLTAGE: u32 = 1;
-/// Parameter: position at the start (rad or m).
+/// Fixed parameter: position at the start (rad or m), set before the end of initialization.
 pub const VR_INITIAL_POSITION: u32 = 2;
 /// Parameter (Boolean, plant): `speed` is an input.
 pub const VR_SPEED_INPUT: u32 = 3;
-/// Parameter (plant): the longest integration step (s).
+/// Tunable parameter (plant): the longest integration step (s).
 pub const VR_MAX_STEP: u32 = 4;
 /// Input: torque command (N·m or N).
 pub const VR_TORQUE_COMMAND: u32 = 5;
@@ -45,3 +45,8 @@ pub const fn vr_current(j: usize) -> u32 {
 pub const fn vr_voltage(j: usize) -> u32 {
     11 + (2 * MAX_PHASES + j) as u32
 }
+/// Tunable parameter (drive on a free load): the load's extra inertia (kg·m² or kg).
+pub const VR_EXTRA_INERTIA: u32 = 11 + 3 * MAX_PHASES as u32;
+/// The first and last value references of the outputs the host never sets (torque, position,
+/// magnetic energy, fluxes, currents).
+pub const VR_OUTPUTS: (u32, u32) = (VR_TORQUE, 11 + 2 * MAX_PHASES as u32 - 1);

@@ -1,7 +1,8 @@
-//! `vrd fmu`: an FMI 3.0 co-simulation FMU of a drive file (the closed loop) or a motor file (the
-//! plant alone). The binary is the library of `crates/vr-fmu` (built on its own: it needs libclang);
-//! this command writes the model description of the file (its phases, units, start values), copies
-//! the file and every file it refers to into `resources/`, and zips the lot (docs/fmu.md).
+//! `vrd fmu`: an FMI 3.0 (or, with `--fmi-version 2`, FMI 2.0) co-simulation FMU of a drive file
+//! (the closed loop) or a motor file (the plant alone). The binary is the library of `crates/vr-fmu`
+//! (built on its own: it needs libclang), which answers to both versions; this command writes the
+//! model description of the file (its phases, units, start values), copies the file and every file
+//! it refers to into `resources/`, and zips the lot (docs/fmu.md).
 
 use std::path::{Path, PathBuf};
 
@@ -32,6 +33,9 @@ pub struct FmuArgs {
     /// A motor FMU whose `speed` is an input the rotor turns at (otherwise an output of its dynamics).
     #[arg(long)]
     pub speed_input: bool,
+    /// The FMI version: 3 (FMI 3.0) or 2 (FMI 2.0, for hosts that import only 2.0).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u8).range(2..=3))]
+    pub fmi_version: u8,
 }
 
 /// One variable of the model description.
@@ -56,6 +60,11 @@ impl Var {
     ) -> Self {
         let variability = if causality == "parameter" { "fixed" } else { "continuous" };
         Var { name: name.into(), vr, causality, variability, unit, start, description: d.into() }
+    }
+    /// A parameter the host may change during the simulation (from the next controller period on).
+    fn tunable(mut self) -> Self {
+        self.variability = "tunable";
+        self
     }
 }
 
@@ -183,19 +192,23 @@ pub fn run(a: &FmuArgs) -> Result<()> {
         drive.validate().map_err(|e| anyhow!("{}: {e}", a.file.display()))?;
         let mk = drive.plant.geometry().kind();
         let (tu, su, pu) = units(mk);
+        let iu = if mk == MotionKind::Rotating { "kg.m2" } else { "kg" };
         n_phases = drive.plant.n_phases();
         let period = drive.inner.sample_rate_hz().recip();
         experiment = (drive.duration_s, period);
         model_name = format!("{} + {} on {}", drive.feedforward.name(), drive.inner.name(), drive.plant.name());
         kind = "drive";
-        vars.push(Var::new(
-            "bus_voltage",
-            vars::VR_BUS_VOLTAGE,
-            "parameter",
-            "V",
-            Some(drive.inverter.bus_voltage_v),
-            "inverter bus voltage",
-        ));
+        vars.push(
+            Var::new(
+                "bus_voltage",
+                vars::VR_BUS_VOLTAGE,
+                "parameter",
+                "V",
+                Some(drive.inverter.bus_voltage_v),
+                "inverter bus voltage, from the next controller period on",
+            )
+            .tunable(),
+        );
         vars.push(Var::new(
             "initial_position",
             vars::VR_INITIAL_POSITION,
@@ -216,7 +229,7 @@ pub fn run(a: &FmuArgs) -> Result<()> {
             Load::ConstantSpeed { speed } => {
                 vars.push(Var::new("speed", vars::VR_SPEED, "input", su, Some(speed), "speed the dynamometer holds"));
             }
-            Load::Inertia { torque, .. } => {
+            Load::Inertia { torque, extra_inertia } => {
                 let t = match torque {
                     LoadTorque::Constant(t) => t,
                     _ => {
@@ -235,6 +248,17 @@ pub fn run(a: &FmuArgs) -> Result<()> {
                     "load torque opposing motion",
                 ));
                 vars.push(Var::new("speed", vars::VR_SPEED, "output", su, None, "rotor speed"));
+                vars.push(
+                    Var::new(
+                        "extra_inertia",
+                        vars::VR_EXTRA_INERTIA,
+                        "parameter",
+                        iu,
+                        Some(extra_inertia),
+                        "load inertia added to the rotor's, from the next controller period on",
+                    )
+                    .tunable(),
+                );
             }
         }
         push_outputs(&mut vars, n_phases, tu, pu, "output", "phase voltage averaged over the last communication step");
@@ -255,14 +279,17 @@ pub fn run(a: &FmuArgs) -> Result<()> {
             Some(0.0),
             "rotor position at the start",
         ));
-        vars.push(Var::new(
-            "max_step",
-            vars::VR_MAX_STEP,
-            "parameter",
-            "s",
-            Some(1e-6),
-            "the longest integration step (RK4 substeps of a communication step)",
-        ));
+        vars.push(
+            Var::new(
+                "max_step",
+                vars::VR_MAX_STEP,
+                "parameter",
+                "s",
+                Some(1e-6),
+                "the longest integration step (RK4 substeps of a communication step)",
+            )
+            .tunable(),
+        );
         vars.push(Var::new("load_torque", vars::VR_LOAD_TORQUE, "input", tu, Some(0.0), "load torque opposing motion"));
         if a.speed_input {
             vars.push(Var::new("speed", vars::VR_SPEED, "input", su, Some(0.0), "the speed the rotor turns at"));
@@ -291,8 +318,13 @@ pub fn run(a: &FmuArgs) -> Result<()> {
         Ok(r.to_string_lossy().replace('\\', "/"))
     };
     let mut entries: Vec<(String, Vec<u8>)> = Vec::new();
-    entries.push(("modelDescription.xml".into(), model_description(&model_name, &vars, experiment).into_bytes()));
-    entries.push((format!("binaries/x86_64-linux/{}.so", vars::MODEL_IDENTIFIER), so));
+    let (description, platform) = if a.fmi_version == 2 {
+        (model_description_2(&model_name, &vars, experiment), "linux64")
+    } else {
+        (model_description(&model_name, &vars, experiment), "x86_64-linux")
+    };
+    entries.push(("modelDescription.xml".into(), description.into_bytes()));
+    entries.push((format!("binaries/{platform}/{}.so", vars::MODEL_IDENTIFIER), so));
     let speed_flag = if a.speed_input { "speed_input" } else { "" };
     entries.push((
         format!("resources/{}", vars::ENTRY_FILE),
@@ -308,22 +340,24 @@ pub fn run(a: &FmuArgs) -> Result<()> {
         let j = serde_json::json!({
             "fmu": a.out.display().to_string(),
             "kind": kind,
-            "fmi_version": "3.0",
+            "fmi_version": format!("{}.0", a.fmi_version),
             "model_identifier": vars::MODEL_IDENTIFIER,
             "phases": n_phases,
             "bytes": zip.len(),
             "library": lib.display().to_string(),
             "resources": canon.iter().filter_map(|c| rel(c).ok()).collect::<Vec<_>>(),
             "variables": vars.iter().map(|v| serde_json::json!({
-                "name": v.name, "value_reference": v.vr, "causality": v.causality, "unit": v.unit, "start": v.start,
+                "name": v.name, "value_reference": v.vr, "causality": v.causality, "variability": v.variability,
+                "unit": v.unit, "start": v.start,
             })).collect::<Vec<_>>(),
-            "inputs": {"file": a.file.display().to_string(), "speed_input": a.speed_input},
+            "inputs": {"file": a.file.display().to_string(), "speed_input": a.speed_input, "fmi_version": a.fmi_version},
         });
         println!("{j}");
     } else {
         println!(
-            "{}: FMI 3.0 co-simulation FMU of the {kind} \"{model_name}\", {n_phases} phases, {} bytes",
+            "{}: FMI {}.0 co-simulation FMU of the {kind} \"{model_name}\", {n_phases} phases, {} bytes",
             a.out.display(),
+            a.fmi_version,
             zip.len()
         );
     }
@@ -396,26 +430,7 @@ fn model_description(name: &str, vars: &[Var], (stop, step): (f64, f64)) -> Stri
         "  <CoSimulation modelIdentifier=\"{}\" canHandleVariableCommunicationStepSize=\"true\" canBeInstantiatedOnlyOncePerProcess=\"false\" canGetAndSetFMUState=\"false\" canSerializeFMUState=\"false\" providesIntermediateUpdate=\"false\" canReturnEarlyAfterIntermediateUpdate=\"false\" hasEventMode=\"false\"/>\n",
         vars::MODEL_IDENTIFIER
     ));
-    x.push_str("  <UnitDefinitions>\n");
-    let units: [(&str, &str); 11] = [
-        ("s", "s=\"1\""),
-        ("V", "kg=\"1\" m=\"2\" s=\"-3\" A=\"-1\""),
-        ("A", "A=\"1\""),
-        ("Wb", "kg=\"1\" m=\"2\" s=\"-2\" A=\"-1\""),
-        ("N.m", "kg=\"1\" m=\"2\" s=\"-2\""),
-        ("N", "kg=\"1\" m=\"1\" s=\"-2\""),
-        ("J", "kg=\"1\" m=\"2\" s=\"-2\""),
-        ("rad", "rad=\"1\""),
-        ("rad/s", "s=\"-1\" rad=\"1\""),
-        ("m", "m=\"1\""),
-        ("m/s", "m=\"1\" s=\"-1\""),
-    ];
-    for (u, b) in units {
-        if vars.iter().any(|v| v.unit == u) {
-            x.push_str(&format!("    <Unit name=\"{u}\"><BaseUnit {b}/></Unit>\n"));
-        }
-    }
-    x.push_str("  </UnitDefinitions>\n");
+    unit_definitions_of(&mut x, vars.iter().map(|v| v.unit));
     x.push_str(&format!("  <DefaultExperiment startTime=\"0\" stopTime=\"{stop:e}\" stepSize=\"{step:e}\"/>\n"));
     x.push_str("  <ModelVariables>\n");
     for v in vars {
@@ -439,6 +454,82 @@ fn model_description(name: &str, vars: &[Var], (stop, step): (f64, f64)) -> Stri
     }
     x.push_str("  </ModelStructure>\n</fmiModelDescription>\n");
     x
+}
+
+/// The FMI 2.0 model description of the same variables (`ScalarVariable`s of type Real; the model
+/// structure by 1-based index). `time` is not declared: 2.0 needs no independent variable.
+fn model_description_2(name: &str, vars: &[Var], (stop, step): (f64, f64)) -> String {
+    let mut x = String::new();
+    x.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+    x.push_str(&format!(
+        "<fmiModelDescription fmiVersion=\"2.0\" modelName=\"{}\" guid=\"{}\" description=\"vr-drive: {}\" \
+         generationTool=\"vrd {}\" variableNamingConvention=\"flat\" numberOfEventIndicators=\"0\">\n",
+        xml_escape(name),
+        vars::INSTANTIATION_TOKEN,
+        xml_escape(name),
+        env!("CARGO_PKG_VERSION")
+    ));
+    x.push_str(&format!(
+        "  <CoSimulation modelIdentifier=\"{}\" needsExecutionTool=\"false\" canHandleVariableCommunicationStepSize=\"true\" canInterpolateInputs=\"false\" maxOutputDerivativeOrder=\"0\" canRunAsynchronuously=\"false\" canBeInstantiatedOnlyOncePerProcess=\"false\" canNotUseMemoryManagementFunctions=\"true\" canGetAndSetFMUstate=\"false\" canSerializeFMUstate=\"false\" providesDirectionalDerivative=\"false\"/>\n",
+        vars::MODEL_IDENTIFIER
+    ));
+    let vars: Vec<&Var> = vars.iter().filter(|v| v.causality != "independent").collect();
+    unit_definitions_of(&mut x, vars.iter().map(|v| v.unit));
+    // The categories of the library's log messages (crates/vr-fmu/src/fmi2.rs).
+    x.push_str("  <LogCategories>\n    <Category name=\"logStatusError\"/>\n    <Category name=\"logAll\"/>\n  </LogCategories>\n");
+    x.push_str(&format!("  <DefaultExperiment startTime=\"0\" stopTime=\"{stop:e}\" stepSize=\"{step:e}\"/>\n"));
+    x.push_str("  <ModelVariables>\n");
+    for v in &vars {
+        let start = v.start.map_or(String::new(), |s| format!(" start=\"{s:e}\""));
+        x.push_str(&format!(
+            "    <ScalarVariable name=\"{}\" valueReference=\"{}\" description=\"{}\" causality=\"{}\" variability=\"{}\"><Real unit=\"{}\"{start}/></ScalarVariable>\n",
+            v.name,
+            v.vr,
+            xml_escape(&v.description),
+            v.causality,
+            v.variability,
+            v.unit
+        ));
+    }
+    x.push_str("  </ModelVariables>\n  <ModelStructure>\n    <Outputs>\n");
+    let outputs: Vec<usize> =
+        vars.iter().enumerate().filter(|(_, v)| v.causality == "output").map(|(k, _)| k + 1).collect();
+    for k in &outputs {
+        x.push_str(&format!("      <Unknown index=\"{k}\"/>\n"));
+    }
+    x.push_str("    </Outputs>\n    <InitialUnknowns>\n");
+    for k in &outputs {
+        x.push_str(&format!("      <Unknown index=\"{k}\"/>\n"));
+    }
+    x.push_str("    </InitialUnknowns>\n  </ModelStructure>\n</fmiModelDescription>\n");
+    x
+}
+
+/// `UnitDefinitions` of the units used, each with its SI base units.
+fn unit_definitions_of<'a>(x: &mut String, used: impl Iterator<Item = &'a str>) {
+    let used: Vec<&str> = used.collect();
+    x.push_str("  <UnitDefinitions>\n");
+    let units: [(&str, &str); 13] = [
+        ("s", "s=\"1\""),
+        ("V", "kg=\"1\" m=\"2\" s=\"-3\" A=\"-1\""),
+        ("A", "A=\"1\""),
+        ("Wb", "kg=\"1\" m=\"2\" s=\"-2\" A=\"-1\""),
+        ("N.m", "kg=\"1\" m=\"2\" s=\"-2\""),
+        ("N", "kg=\"1\" m=\"1\" s=\"-2\""),
+        ("J", "kg=\"1\" m=\"2\" s=\"-2\""),
+        ("rad", "rad=\"1\""),
+        ("rad/s", "s=\"-1\" rad=\"1\""),
+        ("m", "m=\"1\""),
+        ("m/s", "m=\"1\" s=\"-1\""),
+        ("kg.m2", "kg=\"1\" m=\"2\""),
+        ("kg", "kg=\"1\""),
+    ];
+    for (u, b) in units {
+        if used.contains(&u) {
+            x.push_str(&format!("    <Unit name=\"{u}\"><BaseUnit {b}/></Unit>\n"));
+        }
+    }
+    x.push_str("  </UnitDefinitions>\n");
 }
 
 /// CRC-32 (IEEE, reflected 0xEDB88320), as zip wants it.
