@@ -75,14 +75,7 @@ impl Instance {
             // SAFETY: the host's logger, called as fmi2Functions.h declares it, with a "%s" format
             // and one NUL-terminated string argument.
             unsafe {
-                log(
-                    self.env,
-                    self.name.as_ptr(),
-                    status,
-                    category.as_ptr(),
-                    c"%s".as_ptr(),
-                    msg.as_ptr(),
-                );
+                log(self.env, self.name.as_ptr(), status, category.as_ptr(), c"%s".as_ptr(), msg.as_ptr());
             }
         }
         if status >= ERROR {
