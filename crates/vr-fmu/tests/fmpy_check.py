@@ -22,6 +22,7 @@ import json
 import math
 import os
 import re
+import resource
 import subprocess
 import sys
 import time
@@ -34,6 +35,11 @@ from fmpy.fmi3 import FMU3Slave
 VRD, LIB, OUT = sys.argv[1], sys.argv[2], sys.argv[3]
 os.makedirs(OUT, exist_ok=True)
 failures = []
+
+
+def child_cpu():
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def check(cond, what):
@@ -139,19 +145,20 @@ fmu_values = {}
 for k, src in list(drives.items()) + [(k + "-2", v) for k, v in drives.items()]:
     duration = 0.01
     trace = os.path.join(OUT, f"{k}-trace.csv")
-    t0 = time.perf_counter()
     subprocess.run([VRD, "simulate", src, "--duration", str(duration), "--csv", trace], check=True,
                    stdout=subprocess.DEVNULL)
     with open(trace) as f:
         rows = list(csv.DictReader(f))
-    t0 = time.perf_counter()
+    # Times are CPU seconds (user and system), which a loaded machine disturbs less than wall time:
+    # `vrd simulate`'s process against the FMU's instantiation and doStep calls in this process.
+    c0 = child_cpu()
     sim_json = subprocess.run([VRD, "simulate", src, "--duration", str(duration), "--json"], check=True,
                               capture_output=True, text=True).stdout
-    t_sim = time.perf_counter() - t0
-    t_run = json.loads(sim_json)["seconds"]  # the run alone, the design excluded
-    t0 = time.perf_counter()
+    t_sim = child_cpu() - c0
+    t_run = json.loads(sim_json)["seconds"]  # the run alone (wall), the design excluded
+    t0 = time.process_time()
     u = Unit(fmus[k])  # loads the files and designs the profiles, as `vrd simulate` does
-    t_init = time.perf_counter() - t0
+    t_init = time.process_time() - t0
     p, per = n_phases(u.md), period_of(u.md)
     every = 5  # communication step: 5 controller periods
     # The rows at whole controller periods (the trace has every integration step).
@@ -166,11 +173,13 @@ for k, src in list(drives.items()) + [(k + "-2", v) for k, v in drives.items()]:
     worst = {n: 0.0 for n in names}
     scale = {n: max(abs(float(r[tcol.get(n, n)])) for r in rows) for n in names}
     steps = round(duration / per / every)
-    t0 = time.perf_counter()
+    t_steps = 0.0
     compared = 0
     fmu_values[k] = []
     for i in range(steps):
+        t0 = time.process_time()
         u.step(every * per)
+        t_steps += time.process_time() - t0
         k_period = (i + 1) * every
         fmu_values[k].append(u.get(*names))
         if k_period not in by_time:
@@ -180,16 +189,14 @@ for k, src in list(drives.items()) + [(k + "-2", v) for k, v in drives.items()]:
         for n, v in zip(names, vals):
             worst[n] = max(worst[n], abs(v - float(r[tcol.get(n, n)])) / scale[n])
         compared += 1
-    t_steps = time.perf_counter() - t0
     t_fmu = t_steps + t_init
     u.close()
     check(compared >= steps - 1, f"{k}: {compared} communication points found in the trace")
     for n in names:
         check(worst[n] <= 1e-6, f"{k}: {n} FMU vs vrd simulate, worst {worst[n]:.2e} of its largest magnitude")
-    print(f"     {k}: {duration} s of drive: FMU {t_fmu:.3f} s (instantiation and steps), "
-          f"vrd simulate --json {t_sim:.3f} s (process and all): ratio {t_fmu / t_sim:.2f}; "
-          f"the FMU's steps {t_steps:.3f} s (with fmpy's calls) vs the run's own seconds {t_run:.3f} s: "
-          f"ratio {t_steps / max(t_run, 1e-9):.2f}")
+    print(f"     {k}: {duration} s of drive, CPU: FMU {t_fmu:.3f} s (instantiation {t_init:.3f} s, {steps} doSteps "
+          f"{t_steps:.3f} s), vrd simulate --json {t_sim:.3f} s (the process): ratio {t_fmu / t_sim:.2f}; "
+          f"the doSteps against the run's own seconds {t_run:.3f} s: ratio {t_steps / max(t_run, 1e-9):.2f}")
 for k in drives:
     if k + "-2" in fmu_values:
         check(fmu_values[k] == fmu_values[k + "-2"], f"{k}: the FMI 2.0 FMU gives the FMI 3.0 FMU's values to the last bit")
