@@ -232,7 +232,10 @@ pub unsafe extern "C" fn fmi2Instantiate(
             return std::ptr::null_mut();
         }
         match location.as_deref().and_then(uri_to_path) {
-            Some(p) => inst.resources = p,
+            Some(p) => {
+                inst.model.fill_starts(&p);
+                inst.resources = p;
+            }
             None => {
                 inst.fail(&format!(
                     "fmuResourceLocation {location:?}: a file: URI of the FMU's resources folder is needed"
@@ -328,6 +331,8 @@ pub unsafe extern "C" fn fmi2Reset(c: *mut c_void) -> Status {
     unsafe {
         with(c, |i| {
             i.model = fresh_model();
+            let resources = i.resources.clone();
+            i.model.fill_starts(&resources);
             i.start_time = 0.0;
             i.time = 0.0;
             i.mode = Mode::Instantiated;

@@ -123,6 +123,9 @@ pub struct VrFmu {
     /// The initial position the run started from (a fixed parameter: a later change is an error).
     #[variable(skip = true)]
     x0: f64,
+    /// The file's start values have been read (`fill_starts`).
+    #[variable(skip = true)]
+    starts_read: bool,
 }
 
 impl VrFmu {
@@ -190,12 +193,44 @@ impl VrFmu {
         }
     }
 
+    /// Before initialization: the start values the model description declares for the variables
+    /// whose library start is NaN ("the file's value": bus voltage, torque command, load torque,
+    /// speed, extra inertia), read from the `start NAME VALUE` lines `vrd fmu` writes in
+    /// `resources/vr-fmu.txt`, so that a host reading them after instantiation gets the declared
+    /// values. A value the host has set stays; a missing file is left to `load` to report.
+    fn fill_starts(&mut self, resources: &Path) {
+        if self.starts_read || self.sim.is_some() {
+            return;
+        }
+        self.starts_read = true;
+        let Ok(text) = std::fs::read_to_string(resources.join(vars::ENTRY_FILE)) else { return };
+        for line in text.lines() {
+            let mut w = line.split_whitespace();
+            let (Some("start"), Some(name), Some(value)) = (w.next(), w.next(), w.next()) else { continue };
+            let Ok(value) = value.parse::<f64>() else { continue };
+            let vr = match name {
+                "bus_voltage" => vars::VR_BUS_VOLTAGE,
+                "torque_command" => vars::VR_TORQUE_COMMAND,
+                "load_torque" => vars::VR_LOAD_TORQUE,
+                "speed" => vars::VR_SPEED,
+                "extra_inertia" => vars::VR_EXTRA_INERTIA,
+                _ => continue,
+            };
+            if let Some(x) = self.real_mut(vr) {
+                if x.is_nan() {
+                    *x = value;
+                }
+            }
+        }
+    }
+
     fn load(&mut self, resources: &Path) -> Result<(), String> {
         let entry = resources.join(vars::ENTRY_FILE);
         let text = std::fs::read_to_string(&entry).map_err(|e| format!("{}: {e}", entry.display()))?;
         let mut lines = text.lines();
         let (kind, file) = (lines.next().unwrap_or(""), lines.next().unwrap_or(""));
-        // `vrd fmu --speed-input`: the model description declares `speed` an input.
+        // `vrd fmu --speed-input`: the model description declares `speed` an input. (The lines
+        // after it are the start values, `fill_starts`.)
         self.speed_input = lines.next() == Some("speed_input");
         let path = resources.join(vars::FILES_DIR).join(file);
         let nonneg = |name: &str, v: f64| {
@@ -445,6 +480,12 @@ fn log_error(context: &dyn Context<VrFmu>, message: &str) {
 
 impl UserModel for VrFmu {
     type LoggingCategory = DefaultLoggingCategory;
+
+    fn calculate_values(&mut self, context: &dyn Context<Self>) -> Result<fmi::fmi3::Fmi3Res, Fmi3Error> {
+        let resources = context.resource_path().clone();
+        self.fill_starts(&resources);
+        Ok(fmi::fmi3::Fmi3Res::OK)
+    }
 
     fn configurate(&mut self, context: &dyn Context<Self>) -> Result<(), Fmi3Error> {
         self.start_time = context.time();

@@ -71,6 +71,9 @@ class Unit:
             self.s.enterInitializationMode()
         else:
             self.s.enterInitializationMode(startTime=0.0)
+        # What the FMU answers before initialization: the declared start values.
+        self.starts = {n: self.get(n)[0] for n in ("bus_voltage", "torque_command", "speed", "load_torque",
+                                                   "extra_inertia", "initial_position") if n in self.vr}
         for k, v in (params or {}).items():
             self.set(k, v)
         self.s.exitInitializationMode()
@@ -133,6 +136,13 @@ for k in ("rs1410", "rs1410-2"):
 md = read_model_description(fmus["rs1410free"])
 tun = sorted(v.name for v in md.modelVariables if v.causality == "parameter" and v.variability == "tunable")
 check(tun == ["bus_voltage", "extra_inertia"], f"rs1410free: tunable parameters {tun}")
+# Before initialization the FMU answers the start values its model description declares.
+for k in ("rs1410", "rs1410-2", "rs1410free", "rs1410free-2", "motor86", "motor86-2"):
+    u = Unit(fmus[k])
+    declared = {v.name: float(v.start) for v in u.md.modelVariables if v.name in u.starts and v.start is not None}
+    answered = {n: u.starts[n] for n in declared}
+    check(answered == declared and len(declared) >= 2, f"{k}: start values before initialization {answered}")
+    u.close()
 # fmpy's own driver runs the default experiment's step over a short stop time, both versions.
 for k in ("srm86", "srm86-2"):
     per = float(read_model_description(fmus[k]).defaultExperiment.stepSize)

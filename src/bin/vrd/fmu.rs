@@ -326,10 +326,15 @@ pub fn run(a: &FmuArgs) -> Result<()> {
     entries.push(("modelDescription.xml".into(), description.into_bytes()));
     entries.push((format!("binaries/{platform}/{}.so", vars::MODEL_IDENTIFIER), so));
     let speed_flag = if a.speed_input { "speed_input" } else { "" };
-    entries.push((
-        format!("resources/{}", vars::ENTRY_FILE),
-        format!("{kind}\n{}\n{speed_flag}\n", rel(&entry)?).into_bytes(),
-    ));
+    // The kind, the entry file, the speed flag, then the start values of the parameters and inputs
+    // (the library answers them before initialization; `{}` of an f64 reads back exactly).
+    let mut entry_text = format!("{kind}\n{}\n{speed_flag}\n", rel(&entry)?);
+    for v in vars.iter().filter(|v| v.causality == "parameter" || v.causality == "input") {
+        if let Some(s) = v.start {
+            entry_text.push_str(&format!("start {} {s}\n", v.name));
+        }
+    }
+    entries.push((format!("resources/{}", vars::ENTRY_FILE), entry_text.into_bytes()));
     for c in &canon {
         let bytes = std::fs::read(c).with_context(|| format!("cannot read {}", c.display()))?;
         entries.push((format!("resources/{}/{}", vars::FILES_DIR, rel(c)?), bytes));
