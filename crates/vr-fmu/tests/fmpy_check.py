@@ -6,6 +6,8 @@ usage: python fmpy_check.py VRD LIB OUTDIR   (from the repository root)
 - the drive FMU, 3.0 and 2.0, equals `vrd simulate` at the communication points (whole controller
   periods) on the RS-1410 best drive and the 8/6 flux-map drive: flux_j and torque to 1e-6 of their
   largest magnitude; the 2.0 FMU equals the 3.0 FMU; fmpy.simulate_fmu runs both;
+- before initialization the FMU answers the start values its model description declares; a fixed
+  initial_position set in initialization mode starts the rotor there (x = x0 + w t on a held speed);
 - a torque-command step between communication points reaches the drive at the next period;
 - a tunable bus_voltage lowered between communication points (3.0 and 2.0) bounds the very next
   period's phase voltages, the saturated phases at exactly the new bus; until then the run is the
@@ -142,6 +144,17 @@ for k in ("rs1410", "rs1410-2", "rs1410free", "rs1410free-2", "motor86", "motor8
     declared = {v.name: float(v.start) for v in u.md.modelVariables if v.name in u.starts and v.start is not None}
     answered = {n: u.starts[n] for n in declared}
     check(answered == declared and len(declared) >= 2, f"{k}: start values before initialization {answered}")
+    u.close()
+# initial_position, a fixed parameter set in initialization mode, without rebuilding: on the held
+# speed the rotor is at x0 + w t.
+for k in ("rs1410", "rs1410-2"):
+    u = Unit(fmus[k], {"initial_position": 0.1})
+    per = period_of(u.md)
+    w = u.get("speed")[0]
+    for _ in range(10):
+        u.step(per)
+    x = u.get("position")[0]
+    check(abs(x - (0.1 + w * 10 * per)) <= 1e-12, f"{k}: from initial_position 0.1 the rotor is at {x:.12f} = 0.1 + w t")
     u.close()
 # fmpy's own driver runs the default experiment's step over a short stop time, both versions.
 for k in ("srm86", "srm86-2"):
