@@ -78,7 +78,7 @@ pub struct DriveState<'a> {
 /// assert!((s.torque - 80.0).abs() < 10.0, "{}", s.torque);
 /// ```
 pub struct RunningDrive<M, D = Drive<M>> {
-    pub(super) drive: D,
+    pub(in crate::drive) drive: D,
     s: RunState,
     _model: PhantomData<fn() -> M>,
 }

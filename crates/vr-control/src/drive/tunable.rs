@@ -10,8 +10,8 @@ use core::borrow::BorrowMut;
 
 use vr_core::MagneticModel;
 
-use super::running::RunningDrive;
 use super::sim::{Drive, Load, LoadTorque};
+use super::RunningDrive;
 use crate::{ControlError, Result};
 
 impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
