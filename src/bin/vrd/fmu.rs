@@ -140,15 +140,7 @@ fn common_root(paths: &[PathBuf]) -> PathBuf {
 pub fn run(a: &FmuArgs) -> Result<()> {
     let text = crate::read_text(&a.file)?;
     crate::output::register_input(&a.file);
-    let is_drive =
-        match (vr_drive::control::drive::parse_drive_file(&text), vr_drive::core::file::parse_motor_file(&text)) {
-            (Ok(_), _) => true,
-            (Err(_), Ok(_)) => false,
-            _ => match (text.find("Drive("), text.find("Motor(")) {
-                (Some(d), Some(m)) => d < m,
-                (d, _) => d.is_some(),
-            },
-        };
+    let is_drive = vr_drive::commands::info::is_drive_text(&text);
     let entry = a.file.canonicalize().with_context(|| format!("cannot read {}", a.file.display()))?;
     let base = entry.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut files = vec![entry.clone()];
