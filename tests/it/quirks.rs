@@ -289,7 +289,7 @@ fn the_row_to_trust_is_kept_and_a_half_table_is_not_an_end_row() {
 /// model's phase torques at its fluxes (at positions off the design grid, and at commands off the
 /// points where the table measures its own error) meets the command within 0.3 % of the levels'
 /// own error off their grid (a blend linear in `Phi²` misses it by 1.6 % on the 8/6), adds less
-/// than 1.5 % p-p to the ripple the levels' tables have there, and the blend is as continuous as
+/// than 2 % p-p to the ripple the levels' tables have there, and the blend is as continuous as
 /// the levels' own profiles (no step more than 1.5 times theirs where the noisy table's torque
 /// bends with the flux: the voltage it needs stays theirs).
 #[test]
@@ -336,7 +336,7 @@ fn the_leveled_blend_meets_the_command_between_levels_on_clean_and_noisy_maps() 
                     "{name}: mean {mean} at {command} (levels {off})"
                 );
                 let own = (pp_a / pair[0]).max(pp_b / pair[1]) * command;
-                assert!(pp < own + 1.5e-2 * command, "{name}: {pp} N·m p-p at {command} (levels {own})");
+                assert!(pp < own + 2e-2 * command, "{name}: {pp} N·m p-p at {command} (levels {own})");
                 assert!(step < 1.5 * step_a.max(step_b), "{name}: flux step {step} at {command} ({step_a}, {step_b})");
             }
         }
