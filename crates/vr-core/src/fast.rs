@@ -160,7 +160,7 @@ impl ConstantSpeedRk4 {
     #[inline]
     fn prepare(&mut self, h: f64, n: usize) -> (f64, f64) {
         if h != self.h {
-            let (s, c) = fast_sin_cos(0.5 * self.model.airgap().k() * self.speed * h);
+            let (s, c) = small_sin_cos(0.5 * self.model.airgap().k() * self.speed * h);
             self.half = (c, s);
             self.h = h;
         }
@@ -282,6 +282,23 @@ impl ConstantSpeedRk4 {
     }
 }
 
+/// `(sin θ, cos θ)` of a step's rotation: below 1/8 (a segment's rotation, whose length changes
+/// from one segment to the next) by their Taylor series to `θ^11` and `θ^10` (the rest below
+/// `2e-21`, under rounding), otherwise [`fast_sin_cos`].
+#[inline]
+fn small_sin_cos(theta: f64) -> (f64, f64) {
+    if !(theta.abs() < 0.125) {
+        return fast_sin_cos(theta);
+    }
+    let y = theta * theta;
+    let s = theta
+        * (1.0
+            + y * (-1.0 / 6.0
+                + y * (1.0 / 120.0 + y * (-1.0 / 5040.0 + y * (1.0 / 362_880.0 + y * (-1.0 / 39_916_800.0))))));
+    let c = 1.0 + y * (-0.5 + y * (1.0 / 24.0 + y * (-1.0 / 720.0 + y * (1.0 / 40_320.0 + y * (-1.0 / 3_628_800.0)))));
+    (s, c)
+}
+
 /// The iron polynomial `F` as the stepper evaluates it.
 #[derive(Debug, Clone)]
 struct Iron {
@@ -340,6 +357,17 @@ impl Lanes<'_> {
         }
     }
 
+    /// One RK4 stage: the flux slopes `v - r i(Phi)` at `Phi = f + dt k` with the reluctances `rr`.
+    #[inline(always)]
+    fn stage<const L: usize>(&self, f: &[f64; L], v: &[f64; L], k: &[f64; L], dt: f64, rr: &[f64; L]) -> [f64; L] {
+        let mut out = [0.0; L];
+        for j in 0..L {
+            let p = f[j] + dt * k[j];
+            out[j] = v[j] - self.r * (self.iron.value(p) + rr[j] * p);
+        }
+        out
+    }
+
     /// RK4 of phases `base..base + L` from fluxes `f`, voltages `v` and present currents `i`: the new
     /// fluxes (lanes past the phase count are ignored by the caller).
     #[inline(always)]
@@ -355,17 +383,9 @@ impl Lanes<'_> {
             }
             k1[j] = v[j] - r * i[j];
         }
-        let stage = |k: &[f64; L], frac: f64, rr: &[f64; L]| {
-            let mut out = [0.0; L];
-            for j in 0..L {
-                let p = f[j] + frac * h * k[j];
-                out[j] = v[j] - r * (self.iron.value(p) + rr[j] * p);
-            }
-            out
-        };
-        let k2 = stage(&k1, 0.5, &rm);
-        let k3 = stage(&k2, 0.5, &rm);
-        let k4 = stage(&k3, 1.0, &re);
+        let k2 = self.stage(f, v, &k1, 0.5 * h, &rm);
+        let k3 = self.stage(f, v, &k2, 0.5 * h, &rm);
+        let k4 = self.stage(f, v, &k3, h, &re);
         let mut out = [0.0; L];
         for j in 0..L {
             out[j] = f[j] + h / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
@@ -428,6 +448,19 @@ fn fill(model: &SeparableModel, cs: (f64, f64), phase: (f64, f64), r: &mut [f64]
 mod tests {
     use super::*;
     use crate::{Geometry, MagneticModel, Mechanics, Motor, MotorOde, MotorParams, Rk4, SpeedMode};
+
+    #[test]
+    fn small_angle_sine_and_cosine_are_libms() {
+        for k in -2000..=2000 {
+            let th = 0.13 * k as f64 / 2000.0;
+            let (s, c) = small_sin_cos(th);
+            let (s0, c0) = th.sin_cos();
+            // Within rounding below 1/8 (the series), within the table's 1e-15 above.
+            let (ts, tc) =
+                if th.abs() < 0.125 { (2.0 * f64::EPSILON * s0.abs(), 2.0 * f64::EPSILON) } else { (1e-15, 1e-15) };
+            assert!((s - s0).abs() <= ts && (c - c0).abs() <= tc, "{th}: {s} {c} vs {s0} {c0}");
+        }
+    }
 
     #[test]
     fn matches_generic_rk4_at_constant_speed() {

@@ -24,6 +24,10 @@ impl PhaseLayout {
     }
 }
 
+/// Where the inversions of `current` stop: the Newton step within `1e-15 (1 + |phi|)` Wb.
+pub(crate) const FLUX_TOLERANCE: crate::math::NewtonTolerance =
+    crate::math::NewtonTolerance { abs: 1e-15, rel: 1e-15, value: 0.0 };
+
 /// One phase of a variable-reluctance motor in flux-state form, at phase-local position `x` (rad or
 /// m, `x = 0` at full alignment) and flux linkage `phi` (Wb).
 ///
@@ -61,39 +65,15 @@ pub trait MagneticModel {
     }
 
     /// The flux at which the phase carries current `i` at position `x` (the inverse of `current`),
-    /// by safeguarded Newton iteration; relies on the monotonicity invariant.
+    /// by safeguarded Newton iteration ([`crate::math::newton_increasing`]) from the unsaturated
+    /// guess `i / (∂i/∂phi at zero flux)`; relies on the monotonicity invariant.
     fn flux_at_current(&self, x: f64, i: f64) -> f64 {
         if i == 0.0 || !i.is_finite() {
             return if i.is_finite() { 0.0 } else { f64::NAN };
         }
-        // Bracket [lo, hi] with current(lo) <= i <= current(hi).
-        let mut hi = 1.0_f64;
-        while self.current(x, hi) < i && hi < 1e9 {
-            hi *= 2.0;
-        }
-        let mut lo = -1.0_f64;
-        while self.current(x, lo) > i && lo > -1e9 {
-            lo *= 2.0;
-        }
-        let mut phi = if i > 0.0 { 0.5 * hi } else { 0.5 * lo };
-        for _ in 0..200 {
-            let f = self.current(x, phi) - i;
-            if f > 0.0 {
-                hi = phi;
-            } else {
-                lo = phi;
-            }
-            let d = self.dcurrent_dflux(x, phi);
-            let mut next = if d > 0.0 { phi - f / d } else { f64::NAN };
-            if !(next > lo && next < hi) {
-                next = 0.5 * (lo + hi);
-            }
-            if (next - phi).abs() <= 1e-15 * (1.0 + phi.abs()) {
-                return next;
-            }
-            phi = next;
-        }
-        phi
+        let start = i / self.dcurrent_dflux(x, 0.0);
+        let g = |phi: f64| (self.current(x, phi) - i, self.dcurrent_dflux(x, phi));
+        crate::math::newton_increasing(g, start, f64::NEG_INFINITY, f64::INFINITY, FLUX_TOLERANCE)
     }
 
     /// Currents of every phase at motor position `x` (phase `j` at `x + j * layout.shift`) into

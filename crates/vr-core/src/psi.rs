@@ -243,43 +243,17 @@ impl<P: FluxLinkage> FluxLinkageModel<P> {
         if !phi.is_finite() {
             return f64::NAN;
         }
-        let f = |c: f64| self.psi.flux_linkage(x, c) - phi;
         // First guess from the unsaturated slope, which psi's concavity makes an underestimate.
         let d0 = self.inductance_h(x, 0.0);
         let mut i = if d0 > 0.0 && d0.is_finite() { phi / d0 } else { self.current_scale_a };
         if !(i > 0.0 && i.is_finite()) {
             i = self.current_scale_a;
         }
-        let (mut lo, mut hi) = (0.0, f64::INFINITY);
-        for _ in 0..200 {
-            let fi = f(i);
-            if fi == 0.0 {
-                return i;
-            }
-            if fi < 0.0 {
-                lo = i;
-            } else if fi > 0.0 {
-                hi = i;
-            } else {
-                // NaN: psi failed here; bisect toward the known side.
-                hi = i;
-            }
-            let d = self.inductance_h(x, i);
-            let mut next = if d > 0.0 && fi.is_finite() { i - fi / d } else { f64::NAN };
-            if !(next > lo && next < hi) {
-                next = if hi.is_finite() { 0.5 * (lo + hi) } else { 2.0 * lo.max(i) };
-            }
-            if next > 1e300 {
-                return f64::INFINITY;
-            }
-            // Converged: the step (Newton from below stays below a concave psi's root, so the
-            // bracket may never close) or the bracket is within a few ulp.
-            if (next - i).abs() <= 2.0 * f64::EPSILON * i || (hi - lo <= 2.0 * f64::EPSILON * hi && hi.is_finite()) {
-                return next;
-            }
-            i = next;
-        }
-        i
+        // Newton from below stays below a concave psi's root, so the bracket may never close: the
+        // step (or the bracket) within a few ulp ends it.
+        let g = |c: f64| (self.psi.flux_linkage(x, c) - phi, self.inductance_h(x, c));
+        let tol = crate::math::NewtonTolerance { abs: 0.0, rel: 2.0 * f64::EPSILON, value: 0.0 };
+        crate::math::newton_increasing(g, i, 0.0, f64::INFINITY, tol)
     }
 }
 

@@ -114,6 +114,18 @@ impl IronPolynomial {
         }
         acc
     }
+    /// `(F(phi), dF/dphi)` in one Horner pass (what a Newton step needs).
+    #[inline]
+    pub fn value_and_derivative(&self, phi: f64) -> (f64, f64) {
+        let a = phi.abs();
+        // F = a P(a) signed as phi, dF/dphi = P(a) + a P'(a), P = F_1 + F_2 a + ... + F_H a^(H-1).
+        let (mut p, mut dp) = (0.0, 0.0);
+        for c in self.coeffs.iter().rev() {
+            dp = dp * a + p;
+            p = p * a + c;
+        }
+        ((p * a).copysign(phi), p + a * dp)
+    }
     /// `G(phi) = ∫_0^phi F dφ = Σ F_r |phi|^(r+1) / (r+1)` (J).
     pub fn integral(&self, phi: f64) -> f64 {
         let a = phi.abs();
@@ -282,40 +294,9 @@ impl MagneticModel for SeparableModel {
     }
     /// The generic safeguarded Newton iteration ([`MagneticModel::flux_at_current`]) with `R(x)`
     /// evaluated once instead of at every iterate: the same iterates, to the bit, without their
-    /// harmonics (a deadbeat loop's flux observer calls it for every phase at every sample).
+    /// harmonics.
     fn flux_at_current(&self, x: f64, i: f64) -> f64 {
-        if i == 0.0 || !i.is_finite() {
-            return if i.is_finite() { 0.0 } else { f64::NAN };
-        }
-        let r = self.airgap.value(x);
-        let current = |phi: f64| self.iron.value(phi) + r * phi;
-        let mut hi = 1.0_f64;
-        while current(hi) < i && hi < 1e9 {
-            hi *= 2.0;
-        }
-        let mut lo = -1.0_f64;
-        while current(lo) > i && lo > -1e9 {
-            lo *= 2.0;
-        }
-        let mut phi = if i > 0.0 { 0.5 * hi } else { 0.5 * lo };
-        for _ in 0..200 {
-            let f = current(phi) - i;
-            if f > 0.0 {
-                hi = phi;
-            } else {
-                lo = phi;
-            }
-            let d = self.iron.derivative(phi) + r;
-            let mut next = if d > 0.0 { phi - f / d } else { f64::NAN };
-            if !(next > lo && next < hi) {
-                next = 0.5 * (lo + hi);
-            }
-            if (next - phi).abs() <= 1e-15 * (1.0 + phi.abs()) {
-                return next;
-            }
-            phi = next;
-        }
-        phi
+        self.flux_at_current_near(x, i, f64::NAN)
     }
     #[inline]
     fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {
@@ -362,13 +343,48 @@ impl MagneticModel for SeparableModel {
 }
 
 impl SeparableModel {
-    /// Phase currents only (the controller's (11a)): the rotation and the lanes of
-    /// `currents_and_torque`, without the slope of R.
+    /// [`MagneticModel::flux_at_current`] started at `guess` (a flux near the root, such as the
+    /// last sample's flux of a loop that observes it: two or three Newton steps instead of five or
+    /// six), or at the generic unsaturated guess when `guess` is not finite. The root to the same
+    /// tolerance either way.
+    pub fn flux_at_current_near(&self, x: f64, i: f64, guess: f64) -> f64 {
+        self.invert(self.airgap.value(x), i, guess)
+    }
+
+    /// [`Self::flux_at_current_near`] of every phase at motor position `x` (phase `j` at
+    /// `x + j layout.shift`, as [`MagneticModel::currents`] lays them out): the flux carrying
+    /// `current[j]`, from `guess[j]`, into `flux[j]`; one sine and cosine for all the phases.
+    pub fn fluxes_at_currents_near(
+        &self,
+        x: f64,
+        layout: &PhaseLayout,
+        current: &[f64],
+        guess: &[f64],
+        flux: &mut [f64],
+    ) {
+        self.for_each_reluctance(x, layout, flux.len(), |j, r| flux[j] = self.invert(r, current[j], guess[j]));
+    }
+
+    /// The flux carrying `i` where the air gap's reluctance is `r`, from `guess`.
     #[inline]
-    fn currents_only(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
+    fn invert(&self, r: f64, i: f64, guess: f64) -> f64 {
+        if i == 0.0 || !i.is_finite() {
+            return if i.is_finite() { 0.0 } else { f64::NAN };
+        }
+        let start = if guess.is_finite() { guess } else { i / (self.iron.derivative(0.0) + r) };
+        let g = |phi: f64| {
+            let (f, d) = self.iron.value_and_derivative(phi);
+            (f + r * phi - i, d + r)
+        };
+        crate::math::newton_increasing(g, start, f64::NEG_INFINITY, f64::INFINITY, crate::magnetics::FLUX_TOLERANCE)
+    }
+
+    /// `f(j, R(x_j))` for phases `0..n` at motor position `x` (phase `j` at `x + j layout.shift`):
+    /// one sine and cosine, the other phases by rotation, the harmonics by the cosine recurrence.
+    #[inline]
+    fn for_each_reluctance(&self, x: f64, layout: &PhaseLayout, n: usize, mut f: impl FnMut(usize, f64)) {
         let (mut s, mut c) = fast_sin_cos(self.airgap.k * x);
-        for (phi, i) in flux.iter().zip(current.iter_mut()) {
-            // R(x) by the cosine recurrence only.
+        for j in 0..n {
             let mut r = self.airgap.r0;
             let (mut ch, mut cp) = (c, 1.0);
             for rm in &self.airgap.cos {
@@ -377,11 +393,18 @@ impl SeparableModel {
                 cp = ch;
                 ch = cn;
             }
-            *i = self.iron.value(*phi) + r * phi;
+            f(j, r);
             let cn = c * layout.step_cos - s * layout.step_sin;
             s = s * layout.step_cos + c * layout.step_sin;
             c = cn;
         }
+    }
+
+    /// Phase currents only (the controller's (11a)): the rotation and the lanes of
+    /// `currents_and_torque`, without the slope of R.
+    #[inline]
+    fn currents_only(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
+        self.for_each_reluctance(x, layout, flux.len(), |j, r| current[j] = self.iron.value(flux[j]) + r * flux[j]);
     }
 }
 
@@ -449,9 +472,28 @@ mod tests {
                 assert_eq!(a.to_bits(), b.to_bits(), "x {x}, i {i}: {a} vs {b}");
                 // And it is the inverse: the current at the flux is i.
                 assert!((m.current(x, a) - i).abs() < 1e-12 * (1.0 + i.abs()), "x {x}, i {i}");
+                // A warm start, near or far, finds the same root.
+                for guess in [a * 1.01, a - 0.02, -a, 3.0, f64::NAN] {
+                    let w = m.flux_at_current_near(x, i, guess);
+                    assert!((w - a).abs() <= 4e-15 * (1.0 + a.abs()), "x {x}, i {i}, from {guess}: {w} vs {a}");
+                }
             }
             assert_eq!(m.flux_at_current(0.0, 0.0), 0.0);
             assert!(m.flux_at_current(0.0, f64::NAN).is_nan());
+        }
+    }
+
+    #[test]
+    fn all_phases_invert_as_each_one() {
+        let m = rs();
+        let layout = PhaseLayout::new(3, 2.0 * std::f64::consts::PI / 150.0);
+        let (current, guess) = ([3.0, -0.5, 12.0], [0.3, f64::NAN, 0.9]);
+        let mut flux = [0.0; 3];
+        m.fluxes_at_currents_near(0.0123, &layout, &current, &guess, &mut flux);
+        for j in 0..3 {
+            let xj = 0.0123 + j as f64 * layout.shift;
+            assert!((flux[j] - m.flux_at_current(xj, current[j])).abs() < 1e-14, "phase {j}");
+            assert!((m.current(xj, flux[j]) - current[j]).abs() < 1e-12, "phase {j}");
         }
     }
 
@@ -463,6 +505,8 @@ mod tests {
             let d = 1e-6;
             let fd = (f.value(phi + d) - f.value(phi - d)) / (2.0 * d);
             assert!((fd - f.derivative(phi)).abs() < 1e-6);
+            let (v, dv) = f.value_and_derivative(phi);
+            assert!((v - f.value(phi)).abs() < 1e-15 && (dv - f.derivative(phi)).abs() < 1e-13);
             let gd = (f.integral(phi + d) - f.integral(phi - d)) / (2.0 * d);
             assert!((gd - f.value(phi)).abs() < 1e-6);
         }

@@ -70,6 +70,26 @@ pub trait ControllerModel {
     fn dcurrent_dflux(&self, x: f64, phi: f64) -> f64;
     /// The flux (Wb) that carries current `i` at `x` (the inverse of (11a)).
     fn flux_at_current(&self, x: f64, i: f64) -> f64;
+    /// [`ControllerModel::flux_at_current`] from a nearby flux `guess` (a loop that observes the flux
+    /// knows one), for the models that invert by iteration; the same root.
+    fn flux_at_current_near(&self, x: f64, i: f64, guess: f64) -> f64 {
+        let _ = guess;
+        self.flux_at_current(x, i)
+    }
+    /// The fluxes of every phase at motor position `x` carrying `current` (from the nearby
+    /// `guess`es, non-finite for none) into `flux`: [`ControllerModel::flux_at_current_near`] of
+    /// each phase, which a model may do at once.
+    fn fluxes_at_currents(&self, x: f64, current: &[f64], guess: &[f64], flux: &mut [f64]) {
+        for (j, f) in flux.iter_mut().enumerate() {
+            *f = self.flux_at_current_near(self.phase_position(x, j), current[j], guess[j]);
+        }
+    }
+    /// The currents (11a) of every phase at motor position `x` carrying `flux`, into `current`.
+    fn currents(&self, x: f64, flux: &[f64], current: &mut [f64]) {
+        for (j, i) in current.iter_mut().enumerate() {
+            *i = self.current(self.phase_position(x, j), flux[j]);
+        }
+    }
     /// Phase resistance (Ω).
     fn resistance_ohm(&self) -> f64;
 }
@@ -86,6 +106,25 @@ impl<M: MagneticModel> ControllerModel for Motor<M> {
     }
     fn flux_at_current(&self, x: f64, i: f64) -> f64 {
         self.magnetics().flux_at_current(x, i)
+    }
+    fn flux_at_current_near(&self, x: f64, i: f64, guess: f64) -> f64 {
+        match self.magnetics().as_separable() {
+            Some(m) => m.flux_at_current_near(x, i, guess),
+            None => self.magnetics().flux_at_current(x, i),
+        }
+    }
+    fn fluxes_at_currents(&self, x: f64, current: &[f64], guess: &[f64], flux: &mut [f64]) {
+        match self.magnetics().as_separable() {
+            Some(m) => m.fluxes_at_currents_near(x, self.layout(), current, guess, flux),
+            None => {
+                for (j, f) in flux.iter_mut().enumerate() {
+                    *f = self.magnetics().flux_at_current(Motor::phase_position(self, x, j), current[j]);
+                }
+            }
+        }
+    }
+    fn currents(&self, x: f64, flux: &[f64], current: &mut [f64]) {
+        Motor::currents(self, x, flux, current)
     }
     fn resistance_ohm(&self) -> f64 {
         Motor::resistance_ohm(self)
@@ -386,13 +425,24 @@ pub struct DeadbeatFlux {
     /// Flux observer.
     pub observer: FluxObserver,
     flux: Vec<f64>,
+    /// Per phase: the flux the last sample's flux and voltage lead to, and the current at the
+    /// target flux.
+    integrated: Vec<f64>,
+    i_target: Vec<f64>,
     started: bool,
 }
 
 impl DeadbeatFlux {
     /// A loop with PWM at `pwm_hz` and the flux from `observer`.
     pub fn new(pwm_hz: f64, observer: FluxObserver) -> Self {
-        DeadbeatFlux { pwm_hz, observer, flux: Vec::new(), started: false }
+        DeadbeatFlux {
+            pwm_hz,
+            observer,
+            flux: Vec::new(),
+            integrated: Vec::new(),
+            i_target: Vec::new(),
+            started: false,
+        }
     }
 }
 
@@ -405,6 +455,8 @@ impl InnerLoop for DeadbeatFlux {
     }
     fn prepare(&mut self, n_phases: usize) {
         self.flux = vec![0.0; n_phases];
+        self.integrated = vec![f64::NAN; n_phases];
+        self.i_target = vec![0.0; n_phases];
         self.started = false;
     }
     fn step(&mut self, u: &LoopInput<'_>, out: &mut [PhaseCommand]) {
@@ -414,29 +466,27 @@ impl InnerLoop for DeadbeatFlux {
         let dt = 1.0 / self.pwm_hz;
         let est = u.estimate;
         let r = est.resistance_ohm();
+        // The flux the last sample's flux and the period's voltage lead to (eq. 37, one step).
+        if self.started {
+            for (j, g) in self.integrated.iter_mut().enumerate() {
+                *g = self.flux[j] + (u.applied_v[j] - r * u.current_a[j]) * dt;
+            }
+        }
+        match (self.observer, self.started) {
+            (FluxObserver::Integrator, true) => self.flux.copy_from_slice(&self.integrated),
+            // The model's inverse at the measured currents, from the integrated fluxes (a warm
+            // start: the same roots in fewer Newton steps); at the first sample from no guess.
+            _ => est.fluxes_at_currents(u.x, u.current_a, &self.integrated, &mut self.flux),
+        }
+        // With a computation delay the voltage computed now acts over the next period: predict
+        // the flux at its start from the voltage already commanded, and aim one period further.
+        let (target, ahead) = if u.delayed { (u.flux_ref_after_next, 2.0) } else { (u.flux_ref_next, 1.0) };
+        // The ohmic drop over the period, at the mean of the present and the target current.
+        est.currents(u.x + ahead * u.speed * dt, target, &mut self.i_target);
         for (j, o) in out.iter_mut().enumerate() {
-            let xj = est.phase_position(u.x, j);
-            let phi = match self.observer {
-                FluxObserver::Model => est.flux_at_current(xj, u.current_a[j]),
-                FluxObserver::Integrator => {
-                    if self.started {
-                        self.flux[j] + (u.applied_v[j] - r * u.current_a[j]) * dt
-                    } else {
-                        est.flux_at_current(xj, u.current_a[j])
-                    }
-                }
-            };
-            self.flux[j] = phi;
-            // With a computation delay the voltage computed now acts over the next period: predict
-            // the flux at its start from the voltage already commanded, and aim one period further.
-            let (from, target, ahead) = if u.delayed {
-                (phi + (u.pending_v[j] - r * u.current_a[j]) * dt, u.flux_ref_after_next[j], 2.0)
-            } else {
-                (phi, u.flux_ref_next[j], 1.0)
-            };
-            // The ohmic drop over the period, at the mean of the present and the target current.
-            let i_next = est.current(est.phase_position(u.x + ahead * u.speed * dt, j), target);
-            let v = (target - from) / dt + r * 0.5 * (u.current_a[j] + i_next);
+            let phi = self.flux[j];
+            let from = if u.delayed { phi + (u.pending_v[j] - r * u.current_a[j]) * dt } else { phi };
+            let v = (target[j] - from) / dt + r * 0.5 * (u.current_a[j] + self.i_target[j]);
             *o = PhaseCommand::Pwm(v);
         }
         self.started = true;

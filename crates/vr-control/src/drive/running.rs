@@ -158,6 +158,15 @@ impl<M: MagneticModel> OdeSystem for Scaled<'_, '_, M> {
     }
 }
 
+/// `dst = src`, element by element: `copy_from_slice` of a run-time length is a call to memmove,
+/// which costs more than the few phases it copies.
+#[inline(always)]
+fn copy(dst: &mut [f64], src: &[f64]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = *s;
+    }
+}
+
 fn quantize(v: f64, q: f64) -> f64 {
     if q > 0.0 {
         (v / q).round() * q
@@ -554,19 +563,34 @@ impl Midpoint<'_> {
         current: &mut [f64],
     ) -> (f64, f64) {
         for (j, f) in flux.iter_mut().enumerate() {
-            let (f0, f1, v) = (self.flux0[j], self.flux1[j], self.voltage[j]);
-            let (d0, d1) = (v - r * self.current0[j], v - r * self.current1[j]);
-            *f = if v < 0.0 && f0 > 0.0 && f1 == 0.0 {
-                (f0 + 0.5 * self.h * d0).max(0.0)
-            } else {
-                0.5 * (f0 + f1) + 0.125 * self.h * (d0 - d1)
-            };
+            *f = hermite_midpoint(
+                self.h,
+                self.flux0[j],
+                self.flux1[j],
+                self.voltage[j],
+                self.current0[j],
+                self.current1[j],
+                r,
+            );
         }
         let t = match fast.and_then(|f| f.previous_midpoint(flux, current)) {
             Some(t) => t,
             None => plant.currents_and_torque(self.x, flux, current),
         };
         (r * current.iter().map(|i| i * i).sum::<f64>(), t)
+    }
+}
+
+/// The flux at the midpoint of a step of `h` from `f0` (current `i0`) to `f1` (current `i1`) under
+/// the held voltage `v`: [`Midpoint`]'s cubic Hermite interpolant, a phase stopped at zero flux
+/// within the step on its straight line clipped at zero.
+#[inline(always)]
+fn hermite_midpoint(h: f64, f0: f64, f1: f64, v: f64, i0: f64, i1: f64, r: f64) -> f64 {
+    let (d0, d1) = (v - r * i0, v - r * i1);
+    if v < 0.0 && f0 > 0.0 && f1 == 0.0 {
+        (f0 + 0.5 * h * d0).max(0.0)
+    } else {
+        0.5 * (f0 + f1) + 0.125 * h * (d0 - d1)
     }
 }
 
@@ -583,27 +607,37 @@ impl Midpoint<'_> {
 /// and `(h - t_c) r i_0² / 2` is what the trapezoidal copper sum, which held `i_0` over the whole
 /// step, counted beyond.
 #[inline]
-fn end_of_step(
-    half_bridge: bool,
-    applied: &[f64],
-    start: &[f64],
-    current: &[f64],
-    flux: &mut [f64],
-    h: f64,
-    r: f64,
-) -> (f64, f64) {
+fn end_of_step(half_bridge: bool, ends: Ends<'_>, flux: &mut [f64], h: f64, r: f64) -> (f64, f64) {
     let (mut e_in, mut cu_over) = (0.0, 0.0);
-    for (((f, &f0), &v), &i0) in flux.iter_mut().zip(start).zip(applied).zip(current) {
-        if half_bridge && v < 0.0 && f0 > 0.0 && *f < 0.0 {
-            let t_c = h * f0 / (f0 - *f);
+    let p = flux.len();
+    let (applied, start, current) = (&ends.applied[..p], &ends.start[..p], &ends.current[..p]);
+    let (pv, pf, pc) = (&mut ends.prev_voltage[..p], &mut ends.prev_flux[..p], &mut ends.prev_current[..p]);
+    let inv_r = 1.0 / r;
+    for j in 0..p {
+        let (f0, v, i0, f) = (start[j], applied[j], current[j], flux[j]);
+        if half_bridge && v < 0.0 && f0 > 0.0 && f < 0.0 {
+            let t_c = h * f0 / (f0 - f);
             e_in += 0.5 * v * i0 * t_c;
             cu_over += 0.5 * (h - t_c) * r * i0 * i0;
-            *f = 0.0;
+            flux[j] = 0.0;
         } else if v != 0.0 {
-            e_in += v * (v * h - (*f - f0)) / r;
+            e_in += v * (v * h - (f - f0)) * inv_r;
         }
+        // The step's start, for the next one's sums (its midpoint and the RMS current).
+        (pv[j], pf[j], pc[j]) = (v, f0, i0);
     }
     (e_in, cu_over)
+}
+
+/// A step's start as [`end_of_step`] reads it (the held voltages, the fluxes and currents at the
+/// start) and the buffers it keeps them in for the next step.
+struct Ends<'a> {
+    applied: &'a [f64],
+    start: &'a [f64],
+    current: &'a [f64],
+    prev_voltage: &'a mut [f64],
+    prev_flux: &'a mut [f64],
+    prev_current: &'a mut [f64],
 }
 
 /// The speed mode and inertia scale of a load; a held speed is written into `y`.
@@ -1034,9 +1068,7 @@ impl RunState {
                 // The fused path (constant speed) steps here already: currents, inverter and RK4 in
                 // one; the flux at the start is kept for the trace.
                 let fused = s.fast.is_some();
-                for (f0, f) in s.flux_start.iter_mut().zip(&y[..p]) {
-                    *f0 = *f;
-                }
+                copy(&mut s.flux_start, &y[..p]);
                 let torque = match s.fast.as_mut() {
                     Some(f) => {
                         core::mem::swap(&mut s.applied, &mut s.held);
@@ -1045,53 +1077,75 @@ impl RunState {
                     }
                     None => d.plant.currents_and_torque(x, &y[..p], &mut s.current),
                 };
-                // Energy audit by the trapezoidal rule: the voltage held over the last substep
-                // against the current at both of its ends.
-                let cu_now = r * s.current.iter().map(|i| i * i).sum::<f64>();
+                // One pass over the phases: the inverter (unfused), the averages and switchings,
+                // the peaks, and Simpson's midpoint flux of the substep this one closes.
+                let prev = st.prev;
+                let simpson_mid = s.simpson && prev.is_some();
+                let hp = prev.map_or(0.0, |pv| pv.h);
+                let (mut isum, mut imax, mut vmax) = (0.0, 0.0f64, 0.0f64);
+                {
+                    let (cur, app) = (&s.current[..p], &mut s.applied[..p]);
+                    let (avg, last, ch) = (&mut s.avg_applied[..p], &mut s.last_level[..p], &mut s.changes[..p]);
+                    let (pf, pc, pvv, f1, mf) = (
+                        &s.prev_flux[..p],
+                        &s.prev_current[..p],
+                        &s.prev_voltage[..p],
+                        &s.flux_start[..p],
+                        &mut s.mid_flux[..p],
+                    );
+                    for j in 0..p {
+                        let i1 = cur[j];
+                        if !fused {
+                            app[j] = d.inverter.apply_held(s.seg_cmd[j], i1);
+                        }
+                        let v1 = app[j];
+                        isum += i1 * i1;
+                        imax = imax.max(i1.abs());
+                        vmax = vmax.max(v1.abs());
+                        avg[j] += v1 * h_share;
+                        if in_stats && v1 != last[j] && !last[j].is_nan() {
+                            ch[j] += 1;
+                        }
+                        last[j] = v1;
+                        if simpson_mid {
+                            mf[j] = hermite_midpoint(hp, pf[j], f1[j], pvv[j], pc[j], i1, r);
+                        }
+                    }
+                }
+                // Energy audit by the trapezoidal rule (Simpson's with the midpoint): the voltage
+                // held over the last substep against the current at both of its ends.
+                let cu_now = r * isum;
                 let mech_now = torque * y[p];
-                if let Some(pv) = st.prev {
-                    let mid = s.simpson.then(|| {
-                        let m = Midpoint {
-                            h: pv.h,
-                            x: 0.5 * (pv.x + x),
-                            flux0: &s.prev_flux,
-                            current0: &s.prev_current,
-                            voltage: &s.prev_voltage,
-                            flux1: &s.flux_start,
-                            current1: &s.current,
+                if let Some(pv) = prev {
+                    let mid = simpson_mid.then(|| {
+                        let xm = 0.5 * (pv.x + x);
+                        let t = match s.fast.as_ref().and_then(|f| f.previous_midpoint(&s.mid_flux, &mut s.mid_current))
+                        {
+                            Some(t) => t,
+                            None => d.plant.currents_and_torque(xm, &s.mid_flux, &mut s.mid_current),
                         };
-                        let (cu, t) = m.eval(&d.plant, s.fast.as_ref(), r, &mut s.mid_flux, &mut s.mid_current);
-                        (cu, t, 0.5 * (pv.speed + y[p]))
+                        (r * s.mid_current.iter().map(|i| i * i).sum::<f64>(), t, 0.5 * (pv.speed + y[p]))
                     });
                     st.close(&pv, cu_now, mech_now, torque, y[p], mid);
                     if pv.in_stats {
                         let (we, wm) = if mid.is_some() { (pv.h / 6.0, 4.0 * pv.h / 6.0) } else { (0.5 * pv.h, 0.0) };
+                        let (isq, pc, cur, mc) =
+                            (&mut s.isq[..p], &s.prev_current[..p], &s.current[..p], &s.mid_current[..p]);
                         for j in 0..p {
-                            let m2 = if mid.is_some() { s.mid_current[j] * s.mid_current[j] } else { 0.0 };
-                            let i0 = s.prev_current[j];
-                            s.isq[j] += we * (i0 * i0 + s.current[j] * s.current[j]) + wm * m2;
+                            let m2 = if mid.is_some() { mc[j] * mc[j] } else { 0.0 };
+                            isq[j] += we * (pc[j] * pc[j] + cur[j] * cur[j]) + wm * m2;
                         }
                     }
                 }
-                for j in 0..p {
-                    if !fused {
-                        s.applied[j] = d.inverter.apply_held(s.seg_cmd[j], s.current[j]);
-                    }
-                    s.avg_applied[j] += s.applied[j] * h_share;
-                    if in_stats && s.applied[j] != s.last_level[j] && !s.last_level[j].is_nan() {
-                        s.changes[j] += 1;
-                    }
-                    s.last_level[j] = s.applied[j];
-                }
-                st.ipk_all = s.current.iter().fold(st.ipk_all, |m, i| m.max(i.abs()));
+                st.ipk_all = st.ipk_all.max(imax);
                 if in_stats {
                     st.tmin = st.tmin.min(torque);
                     st.tmax = st.tmax.max(torque);
                     let dev = torque - torque.clamp(band_lo, band_hi);
                     st.dev_min = st.dev_min.min(dev);
                     st.dev_max = st.dev_max.max(dev);
-                    st.ipk = s.current.iter().fold(st.ipk, |m, i| m.max(i.abs()));
-                    st.vpk = s.applied.iter().fold(st.vpk, |m, v| m.max(v.abs()));
+                    st.ipk = st.ipk.max(imax);
+                    st.vpk = st.vpk.max(vmax);
                 }
                 if let (Some(tr), Some(every)) = (s.trace.as_mut(), s.decimate) {
                     if st.steps % every == 0 {
@@ -1111,18 +1165,19 @@ impl RunState {
                         }
                     }
                 }
-                // The currents always (the RMS sum), the flux and voltage for Simpson's midpoint.
-                s.prev_current.copy_from_slice(&s.current);
-                if s.simpson {
-                    s.prev_flux.copy_from_slice(&s.flux_start);
-                    s.prev_voltage.copy_from_slice(&s.applied);
-                }
                 st.prev = Some(Prev { h, x, cu: cu_now, mech: mech_now, torque, speed: y[p], in_stats });
                 st.steps += 1;
                 if let Some(f) = s.fast.as_ref() {
                     y[p + 1] = f.position();
-                    let (e_in, cu_over) =
-                        end_of_step(s.half_bridge, &s.applied, &s.flux_start, &s.current, &mut y[..p], h, r);
+                    let ends = Ends {
+                        applied: &s.applied,
+                        start: &s.flux_start,
+                        current: &s.current,
+                        prev_voltage: &mut s.prev_voltage,
+                        prev_flux: &mut s.prev_flux,
+                        prev_current: &mut s.prev_current,
+                    };
+                    let (e_in, cu_over) = end_of_step(s.half_bridge, ends, &mut y[..p], h, r);
                     st.e_in += e_in;
                     st.e_in_abs += e_in.abs();
                     st.e_cu -= cu_over;
@@ -1144,8 +1199,15 @@ impl RunState {
                     None if s.inertia_scale != 1.0 => s.rk.step(&scaled, t, y, h),
                     None => s.rk.step(&*ode, t, y, h),
                 }
-                let (e_in, cu_over) =
-                    end_of_step(s.half_bridge, &s.applied, &s.flux_start, &s.current, &mut y[..p], h, r);
+                let ends = Ends {
+                    applied: &s.applied,
+                    start: &s.flux_start,
+                    current: &s.current,
+                    prev_voltage: &mut s.prev_voltage,
+                    prev_flux: &mut s.prev_flux,
+                    prev_current: &mut s.prev_current,
+                };
+                let (e_in, cu_over) = end_of_step(s.half_bridge, ends, &mut y[..p], h, r);
                 st.e_in += e_in;
                 st.e_in_abs += e_in.abs();
                 st.e_cu -= cu_over;
