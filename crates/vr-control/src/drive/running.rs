@@ -119,7 +119,7 @@ impl Fast {
     fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
         match self {
             Fast::Separable(f) => f.previous_midpoint(flux, current),
-            Fast::Tabulated(_) => None,
+            Fast::Tabulated(f) => f.previous_midpoint(flux, current),
         }
     }
     fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64 {

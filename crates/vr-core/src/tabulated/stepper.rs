@@ -31,6 +31,10 @@ pub struct ConstantSpeedTabulated {
     speed: f64,
     x: f64,
     hints: Vec<Hint>,
+    /// The midpoint positions of the last step and of the step before it (NaN before there was
+    /// one), for [`Self::previous_midpoint`].
+    mid_last: f64,
+    mid_prev: f64,
 }
 
 impl ConstantSpeedTabulated {
@@ -43,6 +47,8 @@ impl ConstantSpeedTabulated {
             speed,
             x: x0,
             hints: vec![Hint { b: 0, t: 0.0 }; layout.n_phases],
+            mid_last: f64::NAN,
+            mid_prev: f64::NAN,
         }
     }
 
@@ -60,6 +66,24 @@ impl ConstantSpeedTabulated {
             torque += e.3;
         }
         torque
+    }
+
+    /// Phase currents into `current` and the total torque at the midpoint of the step before the
+    /// last one (the step a drive closes when the last one has begun), at fluxes `flux`; `None`
+    /// before there were two steps. Each phase's search starts from the cell and fraction its
+    /// stages last used, which lie next to it.
+    pub fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
+        if self.mid_prev.is_nan() {
+            return None;
+        }
+        let mut torque = 0.0;
+        for (j, (phi, i)) in flux.iter().zip(current.iter_mut()).enumerate() {
+            let mut hint = self.hints[j];
+            let (ij, tj) = self.model.torque_hinted(self.mid_prev + j as f64 * self.shift, *phi, &mut hint);
+            *i = ij;
+            torque += tj;
+        }
+        Some(torque)
     }
 
     /// One whole substep of a drive: the currents and torque at the present position into `current`
@@ -97,6 +121,7 @@ impl ConstantSpeedTabulated {
             let k4 = v - r * end.current(m, phi + h * k3, hint);
             flux[j] = phi + h / 6.0 * (k1 + 2.0 * (k2 + k3) + k4);
         }
+        (self.mid_prev, self.mid_last) = (self.mid_last, self.x + dm);
         self.x += self.speed * h;
         torque
     }
