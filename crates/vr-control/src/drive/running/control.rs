@@ -1,0 +1,221 @@
+//! The period's control step: sample (with the sensors' noise and quantization), online
+//! re-identification, outer loop, feedforward, current set points (11a), inner loop and the PWM
+//! edges of the period; then the plant over it ([`super::plant`]).
+
+use core::borrow::BorrowMut;
+
+use vr_core::identify::fit_running;
+use vr_core::{ConstantSpeedRk4, MagneticModel, MotorOde};
+
+use super::plant::Fast;
+use super::{Drive, RunningDrive};
+use crate::drive::loops::{LoopInput, PhaseCommand};
+use crate::profile::current_set_points;
+use crate::{ControlError, Result};
+
+impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
+    pub(super) fn period_inner(&mut self) -> Result<()> {
+        let d: &mut Drive<M> = self.drive.borrow_mut();
+        let s = &mut self.s;
+        let p = s.p;
+        let period = s.period;
+        let t0 = s.k as f64 * period;
+        let (x, w) = (s.y[p + 1], s.y[p]);
+        let tq = d.outer.torque(t0, x, w, period);
+        s.recent_commands = [tq, s.recent_commands[0], s.recent_commands[1]];
+        let reference = d.outer.reference(t0);
+        let m = d.measurement;
+        for (mi, ci) in s.measured.iter_mut().zip(&s.sample_current) {
+            *mi = quantize(
+                ci + m.current_noise_a * if m.current_noise_a > 0.0 { s.noise.gauss() } else { 0.0 },
+                m.current_quantum_a,
+            );
+        }
+        let xm = quantize(x, m.position_quantum);
+        if let (Some(rec), false) = (s.record.as_mut(), s.adapt_done) {
+            // The voltage of the period that just ended belongs to the previous sample.
+            if rec.position.len() > rec.len() {
+                rec.voltage_v.extend_from_slice(&s.avg_applied);
+            }
+            rec.position.push(xm);
+            rec.current_a.extend_from_slice(&s.measured);
+            if rec.len() + 1 >= s.adapt_samples {
+                if let (Some(a), Some(guess)) = (d.adaptation.as_mut(), d.estimate.magnetics().as_separable()) {
+                    let old_r = d.estimate.resistance_ohm();
+                    let old: Vec<f64> =
+                        core::iter::once(guess.airgap().r0()).chain(guess.airgap().cos().iter().copied()).collect();
+                    if let Ok(fit) = fit_running(rec, d.estimate.layout().shift, guess, old_r) {
+                        let new: Vec<f64> = core::iter::once(fit.model.airgap().r0())
+                            .chain(fit.model.airgap().cos().iter().copied())
+                            .collect();
+                        let scale = old.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-12);
+                        let change = old
+                            .iter()
+                            .zip(&new)
+                            .fold((fit.resistance_ohm - old_r).abs() / old_r, |m, (a, b)| m.max((a - b).abs() / scale));
+                        let rebuilt = (a.rebuild)(&d.estimate, &fit)?;
+                        d.estimate = rebuilt.estimate;
+                        d.feedforward = rebuilt.feedforward;
+                        if let Some(inner) = rebuilt.inner {
+                            d.inner = inner;
+                            d.inner.prepare(p);
+                        }
+                        s.adaptations += 1;
+                        s.adapt_done = change < 1e-3;
+                    }
+                }
+                rec.clear();
+                rec.position.push(xm);
+                rec.current_a.extend_from_slice(&s.measured);
+            }
+        }
+        if s.sample_current.iter().any(|i| i.abs() > s.current_limit * (1.0 + 1e-9)) {
+            s.over_limit += 1;
+            // Angle control: past the flux map's data the run stops, never extrapolated in silence.
+            if let (true, Some(table)) = (d.feedforward.angle_control(), d.plant.magnetics().current_limit_a()) {
+                if let Some(i) = s.sample_current.iter().find(|i| i.abs() > table * (1.0 + 1e-9)) {
+                    return Err(ControlError::Diverged {
+                        t: t0,
+                        reason: format!(
+                            "a phase current of {i:.4} A ran past the flux map's largest current {table} A (a set \
+                             point too close to it, or soft chopping while generating, which cannot hold the \
+                             current): the model is not extrapolated"
+                        ),
+                    });
+                }
+            }
+        }
+        if t0 >= s.t_stats {
+            s.stats.cmd_sum += tq * period;
+        }
+        if d.feedforward.flux_set_points(tq, xm, w, &mut s.flux_ref) {
+            s.clamped += 1;
+        }
+        d.feedforward.flux_set_points(tq, xm + w * period, w, &mut s.flux_next);
+        if d.computation_delay {
+            d.feedforward.flux_set_points(tq, xm + 2.0 * w * period, w, &mut s.flux_next2);
+        }
+        current_set_points(&d.estimate, xm, &s.flux_ref, &mut s.current_ref);
+        let bus = d.inverter.bus_voltage_v;
+        let input = LoopInput {
+            estimate: &d.estimate,
+            t: t0,
+            x: xm,
+            speed: w,
+            current_a: &s.measured,
+            delayed: d.computation_delay,
+            pending_v: &s.pending_avg,
+            flux_ref_after_next: &s.flux_next2,
+            flux_ref: &s.flux_ref,
+            flux_ref_next: &s.flux_next,
+            current_ref: &s.current_ref,
+            applied_v: &s.avg_applied,
+            bus_voltage_v: bus,
+        };
+        d.inner.step(&input, &mut s.cmds);
+        if t0 >= s.t_stats && s.k % 4 == 0 {
+            s.ripple_expected = s.ripple_expected.max(expected_torque_ripple(d, x, &s.y[..p]));
+        }
+        if s.cmds.iter().any(|c| match *c {
+            PhaseCommand::Level(v) | PhaseCommand::Pwm(v) => !(v.abs() <= bus * (1.0 + 1e-9)),
+        }) {
+            s.saturated += 1;
+        }
+        if d.computation_delay {
+            // What was computed last period acts now; what was computed now waits a period.
+            core::mem::swap(&mut s.cmds, &mut s.pending);
+            for (pa, c) in s.pending_avg.iter_mut().zip(&s.pending) {
+                *pa = match *c {
+                    PhaseCommand::Level(v) | PhaseCommand::Pwm(v) => v.clamp(-bus, bus),
+                };
+            }
+        }
+        // Each phase's pulse within the period: level, on at a, off at b (relative times).
+        s.edges.clear();
+        s.edges.push(0.0);
+        for (j, c) in s.cmds.iter().enumerate() {
+            s.on_at[j] = match *c {
+                PhaseCommand::Level(v) => (v.clamp(-bus, bus), 0.0, period),
+                PhaseCommand::Pwm(v) => {
+                    let v = v.clamp(-bus, bus);
+                    let duty = v.abs() / bus;
+                    let (a, b) = (0.5 * period * (1.0 - duty), 0.5 * period * (1.0 + duty));
+                    s.edges.push(a);
+                    s.edges.push(b);
+                    (bus * v.signum(), a, b)
+                }
+            };
+            s.avg_applied[j] = 0.0;
+        }
+        s.edges.push(period);
+        if s.edges.len() > 2 {
+            s.edges.sort_by(f64::total_cmp);
+            s.edges.dedup_by(|a, b| (*a - *b).abs() < 1e-15);
+        }
+        let d: &Drive<M> = d;
+        let mut ode = MotorOde {
+            motor: &d.plant,
+            voltages_v: core::mem::take(&mut s.ode_v),
+            load_torque: 0.0,
+            speed_mode: s.mode,
+        };
+        // The segment steps specialised to the constant-speed kernel, if there is one.
+        let mut fast = s.fast.take();
+        let result = match fast.as_mut() {
+            Some(Fast::Separable(k)) => s.substeps(d, &mut ode, Some(k), t0, tq, reference),
+            Some(Fast::Tabulated(k)) => s.substeps(d, &mut ode, Some(k), t0, tq, reference),
+            None => s.substeps::<M, ConstantSpeedRk4>(d, &mut ode, None, t0, tq, reference),
+        };
+        s.fast = fast;
+        s.ode_v = ode.voltages_v;
+        result?;
+        if let Some((pr, vr)) = reference {
+            if pr.is_finite() {
+                s.max_pos_err = s.max_pos_err.max((pr - s.y[p + 1]).abs());
+            }
+            s.last_speed_err = (vr - s.y[p]).abs();
+        }
+        s.k += 1;
+        if s.y.iter().any(|v| !v.is_finite()) || s.y[..p].iter().any(|f| f.abs() > 100.0 * d.plant.flux_limit_wb()) {
+            return Err(ControlError::Diverged { t: t0 + period, reason: format!("state {:?}", s.y) });
+        }
+        // The next sample's currents (the state's, and the closing point of the energy audit).
+        s.sample_torque = match &s.fast {
+            Some(f) => f.currents_and_torque(&s.y[..p], &mut s.sample_current),
+            None => d.plant.currents_and_torque(s.y[p + 1], &s.y[..p], &mut s.sample_current),
+        };
+        Ok(())
+    }
+}
+
+fn quantize(v: f64, q: f64) -> f64 {
+    if q > 0.0 {
+        (v / q).round() * q
+    } else {
+        v
+    }
+}
+
+/// The torque ripple (p-p) the inner loop's own flux ripple gives at this sample: over the phases,
+/// the range of the plant's phase torque with the flux within half the loop's expected ripple of
+/// where it is (not below zero from a positive flux: the bridge holds the current at zero there).
+fn expected_torque_ripple<M: MagneticModel>(d: &Drive<M>, x: f64, flux: &[f64]) -> f64 {
+    let (mag, bus) = (d.plant.magnetics(), d.inverter.bus_voltage_v);
+    let mut total = 0.0;
+    for (j, &phi) in flux.iter().enumerate() {
+        let xj = d.plant.phase_position(x, j);
+        let l = 1.0 / mag.dcurrent_dflux(xj, phi);
+        let half = 0.5 * d.inner.expected_flux_ripple_wb(bus, if l.is_finite() && l > 0.0 { l } else { 0.0 });
+        if !(half.is_finite() && half > 0.0) {
+            continue;
+        }
+        let (lo, hi) =
+            if phi >= 0.0 { ((phi - half).max(0.0), phi + half) } else { (phi - half, (phi + half).min(0.0)) };
+        let t = [mag.torque(xj, lo), mag.torque(xj, phi), mag.torque(xj, hi)];
+        let range = t.iter().fold(f64::NEG_INFINITY, |m, v| m.max(*v)) - t.iter().fold(f64::INFINITY, |m, v| m.min(*v));
+        if range.is_finite() {
+            total += range;
+        }
+    }
+    total
+}

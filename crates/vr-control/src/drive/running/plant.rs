@@ -1,0 +1,444 @@
+//! The plant's integration over one controller period: segment by segment between the PWM
+//! edges, one RK4 step per segment unless the motor asks for shorter ones (`Integration::Segments`,
+//! docs/MODEL.md), at constant speed by a kernel specialised to the model, and the exact
+//! electrical input of each step.
+
+use vr_core::tabulated::ConstantSpeedTabulated;
+use vr_core::{math, ConstantSpeedRk4, MagneticModel, Motor, MotorOde, OdeSystem, SpeedMode};
+
+use super::stats::Prev;
+use super::{Drive, RunState};
+use crate::drive::sim::{Integration, Load, MAX_TRACE_ROWS};
+use crate::{ControlError, Result};
+
+/// The constant-speed fast paths: the same RK4 as the generic one, specialized to the model.
+pub(in crate::drive) enum Fast {
+    Separable(ConstantSpeedRk4),
+    Tabulated(ConstantSpeedTabulated),
+}
+
+impl Fast {
+    /// The fast path for this drive at constant speed `w` from `x`, if there is one.
+    pub(super) fn new<M: MagneticModel>(d: &Drive<M>, mode: SpeedMode, x: f64, w: f64) -> Option<Fast> {
+        if !(matches!(d.integration, Integration::Rk4 | Integration::Segments) && mode == SpeedMode::Constant) {
+            return None;
+        }
+        let (mag, layout, r) = (d.plant.magnetics(), d.plant.layout(), d.plant.resistance_ohm());
+        match (mag.as_separable(), mag.as_tabulated()) {
+            (Some(m), _) => ConstantSpeedRk4::new(m, layout, r, x, w, d.step_s).map(|mut f| {
+                // The default path's Simpson sums take each step's midpoint from the kernel.
+                if matches!(d.integration, Integration::Segments) {
+                    f.keep_midpoints();
+                }
+                Fast::Separable(f)
+            }),
+            (None, Some(m)) => Some(Fast::Tabulated(ConstantSpeedTabulated::new(m, layout, r, x, w))),
+            _ => None,
+        }
+    }
+    /// Currents (11a) and torque (11b) at the kernel's position (a controller sample's).
+    pub(super) fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64 {
+        match self {
+            Fast::Separable(f) => f.currents_and_torque(flux, current),
+            Fast::Tabulated(f) => f.currents_and_torque(flux, current),
+        }
+    }
+}
+
+/// What the segment steps ask of a constant-speed kernel; [`RunState::substeps`] is specialised
+/// to each (`ConstantSpeedRk4` for the separable model, `ConstantSpeedTabulated` for a flux map).
+pub(super) trait Kernel {
+    /// The present position (rad or m).
+    fn position(&self) -> f64;
+    /// Currents and torque at the midpoint of the step before the last, if the kernel keeps it.
+    fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64>;
+    /// One fused substep: currents and torque at the start (the torque returned), the inverter's
+    /// voltages `applied[j] = apply(j, current[j])`, and the RK4 step of `h` under them.
+    fn substep<A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64],
+        apply: A,
+        h: f64,
+        current: &mut [f64],
+        applied: &mut [f64],
+    ) -> f64;
+}
+
+macro_rules! kernel {
+    ($($t:ty),*) => {$(
+        impl Kernel for $t {
+            #[inline]
+            fn position(&self) -> f64 {
+                <$t>::position(self)
+            }
+            #[inline]
+            fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
+                <$t>::previous_midpoint(self, flux, current)
+            }
+            #[inline]
+            fn substep<A: Fn(usize, f64) -> f64>(
+                &mut self,
+                flux: &mut [f64],
+                apply: A,
+                h: f64,
+                current: &mut [f64],
+                applied: &mut [f64],
+            ) -> f64 {
+                <$t>::substep(self, flux, apply, h, current, applied)
+            }
+        }
+    )*};
+}
+kernel!(ConstantSpeedRk4, ConstantSpeedTabulated);
+/// The motor ODE with the acceleration scaled by `J / (J + J_load)`.
+struct Scaled<'a, 'm, M> {
+    inner: &'a MotorOde<'m, M>,
+    scale: f64,
+    p: usize,
+}
+
+impl<M: MagneticModel> OdeSystem for Scaled<'_, '_, M> {
+    fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) {
+        self.inner.rhs(t, y, dy);
+        dy[self.p] *= self.scale;
+    }
+}
+
+/// `dst = src`, element by element: `copy_from_slice` of a run-time length is a call to memmove,
+/// which costs more than the few phases it copies.
+#[inline(always)]
+fn copy(dst: &mut [f64], src: &[f64]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = *s;
+    }
+}
+
+/// The longest `Integration::Segments` step the flux dynamics allow: a 20th of the shortest
+/// electrical time constant `1 / (r dI/dPhi)`, over positions and fluxes up to the flux limit.
+pub(super) fn flux_step_bound<M: MagneticModel>(plant: &Motor<M>) -> f64 {
+    let (mag, r, lim) = (plant.magnetics(), plant.resistance_ohm(), plant.flux_limit_wb());
+    let mut most = 0.0f64;
+    for k in 0..64 {
+        let x = plant.period() * k as f64 / 64.0;
+        for f in [0.0, 0.25, 0.5, 0.75, 1.0] {
+            let g = mag.dcurrent_dflux(x, f * lim);
+            if g.is_finite() {
+                most = most.max(g.abs());
+            }
+        }
+    }
+    if most * r > 0.0 {
+        1.0 / (20.0 * r * most)
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// A step's midpoint from its ends (fluxes, currents, the voltage held over it): the flux by the
+/// cubic Hermite interpolant, `Phi(h/2) = (Phi_0 + Phi_1) / 2 + h (Phi'_0 - Phi'_1) / 8` with
+/// `Phi' = v - r i` (fourth-order, as RK4), a phase stopped at zero flux within the step on its
+/// straight line clipped at zero.
+pub(super) struct Midpoint<'a> {
+    pub(super) h: f64,
+    pub(super) x: f64,
+    pub(super) flux0: &'a [f64],
+    pub(super) current0: &'a [f64],
+    pub(super) voltage: &'a [f64],
+    pub(super) flux1: &'a [f64],
+    pub(super) current1: &'a [f64],
+}
+
+impl Midpoint<'_> {
+    /// `(r Σ i², T)` at the midpoint; its fluxes and currents into `flux`, `current` (the
+    /// segment steps take the model there from their kernel instead: [`Kernel::previous_midpoint`]).
+    pub(super) fn eval<M: MagneticModel>(
+        &self,
+        plant: &Motor<M>,
+        r: f64,
+        flux: &mut [f64],
+        current: &mut [f64],
+    ) -> (f64, f64) {
+        for (j, f) in flux.iter_mut().enumerate() {
+            *f = hermite_midpoint(
+                self.h,
+                self.flux0[j],
+                self.flux1[j],
+                self.voltage[j],
+                self.current0[j],
+                self.current1[j],
+                r,
+            );
+        }
+        let t = plant.currents_and_torque(self.x, flux, current);
+        (r * current.iter().map(|i| i * i).sum::<f64>(), t)
+    }
+}
+
+/// The flux at the midpoint of a step of `h` from `f0` (current `i0`) to `f1` (current `i1`) under
+/// the held voltage `v`: [`Midpoint`]'s cubic Hermite interpolant, a phase stopped at zero flux
+/// within the step on its straight line clipped at zero.
+#[inline(always)]
+fn hermite_midpoint(h: f64, f0: f64, f1: f64, v: f64, i0: f64, i1: f64, r: f64) -> f64 {
+    let (d0, d1) = (v - r * i0, v - r * i1);
+    if v < 0.0 && f0 > 0.0 && f1 == 0.0 {
+        (f0 + 0.5 * h * d0).max(0.0)
+    } else {
+        0.5 * (f0 + f1) + 0.125 * h * (d0 - d1)
+    }
+}
+
+/// The end of a step of `h` under the held voltages `applied`, from the fluxes `start` and currents
+/// `current` to `flux`: returns the electrical input `∫ Σ v_j i_j` over it and what the step's
+/// trapezoidal `∫ r Σ i²` counted beyond a current's end (below).
+///
+/// The input is exact for the integrated trajectory: the voltage is held, so by (1)
+/// `∫ v_j i_j = v_j ∫ i_j = v_j (v_j h - ΔPhi_j) / r`. A half-bridge phase driven down through
+/// zero flux is set to zero flux at the end of the step, which is exact too: its diodes stopped it
+/// at zero (`i(x, 0) = 0`, and at zero current the bridge applies nothing, so it stays there), and
+/// the phases' flux equations are uncoupled, so this holds whatever the step's length. It crossed
+/// zero at about `t_c = h Phi_0 / (Phi_0 - Phi_1)` (linear in between): its input is `v i_0 t_c / 2`,
+/// and `(h - t_c) r i_0² / 2` is what the trapezoidal copper sum, which held `i_0` over the whole
+/// step, counted beyond.
+#[inline(always)]
+fn end_of_step(half_bridge: bool, ends: Ends<'_>, flux: &mut [f64], h: f64, r: f64) -> (f64, f64) {
+    let (mut e_in, mut cu_over) = (0.0, 0.0);
+    let p = flux.len();
+    let (applied, start, current) = (&ends.applied[..p], &ends.start[..p], &ends.current[..p]);
+    let (pv, pf, pc) = (&mut ends.prev_voltage[..p], &mut ends.prev_flux[..p], &mut ends.prev_current[..p]);
+    let inv_r = 1.0 / r;
+    for j in 0..p {
+        let (f0, v, i0, f) = (start[j], applied[j], current[j], flux[j]);
+        if half_bridge && v < 0.0 && f0 > 0.0 && f < 0.0 {
+            let t_c = h * f0 / (f0 - f);
+            e_in += 0.5 * v * i0 * t_c;
+            cu_over += 0.5 * (h - t_c) * r * i0 * i0;
+            flux[j] = 0.0;
+        } else if v != 0.0 {
+            e_in += v * (v * h - (f - f0)) * inv_r;
+        }
+        // The step's start, for the next one's sums (its midpoint and the RMS current).
+        (pv[j], pf[j], pc[j]) = (v, f0, i0);
+    }
+    (e_in, cu_over)
+}
+
+/// A step's start as [`end_of_step`] reads it (the held voltages, the fluxes and currents at the
+/// start) and the buffers it keeps them in for the next step.
+struct Ends<'a> {
+    applied: &'a [f64],
+    start: &'a [f64],
+    current: &'a [f64],
+    prev_voltage: &'a mut [f64],
+    prev_flux: &'a mut [f64],
+    prev_current: &'a mut [f64],
+}
+
+impl RunState {
+    /// The plant over one period, segment by segment between the PWM edges.
+    pub(super) fn substeps<M: MagneticModel, K: Kernel>(
+        &mut self,
+        d: &Drive<M>,
+        ode: &mut MotorOde<'_, M>,
+        mut fast: Option<&mut K>,
+        t0: f64,
+        tq: f64,
+        reference: Option<(f64, f64)>,
+    ) -> Result<()> {
+        let s = self;
+        let p = s.p;
+        let period = s.period;
+        let r = d.plant.resistance_ohm();
+        let in_stats = t0 >= s.t_stats;
+        let mut st = s.stats;
+        let c = s.recent_commands;
+        let (band_lo, band_hi) = (c[0].min(c[1]).min(c[2]), c[0].max(c[1]).max(c[2]));
+        let y = &mut s.y;
+        let h_most = if y[p] != 0.0 { s.h_flux.min(s.tooth_period / (256.0 * y[p].abs())) } else { s.h_flux };
+        for e in 0..s.edges.len() - 1 {
+            let (sa, sb) = (s.edges[e], s.edges[e + 1]);
+            if sb - sa <= 1e-15 {
+                continue;
+            }
+            let mid = 0.5 * (sa + sb);
+            // RK4: substeps of at most step_s; adaptive: the whole segment, its own steps inside;
+            // segments: the whole segment unless the motor's dynamics ask for shorter steps.
+            let n = match d.integration {
+                Integration::Adaptive { .. } => 1.0,
+                Integration::Rk4 => (-math::floor_fast(-((sb - sa) / d.step_s - 1e-9))).max(1.0),
+                Integration::Segments => (-math::floor_fast(-((sb - sa) / h_most - 1e-9))).max(1.0),
+            };
+            // A speed so high that the rotor's steps exceed the run's whole budget (or not a number):
+            // an error, never a loop without end.
+            if !(st.steps as f64 + n <= d.max_steps as f64) {
+                return Err(ControlError::out_of_range(
+                    "speed",
+                    y[p],
+                    format!(
+                        "a speed whose integration steps fit the drive's max_steps ({}): at this speed one PWM \
+                         segment alone takes {n:.3e} steps (1/256 of a tooth period each)",
+                        d.max_steps
+                    ),
+                ));
+            }
+            let n = n as usize;
+            let h = (sb - sa) / n as f64;
+            let h_share = h / period;
+            // The inverter's command of each phase over this segment.
+            for (sc, &(level, a, b)) in s.seg_cmd.iter_mut().zip(&s.on_at) {
+                *sc = if mid >= a && mid < b { level } else { 0.0 };
+            }
+            for sub in 0..n {
+                let t = t0 + sa + sub as f64 * h;
+                let x = y[p + 1];
+                // The fused path (constant speed) steps here already: currents, inverter and RK4 in
+                // one; the flux at the start is kept for the trace.
+                let fused = fast.is_some();
+                copy(&mut s.flux_start, &y[..p]);
+                let torque = match fast.as_deref_mut() {
+                    Some(f) => {
+                        core::mem::swap(&mut s.applied, &mut s.held);
+                        let (inv, cmd) = (&d.inverter, &s.seg_cmd);
+                        f.substep(&mut y[..p], |j, i| inv.apply_held(cmd[j], i), h, &mut s.current, &mut s.applied)
+                    }
+                    None => d.plant.currents_and_torque(x, &y[..p], &mut s.current),
+                };
+                // One pass over the phases: the inverter (unfused), the averages and switchings,
+                // the peaks, and Simpson's midpoint flux of the substep this one closes.
+                let prev = st.prev;
+                let simpson_mid = s.simpson && prev.is_some();
+                let hp = prev.map_or(0.0, |pv| pv.h);
+                let (mut isum, mut imax, mut vmax) = (0.0, 0.0f64, 0.0f64);
+                {
+                    let (cur, app) = (&s.current[..p], &mut s.applied[..p]);
+                    let (avg, last, ch) = (&mut s.avg_applied[..p], &mut s.last_level[..p], &mut s.changes[..p]);
+                    let (pf, pc, pvv, f1, mf) = (
+                        &s.prev_flux[..p],
+                        &s.prev_current[..p],
+                        &s.prev_voltage[..p],
+                        &s.flux_start[..p],
+                        &mut s.mid_flux[..p],
+                    );
+                    for j in 0..p {
+                        let i1 = cur[j];
+                        if !fused {
+                            app[j] = d.inverter.apply_held(s.seg_cmd[j], i1);
+                        }
+                        let v1 = app[j];
+                        isum += i1 * i1;
+                        imax = imax.max(i1.abs());
+                        vmax = vmax.max(v1.abs());
+                        avg[j] += v1 * h_share;
+                        if in_stats && v1 != last[j] && !last[j].is_nan() {
+                            ch[j] += 1;
+                        }
+                        last[j] = v1;
+                        if simpson_mid {
+                            mf[j] = hermite_midpoint(hp, pf[j], f1[j], pvv[j], pc[j], i1, r);
+                        }
+                    }
+                }
+                // Energy audit by the trapezoidal rule (Simpson's with the midpoint): the voltage
+                // held over the last substep against the current at both of its ends.
+                let cu_now = r * isum;
+                let mech_now = torque * y[p];
+                if let Some(pv) = prev {
+                    let mid = simpson_mid.then(|| {
+                        let xm = 0.5 * (pv.x + x);
+                        let t = match fast.as_deref().and_then(|f| f.previous_midpoint(&s.mid_flux, &mut s.mid_current))
+                        {
+                            Some(t) => t,
+                            None => d.plant.currents_and_torque(xm, &s.mid_flux, &mut s.mid_current),
+                        };
+                        (r * s.mid_current.iter().map(|i| i * i).sum::<f64>(), t, 0.5 * (pv.speed + y[p]))
+                    });
+                    st.close(&pv, cu_now, mech_now, torque, y[p], mid);
+                    if pv.in_stats {
+                        let (we, wm) = if mid.is_some() { (pv.h / 6.0, 4.0 * pv.h / 6.0) } else { (0.5 * pv.h, 0.0) };
+                        let (isq, pc, cur, mc) =
+                            (&mut s.isq[..p], &s.prev_current[..p], &s.current[..p], &s.mid_current[..p]);
+                        for j in 0..p {
+                            let m2 = if mid.is_some() { mc[j] * mc[j] } else { 0.0 };
+                            isq[j] += we * (pc[j] * pc[j] + cur[j] * cur[j]) + wm * m2;
+                        }
+                    }
+                }
+                st.ipk_all = st.ipk_all.max(imax);
+                if in_stats {
+                    st.tmin = st.tmin.min(torque);
+                    st.tmax = st.tmax.max(torque);
+                    let dev = torque - torque.clamp(band_lo, band_hi);
+                    st.dev_min = st.dev_min.min(dev);
+                    st.dev_max = st.dev_max.max(dev);
+                    st.ipk = st.ipk.max(imax);
+                    st.vpk = st.vpk.max(vmax);
+                }
+                if let (Some(tr), Some(every)) = (s.trace.as_mut(), s.decimate) {
+                    if st.steps % every == 0 {
+                        if tr.rows.len() < MAX_TRACE_ROWS {
+                            let mut row = Vec::with_capacity(7 + 4 * p);
+                            row.extend([t, x, y[p], torque]);
+                            row.extend_from_slice(if fused { &s.flux_start } else { &y[..p] });
+                            row.extend_from_slice(&s.current);
+                            row.extend_from_slice(&s.applied);
+                            row.extend_from_slice(&s.current_ref);
+                            row.push(tq);
+                            row.push(reference.map_or(f64::NAN, |r| r.0));
+                            row.push(reference.map_or(f64::NAN, |r| r.1));
+                            tr.rows.push(row);
+                        } else {
+                            s.trace_truncated = true;
+                        }
+                    }
+                }
+                st.prev = Some(Prev { h, x, cu: cu_now, mech: mech_now, torque, speed: y[p], in_stats });
+                st.steps += 1;
+                if let Some(f) = fast.as_deref() {
+                    y[p + 1] = f.position();
+                    let ends = Ends {
+                        applied: &s.applied,
+                        start: &s.flux_start,
+                        current: &s.current,
+                        prev_voltage: &mut s.prev_voltage,
+                        prev_flux: &mut s.prev_flux,
+                        prev_current: &mut s.prev_current,
+                    };
+                    let (e_in, cu_over) = end_of_step(s.half_bridge, ends, &mut y[..p], h, r);
+                    st.e_in += e_in;
+                    st.e_in_abs += e_in.abs();
+                    st.e_cu -= cu_over;
+                    continue;
+                }
+                ode.voltages_v.copy_from_slice(&s.applied);
+                ode.load_torque = match d.load {
+                    Load::ConstantSpeed { .. } => 0.0,
+                    Load::Inertia { torque: lt, .. } => lt.at(t, x, y[p]),
+                };
+                let scaled = Scaled { inner: &*ode, scale: s.inertia_scale, p };
+                match s.dp.as_mut() {
+                    Some(dp) => {
+                        if let Err(e) = dp.integrate(&scaled, t, y, t + h) {
+                            s.stats = st;
+                            return Err(ControlError::Diverged { t, reason: e.to_string() });
+                        }
+                    }
+                    None if s.inertia_scale != 1.0 => s.rk.step(&scaled, t, y, h),
+                    None => s.rk.step(&*ode, t, y, h),
+                }
+                let ends = Ends {
+                    applied: &s.applied,
+                    start: &s.flux_start,
+                    current: &s.current,
+                    prev_voltage: &mut s.prev_voltage,
+                    prev_flux: &mut s.prev_flux,
+                    prev_current: &mut s.prev_current,
+                };
+                let (e_in, cu_over) = end_of_step(s.half_bridge, ends, &mut y[..p], h, r);
+                st.e_in += e_in;
+                st.e_in_abs += e_in.abs();
+                st.e_cu -= cu_over;
+            }
+        }
+        s.stats = st;
+        Ok(())
+    }
+}
