@@ -365,6 +365,12 @@ impl SeparableModel {
         self.for_each_reluctance(x, layout, flux.len(), |j, r| flux[j] = self.invert(r, current[j], guess[j]));
     }
 
+    /// `∂i/∂Phi` of every phase at motor position `x` (laid out as [`MagneticModel::currents`]) and
+    /// flux `flux[j]`, into `out[j]`: one sine and cosine for all the phases.
+    pub fn dcurrents_dfluxes(&self, x: f64, layout: &PhaseLayout, flux: &[f64], out: &mut [f64]) {
+        self.for_each_reluctance(x, layout, out.len(), |j, r| out[j] = self.iron.derivative(flux[j]) + r);
+    }
+
     /// The flux carrying `i` where the air gap's reluctance is `r`, from `guess`.
     #[inline]
     fn invert(&self, r: f64, i: f64, guess: f64) -> f64 {
@@ -494,6 +500,12 @@ mod tests {
             let xj = 0.0123 + j as f64 * layout.shift;
             assert!((flux[j] - m.flux_at_current(xj, current[j])).abs() < 1e-14, "phase {j}");
             assert!((m.current(xj, flux[j]) - current[j]).abs() < 1e-12, "phase {j}");
+        }
+        let mut slope = [0.0; 3];
+        m.dcurrents_dfluxes(0.0123, &layout, &flux, &mut slope);
+        for j in 0..3 {
+            let xj = 0.0123 + j as f64 * layout.shift;
+            assert!((slope[j] - m.dcurrent_dflux(xj, flux[j])).abs() < 1e-12 * slope[j].abs(), "phase {j}");
         }
     }
 

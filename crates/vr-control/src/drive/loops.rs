@@ -90,6 +90,12 @@ pub trait ControllerModel {
             *i = self.current(self.phase_position(x, j), flux[j]);
         }
     }
+    /// `∂i/∂Phi` (1/H) of every phase at motor position `x` and flux `flux`, into `out`.
+    fn dcurrents_dfluxes(&self, x: f64, flux: &[f64], out: &mut [f64]) {
+        for (j, d) in out.iter_mut().enumerate() {
+            *d = self.dcurrent_dflux(self.phase_position(x, j), flux[j]);
+        }
+    }
     /// Phase resistance (Ω).
     fn resistance_ohm(&self) -> f64;
 }
@@ -125,6 +131,16 @@ impl<M: MagneticModel> ControllerModel for Motor<M> {
     }
     fn currents(&self, x: f64, flux: &[f64], current: &mut [f64]) {
         Motor::currents(self, x, flux, current)
+    }
+    fn dcurrents_dfluxes(&self, x: f64, flux: &[f64], out: &mut [f64]) {
+        match self.magnetics().as_separable() {
+            Some(m) => m.dcurrents_dfluxes(x, self.layout(), flux, out),
+            None => {
+                for (j, d) in out.iter_mut().enumerate() {
+                    *d = self.magnetics().dcurrent_dflux(Motor::phase_position(self, x, j), flux[j]);
+                }
+            }
+        }
     }
     fn resistance_ohm(&self) -> f64 {
         Motor::resistance_ohm(self)
@@ -239,12 +255,14 @@ impl InnerLoop for SlidingModeCurrent {
 pub struct PredictiveSlidingMode {
     /// Sample rate (Hz).
     pub sample_rate_hz: f64,
+    /// `∂i/∂Phi` of each phase at its set point (a buffer).
+    slope: Vec<f64>,
 }
 
 impl PredictiveSlidingMode {
     /// A loop sampled at `sample_rate_hz`.
     pub fn new(sample_rate_hz: f64) -> Self {
-        PredictiveSlidingMode { sample_rate_hz }
+        PredictiveSlidingMode { sample_rate_hz, slope: Vec::new() }
     }
 }
 
@@ -255,12 +273,18 @@ impl InnerLoop for PredictiveSlidingMode {
     fn sample_rate_hz(&self) -> f64 {
         self.sample_rate_hz
     }
+    fn prepare(&mut self, n_phases: usize) {
+        self.slope = vec![0.0; n_phases];
+    }
     fn step(&mut self, u: &LoopInput<'_>, out: &mut [PhaseCommand]) {
+        if self.slope.len() != out.len() {
+            self.prepare(out.len());
+        }
         let dt = 1.0 / self.sample_rate_hz;
         let r = u.estimate.resistance_ohm();
+        u.estimate.dcurrents_dfluxes(u.x, u.flux_ref, &mut self.slope);
         for (j, o) in out.iter_mut().enumerate() {
-            let xj = u.estimate.phase_position(u.x, j);
-            let d = u.estimate.dcurrent_dflux(xj, u.flux_ref[j]);
+            let d = self.slope[j];
             let s = (u.current_ref[j] - u.current_a[j]) / d
                 + (u.flux_ref_next[j] - u.flux_ref[j])
                 + r * u.current_a[j] * dt;

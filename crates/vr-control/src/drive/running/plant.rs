@@ -249,7 +249,7 @@ impl RunState {
         let period = s.period;
         let r = d.plant.resistance_ohm();
         let in_stats = t0 >= s.t_stats;
-        let mut st = s.stats;
+        let st = &mut s.stats;
         let c = s.recent_commands;
         let (band_lo, band_hi) = (c[0].min(c[1]).min(c[2]), c[0].max(c[1]).max(c[2]));
         let y = &mut s.y;
@@ -392,37 +392,26 @@ impl RunState {
                 }
                 st.prev = Some(Prev { h, x, cu: cu_now, mech: mech_now, torque, speed: y[p], in_stats });
                 st.steps += 1;
-                if let Some(f) = fast.as_deref() {
-                    y[p + 1] = f.position();
-                    let ends = Ends {
-                        applied: &s.applied,
-                        start: &s.flux_start,
-                        current: &s.current,
-                        prev_voltage: &mut s.prev_voltage,
-                        prev_flux: &mut s.prev_flux,
-                        prev_current: &mut s.prev_current,
-                    };
-                    let (e_in, cu_over) = end_of_step(s.half_bridge, ends, &mut y[..p], h, r);
-                    st.e_in += e_in;
-                    st.e_in_abs += e_in.abs();
-                    st.e_cu -= cu_over;
-                    continue;
-                }
-                ode.voltages_v.copy_from_slice(&s.applied);
-                ode.load_torque = match d.load {
-                    Load::ConstantSpeed { .. } => 0.0,
-                    Load::Inertia { torque: lt, .. } => lt.at(t, x, y[p]),
-                };
-                let scaled = Scaled { inner: &*ode, scale: s.inertia_scale, p };
-                match s.dp.as_mut() {
-                    Some(dp) => {
-                        if let Err(e) = dp.integrate(&scaled, t, y, t + h) {
-                            s.stats = st;
-                            return Err(ControlError::Diverged { t, reason: e.to_string() });
+                // The fused kernel stepped already; the generic path steps the ODE here.
+                match fast.as_deref() {
+                    Some(f) => y[p + 1] = f.position(),
+                    None => {
+                        ode.voltages_v.copy_from_slice(&s.applied);
+                        ode.load_torque = match d.load {
+                            Load::ConstantSpeed { .. } => 0.0,
+                            Load::Inertia { torque: lt, .. } => lt.at(t, x, y[p]),
+                        };
+                        let scaled = Scaled { inner: &*ode, scale: s.inertia_scale, p };
+                        match s.dp.as_mut() {
+                            Some(dp) => {
+                                if let Err(e) = dp.integrate(&scaled, t, y, t + h) {
+                                    return Err(ControlError::Diverged { t, reason: e.to_string() });
+                                }
+                            }
+                            None if s.inertia_scale != 1.0 => s.rk.step(&scaled, t, y, h),
+                            None => s.rk.step(&*ode, t, y, h),
                         }
                     }
-                    None if s.inertia_scale != 1.0 => s.rk.step(&scaled, t, y, h),
-                    None => s.rk.step(&*ode, t, y, h),
                 }
                 let ends = Ends {
                     applied: &s.applied,
@@ -438,7 +427,6 @@ impl RunState {
                 st.e_cu -= cu_over;
             }
         }
-        s.stats = st;
         Ok(())
     }
 }
