@@ -201,17 +201,29 @@ fn quantize(v: f64, q: f64) -> f64 {
 /// where it is (not below zero from a positive flux: the bridge holds the current at zero there).
 fn expected_torque_ripple<M: MagneticModel>(d: &Drive<M>, x: f64, flux: &[f64]) -> f64 {
     let (mag, bus) = (d.plant.magnetics(), d.inverter.bus_voltage_v);
+    let separable = mag.as_separable();
     let mut total = 0.0;
     for (j, &phi) in flux.iter().enumerate() {
         let xj = d.plant.phase_position(x, j);
-        let l = 1.0 / mag.dcurrent_dflux(xj, phi);
+        // The separable model's `R` and `dR/dx` once for the slope and the three torques (the same
+        // values, to the bit, as its `dcurrent_dflux` and `torque`, which evaluate them each time).
+        let airgap = separable.map(|m| (m, m.airgap().value_and_slope(xj)));
+        let torque = |f: f64| match airgap {
+            Some((_, (_, dr))) => -0.5 * dr * f * f,
+            None => mag.torque(xj, f),
+        };
+        let l = 1.0
+            / match airgap {
+                Some((m, (r, _))) => m.iron().derivative(phi) + r,
+                None => mag.dcurrent_dflux(xj, phi),
+            };
         let half = 0.5 * d.inner.expected_flux_ripple_wb(bus, if l.is_finite() && l > 0.0 { l } else { 0.0 });
         if !(half.is_finite() && half > 0.0) {
             continue;
         }
         let (lo, hi) =
             if phi >= 0.0 { ((phi - half).max(0.0), phi + half) } else { (phi - half, (phi + half).min(0.0)) };
-        let t = [mag.torque(xj, lo), mag.torque(xj, phi), mag.torque(xj, hi)];
+        let t = [torque(lo), torque(phi), torque(hi)];
         let range = t.iter().fold(f64::NEG_INFINITY, |m, v| m.max(*v)) - t.iter().fold(f64::INFINITY, |m, v| m.min(*v));
         if range.is_finite() {
             total += range;
