@@ -196,18 +196,17 @@ impl FourierReluctance {
         let mut r = [self.r0; L];
         let mut dr = [0.0; L];
         let (mut ch, mut sh) = (*c1, *s1);
-        let (mut cp, mut sp) = ([1.0; L], [0.0; L]);
+        // The next harmonic by rotation through the first, `e^{i(m+1)θ} = e^{imθ} e^{iθ}`: no
+        // carried previous harmonic (two lanes' arrays fewer than the Chebyshev recurrence, which
+        // matters when the lanes outnumber the registers).
         for (m, rm) in self.cos.iter().enumerate() {
             let mf = (m + 1) as f64 * rm;
             for j in 0..L {
                 r[j] += rm * ch[j];
                 dr[j] -= mf * sh[j];
-                let cn = 2.0 * c1[j] * ch[j] - cp[j];
-                let sn = 2.0 * c1[j] * sh[j] - sp[j];
-                cp[j] = ch[j];
-                sp[j] = sh[j];
+                let cn = ch[j] * c1[j] - sh[j] * s1[j];
+                sh[j] = sh[j] * c1[j] + ch[j] * s1[j];
                 ch[j] = cn;
-                sh[j] = sn;
             }
         }
         for d in dr.iter_mut() {
