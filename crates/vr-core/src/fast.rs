@@ -405,10 +405,9 @@ fn fill_mid_end_3(
 ) -> ([f64; 3], [f64; 3], [f64; 3], [f64; 3]) {
     let (cm, sm, _) = rotated_lanes::<3>(mid, phase, 3);
     let (ce, se, _) = rotated_lanes::<3>(end, phase, 3);
-    let c1 = [cm[0], cm[1], cm[2], ce[0], ce[1], ce[2]];
-    let s1 = [sm[0], sm[1], sm[2], se[0], se[1], se[2]];
-    let (v, d) = model.airgap().value_and_slope_lanes(&c1, &s1);
-    ([v[0], v[1], v[2]], [d[0], d[1], d[2]], [v[3], v[4], v[5]], [d[3], d[4], d[5]])
+    let (vm, dm) = model.airgap().value_and_slope_lanes(&cm, &sm);
+    let (ve, de) = model.airgap().value_and_slope_lanes(&ce, &se);
+    (vm, dm, ve, de)
 }
 
 /// `R` (and `dR/dx`) of every phase, phase 0 at `(cos, sin)(k x) = cs`, the others rotated by `phase`:
