@@ -105,6 +105,53 @@ pub fn design_with_figures<M: MagneticModel>(
     Ok((profile, figures))
 }
 
+/// [`design_with_figures`] for a torque of either sign: a negative (generating, braking) torque
+/// takes the profile of `|T|` mirrored about alignment, `Phi_neg(x) = Phi(-x)` (sample `n` from
+/// sample `N - n`), exact for a motor whose torque is odd about alignment (every cosine-series
+/// model; a flux map measured symmetric). Its figures are computed on the mirrored profile itself
+/// with the motor's own torque, so an asymmetric table shows as ripple and a mean off the command,
+/// and a warning says so (as one does for a bus the mirrored profile's peak exceeds: the ohmic drop
+/// adds to the other edge). What `vrd profile` and the Python package's `profile` report.
+pub fn design_signed_with_figures<M: MagneticModel>(
+    motor: &Motor<M>,
+    strategy: Strategy,
+    point: &DesignPoint,
+    speed: Option<f64>,
+) -> vr_control::Result<(SampledProfile, ProfileFigures)> {
+    if !(point.torque < 0.0) {
+        return design_with_figures(motor, strategy, point, speed);
+    }
+    if !point.torque.is_finite() {
+        return Err(vr_control::ControlError::out_of_range("torque", point.torque, "a finite torque"));
+    }
+    let t0 = Instant::now();
+    let positive = DesignPoint { torque: -point.torque, ..*point };
+    let (pos, _) = design_with_figures(motor, strategy, &positive, speed)?;
+    let n = pos.samples();
+    let mut neg = pos.clone();
+    neg.flux_wb = (0..n).map(|k| pos.flux_wb[(n - k) % n]).collect();
+    neg.design_torque = point.torque;
+    neg.strategy = format!("{} (generating: mirrored)", pos.strategy);
+    let jump = has_jump(motor, strategy, &positive, &pos)?;
+    let mut f = ProfileFigures::of(motor, &neg, speed, jump, t0.elapsed().as_secs_f64());
+    if (f.torque_mean - point.torque).abs() > 0.01 * point.torque.abs() {
+        f.warnings.push(format!(
+            "the motor's torque is not odd about alignment: the mirrored profile delivers {:.4} instead of {} (the \
+             table is asymmetric; a profile designed for it is not implemented)",
+            f.torque_mean, point.torque
+        ));
+    }
+    if let (Some(bus), Some(peak)) = (point.bus_voltage_v, f.peak_bus_voltage_v) {
+        if peak > bus * (1.0 + 1e-6) {
+            f.warnings.push(format!(
+                "mirrored, the profile's bus peak is {peak:.2} V, above the {bus} V bus (the ohmic drop now adds to the \
+                 other edge)"
+            ));
+        }
+    }
+    Ok((neg, f))
+}
+
 /// The best classic shape of the design scan at `point` by `objective`
 /// ([`vr_control::design::best_classic`]), reported as `vrd profile --json` does, with the same jump
 /// check (the same shape, overlap and turn-on on twice the samples). `None` when no shape carries

@@ -10,7 +10,7 @@ use vr_drive::commands::design_speed;
 use vr_drive::commands::info::{info_json, motor_info};
 use vr_drive::control::design::{DesignPoint, Strategy};
 use vr_drive::core::{MagneticModel, Magnetics, Motor as CoreMotor};
-use vr_drive::figures::design_with_figures;
+use vr_drive::figures::design_signed_with_figures;
 
 use crate::{guard, json_to_py, to_dict};
 
@@ -122,7 +122,8 @@ pub fn profile<'py>(
             // As `vrd profile`: a strategy whose design depends on the speed needs it.
             let design_speed = design_speed(&strategy_name, speed, "profile").map_err(|e| e.to_string())?;
             let point = DesignPoint { torque, speed: design_speed, samples, bus_voltage_v: bus_voltage };
-            let (p, f) = design_with_figures(&m.motor, s, &point, speed).map_err(|e| e.to_string())?;
+            // A negative torque as `vrd profile`: the mirrored profile of its magnitude.
+            let (p, f) = design_signed_with_figures(&m.motor, s, &point, speed).map_err(|e| e.to_string())?;
             let i = p.current_a(&m.motor);
             Ok((p, f, i))
         })

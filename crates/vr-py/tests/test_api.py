@@ -39,6 +39,8 @@ def test_info_equals_vrd_info(path, vrd):
         ("examples/motors/srm-8-6.ron", "min-copper", 9.0, 30.0),
         ("crates/vr-rs1410/rs1410.ron", "min-voltage", 170.0, 6.283185307179586),
         ("tests/data/quirks/srm-8-6-noisy-current.ron", "sinusoidal", 5.0, None),
+        # A generating torque: the mirrored profile of its magnitude, as `vrd profile` makes it.
+        ("crates/vr-rs1410/rs1410.ron", "min-copper", -100.0, None),
     ],
 )
 def test_profile_equals_vrd_profile(path, strategy, torque, speed, vrd, tmp_path):

@@ -8,7 +8,9 @@ use serde::Serialize;
 use vr_drive::control::design::{DesignPoint, ScheduledFamily, SlpOptions, Strategy};
 use vr_drive::control::SampledProfile;
 use vr_drive::core::{MagneticModel, Magnetics, Motor, PhaseGeometry};
-use vr_drive::figures::{design_with_figures, ProfileFigures, JUMP_REASON, NO_SPEED_REASON};
+use vr_drive::figures::{
+    design_signed_with_figures, design_with_figures, ProfileFigures, JUMP_REASON, NO_SPEED_REASON,
+};
 use vr_drive::map::parse_range;
 
 use crate::plot::{draw, Panel, Series};
@@ -132,11 +134,10 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
     let s = Strategy::from_cli_name(&a.strategy)?;
     let speed = a.design_speed(&a.strategy, "profile")?;
     let point = DesignPoint { torque: a.torque, speed, samples: a.samples, bus_voltage_v: a.bus_voltage };
-    let (p, j) = if a.torque < 0.0 {
-        generating(&motor, s, &point, a.speed)?
-    } else {
-        design_with_figures(&motor, s, &point, a.speed)?
-    };
+    if !a.torque.is_finite() {
+        return Err(anyhow!("--torque {}: expected a finite torque", a.torque));
+    }
+    let (p, j) = design_signed_with_figures(&motor, s, &point, a.speed)?;
     for w in &j.warnings {
         eprintln!("warning: {w}");
     }
@@ -171,47 +172,6 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         println!("  designed in        {:.4} s", j.seconds);
     }
     Ok(())
-}
-
-/// A negative (generating, braking) torque: the profile of `|T|` mirrored about alignment,
-/// `Phi_neg(x) = Phi(-x)` (sample `n` from sample `N - n`), exact for a motor whose torque is odd
-/// about alignment (every cosine-series model; a flux map measured symmetric). Its figures are
-/// computed on the mirrored profile itself with the motor's own torque, so an asymmetric table
-/// shows as ripple and a mean off the command, and says so.
-fn generating(
-    motor: &Motor<Magnetics>,
-    s: Strategy,
-    point: &DesignPoint,
-    speed: Option<f64>,
-) -> Result<(SampledProfile, ProfileFigures)> {
-    if !point.torque.is_finite() {
-        return Err(anyhow!("--torque {}: expected a finite torque", point.torque));
-    }
-    let t0 = Instant::now();
-    let (pos, _) = design_with_figures(motor, s, &DesignPoint { torque: -point.torque, ..*point }, speed)?;
-    let n = pos.samples();
-    let mut neg = pos.clone();
-    neg.flux_wb = (0..n).map(|k| pos.flux_wb[(n - k) % n]).collect();
-    neg.design_torque = point.torque;
-    neg.strategy = format!("{} (generating: mirrored)", pos.strategy);
-    let jump = vr_drive::control::design::has_jump(motor, s, &DesignPoint { torque: -point.torque, ..*point }, &pos)?;
-    let mut f = ProfileFigures::of(motor, &neg, speed, jump, t0.elapsed().as_secs_f64());
-    if (f.torque_mean - point.torque).abs() > 0.01 * point.torque.abs() {
-        f.warnings.push(format!(
-            "the motor's torque is not odd about alignment: the mirrored profile delivers {:.4} instead of {} (the \
-             table is asymmetric; a profile designed for it is not implemented)",
-            f.torque_mean, point.torque
-        ));
-    }
-    if let (Some(bus), Some(peak)) = (point.bus_voltage_v, f.peak_bus_voltage_v) {
-        if peak > bus * (1.0 + 1e-6) {
-            f.warnings.push(format!(
-                "mirrored, the profile's bus peak is {peak:.2} V, above the {bus} V bus (the ohmic drop now adds to the \
-                 other edge)"
-            ));
-        }
-    }
-    Ok((neg, f))
 }
 
 #[derive(Serialize)]
