@@ -704,8 +704,9 @@ pub fn torque_coefficients<M: TorqueCoefficient>(motor: &Motor<M>, n: usize) -> 
 ///
 /// So between two table levels `a` and `b` a third profile is built, midway in torque: at every
 /// sample each phase's flux is the one at which the model's own phase torque is the mean of its
-/// torques at the two levels (found by bisection, the model's torque being continuous in the flux).
-/// Its phase torques sum to the mean of the two levels' torques exactly. The command's `Phi²` is then
+/// torques at the two levels (found by bisection where the torque is monotone in the flux across
+/// the band; elsewhere the `Phi²` blend is kept, see `midway`). Its phase torques then sum to the
+/// mean of the two levels' torques, exactly where every phase found its flux. The command's `Phi²` is then
 /// the quadratic through the three (`w` the command's fraction of the way from `a` to `b`):
 /// `Phi² = Phi_a² (1-w)(1-2w) + 4 Phi_m² w(1-w) + Phi_b² w(2w-1)`, exact at `w = 0, 1/2, 1`, and
 /// off by the third-order remainder elsewhere. The error is measured when the table is built, at
@@ -854,9 +855,9 @@ impl LeveledFeedforward {
         // A phase whose own torque changes across the band by less than 1 % of the band's torque
         // step carries none of the change worth placing: it is near the aligned or unaligned
         // position, where the torque is nearly zero at every flux and a table's noise bends its
-        // level sets. It keeps the `Phi²` blend (continuous in the position); every other phase
-        // meets its share to 1e-9 of the level's torque.
-        let step = levels[k] - k.checked_sub(1).map_or(0.0, |i| levels[i]);
+        // level sets. It keeps the `Phi²` blend (continuous in the position).
+        let lower = k.checked_sub(1).map_or(0.0, |i| levels[i]);
+        let step = levels[k] - lower;
         let level = |i: usize| (below.map_or(0.0, |a| a.flux_wb[i % n]), pb.flux_wb[i % n]);
         let blend: Vec<f64> = (0..n)
             .map(|i| {
@@ -894,8 +895,8 @@ impl LeveledFeedforward {
                 break;
             }
         }
-        let torque = 0.5 * (k.checked_sub(1).map_or(0.0, |i| levels[i]) + levels[k]);
-        let profile = SampledProfile { design_torque: torque, flux_wb, notes: Vec::new(), ..pb.clone() };
+        let profile =
+            SampledProfile { design_torque: 0.5 * (lower + levels[k]), flux_wb, notes: Vec::new(), ..pb.clone() };
         Ok(Some(ProfileTable::new(profile)?.interpolation(b.interpolation)))
     }
     /// The design torques of the levels.

@@ -134,9 +134,6 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
     let s = Strategy::from_cli_name(&a.strategy)?;
     let speed = a.design_speed(&a.strategy, "profile")?;
     let point = DesignPoint { torque: a.torque, speed, samples: a.samples, bus_voltage_v: a.bus_voltage };
-    if !a.torque.is_finite() {
-        return Err(anyhow!("--torque {}: expected a finite torque", a.torque));
-    }
     let (p, j) = design_signed_with_figures(&motor, s, &point, a.speed)?;
     for w in &j.warnings {
         eprintln!("warning: {w}");
