@@ -192,6 +192,19 @@ pub(crate) fn min_peak_convex(
     trust: Option<f64>,
     scale: f64,
 ) -> std::result::Result<Option<(Vec<f64>, f64)>, String> {
+    let qp = min_peak_problem(grid, about, torque, trust, scale);
+    Ok(qp.solve_or_infeasible()?.map(|x| peak_solution(grid, &x, scale)))
+}
+
+/// The fluxes and the peak `E` of a solution of [`min_peak_problem`].
+fn peak_solution(grid: &Grid, x: &[f64], scale: f64) -> (Vec<f64>, f64) {
+    let n = grid.n;
+    let phi = x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, c * c).sqrt()).collect();
+    (phi, scale * x[2 * n].max(0.0).sqrt())
+}
+
+/// The problem of [`min_peak_convex`]: variables `[y (n), t' (n), w]`, objective `w = (E / scale)²`.
+fn min_peak_problem(grid: &Grid, about: &[f64], torque: f64, trust: Option<f64>, scale: f64) -> Problem {
     let n = grid.n;
     // Variables: [y_0..y_{N-1}, t_0..t_{N-1}, w], u = s w with s = scale², t = sqrt(s) t'.
     let s = scale * scale;
@@ -229,10 +242,72 @@ pub(crate) fn min_peak_convex(
     qp.q[w] = 1.0;
     // The peak to 1e-8 of itself: far inside the 1e-3 to which a design's minimum is certified.
     qp.tolerance = 1e-8;
-    Ok(qp.solve_or_infeasible()?.map(|x| {
-        let phi = x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, c * c).sqrt()).collect();
-        (phi, scale * x[w].max(0.0).sqrt())
-    }))
+    qp
+}
+
+/// The separable model's minimum peak and, among the profiles at that peak, the least copper loss,
+/// in one convex problem: [`min_peak_problem`]'s objective `w = (E / scale)²` plus `eps` times the
+/// loss's second-order model in `y` about `about` (exact in the slopes and the torque; the loss
+/// model is [`sample_terms`]'s, accurate where `about` is near the optimum, as an interpolated
+/// coarser optimum is).
+///
+/// Lexicographic by an exact penalty bound: for the solution `w_e` and any minimum-peak profile
+/// `w*`, `w_e + eps M(y_e) <= w* + eps M(y*)`, so `w_e - w* <= eps (max M - min M)` over the box
+/// `0 <= y <= cap²` (the model is separable: its range is a sum of one-dimensional ranges). `eps` is
+/// chosen so that this is at most `2 slack w*`, which keeps the peak `E = scale sqrt(w)` within
+/// `slack` of the global minimum, and checked again with the solution's own `w` (solved once more
+/// with a smaller `eps` if the first guess of `w*` was too high). Returns the fluxes and `E`, or
+/// `None` when the solver fails (the caller then solves the two stages apart).
+pub(crate) fn min_peak_least_loss<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    about: &[f64],
+    torque: f64,
+    scale: f64,
+    slack: f64,
+) -> Option<(Vec<f64>, f64)> {
+    let n = grid.n;
+    let base = min_peak_problem(grid, about, torque, None, scale);
+    let weight = grid.p as f64 / n as f64;
+    // The loss model per sample, `q y + p y² / 2`, and its range over the box.
+    let mut p_y = vec![0.0; n];
+    let mut q_y = vec![0.0; n];
+    let mut range = 0.0;
+    for (k, f) in about.iter().enumerate() {
+        let y0 = f * f;
+        let (g, h) = sample_terms(motor, grid.position(k), y0);
+        let (p, q) = (weight * h, weight * (g - h * y0));
+        let top = grid.cap[k] * grid.cap[k];
+        let m = |y: f64| q * y + 0.5 * p * y * y;
+        let vertex = (-q / p).clamp(0.0, top);
+        let (lo, hi) = (m(0.0).min(m(top)).min(m(vertex)), m(0.0).max(m(top)));
+        range += hi - lo;
+        p_y[k] = p;
+        q_y[k] = q;
+    }
+    if !(range.is_finite() && range > 0.0) {
+        return None;
+    }
+    // `scale` is of the order of the peak: half of it, squared, as the first guess of `w*`, checked
+    // after the solve (interpolation roughens `about`, whose own peak may be well above the minimum).
+    let mut guess = 0.25;
+    for _ in 0..3 {
+        let eps = 2.0 * slack * guess / range;
+        let mut qp = base.clone();
+        qp.p_diag = vec![0.0; 2 * n + 1];
+        for k in 0..n {
+            qp.p_diag[k] = eps * p_y[k];
+            qp.q[k] = eps * q_y[k];
+        }
+        let x = qp.solve_or_infeasible().ok()??;
+        let w = x[2 * n].max(0.0);
+        // `w* >= w - eps range`: the bound holds if `eps range <= 2 slack (w - eps range)`.
+        if eps * range <= 2.0 * slack * (w - eps * range) {
+            return Some(peak_solution(grid, &x, scale));
+        }
+        guess = 0.25 * w;
+    }
+    None
 }
 
 /// A certified lower bound on the minimum peak (29)-(36) for any model: the largest central

@@ -18,11 +18,14 @@
 //!   `Phi²` and refined by sequential convex steps ([`scp`]: the slopes exact in `y = Phi²`, the
 //!   torque rows linearized), then bisected on the peak ([`descend`]).
 //! - The separable model skips all of it: its minimum peak is one convex problem
-//!   ([`min_peak_convex`]), global.
+//!   ([`min_peak_convex`]), global. With the loss polish, the peak and the polish are one problem
+//!   too ([`min_peak_least_loss`]: the peak within 1e-4 of the global minimum by an exact penalty
+//!   bound, the least loss among those profiles), its loss modelled about the optimum of a grid an
+//!   eighth as fine: half the solver work of the two stages apart.
 
 use vr_core::{MagneticModel, Motor};
 
-use super::convex::{min_loss_convex, min_peak_convex, peak_lower_bound, SlopeBudget};
+use super::convex::{min_loss_convex, min_peak_convex, min_peak_least_loss, peak_lower_bound, SlopeBudget};
 use super::lp::Problem;
 use super::{mean_loss, peak_difference, Grid};
 use crate::profile::SampledProfile;
@@ -308,32 +311,66 @@ pub(crate) fn min_voltage_with<M: MagneticModel>(
     options: &SlpOptions,
     classics: &[Vec<f64>],
 ) -> Result<SampledProfile> {
-    let (mut phi, mut notes) = match global_min_peak(motor, grid, torque)? {
-        Some(phi) => (phi, Vec::new()),
-        None => min_voltage_on(motor, grid, torque, speed, options, Some(classics))?,
+    let (mut phi, mut notes, polished) = match global_min_peak(motor, grid, torque, options.polish_loss)? {
+        Some((phi, polished)) => (phi, Vec::new(), polished),
+        None => {
+            let (phi, notes) = min_voltage_on(motor, grid, torque, speed, options, Some(classics))?;
+            (phi, notes, false)
+        }
     };
-    if options.polish_loss {
+    if options.polish_loss && !polished {
         polish(motor, grid, &mut phi, torque, POLISH_SLACK_FINE);
     }
     notes.dedup();
     Ok(SampledProfile { notes, ..grid.profile(STRATEGY, torque, speed, phi) })
 }
 
-/// The separable model's minimum peak in one convex problem ([`min_peak_convex`]): global, so
-/// neither the sequential LPs nor the classic shapes add anything. `None` for any other model (or
-/// if the solver fails, which the sequential path then covers).
-fn global_min_peak<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque: f64) -> Result<Option<Vec<f64>>> {
+/// The separable model's minimum peak by convex programming: global, so neither the sequential
+/// LPs nor the classic shapes add anything. With `least_loss`, the peak and the loss polish are one
+/// problem ([`min_peak_least_loss`]: the peak within [`SEPARABLE_SLACK`] of the global minimum, and
+/// the least loss among those profiles), its loss modelled about the minimum of a grid an eighth as
+/// fine (one small problem more, [`min_peak_convex`]); the flag returned says whether it was. `None`
+/// for any other model (or if the solver fails, which the sequential path then covers).
+fn global_min_peak<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    torque: f64,
+    least_loss: bool,
+) -> Result<Option<(Vec<f64>, bool)>> {
     if !grid.linear_in_flux_squared() {
         return Ok(None);
     }
     grid.check_feasible(STRATEGY, torque)?;
-    let start = feasible_start(motor, grid, torque)?;
-    let scale = peak_difference(&start).max(1e-6 * grid.flux_limit);
-    match min_peak_convex(grid, &start, torque, None, scale) {
-        Ok(Some((mut phi, _))) => Ok(grid.project(&mut phi, torque).then_some(phi)),
-        _ => Ok(None),
+    let min_peak = |g: &Grid| -> Result<Option<Vec<f64>>> {
+        let start = feasible_start(motor, g, torque)?;
+        let scale = peak_difference(&start).max(1e-6 * g.flux_limit);
+        Ok(match min_peak_convex(g, &start, torque, None, scale) {
+            Ok(Some((mut phi, _))) => g.project(&mut phi, torque).then_some(phi),
+            _ => None,
+        })
+    };
+    let coarse = (grid.n / 8 / grid.p) * grid.p;
+    if least_loss && coarse >= COARSEST / 2 {
+        let cg = Grid::new(motor, torque, 1.0, coarse)?;
+        let fine = |c: Vec<f64>| {
+            // The coarse peak per sample, per fine sample: of the order of the fine minimum.
+            let scale = peak_difference(&c) * coarse as f64 / grid.n as f64;
+            interpolate(grid, &c, torque).map(|about| (about, scale.max(1e-6 * grid.flux_limit)))
+        };
+        if let Some((about, scale)) = min_peak(&cg)?.and_then(fine) {
+            if let Some((mut phi, _)) = min_peak_least_loss(motor, grid, &about, torque, scale, SEPARABLE_SLACK) {
+                if grid.project(&mut phi, torque) {
+                    return Ok(Some((phi, true)));
+                }
+            }
+        }
     }
+    Ok(min_peak(grid)?.map(|phi| (phi, false)))
 }
+
+/// Relative slack on the separable model's minimum peak within which [`min_peak_least_loss`] takes
+/// the least loss.
+const SEPARABLE_SLACK: f64 = 1e-4;
 
 /// The note of a design that stopped short of its tolerance.
 pub(crate) fn stopped_short(strategy: &str, samples: usize, why: &str) -> String {
@@ -654,6 +691,32 @@ mod tests {
         }
     }
 
+    /// The one-problem minimum peak with the least loss ([`min_peak_least_loss`]) against the two
+    /// stages solved apart: its peak within the slack of the minimum peak, its loss no higher than
+    /// that of the two-stage polish at (almost) exactly that peak, and no lower than the polish's
+    /// with the whole slack (a relaxation of it).
+    #[test]
+    fn the_one_problem_least_loss_matches_the_two_stages() {
+        let motor = vr_rs1410::rs1410();
+        for (torque, samples) in [(170.0, 360), (60.0, 240)] {
+            let grid = Grid::new(&motor, torque, 1.0, samples).unwrap();
+            let (one, polished) = global_min_peak(&motor, &grid, torque, true).unwrap().unwrap();
+            assert!(polished, "the one-problem path ran");
+            let (min_peak, _) = global_min_peak(&motor, &grid, torque, false).unwrap().unwrap();
+            let e = peak_difference(&min_peak);
+            assert!(peak_difference(&one) <= e * (1.0 + SEPARABLE_SLACK + 1e-6), "{} {e}", peak_difference(&one));
+            let (mut tight, mut loose) = (min_peak.clone(), min_peak);
+            polish(&motor, &grid, &mut tight, torque, 1e-7);
+            polish(&motor, &grid, &mut loose, torque, SEPARABLE_SLACK);
+            let loss = |phi: &[f64]| mean_loss(&motor, &grid, phi);
+            assert!(loss(&one) <= loss(&tight) * (1.0 + 1e-4), "{} {}", loss(&one), loss(&tight));
+            assert!(loss(&one) >= loss(&loose) * (1.0 - 1e-6), "{} {}", loss(&one), loss(&loose));
+            for g in 0..grid.k {
+                assert!((grid.group_torque(&one, g) - torque).abs() < 1e-9 * torque);
+            }
+        }
+    }
+
     /// The separable model's minimum peak in one convex problem is global: no sequential LP from
     /// any start (the smooth start, every classic shape of the scan) gets below it, and the other
     /// convex formulation (a slope budget with `s² <= y`, the bisection's) proves that no profile
@@ -663,7 +726,7 @@ mod tests {
         let motor = vr_rs1410::rs1410();
         for (torque, samples) in [(170.0, 60), (100.0, 120)] {
             let grid = Grid::new(&motor, torque, 1.0, samples).unwrap();
-            let phi = global_min_peak(&motor, &grid, torque).unwrap().unwrap();
+            let (phi, _) = global_min_peak(&motor, &grid, torque, false).unwrap().unwrap();
             let e = peak_difference(&phi);
             assert!(grid.project(&mut phi.clone(), torque));
             let o = SlpOptions::default();
