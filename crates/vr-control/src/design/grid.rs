@@ -207,6 +207,37 @@ impl<'a> Grid<'a> {
         }
         ok
     }
+    /// [`Grid::project`] after the least flux move: in every group, Newton steps on the torque
+    /// along each phase's own torque slope (`dPhi_i ∝ dT_i/dPhi`, the least-squares move that
+    /// meets the linearized torque row), each phase's flux kept in `[0, cap]`. A profile that is
+    /// already smooth and nearly exact (an interpolated coarser optimum) stays smooth: the torque's
+    /// error is spread over the phases by how much each can change it, where `project` scales
+    /// whole shares. Groups the steps do not make exact are left to `project`.
+    pub fn project_least_move(&self, phi: &mut [f64], torque: f64) -> bool {
+        for g in 0..self.k {
+            for _ in 0..8 {
+                let err = torque - self.group_torque(phi, g);
+                if err.abs() <= 1e-12 * torque.abs() {
+                    break;
+                }
+                let slopes: Vec<(usize, f64)> = self
+                    .group(g)
+                    .map(|i| (i, self.kernel.dtorque(i, phi[i].clamp(0.0, self.cap[i]))))
+                    .filter(|(i, s)| {
+                        s.is_finite() && (*s > 0.0 || phi[*i] > 0.0) && (*s < 0.0 || phi[*i] < self.cap[*i])
+                    })
+                    .collect();
+                let norm: f64 = slopes.iter().map(|(_, s)| s * s).sum();
+                if !(norm > 0.0 && norm.is_finite()) {
+                    break;
+                }
+                for (i, s) in slopes {
+                    phi[i] = (phi[i] + err * s / norm).clamp(0.0, self.cap[i]);
+                }
+            }
+        }
+        self.project(phi, torque)
+    }
     /// Scale the torques `t` (each at most its sample's capacity) to sum to `want`: those reaching
     /// their capacity held there, the others scaled together.
     fn share_out(&self, t: &mut [(usize, f64)], want: f64) {

@@ -175,7 +175,10 @@ pub(crate) fn scp<M: MagneticModel>(
 
 /// The trust-region loop of [`slp`] and [`scp`]: `step(phi, trust)` solves the local problem about
 /// `phi` (its candidate fluxes and the peak it predicts; `Ok(None)` when it finds no solution), the
-/// candidate is projected onto the exact torque and accepted when the true `peak` falls, the region
+/// candidate is projected onto the exact torque (two ways, [`Grid::project`]'s scaled shares and
+/// [`Grid::project_least_move`]'s least flux move, the lower true peak kept: on a noisy table the
+/// share scaling can put a step into the profile that the least move does not, and on a smooth one
+/// the other way round) and accepted when the true `peak` falls, the region
 /// grows after a success and shrinks after a failure. It stops when the region is negligible, the
 /// peak has moved less than `stall.1` (relative) over `stall.0` steps, or the step predicts no
 /// further descent; `names` (one step, several, the last one) word the note of a loop cut short.
@@ -221,12 +224,24 @@ fn descent<M: MagneticModel>(
         if predicted <= options.tolerance * best {
             return Slp { phi, short: None }; // the local model sees no further descent
         }
-        if !grid.project(&mut cand, torque) {
+        // Onto the exact torque two ways, the shares scaled and the least flux move: the lower
+        // true peak of the two.
+        let mut moved = cand.clone();
+        let scaled = grid.project(&mut cand, torque);
+        let least = grid.project_least_move(&mut moved, torque);
+        let best_of = [(scaled, cand), (least, moved)]
+            .into_iter()
+            .filter(|(ok, _)| *ok)
+            .map(|(_, p)| {
+                let e = peak.of(motor, grid, &p);
+                (p, e)
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((cand, e)) = best_of else {
             trust *= 0.25;
             history.push(best);
             continue;
-        }
-        let e = peak.of(motor, grid, &cand);
+        };
         let ratio = (best - e) / predicted;
         if ratio > 0.0 {
             phi = cand;
@@ -688,6 +703,36 @@ mod tests {
             let ipm = lp.objective(&lp.solve().unwrap());
             let simplex = lp.solve_microlp().unwrap();
             assert!((ipm - simplex).abs() <= 1e-6 * simplex.abs(), "{what}: clarabel {ipm} vs microlp {simplex}");
+        }
+    }
+
+    /// The least-move projection meets the torque exactly, keeps the fluxes in their box, and
+    /// moves each group by no more than the first-order least-squares move `|err| / |grad T|`
+    /// (with a margin for the curvature): checked on a min-copper profile whose fluxes are
+    /// perturbed by up to 2 %, against the torque summed independently per group.
+    #[test]
+    fn the_least_move_projection_is_exact_and_small() {
+        let motor = vr_rs1410::rs1410();
+        let torque = 120.0;
+        let grid = Grid::new(&motor, torque, 1.0, 120).unwrap();
+        let exact = super::super::min_copper(&motor, torque, grid.n).unwrap().flux_wb;
+        let mut phi: Vec<f64> =
+            exact.iter().enumerate().map(|(k, f)| f * (1.0 + 0.02 * (k as f64 * 0.7).sin())).collect();
+        let before = phi.clone();
+        assert!(grid.project_least_move(&mut phi, torque));
+        let h = |i: usize| motor.magnetics().torque(grid.position(i), 1.0);
+        for g in 0..grid.k {
+            let sum: f64 = grid.group(g).map(|i| h(i) * phi[i] * phi[i]).sum();
+            assert!((sum - torque).abs() < 1e-9 * torque, "group {g}: {sum}");
+            let err: f64 = torque - grid.group(g).map(|i| h(i) * before[i] * before[i]).sum::<f64>();
+            let grad: f64 = grid.group(g).map(|i| (2.0 * h(i) * before[i]).powi(2)).sum::<f64>().sqrt();
+            let moved: f64 = grid.group(g).map(|i| (phi[i] - before[i]).powi(2)).sum::<f64>().sqrt();
+            assert!(
+                moved <= 1.2 * err.abs() / grad + 1e-12,
+                "group {g}: moved {moved}, first order {}",
+                err.abs() / grad
+            );
+            assert!(grid.group(g).all(|i| phi[i] >= 0.0 && phi[i] <= grid.cap[i]));
         }
     }
 
