@@ -3,7 +3,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
-use vr_drive::core::{ConstantSpeedRk4, MotorOde, Rk4};
+use vr_drive::core::{ConstantSpeedRk4, Kernel, MotorOde, Rk4};
 
 fn rk4_step(c: &mut Criterion) {
     let motor = vr_drive::rs1410::rs1410();

@@ -497,7 +497,7 @@ fn the_constant_speed_flux_map_stepper_is_the_generic_rk4() {
     // that drive every phase through saturation and beyond the table's top current: the same
     // integration, to rounding.
     use vr_drive::core::tabulated::ConstantSpeedTabulated;
-    use vr_drive::core::SpeedMode;
+    use vr_drive::core::{Kernel, SpeedMode};
     let m = srm();
     let p = m.n_phases();
     let tab = m.magnetics().as_tabulated().expect("a flux map");

@@ -55,6 +55,56 @@ pub struct ConstantSpeedRk4 {
 /// The most iron coefficients `F_1..F_H` the stepper takes.
 pub const MAX_IRON: usize = 8;
 
+/// A constant-speed stepper of the flux equations (8), specialised to one kind of model: what a
+/// drive's segment steps ask of it ([`ConstantSpeedRk4`] for the separable model (5),
+/// [`crate::tabulated::ConstantSpeedTabulated`] for a flux map). At constant speed the position is
+/// known in advance, so the kernel keeps it, and each substep is fused: the currents (11a) and
+/// torque (11b) at its start, the inverter's voltages, the RK4 step.
+///
+/// The `_fixed` methods take the phases as arrays of a phase count known at compile time (the
+/// drive dispatches 3 and 4 phases to them): the same arithmetic, in the same order, so the same
+/// results to the bit; a kernel may override them where the fixed count lets it keep its lanes in
+/// registers.
+pub trait Kernel {
+    /// The present position (rad or m).
+    fn position(&self) -> f64;
+    /// Phase currents (11a) into `current` and the total torque (11b) at the present position.
+    fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64;
+    /// Phase currents into `current` and the total torque at the midpoint of the step before the
+    /// last one (the step a drive closes when the last one has begun), at fluxes `flux`; `None`
+    /// before there were two steps, or when the kernel keeps no midpoint.
+    fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64>;
+    /// One whole substep of a drive, fused: the currents (11a) and torque (11b) at the present
+    /// position into `current` (the torque returned), the voltage each phase then sees,
+    /// `applied[j] = apply(j, current[j])` (the inverter), and the RK4 step of `h` under it, `flux`
+    /// updated in place.
+    fn substep<A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64],
+        apply: A,
+        h: f64,
+        current: &mut [f64],
+        applied: &mut [f64],
+    ) -> f64;
+    /// [`Kernel::substep`] for `N` phases.
+    #[inline(always)]
+    fn substep_fixed<const N: usize, A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64; N],
+        apply: A,
+        h: f64,
+        current: &mut [f64; N],
+        applied: &mut [f64; N],
+    ) -> f64 {
+        self.substep(flux, apply, h, current, applied)
+    }
+    /// [`Kernel::previous_midpoint`] for `N` phases.
+    #[inline(always)]
+    fn previous_midpoint_fixed<const N: usize>(&self, flux: &[f64; N], current: &mut [f64; N]) -> Option<f64> {
+        self.previous_midpoint(flux, current)
+    }
+}
+
 impl ConstantSpeedRk4 {
     /// A stepper for `layout`'s phases at `speed`, step `h` (s), from position `x0`; `None` when the
     /// iron polynomial has more than [`MAX_IRON`] coefficients (integrate generically then).
@@ -106,11 +156,6 @@ impl ConstantSpeedRk4 {
         Some(me)
     }
 
-    /// The present position (rad or m).
-    pub fn position(&self) -> f64 {
-        self.x
-    }
-
     /// `cos`, `sin` of `k x` from the position, and `R`, `dR/dx` there.
     fn seed(&mut self) {
         let (s, c) = fast_sin_cos(self.model.airgap().k() * self.x);
@@ -123,36 +168,6 @@ impl ConstantSpeedRk4 {
     /// Keep each step's midpoint from now on, for [`Self::previous_midpoint`].
     pub fn keep_midpoints(&mut self) {
         self.keep_midpoints = true;
-    }
-
-    /// Phase currents (11a) into `current` and the total torque (11b) at the midpoint of the step
-    /// before the last one (the step a drive closes when the last one has begun), at fluxes `flux`;
-    /// `None` before there were two steps, or without [`Self::keep_midpoints`]. The midpoint's `R` and `dR/dx` come from that step's own
-    /// RK4 stages, so this costs the iron polynomial alone.
-    #[inline]
-    pub fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
-        if !self.prev_valid {
-            return None;
-        }
-        let mut torque = 0.0;
-        for j in 0..flux.len() {
-            let phi = flux[j];
-            current[j] = self.iron.value(phi) + self.r_mid_prev[j] * phi;
-            torque -= 0.5 * self.dr_mid_prev[j] * phi * phi;
-        }
-        Some(torque)
-    }
-
-    /// Phase currents (11a) into `current` and the total torque (11b) at the present position.
-    #[inline]
-    pub fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64 {
-        let mut torque = 0.0;
-        for j in 0..flux.len() {
-            let phi = flux[j];
-            current[j] = self.iron.value(phi) + self.r_now[j] * phi;
-            torque -= 0.5 * self.dr_now[j] * phi * phi;
-        }
-        torque
     }
 
     /// For a step of `h`: the rotation by `k w h / 2` (recomputed when `h` changes), `R` at the
@@ -232,6 +247,44 @@ impl ConstantSpeedRk4 {
         }
         self.advance(end, h);
     }
+}
+
+impl Kernel for ConstantSpeedRk4 {
+    /// The present position (rad or m).
+    #[inline]
+    fn position(&self) -> f64 {
+        self.x
+    }
+
+    /// Phase currents (11a) into `current` and the total torque (11b) at the present position.
+    #[inline]
+    fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64 {
+        let mut torque = 0.0;
+        for j in 0..flux.len() {
+            let phi = flux[j];
+            current[j] = self.iron.value(phi) + self.r_now[j] * phi;
+            torque -= 0.5 * self.dr_now[j] * phi * phi;
+        }
+        torque
+    }
+
+    /// Phase currents (11a) into `current` and the total torque (11b) at the midpoint of the step
+    /// before the last one (the step a drive closes when the last one has begun), at fluxes `flux`;
+    /// `None` before there were two steps, or without [`Self::keep_midpoints`]. The midpoint's `R` and `dR/dx` come from that step's own
+    /// RK4 stages, so this costs the iron polynomial alone.
+    #[inline]
+    fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
+        if !self.prev_valid {
+            return None;
+        }
+        let mut torque = 0.0;
+        for j in 0..flux.len() {
+            let phi = flux[j];
+            current[j] = self.iron.value(phi) + self.r_mid_prev[j] * phi;
+            torque -= 0.5 * self.dr_mid_prev[j] * phi * phi;
+        }
+        Some(torque)
+    }
 
     /// One whole substep of a drive, fused: the currents (11a) and torque (11b) at the present
     /// position into `current` (returned: the torque), the voltage each phase then sees,
@@ -239,7 +292,7 @@ impl ConstantSpeedRk4 {
     /// as [`Self::currents_and_torque`], the inverter and [`Self::step_h`] in turn, with the currents
     /// and voltages kept in registers on the way from one to the next.
     #[inline]
-    pub fn substep<A: Fn(usize, f64) -> f64>(
+    fn substep<A: Fn(usize, f64) -> f64>(
         &mut self,
         flux: &mut [f64],
         apply: A,

@@ -269,6 +269,7 @@ mod tests {
 
     #[test]
     fn running_fit_recovers_resistance_and_reluctance() {
+        use crate::Kernel;
         // The RS-1410 turning at π rad/s under a flux-tracking controller (25 kHz); the fit starts
         // from R_1 and r 10 % off and finds the plant's.
         let plant = SeparableModel::new(vec![9.0, 0.0, 3.0, 0.0, 10.0], 0.0, vec![-6.0, 0.9, -0.2], 150.0).unwrap();

@@ -13,6 +13,7 @@ use alloc::vec::Vec;
 
 use super::patches::{column, newton_cubic, Patch};
 use super::TabulatedModel;
+use crate::fast::Kernel;
 use crate::magnetics::PhaseLayout;
 
 /// One phase's memory: the cell row `b` last used, and the fraction `t` through it.
@@ -51,14 +52,16 @@ impl ConstantSpeedTabulated {
             mid_prev: f64::NAN,
         }
     }
+}
 
+impl Kernel for ConstantSpeedTabulated {
     /// The present position (rad or m).
-    pub fn position(&self) -> f64 {
+    fn position(&self) -> f64 {
         self.x
     }
 
     /// Phase currents into `current` and the total torque at the present position.
-    pub fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64 {
+    fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64 {
         let mut torque = 0.0;
         for (j, (phi, i)) in flux.iter().zip(current.iter_mut()).enumerate() {
             let e = self.model.evaluate(self.x + j as f64 * self.shift, *phi);
@@ -72,7 +75,7 @@ impl ConstantSpeedTabulated {
     /// last one (the step a drive closes when the last one has begun), at fluxes `flux`; `None`
     /// before there were two steps. Each phase's search starts from the cell and fraction its
     /// stages last used, which lie next to it.
-    pub fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
+    fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
         if self.mid_prev.is_nan() {
             return None;
         }
@@ -89,7 +92,7 @@ impl ConstantSpeedTabulated {
     /// One whole substep of a drive: the currents and torque at the present position into `current`
     /// (the torque returned), the voltage each phase then sees, `applied[j] = apply(j, current[j])`,
     /// and the RK4 step of `h` under it, `flux` updated in place.
-    pub fn substep<A: Fn(usize, f64) -> f64>(
+    fn substep<A: Fn(usize, f64) -> f64>(
         &mut self,
         flux: &mut [f64],
         apply: A,

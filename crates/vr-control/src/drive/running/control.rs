@@ -161,10 +161,15 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         };
         // The segment steps specialised to the constant-speed kernel, if there is one.
         let mut fast = s.fast.take();
-        let result = match fast.as_mut() {
-            Some(Fast::Separable(k)) => s.substeps(d, &mut ode, Some(k), t0, tq, reference),
-            Some(Fast::Tabulated(k)) => s.substeps(d, &mut ode, Some(k), t0, tq, reference),
-            None => s.substeps::<M, ConstantSpeedRk4>(d, &mut ode, None, t0, tq, reference),
+        // Three and four phases (the RS-1410, the 8/6) with their phases in fixed-length arrays.
+        let result = match (fast.as_mut(), p) {
+            (Some(Fast::Separable(k)), 3) => s.substeps_fixed::<M, _, 3>(d, k, t0, tq, reference),
+            (Some(Fast::Separable(k)), 4) => s.substeps_fixed::<M, _, 4>(d, k, t0, tq, reference),
+            (Some(Fast::Tabulated(k)), 3) => s.substeps_fixed::<M, _, 3>(d, k, t0, tq, reference),
+            (Some(Fast::Tabulated(k)), 4) => s.substeps_fixed::<M, _, 4>(d, k, t0, tq, reference),
+            (Some(Fast::Separable(k)), _) => s.substeps(d, &mut ode, Some(k), t0, tq, reference),
+            (Some(Fast::Tabulated(k)), _) => s.substeps(d, &mut ode, Some(k), t0, tq, reference),
+            (None, _) => s.substeps::<M, ConstantSpeedRk4>(d, &mut ode, None, t0, tq, reference),
         };
         s.fast = fast;
         s.ode_v = ode.voltages_v;

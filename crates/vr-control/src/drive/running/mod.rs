@@ -127,7 +127,6 @@ pub(in crate::drive) struct RunState {
     pub(in crate::drive) edges: Vec<f64>,
     pub(in crate::drive) on_at: Vec<(f64, f64, f64)>,
     pub(in crate::drive) seg_cmd: Vec<f64>,
-    pub(in crate::drive) held: Vec<f64>,
     pub(in crate::drive) flux_start: Vec<f64>,
     /// `Integration::Segments`: the longest step the flux dynamics allow (s), and the plant's tooth
     /// period (the longest step at a speed is a 256th of it over the speed).
@@ -271,7 +270,6 @@ impl RunState {
             edges: Vec::with_capacity(2 * p + 2),
             on_at: vec![(0.0, 0.0, 0.0); p],
             seg_cmd: vec![0.0; p],
-            held: vec![0.0; p],
             flux_start: vec![0.0; p],
             h_flux: flux_step_bound(&d.plant),
             tooth_period: d.plant.period(),

@@ -4,11 +4,11 @@
 //! electrical input of each step.
 
 use vr_core::tabulated::ConstantSpeedTabulated;
-use vr_core::{math, ConstantSpeedRk4, MagneticModel, Motor, MotorOde, OdeSystem, SpeedMode};
+use vr_core::{math, ConstantSpeedRk4, Kernel, MagneticModel, Motor, MotorOde, OdeSystem, SpeedMode};
 
 use super::stats::Prev;
 use super::{Drive, RunState};
-use crate::drive::sim::{Integration, Load, MAX_TRACE_ROWS};
+use crate::drive::sim::{Integration, Load, Trace, MAX_TRACE_ROWS};
 use crate::{ControlError, Result};
 
 /// The constant-speed fast paths: the same RK4 as the generic one, specialized to the model.
@@ -45,51 +45,6 @@ impl Fast {
     }
 }
 
-/// What the segment steps ask of a constant-speed kernel; [`RunState::substeps`] is specialised
-/// to each (`ConstantSpeedRk4` for the separable model, `ConstantSpeedTabulated` for a flux map).
-pub(super) trait Kernel {
-    /// The present position (rad or m).
-    fn position(&self) -> f64;
-    /// Currents and torque at the midpoint of the step before the last, if the kernel keeps it.
-    fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64>;
-    /// One fused substep: currents and torque at the start (the torque returned), the inverter's
-    /// voltages `applied[j] = apply(j, current[j])`, and the RK4 step of `h` under them.
-    fn substep<A: Fn(usize, f64) -> f64>(
-        &mut self,
-        flux: &mut [f64],
-        apply: A,
-        h: f64,
-        current: &mut [f64],
-        applied: &mut [f64],
-    ) -> f64;
-}
-
-macro_rules! kernel {
-    ($($t:ty),*) => {$(
-        impl Kernel for $t {
-            #[inline]
-            fn position(&self) -> f64 {
-                <$t>::position(self)
-            }
-            #[inline]
-            fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
-                <$t>::previous_midpoint(self, flux, current)
-            }
-            #[inline]
-            fn substep<A: Fn(usize, f64) -> f64>(
-                &mut self,
-                flux: &mut [f64],
-                apply: A,
-                h: f64,
-                current: &mut [f64],
-                applied: &mut [f64],
-            ) -> f64 {
-                <$t>::substep(self, flux, apply, h, current, applied)
-            }
-        }
-    )*};
-}
-kernel!(ConstantSpeedRk4, ConstantSpeedTabulated);
 /// The motor ODE with the acceleration scaled by `J / (J + J_load)`.
 struct Scaled<'a, 'm, M> {
     inner: &'a MotorOde<'m, M>,
@@ -233,7 +188,298 @@ struct Ends<'a> {
     prev_current: &'a mut [f64],
 }
 
+/// The integration steps of the PWM segment `[sa, sb]`: at most `step_s` each (RK4), the whole
+/// segment (adaptive: its own steps inside), or the whole segment unless the motor's dynamics ask
+/// for steps of at most `h_most` (segments). A speed so high that the rotor's steps exceed the run's
+/// whole budget (or not a number) is an error, never a loop without end.
+#[inline(always)]
+fn segment_steps<M: MagneticModel>(d: &Drive<M>, steps: usize, sa: f64, sb: f64, h_most: f64, speed: f64) -> Result<usize> {
+    let n = match d.integration {
+        Integration::Adaptive { .. } => 1.0,
+        Integration::Rk4 => (-math::floor_fast(-((sb - sa) / d.step_s - 1e-9))).max(1.0),
+        Integration::Segments => (-math::floor_fast(-((sb - sa) / h_most - 1e-9))).max(1.0),
+    };
+    if !(steps as f64 + n <= d.max_steps as f64) {
+        return Err(ControlError::out_of_range(
+            "speed",
+            speed,
+            format!(
+                "a speed whose integration steps fit the drive's max_steps ({}): at this speed one PWM \
+                 segment alone takes {n:.3e} steps (1/256 of a tooth period each)",
+                d.max_steps
+            ),
+        ));
+    }
+    Ok(n as usize)
+}
+
+/// The inverter's command of each phase over the segment whose midpoint is `mid` (relative time):
+/// its pulse's level while on, zero while off.
+#[inline(always)]
+fn segment_commands(cmd: &mut [f64], on_at: &[(f64, f64, f64)], mid: f64) {
+    for (c, &(level, a, b)) in cmd.iter_mut().zip(on_at) {
+        *c = if mid >= a && mid < b { level } else { 0.0 };
+    }
+}
+
+/// Each phase's `∫ i² dt` over the step `h` just closed: the trapezoidal rule on the currents at its
+/// ends, or Simpson's with the midpoint's `mid`.
+#[inline(always)]
+fn add_isq(isq: &mut [f64], start: &[f64], end: &[f64], mid: Option<&[f64]>, h: f64) {
+    match mid {
+        Some(mc) => {
+            let (we, wm) = (h / 6.0, 4.0 * h / 6.0);
+            for j in 0..isq.len() {
+                isq[j] += we * (start[j] * start[j] + end[j] * end[j]) + wm * (mc[j] * mc[j]);
+            }
+        }
+        None => {
+            for j in 0..isq.len() {
+                isq[j] += 0.5 * h * (start[j] * start[j] + end[j] * end[j]);
+            }
+        }
+    }
+}
+
+/// One row of the trace at a step's start.
+struct Row<'a> {
+    head: [f64; 4],
+    flux: &'a [f64],
+    current: &'a [f64],
+    applied: &'a [f64],
+    current_ref: &'a [f64],
+    tq: f64,
+    reference: Option<(f64, f64)>,
+}
+
+/// Push `row` onto the trace `tr` if the step `steps` is one of its (every `every`-th), up to the
+/// cap; `truncated` once past it.
+#[cold]
+fn push_row(tr: &mut Trace, truncated: &mut bool, row: Row<'_>) {
+    if tr.rows.len() >= MAX_TRACE_ROWS {
+        *truncated = true;
+        return;
+    }
+    let mut v = Vec::with_capacity(7 + 4 * row.flux.len());
+    v.extend(row.head);
+    v.extend_from_slice(row.flux);
+    v.extend_from_slice(row.current);
+    v.extend_from_slice(row.applied);
+    v.extend_from_slice(row.current_ref);
+    v.push(row.tq);
+    v.push(row.reference.map_or(f64::NAN, |r| r.0));
+    v.push(row.reference.map_or(f64::NAN, |r| r.1));
+    tr.rows.push(v);
+}
+
+/// The per-phase state of the segment steps for `N` phases (3 or 4), in arrays held through a
+/// period (in registers, where they fit): loaded from [`RunState`]'s buffers at the period's start
+/// and stored back at its end.
+#[derive(Clone, Copy)]
+struct Phases<const N: usize> {
+    flux: [f64; N],
+    current: [f64; N],
+    applied: [f64; N],
+    flux_start: [f64; N],
+    prev_flux: [f64; N],
+    prev_current: [f64; N],
+    prev_voltage: [f64; N],
+    mid_flux: [f64; N],
+    mid_current: [f64; N],
+    avg: [f64; N],
+    last: [f64; N],
+    isq: [f64; N],
+    cmd: [f64; N],
+    changes: [usize; N],
+}
+
+#[inline(always)]
+fn arr<T: Copy + Default, const N: usize>(v: &[T]) -> [T; N] {
+    let mut a = [T::default(); N];
+    a.copy_from_slice(&v[..N]);
+    a
+}
+
+impl<const N: usize> Phases<N> {
+    fn load(s: &RunState) -> Self {
+        Phases {
+            flux: arr(&s.y),
+            current: arr(&s.current),
+            applied: arr(&s.applied),
+            flux_start: arr(&s.flux_start),
+            prev_flux: arr(&s.prev_flux),
+            prev_current: arr(&s.prev_current),
+            prev_voltage: arr(&s.prev_voltage),
+            mid_flux: arr(&s.mid_flux),
+            mid_current: arr(&s.mid_current),
+            avg: arr(&s.avg_applied),
+            last: arr(&s.last_level),
+            isq: arr(&s.isq),
+            cmd: arr(&s.seg_cmd),
+            changes: arr(&s.changes),
+        }
+    }
+    fn store(&self, s: &mut RunState) {
+        s.y[..N].copy_from_slice(&self.flux);
+        s.current[..N].copy_from_slice(&self.current);
+        s.applied[..N].copy_from_slice(&self.applied);
+        s.flux_start[..N].copy_from_slice(&self.flux_start);
+        s.prev_flux[..N].copy_from_slice(&self.prev_flux);
+        s.prev_current[..N].copy_from_slice(&self.prev_current);
+        s.prev_voltage[..N].copy_from_slice(&self.prev_voltage);
+        s.mid_flux[..N].copy_from_slice(&self.mid_flux);
+        s.mid_current[..N].copy_from_slice(&self.mid_current);
+        s.avg_applied[..N].copy_from_slice(&self.avg);
+        s.last_level[..N].copy_from_slice(&self.last);
+        s.isq[..N].copy_from_slice(&self.isq);
+        s.seg_cmd[..N].copy_from_slice(&self.cmd);
+        s.changes[..N].copy_from_slice(&self.changes);
+    }
+}
+
 impl RunState {
+    /// The plant over one period at constant speed through the kernel `fast`, for `N` phases: the
+    /// same steps, sums and figures as [`RunState::substeps`] (in the same order, so to the bit),
+    /// with the phases in arrays of a length known at compile time, so that the loops over them
+    /// unroll and their values stay in registers.
+    pub(super) fn substeps_fixed<M: MagneticModel, K: Kernel, const N: usize>(
+        &mut self,
+        d: &Drive<M>,
+        fast: &mut K,
+        t0: f64,
+        tq: f64,
+        reference: Option<(f64, f64)>,
+    ) -> Result<()> {
+        debug_assert_eq!(self.p, N);
+        let mut ph = Phases::<N>::load(self);
+        let r = self.period_fixed(d, fast, &mut ph, t0, tq, reference);
+        ph.store(self);
+        self.y[N + 1] = fast.position();
+        r
+    }
+
+    #[inline(always)]
+    fn period_fixed<M: MagneticModel, K: Kernel, const N: usize>(
+        &mut self,
+        d: &Drive<M>,
+        fast: &mut K,
+        ph: &mut Phases<N>,
+        t0: f64,
+        tq: f64,
+        reference: Option<(f64, f64)>,
+    ) -> Result<()> {
+        let s = self;
+        let period = s.period;
+        let r = d.plant.resistance_ohm();
+        let in_stats = t0 >= s.t_stats;
+        let c = s.recent_commands;
+        let band = (c[0].min(c[1]).min(c[2]), c[0].max(c[1]).max(c[2]));
+        let speed = s.y[N];
+        let h_most = if speed != 0.0 { s.h_flux.min(s.tooth_period / (256.0 * speed.abs())) } else { s.h_flux };
+        let (simpson, half_bridge, inv) = (s.simpson, s.half_bridge, &d.inverter);
+        let mut st = s.stats;
+        let mut result = Ok(());
+        'segments: for e in 0..s.edges.len() - 1 {
+            let (sa, sb) = (s.edges[e], s.edges[e + 1]);
+            if sb - sa <= 1e-15 {
+                continue;
+            }
+            let n = match segment_steps(d, st.steps, sa, sb, h_most, speed) {
+                Ok(n) => n,
+                Err(err) => {
+                    result = Err(err);
+                    break 'segments;
+                }
+            };
+            let h = (sb - sa) / n as f64;
+            let h_share = h / period;
+            segment_commands(&mut ph.cmd, &s.on_at, 0.5 * (sa + sb));
+            let cmd = ph.cmd;
+            for sub in 0..n {
+                let x = fast.position();
+                ph.flux_start = ph.flux;
+                let torque =
+                    fast.substep_fixed(&mut ph.flux, |j, i| inv.apply_held(cmd[j], i), h, &mut ph.current, &mut ph.applied);
+                // One pass over the phases: the averages and switchings, the peaks, and Simpson's
+                // midpoint flux of the substep this one closes.
+                let prev = st.prev;
+                let simpson_mid = simpson && prev.is_some();
+                let hp = prev.map_or(0.0, |pv| pv.h);
+                let (mut isum, mut imax, mut vmax) = (0.0, 0.0f64, 0.0f64);
+                for j in 0..N {
+                    let (i1, v1) = (ph.current[j], ph.applied[j]);
+                    isum += i1 * i1;
+                    imax = imax.max(i1.abs());
+                    vmax = vmax.max(v1.abs());
+                    ph.avg[j] += v1 * h_share;
+                    if in_stats && v1 != ph.last[j] && !ph.last[j].is_nan() {
+                        ph.changes[j] += 1;
+                    }
+                    ph.last[j] = v1;
+                    if simpson_mid {
+                        ph.mid_flux[j] = hermite_midpoint(
+                            hp,
+                            ph.prev_flux[j],
+                            ph.flux_start[j],
+                            ph.prev_voltage[j],
+                            ph.prev_current[j],
+                            i1,
+                            r,
+                        );
+                    }
+                }
+                let cu_now = r * isum;
+                let mech_now = torque * speed;
+                if let Some(pv) = prev {
+                    let mid = simpson_mid.then(|| {
+                        let xm = 0.5 * (pv.x + x);
+                        let t = match fast.previous_midpoint_fixed(&ph.mid_flux, &mut ph.mid_current) {
+                            Some(t) => t,
+                            None => d.plant.currents_and_torque(xm, &ph.mid_flux, &mut ph.mid_current),
+                        };
+                        (r * ph.mid_current.iter().map(|i| i * i).sum::<f64>(), t, 0.5 * (pv.speed + speed))
+                    });
+                    st.close(&pv, cu_now, mech_now, torque, speed, mid);
+                    if pv.in_stats {
+                        add_isq(&mut ph.isq, &ph.prev_current, &ph.current, mid.map(|_| &ph.mid_current[..]), pv.h);
+                    }
+                }
+                st.peaks(torque, imax, vmax, in_stats, band);
+                if let (Some(tr), Some(every)) = (s.trace.as_mut(), s.decimate) {
+                    if st.steps % every == 0 {
+                        let t = t0 + sa + sub as f64 * h;
+                        let row = Row {
+                            head: [t, x, speed, torque],
+                            flux: &ph.flux_start,
+                            current: &ph.current,
+                            applied: &ph.applied,
+                            current_ref: &s.current_ref,
+                            tq,
+                            reference,
+                        };
+                        push_row(tr, &mut s.trace_truncated, row);
+                    }
+                }
+                st.prev = Some(Prev { h, x, cu: cu_now, mech: mech_now, torque, speed, in_stats });
+                st.steps += 1;
+                let ends = Ends {
+                    applied: &ph.applied,
+                    start: &ph.flux_start,
+                    current: &ph.current,
+                    prev_voltage: &mut ph.prev_voltage,
+                    prev_flux: &mut ph.prev_flux,
+                    prev_current: &mut ph.prev_current,
+                };
+                let (e_in, cu_over) = end_of_step(half_bridge, ends, &mut ph.flux, h, r);
+                st.e_in += e_in;
+                st.e_in_abs += e_in.abs();
+                st.e_cu -= cu_over;
+            }
+        }
+        s.stats = st;
+        result
+    }
+
     /// The plant over one period, segment by segment between the PWM edges.
     pub(super) fn substeps<M: MagneticModel, K: Kernel>(
         &mut self,
@@ -251,7 +497,7 @@ impl RunState {
         let in_stats = t0 >= s.t_stats;
         let st = &mut s.stats;
         let c = s.recent_commands;
-        let (band_lo, band_hi) = (c[0].min(c[1]).min(c[2]), c[0].max(c[1]).max(c[2]));
+        let band = (c[0].min(c[1]).min(c[2]), c[0].max(c[1]).max(c[2]));
         let y = &mut s.y;
         let h_most = if y[p] != 0.0 { s.h_flux.min(s.tooth_period / (256.0 * y[p].abs())) } else { s.h_flux };
         for e in 0..s.edges.len() - 1 {
@@ -259,34 +505,10 @@ impl RunState {
             if sb - sa <= 1e-15 {
                 continue;
             }
-            let mid = 0.5 * (sa + sb);
-            // RK4: substeps of at most step_s; adaptive: the whole segment, its own steps inside;
-            // segments: the whole segment unless the motor's dynamics ask for shorter steps.
-            let n = match d.integration {
-                Integration::Adaptive { .. } => 1.0,
-                Integration::Rk4 => (-math::floor_fast(-((sb - sa) / d.step_s - 1e-9))).max(1.0),
-                Integration::Segments => (-math::floor_fast(-((sb - sa) / h_most - 1e-9))).max(1.0),
-            };
-            // A speed so high that the rotor's steps exceed the run's whole budget (or not a number):
-            // an error, never a loop without end.
-            if !(st.steps as f64 + n <= d.max_steps as f64) {
-                return Err(ControlError::out_of_range(
-                    "speed",
-                    y[p],
-                    format!(
-                        "a speed whose integration steps fit the drive's max_steps ({}): at this speed one PWM \
-                         segment alone takes {n:.3e} steps (1/256 of a tooth period each)",
-                        d.max_steps
-                    ),
-                ));
-            }
-            let n = n as usize;
+            let n = segment_steps(d, st.steps, sa, sb, h_most, y[p])?;
             let h = (sb - sa) / n as f64;
             let h_share = h / period;
-            // The inverter's command of each phase over this segment.
-            for (sc, &(level, a, b)) in s.seg_cmd.iter_mut().zip(&s.on_at) {
-                *sc = if mid >= a && mid < b { level } else { 0.0 };
-            }
+            segment_commands(&mut s.seg_cmd, &s.on_at, 0.5 * (sa + sb));
             for sub in 0..n {
                 let t = t0 + sa + sub as f64 * h;
                 let x = y[p + 1];
@@ -296,7 +518,6 @@ impl RunState {
                 copy(&mut s.flux_start, &y[..p]);
                 let torque = match fast.as_deref_mut() {
                     Some(f) => {
-                        core::mem::swap(&mut s.applied, &mut s.held);
                         let (inv, cmd) = (&d.inverter, &s.seg_cmd);
                         f.substep(&mut y[..p], |j, i| inv.apply_held(cmd[j], i), h, &mut s.current, &mut s.applied)
                     }
@@ -353,41 +574,22 @@ impl RunState {
                     });
                     st.close(&pv, cu_now, mech_now, torque, y[p], mid);
                     if pv.in_stats {
-                        let (we, wm) = if mid.is_some() { (pv.h / 6.0, 4.0 * pv.h / 6.0) } else { (0.5 * pv.h, 0.0) };
-                        let (isq, pc, cur, mc) =
-                            (&mut s.isq[..p], &s.prev_current[..p], &s.current[..p], &s.mid_current[..p]);
-                        for j in 0..p {
-                            let m2 = if mid.is_some() { mc[j] * mc[j] } else { 0.0 };
-                            isq[j] += we * (pc[j] * pc[j] + cur[j] * cur[j]) + wm * m2;
-                        }
+                        add_isq(&mut s.isq, &s.prev_current, &s.current, mid.map(|_| &s.mid_current[..]), pv.h);
                     }
                 }
-                st.ipk_all = st.ipk_all.max(imax);
-                if in_stats {
-                    st.tmin = st.tmin.min(torque);
-                    st.tmax = st.tmax.max(torque);
-                    let dev = torque - torque.clamp(band_lo, band_hi);
-                    st.dev_min = st.dev_min.min(dev);
-                    st.dev_max = st.dev_max.max(dev);
-                    st.ipk = st.ipk.max(imax);
-                    st.vpk = st.vpk.max(vmax);
-                }
+                st.peaks(torque, imax, vmax, in_stats, band);
                 if let (Some(tr), Some(every)) = (s.trace.as_mut(), s.decimate) {
                     if st.steps % every == 0 {
-                        if tr.rows.len() < MAX_TRACE_ROWS {
-                            let mut row = Vec::with_capacity(7 + 4 * p);
-                            row.extend([t, x, y[p], torque]);
-                            row.extend_from_slice(if fused { &s.flux_start } else { &y[..p] });
-                            row.extend_from_slice(&s.current);
-                            row.extend_from_slice(&s.applied);
-                            row.extend_from_slice(&s.current_ref);
-                            row.push(tq);
-                            row.push(reference.map_or(f64::NAN, |r| r.0));
-                            row.push(reference.map_or(f64::NAN, |r| r.1));
-                            tr.rows.push(row);
-                        } else {
-                            s.trace_truncated = true;
-                        }
+                        let row = Row {
+                            head: [t, x, y[p], torque],
+                            flux: if fused { &s.flux_start } else { &y[..p] },
+                            current: &s.current,
+                            applied: &s.applied,
+                            current_ref: &s.current_ref,
+                            tq,
+                            reference,
+                        };
+                        push_row(tr, &mut s.trace_truncated, row);
                     }
                 }
                 st.prev = Some(Prev { h, x, cu: cu_now, mech: mech_now, torque, speed: y[p], in_stats });

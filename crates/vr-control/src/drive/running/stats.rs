@@ -107,6 +107,24 @@ impl Stats {
     }
 }
 
+impl Stats {
+    /// A step's peaks: the largest current over the run; the torque's range, its distance from the
+    /// band `(lo, hi)` of the last commands, the largest current and voltage in the window.
+    #[inline(always)]
+    pub(super) fn peaks(&mut self, torque: f64, imax: f64, vmax: f64, in_stats: bool, band: (f64, f64)) {
+        self.ipk_all = self.ipk_all.max(imax);
+        if in_stats {
+            self.tmin = self.tmin.min(torque);
+            self.tmax = self.tmax.max(torque);
+            let dev = torque - torque.clamp(band.0, band.1);
+            self.dev_min = self.dev_min.min(dev);
+            self.dev_max = self.dev_max.max(dev);
+            self.ipk = self.ipk.max(imax);
+            self.vpk = self.vpk.max(vmax);
+        }
+    }
+}
+
 impl RunState {
     pub(super) fn summary<M: MagneticModel>(&self, d: &Drive<M>) -> SimSummary {
         let (s, p) = (self, self.p);
