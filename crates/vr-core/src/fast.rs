@@ -333,6 +333,136 @@ impl Kernel for ConstantSpeedRk4 {
         self.advance(end, h);
         torque
     }
+
+    /// [`Kernel::substep`] for three phases (`N = 3`, the common case) with the phases, the
+    /// reluctances and the iron polynomial's form fixed before the loop: the same arithmetic in the
+    /// same order, so the same result to the bit; other phase counts take [`Kernel::substep`].
+    #[inline(always)]
+    fn substep_fixed<const N: usize, A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64; N],
+        apply: A,
+        h: f64,
+        current: &mut [f64; N],
+        applied: &mut [f64; N],
+    ) -> f64 {
+        if N != 3 {
+            return self.substep(flux, apply, h, current, applied);
+        }
+        let end = self.prepare(h, N);
+        let (rn, dn, rm, re) = (arr(&self.r_now), arr(&self.dr_now), arr(&self.r_mid), arr(&self.r_end));
+        let (r, f) = (self.resistance_ohm, *flux);
+        let torque = match self.iron.odd {
+            Some(c) => fused(|p| odd_value(c, p), r, h, &f, &rn, &dn, &rm, &re, apply, flux, current, applied),
+            None => fused(|p| self.iron.general(p), r, h, &f, &rn, &dn, &rm, &re, apply, flux, current, applied),
+        };
+        self.advance(end, h);
+        torque
+    }
+
+    /// [`Kernel::previous_midpoint`] for `N` phases, the iron polynomial's form fixed before the loop.
+    #[inline(always)]
+    fn previous_midpoint_fixed<const N: usize>(&self, flux: &[f64; N], current: &mut [f64; N]) -> Option<f64> {
+        if !self.prev_valid {
+            return None;
+        }
+        let (rm, dm) = (arr(&self.r_mid_prev), arr(&self.dr_mid_prev));
+        Some(match self.iron.odd {
+            Some(c) => currents_with(|p| odd_value(c, p), &rm, &dm, flux, current),
+            None => currents_with(|p| self.iron.general(p), &rm, &dm, flux, current),
+        })
+    }
+}
+
+/// The first `N` values of `v`.
+#[inline(always)]
+fn arr<const N: usize>(v: &[f64]) -> [f64; N] {
+    let mut a = [0.0; N];
+    a.copy_from_slice(&v[..N]);
+    a
+}
+
+/// Currents (11a) into `current` and the torque (11b) of `N` phases at fluxes `flux`, with the
+/// iron polynomial `iron` and the reluctances `rr`, `dR/dx` `dr`, phase by phase in order.
+#[inline(always)]
+fn currents_with<const N: usize, F: Fn(f64) -> f64>(
+    iron: F,
+    rr: &[f64; N],
+    dr: &[f64; N],
+    flux: &[f64; N],
+    current: &mut [f64; N],
+) -> f64 {
+    let mut torque = 0.0;
+    for j in 0..N {
+        let phi = flux[j];
+        current[j] = iron(phi) + rr[j] * phi;
+        torque -= 0.5 * dr[j] * phi * phi;
+    }
+    torque
+}
+
+/// The fused substep of `N` phases from fluxes `f` (the result into `flux`): the currents and torque
+/// at the start (`R`, `dR/dx` there `rn`, `dn`), the inverter, and the RK4 stages with `R` at the
+/// midpoint `rm` and at the end `re`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn fused<const N: usize, F: Fn(f64) -> f64, A: Fn(usize, f64) -> f64>(
+    iron: F,
+    r: f64,
+    h: f64,
+    f: &[f64; N],
+    rn: &[f64; N],
+    dn: &[f64; N],
+    rm: &[f64; N],
+    re: &[f64; N],
+    apply: A,
+    flux: &mut [f64; N],
+    current: &mut [f64; N],
+    applied: &mut [f64; N],
+) -> f64 {
+    let torque = currents_with(&iron, rn, dn, f, current);
+    for j in 0..N {
+        applied[j] = apply(j, current[j]);
+    }
+    *flux = rk4_lanes(&iron, r, h, f, applied, current, rm, re);
+    torque
+}
+
+/// RK4 of `L` phases side by side from fluxes `f`, voltages `v` and present currents `i`, with `R`
+/// at the midpoint `rm` and at the end `re`: the new fluxes.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn rk4_lanes<const L: usize, F: Fn(f64) -> f64>(
+    iron: F,
+    r: f64,
+    h: f64,
+    f: &[f64; L],
+    v: &[f64; L],
+    i: &[f64; L],
+    rm: &[f64; L],
+    re: &[f64; L],
+) -> [f64; L] {
+    // One stage: the flux slopes `v - r i(Phi)` at `Phi = f + dt k` with the reluctances `rr`.
+    let stage = |k: &[f64; L], dt: f64, rr: &[f64; L]| {
+        let mut out = [0.0; L];
+        for j in 0..L {
+            let p = f[j] + dt * k[j];
+            out[j] = v[j] - r * (iron(p) + rr[j] * p);
+        }
+        out
+    };
+    let mut k1 = [0.0; L];
+    for j in 0..L {
+        k1[j] = v[j] - r * i[j];
+    }
+    let k2 = stage(&k1, 0.5 * h, rm);
+    let k3 = stage(&k2, 0.5 * h, rm);
+    let k4 = stage(&k3, h, re);
+    let mut out = [0.0; L];
+    for j in 0..L {
+        out[j] = f[j] + h / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
+    }
+    out
 }
 
 /// `(sin θ, cos θ)` of a step's rotation: below 1/8 (a segment's rotation, whose length changes
@@ -367,10 +497,15 @@ impl Iron {
     /// (depth four instead of eight), signed as `phi`.
     #[inline(always)]
     fn value(&self, phi: f64) -> f64 {
-        if let Some([f1, f3, f5]) = self.odd {
-            let y = phi * phi;
-            return phi * (f1 + y * (f3 + y * f5));
+        match self.odd {
+            Some(c) => odd_value(c, phi),
+            None => self.general(phi),
         }
+    }
+
+    /// `F(phi)` by Estrin's scheme in `|phi|` (any `F`).
+    #[inline(always)]
+    fn general(&self, phi: f64) -> f64 {
         let c = &self.c;
         let a = phi.abs();
         let a2 = a * a;
@@ -382,6 +517,13 @@ impl Iron {
         let p = (q0 + q1 * a2) + (q2 + q3 * a2) * a4;
         (p * a).copysign(phi)
     }
+}
+
+/// An odd `F(phi) = F_1 phi + F_3 phi³ + F_5 phi⁵` (`c = [F_1, F_3, F_5]`) by Horner in `phi²`.
+#[inline(always)]
+fn odd_value([f1, f3, f5]: [f64; 3], phi: f64) -> f64 {
+    let y = phi * phi;
+    phi * (f1 + y * (f3 + y * f5))
 }
 
 /// What one chunk of phases needs for a step.
@@ -410,40 +552,19 @@ impl Lanes<'_> {
         }
     }
 
-    /// One RK4 stage: the flux slopes `v - r i(Phi)` at `Phi = f + dt k` with the reluctances `rr`.
-    #[inline(always)]
-    fn stage<const L: usize>(&self, f: &[f64; L], v: &[f64; L], k: &[f64; L], dt: f64, rr: &[f64; L]) -> [f64; L] {
-        let mut out = [0.0; L];
-        for j in 0..L {
-            let p = f[j] + dt * k[j];
-            out[j] = v[j] - self.r * (self.iron.value(p) + rr[j] * p);
-        }
-        out
-    }
-
     /// RK4 of phases `base..base + L` from fluxes `f`, voltages `v` and present currents `i`: the new
     /// fluxes (lanes past the phase count are ignored by the caller).
     #[inline(always)]
     fn stages<const L: usize>(&self, base: usize, f: &[f64; L], v: &[f64; L], i: &[f64; L]) -> [f64; L] {
-        let (r, h) = (self.r, self.h);
         let mut rm = [0.0; L];
         let mut re = [0.0; L];
-        let mut k1 = [0.0; L];
         for j in 0..L {
             if base + j < self.r_mid.len() {
                 rm[j] = self.r_mid[base + j];
                 re[j] = self.r_end[base + j];
             }
-            k1[j] = v[j] - r * i[j];
         }
-        let k2 = self.stage(f, v, &k1, 0.5 * h, &rm);
-        let k3 = self.stage(f, v, &k2, 0.5 * h, &rm);
-        let k4 = self.stage(f, v, &k3, h, &re);
-        let mut out = [0.0; L];
-        for j in 0..L {
-            out[j] = f[j] + h / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
-        }
-        out
+        rk4_lanes(|p| self.iron.value(p), self.r, self.h, f, v, i, &rm, &re)
     }
 }
 
