@@ -12,7 +12,7 @@
 use alloc::vec::Vec;
 
 use crate::magnetics::PhaseLayout;
-use crate::separable::{fast_sin_cos, rotated_lanes, SeparableModel};
+use crate::separable::{fast_sin_cos, rotated_lanes, FourierReluctance, SeparableModel};
 
 /// Steps between re-seeding the rotated `cos(kx)`, `sin(kx)` from the position.
 pub const RESEED_STEPS: usize = 1024;
@@ -579,8 +579,33 @@ fn fill_mid_end_3(
 ) -> ([f64; 3], [f64; 3], [f64; 3], [f64; 3]) {
     let (cm, sm, _) = rotated_lanes::<3>(mid, phase, 3);
     let (ce, se, _) = rotated_lanes::<3>(end, phase, 3);
-    let (vm, dm) = model.airgap().value_and_slope_lanes(&cm, &sm);
-    let (ve, de) = model.airgap().value_and_slope_lanes(&ce, &se);
+    let g = model.airgap();
+    // The harmonic counts of the identified models (the RS-1410's is 3) with their loop unrolled.
+    match g.cos().len() {
+        1 => mid_end::<1>(g, (&cm, &sm), (&ce, &se)),
+        2 => mid_end::<2>(g, (&cm, &sm), (&ce, &se)),
+        3 => mid_end::<3>(g, (&cm, &sm), (&ce, &se)),
+        4 => mid_end::<4>(g, (&cm, &sm), (&ce, &se)),
+        _ => {
+            let (vm, dm) = g.value_and_slope_lanes(&cm, &sm);
+            let (ve, de) = g.value_and_slope_lanes(&ce, &se);
+            (vm, dm, ve, de)
+        }
+    }
+}
+
+type Lanes3<'a> = (&'a [f64; 3], &'a [f64; 3]);
+
+/// `R`, `dR/dx` of the midpoint's and the end's three lanes (`(cos, sin)(k x)` each), for `H`
+/// harmonics.
+#[inline(always)]
+fn mid_end<const H: usize>(
+    g: &FourierReluctance,
+    (cm, sm): Lanes3<'_>,
+    (ce, se): Lanes3<'_>,
+) -> ([f64; 3], [f64; 3], [f64; 3], [f64; 3]) {
+    let (vm, dm) = g.value_and_slope_lanes_fixed::<3, H>(cm, sm);
+    let (ve, de) = g.value_and_slope_lanes_fixed::<3, H>(ce, se);
     (vm, dm, ve, de)
 }
 
