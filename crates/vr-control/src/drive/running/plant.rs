@@ -273,24 +273,25 @@ fn push_row(tr: &mut Trace, truncated: &mut bool, row: Row<'_>) {
 }
 
 /// The per-phase state of the segment steps for `N` phases (3 or 4), in arrays held through a
-/// period (in registers, where they fit): loaded from [`RunState`]'s buffers at the period's start
-/// and stored back at its end.
+/// period (in registers, where they fit). What carries from one step to the next (the fluxes, the
+/// last step's start, the averages, switchings and sums) is loaded from [`RunState`]'s buffers at
+/// the period's start and stored back at its end; the rest is each step's scratch.
 #[derive(Clone, Copy)]
 struct Phases<const N: usize> {
     flux: [f64; N],
-    current: [f64; N],
-    applied: [f64; N],
-    flux_start: [f64; N],
     prev_flux: [f64; N],
     prev_current: [f64; N],
     prev_voltage: [f64; N],
-    mid_flux: [f64; N],
-    mid_current: [f64; N],
     avg: [f64; N],
     last: [f64; N],
     isq: [f64; N],
-    cmd: [f64; N],
     changes: [usize; N],
+    current: [f64; N],
+    applied: [f64; N],
+    flux_start: [f64; N],
+    mid_flux: [f64; N],
+    mid_current: [f64; N],
+    cmd: [f64; N],
 }
 
 #[inline(always)]
@@ -304,35 +305,29 @@ impl<const N: usize> Phases<N> {
     fn load(s: &RunState) -> Self {
         Phases {
             flux: arr(&s.y),
-            current: arr(&s.current),
-            applied: arr(&s.applied),
-            flux_start: arr(&s.flux_start),
             prev_flux: arr(&s.prev_flux),
             prev_current: arr(&s.prev_current),
             prev_voltage: arr(&s.prev_voltage),
-            mid_flux: arr(&s.mid_flux),
-            mid_current: arr(&s.mid_current),
             avg: arr(&s.avg_applied),
             last: arr(&s.last_level),
             isq: arr(&s.isq),
-            cmd: arr(&s.seg_cmd),
             changes: arr(&s.changes),
+            current: [0.0; N],
+            applied: [0.0; N],
+            flux_start: [0.0; N],
+            mid_flux: [0.0; N],
+            mid_current: [0.0; N],
+            cmd: [0.0; N],
         }
     }
     fn store(&self, s: &mut RunState) {
         s.y[..N].copy_from_slice(&self.flux);
-        s.current[..N].copy_from_slice(&self.current);
-        s.applied[..N].copy_from_slice(&self.applied);
-        s.flux_start[..N].copy_from_slice(&self.flux_start);
         s.prev_flux[..N].copy_from_slice(&self.prev_flux);
         s.prev_current[..N].copy_from_slice(&self.prev_current);
         s.prev_voltage[..N].copy_from_slice(&self.prev_voltage);
-        s.mid_flux[..N].copy_from_slice(&self.mid_flux);
-        s.mid_current[..N].copy_from_slice(&self.mid_current);
         s.avg_applied[..N].copy_from_slice(&self.avg);
         s.last_level[..N].copy_from_slice(&self.last);
         s.isq[..N].copy_from_slice(&self.isq);
-        s.seg_cmd[..N].copy_from_slice(&self.cmd);
         s.changes[..N].copy_from_slice(&self.changes);
     }
 }
@@ -377,7 +372,7 @@ impl RunState {
         let speed = s.y[N];
         let h_most = if speed != 0.0 { s.h_flux.min(s.tooth_period / (256.0 * speed.abs())) } else { s.h_flux };
         let (simpson, half_bridge, inv) = (s.simpson, s.half_bridge, &d.inverter);
-        let mut st = s.stats;
+        let st = &mut s.stats;
         let mut result = Ok(());
         'segments: for e in 0..s.edges.len() - 1 {
             let (sa, sb) = (s.edges[e], s.edges[e + 1]);
@@ -476,7 +471,6 @@ impl RunState {
                 st.e_cu -= cu_over;
             }
         }
-        s.stats = st;
         result
     }
 
