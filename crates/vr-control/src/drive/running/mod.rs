@@ -105,7 +105,8 @@ pub(in crate::drive) struct RunState {
     pub(in crate::drive) ode_v: Vec<f64>,
     pub(in crate::drive) rk: Rk4,
     pub(in crate::drive) dp: Option<DormandPrince>,
-    pub(in crate::drive) fast: Option<Fast>,
+    /// Boxed: the period takes it out of the state and puts it back, a pointer's move.
+    pub(in crate::drive) fast: Option<Box<Fast>>,
     pub(in crate::drive) noise: GaussianNoise,
     pub(in crate::drive) record: Option<RunningRecord>,
     pub(in crate::drive) adapt_samples: usize,
@@ -219,7 +220,7 @@ impl RunState {
         let first = d.outer.torque(0.0, y[p + 1], y[p], 0.0);
         d.feedforward.flux_set_points(first, y[p + 1], y[p], &mut flux_ref);
         y[..p].copy_from_slice(&flux_ref);
-        let fast = Fast::new(d, mode, y[p + 1], y[p]);
+        let fast = Fast::new(d, mode, y[p + 1], y[p]).map(Box::new);
         let dp = match d.integration {
             Integration::Rk4 | Integration::Segments => None,
             Integration::Adaptive { rtol, atol } => {
@@ -396,7 +397,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         s.mode = mode;
         s.inertia_scale = scale;
         let p = s.p;
-        s.fast = Fast::new(d, mode, s.y[p + 1], s.y[p]);
+        s.fast = Fast::new(d, mode, s.y[p + 1], s.y[p]).map(Box::new);
         Ok(())
     }
 
