@@ -162,7 +162,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         // The segment steps specialised to the constant-speed kernel, if there is one.
         let mut fast = s.fast.take();
         // Three and four phases (the RS-1410, the 8/6) with their phases in fixed-length arrays.
-        let result = match (fast.as_deref_mut(), p) {
+        let result = match (fast.as_deref_mut(), if s.fixed_phases { p } else { 0 }) {
             (Some(Fast::Separable(k)), 3) => s.substeps_fixed::<M, _, 3>(d, k, t0, tq, reference),
             (Some(Fast::Separable(k)), 4) => s.substeps_fixed::<M, _, 4>(d, k, t0, tq, reference),
             (Some(Fast::Tabulated(k)), 3) => s.substeps_fixed::<M, _, 3>(d, k, t0, tq, reference),

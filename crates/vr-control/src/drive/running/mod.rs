@@ -107,6 +107,9 @@ pub(in crate::drive) struct RunState {
     pub(in crate::drive) dp: Option<DormandPrince>,
     /// Boxed: the period takes it out of the state and puts it back, a pointer's move.
     pub(in crate::drive) fast: Option<Box<Fast>>,
+    /// Three and four phases take the segment steps specialised to their count
+    /// ([`RunState::substeps_fixed`]); off, the general ones (a test compares the two).
+    pub(in crate::drive) fixed_phases: bool,
     pub(in crate::drive) noise: GaussianNoise,
     pub(in crate::drive) record: Option<RunningRecord>,
     pub(in crate::drive) adapt_samples: usize,
@@ -250,6 +253,7 @@ impl RunState {
             rk: Rk4::new(p + 2),
             dp,
             fast,
+            fixed_phases: true,
             noise: GaussianNoise::new(d.measurement.seed),
             record,
             adapt_samples,

@@ -626,3 +626,75 @@ impl RunState {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use alloc::boxed::Box;
+
+    use crate::design::{design, ClassicShape, DesignPoint, Strategy};
+    use crate::drive::{DeadbeatFlux, Drive, DriveBuilder, FluxObserver, Load, SlidingModeCurrent, TorqueCommand};
+    use crate::{ProfileTable, TableFeedforward};
+    use vr_core::{Geometry, Motor, MotorParams, SeparableModel};
+
+    /// The RS-1410's model on `phases` phases.
+    fn motor(phases: u32) -> Motor<SeparableModel> {
+        let m = vr_rs1410::rs1410();
+        Motor::new(MotorParams {
+            name: "rs".into(),
+            geometry: Geometry::rotating(150, phases).unwrap(),
+            magnetics: m.magnetics().clone(),
+            resistance_ohm: m.resistance_ohm(),
+            flux_limit_wb: m.flux_limit_wb(),
+            mechanics: m.mechanics(),
+        })
+        .unwrap()
+    }
+
+    fn drive(phases: u32, deadbeat: bool) -> Drive<SeparableModel> {
+        let motor = motor(phases);
+        let point = DesignPoint { torque: 120.0, speed: 3.0, samples: 360, bus_voltage_v: None };
+        let table = ProfileTable::new(design(&motor, Strategy::Classic(ClassicShape::Cubic), &point).unwrap()).unwrap();
+        let b = DriveBuilder::new(motor).feedforward(Box::new(TableFeedforward::new("cubic", table)));
+        let b = if deadbeat {
+            b.inner_loop(Box::new(DeadbeatFlux::new(25_000.0, FluxObserver::Model)))
+        } else {
+            b.inner_loop(Box::new(SlidingModeCurrent::new(50_000.0)))
+        };
+        b.load(Load::ConstantSpeed { speed: 3.0 })
+            .torque_command(TorqueCommand::Constant(100.0))
+            .duration_s(0.01)
+            .build()
+            .unwrap()
+    }
+
+    /// The segment steps specialised to three and four phases are the general ones, to the bit:
+    /// every figure, the state after each period and every row of the trace, on PWM segments
+    /// (deadbeat at 25 kHz) and on held levels (sliding mode).
+    #[test]
+    fn the_fixed_phase_steps_are_the_general_ones_to_the_bit() {
+        for (phases, deadbeat) in [(3, true), (4, true), (3, false), (4, false)] {
+            let (mut a, mut b) = (drive(phases, deadbeat), drive(phases, deadbeat));
+            let (mut ra, mut rb) = (a.start(Some(3)).unwrap(), b.start(Some(3)).unwrap());
+            rb.s.fixed_phases = false;
+            let periods = ra.planned_periods();
+            for _ in 0..periods {
+                ra.step_period().unwrap();
+                rb.step_period().unwrap();
+                assert_eq!(ra.state(), rb.state(), "{phases} phases");
+            }
+            let ((mut sa, ta), (mut sb, tb)) = (ra.finish(), rb.finish());
+            (sa.seconds, sb.seconds) = (0.0, 0.0);
+            // PWM: two edges a phase in most periods, a step a segment at least.
+            assert!(sa.steps >= if deadbeat { 2 * periods } else { periods }, "{sa:?}");
+            assert_eq!(sa, sb, "{phases} phases, deadbeat {deadbeat}");
+            let (ta, tb) = (ta.unwrap(), tb.unwrap());
+            assert!(ta.rows.len() > 10);
+            // Bit for bit (the trace's reference columns are NaN without a position loop).
+            assert_eq!(ta.rows.len(), tb.rows.len());
+            for (k, (a, b)) in ta.rows.iter().zip(&tb.rows).enumerate() {
+                let bits = |r: &[f64]| r.iter().map(|v| v.to_bits()).collect::<alloc::vec::Vec<_>>();
+                assert_eq!(bits(a), bits(b), "row {k}: {a:?} vs {b:?}");
+            }
+        }
+    }
+}
