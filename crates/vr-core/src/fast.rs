@@ -50,6 +50,58 @@ pub struct ConstantSpeedRk4 {
     keep_midpoints: bool,
     r_end: Vec<f64>,
     dr_end: Vec<f64>,
+    /// `R` and `dR/dx` as polynomials in `cos(k x)` (up to four harmonics).
+    cheb: Option<Cheb>,
+}
+
+/// `R(x) = R0 + Σ R_m cos(m k x)` as `P(c)` and `dR/dx = -k sin(k x) Q(c)`, polynomials in
+/// `c = cos(k x)` (Chebyshev's `cos(mθ) = T_m(cos θ)`, `sin(mθ) = sin θ U_{m-1}(cos θ)`), for up
+/// to four harmonics: fewer operations a lane than the harmonics' rotation, the same values to
+/// rounding (the coefficients stay of the size of the `R_m` times at most 32).
+#[derive(Debug, Clone)]
+struct Cheb {
+    /// The harmonic count `H` (1 to 4).
+    h: usize,
+    /// `P`'s coefficients by rising power (degree `H`).
+    p: [f64; 5],
+    /// `Q`'s coefficients by rising power (degree `H - 1`).
+    q: [f64; 4],
+    k: f64,
+}
+
+impl Cheb {
+    fn new(g: &FourierReluctance) -> Option<Cheb> {
+        let h = g.cos().len();
+        if !(1..=4).contains(&h) {
+            return None;
+        }
+        let mut r = [0.0; 4];
+        r[..h].copy_from_slice(g.cos());
+        let [r1, r2, r3, r4] = r;
+        // T_2 = 2c² - 1, T_3 = 4c³ - 3c, T_4 = 8c⁴ - 8c² + 1; U_1 = 2c, U_2 = 4c² - 1, U_3 = 8c³ - 4c.
+        let p = [g.r0() - r2 + r4, r1 - 3.0 * r3, 2.0 * r2 - 8.0 * r4, 4.0 * r3, 8.0 * r4];
+        let q = [r1 - 3.0 * r3, 4.0 * r2 - 16.0 * r4, 12.0 * r3, 32.0 * r4];
+        Some(Cheb { h, p, q, k: g.k() })
+    }
+
+    /// `(R, dR/dx)` of `L` lanes at `(cos, sin)(k x) = (c, s)`, for `H` harmonics (`H = self.h`).
+    #[inline(always)]
+    fn lanes<const L: usize, const H: usize>(&self, c: &[f64; L], s: &[f64; L]) -> ([f64; L], [f64; L]) {
+        let (mut r, mut dr) = ([0.0; L], [0.0; L]);
+        for j in 0..L {
+            let mut v = self.p[H];
+            for m in (0..H).rev() {
+                v = v * c[j] + self.p[m];
+            }
+            let mut q = self.q[H - 1];
+            for m in (0..H - 1).rev() {
+                q = q * c[j] + self.q[m];
+            }
+            r[j] = v;
+            dr[j] = -self.k * s[j] * q;
+        }
+        (r, dr)
+    }
 }
 
 /// The most iron coefficients `F_1..F_H` the stepper takes.
@@ -151,6 +203,7 @@ impl ConstantSpeedRk4 {
             keep_midpoints: false,
             r_end: alloc::vec![0.0; n],
             dr_end: alloc::vec![0.0; n],
+            cheb: Cheb::new(model.airgap()),
         };
         me.seed();
         Some(me)
@@ -192,7 +245,7 @@ impl ConstantSpeedRk4 {
         }
         if n == 3 {
             // Three phases (the common case): midpoint and end, six lanes in one pass.
-            let (rm, drm, re, dre) = fill_mid_end_3(&self.model, mid, end, phase);
+            let (rm, drm, re, dre) = fill_mid_end_3(&self.model, self.cheb.as_ref(), mid, end, phase);
             for j in 0..3 {
                 (self.r_mid[j], self.r_end[j], self.dr_end[j]) = (rm[j], re[j], dre[j]);
             }
@@ -569,24 +622,26 @@ impl Lanes<'_> {
 }
 
 /// `R`, `dR/dx` of three phases at the midpoint `mid` and at the end `end` (phase 0's
-/// `(cos, sin)(k x)`, the others rotated by `phase`): six lanes through one harmonic recurrence.
+/// `(cos, sin)(k x)`, the others rotated by `phase`): six lanes, by the polynomials in `cos(k x)`
+/// for up to four harmonics, otherwise through the harmonic recurrence.
 #[inline(always)]
 fn fill_mid_end_3(
     model: &SeparableModel,
+    cheb: Option<&Cheb>,
     mid: (f64, f64),
     end: (f64, f64),
     phase: (f64, f64),
 ) -> ([f64; 3], [f64; 3], [f64; 3], [f64; 3]) {
     let (cm, sm, _) = rotated_lanes::<3>(mid, phase, 3);
     let (ce, se, _) = rotated_lanes::<3>(end, phase, 3);
-    let g = model.airgap();
-    // The harmonic counts of the identified models (the RS-1410's is 3) with their loop unrolled.
-    match g.cos().len() {
-        1 => mid_end::<1>(g, (&cm, &sm), (&ce, &se)),
-        2 => mid_end::<2>(g, (&cm, &sm), (&ce, &se)),
-        3 => mid_end::<3>(g, (&cm, &sm), (&ce, &se)),
-        4 => mid_end::<4>(g, (&cm, &sm), (&ce, &se)),
+    // The harmonic counts of the identified models (the RS-1410's is 3) with their loops unrolled.
+    match cheb {
+        Some(ch) if ch.h == 1 => mid_end::<1>(ch, (&cm, &sm), (&ce, &se)),
+        Some(ch) if ch.h == 2 => mid_end::<2>(ch, (&cm, &sm), (&ce, &se)),
+        Some(ch) if ch.h == 3 => mid_end::<3>(ch, (&cm, &sm), (&ce, &se)),
+        Some(ch) if ch.h == 4 => mid_end::<4>(ch, (&cm, &sm), (&ce, &se)),
         _ => {
+            let g = model.airgap();
             let (vm, dm) = g.value_and_slope_lanes(&cm, &sm);
             let (ve, de) = g.value_and_slope_lanes(&ce, &se);
             (vm, dm, ve, de)
@@ -600,12 +655,12 @@ type Lanes3<'a> = (&'a [f64; 3], &'a [f64; 3]);
 /// harmonics.
 #[inline(always)]
 fn mid_end<const H: usize>(
-    g: &FourierReluctance,
+    ch: &Cheb,
     (cm, sm): Lanes3<'_>,
     (ce, se): Lanes3<'_>,
 ) -> ([f64; 3], [f64; 3], [f64; 3], [f64; 3]) {
-    let (vm, dm) = g.value_and_slope_lanes_fixed::<3, H>(cm, sm);
-    let (ve, de) = g.value_and_slope_lanes_fixed::<3, H>(ce, se);
+    let (vm, dm) = ch.lanes::<3, H>(cm, sm);
+    let (ve, de) = ch.lanes::<3, H>(ce, se);
     (vm, dm, ve, de)
 }
 
@@ -658,6 +713,34 @@ mod tests {
                 if th.abs() < 0.125 { (2.0 * f64::EPSILON * s0.abs(), 2.0 * f64::EPSILON) } else { (1e-15, 1e-15) };
             assert!((s - s0).abs() <= ts && (c - c0).abs() <= tc, "{th}: {s} {c} vs {s0} {c0}");
         }
+    }
+
+    #[test]
+    fn the_polynomials_in_cos_are_the_fourier_series() {
+        // R and dR/dx against the series summed term by term with libm's cosines and sines, for one
+        // to four harmonics, over two periods of the teeth.
+        let all = [-6.0, 0.9, -0.2, 0.05];
+        for h in 1..=4 {
+            let g = FourierReluctance::new(0.7, all[..h].to_vec(), 150.0).unwrap();
+            let ch = Cheb::new(&g).unwrap();
+            for k in 0..2000 {
+                let x = 4.0 * core::f64::consts::PI / 150.0 * k as f64 / 2000.0;
+                let th = 150.0 * x;
+                let (c, s) = ([th.cos(); 1], [th.sin(); 1]);
+                let (r, dr) = match h {
+                    1 => ch.lanes::<1, 1>(&c, &s),
+                    2 => ch.lanes::<1, 2>(&c, &s),
+                    3 => ch.lanes::<1, 3>(&c, &s),
+                    _ => ch.lanes::<1, 4>(&c, &s),
+                };
+                let r_ref = 0.7 + (1..=h).map(|m| all[m - 1] * (m as f64 * th).cos()).sum::<f64>();
+                let dr_ref = -150.0 * (1..=h).map(|m| m as f64 * all[m - 1] * (m as f64 * th).sin()).sum::<f64>();
+                assert!((r[0] - r_ref).abs() < 1e-13, "{h} harmonics at {x}: R {} vs {r_ref}", r[0]);
+                assert!((dr[0] - dr_ref).abs() < 1e-10, "{h} harmonics at {x}: dR/dx {} vs {dr_ref}", dr[0]);
+            }
+        }
+        // Five harmonics take the recurrence.
+        assert!(Cheb::new(&FourierReluctance::new(0.0, vec![1.0; 5], 150.0).unwrap()).is_none());
     }
 
     #[test]

@@ -193,29 +193,13 @@ impl FourierReluctance {
     /// recurrence of [`Self::value_and_slope_cs`], so that the lanes' chains run in parallel.
     #[inline(always)]
     pub fn value_and_slope_lanes<const L: usize>(&self, c1: &[f64; L], s1: &[f64; L]) -> ([f64; L], [f64; L]) {
-        self.lanes_of(&self.cos, c1, s1)
-    }
-    /// [`Self::value_and_slope_lanes`] with the harmonic count `H` fixed at compile time (the
-    /// harmonics' loop unrolled); the same arithmetic, so the same values. `H` must be the count.
-    #[inline(always)]
-    pub fn value_and_slope_lanes_fixed<const L: usize, const H: usize>(
-        &self,
-        c1: &[f64; L],
-        s1: &[f64; L],
-    ) -> ([f64; L], [f64; L]) {
-        let mut cos = [0.0; H];
-        cos.copy_from_slice(&self.cos[..H]);
-        self.lanes_of(&cos, c1, s1)
-    }
-    #[inline(always)]
-    fn lanes_of<const L: usize>(&self, cos: &[f64], c1: &[f64; L], s1: &[f64; L]) -> ([f64; L], [f64; L]) {
         let mut r = [self.r0; L];
         let mut dr = [0.0; L];
         let (mut ch, mut sh) = (*c1, *s1);
         // The next harmonic by rotation through the first, `e^{i(m+1)θ} = e^{imθ} e^{iθ}`: no
         // carried previous harmonic (two lanes' arrays fewer than the Chebyshev recurrence, which
         // matters when the lanes outnumber the registers).
-        for (m, rm) in cos.iter().enumerate() {
+        for (m, rm) in self.cos.iter().enumerate() {
             let mf = (m + 1) as f64 * rm;
             for j in 0..L {
                 r[j] += rm * ch[j];
