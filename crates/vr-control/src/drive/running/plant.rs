@@ -12,6 +12,8 @@ use crate::drive::sim::{Integration, Load, Trace, MAX_TRACE_ROWS};
 use crate::{ControlError, Result};
 
 /// The constant-speed fast paths: the same RK4 as the generic one, specialized to the model.
+// Kept boxed (`RunState::fast`): the variants' sizes do not matter where it is moved.
+#[allow(clippy::large_enum_variant)]
 pub(in crate::drive) enum Fast {
     Separable(ConstantSpeedRk4),
     Tabulated(ConstantSpeedTabulated),
@@ -193,7 +195,14 @@ struct Ends<'a> {
 /// for steps of at most `h_most` (segments). A speed so high that the rotor's steps exceed the run's
 /// whole budget (or not a number) is an error, never a loop without end.
 #[inline(always)]
-fn segment_steps<M: MagneticModel>(d: &Drive<M>, steps: usize, sa: f64, sb: f64, h_most: f64, speed: f64) -> Result<usize> {
+fn segment_steps<M: MagneticModel>(
+    d: &Drive<M>,
+    steps: usize,
+    sa: f64,
+    sb: f64,
+    h_most: f64,
+    speed: f64,
+) -> Result<usize> {
     let n = match d.integration {
         Integration::Adaptive { .. } => 1.0,
         Integration::Rk4 => (-math::floor_fast(-((sb - sa) / d.step_s - 1e-9))).max(1.0),
@@ -393,8 +402,13 @@ impl RunState {
             for sub in 0..n {
                 let x = fast.position();
                 ph.flux_start = ph.flux;
-                let torque =
-                    fast.substep_fixed(&mut ph.flux, |j, i| inv.apply_held(cmd[j], i), h, &mut ph.current, &mut ph.applied);
+                let torque = fast.substep_fixed(
+                    &mut ph.flux,
+                    |j, i| inv.apply_held(cmd[j], i),
+                    h,
+                    &mut ph.current,
+                    &mut ph.applied,
+                );
                 // One pass over the phases: the averages and switchings, the peaks, and Simpson's
                 // midpoint flux of the substep this one closes.
                 let prev = st.prev;
