@@ -12,7 +12,7 @@
 use alloc::vec::Vec;
 
 use crate::magnetics::PhaseLayout;
-use crate::separable::{fast_sin_cos, rotated_lanes, SeparableModel};
+use crate::separable::{fast_sin_cos, rotated_lanes, FourierReluctance, SeparableModel};
 
 /// Steps between re-seeding the rotated `cos(kx)`, `sin(kx)` from the position.
 pub const RESEED_STEPS: usize = 1024;
@@ -50,10 +50,112 @@ pub struct ConstantSpeedRk4 {
     keep_midpoints: bool,
     r_end: Vec<f64>,
     dr_end: Vec<f64>,
+    /// `R` and `dR/dx` as polynomials in `cos(k x)` (up to four harmonics).
+    cheb: Option<Cheb>,
+}
+
+/// `R(x) = R0 + Σ R_m cos(m k x)` as `P(c)` and `dR/dx = -k sin(k x) Q(c)`, polynomials in
+/// `c = cos(k x)` (Chebyshev's `cos(mθ) = T_m(cos θ)`, `sin(mθ) = sin θ U_{m-1}(cos θ)`), for up
+/// to four harmonics: fewer operations a lane than the harmonics' rotation, the same values to
+/// rounding (the coefficients stay of the size of the `R_m` times at most 32).
+#[derive(Debug, Clone)]
+struct Cheb {
+    /// The harmonic count `H` (1 to 4).
+    h: usize,
+    /// `P`'s coefficients by rising power (degree `H`).
+    p: [f64; 5],
+    /// `Q`'s coefficients by rising power (degree `H - 1`).
+    q: [f64; 4],
+    k: f64,
+}
+
+impl Cheb {
+    fn new(g: &FourierReluctance) -> Option<Cheb> {
+        let h = g.cos().len();
+        if !(1..=4).contains(&h) {
+            return None;
+        }
+        let mut r = [0.0; 4];
+        r[..h].copy_from_slice(g.cos());
+        let [r1, r2, r3, r4] = r;
+        // T_2 = 2c² - 1, T_3 = 4c³ - 3c, T_4 = 8c⁴ - 8c² + 1; U_1 = 2c, U_2 = 4c² - 1, U_3 = 8c³ - 4c.
+        let p = [g.r0() - r2 + r4, r1 - 3.0 * r3, 2.0 * r2 - 8.0 * r4, 4.0 * r3, 8.0 * r4];
+        let q = [r1 - 3.0 * r3, 4.0 * r2 - 16.0 * r4, 12.0 * r3, 32.0 * r4];
+        Some(Cheb { h, p, q, k: g.k() })
+    }
+
+    /// `(R, dR/dx)` of `L` lanes at `(cos, sin)(k x) = (c, s)`, for `H` harmonics (`H = self.h`).
+    #[inline(always)]
+    fn lanes<const L: usize, const H: usize>(&self, c: &[f64; L], s: &[f64; L]) -> ([f64; L], [f64; L]) {
+        let (mut r, mut dr) = ([0.0; L], [0.0; L]);
+        for j in 0..L {
+            let mut v = self.p[H];
+            for m in (0..H).rev() {
+                v = v * c[j] + self.p[m];
+            }
+            let mut q = self.q[H - 1];
+            for m in (0..H - 1).rev() {
+                q = q * c[j] + self.q[m];
+            }
+            r[j] = v;
+            dr[j] = -self.k * s[j] * q;
+        }
+        (r, dr)
+    }
 }
 
 /// The most iron coefficients `F_1..F_H` the stepper takes.
 pub const MAX_IRON: usize = 8;
+
+/// A constant-speed stepper of the flux equations (8), specialised to one kind of model: what a
+/// drive's segment steps ask of it ([`ConstantSpeedRk4`] for the separable model (5),
+/// [`crate::tabulated::ConstantSpeedTabulated`] for a flux map). At constant speed the position is
+/// known in advance, so the kernel keeps it, and each substep is fused: the currents (11a) and
+/// torque (11b) at its start, the inverter's voltages, the RK4 step.
+///
+/// The `_fixed` methods take the phases as arrays of a phase count known at compile time (the
+/// drive dispatches 3 and 4 phases to them): the same arithmetic, in the same order, so the same
+/// results to the bit; a kernel may override them where the fixed count lets it keep its lanes in
+/// registers.
+pub trait Kernel {
+    /// The present position (rad or m).
+    fn position(&self) -> f64;
+    /// Phase currents (11a) into `current` and the total torque (11b) at the present position.
+    fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64;
+    /// Phase currents into `current` and the total torque at the midpoint of the step before the
+    /// last one (the step a drive closes when the last one has begun), at fluxes `flux`; `None`
+    /// before there were two steps, or when the kernel keeps no midpoint.
+    fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64>;
+    /// One whole substep of a drive, fused: the currents (11a) and torque (11b) at the present
+    /// position into `current` (the torque returned), the voltage each phase then sees,
+    /// `applied[j] = apply(j, current[j])` (the inverter), and the RK4 step of `h` under it, `flux`
+    /// updated in place.
+    fn substep<A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64],
+        apply: A,
+        h: f64,
+        current: &mut [f64],
+        applied: &mut [f64],
+    ) -> f64;
+    /// [`Kernel::substep`] for `N` phases.
+    #[inline(always)]
+    fn substep_fixed<const N: usize, A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64; N],
+        apply: A,
+        h: f64,
+        current: &mut [f64; N],
+        applied: &mut [f64; N],
+    ) -> f64 {
+        self.substep(flux, apply, h, current, applied)
+    }
+    /// [`Kernel::previous_midpoint`] for `N` phases.
+    #[inline(always)]
+    fn previous_midpoint_fixed<const N: usize>(&self, flux: &[f64; N], current: &mut [f64; N]) -> Option<f64> {
+        self.previous_midpoint(flux, current)
+    }
+}
 
 impl ConstantSpeedRk4 {
     /// A stepper for `layout`'s phases at `speed`, step `h` (s), from position `x0`; `None` when the
@@ -101,14 +203,10 @@ impl ConstantSpeedRk4 {
             keep_midpoints: false,
             r_end: alloc::vec![0.0; n],
             dr_end: alloc::vec![0.0; n],
+            cheb: Cheb::new(model.airgap()),
         };
         me.seed();
         Some(me)
-    }
-
-    /// The present position (rad or m).
-    pub fn position(&self) -> f64 {
-        self.x
     }
 
     /// `cos`, `sin` of `k x` from the position, and `R`, `dR/dx` there.
@@ -123,36 +221,6 @@ impl ConstantSpeedRk4 {
     /// Keep each step's midpoint from now on, for [`Self::previous_midpoint`].
     pub fn keep_midpoints(&mut self) {
         self.keep_midpoints = true;
-    }
-
-    /// Phase currents (11a) into `current` and the total torque (11b) at the midpoint of the step
-    /// before the last one (the step a drive closes when the last one has begun), at fluxes `flux`;
-    /// `None` before there were two steps, or without [`Self::keep_midpoints`]. The midpoint's `R` and `dR/dx` come from that step's own
-    /// RK4 stages, so this costs the iron polynomial alone.
-    #[inline]
-    pub fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
-        if !self.prev_valid {
-            return None;
-        }
-        let mut torque = 0.0;
-        for j in 0..flux.len() {
-            let phi = flux[j];
-            current[j] = self.iron.value(phi) + self.r_mid_prev[j] * phi;
-            torque -= 0.5 * self.dr_mid_prev[j] * phi * phi;
-        }
-        Some(torque)
-    }
-
-    /// Phase currents (11a) into `current` and the total torque (11b) at the present position.
-    #[inline]
-    pub fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64 {
-        let mut torque = 0.0;
-        for j in 0..flux.len() {
-            let phi = flux[j];
-            current[j] = self.iron.value(phi) + self.r_now[j] * phi;
-            torque -= 0.5 * self.dr_now[j] * phi * phi;
-        }
-        torque
     }
 
     /// For a step of `h`: the rotation by `k w h / 2` (recomputed when `h` changes), `R` at the
@@ -177,7 +245,7 @@ impl ConstantSpeedRk4 {
         }
         if n == 3 {
             // Three phases (the common case): midpoint and end, six lanes in one pass.
-            let (rm, drm, re, dre) = fill_mid_end_3(&self.model, mid, end, phase);
+            let (rm, drm, re, dre) = fill_mid_end_3(&self.model, self.cheb.as_ref(), mid, end, phase);
             for j in 0..3 {
                 (self.r_mid[j], self.r_end[j], self.dr_end[j]) = (rm[j], re[j], dre[j]);
             }
@@ -232,6 +300,44 @@ impl ConstantSpeedRk4 {
         }
         self.advance(end, h);
     }
+}
+
+impl Kernel for ConstantSpeedRk4 {
+    /// The present position (rad or m).
+    #[inline]
+    fn position(&self) -> f64 {
+        self.x
+    }
+
+    /// Phase currents (11a) into `current` and the total torque (11b) at the present position.
+    #[inline]
+    fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64 {
+        let mut torque = 0.0;
+        for j in 0..flux.len() {
+            let phi = flux[j];
+            current[j] = self.iron.value(phi) + self.r_now[j] * phi;
+            torque -= 0.5 * self.dr_now[j] * phi * phi;
+        }
+        torque
+    }
+
+    /// Phase currents (11a) into `current` and the total torque (11b) at the midpoint of the step
+    /// before the last one (the step a drive closes when the last one has begun), at fluxes `flux`;
+    /// `None` before there were two steps, or without [`Self::keep_midpoints`]. The midpoint's `R` and `dR/dx` come from that step's own
+    /// RK4 stages, so this costs the iron polynomial alone.
+    #[inline]
+    fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
+        if !self.prev_valid {
+            return None;
+        }
+        let mut torque = 0.0;
+        for j in 0..flux.len() {
+            let phi = flux[j];
+            current[j] = self.iron.value(phi) + self.r_mid_prev[j] * phi;
+            torque -= 0.5 * self.dr_mid_prev[j] * phi * phi;
+        }
+        Some(torque)
+    }
 
     /// One whole substep of a drive, fused: the currents (11a) and torque (11b) at the present
     /// position into `current` (returned: the torque), the voltage each phase then sees,
@@ -239,7 +345,7 @@ impl ConstantSpeedRk4 {
     /// as [`Self::currents_and_torque`], the inverter and [`Self::step_h`] in turn, with the currents
     /// and voltages kept in registers on the way from one to the next.
     #[inline]
-    pub fn substep<A: Fn(usize, f64) -> f64>(
+    fn substep<A: Fn(usize, f64) -> f64>(
         &mut self,
         flux: &mut [f64],
         apply: A,
@@ -280,6 +386,136 @@ impl ConstantSpeedRk4 {
         self.advance(end, h);
         torque
     }
+
+    /// [`Kernel::substep`] for three phases (`N = 3`, the common case) with the phases, the
+    /// reluctances and the iron polynomial's form fixed before the loop: the same arithmetic in the
+    /// same order, so the same result to the bit; other phase counts take [`Kernel::substep`].
+    #[inline(always)]
+    fn substep_fixed<const N: usize, A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64; N],
+        apply: A,
+        h: f64,
+        current: &mut [f64; N],
+        applied: &mut [f64; N],
+    ) -> f64 {
+        if N != 3 {
+            return self.substep(flux, apply, h, current, applied);
+        }
+        let end = self.prepare(h, N);
+        let (rn, dn, rm, re) = (arr(&self.r_now), arr(&self.dr_now), arr(&self.r_mid), arr(&self.r_end));
+        let (r, f) = (self.resistance_ohm, *flux);
+        let torque = match self.iron.odd {
+            Some(c) => fused(|p| odd_value(c, p), r, h, &f, &rn, &dn, &rm, &re, apply, flux, current, applied),
+            None => fused(|p| self.iron.general(p), r, h, &f, &rn, &dn, &rm, &re, apply, flux, current, applied),
+        };
+        self.advance(end, h);
+        torque
+    }
+
+    /// [`Kernel::previous_midpoint`] for `N` phases, the iron polynomial's form fixed before the loop.
+    #[inline(always)]
+    fn previous_midpoint_fixed<const N: usize>(&self, flux: &[f64; N], current: &mut [f64; N]) -> Option<f64> {
+        if !self.prev_valid {
+            return None;
+        }
+        let (rm, dm) = (arr(&self.r_mid_prev), arr(&self.dr_mid_prev));
+        Some(match self.iron.odd {
+            Some(c) => currents_with(|p| odd_value(c, p), &rm, &dm, flux, current),
+            None => currents_with(|p| self.iron.general(p), &rm, &dm, flux, current),
+        })
+    }
+}
+
+/// The first `N` values of `v`.
+#[inline(always)]
+fn arr<const N: usize>(v: &[f64]) -> [f64; N] {
+    let mut a = [0.0; N];
+    a.copy_from_slice(&v[..N]);
+    a
+}
+
+/// Currents (11a) into `current` and the torque (11b) of `N` phases at fluxes `flux`, with the
+/// iron polynomial `iron` and the reluctances `rr`, `dR/dx` `dr`, phase by phase in order.
+#[inline(always)]
+fn currents_with<const N: usize, F: Fn(f64) -> f64>(
+    iron: F,
+    rr: &[f64; N],
+    dr: &[f64; N],
+    flux: &[f64; N],
+    current: &mut [f64; N],
+) -> f64 {
+    let mut torque = 0.0;
+    for j in 0..N {
+        let phi = flux[j];
+        current[j] = iron(phi) + rr[j] * phi;
+        torque -= 0.5 * dr[j] * phi * phi;
+    }
+    torque
+}
+
+/// The fused substep of `N` phases from fluxes `f` (the result into `flux`): the currents and torque
+/// at the start (`R`, `dR/dx` there `rn`, `dn`), the inverter, and the RK4 stages with `R` at the
+/// midpoint `rm` and at the end `re`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn fused<const N: usize, F: Fn(f64) -> f64, A: Fn(usize, f64) -> f64>(
+    iron: F,
+    r: f64,
+    h: f64,
+    f: &[f64; N],
+    rn: &[f64; N],
+    dn: &[f64; N],
+    rm: &[f64; N],
+    re: &[f64; N],
+    apply: A,
+    flux: &mut [f64; N],
+    current: &mut [f64; N],
+    applied: &mut [f64; N],
+) -> f64 {
+    let torque = currents_with(&iron, rn, dn, f, current);
+    for j in 0..N {
+        applied[j] = apply(j, current[j]);
+    }
+    *flux = rk4_lanes(&iron, r, h, f, applied, current, rm, re);
+    torque
+}
+
+/// RK4 of `L` phases side by side from fluxes `f`, voltages `v` and present currents `i`, with `R`
+/// at the midpoint `rm` and at the end `re`: the new fluxes.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn rk4_lanes<const L: usize, F: Fn(f64) -> f64>(
+    iron: F,
+    r: f64,
+    h: f64,
+    f: &[f64; L],
+    v: &[f64; L],
+    i: &[f64; L],
+    rm: &[f64; L],
+    re: &[f64; L],
+) -> [f64; L] {
+    // One stage: the flux slopes `v - r i(Phi)` at `Phi = f + dt k` with the reluctances `rr`.
+    let stage = |k: &[f64; L], dt: f64, rr: &[f64; L]| {
+        let mut out = [0.0; L];
+        for j in 0..L {
+            let p = f[j] + dt * k[j];
+            out[j] = v[j] - r * (iron(p) + rr[j] * p);
+        }
+        out
+    };
+    let mut k1 = [0.0; L];
+    for j in 0..L {
+        k1[j] = v[j] - r * i[j];
+    }
+    let k2 = stage(&k1, 0.5 * h, rm);
+    let k3 = stage(&k2, 0.5 * h, rm);
+    let k4 = stage(&k3, h, re);
+    let mut out = [0.0; L];
+    for j in 0..L {
+        out[j] = f[j] + h / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
+    }
+    out
 }
 
 /// `(sin θ, cos θ)` of a step's rotation: below 1/8 (a segment's rotation, whose length changes
@@ -314,10 +550,15 @@ impl Iron {
     /// (depth four instead of eight), signed as `phi`.
     #[inline(always)]
     fn value(&self, phi: f64) -> f64 {
-        if let Some([f1, f3, f5]) = self.odd {
-            let y = phi * phi;
-            return phi * (f1 + y * (f3 + y * f5));
+        match self.odd {
+            Some(c) => odd_value(c, phi),
+            None => self.general(phi),
         }
+    }
+
+    /// `F(phi)` by Estrin's scheme in `|phi|` (any `F`).
+    #[inline(always)]
+    fn general(&self, phi: f64) -> f64 {
         let c = &self.c;
         let a = phi.abs();
         let a2 = a * a;
@@ -329,6 +570,13 @@ impl Iron {
         let p = (q0 + q1 * a2) + (q2 + q3 * a2) * a4;
         (p * a).copysign(phi)
     }
+}
+
+/// An odd `F(phi) = F_1 phi + F_3 phi³ + F_5 phi⁵` (`c = [F_1, F_3, F_5]`) by Horner in `phi²`.
+#[inline(always)]
+fn odd_value([f1, f3, f5]: [f64; 3], phi: f64) -> f64 {
+    let y = phi * phi;
+    phi * (f1 + y * (f3 + y * f5))
 }
 
 /// What one chunk of phases needs for a step.
@@ -357,56 +605,62 @@ impl Lanes<'_> {
         }
     }
 
-    /// One RK4 stage: the flux slopes `v - r i(Phi)` at `Phi = f + dt k` with the reluctances `rr`.
-    #[inline(always)]
-    fn stage<const L: usize>(&self, f: &[f64; L], v: &[f64; L], k: &[f64; L], dt: f64, rr: &[f64; L]) -> [f64; L] {
-        let mut out = [0.0; L];
-        for j in 0..L {
-            let p = f[j] + dt * k[j];
-            out[j] = v[j] - self.r * (self.iron.value(p) + rr[j] * p);
-        }
-        out
-    }
-
     /// RK4 of phases `base..base + L` from fluxes `f`, voltages `v` and present currents `i`: the new
     /// fluxes (lanes past the phase count are ignored by the caller).
     #[inline(always)]
     fn stages<const L: usize>(&self, base: usize, f: &[f64; L], v: &[f64; L], i: &[f64; L]) -> [f64; L] {
-        let (r, h) = (self.r, self.h);
         let mut rm = [0.0; L];
         let mut re = [0.0; L];
-        let mut k1 = [0.0; L];
         for j in 0..L {
             if base + j < self.r_mid.len() {
                 rm[j] = self.r_mid[base + j];
                 re[j] = self.r_end[base + j];
             }
-            k1[j] = v[j] - r * i[j];
         }
-        let k2 = self.stage(f, v, &k1, 0.5 * h, &rm);
-        let k3 = self.stage(f, v, &k2, 0.5 * h, &rm);
-        let k4 = self.stage(f, v, &k3, h, &re);
-        let mut out = [0.0; L];
-        for j in 0..L {
-            out[j] = f[j] + h / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
-        }
-        out
+        rk4_lanes(|p| self.iron.value(p), self.r, self.h, f, v, i, &rm, &re)
     }
 }
 
 /// `R`, `dR/dx` of three phases at the midpoint `mid` and at the end `end` (phase 0's
-/// `(cos, sin)(k x)`, the others rotated by `phase`): six lanes through one harmonic recurrence.
+/// `(cos, sin)(k x)`, the others rotated by `phase`): six lanes, by the polynomials in `cos(k x)`
+/// for up to four harmonics, otherwise through the harmonic recurrence.
 #[inline(always)]
 fn fill_mid_end_3(
     model: &SeparableModel,
+    cheb: Option<&Cheb>,
     mid: (f64, f64),
     end: (f64, f64),
     phase: (f64, f64),
 ) -> ([f64; 3], [f64; 3], [f64; 3], [f64; 3]) {
     let (cm, sm, _) = rotated_lanes::<3>(mid, phase, 3);
     let (ce, se, _) = rotated_lanes::<3>(end, phase, 3);
-    let (vm, dm) = model.airgap().value_and_slope_lanes(&cm, &sm);
-    let (ve, de) = model.airgap().value_and_slope_lanes(&ce, &se);
+    // The harmonic counts of the identified models (the RS-1410's is 3) with their loops unrolled.
+    match cheb {
+        Some(ch) if ch.h == 1 => mid_end::<1>(ch, (&cm, &sm), (&ce, &se)),
+        Some(ch) if ch.h == 2 => mid_end::<2>(ch, (&cm, &sm), (&ce, &se)),
+        Some(ch) if ch.h == 3 => mid_end::<3>(ch, (&cm, &sm), (&ce, &se)),
+        Some(ch) if ch.h == 4 => mid_end::<4>(ch, (&cm, &sm), (&ce, &se)),
+        _ => {
+            let g = model.airgap();
+            let (vm, dm) = g.value_and_slope_lanes(&cm, &sm);
+            let (ve, de) = g.value_and_slope_lanes(&ce, &se);
+            (vm, dm, ve, de)
+        }
+    }
+}
+
+type Lanes3<'a> = (&'a [f64; 3], &'a [f64; 3]);
+
+/// `R`, `dR/dx` of the midpoint's and the end's three lanes (`(cos, sin)(k x)` each), for `H`
+/// harmonics.
+#[inline(always)]
+fn mid_end<const H: usize>(
+    ch: &Cheb,
+    (cm, sm): Lanes3<'_>,
+    (ce, se): Lanes3<'_>,
+) -> ([f64; 3], [f64; 3], [f64; 3], [f64; 3]) {
+    let (vm, dm) = ch.lanes::<3, H>(cm, sm);
+    let (ve, de) = ch.lanes::<3, H>(ce, se);
     (vm, dm, ve, de)
 }
 
@@ -459,6 +713,34 @@ mod tests {
                 if th.abs() < 0.125 { (2.0 * f64::EPSILON * s0.abs(), 2.0 * f64::EPSILON) } else { (1e-15, 1e-15) };
             assert!((s - s0).abs() <= ts && (c - c0).abs() <= tc, "{th}: {s} {c} vs {s0} {c0}");
         }
+    }
+
+    #[test]
+    fn the_polynomials_in_cos_are_the_fourier_series() {
+        // R and dR/dx against the series summed term by term with libm's cosines and sines, for one
+        // to four harmonics, over two periods of the teeth.
+        let all = [-6.0, 0.9, -0.2, 0.05];
+        for h in 1..=4 {
+            let g = FourierReluctance::new(0.7, all[..h].to_vec(), 150.0).unwrap();
+            let ch = Cheb::new(&g).unwrap();
+            for k in 0..2000 {
+                let x = 4.0 * core::f64::consts::PI / 150.0 * k as f64 / 2000.0;
+                let th = 150.0 * x;
+                let (c, s) = ([th.cos(); 1], [th.sin(); 1]);
+                let (r, dr) = match h {
+                    1 => ch.lanes::<1, 1>(&c, &s),
+                    2 => ch.lanes::<1, 2>(&c, &s),
+                    3 => ch.lanes::<1, 3>(&c, &s),
+                    _ => ch.lanes::<1, 4>(&c, &s),
+                };
+                let r_ref = 0.7 + (1..=h).map(|m| all[m - 1] * (m as f64 * th).cos()).sum::<f64>();
+                let dr_ref = -150.0 * (1..=h).map(|m| m as f64 * all[m - 1] * (m as f64 * th).sin()).sum::<f64>();
+                assert!((r[0] - r_ref).abs() < 1e-13, "{h} harmonics at {x}: R {} vs {r_ref}", r[0]);
+                assert!((dr[0] - dr_ref).abs() < 1e-10, "{h} harmonics at {x}: dR/dx {} vs {dr_ref}", dr[0]);
+            }
+        }
+        // Five harmonics take the recurrence.
+        assert!(Cheb::new(&FourierReluctance::new(0.0, vec![1.0; 5], 150.0).unwrap()).is_none());
     }
 
     #[test]

@@ -105,7 +105,11 @@ pub(in crate::drive) struct RunState {
     pub(in crate::drive) ode_v: Vec<f64>,
     pub(in crate::drive) rk: Rk4,
     pub(in crate::drive) dp: Option<DormandPrince>,
-    pub(in crate::drive) fast: Option<Fast>,
+    /// Boxed: the period takes it out of the state and puts it back, a pointer's move.
+    pub(in crate::drive) fast: Option<Box<Fast>>,
+    /// Three and four phases take the segment steps specialised to their count
+    /// ([`RunState::substeps_fixed`]); off, the general ones (a test compares the two).
+    pub(in crate::drive) fixed_phases: bool,
     pub(in crate::drive) noise: GaussianNoise,
     pub(in crate::drive) record: Option<RunningRecord>,
     pub(in crate::drive) adapt_samples: usize,
@@ -127,7 +131,6 @@ pub(in crate::drive) struct RunState {
     pub(in crate::drive) edges: Vec<f64>,
     pub(in crate::drive) on_at: Vec<(f64, f64, f64)>,
     pub(in crate::drive) seg_cmd: Vec<f64>,
-    pub(in crate::drive) held: Vec<f64>,
     pub(in crate::drive) flux_start: Vec<f64>,
     /// `Integration::Segments`: the longest step the flux dynamics allow (s), and the plant's tooth
     /// period (the longest step at a speed is a 256th of it over the speed).
@@ -220,7 +223,7 @@ impl RunState {
         let first = d.outer.torque(0.0, y[p + 1], y[p], 0.0);
         d.feedforward.flux_set_points(first, y[p + 1], y[p], &mut flux_ref);
         y[..p].copy_from_slice(&flux_ref);
-        let fast = Fast::new(d, mode, y[p + 1], y[p]);
+        let fast = Fast::new(d, mode, y[p + 1], y[p]).map(Box::new);
         let dp = match d.integration {
             Integration::Rk4 | Integration::Segments => None,
             Integration::Adaptive { rtol, atol } => {
@@ -250,6 +253,7 @@ impl RunState {
             rk: Rk4::new(p + 2),
             dp,
             fast,
+            fixed_phases: true,
             noise: GaussianNoise::new(d.measurement.seed),
             record,
             adapt_samples,
@@ -271,7 +275,6 @@ impl RunState {
             edges: Vec::with_capacity(2 * p + 2),
             on_at: vec![(0.0, 0.0, 0.0); p],
             seg_cmd: vec![0.0; p],
-            held: vec![0.0; p],
             flux_start: vec![0.0; p],
             h_flux: flux_step_bound(&d.plant),
             tooth_period: d.plant.period(),
@@ -398,7 +401,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         s.mode = mode;
         s.inertia_scale = scale;
         let p = s.p;
-        s.fast = Fast::new(d, mode, s.y[p + 1], s.y[p]);
+        s.fast = Fast::new(d, mode, s.y[p + 1], s.y[p]).map(Box::new);
         Ok(())
     }
 
