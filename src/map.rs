@@ -24,13 +24,14 @@
 //!
 //! Points run in parallel (rayon).
 
+use std::cell::OnceCell;
 use std::collections::HashMap;
 use std::path::Path;
 
 use rayon::prelude::*;
 use serde::Serialize;
-use vr_control::design::{has_jump, DesignPoint, Strategy};
-use vr_control::drive::{design_cached, Drive, DriveFile, Load, SimSummary, TorqueCommand};
+use vr_control::design::{has_jump, DesignPoint, ScheduledDesigner, SlpOptions, Strategy};
+use vr_control::drive::{design_cached, design_cached_by, Drive, DriveFile, Load, SimSummary, TorqueCommand};
 use vr_control::SampledProfile;
 use vr_core::{Magnetics, Motor};
 
@@ -155,18 +156,29 @@ fn point_from(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, bu
 /// against the bus. Its figures are those of `vrd profile --json` at the same point
 /// ([`crate::figures`]).
 pub fn point_of(motor: &Motor<Magnetics>, s: Strategy, torque: f64, speed: f64, bus: f64, samples: usize) -> MapPoint {
-    point_at(motor, s, torque, speed, bus, samples, None)
+    point_at(motor, s, torque, speed, bus, samples, &Row::Each)
 }
 
-/// [`point_of`], with the row's speed-free design already made.
-fn point_at(
-    motor: &Motor<Magnetics>,
+/// What the points of one strategy at one torque share.
+enum Row<'a> {
+    /// A speed-free strategy's one design ([`speed_free`]).
+    Shared(Designed),
+    /// Speed-scheduled: a designer of the row's torque, made at the first point the profile cache
+    /// does not hold ([`ScheduledDesigner`]: the speed-free work done once for the row).
+    Scheduled(OnceCell<vr_control::Result<ScheduledDesigner<'a, Magnetics>>>),
+    /// Nothing: each point designed on its own.
+    Each,
+}
+
+/// [`point_of`], with what the row shares.
+fn point_at<'a>(
+    motor: &'a Motor<Magnetics>,
     s: Strategy,
     torque: f64,
     speed: f64,
     bus: f64,
     samples: usize,
-    row: Option<&Designed>,
+    row: &Row<'a>,
 ) -> MapPoint {
     if torque <= 0.0 {
         let mut p = blank(s, torque, speed);
@@ -175,7 +187,7 @@ fn point_at(
     }
     let point = DesignPoint { torque, speed, samples, bus_voltage_v: Some(bus) };
     match row {
-        Some(d) => {
+        Row::Shared(d) => {
             let d = match d {
                 Ok((profile, jump)) => {
                     let mut profile = profile.clone();
@@ -188,27 +200,52 @@ fn point_at(
             };
             point_from(motor, s, torque, speed, bus, &d)
         }
-        None => point_from(motor, s, torque, speed, bus, &designed(motor, s, &point)),
+        Row::Scheduled(designer) => {
+            // The cache's key is the point's, as for `design`: the designer makes exactly that
+            // design (a speed-scheduled profile never jumps: `has_jump` is false without a design).
+            let make = || match designer.get_or_init(|| ScheduledDesigner::new(motor, torque, samples, &SlpOptions::default())) {
+                Ok(d) => d.design(speed, bus),
+                Err(e) => Err(e.clone()),
+            };
+            let d = design_cached_by(motor, s, &point, make)
+                .and_then(|profile| has_jump(motor, s, &point, &profile).map(|jump| (profile, jump)));
+            point_from(motor, s, torque, speed, bus, &d)
+        }
+        Row::Each => point_from(motor, s, torque, speed, bus, &designed(motor, s, &point)),
     }
 }
 
-/// The design a speed-free row shares, `None` for a strategy designed at every point (or a torque
-/// that is not positive, which is refused at each point).
-fn row_design(motor: &Motor<Magnetics>, s: Strategy, torque: f64, bus: f64, samples: usize) -> Option<Designed> {
-    (speed_free(s) && torque > 0.0).then(|| {
+/// What the points of `s` at `torque` share: a speed-free strategy's one design, a speed-scheduled
+/// row's designer, or nothing (min-bus-voltage; a torque that is not positive, refused at each
+/// point).
+fn row_for<'a>(motor: &'a Motor<Magnetics>, s: Strategy, torque: f64, bus: f64, samples: usize) -> Row<'a> {
+    if !(torque > 0.0) {
+        Row::Each
+    } else if speed_free(s) {
         let point = DesignPoint { torque, speed: 0.0, samples, bus_voltage_v: Some(bus) };
-        designed(motor, s, &point)
-    })
+        Row::Shared(designed(motor, s, &point))
+    } else if s == Strategy::SpeedScheduled {
+        Row::Scheduled(OnceCell::new())
+    } else {
+        Row::Each
+    }
 }
 
-/// One unit of a map's work: a speed-free strategy's whole row (one design), or one point.
+/// Whether a map designs `s` a row (one torque, every speed) at a time.
+fn by_rows(s: Strategy) -> bool {
+    speed_free(s) || s == Strategy::SpeedScheduled
+}
+
+/// One unit of a map's work: a row of a strategy that shares its work along a torque's speeds
+/// ([`by_rows`]), or one point.
 enum Job {
     Row(Strategy, f64),
     Point(Strategy, f64, f64),
 }
 
 /// Every point of `strategies x torques x speeds` (in that order), in parallel; `each` is called
-/// after each point (a progress bar, say). Speed-free strategies are designed once per torque.
+/// after each point (a progress bar, say). Speed-free strategies are designed once per torque, a
+/// speed-scheduled row of speeds shares one [`ScheduledDesigner`].
 pub fn compute(
     motor: &Motor<Magnetics>,
     strategies: &[Strategy],
@@ -221,7 +258,7 @@ pub fn compute(
     let mut jobs = Vec::new();
     for s in strategies {
         for t in torques {
-            if speed_free(*s) {
+            if by_rows(*s) {
                 jobs.push(Job::Row(*s, *t));
             } else {
                 jobs.extend(speeds.iter().map(|w| Job::Point(*s, *t, *w)));
@@ -236,10 +273,10 @@ pub fn compute(
         .par_iter()
         .map(|job| match *job {
             Job::Row(s, t) => {
-                let row = row_design(motor, s, t, bus_voltage_v, samples);
-                speeds.iter().map(|w| done(point_at(motor, s, t, *w, bus_voltage_v, samples, row.as_ref()))).collect()
+                let row = row_for(motor, s, t, bus_voltage_v, samples);
+                speeds.iter().map(|w| done(point_at(motor, s, t, *w, bus_voltage_v, samples, &row))).collect()
             }
-            Job::Point(s, t, w) => vec![done(point_at(motor, s, t, w, bus_voltage_v, samples, None))],
+            Job::Point(s, t, w) => vec![done(point_at(motor, s, t, w, bus_voltage_v, samples, &Row::Each))],
         })
         .collect();
     chunks.into_iter().flatten().collect()
@@ -262,10 +299,10 @@ pub fn frontier(
     let chunks: Vec<Vec<MapPoint>> = rows
         .par_iter()
         .map(|&(s, t)| {
-            let row = row_design(motor, s, t, bus_voltage_v, samples);
+            let row = row_for(motor, s, t, bus_voltage_v, samples);
             let mut out = Vec::new();
             for w in speeds.iter().rev() {
-                let mut p = point_at(motor, s, t, *w, bus_voltage_v, samples, row.as_ref());
+                let mut p = point_at(motor, s, t, *w, bus_voltage_v, samples, &row);
                 each(&mut p);
                 let feasible = p.feasible;
                 out.push(p);

@@ -15,7 +15,7 @@ mod voltage;
 
 pub use classic::{best_classic, classic, ClassicObjective, ClassicOptions, ClassicShape};
 pub use copper::min_copper;
-pub use scheduled::{min_bus_voltage, speed_scheduled, ScheduledFamily};
+pub use scheduled::{min_bus_voltage, speed_scheduled, ScheduledDesigner, ScheduledFamily};
 pub use voltage::{min_voltage, min_voltage_lower_bound, SlpOptions};
 
 use vr_core::{MagneticModel, Motor, SeparableModel};

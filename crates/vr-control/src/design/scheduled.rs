@@ -8,6 +8,8 @@
 //! minimum-copper profile itself is returned when it already fits under the bus; too high a speed for
 //! even the minimum-peak-voltage profile is an error naming the voltage needed.
 
+use core::cell::OnceCell;
+
 use vr_core::{MagneticModel, Motor};
 
 use super::convex::{min_loss_convex, SlopeBudget};
@@ -25,7 +27,7 @@ const STRATEGY: &str = "speed-scheduled";
 /// every overlap and turn-on of a scan) and the minimum-loss problem from it; the minimum-peak-voltage
 /// profile and the problem from it. So the result is never lossier than a classic shape that fits,
 /// and an error ([`ControlError::BusTooLow`]) only where neither the voltage optimum nor any
-/// classic shape fits.
+/// classic shape fits. [`ScheduledDesigner`] designs one torque at many speeds, the same profiles.
 pub fn speed_scheduled<M: MagneticModel>(
     motor: &Motor<M>,
     torque: f64,
@@ -34,64 +36,205 @@ pub fn speed_scheduled<M: MagneticModel>(
     samples: usize,
     options: &SlpOptions,
 ) -> Result<SampledProfile> {
+    check_bus(bus_voltage_v)?;
+    ScheduledDesigner::new(motor, torque, samples, options)?.design(speed, bus_voltage_v)
+}
+
+fn check_bus(bus_voltage_v: f64) -> Result<()> {
     if !(bus_voltage_v.is_finite() && bus_voltage_v > 0.0) {
         return Err(ControlError::out_of_range("bus_voltage_v", bus_voltage_v, "a positive voltage in V"));
     }
-    let grid = Grid::new(motor, torque, speed, samples)?;
-    let copper = super::min_copper(motor, torque, samples)?;
-    let bus_peak = |p: &[f64]| peak_bus_voltage(motor, &grid, speed, p);
-    // The copper optimum is the answer where it fits under the bus; if it jumps (its peak slope grows
-    // with the samples) it fits at no speed above zero, whatever the grid says.
-    let point = super::DesignPoint { torque, speed, samples, bus_voltage_v: None };
-    let copper_jumps = speed != 0.0 && super::has_jump(motor, super::Strategy::MinCopper, &point, &copper)?;
-    if !copper_jumps && bus_peak(&copper.flux_wb) <= bus_voltage_v {
-        return Ok(SampledProfile { strategy: STRATEGY.into(), design_speed: speed, ..copper });
-    }
-    let loss = |p: &[f64]| super::mean_loss(motor, &grid, p);
-    let mut best: Option<Vec<f64>> = None;
-    let consider = |p: Vec<f64>, best: &mut Option<Vec<f64>>| {
-        if bus_peak(&p) <= bus_voltage_v && !matches!(best, Some(b) if loss(b) <= loss(&p)) {
-            *best = Some(p);
+    Ok(())
+}
+
+/// A profile's bus peak at any speed from its speed-free parts: the central differences
+/// `Phi(n+1) - Phi(n-1)` and the ohmic drops `r i(n)`; [`BusTerms::peak`] is [`peak_bus_voltage`]
+/// to the bit (the same operations in the same order), without the model's current at each sample.
+struct BusTerms {
+    difference: Vec<f64>,
+    drop_v: Vec<f64>,
+    spacing2: f64,
+}
+
+impl BusTerms {
+    fn of<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> Self {
+        let n = phi.len();
+        let r = motor.resistance_ohm();
+        BusTerms {
+            difference: (0..n).map(|k| phi[(k + 1) % n] - phi[(k + n - 1) % n]).collect(),
+            drop_v: (0..n).map(|k| r * motor.magnetics().current(grid.position(k), phi[k])).collect(),
+            spacing2: 2.0 * grid.period / n as f64,
         }
-    };
-    if let Some(phi) = fit_under_bus(motor, &grid, &copper.flux_wb, torque, speed, bus_voltage_v, options)? {
-        consider(phi, &mut best);
     }
-    // The classic shapes that fit: the least lossy one, and the minimum-loss problem from it.
-    let classics = super::classic::candidates(motor, &grid, torque);
-    let classic = classics.iter().filter(|p| bus_peak(p) <= bus_voltage_v).min_by(|a, b| loss(a).total_cmp(&loss(b)));
-    if let Some(c) = classic {
-        if !matches!(&best, Some(b) if loss(b) <= loss(c)) {
-            if let Some(phi) = fit_under_bus(motor, &grid, c, torque, speed, bus_voltage_v, options)? {
-                consider(phi, &mut best);
+    fn peak(&self, speed: f64) -> f64 {
+        self.difference.iter().zip(&self.drop_v).map(|(d, v)| (speed * d / self.spacing2 + v).abs()).fold(0.0, f64::max)
+    }
+}
+
+/// The minimum-copper profile and what every speed asks of it.
+struct Copper {
+    profile: SampledProfile,
+    bus: BusTerms,
+}
+
+/// The classic shapes of the scan, each with its loss and bus terms.
+struct Classics {
+    flux: Vec<Vec<f64>>,
+    loss: Vec<f64>,
+    bus: Vec<BusTerms>,
+}
+
+/// Speed-scheduled profiles at one torque and many speeds ([`ScheduledDesigner::design`]), each
+/// exactly what [`speed_scheduled`] designs at that speed (bit for bit: `tests/it/map.rs`), with
+/// the work that does not depend on the speed or the bus done once, when first needed:
+///
+/// - the minimum-copper profile (eqs. 21-25 take no speed) and its jump check (a design at twice
+///   and four times the samples, asked at every speed above zero);
+/// - the classic scan (about 900 shapes, which take no speed), each shape's copper loss and its
+///   currents' ohmic drop: at a speed only its bus peak `max |w dPhi/dx + r i|` is evaluated, from
+///   those parts;
+/// - the minimum-peak-voltage profile (eqs. 29-36 minimize `max |dPhi/dx|`, which the speed only
+///   scales), asked where nothing else fits.
+///
+/// What remains at each speed is its convex minimum-loss problems: their slope budget `(V - r i) /
+/// w` mixes the speed and the ohmic drop, so no speed's optimum maps onto another's.
+pub struct ScheduledDesigner<'a, M: MagneticModel> {
+    motor: &'a Motor<M>,
+    grid: Grid<'a>,
+    torque: f64,
+    samples: usize,
+    options: SlpOptions,
+    copper: OnceCell<Result<Copper>>,
+    copper_jumps: OnceCell<Result<bool>>,
+    classics: OnceCell<Classics>,
+    voltage: OnceCell<Result<(SampledProfile, BusTerms)>>,
+}
+
+impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
+    /// A designer of `torque` on `samples` samples; the errors of the torque and the samples are
+    /// [`speed_scheduled`]'s (the others come at [`ScheduledDesigner::design`]).
+    pub fn new(motor: &'a Motor<M>, torque: f64, samples: usize, options: &SlpOptions) -> Result<Self> {
+        let grid = Grid::new(motor, torque, 0.0, samples)?;
+        Ok(ScheduledDesigner {
+            motor,
+            grid,
+            torque,
+            samples,
+            options: *options,
+            copper: OnceCell::new(),
+            copper_jumps: OnceCell::new(),
+            classics: OnceCell::new(),
+            voltage: OnceCell::new(),
+        })
+    }
+
+    fn copper(&self) -> Result<&Copper> {
+        let made = self.copper.get_or_init(|| {
+            let profile = super::min_copper(self.motor, self.torque, self.samples)?;
+            let bus = BusTerms::of(self.motor, &self.grid, &profile.flux_wb);
+            Ok(Copper { profile, bus })
+        });
+        made.as_ref().map_err(Clone::clone)
+    }
+
+    /// Whether the copper optimum jumps (its peak slope grows with the samples): it then fits at no
+    /// speed above zero, whatever the grid says. Speed-free: min-copper takes no speed.
+    fn copper_jumps(&self, copper: &SampledProfile) -> Result<bool> {
+        let made = self.copper_jumps.get_or_init(|| {
+            let point = super::DesignPoint { torque: self.torque, speed: 0.0, samples: self.samples, bus_voltage_v: None };
+            super::has_jump(self.motor, super::Strategy::MinCopper, &point, copper)
+        });
+        made.clone()
+    }
+
+    fn classics(&self) -> &Classics {
+        self.classics.get_or_init(|| {
+            let flux = super::classic::candidates(self.motor, &self.grid, self.torque);
+            let loss = flux.iter().map(|p| super::mean_loss(self.motor, &self.grid, p)).collect();
+            let bus = flux.iter().map(|p| BusTerms::of(self.motor, &self.grid, p)).collect();
+            Classics { flux, loss, bus }
+        })
+    }
+
+    /// The minimum-peak-voltage profile (checked against the classic scan), labelled with speed zero.
+    fn voltage(&self) -> Result<&(SampledProfile, BusTerms)> {
+        let made = self.voltage.get_or_init(|| {
+            let classics = &self.classics().flux;
+            let v = min_voltage_with(self.motor, &self.grid, self.torque, 0.0, &self.options, classics)?;
+            let bus = BusTerms::of(self.motor, &self.grid, &v.flux_wb);
+            Ok((v, bus))
+        });
+        made.as_ref().map_err(Clone::clone)
+    }
+
+    /// The speed-scheduled profile at `speed` under `bus_voltage_v`: [`speed_scheduled`]'s, its
+    /// errors included.
+    pub fn design(&self, speed: f64, bus_voltage_v: f64) -> Result<SampledProfile> {
+        check_bus(bus_voltage_v)?;
+        if !(speed.is_finite() && speed >= 0.0) {
+            return Err(ControlError::out_of_range("speed", speed, "a non-negative finite speed"));
+        }
+        let (motor, grid, torque, options) = (self.motor, &self.grid, self.torque, &self.options);
+        let copper = self.copper()?;
+        let bus_peak = |p: &[f64]| peak_bus_voltage(motor, grid, speed, p);
+        // The copper optimum is the answer where it fits under the bus (it is the least lossy
+        // profile of all, the bus aside); if it jumps it fits at no speed above zero.
+        let copper_jumps = speed != 0.0 && self.copper_jumps(&copper.profile)?;
+        if !copper_jumps && copper.bus.peak(speed) <= bus_voltage_v {
+            return Ok(SampledProfile { strategy: STRATEGY.into(), design_speed: speed, ..copper.profile.clone() });
+        }
+        let loss = |p: &[f64]| super::mean_loss(motor, grid, p);
+        let mut best: Option<Vec<f64>> = None;
+        let consider = |p: Vec<f64>, best: &mut Option<Vec<f64>>| {
+            if bus_peak(&p) <= bus_voltage_v && !matches!(best, Some(b) if loss(b) <= loss(&p)) {
+                *best = Some(p);
             }
-            consider(c.clone(), &mut best);
+        };
+        let from_copper = &copper.profile.flux_wb;
+        if let Some(phi) = fit_under_bus(motor, grid, from_copper, torque, speed, bus_voltage_v, options)? {
+            consider(phi, &mut best);
         }
-    }
-    if let Some(phi) = best {
-        return Ok(grid.profile(STRATEGY, torque, speed, phi));
-    }
-    // Nothing under the bus yet: the voltage optimum says how much is needed, and is the answer
-    // itself (or the start of one) if it fits after all.
-    let voltage = min_voltage_with(motor, &grid, torque, speed, options, &classics)?;
-    let needed = bus_peak(&voltage.flux_wb);
-    if needed > bus_voltage_v {
-        return Err(ControlError::BusTooLow { bus_voltage_v, speed, needed_v: needed });
-    }
-    let mut best = None;
-    if let Some(phi) = fit_under_bus(motor, &grid, &voltage.flux_wb, torque, speed, bus_voltage_v, options)? {
-        consider(phi, &mut best);
-    }
-    match best {
-        Some(phi) if loss(&phi) <= loss(&voltage.flux_wb) => Ok(grid.profile(STRATEGY, torque, speed, phi)),
-        _ => {
-            let note = format!(
-                "the minimum-loss problem under the {bus_voltage_v} V bus found no better solution, so this is the \
-                 minimum-peak-voltage profile ({needed:.1} V with the ohmic drop), not the least lossy one under the bus"
-            );
-            let mut notes = voltage.notes.clone();
-            notes.push(note);
-            Ok(SampledProfile { strategy: STRATEGY.into(), notes, ..voltage })
+        // The classic shapes that fit: the least lossy one (the first of equals), and the
+        // minimum-loss problem from it.
+        let classics = self.classics();
+        let classic = (0..classics.flux.len())
+            .filter(|&k| classics.bus[k].peak(speed) <= bus_voltage_v)
+            .min_by(|&a, &b| classics.loss[a].total_cmp(&classics.loss[b]));
+        if let Some(k) = classic {
+            let c = &classics.flux[k];
+            if !matches!(&best, Some(b) if loss(b) <= classics.loss[k]) {
+                if let Some(phi) = fit_under_bus(motor, grid, c, torque, speed, bus_voltage_v, options)? {
+                    consider(phi, &mut best);
+                }
+                consider(c.clone(), &mut best);
+            }
+        }
+        if let Some(phi) = best {
+            return Ok(grid.profile(STRATEGY, torque, speed, phi));
+        }
+        // Nothing under the bus yet: the voltage optimum says how much is needed, and is the answer
+        // itself (or the start of one) if it fits after all.
+        let (voltage, voltage_bus) = self.voltage()?;
+        let needed = voltage_bus.peak(speed);
+        if needed > bus_voltage_v {
+            return Err(ControlError::BusTooLow { bus_voltage_v, speed, needed_v: needed });
+        }
+        let mut best = None;
+        if let Some(phi) = fit_under_bus(motor, grid, &voltage.flux_wb, torque, speed, bus_voltage_v, options)? {
+            consider(phi, &mut best);
+        }
+        match best {
+            Some(phi) if loss(&phi) <= loss(&voltage.flux_wb) => Ok(grid.profile(STRATEGY, torque, speed, phi)),
+            _ => {
+                let note = format!(
+                    "the minimum-loss problem under the {bus_voltage_v} V bus found no better solution, so this is \
+                     the minimum-peak-voltage profile ({needed:.1} V with the ohmic drop), not the least lossy one \
+                     under the bus"
+                );
+                let mut notes = voltage.notes.clone();
+                notes.push(note);
+                Ok(SampledProfile { strategy: STRATEGY.into(), notes, design_speed: speed, ..voltage.clone() })
+            }
         }
     }
 }
@@ -274,8 +417,10 @@ impl ScheduledFamily {
         }
         let mut profiles = Vec::new();
         let mut used = Vec::new();
+        check_bus(bus_voltage_v)?;
+        let designer = ScheduledDesigner::new(motor, torque, samples, options)?;
         for &w in speeds {
-            match speed_scheduled(motor, torque, w, bus_voltage_v, samples, options) {
+            match designer.design(w, bus_voltage_v) {
                 Ok(p) => {
                     profiles.push(p);
                     used.push(w);

@@ -147,6 +147,19 @@ pub fn design_cached<M: MagneticModel + Debug>(
     strategy: Strategy,
     point: &DesignPoint,
 ) -> Result<SampledProfile> {
+    design_cached_by(motor, strategy, point, || design(motor, strategy, point))
+}
+
+/// [`design_cached`] with the design made by `make` when it is not in the cache: `make` must give
+/// exactly what `design(motor, strategy, point)` gives (a [`crate::design::ScheduledDesigner`] of
+/// the point's torque, say, which shares the speed-free work of a row of speeds). The key is the
+/// same, so either fills the cache for the other.
+pub fn design_cached_by<M: MagneticModel + Debug>(
+    motor: &Motor<M>,
+    strategy: Strategy,
+    point: &DesignPoint,
+    make: impl FnOnce() -> Result<SampledProfile>,
+) -> Result<SampledProfile> {
     let key = profile_key(motor, strategy, point);
     let hex: String = format!("{key:032x}");
     let slot = match memory().lock() {
@@ -163,7 +176,7 @@ pub fn design_cached<M: MagneticModel + Debug>(
         }
         Err(_) => None,
     };
-    let make = || -> Result<SampledProfile> {
+    let run = || -> Result<SampledProfile> {
         if let Ok(g) = store().read() {
             if let Some(s) = g.as_ref() {
                 if let Some(p) = s.load(&hex) {
@@ -177,7 +190,7 @@ pub fn design_cached<M: MagneticModel + Debug>(
             }
         }
         DESIGNS.fetch_add(1, Ordering::Relaxed);
-        let made = design(motor, strategy, point);
+        let made = make();
         if let Some(s) = store().read().ok().as_ref().and_then(|g| g.as_ref()) {
             match &made {
                 Ok(p) => s.save(&hex, p),
@@ -192,14 +205,14 @@ pub fn design_cached<M: MagneticModel + Debug>(
             let mut made = false;
             let r = slot.get_or_init(|| {
                 made = true;
-                make()
+                run()
             });
             if !made && r.is_ok() {
                 HITS.fetch_add(1, Ordering::Relaxed);
             }
             r.clone()
         }
-        None => make(),
+        None => run(),
     }
 }
 

@@ -24,7 +24,7 @@ mod validate;
 pub use angles::{AngleFeedforward, AngleTable, Angles};
 #[cfg(feature = "std")]
 pub use cache::{
-    clear_profile_cache, design_cached, profile_cache_counts, profile_key, set_profile_store, ProfileStore,
+    clear_profile_cache, design_cached, design_cached_by, profile_cache_counts, profile_key, set_profile_store, ProfileStore,
     MAX_CACHED_PROFILES,
 };
 #[cfg(feature = "std")]
