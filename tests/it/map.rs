@@ -277,3 +277,125 @@ fn a_closed_loop_file_that_does_not_build_is_refused() {
     assert!(err.contains("bad.ron") && err.contains("largest feasible is 197.0966"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A row's [`ScheduledDesigner`] (what `vrd map` designs a speed-scheduled torque's speeds with,
+/// its speed-free work done once) designs at each speed exactly what [`speed_scheduled`] designs
+/// there alone, bit for bit, its errors included: on the separable RS-1410 (where the copper
+/// optimum fits, where the bus binds, where it is too low), the saturated 8/6 flux map and a
+/// quirky FEA-like table; speeds out of order, so that no speed's work is another's start.
+#[test]
+fn a_row_designer_designs_what_speed_scheduled_designs_alone() {
+    use vr_drive::control::design::{speed_scheduled, ScheduledDesigner, SlpOptions};
+    let o = SlpOptions::default();
+    for (file, torque, speeds, bus) in [
+        (RS1410, 170.0, vec![6.0, 0.5, 2.0, 0.0, 9.0, 4.0], 300.0),
+        (SRM86, 10.0, vec![200.0, 20.0, 400.0], 300.0),
+        (QUIRKY, 5.0, vec![150.0, 30.0], 300.0),
+    ] {
+        let motor = vr_drive::tables::load_motor(&root().join(file)).unwrap();
+        let designer = ScheduledDesigner::new(&motor, torque, 48, &o).unwrap();
+        let mut kinds = std::collections::BTreeSet::new();
+        for w in speeds.iter().copied().chain([-1.0, f64::NAN]) {
+            let alone = speed_scheduled(&motor, torque, w, bus, 48, &o);
+            let shared = designer.design(w, bus);
+            match (&alone, &shared) {
+                (Ok(a), Ok(b)) => {
+                    assert_eq!(a, b, "{file} at {w}");
+                    let copper = vr_drive::control::design::min_copper(&motor, torque, 48).unwrap();
+                    kinds.insert(if a.flux_wb == copper.flux_wb { "copper" } else { "under the bus" });
+                }
+                (Err(a), Err(b)) => {
+                    assert_eq!(a.to_string(), b.to_string(), "{file} at {w}");
+                    kinds.insert(if a.to_string().contains("too low") { "too low" } else { "refused" });
+                }
+                _ => panic!("{file} at {w}: {alone:?} vs {shared:?}"),
+            }
+        }
+        // A bad bus, and a torque past the largest feasible one, are refused as alone.
+        for (t, v) in [(torque, 0.0), (torque, f64::INFINITY), (1e6, bus)] {
+            let alone = speed_scheduled(&motor, t, 1.0, v, 48, &o).unwrap_err().to_string();
+            let shared = ScheduledDesigner::new(&motor, t, 48, &o).and_then(|d| d.design(1.0, v));
+            assert_eq!(alone, shared.unwrap_err().to_string(), "{file} {t} {v}");
+        }
+        if file == RS1410 {
+            assert_eq!(kinds.len(), 4, "{file}: every branch met: {kinds:?}");
+        }
+    }
+}
+
+/// Where the bus does not bind, speed-scheduled is min-copper itself (eqs. 21-25): min-copper
+/// solves the same problem without the bus constraint, so an optimum of that relaxation which
+/// meets the constraint is the constrained optimum; and nowhere is speed-scheduled less lossy than
+/// min-copper. On every motor here the copper optimum hands the torque from phase to phase with a
+/// jump or a square-root edge (its peak slope `dPhi/dx` grows by 1.41 or more each time the samples
+/// double: written out here, not `has_jump`), so the
+/// bus binds at every speed above zero: at rest (the bus peak `r max i` checked here from the
+/// model's currents) the design is the copper profile bit for bit, above zero it is another one,
+/// lossier. The RS-1410, the saturated 8/6 and 6/4 flux maps and the linear motor.
+#[test]
+fn speed_scheduled_is_min_copper_where_the_bus_does_not_bind() {
+    use vr_drive::control::design::{min_copper, speed_scheduled, SlpOptions};
+    use vr_drive::core::MagneticModel;
+    let o = SlpOptions::default();
+    for (file, torque, speeds) in [
+        (RS1410, 150.0, [0.5, 3.0]),
+        (SRM86, 10.0, [20.0, 60.0]),
+        ("examples/motors/srm-6-4.ron", 10.0, [20.0, 60.0]),
+        ("crates/vr-linear/linear-example.ron", 100.0, [0.1, 1.0]),
+    ] {
+        let motor = vr_drive::tables::load_motor(&root().join(file)).unwrap();
+        let (n, bus) = (48, 300.0);
+        let copper = min_copper(&motor, torque, n).unwrap();
+        // The peak of `|Phi(n+1) - Phi(n-1)|` on n, 2n and 4n samples: doubling at each refinement.
+        let slopes: Vec<f64> = [n, 2 * n, 4 * n]
+            .iter()
+            .map(|&m| {
+                let phi = min_copper(&motor, torque, m).unwrap().flux_wb;
+                let d = (0..m).map(|k| (phi[(k + 1) % m] - phi[(k + m - 1) % m]).abs()).fold(0.0, f64::max);
+                d * m as f64 / (2.0 * motor.period())
+            })
+            .collect();
+        assert!(slopes[1] > 1.3 * slopes[0] && slopes[2] > 1.3 * slopes[1], "{file}: {slopes:?}");
+        let dx = motor.period() / n as f64;
+        let drop_v = (0..n)
+            .map(|k| motor.resistance_ohm() * motor.magnetics().current(k as f64 * dx, copper.flux_wb[k]).abs())
+            .fold(0.0, f64::max);
+        assert!(drop_v < bus, "{file}: {drop_v}");
+        let at_rest = speed_scheduled(&motor, torque, 0.0, bus, n, &o).unwrap();
+        assert_eq!(at_rest.flux_wb, copper.flux_wb, "{file}");
+        let copper_loss = copper.metrics(&motor, 0.0).mean_copper_loss_w;
+        for w in speeds {
+            let p = speed_scheduled(&motor, torque, w, bus, n, &o).unwrap();
+            let m = p.metrics(&motor, w);
+            assert!(p.flux_wb != copper.flux_wb && m.mean_copper_loss_w > copper_loss, "{file} at {w}");
+            assert!(m.peak_bus_voltage_v.unwrap() <= bus * (1.0 + 1e-9), "{file} at {w}");
+        }
+    }
+}
+
+/// A whole speed-scheduled map (its rows designed with one designer each, through the profile
+/// cache) is the map of points designed one by one (`point_of`, the cache cleared between):
+/// the RS-1410 from where the copper optimum fits to where the bus is too low, and the 8/6 flux map.
+#[test]
+fn a_scheduled_map_is_its_points_designed_one_by_one() {
+    use vr_drive::control::drive::clear_profile_cache;
+    for (file, torques, speeds, n) in
+        [(RS1410, vec![60.0, 185.0], vec![0.5, 4.5, 7.5], 39), (SRM86, vec![8.0], vec![20.0, 250.0], 44)]
+    {
+        let motor = vr_drive::tables::load_motor(&root().join(file)).unwrap();
+        let map = vr_drive::map::compute(&motor, &[Strategy::SpeedScheduled], &torques, &speeds, 300.0, n, &|_| {});
+        clear_profile_cache();
+        let mut k = 0;
+        for t in &torques {
+            for w in &speeds {
+                let alone = vr_drive::map::point_of(&motor, Strategy::SpeedScheduled, *t, *w, 300.0, n);
+                assert_eq!(format!("{:?}", map[k]), format!("{alone:?}"), "{file} at {t}, {w}");
+                k += 1;
+            }
+        }
+        if file == RS1410 {
+            let reasons: Vec<&str> = map.iter().map(|p| p.reason.as_str()).collect();
+            assert!(map.iter().any(|p| p.feasible) && reasons.iter().any(|r| r.contains("too low")), "{reasons:?}");
+        }
+    }
+}
