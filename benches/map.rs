@@ -5,18 +5,19 @@
 //! - issue 22's target: the 21 x 21 closed-loop map of the best loop (`vrd map
 //!   crates/vr-rs1410/rs1410.ron --strategy speed-scheduled --closed-loop
 //!   examples/configs/rs1410-best.ron --torque 20:200:21 --speed 0.5:6.5:21 --bus-voltage 300
-//!   --json`: every point designed and, where feasible, run for 0.05 s) against **one single run**
-//!   of that drive, as `benches/speed.rs` times it: in process, the drive file read, its profile
-//!   designed afresh (the profile cache cleared), built and run for 0.05 s, one core. The map is
-//!   timed with a warm disk profile cache (`--profile-cache`, made again: nothing to design),
-//!   criterion's figure; cold (every speed-scheduled design made) once, it takes a minute; and as
-//!   the text table needs it (`vrd map` without `--json`: the frontier points and their closed
-//!   loops), cold, once.
+//!   --json`: every point designed and, where feasible, run for 0.05 s), **cold** (no disk store,
+//!   the memory cache cleared: all 441 designs made, each speed-scheduled row of speeds with one
+//!   `ScheduledDesigner`), against **20 single runs** of that drive. A single run is as
+//!   `benches/speed.rs` times it: in process, the drive file read, its profile designed afresh (the
+//!   profile cache cleared), built and run for 0.05 s, one core. Criterion times a single run and
+//!   the map with a warm disk profile cache (`--profile-cache`, made again: nothing to design); the
+//!   cold map takes tens of seconds, so it is timed in three pairs (20 single runs, then the cold
+//!   map) after criterion's figures, each pair printing the ratio and the closed loops' throughput
+//!   in simulated seconds per wall second per core; then the warm map and the text table's map
+//!   (`vrd map` without `--json`: the frontier points and their closed loops) once.
 //!
-//! After criterion's figures it prints each map's time in single runs, from pairs timed one after
-//! the other, and the closed loops' throughput in simulated seconds per wall second per core; then
-//! the same ratio in CPU time (the map's split over the cores), which the machine's other load does
-//! not change.
+//! Last, the same ratios in CPU time (the map's split over the cores), which the machine's other
+//! load does not change.
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -121,7 +122,31 @@ fn bench(c: &mut Criterion) {
     };
     let cores = rayon::current_num_threads();
     let per_core = |l: &Loops, s: f64| l.simulated_s / (s * cores as f64);
+    let twenty = || {
+        (0..20).for_each(|_| {
+            black_box(single_run());
+        })
+    };
+    // Issue 22's target, side by side: 20 single runs, then the cold map (no store, the memory
+    // cache cleared: every design made), three pairs.
     for pair in 0..3 {
+        let single = time(&mut || twenty());
+        let mut points = Vec::new();
+        let mut loops = Loops { runs: 0, simulated_s: 0.0 };
+        let cold = time(&mut || (points, loops) = map_21(&motor, true));
+        let same = points.len() == cold_points.len()
+            && points.iter().zip(&cold_points).all(|(a, b)| format!("{a:?}") == format!("{b:?}"));
+        eprintln!(
+            "pair {pair}: 20 single runs {single:.2} s; 21 x 21 closed-loop map, cold (every design made, {} closed \
+             loops, {cores} cores) {cold:.2} s: {:.2} x 20 single runs ({:.0} single runs); {:.2} simulated s per wall \
+             s per core (points as with the store: {same})",
+            loops.runs,
+            cold / single,
+            20.0 * cold / single,
+            per_core(&loops, cold)
+        );
+    }
+    {
         let single = time(&mut || {
             black_box(single_run());
         });
@@ -130,50 +155,43 @@ fn bench(c: &mut Criterion) {
         let warm = time(&mut || loops = map_21(&motor, true).1);
         disk(None);
         eprintln!(
-            "pair {pair}: single run {single:.3} s; 21 x 21 closed-loop map, warm profile cache {warm:.3} s ({} closed \
-             loops, {cores} cores): {:.1} single runs; {:.2} simulated s per wall s per core",
+            "single run {single:.3} s; 21 x 21 closed-loop map, warm profile cache {warm:.3} s ({} closed loops, \
+             {cores} cores): {:.1} single runs; {:.2} simulated s per wall s per core",
             loops.runs,
             warm / single,
             per_core(&loops, warm)
         );
-        if pair == 0 {
-            let mut points = Vec::new();
-            let cold = time(&mut || (points, loops) = map_21(&motor, true));
-            let same = points.len() == cold_points.len()
-                && points.iter().zip(&cold_points).all(|(a, b)| format!("{a:?}") == format!("{b:?}"));
-            eprintln!(
-                "pair {pair}: the same map cold (every design made) {cold:.1} s: {:.1} single runs (points as with the \
-                 store: {same})",
-                cold / single
-            );
-            let text = time(&mut || (points, loops) = map_21(&motor, false));
-            eprintln!(
-                "pair {pair}: the text table's map cold ({} points designed, {} closed loops) {text:.2} s: {:.1} \
-                 single runs",
-                points.len(),
-                loops.runs,
-                text / single
-            );
-        }
+        let mut points = Vec::new();
+        let text = time(&mut || (points, loops) = map_21(&motor, false));
+        eprintln!(
+            "the text table's map cold ({} points designed, {} closed loops) {text:.2} s: {:.1} single runs",
+            points.len(),
+            loops.runs,
+            text / single
+        );
     }
-    // CPU time, robust to the machine's other load: ten single runs against one warm map, the map's
-    // CPU time split over the cores (what it takes on them if they split evenly).
+    // CPU time, robust to the machine's other load: 20 single runs against the cold map and the
+    // warm one, the map's CPU time split over the cores (what it takes on them if they split evenly).
     if let Some(c0) = cpu_s() {
-        (0..10).for_each(|_| {
-            black_box(single_run());
-        });
-        let single = (cpu_s().unwrap_or(c0) - c0) / 10.0;
-        disk(Some(&dir));
+        twenty();
+        let single = cpu_s().unwrap_or(c0) - c0;
         let c1 = cpu_s().unwrap_or(c0);
         let (_, loops) = map_21(&motor, true);
-        let map = cpu_s().unwrap_or(c1) - c1;
+        let cold = cpu_s().unwrap_or(c1) - c1;
+        disk(Some(&dir));
+        let c2 = cpu_s().unwrap_or(c1);
+        let (_, _) = map_21(&motor, true);
+        let warm = cpu_s().unwrap_or(c2) - c2;
         disk(None);
         eprintln!(
-            "CPU time: single run {single:.3} s; 21 x 21 closed-loop map, warm profile cache {map:.2} s, {:.2} s a core \
-             on {cores}: {:.1} single runs; {:.2} simulated s per CPU s",
-            map / cores as f64,
-            map / cores as f64 / single,
-            loops.simulated_s / map
+            "CPU time: 20 single runs {single:.2} s; 21 x 21 closed-loop map cold {cold:.2} s, {:.2} s a core on \
+             {cores}: {:.2} x 20 single runs, {:.2} simulated s per CPU s; warm {warm:.2} s, {:.2} s a core: {:.2} x 20 \
+             single runs",
+            cold / cores as f64,
+            cold / cores as f64 / single,
+            loops.simulated_s / cold,
+            warm / cores as f64,
+            warm / cores as f64 / single
         );
     }
     let _ = std::fs::remove_dir_all(&dir);

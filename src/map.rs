@@ -9,9 +9,14 @@
 //!   Min-copper (eqs. 21-25) and the classic shapes take no speed at all; min-voltage (eqs. 29-36)
 //!   minimizes `max |dPhi/dx|`, which the speed only scales (its `design_speed` is a label). Their
 //!   profile and its jump check are made once per torque; each speed only evaluates the figures
-//!   ([`ProfileFigures::of`]). Speed-scheduled and min-bus-voltage, whose constraint `|w dPhi/dx +
-//!   r i| <= V` mixes speed and ohmic drop, are designed at every point: no scaling maps one speed's
-//!   optimum onto another's.
+//!   ([`ProfileFigures::of`]).
+//! - **One [`ScheduledDesigner`] per speed-scheduled torque.** Its constraint `|w dPhi/dx + r i| <=
+//!   V` mixes speed and ohmic drop, so no scaling maps one speed's optimum onto another's and each
+//!   point solves its own convex problems; but what they start from and are checked against is
+//!   speed-free and made once per torque: the min-copper profile and its jump check, the classic
+//!   scan (each shape's loss and ohmic drops: a speed only evaluates its bus peak), the
+//!   min-voltage profile. Each point's profile is [`vr_control::design::speed_scheduled`]'s there,
+//!   bit for bit. Min-bus-voltage is designed at every point.
 //! - **Every design through the profile cache** ([`vr_control::drive::design_cached`]): within one
 //!   process each design is made once, and with a disk store (`--profile-cache DIR`) a map made
 //!   again designs nothing.
