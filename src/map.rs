@@ -170,7 +170,7 @@ enum Row<'a> {
     Shared(Designed),
     /// Speed-scheduled: a designer of the row's torque, made at the first point the profile cache
     /// does not hold ([`ScheduledDesigner`]: the speed-free work done once for the row).
-    Scheduled(OnceCell<vr_control::Result<ScheduledDesigner<'a, Magnetics>>>),
+    Scheduled(Box<OnceCell<vr_control::Result<ScheduledDesigner<'a, Magnetics>>>>),
     /// Nothing: each point designed on its own.
     Each,
 }
@@ -208,7 +208,9 @@ fn point_at<'a>(
         Row::Scheduled(designer) => {
             // The cache's key is the point's, as for `design`: the designer makes exactly that
             // design (a speed-scheduled profile never jumps: `has_jump` is false without a design).
-            let make = || match designer.get_or_init(|| ScheduledDesigner::new(motor, torque, samples, &SlpOptions::default())) {
+            let make = || match designer
+                .get_or_init(|| ScheduledDesigner::new(motor, torque, samples, &SlpOptions::default()))
+            {
                 Ok(d) => d.design(speed, bus),
                 Err(e) => Err(e.clone()),
             };
@@ -230,7 +232,7 @@ fn row_for<'a>(motor: &'a Motor<Magnetics>, s: Strategy, torque: f64, bus: f64, 
         let point = DesignPoint { torque, speed: 0.0, samples, bus_voltage_v: Some(bus) };
         Row::Shared(designed(motor, s, &point))
     } else if s == Strategy::SpeedScheduled {
-        Row::Scheduled(OnceCell::new())
+        Row::Scheduled(Box::default())
     } else {
         Row::Each
     }

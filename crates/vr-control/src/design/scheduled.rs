@@ -141,7 +141,8 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
     /// speed above zero, whatever the grid says. Speed-free: min-copper takes no speed.
     fn copper_jumps(&self, copper: &SampledProfile) -> Result<bool> {
         let made = self.copper_jumps.get_or_init(|| {
-            let point = super::DesignPoint { torque: self.torque, speed: 0.0, samples: self.samples, bus_voltage_v: None };
+            let point =
+                super::DesignPoint { torque: self.torque, speed: 0.0, samples: self.samples, bus_voltage_v: None };
             super::has_jump(self.motor, super::Strategy::MinCopper, &point, copper)
         });
         made.clone()

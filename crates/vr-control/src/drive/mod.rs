@@ -24,8 +24,8 @@ mod validate;
 pub use angles::{AngleFeedforward, AngleTable, Angles};
 #[cfg(feature = "std")]
 pub use cache::{
-    clear_profile_cache, design_cached, design_cached_by, profile_cache_counts, profile_key, set_profile_store, ProfileStore,
-    MAX_CACHED_PROFILES,
+    clear_profile_cache, design_cached, design_cached_by, profile_cache_counts, profile_key, set_profile_store,
+    ProfileStore, MAX_CACHED_PROFILES,
 };
 #[cfg(feature = "std")]
 pub use file::{
