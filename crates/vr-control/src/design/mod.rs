@@ -4,6 +4,7 @@
 //! phase `j` at sample `n + j N/P`. The torque constraint (31), (34b) then splits into `N/P`
 //! independent groups of `P` samples, `{g, g + N/P, ..., g + (P-1) N/P}`.
 
+mod bound;
 mod classic;
 mod convex;
 mod copper;

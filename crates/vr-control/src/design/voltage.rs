@@ -260,14 +260,25 @@ pub fn min_voltage<M: MagneticModel>(
 }
 
 /// A certified lower bound on the peak back-EMF (V, as [`crate::profile::ProfileMetrics`]'s
-/// `peak_voltage_v`) of every ripple-free profile at `torque` and `speed` on `samples` samples: no
-/// profile, [`min_voltage`]'s included, has a lower peak. One convex problem: the slope bounds exact
-/// in `Phi²`, each phase's torque replaced by its upper concave hull in `Phi²` (see
-/// `convex::peak_lower_bound`). For the paper's separable model it is the minimum of the central
-/// differences (a little below [`min_voltage`]'s, which bounds every step: 0.2 % on 120 samples); on a
-/// saturated flux map it is weak (the 8/6 at half its largest ripple-free torque: about 64 % below
-/// the designed minimum), because the torque is strongly convex in `Phi²` where the iron saturates.
-/// It tells how far from global a design can be at most.
+/// `peak_voltage_v`, the central difference) of every ripple-free profile at `torque` and `speed` on
+/// `samples` samples: no profile, [`min_voltage`]'s included, has a lower peak.
+///
+/// The larger of two relaxations, each of which every feasible profile satisfies:
+/// - one convex problem (`convex::peak_lower_bound`): the slope rows exact in `Phi²`, each phase's
+///   torque replaced by its upper concave hull in `Phi²`. For the paper's separable model this is
+///   the minimum of the central differences itself (a little below [`min_voltage`]'s, which bounds
+///   every step as well: 0.2 % on 120 samples), and the only one computed. On a saturated flux map
+///   it is weak (the torque is strongly convex in `Phi²` where the iron saturates: on the 8/6 at
+///   half its largest ripple-free torque, 64 % below the designed minimum);
+/// - for any other model, a bisection on the slope bound `c` with one LP per step (`bound`): each
+///   sample's coordinate is its phase torque where that is significant (the torque rows are then
+///   exact and linear) and `Phi²` elsewhere, and each pair of samples two apart (the central
+///   difference, the wrap included) is confined to the convex hull of the set the pair can reach
+///   within `c`, computed from dense samples of the band `|phi - phi'| <= c` and widened by what the
+///   curves can do between samples. An infeasible LP proves that no profile has a peak of `c` or
+///   below. On the 8/6 and its quirky tables it is within about 1 % of [`min_voltage`]'s peak.
+///
+/// It tells how far from global a design can be at most: `(peak - bound) / bound`.
 ///
 /// ```
 /// use vr_control::design::{min_voltage, min_voltage_lower_bound, SlpOptions};
@@ -295,7 +306,17 @@ pub fn min_voltage_lower_bound<M: MagneticModel>(
     // Solved again scaled by its own first answer: the solver's variables of order one, so that its
     // tolerance is one of the bound, not of the start's far larger peak.
     let first = peak_lower_bound(&grid, torque, scale).ok_or_else(failed)?;
-    let bound = peak_lower_bound(&grid, torque, first.max(1e-9 * scale)).ok_or_else(failed)?;
+    let mut bound = peak_lower_bound(&grid, torque, first.max(1e-9 * scale)).ok_or_else(failed)?;
+    if !grid.linear_in_flux_squared() {
+        // The start is a ripple-free profile: the minimum is at most its central difference.
+        let hi = central_difference(&start);
+        for smoothing in super::bound::SMOOTHINGS {
+            let relaxation = super::bound::Relaxation::new(&grid, torque, smoothing);
+            if let (Some(proved), _) = relaxation.bisect(bound, hi) {
+                bound = bound.max(proved);
+            }
+        }
+    }
     Ok(speed * bound / (2.0 * grid.period / grid.n as f64))
 }
 

@@ -1,0 +1,461 @@
+//! A certified lower bound on the minimum peak back-EMF (29)-(36) for any model, tight on flux maps.
+//!
+//! The figure bounded is the contract's peak voltage per unit speed, the largest central difference
+//! `c = max_k |Phi(k+1) - Phi(k-1)|` over the periodic grid (`ProfileMetrics::peak_voltage_v` is
+//! `w c / (2 period / N)`). Every profile a design returns is a ripple-free profile, so its reported
+//! peak is at least the global minimum of `c` over all ripple-free profiles, which this bounds from
+//! below. (Min-voltage bounds `max(c, 2 |Phi(k+1) - Phi(k)|)`, at least `c`; a bound on that step
+//! measure would not bound the reported figure, whose minimum may be lower.)
+//!
+//! **The problem.** Is there a profile with `max_k |Phi(k+1) - Phi(k-1)| <= c`, `0 <= Phi_k <= cap_k`
+//! (34a) and every group's torque `Σ_i T_i(Phi_i) = T~` (34b)? The slope rows link the samples two
+//! apart, `(k, k+2 mod N)`, the wrap included (one phase's profile over a tooth period, periodic).
+//! The torque rows are not convex in the fluxes, nor in `Phi²` on a saturated map.
+//!
+//! **The relaxation.** One coordinate per sample, `z_k = g_k(Phi_k)`:
+//! - where the phase's torque capacity is significant, the torque itself, `g_k = T_k / T~`: the
+//!   group rows are then exact and linear, `Σ z_i = 1`;
+//! - elsewhere (near the aligned and unaligned positions), `g_k = (Phi_k / cap_k)²`, with the
+//!   phase's torque `τ_k` confined to the convex hull of the curve `{(g_k(phi), T_k(phi) / T~)}` (its
+//!   upper concave and lower convex hulls in `Phi²`; the error is small, the torque being small).
+//!
+//! Each link is the set `A_k(c) = {(g_k(phi), g_{k+2}(phi')) : |phi - phi'| <= c, 0 <= phi <= cap_k,
+//! 0 <= phi' <= cap_{k+2}}`, replaced by a convex polygon that contains it:
+//! - On each sample, `g` is sampled at `NODES + 1` equally spaced fluxes and interpolated linearly,
+//!   `ĝ`. The map `(phi, phi') -> (ĝ_k(phi), ĝ_{k+2}(phi'))` is affine on each product of cells, so
+//!   the image of the band is the union of the images of the polygons `cell × cell ∩ band`, each
+//!   the convex hull of its vertices' images. Those vertices are node pairs in the band and the
+//!   band's edges `phi' = phi ± c` met with node lines. So the convex hull of the interpolated image
+//!   is exactly the hull of, for every node `phi_i` of one sample, the least and largest `ĝ` of the
+//!   other over `[phi_i - c, phi_i + c]` (at its nodes in there and at both ends), paired with
+//!   `ĝ(phi_i)`; and the same with the roles swapped.
+//! - The true `g` departs from its chord by at most `ε` on each cell: `(δ / cap)² / 4` exactly for
+//!   `(Phi / cap)²`; for the torque, the largest second difference over the nodes, which is twice
+//!   what a kink inside a cell can do and eight times what a smooth curve can (the tables'
+//!   interpolation patches are far wider than a cell, `cap / NODES`). So `A_k(c)` lies in the hull
+//!   widened by the box `[-ε_k, ε_k] × [-ε_{k+2}, ε_{k+2}]`: each facet `n·z <= h` moves out by
+//!   `|n_1| ε_k + |n_2| ε_{k+2}`.
+//! - Facets are then dropped where the polygon they leave is at most `FACET_TOLERANCE` outside the
+//!   hull (a subset of a convex polygon's facets bounds a larger set, so every step keeps the
+//!   relaxation valid); each sample's coordinate also keeps its range.
+//!
+//! Every ripple-free profile with slopes within `c` maps into every link's polygon and meets the
+//! group rows, so an infeasible LP at `c` proves that no profile has a peak `c` or below (the
+//! true sets only shrink as `c` falls). The LP minimizes the largest group-torque mismatch `s`;
+//! `s > SHORTFALL` (a thousand times the solver's tolerance) is the proof. A bisection on `c` then
+//! gives the largest `c` so proved.
+//!
+//! For the separable model the sets are convex (`z' <= h' (sqrt(z / h) + c)²` is concave in `z`,
+//! `(sqrt(z / h) - c)_+²` convex), so the relaxation is the problem itself up to `ε` and the facet
+//! tolerance; on a flux map they are nearly so.
+
+use super::lp::Problem;
+use super::Grid;
+
+/// Cells of each sample's flux range.
+const NODES: usize = 128;
+/// A facet is dropped when the polygon left is at most this outside the hull (normalized units:
+/// torque per design torque, `Phi²` per `cap²`).
+const FACET_TOLERANCE: f64 = 1e-5;
+/// The group-torque mismatch (per design torque) that proves an LP infeasible.
+const SHORTFALL: f64 = 1e-6;
+/// Relative width of the bracket at which the bisection stops.
+const BISECTION_TOLERANCE: f64 = 1e-4;
+/// A phase whose torque at the cap is below this (per design torque) in magnitude takes
+/// `(Phi / cap)²` as its coordinate.
+const SIGNIFICANT: f64 = 1e-2;
+/// The coordinate grows at most as `Phi^(1 + RHO)` does.
+const RHO: f64 = 2.5;
+/// The smoothings of the torque's slopes tried (cells either side): each gives a valid bound, the
+/// largest is kept.
+pub(crate) const SMOOTHINGS: [usize; 2] = [2, 8];
+
+/// One sample's coordinate `g(phi)` at the nodes `phi_m = m cap / NODES`, with range tables.
+struct Coordinate {
+    cap: f64,
+    g: Vec<f64>,
+    /// `min[l][m]`, `max[l][m]`: least and largest of `g[m..m + 2^l]`.
+    min: Vec<Vec<f64>>,
+    max: Vec<Vec<f64>>,
+}
+
+impl Coordinate {
+    fn new(cap: f64, g: Vec<f64>) -> Self {
+        let mut min = vec![g.clone()];
+        let mut max = vec![g.clone()];
+        let mut width = 1;
+        while 2 * width <= g.len() {
+            let (lo, hi) = (&min[min.len() - 1], &max[max.len() - 1]);
+            let next_lo = (0..=g.len() - 2 * width).map(|m| lo[m].min(lo[m + width])).collect();
+            let next_hi = (0..=g.len() - 2 * width).map(|m| hi[m].max(hi[m + width])).collect();
+            min.push(next_lo);
+            max.push(next_hi);
+            width *= 2;
+        }
+        Coordinate { cap, g, min, max }
+    }
+    fn step(&self) -> f64 {
+        self.cap / NODES as f64
+    }
+    fn node(&self, m: usize) -> f64 {
+        self.step() * m as f64
+    }
+    /// The interpolated coordinate at `phi` in `[0, cap]`.
+    fn at(&self, phi: f64) -> f64 {
+        if !(self.cap > 0.0) {
+            return self.g[0];
+        }
+        let u = (phi / self.step()).clamp(0.0, NODES as f64);
+        let m = (u.floor() as usize).min(NODES - 1);
+        let t = u - m as f64;
+        self.g[m] + t * (self.g[m + 1] - self.g[m])
+    }
+    /// Least and largest of the interpolated coordinate over `[lo, hi] ∩ [0, cap]`, `None` if empty.
+    fn range(&self, lo: f64, hi: f64) -> Option<(f64, f64)> {
+        let (lo, hi) = (lo.max(0.0), hi.min(self.cap));
+        if lo > hi {
+            return None;
+        }
+        let (a, b) = (self.at(lo), self.at(hi));
+        let (mut least, mut most) = (a.min(b), a.max(b));
+        if self.cap > 0.0 {
+            // Nodes inside, leaning outwards at rounding level (an extra node only widens the hull).
+            let first = ((lo / self.step() - 1e-9).ceil().max(0.0) as usize).min(NODES);
+            let last = ((hi / self.step() + 1e-9).floor().max(0.0) as usize).min(NODES);
+            if first <= last {
+                let len = last - first + 1;
+                let l = usize::BITS as usize - 1 - len.leading_zeros() as usize;
+                let w = 1 << l;
+                least = least.min(self.min[l][first].min(self.min[l][last + 1 - w]));
+                most = most.max(self.max[l][first].max(self.max[l][last + 1 - w]));
+            }
+        }
+        Some((least, most))
+    }
+    fn bounds(&self) -> (f64, f64) {
+        let lo = self.g.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = self.g.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (lo, hi)
+    }
+}
+
+/// The halfplanes `n_1 x + n_2 y <= h` of a convex polygon containing `points` widened by the box
+/// `[-eps_x, eps_x] × [-eps_y, eps_y]`: the convex hull's edges, moved out by the box's support, after
+/// dropping those whose removal leaves a polygon at most `FACET_TOLERANCE` outside the hull. Empty
+/// for fewer than two distinct points (the coordinates' ranges then bound the set).
+fn facets(points: &mut [(f64, f64)], eps_x: f64, eps_y: f64) -> Vec<(f64, f64, f64)> {
+    points.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0);
+    // Andrew's monotone chain, counter-clockwise.
+    let mut hull: Vec<(f64, f64)> = Vec::with_capacity(points.len() + 1);
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &(f64, f64)>> =
+            if pass == 0 { Box::new(points.iter()) } else { Box::new(points.iter().rev()) };
+        for &p in iter {
+            while hull.len() >= start + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
+                hull.pop();
+            }
+            hull.push(p);
+        }
+        hull.pop();
+    }
+    if hull.len() < 2 {
+        return Vec::new();
+    }
+    // Edge `i` from vertex `i` to `i + 1`: outward normal `(dy, -dx)`, scaled to unit length.
+    let m = hull.len();
+    let lines: Vec<(f64, f64, f64)> = (0..m)
+        .map(|i| {
+            let (p, q) = (hull[i], hull[(i + 1) % m]);
+            let (nx, ny) = (q.1 - p.1, p.0 - q.0);
+            let norm = nx.hypot(ny);
+            let (nx, ny) = (nx / norm, ny / norm);
+            (nx, ny, nx * p.0 + ny * p.1)
+        })
+        .collect();
+    let mut kept: Vec<usize> = (0..m).collect();
+    if m >= 4 {
+        loop {
+            let mut removed = false;
+            let mut j = 0;
+            while j < kept.len() && kept.len() > 3 {
+                let len = kept.len();
+                let (prev, this, next) = (kept[(j + len - 1) % len], kept[j], kept[(j + 1) % len]);
+                let (a, b) = (lines[prev], lines[next]);
+                let det = a.0 * b.1 - a.1 * b.0;
+                // Only when the neighbours turn by less than half a turn do they meet outside.
+                if det > 1e-12 {
+                    let x = (a.2 * b.1 - a.1 * b.2) / det;
+                    let y = (a.0 * b.2 - a.2 * b.0) / det;
+                    // The new corner's height over every original edge it passes (this one and
+                    // those dropped next to it).
+                    let mut excess = 0.0f64;
+                    let mut e = (prev + 1) % m;
+                    while e != next {
+                        let l = lines[e];
+                        excess = excess.max(l.0 * x + l.1 * y - l.2);
+                        e = (e + 1) % m;
+                    }
+                    let _ = this;
+                    if excess <= FACET_TOLERANCE {
+                        kept.remove(j);
+                        removed = true;
+                        continue;
+                    }
+                }
+                j += 1;
+            }
+            if !removed {
+                break;
+            }
+        }
+    }
+    kept.iter()
+        .map(|&i| {
+            let (nx, ny, h) = lines[i];
+            (nx, ny, h + nx.abs() * eps_x + ny.abs() * eps_y + 1e-12)
+        })
+        .collect()
+}
+
+/// The cell-to-cell growth `r` of a phase's coordinate, from its torque `t` at the nodes (per
+/// design torque), or `None` where the torque at the cap is below `significant` in magnitude (the
+/// coordinate is then `(Phi / cap)²`).
+///
+/// The coordinate `G` is piecewise linear over the nodes, its cell slopes growing by `exp(r_i)`
+/// from cell `i` to `i + 1`. With `r` non-increasing the link sets of two samples with the same `G`
+/// are convex (`G'` log-concave: the band's edge `G(G^{-1}(z) + c)` is concave in `z`). With `r_i`
+/// at least the growth `ℓ_i` of the torque's own cell slopes where the torque rises (at most where
+/// it falls), the torque is concave in `G` (convex where it falls), so the hull of the curve
+/// `(G, T)` is the torque itself on the side that bounds what a phase can give. `ℓ` is taken from
+/// the cell slopes averaged over `smoothing` cells either side (a noisy table's slopes would
+/// otherwise make `G` needlessly steep) and held within `±RHO / (i + 1)` (at most the growth of
+/// `Phi^(1 + RHO)`); `r` is its running maximum from the top (rising torque) or minimum from zero
+/// (falling). None of this is needed for the bound to hold, only for it to be tight: any
+/// coordinate gives a relaxation.
+fn growth(t: &[f64], significant: f64, smoothing: usize) -> Option<Vec<f64>> {
+    let top = t[t.len() - 1];
+    if !(top.abs() >= significant) {
+        return None;
+    }
+    let sign = top.signum();
+    let d: Vec<f64> = t.windows(2).map(|w| sign * (w[1] - w[0])).collect();
+    let cells = d.len();
+    let d: Vec<f64> = (0..cells)
+        .map(|i| {
+            let (a, b) = (i.saturating_sub(smoothing), (i + smoothing).min(cells - 1));
+            d[a..=b].iter().sum::<f64>() / (b - a + 1) as f64
+        })
+        .collect();
+    let largest = d.iter().copied().fold(0.0, f64::max);
+    let d: Vec<f64> = d.iter().map(|v| v.max(1e-6 * largest)).collect();
+    let mut r: Vec<f64> = d
+        .windows(2)
+        .enumerate()
+        .map(|(i, w)| {
+            let most = RHO / (i as f64 + 1.0);
+            (w[1] / w[0]).ln().clamp(-most, most)
+        })
+        .collect();
+    if sign > 0.0 {
+        for i in (0..r.len().saturating_sub(1)).rev() {
+            r[i] = r[i].max(r[i + 1]);
+        }
+    } else {
+        for i in 1..r.len() {
+            r[i] = r[i].min(r[i - 1]);
+        }
+    }
+    Some(r)
+}
+
+/// The coordinate's node values from its growth `r` ([`growth`]): `G(0) = 0`, `G(cap) = 1`.
+fn from_growth(r: &[f64]) -> Vec<f64> {
+    let mut g = Vec::with_capacity(r.len() + 3);
+    g.push(0.0);
+    g.push(1.0);
+    let (mut log, mut total) = (0.0f64, 1.0);
+    for ri in r {
+        log += ri;
+        total += log.exp();
+        g.push(total);
+    }
+    g.iter().map(|v| v / total).collect()
+}
+
+/// The relaxation of a grid at a design torque: the coordinates and the torque hulls.
+pub(crate) struct Relaxation<'g, 'a> {
+    grid: &'g Grid<'a>,
+    coords: Vec<Coordinate>,
+    /// Per sample, the facets of its (coordinate, torque per design torque) hull.
+    torque_facets: Vec<Vec<(f64, f64, f64)>>,
+}
+
+impl<'g, 'a> Relaxation<'g, 'a> {
+    /// The relaxation at `torque` with the coordinates [`growth`] shapes with `smoothing`.
+    pub fn new(grid: &'g Grid<'a>, torque: f64, smoothing: usize) -> Self {
+        let n = grid.n;
+        let mut coords = Vec::with_capacity(n);
+        let mut torque_facets = Vec::with_capacity(n);
+        for k in 0..n {
+            let cap = grid.cap[k].max(0.0);
+            let t: Vec<f64> = (0..=NODES).map(|m| grid.torque(k, cap * m as f64 / NODES as f64) / torque).collect();
+            // What the torque can do inside a cell beyond its chord.
+            let eps = t.windows(3).map(|w| (w[2] - 2.0 * w[1] + w[0]).abs()).fold(0.0, f64::max);
+            let g = if !(cap > 0.0) {
+                vec![0.0; NODES + 1]
+            } else if let Some(r) = growth(&t, SIGNIFICANT, smoothing) {
+                from_growth(&r)
+            } else {
+                (0..=NODES).map(|i| (i as f64 / NODES as f64).powi(2)).collect()
+            };
+            let mut pts: Vec<(f64, f64)> = g.iter().copied().zip(t.iter().copied()).collect();
+            torque_facets.push(facets(&mut pts, 0.0, eps));
+            coords.push(Coordinate::new(cap, g));
+        }
+        Relaxation { grid, coords, torque_facets }
+    }
+
+    /// The LP at the slope bound `c` (Wb, the central difference): variables `z` (one a sample),
+    /// `τ` (one a sample), `s`; minimize the largest group mismatch `s`.
+    fn problem(&self, c: f64) -> Problem {
+        let n = self.grid.n;
+        let s = 2 * n;
+        let mut lp = Problem::new(s + 1);
+        let mut pts = Vec::with_capacity(4 * (NODES + 1));
+        for a in 0..n {
+            let b = (a + 2) % n;
+            if a == b {
+                continue;
+            }
+            let (ca, cb) = (&self.coords[a], &self.coords[b]);
+            pts.clear();
+            for i in 0..=NODES {
+                let phi = ca.node(i);
+                if let Some((lo, hi)) = cb.range(phi - c, phi + c) {
+                    pts.push((ca.g[i], lo));
+                    pts.push((ca.g[i], hi));
+                }
+                let phi = cb.node(i);
+                if let Some((lo, hi)) = ca.range(phi - c, phi + c) {
+                    pts.push((lo, cb.g[i]));
+                    pts.push((hi, cb.g[i]));
+                }
+            }
+            for (nx, ny, h) in facets(&mut pts, 0.0, 0.0) {
+                lp.le(vec![(a, nx), (b, ny)], h);
+            }
+        }
+        for (k, coord) in self.coords.iter().enumerate() {
+            let (lo, hi) = coord.bounds();
+            lp.le(vec![(k, 1.0)], hi);
+            lp.le(vec![(k, -1.0)], -lo);
+            for &(nx, ny, h) in &self.torque_facets[k] {
+                lp.le(vec![(k, nx), (n + k, ny)], h);
+            }
+        }
+        for g in 0..self.grid.k {
+            let row: Vec<(usize, f64)> = self.grid.group(g).map(|i| (n + i, 1.0)).collect();
+            let mut up = row.clone();
+            up.push((s, -1.0));
+            lp.le(up, 1.0);
+            let mut down: Vec<(usize, f64)> = row.iter().map(|(i, v)| (*i, -v)).collect();
+            down.push((s, -1.0));
+            lp.le(down, -1.0);
+        }
+        lp.le(vec![(s, -1.0)], 0.0);
+        lp.q[s] = 1.0;
+        lp.tolerance = 1e-9;
+        lp
+    }
+
+    /// The LP's least group mismatch at `c` (per design torque): above `SHORTFALL` it proves that no
+    /// profile has a central difference `c` or below. `None` when the solver gives no answer (the
+    /// LP always holds the zero profile's point, every coordinate 0 at zero flux, so that is no
+    /// proof).
+    fn shortfall(&self, c: f64) -> Option<f64> {
+        let x = self.problem(c).solve_or_infeasible().ok()??;
+        Some(x[x.len() - 1])
+    }
+
+    /// The largest slope bound in `[lo, hi]` proved infeasible, to `BISECTION_TOLERANCE` of `hi`
+    /// (`hi` a true profile's central difference), or `None` if none was (the LP at `lo` is
+    /// feasible); and the LPs solved. A bisection, whose trials go just either side of the root
+    /// of the shortfall extrapolated from the last two proofs when that lies in the bracket (the
+    /// shortfall is nearly linear in `c` there).
+    pub fn bisect(&self, lo: f64, hi: f64) -> (Option<f64>, usize) {
+        let tolerance = BISECTION_TOLERANCE;
+        let (mut lo, mut hi) = (lo.max(0.0), hi);
+        let mut lps = 0;
+        let mut proofs: Vec<(f64, f64)> = Vec::new();
+        if lo > 0.0 && lo < hi {
+            lps += 1;
+            match self.shortfall(lo) {
+                Some(s) if s > SHORTFALL => proofs.push((lo, s)),
+                _ => return (None, lps),
+            }
+        }
+        while hi - lo > tolerance * hi && lps < 60 {
+            let mut c = 0.5 * (lo + hi);
+            if let [.., (c1, s1), (c2, s2)] = proofs[..] {
+                if s1 > s2 {
+                    let root = c2 + s2 * (c2 - c1) / (s1 - s2);
+                    let (below, above) = (root * (1.0 - 0.3 * tolerance), root * (1.0 + 0.3 * tolerance));
+                    if below > lo && below < hi {
+                        c = below;
+                    } else if above > lo && above < hi {
+                        c = above;
+                    }
+                }
+            }
+            lps += 1;
+            match self.shortfall(c) {
+                Some(s) if s > SHORTFALL => {
+                    lo = c;
+                    proofs.push((c, s));
+                }
+                _ => hi = c,
+            }
+        }
+        (proofs.last().map(|p| p.0), lps)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The polygon of `facets` holds every point it is made from, and a point well outside is not
+    /// in it.
+    #[test]
+    fn facets_hold_their_points() {
+        let mut pts: Vec<(f64, f64)> =
+            (0..200).map(|i| i as f64 / 199.0).flat_map(|u| [(u, u * u), (u, (2.0 * u).min(1.0))]).collect();
+        let keep = pts.clone();
+        let f = facets(&mut pts, 0.0, 0.0);
+        assert!(f.len() >= 3 && f.len() < 200, "{}", f.len());
+        for p in keep {
+            assert!(f.iter().all(|(a, b, h)| a * p.0 + b * p.1 <= h + 1e-12), "{p:?}");
+        }
+        for p in [(0.5, 0.2), (0.2, 0.5), (1.01, 1.0), (-0.01, 0.0)] {
+            assert!(f.iter().any(|(a, b, h)| a * p.0 + b * p.1 > h), "{p:?}");
+        }
+    }
+
+    /// The range tables agree with a plain scan of the interpolation.
+    #[test]
+    fn ranges_match_a_scan() {
+        let g: Vec<f64> = (0..=NODES).map(|m| ((m as f64) * 0.37).sin()).collect();
+        let c = Coordinate::new(2.0, g);
+        for (lo, hi) in [(0.0, 2.0), (0.1, 0.11), (0.3, 1.7), (-1.0, 0.5), (1.99, 3.0), (0.5, 0.4)] {
+            let scan = (0..=100_000).map(|i| lo + (hi - lo) * i as f64 / 100_000.0).filter(|p| (0.0..=2.0).contains(p));
+            let (a, b) = scan.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(c.at(p)), b.max(c.at(p))));
+            match c.range(lo, hi) {
+                Some((l, h)) => assert!((l - a).abs() < 1e-6 && (h - b).abs() < 1e-6, "{lo} {hi}: {l} {h} vs {a} {b}"),
+                None => assert!(a.is_infinite(), "{lo} {hi}"),
+            }
+        }
+    }
+}
+
