@@ -185,26 +185,128 @@ fn a_closed_loop_at_the_motors_own_bus_is_ripple_free_within_its_pwm_ripple() {
     assert!(s.energy_residual_percent.abs() < 1e-4, "{s:?}");
 }
 
-/// The convex relaxation's certified lower bound (`min_voltage_lower_bound`: the torque's concave
-/// hull in `Phi²`) is at or below the peak of every profile it bounds, on the saturated 8/6 flux
-/// map and on the table with the noisy current column: min-voltage's and every classic shape's of
-/// the scan. It is how far from global min-voltage can be at most (stated in the closing note).
+/// The certified lower bound (`min_voltage_lower_bound`) on the saturated 8/6 flux map, on the
+/// table with the noisy current column and on the one with alignment half a degree off, at 50 % and
+/// 90 % of the largest ripple-free torque: at or below the peak of every profile it bounds
+/// (min-voltage's, and every classic shape's of the scan, all recomputed here from the fluxes), and
+/// tight: min-voltage is certified within 20 % of the global minimum (the closing note gives the
+/// figures).
 #[test]
-fn the_certified_lower_bound_is_below_every_profile_on_flux_maps() {
-    use vr_drive::control::design::{best_classic, min_voltage, min_voltage_lower_bound, ClassicObjective, SlpOptions};
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    for path in [root.join("examples/motors/srm-8-6.ron"), root.join("tests/data/quirks/srm-8-6-noisy-current.ron")] {
-        let motor = vr_drive::tables::load_motor(&path).unwrap();
-        let (torque, speed, samples) = (9.0, 7.854, 120);
-        let bound = min_voltage_lower_bound(&motor, torque, speed, samples).unwrap();
-        let design = min_voltage(&motor, torque, speed, samples, &SlpOptions::default()).unwrap();
-        let peak = design.metrics(&motor, speed).peak_voltage_v.unwrap();
-        assert!(bound > 0.0 && bound <= peak, "{}: bound {bound} V above min-voltage's {peak} V", path.display());
-        eprintln!("{}: bound {bound:.3} V, min-voltage {peak:.3} V", path.display());
-        if let Some((c, _, _)) = best_classic(&motor, torque, speed, samples, ClassicObjective::BackEmf).unwrap() {
-            if let Some(v) = c.metrics(&motor, speed).peak_voltage_v {
-                assert!(bound <= v, "{}: bound {bound} V above a classic shape's {v} V", path.display());
+fn the_certified_lower_bound_is_below_every_profile_and_tight_on_flux_maps() {
+    use vr_drive::control::design::min_voltage_lower_bound;
+    let speed = 7.854;
+    for path in [
+        "examples/motors/srm-8-6.ron",
+        "tests/data/quirks/srm-8-6-noisy-current.ron",
+        "tests/data/quirks/srm-8-6-shifted.ron",
+    ] {
+        let motor = load(path);
+        let volts = |p: &SampledProfile| speed * central(p) / (2.0 * p.period / p.samples() as f64);
+        for fraction in [0.5, 0.9] {
+            let torque = fraction * motor.max_ripple_free_torque();
+            let bound = min_voltage_lower_bound(&motor, torque, speed, SAMPLES).unwrap();
+            let design = min_voltage(&motor, torque, speed, SAMPLES, &SlpOptions::default()).unwrap();
+            let peak = volts(&design);
+            eprintln!("{path} at {torque:.3}: bound {bound:.4} V, min-voltage {peak:.4} V");
+            assert!(bound > 0.0 && bound <= peak, "{path} at {torque}: bound {bound} V above min-voltage's {peak} V");
+            assert!(peak <= 1.2 * bound, "{path} at {torque}: bound {bound} V, min-voltage {peak} V: not tight");
+            for c in classics(&motor, torque) {
+                assert!(
+                    bound <= volts(&c),
+                    "{path} at {torque}: bound {bound} V above a classic shape's {} V",
+                    volts(&c)
+                );
             }
+        }
+    }
+}
+
+/// An independent check of the bound on tiny grids, two samples a phase: there each torque group
+/// is its own cycle of slope links (`k` to `k + 2`), so the global minimum of the central
+/// difference is found by brute force. For a trial slope `c`, a dynamic programme over a fine grid
+/// of fluxes (every sample's `[0, cap]` in 400 steps, the first sample's flux fixed in turn, the
+/// links exact) finds the largest torque any profile on that grid gives; where that reaches the
+/// design torque, a profile with exactly the design torque lies on the segment from zero flux (the
+/// set is convex and the torque continuous), so the smallest such `c` is a true profile's peak. The
+/// bound is never above it, and within 10 % of it (plus the flux grid's resolution).
+#[test]
+fn the_certified_lower_bound_is_below_a_brute_force_global_minimum_on_tiny_grids() {
+    use vr_drive::control::design::min_voltage_lower_bound;
+    use vr_drive::core::MagneticModel;
+    const STEPS: usize = 400;
+    for path in
+        ["examples/motors/srm-8-6.ron", "tests/data/quirks/srm-8-6-noisy-current.ron", "examples/motors/srm-6-4.ron"]
+    {
+        let motor = load(path);
+        let (p, m) = (motor.n_phases(), motor.magnetics());
+        let n = 2 * p;
+        let dx = motor.period() / n as f64;
+        let x: Vec<f64> = (0..n).map(|k| k as f64 * dx).collect();
+        let cap: Vec<f64> = x.iter().map(|x| motor.flux_cap(*x)).collect();
+        let cycle = |g: usize| (0..p).map(move |j| g + 2 * j);
+        let largest = (0..2)
+            .map(|g| cycle(g).map(|k| m.torque(x[k], cap[k]).max(0.0)).sum::<f64>())
+            .fold(f64::INFINITY, f64::min);
+        for fraction in [0.5, 0.9] {
+            let torque = fraction * largest;
+            let bound = min_voltage_lower_bound(&motor, torque, 1.0, n).unwrap() * 2.0 * dx;
+            let mut brute = 0.0f64;
+            for g in 0..2 {
+                let ks: Vec<usize> = cycle(g).collect();
+                let flux = |j: usize, i: usize| cap[ks[j]] * i as f64 / STEPS as f64;
+                let t: Vec<Vec<f64>> =
+                    (0..p).map(|j| (0..=STEPS).map(|i| m.torque(x[ks[j]], flux(j, i))).collect()).collect();
+                let reaches = |c: f64| -> bool {
+                    (0..=STEPS).any(|first| {
+                        let mut best = vec![f64::NEG_INFINITY; STEPS + 1];
+                        best[first] = t[0][first];
+                        for j in 1..p {
+                            // The best sum up to the previous sample within `c` of each flux: a
+                            // sliding-window maximum over the previous sample's grid.
+                            let mut next = vec![f64::NEG_INFINITY; STEPS + 1];
+                            let mut window = std::collections::VecDeque::new();
+                            let (mut lo, mut hi) = (0usize, 0usize);
+                            for (i, slot) in next.iter_mut().enumerate() {
+                                let f = flux(j, i);
+                                while hi <= STEPS && flux(j - 1, hi) <= f + c {
+                                    while window.back().is_some_and(|&b: &usize| best[b] <= best[hi]) {
+                                        window.pop_back();
+                                    }
+                                    window.push_back(hi);
+                                    hi += 1;
+                                }
+                                while lo < hi && flux(j - 1, lo) < f - c {
+                                    lo += 1;
+                                }
+                                while window.front().is_some_and(|&b| b < lo) {
+                                    window.pop_front();
+                                }
+                                let closes = j < p - 1 || (f - flux(0, first)).abs() <= c;
+                                if let (Some(&b), true) = (window.front(), closes) {
+                                    *slot = best[b] + t[j][i];
+                                }
+                            }
+                            best = next;
+                        }
+                        best.iter().any(|v| *v >= torque)
+                    })
+                };
+                let (mut lo, mut hi) = (0.0, cap.iter().copied().fold(0.0, f64::max));
+                assert!(reaches(hi), "{path}: no profile at {torque}");
+                for _ in 0..40 {
+                    let c = 0.5 * (lo + hi);
+                    if reaches(c) {
+                        hi = c;
+                    } else {
+                        lo = c;
+                    }
+                }
+                brute = brute.max(hi);
+            }
+            let resolution = 2.0 * cap.iter().copied().fold(0.0, f64::max) / STEPS as f64;
+            eprintln!("{path} at {torque:.3} on {n} samples: bound {bound:.5} Wb, brute force {brute:.5} Wb");
+            assert!(bound <= brute * (1.0 + 1e-9), "{path} at {torque}: bound {bound} above the brute force {brute}");
+            assert!(brute <= 1.1 * bound + resolution, "{path} at {torque}: bound {bound}, brute force {brute}");
         }
     }
 }

@@ -431,15 +431,46 @@ mod tests {
     #[test]
     fn facets_hold_their_points() {
         let mut pts: Vec<(f64, f64)> =
-            (0..200).map(|i| i as f64 / 199.0).flat_map(|u| [(u, u * u), (u, (2.0 * u).min(1.0))]).collect();
+            (0..2000).map(|i| i as f64 / 1999.0).flat_map(|u| [(u, u * u), (u, (2.0 * u).min(1.0))]).collect();
         let keep = pts.clone();
         let f = facets(&mut pts, 0.0, 0.0);
+        // The parabola's 2000 edges, merged where that moves the polygon out by 1e-5 at most.
         assert!(f.len() >= 3 && f.len() < 200, "{}", f.len());
         for p in keep {
             assert!(f.iter().all(|(a, b, h)| a * p.0 + b * p.1 <= h + 1e-12), "{p:?}");
         }
         for p in [(0.5, 0.2), (0.2, 0.5), (1.01, 1.0), (-0.01, 0.0)] {
-            assert!(f.iter().any(|(a, b, h)| a * p.0 + b * p.1 > h), "{p:?}");
+            assert!(f.iter().any(|(a, b, h)| a * p.0 + b * p.1 > *h), "{p:?}");
+        }
+    }
+
+    /// For the paper's separable model the link sets are nearly convex, and the relaxation is
+    /// within 1.1 % of min-voltage's peak, the global minimum of this model (min-voltage also
+    /// bounds every step, so the central differences' own minimum may lie a little below it). It is
+    /// at least the convex problem's bound (`convex::peak_lower_bound`) less 0.2 % (the smoothing of
+    /// the coordinate's growth at small flux, see [`growth`]), and well above it at a small torque (whose torque rows `Σ τ >= T~` let a group
+    /// give more than the design torque).
+    #[test]
+    fn the_separable_bound_is_within_a_percent_of_the_separable_minimum() {
+        let motor = vr_rs1410::rs1410();
+        for (torque, samples) in [(170.0, 120), (60.0, 60)] {
+            let grid = Grid::new(&motor, torque, 1.0, samples).unwrap();
+            let start = super::super::voltage::feasible_start(&motor, &grid, torque).unwrap();
+            let hi = super::super::voltage::central_difference(&start);
+            let convex = super::super::convex::peak_lower_bound(&grid, torque, hi).unwrap();
+            let convex = super::super::convex::peak_lower_bound(&grid, torque, convex).unwrap();
+            let design = super::super::min_voltage(&motor, torque, 1.0, samples, &Default::default()).unwrap();
+            let peak = super::super::voltage::central_difference(&design.flux_wb);
+            let mut best = 0.0f64;
+            for smoothing in SMOOTHINGS {
+                let (bound, lps) = Relaxation::new(&grid, torque, smoothing).bisect(0.0, hi);
+                let bound = bound.unwrap();
+                assert!(bound <= peak, "{torque} N·m: bound {bound} above min-voltage's {peak}");
+                assert!(lps < 30, "{lps} LPs");
+                best = best.max(bound);
+            }
+            assert!(best >= 0.989 * peak, "{torque} N·m: bound {best}, min-voltage {peak}");
+            assert!(best >= convex * (1.0 - 2e-3), "{torque} N·m: {best} vs {convex}");
         }
     }
 
@@ -448,14 +479,17 @@ mod tests {
     fn ranges_match_a_scan() {
         let g: Vec<f64> = (0..=NODES).map(|m| ((m as f64) * 0.37).sin()).collect();
         let c = Coordinate::new(2.0, g);
-        for (lo, hi) in [(0.0, 2.0), (0.1, 0.11), (0.3, 1.7), (-1.0, 0.5), (1.99, 3.0), (0.5, 0.4)] {
+        assert!(c.range(0.5, 0.4).is_none() && c.range(2.1, 3.0).is_none());
+        for (lo, hi) in [(0.0, 2.0), (0.1, 0.11), (0.3, 1.7), (-1.0, 0.5), (1.99, 3.0)] {
             let scan = (0..=100_000).map(|i| lo + (hi - lo) * i as f64 / 100_000.0).filter(|p| (0.0..=2.0).contains(p));
             let (a, b) = scan.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(c.at(p)), b.max(c.at(p))));
             match c.range(lo, hi) {
-                Some((l, h)) => assert!((l - a).abs() < 1e-6 && (h - b).abs() < 1e-6, "{lo} {hi}: {l} {h} vs {a} {b}"),
+                // The scan misses the nodes by a little; the ranges must hold it.
+                Some((l, h)) => {
+                    assert!(l <= a && h >= b && a - l < 1e-3 && h - b < 1e-3, "{lo} {hi}: {l} {h} vs {a} {b}")
+                }
                 None => assert!(a.is_infinite(), "{lo} {hi}"),
             }
         }
     }
 }
-

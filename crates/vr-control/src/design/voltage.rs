@@ -307,14 +307,12 @@ pub fn min_voltage_lower_bound<M: MagneticModel>(
     // tolerance is one of the bound, not of the start's far larger peak.
     let first = peak_lower_bound(&grid, torque, scale).ok_or_else(failed)?;
     let mut bound = peak_lower_bound(&grid, torque, first.max(1e-9 * scale)).ok_or_else(failed)?;
-    if !grid.linear_in_flux_squared() {
-        // The start is a ripple-free profile: the minimum is at most its central difference.
-        let hi = central_difference(&start);
-        for smoothing in super::bound::SMOOTHINGS {
-            let relaxation = super::bound::Relaxation::new(&grid, torque, smoothing);
-            if let (Some(proved), _) = relaxation.bisect(bound, hi) {
-                bound = bound.max(proved);
-            }
+    // The start is a ripple-free profile: the minimum is at most its central difference.
+    let hi = central_difference(&start);
+    for smoothing in super::bound::SMOOTHINGS {
+        let relaxation = super::bound::Relaxation::new(&grid, torque, smoothing);
+        if let (Some(proved), _) = relaxation.bisect(bound, hi) {
+            bound = bound.max(proved);
         }
     }
     Ok(speed * bound / (2.0 * grid.period / grid.n as f64))
