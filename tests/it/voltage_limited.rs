@@ -260,7 +260,7 @@ fn the_certified_lower_bound_is_below_a_brute_force_global_minimum_on_tiny_grids
                     (0..=STEPS).any(|first| {
                         let mut best = vec![f64::NEG_INFINITY; STEPS + 1];
                         best[first] = t[0][first];
-                        for j in 1..p {
+                        for (j, tj) in t.iter().enumerate().skip(1) {
                             // The best sum up to the previous sample within `c` of each flux: a
                             // sliding-window maximum over the previous sample's grid.
                             let mut next = vec![f64::NEG_INFINITY; STEPS + 1];
@@ -283,7 +283,7 @@ fn the_certified_lower_bound_is_below_a_brute_force_global_minimum_on_tiny_grids
                                 }
                                 let closes = j < p - 1 || (f - flux(0, first)).abs() <= c;
                                 if let (Some(&b), true) = (window.front(), closes) {
-                                    *slot = best[b] + t[j][i];
+                                    *slot = best[b] + tj[i];
                                 }
                             }
                             best = next;

@@ -12,42 +12,52 @@
 //! apart, `(k, k+2 mod N)`, the wrap included (one phase's profile over a tooth period, periodic).
 //! The torque rows are not convex in the fluxes, nor in `Phi²` on a saturated map.
 //!
-//! **The relaxation.** One coordinate per sample, `z_k = g_k(Phi_k)`:
-//! - where the phase's torque capacity is significant, the torque itself, `g_k = T_k / T~`: the
-//!   group rows are then exact and linear, `Σ z_i = 1`;
-//! - elsewhere (near the aligned and unaligned positions), `g_k = (Phi_k / cap_k)²`, with the
-//!   phase's torque `τ_k` confined to the convex hull of the curve `{(g_k(phi), T_k(phi) / T~)}` (its
-//!   upper concave and lower convex hulls in `Phi²`; the error is small, the torque being small).
+//! **The relaxation.** Two variables per sample: a coordinate `z_k = G_k(Phi_k)` and the phase
+//! torque `τ_k` (per design torque), with the group rows `Σ_i τ_i = 1` linear and exact.
+//! - `G_k` is piecewise linear over `NODES + 1` equally spaced fluxes in `[0, cap_k]`, increasing,
+//!   `G_k(cap_k) = 1`, shaped from the phase's own torque ([`growth`]): as close as it can be to
+//!   making the torque concave in `G_k` where it rises and convex where it falls, while the cell
+//!   slopes of `G_k` stay log-concave; `(Phi / cap)²` where the torque is insignificant.
+//! - `(z_k, τ_k)` lies in the convex hull of the curve `{(G_k(phi), T_k(phi) / T~)}`, from its
+//!   values at the nodes, widened upwards and downwards by `ε_k`, the largest second difference of
+//!   the torque over the nodes: that is twice what a kink inside a cell can put between the torque
+//!   and its chord, eight times what a smooth curve can (the tables' interpolation patches are far
+//!   wider than a cell), and `G_k` is linear on each cell.
+//! - Each link, `A_k(c) = {(G_k(phi), G_{k+2}(phi')) : |phi - phi'| <= c, 0 <= phi <= cap_k,
+//!   0 <= phi' <= cap_{k+2}}`, is replaced by its convex hull, exactly: the map
+//!   `(phi, phi') -> (G_k(phi), G_{k+2}(phi'))` is affine on each product of cells, so the image of
+//!   the band is the union of the images of the polygons `cell × cell ∩ band`, each the hull of its
+//!   vertices' images; those vertices are node pairs in the band and the band's edges
+//!   `phi' = phi ± c` met with node lines. So the hull is that of, for every node `phi_i` of one
+//!   sample, the least and largest `G` of the other over `[phi_i - c, phi_i + c]` (at its nodes in
+//!   there and at both ends), paired with `G(phi_i)`; and the same with the roles swapped.
+//! - Facets of each hull are then dropped where the polygon they leave is at most
+//!   `FACET_TOLERANCE` outside it (a subset of a convex polygon's facets bounds a larger set, so
+//!   this keeps the relaxation valid); each coordinate also keeps its range.
 //!
-//! Each link is the set `A_k(c) = {(g_k(phi), g_{k+2}(phi')) : |phi - phi'| <= c, 0 <= phi <= cap_k,
-//! 0 <= phi' <= cap_{k+2}}`, replaced by a convex polygon that contains it:
-//! - On each sample, `g` is sampled at `NODES + 1` equally spaced fluxes and interpolated linearly,
-//!   `ĝ`. The map `(phi, phi') -> (ĝ_k(phi), ĝ_{k+2}(phi'))` is affine on each product of cells, so
-//!   the image of the band is the union of the images of the polygons `cell × cell ∩ band`, each
-//!   the convex hull of its vertices' images. Those vertices are node pairs in the band and the
-//!   band's edges `phi' = phi ± c` met with node lines. So the convex hull of the interpolated image
-//!   is exactly the hull of, for every node `phi_i` of one sample, the least and largest `ĝ` of the
-//!   other over `[phi_i - c, phi_i + c]` (at its nodes in there and at both ends), paired with
-//!   `ĝ(phi_i)`; and the same with the roles swapped.
-//! - The true `g` departs from its chord by at most `ε` on each cell: `(δ / cap)² / 4` exactly for
-//!   `(Phi / cap)²`; for the torque, the largest second difference over the nodes, which is twice
-//!   what a kink inside a cell can do and eight times what a smooth curve can (the tables'
-//!   interpolation patches are far wider than a cell, `cap / NODES`). So `A_k(c)` lies in the hull
-//!   widened by the box `[-ε_k, ε_k] × [-ε_{k+2}, ε_{k+2}]`: each facet `n·z <= h` moves out by
-//!   `|n_1| ε_k + |n_2| ε_{k+2}`.
-//! - Facets are then dropped where the polygon they leave is at most `FACET_TOLERANCE` outside the
-//!   hull (a subset of a convex polygon's facets bounds a larger set, so every step keeps the
-//!   relaxation valid); each sample's coordinate also keeps its range.
+//! Every ripple-free profile with slopes within `c` maps into every link's hull and every sample's
+//! torque hull and meets the group rows, so an infeasible LP at `c` proves that no profile has a
+//! peak of `c` or below (the true sets only shrink as `c` falls). The LP minimizes the largest
+//! group-torque mismatch `s`; `s > SHORTFALL` (a thousand times the solver's tolerance) is the
+//! proof. A bisection on `c` then gives the largest `c` so proved. The choice of `G` only decides
+//! how tight the bound is, never whether it holds: two smoothings of the shaping are tried
+//! ([`SMOOTHINGS`]) and the larger bound is kept.
 //!
-//! Every ripple-free profile with slopes within `c` maps into every link's polygon and meets the
-//! group rows, so an infeasible LP at `c` proves that no profile has a peak `c` or below (the
-//! true sets only shrink as `c` falls). The LP minimizes the largest group-torque mismatch `s`;
-//! `s > SHORTFALL` (a thousand times the solver's tolerance) is the proof. A bisection on `c` then
-//! gives the largest `c` so proved.
+//! **How tight, and what is left.** A link's set is a thin band (width `c`) along the curve
+//! `(G_k(phi), G_{k+2}(phi))`: its hull is the band itself only where that curve is straight,
+//! that is where the two coordinates have the same shape (for `Phi²` on both, whatever the caps).
+//! Where neighbouring coordinates differ in shape, the hull is the lens between the curve and its
+//! chord, which is far wider than the band on a fine grid; and where a coordinate is less convex
+//! than the torque needs, the torque's hull is a chord above the curve. The two pull opposite
+//! ways (one coordinate for every sample makes the links exact but the torque hull loose in the
+//! saturated part, one shaped per sample the reverse), which is what is left of the gap on a
+//! noisy table, whose torque slopes change from sample to sample. On tiny grids (two samples a
+//! phase, `c` comparable with the flux range) the bound is within a few percent of a brute-force
+//! global minimum.
 //!
-//! For the separable model the sets are convex (`z' <= h' (sqrt(z / h) + c)²` is concave in `z`,
-//! `(sqrt(z / h) - c)_+²` convex), so the relaxation is the problem itself up to `ε` and the facet
-//! tolerance; on a flux map they are nearly so.
+//! For the separable model the sets are convex with `G = (Phi / cap)²` (`z' <= (sqrt(z) + c')²`
+//! is concave in `z`, `(sqrt(z) - c')_+²` convex) and the torque is linear in it; the smoothed
+//! shaping stays within 1.1 % of the minimum (the tests).
 
 use super::lp::Problem;
 use super::Grid;

@@ -263,20 +263,26 @@ pub fn min_voltage<M: MagneticModel>(
 /// `peak_voltage_v`, the central difference) of every ripple-free profile at `torque` and `speed` on
 /// `samples` samples: no profile, [`min_voltage`]'s included, has a lower peak.
 ///
-/// The larger of two relaxations, each of which every feasible profile satisfies:
+/// The larger of two relaxations, each of which every ripple-free profile satisfies, so that
+/// neither can be above the global minimum:
 /// - one convex problem (`convex::peak_lower_bound`): the slope rows exact in `Phi²`, each phase's
-///   torque replaced by its upper concave hull in `Phi²`. For the paper's separable model this is
-///   the minimum of the central differences itself (a little below [`min_voltage`]'s, which bounds
-///   every step as well: 0.2 % on 120 samples), and the only one computed. On a saturated flux map
-///   it is weak (the torque is strongly convex in `Phi²` where the iron saturates: on the 8/6 at
-///   half its largest ripple-free torque, 64 % below the designed minimum);
-/// - for any other model, a bisection on the slope bound `c` with one LP per step (`bound`): each
-///   sample's coordinate is its phase torque where that is significant (the torque rows are then
-///   exact and linear) and `Phi²` elsewhere, and each pair of samples two apart (the central
-///   difference, the wrap included) is confined to the convex hull of the set the pair can reach
-///   within `c`, computed from dense samples of the band `|phi - phi'| <= c` and widened by what the
-///   curves can do between samples. An infeasible LP proves that no profile has a peak of `c` or
-///   below. On the 8/6 and its quirky tables it is within about 1 % of [`min_voltage`]'s peak.
+///   torque replaced by its upper concave hull in `Phi²`, the torque rows `Σ τ >= T~`. Weak on a
+///   saturated flux map (the torque is strongly convex in `Phi²` where the iron saturates: the
+///   8/6 at half its largest ripple-free torque, 3.67 V against min-voltage's 10.32 V), and below
+///   the minimum at a small torque even for the separable model (a group may give more than
+///   `T~`: the RS-1410 at 60 N·m, 9 % below);
+/// - a bisection on the slope bound `c` with one LP per step (`bound`): each sample has a
+///   coordinate shaped from its own torque (so that the torque is nearly concave in it where it
+///   rises) and its torque, confined to the hull of the curve they trace; each pair of samples two
+///   apart (the central difference, the wrap included) is confined to the exact convex hull of the
+///   set its coordinates can reach within `c`; the group rows `Σ τ = T~` are exact. An infeasible
+///   LP proves that no profile has a peak of `c` or below.
+///
+/// On 120 samples at 7.854 rad/s the bound is within 8.6 % (50 % of the largest ripple-free
+/// torque) and 3.1 % (90 %) of min-voltage's peak on the 8/6, 17.6 % and 15.5 % on the table
+/// with the noisy current column; on the RS-1410 within 0.2 % (170 N·m) and 1.0 % (60 N·m, 60
+/// samples): min-voltage also bounds every step, so the central differences' own minimum may lie a
+/// little below its peak. What is left of the gap, and why: see `bound`'s module docs.
 ///
 /// It tells how far from global a design can be at most: `(peak - bound) / bound`.
 ///
