@@ -19,10 +19,11 @@
 //!   making the torque concave in `G_k` where it rises and convex where it falls, while the cell
 //!   slopes of `G_k` stay log-concave; `(Phi / cap)²` where the torque is insignificant.
 //! - `(z_k, τ_k)` lies in the convex hull of the curve `{(G_k(phi), T_k(phi) / T~)}`, from its
-//!   values at the nodes, widened upwards and downwards by `ε_k`, the largest second difference of
-//!   the torque over the nodes: that is twice what a kink inside a cell can put between the torque
-//!   and its chord, eight times what a smooth curve can (the tables' interpolation patches are far
-//!   wider than a cell), and `G_k` is linear on each cell.
+//!   values at the nodes, each widened upwards and downwards by the larger second difference of
+//!   the torque at the ends of its two cells: on a cell that is twice what a kink inside it can put
+//!   between the torque and its chord, eight times what a smooth curve can (the tables'
+//!   interpolation patches are far wider than a cell), and `G_k` is linear on each cell, so the
+//!   curve over the cell lies in the hull of its ends' widened points.
 //! - Each link, `A_k(c) = {(G_k(phi), G_{k+2}(phi')) : |phi - phi'| <= c, 0 <= phi <= cap_k,
 //!   0 <= phi' <= cap_{k+2}}`, is replaced by its convex hull, exactly: the map
 //!   `(phi, phi') -> (G_k(phi), G_{k+2}(phi'))` is affine on each product of cells, so the image of
@@ -311,8 +312,11 @@ impl<'g, 'a> Relaxation<'g, 'a> {
         for k in 0..n {
             let cap = grid.cap[k].max(0.0);
             let t: Vec<f64> = (0..=NODES).map(|m| grid.torque(k, cap * m as f64 / NODES as f64) / torque).collect();
-            // What the torque can do inside a cell beyond its chord.
-            let eps = t.windows(3).map(|w| (w[2] - 2.0 * w[1] + w[0]).abs()).fold(0.0, f64::max);
+            // What the torque can do inside a cell beyond its chord: the second differences at
+            // the cell's two ends (none at the range's ends, where one neighbour is taken).
+            let second: Vec<f64> = t.windows(3).map(|w| (w[2] - 2.0 * w[1] + w[0]).abs()).collect();
+            let at = |m: usize| second[m.clamp(1, NODES - 1) - 1];
+            let cell: Vec<f64> = (0..NODES).map(|i| at(i).max(at(i + 1))).collect();
             let g = if !(cap > 0.0) {
                 vec![0.0; NODES + 1]
             } else if let Some(r) = growth(&t, SIGNIFICANT, smoothing) {
@@ -320,8 +324,15 @@ impl<'g, 'a> Relaxation<'g, 'a> {
             } else {
                 (0..=NODES).map(|i| (i as f64 / NODES as f64).powi(2)).collect()
             };
-            let mut pts: Vec<(f64, f64)> = g.iter().copied().zip(t.iter().copied()).collect();
-            torque_facets.push(facets(&mut pts, 0.0, eps));
+            // Each node's torque widened by the larger margin of its two cells: on a cell, where
+            // `G` is linear, the curve then lies in the hull of its ends' widened points.
+            let mut pts: Vec<(f64, f64)> = (0..=NODES)
+                .flat_map(|m| {
+                    let e = cell[m.min(NODES - 1)].max(cell[m.saturating_sub(1)]);
+                    [(g[m], t[m] - e), (g[m], t[m] + e)]
+                })
+                .collect();
+            torque_facets.push(facets(&mut pts, 0.0, 0.0));
             coords.push(Coordinate::new(cap, g));
         }
         Relaxation { grid, coords, torque_facets }

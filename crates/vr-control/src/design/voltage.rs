@@ -278,9 +278,9 @@ pub fn min_voltage<M: MagneticModel>(
 ///   set its coordinates can reach within `c`; the group rows `Σ τ = T~` are exact. An infeasible
 ///   LP proves that no profile has a peak of `c` or below.
 ///
-/// On 120 samples at 7.854 rad/s the bound is within 8.6 % (50 % of the largest ripple-free
-/// torque) and 3.1 % (90 %) of min-voltage's peak on the 8/6, 17.6 % and 15.5 % on the table
-/// with the noisy current column; on the RS-1410 within 0.2 % (170 N·m) and 1.0 % (60 N·m, 60
+/// On 120 samples at 7.854 rad/s min-voltage's peak is within 8.2 % of the bound (50 % of the
+/// largest ripple-free torque) and 2.9 % (90 %) on the 8/6, 15.6 % and 14.6 % on the table with
+/// the noisy current column (8.4 %, 2.7 %, 19.4 % and 17.1 % on 360 samples); on the RS-1410 within 0.2 % (170 N·m) and 1.0 % (60 N·m, 60
 /// samples): min-voltage also bounds every step, so the central differences' own minimum may lie a
 /// little below its peak. What is left of the gap, and why: see `bound`'s module docs.
 ///
