@@ -278,14 +278,31 @@ pub fn min_voltage<M: MagneticModel>(
 }
 
 /// A certified lower bound on the peak back-EMF (V, as [`crate::profile::ProfileMetrics`]'s
-/// `peak_voltage_v`) of every ripple-free profile at `torque` and `speed` on `samples` samples: no
-/// profile, [`min_voltage`]'s included, has a lower peak. One convex problem: the slope bounds exact
-/// in `Phi²`, each phase's torque replaced by its upper concave hull in `Phi²` (see
-/// `convex::peak_lower_bound`). For the paper's separable model it is the minimum of the central
-/// differences (a little below [`min_voltage`]'s, which bounds every step: 0.2 % on 120 samples); on a
-/// saturated flux map it is weak (the 8/6 at half its largest ripple-free torque: about 64 % below
-/// the designed minimum), because the torque is strongly convex in `Phi²` where the iron saturates.
-/// It tells how far from global a design can be at most.
+/// `peak_voltage_v`, the central difference) of every ripple-free profile at `torque` and `speed` on
+/// `samples` samples: no profile, [`min_voltage`]'s included, has a lower peak.
+///
+/// The larger of two relaxations, each of which every ripple-free profile satisfies, so that
+/// neither can be above the global minimum:
+/// - one convex problem (`convex::peak_lower_bound`): the slope rows exact in `Phi²`, each phase's
+///   torque replaced by its upper concave hull in `Phi²`, the torque rows `Σ τ >= T~`. Weak on a
+///   saturated flux map (the torque is strongly convex in `Phi²` where the iron saturates: the
+///   8/6 at half its largest ripple-free torque, 3.67 V against min-voltage's 10.32 V), and below
+///   the minimum at a small torque even for the separable model (a group may give more than
+///   `T~`: the RS-1410 at 60 N·m, 9 % below);
+/// - a bisection on the slope bound `c` with one LP per step (`bound`): each sample has a
+///   coordinate shaped from its own torque (so that the torque is nearly concave in it where it
+///   rises) and its torque, confined to the hull of the curve they trace; each pair of samples two
+///   apart (the central difference, the wrap included) is confined to the exact convex hull of the
+///   set its coordinates can reach within `c`; the group rows `Σ τ = T~` are exact. An infeasible
+///   LP proves that no profile has a peak of `c` or below.
+///
+/// On 120 samples at 7.854 rad/s min-voltage's peak is within 8.2 % of the bound (50 % of the
+/// largest ripple-free torque) and 2.9 % (90 %) on the 8/6, 15.6 % and 14.6 % on the table with
+/// the noisy current column (8.4 %, 2.7 %, 19.4 % and 17.1 % on 360 samples); on the RS-1410 within 0.2 % (170 N·m) and 1.0 % (60 N·m, 60
+/// samples): min-voltage also bounds every step, so the central differences' own minimum may lie a
+/// little below its peak. What is left of the gap, and why: see `bound`'s module docs.
+///
+/// It tells how far from global a design can be at most: `(peak - bound) / bound`.
 ///
 /// ```
 /// use vr_control::design::{min_voltage, min_voltage_lower_bound, SlpOptions};
@@ -313,7 +330,15 @@ pub fn min_voltage_lower_bound<M: MagneticModel>(
     // Solved again scaled by its own first answer: the solver's variables of order one, so that its
     // tolerance is one of the bound, not of the start's far larger peak.
     let first = peak_lower_bound(&grid, torque, scale).ok_or_else(failed)?;
-    let bound = peak_lower_bound(&grid, torque, first.max(1e-9 * scale)).ok_or_else(failed)?;
+    let mut bound = peak_lower_bound(&grid, torque, first.max(1e-9 * scale)).ok_or_else(failed)?;
+    // The start is a ripple-free profile: the minimum is at most its central difference.
+    let hi = central_difference(&start);
+    for smoothing in super::bound::SMOOTHINGS {
+        let relaxation = super::bound::Relaxation::new(&grid, torque, smoothing);
+        if let (Some(proved), _) = relaxation.bisect(bound, hi) {
+            bound = bound.max(proved);
+        }
+    }
     Ok(speed * bound / (2.0 * grid.period / grid.n as f64))
 }
 
