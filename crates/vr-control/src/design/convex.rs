@@ -321,11 +321,14 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
 /// with `τ` its own phase torques, and the slope rows are exact in `y` (as in [`min_peak_convex`]). So
 /// the relaxation's minimum, one convex problem, is at or below every feasible profile's peak, the
 /// global minimum's included. For the separable model the hull is the torque itself (linear in
-/// `y`) and the bound is the minimum.
+/// `y`), but the rows `Σ τ >= T~` still let a group give more than the design torque where a
+/// phase's torque is negative (`τ` below its hull), so the bound can fall short of the minimum
+/// (RS-1410 at 60 N·m on 60 samples: 9 % low; at 170 N·m on 120 samples 0.2 %).
 ///
 /// On a flux map the bound is weak (the 8/6 at 50 % and 90 % of its largest ripple-free torque:
 /// 64 % and 26 % below the designed minimum), the torque being strongly convex in `y` where the
-/// iron saturates. It bounds how far from global a design can be; it does not certify it.
+/// iron saturates. [`super::bound`]'s relaxation is far tighter; `min_voltage_lower_bound` takes the
+/// larger of the two.
 pub(crate) fn peak_lower_bound(grid: &Grid, torque: f64, scale: f64) -> Option<f64> {
     const POINTS: usize = 64;
     let n = grid.n;
