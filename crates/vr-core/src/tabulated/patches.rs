@@ -236,6 +236,29 @@ pub(super) fn solve_cubic(c: &[f64; 4], f: f64) -> f64 {
     newton_cubic(c, f, t, 1e-9)
 }
 
+/// `t` in `[0, 1]` with `Σ c_n t^n = f` by plain Newton from `t0` near the root (the fraction of
+/// the evaluation before, at a nearby position and flux): up to three steps while they stay in the
+/// cell, returning after a step smaller than `tol` as [`newton_cubic`] does; anything else (a step
+/// leaving the cell, a slow start) falls back to the bracketed [`newton_cubic`] from `t0`.
+#[inline(always)]
+pub(super) fn newton_near(c: &[f64; 4], f: f64, t0: f64, tol: f64) -> f64 {
+    let mut t = t0;
+    for _ in 0..3 {
+        let v = c[0] + t * (c[1] + t * (c[2] + t * c[3])) - f;
+        let d = c[1] + t * (2.0 * c[2] + 3.0 * t * c[3]);
+        let step = v / d;
+        t -= step;
+        // Also false for a NaN (a zero slope cannot occur: the cell's cubic is proved increasing).
+        if !(0.0..=1.0).contains(&t) {
+            break;
+        }
+        if step.abs() <= tol {
+            return t;
+        }
+    }
+    newton_cubic(c, f, t0, tol)
+}
+
 /// `t` in `[0, 1]` with `Σ c_n t^n = f` by Newton from `t0`, kept in a shrinking bracket (a step
 /// leaving it bisects instead), returning after a Newton step smaller than `tol` (quadratic
 /// convergence: the error after it is of order `tol²`).
