@@ -32,9 +32,12 @@ use alloc::vec::Vec;
 
 use crate::{CoreError, Result};
 
+mod eval;
 mod model;
 mod patches;
 mod proof;
+#[cfg(test)]
+mod reference;
 mod repair;
 mod stepper;
 mod table;
@@ -106,6 +109,9 @@ pub struct TabulatedModel {
     /// k / hθ: d/dx from d/ds.
     dsdx: f64,
     currents: Vec<f64>,
+    /// `1 / ΔI` when the currents are equally spaced (`I_b = b ΔI` to 1e-12 of the top), else 0: the
+    /// cell holding a current is then found by one product instead of a search.
+    inv_di: f64,
     /// Per cell `(a, b)` (index `a * (ni - 1) + b`): 16 coefficients `C[m][n]` of `Phi = Σ C s^m t^n`
     /// (row-major) and 4 of the cumulative co-energy below the cell, `Σ c_m s^m`.
     cells: Vec<[f64; 20]>,
@@ -153,6 +159,8 @@ impl TabulatedModel {
                 bins[a * nbins + q] = b as u16;
             }
         }
+        let di = currents[ni - 1] / (ni - 1) as f64;
+        let uniform = currents.iter().enumerate().all(|(b, c)| (c - b as f64 * di).abs() <= 1e-12 * currents[ni - 1]);
         let mut model = TabulatedModel {
             k,
             nx,
@@ -162,6 +170,7 @@ impl TabulatedModel {
             inv_nx: 1.0 / nx as f64,
             dsdx: k / htheta,
             currents,
+            inv_di: if uniform { 1.0 / di } else { 0.0 },
             cells,
             nodes,
             bins,

@@ -3,7 +3,7 @@
 
 use alloc::vec::Vec;
 
-use super::patches::{column, dcolumn, solve_cubic, Patch};
+use super::patches::{column, dcolumn, Patch};
 use super::{table_err, TableData, TabulatedModel, TorqueCheck};
 use crate::magnetics::{MagneticModel, PhaseLayout};
 use crate::separable::TorqueCoefficient;
@@ -94,13 +94,31 @@ impl TabulatedModel {
         (a, (w - a as f64).clamp(0.0, 1.0))
     }
 
+    /// The cell along current holding `i >= 0` (the top cell above the table): by one product when
+    /// the currents are equally spaced (then checked against the neighbouring nodes), else a search.
+    #[inline(always)]
+    fn current_cell(&self, i: f64) -> usize {
+        let top = self.ni - 1;
+        if self.inv_di > 0.0 {
+            let mut b = ((i * self.inv_di) as usize).min(top - 1);
+            if b > 0 && self.currents[b] > i {
+                b -= 1;
+            } else if b + 1 < top && self.currents[b + 1] <= i {
+                b += 1;
+            }
+            b
+        } else {
+            (self.currents.partition_point(|c| *c <= i).max(1) - 1).min(top - 1)
+        }
+    }
+
     /// The cell along current holding `i >= 0` at position `x` (the top cell above the table), the
     /// fraction `t` of the way through it, and the current beyond the table's top (`<= 0` inside).
     #[inline]
     pub(super) fn patch_at_current(&self, x: f64, i: f64) -> (Patch, f64, f64) {
         let (a, s) = self.locate_x(x);
         let top = self.ni - 1;
-        let b = (self.currents.partition_point(|c| *c <= i).max(1) - 1).min(top - 1);
+        let b = self.current_cell(i);
         let hi = self.currents[b + 1] - self.currents[b];
         (Patch::new(&self.cells[a * top + b], s, hi), (i - self.currents[b]) / hi, i - self.currents[top])
     }
@@ -115,56 +133,46 @@ impl TabulatedModel {
     /// `(i, ∂i/∂Phi, W, T)` at `(x, Phi)`.
     #[inline]
     pub fn evaluate(&self, x: f64, phi: f64) -> (f64, f64, f64, f64) {
-        let (a, s) = self.locate_x(x);
         let f = phi.abs();
-        let top = self.ni - 1;
-        let q = ((f * self.inv_bin) as usize).min(self.nbins - 1);
-        let a_near = if s < 0.5 { a } else { (a + 1) % self.nx };
-        let mut b = self.bins[a_near * self.nbins + q] as usize;
-        let row = a * top;
-        // Node flux at current b along this position: Σ_m C[m][0] s^m.
-        let base = |b: usize| {
-            let c = &self.cells[row + b];
-            c[0] + s * (c[4] + s * (c[8] + s * c[12]))
-        };
-        while b > 0 && base(b) > f {
-            b -= 1;
+        let (at, i) = self.find(x, f);
+        (i.copysign(phi), self.slope_at(&at, f), f * i - self.coenergy_at(&at, f), self.torque_at(&at, f))
+    }
+
+    /// Phase `j`'s cell row and fraction at motor position `x` for each phase of `layout` in turn,
+    /// into `each(j, a, s)`: phase 0's fraction for all when the shift is a whole number of cells.
+    #[inline(always)]
+    fn each_phase(&self, x: f64, layout: &PhaseLayout, n: usize, mut each: impl FnMut(usize, usize, f64)) {
+        match self.shift_cells(layout.shift) {
+            Some(c) => {
+                let (mut a, s) = self.locate_x(x);
+                for j in 0..n {
+                    if j > 0 {
+                        a = self.cell_on(a, c);
+                    }
+                    each(j, a, s);
+                }
+            }
+            None => {
+                for j in 0..n {
+                    let (a, s) = self.locate_x(x + j as f64 * layout.shift);
+                    each(j, a, s);
+                }
+            }
         }
-        while b + 1 < top && base(b + 1) <= f {
-            b += 1;
-        }
-        let hi = self.currents[b + 1] - self.currents[b];
-        let patch = Patch::new(&self.cells[row + b], s, hi);
-        let (i, didphi, wco, wco_s);
-        if b + 1 == top && f > patch.top_flux() {
-            // Beyond the largest current: linear with the last slope.
-            let e = (f - patch.top_flux()) / patch.top_slope();
-            let (_, l, w, w_s) = patch.beyond(e);
-            i = self.currents[top] + e;
-            didphi = 1.0 / l;
-            (wco, wco_s) = (w, w_s);
-        } else {
-            let cn = &patch.cn;
-            let t = solve_cubic(cn, f);
-            let d = cn[1] + t * (2.0 * cn[2] + 3.0 * t * cn[3]);
-            i = self.currents[b] + hi * t;
-            didphi = hi / d;
-            (wco, wco_s) = patch.coenergy(t);
-        }
-        let w = f * i - wco;
-        (i.copysign(phi), didphi, w, wco_s * self.dsdx)
     }
 }
 
 impl MagneticModel for TabulatedModel {
     fn current(&self, x: f64, phi: f64) -> f64 {
-        self.evaluate(x, phi).0
+        self.find(x, phi.abs()).1.copysign(phi)
     }
     fn dcurrent_dflux(&self, x: f64, phi: f64) -> f64 {
-        self.evaluate(x, phi).1
+        let (at, _) = self.find(x, phi.abs());
+        self.slope_at(&at, phi.abs())
     }
     fn torque(&self, x: f64, phi: f64) -> f64 {
-        self.evaluate(x, phi).3
+        let (at, _) = self.find(x, phi.abs());
+        self.torque_at(&at, phi.abs())
     }
     fn energy(&self, x: f64, phi: f64) -> f64 {
         self.evaluate(x, phi).2
@@ -173,24 +181,37 @@ impl MagneticModel for TabulatedModel {
         if !i.is_finite() {
             return f64::NAN;
         }
-        let (patch, t, beyond) = self.patch_at_current(x, i.abs());
-        let cn = &patch.cn;
-        let phi = if beyond <= 0.0 { cn[0] + t * (cn[1] + t * (cn[2] + t * cn[3])) } else { patch.beyond(beyond).0 };
+        let (a, s) = self.locate_x(x);
+        let (f, top) = (i.abs(), self.ni - 1);
+        let b = self.current_cell(f);
+        let cn = column(&self.cells[a * top + b], s);
+        let hi = self.currents[b + 1] - self.currents[b];
+        let beyond = f - self.currents[top];
+        let phi = if beyond <= 0.0 {
+            let t = (f - self.currents[b]) / hi;
+            cn[0] + t * (cn[1] + t * (cn[2] + t * cn[3]))
+        } else {
+            // The linear extension: the top flux and slope.
+            cn[0] + cn[1] + cn[2] + cn[3] + beyond * (cn[1] + 2.0 * cn[2] + 3.0 * cn[3]) / hi
+        };
         phi.copysign(i)
     }
     fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {
         let mut torque = 0.0;
-        for (j, (phi, i)) in flux.iter().zip(current.iter_mut()).enumerate() {
-            let e = self.evaluate(x + j as f64 * layout.shift, *phi);
-            *i = e.0;
-            torque += e.3;
-        }
+        let n = flux.len().min(current.len());
+        self.each_phase(x, layout, n, |j, a, s| {
+            let f = flux[j].abs();
+            let (at, i) = self.find_at(a, s, f);
+            current[j] = i.copysign(flux[j]);
+            torque += self.torque_at(&at, f);
+        });
         torque
     }
     fn currents(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) {
-        for (j, (phi, i)) in flux.iter().zip(current.iter_mut()).enumerate() {
-            *i = self.evaluate(x + j as f64 * layout.shift, *phi).0;
-        }
+        let n = flux.len().min(current.len());
+        self.each_phase(x, layout, n, |j, a, s| {
+            current[j] = self.find_at(a, s, flux[j].abs()).1.copysign(flux[j]);
+        });
     }
     fn current_limit_a(&self) -> Option<f64> {
         Some(self.currents[self.ni - 1])

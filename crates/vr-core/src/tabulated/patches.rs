@@ -233,17 +233,17 @@ pub(super) fn solve_cubic(c: &[f64; 4], f: f64) -> f64 {
         0.0
     };
     // Newton converges quadratically: after a Newton step below 1e-9 the error is below 1e-17.
-    newton_cubic(c, f, t, 1e-9)
+    newton_near(c, f, t, 1e-9)
 }
 
 /// `t` in `[0, 1]` with `Σ c_n t^n = f` by plain Newton from `t0` near the root (the fraction of
-/// the evaluation before, at a nearby position and flux): up to three steps while they stay in the
+/// the evaluation before, at a nearby position and flux): up to four steps while they stay in the
 /// cell, returning after a step smaller than `tol` as [`newton_cubic`] does; anything else (a step
 /// leaving the cell, a slow start) falls back to the bracketed [`newton_cubic`] from `t0`.
 #[inline(always)]
 pub(super) fn newton_near(c: &[f64; 4], f: f64, t0: f64, tol: f64) -> f64 {
     let mut t = t0;
-    for _ in 0..3 {
+    for _ in 0..4 {
         let v = c[0] + t * (c[1] + t * (c[2] + t * c[3])) - f;
         let d = c[1] + t * (2.0 * c[2] + 3.0 * t * c[3]);
         let step = v / d;

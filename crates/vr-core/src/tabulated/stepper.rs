@@ -17,21 +17,9 @@
 use alloc::vec;
 use alloc::vec::Vec;
 
-use super::patches::{column, dcolumn, newton_near, Patch};
+use super::eval::At;
 use super::TabulatedModel;
 use crate::magnetics::PhaseLayout;
-
-/// One position's evaluation: the row of cells `row = a (ni - 1)` and the fraction `s` along it,
-/// the cell `b` last used there with its cubic in current `cn` (`Phi = Σ cn_n t^n`), and the
-/// fraction `t` of the last inversion in it.
-#[derive(Debug, Clone, Copy)]
-struct At {
-    row: usize,
-    s: f64,
-    b: usize,
-    cn: [f64; 4],
-    t: f64,
-}
 
 /// One phase's memory between steps: the end stage's evaluation (the next start's position), and
 /// the midpoint's of the last step and of the step before it (`mids[gen]` and `mids[1 - gen]`).
@@ -67,11 +55,7 @@ impl ConstantSpeedTabulated {
     /// A stepper for `layout`'s phases at `speed` from position `x0`.
     pub fn new(model: &TabulatedModel, layout: &PhaseLayout, resistance_ohm: f64, x0: f64, speed: f64) -> Self {
         let none = At { row: 0, s: 0.0, b: 0, cn: [0.0; 4], t: 0.0 };
-        let cells = layout.shift * model.k * model.inv_htheta;
-        let whole = crate::math::round_fast(cells);
-        // Far below a cell's rounding of `s` over a run, so the shared `s` is each phase's own.
-        let shift_cells = ((cells - whole).abs() <= 1e-9 * cells.abs().max(1.0) && whole >= 0.0)
-            .then(|| whole as usize % model.nx);
+        let shift_cells = model.shift_cells(layout.shift);
         ConstantSpeedTabulated {
             model: model.clone(),
             resistance_ohm,
@@ -167,8 +151,7 @@ impl ConstantSpeedTabulated {
             let ((row_mid, s_mid), (row_end, s_end)) = match self.shift_cells {
                 Some(c) => {
                     if j > 0 {
-                        a_mid = if a_mid + c >= m.nx { a_mid + c - m.nx } else { a_mid + c };
-                        a_end = if a_end + c >= m.nx { a_end + c - m.nx } else { a_end + c };
+                        (a_mid, a_end) = (m.cell_on(a_mid, c), m.cell_on(a_end, c));
                     }
                     ((a_mid * top, s_mid), (a_end * top, s_end))
                 }
@@ -202,84 +185,9 @@ const TOL_START: f64 = 1e-7;
 const TOL_STAGE: f64 = 1e-5;
 
 impl TabulatedModel {
-    /// The evaluation at position `x`, in cell `b` (a start for the search), the last fraction `t`.
-    #[inline(always)]
-    fn at(&self, x: f64, b: usize, t: f64) -> At {
-        let (a, s) = self.locate_x(x);
-        self.at_cell(a * (self.ni - 1), s, b, t)
-    }
-
-    /// The evaluation at cell row `row` and fraction `s`, in cell `b`, the last fraction `t`.
-    #[inline(always)]
-    fn at_cell(&self, row: usize, s: f64, b: usize, t: f64) -> At {
-        At { row, s, b, cn: column(&self.cells[row + b], s), t }
-    }
-
-    /// Move `at` to the cell holding flux `f >= 0` (the top cell above the table), walking from
-    /// its cell and checking against each cubic's own ends (`Phi` at `t = 0` and `t = 1`).
-    #[inline(always)]
-    fn settle(&self, at: &mut At, f: f64) {
-        let top = self.ni - 1;
-        if f < at.cn[0] {
-            while at.b > 0 {
-                at.b -= 1;
-                at.cn = column(&self.cells[at.row + at.b], at.s);
-                if f >= at.cn[0] {
-                    break;
-                }
-            }
-        } else {
-            while at.b + 1 < top && f > at.cn[0] + at.cn[1] + at.cn[2] + at.cn[3] {
-                at.b += 1;
-                at.cn = column(&self.cells[at.row + at.b], at.s);
-            }
-        }
-    }
-
-    /// `|i|` at flux `f >= 0` at `at` (moved to the cell holding it, its `t` updated): Newton in
-    /// the cell's cubic from the last `t` when the cell is the same, else from the secant.
-    #[inline(always)]
-    fn invert(&self, at: &mut At, f: f64, tol: f64) -> f64 {
-        let b0 = at.b;
-        self.settle(at, f);
-        let (b, cn) = (at.b, at.cn);
-        let top = self.ni - 1;
-        let hi = self.currents[b + 1] - self.currents[b];
-        let p1 = cn[0] + cn[1] + cn[2] + cn[3];
-        if b + 1 == top && f > p1 {
-            // Beyond the largest current: linear with the last slope.
-            at.t = 1.0;
-            let slope = (cn[1] + 2.0 * cn[2] + 3.0 * cn[3]) / hi;
-            self.currents[top] + (f - p1) / slope
-        } else {
-            let span = p1 - cn[0];
-            let start = if b == b0 { at.t } else if span > 0.0 { (f - cn[0]) / span } else { 0.5 };
-            at.t = newton_near(&cn, f, start, tol);
-            self.currents[b] + hi * at.t
-        }
-    }
-
-    /// The signed current at flux `phi` at `at` (see [`Self::invert`]), to the stages' tolerance.
+    /// The signed current at flux `phi` at `at` ([`Self::invert`]), to the stages' tolerance.
     #[inline(always)]
     fn current(&self, at: &mut At, phi: f64) -> f64 {
         self.invert(at, phi.abs(), TOL_STAGE).copysign(phi)
-    }
-
-    /// The torque `∂W'/∂x|_i` at `at` after [`Self::invert`] of flux `f` there.
-    #[inline(always)]
-    fn torque_at(&self, at: &At, f: f64) -> f64 {
-        let (b, s, t) = (at.b, at.s, at.t);
-        let c = &self.cells[at.row + b];
-        let hi = self.currents[b + 1] - self.currents[b];
-        let cn = &at.cn;
-        let wco_s = if b + 2 == self.ni && f > cn[0] + cn[1] + cn[2] + cn[3] {
-            let patch = Patch::new(c, s, hi);
-            patch.beyond((f - patch.top_flux()) / patch.top_slope()).3
-        } else {
-            let ds = dcolumn(c, s);
-            let cumd = c[17] + s * (2.0 * c[18] + 3.0 * s * c[19]);
-            cumd + hi * t * (ds[0] + t * (ds[1] / 2.0 + t * (ds[2] / 3.0 + t * ds[3] / 4.0)))
-        };
-        wco_s * self.dsdx
     }
 }

@@ -1,0 +1,177 @@
+//! Evaluation at one position, shared by the model's own methods and the constant-speed stepper:
+//! a position's cell row and fraction ([`At`]), the cell holding a flux found from a hint or from
+//! the flux bins and checked against the cell's own cubic, the inversion in current, and the
+//! figures at the point found (torque, `∂i/∂Phi`, co-energy) each computed only when asked for.
+
+use super::patches::{column, dcolumn, newton_near, solve_cubic, Patch};
+use super::TabulatedModel;
+
+/// One position's evaluation: the row of cells `row = a (ni - 1)` and the fraction `s` along it,
+/// the cell `b` last used there with its cubic in current `cn` (`Phi = Σ cn_n t^n`), and the
+/// fraction `t` of the last inversion in it (`1` above the table's top current).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct At {
+    pub row: usize,
+    pub s: f64,
+    pub b: usize,
+    pub cn: [f64; 4],
+    pub t: f64,
+}
+
+impl TabulatedModel {
+    /// The evaluation at position `x`, in cell `b` (a start for the search), the last fraction `t`.
+    #[inline(always)]
+    pub(super) fn at(&self, x: f64, b: usize, t: f64) -> At {
+        let (a, s) = self.locate_x(x);
+        self.at_cell(a * (self.ni - 1), s, b, t)
+    }
+
+    /// The evaluation at cell row `row` and fraction `s`, in cell `b`, the last fraction `t`.
+    #[inline(always)]
+    pub(super) fn at_cell(&self, row: usize, s: f64, b: usize, t: f64) -> At {
+        At { row, s, b, cn: column(&self.cells[row + b], s), t }
+    }
+
+    /// When a phase shift of `shift` (rad or m) is a whole number of the table's position cells
+    /// (an 8/6 table at 1°, say), that number modulo the period's: every phase then has phase 0's
+    /// fraction `s`, its cell row that many rows on.
+    pub(super) fn shift_cells(&self, shift: f64) -> Option<usize> {
+        let cells = shift * self.k * self.inv_htheta;
+        let whole = crate::math::round_fast(cells);
+        // Far below what a position's rounding moves `s` by over a run.
+        ((cells - whole).abs() <= 1e-9 * cells.abs().max(1.0) && whole >= 0.0 && whole < 1e15)
+            .then(|| whole as usize % self.nx)
+    }
+
+    /// Cell `a` moved `c < nx` cells on, periodically.
+    #[inline(always)]
+    pub(super) fn cell_on(&self, a: usize, c: usize) -> usize {
+        if a + c >= self.nx {
+            a + c - self.nx
+        } else {
+            a + c
+        }
+    }
+
+    /// Move `at` to the cell holding flux `f >= 0` (the top cell above the table), walking from
+    /// its cell and checking against each cubic's own ends (`Phi` at `t = 0` and `t = 1`).
+    #[inline(always)]
+    pub(super) fn settle(&self, at: &mut At, f: f64) {
+        let top = self.ni - 1;
+        if f < at.cn[0] {
+            while at.b > 0 {
+                at.b -= 1;
+                at.cn = column(&self.cells[at.row + at.b], at.s);
+                if f >= at.cn[0] {
+                    break;
+                }
+            }
+        } else {
+            while at.b + 1 < top && f > at.cn[0] + at.cn[1] + at.cn[2] + at.cn[3] {
+                at.b += 1;
+                at.cn = column(&self.cells[at.row + at.b], at.s);
+            }
+        }
+    }
+
+    /// Whether flux `f` at `at` (settled) is above the table's top current.
+    #[inline(always)]
+    fn beyond(&self, at: &At, f: f64) -> bool {
+        at.b + 2 == self.ni && f > at.cn[0] + at.cn[1] + at.cn[2] + at.cn[3]
+    }
+
+    /// `|i|` at flux `f >= 0` at `at`, moved to the cell holding it ([`Self::settle`]), its `t`
+    /// updated: above the table linear with the last slope; else afresh (`tol` NaN) from the
+    /// inverse function's Hermite guess to rounding ([`solve_cubic`]), or Newton from the last `t`
+    /// when the cell is the same (from the secant when not) until a step below `tol`.
+    #[inline(always)]
+    pub(super) fn invert(&self, at: &mut At, f: f64, tol: f64) -> f64 {
+        let b0 = at.b;
+        self.settle(at, f);
+        let (b, cn) = (at.b, at.cn);
+        let top = self.ni - 1;
+        let hi = self.currents[b + 1] - self.currents[b];
+        let p1 = cn[0] + cn[1] + cn[2] + cn[3];
+        if b + 1 == top && f > p1 {
+            at.t = 1.0;
+            let slope = (cn[1] + 2.0 * cn[2] + 3.0 * cn[3]) / hi;
+            self.currents[top] + (f - p1) / slope
+        } else {
+            at.t = if tol.is_nan() {
+                solve_cubic(&cn, f)
+            } else {
+                let span = p1 - cn[0];
+                let start = if b == b0 {
+                    at.t
+                } else if span > 0.0 {
+                    (f - cn[0]) / span
+                } else {
+                    0.5
+                };
+                newton_near(&cn, f, start, tol)
+            };
+            self.currents[b] + hi * at.t
+        }
+    }
+
+    /// The evaluation at cell row `a`, fraction `s`, of flux `f >= 0` found afresh: the cell from
+    /// the flux bins of the nearer node, the inversion from the inverse function's Hermite guess to
+    /// rounding ([`solve_cubic`]); `|i|` returned.
+    #[inline(always)]
+    pub(super) fn find_at(&self, a: usize, s: f64, f: f64) -> (At, f64) {
+        let q = ((f * self.inv_bin) as usize).min(self.nbins - 1);
+        let a_near = if s < 0.5 { a } else { self.cell_on(a, 1) };
+        let b = self.bins[a_near * self.nbins + q] as usize;
+        let mut at = self.at_cell(a * (self.ni - 1), s, b, 0.0);
+        let i = self.invert(&mut at, f, f64::NAN);
+        (at, i)
+    }
+
+    /// [`Self::find_at`] at position `x`.
+    #[inline(always)]
+    pub(super) fn find(&self, x: f64, f: f64) -> (At, f64) {
+        let (a, s) = self.locate_x(x);
+        self.find_at(a, s, f)
+    }
+
+    /// The torque `∂W'/∂x|_i` at `at` after an inversion of flux `f` there.
+    #[inline(always)]
+    pub(super) fn torque_at(&self, at: &At, f: f64) -> f64 {
+        let (b, s, t) = (at.b, at.s, at.t);
+        let c = &self.cells[at.row + b];
+        let hi = self.currents[b + 1] - self.currents[b];
+        let wco_s = if self.beyond(at, f) {
+            let patch = Patch::new(c, s, hi);
+            patch.beyond((f - patch.top_flux()) / patch.top_slope()).3
+        } else {
+            let ds = dcolumn(c, s);
+            let cumd = c[17] + s * (2.0 * c[18] + 3.0 * s * c[19]);
+            cumd + hi * t * (ds[0] + t * (ds[1] / 2.0 + t * (ds[2] / 3.0 + t * ds[3] / 4.0)))
+        };
+        wco_s * self.dsdx
+    }
+
+    /// `∂i/∂Phi` at `at` after an inversion of flux `f` there.
+    #[inline(always)]
+    pub(super) fn slope_at(&self, at: &At, f: f64) -> f64 {
+        let (cn, b) = (&at.cn, at.b);
+        let t = if self.beyond(at, f) { 1.0 } else { at.t };
+        (self.currents[b + 1] - self.currents[b]) / (cn[1] + t * (2.0 * cn[2] + 3.0 * t * cn[3]))
+    }
+
+    /// The co-energy `W'` at `at` after an inversion of flux `f` there.
+    #[inline(always)]
+    pub(super) fn coenergy_at(&self, at: &At, f: f64) -> f64 {
+        let (b, s, t) = (at.b, at.s, at.t);
+        let c = &self.cells[at.row + b];
+        let hi = self.currents[b + 1] - self.currents[b];
+        if self.beyond(at, f) {
+            let patch = Patch::new(c, s, hi);
+            patch.beyond((f - patch.top_flux()) / patch.top_slope()).2
+        } else {
+            let cn = &at.cn;
+            let cum = c[16] + s * (c[17] + s * (c[18] + s * c[19]));
+            cum + hi * t * (cn[0] + t * (cn[1] / 2.0 + t * (cn[2] / 3.0 + t * cn[3] / 4.0)))
+        }
+    }
+}
