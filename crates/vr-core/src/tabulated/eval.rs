@@ -3,7 +3,7 @@
 //! the flux bins and checked against the cell's own cubic, the inversion in current, and the
 //! figures at the point found (torque, `∂i/∂Phi`, co-energy) each computed only when asked for.
 
-use super::patches::{column, dcolumn, newton_near, solve_cubic, Patch};
+use super::patches::{column, newton_near, solve_cubic, Patch, SPAN, TORQUE};
 use super::TabulatedModel;
 
 /// One position's evaluation: the row of cells `row = a (ni - 1)` and the fraction `s` along it,
@@ -16,6 +16,9 @@ pub(super) struct At {
     pub b: usize,
     pub cn: [f64; 4],
     pub t: f64,
+    /// The cell's first current and its current span (A).
+    pub i0: f64,
+    pub hi: f64,
 }
 
 impl TabulatedModel {
@@ -29,7 +32,16 @@ impl TabulatedModel {
     /// The evaluation at cell row `row` and fraction `s`, in cell `b`, the last fraction `t`.
     #[inline(always)]
     pub(super) fn at_cell(&self, row: usize, s: f64, b: usize, t: f64) -> At {
-        At { row, s, b, cn: column(&self.cells[row + b], s), t }
+        let mut at = At { row, s, b, cn: [0.0; 4], t, i0: 0.0, hi: 0.0 };
+        self.load(&mut at);
+        at
+    }
+
+    /// `at`'s cubic in current and current span, from its cell.
+    #[inline(always)]
+    fn load(&self, at: &mut At) {
+        let c = &self.cells[at.row + at.b];
+        (at.cn, at.i0, at.hi) = (column(c, at.s), c[SPAN], c[SPAN + 1]);
     }
 
     /// When a phase shift of `shift` (rad or m) is a whole number of the table's position cells
@@ -61,7 +73,7 @@ impl TabulatedModel {
         if f < at.cn[0] {
             while at.b > 0 {
                 at.b -= 1;
-                at.cn = column(&self.cells[at.row + at.b], at.s);
+                self.load(at);
                 if f >= at.cn[0] {
                     break;
                 }
@@ -69,7 +81,7 @@ impl TabulatedModel {
         } else {
             while at.b + 1 < top && f > at.cn[0] + at.cn[1] + at.cn[2] + at.cn[3] {
                 at.b += 1;
-                at.cn = column(&self.cells[at.row + at.b], at.s);
+                self.load(at);
             }
         }
     }
@@ -88,14 +100,12 @@ impl TabulatedModel {
     pub(super) fn invert(&self, at: &mut At, f: f64, tol: f64) -> f64 {
         let b0 = at.b;
         self.settle(at, f);
-        let (b, cn) = (at.b, at.cn);
-        let top = self.ni - 1;
-        let hi = self.currents[b + 1] - self.currents[b];
+        let (b, cn, hi) = (at.b, at.cn, at.hi);
         let p1 = cn[0] + cn[1] + cn[2] + cn[3];
-        if b + 1 == top && f > p1 {
+        if b + 2 == self.ni && f > p1 {
             at.t = 1.0;
             let slope = (cn[1] + 2.0 * cn[2] + 3.0 * cn[3]) / hi;
-            self.currents[top] + (f - p1) / slope
+            at.i0 + hi + (f - p1) / slope
         } else {
             at.t = if tol.is_nan() {
                 solve_cubic(&cn, f)
@@ -110,7 +120,7 @@ impl TabulatedModel {
                 };
                 newton_near(&cn, f, start, tol)
             };
-            self.currents[b] + hi * at.t
+            at.i0 + hi * at.t
         }
     }
 
@@ -134,37 +144,34 @@ impl TabulatedModel {
         self.find_at(a, s, f)
     }
 
-    /// The torque `∂W'/∂x|_i` at `at` after an inversion of flux `f` there.
+    /// The torque `∂W'/∂x|_i` at `at` after an inversion of flux `f` there: inside the table from
+    /// the cell's own torque coefficients (a quadratic in `s` of quartics in `t`).
     #[inline(always)]
     pub(super) fn torque_at(&self, at: &At, f: f64) -> f64 {
-        let (b, s, t) = (at.b, at.s, at.t);
-        let c = &self.cells[at.row + b];
-        let hi = self.currents[b + 1] - self.currents[b];
-        let wco_s = if self.beyond(at, f) {
-            let patch = Patch::new(c, s, hi);
-            patch.beyond((f - patch.top_flux()) / patch.top_slope()).3
+        let (s, t) = (at.s, at.t);
+        let c = &self.cells[at.row + at.b];
+        if self.beyond(at, f) {
+            let patch = Patch::new(c, s, at.hi);
+            patch.beyond((f - patch.top_flux()) / patch.top_slope()).3 * self.dsdx
         } else {
-            let ds = dcolumn(c, s);
-            let cumd = c[17] + s * (2.0 * c[18] + 3.0 * s * c[19]);
-            cumd + hi * t * (ds[0] + t * (ds[1] / 2.0 + t * (ds[2] / 3.0 + t * ds[3] / 4.0)))
-        };
-        wco_s * self.dsdx
+            let e = |n: usize| c[TORQUE + n] + s * (c[TORQUE + 5 + n] + s * c[TORQUE + 10 + n]);
+            e(0) + t * (e(1) + t * (e(2) + t * (e(3) + t * e(4))))
+        }
     }
 
     /// `∂i/∂Phi` at `at` after an inversion of flux `f` there.
     #[inline(always)]
     pub(super) fn slope_at(&self, at: &At, f: f64) -> f64 {
-        let (cn, b) = (&at.cn, at.b);
+        let cn = &at.cn;
         let t = if self.beyond(at, f) { 1.0 } else { at.t };
-        (self.currents[b + 1] - self.currents[b]) / (cn[1] + t * (2.0 * cn[2] + 3.0 * t * cn[3]))
+        at.hi / (cn[1] + t * (2.0 * cn[2] + 3.0 * t * cn[3]))
     }
 
     /// The co-energy `W'` at `at` after an inversion of flux `f` there.
     #[inline(always)]
     pub(super) fn coenergy_at(&self, at: &At, f: f64) -> f64 {
-        let (b, s, t) = (at.b, at.s, at.t);
-        let c = &self.cells[at.row + b];
-        let hi = self.currents[b + 1] - self.currents[b];
+        let (s, t, hi) = (at.s, at.t, at.hi);
+        let c = &self.cells[at.row + at.b];
         if self.beyond(at, f) {
             let patch = Patch::new(c, s, hi);
             patch.beyond((f - patch.top_flux()) / patch.top_slope()).2

@@ -113,8 +113,9 @@ pub struct TabulatedModel {
     /// cell holding a current is then found by one product instead of a search.
     inv_di: f64,
     /// Per cell `(a, b)` (index `a * (ni - 1) + b`): 16 coefficients `C[m][n]` of `Phi = Σ C s^m t^n`
-    /// (row-major) and 4 of the cumulative co-energy below the cell, `Σ c_m s^m`.
-    cells: Vec<[f64; 20]>,
+    /// (row-major), 4 of the cumulative co-energy below the cell, `Σ c_m s^m`, the torque's own 15,
+    /// and the cell's first current and span ([`patches::Cell`]).
+    cells: Vec<patches::Cell>,
     /// Tabulated flux per node `(a, b)`, `a * ni + b`.
     nodes: Vec<f64>,
     /// Per node `a`, `NBINS` flux bins: the highest current index whose node flux is at most the
@@ -144,7 +145,7 @@ impl TabulatedModel {
         let k = 2.0 * core::f64::consts::PI / period;
         let htheta = 2.0 * core::f64::consts::PI / nx as f64;
         let theta0 = k * (positions[0] - aligned);
-        let cells = patches::cells(&values, &currents, htheta, false);
+        let cells = patches::cells(&values, &currents, htheta, k / htheta, false);
         let nodes: Vec<f64> = values.iter().flatten().copied().collect();
         let min_top_flux = values.iter().map(|c| c[ni - 1]).fold(f64::INFINITY, f64::min);
         let max_top_flux = values.iter().map(|c| c[ni - 1]).fold(0.0, f64::max);
@@ -184,7 +185,7 @@ impl TabulatedModel {
         if let Err(e) = model.check_increasing(source, &positions, aligned, &lines) {
             // A curve that barely rises next to ones that rise well: the spline cross slopes may
             // dip below zero between them; Hyman-limited ones keep the slope between its nodes.
-            model.cells = patches::cells(&values, &model.currents, htheta, true);
+            model.cells = patches::cells(&values, &model.currents, htheta, k / htheta, true);
             if model.check_increasing(source, &positions, aligned, &lines).is_err() {
                 return Err(e);
             }

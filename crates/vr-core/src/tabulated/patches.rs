@@ -73,6 +73,17 @@ fn hyman(y: &[f64], a: usize, m: f64, h: f64) -> f64 {
     }
 }
 
+/// One cell's numbers: 16 coefficients `C[m][n]` of `Phi = Σ C s^m t^n` (row-major), 4 of the
+/// cumulative co-energy below the cell (`Σ c_m s^m`), 15 of the torque from [`TORQUE`] on, and the
+/// cell's first current and current span from [`SPAN`] on.
+pub(super) type Cell = [f64; CELL];
+/// Numbers per cell (the last three unused: five cache lines).
+pub(super) const CELL: usize = 40;
+/// Where a cell's torque coefficients start: `∂W'/∂x = Σ_m s^m Σ_n c[TORQUE + 5 m + n] t^n`.
+pub(super) const TORQUE: usize = 20;
+/// Where a cell's first current (A) and its current span (A) are.
+pub(super) const SPAN: usize = 35;
+
 /// Monomial coefficients of the cubic Hermite on `[0, 1]` from `[p0, m0, p1, m1]` (slopes scaled).
 const HERMITE: [[f64; 4]; 4] =
     [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [-3.0, -2.0, 3.0, -1.0], [2.0, 1.0, -2.0, 1.0]];
@@ -83,7 +94,7 @@ const HERMITE: [[f64; 4]; 4] =
 /// position on the cell edges, stays between its values at the nodes, and the slopes in current are
 /// at least half the smaller neighbouring secant (kept positive where a curve barely rises next to
 /// curves that rise well).
-pub(super) fn cells(values: &[Vec<f64>], currents: &[f64], htheta: f64, limit_cross: bool) -> Vec<[f64; 20]> {
+pub(super) fn cells(values: &[Vec<f64>], currents: &[f64], htheta: f64, dsdx: f64, limit_cross: bool) -> Vec<Cell> {
     let (nx, ni) = (values.len(), currents.len());
     // Slopes: in current (monotone), in θ (periodic spline), and the cross slope.
     let fi: Vec<Vec<f64>> =
@@ -122,7 +133,7 @@ pub(super) fn cells(values: &[Vec<f64>], currents: &[f64], htheta: f64, limit_cr
                     *v = (0..4).map(|q| HERMITE[r][q] * gm[q][c]).sum();
                 }
             }
-            let mut cell = [0.0; 20];
+            let mut cell = [0.0; CELL];
             for m in 0..4 {
                 for n in 0..4 {
                     cell[4 * m + n] = (0..4).map(|q| hg[m][q] * HERMITE[n][q]).sum();
@@ -132,6 +143,16 @@ pub(super) fn cells(values: &[Vec<f64>], currents: &[f64], htheta: f64, limit_cr
             for (m, c) in cum.iter_mut().enumerate() {
                 *c += hi * (0..4).map(|n| cell[4 * m + n] / (n + 1) as f64).sum::<f64>();
             }
+            // The torque's own coefficients: `∂W'/∂x = Σ_m s^m Σ_n E[m][n] t^n` (m < 3, n < 5), the
+            // s-derivative of the cumulative co-energy below and of the cell's quartic in `t`.
+            for m in 0..3 {
+                let k = (m + 1) as f64 * dsdx;
+                cell[TORQUE + 5 * m] = k * cell[17 + m];
+                for n in 0..4 {
+                    cell[TORQUE + 5 * m + n + 1] = k * hi * cell[4 * (m + 1) + n] / (n + 1) as f64;
+                }
+            }
+            (cell[SPAN], cell[SPAN + 1]) = (currents[b], hi);
             cells.push(cell);
         }
     }
@@ -151,7 +172,7 @@ pub(super) struct Patch {
 
 impl Patch {
     #[inline(always)]
-    pub(super) fn new(c: &[f64; 20], s: f64, hi: f64) -> Self {
+    pub(super) fn new(c: &Cell, s: f64, hi: f64) -> Self {
         Patch {
             cn: column(c, s),
             ds: dcolumn(c, s),
@@ -195,7 +216,7 @@ impl Patch {
 
 /// `Σ_m C[m][n] s^m` for n = 0..4.
 #[inline(always)]
-pub(super) fn column(c: &[f64; 20], s: f64) -> [f64; 4] {
+pub(super) fn column(c: &Cell, s: f64) -> [f64; 4] {
     let mut out = [0.0; 4];
     for (n, o) in out.iter_mut().enumerate() {
         *o = c[n] + s * (c[4 + n] + s * (c[8 + n] + s * c[12 + n]));
@@ -205,7 +226,7 @@ pub(super) fn column(c: &[f64; 20], s: f64) -> [f64; 4] {
 
 /// `Σ_m m C[m][n] s^(m-1)` for n = 0..4.
 #[inline(always)]
-pub(super) fn dcolumn(c: &[f64; 20], s: f64) -> [f64; 4] {
+pub(super) fn dcolumn(c: &Cell, s: f64) -> [f64; 4] {
     let mut out = [0.0; 4];
     for (n, o) in out.iter_mut().enumerate() {
         *o = c[4 + n] + s * (2.0 * c[8 + n] + 3.0 * s * c[12 + n]);

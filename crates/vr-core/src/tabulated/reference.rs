@@ -17,7 +17,7 @@ impl TabulatedModel {
         (a, (w - a as f64).clamp(0.0, 1.0))
     }
 
-    fn ref_cell(&self, a: usize, b: usize) -> &[f64; 20] {
+    fn ref_cell(&self, a: usize, b: usize) -> &super::patches::Cell {
         &self.cells[a * (self.ni - 1) + b]
     }
 

@@ -54,7 +54,7 @@ pub struct ConstantSpeedTabulated {
 impl ConstantSpeedTabulated {
     /// A stepper for `layout`'s phases at `speed` from position `x0`.
     pub fn new(model: &TabulatedModel, layout: &PhaseLayout, resistance_ohm: f64, x0: f64, speed: f64) -> Self {
-        let none = At { row: 0, s: 0.0, b: 0, cn: [0.0; 4], t: 0.0 };
+        let none = At { row: 0, s: 0.0, b: 0, cn: [0.0; 4], t: 0.0, i0: 0.0, hi: 1.0 };
         let shift_cells = model.shift_cells(layout.shift);
         ConstantSpeedTabulated {
             model: model.clone(),
