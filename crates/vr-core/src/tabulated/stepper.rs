@@ -27,6 +27,11 @@ use crate::magnetics::PhaseLayout;
 struct Phase {
     end: At,
     mids: [At; 2],
+    /// Within a step: the voltage held, the first three stage slopes, and the end stage's row
+    /// and fraction.
+    v: f64,
+    k: [f64; 3],
+    end_at: (usize, f64),
 }
 
 /// RK4 at constant speed for a [`TabulatedModel`]; buffers owned, no allocation per step.
@@ -62,7 +67,7 @@ impl ConstantSpeedTabulated {
             shift: layout.shift,
             speed,
             x: x0,
-            phases: vec![Phase { end: none, mids: [none; 2] }; layout.n_phases],
+            phases: vec![Phase { end: none, mids: [none; 2], v: 0.0, k: [0.0; 3], end_at: (0, 0.0) }; layout.n_phases],
             gen: 0,
             ends_here: false,
             shift_cells,
@@ -136,7 +141,10 @@ impl ConstantSpeedTabulated {
         let top = m.ni - 1;
         let (mut a_mid, s_mid) = m.locate_x(self.x + dm);
         let (mut a_end, s_end) = m.locate_x(self.x + de);
-        for (j, ph) in self.phases[..p].iter_mut().enumerate() {
+        let phases = &mut self.phases[..p];
+        // Stage by stage over the phases, so that the phases' inversions (each a chain of dependent
+        // divisions) overlap in the processor instead of waiting for one another.
+        for (j, ph) in phases.iter_mut().enumerate() {
             let x = self.x + j as f64 * self.shift;
             let phi = flux[j];
             // The start: where the last step's end stage was, else found afresh.
@@ -147,8 +155,8 @@ impl ConstantSpeedTabulated {
             current[j] = i1;
             let v = apply(j, i1);
             applied[j] = v;
-            let k1 = v - r * i1;
-            let ((row_mid, s_mid), (row_end, s_end)) = match self.shift_cells {
+            (ph.v, ph.k[0]) = (v, v - r * i1);
+            let ((row_mid, s_mid), end_at) = match self.shift_cells {
                 Some(c) => {
                     if j > 0 {
                         (a_mid, a_end) = (m.cell_on(a_mid, c), m.cell_on(a_end, c));
@@ -161,13 +169,20 @@ impl ConstantSpeedTabulated {
                 }
             };
             // The midpoint: one position, two stages.
-            let mut mid = m.at_cell(row_mid, s_mid, at.b, at.t);
-            let k2 = v - r * m.current(&mut mid, phi + 0.5 * h * k1);
-            let k3 = v - r * m.current(&mut mid, phi + 0.5 * h * k2);
-            let mut end = m.at_cell(row_end, s_end, mid.b, mid.t);
-            let k4 = v - r * m.current(&mut end, phi + h * k3);
-            flux[j] = phi + h / 6.0 * (k1 + 2.0 * (k2 + k3) + k4);
-            (ph.mids[gen], ph.end) = (mid, end);
+            ph.mids[gen] = m.at_cell(row_mid, s_mid, at.b, at.t);
+            ph.end_at = end_at;
+        }
+        for (ph, phi) in phases.iter_mut().zip(&*flux) {
+            ph.k[1] = ph.v - r * m.current(&mut ph.mids[gen], phi + 0.5 * h * ph.k[0]);
+        }
+        for (ph, phi) in phases.iter_mut().zip(&*flux) {
+            let mid = &mut ph.mids[gen];
+            ph.k[2] = ph.v - r * m.current(mid, phi + 0.5 * h * ph.k[1]);
+            ph.end = m.at_cell(ph.end_at.0, ph.end_at.1, mid.b, mid.t);
+        }
+        for (ph, phi) in phases.iter_mut().zip(flux.iter_mut()) {
+            let k4 = ph.v - r * m.current(&mut ph.end, *phi + h * ph.k[2]);
+            *phi += h / 6.0 * (ph.k[0] + 2.0 * (ph.k[1] + ph.k[2]) + k4);
         }
         self.gen = gen;
         self.ends_here = true;
