@@ -51,7 +51,7 @@ impl TabulatedModel {
         let cells = shift * self.k * self.inv_htheta;
         let whole = crate::math::round_fast(cells);
         // Far below what a position's rounding moves `s` by over a run.
-        ((cells - whole).abs() <= 1e-9 * cells.abs().max(1.0) && whole >= 0.0 && whole < 1e15)
+        ((cells - whole).abs() <= 1e-9 * cells.abs().max(1.0) && (0.0..1e15).contains(&whole))
             .then(|| whole as usize % self.nx)
     }
 
