@@ -32,9 +32,12 @@ use alloc::vec::Vec;
 
 use crate::{CoreError, Result};
 
+mod eval;
 mod model;
 mod patches;
 mod proof;
+#[cfg(test)]
+mod reference;
 mod repair;
 mod stepper;
 mod table;
@@ -106,9 +109,13 @@ pub struct TabulatedModel {
     /// k / hθ: d/dx from d/ds.
     dsdx: f64,
     currents: Vec<f64>,
+    /// `1 / ΔI` when the currents are equally spaced (`I_b = b ΔI` to 1e-12 of the top), else 0: the
+    /// cell holding a current is then found by one product instead of a search.
+    inv_di: f64,
     /// Per cell `(a, b)` (index `a * (ni - 1) + b`): 16 coefficients `C[m][n]` of `Phi = Σ C s^m t^n`
-    /// (row-major) and 4 of the cumulative co-energy below the cell, `Σ c_m s^m`.
-    cells: Vec<[f64; 20]>,
+    /// (row-major), 4 of the cumulative co-energy below the cell, `Σ c_m s^m`, the torque's own 15,
+    /// and the cell's first current and span ([`patches::Cell`]).
+    cells: Vec<patches::Cell>,
     /// Tabulated flux per node `(a, b)`, `a * ni + b`.
     nodes: Vec<f64>,
     /// Per node `a`, `NBINS` flux bins: the highest current index whose node flux is at most the
@@ -138,7 +145,7 @@ impl TabulatedModel {
         let k = 2.0 * core::f64::consts::PI / period;
         let htheta = 2.0 * core::f64::consts::PI / nx as f64;
         let theta0 = k * (positions[0] - aligned);
-        let cells = patches::cells(&values, &currents, htheta, false);
+        let cells = patches::cells(&values, &currents, htheta, k / htheta, false);
         let nodes: Vec<f64> = values.iter().flatten().copied().collect();
         let min_top_flux = values.iter().map(|c| c[ni - 1]).fold(f64::INFINITY, f64::min);
         let max_top_flux = values.iter().map(|c| c[ni - 1]).fold(0.0, f64::max);
@@ -153,6 +160,8 @@ impl TabulatedModel {
                 bins[a * nbins + q] = b as u16;
             }
         }
+        let di = currents[ni - 1] / (ni - 1) as f64;
+        let uniform = currents.iter().enumerate().all(|(b, c)| (c - b as f64 * di).abs() <= 1e-12 * currents[ni - 1]);
         let mut model = TabulatedModel {
             k,
             nx,
@@ -162,6 +171,7 @@ impl TabulatedModel {
             inv_nx: 1.0 / nx as f64,
             dsdx: k / htheta,
             currents,
+            inv_di: if uniform { 1.0 / di } else { 0.0 },
             cells,
             nodes,
             bins,
@@ -175,7 +185,7 @@ impl TabulatedModel {
         if let Err(e) = model.check_increasing(source, &positions, aligned, &lines) {
             // A curve that barely rises next to ones that rise well: the spline cross slopes may
             // dip below zero between them; Hyman-limited ones keep the slope between its nodes.
-            model.cells = patches::cells(&values, &model.currents, htheta, true);
+            model.cells = patches::cells(&values, &model.currents, htheta, k / htheta, true);
             if model.check_increasing(source, &positions, aligned, &lines).is_err() {
                 return Err(e);
             }

@@ -2,25 +2,37 @@
 //! [`crate::Rk4`] on [`crate::MotorOde`] (to rounding), at a fraction of its cost.
 //!
 //! At constant speed the phases are decoupled, `dPhi_j/dt = v_j - r i(x_j(t), Phi_j)`, and every
-//! stage position is known in advance (`x`, `x + w h/2` twice, `x + w h`). Per phase the stepper keeps
-//! the cell it last found and the fraction `t` through it, so each stage's inversion starts from a
-//! nearby cell and a nearby `t` (one or two Newton steps instead of a search and four or five), and
-//! the cubic in current at the midpoint is computed once for the two midpoint stages. The stages
-//! need only the current; the torque is evaluated once per step, at its start.
+//! stage position is known in advance (`x`, `x + w h/2` twice, `x + w h`). Each evaluation is kept
+//! where the next one can use it:
+//! - a position's cell row, fraction `s` and the cubic in current of the cell last used there
+//!   ([`At`]) are computed once for the two midpoint stages, and the end stage's serve the next
+//!   step's start (the same position), so a step computes two columns of cubics a phase, not four;
+//! - each inversion starts from the cell and the fraction `t` of the one before it (a nearby cell
+//!   and a nearby `t`: one or two Newton steps instead of a search and four or five), and the cell
+//!   is checked against the cubic's own ends, with no separate search;
+//! - the torque (the co-energy's position derivative) is evaluated once per step, at its start, and
+//!   at the midpoints the drive's Simpson sums ask for ([`ConstantSpeedTabulated::previous_midpoint`]),
+//!   each at the position and cell its stages left.
 
 use alloc::vec;
 use alloc::vec::Vec;
 
-use super::patches::{column, newton_cubic, Patch};
+use super::eval::At;
 use super::TabulatedModel;
 use crate::fast::Kernel;
 use crate::magnetics::PhaseLayout;
 
-/// One phase's memory: the cell row `b` last used, and the fraction `t` through it.
+/// One phase's memory between steps: the end stage's evaluation (the next start's position), and
+/// the midpoint's of the last step and of the step before it (`mids[gen]` and `mids[1 - gen]`).
 #[derive(Debug, Clone, Copy)]
-struct Hint {
-    b: usize,
-    t: f64,
+struct Phase {
+    end: At,
+    mids: [At; 2],
+    /// Within a step: the voltage held, the first three stage slopes, and the end stage's row
+    /// and fraction.
+    v: f64,
+    k: [f64; 3],
+    end_at: (usize, f64),
 }
 
 /// RK4 at constant speed for a [`TabulatedModel`]; buffers owned, no allocation per step.
@@ -31,7 +43,14 @@ pub struct ConstantSpeedTabulated {
     shift: f64,
     speed: f64,
     x: f64,
-    hints: Vec<Hint>,
+    phases: Vec<Phase>,
+    /// Which of `Phase::mids` is the last step's.
+    gen: usize,
+    /// The phases' `end` are at the present position (after a step).
+    ends_here: bool,
+    /// When the phase shift is a whole number of the table's position cells (an 8/6 table at 1°,
+    /// say), that number: every phase then has phase 0's fraction `s`, its cell row that many rows on.
+    shift_cells: Option<usize>,
     /// The midpoint positions of the last step and of the step before it (NaN before there was
     /// one), for [`Self::previous_midpoint`].
     mid_last: f64,
@@ -41,13 +60,18 @@ pub struct ConstantSpeedTabulated {
 impl ConstantSpeedTabulated {
     /// A stepper for `layout`'s phases at `speed` from position `x0`.
     pub fn new(model: &TabulatedModel, layout: &PhaseLayout, resistance_ohm: f64, x0: f64, speed: f64) -> Self {
+        let none = At { row: 0, s: 0.0, b: 0, cn: [0.0; 4], t: 0.0, i0: 0.0, hi: 1.0 };
+        let shift_cells = model.shift_cells(layout.shift);
         ConstantSpeedTabulated {
             model: model.clone(),
             resistance_ohm,
             shift: layout.shift,
             speed,
             x: x0,
-            hints: vec![Hint { b: 0, t: 0.0 }; layout.n_phases],
+            phases: vec![Phase { end: none, mids: [none; 2], v: 0.0, k: [0.0; 3], end_at: (0, 0.0) }; layout.n_phases],
+            gen: 0,
+            ends_here: false,
+            shift_cells,
             mid_last: f64::NAN,
             mid_prev: f64::NAN,
         }
@@ -62,29 +86,39 @@ impl Kernel for ConstantSpeedTabulated {
 
     /// Phase currents into `current` and the total torque at the present position.
     fn currents_and_torque(&self, flux: &[f64], current: &mut [f64]) -> f64 {
+        let m = &self.model;
         let mut torque = 0.0;
         for (j, (phi, i)) in flux.iter().zip(current.iter_mut()).enumerate() {
-            let e = self.model.evaluate(self.x + j as f64 * self.shift, *phi);
-            *i = e.0;
-            torque += e.3;
+            if self.ends_here {
+                // The end stage of the last step was here: its cell is the start.
+                let mut at = self.phases[j].end;
+                let f = phi.abs();
+                *i = m.invert(&mut at, f, TOL_START).copysign(*phi);
+                torque += m.torque_at(&at, f);
+            } else {
+                let e = m.evaluate(self.x + j as f64 * self.shift, *phi);
+                *i = e.0;
+                torque += e.3;
+            }
         }
         torque
     }
 
     /// Phase currents into `current` and the total torque at the midpoint of the step before the
     /// last one (the step a drive closes when the last one has begun), at fluxes `flux`; `None`
-    /// before there were two steps. Each phase's search starts from the cell and fraction its
-    /// stages last used, which lie next to it.
+    /// before there were two steps. Each phase's inversion starts from the cell and fraction its
+    /// midpoint stages left there.
     fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
         if self.mid_prev.is_nan() {
             return None;
         }
+        let m = &self.model;
         let mut torque = 0.0;
-        for (j, (phi, i)) in flux.iter().zip(current.iter_mut()).enumerate() {
-            let mut hint = self.hints[j];
-            let (ij, tj) = self.model.torque_hinted(self.mid_prev + j as f64 * self.shift, *phi, &mut hint);
-            *i = ij;
-            torque += tj;
+        for ((phi, i), ph) in flux.iter().zip(current.iter_mut()).zip(&self.phases) {
+            let mut at = ph.mids[1 - self.gen];
+            let f = phi.abs();
+            *i = m.invert(&mut at, f, TOL_START).copysign(*phi);
+            torque += m.torque_at(&at, f);
         }
         Some(torque)
     }
@@ -104,69 +138,60 @@ impl Kernel for ConstantSpeedTabulated {
         let r = self.resistance_ohm;
         let (dm, de) = (0.5 * self.speed * h, self.speed * h);
         let mut torque = 0.0;
-        for j in 0..flux.len() {
+        let p = flux.len().min(self.phases.len());
+        let gen = 1 - self.gen;
+        // Phase 0's stage cells, the others' a whole number of cell rows on when they share `s`.
+        let top = m.ni - 1;
+        let (mut a_mid, s_mid) = m.locate_x(self.x + dm);
+        let (mut a_end, s_end) = m.locate_x(self.x + de);
+        let phases = &mut self.phases[..p];
+        // Stage by stage over the phases, so that the phases' inversions (each a chain of dependent
+        // divisions) overlap in the processor instead of waiting for one another.
+        for (j, ph) in phases.iter_mut().enumerate() {
             let x = self.x + j as f64 * self.shift;
-            let hint = &mut self.hints[j];
             let phi = flux[j];
-            let (i1, t1) = m.torque_hinted(x, phi, hint);
-            torque += t1;
+            // The start: where the last step's end stage was, else found afresh.
+            let mut at = if self.ends_here { ph.end } else { m.at(x, ph.end.b, ph.end.t) };
+            let f = phi.abs();
+            let i1 = m.invert(&mut at, f, TOL_START).copysign(phi);
+            torque += m.torque_at(&at, f);
             current[j] = i1;
             let v = apply(j, i1);
             applied[j] = v;
-            let k1 = v - r * i1;
+            (ph.v, ph.k[0]) = (v, v - r * i1);
+            let ((row_mid, s_mid), end_at) = match self.shift_cells {
+                Some(c) => {
+                    if j > 0 {
+                        (a_mid, a_end) = (m.cell_on(a_mid, c), m.cell_on(a_end, c));
+                    }
+                    ((a_mid * top, s_mid), (a_end * top, s_end))
+                }
+                None => {
+                    let ((am, sm), (ae, se)) = (m.locate_x(x + dm), m.locate_x(x + de));
+                    ((am * top, sm), (ae * top, se))
+                }
+            };
             // The midpoint: one position, two stages.
-            let (a, s) = m.locate_x(x + dm);
-            let mut mid = CellAt::new(a, s);
-            let k2 = v - r * mid.current(m, phi + 0.5 * h * k1, hint);
-            let k3 = v - r * mid.current(m, phi + 0.5 * h * k2, hint);
-            let (a, s) = m.locate_x(x + de);
-            let mut end = CellAt::new(a, s);
-            let k4 = v - r * end.current(m, phi + h * k3, hint);
-            flux[j] = phi + h / 6.0 * (k1 + 2.0 * (k2 + k3) + k4);
+            ph.mids[gen] = m.at_cell(row_mid, s_mid, at.b, at.t);
+            ph.end_at = end_at;
         }
+        for (ph, phi) in phases.iter_mut().zip(&*flux) {
+            ph.k[1] = ph.v - r * m.current(&mut ph.mids[gen], phi + 0.5 * h * ph.k[0]);
+        }
+        for (ph, phi) in phases.iter_mut().zip(&*flux) {
+            let mid = &mut ph.mids[gen];
+            ph.k[2] = ph.v - r * m.current(mid, phi + 0.5 * h * ph.k[1]);
+            ph.end = m.at_cell(ph.end_at.0, ph.end_at.1, mid.b, mid.t);
+        }
+        for (ph, phi) in phases.iter_mut().zip(flux.iter_mut()) {
+            let k4 = ph.v - r * m.current(&mut ph.end, *phi + h * ph.k[2]);
+            *phi += h / 6.0 * (ph.k[0] + 2.0 * (ph.k[1] + ph.k[2]) + k4);
+        }
+        self.gen = gen;
+        self.ends_here = true;
         (self.mid_prev, self.mid_last) = (self.mid_last, self.x + dm);
         self.x += self.speed * h;
         torque
-    }
-}
-
-/// A position's column of cells, with the cubic in current of the cell last used cached.
-struct CellAt {
-    a: usize,
-    s: f64,
-    b: usize,
-    cn: [f64; 4],
-}
-
-impl CellAt {
-    fn new(a: usize, s: f64) -> Self {
-        CellAt { a, s, b: usize::MAX, cn: [0.0; 4] }
-    }
-    /// The current at flux `phi` here, the search starting from `hint` (updated).
-    #[inline]
-    fn current(&mut self, m: &TabulatedModel, phi: f64, hint: &mut Hint) -> f64 {
-        let f = phi.abs();
-        let top = m.ni - 1;
-        let row = self.a * top;
-        let b = m.cell_from(row, self.s, f, hint.b);
-        let hi = m.currents[b + 1] - m.currents[b];
-        if b != self.b {
-            self.cn = column(&m.cells[row + b], self.s);
-            self.b = b;
-        }
-        let cn = self.cn;
-        let p1 = cn[0] + cn[1] + cn[2] + cn[3];
-        let i = if b + 1 == top && f > p1 {
-            let slope = (cn[1] + 2.0 * cn[2] + 3.0 * cn[3]) / hi;
-            hint.t = 1.0;
-            m.currents[top] + (f - p1) / slope
-        } else {
-            let t = newton_cubic(&cn, f, if b == hint.b { hint.t } else { 0.5 }, TOL_STAGE);
-            hint.t = t;
-            m.currents[b] + hi * t
-        };
-        hint.b = b;
-        i.copysign(phi)
     }
 }
 
@@ -178,47 +203,9 @@ const TOL_START: f64 = 1e-7;
 const TOL_STAGE: f64 = 1e-5;
 
 impl TabulatedModel {
-    /// The cell row at fraction `s` of position row `row` holding flux `f >= 0`, walking from `b`.
-    #[inline]
-    fn cell_from(&self, row: usize, s: f64, f: f64, b: usize) -> usize {
-        let top = self.ni - 1;
-        let base = |b: usize| {
-            let c = &self.cells[row + b];
-            c[0] + s * (c[4] + s * (c[8] + s * c[12]))
-        };
-        let mut b = b.min(top - 1);
-        while b > 0 && base(b) > f {
-            b -= 1;
-        }
-        while b + 1 < top && base(b + 1) <= f {
-            b += 1;
-        }
-        b
-    }
-
-    /// `(i, T)` at `(x, Phi)`, the cell search and the inversion starting from `hint` (updated).
-    #[inline]
-    fn torque_hinted(&self, x: f64, phi: f64, hint: &mut Hint) -> (f64, f64) {
-        let (a, s) = self.locate_x(x);
-        let f = phi.abs();
-        let top = self.ni - 1;
-        let row = a * top;
-        let b = self.cell_from(row, s, f, hint.b);
-        let hi = self.currents[b + 1] - self.currents[b];
-        let patch = Patch::new(&self.cells[row + b], s, hi);
-        let (i, wco_s);
-        if b + 1 == top && f > patch.top_flux() {
-            let e = (f - patch.top_flux()) / patch.top_slope();
-            wco_s = patch.beyond(e).3;
-            i = self.currents[top] + e;
-            hint.t = 1.0;
-        } else {
-            let t = newton_cubic(&patch.cn, f, if b == hint.b { hint.t } else { 0.5 }, TOL_START);
-            wco_s = patch.coenergy(t).1;
-            i = self.currents[b] + hi * t;
-            hint.t = t;
-        }
-        hint.b = b;
-        (i.copysign(phi), wco_s * self.dsdx)
+    /// The signed current at flux `phi` at `at` ([`Self::invert`]), to the stages' tolerance.
+    #[inline(always)]
+    fn current(&self, at: &mut At, phi: f64) -> f64 {
+        self.invert(at, phi.abs(), TOL_STAGE).copysign(phi)
     }
 }
