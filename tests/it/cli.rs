@@ -163,6 +163,46 @@ fn demo_and_campaign_speak_json_with_their_inputs() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// `vrd profile --certify`: the bound is at or below the design's peak, and at or below every
+/// classic shape's (a profile the relaxation must admit); the gap is what the two figures say; the
+/// flag is refused, naming why, without min-voltage, a speed or a positive torque.
+#[test]
+fn profile_certify_bounds_min_voltage_from_below() {
+    let json = |args: &[&str]| -> serde_json::Value {
+        let (ok, out, err) = vrd(args);
+        assert!(ok, "{err}");
+        serde_json::from_str(&out).unwrap()
+    };
+    let m = "examples/motors/srm-8-6.ron";
+    let base = ["profile", m, "--torque", "9", "--speed", "7.854", "--samples", "60", "--json"];
+    let mut certified = base.to_vec();
+    certified.extend(["--strategy", "min-voltage", "--certify"]);
+    let c = json(&certified);
+    let (peak, bound) = (c["peak_voltage_v"].as_f64().unwrap(), c["certified_lower_bound_v"].as_f64().unwrap());
+    assert!(bound > 0.0 && bound <= peak, "{bound} {peak}");
+    let gap = c["certified_gap_percent"].as_f64().unwrap();
+    assert!((gap - 100.0 * (peak - bound) / bound).abs() < 1e-9, "{gap}");
+    for shape in ["sinusoidal", "cubic"] {
+        let mut args = base.to_vec();
+        args.extend(["--strategy", shape]);
+        if let Some(v) = json(&args)["peak_voltage_v"].as_f64() {
+            assert!(bound <= v, "{shape}: {v} below the bound {bound}");
+        }
+    }
+    let certify = |torque: &str, strategy: &str, speed: Option<&str>| {
+        let mut args = vec!["profile", m, "--torque", torque, "--strategy", strategy, "--certify", "--samples", "60"];
+        if let Some(w) = speed {
+            args.extend(["--speed", w]);
+        }
+        let (ok, _, err) = vrd(&args);
+        assert!(!ok, "{args:?} was accepted");
+        err
+    };
+    assert!(certify("9", "min-copper", Some("7.854")).contains("min-voltage"));
+    assert!(certify("-9", "min-voltage", Some("7.854")).contains("positive"));
+    assert!(certify("9", "min-voltage", None).contains("--speed"));
+}
+
 #[test]
 fn profile_needs_a_speed_for_a_peak_voltage_and_json_echoes_its_inputs() {
     let m = "crates/vr-rs1410/rs1410.ron";

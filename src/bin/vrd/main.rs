@@ -66,6 +66,10 @@ enum Command {
         /// and speed a drive interpolates (feedforward `Scheduled` in a drive file).
         #[arg(long, value_name = "A:B:N")]
         family: Option<String>,
+        /// min-voltage only: also a certified lower bound on the peak back-EMF of every ripple-free
+        /// profile at this torque and speed, and how far above it the design is (seconds more).
+        #[arg(long)]
+        certify: bool,
     },
     /// A closed-loop drive run from a drive file.
     Simulate(simulate::SimulateArgs),
@@ -297,8 +301,8 @@ fn main() -> ExitCode {
         Command::Envelope(a) => envelope::run(&a),
         Command::Simulate(a) => simulate::run(&a),
         Command::Fmu(a) => fmu::run(&a),
-        Command::Profile { design, csv, plot, json, compare, family } => {
-            profile::run(&profile::ProfileArgs { design, csv, plot, json, compare, family })
+        Command::Profile { design, csv, plot, json, compare, family, certify } => {
+            profile::run(&profile::ProfileArgs { design, csv, plot, json, compare, family, certify })
         }
     };
     match result {

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{anyhow, Result};
+use anyhow::{anyhow, bail, Result};
 use serde::Serialize;
 use vr_drive::control::design::{DesignPoint, ScheduledFamily, SlpOptions, Strategy};
 use vr_drive::control::SampledProfile;
@@ -23,6 +23,7 @@ pub struct ProfileArgs {
     pub json: bool,
     pub compare: bool,
     pub family: Option<String>,
+    pub certify: bool,
 }
 
 /// A peak voltage for a table: one decimal, or "unbounded".
@@ -134,7 +135,28 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
     let s = Strategy::from_cli_name(&a.strategy)?;
     let speed = a.design_speed(&a.strategy, "profile")?;
     let point = DesignPoint { torque: a.torque, speed, samples: a.samples, bus_voltage_v: a.bus_voltage };
+    // Checked before the design: a refused --certify costs no design.
+    let certify_speed = if args.certify {
+        if s != Strategy::MinVoltage {
+            bail!("--certify is for --strategy min-voltage (got {}): it bounds the peak back-EMF", a.strategy);
+        }
+        if !(a.torque > 0.0) {
+            bail!("--certify takes a positive (motoring) --torque, got {}", a.torque);
+        }
+        Some(a.speed.ok_or_else(|| anyhow!("--certify needs --speed W: the bound is a peak voltage at that speed"))?)
+    } else {
+        None
+    };
     let (p, j) = design_signed_with_figures(&motor, s, &point, a.speed)?;
+    let certificate = match certify_speed {
+        Some(w) => {
+            let bound = vr_drive::control::design::min_voltage_lower_bound(&motor, a.torque, w, a.samples)?;
+            let peak = j.peak_voltage_v;
+            let gap = peak.filter(|_| bound > 0.0).map(|v| 100.0 * (v - bound) / bound);
+            Some((bound, gap))
+        }
+        None => None,
+    };
     for w in &j.warnings {
         eprintln!("warning: {w}");
     }
@@ -149,7 +171,12 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
             "motor": a.motor.display().to_string(), "strategy": a.strategy, "torque": a.torque,
             "speed": a.speed, "samples": a.samples, "bus_voltage_v": a.bus_voltage,
         });
-        println!("{}", with_inputs(&j, inputs)?);
+        let mut v = with_inputs(&j, inputs)?;
+        if let (Some((bound, gap)), Some(o)) = (certificate, v.as_object_mut()) {
+            o.insert("certified_lower_bound_v".into(), serde_json::json!(bound));
+            o.insert("certified_gap_percent".into(), serde_json::json!(gap));
+        }
+        println!("{v}");
     } else {
         let tu = motor.geometry().kind().torque_unit();
         println!("{} profile of {} at {} {tu}, {} samples", p.strategy, motor.name(), a.torque, a.samples);
@@ -167,6 +194,12 @@ pub fn run(args: &ProfileArgs) -> Result<()> {
         println!("  flux               {:.4} .. {:.4} Wb", j.min_flux_wb, j.max_flux_wb);
         println!("  peak current       {:.3} A", j.peak_current_a);
         println!("  designed in        {:.4} s", j.seconds);
+        if let Some((bound, gap)) = certificate {
+            let above = gap.map_or_else(|| "unbounded".to_string(), |g| format!("{g:.2} %"));
+            println!(
+                "  certified bound    {bound:.3} V: no ripple-free profile has a lower back-EMF peak; this one is {above} above it"
+            );
+        }
     }
     Ok(())
 }
