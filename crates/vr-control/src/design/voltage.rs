@@ -768,7 +768,7 @@ mod tests {
     #[test]
     fn the_one_problem_least_loss_matches_the_two_stages() {
         let motor = vr_rs1410::rs1410();
-        for (torque, samples) in [(170.0, 360), (60.0, 240)] {
+        for (torque, samples) in [(170.0, 360), (60.0, 240), (20.0, 360)] {
             let grid = Grid::new(&motor, torque, 1.0, samples).unwrap();
             let (one, polished) = global_min_peak(&motor, &grid, torque, true).unwrap().unwrap();
             assert!(polished, "the one-problem path ran");
@@ -785,6 +785,29 @@ mod tests {
                 assert!((grid.group_torque(&one, g) - torque).abs() < 1e-9 * torque);
             }
         }
+    }
+
+    /// The one problem leaves out the flux-limit rows of samples far below their cap near its
+    /// expansion point; from a point far below the optimum (every row left out), the solution that
+    /// breaks a cap is caught and the whole problem solved: the same peak, every cap kept.
+    #[test]
+    fn the_left_out_cap_rows_are_restored_when_a_cap_binds() {
+        let motor = vr_rs1410::rs1410();
+        let grid = Grid::new(&motor, 170.0, 1.0, 240).unwrap();
+        let (min_peak, _) = global_min_peak(&motor, &grid, 170.0, false).unwrap().unwrap();
+        let e = peak_difference(&min_peak);
+        // The cap binds at the minimum peak (else this test would prove nothing).
+        let binds = min_peak.iter().zip(&grid.cap).filter(|(f, c)| **f >= **c * (1.0 - 1e-6)).count();
+        assert!(binds > 0, "no sample at its cap");
+        let low: Vec<f64> = min_peak.iter().map(|f| 0.3 * f).collect();
+        let (phi, _) = min_peak_least_loss(&motor, &grid, &low, 170.0, e, SEPARABLE_SLACK).expect("solved");
+        assert!(peak_difference(&phi) <= e * (1.0 + SEPARABLE_SLACK + 1e-6), "{} {e}", peak_difference(&phi));
+        for (f, c) in phi.iter().zip(&grid.cap) {
+            assert!(*f <= c * (1.0 + 1e-7), "{f} above the cap {c}");
+        }
+        let mut exact = phi.clone();
+        assert!(grid.project(&mut exact, 170.0));
+        assert!(exact.iter().zip(&phi).all(|(a, b)| (a - b).abs() <= 1e-6 * grid.flux_limit), "torque not exact");
     }
 
     /// The separable model's minimum peak in one convex problem is global: no sequential LP from
