@@ -93,44 +93,29 @@ fn numba_script() -> Option<PathBuf> {
     p.exists().then_some(p)
 }
 
-/// The closed loop of `vrd map --closed-loop` at one point (what its `each` does).
-fn closed_loop_point(p: &mut vr_drive::map::MapPoint) -> bool {
-    if !p.feasible {
-        return false;
-    }
-    let mut d = build("rs1410-best.ron", Some(p.speed), Some(p.torque), None, false);
-    match d.run(None) {
-        Ok((s, _)) => {
-            p.closed_loop_ripple_pp_percent = Some(s.torque_ripple_pp_percent);
-            true
-        }
-        Err(_) => false,
-    }
-}
-
 /// `vrd map crates/vr-rs1410/rs1410.ron --strategy speed-scheduled --closed-loop
-/// examples/configs/rs1410-best.ron --torque 20:200:21 --speed 0.5:6.5:21 --bus-voltage 300`, or
-/// without `closed_loop` its open-loop part alone (the designs of the map's own strategy).
-fn map_21(closed_loop: bool) -> (Vec<vr_drive::map::MapPoint>, usize) {
+/// examples/configs/rs1410-best.ron --torque 20:200:21 --speed 0.5:6.5:21 --bus-voltage 300`, cold
+/// (the profile cache cleared: every design made), as `vrd map` does it: the map's points designed
+/// in parallel, then with `closed_loop` the closed loops at its feasible points in lanes across the
+/// cores ([`vr_drive::map::closed_loops_timed`]), their throughput returned.
+fn map_21(closed_loop: bool) -> (Vec<vr_drive::map::MapPoint>, Option<vr_drive::map::Throughput>) {
     let motor = vr_drive::tables::load_motor(&root().join("crates/vr-rs1410/rs1410.ron")).expect("motor");
     let torques: Vec<f64> = (0..21).map(|k| 20.0 + 9.0 * k as f64).collect();
     let speeds: Vec<f64> = (0..21).map(|k| 0.5 + 0.3 * k as f64).collect();
-    let ran = std::sync::atomic::AtomicUsize::new(0);
-    let each = |p: &mut vr_drive::map::MapPoint| {
-        if closed_loop && closed_loop_point(p) {
-            ran.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        }
-    };
     clear_profile_cache();
-    let points = vr_drive::map::compute(&motor, &[Strategy::SpeedScheduled], &torques, &speeds, 300.0, 360, &each);
-    (points, ran.into_inner())
+    let points = vr_drive::map::compute(&motor, &[Strategy::SpeedScheduled], &torques, &speeds, 300.0, 360, &|_| {});
+    let throughput = closed_loop.then(|| closed_loops(&points));
+    (points, throughput)
 }
 
-/// The closed loops of the map at its feasible points, across cores (the profile designed once).
-fn closed_loops(points: &[vr_drive::map::MapPoint]) -> usize {
-    use rayon::prelude::*;
-    clear_profile_cache();
-    points.par_iter().filter(|p| closed_loop_point(&mut (*p).clone())).count()
+/// The closed loops of the map at its feasible points, as `vrd map --closed-loop` runs them (once
+/// per operating point, in lanes across the cores, each lane re-running one built drive), and
+/// their throughput.
+fn closed_loops(points: &[vr_drive::map::MapPoint]) -> vr_drive::map::Throughput {
+    let path = config("rs1410-best.ron");
+    let file = vr_drive::tables::read_drive_file(&path).expect("drive file");
+    let ops = vr_drive::map::operating_points(points);
+    vr_drive::map::closed_loops_timed(&path, &file, &ops, &|| {}).1
 }
 
 fn bench(c: &mut Criterion) {
@@ -182,7 +167,7 @@ fn bench(c: &mut Criterion) {
     // point): timed once below; criterion times its closed loops.
     let (open_points, _) = map_21(false);
     g.bench_function("21 x 21 closed-loop map of the best loop: its closed loops, both cores", |b| {
-        b.iter(|| black_box(closed_loops(&open_points)))
+        b.iter(|| black_box(closed_loops(&open_points).runs))
     });
     g.finish();
 
@@ -223,16 +208,21 @@ fn bench(c: &mut Criterion) {
         let single = time(&mut || {
             black_box(build("rs1410-best.ron", None, None, None, true).run(None).expect("runs"));
         });
-        let mut ran = 0;
-        let loops = time(&mut || ran = closed_loops(&open_points));
+        let t = closed_loops(&open_points);
+        let rate = t.simulated_s_per_wall_s_per_core.unwrap_or(0.0);
         eprintln!(
-            "pair {pair}: the 21 x 21 map's {ran} closed loops {loops:.3} s, single run {single:.3} s: {:.1} single runs",
-            loops / single
+            "pair {pair}: the 21 x 21 map's {} closed loops {:.3} s, single run {single:.3} s: {:.1} single runs; \
+             {rate:.2} simulated s per wall s per core on {} cores",
+            t.runs,
+            t.wall_s,
+            t.wall_s / single,
+            t.lanes
         );
         if pair == 0 {
-            let whole = time(&mut || ran = map_21(true).1);
+            let mut ran = 0;
+            let whole = time(&mut || ran = map_21(true).1.map_or(0, |t| t.runs));
             eprintln!(
-                "pair {pair}: the whole 21 x 21 closed-loop map {whole:.1} s ({ran} closed loops): {:.1} single runs",
+                "pair {pair}: the whole 21 x 21 closed-loop map, cold {whole:.1} s ({ran} closed loops): {:.1} single runs",
                 whole / single
             );
         }

@@ -343,7 +343,66 @@ pub fn closed_loops(
     points: &[(f64, f64)],
     each: &(dyn Fn() + Sync),
 ) -> Vec<Result<SimSummary, String>> {
-    closed_loops_in(rayon::current_num_threads(), path, file, points, each)
+    closed_loops_in(lanes_for(points.len()), path, file, points, each)
+}
+
+/// The lanes [`closed_loops`] runs `points` closed loops in: one per thread of rayon's pool, at most
+/// one per point.
+pub fn lanes_for(points: usize) -> usize {
+    rayon::current_num_threads().clamp(1, points.max(1))
+}
+
+/// How fast a map's closed loops ran (issue 22's throughput): `vrd map --closed-loop` prints it and
+/// gives it as JSON `closed_loops`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Throughput {
+    /// Closed loops that ran.
+    pub runs: usize,
+    /// Closed loops that failed (their cells are empty).
+    pub failed: usize,
+    /// The simulated time of the runs, `runs` times the drive file's `duration_s` (s).
+    pub simulated_s: f64,
+    /// Wall time of all the closed loops, the lanes together (s).
+    pub wall_s: f64,
+    /// The runs' own wall times summed (s): the lanes' busy time, at most `wall_s` times `lanes`.
+    pub run_s: f64,
+    /// Lanes (threads, one a core) the closed loops ran in ([`lanes_for`]).
+    pub lanes: usize,
+    /// `simulated_s / (wall_s lanes)`; `None` (JSON `null`) when nothing ran.
+    pub simulated_s_per_wall_s_per_core: Option<f64>,
+}
+
+impl Throughput {
+    /// The throughput of `runs`, the closed loops of `file` that took `wall_s` in `lanes` lanes.
+    pub fn of(file: &DriveFile, runs: &[Result<SimSummary, String>], wall_s: f64, lanes: usize) -> Self {
+        let ok: Vec<&SimSummary> = runs.iter().filter_map(|r| r.as_ref().ok()).collect();
+        let simulated_s = ok.len() as f64 * file.duration_s;
+        let per_core = simulated_s / (wall_s * lanes as f64);
+        Throughput {
+            runs: ok.len(),
+            failed: runs.len() - ok.len(),
+            simulated_s,
+            wall_s,
+            run_s: ok.iter().map(|s| s.seconds).sum(),
+            lanes,
+            simulated_s_per_wall_s_per_core: (!ok.is_empty() && per_core.is_finite()).then_some(per_core),
+        }
+    }
+}
+
+/// [`closed_loops`], timed: the runs and their [`Throughput`].
+pub fn closed_loops_timed(
+    path: &Path,
+    file: &DriveFile,
+    points: &[(f64, f64)],
+    each: &(dyn Fn() + Sync),
+) -> (Vec<Result<SimSummary, String>>, Throughput) {
+    let lanes = lanes_for(points.len());
+    let start = std::time::Instant::now();
+    let runs = closed_loops_in(lanes, path, file, points, each);
+    let wall_s = start.elapsed().as_secs_f64();
+    let throughput = Throughput::of(file, &runs, wall_s, lanes);
+    (runs, throughput)
 }
 
 /// [`closed_loops`] in `lanes` threads, each taking the next point not yet taken. A lane builds the

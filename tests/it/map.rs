@@ -101,6 +101,7 @@ fn closed_loop_cells_are_those_of_vrd_simulate() {
             // A closed loop at every feasible point and only there.
             assert_eq!(p["feasible"].as_bool().unwrap(), !p["closed_loop_ripple_pp_percent"].is_null(), "{p}");
         }
+        check_throughput(&v["closed_loops"], feasible.len(), drive);
         // The first, the last and a middle feasible cell.
         for p in [feasible[0], feasible[feasible.len() / 2], feasible[feasible.len() - 1]] {
             let (t, w) = (p["torque"].as_f64().unwrap().to_string(), p["speed"].as_f64().unwrap().to_string());
@@ -110,6 +111,23 @@ fn closed_loop_cells_are_those_of_vrd_simulate() {
         }
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `vrd map --closed-loop --json`'s `closed_loops` (issue 22's throughput) for `runs` closed loops of
+/// `drive`: every run counted, the simulated time that of the drive file's runs, the lanes' busy time
+/// (the runs' own wall times) within the wall time of the lanes together, and the throughput
+/// simulated seconds per wall second per core.
+fn check_throughput(t: &Value, runs: usize, drive: &str) {
+    let file = vr_drive::tables::read_drive_file(&root().join(drive)).unwrap();
+    let f = |k: &str| t[k].as_f64().unwrap_or_else(|| panic!("{drive}: closed_loops.{k}: {t}"));
+    assert_eq!((t["runs"].as_u64(), t["failed"].as_u64()), (Some(runs as u64), Some(0)), "{drive}: {t}");
+    assert!((f("simulated_s") - runs as f64 * file.duration_s).abs() <= 1e-12 * f("simulated_s"), "{drive}: {t}");
+    let lanes = f("lanes");
+    assert!(lanes >= 1.0 && lanes <= runs as f64, "{drive}: {t}");
+    // Each lane runs its points one after the other inside the lanes' wall time.
+    assert!(f("run_s") > 0.0 && f("run_s") <= f("wall_s") * lanes, "{drive}: {t}");
+    let rate = f("simulated_s_per_wall_s_per_core");
+    assert!((rate - f("simulated_s") / (f("wall_s") * lanes)).abs() <= 1e-9 * rate, "{drive}: {t}");
 }
 
 /// The summary of a run, its wall time left out.
@@ -187,7 +205,17 @@ fn the_text_table_is_that_of_the_whole_map() {
                 }
                 frontier_points.push(top);
             }
-            if drive.is_some() {
+            if let Some(d) = drive {
+                // The closed loops' throughput, the text's last line, is the JSON's (`check_throughput`)
+                // in words (each run counted; the rate is of that process's own runs).
+                let line = text.lines().last().unwrap_or_default();
+                let runs = frontier_points.iter().flatten().count();
+                assert!(
+                    line.starts_with(&format!("closed loops: {runs} runs, "))
+                        && line.ends_with("simulated s per wall s per core"),
+                    "{motor} {s}: {text}"
+                );
+                check_throughput(&whole["closed_loops"], operating_points_of(points), d);
                 for (t, top) in torques.iter().zip(frontier_points) {
                     let row = rows.next().unwrap_or_else(|| panic!("{motor} {s}: no closed-loop row for {t}:\n{text}"));
                     let cells: Vec<&str> = row.split_whitespace().skip(1).collect();
@@ -207,6 +235,11 @@ fn the_text_table_is_that_of_the_whole_map() {
             }
         }
     }
+}
+
+/// The feasible points of a JSON map (one strategy: one closed loop each).
+fn operating_points_of(points: &[Value]) -> usize {
+    points.iter().filter(|p| p["feasible"].as_bool().unwrap()).count()
 }
 
 /// A map made again with `--profile-cache` designs nothing: every file of the store (the profiles,

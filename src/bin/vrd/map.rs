@@ -7,7 +7,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
 use vr_drive::control::design::Strategy;
 use vr_drive::core::PhaseGeometry;
-use vr_drive::map::{closed_loops, compute, frontier, operating_points, parse_range, set_closed_loops, MapPoint};
+use vr_drive::map::{closed_loops_timed, compute, frontier, operating_points, parse_range, set_closed_loops, MapPoint};
 
 /// Options of `vrd map`.
 #[derive(clap::Args)]
@@ -278,12 +278,14 @@ pub fn run(a: &MapArgs) -> Result<()> {
     } else {
         frontier(&motor, &strategies, &torques, &speeds, a.bus_voltage, a.samples, &each)
     };
+    let mut throughput = None;
     if let Some((path, file)) = &drive {
         let ops = operating_points(&points);
         bar.set_position(0);
         bar.set_length(ops.len() as u64);
         bar.set_message("closed loops");
-        let runs = closed_loops(path, file, &ops, &|| bar.inc(1));
+        let (runs, speed) = closed_loops_timed(path, file, &ops, &|| bar.inc(1));
+        throughput = Some(speed);
         set_closed_loops(&mut points, &ops, &runs);
         // One error for the runs that failed, not one per point.
         if let Some(Err(e)) = runs.iter().find(|r| r.is_err()) {
@@ -310,7 +312,11 @@ pub fn run(a: &MapArgs) -> Result<()> {
             "strategies": strategies.iter().map(|s| s.cli_name()).collect::<Vec<_>>(),
             "closed_loop": a.closed_loop.as_ref().map(|p| p.display().to_string()),
         });
-        println!("{}", serde_json::json!({"inputs": inputs, "points": points}));
+        let mut out = serde_json::json!({"inputs": inputs, "points": points});
+        if let Some(t) = &throughput {
+            out["closed_loops"] = serde_json::to_value(t)?;
+        }
+        println!("{out}");
         return Ok(());
     }
     let tu = motor.geometry().kind();
@@ -360,7 +366,23 @@ pub fn run(a: &MapArgs) -> Result<()> {
             println!();
         }
     }
+    if let Some(t) = &throughput {
+        println!("{}", throughput_line(t));
+    }
     Ok(())
+}
+
+/// The closed loops' throughput in words (`vrd map --closed-loop`'s last line).
+fn throughput_line(t: &vr_drive::map::Throughput) -> String {
+    let failed = if t.failed > 0 { format!(", {} failed", t.failed) } else { String::new() };
+    let rate = match t.simulated_s_per_wall_s_per_core {
+        Some(r) => format!("{r:.2} simulated s per wall s per core"),
+        None => "no throughput (nothing ran)".into(),
+    };
+    format!(
+        "closed loops: {} runs{failed}, {:.3} simulated s in {:.3} s wall on {} cores: {rate}",
+        t.runs, t.simulated_s, t.wall_s, t.lanes
+    )
 }
 
 /// The heatmap's colour for a fraction `f` of the loss range: blue (least) to red (most).
