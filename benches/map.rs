@@ -17,7 +17,8 @@
 //!   (`vrd map` without `--json`: the frontier points and their closed loops) once.
 //!
 //! Last, the same ratios in CPU time (the map's split over the cores), which the machine's other
-//! load does not change.
+//! load does not change. First of all, whether lanes of closed loops stepped together would pay
+//! (the switching instants of eight points of the map, [`lanes_in_lockstep`]).
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -92,7 +93,56 @@ fn disk(dir: Option<&Path>) {
     }
 }
 
+/// Whether lanes of closed loops stepped together would pay (issue 22, item 3): the best loop at
+/// eight points of the map, every integration step recorded. Each period (40 µs, the 25 kHz PWM) a
+/// lane integrates one segment between switching instants at a time. Stepped together at the same
+/// instants, every lane would step at the union of all lanes' instants; stepped together by segment
+/// index (each lane its own segment lengths), every lane would need the same number of segments in
+/// that period. Prints, for 2, 4 and 8 lanes, the lane-steps of the first against lanes stepping alone,
+/// and the share of periods the second can take.
+fn lanes_in_lockstep() {
+    use std::collections::BTreeSet;
+    let (path, file) = best();
+    let period = 1.0 / 25_000.0;
+    let points =
+        [(20.0, 0.5), (56.0, 2.0), (92.0, 3.5), (128.0, 5.0), (164.0, 6.2), (110.0, 3.5), (38.0, 6.5), (146.0, 1.1)];
+    // Each lane's step instants (ns from its period's start), period by period.
+    let lanes: Vec<Vec<BTreeSet<i64>>> = points
+        .iter()
+        .map(|&(t, w)| {
+            let mut d = vr_drive::tables::build_drive(&path, vr_drive::map::drive_file_at(&file, t, w)).expect("drive");
+            let trace = d.run(Some(1)).expect("runs").1.expect("trace");
+            let periods = (file.duration_s / period).round() as usize;
+            let mut per = vec![BTreeSet::new(); periods];
+            for time in trace.column("time_s").expect("time").skip(1) {
+                let k = (((time - 1e-12) / period).floor() as usize).min(periods - 1);
+                per[k].insert(((time - k as f64 * period) * 1e9).round() as i64);
+            }
+            per
+        })
+        .collect();
+    let periods = lanes[0].len();
+    for k in [2, 4, 8] {
+        let (mut alone, mut union, mut same) = (0, 0, 0);
+        for p in 0..periods {
+            let sets: Vec<&BTreeSet<i64>> = lanes[..k].iter().map(|l| &l[p]).collect();
+            alone += sets.iter().map(|s| s.len()).sum::<usize>();
+            union += sets.iter().fold(BTreeSet::new(), |u, s| u.union(s).copied().collect()).len();
+            same += usize::from(sets.iter().all(|s| s.len() == sets[0].len()));
+        }
+        eprintln!(
+            "lanes of {k} best-loop points: steps a period {:.2} alone, {:.2} at the union of their instants (lane-steps \
+             {:.2} x alone, against a SIMD width of {k}); the same number of segments in every lane in {:.1} % of periods",
+            alone as f64 / (k * periods) as f64,
+            union as f64 / periods as f64,
+            (k * union) as f64 / alone as f64,
+            100.0 * same as f64 / periods as f64
+        );
+    }
+}
+
 fn bench(c: &mut Criterion) {
+    lanes_in_lockstep();
     let motor = vr_drive::core::file::parse_motor(vr_drive::rs1410::RS1410_RON).expect("motor");
     let mut g = c.benchmark_group("map");
     g.sample_size(10);

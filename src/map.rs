@@ -421,7 +421,7 @@ pub fn closed_loops_in(
     let next = AtomicUsize::new(0);
     // One lane: the points not yet taken, in turn, on one drive.
     let lane = || {
-        let mut drive: Option<Drive<Magnetics>> = None;
+        let mut drive: Option<Lane> = None;
         let mut done = Vec::new();
         loop {
             let k = next.fetch_add(1, Ordering::Relaxed);
@@ -450,36 +450,50 @@ pub fn closed_loops_in(
     out.into_iter().map(|r| r.unwrap_or_else(|| Err("not run".into()))).collect()
 }
 
-/// One closed loop at `torque` and `speed` on the lane's `drive` (built here if there is none yet,
-/// or if it cannot serve this point), kept for the lane's next point.
+/// A lane's drive, kept for its next point, and the largest command it runs as a drive built for that
+/// command would ([`command_bound`]: the plant's, which a lane never changes, so found once).
+struct Lane {
+    drive: Drive<Magnetics>,
+    bound: f64,
+}
+
+/// One closed loop at `torque` and `speed` on the lane's drive (built here if there is none yet, or
+/// if it cannot serve this point), kept for the lane's next point.
 fn run_at(
-    drive: &mut Option<Drive<Magnetics>>,
+    lane: &mut Option<Lane>,
     path: &Path,
     file: &DriveFile,
     torque: f64,
     speed: f64,
 ) -> Result<SimSummary, String> {
-    let mut d = match drive.take() {
-        Some(mut d) if reusable(&d, torque) => {
-            d.load = Load::ConstantSpeed { speed };
-            d.outer = TorqueCommand::Constant(torque).into_outer();
-            d
+    let (mut d, bound) = match lane.take() {
+        Some(Lane { mut drive, bound }) if reusable(&drive, bound, torque) => {
+            drive.load = Load::ConstantSpeed { speed };
+            drive.outer = TorqueCommand::Constant(torque).into_outer();
+            (drive, bound)
         }
-        _ => crate::tables::build_drive(path, drive_file_at(file, torque, speed)).map_err(|e| e.to_string())?,
+        _ => {
+            let d = crate::tables::build_drive(path, drive_file_at(file, torque, speed)).map_err(|e| e.to_string())?;
+            let bound = command_bound(&d);
+            (d, bound)
+        }
     };
     let r = d.run(None).map(|(s, _)| s).map_err(|e| format!("{}: {e}", path.display()));
     if d.adaptation.is_none() {
-        *drive = Some(d);
+        *lane = Some(Lane { drive: d, bound });
     }
     r
 }
 
+/// The builder's bound on a command's torque ([`vr_control::drive::torque_bound`]: a command past it
+/// is refused by a fresh build, with its message).
+fn command_bound(d: &Drive<Magnetics>) -> f64 {
+    vr_control::drive::torque_bound(&d.plant)
+}
+
 /// Whether a built drive runs a constant command `torque` as a drive built for it would: no
-/// adaptation, and the command within the builder's bound (100 x the phases' peak torque; a
-/// command past it is refused by a fresh build, with its message).
-fn reusable(d: &Drive<Magnetics>, torque: f64) -> bool {
-    let peak = d.plant.peak_torque().0.abs() * d.plant.n_phases() as f64;
-    let bound = if peak.is_finite() && peak > 0.0 { 100.0 * peak } else { f64::MAX };
+/// adaptation, and the command within `bound` ([`command_bound`] of its plant).
+fn reusable(d: &Drive<Magnetics>, bound: f64, torque: f64) -> bool {
     d.adaptation.is_none() && torque.is_finite() && torque.abs() <= bound
 }
 

@@ -7,7 +7,7 @@
 
 use serde_json::Value;
 use vr_drive::control::design::{design, ClassicShape, DesignPoint, Strategy};
-use vr_drive::control::drive::SimSummary;
+use vr_drive::control::drive::{SimSummary, TorqueCommand};
 use vr_drive::map::{closed_loops_in, drive_file_at, speed_free};
 
 use crate::cli::vrd;
@@ -149,21 +149,35 @@ fn a_lane_runs_each_point_as_a_fresh_drive_would() {
         let path = root().join("examples/configs").join(name);
         let mut file = vr_drive::tables::read_drive_file(&path).unwrap();
         file.duration_s = 0.01;
-        let fresh: Vec<String> = ops
+        // A command past the builder's bound (100 x the phases' peak torque) among them: a fresh
+        // build refuses it, and so must a lane's drive built for another point.
+        let mut ops = ops;
+        ops.insert(1, (1e9, 2.0));
+        let fresh: Vec<Result<String, String>> = ops
             .iter()
             .map(|(t, w)| {
-                let mut d = vr_drive::tables::build_drive(&path, drive_file_at(&file, *t, *w)).unwrap();
-                summary(d.run(None).unwrap().0)
+                let mut d =
+                    vr_drive::tables::build_drive(&path, drive_file_at(&file, *t, *w)).map_err(|e| e.to_string())?;
+                Ok(summary(d.run(None).unwrap().0))
             })
             .collect();
+        assert!(fresh[1].as_ref().is_err_and(|e| e.contains("100 times the motor's phases at their peak torque")));
         // One lane runs every point on one drive; two share them out.
         for lanes in [1, 2] {
             let runs = closed_loops_in(lanes, &path, &file, &ops, &|| {});
             assert_eq!(runs.len(), ops.len());
             for (((t, w), r), want) in ops.iter().zip(runs).zip(&fresh) {
-                assert_eq!(&summary(r.unwrap()), want, "{name} at {t}, {w}, {lanes} lanes");
+                assert_eq!(&r.map(summary), want, "{name} at {t}, {w}, {lanes} lanes");
             }
         }
+        // The stepping API finds the same bound when first asked (a new command), not at the start.
+        let mut d = vr_drive::tables::build_drive(&path, drive_file_at(&file, ops[0].0, ops[0].1)).unwrap();
+        let mut running = d.start(None).unwrap();
+        let e = running.set_torque_command(TorqueCommand::Constant(1e9)).unwrap_err().to_string();
+        let bound = |m: &str| m.split_once('±').map(|x| x.1.split_whitespace().next().unwrap_or("").to_string());
+        let built = fresh[1].as_ref().unwrap_err();
+        assert!(bound(&e).is_some() && bound(&e) == bound(built), "{e} against {built}");
+        running.set_torque_command(TorqueCommand::Constant(ops[2].0)).unwrap();
     }
 }
 
@@ -430,5 +444,42 @@ fn a_scheduled_map_is_its_points_designed_one_by_one() {
             let reasons: Vec<&str> = map.iter().map(|p| p.reason.as_str()).collect();
             assert!(map.iter().any(|p| p.feasible) && reasons.iter().any(|r| r.contains("too low")), "{reasons:?}");
         }
+    }
+}
+
+/// A torque above the largest ripple-free one is refused by speed-scheduled under its own name, the
+/// largest feasible torque given (197.0966 N·m on the RS-1410, `vrd info`'s 197.1), by `vrd profile`
+/// and in the map's cell alike.
+#[test]
+fn speed_scheduled_refuses_too_high_a_torque_by_its_own_name() {
+    let (ok, _, err) = vrd(&[
+        "profile",
+        RS1410,
+        "--strategy",
+        "speed-scheduled",
+        "--torque",
+        "200",
+        "--speed",
+        "3",
+        "--bus-voltage",
+        "300",
+    ]);
+    let expected = "torque 200 is infeasible for the speed-scheduled strategy: the largest feasible is 197.0966";
+    assert!(!ok && err.contains(expected), "{err}");
+    let v = json(&[
+        "map",
+        RS1410,
+        "--strategy",
+        "speed-scheduled",
+        "--torque",
+        "200:200:1",
+        "--speed",
+        "1:3:2",
+        "--bus-voltage",
+        "300",
+        "--json",
+    ]);
+    for p in v["points"].as_array().unwrap() {
+        assert!(!p["feasible"].as_bool().unwrap() && p["reason"].as_str().unwrap().starts_with(expected), "{p}");
     }
 }

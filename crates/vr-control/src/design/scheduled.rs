@@ -115,6 +115,9 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
     /// [`speed_scheduled`]'s (the others come at [`ScheduledDesigner::design`]).
     pub fn new(motor: &'a Motor<M>, torque: f64, samples: usize, options: &SlpOptions) -> Result<Self> {
         let grid = Grid::new(motor, torque, 0.0, samples)?;
+        // Min-copper's own first check on the same grid, named for this strategy (it used to come
+        // from the copper design, naming min-copper).
+        grid.check_feasible(STRATEGY, torque)?;
         Ok(ScheduledDesigner {
             motor,
             grid,

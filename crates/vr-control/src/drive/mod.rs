@@ -45,7 +45,7 @@ pub use sim::{
     Trace, TraceRow, MAX_TRACE_ROWS,
 };
 #[cfg(feature = "std")]
-pub use validate::MAX_STEPS;
+pub use validate::{torque_bound, MAX_STEPS};
 
 #[cfg(feature = "std")]
 use alloc::boxed::Box;

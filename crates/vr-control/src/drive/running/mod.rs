@@ -147,8 +147,10 @@ pub(in crate::drive) struct RunState {
     /// Each phase's `∫ i² dt` over the statistics window (A² s): the RMS current's trapezoidal, or
     /// Simpson's, sum with the currents at the last substep's end (`prev_current`).
     pub(in crate::drive) isq: Vec<f64>,
-    /// The largest torque a command may ask ([`validate::torque_bound`]).
-    pub(in crate::drive) torque_bound: f64,
+    /// The largest torque a command may ask ([`validate::torque_bound`]), found at the first new
+    /// command: a scan of the plant's torque (about 0.7e6 instructions on the RS-1410, 4 % of a
+    /// 0.05 s run), which a run that takes no new command never needs.
+    pub(in crate::drive) torque_bound: Option<f64>,
     /// The bridge cannot drive a current below zero (a demagnetizing phase stops at zero flux).
     pub(in crate::drive) half_bridge: bool,
     /// The plant's currents and torque at `y` (the next sample).
@@ -279,7 +281,7 @@ impl RunState {
             h_flux: flux_step_bound(&d.plant),
             tooth_period: d.plant.period(),
             half_bridge: d.inverter.bridge == Bridge::AsymmetricHalfBridge,
-            torque_bound: validate::torque_bound(&d.plant),
+            torque_bound: None,
             simpson: matches!(d.integration, Integration::Segments),
             prev_flux: vec![0.0; p],
             prev_current: vec![0.0; p],
@@ -365,7 +367,11 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
     /// A new torque command from the next period on (an open command, or a velocity or position
     /// loop, starting afresh; its times are times of the run).
     pub fn set_torque_command(&mut self, c: TorqueCommand) -> Result<()> {
-        validate::torque_command(&c, self.s.torque_bound)?;
+        let bound = match self.s.torque_bound {
+            Some(b) => b,
+            None => *self.s.torque_bound.insert(validate::torque_bound(&self.drive.borrow().plant)),
+        };
+        validate::torque_command(&c, bound)?;
         self.drive.borrow_mut().outer = c.into_outer();
         Ok(())
     }
