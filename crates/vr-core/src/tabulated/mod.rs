@@ -25,7 +25,6 @@
 //! positions so that `x = 0` is full alignment, and refuses anything else naming the file, the line
 //! and the reason.
 
-use alloc::format;
 use alloc::string::{String, ToString};
 use alloc::vec;
 use alloc::vec::Vec;
@@ -39,6 +38,7 @@ mod proof;
 #[cfg(test)]
 mod reference;
 mod repair;
+mod slope_repair;
 mod stepper;
 mod table;
 pub use stepper::ConstantSpeedTabulated;
@@ -145,7 +145,8 @@ impl TabulatedModel {
         let k = 2.0 * core::f64::consts::PI / period;
         let htheta = 2.0 * core::f64::consts::PI / nx as f64;
         let theta0 = k * (positions[0] - aligned);
-        let cells = patches::cells(&values, &currents, htheta, k / htheta, false);
+        let spline = patches::spline_slopes(&values, &currents, htheta);
+        let cells = patches::cells(&values, &currents, htheta, k / htheta, &spline);
         let nodes: Vec<f64> = values.iter().flatten().copied().collect();
         let min_top_flux = values.iter().map(|c| c[ni - 1]).fold(f64::INFINITY, f64::min);
         let max_top_flux = values.iter().map(|c| c[ni - 1]).fold(0.0, f64::max);
@@ -183,16 +184,24 @@ impl TabulatedModel {
             torque_check: None,
         };
         if let Err(e) = model.check_increasing(source, &positions, aligned, &lines) {
-            // A curve that barely rises next to ones that rise well: the spline cross slopes may
-            // dip below zero between them; Hyman-limited ones keep the slope between its nodes.
-            model.cells = patches::cells(&values, &model.currents, htheta, k / htheta, true);
-            if model.check_increasing(source, &positions, aligned, &lines).is_err() {
+            // Not proved increasing between positions: the position slopes of the offending nodes
+            // are scaled down until it is (slope_repair.rs, which always ends proved).
+            let describe =
+                slope_repair::Describe { positions: &positions, position_scale: flux.position_scale, lines: &lines };
+            let Ok(repaired) = slope_repair::prove_increasing(
+                &values,
+                &model.currents,
+                htheta,
+                k / htheta,
+                &spline,
+                &model.cells,
+                &describe,
+            ) else {
                 return Err(e);
-            }
-            model.warnings.push(format!(
-                "{e}; so the cross slopes d2Phi/dx di are limited (Hyman's filter) instead of the spline's, which \
-                 proves the interpolant increasing (the torque is a little less smooth there)"
-            ));
+            };
+            model.cells = patches::cells(&values, &model.currents, htheta, k / htheta, &repaired.slopes);
+            model.check_increasing(source, &positions, aligned, &lines)?;
+            model.warnings.push(repaired.note);
         }
         if let Some(t) = torque {
             model.torque_check = Some(model.compare_torque(t, aligned, period)?);

@@ -60,17 +60,90 @@ fn monotone_slopes(x: &[f64], y: &[f64], floor: f64) -> Vec<f64> {
     m
 }
 
-/// Hyman's monotonicity filter of the slope `m` at node `a` of the periodic sequence `y` (spacing
-/// `h`): zero at a local extremum, else of the sign of both secants and at most three times the
-/// smaller one.
-fn hyman(y: &[f64], a: usize, m: f64, h: f64) -> f64 {
-    let n = y.len();
-    let (dl, dr) = ((y[a] - y[(a + n - 1) % n]) / h, (y[(a + 1) % n] - y[a]) / h);
-    if dl * dr <= 0.0 {
-        0.0
-    } else {
-        m.abs().min(3.0 * dl.abs().min(dr.abs())).copysign(dl)
+/// The slopes at every node `[a][b]` of the grid that the patches interpolate with: `∂Phi/∂i`
+/// (`fi`, monotone in each position's curve), `∂Phi/∂θ` (`fx`) and `∂²Phi/∂θ∂i` (`fxi`).
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct Slopes {
+    pub fi: Vec<Vec<f64>>,
+    pub fx: Vec<Vec<f64>>,
+    pub fxi: Vec<Vec<f64>>,
+}
+
+/// The slopes of the spline patches over the flux `values[a][b]`, the positions at spacing `htheta`
+/// in θ, the currents `currents` from 0 A: in current, three-point and limited after Fritsch and
+/// Carlson (at least 1e-3 of the smaller neighbouring secant); in θ, the periodic cubic spline
+/// through each current's flux; the cross slope, the periodic spline through the slopes in current.
+pub(super) fn spline_slopes(values: &[Vec<f64>], currents: &[f64], htheta: f64) -> Slopes {
+    let (nx, ni) = (values.len(), currents.len());
+    let fi: Vec<Vec<f64>> = values.iter().map(|col| monotone_slopes(currents, col, 1e-3)).collect();
+    let mut fx = vec![vec![0.0; ni]; nx];
+    let mut fxi = vec![vec![0.0; ni]; nx];
+    for b in 0..ni {
+        let col: Vec<f64> = (0..nx).map(|a| values[a][b]).collect();
+        let sl: Vec<f64> = (0..nx).map(|a| fi[a][b]).collect();
+        for (a, (v, w)) in
+            periodic_spline_slopes(&col, htheta).into_iter().zip(periodic_spline_slopes(&sl, htheta)).enumerate()
+        {
+            fx[a][b] = v;
+            fxi[a][b] = w;
+        }
     }
+    Slopes { fi, fx, fxi }
+}
+
+/// The Hermite data of cell `(a, b)`: rows value at `a`, θ-slope at `a` (times `htheta`), value
+/// at `a + 1`, θ-slope at `a + 1`; columns value at `b`, slope in current at `b` (times the
+/// current span), value at `b + 1`, slope in current at `b + 1`.
+pub(super) fn hermite_data(
+    values: &[Vec<f64>],
+    currents: &[f64],
+    sl: &Slopes,
+    htheta: f64,
+    a: usize,
+    b: usize,
+) -> [[f64; 4]; 4] {
+    let a1 = (a + 1) % values.len();
+    let hi = currents[b + 1] - currents[b];
+    let (fi, fx, fxi) = (&sl.fi, &sl.fx, &sl.fxi);
+    let node = |aa: usize, d: usize| -> [f64; 4] {
+        if d == 0 {
+            [values[aa][b], hi * fi[aa][b], values[aa][b + 1], hi * fi[aa][b + 1]]
+        } else {
+            [htheta * fx[aa][b], htheta * hi * fxi[aa][b], htheta * fx[aa][b + 1], htheta * hi * fxi[aa][b + 1]]
+        }
+    };
+    [node(a, 0), node(a, 1), node(a1, 0), node(a1, 1)]
+}
+
+/// The flux coefficients of cell `(a, b)` with the node slopes `sl` (the first 16 numbers of its
+/// [`Cell`]).
+pub(super) fn flux_coefficients(
+    values: &[Vec<f64>],
+    currents: &[f64],
+    sl: &Slopes,
+    htheta: f64,
+    a: usize,
+    b: usize,
+) -> [f64; 16] {
+    hermite_coefficients(&hermite_data(values, currents, sl, htheta, a, b))
+}
+
+/// The 16 coefficients `C[m][n]` of `Phi = Σ C s^m t^n` (row-major) from the Hermite data `gm`
+/// ([`hermite_data`]): `C = H G Hᵀ`.
+fn hermite_coefficients(gm: &[[f64; 4]; 4]) -> [f64; 16] {
+    let mut hg = [[0.0; 4]; 4];
+    for (r, row) in hg.iter_mut().enumerate() {
+        for (c, v) in row.iter_mut().enumerate() {
+            *v = (0..4).map(|q| HERMITE[r][q] * gm[q][c]).sum();
+        }
+    }
+    let mut out = [0.0; 16];
+    for m in 0..4 {
+        for n in 0..4 {
+            out[4 * m + n] = (0..4).map(|q| hg[m][q] * HERMITE[n][q]).sum();
+        }
+    }
+    out
 }
 
 /// One cell's numbers: 16 coefficients `C[m][n]` of `Phi = Σ C s^m t^n` (row-major), 4 of the
@@ -89,56 +162,17 @@ const HERMITE: [[f64; 4]; 4] =
     [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [-3.0, -2.0, 3.0, -1.0], [2.0, 1.0, -2.0, 1.0]];
 
 /// The cells of the model (`TabulatedModel::cells`) over the flux `values[a][b]`, the positions at
-/// spacing `htheta` in θ, the currents `currents` from 0 A. With `limit_cross`, the cross slopes
-/// `∂²Phi/∂θ∂i` are limited after Hyman (1983) so that the slope in current, interpolated along
-/// position on the cell edges, stays between its values at the nodes, and the slopes in current are
-/// at least half the smaller neighbouring secant (kept positive where a curve barely rises next to
-/// curves that rise well).
-pub(super) fn cells(values: &[Vec<f64>], currents: &[f64], htheta: f64, dsdx: f64, limit_cross: bool) -> Vec<Cell> {
+/// spacing `htheta` in θ, the currents `currents` from 0 A, with the node slopes `sl`
+/// ([`spline_slopes`], or those the monotonicity repair made).
+pub(super) fn cells(values: &[Vec<f64>], currents: &[f64], htheta: f64, dsdx: f64, sl: &Slopes) -> Vec<Cell> {
     let (nx, ni) = (values.len(), currents.len());
-    // Slopes: in current (monotone), in θ (periodic spline), and the cross slope.
-    let fi: Vec<Vec<f64>> =
-        values.iter().map(|col| monotone_slopes(currents, col, if limit_cross { 0.5 } else { 1e-3 })).collect();
-    let mut fx = vec![vec![0.0; ni]; nx];
-    let mut fxi = vec![vec![0.0; ni]; nx];
-    for b in 0..ni {
-        let col: Vec<f64> = (0..nx).map(|a| values[a][b]).collect();
-        let sl: Vec<f64> = (0..nx).map(|a| fi[a][b]).collect();
-        for (a, (v, w)) in
-            periodic_spline_slopes(&col, htheta).into_iter().zip(periodic_spline_slopes(&sl, htheta)).enumerate()
-        {
-            fx[a][b] = v;
-            fxi[a][b] = if limit_cross { hyman(&sl, a, w, htheta) } else { w };
-        }
-    }
     let mut cells = Vec::with_capacity(nx * (ni - 1));
     for a in 0..nx {
-        let a1 = (a + 1) % nx;
         let mut cum = [0.0f64; 4];
         for b in 0..ni - 1 {
             let hi = currents[b + 1] - currents[b];
-            let node = |aa: usize, d: usize| -> [f64; 4] {
-                // [value, s-slope] x [value at b, t-slope at b, value at b+1, t-slope at b+1]
-                if d == 0 {
-                    [values[aa][b], hi * fi[aa][b], values[aa][b + 1], hi * fi[aa][b + 1]]
-                } else {
-                    [htheta * fx[aa][b], htheta * hi * fxi[aa][b], htheta * fx[aa][b + 1], htheta * hi * fxi[aa][b + 1]]
-                }
-            };
-            let gm = [node(a, 0), node(a, 1), node(a1, 0), node(a1, 1)];
-            // C = H G Hᵀ.
-            let mut hg = [[0.0; 4]; 4];
-            for (r, row) in hg.iter_mut().enumerate() {
-                for (c, v) in row.iter_mut().enumerate() {
-                    *v = (0..4).map(|q| HERMITE[r][q] * gm[q][c]).sum();
-                }
-            }
             let mut cell = [0.0; CELL];
-            for m in 0..4 {
-                for n in 0..4 {
-                    cell[4 * m + n] = (0..4).map(|q| hg[m][q] * HERMITE[n][q]).sum();
-                }
-            }
+            cell[..16].copy_from_slice(&flux_coefficients(values, currents, sl, htheta, a, b));
             cell[16..20].copy_from_slice(&cum);
             for (m, c) in cum.iter_mut().enumerate() {
                 *c += hi * (0..4).map(|n| cell[4 * m + n] / (n + 1) as f64).sum::<f64>();

@@ -24,13 +24,7 @@ impl TabulatedModel {
         for a in 0..self.nx {
             for b in 0..self.ni - 1 {
                 let c = &self.cells[a * (self.ni - 1) + b];
-                let mut d = [[0.0; 3]; 4];
-                for (m, row) in d.iter_mut().enumerate() {
-                    for (n, v) in row.iter_mut().enumerate() {
-                        *v = (n + 1) as f64 * c[4 * m + n + 1];
-                    }
-                }
-                if let Some((s, t)) = not_positive(&d, 8, 0.0, 0.0, 1.0) {
+                if let Some((s, t)) = cell_not_increasing(c) {
                     return Err(table_err(
                         source,
                         lines[a][b + 1],
@@ -49,6 +43,20 @@ impl TabulatedModel {
         }
         Ok(())
     }
+}
+
+/// Where the flux of a cell, `Phi = Σ C[m][n] s^m t^n` (`c[4 m + n]`, the first 16 numbers of a
+/// cell), is not proved strictly increasing in `t` (`(s, t)` in the cell), `None` when it is:
+/// `∂Phi/∂t` (degree 3 in `s`, 2 in `t`) positive by its Bernstein coefficients, the cell split in
+/// four where they do not decide, down to 1/256 of it.
+pub(super) fn cell_not_increasing(c: &[f64]) -> Option<(f64, f64)> {
+    let mut d = [[0.0; 3]; 4];
+    for (m, row) in d.iter_mut().enumerate() {
+        for (n, v) in row.iter_mut().enumerate() {
+            *v = (n + 1) as f64 * c[4 * m + n + 1];
+        }
+    }
+    not_positive(&d, 8, 0.0, 0.0, 1.0)
 }
 
 /// Where `D(s, t) = Σ d[m][n] s^m t^n` (power basis on the piece `[s0, s0 + w] x [t0, t0 + w]` of
