@@ -183,26 +183,27 @@ impl TabulatedModel {
             warnings,
             torque_check: None,
         };
-        if let Err(e) = model.check_increasing(source, &positions, aligned, &lines) {
-            // Not proved increasing between positions: the position slopes of the offending nodes
-            // are scaled down until it is (slope_repair.rs, which always ends proved).
-            let describe =
-                slope_repair::Describe { positions: &positions, position_scale: flux.position_scale, lines: &lines };
-            let Ok(repaired) = slope_repair::prove_increasing(
-                &values,
-                &model.currents,
-                htheta,
-                k / htheta,
-                &spline,
-                &model.cells,
-                &describe,
-            ) else {
-                return Err(e);
-            };
+        // Where the spline is not proved increasing in current between positions (with a margin),
+        // the position slopes of the offending nodes are scaled down until it is (slope_repair.rs,
+        // which always ends proved); then the proof of every cell, which refuses what is not.
+        let describe =
+            slope_repair::Describe { positions: &positions, position_scale: flux.position_scale, lines: &lines };
+        // (A cell that not even the last resort proves with the margin, a curve step rising by no
+        // more than rounding shows, keeps the spline, and the proof below decides.)
+        let repair = slope_repair::prove_increasing(
+            &values,
+            &model.currents,
+            htheta,
+            k / htheta,
+            &spline,
+            &model.cells,
+            &describe,
+        );
+        if let Ok(Some(repaired)) = repair {
             model.cells = patches::cells(&values, &model.currents, htheta, k / htheta, &repaired.slopes);
-            model.check_increasing(source, &positions, aligned, &lines)?;
             model.warnings.push(repaired.note);
         }
+        model.check_increasing(source, &positions, aligned, &lines)?;
         if let Some(t) = torque {
             model.torque_check = Some(model.compare_torque(t, aligned, period)?);
         }

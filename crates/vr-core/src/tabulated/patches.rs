@@ -21,9 +21,11 @@ pub(crate) fn periodic_spline_slopes(y: &[f64], h: f64) -> Vec<f64> {
 }
 
 /// Slopes of a strictly increasing sequence (non-uniform `x`): the three-point derivative, limited
-/// after Fritsch and Carlson so that every Hermite piece is strictly increasing, and at least
-/// `floor` times the smaller neighbouring secant.
-fn monotone_slopes(x: &[f64], y: &[f64], floor: f64) -> Vec<f64> {
+/// after Fritsch and Carlson so that every Hermite piece is strictly increasing. Inside, the
+/// three-point derivative is a mean of the two secants beside it; at the two ends, the one-sided
+/// three-point derivative (which noise on a curve that barely rises can turn negative) is kept at
+/// least half the end secant: the slope the model goes on with above the table.
+fn monotone_slopes(x: &[f64], y: &[f64]) -> Vec<f64> {
     let n = x.len();
     let hs: Vec<f64> = (0..n - 1).map(|i| x[i + 1] - x[i]).collect();
     let d: Vec<f64> = (0..n - 1).map(|i| (y[i + 1] - y[i]) / hs[i]).collect();
@@ -46,6 +48,7 @@ fn monotone_slopes(x: &[f64], y: &[f64], floor: f64) -> Vec<f64> {
         } else {
             d[i - 1].min(d[i])
         };
+        let floor = if i == 0 || i == n - 1 { 0.5 } else { 1e-3 };
         m[i] = m[i].max(floor * lo);
     }
     for i in 0..n - 1 {
@@ -71,11 +74,11 @@ pub(super) struct Slopes {
 
 /// The slopes of the spline patches over the flux `values[a][b]`, the positions at spacing `htheta`
 /// in θ, the currents `currents` from 0 A: in current, three-point and limited after Fritsch and
-/// Carlson (at least 1e-3 of the smaller neighbouring secant); in θ, the periodic cubic spline
+/// Carlson; in θ, the periodic cubic spline
 /// through each current's flux; the cross slope, the periodic spline through the slopes in current.
 pub(super) fn spline_slopes(values: &[Vec<f64>], currents: &[f64], htheta: f64) -> Slopes {
     let (nx, ni) = (values.len(), currents.len());
-    let fi: Vec<Vec<f64>> = values.iter().map(|col| monotone_slopes(currents, col, 1e-3)).collect();
+    let fi: Vec<Vec<f64>> = values.iter().map(|col| monotone_slopes(currents, col)).collect();
     let mut fx = vec![vec![0.0; ni]; nx];
     let mut fxi = vec![vec![0.0; ni]; nx];
     for b in 0..ni {
@@ -117,20 +120,13 @@ pub(super) fn hermite_data(
 
 /// The flux coefficients of cell `(a, b)` with the node slopes `sl` (the first 16 numbers of its
 /// [`Cell`]).
-pub(super) fn flux_coefficients(
-    values: &[Vec<f64>],
-    currents: &[f64],
-    sl: &Slopes,
-    htheta: f64,
-    a: usize,
-    b: usize,
-) -> [f64; 16] {
+fn flux_coefficients(values: &[Vec<f64>], currents: &[f64], sl: &Slopes, htheta: f64, a: usize, b: usize) -> [f64; 16] {
     hermite_coefficients(&hermite_data(values, currents, sl, htheta, a, b))
 }
 
 /// The 16 coefficients `C[m][n]` of `Phi = Σ C s^m t^n` (row-major) from the Hermite data `gm`
 /// ([`hermite_data`]): `C = H G Hᵀ`.
-fn hermite_coefficients(gm: &[[f64; 4]; 4]) -> [f64; 16] {
+pub(super) fn hermite_coefficients(gm: &[[f64; 4]; 4]) -> [f64; 16] {
     let mut hg = [[0.0; 4]; 4];
     for (r, row) in hg.iter_mut().enumerate() {
         for (c, v) in row.iter_mut().enumerate() {

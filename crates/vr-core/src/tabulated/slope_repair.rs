@@ -46,6 +46,22 @@ const TOP: u32 = 2 * LEVELS;
 /// The bound on `(m0 + m1) / Δ` that the slopes in current of a curve step are scaled to when
 /// even zero position slopes are not proved: below Bernstein's 3 by a margin far above rounding.
 const TRIANGLE: f64 = 2.97;
+/// The margin `ρ`: a cell passes when `∂Phi/∂t - ρ (h00 g_0' + h01 g_2')` is proved positive, its
+/// slope in current at least `ρ` times the blend of its two positions' own curves' slopes (so that
+/// `dI/dPhi` between positions stays within `1 / ρ` of the tabulated curves', not merely finite).
+pub(super) const MARGIN: f64 = 0.25;
+
+/// Whether a cell of Hermite data `g` ([`patches::hermite_data`]) is proved increasing in current
+/// with the [`MARGIN`]: the data with its rows of node flux and slope in current (the two
+/// positions' own curves) times `1 - ρ`, by the proof of [`cell_not_increasing`].
+fn proved_with_margin(mut g: [[f64; 4]; 4]) -> bool {
+    for r in [0, 2] {
+        for v in g[r].iter_mut() {
+            *v *= 1.0 - MARGIN;
+        }
+    }
+    cell_not_increasing(&patches::hermite_coefficients(&g)).is_none()
+}
 
 /// What the repair made of the spline slopes: the slopes, and the note that says what changed.
 pub(super) struct Repaired {
@@ -88,8 +104,7 @@ impl Work<'_> {
         self.cur.fxi[a][b] = if level >= TOP { self.spline.fxi[a][b] } else { self.spline.fxi[a][b] * xi };
     }
     fn proved(&self, a: usize, b: usize) -> bool {
-        cell_not_increasing(&patches::flux_coefficients(self.values, self.currents, &self.cur, self.htheta, a, b))
-            .is_none()
+        proved_with_margin(patches::hermite_data(self.values, self.currents, &self.cur, self.htheta, a, b))
     }
     fn nodes(&self, a: usize, b: usize) -> [(usize, usize); 4] {
         let a1 = (a + 1) % self.nx();
@@ -122,9 +137,10 @@ impl Work<'_> {
     }
 }
 
-/// Repair the spline `slopes` of the flux `values` (positions at spacing `htheta` in θ, currents
-/// `currents`) whose `cells` include some not proved increasing in current; `Err` names the cell
-/// that even the last resort does not prove (a curve step rising by less than rounding can show).
+/// Prove the spline patches (`spline` slopes, `cells`) of the flux `values` (positions at spacing
+/// `htheta` in θ, currents `currents`) increasing in current with the [`MARGIN`]: `None` when they
+/// are (left as they are), else the repaired slopes and the note; `Err` names the cell that even
+/// the last resort does not prove (a curve step rising by less than rounding can show).
 pub(super) fn prove_increasing(
     values: &[Vec<f64>],
     currents: &[f64],
@@ -133,13 +149,16 @@ pub(super) fn prove_increasing(
     spline: &Slopes,
     cells: &[Cell],
     describe: &Describe,
-) -> Result<Repaired, (usize, usize)> {
+) -> Result<Option<Repaired>, (usize, usize)> {
     let (nx, ni) = (values.len(), currents.len());
     let nb = ni - 1;
     let failing: Vec<(usize, usize)> = (0..nx)
         .flat_map(|a| (0..nb).map(move |b| (a, b)))
-        .filter(|&(a, b)| cell_not_increasing(&cells[a * nb + b]).is_some())
+        .filter(|&(a, b)| !proved_with_margin(patches::hermite_data(values, currents, spline, htheta, a, b)))
         .collect();
+    if failing.is_empty() {
+        return Ok(None);
+    }
     let mut w = Work {
         values,
         currents,
@@ -203,7 +222,7 @@ pub(super) fn prove_increasing(
         }
     }
     let note = describe_repair(&w, dsdx, cells, &failing, describe);
-    Ok(Repaired { slopes: w.cur, note })
+    Ok(Some(Repaired { slopes: w.cur, note }))
 }
 
 /// `∂W'/∂x` of a cell at `(s, t)`, from its torque coefficients.
