@@ -16,7 +16,8 @@
 //!
 //! `quirks DIR` writes the tables of `tests/data/quirks/` (see its README): an 8/6 and a 12/8 with
 //! the quirks of real FEA exports, one at a time and all together, each with its motor file, in a
-//! Maxwell-style layout (`Position [deg],Current [A],FluxLinkage [Wb]`).
+//! Maxwell-style layout (`Position [deg],Current [A],FluxLinkage [Wb]`), and one table refused on
+//! purpose (`srm-8-6-decreasing`: a flux that falls far more than noise does).
 
 use std::fmt::Write;
 
@@ -222,6 +223,44 @@ pub fn quirk_files() -> Vec<(String, String)> {
     out
 }
 
+/// A table that is refused on purpose, as a failed FEA solve writes one: the clean 8/6 with the
+/// flux at 30° and 18 A fallen 5 % below the 17 A row's (far more than noise: making the curve
+/// increasing would change a flux by 4.3 %, beyond the 1 % a noisy table is corrected by).
+/// Returns the text and the 1-based line of that row.
+pub fn decreasing_table() -> (String, usize) {
+    let (m, nx, ni) = (AnalyticSrm::SRM_8_6, 60, 21);
+    let text = m.quirky_table(nx, ni, &Quirks { end_row_factor: 1.0, first_row_factor: 1.0, ..Quirks::default() });
+    let (a, b) = (30, 18);
+    let line = 2 + a * ni + b;
+    let below: f64 =
+        text.lines().nth(line - 2).and_then(|l| l.split(',').nth(2)).and_then(|v| v.parse().ok()).unwrap_or(0.0);
+    let out: Vec<String> = text
+        .lines()
+        .enumerate()
+        .map(|(k, l)| {
+            if k + 1 == line {
+                let mut f: Vec<&str> = l.split(',').collect();
+                let v = format!("{:.9}", 0.95 * below);
+                f[2] = &v;
+                f.join(",")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    (out.join("\n") + "\n", line)
+}
+
+/// The files of `tests/data/quirks/` that are refused on purpose: (file name, text).
+pub fn refused_files() -> Vec<(String, String)> {
+    let m = AnalyticSrm::SRM_8_6;
+    let name = "8/6 SRM (decreasing flux map, refused on purpose)";
+    vec![
+        ("srm-8-6-decreasing.ron".into(), m.motor_file(name, "srm-8-6-decreasing-fluxmap.csv", 0.4, false)),
+        ("srm-8-6-decreasing-fluxmap.csv".into(), decreasing_table().0),
+    ]
+}
+
 /// The shipped 8/6 table: 1° steps over 60° with the end point, 0 to 20 A in 1 A steps.
 pub fn table() -> String {
     AnalyticSrm::SRM_8_6.table(60, 21, 0.0)
@@ -238,7 +277,7 @@ pub fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("quirks") {
         let dir = std::path::PathBuf::from(args.get(2).map(String::as_str).unwrap_or("tests/data/quirks"));
-        for (name, text) in quirk_files() {
+        for (name, text) in quirk_files().into_iter().chain(refused_files()) {
             if let Err(e) = std::fs::write(dir.join(&name), text) {
                 eprintln!("cannot write {}: {e}", dir.join(&name).display());
                 std::process::exit(1);

@@ -1,13 +1,18 @@
 //! Flux maps with the quirks of real FEA exports (`tests/data/quirks/`, written by
 //! `examples/make_srm_table.rs quirks`): an end row that disagrees, a noisy current column, an
 //! alignment half a degree off the stated one, and flux that barely rises near the top current
-//! with noise on it. Each loads with its warning, the model is monotone and energy-consistent, it
-//! passes through the cleaned table, designs on it match the clean table's, and the same quirks
-//! beyond their limits are refused naming the row.
+//! with noise on it. Every one of the ten loads with its warnings (where the spline between
+//! positions is not provably increasing in current, the repair of `slope_repair.rs` says what it
+//! changed), the model is monotone, energy-consistent and periodic, it passes through the cleaned
+//! table, designs on it match the clean table's, a closed-loop drive runs on it, and the same quirks
+//! beyond their limits (and `srm-8-6-decreasing`, a table refused on purpose) are refused naming the
+//! row.
 
 use std::path::{Path, PathBuf};
 
-use crate::tabulated::make_srm_table::{quirk_files, quirk_machines, quirk_variants, AnalyticSrm, Quirks};
+use crate::tabulated::make_srm_table::{
+    decreasing_table, quirk_files, quirk_machines, quirk_variants, refused_files, AnalyticSrm, Quirks,
+};
 use vr_drive::core::file::TableKind;
 use vr_drive::core::tabulated::{Alignment, TabulatedModel};
 use vr_drive::core::{MagneticModel, Magnetics, Motor};
@@ -21,24 +26,14 @@ fn tabulated(m: &Motor<Magnetics>) -> &TabulatedModel {
     m.magnetics().as_tabulated().expect("a flux-map motor")
 }
 
-/// Every shipped quirky motor that loads: (file stem, variant, machine, motor).
-///
-/// KNOWN LIMITATION (issue 19, item 2, open): with flux noise on a curve that barely rises, the
-/// interpolant between positions may still fail the monotonicity proof after the repair and the
-/// Hyman-limited fallback; such a table is refused (never loaded wrong) and skipped here, said on
-/// stderr. Every variant without flux noise must load.
+/// Every shipped quirky motor: (file name, variant, machine, motor). Each must load.
 fn shipped() -> Vec<(String, &'static str, AnalyticSrm, Motor<Magnetics>)> {
     let mut out = Vec::new();
     for (stem, m, ..) in quirk_machines() {
-        for (suffix, q) in quirk_variants() {
+        for (suffix, _) in quirk_variants() {
             let file = format!("{stem}-{suffix}.ron");
-            match load_motor(&dir().join(&file)) {
-                Ok(motor) => out.push((file, suffix, m, motor)),
-                Err(e) if q.flux_noise > 0.0 && e.to_string().contains("the interpolated flux is not increasing") => {
-                    eprintln!("known limitation, refused: {file}: {e}");
-                }
-                Err(e) => panic!("{file}: {e}"),
-            }
+            let motor = load_motor(&dir().join(&file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+            out.push((file, suffix, m, motor));
         }
     }
     out
@@ -57,7 +52,7 @@ const CLEAN: Quirks = Quirks {
 
 #[test]
 fn shipped_quirk_tables_are_the_generators() {
-    for (name, text) in quirk_files() {
+    for (name, text) in quirk_files().into_iter().chain(refused_files()) {
         let shipped = std::fs::read_to_string(dir().join(&name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(shipped == text, "{name} differs from `cargo run --example make_srm_table -- quirks`");
     }
@@ -69,17 +64,18 @@ fn each_quirk_loads_with_its_warning() {
     let noisy = "the currents differ between positions by up to";
     let shifted = "aligned_at is 0 but the table's alignment";
     let flat = "made the flux increasing in current";
+    let repaired = "the spline interpolant between positions is not provably increasing in current";
     for (file, suffix, _, motor) in shipped() {
         let w = tabulated(&motor).warnings().join("\n");
         let want: &[&str] = match suffix {
             "end-row" => &[end],
             "noisy-current" => &[noisy],
             "shifted" => &[shifted],
-            "flat-noisy" => &[flat],
-            "quirky" => &[end, noisy, shifted, flat],
+            "flat-noisy" => &[flat, repaired],
+            "quirky" => &[end, noisy, shifted, flat, repaired],
             _ => unreachable!(),
         };
-        for s in [end, noisy, shifted, flat] {
+        for s in [end, noisy, shifted, flat, repaired] {
             // Noise also makes the end row differ a little from the first: noted, either way.
             if s == end && matches!(suffix, "noisy-current" | "flat-noisy") {
                 continue;
@@ -91,6 +87,18 @@ fn each_quirk_loads_with_its_warning() {
             let at = w.split("is at ").nth(1).and_then(|r| r.split(' ').next()).unwrap_or("");
             let deg: f64 = at.parse().unwrap_or_else(|_| panic!("{file}: {w}"));
             assert!((deg - 0.5).abs() < 0.1, "{file}: found alignment {deg}°");
+        }
+        // The slope repair says where and how much: the flux between the nodes moved by well under
+        // the noise (0.2 %), the torque by under 2 % of its largest, at a stated position and current.
+        if want.contains(&repaired) {
+            let note = tabulated(&motor).warnings().iter().find(|x| x.contains(repaired)).cloned().unwrap_or_default();
+            let pct = |after: &str| -> f64 {
+                let head = note.split(after).next().unwrap_or("");
+                head.rsplit('(').next().and_then(|v| v.trim_end_matches(" % ").trim().parse().ok()).unwrap_or(f64::NAN)
+            };
+            let (flux_pct, torque_pct) = (pct("% of the largest flux"), pct("% of the largest torque"));
+            assert!(flux_pct < 0.2 && torque_pct < 2.0, "{file}: flux {flux_pct} %, torque {torque_pct} %: {note}");
+            assert!(note.contains("line ") && note.contains("at position "), "{file}: {note}");
         }
     }
 }
@@ -136,7 +144,80 @@ fn quirky_models_are_monotone_and_energy_consistent() {
                 let w = t.energy(x, phi);
                 let w_exact = phi * i - coenergy(t, x, i);
                 assert!((w - w_exact).abs() < 1e-9 * (1.0 + w.abs()), "{file}: energy {w} vs {w_exact}");
+                // Periodic, flux and torque.
+                let p = m.period();
+                assert!((t.flux_at_current(x + p, i) - phi).abs() < 1e-12, "{file}: flux not periodic at x {x}");
+                assert!((t.torque_at_current(x - p, i) - torque).abs() < 1e-9 * peak, "{file}: torque not periodic");
             }
+        }
+        // The torque continuous across every node position (the repair scales a node's slopes for
+        // every cell it touches: C1 patches), at currents over the repaired top of the table.
+        let (nx, _) = t.grid_size();
+        for a in 0..nx {
+            let x = t.node_position(a);
+            for q in [0.7, 0.85, 0.93, 0.99] {
+                let i = q * i_max;
+                let (lo, hi) = (t.torque_at_current(x - 1e-9, i), t.torque_at_current(x + 1e-9, i));
+                assert!((lo - hi).abs() < 1e-6 * peak, "{file}: torque jumps at node {a}, {i} A: {lo} vs {hi}");
+            }
+        }
+    }
+}
+
+/// The co-energy's differential `dW' = Phi di + T dx` is exact, so its integral around any closed
+/// loop of the `(x, i)` plane is zero: here rectangles over the top of the table (where the slope
+/// repair acts) and over the whole current range, each leg integrated by 3-point Gauss-Legendre
+/// between the table's own nodes (exact for the model's polynomial pieces), from the model's flux
+/// and torque at current alone.
+#[test]
+fn a_closed_loop_of_work_is_zero_on_every_quirky_table() {
+    let g = [(-(0.6f64).sqrt(), 5.0 / 9.0), (0.0, 8.0 / 9.0), ((0.6f64).sqrt(), 5.0 / 9.0)];
+    let leg = |f: &dyn Fn(f64) -> f64, from: f64, to: f64, breaks: &[f64]| -> f64 {
+        let (lo, hi) = (from.min(to), from.max(to));
+        let mut edges = vec![lo];
+        edges.extend(breaks.iter().copied().filter(|b| *b > lo && *b < hi));
+        edges.push(hi);
+        let sum: f64 = edges
+            .windows(2)
+            .map(|w| {
+                let (c, h) = (0.5 * (w[0] + w[1]), 0.5 * (w[1] - w[0]));
+                g.iter().map(|(u, wt)| wt * h * f(c + h * u)).sum::<f64>()
+            })
+            .sum();
+        if to >= from {
+            sum
+        } else {
+            -sum
+        }
+    };
+    for (file, _, m, motor) in shipped() {
+        let t = tabulated(&motor);
+        let (nx, _) = t.grid_size();
+        let p = m.period();
+        let mut xs: Vec<f64> =
+            (-(nx as i64)..2 * nx as i64).map(|a| t.node_position(0) + a as f64 * p / nx as f64).collect();
+        xs.sort_by(f64::total_cmp);
+        let is = t.table_currents().to_vec();
+        for (x0, x1, i0, i1) in [
+            (0.11 * p, 0.47 * p, 0.62 * m.i_max, 0.995 * m.i_max),
+            (0.53 * p, 0.91 * p, 0.8 * m.i_max, 0.97 * m.i_max),
+            (-0.2 * p, 0.3 * p, 0.05 * m.i_max, 0.99 * m.i_max),
+        ] {
+            let flux = |x: f64| move |i: f64| t.flux_at_current(x, i);
+            let torque = |i: f64| move |x: f64| t.torque_at_current(x, i);
+            // (x0, i0) -> (x1, i0) -> (x1, i1) -> (x0, i1) -> (x0, i0).
+            let parts = [
+                leg(&torque(i0), x0, x1, &xs),
+                leg(&flux(x1), i0, i1, &is),
+                leg(&torque(i1), x1, x0, &xs),
+                leg(&flux(x0), i1, i0, &is),
+            ];
+            let total: f64 = parts.iter().sum();
+            let scale: f64 = parts.iter().map(|v| v.abs()).sum();
+            assert!(
+                total.abs() < 1e-9 * scale,
+                "{file}: loop {x0}..{x1}, {i0}..{i1} A: {total} J of {scale} ({parts:?})"
+            );
         }
     }
 }
@@ -176,12 +257,12 @@ fn the_model_passes_through_the_cleaned_table() {
 }
 
 /// A clean motor file of machine `m` (the same flux function, no quirks) in a scratch directory.
-fn clean_motor(stem: &str, m: &AnalyticSrm, nx: usize, ni: usize, flat_top: bool) -> Motor<Magnetics> {
+fn clean_motor(stem: &str, m: &AnalyticSrm, nx: usize, ni: usize, r: f64, flat_top: bool) -> Motor<Magnetics> {
     let scratch = std::env::temp_dir().join(format!("vr-quirks-{}-{stem}-{flat_top}", std::process::id()));
     std::fs::create_dir_all(&scratch).unwrap();
     let q = Quirks { flat_top, ..CLEAN };
     std::fs::write(scratch.join("clean.csv"), m.quirky_table(nx, ni, &q)).unwrap();
-    std::fs::write(scratch.join("clean.ron"), m.motor_file("clean", "clean.csv", 0.4, flat_top)).unwrap();
+    std::fs::write(scratch.join("clean.ron"), m.motor_file("clean", "clean.csv", r, flat_top)).unwrap();
     let motor = load_motor(&scratch.join("clean.ron")).unwrap();
     let _ = std::fs::remove_dir_all(&scratch);
     assert!(tabulated(&motor).warnings().is_empty(), "{:?}", tabulated(&motor).warnings());
@@ -190,15 +271,16 @@ fn clean_motor(stem: &str, m: &AnalyticSrm, nx: usize, ni: usize, flat_top: bool
 
 #[test]
 fn the_max_ripple_free_torque_is_the_clean_tables() {
-    for (stem, m, nx, ni, _) in quirk_machines() {
+    for (stem, m, nx, ni, r) in quirk_machines() {
         for (suffix, q) in quirk_variants() {
-            let Ok(motor) = load_motor(&dir().join(format!("{stem}-{suffix}.ron"))) else {
-                assert!(q.flux_noise > 0.0, "{stem}-{suffix} must load");
-                continue;
-            };
-            let clean = clean_motor(stem, &m, nx, ni, q.flat_top);
+            let motor = load_motor(&dir().join(format!("{stem}-{suffix}.ron"))).unwrap();
+            let clean = clean_motor(stem, &m, nx, ni, r, q.flat_top);
             let (a, b) = (motor.max_ripple_free_torque(), clean.max_ripple_free_torque());
-            assert!(b > 0.0 && ((a - b) / b).abs() < 0.03, "{stem}-{suffix}: {a} N·m against the clean {b} N·m");
+            // A minimum over positions of the torque at the limits: 0.2 % flux noise at 1° steps
+            // is about 4 % of it on the 12/8 (the spline's own figure: the slope repair moves it by
+            // under 0.1 %), so noisy tables get 6 %.
+            let tol = if q.flux_noise > 0.0 { 0.06 } else { 0.03 };
+            assert!(b > 0.0 && ((a - b) / b).abs() < tol, "{stem}-{suffix}: {a} N·m against the clean {b} N·m");
         }
     }
 }
@@ -340,5 +422,103 @@ fn the_leveled_blend_meets_the_command_between_levels_on_clean_and_noisy_maps() 
                 assert!(step < 1.5 * step_a.max(step_b), "{name}: flux step {step} at {command} ({step_a}, {step_b})");
             }
         }
+    }
+}
+
+/// Designs on every quirky table against the clean table of the same machine (the same flux
+/// function without the quirks; flat at the top where the quirky one is), at half the clean
+/// table's max ripple-free torque: min-copper's loss within 1 % (3 % with flux noise), min-voltage's
+/// peak back-EMF (recomputed here from the profile's fluxes) within 6 % (7 %), and speed-scheduled's
+/// loss under a bus that binds within 2 % (5 %) of the clean table's; every profile carries its
+/// torque to 1e-6. What moves the figures is the table's noise, not the slope repair: on
+/// `srm-12-8-quirky` the designs on the unrepaired spline (refused at load, built by hand) agree
+/// with the repaired model's to 1e-5, and 0.2 % flux noise at 1° steps is torque noise of a few
+/// percent.
+#[test]
+fn designs_on_quirky_tables_match_the_clean_tables() {
+    use vr_drive::control::design::{design, DesignPoint, Strategy};
+    let samples = 60;
+    let central = |f: &[f64]| {
+        let n = f.len();
+        (0..n).map(|k| (f[(k + 1) % n] - f[(k + n - 1) % n]).abs()).fold(0.0, f64::max)
+    };
+    let figures = |motor: &Motor<Magnetics>, point: &DesignPoint| -> [f64; 3] {
+        let mut out = [0.0; 3];
+        for (k, s) in [Strategy::MinCopper, Strategy::MinVoltage, Strategy::SpeedScheduled].into_iter().enumerate() {
+            let p = design(motor, s, point).unwrap_or_else(|e| panic!("{}: {e}", s.cli_name()));
+            let m = p.metrics(motor, point.speed);
+            assert!((m.mean_torque - point.torque).abs() < 1e-6 * point.torque, "{}: {}", s.cli_name(), m.mean_torque);
+            out[k] = if s == Strategy::MinVoltage { central(&p.flux_wb) } else { m.mean_copper_loss_w };
+        }
+        out
+    };
+    for (stem, m, nx, ni, r) in quirk_machines() {
+        for flat_top in [false, true] {
+            let clean = clean_motor(stem, &m, nx, ni, r, flat_top);
+            let torque = 0.5 * clean.max_ripple_free_torque();
+            let speed = 30.0;
+            // A bus a fifth above min-voltage's back-EMF on the clean table, plus the ohmic drop.
+            let probe = DesignPoint { torque, speed, samples, bus_voltage_v: None };
+            let mv = design(&clean, Strategy::MinVoltage, &probe).unwrap();
+            let bus = 1.2 * speed * central(&mv.flux_wb) / (m.period() / samples as f64) / 2.0
+                + clean.resistance_ohm() * m.i_max;
+            let point = DesignPoint { bus_voltage_v: Some(bus), ..probe };
+            let want = figures(&clean, &point);
+            for (suffix, q) in quirk_variants().into_iter().filter(|(_, q)| q.flat_top == flat_top) {
+                let motor = load_motor(&dir().join(format!("{stem}-{suffix}.ron"))).unwrap();
+                let got = figures(&motor, &point);
+                let off: Vec<f64> = got.iter().zip(&want).map(|(g, w)| 100.0 * (g - w) / w).collect();
+                eprintln!("{stem}-{suffix} at {torque:.3} N·m, {bus:.1} V: {got:?} against {want:?}: {off:.2?} %");
+                // min-copper loss, min-voltage peak, speed-scheduled loss (percent). Min-voltage on a
+                // flux map is a local descent (certified within a few percent of the global
+                // minimum, `vrd profile --certify`), so its peak moves by more than the model does.
+                let tol = if q.flux_noise > 0.0 { [3.0, 7.0, 5.0] } else { [1.0, 6.0, 2.0] };
+                for k in 0..3 {
+                    assert!(off[k].abs() < tol[k], "{stem}-{suffix}: figure {k} {off:?} % off the clean table's");
+                }
+            }
+        }
+    }
+}
+
+/// A closed-loop drive on the quirky 8/6 (`tests/data/quirks/srm-8-6-quirky-deadbeat.ron`: deadbeat
+/// flux control, min-voltage profiles designed on the repaired model, 300 V bus), run by `vrd
+/// simulate`: it holds the command, its energy balances, and its integration keeps to the steps of
+/// a clean table's (the step bound follows the model's slope in current, which the repair keeps
+/// away from zero).
+#[test]
+fn a_deadbeat_drive_runs_on_the_quirky_table() {
+    let (ok, out, err) = crate::cli::vrd(&["simulate", "tests/data/quirks/srm-8-6-quirky-deadbeat.ron", "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).expect("one JSON object");
+    let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    assert!((f("torque_mean") - 9.0).abs() < 0.02 * 9.0, "{out}");
+    assert!(f("torque_ripple_pp_percent") < 8.0, "{out}");
+    assert!(f("energy_residual_percent") < 1e-4, "{out}");
+    // 0.05 s of 20 kHz PWM on 4 phases: at most 9 steps a period (2 P + 1) were the table clean.
+    assert!(f("steps") < 4.0 * 9.0 * 1000.0, "{out}");
+}
+
+#[test]
+fn the_table_refused_on_purpose_names_its_row() {
+    let (text, line) = decreasing_table();
+    let row = text.lines().nth(line - 1).unwrap();
+    let flux = row.split(',').nth(2).unwrap().parse::<f64>().unwrap();
+    let e = load_motor(&dir().join("srm-8-6-decreasing.ron")).map(|_| ()).unwrap_err().to_string();
+    assert!(e.contains(&format!("srm-8-6-decreasing-fluxmap.csv:{line}:")), "{e}");
+    assert!(e.contains("flux not increasing in current") && e.contains(&format!("{flux} Wb at 18 A")), "{e}");
+    assert!(e.contains("more than the 1 %"), "{e}");
+    let (ok, out, err) = crate::cli::vrd(&["info", "tests/data/quirks/srm-8-6-decreasing.ron"]);
+    assert!(!ok && out.is_empty() && err.contains(&format!("fluxmap.csv:{line}:")), "{out}{err}");
+}
+
+/// Where the spline already passes the proof the model is the spline's: the shipped clean flux maps
+/// load with no repair note (their figures are unchanged by the repair; the closing note of issue 19
+/// gives the `vrd info` and `vrd profile` comparison).
+#[test]
+fn clean_tables_are_not_repaired() {
+    for f in ["examples/motors/srm-8-6.ron", "examples/motors/srm-6-4.ron"] {
+        let motor = load_motor(&Path::new(env!("CARGO_MANIFEST_DIR")).join(f)).unwrap();
+        assert!(tabulated(&motor).warnings().is_empty(), "{f}: {:?}", tabulated(&motor).warnings());
     }
 }

@@ -83,34 +83,80 @@ struct Work<'a> {
     htheta: f64,
     spline: &'a Slopes,
     cur: Slopes,
-    level: Vec<Vec<u32>>,
+    /// Per node `[a][b]`: the level of its cross slope (scaled by `clamp(λ - 1, 0, 1)`).
+    node: Vec<Vec<u32>>,
+    /// Per curve step `[a][b]` (from current `b` to `b + 1`): the level of the rise of the position
+    /// slope over it (scaled by `clamp(λ, 0, 1)`; the position slopes above it move with it).
+    step: Vec<Vec<u32>>,
     tightened: Vec<Vec<bool>>,
 }
 
+/// The scales of a level: (rise of the position slope, cross slope).
 fn scales(level: u32) -> (f64, f64) {
     let x = level.min(LEVELS) as f64 / LEVELS as f64;
     let xi = level.saturating_sub(LEVELS) as f64 / LEVELS as f64;
     (x, xi)
 }
 
+/// A cell's levels: its four nodes' and its two curve steps'.
+#[derive(Clone, Copy)]
+struct Levels {
+    node: [u32; 4],
+    step: [u32; 2],
+}
+
+impl Levels {
+    fn capped(&self, l: u32) -> Levels {
+        Levels { node: self.node.map(|v| v.min(l)), step: self.step.map(|v| v.min(l)) }
+    }
+    fn max(&self) -> u32 {
+        self.node.iter().chain(&self.step).copied().max().unwrap_or(TOP)
+    }
+}
+
 impl Work<'_> {
     fn nx(&self) -> usize {
         self.values.len()
-    }
-    fn set_level(&mut self, a: usize, b: usize, level: u32) {
-        let (x, xi) = scales(level);
-        self.level[a][b] = level;
-        self.cur.fx[a][b] = if level >= LEVELS { self.spline.fx[a][b] } else { self.spline.fx[a][b] * x };
-        self.cur.fxi[a][b] = if level >= TOP { self.spline.fxi[a][b] } else { self.spline.fxi[a][b] * xi };
-    }
-    fn proved(&self, a: usize, b: usize) -> bool {
-        proved_with_margin(patches::hermite_data(self.values, self.currents, &self.cur, self.htheta, a, b))
     }
     fn nodes(&self, a: usize, b: usize) -> [(usize, usize); 4] {
         let a1 = (a + 1) % self.nx();
         [(a, b), (a, b + 1), (a1, b), (a1, b + 1)]
     }
-    /// The cells that node `(a, b)` is a corner of.
+    fn levels(&self, a: usize, b: usize) -> Levels {
+        let a1 = (a + 1) % self.nx();
+        Levels { node: self.nodes(a, b).map(|(p, q)| self.node[p][q]), step: [self.step[a][b], self.step[a1][b]] }
+    }
+    /// Set cell `(a, b)`'s levels, and the slopes that follow from them.
+    fn set(&mut self, a: usize, b: usize, l: &Levels) {
+        for (k, (p, q)) in self.nodes(a, b).into_iter().enumerate() {
+            self.node[p][q] = l.node[k];
+            self.cur.fxi[p][q] =
+                if l.node[k] >= TOP { self.spline.fxi[p][q] } else { self.spline.fxi[p][q] * scales(l.node[k]).1 };
+        }
+        let a1 = (a + 1) % self.nx();
+        for (k, p) in [a, a1].into_iter().enumerate() {
+            if self.step[p][b] != l.step[k] {
+                self.step[p][b] = l.step[k];
+                self.position_slopes(p);
+            }
+        }
+    }
+    /// The position slopes of column `a` from its steps' levels: each the spline's, less the part
+    /// of the rises below it that their levels take away (the spline's own where none is).
+    fn position_slopes(&mut self, a: usize) {
+        let (sp, mut shift) = (&self.spline.fx[a], 0.0);
+        for b in 1..self.currents.len() {
+            let l = self.step[a][b - 1];
+            if l < LEVELS {
+                shift += (1.0 - scales(l).0) * (sp[b] - sp[b - 1]);
+            }
+            self.cur.fx[a][b] = if shift == 0.0 { sp[b] } else { sp[b] - shift };
+        }
+    }
+    fn proved(&self, a: usize, b: usize) -> bool {
+        proved_with_margin(patches::hermite_data(self.values, self.currents, &self.cur, self.htheta, a, b))
+    }
+    /// The cells whose proof node `(a, b)`'s slopes enter: those it is a corner of.
     fn cells_of(&self, a: usize, b: usize) -> impl Iterator<Item = (usize, usize)> {
         let (nx, nb) = (self.nx(), self.currents.len() - 1);
         let am = (a + nx - 1) % nx;
@@ -165,7 +211,8 @@ pub(super) fn prove_increasing(
         htheta,
         spline,
         cur: spline.clone(),
-        level: vec![vec![TOP; ni]; nx],
+        node: vec![vec![TOP; ni]; nx],
+        step: vec![vec![TOP; nb]; nx],
         tightened: vec![vec![false; ni]; nx],
     };
     let mut queue = failing.clone();
@@ -174,20 +221,17 @@ pub(super) fn prove_increasing(
         queued[a * nb + b] = true;
     }
     // Each visit of a cell that is not proved lowers a level or tightens a step: bounded.
-    let mut budget = (TOP as usize + 4) * 4 * nx * nb + 16;
+    let mut budget = (TOP as usize + 4) * 6 * nx * nb + 16;
     while let Some((a, b)) = queue.pop() {
         queued[a * nb + b] = false;
         if w.proved(a, b) {
             continue;
         }
         budget = budget.checked_sub(1).ok_or((a, b))?;
-        let nodes = w.nodes(a, b);
-        let was: Vec<u32> = nodes.iter().map(|&(p, q)| w.level[p][q]).collect();
+        let was = w.levels(a, b);
         let mut changed: Vec<(usize, usize)> = Vec::new();
         let try_level = |w: &mut Work, l: u32| {
-            for (k, &(p, q)) in nodes.iter().enumerate() {
-                w.set_level(p, q, was[k].min(l));
-            }
+            w.set(a, b, &was.capped(l));
             w.proved(a, b)
         };
         if !try_level(&mut w, 0) {
@@ -196,8 +240,8 @@ pub(super) fn prove_increasing(
                 return Err((a, b));
             }
         }
-        // The largest level proved: `lo` proved, `hi` not (the nodes as they were).
-        let (mut lo, mut hi) = (0, *was.iter().max().unwrap_or(&TOP));
+        // The largest level proved: `lo` proved, `hi` not (the levels as they were).
+        let (mut lo, mut hi) = (0, was.max());
         while hi - lo > 1 {
             let mid = (lo + hi) / 2;
             if try_level(&mut w, mid) {
@@ -207,9 +251,17 @@ pub(super) fn prove_increasing(
             }
         }
         try_level(&mut w, lo);
-        for (k, &(p, q)) in nodes.iter().enumerate() {
-            if w.level[p][q] != was[k] {
+        let now = w.levels(a, b);
+        for (k, &(p, q)) in w.nodes(a, b).iter().enumerate() {
+            if now.node[k] != was.node[k] {
                 changed.push((p, q));
+            }
+        }
+        // A step's rise enters the cells beside it (the position slopes above it all move alike).
+        let a1 = (a + 1) % nx;
+        for (k, p) in [a, a1].into_iter().enumerate() {
+            if now.step[k] != was.step[k] {
+                changed.extend([(p, b), (p, b + 1)]);
             }
         }
         for &(p, q) in &changed {
@@ -263,23 +315,25 @@ fn describe_repair(w: &Work, dsdx: f64, spline_cells: &[Cell], failing: &[(usize
             }
         }
     }
-    let nodes = |keep: &dyn Fn(u32) -> bool| w.level.iter().flatten().filter(|l| keep(**l)).count();
-    let cross_only = nodes(&|l| (LEVELS..TOP).contains(&l));
-    let position_too = nodes(&|l| l < LEVELS);
-    let min_level = w.level.iter().flatten().copied().min().unwrap_or(TOP);
-    let (min_x, min_xi) = scales(min_level);
+    let crossed = w.node.iter().flatten().filter(|l| **l < TOP).count();
+    let min_xi = scales(w.node.iter().flatten().copied().min().unwrap_or(TOP)).1;
+    let risen = w.step.iter().flatten().filter(|l| **l < LEVELS).count();
+    let min_rise = scales(w.step.iter().flatten().copied().min().unwrap_or(TOP)).0;
+    let shift = (0..nx)
+        .flat_map(|a| (0..nb + 1).map(move |b| (a, b)))
+        .map(|(a, b)| ((w.cur.fx[a][b] - w.spline.fx[a][b]) * w.htheta).abs())
+        .fold(0.0, f64::max);
     let tightened = w.tightened.iter().flatten().filter(|t| **t).count();
     let units = |a: usize, s: f64| (d.positions[a] + s * (d.positions[1] - d.positions[0])) / d.position_scale;
     let (fa, fb) = failing.first().copied().unwrap_or((0, 0));
     let mut what = format!(
-        "the cross slopes d2Phi/dx di scaled down at {} nodes (to {:.3} of the spline's at the least)",
-        cross_only + position_too,
-        if position_too > 0 { 0.0 } else { min_xi }
+        "the cross slopes d2Phi/dx di scaled down at {crossed} nodes (to {min_xi:.3} of the spline's at the least)"
     );
-    if position_too > 0 {
+    if risen > 0 {
         what += &format!(
-            ", and at {position_too} of them the position slopes dPhi/dx too (to {min_x:.3} of the spline's at the \
-             least)"
+            ", and over {risen} current steps the rise of the position slope dPhi/dx too (to {min_rise:.3} of the \
+             spline's at the least; the position slopes above them moved with it, by at most {shift:.3e} Wb per \
+             position step)"
         );
     }
     if tightened > 0 {
