@@ -362,3 +362,139 @@ fn describe_repair(w: &Work, dsdx: f64, spline_cells: &[Cell], failing: &[(usize
         currents[tb] + tt * (currents[tb + 1] - currents[tb]),
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::testdata::*;
+    use super::super::{Alignment, TableRow, TabulatedModel};
+    use super::*;
+    use crate::MagneticModel;
+
+    /// SplitMix64 in [0, 1).
+    fn uniform(state: &mut u64) -> f64 {
+        *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = *state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Tables no FEA tool would write, made to defeat the spline between positions: every curve
+    /// strictly increasing in current, but with steps that rise by anything from 0.2 % to 100 % of
+    /// the largest, drawn afresh at every position. Each loads (never refused), its interpolant is
+    /// increasing on a dense grid between the nodes (checked here by sampling, apart from the
+    /// proof), passes through every node, and the repair said what it did.
+    #[test]
+    fn any_increasing_table_loads_with_an_increasing_interpolant() {
+        let mut state = 7u64;
+        let (mut repaired, mut tightened) = (0, 0);
+        for case in 0..40 {
+            let nx = 6 + case % 5;
+            let ni = 5 + case % 4;
+            let mut rows = Vec::new();
+            let mut grid = vec![vec![0.0; ni]; nx];
+            for a in 0..nx {
+                for b in 1..ni {
+                    let rise = 0.002 + uniform(&mut state) * if uniform(&mut state) < 0.5 { 1.0 } else { 0.01 };
+                    grid[a][b] = grid[a][b - 1] + rise;
+                }
+                for b in 0..ni {
+                    let x = P6 * a as f64 / nx as f64;
+                    rows.push(TableRow {
+                        position: x,
+                        current_a: 2.0 * b as f64,
+                        value: grid[a][b],
+                        line: rows.len() + 2,
+                    });
+                }
+            }
+            let m = TabulatedModel::from_table(&data(rows), P6, Alignment::At(0.0), None)
+                .unwrap_or_else(|e| panic!("case {case}: {e}"));
+            if m.warnings().iter().any(|w| w.contains("not provably increasing")) {
+                repaired += 1;
+            }
+            if m.warnings().iter().any(|w| w.contains("Bernstein's bound")) {
+                tightened += 1;
+            }
+            for (a, col) in grid.iter().enumerate() {
+                for (b, v) in col.iter().enumerate() {
+                    let x = P6 * a as f64 / nx as f64;
+                    assert!((m.flux_at_current(x, 2.0 * b as f64) - v).abs() < 1e-12, "case {case}: node ({a}, {b})");
+                }
+            }
+            let top = 2.0 * (ni - 1) as f64;
+            for k in 0..(40 * nx) {
+                let x = P6 * (k as f64 + 0.5) / (40 * nx) as f64;
+                let mut last = m.flux_at_current(x, 0.0);
+                for q in 1..=(60 * ni) {
+                    let phi = m.flux_at_current(x, top * q as f64 / (60 * ni) as f64);
+                    assert!(
+                        phi > last,
+                        "case {case}: not increasing at x {x}, {} A",
+                        top * q as f64 / (60 * ni) as f64
+                    );
+                    last = phi;
+                }
+            }
+        }
+        // The tables do defeat the spline: most needed the repair.
+        assert!(repaired > 20, "{repaired} of 40 repaired");
+        // Fritsch-Carlson's slopes never needed the last resort here (it has its own test).
+        assert_eq!(tightened, 0);
+    }
+
+    /// The last resort: slopes in current of three times the secant at both ends of a straight
+    /// curve step (outside every monotone region: `∂Phi/∂t = 3 Δ (1 - 2t)²` vanishes mid-step) are
+    /// not proved even with no position slopes; the steps' slopes are scaled to Bernstein's bound
+    /// where that is so, and then every cell is proved.
+    #[test]
+    fn slopes_in_current_beyond_bernsteins_bound_are_scaled_to_it() {
+        let (nx, ni) = (4, 3);
+        let currents = [0.0, 1.0, 2.0];
+        let values: Vec<Vec<f64>> =
+            (0..nx).map(|a| (0..ni).map(|b| (1.0 + 0.1 * a as f64) * b as f64).collect()).collect();
+        let fi: Vec<Vec<f64>> = values.iter().map(|c| vec![3.0 * (c[1] - c[0]); ni]).collect();
+        let spline = Slopes { fi, fx: vec![vec![0.0; ni]; nx], fxi: vec![vec![0.0; ni]; nx] };
+        let htheta = 2.0 * core::f64::consts::PI / nx as f64;
+        let cells = patches::cells(&values, &currents, htheta, 1.0, &spline);
+        let positions: Vec<f64> = (0..nx).map(|a| a as f64 * htheta).collect();
+        let lines = vec![vec![0; ni]; nx];
+        let d = Describe { positions: &positions, position_scale: 1.0, lines: &lines };
+        let r = prove_increasing(&values, &currents, htheta, 1.0, &spline, &cells, &d).unwrap().unwrap();
+        assert!(r.note.contains("Bernstein's bound"), "{}", r.note);
+        // Only lowered, and only where needed (a step next to a lowered one may keep 3x).
+        let (old, new): (Vec<f64>, Vec<f64>) =
+            (spline.fi.iter().flatten().copied().collect(), r.slopes.fi.iter().flatten().copied().collect());
+        assert!(old.iter().zip(&new).all(|(o, n)| n <= o) && old.iter().zip(&new).any(|(o, n)| n < o));
+        let repaired = patches::cells(&values, &currents, htheta, 1.0, &r.slopes);
+        assert!(repaired.iter().all(|c| cell_not_increasing(c).is_none()));
+    }
+
+    /// At level 0 on a cell's four nodes its slope in current is the blend of its two positions'
+    /// own curves, proved at once (Bernstein's coefficients are those of the two curves); the
+    /// repaired slopes keep the patches C1: the torque is continuous across every node position.
+    #[test]
+    fn the_repair_keeps_the_torque_continuous() {
+        let mut state = 99u64;
+        let (nx, ni) = (8, 6);
+        let mut rows = Vec::new();
+        for a in 0..nx {
+            let mut v = 0.0;
+            for b in 0..ni {
+                if b > 0 {
+                    v += 0.002 + uniform(&mut state);
+                }
+                rows.push(TableRow { position: P6 * a as f64 / nx as f64, current_a: b as f64, value: v, line: 0 });
+            }
+        }
+        let m = TabulatedModel::from_table(&data(rows), P6, Alignment::At(0.0), None).unwrap();
+        assert!(m.warnings().iter().any(|w| w.contains("not provably increasing")), "{:?}", m.warnings());
+        for a in 0..nx {
+            let x = P6 * a as f64 / nx as f64;
+            for i in [0.3, 1.7, 2.5, 3.9, 4.6] {
+                let (lo, hi) = (m.torque_at_current(x - 1e-10, i), m.torque_at_current(x + 1e-10, i));
+                assert!((lo - hi).abs() < 1e-6 * (1.0 + lo.abs()), "node {a}, {i} A: {lo} vs {hi}");
+            }
+        }
+    }
+}
