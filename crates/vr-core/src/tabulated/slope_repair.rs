@@ -9,27 +9,32 @@
 //! data ([`patches::hermite_data`]): `g_0`, `g_2` the two positions' own curves (node flux and
 //! `∂Phi/∂i`), `g_1`, `g_3` the position slopes along current (`∂Phi/∂θ` and `∂²Phi/∂θ∂i`). Its
 //! slope in current is `∂Phi/∂t = h00 g_0' + h01 g_2' + h10 g_1' + h11 g_3'`.
-//! - Each repaired node `(a, b)` carries a level `λ` in `[0, 2]`: its cross slope `∂²Phi/∂θ∂i` is
-//!   scaled by `clamp(λ - 1, 0, 1)` and its position slope `∂Phi/∂θ` by `clamp(λ, 0, 1)`. So the
-//!   cross slope (which moves the torque least: it only reshapes `∂Phi/∂θ` between two tabulated
-//!   currents) goes first, the position slope (the torque at the node) only if that is not enough.
-//! - At `λ = 0` on a cell's four nodes `g_1 = g_3 = 0` and `∂Phi/∂t = h00 g_0' + h01 g_2'`. In the
-//!   Bernstein basis of degree 3 in `s`, `h00 = B0 + B1` and `h01 = B2 + B3`, so the Bernstein
-//!   coefficients of `∂Phi/∂t` are those of `g_0'` and `g_2'`: `(m0, 3 Δ - m0 - m1, m1)` for a
-//!   curve step of rise `Δ` and end slopes `m0`, `m1` (times the current step). The slopes in
-//!   current are positive (Fritsch-Carlson, floored), so the proof holds at the first level when
+//! - A cell passes when `∂Phi/∂t - ρ (h00 g_0' + h01 g_2')` is proved positive ([`MARGIN`],
+//!   `ρ = 1/4`): its slope in current at least a quarter of the blend of its two positions' own
+//!   curves', so that `dI/dPhi` stays within 4 times the tabulated curves' (a drive's step bound
+//!   follows it), not merely finite. A table whose every cell passes is not touched at all.
+//! - Each node `(a, b)` carries a level `λ` in `[0, 2]` (a grid of 1/32) that scales its cross slope
+//!   `∂²Phi/∂θ∂i` by `clamp(λ - 1, 0, 1)`, and each curve step `(a, b)` (current `b` to `b + 1`) one
+//!   that scales the rise of the position slope `∂Phi/∂θ` over it by `clamp(λ, 0, 1)`, the position
+//!   slopes above it moving with it. The cross slope goes first: it only reshapes `∂Phi/∂θ` between
+//!   two tabulated currents, so it moves the torque least. Scaling the rise of `∂Phi/∂θ` instead of
+//!   `∂Phi/∂θ` itself leaves the torque below the step as it was and moves it above by the step's
+//!   share (the noise), not by the torque.
+//! - At level 0 on a cell's four nodes and two steps, `g_1' = g_3' = 0` and `∂Phi/∂t = h00 g_0' +
+//!   h01 g_2'`. In the Bernstein basis of degree 3 in `s`, `h00 = B0 + B1` and `h01 = B2 + B3`, so
+//!   the Bernstein coefficients of `∂Phi/∂t` are those of `g_0'` and `g_2'`: `(m0, 3 Δ - m0 - m1,
+//!   m1)` for a curve step of rise `Δ` and end slopes `m0`, `m1` (times the current step). The
+//!   slopes in current are positive (Fritsch-Carlson, floored), so the proof holds at level 0 when
 //!   `m0 + m1 < 3 Δ`; where Fritsch-Carlson's slopes are above that bound and the subdivided proof
-//!   does not decide, both are scaled to `2.97 Δ` (still in Fritsch-Carlson's region: a smaller
-//!   slope keeps a curve monotone).
-//! - A cell not proved takes, by bisection on 1/32 steps, the largest level `λ_c` for which it is
-//!   proved with its four nodes at `min(λ_node, λ_c)`; the nodes keep that minimum, shared by every
-//!   cell they touch (so the patches stay C¹ and the torque, the co-energy's position derivative,
-//!   continuous), and the cells around a changed node are checked again. Levels only fall, on a
-//!   finite grid, and a cell whose four nodes are at 0 is proved: the iteration ends, at the latest
-//!   with every node of the offending region at `λ = 0`.
+//!   does not decide, both are scaled to `2.97 Δ` (a smaller slope keeps a curve monotone).
+//! - A cell not proved takes, by bisection, the largest level `λ_c` for which it is proved with its
+//!   nodes and steps at `min(own level, λ_c)`; they keep that minimum, shared by every cell they
+//!   touch (so the patches stay C¹ and the torque, the co-energy's position derivative,
+//!   continuous), and the cells around a change are checked again. Levels only fall, on a finite
+//!   grid, and a cell at level 0 is proved: the iteration ends, at the latest with the offending
+//!   region at level 0.
 //!
-//! The node flux is never changed: the model still passes through every (cleaned) table value. A
-//! table whose spline passes the proof is not touched at all.
+//! The node flux is never changed: the model still passes through every (cleaned) table value.
 
 use alloc::format;
 use alloc::string::String;
