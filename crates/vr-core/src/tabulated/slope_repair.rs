@@ -398,19 +398,14 @@ mod tests {
             let ni = 5 + case % 4;
             let mut rows = Vec::new();
             let mut grid = vec![vec![0.0; ni]; nx];
-            for a in 0..nx {
+            for (a, col) in grid.iter_mut().enumerate() {
                 for b in 1..ni {
                     let rise = 0.002 + uniform(&mut state) * if uniform(&mut state) < 0.5 { 1.0 } else { 0.01 };
-                    grid[a][b] = grid[a][b - 1] + rise;
+                    col[b] = col[b - 1] + rise;
                 }
-                for b in 0..ni {
+                for (b, v) in col.iter().enumerate() {
                     let x = P6 * a as f64 / nx as f64;
-                    rows.push(TableRow {
-                        position: x,
-                        current_a: 2.0 * b as f64,
-                        value: grid[a][b],
-                        line: rows.len() + 2,
-                    });
+                    rows.push(TableRow { position: x, current_a: 2.0 * b as f64, value: *v, line: rows.len() + 2 });
                 }
             }
             let m = TabulatedModel::from_table(&data(rows), P6, Alignment::At(0.0), None)
