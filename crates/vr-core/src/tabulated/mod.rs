@@ -11,6 +11,11 @@
 //!   derivative, is then accurate to third order.
 //! - Above the largest tabulated current, the flux goes on linearly with its last slope (C¹); such a
 //!   state is outside the data, which [`crate::MagneticModel::current_limit_a`] tells a design or a drive.
+//! - Every cell is proved strictly increasing in current (`proof.rs`). Where the spline between
+//!   positions is not (a curve that barely rises next to ones that rise well: noise near the top
+//!   current of an FEA table), the position slopes of the offending nodes are scaled down until it
+//!   is, with a margin, which always ends proved (`slope_repair.rs`; docs/MODEL.md, "Flux maps"),
+//!   and a warning says where and by how much.
 //!
 //! The model is energy-consistent by construction: the co-energy `W'(x, i) = ∫_0^i Phi dι` is
 //! integrated exactly from the patches (a quartic in `i` per cell, cumulative sums kept per cell as
