@@ -15,11 +15,12 @@
 //!   follows it), not merely finite. A table whose every cell passes is not touched at all.
 //! - Each node `(a, b)` carries a level `λ` in `[0, 2]` (a grid of 1/32) that scales its cross slope
 //!   `∂²Phi/∂θ∂i` by `clamp(λ - 1, 0, 1)`, and each curve step `(a, b)` (current `b` to `b + 1`) one
-//!   that scales the rise of the position slope `∂Phi/∂θ` over it by `clamp(λ, 0, 1)`, the position
-//!   slopes above it moving with it. The cross slope goes first: it only reshapes `∂Phi/∂θ` between
-//!   two tabulated currents, so it moves the torque least. Scaling the rise of `∂Phi/∂θ` instead of
-//!   `∂Phi/∂θ` itself leaves the torque below the step as it was and moves it above by the step's
-//!   share (the noise), not by the torque.
+//!   that blends the position slope `∂Phi/∂θ` at its top node between the spline's (`α = 1`) and
+//!   the node below's (`α = 0`, no rise over the step), `α = clamp(λ, 0, 1)`. The cross slope goes
+//!   first: it only reshapes `∂Phi/∂θ` between two tabulated currents, so it moves the torque least.
+//!   Blending `∂Phi/∂θ` toward the node below, instead of scaling it, leaves the torque below the
+//!   step as it was and moves it above by the noise of the rise, not by the torque; and a step
+//!   above that is not scaled is back on the spline, so the change is not carried up the table.
 //! - At level 0 on a cell's four nodes and two steps, `g_1' = g_3' = 0` and `∂Phi/∂t = h00 g_0' +
 //!   h01 g_2'`. In the Bernstein basis of degree 3 in `s`, `h00 = B0 + B1` and `h01 = B2 + B3`, so
 //!   the Bernstein coefficients of `∂Phi/∂t` are those of `g_0'` and `g_2'`: `(m0, 3 Δ - m0 - m1,
@@ -146,16 +147,20 @@ impl Work<'_> {
             }
         }
     }
-    /// The position slopes of column `a` from its steps' levels: each the spline's, less the part
-    /// of the rises below it that their levels take away (the spline's own where none is).
+    /// The position slopes of column `a` from its steps' levels: up the column, each node's the
+    /// blend `(1 - α) (the node below's) + α (its spline value)` of the step below it, so that a
+    /// step at `α = 0` does not rise and one at `α = 1` is back on the spline (a scaled rise is
+    /// taken up by the steps above that are not scaled, not carried to the top of the table).
     fn position_slopes(&mut self, a: usize) {
-        let (sp, mut shift) = (&self.spline.fx[a], 0.0);
+        let sp = &self.spline.fx[a];
         for b in 1..self.currents.len() {
             let l = self.step[a][b - 1];
-            if l < LEVELS {
-                shift += (1.0 - scales(l).0) * (sp[b] - sp[b - 1]);
-            }
-            self.cur.fx[a][b] = if shift == 0.0 { sp[b] } else { sp[b] - shift };
+            self.cur.fx[a][b] = if l >= LEVELS {
+                sp[b]
+            } else {
+                let alpha = scales(l).0;
+                (1.0 - alpha) * self.cur.fx[a][b - 1] + alpha * sp[b]
+            };
         }
     }
     fn proved(&self, a: usize, b: usize) -> bool {
@@ -234,6 +239,8 @@ pub(super) fn prove_increasing(
         }
         budget = budget.checked_sub(1).ok_or((a, b))?;
         let was = w.levels(a, b);
+        let a1 = (a + 1) % nx;
+        let before = [w.cur.fx[a].clone(), w.cur.fx[a1].clone()];
         let mut changed: Vec<(usize, usize)> = Vec::new();
         let try_level = |w: &mut Work, l: u32| {
             w.set(a, b, &was.capped(l));
@@ -262,11 +269,13 @@ pub(super) fn prove_increasing(
                 changed.push((p, q));
             }
         }
-        // A step's rise enters the cells beside it (the position slopes above it all move alike).
-        let a1 = (a + 1) % nx;
+        // A step's level moves the position slopes of the nodes above it, up to the next step on
+        // the spline.
         for (k, p) in [a, a1].into_iter().enumerate() {
-            if now.step[k] != was.step[k] {
-                changed.extend([(p, b), (p, b + 1)]);
+            for (q, (old, new)) in before[k].iter().zip(&w.cur.fx[p]).enumerate() {
+                if old != new {
+                    changed.push((p, q));
+                }
             }
         }
         for &(p, q) in &changed {
@@ -336,9 +345,9 @@ fn describe_repair(w: &Work, dsdx: f64, spline_cells: &[Cell], failing: &[(usize
     );
     if risen > 0 {
         what += &format!(
-            ", and over {risen} current steps the rise of the position slope dPhi/dx too (to {min_rise:.3} of the \
-             spline's at the least; the position slopes above them moved with it, by at most {shift:.3e} Wb per \
-             position step)"
+            ", and over {risen} current steps the rise of the position slope dPhi/dx too (its top node blended \
+             toward the one below, keeping {min_rise:.3} of the spline's at the least; the position slopes moved \
+             by at most {shift:.3e} Wb per position step)"
         );
     }
     if tightened > 0 {
