@@ -452,6 +452,45 @@ mod tests {
         assert_eq!(tightened, 0);
     }
 
+    /// A fine table (1/3° x 0.4 A) whose 0.2 % flux noise is larger than its steps over the top
+    /// fifth of the current, where the slope is cut to 30 % (deep saturation): about a hundred cells
+    /// are repaired, and the torque moves by under 2 % of its largest, the flux by under 0.2 %
+    /// (the figures the warning states, from the spline's cells and the repaired ones).
+    #[test]
+    fn a_table_noisier_than_its_steps_moves_the_torque_little() {
+        let mut state = 5u64;
+        let (nx, ni) = (180, 51);
+        let mut rows = Vec::new();
+        for a in 0..nx {
+            let x = P6 * a as f64 / nx as f64;
+            let u = 0.5 * (1.0 + (6.0 * x).cos());
+            let w = u * u * (3.0 - 2.0 * u);
+            for b in 0..ni {
+                let i = 20.0 * b as f64 / (ni - 1) as f64;
+                let clean = 0.008 * i + w * 0.35 * (1.0 - (-0.3 * (0.6 + 0.4 * w) * i).exp())
+                    - if i > 16.0 { 0.7 * 0.008 * (i - 16.0) } else { 0.0 };
+                // About N(0, 0.002): the sum of four uniforms, centred and scaled.
+                let g = ((0..4).map(|_| uniform(&mut state)).sum::<f64>() - 2.0) * 3f64.sqrt();
+                let value = if b == 0 { 0.0 } else { clean * (1.0 + 0.002 * g) };
+                rows.push(TableRow { position: x, current_a: i, value, line: rows.len() + 2 });
+            }
+        }
+        let m = TabulatedModel::from_table(&data(rows), P6, Alignment::At(0.0), None).unwrap();
+        let note = m.warnings().iter().find(|w| w.contains("not provably increasing")).cloned().unwrap_or_default();
+        let pct = |after: &str| -> f64 {
+            let head = note.split(after).next().unwrap_or("");
+            head.rsplit('(').next().and_then(|v| v.trim_end_matches(" % ").trim().parse().ok()).unwrap_or(f64::NAN)
+        };
+        let cells: usize = note
+            .split("current in ")
+            .nth(1)
+            .and_then(|r| r.split(' ').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0);
+        assert!(cells > 50, "{note}");
+        assert!(pct("% of the largest flux") < 0.2 && pct("% of the largest torque") < 2.0, "{note}");
+    }
+
     /// The last resort: slopes in current of three times the secant at both ends of a straight
     /// curve step (outside every monotone region: `∂Phi/∂t = 3 Δ (1 - 2t)²` vanishes mid-step) are
     /// not proved even with no position slopes; the steps' slopes are scaled to Bernstein's bound
