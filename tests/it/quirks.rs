@@ -432,8 +432,8 @@ fn the_leveled_blend_meets_the_command_between_levels_on_clean_and_noisy_maps() 
 /// loss under a bus that binds within 2 % (5 %) of the clean table's; every profile carries its
 /// torque to 1e-6. What moves the figures is the table's noise, not the slope repair: on
 /// `srm-12-8-quirky` the designs on the unrepaired spline (measured once with the repair switched
-/// off; the spline is refused at load) agree with the repaired model's to 1e-5, and 0.2 % flux
-/// noise at 1° steps is torque noise of a few percent.
+/// off; the spline is refused at load) agree with the repaired model's to 1e-5 (min-copper's loss
+/// to the last digit), and 0.2 % flux noise at 1° steps is torque noise of a few percent.
 #[test]
 fn designs_on_quirky_tables_match_the_clean_tables() {
     use vr_drive::control::design::{design, DesignPoint, Strategy};
