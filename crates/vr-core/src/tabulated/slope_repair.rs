@@ -152,14 +152,14 @@ impl Work<'_> {
     /// step at `α = 0` does not rise and one at `α = 1` is back on the spline (a scaled rise is
     /// taken up by the steps above that are not scaled, not carried to the top of the table).
     fn position_slopes(&mut self, a: usize) {
-        let sp = &self.spline.fx[a];
-        for b in 1..self.currents.len() {
-            let l = self.step[a][b - 1];
-            self.cur.fx[a][b] = if l >= LEVELS {
-                sp[b]
+        let (sp, fx) = (&self.spline.fx[a], &mut self.cur.fx[a]);
+        for (b, &l) in self.step[a].iter().enumerate() {
+            // Step `b` ends at node `b + 1`.
+            fx[b + 1] = if l >= LEVELS {
+                sp[b + 1]
             } else {
                 let alpha = scales(l).0;
-                (1.0 - alpha) * self.cur.fx[a][b - 1] + alpha * sp[b]
+                (1.0 - alpha) * fx[b] + alpha * sp[b + 1]
             };
         }
     }
