@@ -11,6 +11,11 @@
 //!   derivative, is then accurate to third order.
 //! - Above the largest tabulated current, the flux goes on linearly with its last slope (C¹); such a
 //!   state is outside the data, which [`crate::MagneticModel::current_limit_a`] tells a design or a drive.
+//! - Every cell is proved strictly increasing in current (`proof.rs`). Where the spline between
+//!   positions is not (a curve that barely rises next to ones that rise well: noise near the top
+//!   current of an FEA table), the position slopes of the offending nodes are scaled down until it
+//!   is, with a margin, which always ends proved (`slope_repair.rs`; docs/MODEL.md, "Flux maps"),
+//!   and a warning says where and by how much.
 //!
 //! The model is energy-consistent by construction: the co-energy `W'(x, i) = ∫_0^i Phi dι` is
 //! integrated exactly from the patches (a quartic in `i` per cell, cumulative sums kept per cell as
@@ -25,7 +30,6 @@
 //! positions so that `x = 0` is full alignment, and refuses anything else naming the file, the line
 //! and the reason.
 
-use alloc::format;
 use alloc::string::{String, ToString};
 use alloc::vec;
 use alloc::vec::Vec;
@@ -39,6 +43,7 @@ mod proof;
 #[cfg(test)]
 mod reference;
 mod repair;
+mod slope_repair;
 mod stepper;
 mod table;
 pub use stepper::ConstantSpeedTabulated;
@@ -145,7 +150,8 @@ impl TabulatedModel {
         let k = 2.0 * core::f64::consts::PI / period;
         let htheta = 2.0 * core::f64::consts::PI / nx as f64;
         let theta0 = k * (positions[0] - aligned);
-        let cells = patches::cells(&values, &currents, htheta, k / htheta, false);
+        let spline = patches::spline_slopes(&values, &currents, htheta);
+        let cells = patches::cells(&values, &currents, htheta, k / htheta, &spline);
         let nodes: Vec<f64> = values.iter().flatten().copied().collect();
         let min_top_flux = values.iter().map(|c| c[ni - 1]).fold(f64::INFINITY, f64::min);
         let max_top_flux = values.iter().map(|c| c[ni - 1]).fold(0.0, f64::max);
@@ -182,18 +188,27 @@ impl TabulatedModel {
             warnings,
             torque_check: None,
         };
-        if let Err(e) = model.check_increasing(source, &positions, aligned, &lines) {
-            // A curve that barely rises next to ones that rise well: the spline cross slopes may
-            // dip below zero between them; Hyman-limited ones keep the slope between its nodes.
-            model.cells = patches::cells(&values, &model.currents, htheta, k / htheta, true);
-            if model.check_increasing(source, &positions, aligned, &lines).is_err() {
-                return Err(e);
-            }
-            model.warnings.push(format!(
-                "{e}; so the cross slopes d2Phi/dx di are limited (Hyman's filter) instead of the spline's, which \
-                 proves the interpolant increasing (the torque is a little less smooth there)"
-            ));
+        // Where the spline is not proved increasing in current between positions (with a margin),
+        // the position slopes of the offending nodes are scaled down until it is (slope_repair.rs,
+        // which always ends proved); then the proof of every cell, which refuses what is not.
+        let describe =
+            slope_repair::Describe { positions: &positions, position_scale: flux.position_scale, lines: &lines };
+        // (A cell that not even the last resort proves with the margin, a curve step rising by no
+        // more than rounding shows, keeps the spline, and the proof below decides.)
+        let repair = slope_repair::prove_increasing(
+            &values,
+            &model.currents,
+            htheta,
+            k / htheta,
+            &spline,
+            &model.cells,
+            &describe,
+        );
+        if let Ok(Some(repaired)) = repair {
+            model.cells = patches::cells(&values, &model.currents, htheta, k / htheta, &repaired.slopes);
+            model.warnings.push(repaired.note);
         }
+        model.check_increasing(source, &positions, aligned, &lines)?;
         if let Some(t) = torque {
             model.torque_check = Some(model.compare_torque(t, aligned, period)?);
         }
