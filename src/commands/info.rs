@@ -152,7 +152,8 @@ pub fn is_drive_text(text: &str) -> bool {
 }
 
 /// The JSON object of `vrd check --json` for a drive file at `path`, built as `drive`: its parts,
-/// bus, length, step and planned steps.
+/// bus, length, step and planned steps, and what loading its motor noticed (`motor_warnings`: a flux
+/// map's repairs, as `vrd info` prints them).
 pub fn drive_check_json(drive: &Drive<Magnetics>, path: &Path) -> serde_json::Value {
     serde_json::json!({
         "file": path.display().to_string(),
@@ -165,6 +166,7 @@ pub fn drive_check_json(drive: &Drive<Magnetics>, path: &Path) -> serde_json::Va
         "step_s": drive.step_s,
         "planned_steps": drive.planned_steps(),
         "adaptation_window_s": drive.adaptation.as_ref().map(|a| a.window_s),
+        "motor_warnings": drive.plant.warnings(),
     })
 }
 

@@ -385,3 +385,46 @@ fn simulate_json_is_the_facades_summary_of_the_same_run() {
     assert_eq!(got, want);
     assert_eq!(got["inputs"]["torque_override"], 120.0);
 }
+
+/// What loading a drive file's motor noticed (a flux map's repairs) is said by the drive commands
+/// too, as by `vrd info` on the motor file: on stderr for `vrd simulate` and `vrd check`, and as
+/// `motor_warnings` in `vrd check --json`.
+#[test]
+fn drive_commands_say_what_loading_their_motor_noticed() {
+    let motor = "tests/data/quirks/srm-8-6-quirky.ron";
+    let (ok, _, info_err) = vrd(&["info", motor]);
+    assert!(ok, "{info_err}");
+    let noticed: Vec<&str> = info_err.lines().filter(|l| l.starts_with("warning:")).collect();
+    assert!(!noticed.is_empty(), "the quirky table loads without a warning: {info_err}");
+    let dir = std::env::temp_dir().join(format!("vrd-motor-warnings-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let drive = dir.join("drive.ron");
+    let motor_path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(motor);
+    std::fs::write(
+        &drive,
+        format!(
+            "Drive(motor: File({:?}), estimate: Exact, \
+             feedforward: Profile(strategy: \"min-copper\", torque: 8.0, speed: 10.0, samples: 60, interpolation: Linear), \
+             inner_loop: DeadbeatFlux(pwm_hz: 20000.0, observer: Model), \
+             inverter: Inverter(bus_voltage_v: 300.0, bridge: AsymmetricHalfBridge), \
+             load: ConstantSpeed(speed: 10.0), torque_command: Constant(4.0), step_s: 1e-6, duration_s: 0.002)",
+            motor_path.display().to_string()
+        ),
+    )
+    .unwrap();
+    let d = drive.to_str().unwrap();
+    for args in [vec!["simulate", d, "--json"], vec!["check", d]] {
+        let (ok, _, err) = vrd(&args);
+        assert!(ok, "{args:?}: {err}");
+        // Each of the motor's warnings, after the drive file's name and the motor's.
+        for w in &noticed {
+            let text = w.splitn(3, ": ").nth(2).expect("warning: file: text");
+            assert!(err.lines().any(|l| l.contains("motor \"") && l.ends_with(text)), "{args:?}: no '{text}' in {err}");
+        }
+    }
+    let (ok, out, err) = vrd(&["check", d, "--json"]);
+    assert!(ok, "{err}");
+    let j: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(j["motor_warnings"].as_array().map(Vec::len), Some(noticed.len()), "{j}");
+    std::fs::remove_dir_all(&dir).ok();
+}

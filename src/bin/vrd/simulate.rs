@@ -80,7 +80,17 @@ fn with_design_bar<T, E: Into<anyhow::Error>>(
 /// the design of its feedforward shown as a progress bar on a terminal.
 pub fn build(path: &Path, file: DriveFile) -> Result<Drive<Magnetics>> {
     let registry = vr_drive::tables::MotorRegistry::new();
-    with_design_bar(|observe| vr_drive::tables::build_drive_observed(path, file, &registry, Some(observe)))
+    let d = with_design_bar(|observe| vr_drive::tables::build_drive_observed(path, file, &registry, Some(observe)))?;
+    motor_warnings(path, &d);
+    Ok(d)
+}
+
+/// What loading a drive file's motor noticed (a flux map's repairs: the same lines `vrd info`
+/// prints for the motor file), on stderr.
+pub fn motor_warnings(path: &Path, d: &Drive<Magnetics>) {
+    for w in d.plant.warnings() {
+        eprintln!("warning: {}: motor \"{}\": {w}", path.display(), d.plant.name());
+    }
 }
 
 pub fn run(a: &SimulateArgs) -> Result<()> {
@@ -88,6 +98,7 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
     let file = load_drive_file(&a.drive)?;
     let o = Overrides { speed: a.speed, torque: a.torque, duration_s: a.duration, max_steps: a.max_steps };
     let mut drive = with_design_bar(|observe| simulate::build(&a.drive, file, &o, Some(observe)))?;
+    motor_warnings(&a.drive, &drive);
     let steps = drive.planned_steps();
     // About 500 ns a step on a flux map at the fast path, less on the separable model; the default
     // integration takes one step per segment, at most 2 P + 1 segments in a period.
