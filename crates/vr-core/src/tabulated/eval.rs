@@ -3,18 +3,20 @@
 //! the flux bins and checked against the cell's own cubic, the inversion in current, and the
 //! figures at the point found (torque, `∂i/∂Phi`, co-energy) each computed only when asked for.
 
-use super::patches::{column, newton_near, solve_cubic, Patch, SPAN, TORQUE};
+use super::patches::{column, newton_near, solve_cubic, Cubic, Patch, SPAN, TORQUE};
 use super::TabulatedModel;
 
 /// One position's evaluation: the row of cells `row = a (ni - 1)` and the fraction `s` along it,
-/// the cell `b` last used there with its cubic in current `cn` (`Phi = Σ cn_n t^n`), and the
-/// fraction `t` of the last inversion in it (`1` above the table's top current).
+/// the cell `b` last used there with its cubic in current `cn` (`Phi = Σ c_n t^n`) and its flux at
+/// the top of the cell `top`, and the fraction `t` of the last inversion in it (`1` above the
+/// table's top current).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct At {
     pub row: usize,
     pub s: f64,
     pub b: usize,
-    pub cn: [f64; 4],
+    pub cn: Cubic,
+    pub top: f64,
     pub t: f64,
     /// The cell's first current and its current span (A).
     pub i0: f64,
@@ -32,7 +34,7 @@ impl TabulatedModel {
     /// The evaluation at cell row `row` and fraction `s`, in cell `b`, the last fraction `t`.
     #[inline(always)]
     pub(super) fn at_cell(&self, row: usize, s: f64, b: usize, t: f64) -> At {
-        let mut at = At { row, s, b, cn: [0.0; 4], t, i0: 0.0, hi: 0.0 };
+        let mut at = At { row, s, b, cn: Cubic([0.0; 8]), top: 0.0, t, i0: 0.0, hi: 0.0 };
         self.load(&mut at);
         at
     }
@@ -41,7 +43,10 @@ impl TabulatedModel {
     #[inline(always)]
     fn load(&self, at: &mut At) {
         let c = &self.cells[at.row + at.b];
-        (at.cn, at.i0, at.hi) = (column(c, at.s), c[SPAN], c[SPAN + 1]);
+        let cn = column(c, at.s);
+        // The same sum as `Patch::top_flux`, so that both say the same about a flux beyond the top.
+        let top = cn[0] + cn[1] + cn[2] + cn[3];
+        (at.cn, at.top, at.i0, at.hi) = (Cubic::new(cn), top, c[SPAN], c[SPAN + 1]);
     }
 
     /// When a phase shift of `shift` (rad or m) is a whole number of the table's position cells
@@ -70,16 +75,16 @@ impl TabulatedModel {
     #[inline(always)]
     pub(super) fn settle(&self, at: &mut At, f: f64) {
         let top = self.ni - 1;
-        if f < at.cn[0] {
+        if f < at.cn.c(0) {
             while at.b > 0 {
                 at.b -= 1;
                 self.load(at);
-                if f >= at.cn[0] {
+                if f >= at.cn.c(0) {
                     break;
                 }
             }
         } else {
-            while at.b + 1 < top && f > at.cn[0] + at.cn[1] + at.cn[2] + at.cn[3] {
+            while at.b + 1 < top && f > at.top {
                 at.b += 1;
                 self.load(at);
             }
@@ -89,7 +94,7 @@ impl TabulatedModel {
     /// Whether flux `f` at `at` (settled) is above the table's top current.
     #[inline(always)]
     fn beyond(&self, at: &At, f: f64) -> bool {
-        at.b + 2 == self.ni && f > at.cn[0] + at.cn[1] + at.cn[2] + at.cn[3]
+        at.b + 2 == self.ni && f > at.top
     }
 
     /// `|i|` at flux `f >= 0` at `at`, moved to the cell holding it ([`Self::settle`]), its `t`
@@ -100,25 +105,25 @@ impl TabulatedModel {
     pub(super) fn invert(&self, at: &mut At, f: f64, tol: f64) -> f64 {
         let b0 = at.b;
         self.settle(at, f);
-        let (b, cn, hi) = (at.b, at.cn, at.hi);
-        let p1 = cn[0] + cn[1] + cn[2] + cn[3];
+        let (b, hi, p1) = (at.b, at.hi, at.top);
         if b + 2 == self.ni && f > p1 {
             at.t = 1.0;
-            let slope = (cn[1] + 2.0 * cn[2] + 3.0 * cn[3]) / hi;
+            let slope = at.cn.slope(1.0) / hi;
             at.i0 + hi + (f - p1) / slope
         } else {
+            let cn = &at.cn;
             at.t = if tol.is_nan() {
-                solve_cubic(&cn, f)
+                solve_cubic(cn, p1, f)
             } else {
-                let span = p1 - cn[0];
+                let span = p1 - cn.c(0);
                 let start = if b == b0 {
                     at.t
                 } else if span > 0.0 {
-                    (f - cn[0]) / span
+                    (f - cn.c(0)) / span
                 } else {
                     0.5
                 };
-                newton_near(&cn, f, start, tol)
+                newton_near(cn, f, start, tol)
             };
             at.i0 + hi * at.t
         }
@@ -162,9 +167,8 @@ impl TabulatedModel {
     /// `∂i/∂Phi` at `at` after an inversion of flux `f` there.
     #[inline(always)]
     pub(super) fn slope_at(&self, at: &At, f: f64) -> f64 {
-        let cn = &at.cn;
         let t = if self.beyond(at, f) { 1.0 } else { at.t };
-        at.hi / (cn[1] + t * (2.0 * cn[2] + 3.0 * t * cn[3]))
+        at.hi / at.cn.slope(t)
     }
 
     /// The co-energy `W'` at `at` after an inversion of flux `f` there.
@@ -176,9 +180,9 @@ impl TabulatedModel {
             let patch = Patch::new(c, s, hi);
             patch.beyond((f - patch.top_flux()) / patch.top_slope()).2
         } else {
-            let cn = &at.cn;
+            let cn = |n: usize| at.cn.c(n);
             let cum = c[16] + s * (c[17] + s * (c[18] + s * c[19]));
-            cum + hi * t * (cn[0] + t * (cn[1] / 2.0 + t * (cn[2] / 3.0 + t * cn[3] / 4.0)))
+            cum + hi * t * (cn(0) + t * (cn(1) / 2.0 + t * (cn(2) / 3.0 + t * cn(3) / 4.0)))
         }
     }
 }

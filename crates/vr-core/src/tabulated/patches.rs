@@ -234,22 +234,61 @@ pub(super) fn dcolumn(c: &Cell, s: f64) -> [f64; 4] {
     out
 }
 
-/// `t` in `[0, 1]` with `Σ c_n t^n = f`, for a cubic increasing on `[0, 1]` with `c_0 <= f <= P(1)`:
-/// Newton from the secant guess, kept in a shrinking bracket.
+/// A cell's cubic in current at one position, `Phi = Σ c_n t^n`, laid out for the inversion: the
+/// value and the slope `∂Phi/∂t` side by side at each Horner step, `[c3, 0, c2, 3 c3, c1, 2 c2, c0,
+/// c1]`, so that both come from three multiply-adds of pairs (no shuffles, no products by 2 and 3 in
+/// the Newton loop).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Cubic(pub [f64; 8]);
+
+impl Cubic {
+    /// From the monomial coefficients `c_0..c_3`.
+    #[inline(always)]
+    pub(super) fn new(c: [f64; 4]) -> Self {
+        Cubic([c[3], 0.0, c[2], 3.0 * c[3], c[1], 2.0 * c[2], c[0], c[1]])
+    }
+    /// The monomial coefficient `c_n`.
+    #[inline(always)]
+    pub(super) fn c(&self, n: usize) -> f64 {
+        self.0[6 - 2 * n]
+    }
+    /// `(Phi, ∂Phi/∂t)` at `t`.
+    #[inline(always)]
+    pub(super) fn value_slope(&self, t: f64) -> (f64, f64) {
+        let q = &self.0;
+        let (mut v, mut d) = (q[0], q[1]);
+        v = v * t + q[2];
+        d = d * t + q[3];
+        v = v * t + q[4];
+        d = d * t + q[5];
+        v = v * t + q[6];
+        d = d * t + q[7];
+        (v, d)
+    }
+    /// `∂Phi/∂t` at `t`.
+    #[inline(always)]
+    pub(super) fn slope(&self, t: f64) -> f64 {
+        let q = &self.0;
+        (q[3] * t + q[5]) * t + q[7]
+    }
+}
+
+/// `t` in `[0, 1]` with `Σ c_n t^n = f`, for a cubic increasing on `[0, 1]` with `c_0 <= f <= P(1)`
+/// (`p1`): Newton from the secant guess, kept in a shrinking bracket.
 #[inline]
-pub(super) fn solve_cubic(c: &[f64; 4], f: f64) -> f64 {
-    let p1 = c[0] + c[1] + c[2] + c[3];
-    let span = p1 - c[0];
+pub(super) fn solve_cubic(c: &Cubic, p1: f64, f: f64) -> f64 {
+    let c0 = c.c(0);
+    let span = p1 - c0;
     // The start: the inverse function t(Phi) as the cubic Hermite through the cell's ends with the
     // inverse slopes there (fourth-order close on smooth data, so two or three Newton steps follow).
-    let (d0, d1) = (c[1], c[1] + 2.0 * c[2] + 3.0 * c[3]);
+    let (d0, d1) = (c.slope(0.0), c.slope(1.0));
     let t = if span > 0.0 && d0 > 0.0 && d1 > 0.0 {
-        let u = ((f - c[0]) / span).clamp(0.0, 1.0);
+        let u = ((f - c0) / span).clamp(0.0, 1.0);
         let (m0, m1) = (span / d0, span / d1);
         let g = u * u * (3.0 - 2.0 * u) + (m0 * (u - 1.0) * (u - 1.0) + m1 * u * (u - 1.0)) * u;
         g.clamp(0.0, 1.0)
     } else if span > 0.0 {
-        ((f - c[0]) / span).clamp(0.0, 1.0)
+        ((f - c0) / span).clamp(0.0, 1.0)
     } else {
         0.0
     };
@@ -262,12 +301,11 @@ pub(super) fn solve_cubic(c: &[f64; 4], f: f64) -> f64 {
 /// cell, returning after a step smaller than `tol` as [`newton_cubic`] does; anything else (a step
 /// leaving the cell, a slow start) falls back to the bracketed [`newton_cubic`] from `t0`.
 #[inline(always)]
-pub(super) fn newton_near(c: &[f64; 4], f: f64, t0: f64, tol: f64) -> f64 {
+pub(super) fn newton_near(c: &Cubic, f: f64, t0: f64, tol: f64) -> f64 {
     let mut t = t0;
     for _ in 0..4 {
-        let v = c[0] + t * (c[1] + t * (c[2] + t * c[3])) - f;
-        let d = c[1] + t * (2.0 * c[2] + 3.0 * t * c[3]);
-        let step = v / d;
+        let (v, d) = c.value_slope(t);
+        let step = (v - f) / d;
         t -= step;
         // Also false for a NaN (a zero slope cannot occur: the cell's cubic is proved increasing).
         if !(0.0..=1.0).contains(&t) {
@@ -283,18 +321,18 @@ pub(super) fn newton_near(c: &[f64; 4], f: f64, t0: f64, tol: f64) -> f64 {
 /// `t` in `[0, 1]` with `Σ c_n t^n = f` by Newton from `t0`, kept in a shrinking bracket (a step
 /// leaving it bisects instead), returning after a Newton step smaller than `tol` (quadratic
 /// convergence: the error after it is of order `tol²`).
-#[inline]
-pub(super) fn newton_cubic(c: &[f64; 4], f: f64, t0: f64, tol: f64) -> f64 {
+#[inline(never)]
+pub(super) fn newton_cubic(c: &Cubic, f: f64, t0: f64, tol: f64) -> f64 {
     let (mut lo, mut hi) = (0.0, 1.0);
     let mut t = t0.clamp(0.0, 1.0);
     for _ in 0..40 {
-        let v = c[0] + t * (c[1] + t * (c[2] + t * c[3])) - f;
+        let (p, d) = c.value_slope(t);
+        let v = p - f;
         if v > 0.0 {
             hi = t;
         } else {
             lo = t;
         }
-        let d = c[1] + t * (2.0 * c[2] + 3.0 * t * c[3]);
         let mut next = t - v / d;
         let newton = next >= lo && next <= hi;
         if !newton {

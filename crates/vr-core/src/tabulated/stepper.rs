@@ -18,6 +18,7 @@ use alloc::vec;
 use alloc::vec::Vec;
 
 use super::eval::At;
+use super::patches::Cubic;
 use super::TabulatedModel;
 use crate::fast::Kernel;
 use crate::magnetics::PhaseLayout;
@@ -60,7 +61,7 @@ pub struct ConstantSpeedTabulated {
 impl ConstantSpeedTabulated {
     /// A stepper for `layout`'s phases at `speed` from position `x0`.
     pub fn new(model: &TabulatedModel, layout: &PhaseLayout, resistance_ohm: f64, x0: f64, speed: f64) -> Self {
-        let none = At { row: 0, s: 0.0, b: 0, cn: [0.0; 4], t: 0.0, i0: 0.0, hi: 1.0 };
+        let none = At { row: 0, s: 0.0, b: 0, cn: Cubic([0.0; 8]), top: 0.0, t: 0.0, i0: 0.0, hi: 1.0 };
         let shift_cells = model.shift_cells(layout.shift);
         ConstantSpeedTabulated {
             model: model.clone(),
@@ -109,18 +110,7 @@ impl Kernel for ConstantSpeedTabulated {
     /// before there were two steps. Each phase's inversion starts from the cell and fraction its
     /// midpoint stages left there.
     fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
-        if self.mid_prev.is_nan() {
-            return None;
-        }
-        let m = &self.model;
-        let mut torque = 0.0;
-        for ((phi, i), ph) in flux.iter().zip(current.iter_mut()).zip(&self.phases) {
-            let mut at = ph.mids[1 - self.gen];
-            let f = phi.abs();
-            *i = m.invert(&mut at, f, TOL_START).copysign(*phi);
-            torque += m.torque_at(&at, f);
-        }
-        Some(torque)
+        self.midpoint_of(flux, current, flux.len().min(current.len()))
     }
 
     /// One whole substep of a drive: the currents and torque at the present position into `current`
@@ -134,17 +124,74 @@ impl Kernel for ConstantSpeedTabulated {
         current: &mut [f64],
         applied: &mut [f64],
     ) -> f64 {
+        let p = flux.len().min(current.len()).min(applied.len());
+        self.step_phases(flux, apply, h, current, applied, p)
+    }
+
+    /// [`Kernel::substep`] for `N` phases: the same arithmetic in the same order, with the phase
+    /// count known, so that every loop over the phases unrolls.
+    #[inline(always)]
+    fn substep_fixed<const N: usize, A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64; N],
+        apply: A,
+        h: f64,
+        current: &mut [f64; N],
+        applied: &mut [f64; N],
+    ) -> f64 {
+        self.step_phases(flux, apply, h, current, applied, N)
+    }
+
+    /// [`Kernel::previous_midpoint`] for `N` phases.
+    #[inline(always)]
+    fn previous_midpoint_fixed<const N: usize>(&self, flux: &[f64; N], current: &mut [f64; N]) -> Option<f64> {
+        self.midpoint_of(flux, current, N)
+    }
+}
+
+impl ConstantSpeedTabulated {
+    /// [`Kernel::previous_midpoint`] for the first `p` phases.
+    #[inline(always)]
+    fn midpoint_of(&self, flux: &[f64], current: &mut [f64], p: usize) -> Option<f64> {
+        if self.mid_prev.is_nan() {
+            return None;
+        }
+        let m = &self.model;
+        let mut torque = 0.0;
+        let p = p.min(self.phases.len());
+        let (flux, current, phases) = (&flux[..p], &mut current[..p], &self.phases[..p]);
+        for ((phi, i), ph) in flux.iter().zip(current.iter_mut()).zip(phases) {
+            let mut at = ph.mids[1 - self.gen];
+            let f = phi.abs();
+            *i = m.invert(&mut at, f, TOL_START).copysign(*phi);
+            torque += m.torque_at(&at, f);
+        }
+        Some(torque)
+    }
+
+    /// [`Kernel::substep`] for the first `p` phases (`p` a constant where the phase count is known).
+    #[inline(always)]
+    fn step_phases<A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64],
+        apply: A,
+        h: f64,
+        current: &mut [f64],
+        applied: &mut [f64],
+        p: usize,
+    ) -> f64 {
         let m = &self.model;
         let r = self.resistance_ohm;
         let (dm, de) = (0.5 * self.speed * h, self.speed * h);
         let mut torque = 0.0;
-        let p = flux.len().min(self.phases.len());
+        let p = p.min(self.phases.len());
         let gen = 1 - self.gen;
         // Phase 0's stage cells, the others' a whole number of cell rows on when they share `s`.
         let top = m.ni - 1;
         let (mut a_mid, s_mid) = m.locate_x(self.x + dm);
         let (mut a_end, s_end) = m.locate_x(self.x + de);
         let phases = &mut self.phases[..p];
+        let (flux, current, applied) = (&mut flux[..p], &mut current[..p], &mut applied[..p]);
         // Stage by stage over the phases, so that the phases' inversions (each a chain of dependent
         // divisions) overlap in the processor instead of waiting for one another.
         for (j, ph) in phases.iter_mut().enumerate() {
