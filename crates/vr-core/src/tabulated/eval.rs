@@ -23,6 +23,15 @@ pub(super) struct At {
     pub hi: f64,
 }
 
+/// How [`TabulatedModel::invert`] solves its cell's cubic in current.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Inversion {
+    /// Afresh, from the inverse function's Hermite guess, to rounding ([`solve_cubic`]).
+    Fresh,
+    /// Newton from the last `t` until a step below this ([`newton_near`]).
+    Step(f64),
+}
+
 impl TabulatedModel {
     /// The evaluation at position `x`, in cell `b` (a start for the search), the last fraction `t`.
     #[inline(always)]
@@ -98,11 +107,10 @@ impl TabulatedModel {
     }
 
     /// `|i|` at flux `f >= 0` at `at`, moved to the cell holding it ([`Self::settle`]), its `t`
-    /// updated: above the table linear with the last slope; else afresh (`tol` NaN) from the
-    /// inverse function's Hermite guess to rounding ([`solve_cubic`]), or Newton from the last `t`
-    /// when the cell is the same (from the secant when not) until a step below `tol`.
+    /// updated: above the table linear with the last slope; else as `how` says, from the last `t`
+    /// when the cell is the same (from the secant when not).
     #[inline(always)]
-    pub(super) fn invert(&self, at: &mut At, f: f64, tol: f64) -> f64 {
+    pub(super) fn invert(&self, at: &mut At, f: f64, how: Inversion) -> f64 {
         let b0 = at.b;
         self.settle(at, f);
         let (b, hi, p1) = (at.b, at.hi, at.top);
@@ -112,18 +120,19 @@ impl TabulatedModel {
             at.i0 + hi + (f - p1) / slope
         } else {
             let cn = &at.cn;
-            at.t = if tol.is_nan() {
-                solve_cubic(cn, p1, f)
-            } else {
+            let start = || {
                 let span = p1 - cn.c(0);
-                let start = if b == b0 {
+                if b == b0 {
                     at.t
                 } else if span > 0.0 {
                     (f - cn.c(0)) / span
                 } else {
                     0.5
-                };
-                newton_near(cn, f, start, tol)
+                }
+            };
+            at.t = match how {
+                Inversion::Fresh => solve_cubic(cn, p1, f),
+                Inversion::Step(tol) => newton_near(cn, f, start(), tol),
             };
             at.i0 + hi * at.t
         }
@@ -138,7 +147,7 @@ impl TabulatedModel {
         let a_near = if s < 0.5 { a } else { self.cell_on(a, 1) };
         let b = self.bins[a_near * self.nbins + q] as usize;
         let mut at = self.at_cell(a * (self.ni - 1), s, b, 0.0);
-        let i = self.invert(&mut at, f, f64::NAN);
+        let i = self.invert(&mut at, f, Inversion::Fresh);
         (at, i)
     }
 

@@ -288,4 +288,62 @@ mod tests {
             assert!(worst[0] < 1e-13 && worst[1] < 1e-11 && worst[2] < 1e-11, "{name}: worst {worst:?}");
         }
     }
+
+    /// `N` phases of `m` stepped by [`Kernel::substep`] and by [`Kernel::substep_fixed`] side by
+    /// side under switching voltages and steps of changing length (as a drive's PWM segments are):
+    /// the largest difference of any figure (none expected: the same arithmetic), and the worst
+    /// start current against the plain evaluation relative to the table's top current.
+    fn fixed_against_general<const N: usize>(m: &TabulatedModel) -> (f64, f64) {
+        let period = 2.0 * core::f64::consts::PI / m.k;
+        let layout = PhaseLayout::new(N, period);
+        let w = 30.0;
+        let mut general = ConstantSpeedTabulated::new(m, &layout, 0.5, 0.1, w);
+        let mut fixed = general.clone();
+        let (mut fg, mut ff) = (alloc::vec![0.0; N], [0.0; N]);
+        let (mut cg, mut ag, mut cf, mut af) = (alloc::vec![0.0; N], alloc::vec![0.0; N], [0.0; N], [0.0; N]);
+        let (mut mg, mut mf) = (alloc::vec![0.0; N], [0.0; N]);
+        let i_top = m.table_currents()[m.ni - 1];
+        let (mut differ, mut worst) = (0.0f64, 0.0f64);
+        for k in 0..4000 {
+            // Nine segments a 50 µs period, of unequal lengths; each phase switches twice a period.
+            let h = 1e-6 * (3.0 + (k % 9) as f64 * 0.5);
+            let v: Vec<f64> = (0..N)
+                .map(|j| 300.0 * (2.0 * core::f64::consts::PI * k as f64 / 1800.0 + j as f64).sin().signum())
+                .collect();
+            let x = general.position();
+            let start = fg.clone();
+            let tg = general.substep(&mut fg, |j, _| v[j], h, &mut cg, &mut ag);
+            let tf = fixed.substep_fixed(&mut ff, |j, _| v[j], h, &mut cf, &mut af);
+            differ = differ.max((tg - tf).abs());
+            for j in 0..N {
+                differ = differ.max((fg[j] - ff[j]).abs()).max((cg[j] - cf[j]).abs()).max((ag[j] - af[j]).abs());
+                let e = m.ref_evaluate(x + j as f64 * layout.shift, start[j]);
+                worst = worst.max((cg[j] - e.0).abs() / (i_top + e.0.abs()));
+            }
+            let mid: [f64; N] = core::array::from_fn(|j| start[j]);
+            let (a, b) = (general.previous_midpoint(&mid, &mut mg), fixed.previous_midpoint_fixed(&mid, &mut mf));
+            differ = differ.max((a.unwrap_or(0.0) - b.unwrap_or(0.0)).abs());
+            for j in 0..N {
+                differ = differ.max((mg[j] - mf[j]).abs());
+            }
+        }
+        (differ, worst)
+    }
+
+    #[test]
+    fn the_fixed_phase_substep_is_the_general_one_to_the_bit_under_changing_steps() {
+        // The drive's three- and four-phase loops take `substep_fixed`; its stage guesses (the
+        // midpoint's from the last step's, the end's from the start's and the midpoint's) must
+        // leave every figure as the general path's, and the currents at rounding of the plain
+        // evaluation, when the steps change length from one to the next.
+        for (name, m, phases) in tables() {
+            let (differ, worst) = match phases {
+                3 => fixed_against_general::<3>(&m),
+                4 => fixed_against_general::<4>(&m),
+                _ => continue,
+            };
+            assert!(differ == 0.0, "{name}: the fixed path differs by {differ:e}");
+            assert!(worst < 1e-13, "{name}: worst start current {worst:e} of the top");
+        }
+    }
 }

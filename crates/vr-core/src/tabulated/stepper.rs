@@ -17,7 +17,7 @@
 use alloc::vec;
 use alloc::vec::Vec;
 
-use super::eval::At;
+use super::eval::{At, Inversion};
 use super::patches::Cubic;
 use super::TabulatedModel;
 use crate::fast::Kernel;
@@ -34,6 +34,9 @@ struct Phase {
     v: f64,
     k: [f64; 3],
     end_at: (usize, f64),
+    /// The start's cell and fraction (the end stage's start is extrapolated from them and the
+    /// midpoint's).
+    start: (usize, f64),
 }
 
 /// RK4 at constant speed for a [`TabulatedModel`]; buffers owned, no allocation per step.
@@ -56,6 +59,8 @@ pub struct ConstantSpeedTabulated {
     /// one), for [`Self::previous_midpoint`].
     mid_last: f64,
     mid_prev: f64,
+    /// The last step's length (s), 0 before there was one.
+    h_last: f64,
 }
 
 impl ConstantSpeedTabulated {
@@ -69,12 +74,16 @@ impl ConstantSpeedTabulated {
             shift: layout.shift,
             speed,
             x: x0,
-            phases: vec![Phase { end: none, mids: [none; 2], v: 0.0, k: [0.0; 3], end_at: (0, 0.0) }; layout.n_phases],
+            phases: vec![
+                Phase { end: none, mids: [none; 2], v: 0.0, k: [0.0; 3], end_at: (0, 0.0), start: (0, 0.0) };
+                layout.n_phases
+            ],
             gen: 0,
             ends_here: false,
             shift_cells,
             mid_last: f64::NAN,
             mid_prev: f64::NAN,
+            h_last: 0.0,
         }
     }
 }
@@ -94,7 +103,7 @@ impl Kernel for ConstantSpeedTabulated {
                 // The end stage of the last step was here: its cell is the start.
                 let mut at = self.phases[j].end;
                 let f = phi.abs();
-                *i = m.invert(&mut at, f, TOL_START).copysign(*phi);
+                *i = m.invert(&mut at, f, Inversion::Step(TOL_START)).copysign(*phi);
                 torque += m.torque_at(&at, f);
             } else {
                 let e = m.evaluate(self.x + j as f64 * self.shift, *phi);
@@ -163,7 +172,7 @@ impl ConstantSpeedTabulated {
         for ((phi, i), ph) in flux.iter().zip(current.iter_mut()).zip(phases) {
             let mut at = ph.mids[1 - self.gen];
             let f = phi.abs();
-            *i = m.invert(&mut at, f, TOL_START).copysign(*phi);
+            *i = m.invert(&mut at, f, Inversion::Step(TOL_START)).copysign(*phi);
             torque += m.torque_at(&at, f);
         }
         Some(torque)
@@ -192,6 +201,8 @@ impl ConstantSpeedTabulated {
         let (mut a_end, s_end) = m.locate_x(self.x + de);
         let phases = &mut self.phases[..p];
         let (flux, current, applied) = (&mut flux[..p], &mut current[..p], &mut applied[..p]);
+        // How far on from the last step's midpoint to this step's, in units of the way from it to here.
+        let on = if self.h_last > 0.0 { h / self.h_last } else { 0.0 };
         // Stage by stage over the phases, so that the phases' inversions (each a chain of dependent
         // divisions) overlap in the processor instead of waiting for one another.
         for (j, ph) in phases.iter_mut().enumerate() {
@@ -200,12 +211,21 @@ impl ConstantSpeedTabulated {
             // The start: where the last step's end stage was, else found afresh.
             let mut at = if self.ends_here { ph.end } else { m.at(x, ph.end.b, ph.end.t) };
             let f = phi.abs();
-            let i1 = m.invert(&mut at, f, TOL_START).copysign(phi);
+            let i1 = m.invert(&mut at, f, Inversion::Step(TOL_START)).copysign(phi);
             torque += m.torque_at(&at, f);
             current[j] = i1;
             let v = apply(j, i1);
             applied[j] = v;
-            (ph.v, ph.k[0]) = (v, v - r * i1);
+            // The midpoint stages' start: under the same voltage as the last step, in the same cell,
+            // the fraction on along the line through the last step's midpoint and this start (a
+            // second-order guess); else the start's own.
+            let last_mid = &ph.mids[1 - gen];
+            let t_mid = if v == ph.v && last_mid.b == at.b && on > 0.0 {
+                (at.t + (at.t - last_mid.t) * on).clamp(0.0, 1.0)
+            } else {
+                at.t
+            };
+            (ph.v, ph.k[0], ph.start) = (v, v - r * i1, (at.b, at.t));
             let ((row_mid, s_mid), end_at) = match self.shift_cells {
                 Some(c) => {
                     if j > 0 {
@@ -219,7 +239,7 @@ impl ConstantSpeedTabulated {
                 }
             };
             // The midpoint: one position, two stages.
-            ph.mids[gen] = m.at_cell(row_mid, s_mid, at.b, at.t);
+            ph.mids[gen] = m.at_cell(row_mid, s_mid, at.b, t_mid);
             ph.end_at = end_at;
         }
         for (ph, phi) in phases.iter_mut().zip(&*flux) {
@@ -228,7 +248,10 @@ impl ConstantSpeedTabulated {
         for (ph, phi) in phases.iter_mut().zip(&*flux) {
             let mid = &mut ph.mids[gen];
             ph.k[2] = ph.v - r * m.current(mid, phi + 0.5 * h * ph.k[1]);
-            ph.end = m.at_cell(ph.end_at.0, ph.end_at.1, mid.b, mid.t);
+            // The end stage's start: the fraction on along the line through the start's and the
+            // midpoint's (the same cell), a step's second-order guess instead of the midpoint's first.
+            let t = if mid.b == ph.start.0 { (2.0 * mid.t - ph.start.1).clamp(0.0, 1.0) } else { mid.t };
+            ph.end = m.at_cell(ph.end_at.0, ph.end_at.1, mid.b, t);
         }
         for (ph, phi) in phases.iter_mut().zip(flux.iter_mut()) {
             let k4 = ph.v - r * m.current(&mut ph.end, *phi + h * ph.k[2]);
@@ -238,6 +261,7 @@ impl ConstantSpeedTabulated {
         self.ends_here = true;
         (self.mid_prev, self.mid_last) = (self.mid_last, self.x + dm);
         self.x += self.speed * h;
+        self.h_last = h;
         torque
     }
 }
@@ -253,6 +277,6 @@ impl TabulatedModel {
     /// The signed current at flux `phi` at `at` ([`Self::invert`]), to the stages' tolerance.
     #[inline(always)]
     fn current(&self, at: &mut At, phi: f64) -> f64 {
-        self.invert(at, phi.abs(), TOL_STAGE).copysign(phi)
+        self.invert(at, phi.abs(), Inversion::Step(TOL_STAGE)).copysign(phi)
     }
 }
