@@ -211,14 +211,20 @@ fn bench(c: &mut Criterion) {
             },
             Err(_) => eprintln!("pair {pair}: paper drive 2 s whole process {ours:.3} s, best loop {best:.3} s"),
         }
-        let (s86, p86) = (map86.run(None).expect("runs").0, map86.plant.n_phases());
-        let (ssep, psep) = (sep.run(None).expect("runs").0, sep.plant.n_phases());
+        // Each drive's fastest of five runs, the two alternating: one 0.05 s run (10 ms) is often
+        // preempted on a loaded machine, and the minimum is the run that was not.
         let per = |s: &SimSummary, p: usize| s.seconds / (s.steps as f64 * p as f64);
+        let (p86, psep) = (map86.plant.n_phases(), sep.plant.n_phases());
+        let (mut t86, mut tsep) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..5 {
+            t86 = t86.min(per(&map86.run(None).expect("runs").0, p86));
+            tsep = tsep.min(per(&sep.run(None).expect("runs").0, psep));
+        }
         eprintln!(
-            "pair {pair}: per phase and step: flux map {:.1} ns, separable {:.1} ns: {:.2}x",
-            1e9 * per(&s86, p86),
-            1e9 * per(&ssep, psep),
-            per(&s86, p86) / per(&ssep, psep)
+            "pair {pair}: per phase and step (fastest of 5 runs each): flux map {:.1} ns, separable {:.1} ns: {:.2}x",
+            1e9 * t86,
+            1e9 * tsep,
+            t86 / tsep
         );
         let single = time(&mut || {
             black_box(build("rs1410-best.ron", None, None, None, true).run(None).expect("runs"));
