@@ -907,9 +907,20 @@ impl LeveledFeedforward {
     pub fn interpolation_error(&self) -> (f64, f64) {
         self.error
     }
+    /// Whether `table` is one step of `p` phases at this feedforward's phase shift (then
+    /// [`ProfileTable::phase_fluxes`] finds every phase's flux from one sample search).
+    fn one_step(&self, table: &ProfileTable, p: usize) -> bool {
+        let prof = table.profile();
+        p == prof.n_phases && prof.period / prof.n_phases as f64 == self.shift
+    }
     /// Level `k`'s fluxes at its own design torque (signed) into `out`.
     fn level_flux(&self, k: usize, torque: f64, x: f64, speed: f64, out: &mut [f64]) {
         match &self.parts[k] {
+            // Every phase from one sample search, as `TableFeedforward` does, when the table is one
+            // step of all the phases.
+            LevelPart::Table(t) if self.one_step(t, out.len()) => {
+                t.phase_fluxes(x, torque, out);
+            }
             LevelPart::Table(t) => {
                 for (j, o) in out.iter_mut().enumerate() {
                     *o = t.flux(x + j as f64 * self.shift, torque).0;
@@ -978,9 +989,16 @@ impl FeedforwardStrategy for LeveledFeedforward {
                 // The quadratic in `w` through the two levels and the profile midway between them.
                 let (ca, cm, cb) = ((1.0 - w) * (1.0 - 2.0 * w), 4.0 * w * (1.0 - w), w * (2.0 * w - 1.0));
                 let t = sign * mid.design_torque();
+                let mut fm = [0.0; MAX_LEVELED_PHASES];
+                if self.one_step(mid, p) {
+                    mid.phase_fluxes(x, t, &mut fm[..p]);
+                } else {
+                    for (j, f) in fm[..p].iter_mut().enumerate() {
+                        *f = mid.flux(x + j as f64 * self.shift, t).0;
+                    }
+                }
                 for j in 0..p {
-                    let fm = mid.flux(x + j as f64 * self.shift, t).0;
-                    flux[j] = math::sqrt((ca * fa[j] * fa[j] + cm * fm * fm + cb * fb[j] * fb[j]).max(0.0));
+                    flux[j] = math::sqrt((ca * fa[j] * fa[j] + cm * fm[j] * fm[j] + cb * fb[j] * fb[j]).max(0.0));
                 }
             }
             _ => {
