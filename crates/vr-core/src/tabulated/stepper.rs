@@ -17,7 +17,8 @@
 use alloc::vec;
 use alloc::vec::Vec;
 
-use super::eval::At;
+use super::eval::{At, Inversion};
+use super::patches::Cubic;
 use super::TabulatedModel;
 use crate::fast::Kernel;
 use crate::magnetics::PhaseLayout;
@@ -33,6 +34,9 @@ struct Phase {
     v: f64,
     k: [f64; 3],
     end_at: (usize, f64),
+    /// The start's cell and fraction (the end stage's start is extrapolated from them and the
+    /// midpoint's).
+    start: (usize, f64),
 }
 
 /// RK4 at constant speed for a [`TabulatedModel`]; buffers owned, no allocation per step.
@@ -55,12 +59,14 @@ pub struct ConstantSpeedTabulated {
     /// one), for [`Self::previous_midpoint`].
     mid_last: f64,
     mid_prev: f64,
+    /// The last step's length (s), 0 before there was one.
+    h_last: f64,
 }
 
 impl ConstantSpeedTabulated {
     /// A stepper for `layout`'s phases at `speed` from position `x0`.
     pub fn new(model: &TabulatedModel, layout: &PhaseLayout, resistance_ohm: f64, x0: f64, speed: f64) -> Self {
-        let none = At { row: 0, s: 0.0, b: 0, cn: [0.0; 4], t: 0.0, i0: 0.0, hi: 1.0 };
+        let none = At { row: 0, s: 0.0, b: 0, cn: Cubic([0.0; 8]), top: 0.0, t: 0.0, i0: 0.0, hi: 1.0 };
         let shift_cells = model.shift_cells(layout.shift);
         ConstantSpeedTabulated {
             model: model.clone(),
@@ -68,12 +74,16 @@ impl ConstantSpeedTabulated {
             shift: layout.shift,
             speed,
             x: x0,
-            phases: vec![Phase { end: none, mids: [none; 2], v: 0.0, k: [0.0; 3], end_at: (0, 0.0) }; layout.n_phases],
+            phases: vec![
+                Phase { end: none, mids: [none; 2], v: 0.0, k: [0.0; 3], end_at: (0, 0.0), start: (0, 0.0) };
+                layout.n_phases
+            ],
             gen: 0,
             ends_here: false,
             shift_cells,
             mid_last: f64::NAN,
             mid_prev: f64::NAN,
+            h_last: 0.0,
         }
     }
 }
@@ -93,7 +103,7 @@ impl Kernel for ConstantSpeedTabulated {
                 // The end stage of the last step was here: its cell is the start.
                 let mut at = self.phases[j].end;
                 let f = phi.abs();
-                *i = m.invert(&mut at, f, TOL_START).copysign(*phi);
+                *i = m.invert(&mut at, f, Inversion::Step(TOL_START)).copysign(*phi);
                 torque += m.torque_at(&at, f);
             } else {
                 let e = m.evaluate(self.x + j as f64 * self.shift, *phi);
@@ -109,18 +119,7 @@ impl Kernel for ConstantSpeedTabulated {
     /// before there were two steps. Each phase's inversion starts from the cell and fraction its
     /// midpoint stages left there.
     fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
-        if self.mid_prev.is_nan() {
-            return None;
-        }
-        let m = &self.model;
-        let mut torque = 0.0;
-        for ((phi, i), ph) in flux.iter().zip(current.iter_mut()).zip(&self.phases) {
-            let mut at = ph.mids[1 - self.gen];
-            let f = phi.abs();
-            *i = m.invert(&mut at, f, TOL_START).copysign(*phi);
-            torque += m.torque_at(&at, f);
-        }
-        Some(torque)
+        self.midpoint_of(flux, current, flux.len().min(current.len()))
     }
 
     /// One whole substep of a drive: the currents and torque at the present position into `current`
@@ -134,17 +133,76 @@ impl Kernel for ConstantSpeedTabulated {
         current: &mut [f64],
         applied: &mut [f64],
     ) -> f64 {
+        let p = flux.len().min(current.len()).min(applied.len());
+        self.step_phases(flux, apply, h, current, applied, p)
+    }
+
+    /// [`Kernel::substep`] for `N` phases: the same arithmetic in the same order, with the phase
+    /// count known, so that every loop over the phases unrolls.
+    #[inline(always)]
+    fn substep_fixed<const N: usize, A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64; N],
+        apply: A,
+        h: f64,
+        current: &mut [f64; N],
+        applied: &mut [f64; N],
+    ) -> f64 {
+        self.step_phases(flux, apply, h, current, applied, N)
+    }
+
+    /// [`Kernel::previous_midpoint`] for `N` phases.
+    #[inline(always)]
+    fn previous_midpoint_fixed<const N: usize>(&self, flux: &[f64; N], current: &mut [f64; N]) -> Option<f64> {
+        self.midpoint_of(flux, current, N)
+    }
+}
+
+impl ConstantSpeedTabulated {
+    /// [`Kernel::previous_midpoint`] for the first `p` phases.
+    #[inline(always)]
+    fn midpoint_of(&self, flux: &[f64], current: &mut [f64], p: usize) -> Option<f64> {
+        if self.mid_prev.is_nan() {
+            return None;
+        }
+        let m = &self.model;
+        let mut torque = 0.0;
+        let p = p.min(self.phases.len());
+        let (flux, current, phases) = (&flux[..p], &mut current[..p], &self.phases[..p]);
+        for ((phi, i), ph) in flux.iter().zip(current.iter_mut()).zip(phases) {
+            let mut at = ph.mids[1 - self.gen];
+            let f = phi.abs();
+            *i = m.invert(&mut at, f, Inversion::Step(TOL_START)).copysign(*phi);
+            torque += m.torque_at(&at, f);
+        }
+        Some(torque)
+    }
+
+    /// [`Kernel::substep`] for the first `p` phases (`p` a constant where the phase count is known).
+    #[inline(always)]
+    fn step_phases<A: Fn(usize, f64) -> f64>(
+        &mut self,
+        flux: &mut [f64],
+        apply: A,
+        h: f64,
+        current: &mut [f64],
+        applied: &mut [f64],
+        p: usize,
+    ) -> f64 {
         let m = &self.model;
         let r = self.resistance_ohm;
         let (dm, de) = (0.5 * self.speed * h, self.speed * h);
         let mut torque = 0.0;
-        let p = flux.len().min(self.phases.len());
+        let p = p.min(self.phases.len());
         let gen = 1 - self.gen;
         // Phase 0's stage cells, the others' a whole number of cell rows on when they share `s`.
         let top = m.ni - 1;
         let (mut a_mid, s_mid) = m.locate_x(self.x + dm);
         let (mut a_end, s_end) = m.locate_x(self.x + de);
         let phases = &mut self.phases[..p];
+        let (flux, current, applied) = (&mut flux[..p], &mut current[..p], &mut applied[..p]);
+        // How far on from the last step's midpoint to this step's, in units of the way from it to here.
+        let on = if self.h_last > 0.0 { h / self.h_last } else { 0.0 };
         // Stage by stage over the phases, so that the phases' inversions (each a chain of dependent
         // divisions) overlap in the processor instead of waiting for one another.
         for (j, ph) in phases.iter_mut().enumerate() {
@@ -153,12 +211,21 @@ impl Kernel for ConstantSpeedTabulated {
             // The start: where the last step's end stage was, else found afresh.
             let mut at = if self.ends_here { ph.end } else { m.at(x, ph.end.b, ph.end.t) };
             let f = phi.abs();
-            let i1 = m.invert(&mut at, f, TOL_START).copysign(phi);
+            let i1 = m.invert(&mut at, f, Inversion::Step(TOL_START)).copysign(phi);
             torque += m.torque_at(&at, f);
             current[j] = i1;
             let v = apply(j, i1);
             applied[j] = v;
-            (ph.v, ph.k[0]) = (v, v - r * i1);
+            // The midpoint stages' start: under the same voltage as the last step, in the same cell,
+            // the fraction on along the line through the last step's midpoint and this start (a
+            // second-order guess); else the start's own.
+            let last_mid = &ph.mids[1 - gen];
+            let t_mid = if v == ph.v && last_mid.b == at.b && on > 0.0 {
+                (at.t + (at.t - last_mid.t) * on).clamp(0.0, 1.0)
+            } else {
+                at.t
+            };
+            (ph.v, ph.k[0], ph.start) = (v, v - r * i1, (at.b, at.t));
             let ((row_mid, s_mid), end_at) = match self.shift_cells {
                 Some(c) => {
                     if j > 0 {
@@ -172,7 +239,7 @@ impl Kernel for ConstantSpeedTabulated {
                 }
             };
             // The midpoint: one position, two stages.
-            ph.mids[gen] = m.at_cell(row_mid, s_mid, at.b, at.t);
+            ph.mids[gen] = m.at_cell(row_mid, s_mid, at.b, t_mid);
             ph.end_at = end_at;
         }
         for (ph, phi) in phases.iter_mut().zip(&*flux) {
@@ -181,7 +248,10 @@ impl Kernel for ConstantSpeedTabulated {
         for (ph, phi) in phases.iter_mut().zip(&*flux) {
             let mid = &mut ph.mids[gen];
             ph.k[2] = ph.v - r * m.current(mid, phi + 0.5 * h * ph.k[1]);
-            ph.end = m.at_cell(ph.end_at.0, ph.end_at.1, mid.b, mid.t);
+            // The end stage's start: the fraction on along the line through the start's and the
+            // midpoint's (the same cell), a step's second-order guess instead of the midpoint's first.
+            let t = if mid.b == ph.start.0 { (2.0 * mid.t - ph.start.1).clamp(0.0, 1.0) } else { mid.t };
+            ph.end = m.at_cell(ph.end_at.0, ph.end_at.1, mid.b, t);
         }
         for (ph, phi) in phases.iter_mut().zip(flux.iter_mut()) {
             let k4 = ph.v - r * m.current(&mut ph.end, *phi + h * ph.k[2]);
@@ -191,6 +261,7 @@ impl Kernel for ConstantSpeedTabulated {
         self.ends_here = true;
         (self.mid_prev, self.mid_last) = (self.mid_last, self.x + dm);
         self.x += self.speed * h;
+        self.h_last = h;
         torque
     }
 }
@@ -206,6 +277,6 @@ impl TabulatedModel {
     /// The signed current at flux `phi` at `at` ([`Self::invert`]), to the stages' tolerance.
     #[inline(always)]
     fn current(&self, at: &mut At, phi: f64) -> f64 {
-        self.invert(at, phi.abs(), TOL_STAGE).copysign(phi)
+        self.invert(at, phi.abs(), Inversion::Step(TOL_STAGE)).copysign(phi)
     }
 }
