@@ -17,6 +17,11 @@
 //! `quirks DIR` writes the tables of `tests/data/quirks/` (see its README): an 8/6 and a 12/8 with
 //! the quirks of real FEA exports, one at a time and all together, each with its motor file, in a
 //! Maxwell-style layout (`Position [deg],Current [A],FluxLinkage [Wb]`).
+//!
+//! `unseen DIR` writes the machines and layouts of `tests/it/unseen_tables.rs` ([`unseen_files`]):
+//! geometries and tables unlike the shipped ones (a 16/12, a 5-phase 10/8, an asymmetric 2-phase
+//! 4/2, a coarse 6/4, mild and strong saturation, half periods, no end row or no 0 A row, a
+//! Maxwell header, alignment off the first position, `Auto`, a 181 x 41 table).
 
 use std::fmt::Write;
 
@@ -233,7 +238,8 @@ pub fn table_6_4() -> String {
 }
 
 /// Print the 8/6 table, or the 6/4 one with the argument `6-4`; with `quirks DIR`, write the
-/// quirky tables and their motor files into DIR.
+/// quirky tables and their motor files into DIR; with `unseen DIR`, the machines of
+/// [`unseen_files`].
 pub fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("quirks") {
@@ -244,9 +250,228 @@ pub fn main() {
                 std::process::exit(1);
             }
         }
+    } else if args.get(1).map(String::as_str) == Some("unseen") {
+        let dir = std::path::PathBuf::from(args.get(2).map(String::as_str).unwrap_or("."));
+        for (name, text) in unseen_files() {
+            if let Err(e) = std::fs::write(dir.join(&name), text) {
+                eprintln!("cannot write {}: {e}", dir.join(&name).display());
+                std::process::exit(1);
+            }
+        }
     } else if args.get(1).map(String::as_str) == Some("6-4") {
         print!("{}", table_6_4());
     } else {
         print!("{}", table());
     }
+}
+
+/// How an FEA tool lays a table out: which positions and currents, which header.
+#[derive(Debug, Clone, Copy)]
+pub struct Layout {
+    /// Position steps over the span (one tooth period, or half of one).
+    pub steps: usize,
+    /// Current steps from 0 to `i_max`.
+    pub current_steps: usize,
+    /// The span is half a period from alignment (the loader mirrors it).
+    pub half: bool,
+    /// The repeated end row (one span after the first) is written.
+    pub end_row: bool,
+    /// The 0 A row is written.
+    pub zero_row: bool,
+    /// The negative currents too, as the odd mirror (`psi(-i) = -psi(i)`).
+    pub negative: bool,
+    /// The first position, in degrees of the table's own frame.
+    pub start_deg: f64,
+    /// Where full alignment is, in degrees of the table's own frame.
+    pub aligned_deg: f64,
+    /// The header line.
+    pub header: &'static str,
+    /// Positions in radians (the header must say so).
+    pub radians: bool,
+}
+
+impl Layout {
+    /// One period of 1° steps from alignment with the end row, 1 A steps from 0 A, degrees.
+    pub const PLAIN: Layout = Layout {
+        steps: 60,
+        current_steps: 20,
+        half: false,
+        end_row: true,
+        zero_row: true,
+        negative: false,
+        start_deg: 0.0,
+        aligned_deg: 0.0,
+        header: "position_deg,current_a,flux_wb",
+        radians: false,
+    };
+}
+
+/// A machine whose unaligned position is not half a period from alignment (a stepped air gap, as
+/// 2-phase motors have so that they start from any position): the weight of [`AnalyticSrm`] taken
+/// at a warped angle, the fall from alignment to the least inductance over `fall` of the period
+/// and the rise back over the rest (`fall = 0.5` is the symmetric machine).
+#[derive(Debug, Clone, Copy)]
+pub struct Unseen {
+    /// The magnetic curves.
+    pub srm: AnalyticSrm,
+    /// Fraction of the period from alignment to the least inductance (0.5: symmetric).
+    pub fall: f64,
+}
+
+impl Unseen {
+    /// The electrical angle the symmetric weight is taken at, for `θ = M x` (piecewise linear: the
+    /// weight is flat at both joins, so the flux stays smooth).
+    fn warped(&self, x: f64) -> f64 {
+        use std::f64::consts::PI;
+        let th = (self.srm.teeth as f64 * x).rem_euclid(2.0 * PI);
+        let a = 2.0 * PI * self.fall;
+        if th <= a {
+            PI * th / a
+        } else {
+            PI + PI * (th - a) / (2.0 * PI - a)
+        }
+    }
+    /// Flux linkage (Wb) at phase-local position `x` (rad, 0 at alignment) and current `i >= 0` (A).
+    pub fn flux(&self, x: f64, i: f64) -> f64 {
+        let x = self.warped(x) / self.srm.teeth as f64;
+        self.srm.flux(x, i)
+    }
+    /// The table as text in `layout`.
+    pub fn table(&self, layout: &Layout) -> String {
+        let mut s = format!("{}\n", layout.header);
+        let period_deg = 360.0 / self.srm.teeth as f64;
+        let span = if layout.half { 0.5 * period_deg } else { period_deg };
+        let rows = if layout.end_row || layout.half { layout.steps + 1 } else { layout.steps };
+        let mut levels: Vec<f64> =
+            (0..=layout.current_steps).map(|b| self.srm.i_max * b as f64 / layout.current_steps as f64).collect();
+        if !layout.zero_row {
+            levels.remove(0);
+        }
+        if layout.negative {
+            let neg: Vec<f64> = levels.iter().rev().filter(|i| **i > 0.0).map(|i| -i).collect();
+            levels = neg.into_iter().chain(levels).collect();
+        }
+        for a in 0..rows {
+            let deg = layout.start_deg + a as f64 * span / layout.steps as f64;
+            let x = (deg - layout.aligned_deg).to_radians();
+            for i in &levels {
+                let phi = self.flux(x, i.abs()).copysign(*i);
+                let pos = if layout.radians { deg.to_radians() } else { deg };
+                let _ = writeln!(s, "{pos:.9},{i:.6},{phi:.12}");
+            }
+        }
+        s
+    }
+    /// A motor file for the flux map `file` in `layout` (the flux limit at the table's top).
+    pub fn motor_file(&self, name: &str, file: &str, resistance_ohm: f64, aligned_at: &str) -> String {
+        let top = (0..=360).map(|k| self.flux(k as f64 * self.srm.period() / 360.0, self.srm.i_max)).fold(0.0, f64::max);
+        format!(
+            "// {name}: a synthetic flux map (examples/make_srm_table.rs unseen) unlike the shipped ones.\n\
+             Motor(\n    name: \"{name}\",\n    geometry: Rotating(teeth: {}, phases: {}),\n    resistance_ohm: {resistance_ohm},\n    \
+             magnetics: Tabulated(file: \"{file}\", aligned_at: {aligned_at}),\n    flux_limit_wb: {:.3},\n    current_limit_a: {:.1},\n    \
+             mechanics: Rotor(inertia_kg_m2: 0.002, damping_nm_s_per_rad: 0.001),\n)\n",
+            self.srm.teeth,
+            self.srm.phases,
+            (top * 1000.0).ceil() / 1000.0,
+            self.srm.i_max
+        )
+    }
+}
+
+/// The machines of `tests/it/unseen_tables.rs`: (file stem, machine, layout, resistance, the
+/// motor file's `aligned_at`). Each differs from the shipped tables in one or two ways.
+pub fn unseen_machines() -> Vec<(&'static str, Unseen, Layout, f64, &'static str)> {
+    let sym = |srm: AnalyticSrm| Unseen { srm, fall: 0.5 };
+    let plain = Layout::PLAIN;
+    let maxwell = "Moving1.Position[deg],I_aa[A],FluxLinkage(A)[Wb]";
+    vec![
+        // A 4-phase 16/12: 30° period in 0.5° steps, 0-30 A, the end row, degrees.
+        (
+            "srm-16-12",
+            sym(AnalyticSrm { teeth: 12, phases: 4, l_u: 0.004, a0: 0.2, b0: 0.25, i_max: 30.0 }),
+            Layout { current_steps: 30, ..plain },
+            0.3,
+            "0.0",
+        ),
+        // A 5-phase 10/8, a Maxwell export: no end row, no 0 A row, the odd negative half.
+        (
+            "srm-10-8",
+            sym(AnalyticSrm { teeth: 8, phases: 5, l_u: 0.005, a0: 0.3, b0: 0.3, i_max: 20.0 }),
+            Layout { steps: 45, zero_row: false, end_row: false, negative: true, header: maxwell, ..plain },
+            0.5,
+            "0.0",
+        ),
+        // A 2-phase 4/2 with a stepped gap: the least inductance 35 % of the period after
+        // alignment, not half; 2° steps over 180°.
+        (
+            "srm-4-2",
+            Unseen { srm: AnalyticSrm { teeth: 2, phases: 2, l_u: 0.02, a0: 0.8, b0: 0.2, i_max: 20.0 }, fall: 0.35 },
+            Layout { steps: 90, ..plain },
+            1.0,
+            "0.0",
+        ),
+        // The 6/4 on a coarse grid: 11 positions (9° steps with the end row) x 8 currents.
+        ("srm-6-4-coarse", sym(AnalyticSrm::SRM_6_4), Layout { steps: 10, current_steps: 7, ..plain }, 0.5, "0.0"),
+        // Mild saturation: the flux at the top current 80 % of the small-current line's.
+        (
+            "srm-8-6-mild",
+            sym(AnalyticSrm { teeth: 6, phases: 4, l_u: 0.008, a0: 1.2, b0: 0.02, i_max: 20.0 }),
+            plain,
+            0.4,
+            "0.0",
+        ),
+        // Strong saturation: the knee at 2 A of 20 A.
+        (
+            "srm-8-6-strong",
+            sym(AnalyticSrm { teeth: 6, phases: 4, l_u: 0.004, a0: 0.35, b0: 1.0, i_max: 20.0 }),
+            plain,
+            0.4,
+            "0.0",
+        ),
+        // Half a period from alignment, no 0 A row, radians.
+        (
+            "srm-8-6-half",
+            sym(AnalyticSrm::SRM_8_6),
+            Layout {
+                steps: 30,
+                half: true,
+                zero_row: false,
+                header: "position_rad,current_a,flux_wb",
+                radians: true,
+                ..plain
+            },
+            0.4,
+            "0.0",
+        ),
+        // A sweep from the unaligned position (alignment at 22.5° of the table), no end row.
+        (
+            "srm-12-8-offset",
+            sym(AnalyticSrm::SRM_12_8),
+            Layout { steps: 45, current_steps: 25, end_row: false, aligned_deg: 22.5, ..plain },
+            0.35,
+            "22.5",
+        ),
+        // A sweep from -7.5° with the end row, the alignment found (`Auto`), a Maxwell header.
+        (
+            "srm-12-8-auto",
+            sym(AnalyticSrm::SRM_12_8),
+            Layout { steps: 90, current_steps: 25, start_deg: -7.5, header: maxwell, ..plain },
+            0.35,
+            "Auto",
+        ),
+        // A very fine table: 181 positions (1/3° with the end row) x 41 currents.
+        ("srm-8-6-fine", sym(AnalyticSrm::SRM_8_6), Layout { steps: 180, current_steps: 40, ..plain }, 0.4, "0.0"),
+    ]
+}
+
+/// Every file of [`unseen_machines`]: (file name, text), a motor file and its table each.
+pub fn unseen_files() -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for (stem, m, layout, r, aligned_at) in unseen_machines() {
+        let csv = format!("{stem}-fluxmap.csv");
+        let name = format!("{} SRM (unseen layout)", &stem[4..]);
+        out.push((format!("{stem}.ron"), m.motor_file(&name, &csv, r, aligned_at)));
+        out.push((csv, m.table(&layout)));
+    }
+    out
 }

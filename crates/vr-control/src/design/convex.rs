@@ -21,7 +21,7 @@ use super::{mean_loss, Grid};
 use crate::{ControlError, Result};
 
 /// Derivative and (non-negative) curvature of one sample's loss `r i(x, sqrt(y))²` in `y = Phi²`.
-fn sample_terms<M: MagneticModel>(motor: &Motor<M>, x: f64, y: f64) -> (f64, f64) {
+pub(crate) fn sample_terms<M: MagneticModel>(motor: &Motor<M>, x: f64, y: f64) -> (f64, f64) {
     let r = motor.resistance_ohm();
     let m = motor.magnetics();
     // dL/dy = r i i' / Phi (from dPhi/dy = 1 / (2 Phi)); at Phi -> 0, i / Phi -> i'(0).

@@ -12,6 +12,7 @@ mod grid;
 mod kernel;
 mod lp;
 pub(crate) mod scheduled;
+mod under_bus;
 mod voltage;
 
 pub use classic::{best_classic, classic, ClassicObjective, ClassicOptions, ClassicShape};

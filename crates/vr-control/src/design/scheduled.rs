@@ -184,6 +184,9 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
         if !copper_jumps && copper.bus.peak(speed) <= bus_voltage_v {
             return Ok(SampledProfile { strategy: STRATEGY.into(), design_speed: speed, ..copper.profile.clone() });
         }
+        if !grid.linear_in_flux_squared() {
+            return self.design_general(copper, speed, bus_voltage_v);
+        }
         let loss = |p: &[f64]| super::mean_loss(motor, grid, p);
         let mut best: Option<Vec<f64>> = None;
         let consider = |p: Vec<f64>, best: &mut Option<Vec<f64>>| {
@@ -237,6 +240,34 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
                 Ok(SampledProfile { strategy: STRATEGY.into(), notes, design_speed: speed, ..voltage.clone() })
             }
         }
+    }
+}
+
+impl<M: MagneticModel> ScheduledDesigner<'_, M> {
+    /// [`ScheduledDesigner::design`] on a model whose torque is not linear in `Phi²` (a flux map):
+    /// from the least lossy classic shape that fits (the minimum-peak-voltage profile where none
+    /// does), the feasible trust-region descent of `under_bus`, every iterate under the bus.
+    fn design_general(&self, copper: &Copper, speed: f64, bus_voltage_v: f64) -> Result<SampledProfile> {
+        let (motor, grid, torque) = (self.motor, &self.grid, self.torque);
+        let classics = self.classics();
+        let fitting = (0..classics.flux.len())
+            .filter(|&k| classics.bus[k].peak(speed) <= bus_voltage_v)
+            .min_by(|&a, &b| classics.loss[a].total_cmp(&classics.loss[b]));
+        let (start, notes) = match fitting {
+            Some(k) => (classics.flux[k].clone(), Vec::new()),
+            None => {
+                let (voltage, voltage_bus) = self.voltage()?;
+                let needed = voltage_bus.peak(speed);
+                if needed > bus_voltage_v {
+                    return Err(ControlError::BusTooLow { bus_voltage_v, speed, needed_v: needed });
+                }
+                (voltage.flux_wb.clone(), voltage.notes.clone())
+            }
+        };
+        let copper = &copper.profile.flux_wb;
+        let phi = super::under_bus::least_loss_from(motor, grid, copper, &start, torque, speed, bus_voltage_v);
+        let notes = if phi == start { notes } else { Vec::new() };
+        Ok(SampledProfile { notes, ..grid.profile(STRATEGY, torque, speed, phi) })
     }
 }
 
