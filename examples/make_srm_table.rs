@@ -364,7 +364,8 @@ impl Unseen {
     }
     /// A motor file for the flux map `file` in `layout` (the flux limit at the table's top).
     pub fn motor_file(&self, name: &str, file: &str, resistance_ohm: f64, aligned_at: &str) -> String {
-        let top = (0..=360).map(|k| self.flux(k as f64 * self.srm.period() / 360.0, self.srm.i_max)).fold(0.0, f64::max);
+        let top =
+            (0..=360).map(|k| self.flux(k as f64 * self.srm.period() / 360.0, self.srm.i_max)).fold(0.0, f64::max);
         format!(
             "// {name}: a synthetic flux map (examples/make_srm_table.rs unseen) unlike the shipped ones.\n\
              Motor(\n    name: \"{name}\",\n    geometry: Rotating(teeth: {}, phases: {}),\n    resistance_ohm: {resistance_ohm},\n    \

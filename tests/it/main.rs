@@ -18,6 +18,7 @@ mod quirks;
 mod speed;
 mod stepping;
 mod tabulated;
+mod unseen_tables;
 mod voltage_limited;
 
 use vr_drive::core::{Magnetics, Motor};

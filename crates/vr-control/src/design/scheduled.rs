@@ -245,16 +245,24 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
 
 impl<M: MagneticModel> ScheduledDesigner<'_, M> {
     /// [`ScheduledDesigner::design`] on a model whose torque is not linear in `Phi²` (a flux map):
-    /// from the least lossy classic shape that fits (the minimum-peak-voltage profile where none
-    /// does), the feasible trust-region descent of `under_bus`, every iterate under the bus.
+    /// from the least lossy classic shape that fits, of the scan or refined about its best
+    /// (`under_bus::refined_classic`; the minimum-peak-voltage profile where none fits), the
+    /// feasible trust-region descent of `under_bus`, every iterate under the bus.
     fn design_general(&self, copper: &Copper, speed: f64, bus_voltage_v: f64) -> Result<SampledProfile> {
         let (motor, grid, torque) = (self.motor, &self.grid, self.torque);
         let classics = self.classics();
         let fitting = (0..classics.flux.len())
             .filter(|&k| classics.bus[k].peak(speed) <= bus_voltage_v)
             .min_by(|&a, &b| classics.loss[a].total_cmp(&classics.loss[b]));
-        let (start, notes) = match fitting {
-            Some(k) => (classics.flux[k].clone(), Vec::new()),
+        // The scan's grid refined about its best shape: it may fit where none of the scan does.
+        let refined = super::under_bus::refined_classic(motor, grid, torque, speed, bus_voltage_v);
+        let loss = |p: &[f64]| super::mean_loss(motor, grid, p);
+        let start = match (fitting.map(|k| &classics.flux[k]), refined) {
+            (Some(c), Some(r)) => Some(if loss(&r) < loss(c) { r } else { c.clone() }),
+            (c, r) => r.or_else(|| c.cloned()),
+        };
+        let (start, notes) = match start {
+            Some(c) => (c, Vec::new()),
             None => {
                 let (voltage, voltage_bus) = self.voltage()?;
                 let needed = voltage_bus.peak(speed);

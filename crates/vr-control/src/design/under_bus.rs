@@ -104,6 +104,86 @@ fn blend_start<M: MagneticModel>(
     best
 }
 
+/// The classic shape nearest the bus, refined: from two shapes of the scan at `speed` (the least
+/// lossy that fits under `bus_voltage_v`, and the one with the least bus peak), a pattern
+/// search on its overlap and turn-on (steps halved from a twentieth of the phase shift and a 48th
+/// of the period, eight times), each move taken when the shape fits and is less lossy, or, while it
+/// does not fit, when its bus peak is lower. The scan's grid of overlaps and turn-ons misses shapes
+/// that fit where none of its own does, or that fit with less loss; this finds them nearby. `None`
+/// when no shape carries the torque, or no refined one fits. The least lossy refined shape that
+/// fits.
+pub(crate) fn refined_classic<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    torque: f64,
+    speed: f64,
+    bus_voltage_v: f64,
+) -> Option<Vec<f64>> {
+    use super::classic::{best_classic, ClassicObjective};
+    let n = grid.n;
+    // Two seeds: the least lossy shape that fits, and the one nearest to fitting (the least bus
+    // peak), which near the end of the bus lies in another basin of overlaps and turn-ons.
+    let seeds = [ClassicObjective::LossUnderBus(bus_voltage_v), ClassicObjective::BusPeak]
+        .into_iter()
+        .filter_map(|objective| best_classic(motor, torque, speed, n, objective).ok().flatten());
+    seeds
+        .filter_map(|seed| refine(motor, grid, torque, speed, bus_voltage_v, seed))
+        .min_by(|a, b| mean_loss(motor, grid, a).total_cmp(&mean_loss(motor, grid, b)))
+}
+
+/// The pattern search of [`refined_classic`] from one seed shape.
+fn refine<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    torque: f64,
+    speed: f64,
+    bus_voltage_v: f64,
+    seed: (crate::profile::SampledProfile, super::ClassicShape, super::ClassicOptions),
+) -> Option<Vec<f64>> {
+    use super::classic::{classic, ClassicOptions};
+    let n = grid.n;
+    let (profile, shape, options) = seed;
+    // (fits, loss or bus peak): lower is better, fitting first.
+    let score = |phi: &[f64]| {
+        let bus = peak_bus_voltage(motor, grid, speed, phi);
+        if bus <= bus_voltage_v {
+            (0, mean_loss(motor, grid, phi))
+        } else {
+            (1, bus)
+        }
+    };
+    let better = |a: (u8, f64), b: (u8, f64)| a.0 < b.0 || (a.0 == b.0 && a.1 < b.1);
+    let mut best = (options.overlap_fraction, options.turn_on.unwrap_or(0.0), profile.flux_wb);
+    let mut best_score = score(&best.2);
+    let (mut d_ov, mut d_on) = (0.05, grid.period / 48.0);
+    for _ in 0..8 {
+        loop {
+            let mut moved = false;
+            for (a, b) in [(d_ov, 0.0), (-d_ov, 0.0), (0.0, d_on), (0.0, -d_on)] {
+                let ov = (best.0 + a).clamp(0.01, 1.0);
+                let on = best.1 + b;
+                let Ok(p) =
+                    classic(motor, shape, torque, n, &ClassicOptions { turn_on: Some(on), overlap_fraction: ov })
+                else {
+                    continue;
+                };
+                let sc = score(&p.flux_wb);
+                if better(sc, best_score) {
+                    best = (ov, on, p.flux_wb);
+                    best_score = sc;
+                    moved = true;
+                }
+            }
+            if !moved {
+                break;
+            }
+        }
+        d_ov *= 0.5;
+        d_on *= 0.5;
+    }
+    (best_score.0 == 0).then_some(best.2)
+}
+
 /// Whether `phi` carries exactly `torque` in every group (to the projection's 1e-9).
 fn exact(grid: &Grid, phi: &[f64], torque: f64) -> bool {
     (0..grid.k).all(|g| (grid.group_torque(phi, g) - torque).abs() <= 1e-8 * torque.abs())
@@ -168,9 +248,9 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
             qp.le(vec![(b, 1.0), (k, -1.0), (n + k, -2.0 * up2)], up2 * up2);
             qp.le(vec![(k, 1.0), (b, -1.0), (n + b, -2.0 * down2)], down2 * down2);
         }
-        for k in 0..n {
-            let lo = (phi[k] - trust).max(0.0) / lim;
-            let hi = (phi[k] + trust).min(grid.cap[k]) / lim;
+        for (k, (f, cap)) in phi.iter().zip(&grid.cap).enumerate() {
+            let lo = (f - trust).max(0.0) / lim;
+            let hi = (f + trust).min(*cap) / lim;
             qp.le(vec![(k, 1.0)], hi * hi);
             qp.le(vec![(k, -1.0)], -(lo * lo));
             qp.soc([(vec![(k, -1.0)], 1.0), (vec![(n + k, -2.0)], 0.0), (vec![(k, -1.0)], -1.0)]);
