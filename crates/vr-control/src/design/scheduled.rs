@@ -184,9 +184,6 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
         if !copper_jumps && copper.bus.peak(speed) <= bus_voltage_v {
             return Ok(SampledProfile { strategy: STRATEGY.into(), design_speed: speed, ..copper.profile.clone() });
         }
-        if !grid.linear_in_flux_squared() {
-            return self.design_general(copper, speed, bus_voltage_v);
-        }
         let loss = |p: &[f64]| super::mean_loss(motor, grid, p);
         let mut best: Option<Vec<f64>> = None;
         let consider = |p: Vec<f64>, best: &mut Option<Vec<f64>>| {
@@ -212,6 +209,9 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
                 }
                 consider(c.clone(), &mut best);
             }
+        }
+        if !grid.linear_in_flux_squared() {
+            return self.design_general(copper, best, speed, bus_voltage_v);
         }
         if let Some(phi) = best {
             return Ok(grid.profile(STRATEGY, torque, speed, phi));
@@ -245,10 +245,17 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
 
 impl<M: MagneticModel> ScheduledDesigner<'_, M> {
     /// [`ScheduledDesigner::design`] on a model whose torque is not linear in `Phi²` (a flux map):
-    /// from the least lossy classic shape that fits, of the scan or refined about its best
-    /// (`under_bus::refined_classic`; the minimum-peak-voltage profile where none fits), the
-    /// feasible trust-region descent of `under_bus`, every iterate under the bus.
-    fn design_general(&self, copper: &Copper, speed: f64, bus_voltage_v: f64) -> Result<SampledProfile> {
+    /// from the least lossy of what `found` (the minimum-loss problems' best), the classic scan and
+    /// its refinement about its best shapes (`under_bus::refined_classic`) give under the bus (the
+    /// minimum-peak-voltage profile where none fits), the feasible trust-region descent of
+    /// `under_bus`, every iterate under the bus.
+    fn design_general(
+        &self,
+        copper: &Copper,
+        found: Option<Vec<f64>>,
+        speed: f64,
+        bus_voltage_v: f64,
+    ) -> Result<SampledProfile> {
         let (motor, grid, torque) = (self.motor, &self.grid, self.torque);
         let classics = self.classics();
         let fitting = (0..classics.flux.len())
@@ -257,10 +264,10 @@ impl<M: MagneticModel> ScheduledDesigner<'_, M> {
         // The scan's grid refined about its best shape: it may fit where none of the scan does.
         let refined = super::under_bus::refined_classic(motor, grid, torque, speed, bus_voltage_v);
         let loss = |p: &[f64]| super::mean_loss(motor, grid, p);
-        let start = match (fitting.map(|k| &classics.flux[k]), refined) {
-            (Some(c), Some(r)) => Some(if loss(&r) < loss(c) { r } else { c.clone() }),
-            (c, r) => r.or_else(|| c.cloned()),
-        };
+        let start = [found, fitting.map(|k| classics.flux[k].clone()), refined]
+            .into_iter()
+            .flatten()
+            .min_by(|a, b| loss(a).total_cmp(&loss(b)));
         let (start, notes) = match start {
             Some(c) => (c, Vec::new()),
             None => {
