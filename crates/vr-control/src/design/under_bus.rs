@@ -19,8 +19,15 @@
 //!   central difference, the currents its own) and its true loss is lower; the region grows after
 //!   a step the model predicted well and shrinks after a rejected one.
 //!
-//! So the result is never lossier than the start and always fits: started from the least lossy
-//! classic shape that fits, the design is no lossier than any shape of the scan.
+//! So the result is never lossier than the start and always fits. `ScheduledDesigner` starts it
+//! from the least lossy of the minimum-loss problems' own result, the classic shapes of the scan
+//! that fit and the scan refined about its two best shapes ([`refined_classic`], a pattern search
+//! on overlap and turn-on), or from the minimum-peak-voltage profile where none of those fits; and
+//! from the blend of that start with the copper optimum nearest the copper optimum that still fits.
+//! So the design is no lossier than any shape of the scan or of its refinement. It is a local
+//! method on a non-convex problem: a classic shape in a basin of overlaps and turn-ons that neither
+//! reaches can still be less lossy (on the mildly saturated 8/6 of `tests/it/unseen_tables.rs` at a
+//! tenth of its torque under its tightest bus, 4.3 %).
 
 use vr_core::{MagneticModel, Motor};
 
