@@ -213,6 +213,9 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
                 consider(c.clone(), &mut best);
             }
         }
+        if !grid.linear_in_flux_squared() {
+            return self.design_general(copper, best, speed, bus_voltage_v);
+        }
         if let Some(phi) = best {
             return Ok(grid.profile(STRATEGY, torque, speed, phi));
         }
@@ -240,6 +243,49 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
                 Ok(SampledProfile { strategy: STRATEGY.into(), notes, design_speed: speed, ..voltage.clone() })
             }
         }
+    }
+}
+
+impl<M: MagneticModel> ScheduledDesigner<'_, M> {
+    /// [`ScheduledDesigner::design`] on a model whose torque is not linear in `Phi²` (a flux map):
+    /// from the least lossy of what `found` (the minimum-loss problems' best), the classic scan and
+    /// its refinement about its best shapes (`under_bus::refined_classic`) give under the bus (the
+    /// minimum-peak-voltage profile where none fits), the feasible trust-region descent of
+    /// `under_bus`, every iterate under the bus.
+    fn design_general(
+        &self,
+        copper: &Copper,
+        found: Option<Vec<f64>>,
+        speed: f64,
+        bus_voltage_v: f64,
+    ) -> Result<SampledProfile> {
+        let (motor, grid, torque) = (self.motor, &self.grid, self.torque);
+        let classics = self.classics();
+        let fitting = (0..classics.flux.len())
+            .filter(|&k| classics.bus[k].peak(speed) <= bus_voltage_v)
+            .min_by(|&a, &b| classics.loss[a].total_cmp(&classics.loss[b]));
+        // The scan's grid refined about its best shape: it may fit where none of the scan does.
+        let refined = super::under_bus::refined_classic(motor, grid, torque, speed, bus_voltage_v);
+        let loss = |p: &[f64]| super::mean_loss(motor, grid, p);
+        let start = [found, fitting.map(|k| classics.flux[k].clone()), refined]
+            .into_iter()
+            .flatten()
+            .min_by(|a, b| loss(a).total_cmp(&loss(b)));
+        let (start, notes) = match start {
+            Some(c) => (c, Vec::new()),
+            None => {
+                let (voltage, voltage_bus) = self.voltage()?;
+                let needed = voltage_bus.peak(speed);
+                if needed > bus_voltage_v {
+                    return Err(ControlError::BusTooLow { bus_voltage_v, speed, needed_v: needed });
+                }
+                (voltage.flux_wb.clone(), voltage.notes.clone())
+            }
+        };
+        let copper = &copper.profile.flux_wb;
+        let phi = super::under_bus::least_loss_from(motor, grid, copper, &start, torque, speed, bus_voltage_v);
+        let notes = if phi == start { notes } else { Vec::new() };
+        Ok(SampledProfile { notes, ..grid.profile(STRATEGY, torque, speed, phi) })
     }
 }
 
