@@ -11,6 +11,7 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use crate::tabulated::make_srm_table::{unseen_files, unseen_machines};
+use crate::voltage_limited::{bus, central};
 use vr_drive::control::design::{
     classic, min_bus_voltage, min_voltage, speed_scheduled, ClassicOptions, ClassicShape, SlpOptions,
 };
@@ -34,26 +35,6 @@ fn dir() -> &'static PathBuf {
 
 fn load(stem: &str) -> Motor<Magnetics> {
     vr_drive::tables::load_motor(&dir().join(format!("{stem}.ron"))).unwrap_or_else(|e| panic!("{stem}: {e}"))
-}
-
-/// Peak back-EMF per unit speed in samples, `max |Phi(n+1) - Phi(n-1)|`.
-fn central(p: &SampledProfile) -> f64 {
-    let f = &p.flux_wb;
-    let n = f.len();
-    (0..n).map(|k| (f[(k + 1) % n] - f[(k + n - 1) % n]).abs()).fold(0.0, f64::max)
-}
-
-/// The contract's bus peak `max |w dPhi/dx + r i|` at `speed`, from the fluxes and the model.
-fn bus(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64) -> f64 {
-    let f = &p.flux_wb;
-    let n = f.len();
-    let dx = p.period / n as f64;
-    (0..n)
-        .map(|k| {
-            let slope = (f[(k + 1) % n] - f[(k + n - 1) % n]) / (2.0 * dx);
-            (speed * slope + motor.resistance_ohm() * motor.magnetics().current(k as f64 * dx, f[k])).abs()
-        })
-        .fold(0.0, f64::max)
 }
 
 /// Mean copper loss `r Σ_j i_j² ` over the samples, from the model's currents.

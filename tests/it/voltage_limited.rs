@@ -31,14 +31,14 @@ fn motors() -> Vec<(&'static str, Motor<Magnetics>)> {
 }
 
 /// Peak back-EMF per unit speed, `max |Phi(n+1) - Phi(n-1)|` over the period (computed here).
-fn central(p: &SampledProfile) -> f64 {
+pub(crate) fn central(p: &SampledProfile) -> f64 {
     let f = &p.flux_wb;
     let n = f.len();
     (0..n).map(|k| (f[(k + 1) % n] - f[(k + n - 1) % n]).abs()).fold(0.0, f64::max)
 }
 
 /// The bus peak `max |w dPhi/dx + r i|` at `speed` (computed here from the fluxes and the model).
-fn bus(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64) -> f64 {
+pub(crate) fn bus(motor: &Motor<Magnetics>, p: &SampledProfile, speed: f64) -> f64 {
     use vr_drive::core::MagneticModel;
     let f = &p.flux_wb;
     let n = f.len();
