@@ -84,6 +84,21 @@ impl Cheb {
         Some(Cheb { h, p, q, k: g.k() })
     }
 
+    /// `R` of `L` lanes at `cos(k x) = c`, for `H` harmonics (`H = self.h`): the `R` of
+    /// [`Cheb::lanes`], to the bit.
+    #[inline(always)]
+    fn values<const L: usize, const H: usize>(&self, c: &[f64; L]) -> [f64; L] {
+        let mut r = [0.0; L];
+        for j in 0..L {
+            let mut v = self.p[H];
+            for m in (0..H).rev() {
+                v = v * c[j] + self.p[m];
+            }
+            r[j] = v;
+        }
+        r
+    }
+
     /// `(R, dR/dx)` of `L` lanes at `(cos, sin)(k x) = (c, s)`, for `H` harmonics (`H = self.h`).
     #[inline(always)]
     fn lanes<const L: usize, const H: usize>(&self, c: &[f64; L], s: &[f64; L]) -> ([f64; L], [f64; L]) {
@@ -169,16 +184,7 @@ impl ConstantSpeedRk4 {
         h: f64,
     ) -> Option<Self> {
         let n = layout.n_phases;
-        let coeffs = model.iron().coeffs();
-        if coeffs.len() > MAX_IRON {
-            return None;
-        }
-        let mut c = [0.0; MAX_IRON];
-        c[..coeffs.len()].copy_from_slice(coeffs);
-        // An odd polynomial of degree five at most (the paper's form, F_2 = F_4 = 0): Horner in Phi².
-        let odd = (coeffs.len() <= 5 && c[1] == 0.0 && c[3] == 0.0 && c[5..].iter().all(|v| *v == 0.0))
-            .then_some([c[0], c[2], c[4]]);
-        let iron = Iron { c, odd };
+        let iron = Iron::new(model.iron().coeffs())?;
         let (s, c) = fast_sin_cos(0.5 * model.airgap().k() * speed * h);
         let mut me = ConstantSpeedRk4 {
             model: model.clone(),
@@ -545,6 +551,44 @@ struct Iron {
 }
 
 impl Iron {
+    /// `F` of the coefficients `F_1..F_H`; `None` for more than [`MAX_IRON`].
+    #[inline]
+    fn new(coeffs: &[f64]) -> Option<Iron> {
+        if coeffs.len() > MAX_IRON {
+            return None;
+        }
+        let mut c = [0.0; MAX_IRON];
+        c[..coeffs.len()].copy_from_slice(coeffs);
+        // An odd polynomial of degree five at most (the paper's form, F_2 = F_4 = 0): Horner in Phi².
+        let odd = (coeffs.len() <= 5 && c[1] == 0.0 && c[3] == 0.0 && c[5..].iter().all(|v| *v == 0.0))
+            .then_some([c[0], c[2], c[4]]);
+        Some(Iron { c, odd })
+    }
+
+    /// `(F(phi), dF/dphi)`: [`crate::IronPolynomial::value_and_derivative`] to rounding (the value
+    /// is [`Iron::value`]'s, to the bit). An odd `F` by Horner in `phi²`; otherwise both
+    /// polynomials in `a = |phi|` by Estrin's scheme.
+    #[inline(always)]
+    fn value_and_derivative(&self, phi: f64) -> (f64, f64) {
+        match self.odd {
+            Some([f1, f3, f5]) => {
+                let y = phi * phi;
+                (phi * (f1 + y * (f3 + y * f5)), f1 + y * (3.0 * f3 + y * (5.0 * f5)))
+            }
+            None => {
+                let c = &self.c;
+                let a = phi.abs();
+                let a2 = a * a;
+                let a4 = a2 * a2;
+                let d0 = c[0] + 2.0 * c[1] * a;
+                let d1 = 3.0 * c[2] + 4.0 * c[3] * a;
+                let d2 = 5.0 * c[4] + 6.0 * c[5] * a;
+                let d3 = 7.0 * c[6] + 8.0 * c[7] * a;
+                (self.general(phi), (d0 + d1 * a2) + (d2 + d3 * a2) * a4)
+            }
+        }
+    }
+
     /// `F(phi)`: [`crate::IronPolynomial::value`], to rounding. An odd `F` by Horner in `phi²`
     /// (depth three), otherwise `a (F_1 + F_2 a + ... + F_8 a^7)` at `a = |phi|` by Estrin's scheme
     /// (depth four instead of eight), signed as `phi`.
@@ -694,6 +738,107 @@ fn fill(model: &SeparableModel, cs: (f64, f64), phase: (f64, f64), r: &mut [f64]
         let cn = c * phase.0 - s * phase.1;
         s = s * phase.0 + c * phase.1;
         c = cn;
+    }
+}
+
+/// The controller's (11a) of a separable model, every phase at one motor position, in the
+/// stepper's forms: what an inner loop asks of its estimate each period (the currents at the set
+/// points, the deadbeat observer's inverse at the measured currents). `R` of each phase by the
+/// polynomials in `cos(k x)` ([`ConstantSpeedRk4`]'s), `F` by Horner in `Phi²` when it is odd (the
+/// paper's form), else by Estrin's scheme: the model's own values to rounding, at about half the
+/// operations of [`crate::MagneticModel::currents`] and
+/// [`SeparableModel::fluxes_at_currents_near`] (a test compares them). Made once a period.
+#[derive(Debug, Clone)]
+pub struct SeparableController {
+    iron: Iron,
+    cheb: Cheb,
+    k: f64,
+    step: (f64, f64),
+}
+
+/// The most phases [`SeparableController`] takes.
+const CONTROLLER_LANES: usize = 4;
+
+impl SeparableController {
+    /// The evaluation of `model` on `layout`'s phases; `None` for more than four phases or four
+    /// harmonics, or more than [`MAX_IRON`] iron coefficients (take the model's own methods then).
+    pub fn new(model: &SeparableModel, layout: &PhaseLayout) -> Option<Self> {
+        if layout.n_phases > CONTROLLER_LANES {
+            return None;
+        }
+        Some(SeparableController {
+            iron: Iron::new(model.iron().coeffs())?,
+            cheb: Cheb::new(model.airgap())?,
+            k: model.airgap().k(),
+            step: (layout.step_cos, layout.step_sin),
+        })
+    }
+
+    /// `R` of the first `n` phases at motor position `x` (the rest of the lanes padding).
+    #[inline(always)]
+    fn reluctances(&self, x: f64, n: usize) -> [f64; CONTROLLER_LANES] {
+        let (s, c) = fast_sin_cos(self.k * x);
+        let (cl, _, _) = rotated_lanes::<CONTROLLER_LANES>((c, s), self.step, n);
+        match self.cheb.h {
+            1 => self.cheb.values::<CONTROLLER_LANES, 1>(&cl),
+            2 => self.cheb.values::<CONTROLLER_LANES, 2>(&cl),
+            3 => self.cheb.values::<CONTROLLER_LANES, 3>(&cl),
+            _ => self.cheb.values::<CONTROLLER_LANES, 4>(&cl),
+        }
+    }
+
+    /// The currents (11a) of every phase at motor position `x` carrying `flux`, into `current`.
+    pub fn currents(&self, x: f64, flux: &[f64], current: &mut [f64]) {
+        let n = flux.len().min(current.len()).min(CONTROLLER_LANES);
+        let r = self.reluctances(x, n);
+        for j in 0..n {
+            current[j] = self.iron.value(flux[j]) + r[j] * flux[j];
+        }
+    }
+
+    /// The fluxes of every phase at motor position `x` carrying `current`, into `flux`: the inverse
+    /// of (11a) by the safeguarded Newton iteration of the model's own inverse
+    /// ([`SeparableModel::fluxes_at_currents_near`]: the same start, `guess[j]` when finite, the
+    /// same tolerance), so the same root to that tolerance.
+    pub fn fluxes_at_currents(&self, x: f64, current: &[f64], guess: &[f64], flux: &mut [f64]) {
+        let n = flux.len().min(current.len()).min(guess.len()).min(CONTROLLER_LANES);
+        let r = self.reluctances(x, n);
+        for j in 0..n {
+            flux[j] = self.invert(r[j], current[j], guess[j]);
+        }
+    }
+
+    /// The flux carrying `i` where the air gap's reluctance is `r`, from `guess`.
+    #[inline(always)]
+    fn invert(&self, r: f64, i: f64, guess: f64) -> f64 {
+        if i == 0.0 || !i.is_finite() {
+            return if i.is_finite() { 0.0 } else { f64::NAN };
+        }
+        let start = if guess.is_finite() { guess } else { i / (self.iron.c[0] + r) };
+        let g = |phi: f64| {
+            let (f, d) = self.iron.value_and_derivative(phi);
+            (f + r * phi - i, d + r)
+        };
+        let tol = crate::magnetics::FLUX_TOLERANCE;
+        // Plain Newton while it converges (from a warm start, three steps): the iterates and the
+        // stop of `newton_increasing`, whose bracket only acts on a step that leaves it; anything
+        // else (a step out of bounds, a slow start) goes on safeguarded from where it is.
+        let mut x = start;
+        for _ in 0..4 {
+            let (v, d) = g(x);
+            if v == 0.0 || v.abs() <= tol.value {
+                return x;
+            }
+            let next = x - v / d;
+            if !(d > 0.0 && next.abs() < 1e300) {
+                break;
+            }
+            if (next - x).abs() <= tol.abs + tol.rel * x.abs() {
+                return next;
+            }
+            x = next;
+        }
+        crate::math::newton_increasing(g, x, f64::NEG_INFINITY, f64::INFINITY, tol)
     }
 }
 

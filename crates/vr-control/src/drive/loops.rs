@@ -4,7 +4,7 @@
 use alloc::vec;
 use alloc::vec::Vec;
 
-use vr_core::{MagneticModel, Motor};
+use vr_core::{MagneticModel, Motor, SeparableController};
 
 /// Bridge topology of each phase.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
@@ -144,6 +144,60 @@ impl<M: MagneticModel> ControllerModel for Motor<M> {
     }
     fn resistance_ohm(&self) -> f64 {
         Motor::resistance_ohm(self)
+    }
+}
+
+/// The drive's estimate as its loops see it in one period: the motor, and for a separable model
+/// of up to four phases its evaluations in the plant kernel's forms, made once for the period
+/// ([`SeparableController`]: the currents (11a) and the observer's inverse, the model's own values
+/// to rounding); everything else the motor's own.
+pub(crate) struct PeriodEstimate<'a, M> {
+    pub(crate) motor: &'a Motor<M>,
+    pub(crate) fast: Option<SeparableController>,
+}
+
+impl<'a, M: MagneticModel> PeriodEstimate<'a, M> {
+    /// The estimate `motor` for one period.
+    #[inline]
+    pub(crate) fn new(motor: &'a Motor<M>) -> Self {
+        let fast = motor.magnetics().as_separable().and_then(|m| SeparableController::new(m, motor.layout()));
+        PeriodEstimate { motor, fast }
+    }
+}
+
+impl<M: MagneticModel> ControllerModel for PeriodEstimate<'_, M> {
+    fn phase_position(&self, x: f64, j: usize) -> f64 {
+        Motor::phase_position(self.motor, x, j)
+    }
+    fn current(&self, x: f64, phi: f64) -> f64 {
+        ControllerModel::current(self.motor, x, phi)
+    }
+    fn dcurrent_dflux(&self, x: f64, phi: f64) -> f64 {
+        ControllerModel::dcurrent_dflux(self.motor, x, phi)
+    }
+    fn flux_at_current(&self, x: f64, i: f64) -> f64 {
+        ControllerModel::flux_at_current(self.motor, x, i)
+    }
+    fn flux_at_current_near(&self, x: f64, i: f64, guess: f64) -> f64 {
+        ControllerModel::flux_at_current_near(self.motor, x, i, guess)
+    }
+    fn fluxes_at_currents(&self, x: f64, current: &[f64], guess: &[f64], flux: &mut [f64]) {
+        match &self.fast {
+            Some(f) => f.fluxes_at_currents(x, current, guess, flux),
+            None => ControllerModel::fluxes_at_currents(self.motor, x, current, guess, flux),
+        }
+    }
+    fn currents(&self, x: f64, flux: &[f64], current: &mut [f64]) {
+        match &self.fast {
+            Some(f) => f.currents(x, flux, current),
+            None => ControllerModel::currents(self.motor, x, flux, current),
+        }
+    }
+    fn dcurrents_dfluxes(&self, x: f64, flux: &[f64], out: &mut [f64]) {
+        ControllerModel::dcurrents_dfluxes(self.motor, x, flux, out)
+    }
+    fn resistance_ohm(&self) -> f64 {
+        Motor::resistance_ohm(self.motor)
     }
 }
 

@@ -9,7 +9,7 @@ use vr_core::{ConstantSpeedRk4, MagneticModel, MotorOde};
 
 use super::plant::Fast;
 use super::{Drive, RunningDrive};
-use crate::drive::loops::{LoopInput, PhaseCommand};
+use crate::drive::loops::{LoopInput, PeriodEstimate, PhaseCommand};
 use crate::profile::current_set_points;
 use crate::{ControlError, Result};
 
@@ -95,10 +95,15 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         if d.computation_delay {
             d.feedforward.flux_set_points(tq, xm + 2.0 * w * period, w, &mut s.flux_next2);
         }
-        current_set_points(&d.estimate, xm, &s.flux_ref, &mut s.current_ref);
+        // The estimate's evaluations for this period (the set points' currents, the loop's calls).
+        let estimate = PeriodEstimate::new(&d.estimate);
+        match &estimate.fast {
+            Some(f) => f.currents(xm, &s.flux_ref, &mut s.current_ref),
+            None => current_set_points(&d.estimate, xm, &s.flux_ref, &mut s.current_ref),
+        }
         let bus = d.inverter.bus_voltage_v;
         let input = LoopInput {
-            estimate: &d.estimate,
+            estimate: &estimate,
             t: t0,
             x: xm,
             speed: w,
