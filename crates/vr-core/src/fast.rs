@@ -558,7 +558,9 @@ impl Iron {
             return None;
         }
         let mut c = [0.0; MAX_IRON];
-        c[..coeffs.len()].copy_from_slice(coeffs);
+        for (d, s) in c.iter_mut().zip(coeffs) {
+            *d = *s;
+        }
         // An odd polynomial of degree five at most (the paper's form, F_2 = F_4 = 0): Horner in Phi².
         let odd = (coeffs.len() <= 5 && c[1] == 0.0 && c[3] == 0.0 && c[5..].iter().all(|v| *v == 0.0))
             .then_some([c[0], c[2], c[4]]);
@@ -747,13 +749,17 @@ fn fill(model: &SeparableModel, cs: (f64, f64), phase: (f64, f64), r: &mut [f64]
 /// polynomials in `cos(k x)` ([`ConstantSpeedRk4`]'s), `F` by Horner in `Phi²` when it is odd (the
 /// paper's form), else by Estrin's scheme: the model's own values to rounding, at about half the
 /// operations of [`crate::MagneticModel::currents`] and
-/// [`SeparableModel::fluxes_at_currents_near`] (a test compares them). Made once a period.
+/// [`SeparableModel::fluxes_at_currents_near`] (a test compares them). It keeps the reluctances of
+/// the last position asked for (a sample's set points and observer are at the same one).
 #[derive(Debug, Clone)]
 pub struct SeparableController {
     iron: Iron,
     cheb: Cheb,
     k: f64,
     step: (f64, f64),
+    /// The last position asked for, its phase count and reluctances (the set points' currents and
+    /// the observer are at the same sample).
+    last: core::cell::Cell<(f64, usize, [f64; CONTROLLER_LANES])>,
 }
 
 /// The most phases [`SeparableController`] takes.
@@ -771,20 +777,27 @@ impl SeparableController {
             cheb: Cheb::new(model.airgap())?,
             k: model.airgap().k(),
             step: (layout.step_cos, layout.step_sin),
+            last: core::cell::Cell::new((f64::NAN, 0, [0.0; CONTROLLER_LANES])),
         })
     }
 
     /// `R` of the first `n` phases at motor position `x` (the rest of the lanes padding).
     #[inline(always)]
     fn reluctances(&self, x: f64, n: usize) -> [f64; CONTROLLER_LANES] {
+        let (x_last, n_last, r_last) = self.last.get();
+        if x == x_last && n == n_last {
+            return r_last;
+        }
         let (s, c) = fast_sin_cos(self.k * x);
         let (cl, _, _) = rotated_lanes::<CONTROLLER_LANES>((c, s), self.step, n);
-        match self.cheb.h {
+        let r = match self.cheb.h {
             1 => self.cheb.values::<CONTROLLER_LANES, 1>(&cl),
             2 => self.cheb.values::<CONTROLLER_LANES, 2>(&cl),
             3 => self.cheb.values::<CONTROLLER_LANES, 3>(&cl),
             _ => self.cheb.values::<CONTROLLER_LANES, 4>(&cl),
-        }
+        };
+        self.last.set((x, n, r));
+        r
     }
 
     /// The currents (11a) of every phase at motor position `x` carrying `flux`, into `current`.

@@ -153,15 +153,14 @@ impl<M: MagneticModel> ControllerModel for Motor<M> {
 /// to rounding); everything else the motor's own.
 pub(crate) struct PeriodEstimate<'a, M> {
     pub(crate) motor: &'a Motor<M>,
-    pub(crate) fast: Option<SeparableController>,
+    pub(crate) fast: Option<&'a SeparableController>,
 }
 
-impl<'a, M: MagneticModel> PeriodEstimate<'a, M> {
-    /// The estimate `motor` for one period.
-    #[inline]
-    pub(crate) fn new(motor: &'a Motor<M>) -> Self {
-        let fast = motor.magnetics().as_separable().and_then(|m| SeparableController::new(m, motor.layout()));
-        PeriodEstimate { motor, fast }
+impl<M: MagneticModel> PeriodEstimate<'_, M> {
+    /// The evaluations of the estimate `motor`, if it has them (made when a run starts and when
+    /// the adaptation rebuilds the estimate).
+    pub(crate) fn evaluations(motor: &Motor<M>) -> Option<SeparableController> {
+        motor.magnetics().as_separable().and_then(|m| SeparableController::new(m, motor.layout()))
     }
 }
 
@@ -182,13 +181,13 @@ impl<M: MagneticModel> ControllerModel for PeriodEstimate<'_, M> {
         ControllerModel::flux_at_current_near(self.motor, x, i, guess)
     }
     fn fluxes_at_currents(&self, x: f64, current: &[f64], guess: &[f64], flux: &mut [f64]) {
-        match &self.fast {
+        match self.fast {
             Some(f) => f.fluxes_at_currents(x, current, guess, flux),
             None => ControllerModel::fluxes_at_currents(self.motor, x, current, guess, flux),
         }
     }
     fn currents(&self, x: f64, flux: &[f64], current: &mut [f64]) {
-        match &self.fast {
+        match self.fast {
             Some(f) => f.currents(x, flux, current),
             None => ControllerModel::currents(self.motor, x, flux, current),
         }

@@ -55,6 +55,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
                             .fold((fit.resistance_ohm - old_r).abs() / old_r, |m, (a, b)| m.max((a - b).abs() / scale));
                         let rebuilt = (a.rebuild)(&d.estimate, &fit)?;
                         d.estimate = rebuilt.estimate;
+                        s.est_fast = PeriodEstimate::evaluations(&d.estimate);
                         d.feedforward = rebuilt.feedforward;
                         if let Some(inner) = rebuilt.inner {
                             d.inner = inner;
@@ -96,8 +97,8 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
             d.feedforward.flux_set_points(tq, xm + 2.0 * w * period, w, &mut s.flux_next2);
         }
         // The estimate's evaluations for this period (the set points' currents, the loop's calls).
-        let estimate = PeriodEstimate::new(&d.estimate);
-        match &estimate.fast {
+        let estimate = PeriodEstimate { motor: &d.estimate, fast: s.est_fast.as_ref() };
+        match estimate.fast {
             Some(f) => f.currents(xm, &s.flux_ref, &mut s.current_ref),
             None => current_set_points(&d.estimate, xm, &s.flux_ref, &mut s.current_ref),
         }

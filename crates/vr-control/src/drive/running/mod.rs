@@ -13,9 +13,9 @@ use std::time::Instant;
 
 use vr_core::identify::RunningRecord;
 use vr_core::math::GaussianNoise;
-use vr_core::{AdaptiveOptions, DormandPrince, MagneticModel, Motor, Rk4, SpeedMode};
+use vr_core::{AdaptiveOptions, DormandPrince, MagneticModel, Motor, Rk4, SeparableController, SpeedMode};
 
-use super::loops::{Bridge, PhaseCommand};
+use super::loops::{Bridge, PeriodEstimate, PhaseCommand};
 use super::sim::{Drive, Integration, Load, SimSummary, TorqueCommand, Trace, MAX_TRACE_ROWS};
 use super::validate;
 use crate::{ControlError, Result};
@@ -107,6 +107,8 @@ pub(in crate::drive) struct RunState {
     pub(in crate::drive) dp: Option<DormandPrince>,
     /// Boxed: the period takes it out of the state and puts it back, a pointer's move.
     pub(in crate::drive) fast: Option<Box<Fast>>,
+    /// The controller's evaluations of a separable estimate (rebuilt with the estimate).
+    pub(in crate::drive) est_fast: Option<SeparableController>,
     /// Three and four phases take the segment steps specialised to their count
     /// ([`RunState::substeps_fixed`]); off, the general ones (a test compares the two).
     pub(in crate::drive) fixed_phases: bool,
@@ -255,6 +257,7 @@ impl RunState {
             rk: Rk4::new(p + 2),
             dp,
             fast,
+            est_fast: PeriodEstimate::evaluations(&d.estimate),
             fixed_phases: true,
             noise: GaussianNoise::new(d.measurement.seed),
             record,
