@@ -231,7 +231,7 @@ impl ConstantSpeedRk4 {
 
     /// For a step of `h`: the rotation by `k w h / 2` (recomputed when `h` changes), `R` at the
     /// midpoint and `R`, `dR/dx` at the end into the buffers; returns the end's `(cos, sin)(k x)`.
-    #[inline]
+    #[inline(always)]
     fn prepare(&mut self, h: f64, n: usize) -> (f64, f64) {
         if h != self.h {
             let (s, c) = small_sin_cos(0.5 * self.model.airgap().k() * self.speed * h);
@@ -266,7 +266,7 @@ impl ConstantSpeedRk4 {
     }
 
     /// Move to the end of a step of `h` whose end is at `end`: the end's `R` become the present ones.
-    #[inline]
+    #[inline(always)]
     fn advance(&mut self, end: (f64, f64), h: f64) {
         self.x += self.speed * h;
         self.cs = end;
@@ -527,7 +527,7 @@ fn rk4_lanes<const L: usize, F: Fn(f64) -> f64>(
 /// `(sin θ, cos θ)` of a step's rotation: below 1/8 (a segment's rotation, whose length changes
 /// from one segment to the next) by their Taylor series to `θ^11` and `θ^10` (the rest below
 /// `2e-21`, under rounding), otherwise [`fast_sin_cos`].
-#[inline]
+#[inline(always)]
 fn small_sin_cos(theta: f64) -> (f64, f64) {
     if !(theta.abs() < 0.125) {
         return fast_sin_cos(theta);

@@ -311,6 +311,7 @@ fn arr<T: Copy + Default, const N: usize>(v: &[T]) -> [T; N] {
 }
 
 impl<const N: usize> Phases<N> {
+    #[inline(always)]
     fn load(s: &RunState) -> Self {
         Phases {
             flux: arr(&s.y),
@@ -329,6 +330,7 @@ impl<const N: usize> Phases<N> {
             cmd: [0.0; N],
         }
     }
+    #[inline(always)]
     fn store(&self, s: &mut RunState) {
         s.y[..N].copy_from_slice(&self.flux);
         s.prev_flux[..N].copy_from_slice(&self.prev_flux);
@@ -346,7 +348,46 @@ impl RunState {
     /// same steps, sums and figures as [`RunState::substeps`] (in the same order, so to the bit),
     /// with the phases in arrays of a length known at compile time, so that the loops over them
     /// unroll and their values stay in registers.
+    ///
+    /// On x86-64 processors with AVX (nearly all since 2011) the period runs in code compiled for
+    /// it: the same operations in the same order (no fused multiply-adds, which would round
+    /// differently), so the same results to the bit, in fewer instructions (three-operand forms
+    /// instead of register copies, wider moves).
     pub(super) fn substeps_fixed<M: MagneticModel, K: Kernel, const N: usize>(
+        &mut self,
+        d: &Drive<M>,
+        fast: &mut K,
+        t0: f64,
+        tq: f64,
+        reference: Option<(f64, f64)>,
+    ) -> Result<()> {
+        // The one exception to the workspace's `unsafe_code = "deny"`: calling code compiled for a
+        // processor feature needs `unsafe`, and its one condition is checked on the line before.
+        #[cfg(target_arch = "x86_64")]
+        #[allow(unsafe_code)]
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the processor has AVX (detected just now), all that the function enables.
+            return unsafe { self.substeps_fixed_avx::<M, K, N>(d, fast, t0, tq, reference) };
+        }
+        self.substeps_fixed_body::<M, K, N>(d, fast, t0, tq, reference)
+    }
+
+    /// [`RunState::substeps_fixed`] compiled for AVX.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    fn substeps_fixed_avx<M: MagneticModel, K: Kernel, const N: usize>(
+        &mut self,
+        d: &Drive<M>,
+        fast: &mut K,
+        t0: f64,
+        tq: f64,
+        reference: Option<(f64, f64)>,
+    ) -> Result<()> {
+        self.substeps_fixed_body::<M, K, N>(d, fast, t0, tq, reference)
+    }
+
+    #[inline(always)]
+    fn substeps_fixed_body<M: MagneticModel, K: Kernel, const N: usize>(
         &mut self,
         d: &Drive<M>,
         fast: &mut K,

@@ -76,7 +76,7 @@ impl Stats {
     /// whole run, the means over the statistics window, by the trapezoidal rule, or by Simpson's
     /// with `mid = (r Σ i², T, w)` at the step's midpoint (the input is summed exactly at each step:
     /// `end_of_step`). The midpoint's torque counts among the ripple's samples.
-    #[inline]
+    #[inline(always)]
     pub(super) fn close(
         &mut self,
         pv: &Prev,
