@@ -4,6 +4,9 @@
 use alloc::vec;
 use alloc::vec::Vec;
 
+use core::cell::RefCell;
+
+use vr_core::tabulated::CellHint;
 use vr_core::{MagneticModel, Motor, SeparableController};
 
 /// Bridge topology of each phase.
@@ -154,6 +157,8 @@ impl<M: MagneticModel> ControllerModel for Motor<M> {
 pub(crate) struct PeriodEstimate<'a, M> {
     pub(crate) motor: &'a Motor<M>,
     pub(crate) fast: Option<&'a SeparableController>,
+    /// For a flux map: each phase's last evaluation of the current, where the next starts.
+    pub(crate) hints: Option<&'a RefCell<Vec<CellHint>>>,
 }
 
 impl<M: MagneticModel> PeriodEstimate<'_, M> {
@@ -187,10 +192,17 @@ impl<M: MagneticModel> ControllerModel for PeriodEstimate<'_, M> {
         }
     }
     fn currents(&self, x: f64, flux: &[f64], current: &mut [f64]) {
-        match self.fast {
-            Some(f) => f.currents(x, flux, current),
-            None => ControllerModel::currents(self.motor, x, flux, current),
+        if let Some(f) = self.fast {
+            return f.currents(x, flux, current);
         }
+        if let (Some(m), Some(h)) = (self.motor.magnetics().as_tabulated(), self.hints) {
+            if let Ok(mut h) = h.try_borrow_mut() {
+                if h.len() >= flux.len() {
+                    return m.currents_near(x, self.motor.layout(), flux, &mut h, current);
+                }
+            }
+        }
+        ControllerModel::currents(self.motor, x, flux, current)
     }
     fn dcurrents_dfluxes(&self, x: f64, flux: &[f64], out: &mut [f64]) {
         ControllerModel::dcurrents_dfluxes(self.motor, x, flux, out)

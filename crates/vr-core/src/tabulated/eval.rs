@@ -32,7 +32,59 @@ pub(super) enum Inversion {
     Step(f64),
 }
 
+/// Where a phase's last evaluation of the current landed (its cell along current and the fraction
+/// through it): the start of the next one nearby ([`TabulatedModel::currents_near`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CellHint {
+    b: usize,
+    t: f64,
+}
+
+/// Newton tolerance in `t` of [`TabulatedModel::currents_near`]: the error after the last step is
+/// of order its square, at rounding.
+const TOL_NEAR: f64 = 1e-9;
+
 impl TabulatedModel {
+    /// [`crate::MagneticModel::currents`] of every phase at motor position `x` (phase `j` at `x + j
+    /// layout.shift`), each phase's inversion started from `hints[j]` (a nearby evaluation's cell
+    /// and fraction; updated to this one's): no search of the flux bins and one or two Newton steps
+    /// instead of a solve from scratch, the same current to rounding (Newton to a step below
+    /// `1e-9` of the cell). What a controller evaluates every period at positions and fluxes near
+    /// the last ones.
+    pub fn currents_near(
+        &self,
+        x: f64,
+        layout: &crate::PhaseLayout,
+        flux: &[f64],
+        hints: &mut [CellHint],
+        current: &mut [f64],
+    ) {
+        let n = flux.len().min(current.len()).min(hints.len());
+        let top = self.ni - 1;
+        let shift = self.shift_cells(layout.shift);
+        let (mut a, s0) = self.locate_x(x);
+        for j in 0..n {
+            let s = match shift {
+                Some(c) => {
+                    if j > 0 {
+                        a = self.cell_on(a, c);
+                    }
+                    s0
+                }
+                None => {
+                    let (aj, sj) = self.locate_x(x + j as f64 * layout.shift);
+                    a = aj;
+                    sj
+                }
+            };
+            let h = hints[j];
+            let mut at = self.at_cell(a * top, s, h.b.min(top - 1), h.t);
+            let f = flux[j].abs();
+            current[j] = self.invert(&mut at, f, Inversion::Step(TOL_NEAR)).copysign(flux[j]);
+            hints[j] = CellHint { b: at.b, t: at.t };
+        }
+    }
+
     /// The evaluation at position `x`, in cell `b` (a start for the search), the last fraction `t`.
     #[inline(always)]
     pub(super) fn at(&self, x: f64, b: usize, t: f64) -> At {

@@ -46,6 +46,7 @@ mod repair;
 mod slope_repair;
 mod stepper;
 mod table;
+pub use eval::CellHint;
 pub use stepper::ConstantSpeedTabulated;
 
 /// One row of a table: position, current and a value (flux linkage in Wb, or torque in N·m / N), in

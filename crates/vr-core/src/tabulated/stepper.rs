@@ -208,11 +208,16 @@ impl ConstantSpeedTabulated {
         for (j, ph) in phases.iter_mut().enumerate() {
             let x = self.x + j as f64 * self.shift;
             let phi = flux[j];
-            // The start: where the last step's end stage was, else found afresh.
-            let mut at = if self.ends_here { ph.end } else { m.at(x, ph.end.b, ph.end.t) };
+            // The start: where the last step's end stage was (in place: it is the step's to
+            // overwrite), else found afresh.
+            if !self.ends_here {
+                ph.end = m.at(x, ph.end.b, ph.end.t);
+            }
+            let at = &mut ph.end;
             let f = phi.abs();
-            let i1 = m.invert(&mut at, f, Inversion::Step(TOL_START)).copysign(phi);
-            torque += m.torque_at(&at, f);
+            let i1 = m.invert(at, f, Inversion::Step(TOL_START)).copysign(phi);
+            torque += m.torque_at(at, f);
+            let (at_b, at_t) = (at.b, at.t);
             current[j] = i1;
             let v = apply(j, i1);
             applied[j] = v;
@@ -220,12 +225,12 @@ impl ConstantSpeedTabulated {
             // the fraction on along the line through the last step's midpoint and this start (a
             // second-order guess); else the start's own.
             let last_mid = &ph.mids[1 - gen];
-            let t_mid = if v == ph.v && last_mid.b == at.b && on > 0.0 {
-                (at.t + (at.t - last_mid.t) * on).clamp(0.0, 1.0)
+            let t_mid = if v == ph.v && last_mid.b == at_b && on > 0.0 {
+                (at_t + (at_t - last_mid.t) * on).clamp(0.0, 1.0)
             } else {
-                at.t
+                at_t
             };
-            (ph.v, ph.k[0], ph.start) = (v, v - r * i1, (at.b, at.t));
+            (ph.v, ph.k[0], ph.start) = (v, v - r * i1, (at_b, at_t));
             let ((row_mid, s_mid), end_at) = match self.shift_cells {
                 Some(c) => {
                     if j > 0 {
@@ -239,7 +244,7 @@ impl ConstantSpeedTabulated {
                 }
             };
             // The midpoint: one position, two stages.
-            ph.mids[gen] = m.at_cell(row_mid, s_mid, at.b, t_mid);
+            ph.mids[gen] = m.at_cell(row_mid, s_mid, at_b, t_mid);
             ph.end_at = end_at;
         }
         for (ph, phi) in phases.iter_mut().zip(&*flux) {

@@ -9,7 +9,7 @@ use vr_core::{ConstantSpeedRk4, MagneticModel, MotorOde};
 
 use super::plant::Fast;
 use super::{Drive, RunningDrive};
-use crate::drive::loops::{LoopInput, PeriodEstimate, PhaseCommand};
+use crate::drive::loops::{ControllerModel, LoopInput, PeriodEstimate, PhaseCommand};
 use crate::profile::current_set_points;
 use crate::{ControlError, Result};
 
@@ -97,10 +97,10 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
             d.feedforward.flux_set_points(tq, xm + 2.0 * w * period, w, &mut s.flux_next2);
         }
         // The estimate's evaluations for this period (the set points' currents, the loop's calls).
-        let estimate = PeriodEstimate { motor: &d.estimate, fast: s.est_fast.as_ref() };
-        match estimate.fast {
-            Some(f) => f.currents(xm, &s.flux_ref, &mut s.current_ref),
-            None => current_set_points(&d.estimate, xm, &s.flux_ref, &mut s.current_ref),
+        let estimate = PeriodEstimate { motor: &d.estimate, fast: s.est_fast.as_ref(), hints: Some(&s.est_hints) };
+        match (estimate.fast, d.estimate.magnetics().as_tabulated()) {
+            (None, None) => current_set_points(&d.estimate, xm, &s.flux_ref, &mut s.current_ref),
+            _ => estimate.currents(xm, &s.flux_ref, &mut s.current_ref),
         }
         let bus = d.inverter.bus_voltage_v;
         let input = LoopInput {

@@ -109,6 +109,8 @@ pub(in crate::drive) struct RunState {
     pub(in crate::drive) fast: Option<Box<Fast>>,
     /// The controller's evaluations of a separable estimate (rebuilt with the estimate).
     pub(in crate::drive) est_fast: Option<SeparableController>,
+    /// A flux-map estimate's last evaluations of each phase's current (the controller's warm starts).
+    pub(in crate::drive) est_hints: core::cell::RefCell<Vec<vr_core::tabulated::CellHint>>,
     /// Three and four phases take the segment steps specialised to their count
     /// ([`RunState::substeps_fixed`]); off, the general ones (a test compares the two).
     pub(in crate::drive) fixed_phases: bool,
@@ -258,6 +260,7 @@ impl RunState {
             dp,
             fast,
             est_fast: PeriodEstimate::evaluations(&d.estimate),
+            est_hints: core::cell::RefCell::new(vec![Default::default(); p]),
             fixed_phases: true,
             noise: GaussianNoise::new(d.measurement.seed),
             record,

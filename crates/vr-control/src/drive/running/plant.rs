@@ -481,14 +481,20 @@ impl RunState {
                 let cu_now = r * isum;
                 let mech_now = torque * speed;
                 if let Some(pv) = prev {
-                    let mid = simpson_mid.then(|| {
-                        let xm = 0.5 * (pv.x + x);
+                    // Not a closure: it inlines here, under the period's target features.
+                    let mid = if simpson_mid {
                         let t = match fast.previous_midpoint_fixed(&ph.mid_flux, &mut ph.mid_current) {
                             Some(t) => t,
-                            None => d.plant.currents_and_torque(xm, &ph.mid_flux, &mut ph.mid_current),
+                            None => d.plant.currents_and_torque(0.5 * (pv.x + x), &ph.mid_flux, &mut ph.mid_current),
                         };
-                        (r * ph.mid_current.iter().map(|i| i * i).sum::<f64>(), t, 0.5 * (pv.speed + speed))
-                    });
+                        let mut cu = 0.0;
+                        for i in &ph.mid_current {
+                            cu += i * i;
+                        }
+                        Some((r * cu, t, 0.5 * (pv.speed + speed)))
+                    } else {
+                        None
+                    };
                     st.close(&pv, cu_now, mech_now, torque, speed, mid);
                     if pv.in_stats {
                         add_isq(&mut ph.isq, &ph.prev_current, &ph.current, mid.map(|_| &ph.mid_current[..]), pv.h);
