@@ -902,6 +902,59 @@ mod tests {
     }
 
     #[test]
+    fn the_controllers_evaluations_are_the_models_own() {
+        // Odd and general iron polynomials, one to four harmonics, three and four phases: the
+        // currents against the model's all-phase (11a), the inverse against the current it was
+        // asked for (the model's own (11a) at the flux found) and the model's own inverse, from a
+        // warm guess and from none, at the same position twice (the kept reluctances) and others.
+        let models = [
+            SeparableModel::new(vec![9.0, 0.0, 3.0, 0.0, 10.0], 0.0, vec![-6.0, 0.9, -0.2], 150.0).unwrap(),
+            SeparableModel::new(vec![8.99, 0.12, 2.61, 0.5, 9.78], 0.1, vec![-6.0, 0.9, -0.2, 0.05], 150.0).unwrap(),
+            SeparableModel::new(vec![5.0, 1.0], 7.0, vec![-4.0], 50.0).unwrap(),
+            SeparableModel::new(vec![6.0, 0.0, 2.0, 0.0, 0.0, 0.0, 1.0], 6.5, vec![-3.0, 0.4], 8.0).unwrap(),
+        ];
+        let mut checked = 0;
+        for model in &models {
+            for phases in [3, 4] {
+                let layout = PhaseLayout::new(phases, 2.0 * core::f64::consts::PI / model.airgap().k());
+                let ctl = SeparableController::new(model, &layout).unwrap();
+                for k in 0..300 {
+                    let x = 0.0137 * k as f64 - 1.3;
+                    let flux: Vec<f64> = (0..phases).map(|j| 0.9 * ((k * 7 + j * 3) as f64 * 0.37).sin()).collect();
+                    let (mut a, mut b) = (vec![0.0; phases], vec![0.0; phases]);
+                    ctl.currents(x, &flux, &mut a);
+                    model.currents(x, &layout, &flux, &mut b);
+                    for j in 0..phases {
+                        assert!((a[j] - b[j]).abs() <= 1e-12 * (1.0 + b[j].abs()), "{model:?} {x} {j}: {a:?} vs {b:?}");
+                    }
+                    // The inverse at these currents, and at zero and a large current.
+                    let mut current = a.clone();
+                    current[0] = if k % 5 == 0 { 0.0 } else { current[0] };
+                    current[1] = if k % 7 == 0 { 40.0 * current[1].signum() } else { current[1] };
+                    let guess: Vec<f64> =
+                        (0..phases).map(|j| if k % 3 == 0 { f64::NAN } else { flux[j] + 1e-4 }).collect();
+                    let (mut fa, mut fb) = (vec![0.0; phases], vec![0.0; phases]);
+                    ctl.fluxes_at_currents(x, &current, &guess, &mut fa);
+                    model.fluxes_at_currents_near(x, &layout, &current, &guess, &mut fb);
+                    for j in 0..phases {
+                        let xj = x + j as f64 * layout.shift;
+                        let i_back = model.current(xj, fa[j]);
+                        assert!((i_back - current[j]).abs() <= 1e-11 * (1.0 + current[j].abs()), "{x} {j}");
+                        assert!((fa[j] - fb[j]).abs() <= 1e-14 * (1.0 + fb[j].abs()), "{x} {j}: {fa:?} vs {fb:?}");
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(checked, 4 * 300 * 7);
+        // More than four phases or four harmonics: not taken (the model's own methods then).
+        let five = PhaseLayout::new(5, 1.0);
+        assert!(SeparableController::new(&models[0], &five).is_none());
+        let h5 = SeparableModel::new(vec![9.0], 0.0, vec![1.0; 5], 150.0).unwrap();
+        assert!(SeparableController::new(&h5, &PhaseLayout::new(3, 1.0)).is_none());
+    }
+
+    #[test]
     fn matches_generic_rk4_at_constant_speed() {
         // The paper's odd iron polynomial, and one with even terms (as identified), and more harmonics.
         matches_generic(

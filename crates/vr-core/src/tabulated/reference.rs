@@ -224,6 +224,38 @@ mod tests {
     }
 
     #[test]
+    fn currents_from_hints_are_the_plain_evaluation() {
+        // A controller's calls: positions moving on, fluxes moving smoothly, jumping (a new set
+        // point), through zero, negative and beyond the table, each phase from its last cell;
+        // against the plain evaluation, to rounding.
+        for (name, m, phases) in tables() {
+            let period = 2.0 * core::f64::consts::PI / m.k;
+            let layout = PhaseLayout::new(phases, period);
+            let (i_top, top) = (m.table_currents()[m.ni - 1], m.peak_table_flux());
+            let mut hints = alloc::vec![super::super::CellHint::default(); phases];
+            let mut cur = alloc::vec![0.0; phases];
+            for k in 0..600 {
+                let x = -0.4 * period + 0.0021 * period * k as f64;
+                let flux: Vec<f64> = (0..phases)
+                    .map(|j| {
+                        let smooth = 1.15 * top * ((k + 40 * j) as f64 * 0.013).sin();
+                        if k % 97 == j {
+                            -0.5 * smooth
+                        } else {
+                            smooth
+                        }
+                    })
+                    .collect();
+                m.currents_near(x, &layout, &flux, &mut hints, &mut cur);
+                for j in 0..phases {
+                    let want = m.ref_evaluate(x + j as f64 * layout.shift, flux[j]).0;
+                    assert!(close(cur[j], want, i_top), "{name} phase {j} at {x}, {}: {} vs {want}", flux[j], cur[j]);
+                }
+            }
+        }
+    }
+
+    #[test]
     fn the_steppers_kept_evaluations_are_the_plain_ones() {
         // The stepper's currents and torque at each step's start (from the end stage's cell), at the
         // Simpson midpoints (from the midpoint stages' cells) and at a sample (`currents_and_torque`)
