@@ -84,6 +84,21 @@ impl Cheb {
         Some(Cheb { h, p, q, k: g.k() })
     }
 
+    /// `R` of `L` lanes at `cos(k x) = c`, for `H` harmonics (`H = self.h`): the `R` of
+    /// [`Cheb::lanes`], to the bit.
+    #[inline(always)]
+    fn values<const L: usize, const H: usize>(&self, c: &[f64; L]) -> [f64; L] {
+        let mut r = [0.0; L];
+        for j in 0..L {
+            let mut v = self.p[H];
+            for m in (0..H).rev() {
+                v = v * c[j] + self.p[m];
+            }
+            r[j] = v;
+        }
+        r
+    }
+
     /// `(R, dR/dx)` of `L` lanes at `(cos, sin)(k x) = (c, s)`, for `H` harmonics (`H = self.h`).
     #[inline(always)]
     fn lanes<const L: usize, const H: usize>(&self, c: &[f64; L], s: &[f64; L]) -> ([f64; L], [f64; L]) {
@@ -169,16 +184,7 @@ impl ConstantSpeedRk4 {
         h: f64,
     ) -> Option<Self> {
         let n = layout.n_phases;
-        let coeffs = model.iron().coeffs();
-        if coeffs.len() > MAX_IRON {
-            return None;
-        }
-        let mut c = [0.0; MAX_IRON];
-        c[..coeffs.len()].copy_from_slice(coeffs);
-        // An odd polynomial of degree five at most (the paper's form, F_2 = F_4 = 0): Horner in Phi².
-        let odd = (coeffs.len() <= 5 && c[1] == 0.0 && c[3] == 0.0 && c[5..].iter().all(|v| *v == 0.0))
-            .then_some([c[0], c[2], c[4]]);
-        let iron = Iron { c, odd };
+        let iron = Iron::new(model.iron().coeffs())?;
         let (s, c) = fast_sin_cos(0.5 * model.airgap().k() * speed * h);
         let mut me = ConstantSpeedRk4 {
             model: model.clone(),
@@ -225,7 +231,7 @@ impl ConstantSpeedRk4 {
 
     /// For a step of `h`: the rotation by `k w h / 2` (recomputed when `h` changes), `R` at the
     /// midpoint and `R`, `dR/dx` at the end into the buffers; returns the end's `(cos, sin)(k x)`.
-    #[inline]
+    #[inline(always)]
     fn prepare(&mut self, h: f64, n: usize) -> (f64, f64) {
         if h != self.h {
             let (s, c) = small_sin_cos(0.5 * self.model.airgap().k() * self.speed * h);
@@ -260,7 +266,7 @@ impl ConstantSpeedRk4 {
     }
 
     /// Move to the end of a step of `h` whose end is at `end`: the end's `R` become the present ones.
-    #[inline]
+    #[inline(always)]
     fn advance(&mut self, end: (f64, f64), h: f64) {
         self.x += self.speed * h;
         self.cs = end;
@@ -521,7 +527,7 @@ fn rk4_lanes<const L: usize, F: Fn(f64) -> f64>(
 /// `(sin θ, cos θ)` of a step's rotation: below 1/8 (a segment's rotation, whose length changes
 /// from one segment to the next) by their Taylor series to `θ^11` and `θ^10` (the rest below
 /// `2e-21`, under rounding), otherwise [`fast_sin_cos`].
-#[inline]
+#[inline(always)]
 fn small_sin_cos(theta: f64) -> (f64, f64) {
     if !(theta.abs() < 0.125) {
         return fast_sin_cos(theta);
@@ -545,6 +551,46 @@ struct Iron {
 }
 
 impl Iron {
+    /// `F` of the coefficients `F_1..F_H`; `None` for more than [`MAX_IRON`].
+    #[inline]
+    fn new(coeffs: &[f64]) -> Option<Iron> {
+        if coeffs.len() > MAX_IRON {
+            return None;
+        }
+        let mut c = [0.0; MAX_IRON];
+        for (d, s) in c.iter_mut().zip(coeffs) {
+            *d = *s;
+        }
+        // An odd polynomial of degree five at most (the paper's form, F_2 = F_4 = 0): Horner in Phi².
+        let odd = (coeffs.len() <= 5 && c[1] == 0.0 && c[3] == 0.0 && c[5..].iter().all(|v| *v == 0.0))
+            .then_some([c[0], c[2], c[4]]);
+        Some(Iron { c, odd })
+    }
+
+    /// `(F(phi), dF/dphi)`: [`crate::IronPolynomial::value_and_derivative`] to rounding (the value
+    /// is [`Iron::value`]'s, to the bit). An odd `F` by Horner in `phi²`; otherwise both
+    /// polynomials in `a = |phi|` by Estrin's scheme.
+    #[inline(always)]
+    fn value_and_derivative(&self, phi: f64) -> (f64, f64) {
+        match self.odd {
+            Some([f1, f3, f5]) => {
+                let y = phi * phi;
+                (phi * (f1 + y * (f3 + y * f5)), f1 + y * (3.0 * f3 + y * (5.0 * f5)))
+            }
+            None => {
+                let c = &self.c;
+                let a = phi.abs();
+                let a2 = a * a;
+                let a4 = a2 * a2;
+                let d0 = c[0] + 2.0 * c[1] * a;
+                let d1 = 3.0 * c[2] + 4.0 * c[3] * a;
+                let d2 = 5.0 * c[4] + 6.0 * c[5] * a;
+                let d3 = 7.0 * c[6] + 8.0 * c[7] * a;
+                (self.general(phi), (d0 + d1 * a2) + (d2 + d3 * a2) * a4)
+            }
+        }
+    }
+
     /// `F(phi)`: [`crate::IronPolynomial::value`], to rounding. An odd `F` by Horner in `phi²`
     /// (depth three), otherwise `a (F_1 + F_2 a + ... + F_8 a^7)` at `a = |phi|` by Estrin's scheme
     /// (depth four instead of eight), signed as `phi`.
@@ -697,6 +743,118 @@ fn fill(model: &SeparableModel, cs: (f64, f64), phase: (f64, f64), r: &mut [f64]
     }
 }
 
+/// The controller's (11a) of a separable model, every phase at one motor position, in the
+/// stepper's forms: what an inner loop asks of its estimate each period (the currents at the set
+/// points, the deadbeat observer's inverse at the measured currents). `R` of each phase by the
+/// polynomials in `cos(k x)` ([`ConstantSpeedRk4`]'s), `F` by Horner in `Phi²` when it is odd (the
+/// paper's form), else by Estrin's scheme: the model's own values to rounding, at about half the
+/// operations of [`crate::MagneticModel::currents`] and
+/// [`SeparableModel::fluxes_at_currents_near`] (a test compares them). It keeps the reluctances of
+/// the last position asked for (a sample's set points and observer are at the same one).
+#[derive(Debug, Clone)]
+pub struct SeparableController {
+    iron: Iron,
+    cheb: Cheb,
+    k: f64,
+    step: (f64, f64),
+    /// The last position asked for, its phase count and reluctances (the set points' currents and
+    /// the observer are at the same sample).
+    last: core::cell::Cell<(f64, usize, [f64; CONTROLLER_LANES])>,
+}
+
+/// The most phases [`SeparableController`] takes.
+const CONTROLLER_LANES: usize = 4;
+
+impl SeparableController {
+    /// The evaluation of `model` on `layout`'s phases; `None` for more than four phases or four
+    /// harmonics, or more than [`MAX_IRON`] iron coefficients (take the model's own methods then).
+    pub fn new(model: &SeparableModel, layout: &PhaseLayout) -> Option<Self> {
+        if layout.n_phases > CONTROLLER_LANES {
+            return None;
+        }
+        Some(SeparableController {
+            iron: Iron::new(model.iron().coeffs())?,
+            cheb: Cheb::new(model.airgap())?,
+            k: model.airgap().k(),
+            step: (layout.step_cos, layout.step_sin),
+            last: core::cell::Cell::new((f64::NAN, 0, [0.0; CONTROLLER_LANES])),
+        })
+    }
+
+    /// `R` of the first `n` phases at motor position `x` (the rest of the lanes padding).
+    #[inline(always)]
+    fn reluctances(&self, x: f64, n: usize) -> [f64; CONTROLLER_LANES] {
+        let (x_last, n_last, r_last) = self.last.get();
+        if x == x_last && n == n_last {
+            return r_last;
+        }
+        let (s, c) = fast_sin_cos(self.k * x);
+        let (cl, _, _) = rotated_lanes::<CONTROLLER_LANES>((c, s), self.step, n);
+        let r = match self.cheb.h {
+            1 => self.cheb.values::<CONTROLLER_LANES, 1>(&cl),
+            2 => self.cheb.values::<CONTROLLER_LANES, 2>(&cl),
+            3 => self.cheb.values::<CONTROLLER_LANES, 3>(&cl),
+            _ => self.cheb.values::<CONTROLLER_LANES, 4>(&cl),
+        };
+        self.last.set((x, n, r));
+        r
+    }
+
+    /// The currents (11a) of every phase at motor position `x` carrying `flux`, into `current`.
+    pub fn currents(&self, x: f64, flux: &[f64], current: &mut [f64]) {
+        let n = flux.len().min(current.len()).min(CONTROLLER_LANES);
+        let r = self.reluctances(x, n);
+        for j in 0..n {
+            current[j] = self.iron.value(flux[j]) + r[j] * flux[j];
+        }
+    }
+
+    /// The fluxes of every phase at motor position `x` carrying `current`, into `flux`: the inverse
+    /// of (11a) by the safeguarded Newton iteration of the model's own inverse
+    /// ([`SeparableModel::fluxes_at_currents_near`]: the same start, `guess[j]` when finite, the
+    /// same tolerance), so the same root to that tolerance.
+    pub fn fluxes_at_currents(&self, x: f64, current: &[f64], guess: &[f64], flux: &mut [f64]) {
+        let n = flux.len().min(current.len()).min(guess.len()).min(CONTROLLER_LANES);
+        let r = self.reluctances(x, n);
+        for j in 0..n {
+            flux[j] = self.invert(r[j], current[j], guess[j]);
+        }
+    }
+
+    /// The flux carrying `i` where the air gap's reluctance is `r`, from `guess`.
+    #[inline(always)]
+    fn invert(&self, r: f64, i: f64, guess: f64) -> f64 {
+        if i == 0.0 || !i.is_finite() {
+            return if i.is_finite() { 0.0 } else { f64::NAN };
+        }
+        let start = if guess.is_finite() { guess } else { i / (self.iron.c[0] + r) };
+        let g = |phi: f64| {
+            let (f, d) = self.iron.value_and_derivative(phi);
+            (f + r * phi - i, d + r)
+        };
+        let tol = crate::magnetics::FLUX_TOLERANCE;
+        // Plain Newton while it converges (from a warm start, three steps): the iterates and the
+        // stop of `newton_increasing`, whose bracket only acts on a step that leaves it; anything
+        // else (a step out of bounds, a slow start) goes on safeguarded from where it is.
+        let mut x = start;
+        for _ in 0..4 {
+            let (v, d) = g(x);
+            if v == 0.0 || v.abs() <= tol.value {
+                return x;
+            }
+            let next = x - v / d;
+            if !(d > 0.0 && next.abs() < 1e300) {
+                break;
+            }
+            if (next - x).abs() <= tol.abs + tol.rel * x.abs() {
+                return next;
+            }
+            x = next;
+        }
+        crate::math::newton_increasing(g, x, f64::NEG_INFINITY, f64::INFINITY, tol)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -741,6 +899,59 @@ mod tests {
         }
         // Five harmonics take the recurrence.
         assert!(Cheb::new(&FourierReluctance::new(0.0, vec![1.0; 5], 150.0).unwrap()).is_none());
+    }
+
+    #[test]
+    fn the_controllers_evaluations_are_the_models_own() {
+        // Odd and general iron polynomials, one to four harmonics, three and four phases: the
+        // currents against the model's all-phase (11a), the inverse against the current it was
+        // asked for (the model's own (11a) at the flux found) and the model's own inverse, from a
+        // warm guess and from none, at the same position twice (the kept reluctances) and others.
+        let models = [
+            SeparableModel::new(vec![9.0, 0.0, 3.0, 0.0, 10.0], 0.0, vec![-6.0, 0.9, -0.2], 150.0).unwrap(),
+            SeparableModel::new(vec![8.99, 0.12, 2.61, 0.5, 9.78], 0.1, vec![-6.0, 0.9, -0.2, 0.05], 150.0).unwrap(),
+            SeparableModel::new(vec![5.0, 1.0], 7.0, vec![-4.0], 50.0).unwrap(),
+            SeparableModel::new(vec![6.0, 0.0, 2.0, 0.0, 0.0, 0.0, 1.0], 6.5, vec![-3.0, 0.4], 8.0).unwrap(),
+        ];
+        let mut checked = 0;
+        for model in &models {
+            for phases in [3, 4] {
+                let layout = PhaseLayout::new(phases, 2.0 * core::f64::consts::PI / model.airgap().k());
+                let ctl = SeparableController::new(model, &layout).unwrap();
+                for k in 0..300 {
+                    let x = 0.0137 * k as f64 - 1.3;
+                    let flux: Vec<f64> = (0..phases).map(|j| 0.9 * ((k * 7 + j * 3) as f64 * 0.37).sin()).collect();
+                    let (mut a, mut b) = (vec![0.0; phases], vec![0.0; phases]);
+                    ctl.currents(x, &flux, &mut a);
+                    model.currents(x, &layout, &flux, &mut b);
+                    for j in 0..phases {
+                        assert!((a[j] - b[j]).abs() <= 1e-12 * (1.0 + b[j].abs()), "{model:?} {x} {j}: {a:?} vs {b:?}");
+                    }
+                    // The inverse at these currents, and at zero and a large current.
+                    let mut current = a.clone();
+                    current[0] = if k % 5 == 0 { 0.0 } else { current[0] };
+                    current[1] = if k % 7 == 0 { 40.0 * current[1].signum() } else { current[1] };
+                    let guess: Vec<f64> =
+                        (0..phases).map(|j| if k % 3 == 0 { f64::NAN } else { flux[j] + 1e-4 }).collect();
+                    let (mut fa, mut fb) = (vec![0.0; phases], vec![0.0; phases]);
+                    ctl.fluxes_at_currents(x, &current, &guess, &mut fa);
+                    model.fluxes_at_currents_near(x, &layout, &current, &guess, &mut fb);
+                    for j in 0..phases {
+                        let xj = x + j as f64 * layout.shift;
+                        let i_back = model.current(xj, fa[j]);
+                        assert!((i_back - current[j]).abs() <= 1e-11 * (1.0 + current[j].abs()), "{x} {j}");
+                        assert!((fa[j] - fb[j]).abs() <= 1e-14 * (1.0 + fb[j].abs()), "{x} {j}: {fa:?} vs {fb:?}");
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(checked, 4 * 300 * 7);
+        // More than four phases or four harmonics: not taken (the model's own methods then).
+        let five = PhaseLayout::new(5, 1.0);
+        assert!(SeparableController::new(&models[0], &five).is_none());
+        let h5 = SeparableModel::new(vec![9.0], 0.0, vec![1.0; 5], 150.0).unwrap();
+        assert!(SeparableController::new(&h5, &PhaseLayout::new(3, 1.0)).is_none());
     }
 
     #[test]

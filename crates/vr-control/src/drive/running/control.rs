@@ -9,7 +9,7 @@ use vr_core::{ConstantSpeedRk4, MagneticModel, MotorOde};
 
 use super::plant::Fast;
 use super::{Drive, RunningDrive};
-use crate::drive::loops::{LoopInput, PhaseCommand};
+use crate::drive::loops::{ControllerModel, LoopInput, PeriodEstimate, PhaseCommand};
 use crate::profile::current_set_points;
 use crate::{ControlError, Result};
 
@@ -55,6 +55,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
                             .fold((fit.resistance_ohm - old_r).abs() / old_r, |m, (a, b)| m.max((a - b).abs() / scale));
                         let rebuilt = (a.rebuild)(&d.estimate, &fit)?;
                         d.estimate = rebuilt.estimate;
+                        s.est_fast = PeriodEstimate::evaluations(&d.estimate);
                         d.feedforward = rebuilt.feedforward;
                         if let Some(inner) = rebuilt.inner {
                             d.inner = inner;
@@ -95,10 +96,15 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         if d.computation_delay {
             d.feedforward.flux_set_points(tq, xm + 2.0 * w * period, w, &mut s.flux_next2);
         }
-        current_set_points(&d.estimate, xm, &s.flux_ref, &mut s.current_ref);
+        // The estimate's evaluations for this period (the set points' currents, the loop's calls).
+        let estimate = PeriodEstimate { motor: &d.estimate, fast: s.est_fast.as_ref(), hints: Some(&s.est_hints) };
+        match (estimate.fast, d.estimate.magnetics().as_tabulated()) {
+            (None, None) => current_set_points(&d.estimate, xm, &s.flux_ref, &mut s.current_ref),
+            _ => estimate.currents(xm, &s.flux_ref, &mut s.current_ref),
+        }
         let bus = d.inverter.bus_voltage_v;
         let input = LoopInput {
-            estimate: &d.estimate,
+            estimate: &estimate,
             t: t0,
             x: xm,
             speed: w,
