@@ -182,6 +182,8 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
 /// the whole problem, and its solution is the global minimum peak. For any other model the torque
 /// rows are linearized about `about` and `trust` (flux units) bounds the step.
 ///
+/// Without a trust region most steps take a cheaper exact form (see [`PeakProblem`]).
+///
 /// `scale` (Wb per sample, a peak of the order of the solution's) keeps the solver's variables of
 /// order one. Returns the fluxes and the predicted peak `E`, or `None` when no profile meets the
 /// (linearized) rows.
@@ -192,77 +194,165 @@ pub(crate) fn min_peak_convex(
     trust: Option<f64>,
     scale: f64,
 ) -> std::result::Result<Option<(Vec<f64>, f64)>, String> {
-    let qp = min_peak_problem(grid, about, torque, trust, scale, None);
-    Ok(qp.solve_or_infeasible()?.map(|x| peak_solution(grid, &x, scale)))
+    let mut pp = PeakProblem::new(grid, about, torque, trust, scale, None, true);
+    let mut x = pp.qp.solve_or_infeasible()?;
+    if x.as_ref().is_some_and(|x| !pp.exact(x)) {
+        pp = PeakProblem::new(grid, about, torque, trust, scale, None, false);
+        x = pp.qp.solve_or_infeasible()?;
+    }
+    Ok(x.map(|x| pp.solution(grid, &x)))
 }
 
-/// The fluxes and the peak `E` of a solution of [`min_peak_problem`].
-fn peak_solution(grid: &Grid, x: &[f64], scale: f64) -> (Vec<f64>, f64) {
-    let n = grid.n;
-    let phi = x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, c * c).sqrt()).collect();
-    (phi, scale * x[2 * n].max(0.0).sqrt())
-}
-
-/// The problem of [`min_peak_convex`]: variables `[y (n), t' (n), w]`, objective `w = (E / scale)²`.
+/// The problem of [`min_peak_convex`]: variables `[y (n), w, t' (one per sample that needs it)]`,
+/// objective `w = (E / scale)²`.
+///
+/// Each step `k -> k+1` is bounded both ways, `|sqrt(y_{k+1}) - sqrt(y_k)| <= E/2`, in one of two
+/// exact forms:
+/// - the pair of rows `y_a - y_b - t_b - u/4 <= 0` (both directions) with the rotated cones
+///   `t_b² <= u y_b` of both samples ([`min_peak_convex`]'s form, 2 rows, 2 variables and 6 cone
+///   rows a step);
+/// - without a trust region, where the expansion point's larger flux of the two, at `r`, is at
+///   least `scale` (about twice the half step `E/2`): the one cone `(y_o - y_r - u/4)² <= u y_r`
+///   (`o` the other sample), 3 cone rows and no variable. It says `|sqrt(y_o) - sqrt(y_r)| <= E/2`
+///   where `sqrt(y_r) >= E/2`; below, it also asks `sqrt(y_o) >= E/2 - sqrt(y_r)`, which the true
+///   bound does not. The solution is therefore accepted only if every such root keeps
+///   `sqrt(y_r) >= E/2` (with a margin, [`PeakProblem::exact`]): in a neighbourhood of it the two
+///   feasible sets are then the same, so it is a local, hence (convex problem) the global,
+///   minimum of the whole problem. Otherwise the caller solves again with the first form
+///   throughout. The cone form leaves the problem 40 % smaller (RS-1410, 360 samples: 1 703 rows
+///   and columns in the solver's linear system against 2 783), each interior-point iteration
+///   cheaper and no more of them.
 ///
 /// `near`: a profile close to the solution (an interpolated coarser optimum). The flux-limit rows
 /// `y <= cap²` of the samples where it is below [`CAP_ROW_FRACTION`] of the cap are left out: far
 /// from binding, they only slow the solver (on the RS-1410 at 170 N·m they are about 60 % of the
-/// cap rows, and the interior-point method needs 21 iterations instead of 25). The caller checks
-/// the solution against every cap ([`within_caps`]) and solves again with all rows if one is
-/// exceeded, so the problem solved is always the whole one.
-fn min_peak_problem(
-    grid: &Grid,
-    about: &[f64],
-    torque: f64,
-    trust: Option<f64>,
+/// cap rows). The caller checks the solution against every cap ([`within_caps`]) and solves again
+/// with all rows if one is exceeded, so the problem solved is always the whole one.
+pub(crate) struct PeakProblem {
+    pub qp: Problem,
+    /// Index of `w`.
+    w: usize,
     scale: f64,
-    near: Option<&[f64]>,
-) -> Problem {
-    let n = grid.n;
-    // Variables: [y_0..y_{N-1}, t_0..t_{N-1}, w], u = s w with s = scale², t = sqrt(s) t'.
-    let s = scale * scale;
-    let rs = scale;
-    let w = 2 * n;
-    let mut qp = Problem::new(2 * n + 1);
-    for k in 0..n {
-        let (a, b) = ((k + 1) % n, k);
-        // y_a - y_b - sqrt(s) t'_b - s w / 4 <= 0, and a, b swapped.
-        qp.le(vec![(a, 1.0), (b, -1.0), (n + b, -rs), (w, -0.25 * s)], 0.0);
-        qp.le(vec![(b, 1.0), (a, -1.0), (n + a, -rs), (w, -0.25 * s)], 0.0);
-    }
-    let lin = grid.linearize(about);
-    for g in 0..grid.k {
-        let (row, rhs) = grid.torque_row_squared(&lin, about, g, torque);
-        qp.eq(row, rhs);
-    }
-    let floor = 1e-3 * grid.flux_limit;
-    for (k, &f) in about.iter().enumerate() {
-        let cap2 = grid.cap[k] * grid.cap[k];
-        let (mut lo, mut hi) = (0.0, cap2);
-        if let Some(trust) = trust {
-            let y = f * f;
-            let width = 2.0 * f.max(floor) * trust;
-            lo = (y - width).max(0.0);
-            hi = (y + width).min(cap2);
-        }
-        let far_below = near.is_some_and(|p| p[k] < CAP_ROW_FRACTION * grid.cap[k]);
-        if trust.is_some() || !far_below {
-            qp.le(vec![(k, 1.0)], hi);
-        }
-        if lo > 0.0 {
-            qp.le(vec![(k, -1.0)], -lo);
-        }
-        // (w + y, 2 t', w - y) in the cone: t'² <= w y (and so y, w >= 0).
-        qp.soc([(vec![(w, -1.0), (k, -1.0)], 0.0), (vec![(n + k, -2.0)], 0.0), (vec![(w, -1.0), (k, 1.0)], 0.0)]);
-    }
-    qp.q[w] = 1.0;
-    // The peak to 1e-8 of itself: far inside the 1e-3 to which a design's minimum is certified.
-    qp.tolerance = 1e-8;
-    qp
+    /// The roots `r` of the steps in the one-cone form.
+    roots: Vec<usize>,
 }
 
-/// Flux (as a fraction of the sample's cap) below which [`min_peak_problem`] leaves a sample's cap
+impl PeakProblem {
+    fn new(
+        grid: &Grid,
+        about: &[f64],
+        torque: f64,
+        trust: Option<f64>,
+        scale: f64,
+        near: Option<&[f64]>,
+        cones: bool,
+    ) -> Self {
+        let n = grid.n;
+        // u = s w with s = scale², t = sqrt(s) t'.
+        let s = scale * scale;
+        let rs = scale;
+        let w = n;
+        // Which form each step takes: its root in the one-cone form, or `None`.
+        let root: Vec<Option<usize>> = (0..n)
+            .map(|k| {
+                let (a, b) = ((k + 1) % n, k);
+                let r = if about[a] > about[b] { a } else { b };
+                (cones && trust.is_none() && about[r] >= scale).then_some(r)
+            })
+            .collect();
+        // The samples that need a `t'`: both ends of every step in the rows' form.
+        let mut t_of = vec![usize::MAX; n];
+        let mut count = n + 1;
+        for (k, r) in root.iter().enumerate() {
+            if r.is_none() {
+                for i in [k, (k + 1) % n] {
+                    if t_of[i] == usize::MAX {
+                        t_of[i] = count;
+                        count += 1;
+                    }
+                }
+            }
+        }
+        let mut qp = Problem::new(count);
+        let mut roots = Vec::new();
+        let c = 2.0 / rs;
+        for (k, r) in root.iter().enumerate() {
+            let (a, b) = ((k + 1) % n, k);
+            match *r {
+                None => {
+                    // y_a - y_b - sqrt(s) t'_b - s w / 4 <= 0, and a, b swapped.
+                    qp.le(vec![(a, 1.0), (b, -1.0), (t_of[b], -rs), (w, -0.25 * s)], 0.0);
+                    qp.le(vec![(b, 1.0), (a, -1.0), (t_of[a], -rs), (w, -0.25 * s)], 0.0);
+                }
+                Some(r) => {
+                    let o = if r == a { b } else { a };
+                    // (w + y_r, 2 (y_o - y_r - s w / 4) / sqrt(s), w - y_r) in the cone.
+                    qp.soc([
+                        (vec![(w, -1.0), (r, -1.0)], 0.0),
+                        (vec![(o, -c), (r, c), (w, 0.5 * rs)], 0.0),
+                        (vec![(w, -1.0), (r, 1.0)], 0.0),
+                    ]);
+                    roots.push(r);
+                }
+            }
+        }
+        let lin = grid.linearize(about);
+        for g in 0..grid.k {
+            let (row, rhs) = grid.torque_row_squared(&lin, about, g, torque);
+            qp.eq(row, rhs);
+        }
+        let floor = 1e-3 * grid.flux_limit;
+        for (k, &f) in about.iter().enumerate() {
+            let cap2 = grid.cap[k] * grid.cap[k];
+            let (mut lo, mut hi) = (0.0, cap2);
+            if let Some(trust) = trust {
+                let y = f * f;
+                let width = 2.0 * f.max(floor) * trust;
+                lo = (y - width).max(0.0);
+                hi = (y + width).min(cap2);
+            }
+            let far_below = near.is_some_and(|p| p[k] < CAP_ROW_FRACTION * grid.cap[k]);
+            if trust.is_some() || !far_below {
+                qp.le(vec![(k, 1.0)], hi);
+            }
+            if lo > 0.0 {
+                qp.le(vec![(k, -1.0)], -lo);
+            }
+            if t_of[k] != usize::MAX {
+                // (w + y, 2 t', w - y) in the cone: t'² <= w y (and so y, w >= 0).
+                qp.soc([
+                    (vec![(w, -1.0), (k, -1.0)], 0.0),
+                    (vec![(t_of[k], -2.0)], 0.0),
+                    (vec![(w, -1.0), (k, 1.0)], 0.0),
+                ]);
+            }
+        }
+        qp.q[w] = 1.0;
+        // The peak to 1e-8 of itself: far inside the 1e-3 to which a design's minimum is certified.
+        qp.tolerance = 1e-8;
+        PeakProblem { qp, w, scale, roots }
+    }
+
+    /// The peak `E` of a solution.
+    fn peak(&self, x: &[f64]) -> f64 {
+        self.scale * x[self.w].max(0.0).sqrt()
+    }
+
+    /// Whether the one-cone steps of a solution are exact: every root's flux at least `E/2` (with
+    /// 0.1 % to spare for the solver's tolerance).
+    fn exact(&self, x: &[f64]) -> bool {
+        let half = 0.5 * self.peak(x) * (1.0 + 1e-3);
+        self.roots.iter().all(|&r| x[r].max(0.0).sqrt() >= half)
+    }
+
+    /// The fluxes and the peak `E` of a solution.
+    fn solution(&self, grid: &Grid, x: &[f64]) -> (Vec<f64>, f64) {
+        let phi = x[..grid.n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, c * c).sqrt()).collect();
+        (phi, self.peak(x))
+    }
+}
+
+/// Flux (as a fraction of the sample's cap) below which [`PeakProblem`] leaves a sample's cap
 /// row out when given a profile near the solution.
 const CAP_ROW_FRACTION: f64 = 0.7;
 
@@ -273,7 +363,7 @@ fn within_caps(grid: &Grid, x: &[f64]) -> bool {
 }
 
 /// The separable model's minimum peak and, among the profiles at that peak, the least copper loss,
-/// in one convex problem: [`min_peak_problem`]'s objective `w = (E / scale)²` plus `eps` times the
+/// in one convex problem: [`PeakProblem`]'s objective `w = (E / scale)²` plus `eps` times the
 /// loss's second-order model in `y` about `about` (exact in the slopes and the torque; the loss
 /// model is [`sample_terms`]'s, accurate where `about` is near the optimum, as an interpolated
 /// coarser optimum is).
@@ -294,9 +384,13 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
     slack: f64,
 ) -> Option<(Vec<f64>, f64)> {
     let n = grid.n;
-    // The cap rows far from binding left out; all of them if the solution exceeds a cap.
-    let mut base = min_peak_problem(grid, about, torque, None, scale, Some(about));
-    let mut whole = false;
+    // The cap rows far from binding left out, and the steps in their one-cone form; all rows, or
+    // the rows' form throughout, if the solution exceeds a cap or a cone is not exact.
+    let (mut all_caps, mut cones) = (false, true);
+    let build = |all_caps: bool, cones: bool| {
+        PeakProblem::new(grid, about, torque, None, scale, (!all_caps).then_some(about), cones)
+    };
+    let mut base = build(all_caps, cones);
     let weight = grid.p as f64 / n as f64;
     // The loss model per sample, `q y + p y² / 2`, and its range over the box.
     let mut p_y = vec![0.0; n];
@@ -320,30 +414,32 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
     // `scale` is of the order of the peak: half of it, squared, as the first guess of `w*`, checked
     // after the solve (interpolation roughens `about`, whose own peak may be well above the minimum).
     let mut guess = 0.25;
-    for _ in 0..4 {
+    for _ in 0..5 {
         let eps = 2.0 * slack * guess / range;
-        let mut qp = base.clone();
+        let qp = &mut base.qp;
         // The loss term is about `2 slack` of the objective: a gap of 3e-9 resolves it to about
         // 1e-5 of the loss, at the cost of one or two interior-point iterations over 1e-8.
         qp.tolerance = 3e-9;
-        qp.p_diag = vec![0.0; 2 * n + 1];
+        qp.p_diag = vec![0.0; qp.n];
         for k in 0..n {
             qp.p_diag[k] = eps * p_y[k];
             qp.q[k] = eps * q_y[k];
         }
         let x = qp.solve_or_infeasible().ok()??;
-        if !within_caps(grid, &x) {
-            if whole {
+        let (caps_kept, exact) = (within_caps(grid, &x), base.exact(&x));
+        if !caps_kept || !exact {
+            if !caps_kept && all_caps {
                 return None;
             }
-            base = min_peak_problem(grid, about, torque, None, scale, None);
-            whole = true;
+            all_caps |= !caps_kept;
+            cones &= exact;
+            base = build(all_caps, cones);
             continue;
         }
-        let w = x[2 * n].max(0.0);
+        let w = x[base.w].max(0.0);
         // `w* >= w - eps range`: the bound holds if `eps range <= 2 slack (w - eps range)`.
         if eps * range <= 2.0 * slack * (w - eps * range) {
-            return Some(peak_solution(grid, &x, scale));
+            return Some(base.solution(grid, &x));
         }
         guess = 0.25 * w;
     }
