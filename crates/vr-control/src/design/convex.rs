@@ -298,7 +298,14 @@ impl PeakProblem {
         }
         let lin = grid.linearize(about);
         for g in 0..grid.k {
-            let (row, rhs) = grid.torque_row_squared(&lin, about, g, torque);
+            let (mut row, mut rhs) = grid.torque_row_squared(&lin, about, g, torque);
+            if trust.is_none() {
+                let top = row.iter().fold(0.0f64, |m, (_, v)| m.max(v.abs()));
+                if top > 0.0 {
+                    row.iter_mut().for_each(|(_, v)| *v /= top);
+                    rhs /= top;
+                }
+            }
             qp.eq(row, rhs);
         }
         let floor = 1e-3 * grid.flux_limit;

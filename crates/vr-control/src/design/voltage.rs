@@ -383,7 +383,12 @@ fn global_min_peak<M: MagneticModel>(
     grid.check_feasible(STRATEGY, torque)?;
     let min_peak = |g: &Grid| -> Result<Option<Vec<f64>>> {
         let start = feasible_start(motor, g, torque)?;
-        let scale = peak_difference(&start).max(1e-6 * g.flux_limit);
+        // The solver's variables of order one want `scale` near the minimum peak: the flux must
+        // rise from its least to its largest value and fall back within a period, half a peak a
+        // step, so about 4 (max - min) / n (the start's own peak is often far above).
+        let (lo, hi) = start.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), f| (lo.min(*f), hi.max(*f)));
+        let spread = 4.0 * (hi - lo) / g.n as f64;
+        let scale = peak_difference(&start).min(spread).max(1e-6 * g.flux_limit);
         Ok(match min_peak_convex(g, &start, torque, None, scale) {
             Ok(Some((mut phi, _))) => g.project(&mut phi, torque).then_some(phi),
             _ => None,
