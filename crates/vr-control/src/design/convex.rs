@@ -224,10 +224,12 @@ pub(crate) fn min_peak_convex(
 ///   cheaper and no more of them.
 ///
 /// `near`: a profile close to the solution (an interpolated coarser optimum). The flux-limit rows
-/// `y <= cap²` of the samples where it is below [`CAP_ROW_FRACTION`] of the cap are left out: far
-/// from binding, they only slow the solver (on the RS-1410 at 170 N·m they are about 60 % of the
-/// cap rows). The caller checks the solution against every cap ([`within_caps`]) and solves again
-/// with all rows if one is exceeded, so the problem solved is always the whole one.
+/// `y <= cap²` of the samples where it is below [`CAP_ROW_FRACTION`] of the cap are left out: not
+/// binding, they only slow the solver (on the RS-1410 at 170 N·m 37 rows are left of 360, one of
+/// them binding, and the interior-point method needs 15 iterations instead of 18 with the 141 above
+/// 70 %). The caller checks the solution against every cap ([`within_caps`]) and solves again with
+/// all rows if one is exceeded, so the problem solved is always the whole one (on the RS-1410 from
+/// 10 to 180 N·m, 360 samples, it never had to).
 pub(crate) struct PeakProblem {
     pub qp: Problem,
     /// Index of `w`.
@@ -361,7 +363,7 @@ impl PeakProblem {
 
 /// Flux (as a fraction of the sample's cap) below which [`PeakProblem`] leaves a sample's cap
 /// row out when given a profile near the solution.
-const CAP_ROW_FRACTION: f64 = 0.7;
+const CAP_ROW_FRACTION: f64 = 0.95;
 
 /// Whether the `y` of a solution `x` meets every sample's cap (to the solver's feasibility
 /// tolerance, relative to the cap).
@@ -530,4 +532,54 @@ pub(crate) fn peak_lower_bound(grid: &Grid, torque: f64, scale: f64) -> Option<f
     // The solver's own tolerance on the objective, below the bound: 1e-6 of it is far below.
     let x = qp.solve_or_infeasible().ok()??;
     Some(scale * x[w].max(0.0).sqrt() * (1.0 - 1e-6))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The one-cone form of a step and the rows' form give the same minimum peak and profile: all
+    /// steps in the cone form, none, and a mix (a third of the expansion point at zero flux, whose
+    /// steps take the rows' form). The peak is checked independently on the profile (the largest
+    /// step), and a root below half a step is refused.
+    #[test]
+    fn the_one_cone_steps_give_the_rows_minimum() {
+        let motor = vr_rs1410::rs1410();
+        for torque in [170.0, 60.0] {
+            let grid = Grid::new(&motor, torque, 1.0, 120).unwrap();
+            let start = super::super::voltage::feasible_start(&motor, &grid, torque).unwrap();
+            let scale = super::super::peak_difference(&start);
+            let solve = |about: &[f64], cones: bool, scale: f64| {
+                let pp = PeakProblem::new(&grid, about, torque, None, scale, None, cones);
+                let x = pp.qp.solve_or_infeasible().unwrap().unwrap();
+                (pp.solution(&grid, &x), pp, x)
+            };
+            let ((rows, first), _, _) = solve(&start, false, scale);
+            // Again scaled by its own peak (the solver's tolerance one of the peak's), the reference.
+            let ((rows, e_rows), plain, _) = solve(&rows, false, first);
+            assert!(plain.roots.is_empty());
+            // Near the optimum (and scaled by its peak) every step takes the cone form.
+            let ((all, e_all), pp, x) = solve(&rows, true, e_rows);
+            assert_eq!(pp.roots.len(), grid.n, "{torque} N·m: every step in the cone form");
+            assert!(pp.exact(&x));
+            let mut mixed_about = rows.clone();
+            mixed_about.iter_mut().take(grid.n / 3).for_each(|f| *f = 0.0);
+            let ((mixed, e_mixed), pm, xm) = solve(&mixed_about, true, e_rows);
+            assert!(pm.roots.len() > grid.n / 2 && pm.roots.len() < grid.n, "{}", pm.roots.len());
+            assert!(pm.exact(&xm));
+            let largest_step =
+                |phi: &[f64]| (0..grid.n).map(|k| 2.0 * (phi[(k + 1) % grid.n] - phi[k]).abs()).fold(0.0, f64::max);
+            for (phi, e, what) in [(&all, e_all, "cones"), (&mixed, e_mixed, "mixed")] {
+                assert!((e - e_rows).abs() <= 1e-7 * e_rows, "{torque} N·m {what}: {e} vs rows {e_rows}");
+                assert!((largest_step(phi) - e_rows).abs() <= 1e-5 * e_rows, "{what}: {}", largest_step(phi));
+                for g in 0..grid.k {
+                    assert!((grid.group_torque(phi, g) - torque).abs() <= 1e-6 * torque, "{what}: group {g}");
+                }
+            }
+            // A root whose flux falls below half a step is not exact.
+            let mut low = x.clone();
+            low[pp.roots[0]] = (0.4 * e_all).powi(2);
+            assert!(!pp.exact(&low));
+        }
+    }
 }

@@ -50,24 +50,14 @@ impl Problem {
     }
     /// Solve; `Ok(None)` when the solver proves the constraints infeasible.
     pub fn solve_or_infeasible(&self) -> Result<Option<Vec<f64>>, String> {
-        let (mut ii, mut jj, mut vv) = (Vec::new(), Vec::new(), Vec::new());
         let mut b = Vec::with_capacity(self.eq.len() + self.le.len() + 3 * self.soc.len());
-        let rows = self.eq.iter().chain(self.le.iter()).chain(self.soc.iter().flatten());
-        for (r, (row, rhs)) in rows.enumerate() {
-            for &(j, v) in row {
-                ii.push(r);
-                jj.push(j);
-                vv.push(v);
-            }
-            b.push(*rhs);
-        }
-        let m = b.len();
-        let a = CscMatrix::new_from_triplets(m, self.n, ii, jj, vv);
+        let rows: Vec<&Row> = self.eq.iter().chain(self.le.iter()).chain(self.soc.iter().flatten()).collect();
+        b.extend(rows.iter().map(|(_, rhs)| *rhs));
+        let a = csc_of_rows(&rows, self.n);
         let p = if self.p_diag.is_empty() {
             CscMatrix::zeros((self.n, self.n))
         } else {
-            let idx: Vec<usize> = (0..self.n).collect();
-            CscMatrix::new_from_triplets(self.n, self.n, idx.clone(), idx, self.p_diag.clone())
+            CscMatrix::new(self.n, self.n, (0..=self.n).collect(), (0..self.n).collect(), self.p_diag.clone())
         };
         let mut cones = Vec::new();
         if !self.eq.is_empty() {
@@ -98,6 +88,51 @@ impl Problem {
             s => Err(format!("LP/QP solver ended {s:?}")),
         }
     }
+}
+
+/// The matrix of `rows` (row `r` the `r`-th), in compressed columns as clarabel's
+/// `CscMatrix::new_from_triplets` makes it (rows ascending in each column, repeated entries summed
+/// in the order given), by a counting sort: linear in the entries, no comparison sort.
+fn csc_of_rows(rows: &[&Row], n: usize) -> CscMatrix<f64> {
+    let mut colptr = vec![0usize; n + 1];
+    for (row, _) in rows {
+        for &(j, _) in row {
+            colptr[j + 1] += 1;
+        }
+    }
+    for j in 0..n {
+        colptr[j + 1] += colptr[j];
+    }
+    let nnz = colptr[n];
+    let (mut rowval, mut nzval) = (vec![0usize; nnz], vec![0.0; nnz]);
+    let mut next = colptr.clone();
+    for (r, (row, _)) in rows.iter().enumerate() {
+        for &(j, v) in row {
+            rowval[next[j]] = r;
+            nzval[next[j]] = v;
+            next[j] += 1;
+        }
+    }
+    // Sum the entries repeated within a column (adjacent: the rows are visited in order).
+    let (mut write, mut start) = (0, 0);
+    let mut packed = vec![0usize; n + 1];
+    for j in 0..n {
+        let end = colptr[j + 1];
+        for read in start..end {
+            if read > start && rowval[read] == rowval[read - 1] {
+                nzval[write - 1] += nzval[read];
+            } else {
+                rowval[write] = rowval[read];
+                nzval[write] = nzval[read];
+                write += 1;
+            }
+        }
+        start = end;
+        packed[j + 1] = write;
+    }
+    rowval.truncate(write);
+    nzval.truncate(write);
+    CscMatrix::new(rows.len(), n, packed, rowval, nzval)
 }
 
 #[cfg(test)]
@@ -145,5 +180,33 @@ mod tests {
         qp.eq(vec![(0, 1.0), (1, 1.0)], 1.0);
         let x = qp.solve().unwrap();
         assert!((x[0] - 0.5).abs() < 1e-6 && (x[1] - 0.5).abs() < 1e-6, "{x:?}");
+    }
+
+    /// The counting-sort assembly gives the very matrix clarabel's own triplet constructor does:
+    /// rows ascending in each column, a repeated entry summed, an empty column, an explicit zero kept.
+    #[test]
+    fn the_rows_matrix_is_clarabels_own() {
+        let rows: Vec<Row> = vec![
+            (vec![(2, 1.5), (0, -1.0), (2, 0.25)], 0.0),
+            (vec![(0, 3.0), (3, 0.0)], 1.0),
+            (vec![(3, 2.0), (0, 0.5), (0, 0.125)], 2.0),
+        ];
+        let refs: Vec<&Row> = rows.iter().collect();
+        let ours = csc_of_rows(&refs, 5);
+        let (mut ii, mut jj, mut vv) = (Vec::new(), Vec::new(), Vec::new());
+        for (r, (row, _)) in rows.iter().enumerate() {
+            for &(j, v) in row {
+                ii.push(r);
+                jj.push(j);
+                vv.push(v);
+            }
+        }
+        let theirs = CscMatrix::new_from_triplets(3, 5, ii, jj, vv);
+        assert_eq!((ours.m, ours.n), (theirs.m, theirs.n));
+        assert_eq!(ours.colptr, theirs.colptr);
+        assert_eq!(ours.rowval, theirs.rowval);
+        assert_eq!(ours.nzval, theirs.nzval);
+        assert_eq!(ours.colptr, vec![0, 3, 3, 4, 6, 6]);
+        assert_eq!(ours.nzval, vec![-1.0, 3.0, 0.625, 1.75, 0.0, 2.0]);
     }
 }
