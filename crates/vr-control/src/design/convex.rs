@@ -426,9 +426,10 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
     for _ in 0..5 {
         let eps = 2.0 * slack * guess / range;
         let qp = &mut base.qp;
-        // The loss term is about `2 slack` of the objective: a gap of 3e-9 resolves it to about
-        // 1e-5 of the loss, at the cost of one or two interior-point iterations over 1e-8.
-        qp.tolerance = 3e-9;
+        // The loss term is at most `2 slack` of the objective, and its range over the box is far
+        // wider than over the profiles at the minimum peak: a gap of 1e-9 resolves the loss to
+        // about 2e-5 (RS-1410, 360 samples; 3e-9 left it 5e-4 high at 20 N·m, 1e-4 at 60 N·m).
+        qp.tolerance = 1e-9;
         qp.p_diag = vec![0.0; qp.n];
         for k in 0..n {
             qp.p_diag[k] = eps * p_y[k];
