@@ -11,6 +11,10 @@ use super::kernel::{kernel_for, Kernel};
 use crate::profile::SampledProfile;
 use crate::{ControlError, Result};
 
+/// A phase torque capacity at most this fraction of the design torque counts as none
+/// ([`Grid::project`]).
+const NEGLIGIBLE: f64 = 1e-12;
+
 /// Most samples per tooth period a design takes.
 pub const MAX_SAMPLES: usize = 20_000;
 
@@ -142,7 +146,10 @@ impl<'a> Grid<'a> {
                 let v = self.torque(i, phi[i]);
                 // Only a torque the inverse reaches can be scaled: positive, and not above the
                 // torque at the cap (a noisy table's torque may peak below its cap near alignment).
-                if v > 0.0 && self.capacity[i] > 0.0 && v <= self.capacity[i] {
+                // A phase that can give no torque worth the name (at the aligned or unaligned
+                // position a table's torque is zero to rounding at every flux, its capacity 1e-21)
+                // keeps its flux: scaling its share would send it to its cap, a jump.
+                if v > 0.0 && self.capacity[i] > NEGLIGIBLE * torque.abs() && v <= self.capacity[i] {
                     t.push((i, v));
                     from.push((phi[i], v));
                 } else {
