@@ -310,3 +310,168 @@ fn the_certified_lower_bound_is_below_a_brute_force_global_minimum_on_tiny_grids
         }
     }
 }
+
+/// Min-voltage's own objective, the largest step `2 max_k |Phi(k+1) - Phi(k)|` (which bounds the
+/// central difference), against an independent brute-force search on 8 samples (two a phase) of
+/// the 4-phase flux maps, at 10 %, 50 % and 90 % of that grid's largest ripple-free torque.
+///
+/// On 8 samples the even samples form one torque group and the odd ones the other, and each step
+/// links an even sample to an odd one. So, with the even fluxes fixed, each odd sample `k` may take
+/// any flux in the interval within `E/2` of both neighbours (and within `[0, cap]`), independently
+/// of the others; the odd group's torque is continuous on that product of intervals, which is
+/// connected, so it takes exactly the design torque somewhere in it if and only if the design torque
+/// lies between the sums of the per-sample least and largest torques over the intervals. The search
+/// enumerates three even fluxes on a grid (the fourth solved for the exact torque by bisection, on
+/// each branch), tests that condition (the least and largest from the torque at the interval's ends
+/// and at a fine grid inside it, an inner estimate of the true range, so every `E` it accepts has a
+/// true profile), bisects on `E`, then refines the best configuration by a pattern search, and does
+/// the same with the roles of the two groups swapped. Every `E` it finds is the peak of a true
+/// ripple-free profile: min-voltage's may be no more than 0.1 % above it.
+#[test]
+fn min_voltage_is_no_higher_than_a_brute_force_search_on_eight_samples() {
+    use vr_drive::core::MagneticModel;
+    const GRID: usize = 16;
+    const FINE: usize = 200;
+    for path in ["examples/motors/srm-8-6.ron", "tests/data/quirks/srm-8-6-noisy-current.ron"] {
+        let motor = load(path);
+        let m = motor.magnetics();
+        let n = 8;
+        let dx = motor.period() / n as f64;
+        let x: Vec<f64> = (0..n).map(|k| k as f64 * dx).collect();
+        let cap: Vec<f64> = x.iter().map(|x| motor.flux_cap(*x)).collect();
+        let tq = |k: usize, f: f64| m.torque(x[k], f.clamp(0.0, cap[k]));
+        // Per sample, the torque at a fine grid of fluxes in [0, cap].
+        let fine: Vec<Vec<f64>> =
+            (0..n).map(|k| (0..=FINE).map(|i| tq(k, cap[k] * i as f64 / FINE as f64)).collect()).collect();
+        let largest = (0..2)
+            .map(|g| (0..4).map(|j| tq(g + 2 * j, cap[g + 2 * j]).max(0.0)).sum::<f64>())
+            .fold(f64::INFINITY, f64::min);
+        for fraction in [0.1, 0.5, 0.9] {
+            let torque = fraction * largest;
+            // The fluxes of sample `k` with torque `want`: every crossing of the fine grid, bisected.
+            let solve = |k: usize, want: f64| -> Vec<f64> {
+                let mut out = Vec::new();
+                for i in 0..FINE {
+                    let (a, b) = (fine[k][i] - want, fine[k][i + 1] - want);
+                    if a == 0.0 {
+                        out.push(cap[k] * i as f64 / FINE as f64);
+                    } else if a * b < 0.0 {
+                        let (mut lo, mut hi) = (cap[k] * i as f64 / FINE as f64, cap[k] * (i + 1) as f64 / FINE as f64);
+                        for _ in 0..60 {
+                            let mid = 0.5 * (lo + hi);
+                            if (tq(k, mid) - want) * a > 0.0 {
+                                lo = mid;
+                            } else {
+                                hi = mid;
+                            }
+                        }
+                        out.push(0.5 * (lo + hi));
+                    }
+                }
+                if fine[k][FINE] == want {
+                    out.push(cap[k]);
+                }
+                out
+            };
+            // The other group's least and largest torque (inner estimates) with `fixed` set.
+            let fits = |fixed: &[(usize, f64)], other: &[usize], e: f64| -> bool {
+                let (mut least, mut most) = (0.0, 0.0);
+                for &k in other {
+                    let (a, b) = (
+                        fixed.iter().find(|p| p.0 == (k + n - 1) % n).unwrap().1,
+                        fixed.iter().find(|p| p.0 == (k + 1) % n).unwrap().1,
+                    );
+                    let lo = (a.max(b) - 0.5 * e).max(0.0);
+                    let hi = (a.min(b) + 0.5 * e).min(cap[k]);
+                    if lo > hi {
+                        return false;
+                    }
+                    let (ta, tb) = (tq(k, lo), tq(k, hi));
+                    let (mut l, mut h) = (ta.min(tb), ta.max(tb));
+                    let first = (lo / cap[k] * FINE as f64).ceil() as usize;
+                    let last = ((hi / cap[k] * FINE as f64).floor() as usize).min(FINE);
+                    for t in fine[k].iter().take(last + 1).skip(first) {
+                        l = l.min(*t);
+                        h = h.max(*t);
+                    }
+                    least += l;
+                    most += h;
+                }
+                least <= torque && torque <= most
+            };
+            // The smallest E at which the fixed group's fluxes `f` (three given, the last solved)
+            // leave the other group room for the torque, or infinity.
+            let best_for = |group: &[usize], other: &[usize], f3: [f64; 3], e_hi: f64| -> f64 {
+                let rest = torque - (0..3).map(|j| tq(group[j], f3[j])).sum::<f64>();
+                let mut best = f64::INFINITY;
+                for last in solve(group[3], rest) {
+                    let fixed: Vec<(usize, f64)> =
+                        (0..3).map(|j| (group[j], f3[j])).chain([(group[3], last)]).collect();
+                    let top = e_hi.min(best);
+                    if !fits(&fixed, other, top) {
+                        continue;
+                    }
+                    let (mut lo, mut hi) = (0.0, top);
+                    for _ in 0..40 {
+                        let mid = 0.5 * (lo + hi);
+                        if fits(&fixed, other, mid) {
+                            hi = mid;
+                        } else {
+                            lo = mid;
+                        }
+                    }
+                    best = best.min(hi);
+                }
+                best
+            };
+            let e_max = 2.0 * cap.iter().copied().fold(0.0, f64::max);
+            let mut brute = f64::INFINITY;
+            for (group, other) in [([0, 2, 4, 6], [1, 3, 5, 7]), ([1, 3, 5, 7], [0, 2, 4, 6])] {
+                let at = |j: usize, i: usize| cap[group[j]] * i as f64 / GRID as f64;
+                let mut best = (f64::INFINITY, [0.0; 3]);
+                for a in 0..=GRID {
+                    for b in 0..=GRID {
+                        for c in 0..=GRID {
+                            let f3 = [at(0, a), at(1, b), at(2, c)];
+                            let e = best_for(&group, &other, f3, e_max.min(best.0));
+                            if e < best.0 {
+                                best = (e, f3);
+                            }
+                        }
+                    }
+                }
+                // Pattern search about the best configuration.
+                let mut step = cap.iter().copied().fold(0.0, f64::max) / GRID as f64;
+                while step > 1e-7 && best.0.is_finite() {
+                    let mut moved = false;
+                    for j in 0..3 {
+                        for s in [-step, step] {
+                            let mut f3 = best.1;
+                            f3[j] = (f3[j] + s).clamp(0.0, cap[group[j]]);
+                            let e = best_for(&group, &other, f3, best.0);
+                            if e < best.0 {
+                                best = (e, f3);
+                                moved = true;
+                            }
+                        }
+                    }
+                    if !moved {
+                        step *= 0.5;
+                    }
+                }
+                brute = brute.min(best.0);
+            }
+            let v = min_voltage(&motor, torque, 1.0, n, &SlpOptions::default())
+                .unwrap_or_else(|e| panic!("{path} at {torque}: {e}"));
+            assert!(ripple(&motor, &v) < 1e-6, "{path} at {torque}: ripple {}", ripple(&motor, &v));
+            let f = &v.flux_wb;
+            let step = (0..n).map(|k| 2.0 * (f[(k + 1) % n] - f[k]).abs()).fold(0.0, f64::max);
+            eprintln!("{path} at {torque:.3} on {n} samples: min-voltage {step:.6} Wb, brute force {brute:.6} Wb");
+            assert!(brute.is_finite(), "{path} at {torque}: the search found no profile");
+            assert!(
+                step <= brute * (1.0 + 1e-3),
+                "{path} at {torque}: min-voltage {step} above the brute force {brute}"
+            );
+        }
+    }
+}
