@@ -475,3 +475,22 @@ fn min_voltage_is_no_higher_than_a_brute_force_search_on_eight_samples() {
         }
     }
 }
+
+/// The table with its end row 4 % off is the shipped 8/6 with that row repaired: at 10 % of the
+/// largest ripple-free torque on 360 samples, min-voltage finds the same peak on both, within
+/// 0.1 %. (A sample at the aligned position, whose torque is zero to rounding at every flux, once
+/// had its flux sent to the cap by the projection onto the torque, a jump that made every longer
+/// step fail: 74.12 V against 61.18 V at 78.54 rad/s.)
+#[test]
+fn min_voltage_on_the_end_row_table_matches_the_shipped_table_at_a_small_torque() {
+    let shipped = load("examples/motors/srm-8-6.ron");
+    let end_row = load("tests/data/quirks/srm-8-6-end-row.ron");
+    let torque = 0.1 * shipped.max_ripple_free_torque();
+    let peak = |m: &Motor<Magnetics>| {
+        let p = min_voltage(m, torque, 1.0, 360, &SlpOptions::default()).unwrap();
+        assert!(ripple(m, &p) < 1e-6);
+        central(&p)
+    };
+    let (a, b) = (peak(&shipped), peak(&end_row));
+    assert!((a - b).abs() <= 1e-3 * a, "shipped {a}, end row {b}");
+}
