@@ -150,49 +150,94 @@ fn min_bus_voltage_on_unseen_tables_is_no_higher_than_any_classic_shape() {
     }
 }
 
-/// Speed-scheduled at a tenth and at half the largest ripple-free torque, under a bus just above the
-/// smallest classic bus peak and under one twice that: it fits, and it is no lossier than any classic
-/// shape that fits. (At a tenth of the torque on the 16/12 it fell back to a classic shape 2.2 times
-/// the loss of the profile that fits, before its descent kept every iterate under the bus.)
-#[test]
-fn speed_scheduled_on_unseen_tables_fits_and_is_no_lossier_than_any_fitting_classic_shape() {
-    for (stem, ..) in unseen_machines() {
-        if stem == "srm-8-6-fine" {
-            continue; // its machine is the shipped 8/6's, tested in voltage_limited.rs
-        }
-        let motor = load(stem);
-        for fraction in [0.1, 0.5] {
-            let t = fraction * motor.max_ripple_free_torque();
-            let cs = classics(&motor, t);
-            assert!(!cs.is_empty(), "{stem} at {t}: no classic shape of the scan carries it");
-            let w = 100.0 / (central(&cs[0]) / (2.0 * motor.period() / SAMPLES as f64));
-            let smallest = cs.iter().map(|c| bus(&motor, c, w)).fold(f64::INFINITY, f64::min);
-            for v_bus in [1.02 * smallest, 2.0 * smallest] {
-                let what = format!("{stem} at {t:.3} N·m, {w:.2} rad/s, {v_bus:.1} V");
-                let s = speed_scheduled(&motor, t, w, v_bus, SAMPLES, &SlpOptions::default())
-                    .unwrap_or_else(|e| panic!("{what}: {e}"));
-                converged(&what, &s);
-                assert!(ripple(&motor, &s) < 1e-6, "{what}");
-                assert!(bus(&motor, &s, w) <= v_bus * (1.0 + 1e-9), "{what}: {} V", bus(&motor, &s, w));
-                let best = cs
-                    .iter()
-                    .filter(|c| bus(&motor, c, w) <= v_bus)
-                    .map(|c| loss(&motor, c))
-                    .fold(f64::INFINITY, f64::min);
-                let l = loss(&motor, &s);
-                // KNOWN LIMITATION (issue 19, item 1, open): on the mildly saturated 8/6 at a tenth
-                // of its torque under the tightest bus, a classic shape of this scan in a basin of
-                // overlaps and turn-ons that neither the designs' scan nor its refinement reaches is
-                // 4.3 % less lossy (15.03 W against 15.68 W); held within 5 % here, said on stderr.
-                let known = stem == "srm-8-6-mild" && fraction == 0.1 && v_bus < 1.5 * smallest;
-                if known && l > best * (1.0 + 1e-9) {
-                    eprintln!("known limitation: {what}: loss {l} W above a fitting classic's {best} W");
-                    assert!(l <= 1.05 * best, "{what}: loss {l} W, 5 % above a fitting classic's {best} W");
-                } else {
-                    assert!(l <= best * (1.0 + 1e-9), "{what}: loss {l} W above a fitting classic's {best} W");
+/// Every classic shape that carries `torque` on a scan finer than the designs' own (which takes
+/// the overlaps 0.1 to 1 of the phase shift in steps of about 0.1 and 25 turn-ons per period, then
+/// refines about each family's best by a pattern search): 20 overlaps 0.06 to 0.99 and 30 turn-ons
+/// per period, none of them the designs' own, each shape made by `classic` at its overlap and
+/// turn-on.
+fn finer_classics(motor: &Motor<Magnetics>, torque: f64) -> Vec<SampledProfile> {
+    let period = motor.period();
+    let mut out = Vec::new();
+    for shape in [ClassicShape::Linear, ClassicShape::Cubic, ClassicShape::Sinusoidal, ClassicShape::Exponential] {
+        for k in 0..20 {
+            let overlap_fraction = 0.06 + 0.93 * k as f64 / 19.0;
+            for c in 0..30 {
+                let turn_on = Some((c as f64 + 0.29) * period / 30.0);
+                if let Ok(p) = classic(motor, shape, torque, SAMPLES, &ClassicOptions { turn_on, overlap_fraction }) {
+                    out.push(p);
                 }
             }
         }
+    }
+    out
+}
+
+/// Speed-scheduled at a tenth and at half the largest ripple-free torque, under a bus just above the
+/// smallest classic bus peak of [`finer_classics`] and under one twice that: it fits, and it is no
+/// lossier than the least lossy shape of that scan that fits, within the solvers' 1e-6 (at a tenth
+/// of the torque on the mild 8/6 under the tighter bus a shape of a scan like it was 4.3 % less
+/// lossy, before the design searched every family's shapes about the scan's best; at a tenth of the
+/// torque on the 16/12 the design fell back to a classic shape 2.2 times the loss of the profile
+/// that fits, before its descent kept every iterate under the bus).
+#[test]
+fn speed_scheduled_on_unseen_tables_fits_and_is_no_lossier_than_any_fitting_classic_shape() {
+    unseen_no_lossier_than_a_finer_scan(0.1);
+}
+
+/// The same at half the torque.
+#[test]
+fn speed_scheduled_at_half_the_torque_on_unseen_tables_is_no_lossier_than_any_fitting_classic_shape() {
+    unseen_no_lossier_than_a_finer_scan(0.5);
+}
+
+fn unseen_no_lossier_than_a_finer_scan(fraction: f64) {
+    for (stem, ..) in unseen_machines() {
+        if stem == "srm-8-6-fine" {
+            continue; // its machine is the shipped 8/6's, tested below
+        }
+        no_lossier_than_a_finer_scan(stem, &load(stem), fraction);
+    }
+}
+
+/// The same on the shipped flux maps and the quirky tables (noise, shifted alignment, end rows).
+#[test]
+fn speed_scheduled_on_shipped_and_quirky_tables_is_no_lossier_than_any_fitting_classic_shape() {
+    for path in [
+        "examples/motors/srm-6-4.ron",
+        "examples/motors/srm-8-6.ron",
+        "tests/data/quirks/srm-8-6-quirky.ron",
+        "tests/data/quirks/srm-12-8-quirky.ron",
+        "tests/data/quirks/srm-8-6-noisy-current.ron",
+    ] {
+        let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
+        let motor = vr_drive::tables::load_motor(&file).unwrap_or_else(|e| panic!("{path}: {e}"));
+        for fraction in [0.1, 0.5] {
+            no_lossier_than_a_finer_scan(path, &motor, fraction);
+        }
+    }
+}
+
+/// [`speed_scheduled_on_unseen_tables_fits_and_is_no_lossier_than_any_fitting_classic_shape`] at
+/// one torque.
+fn no_lossier_than_a_finer_scan(name: &str, motor: &Motor<Magnetics>, fraction: f64) {
+    let t = fraction * motor.max_ripple_free_torque();
+    let cs = finer_classics(motor, t);
+    assert!(!cs.is_empty(), "{name} at {t}: no classic shape of the scan carries it");
+    let w = 100.0 / (central(&cs[0]) / (2.0 * motor.period() / SAMPLES as f64));
+    let buses: Vec<f64> = cs.iter().map(|c| bus(motor, c, w)).collect();
+    let losses: Vec<f64> = cs.iter().map(|c| loss(motor, c)).collect();
+    let smallest = buses.iter().copied().fold(f64::INFINITY, f64::min);
+    for v_bus in [1.02 * smallest, 2.0 * smallest] {
+        let what = format!("{name} at {t:.3} N·m, {w:.2} rad/s, {v_bus:.1} V");
+        let s = speed_scheduled(motor, t, w, v_bus, SAMPLES, &SlpOptions::default())
+            .unwrap_or_else(|e| panic!("{what}: {e}"));
+        converged(&what, &s);
+        assert!(ripple(motor, &s) < 1e-6, "{what}");
+        assert!(bus(motor, &s, w) <= v_bus * (1.0 + 1e-9), "{what}: {} V", bus(motor, &s, w));
+        let best = (0..cs.len()).filter(|&k| buses[k] <= v_bus).map(|k| losses[k]).fold(f64::INFINITY, f64::min);
+        let l = loss(motor, &s);
+        eprintln!("{what}: loss {l} W, best fitting classic {best} W ({:+.3} %)", 100.0 * (l / best - 1.0));
+        assert!(l <= best * (1.0 + 1e-6), "{what}: loss {l} W above a fitting classic's {best} W");
     }
 }
 

@@ -74,7 +74,7 @@ pub fn classic<M: MagneticModel>(
         Some(v) => return Err(ControlError::out_of_range("turn_on", v, "a finite position")),
         None => best_turn_on(motor, grid.period, grid.p, options.overlap_fraction),
     };
-    match shaped(&grid, shape, options.overlap_fraction, on, torque) {
+    match shaped(&grid, shape, options.overlap_fraction, on, torque, None) {
         Ok(phi) => Ok(grid.profile(name, torque, 0.0, phi)),
         Err((largest, x)) => Err(ControlError::InfeasibleTorque {
             strategy: name.into(),
@@ -126,14 +126,16 @@ fn best_turn_on<M: MagneticModel>(motor: &Motor<M>, period: f64, phases: usize, 
 }
 
 /// The fluxes of a classic shape on `grid`: each sample's torque share inverted through the
-/// model's own torque. `Err((largest feasible torque, where))` when a conducting phase cannot carry
-/// its share.
+/// model's own torque (a whole share from `full`, the flux of the whole torque at every sample,
+/// when given: the same inversion, made once for many shapes). `Err((largest feasible torque,
+/// where))` when a conducting phase cannot carry its share.
 fn shaped(
     grid: &Grid,
     shape: ClassicShape,
     overlap_fraction: f64,
     on: f64,
     torque: f64,
+    full: Option<&[f64]>,
 ) -> core::result::Result<Vec<f64>, (f64, f64)> {
     let shift = grid.period / grid.p as f64;
     let ov = overlap_fraction * shift;
@@ -157,7 +159,17 @@ fn shaped(
     if torque > largest {
         return Err((largest, worst_x));
     }
-    Ok(shares.iter().enumerate().map(|(n, s)| if *s > 0.0 { grid.flux_for(n, s * torque) } else { 0.0 }).collect())
+    let flux = |n: usize, s: f64| match full {
+        Some(full) if s == 1.0 => full[n],
+        _ => grid.flux_for(n, s * torque),
+    };
+    Ok(shares.iter().enumerate().map(|(n, s)| if *s > 0.0 { flux(n, *s) } else { 0.0 }).collect())
+}
+
+/// The flux of the whole `torque` at every sample of `grid` where a phase can carry it (`NaN`
+/// elsewhere): what [`shape_on`] and the scan take for a share of one.
+pub(crate) fn whole_shares(grid: &Grid, torque: f64) -> Vec<f64> {
+    (0..grid.n).map(|n| if torque <= grid.capacity[n] { grid.flux_for(n, torque) } else { f64::NAN }).collect()
 }
 
 /// Every classic shape at every overlap and turn-on of a scan (the overlaps 0.1 to 1 of the phase
@@ -168,11 +180,25 @@ pub(crate) fn candidates<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque
 }
 
 /// One classic shape of the scan: its shape, overlap (fraction of the phase shift), turn-on and fluxes.
-struct Candidate {
+pub(crate) struct Candidate {
+    pub shape: ClassicShape,
+    pub overlap_fraction: f64,
+    pub turn_on: f64,
+    pub flux: Vec<f64>,
+}
+
+/// The fluxes on `grid` of `shape` at `overlap_fraction` (in `(0, 1]`) and turn-on `turn_on`
+/// carrying `torque`, as [`classic`] makes them on a grid of the same samples (`full` is
+/// [`whole_shares`] of `torque`); `None` where a conducting phase cannot carry its share.
+pub(crate) fn shape_on(
+    grid: &Grid,
     shape: ClassicShape,
     overlap_fraction: f64,
     turn_on: f64,
-    flux: Vec<f64>,
+    torque: f64,
+    full: &[f64],
+) -> Option<Vec<f64>> {
+    shaped(grid, shape, overlap_fraction, turn_on, torque, Some(full)).ok()
 }
 
 /// What the best classic shape of a scan is best at ([`best_classic`]).
@@ -224,10 +250,11 @@ pub fn best_classic<M: MagneticModel>(
 }
 
 /// The scan of [`candidates`], each with its shape, overlap and turn-on.
-fn scan<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque: f64) -> Vec<Candidate> {
+pub(crate) fn scan<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque: f64) -> Vec<Candidate> {
     const OVERLAPS: [f64; 9] = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0];
     const TURN_ONS: usize = 24;
     let mut out = Vec::new();
+    let full = whole_shares(grid, torque);
     for ov in OVERLAPS {
         let ons = (0..TURN_ONS).map(|c| c as f64 * grid.period / TURN_ONS as f64).chain([best_turn_on(
             motor,
@@ -239,7 +266,7 @@ fn scan<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, torque: f64) -> Vec<Can
             for shape in
                 [ClassicShape::Linear, ClassicShape::Cubic, ClassicShape::Sinusoidal, ClassicShape::Exponential]
             {
-                if let Ok(flux) = shaped(grid, shape, ov, on, torque) {
+                if let Ok(flux) = shaped(grid, shape, ov, on, torque, Some(&full)) {
                     out.push(Candidate { shape, overlap_fraction: ov, turn_on: on, flux });
                 }
             }

@@ -77,8 +77,9 @@ struct Copper {
     bus: BusTerms,
 }
 
-/// The classic shapes of the scan, each with its loss and bus terms.
+/// The classic shapes of the scan, each with its shape, overlap and turn-on, its loss and bus terms.
 struct Classics {
+    meta: Vec<(super::ClassicShape, f64, f64)>,
     flux: Vec<Vec<f64>>,
     loss: Vec<f64>,
     bus: Vec<BusTerms>,
@@ -153,10 +154,13 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
 
     fn classics(&self) -> &Classics {
         self.classics.get_or_init(|| {
-            let flux = super::classic::candidates(self.motor, &self.grid, self.torque);
+            let (meta, flux): (Vec<_>, Vec<_>) = super::classic::scan(self.motor, &self.grid, self.torque)
+                .into_iter()
+                .map(|c| ((c.shape, c.overlap_fraction, c.turn_on), c.flux))
+                .unzip();
             let loss = flux.iter().map(|p| super::mean_loss(self.motor, &self.grid, p)).collect();
             let bus = flux.iter().map(|p| BusTerms::of(self.motor, &self.grid, p)).collect();
-            Classics { flux, loss, bus }
+            Classics { meta, flux, loss, bus }
         })
     }
 
@@ -183,8 +187,8 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
         let bus_peak = |p: &[f64]| peak_bus_voltage(motor, grid, speed, p);
         // The copper optimum is the answer where it fits under the bus (it is the least lossy
         // profile of all, the bus aside); if it jumps it fits at no speed above zero.
-        let copper_jumps = speed != 0.0 && self.copper_jumps(&copper.profile)?;
-        if !copper_jumps && copper.bus.peak(speed) <= bus_voltage_v {
+        // (The jump check, three copper designs, only where the copper optimum fits on the grid.)
+        if copper.bus.peak(speed) <= bus_voltage_v && !(speed != 0.0 && self.copper_jumps(&copper.profile)?) {
             return Ok(SampledProfile { strategy: STRATEGY.into(), design_speed: speed, ..copper.profile.clone() });
         }
         let loss = |p: &[f64]| super::mean_loss(motor, grid, p);
@@ -195,7 +199,17 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
             }
         };
         let from_copper = &copper.profile.flux_wb;
-        if let Some(phi) = fit_under_bus(motor, grid, from_copper, torque, speed, bus_voltage_v, options)? {
+        // On a model whose torque is not linear in `Phi²` the minimum-loss problem is the scaled
+        // one of `under_bus` (the same problem; the raw units cost a flux map many more
+        // interior-point iterations).
+        let fit = |start: &[f64]| -> Result<Option<Vec<f64>>> {
+            if grid.linear_in_flux_squared() {
+                fit_under_bus(motor, grid, start, torque, speed, bus_voltage_v, options)
+            } else {
+                Ok(super::under_bus::fit_from(motor, grid, start, torque, speed, bus_voltage_v, &FIT_MARGINS, 8))
+            }
+        };
+        if let Some(phi) = fit(from_copper)? {
             consider(phi, &mut best);
         }
         // The classic shapes that fit: the least lossy one (the first of equals), and the
@@ -207,7 +221,7 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
         if let Some(k) = classic {
             let c = &classics.flux[k];
             if !matches!(&best, Some(b) if loss(b) <= classics.loss[k]) {
-                if let Some(phi) = fit_under_bus(motor, grid, c, torque, speed, bus_voltage_v, options)? {
+                if let Some(phi) = fit(c)? {
                     consider(phi, &mut best);
                 }
                 consider(c.clone(), &mut best);
@@ -264,8 +278,20 @@ impl<M: MagneticModel> ScheduledDesigner<'_, M> {
         let fitting = (0..classics.flux.len())
             .filter(|&k| classics.bus[k].peak(speed) <= bus_voltage_v)
             .min_by(|&a, &b| classics.loss[a].total_cmp(&classics.loss[b]));
-        // The scan's grid refined about its best shape: it may fit where none of the scan does.
-        let refined = super::under_bus::refined_classic(motor, grid, torque, speed, bus_voltage_v);
+        // The scan refined about each family's best shapes: it may fit where none of the scan
+        // does, or with less loss.
+        let scanned: Vec<super::under_bus::Scanned> = (0..classics.flux.len())
+            .map(|k| super::under_bus::Scanned {
+                shape: classics.meta[k].0,
+                overlap_fraction: classics.meta[k].1,
+                turn_on: classics.meta[k].2,
+                flux: &classics.flux[k],
+                loss: classics.loss[k],
+                bus: classics.bus[k].peak(speed),
+            })
+            .collect();
+        let refined =
+            super::under_bus::refined_classic(motor, grid, torque, speed, bus_voltage_v, &scanned).map(|(phi, _)| phi);
         let loss = |p: &[f64]| super::mean_loss(motor, grid, p);
         let start = [found, fitting.map(|k| classics.flux[k].clone()), refined]
             .into_iter()
@@ -303,8 +329,11 @@ fn fit_under_bus<M: MagneticModel>(
     bus_voltage_v: f64,
     options: &SlpOptions,
 ) -> Result<Option<Vec<f64>>> {
-    fit_under_bus_with(motor, grid, start, torque, speed, bus_voltage_v, options, &[1e-5, 1e-4, 1e-3], 8)
+    fit_under_bus_with(motor, grid, start, torque, speed, bus_voltage_v, options, &FIT_MARGINS, 8)
 }
+
+/// The margins below the bus [`fit_under_bus`] aims at in turn.
+const FIT_MARGINS: [f64; 3] = [1e-5, 1e-4, 1e-3];
 
 /// [`fit_under_bus`] with the margins below the bus to try and the rounds of currents per margin.
 #[allow(clippy::too_many_arguments)]
@@ -371,7 +400,13 @@ pub fn min_bus_voltage<M: MagneticModel>(
     // The bus LP's rows are linearized in both the slope and the ohmic drop: its steps are short
     // and the last of 200 gain about 1 % of the peak on the 8/6 flux map (13.94 V after 40, 13.80 V
     // after 200): 40 of them, and the note below says what is left.
-    let bus_options = SlpOptions { max_iterations: options.max_iterations.min(BUS_ITERATIONS), ..*options };
+    // Its tolerance is at most 1e-4 of the peak: the loss polish below may take up to 1e-3 more,
+    // so a tighter one only buys LPs (and notes of LPs run out at a gap the polish gives away).
+    let bus_options = SlpOptions {
+        max_iterations: options.max_iterations.min(BUS_ITERATIONS),
+        tolerance: options.tolerance.max(BUS_TOLERANCE),
+        ..*options
+    };
     let run = slp(motor, &grid, start.clone(), torque, Peak::Bus { speed }, &bus_options, 0.01 * lim);
     let mut phi = if bus_peak(&run.phi) <= bus_peak(&start) { run.phi } else { start };
     let mut notes = voltage.notes.clone();
@@ -381,8 +416,16 @@ pub fn min_bus_voltage<M: MagneticModel>(
     // The least lossy profile at (nearly) that peak.
     let peak = bus_peak(&phi);
     let polish = SlpOptions { max_iterations: options.max_iterations.min(POLISH_ITERATIONS), ..*options };
-    // One margin, three rounds of currents: a polish that does not fit at once is not worth more.
-    if let Some(p) = fit_under_bus_with(motor, &grid, &phi, torque, speed, peak * (1.0 + 1e-3), &polish, &[1e-4], 3)? {
+    let polished = if grid.linear_in_flux_squared() {
+        // One margin, three rounds of currents: a polish that does not fit at once is not worth more.
+        fit_under_bus_with(motor, &grid, &phi, torque, speed, peak * (1.0 + 1e-3), &polish, &[1e-4], 3)?
+    } else {
+        // On a flux map the convex problem above takes a whole SOCP of many iterations per round
+        // (its torque rows are far from linear in `Phi²`): the feasible descent of `under_bus`,
+        // every iterate under the bus, scaled to order one, a few steps.
+        super::under_bus::least_loss_under_bus(motor, &grid, &phi, torque, speed, peak * (1.0 + 1e-3), POLISH_STEPS)
+    };
+    if let Some(p) = polished {
         if super::mean_loss(motor, &grid, &p) < super::mean_loss(motor, &grid, &phi) {
             phi = p;
         }
@@ -393,6 +436,10 @@ pub fn min_bus_voltage<M: MagneticModel>(
 /// Most LPs of min-bus-voltage's descent, and QPs per round of its loss polish.
 const BUS_ITERATIONS: usize = 40;
 const POLISH_ITERATIONS: usize = 10;
+/// The least relative gain of the peak that min-bus-voltage's bus LPs still take a step for.
+const BUS_TOLERANCE: f64 = 1e-4;
+/// Most steps of min-bus-voltage's loss polish on a model whose torque is not linear in `Phi²`.
+const POLISH_STEPS: usize = 12;
 
 /// Phase current at each sample of a profile (A).
 fn currents<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> Vec<f64> {

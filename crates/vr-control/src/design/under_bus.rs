@@ -20,14 +20,20 @@
 //!   a step the model predicted well and shrinks after a rejected one.
 //!
 //! So the result is never lossier than the start and always fits. `ScheduledDesigner` starts it
-//! from the least lossy of the minimum-loss problems' own result, the classic shapes of the scan
-//! that fit and the scan refined about its two best shapes ([`refined_classic`], a pattern search
-//! on overlap and turn-on), or from the minimum-peak-voltage profile where none of those fits; and
-//! from the blend of that start with the copper optimum nearest the copper optimum that still fits.
-//! So the design is no lossier than any shape of the scan or of its refinement. It is a local
-//! method on a non-convex problem: a classic shape in a basin of overlaps and turn-ons that neither
-//! reaches can still be less lossy (on the mildly saturated 8/6 of `tests/it/unseen_tables.rs` at a
-//! tenth of its torque under its tightest bus, 4.3 %).
+//! from the least lossy of: the minimum-loss problem from the copper optimum and from the best
+//! fitting shape of the scan ([`fit_from`], the same convex problem with no trust region, re-solved
+//! until its solution fits); the classic shapes of the scan that fit; and the classic shape found
+//! by [`refined_classic`], a pattern search on overlap and turn-on from every family's best shape
+//! of the scan, to a 256th of the scan's spacing; or from the minimum-peak-voltage profile where
+//! none of those fits; and from the blend of that start with the copper optimum nearest the copper
+//! optimum that still fits. So the design is never lossier than the least lossy shape that the
+//! search finds in any family. That is a guarantee to the search's resolution, not over the
+//! continuum of overlaps and turn-ons: a shape in a sliver of fitting overlaps and turn-ons that
+//! the search does not reach could still be less lossy. Tested against a finer brute-force scan
+//! (20 overlaps x 30 turn-ons x 4 families, none of the scan's own) on every unseen, shipped and
+//! quirky flux map, at a tenth and half the torque, under the tightest and a doubled bus: never
+//! lossier, the least margin 0.1 %. The descent itself is local (the problem is not convex in
+//! `Phi²` on a flux map): it only improves on its start.
 
 use vr_core::{MagneticModel, Motor};
 
@@ -111,84 +117,121 @@ fn blend_start<M: MagneticModel>(
     best
 }
 
-/// The classic shape nearest the bus, refined: from two shapes of the scan at `speed` (the least
-/// lossy that fits under `bus_voltage_v`, and the one with the least bus peak), a pattern
-/// search on its overlap and turn-on (steps halved from a twentieth of the phase shift and a 48th
-/// of the period, eight times), each move taken when the shape fits and is less lossy, or, while it
-/// does not fit, when its bus peak is lower. The scan's grid of overlaps and turn-ons misses shapes
-/// that fit where none of its own does, or that fit with less loss; this finds them nearby. `None`
-/// when no shape carries the torque, or no refined one fits. The least lossy refined shape that
-/// fits.
+/// A classic shape of the scan with its copper loss and its bus peak at the design point.
+pub(crate) struct Scanned<'s> {
+    pub shape: super::ClassicShape,
+    pub overlap_fraction: f64,
+    pub turn_on: f64,
+    pub flux: &'s [f64],
+    pub loss: f64,
+    pub bus: f64,
+}
+
+/// The least lossy classic shape under `bus_voltage_v` at `speed` that a pattern search on overlap
+/// and turn-on finds from the scan `scan` (every family at its overlaps and turn-ons): from each
+/// family's least lossy shape that fits (or, where none of the family's fits, its least bus peak)
+/// and from the scan's least bus peak, moves along both axes and both diagonals, the steps halved
+/// from half the scan's spacing (0.05 of the phase shift, a 48th of the period) [`LEVELS`] times,
+/// each move taken when the shape fits and is less lossy, or, while it does not fit, when its bus
+/// peak is lower. The scan's grid misses shapes that fit where none of its own does, or that fit
+/// with less loss (the least lossy shape that fits lies on the edge of the shapes that fit, which
+/// the grid crosses); this finds them, in every family, to a 256th of the scan's spacing. `None`
+/// when no shape found fits. Its fluxes and loss.
 pub(crate) fn refined_classic<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
     torque: f64,
     speed: f64,
     bus_voltage_v: f64,
-) -> Option<Vec<f64>> {
-    use super::classic::{best_classic, ClassicObjective};
-    let n = grid.n;
-    // Two seeds: the least lossy shape that fits, and the one nearest to fitting (the least bus
-    // peak), which near the end of the bus lies in another basin of overlaps and turn-ons.
-    let seeds = [ClassicObjective::LossUnderBus(bus_voltage_v), ClassicObjective::BusPeak]
-        .into_iter()
-        .filter_map(|objective| best_classic(motor, torque, speed, n, objective).ok().flatten());
+    scan: &[Scanned],
+) -> Option<(Vec<f64>, f64)> {
+    use super::ClassicShape;
+    let fits = |s: &Scanned| s.bus <= bus_voltage_v;
+    let mut seeds: Vec<&Scanned> = Vec::new();
+    for family in [ClassicShape::Linear, ClassicShape::Cubic, ClassicShape::Sinusoidal, ClassicShape::Exponential] {
+        let of = || scan.iter().filter(move |s| s.shape == family);
+        let seed = of()
+            .filter(|s| fits(s))
+            .min_by(|a, b| a.loss.total_cmp(&b.loss))
+            .or_else(|| of().min_by(|a, b| a.bus.total_cmp(&b.bus)));
+        seeds.extend(seed);
+    }
+    // The least bus peak of all, which near the end of the bus lies in another basin of overlaps
+    // and turn-ons than the least lossy shape that fits.
+    seeds.extend(scan.iter().min_by(|a, b| a.bus.total_cmp(&b.bus)));
+    seeds.dedup_by(|a, b| a.shape == b.shape && a.overlap_fraction == b.overlap_fraction && a.turn_on == b.turn_on);
+    let full = super::classic::whole_shares(grid, torque);
     seeds
-        .filter_map(|seed| refine(motor, grid, torque, speed, bus_voltage_v, seed))
-        .min_by(|a, b| mean_loss(motor, grid, a).total_cmp(&mean_loss(motor, grid, b)))
+        .into_iter()
+        .filter_map(|seed| refine(motor, grid, torque, speed, bus_voltage_v, seed, &full))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
 }
 
-/// The pattern search of [`refined_classic`] from one seed shape.
+/// Halvings of the steps of [`refined_classic`]'s pattern search.
+const LEVELS: usize = 8;
+
+/// The bus peak at `speed` ([`peak_bus_voltage`] to the bit) and the copper loss
+/// ([`mean_loss`] to the bit) of `phi`, each sample's current evaluated once.
+pub(crate) fn bus_and_loss<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, speed: f64, phi: &[f64]) -> (f64, f64) {
+    let n = phi.len();
+    let spacing2 = 2.0 * grid.period / n as f64;
+    let r = motor.resistance_ohm();
+    let (mut peak, mut sum) = (0.0f64, 0.0);
+    for k in 0..n {
+        let i = motor.magnetics().current(grid.position(k), phi[k]);
+        let d = phi[(k + 1) % n] - phi[(k + n - 1) % n];
+        peak = peak.max((speed * d / spacing2 + r * i).abs());
+        sum += i.powi(2);
+    }
+    (peak, r * grid.p as f64 * sum / grid.n as f64)
+}
+
+/// The pattern search of [`refined_classic`] from one seed shape: the fluxes and loss of the
+/// least lossy shape found that fits.
 fn refine<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
     torque: f64,
     speed: f64,
     bus_voltage_v: f64,
-    seed: (crate::profile::SampledProfile, super::ClassicShape, super::ClassicOptions),
-) -> Option<Vec<f64>> {
-    use super::classic::{classic, ClassicOptions};
-    let n = grid.n;
-    let (profile, shape, options) = seed;
+    seed: &Scanned,
+    full: &[f64],
+) -> Option<(Vec<f64>, f64)> {
     // (fits, loss or bus peak): lower is better, fitting first.
-    let score = |phi: &[f64]| {
-        let bus = peak_bus_voltage(motor, grid, speed, phi);
-        if bus <= bus_voltage_v {
-            (0, mean_loss(motor, grid, phi))
-        } else {
-            (1, bus)
-        }
-    };
+    let score = |bus: f64, loss: f64| if bus <= bus_voltage_v { (0u8, loss) } else { (1, bus) };
     let better = |a: (u8, f64), b: (u8, f64)| a.0 < b.0 || (a.0 == b.0 && a.1 < b.1);
-    let mut best = (options.overlap_fraction, options.turn_on.unwrap_or(0.0), profile.flux_wb);
-    let mut best_score = score(&best.2);
+    let shape = seed.shape;
+    let mut best = (seed.overlap_fraction, seed.turn_on, seed.flux.to_vec());
+    let mut best_score = score(seed.bus, seed.loss);
     let (mut d_ov, mut d_on) = (0.05, grid.period / 48.0);
-    for _ in 0..8 {
+    for _ in 0..LEVELS {
         loop {
-            let mut moved = false;
-            for (a, b) in [(d_ov, 0.0), (-d_ov, 0.0), (0.0, d_on), (0.0, -d_on)] {
-                let ov = (best.0 + a).clamp(0.01, 1.0);
-                let on = best.1 + b;
-                let Ok(p) =
-                    classic(motor, shape, torque, n, &ClassicOptions { turn_on: Some(on), overlap_fraction: ov })
-                else {
+            let mut moved: Option<((u8, f64), f64, f64, Vec<f64>)> = None;
+            for (a, b) in
+                [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)]
+            {
+                let ov = (best.0 + a * d_ov).clamp(0.01, 1.0);
+                let on = best.1 + b * d_on;
+                if ov == best.0 && b == 0.0 {
+                    continue;
+                }
+                let Some(p) = super::classic::shape_on(grid, shape, ov, on, torque, full) else {
                     continue;
                 };
-                let sc = score(&p.flux_wb);
-                if better(sc, best_score) {
-                    best = (ov, on, p.flux_wb);
-                    best_score = sc;
-                    moved = true;
+                let (bus, loss) = bus_and_loss(motor, grid, speed, &p);
+                let sc = score(bus, loss);
+                if better(sc, best_score) && !matches!(&moved, Some((s, ..)) if !better(sc, *s)) {
+                    moved = Some((sc, ov, on, p));
                 }
             }
-            if !moved {
-                break;
-            }
+            let Some((sc, ov, on, p)) = moved else { break };
+            best = (ov, on, p);
+            best_score = sc;
         }
         d_ov *= 0.5;
         d_on *= 0.5;
     }
-    (best_score.0 == 0).then_some(best.2)
+    (best_score.0 == 0).then_some((best.2, best_score.1))
 }
 
 /// Whether `phi` carries exactly `torque` in every group (to the projection's 1e-9).
@@ -217,10 +260,6 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
         return None;
     }
     let lim = grid.flux_limit;
-    let r = motor.resistance_ohm();
-    let m = motor.magnetics();
-    let spacing = grid.period / n as f64;
-    let weight = grid.p as f64 / n as f64;
     let mut margin = MARGIN;
     let mut phi = start.to_vec();
     let mut loss = mean_loss(motor, grid, &phi);
@@ -230,72 +269,17 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
         if trust < TRUST_MIN * lim {
             break;
         }
-        let i: Vec<f64> = (0..n).map(|k| m.current(grid.position(k), phi[k])).collect();
+        let i = currents(motor, grid, &phi);
         let aim = bus_voltage_v * (1.0 - margin);
-        // Variables [u_0..u_{N-1}, t_0..t_{N-1}], scaled to order one: `u = y / Phi_max²` with
-        // `y = Phi²`, `t = s / Phi_max` with `s² <= y` (so `t² <= u`); the rows and the objective
-        // scaled too (the solver stalls on the raw units of a small machine).
-        let y_scale = lim * lim;
-        let mut qp = Problem::new(2 * n);
-        for k in 0..n {
-            let a = (k + 1) % n;
-            let step = phi[a] - phi[k];
-            // Rise and fall of step k: what the bus leaves over the ohmic drop at both ends, or the
-            // step the iterate already takes; never below zero (the cone rows need c >= 0).
-            let up = ((aim - r * i[k].max(i[a])) * spacing / speed).max(step).max(0.0) / lim;
-            let down = ((aim + r * i[k].min(i[a])) * spacing / speed).max(-step).max(0.0) / lim;
-            qp.le(vec![(a, 1.0), (k, -1.0), (n + k, -2.0 * up)], up * up);
-            qp.le(vec![(k, 1.0), (a, -1.0), (n + a, -2.0 * down)], down * down);
-            // The contract's central difference about `a` itself, where a start steeper than the
-            // steps' budgets (a classic shape's edge) lets the two steps about `a` share it.
-            let b = (a + 1) % n;
-            let rise = phi[b] - phi[k];
-            let up2 = ((2.0 * aim - 2.0 * r * i[a]) * spacing / speed).max(rise).max(0.0) / lim;
-            let down2 = ((2.0 * aim + 2.0 * r * i[a]) * spacing / speed).max(-rise).max(0.0) / lim;
-            qp.le(vec![(b, 1.0), (k, -1.0), (n + k, -2.0 * up2)], up2 * up2);
-            qp.le(vec![(k, 1.0), (b, -1.0), (n + b, -2.0 * down2)], down2 * down2);
-        }
-        for (k, (f, cap)) in phi.iter().zip(&grid.cap).enumerate() {
-            let lo = (f - trust).max(0.0) / lim;
-            let hi = (f + trust).min(*cap) / lim;
-            qp.le(vec![(k, 1.0)], hi * hi);
-            qp.le(vec![(k, -1.0)], -(lo * lo));
-            qp.soc([(vec![(k, -1.0)], 1.0), (vec![(n + k, -2.0)], 0.0), (vec![(k, -1.0)], -1.0)]);
-        }
-        let lin = grid.linearize(&phi);
-        for g in 0..grid.k {
-            let (row, rhs) = grid.torque_row_squared(&lin, &phi, g, torque);
-            qp.eq(row.into_iter().map(|(j, v)| (j, v * y_scale / torque)).collect(), rhs / torque);
-        }
-        qp.p_diag = vec![0.0; 2 * n];
-        let y0: Vec<f64> = phi.iter().map(|f| f * f).collect();
-        let loss_scale = loss.max(1e-12);
-        let (mut grad, mut curv) = (vec![0.0; n], vec![0.0; n]);
-        for (k, yk) in y0.iter().enumerate() {
-            let (g, h) = sample_terms(motor, grid.position(k), *yk);
-            (grad[k], curv[k]) = (weight * g, weight * h);
-            qp.p_diag[k] = curv[k] * y_scale * y_scale / loss_scale;
-            qp.q[k] = (grad[k] - curv[k] * yk) * y_scale / loss_scale;
-        }
-        qp.tolerance = 1e-8;
-        let sol = match qp.solve_or_infeasible() {
-            Ok(Some(sol)) => sol,
-            _ => {
-                trust *= 0.25;
-                continue;
-            }
+        let Some((sol, predicted)) = convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), Some(trust))
+        else {
+            trust *= 0.25;
+            continue;
         };
-        let sol: Vec<f64> = sol[..n].iter().map(|u| u * y_scale).collect();
-        let predicted: f64 = (0..n)
-            .map(|k| {
-                let d = sol[k].clamp(0.0, lim * lim) - y0[k];
-                -grad[k] * d - 0.5 * curv[k] * d * d
-            })
-            .sum();
         if predicted <= TOLERANCE * loss {
             break;
         }
-        let mut cand: Vec<f64> = sol[..n].iter().zip(&grid.cap).map(|(v, c)| v.max(0.0).sqrt().min(*c)).collect();
+        let mut cand = sol;
         if !grid.project_least_move(&mut cand, torque) {
             trust *= 0.25;
             continue;
@@ -323,4 +307,184 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
         };
     }
     improved.then_some(phi)
+}
+
+/// A profile under `bus_voltage_v` at `speed` from any `start` (a copper optimum over the bus):
+/// [`convex_step`] about it with no trust region and no allowance for the start's own steps, its
+/// solution put on the exact torque by the least flux move; re-solved about each solution, with
+/// the currents of every solution so far setting the budgets (the largest for rises, the smallest
+/// for falls), until one fits, for each margin below the bus in turn (at most `rounds` problems a
+/// margin). `None` when none fits. What `scheduled`'s minimum-loss problem does, scaled to order
+/// one (its raw units cost a flux map dozens of interior-point iterations a problem).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn fit_from<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    start: &[f64],
+    torque: f64,
+    speed: f64,
+    bus_voltage_v: f64,
+    margins: &[f64],
+    rounds: usize,
+) -> Option<Vec<f64>> {
+    if !(speed > 0.0) || start.len() != grid.n {
+        return None;
+    }
+    for &margin in margins {
+        let mut hi = currents(motor, grid, start);
+        let mut lo = hi.clone();
+        let mut from = start.to_vec();
+        for _ in 0..rounds {
+            let loss = mean_loss(motor, grid, &from);
+            let aim = bus_voltage_v * (1.0 - margin);
+            let Some((mut phi, _)) = convex_step(motor, grid, &from, loss, torque, speed, aim, (&hi, &lo), None) else {
+                break;
+            };
+            if !grid.project_least_move(&mut phi, torque) {
+                break;
+            }
+            if peak_bus_voltage(motor, grid, speed, &phi) <= bus_voltage_v {
+                return Some(polish_fit(motor, grid, phi, torque, speed, bus_voltage_v, aim, rounds));
+            }
+            for (k, i) in currents(motor, grid, &phi).into_iter().enumerate() {
+                hi[k] = hi[k].max(i);
+                lo[k] = lo[k].min(i);
+            }
+            from = phi;
+        }
+    }
+    None
+}
+
+/// [`fit_from`]'s solution `phi` that fits, improved by the same problem about it (the budgets
+/// from its own currents) while its solution, or the point halfway or a quarter of the way to it in
+/// `Phi²`, put on the exact torque, fits and loses less; at most `rounds` problems.
+#[allow(clippy::too_many_arguments)]
+fn polish_fit<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    mut phi: Vec<f64>,
+    torque: f64,
+    speed: f64,
+    bus_voltage_v: f64,
+    aim: f64,
+    rounds: usize,
+) -> Vec<f64> {
+    let mut loss = mean_loss(motor, grid, &phi);
+    'rounds: for _ in 0..rounds {
+        let i = currents(motor, grid, &phi);
+        let Some((target, predicted)) = convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), None) else {
+            break;
+        };
+        if predicted <= TOLERANCE * loss {
+            break;
+        }
+        for t in [1.0, 0.5, 0.25] {
+            let mut cand: Vec<f64> =
+                phi.iter().zip(&target).map(|(a, b)| ((1.0 - t) * a * a + t * b * b).sqrt()).collect();
+            if !grid.project_least_move(&mut cand, torque)
+                || peak_bus_voltage(motor, grid, speed, &cand) > bus_voltage_v
+            {
+                continue;
+            }
+            let l = mean_loss(motor, grid, &cand);
+            if l < loss {
+                (phi, loss) = (cand, l);
+                continue 'rounds;
+            }
+        }
+        break;
+    }
+    phi
+}
+
+/// Phase current at each sample of a profile (A).
+fn currents<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> Vec<f64> {
+    phi.iter().enumerate().map(|(k, f)| motor.magnetics().current(grid.position(k), *f)).collect()
+}
+
+/// One convex problem in `y = Phi²` about `phi` (its loss `loss`): the loss's second-order model,
+/// the torque rows linearized about `phi`, each step's rise and fall (and the central difference
+/// about each sample) within what the bus `aim` leaves after the ohmic drop of the currents
+/// `(hi, lo)` (the largest at both ends for rises, the smallest for falls), the flux within its
+/// cap and, with `trust`, within `trust` of `phi`, where the budgets are also never below the step
+/// `phi` already takes (so that `phi` itself is a solution). Its fluxes `sqrt(y)` (each within its
+/// cap) and the loss decrease the model predicts; `None` when the solver finds no solution.
+#[allow(clippy::too_many_arguments)]
+fn convex_step<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    phi: &[f64],
+    loss: f64,
+    torque: f64,
+    speed: f64,
+    aim: f64,
+    (hi, lo): (&[f64], &[f64]),
+    trust: Option<f64>,
+) -> Option<(Vec<f64>, f64)> {
+    let n = grid.n;
+    let lim = grid.flux_limit;
+    let r = motor.resistance_ohm();
+    let spacing = grid.period / n as f64;
+    let weight = grid.p as f64 / n as f64;
+    // With a trust region the iterate stays a solution: no budget below the step it takes.
+    let keep = |b: f64| if trust.is_some() { b } else { f64::NEG_INFINITY };
+    // Variables [u_0..u_{N-1}, t_0..t_{N-1}], scaled to order one: `u = y / Phi_max²` with
+    // `y = Phi²`, `t = s / Phi_max` with `s² <= y` (so `t² <= u`); the rows and the objective
+    // scaled too (the solver stalls on the raw units of a small machine).
+    let y_scale = lim * lim;
+    let mut qp = Problem::new(2 * n);
+    for k in 0..n {
+        let a = (k + 1) % n;
+        let step = phi[a] - phi[k];
+        // Rise and fall of step k: what the bus leaves over the ohmic drop at both ends, or the
+        // step the iterate already takes; never below zero (the cone rows need c >= 0).
+        let up = ((aim - r * hi[k].max(hi[a])) * spacing / speed).max(keep(step)).max(0.0) / lim;
+        let down = ((aim + r * lo[k].min(lo[a])) * spacing / speed).max(keep(-step)).max(0.0) / lim;
+        qp.le(vec![(a, 1.0), (k, -1.0), (n + k, -2.0 * up)], up * up);
+        qp.le(vec![(k, 1.0), (a, -1.0), (n + a, -2.0 * down)], down * down);
+        // The contract's central difference about `a` itself, where a start steeper than the
+        // steps' budgets (a classic shape's edge) lets the two steps about `a` share it.
+        let b = (a + 1) % n;
+        let rise = phi[b] - phi[k];
+        let up2 = ((2.0 * aim - 2.0 * r * hi[a]) * spacing / speed).max(keep(rise)).max(0.0) / lim;
+        let down2 = ((2.0 * aim + 2.0 * r * lo[a]) * spacing / speed).max(keep(-rise)).max(0.0) / lim;
+        qp.le(vec![(b, 1.0), (k, -1.0), (n + k, -2.0 * up2)], up2 * up2);
+        qp.le(vec![(k, 1.0), (b, -1.0), (n + b, -2.0 * down2)], down2 * down2);
+    }
+    for (k, (f, cap)) in phi.iter().zip(&grid.cap).enumerate() {
+        let (lo, hi) = match trust {
+            Some(trust) => ((f - trust).max(0.0) / lim, (f + trust).min(*cap) / lim),
+            None => (0.0, cap.min(lim) / lim),
+        };
+        qp.le(vec![(k, 1.0)], hi * hi);
+        qp.le(vec![(k, -1.0)], -(lo * lo));
+        qp.soc([(vec![(k, -1.0)], 1.0), (vec![(n + k, -2.0)], 0.0), (vec![(k, -1.0)], -1.0)]);
+    }
+    let lin = grid.linearize(phi);
+    for g in 0..grid.k {
+        let (row, rhs) = grid.torque_row_squared(&lin, phi, g, torque);
+        qp.eq(row.into_iter().map(|(j, v)| (j, v * y_scale / torque)).collect(), rhs / torque);
+    }
+    qp.p_diag = vec![0.0; 2 * n];
+    let y0: Vec<f64> = phi.iter().map(|f| f * f).collect();
+    let loss_scale = loss.max(1e-12);
+    let (mut grad, mut curv) = (vec![0.0; n], vec![0.0; n]);
+    for (k, yk) in y0.iter().enumerate() {
+        let (g, h) = sample_terms(motor, grid.position(k), *yk);
+        (grad[k], curv[k]) = (weight * g, weight * h);
+        qp.p_diag[k] = curv[k] * y_scale * y_scale / loss_scale;
+        qp.q[k] = (grad[k] - curv[k] * yk) * y_scale / loss_scale;
+    }
+    qp.tolerance = 1e-8;
+    let sol = qp.solve_or_infeasible().ok().flatten()?;
+    let sol: Vec<f64> = sol[..n].iter().map(|u| u * y_scale).collect();
+    let predicted: f64 = (0..n)
+        .map(|k| {
+            let d = sol[k].clamp(0.0, lim * lim) - y0[k];
+            -grad[k] * d - 0.5 * curv[k] * d * d
+        })
+        .sum();
+    let fluxes = sol.iter().zip(&grid.cap).map(|(v, c)| v.max(0.0).sqrt().min(*c)).collect();
+    Some((fluxes, predicted))
 }
