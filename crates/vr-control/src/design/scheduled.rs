@@ -400,13 +400,7 @@ pub fn min_bus_voltage<M: MagneticModel>(
     // The bus LP's rows are linearized in both the slope and the ohmic drop: its steps are short
     // and the last of 200 gain about 1 % of the peak on the 8/6 flux map (13.94 V after 40, 13.80 V
     // after 200): 40 of them, and the note below says what is left.
-    // Its tolerance is at most 1e-4 of the peak: the loss polish below may take up to 1e-3 more,
-    // so a tighter one only buys LPs (and notes of LPs run out at a gap the polish gives away).
-    let bus_options = SlpOptions {
-        max_iterations: options.max_iterations.min(BUS_ITERATIONS),
-        tolerance: options.tolerance.max(BUS_TOLERANCE),
-        ..*options
-    };
+    let bus_options = SlpOptions { max_iterations: options.max_iterations.min(BUS_ITERATIONS), ..*options };
     let run = slp(motor, &grid, start.clone(), torque, Peak::Bus { speed }, &bus_options, 0.01 * lim);
     let mut phi = if bus_peak(&run.phi) <= bus_peak(&start) { run.phi } else { start };
     let mut notes = voltage.notes.clone();
@@ -416,15 +410,8 @@ pub fn min_bus_voltage<M: MagneticModel>(
     // The least lossy profile at (nearly) that peak.
     let peak = bus_peak(&phi);
     let polish = SlpOptions { max_iterations: options.max_iterations.min(POLISH_ITERATIONS), ..*options };
-    let polished = if grid.linear_in_flux_squared() {
-        // One margin, three rounds of currents: a polish that does not fit at once is not worth more.
-        fit_under_bus_with(motor, &grid, &phi, torque, speed, peak * (1.0 + 1e-3), &polish, &[1e-4], 3)?
-    } else {
-        // On a flux map the convex problem above takes a whole SOCP of many iterations per round
-        // (its torque rows are far from linear in `Phi²`): the feasible descent of `under_bus`,
-        // every iterate under the bus, scaled to order one, a few steps.
-        super::under_bus::least_loss_under_bus(motor, &grid, &phi, torque, speed, peak * (1.0 + 1e-3), POLISH_STEPS)
-    };
+    // One margin, three rounds of currents: a polish that does not fit at once is not worth more.
+    let polished = fit_under_bus_with(motor, &grid, &phi, torque, speed, peak * (1.0 + 1e-3), &polish, &[1e-4], 3)?;
     if let Some(p) = polished {
         if super::mean_loss(motor, &grid, &p) < super::mean_loss(motor, &grid, &phi) {
             phi = p;
@@ -436,10 +423,6 @@ pub fn min_bus_voltage<M: MagneticModel>(
 /// Most LPs of min-bus-voltage's descent, and QPs per round of its loss polish.
 const BUS_ITERATIONS: usize = 40;
 const POLISH_ITERATIONS: usize = 10;
-/// The least relative gain of the peak that min-bus-voltage's bus LPs still take a step for.
-const BUS_TOLERANCE: f64 = 1e-4;
-/// Most steps of min-bus-voltage's loss polish on a model whose torque is not linear in `Phi²`.
-const POLISH_STEPS: usize = 12;
 
 /// Phase current at each sample of a profile (A).
 fn currents<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> Vec<f64> {
