@@ -202,8 +202,11 @@ impl<'a, M: MagneticModel> ScheduledDesigner<'a, M> {
         // On a model whose torque is not linear in `Phi²` the minimum-loss problem is the scaled
         // one of `under_bus` (the same problem; the raw units cost a flux map many more
         // interior-point iterations).
+        // (Where the copper optimum fits on the grid it jumps, and the scaled step from it can end
+        // on it: the unscaled problem there, as before.)
+        let copper_on_grid = copper.bus.peak(speed) <= bus_voltage_v;
         let fit = |start: &[f64]| -> Result<Option<Vec<f64>>> {
-            if grid.linear_in_flux_squared() {
+            if grid.linear_in_flux_squared() || copper_on_grid {
                 fit_under_bus(motor, grid, start, torque, speed, bus_voltage_v, options)
             } else {
                 Ok(super::under_bus::fit_from(motor, grid, start, torque, speed, bus_voltage_v, &FIT_MARGINS, 8))

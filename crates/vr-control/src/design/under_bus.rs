@@ -186,6 +186,9 @@ pub(crate) fn bus_and_loss<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, spee
     (peak, r * grid.p as f64 * sum / grid.n as f64)
 }
 
+/// A move of the pattern search: its score, overlap, turn-on and fluxes.
+type Move = ((u8, f64), f64, f64, Vec<f64>);
+
 /// The pattern search of [`refined_classic`] from one seed shape: the fluxes and loss of the
 /// least lossy shape found that fits.
 fn refine<M: MagneticModel>(
@@ -206,7 +209,7 @@ fn refine<M: MagneticModel>(
     let (mut d_ov, mut d_on) = (0.05, grid.period / 48.0);
     for _ in 0..LEVELS {
         loop {
-            let mut moved: Option<((u8, f64), f64, f64, Vec<f64>)> = None;
+            let mut moved: Option<Move> = None;
             for (a, b) in
                 [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)]
             {
