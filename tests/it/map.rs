@@ -414,7 +414,14 @@ fn speed_scheduled_is_min_copper_where_the_bus_does_not_bind() {
         for w in speeds {
             let p = speed_scheduled(&motor, torque, w, bus, n, &o).unwrap();
             let m = p.metrics(&motor, w);
-            assert!(p.flux_wb != copper.flux_wb && m.mean_copper_loss_w > copper_loss, "{file} at {w}");
+            assert!(
+                p.flux_wb != copper.flux_wb && m.mean_copper_loss_w > copper_loss,
+                "{file} at {w}: same {} loss {} copper {copper_loss} strategy {} notes {:?}",
+                p.flux_wb == copper.flux_wb,
+                m.mean_copper_loss_w,
+                p.strategy,
+                p.notes
+            );
             assert!(m.peak_bus_voltage_v.unwrap() <= bus * (1.0 + 1e-9), "{file} at {w}");
         }
     }

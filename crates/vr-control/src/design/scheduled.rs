@@ -311,8 +311,10 @@ impl<M: MagneticModel> ScheduledDesigner<'_, M> {
                 (voltage.flux_wb.clone(), voltage.notes.clone())
             }
         };
-        let copper = &copper.profile.flux_wb;
-        let phi = super::under_bus::least_loss_from(motor, grid, copper, &start, torque, speed, bus_voltage_v);
+        // No blend toward a copper optimum that fits on the grid here: it was not the answer, so it
+        // jumps (unbounded back-EMF between the samples), and the blends nearest it share the jump.
+        let blend_to = (copper.bus.peak(speed) > bus_voltage_v).then_some(copper.profile.flux_wb.as_slice());
+        let phi = super::under_bus::least_loss_from(motor, grid, blend_to, &start, torque, speed, bus_voltage_v);
         let notes = if phi == start { notes } else { Vec::new() };
         Ok(SampledProfile { notes, ..grid.profile(STRATEGY, torque, speed, phi) })
     }

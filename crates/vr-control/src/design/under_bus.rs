@@ -54,11 +54,12 @@ const MARGIN_MAX: f64 = 0.02;
 
 /// The least lossy profile under the bus that [`least_loss_under_bus`] finds from the fitting
 /// `start` and from the profile between it and the copper optimum `copper` (`Phi²` blended, put on
-/// the exact torque) nearest the copper optimum that still fits; never lossier than `start`.
+/// the exact torque) nearest the copper optimum that still fits (no blend when `copper` is `None`:
+/// a copper optimum that jumps); never lossier than `start`.
 pub(crate) fn least_loss_from<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
-    copper: &[f64],
+    copper: Option<&[f64]>,
     start: &[f64],
     torque: f64,
     speed: f64,
@@ -66,7 +67,7 @@ pub(crate) fn least_loss_from<M: MagneticModel>(
 ) -> Vec<f64> {
     let loss = |p: &[f64]| mean_loss(motor, grid, p);
     let mut from = start.to_vec();
-    if let Some(b) = blend_start(motor, grid, copper, start, torque, speed, bus_voltage_v) {
+    if let Some(b) = copper.and_then(|c| blend_start(motor, grid, c, start, torque, speed, bus_voltage_v)) {
         if loss(&b) < loss(&from) {
             from = b;
         }
