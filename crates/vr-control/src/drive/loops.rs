@@ -4,10 +4,14 @@
 use alloc::vec;
 use alloc::vec::Vec;
 
+#[cfg(feature = "std")]
 use core::cell::RefCell;
 
+#[cfg(feature = "std")]
 use vr_core::tabulated::CellHint;
-use vr_core::{MagneticModel, Motor, SeparableController};
+#[cfg(feature = "std")]
+use vr_core::SeparableController;
+use vr_core::{MagneticModel, Motor};
 
 /// Bridge topology of each phase.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
@@ -153,7 +157,8 @@ impl<M: MagneticModel> ControllerModel for Motor<M> {
 /// The drive's estimate as its loops see it in one period: the motor, and for a separable model
 /// of up to four phases its evaluations in the plant kernel's forms, made once for the period
 /// ([`SeparableController`]: the currents (11a) and the observer's inverse, the model's own values
-/// to rounding); everything else the motor's own.
+/// to rounding); everything else the motor's own. (The running drive's: std only.)
+#[cfg(feature = "std")]
 pub(crate) struct PeriodEstimate<'a, M> {
     pub(crate) motor: &'a Motor<M>,
     pub(crate) fast: Option<&'a SeparableController>,
@@ -161,6 +166,7 @@ pub(crate) struct PeriodEstimate<'a, M> {
     pub(crate) hints: Option<&'a RefCell<Vec<CellHint>>>,
 }
 
+#[cfg(feature = "std")]
 impl<M: MagneticModel> PeriodEstimate<'_, M> {
     /// The evaluations of the estimate `motor`, if it has them (made when a run starts and when
     /// the adaptation rebuilds the estimate).
@@ -169,6 +175,7 @@ impl<M: MagneticModel> PeriodEstimate<'_, M> {
     }
 }
 
+#[cfg(feature = "std")]
 impl<M: MagneticModel> ControllerModel for PeriodEstimate<'_, M> {
     fn phase_position(&self, x: f64, j: usize) -> f64 {
         Motor::phase_position(self.motor, x, j)
