@@ -15,7 +15,7 @@ use crate::voltage_limited::{bus, central};
 use vr_drive::control::design::{
     classic, min_bus_voltage, min_voltage, speed_scheduled, ClassicOptions, ClassicShape, SlpOptions,
 };
-use vr_drive::control::SampledProfile;
+use vr_drive::control::{ControlError, SampledProfile};
 use vr_drive::core::{MagneticModel, Magnetics, Motor};
 
 const SAMPLES: usize = 120;
@@ -146,6 +146,51 @@ fn min_bus_voltage_on_unseen_tables_is_no_higher_than_any_classic_shape() {
                 "{stem}: {peak} V above a classic {}",
                 bus(&motor, &c, w)
             );
+        }
+    }
+}
+
+/// Min-bus-voltage on the shipped 8/6 and the quirky 8/6 (end rows that disagree, alignment off)
+/// at half the largest ripple-free torque and two speeds: it converges (no note), and its bus peak
+/// is no higher than an independent check finds below it: every classic shape of
+/// [`finer_classics`] (none of them the design's own starts), and speed-scheduled, which under a bus
+/// 0.5 % below that peak must find nothing that fits (the least bus under which its feasibility
+/// problem has a solution is what min-bus-voltage claims to find), while under 2 % above it it does.
+#[test]
+fn min_bus_voltage_on_shipped_and_quirky_tables_converges_and_nothing_fits_below_it() {
+    for path in ["examples/motors/srm-8-6.ron", "tests/data/quirks/srm-8-6-quirky.ron"] {
+        let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
+        let motor = vr_drive::tables::load_motor(&file).unwrap_or_else(|e| panic!("{path}: {e}"));
+        let t = 0.5 * motor.max_ripple_free_torque();
+        let cs = finer_classics(&motor, t);
+        for w in [78.54, 157.08] {
+            let what = format!("{path} at {t:.3} N·m, {w} rad/s");
+            let b = min_bus_voltage(&motor, t, w, SAMPLES, &SlpOptions::default())
+                .unwrap_or_else(|e| panic!("{what}: {e}"));
+            assert!(b.notes.is_empty(), "{what}: {:?}", b.notes);
+            assert!(ripple(&motor, &b) < 1e-6, "{what}");
+            let peak = bus(&motor, &b, w);
+            for c in &cs {
+                assert!(
+                    peak <= bus(&motor, c, w) * (1.0 + 1e-9),
+                    "{what}: {peak} V above a classic {}",
+                    bus(&motor, c, w)
+                );
+            }
+            // Not a check that cannot fail: a little above the peak, speed-scheduled does fit.
+            let above = 1.02 * peak;
+            let s = speed_scheduled(&motor, t, w, above, SAMPLES, &SlpOptions::default())
+                .unwrap_or_else(|e| panic!("{what}: under {above} V: {e}"));
+            assert!(bus(&motor, &s, w) <= above * (1.0 + 1e-9), "{what}");
+            let below = 0.995 * peak;
+            match speed_scheduled(&motor, t, w, below, SAMPLES, &SlpOptions::default()) {
+                Ok(s) => panic!(
+                    "{what}: speed-scheduled fits {} V under {below} V, below min-bus's {peak} V",
+                    bus(&motor, &s, w)
+                ),
+                Err(ControlError::BusTooLow { .. }) => {}
+                Err(e) => panic!("{what}: {e}"),
+            }
         }
     }
 }
