@@ -16,7 +16,7 @@
 
 use vr_core::{MagneticModel, Motor};
 
-use super::lp::Problem;
+use super::lp::{Problem, Row};
 use super::{mean_loss, Grid};
 use crate::{ControlError, Result};
 
@@ -195,10 +195,10 @@ pub(crate) fn min_peak_convex(
     scale: f64,
 ) -> std::result::Result<Option<(Vec<f64>, f64)>, String> {
     let mut pp = PeakProblem::new(grid, about, torque, trust, scale, None, true);
-    let mut x = pp.qp.solve_or_infeasible()?;
+    let mut x = pp.qp.solve_or_infeasible()?.map(|x| pp.full(&x));
     if x.as_ref().is_some_and(|x| !pp.exact(x)) {
         pp = PeakProblem::new(grid, about, torque, trust, scale, None, false);
-        x = pp.qp.solve_or_infeasible()?;
+        x = pp.qp.solve_or_infeasible()?.map(|x| pp.full(&x));
     }
     Ok(x.map(|x| pp.solution(grid, &x)))
 }
@@ -232,14 +232,27 @@ pub(crate) fn min_peak_convex(
 /// 10 to 180 N·m, 360 samples, it never had to).
 pub(crate) struct PeakProblem {
     pub qp: Problem,
-    /// Index of `w`.
+    /// Index of `w` in a full solution `[y (n), w]` (see [`PeakProblem::full`]).
     w: usize,
     scale: f64,
     /// The roots `r` of the steps in the one-cone form.
     roots: Vec<usize>,
+    /// The samples eliminated through their group's torque row, `y_d = a + Σ b_i y_i`; empty when
+    /// the problem's variables are the samples' own (see [`PeakProblem::new`]).
+    eliminated: Vec<Eliminated>,
+    /// The problem's variable of each sample (`usize::MAX` for an eliminated one), of `w` last.
+    column: Vec<usize>,
+}
+
+/// One sample expressed through its torque group: `y_d = constant + Σ coefficient_i y_i`.
+struct Eliminated {
+    sample: usize,
+    constant: f64,
+    terms: Vec<(usize, f64)>,
 }
 
 impl PeakProblem {
+    /// The problem in the samples' own variables (see [`PeakProblem::build`]).
     fn new(
         grid: &Grid,
         about: &[f64],
@@ -248,6 +261,25 @@ impl PeakProblem {
         scale: f64,
         near: Option<&[f64]>,
         cones: bool,
+    ) -> Self {
+        Self::build(grid, about, torque, trust, scale, near, cones, false)
+    }
+
+    /// `eliminate`: each torque group's row is solved for the sample of its largest coefficient,
+    /// which leaves the problem (one variable and one row fewer a group: RS-1410, 360 samples, 240
+    /// of 1 598 rows and columns of the solver's linear system) instead of being one of its rows.
+    /// The same problem, exactly: the rows and the objective are rewritten, not relaxed. Only
+    /// without a trust region (the rows are then exact).
+    #[allow(clippy::too_many_arguments)]
+    fn build(
+        grid: &Grid,
+        about: &[f64],
+        torque: f64,
+        trust: Option<f64>,
+        scale: f64,
+        near: Option<&[f64]>,
+        cones: bool,
+        eliminate: bool,
     ) -> Self {
         let n = grid.n;
         // u = s w with s = scale², t = sqrt(s) t'.
@@ -275,7 +307,63 @@ impl PeakProblem {
                 }
             }
         }
-        let mut qp = Problem::new(count);
+        // The torque rows, and the samples they eliminate.
+        let lin = grid.linearize(about);
+        let mut torque_rows = Vec::with_capacity(grid.k);
+        let mut eliminated = Vec::new();
+        let mut of_sample = vec![usize::MAX; n];
+        for g in 0..grid.k {
+            let (mut row, mut rhs) = grid.torque_row_squared(&lin, about, g, torque);
+            let top = row.iter().fold(0.0f64, |m, (_, v)| m.max(v.abs()));
+            if trust.is_none() && top > 0.0 {
+                row.iter_mut().for_each(|(_, v)| *v /= top);
+                rhs /= top;
+            }
+            let pivot = row.iter().copied().max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()));
+            match pivot {
+                Some((d, c)) if eliminate && trust.is_none() && c != 0.0 => {
+                    of_sample[d] = eliminated.len();
+                    let terms = row.iter().filter(|(i, _)| *i != d).map(|&(i, v)| (i, -v / c)).collect();
+                    eliminated.push(Eliminated { sample: d, constant: rhs / c, terms });
+                }
+                _ => torque_rows.push((row, rhs)),
+            }
+        }
+        // The problem's columns: the samples kept, then `w` and the `t'`.
+        let mut column = vec![usize::MAX; count];
+        let mut next = 0;
+        for (j, c) in column.iter_mut().enumerate() {
+            if j >= n || of_sample[j] == usize::MAX {
+                *c = next;
+                next += 1;
+            }
+        }
+        // A row in the samples' variables, rewritten in the problem's.
+        let lift = |row: Vec<(usize, f64)>, rhs: f64| -> (Vec<(usize, f64)>, f64) {
+            if eliminated.is_empty() {
+                return (row, rhs);
+            }
+            let (mut out, mut b) = (Vec::with_capacity(row.len() + 2), rhs);
+            for (j, v) in row {
+                if j < n && of_sample[j] != usize::MAX {
+                    let e = &eliminated[of_sample[j]];
+                    b -= v * e.constant;
+                    out.extend(e.terms.iter().map(|&(i, c)| (column[i], v * c)));
+                } else {
+                    out.push((column[j], v));
+                }
+            }
+            (out, b)
+        };
+        let mut qp = Problem::new(next);
+        let le = |qp: &mut Problem, row, rhs| {
+            let (row, rhs) = lift(row, rhs);
+            qp.le(row, rhs);
+        };
+        let soc = |qp: &mut Problem, rows: [Row; 3]| {
+            let [a, b, c] = rows;
+            qp.soc([lift(a.0, a.1), lift(b.0, b.1), lift(c.0, c.1)]);
+        };
         let mut roots = Vec::new();
         let c = 2.0 / rs;
         for (k, r) in root.iter().enumerate() {
@@ -283,31 +371,26 @@ impl PeakProblem {
             match *r {
                 None => {
                     // y_a - y_b - sqrt(s) t'_b - s w / 4 <= 0, and a, b swapped.
-                    qp.le(vec![(a, 1.0), (b, -1.0), (t_of[b], -rs), (w, -0.25 * s)], 0.0);
-                    qp.le(vec![(b, 1.0), (a, -1.0), (t_of[a], -rs), (w, -0.25 * s)], 0.0);
+                    le(&mut qp, vec![(a, 1.0), (b, -1.0), (t_of[b], -rs), (w, -0.25 * s)], 0.0);
+                    le(&mut qp, vec![(b, 1.0), (a, -1.0), (t_of[a], -rs), (w, -0.25 * s)], 0.0);
                 }
                 Some(r) => {
                     let o = if r == a { b } else { a };
                     // (w + y_r, 2 (y_o - y_r - s w / 4) / sqrt(s), w - y_r) in the cone.
-                    qp.soc([
-                        (vec![(w, -1.0), (r, -1.0)], 0.0),
-                        (vec![(o, -c), (r, c), (w, 0.5 * rs)], 0.0),
-                        (vec![(w, -1.0), (r, 1.0)], 0.0),
-                    ]);
+                    soc(
+                        &mut qp,
+                        [
+                            (vec![(w, -1.0), (r, -1.0)], 0.0),
+                            (vec![(o, -c), (r, c), (w, 0.5 * rs)], 0.0),
+                            (vec![(w, -1.0), (r, 1.0)], 0.0),
+                        ],
+                    );
                     roots.push(r);
                 }
             }
         }
-        let lin = grid.linearize(about);
-        for g in 0..grid.k {
-            let (mut row, mut rhs) = grid.torque_row_squared(&lin, about, g, torque);
-            if trust.is_none() {
-                let top = row.iter().fold(0.0f64, |m, (_, v)| m.max(v.abs()));
-                if top > 0.0 {
-                    row.iter_mut().for_each(|(_, v)| *v /= top);
-                    rhs /= top;
-                }
-            }
+        for (row, rhs) in torque_rows {
+            let (row, rhs) = lift(row, rhs);
             qp.eq(row, rhs);
         }
         let floor = 1e-3 * grid.flux_limit;
@@ -322,39 +405,80 @@ impl PeakProblem {
             }
             let far_below = near.is_some_and(|p| p[k] < CAP_ROW_FRACTION * grid.cap[k]);
             if trust.is_some() || !far_below {
-                qp.le(vec![(k, 1.0)], hi);
+                le(&mut qp, vec![(k, 1.0)], hi);
             }
             if lo > 0.0 {
-                qp.le(vec![(k, -1.0)], -lo);
+                le(&mut qp, vec![(k, -1.0)], -lo);
             }
             if t_of[k] != usize::MAX {
                 // (w + y, 2 t', w - y) in the cone: t'² <= w y (and so y, w >= 0).
-                qp.soc([
-                    (vec![(w, -1.0), (k, -1.0)], 0.0),
-                    (vec![(t_of[k], -2.0)], 0.0),
-                    (vec![(w, -1.0), (k, 1.0)], 0.0),
-                ]);
+                soc(
+                    &mut qp,
+                    [(vec![(w, -1.0), (k, -1.0)], 0.0), (vec![(t_of[k], -2.0)], 0.0), (vec![(w, -1.0), (k, 1.0)], 0.0)],
+                );
             }
         }
-        qp.q[w] = 1.0;
+        qp.q[column[w]] = 1.0;
         // The peak to 1e-8 of itself: far inside the 1e-3 to which a design's minimum is certified.
         qp.tolerance = 1e-8;
-        PeakProblem { qp, w, scale, roots }
+        PeakProblem { qp, w, scale, roots, eliminated, column }
     }
 
-    /// The peak `E` of a solution.
+    /// A full solution `[y (n), w]` of the problem's solution `x`.
+    fn full(&self, x: &[f64]) -> Vec<f64> {
+        let n = self.w;
+        let mut y: Vec<f64> =
+            (0..=n).map(|j| if self.column[j] == usize::MAX { 0.0 } else { x[self.column[j]] }).collect();
+        for e in &self.eliminated {
+            y[e.sample] = e.constant + e.terms.iter().map(|&(i, c)| c * y[i]).sum::<f64>();
+        }
+        y
+    }
+
+    /// Sets the objective's separable quadratic `weight (q_k y_k + p_k y_k² / 2)` over the samples
+    /// (beside `w`), rewritten in the problem's variables where a sample is eliminated.
+    fn set_samples_quadratic(&mut self, weight: f64, p: &[f64], q: &[f64]) {
+        let qp = &mut self.qp;
+        qp.p_diag = vec![0.0; qp.n];
+        qp.p_upper.clear();
+        qp.q.iter_mut().for_each(|v| *v = 0.0);
+        qp.q[self.column[self.w]] = 1.0;
+        for k in 0..self.w {
+            let j = self.column[k];
+            if j != usize::MAX {
+                qp.p_diag[j] += weight * p[k];
+                qp.q[j] += weight * q[k];
+            }
+        }
+        // p/2 (a + Σ b_i y_i)² + q (a + Σ b_i y_i): linear (p a + q) b_i, quadratic p b_i b_j.
+        for e in &self.eliminated {
+            let (pd, qd) = (weight * p[e.sample], weight * q[e.sample]);
+            for (m, &(i, bi)) in e.terms.iter().enumerate() {
+                let ci = self.column[i];
+                qp.q[ci] += (pd * e.constant + qd) * bi;
+                qp.p_diag[ci] += pd * bi * bi;
+                for &(j, bj) in &e.terms[m + 1..] {
+                    let cj = self.column[j];
+                    let (r, c) = if ci < cj { (ci, cj) } else { (cj, ci) };
+                    qp.p_upper.push((r, c, pd * bi * bj));
+                }
+            }
+        }
+    }
+
+    /// The peak `E` of a full solution.
     fn peak(&self, x: &[f64]) -> f64 {
         self.scale * x[self.w].max(0.0).sqrt()
     }
 
-    /// Whether the one-cone steps of a solution are exact: every root's flux at least `E/2` (with
-    /// 0.1 % to spare for the solver's tolerance).
+    /// Whether the one-cone steps of a full solution are exact: every root's flux at least `E/2`
+    /// (with 0.1 % to spare for the solver's tolerance).
     fn exact(&self, x: &[f64]) -> bool {
         let half = 0.5 * self.peak(x) * (1.0 + 1e-3);
         self.roots.iter().all(|&r| x[r].max(0.0).sqrt() >= half)
     }
 
-    /// The fluxes and the peak `E` of a solution.
+    /// The fluxes and the peak `E` of a full solution.
     fn solution(&self, grid: &Grid, x: &[f64]) -> (Vec<f64>, f64) {
         let phi = x[..grid.n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, c * c).sqrt()).collect();
         (phi, self.peak(x))
@@ -397,14 +521,17 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
     // the rows' form throughout, if the solution exceeds a cap or a cone is not exact.
     let (mut all_caps, mut cones) = (false, true);
     let build = |all_caps: bool, cones: bool| {
-        PeakProblem::new(grid, about, torque, None, scale, (!all_caps).then_some(about), cones)
+        PeakProblem::build(grid, about, torque, None, scale, (!all_caps).then_some(about), cones, true)
     };
     let mut base = build(all_caps, cones);
     let weight = grid.p as f64 / n as f64;
-    // The loss model per sample, `q y + p y² / 2`, and its range over the box.
+    // The loss model per sample, `q y + p y² / 2`, and its range over the profiles that meet the
+    // torque: per group, from the least of each sample's model over its box to the largest sum over
+    // the group's slice of the box (see [`largest_over_slice`]).
     let mut p_y = vec![0.0; n];
     let mut q_y = vec![0.0; n];
-    let mut range = 0.0;
+    let mut lo_y = vec![0.0; n];
+    let mut hi_y = vec![0.0; n];
     for (k, f) in about.iter().enumerate() {
         let y0 = f * f;
         let (g, h) = sample_terms(motor, grid.position(k), y0);
@@ -412,10 +539,18 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
         let top = grid.cap[k] * grid.cap[k];
         let m = |y: f64| q * y + 0.5 * p * y * y;
         let vertex = (-q / p).clamp(0.0, top);
-        let (lo, hi) = (m(0.0).min(m(top)).min(m(vertex)), m(0.0).max(m(top)));
-        range += hi - lo;
+        (lo_y[k], hi_y[k]) = (m(0.0).min(m(top)).min(m(vertex)), m(0.0).max(m(top)));
         p_y[k] = p;
         q_y[k] = q;
+    }
+    let lin = grid.linearize(about);
+    let mut range = 0.0;
+    for g in 0..grid.k {
+        let (row, rhs) = grid.torque_row_squared(&lin, about, g, torque);
+        let model = |k: usize, y: f64| q_y[k] * y + 0.5 * p_y[k] * y * y;
+        let box_top: f64 = row.iter().map(|&(k, _)| hi_y[k]).sum();
+        let top = largest_over_slice(&row, rhs, |k| grid.cap[k] * grid.cap[k], model).unwrap_or(box_top);
+        range += top.min(box_top) - row.iter().map(|&(k, _)| lo_y[k]).sum::<f64>();
     }
     if !(range.is_finite() && range > 0.0) {
         return None;
@@ -425,17 +560,12 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
     let mut guess = 0.25;
     for _ in 0..5 {
         let eps = 2.0 * slack * guess / range;
-        let qp = &mut base.qp;
+        base.set_samples_quadratic(eps, &p_y, &q_y);
         // The loss term is at most `2 slack` of the objective, and its range over the box is far
         // wider than over the profiles at the minimum peak: a gap of 1e-9 resolves the loss to
         // about 2e-5 (RS-1410, 360 samples; 3e-9 left it 5e-4 high at 20 N·m, 1e-4 at 60 N·m).
-        qp.tolerance = 1e-9;
-        qp.p_diag = vec![0.0; qp.n];
-        for k in 0..n {
-            qp.p_diag[k] = eps * p_y[k];
-            qp.q[k] = eps * q_y[k];
-        }
-        let x = qp.solve_or_infeasible().ok()??;
+        base.qp.tolerance = 1e-9;
+        let x = base.full(&base.qp.solve_or_infeasible().ok()??);
         let (caps_kept, exact) = (within_caps(grid, &x), base.exact(&x));
         if !caps_kept || !exact {
             if !caps_kept && all_caps {
@@ -454,6 +584,48 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
         guess = 0.25 * w;
     }
     None
+}
+
+/// The largest value of the separable convex `Σ model(k, y_k)` over the slice of the box `0 <= y_k
+/// <= top(k)` by the row `Σ c_k y_k = rhs` (`row` the pairs `(k, c_k)`): a convex function's largest
+/// value over a polytope is at one of its vertices, and each vertex of the slice has all its
+/// coordinates but one at a bound, the one left given by the row. `None` when no vertex is found
+/// (an empty slice, a row of zeros) or the group is too large to enumerate.
+fn largest_over_slice(
+    row: &[(usize, f64)],
+    rhs: f64,
+    top: impl Fn(usize) -> f64,
+    model: impl Fn(usize, f64) -> f64,
+) -> Option<f64> {
+    const LARGEST_GROUP: usize = 8;
+    if row.is_empty() || row.len() > LARGEST_GROUP {
+        return None;
+    }
+    let mut best: Option<f64> = None;
+    for (free, &(kf, cf)) in row.iter().enumerate() {
+        if cf == 0.0 {
+            continue;
+        }
+        for corner in 0..1usize << (row.len() - 1) {
+            let (mut rest, mut value, mut bit) = (rhs, 0.0, 0);
+            for (i, &(k, c)) in row.iter().enumerate() {
+                if i == free {
+                    continue;
+                }
+                let y = if corner >> bit & 1 == 1 { top(k) } else { 0.0 };
+                bit += 1;
+                rest -= c * y;
+                value += model(k, y);
+            }
+            let y = rest / cf;
+            let slack = 1e-12 * top(kf).max(f64::MIN_POSITIVE);
+            if y >= -slack && y <= top(kf) + slack {
+                let v = value + model(kf, y.clamp(0.0, top(kf)));
+                best = Some(best.map_or(v, |b| b.max(v)));
+            }
+        }
+    }
+    best
 }
 
 /// A certified lower bound on the minimum peak (29)-(36) for any model: the largest central
@@ -581,6 +753,90 @@ mod tests {
             let mut low = x.clone();
             low[pp.roots[0]] = (0.4 * e_all).powi(2);
             assert!(!pp.exact(&low));
+        }
+    }
+
+    /// The problem with each torque group's row eliminated is the same problem: from the same
+    /// expansion point, with the same loss term, its solution (lifted back to every sample) gives
+    /// the same peak and loss model as the problem in the samples' own variables, and meets the
+    /// rows the elimination took out of the solver: each group's torque, computed from the fluxes,
+    /// and every step's bound, from the largest step of the profile.
+    #[test]
+    fn the_eliminated_torque_rows_hold_and_give_the_same_minimum() {
+        let motor = vr_rs1410::rs1410();
+        for torque in [170.0, 60.0] {
+            let grid = Grid::new(&motor, torque, 1.0, 120).unwrap();
+            let start = super::super::voltage::feasible_start(&motor, &grid, torque).unwrap();
+            let scale = super::super::peak_difference(&start);
+            let plain = PeakProblem::new(&grid, &start, torque, None, scale, None, false);
+            let x = plain.full(&plain.qp.solve_or_infeasible().unwrap().unwrap());
+            let (about, e) = plain.solution(&grid, &x);
+            let weight = grid.p as f64 / grid.n as f64;
+            let (p, q): (Vec<f64>, Vec<f64>) = (0..grid.n)
+                .map(|k| {
+                    let y0 = about[k] * about[k];
+                    let (g, h) = sample_terms(&motor, grid.position(k), y0);
+                    (h, g - h * y0)
+                })
+                .unzip();
+            // Large enough that the loss moves the solution off the minimum peak (a lost term would show).
+            let eps = 1e-2;
+            let solve = |eliminate: bool| {
+                let mut pp = PeakProblem::build(&grid, &about, torque, None, e, Some(&about), true, eliminate);
+                pp.set_samples_quadratic(eps * weight, &p, &q);
+                pp.qp.tolerance = 1e-10;
+                let x = pp.full(&pp.qp.solve_or_infeasible().unwrap().unwrap());
+                assert!(pp.exact(&x) && within_caps(&grid, &x));
+                let model: f64 = (0..grid.n).map(|k| q[k] * x[k] + 0.5 * p[k] * x[k] * x[k]).sum();
+                // The objective, from the samples: `w` and the loss term.
+                let objective = x[grid.n] + eps * weight * model;
+                (pp.solution(&grid, &x), model, objective, pp.qp.n)
+            };
+            let ((phi_rows, e_rows), m_rows, o_rows, n_rows) = solve(false);
+            let ((phi, e_elim), m_elim, o_elim, n_elim) = solve(true);
+            assert_eq!(n_rows - n_elim, grid.k, "{torque} N·m: one variable fewer a group");
+            assert!((o_elim - o_rows).abs() <= 1e-8 * o_rows, "{torque} N·m: objective {o_elim} vs {o_rows}");
+            assert!((e_elim - e_rows).abs() <= 1e-5 * e_rows, "{torque} N·m: peak {e_elim} vs {e_rows}");
+            // Along the objective's flat face the two solutions may part a little (the objective says it all).
+            assert!((m_elim - m_rows).abs() <= 1e-4 * m_rows.abs(), "{torque} N·m: loss model {m_elim} vs {m_rows}");
+            let largest_step =
+                |phi: &[f64]| (0..grid.n).map(|k| 2.0 * (phi[(k + 1) % grid.n] - phi[k]).abs()).fold(0.0, f64::max);
+            assert!(largest_step(&phi) <= e_elim * (1.0 + 1e-6), "{} above {e_elim}", largest_step(&phi));
+            assert!((largest_step(&phi) - largest_step(&phi_rows)).abs() <= 1e-5 * e_rows);
+            for g in 0..grid.k {
+                let t = grid.group_torque(&phi, g);
+                assert!((t - torque).abs() <= 1e-7 * torque, "{torque} N·m: group {g} gives {t}");
+            }
+        }
+    }
+
+    /// The largest value of a separable convex quadratic over a group's slice of the box, against a
+    /// brute-force search over a fine grid of the slice (two coordinates stepped, the third from
+    /// the row): never below any point of it, and attained (within the grid's resolution).
+    #[test]
+    fn the_largest_loss_over_a_slice_is_a_brute_force_maximum() {
+        let tops = [0.7, 0.5, 0.9];
+        let model = |k: usize, y: f64| [0.3, -0.2, 1.1][k] * y + 0.5 * [2.0, 0.5, 1.5][k] * y * y;
+        for (row, rhs) in [
+            (vec![(0, 1.0), (1, 0.4), (2, 0.8)], 0.9),
+            (vec![(0, 1.0), (1, -0.6), (2, 0.3)], 0.2),
+            (vec![(0, 0.5), (1, 1.0), (2, 0.0)], 0.3),
+        ] {
+            let best = largest_over_slice(&row, rhs, |k| tops[k], model).unwrap();
+            let steps = 400;
+            let mut brute = f64::NEG_INFINITY;
+            for i in 0..=steps {
+                for j in 0..=steps {
+                    let (y1, y2) = (tops[1] * i as f64 / steps as f64, tops[2] * j as f64 / steps as f64);
+                    let y0 = (rhs - row[1].1 * y1 - row[2].1 * y2) / row[0].1;
+                    if (0.0..=tops[0]).contains(&y0) {
+                        brute = brute.max(model(0, y0) + model(1, y1) + model(2, y2));
+                    }
+                }
+            }
+            assert!(brute.is_finite());
+            assert!(best >= brute - 1e-12, "{best} below a point of the slice {brute}");
+            assert!(best <= brute + 1e-2 * (1.0 + brute.abs()), "{best} far above the slice's {brute}");
         }
     }
 }

@@ -13,6 +13,9 @@ pub(crate) struct Problem {
     pub n: usize,
     /// Diagonal of `P` (a diagonal QP), empty for an LP.
     pub p_diag: Vec<f64>,
+    /// Entries of `P` above its diagonal, `(row, column, value)` with `row < column` (repeats summed);
+    /// only with `p_diag` set.
+    pub p_upper: Vec<(usize, usize, f64)>,
     pub q: Vec<f64>,
     /// Solver tolerance (gap and feasibility); 0 for clarabel's default 1e-8.
     pub tolerance: f64,
@@ -27,6 +30,7 @@ impl Problem {
         Problem {
             n,
             p_diag: Vec::new(),
+            p_upper: Vec::new(),
             q: vec![0.0; n],
             tolerance: 0.0,
             eq: Vec::new(),
@@ -56,8 +60,16 @@ impl Problem {
         let a = csc_of_rows(&rows, self.n);
         let p = if self.p_diag.is_empty() {
             CscMatrix::zeros((self.n, self.n))
-        } else {
+        } else if self.p_upper.is_empty() {
             CscMatrix::new(self.n, self.n, (0..=self.n).collect(), (0..self.n).collect(), self.p_diag.clone())
+        } else {
+            // The upper triangle: row r holds (r, r) and the entries (r, c > r).
+            let mut rows: Vec<Row> = (0..self.n).map(|j| (vec![(j, self.p_diag[j])], 0.0)).collect();
+            for &(r, c, v) in &self.p_upper {
+                rows[r].0.push((c, v));
+            }
+            let refs: Vec<&Row> = rows.iter().collect();
+            csc_of_rows(&refs, self.n)
         };
         let mut cones = Vec::new();
         if !self.eq.is_empty() {
@@ -140,7 +152,7 @@ impl Problem {
     /// The same LP solved by microlp (a pure-Rust simplex): the objective value, or the error.
     pub fn solve_microlp(&self) -> Result<f64, String> {
         use microlp::{ComparisonOp, OptimizationDirection, SolveOutcome};
-        assert!(self.p_diag.is_empty() && self.soc.is_empty(), "microlp solves LPs only");
+        assert!(self.p_diag.is_empty() && self.p_upper.is_empty() && self.soc.is_empty(), "microlp solves LPs only");
         let mut p = microlp::Problem::new(OptimizationDirection::Minimize);
         let vars: Vec<_> = self.q.iter().map(|c| p.add_var(*c, (f64::NEG_INFINITY, f64::INFINITY))).collect();
         for (rows, op) in [(&self.eq, ComparisonOp::Eq), (&self.le, ComparisonOp::Le)] {
@@ -180,6 +192,20 @@ mod tests {
         qp.eq(vec![(0, 1.0), (1, 1.0)], 1.0);
         let x = qp.solve().unwrap();
         assert!((x[0] - 0.5).abs() < 1e-6 && (x[1] - 0.5).abs() < 1e-6, "{x:?}");
+    }
+
+    /// A QP whose `P` has entries off its diagonal: min x0² + x0 x1 + 2 x1² - x0 subject to
+    /// x0 + x1 = 1 is (1, 0) (on the line the objective is 2 (x0 - 1)²); without the cross term it
+    /// would be (5/6, 1/6).
+    #[test]
+    fn a_qp_with_entries_off_the_diagonal() {
+        let mut qp = Problem::new(2);
+        qp.p_diag = vec![2.0, 4.0];
+        qp.p_upper = vec![(0, 1, 0.5), (0, 1, 0.5)];
+        qp.q = vec![-1.0, 0.0];
+        qp.eq(vec![(0, 1.0), (1, 1.0)], 1.0);
+        let x = qp.solve().unwrap();
+        assert!((x[0] - 1.0).abs() < 1e-6 && x[1].abs() < 1e-6, "{x:?}");
     }
 
     /// The counting-sort assembly gives the very matrix clarabel's own triplet constructor does:
