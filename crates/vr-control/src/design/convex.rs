@@ -223,6 +223,11 @@ pub(crate) fn min_peak_convex(
 ///   and columns in the solver's linear system against 2 783), each interior-point iteration
 ///   cheaper and no more of them.
 ///
+/// [`min_peak_least_loss`] also eliminates each torque group's row ([`PeakProblem::build`]): its
+/// variables are then the samples kept, `w` and the `t'`, and [`PeakProblem::full`] lifts a
+/// solution back to every sample (RS-1410, 360 samples: 1 358 rows and columns instead of 1 598,
+/// the same 15 iterations, 7 % fewer instructions).
+///
 /// `near`: a profile close to the solution (an interpolated coarser optimum). The flux-limit rows
 /// `y <= cap²` of the samples where it is below [`CAP_ROW_FRACTION`] of the cap are left out: not
 /// binding, they only slow the solver (on the RS-1410 at 170 N·m 37 rows are left of 360, one of
@@ -525,13 +530,10 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
     };
     let mut base = build(all_caps, cones);
     let weight = grid.p as f64 / n as f64;
-    // The loss model per sample, `q y + p y² / 2`, and its range over the profiles that meet the
-    // torque: per group, from the least of each sample's model over its box to the largest sum over
-    // the group's slice of the box (see [`largest_over_slice`]).
+    // The loss model per sample, `q y + p y² / 2`, and its range over the box.
     let mut p_y = vec![0.0; n];
     let mut q_y = vec![0.0; n];
-    let mut lo_y = vec![0.0; n];
-    let mut hi_y = vec![0.0; n];
+    let mut range = 0.0;
     for (k, f) in about.iter().enumerate() {
         let y0 = f * f;
         let (g, h) = sample_terms(motor, grid.position(k), y0);
@@ -539,18 +541,10 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
         let top = grid.cap[k] * grid.cap[k];
         let m = |y: f64| q * y + 0.5 * p * y * y;
         let vertex = (-q / p).clamp(0.0, top);
-        (lo_y[k], hi_y[k]) = (m(0.0).min(m(top)).min(m(vertex)), m(0.0).max(m(top)));
+        let (lo, hi) = (m(0.0).min(m(top)).min(m(vertex)), m(0.0).max(m(top)));
+        range += hi - lo;
         p_y[k] = p;
         q_y[k] = q;
-    }
-    let lin = grid.linearize(about);
-    let mut range = 0.0;
-    for g in 0..grid.k {
-        let (row, rhs) = grid.torque_row_squared(&lin, about, g, torque);
-        let model = |k: usize, y: f64| q_y[k] * y + 0.5 * p_y[k] * y * y;
-        let box_top: f64 = row.iter().map(|&(k, _)| hi_y[k]).sum();
-        let top = largest_over_slice(&row, rhs, |k| grid.cap[k] * grid.cap[k], model).unwrap_or(box_top);
-        range += top.min(box_top) - row.iter().map(|&(k, _)| lo_y[k]).sum::<f64>();
     }
     if !(range.is_finite() && range > 0.0) {
         return None;
@@ -584,48 +578,6 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
         guess = 0.25 * w;
     }
     None
-}
-
-/// The largest value of the separable convex `Σ model(k, y_k)` over the slice of the box `0 <= y_k
-/// <= top(k)` by the row `Σ c_k y_k = rhs` (`row` the pairs `(k, c_k)`): a convex function's largest
-/// value over a polytope is at one of its vertices, and each vertex of the slice has all its
-/// coordinates but one at a bound, the one left given by the row. `None` when no vertex is found
-/// (an empty slice, a row of zeros) or the group is too large to enumerate.
-fn largest_over_slice(
-    row: &[(usize, f64)],
-    rhs: f64,
-    top: impl Fn(usize) -> f64,
-    model: impl Fn(usize, f64) -> f64,
-) -> Option<f64> {
-    const LARGEST_GROUP: usize = 8;
-    if row.is_empty() || row.len() > LARGEST_GROUP {
-        return None;
-    }
-    let mut best: Option<f64> = None;
-    for (free, &(kf, cf)) in row.iter().enumerate() {
-        if cf == 0.0 {
-            continue;
-        }
-        for corner in 0..1usize << (row.len() - 1) {
-            let (mut rest, mut value, mut bit) = (rhs, 0.0, 0);
-            for (i, &(k, c)) in row.iter().enumerate() {
-                if i == free {
-                    continue;
-                }
-                let y = if corner >> bit & 1 == 1 { top(k) } else { 0.0 };
-                bit += 1;
-                rest -= c * y;
-                value += model(k, y);
-            }
-            let y = rest / cf;
-            let slack = 1e-12 * top(kf).max(f64::MIN_POSITIVE);
-            if y >= -slack && y <= top(kf) + slack {
-                let v = value + model(kf, y.clamp(0.0, top(kf)));
-                best = Some(best.map_or(v, |b| b.max(v)));
-            }
-        }
-    }
-    best
 }
 
 /// A certified lower bound on the minimum peak (29)-(36) for any model: the largest central
@@ -807,36 +759,6 @@ mod tests {
                 let t = grid.group_torque(&phi, g);
                 assert!((t - torque).abs() <= 1e-7 * torque, "{torque} N·m: group {g} gives {t}");
             }
-        }
-    }
-
-    /// The largest value of a separable convex quadratic over a group's slice of the box, against a
-    /// brute-force search over a fine grid of the slice (two coordinates stepped, the third from
-    /// the row): never below any point of it, and attained (within the grid's resolution).
-    #[test]
-    fn the_largest_loss_over_a_slice_is_a_brute_force_maximum() {
-        let tops = [0.7, 0.5, 0.9];
-        let model = |k: usize, y: f64| [0.3, -0.2, 1.1][k] * y + 0.5 * [2.0, 0.5, 1.5][k] * y * y;
-        for (row, rhs) in [
-            (vec![(0, 1.0), (1, 0.4), (2, 0.8)], 0.9),
-            (vec![(0, 1.0), (1, -0.6), (2, 0.3)], 0.2),
-            (vec![(0, 0.5), (1, 1.0), (2, 0.0)], 0.3),
-        ] {
-            let best = largest_over_slice(&row, rhs, |k| tops[k], model).unwrap();
-            let steps = 400;
-            let mut brute = f64::NEG_INFINITY;
-            for i in 0..=steps {
-                for j in 0..=steps {
-                    let (y1, y2) = (tops[1] * i as f64 / steps as f64, tops[2] * j as f64 / steps as f64);
-                    let y0 = (rhs - row[1].1 * y1 - row[2].1 * y2) / row[0].1;
-                    if (0.0..=tops[0]).contains(&y0) {
-                        brute = brute.max(model(0, y0) + model(1, y1) + model(2, y2));
-                    }
-                }
-            }
-            assert!(brute.is_finite());
-            assert!(best >= brute - 1e-12, "{best} below a point of the slice {brute}");
-            assert!(best <= brute + 1e-2 * (1.0 + brute.abs()), "{best} far above the slice's {brute}");
         }
     }
 }
