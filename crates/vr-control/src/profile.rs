@@ -356,6 +356,49 @@ impl ProfileTable {
         }
     }
 
+    /// The square of [`Self::interpolate_at`], without its square root where the interpolation is
+    /// linear in `Phi²` (a blend in `Phi²` of several tables takes one root, not one a table).
+    #[inline(always)]
+    fn interpolate_sq_at(&self, p: &SampledProfile, i0: usize, t: f64) -> f64 {
+        match self.interpolation {
+            Interpolation::Linear => {
+                let n = p.flux_wb.len();
+                let f = &p.flux_wb;
+                let i1 = if i0 + 1 == n { 0 } else { i0 + 1 };
+                let (a, b) = (f[i0] * f[i0], f[i1] * f[i1]);
+                (a + t * (b - a)).max(0.0)
+            }
+            Interpolation::Smooth => {
+                let v = self.interpolate_at(p, i0, t);
+                v * v
+            }
+        }
+    }
+
+    /// The squares of [`Self::phase_fluxes`] (the scale's square, `K`, applied as such): every
+    /// phase's `Phi²` at motor position `x` into `flux_sq`.
+    #[inline]
+    fn phase_flux_squares(&self, x: f64, torque: f64, flux_sq: &mut [f64]) -> bool {
+        let (profile, sign, scale, saturated) = self.scaling(torque);
+        let k = scale * scale;
+        let n = profile.flux_wb.len();
+        let per_phase = self.per_phase;
+        let (i0, t) = self.locate(profile, sign * x);
+        let mut off = 0;
+        for f in flux_sq.iter_mut() {
+            let mut i = if sign > 0.0 { i0 + off } else { i0 + n - off };
+            if i >= n {
+                i -= n;
+            }
+            *f = self.interpolate_sq_at(profile, i, t) * k;
+            off += per_phase;
+            if off >= n {
+                off -= n;
+            }
+        }
+        saturated
+    }
+
     /// Every phase's flux at motor position `x` into `flux`, phase `j` at `x + j shift` (the table
     /// one step long, `shift` a whole number of its samples): the sample and fraction are found once.
     #[inline]
@@ -913,21 +956,26 @@ impl LeveledFeedforward {
         let prof = table.profile();
         p == prof.n_phases && prof.period / prof.n_phases as f64 == self.shift
     }
-    /// Level `k`'s fluxes at its own design torque (signed) into `out`.
-    fn level_flux(&self, k: usize, torque: f64, x: f64, speed: f64, out: &mut [f64]) {
+    /// Level `k`'s `Phi²` at its own design torque (signed) into `out` (the blend is in `Phi²`).
+    #[inline]
+    fn level_flux_squares(&self, k: usize, torque: f64, x: f64, speed: f64, out: &mut [f64]) {
         match &self.parts[k] {
             // Every phase from one sample search, as `TableFeedforward` does, when the table is one
             // step of all the phases.
             LevelPart::Table(t) if self.one_step(t, out.len()) => {
-                t.phase_fluxes(x, torque, out);
+                t.phase_flux_squares(x, torque, out);
             }
             LevelPart::Table(t) => {
                 for (j, o) in out.iter_mut().enumerate() {
-                    *o = t.flux(x + j as f64 * self.shift, torque).0;
+                    let f = t.flux(x + j as f64 * self.shift, torque).0;
+                    *o = f * f;
                 }
             }
             LevelPart::Scheduled(f) => {
                 f.flux_set_points(torque, x, speed, out);
+                for o in out.iter_mut() {
+                    *o *= *o;
+                }
             }
         }
     }
@@ -979,10 +1027,11 @@ impl FeedforwardStrategy for LeveledFeedforward {
         let (t0, t1) = if k == 0 { (0.0, self.levels[0]) } else { (self.levels[k - 1], self.levels[k]) };
         let w = if saturated { 1.0 } else { ((a - t0) / (t1 - t0)).clamp(0.0, 1.0) };
         let p = self.n_phases.min(flux.len());
+        // The levels' `Phi²` (the blend is in `Phi²`: one square root a phase, none a table).
         let (mut fa, mut fb) = ([0.0; MAX_LEVELED_PHASES], [0.0; MAX_LEVELED_PHASES]);
-        self.level_flux(k, sign * self.levels[k], x, speed, &mut fb[..p]);
+        self.level_flux_squares(k, sign * self.levels[k], x, speed, &mut fb[..p]);
         if k > 0 {
-            self.level_flux(k - 1, sign * self.levels[k - 1], x, speed, &mut fa[..p]);
+            self.level_flux_squares(k - 1, sign * self.levels[k - 1], x, speed, &mut fa[..p]);
         }
         match &self.mids[k] {
             Some(mid) if !saturated => {
@@ -991,19 +1040,20 @@ impl FeedforwardStrategy for LeveledFeedforward {
                 let t = sign * mid.design_torque();
                 let mut fm = [0.0; MAX_LEVELED_PHASES];
                 if self.one_step(mid, p) {
-                    mid.phase_fluxes(x, t, &mut fm[..p]);
+                    mid.phase_flux_squares(x, t, &mut fm[..p]);
                 } else {
                     for (j, f) in fm[..p].iter_mut().enumerate() {
-                        *f = mid.flux(x + j as f64 * self.shift, t).0;
+                        let v = mid.flux(x + j as f64 * self.shift, t).0;
+                        *f = v * v;
                     }
                 }
                 for j in 0..p {
-                    flux[j] = math::sqrt((ca * fa[j] * fa[j] + cm * fm[j] * fm[j] + cb * fb[j] * fb[j]).max(0.0));
+                    flux[j] = math::sqrt((ca * fa[j] + cm * fm[j] + cb * fb[j]).max(0.0));
                 }
             }
             _ => {
                 for j in 0..p {
-                    flux[j] = math::sqrt(((1.0 - w) * fa[j] * fa[j] + w * fb[j] * fb[j]).max(0.0));
+                    flux[j] = math::sqrt(((1.0 - w) * fa[j] + w * fb[j]).max(0.0));
                 }
             }
         }

@@ -130,6 +130,11 @@ impl<M: MagneticModel> ControllerModel for Motor<M> {
         match self.magnetics().as_separable() {
             Some(m) => m.fluxes_at_currents_near(x, self.layout(), current, guess, flux),
             None => {
+                // A flux map's flux is the table's at the current: all phases at once, no guess.
+                #[cfg(feature = "std")]
+                if let Some(t) = self.magnetics().as_tabulated() {
+                    return t.fluxes_at_currents(x, self.layout(), current, flux);
+                }
                 for (j, f) in flux.iter_mut().enumerate() {
                     *f = self.magnetics().flux_at_current(Motor::phase_position(self, x, j), current[j]);
                 }

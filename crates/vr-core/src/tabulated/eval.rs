@@ -42,7 +42,7 @@ pub struct CellHint {
 
 /// Newton tolerance in `t` of [`TabulatedModel::currents_near`]: the error after the last step is
 /// of order its square, at rounding.
-const TOL_NEAR: f64 = 1e-9;
+pub(super) const TOL_NEAR: f64 = 1e-9;
 
 impl TabulatedModel {
     /// [`crate::MagneticModel::currents`] of every phase at motor position `x` (phase `j` at `x + j

@@ -162,6 +162,38 @@ impl TabulatedModel {
     }
 }
 
+impl TabulatedModel {
+    /// The flux carrying current `i` at cell row `a`, fraction `s` ([`MagneticModel::flux_at_current`]).
+    #[inline(always)]
+    fn flux_at_cell(&self, a: usize, s: f64, i: f64) -> f64 {
+        if !i.is_finite() {
+            return f64::NAN;
+        }
+        let (f, top) = (i.abs(), self.ni - 1);
+        let b = self.current_cell(f);
+        let cn = column(&self.cells[a * top + b], s);
+        let hi = self.currents[b + 1] - self.currents[b];
+        let beyond = f - self.currents[top];
+        let phi = if beyond <= 0.0 {
+            let t = (f - self.currents[b]) / hi;
+            cn[0] + t * (cn[1] + t * (cn[2] + t * cn[3]))
+        } else {
+            // The linear extension: the top flux and slope.
+            cn[0] + cn[1] + cn[2] + cn[3] + beyond * (cn[1] + 2.0 * cn[2] + 3.0 * cn[3]) / hi
+        };
+        phi.copysign(i)
+    }
+
+    /// [`MagneticModel::flux_at_current`] of every phase of `layout` at motor position `x` (phase `j`
+    /// at `x + j layout.shift`) carrying `current`, into `flux`: the position's cell found once for
+    /// all phases when the shift is a whole number of cells (a flux-map drive's observer, every
+    /// period). No inversion: the table gives the flux of a current directly.
+    pub fn fluxes_at_currents(&self, x: f64, layout: &PhaseLayout, current: &[f64], flux: &mut [f64]) {
+        let n = flux.len().min(current.len());
+        self.each_phase(x, layout, n, |j, a, s| flux[j] = self.flux_at_cell(a, s, current[j]));
+    }
+}
+
 impl MagneticModel for TabulatedModel {
     fn current(&self, x: f64, phi: f64) -> f64 {
         self.find(x, phi.abs()).1.copysign(phi)
@@ -178,23 +210,8 @@ impl MagneticModel for TabulatedModel {
         self.evaluate(x, phi).2
     }
     fn flux_at_current(&self, x: f64, i: f64) -> f64 {
-        if !i.is_finite() {
-            return f64::NAN;
-        }
         let (a, s) = self.locate_x(x);
-        let (f, top) = (i.abs(), self.ni - 1);
-        let b = self.current_cell(f);
-        let cn = column(&self.cells[a * top + b], s);
-        let hi = self.currents[b + 1] - self.currents[b];
-        let beyond = f - self.currents[top];
-        let phi = if beyond <= 0.0 {
-            let t = (f - self.currents[b]) / hi;
-            cn[0] + t * (cn[1] + t * (cn[2] + t * cn[3]))
-        } else {
-            // The linear extension: the top flux and slope.
-            cn[0] + cn[1] + cn[2] + cn[3] + beyond * (cn[1] + 2.0 * cn[2] + 3.0 * cn[3]) / hi
-        };
-        phi.copysign(i)
+        self.flux_at_cell(a, s, i)
     }
     fn currents_and_torque(&self, x: f64, layout: &PhaseLayout, flux: &[f64], current: &mut [f64]) -> f64 {
         let mut torque = 0.0;

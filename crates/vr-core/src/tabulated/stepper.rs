@@ -17,7 +17,7 @@
 use alloc::vec;
 use alloc::vec::Vec;
 
-use super::eval::{At, Inversion};
+use super::eval::{At, Inversion, TOL_NEAR};
 use super::patches::Cubic;
 use super::TabulatedModel;
 use crate::fast::Kernel;
@@ -37,6 +37,10 @@ struct Phase {
     /// The start's cell and fraction (the end stage's start is extrapolated from them and the
     /// midpoint's).
     start: (usize, f64),
+    /// The last sample's evaluation here ([`ConstantSpeedTabulated::sample`]: the flux, current
+    /// and torque, in `end`'s cell and fraction), which the next step starts from; the flux NaN
+    /// when there is none (cleared by every step).
+    sample: [f64; 3],
 }
 
 /// RK4 at constant speed for a [`TabulatedModel`]; buffers owned, no allocation per step.
@@ -75,7 +79,15 @@ impl ConstantSpeedTabulated {
             speed,
             x: x0,
             phases: vec![
-                Phase { end: none, mids: [none; 2], v: 0.0, k: [0.0; 3], end_at: (0, 0.0), start: (0, 0.0) };
+                Phase {
+                    end: none,
+                    mids: [none; 2],
+                    v: 0.0,
+                    k: [0.0; 3],
+                    end_at: (0, 0.0),
+                    start: (0, 0.0),
+                    sample: [f64::NAN; 3],
+                };
                 layout.n_phases
             ],
             gen: 0,
@@ -159,6 +171,47 @@ impl Kernel for ConstantSpeedTabulated {
 }
 
 impl ConstantSpeedTabulated {
+    /// [`Kernel::currents_and_torque`] at a controller sample, kept for the next step, which starts
+    /// here at the same fluxes: each phase's inversion lands in its `end` cell (where the step's
+    /// own would), and the step takes its current and torque from it instead of inverting again
+    /// (the same values to the bit). Also what [`Self::sample_slope_torque`] and
+    /// [`Self::sample_torque_at`] start from.
+    pub fn sample(&mut self, flux: &[f64], current: &mut [f64]) -> f64 {
+        if !self.ends_here {
+            return self.currents_and_torque(flux, current);
+        }
+        let m = &self.model;
+        let mut torque = 0.0;
+        for ((phi, i), ph) in flux.iter().zip(current.iter_mut()).zip(self.phases.iter_mut()) {
+            let f = phi.abs();
+            *i = m.invert(&mut ph.end, f, Inversion::Step(TOL_START)).copysign(*phi);
+            let t = m.torque_at(&ph.end, f);
+            torque += t;
+            ph.sample = [*phi, *i, t];
+        }
+        torque
+    }
+
+    /// Phase `j`'s `(∂i/∂Phi, T)` at the last sample ([`Self::sample`]), if it was at flux `phi`
+    /// and no step has been taken since.
+    pub fn sample_slope_torque(&self, j: usize, phi: f64) -> Option<(f64, f64)> {
+        let ph = self.phases.get(j)?;
+        (ph.sample[0].to_bits() == phi.to_bits()).then(|| (self.model.slope_at(&ph.end, phi.abs()), ph.sample[2]))
+    }
+
+    /// Phase `j`'s torque at the last sample's position ([`Self::sample`]) at another flux `phi`,
+    /// its inversion from the sample's cell and fraction (a nearby flux: one or two Newton steps,
+    /// to rounding); `None` when no sample was taken since the last step.
+    pub fn sample_torque_at(&self, j: usize, phi: f64) -> Option<f64> {
+        let ph = self.phases.get(j)?;
+        if ph.sample[0].is_nan() {
+            return None;
+        }
+        let (mut at, f) = (ph.end, phi.abs());
+        self.model.invert(&mut at, f, Inversion::Step(TOL_NEAR));
+        Some(self.model.torque_at(&at, f))
+    }
+
     /// [`Kernel::previous_midpoint`] for the first `p` phases.
     #[inline(always)]
     fn midpoint_of(&self, flux: &[f64], current: &mut [f64], p: usize) -> Option<f64> {
@@ -215,8 +268,16 @@ impl ConstantSpeedTabulated {
             }
             let at = &mut ph.end;
             let f = phi.abs();
-            let i1 = m.invert(at, f, Inversion::Step(TOL_START)).copysign(phi);
-            torque += m.torque_at(at, f);
+            // A sample here at this flux inverted it already, from the same cell (the same values).
+            let i1 = if ph.sample[0].to_bits() == phi.to_bits() {
+                torque += ph.sample[2];
+                ph.sample[1]
+            } else {
+                let i1 = m.invert(at, f, Inversion::Step(TOL_START)).copysign(phi);
+                torque += m.torque_at(at, f);
+                i1
+            };
+            ph.sample[0] = f64::NAN;
             let (at_b, at_t) = (at.b, at.t);
             current[j] = i1;
             let v = apply(j, i1);

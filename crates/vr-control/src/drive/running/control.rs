@@ -5,6 +5,7 @@
 use core::borrow::BorrowMut;
 
 use vr_core::identify::fit_running;
+use vr_core::tabulated::ConstantSpeedTabulated;
 use vr_core::{ConstantSpeedRk4, MagneticModel, MotorOde};
 
 use super::plant::Fast;
@@ -120,7 +121,11 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         };
         d.inner.step(&input, &mut s.cmds);
         if t0 >= s.t_stats && s.k % 4 == 0 {
-            s.ripple_expected = s.ripple_expected.max(expected_torque_ripple(d, x, &s.y[..p]));
+            let kernel = match s.fast.as_deref() {
+                Some(Fast::Tabulated(k)) => Some(k),
+                _ => None,
+            };
+            s.ripple_expected = s.ripple_expected.max(expected_torque_ripple(d, x, &s.y[..p], kernel));
         }
         if s.cmds.iter().any(|c| match *c {
             PhaseCommand::Level(v) | PhaseCommand::Pwm(v) => !(v.abs() <= bus * (1.0 + 1e-9)),
@@ -191,8 +196,8 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
             return Err(ControlError::Diverged { t: t0 + period, reason: format!("state {:?}", s.y) });
         }
         // The next sample's currents (the state's, and the closing point of the energy audit).
-        s.sample_torque = match &s.fast {
-            Some(f) => f.currents_and_torque(&s.y[..p], &mut s.sample_current),
+        s.sample_torque = match s.fast.as_deref_mut() {
+            Some(f) => f.sample(&s.y[..p], &mut s.sample_current),
             None => d.plant.currents_and_torque(s.y[p + 1], &s.y[..p], &mut s.sample_current),
         };
         Ok(())
@@ -210,7 +215,15 @@ fn quantize(v: f64, q: f64) -> f64 {
 /// The torque ripple (p-p) the inner loop's own flux ripple gives at this sample: over the phases,
 /// the range of the plant's phase torque with the flux within half the loop's expected ripple of
 /// where it is (not below zero from a positive flux: the bridge holds the current at zero there).
-fn expected_torque_ripple<M: MagneticModel>(d: &Drive<M>, x: f64, flux: &[f64]) -> f64 {
+/// A flux map's constant-speed `kernel`, when there is one, has just evaluated every phase here at
+/// these fluxes ([`ConstantSpeedTabulated::sample`]): the slope and the torque are its, and the
+/// torques at the band's ends start from its cells (the model's values to rounding).
+fn expected_torque_ripple<M: MagneticModel>(
+    d: &Drive<M>,
+    x: f64,
+    flux: &[f64],
+    kernel: Option<&ConstantSpeedTabulated>,
+) -> f64 {
     let (mag, bus) = (d.plant.magnetics(), d.inverter.bus_voltage_v);
     let separable = mag.as_separable();
     let mut total = 0.0;
@@ -219,14 +232,17 @@ fn expected_torque_ripple<M: MagneticModel>(d: &Drive<M>, x: f64, flux: &[f64]) 
         // The separable model's `R` and `dR/dx` once for the slope and the three torques (the same
         // values, to the bit, as its `dcurrent_dflux` and `torque`, which evaluate them each time).
         let airgap = separable.map(|m| (m, m.airgap().value_and_slope(xj)));
-        let torque = |f: f64| match airgap {
-            Some((_, (_, dr))) => -0.5 * dr * f * f,
-            None => mag.torque(xj, f),
+        let sampled = kernel.and_then(|k| k.sample_slope_torque(j, phi));
+        let torque = |f: f64| match (airgap, kernel) {
+            (Some((_, (_, dr))), _) => -0.5 * dr * f * f,
+            (None, Some(k)) if sampled.is_some() => k.sample_torque_at(j, f).unwrap_or_else(|| mag.torque(xj, f)),
+            _ => mag.torque(xj, f),
         };
         let l = 1.0
-            / match airgap {
-                Some((m, (r, _))) => m.iron().derivative(phi) + r,
-                None => mag.dcurrent_dflux(xj, phi),
+            / match (airgap, sampled) {
+                (Some((m, (r, _))), _) => m.iron().derivative(phi) + r,
+                (None, Some((slope, _))) => slope,
+                (None, None) => mag.dcurrent_dflux(xj, phi),
             };
         let half = 0.5 * d.inner.expected_flux_ripple_wb(bus, if l.is_finite() && l > 0.0 { l } else { 0.0 });
         if !(half.is_finite() && half > 0.0) {
@@ -234,7 +250,11 @@ fn expected_torque_ripple<M: MagneticModel>(d: &Drive<M>, x: f64, flux: &[f64]) 
         }
         let (lo, hi) =
             if phi >= 0.0 { ((phi - half).max(0.0), phi + half) } else { (phi - half, (phi + half).min(0.0)) };
-        let t = [torque(lo), torque(phi), torque(hi)];
+        let t_phi = match sampled {
+            Some((_, t)) if airgap.is_none() => t,
+            _ => torque(phi),
+        };
+        let t = [torque(lo), t_phi, torque(hi)];
         let range = t.iter().fold(f64::NEG_INFINITY, |m, v| m.max(*v)) - t.iter().fold(f64::INFINITY, |m, v| m.min(*v));
         if range.is_finite() {
             total += range;

@@ -45,6 +45,15 @@ impl Fast {
             Fast::Tabulated(f) => f.currents_and_torque(flux, current),
         }
     }
+    /// [`Fast::currents_and_torque`] at a controller sample, the state the next period starts
+    /// from: a flux map's kernel keeps its evaluation for the period's first step and the
+    /// expected-ripple figure ([`ConstantSpeedTabulated::sample`]).
+    pub(super) fn sample(&mut self, flux: &[f64], current: &mut [f64]) -> f64 {
+        match self {
+            Fast::Separable(f) => f.currents_and_torque(flux, current),
+            Fast::Tabulated(f) => f.sample(flux, current),
+        }
+    }
 }
 
 /// The motor ODE with the acceleration scaled by `J / (J + J_load)`.
