@@ -770,6 +770,104 @@ pub struct LeveledFeedforward {
     /// The worst torque error between levels found when building, percent of the command:
     /// `(ripple p-p, |mean - command|)`.
     error: (f64, f64),
+    /// When every level and midway profile is a table one step of all the phases on one grid,
+    /// linear in `Phi²`, with no profile of its own for negative torque: their `Phi²` samples side
+    /// by side, looked up together ([`SharedGrid`]).
+    shared: Option<SharedGrid>,
+}
+
+/// The levels' and midway profiles' `Phi²` samples on their one grid, for one lookup of all three
+/// a set point blends (one sample search, no scaling: each is looked up at its own design torque).
+#[derive(Debug, Clone)]
+struct SharedGrid {
+    /// `Phi²` of level `k`, sample by sample.
+    levels: Vec<Vec<f64>>,
+    /// `Phi²` of the profile midway below level `k`, where there is one.
+    mids: Vec<Option<Vec<f64>>>,
+    inv_period: f64,
+    per_phase: usize,
+}
+
+impl SharedGrid {
+    /// The grid of `parts` and `mids` when they share one ([`LeveledFeedforward::shared`]).
+    fn of(parts: &[LevelPart], mids: &[Option<ProfileTable>], p: usize, shift: f64) -> Option<SharedGrid> {
+        let first = match parts.first()? {
+            LevelPart::Table(t) => t.profile(),
+            LevelPart::Scheduled(_) => return None,
+        };
+        let fits = |t: &ProfileTable| {
+            let prof = t.profile();
+            t.negative.is_none()
+                && t.interpolation == Interpolation::Linear
+                && prof.n_phases == p
+                && prof.period / prof.n_phases as f64 == shift
+                && prof.samples() == first.samples()
+                && prof.period == first.period
+        };
+        let squares = |t: &ProfileTable| t.profile().flux_wb.iter().map(|f| f * f).collect::<Vec<f64>>();
+        let mut levels = Vec::with_capacity(parts.len());
+        for part in parts {
+            match part {
+                LevelPart::Table(t) if fits(t) => levels.push(squares(t)),
+                _ => return None,
+            }
+        }
+        let mut mid_sq = Vec::with_capacity(mids.len());
+        for m in mids {
+            match m {
+                Some(t) if fits(t) => mid_sq.push(Some(squares(t))),
+                Some(_) => return None,
+                None => mid_sq.push(None),
+            }
+        }
+        let table = match &parts[0] {
+            LevelPart::Table(t) => t,
+            LevelPart::Scheduled(_) => return None,
+        };
+        Some(SharedGrid { levels, mids: mid_sq, inv_period: table.inv_period, per_phase: table.per_phase })
+    }
+
+    /// [`LeveledFeedforward::flux_set_points`] of `p` phases on the shared grid: the blend of
+    /// `lower`'s (zero flux when `None`), `mid`'s (`None`: a blend linear in `Phi²`) and `upper`'s
+    /// `Phi²` with the weights `(ca, cm, cb)`, each interpolated as [`ProfileTable::phase_flux_squares`]
+    /// does (the same values, the same operations).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn blend(
+        &self,
+        x: f64,
+        sign: f64,
+        lower: Option<&[f64]>,
+        mid: Option<&[f64]>,
+        upper: &[f64],
+        (ca, cm, cb): (f64, f64, f64),
+        flux: &mut [f64],
+    ) {
+        let n = upper.len();
+        let u = sign * x * self.inv_period;
+        let sf = (u - math::floor_fast(u)) * n as f64;
+        let i0 = (sf as usize).min(n - 1);
+        let t = sf - i0 as f64;
+        let lerp = |f: &[f64], i: usize, i1: usize| (f[i] + t * (f[i1] - f[i])).max(0.0);
+        let mut off = 0;
+        for out in flux.iter_mut() {
+            let mut i = if sign > 0.0 { i0 + off } else { i0 + n - off };
+            if i >= n {
+                i -= n;
+            }
+            let i1 = if i + 1 == n { 0 } else { i + 1 };
+            let a = lower.map_or(0.0, |f| lerp(f, i, i1));
+            let b = lerp(upper, i, i1);
+            *out = match mid {
+                Some(m) => math::sqrt((ca * a + cm * lerp(m, i, i1) + cb * b).max(0.0)),
+                None => math::sqrt((ca * a + cb * b).max(0.0)),
+            };
+            off += self.per_phase;
+            if off >= n {
+                off -= n;
+            }
+        }
+    }
 }
 
 /// What gives the fluxes of one torque level: one profile, or a speed-scheduled family.
@@ -839,8 +937,9 @@ impl LeveledFeedforward {
             ));
         }
         let shift = first.period / p as f64;
-        let mids = (0..levels.len()).map(|k| Self::midway(&parts, &levels, k, motor)).collect::<Result<_>>()?;
-        let mut ff = LeveledFeedforward { name, levels, parts, mids, shift, n_phases: p, error: (0.0, 0.0) };
+        let mids: Vec<Option<ProfileTable>> = (0..levels.len()).map(|k| Self::midway(&parts, &levels, k, motor)).collect::<Result<_>>()?;
+        let shared = SharedGrid::of(&parts, &mids, p, shift);
+        let mut ff = LeveledFeedforward { name, levels, parts, mids, shift, n_phases: p, error: (0.0, 0.0), shared };
         let n = first.samples();
         let mut flux = alloc::vec![0.0; p];
         let mut worst = (0.0f64, 0.0f64);
@@ -1027,6 +1126,17 @@ impl FeedforwardStrategy for LeveledFeedforward {
         let (t0, t1) = if k == 0 { (0.0, self.levels[0]) } else { (self.levels[k - 1], self.levels[k]) };
         let w = if saturated { 1.0 } else { ((a - t0) / (t1 - t0)).clamp(0.0, 1.0) };
         let p = self.n_phases.min(flux.len());
+        if let Some(g) = &self.shared {
+            let lower = k.checked_sub(1).map(|i| &g.levels[i][..]);
+            let (mid, weights) = match &g.mids[k] {
+                Some(m) if !saturated => {
+                    (Some(&m[..]), ((1.0 - w) * (1.0 - 2.0 * w), 4.0 * w * (1.0 - w), w * (2.0 * w - 1.0)))
+                }
+                _ => (None, (1.0 - w, 0.0, w)),
+            };
+            g.blend(x, sign, lower, mid, &g.levels[k], weights, &mut flux[..p]);
+            return saturated;
+        }
         // The levels' `Phi²` (the blend is in `Phi²`: one square root a phase, none a table).
         let (mut fa, mut fb) = ([0.0; MAX_LEVELED_PHASES], [0.0; MAX_LEVELED_PHASES]);
         self.level_flux_squares(k, sign * self.levels[k], x, speed, &mut fb[..p]);
