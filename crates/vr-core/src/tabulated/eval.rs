@@ -145,7 +145,8 @@ impl TabulatedModel {
                 }
             }
         } else {
-            while at.b + 1 < top && f > at.top {
+            // The flux test first: it fails on nearly every call (the cell holds the flux).
+            while f > at.top && at.b + 1 < top {
                 at.b += 1;
                 self.load(at);
             }
@@ -166,7 +167,7 @@ impl TabulatedModel {
         let b0 = at.b;
         self.settle(at, f);
         let (b, hi, p1) = (at.b, at.hi, at.top);
-        if b + 2 == self.ni && f > p1 {
+        if f > p1 && b + 2 == self.ni {
             at.t = 1.0;
             let slope = at.cn.slope(1.0) / hi;
             at.i0 + hi + (f - p1) / slope
