@@ -140,7 +140,7 @@ pub trait Kernel {
     /// Phase currents into `current` and the total torque at the midpoint of the step before the
     /// last one (the step a drive closes when the last one has begun), at fluxes `flux`; `None`
     /// before there were two steps, or when the kernel keeps no midpoint.
-    fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64>;
+    fn previous_midpoint(&mut self, flux: &[f64], current: &mut [f64]) -> Option<f64>;
     /// One whole substep of a drive, fused: the currents (11a) and torque (11b) at the present
     /// position into `current` (the torque returned), the voltage each phase then sees,
     /// `applied[j] = apply(j, current[j])` (the inverter), and the RK4 step of `h` under it, `flux`
@@ -167,7 +167,7 @@ pub trait Kernel {
     }
     /// [`Kernel::previous_midpoint`] for `N` phases.
     #[inline(always)]
-    fn previous_midpoint_fixed<const N: usize>(&self, flux: &[f64; N], current: &mut [f64; N]) -> Option<f64> {
+    fn previous_midpoint_fixed<const N: usize>(&mut self, flux: &[f64; N], current: &mut [f64; N]) -> Option<f64> {
         self.previous_midpoint(flux, current)
     }
 }
@@ -332,7 +332,7 @@ impl Kernel for ConstantSpeedRk4 {
     /// `None` before there were two steps, or without [`Self::keep_midpoints`]. The midpoint's `R` and `dR/dx` come from that step's own
     /// RK4 stages, so this costs the iron polynomial alone.
     #[inline]
-    fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
+    fn previous_midpoint(&mut self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
         if !self.prev_valid {
             return None;
         }
@@ -421,7 +421,7 @@ impl Kernel for ConstantSpeedRk4 {
 
     /// [`Kernel::previous_midpoint`] for `N` phases, the iron polynomial's form fixed before the loop.
     #[inline(always)]
-    fn previous_midpoint_fixed<const N: usize>(&self, flux: &[f64; N], current: &mut [f64; N]) -> Option<f64> {
+    fn previous_midpoint_fixed<const N: usize>(&mut self, flux: &[f64; N], current: &mut [f64; N]) -> Option<f64> {
         if !self.prev_valid {
             return None;
         }

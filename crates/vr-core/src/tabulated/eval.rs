@@ -156,7 +156,7 @@ impl TabulatedModel {
     /// Whether flux `f` at `at` (settled) is above the table's top current.
     #[inline(always)]
     fn beyond(&self, at: &At, f: f64) -> bool {
-        at.b + 2 == self.ni && f > at.top
+        f > at.top && at.b + 2 == self.ni
     }
 
     /// `|i|` at flux `f >= 0` at `at`, moved to the cell holding it ([`Self::settle`]), its `t`

@@ -130,7 +130,7 @@ impl Kernel for ConstantSpeedTabulated {
     /// last one (the step a drive closes when the last one has begun), at fluxes `flux`; `None`
     /// before there were two steps. Each phase's inversion starts from the cell and fraction its
     /// midpoint stages left there.
-    fn previous_midpoint(&self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
+    fn previous_midpoint(&mut self, flux: &[f64], current: &mut [f64]) -> Option<f64> {
         self.midpoint_of(flux, current, flux.len().min(current.len()))
     }
 
@@ -165,7 +165,7 @@ impl Kernel for ConstantSpeedTabulated {
 
     /// [`Kernel::previous_midpoint`] for `N` phases.
     #[inline(always)]
-    fn previous_midpoint_fixed<const N: usize>(&self, flux: &[f64; N], current: &mut [f64; N]) -> Option<f64> {
+    fn previous_midpoint_fixed<const N: usize>(&mut self, flux: &[f64; N], current: &mut [f64; N]) -> Option<f64> {
         self.midpoint_of(flux, current, N)
     }
 }
@@ -214,19 +214,21 @@ impl ConstantSpeedTabulated {
 
     /// [`Kernel::previous_midpoint`] for the first `p` phases.
     #[inline(always)]
-    fn midpoint_of(&self, flux: &[f64], current: &mut [f64], p: usize) -> Option<f64> {
+    fn midpoint_of(&mut self, flux: &[f64], current: &mut [f64], p: usize) -> Option<f64> {
         if self.mid_prev.is_nan() {
             return None;
         }
         let m = &self.model;
         let mut torque = 0.0;
         let p = p.min(self.phases.len());
-        let (flux, current, phases) = (&flux[..p], &mut current[..p], &self.phases[..p]);
+        let last = 1 - self.gen;
+        let (flux, current, phases) = (&flux[..p], &mut current[..p], &mut self.phases[..p]);
         for ((phi, i), ph) in flux.iter().zip(current.iter_mut()).zip(phases) {
-            let mut at = ph.mids[1 - self.gen];
+            // In place: the next step makes this midpoint afresh before it reads it.
+            let at = &mut ph.mids[last];
             let f = phi.abs();
-            *i = m.invert(&mut at, f, Inversion::Step(TOL_START)).copysign(*phi);
-            torque += m.torque_at(&at, f);
+            *i = m.invert(at, f, Inversion::Step(TOL_START)).copysign(*phi);
+            torque += m.torque_at(at, f);
         }
         Some(torque)
     }
