@@ -937,7 +937,8 @@ impl LeveledFeedforward {
             ));
         }
         let shift = first.period / p as f64;
-        let mids: Vec<Option<ProfileTable>> = (0..levels.len()).map(|k| Self::midway(&parts, &levels, k, motor)).collect::<Result<_>>()?;
+        let mids: Vec<Option<ProfileTable>> =
+            (0..levels.len()).map(|k| Self::midway(&parts, &levels, k, motor)).collect::<Result<_>>()?;
         let shared = SharedGrid::of(&parts, &mids, p, shift);
         let mut ff = LeveledFeedforward { name, levels, parts, mids, shift, n_phases: p, error: (0.0, 0.0), shared };
         let n = first.samples();
@@ -1469,4 +1470,63 @@ pub fn design_scheduled_feedforward<M: MagneticModel>(
     let family = crate::design::ScheduledFamily::design(motor, torque, speeds, bus_voltage_v, samples, &o)?;
     reporter.step(torque);
     Ok(alloc::boxed::Box::new(family.feedforward(tables.0, tables.1)?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::design::{design, ClassicShape, DesignPoint, Strategy};
+
+    /// The leveled feedforward's lookup on the levels' shared grid ([`SharedGrid`]) is the blend of
+    /// each table's own lookup ([`ProfileTable::flux`], one phase at a time, its own sample search,
+    /// mirror and root): below the first level, in every band (through the midway profile), at the
+    /// levels, above the top one (saturated) and at negative torques, at positions off the grid.
+    #[test]
+    fn the_shared_grid_lookup_is_each_tables_own_blend() {
+        let motor = vr_rs1410::rs1410();
+        let profiles: Vec<SampledProfile> = [40.0, 90.0, 150.0]
+            .iter()
+            .map(|&torque| {
+                let point = DesignPoint { torque, speed: 3.0, samples: 120, bus_voltage_v: None };
+                design(&motor, Strategy::Classic(ClassicShape::Cubic), &point).unwrap()
+            })
+            .collect();
+        let ff = LeveledFeedforward::new("cubic", profiles, &motor).unwrap();
+        assert!(ff.shared.is_some() && ff.mids.iter().any(Option::is_some));
+        let (p, shift) = (ff.n_phases, ff.shift);
+        let mut flux = vec![0.0; p];
+        for command in [12.0, 40.0, 52.0, 65.0, 77.5, 90.0, 120.0, 150.0, 190.0, -30.0, -90.0, -133.0] {
+            let a = f64::abs(command);
+            let sign = command.signum();
+            let top = ff.levels.len() - 1;
+            let k = ff.levels.partition_point(|l| *l < a).min(top);
+            let (t0, t1) = if k == 0 { (0.0, ff.levels[0]) } else { (ff.levels[k - 1], ff.levels[k]) };
+            let saturated = a > ff.levels[top];
+            let w = if saturated { 1.0 } else { ((a - t0) / (t1 - t0)).clamp(0.0, 1.0) };
+            let table = |i: usize| match &ff.parts[i] {
+                LevelPart::Table(t) => t,
+                LevelPart::Scheduled(_) => unreachable!(),
+            };
+            for n in 0..97 {
+                let x = -0.3 * motor.period() + n as f64 * 0.0131 * motor.period();
+                assert_eq!(ff.flux_set_points(command, x, 3.0, &mut flux), saturated);
+                for (j, got) in flux.iter().enumerate() {
+                    let xj = x + j as f64 * shift;
+                    let sq = |t: &ProfileTable, torque: f64| t.flux(xj, torque).0.powi(2);
+                    let fa = if k > 0 { sq(table(k - 1), sign * ff.levels[k - 1]) } else { 0.0 };
+                    let fb = sq(table(k), sign * ff.levels[k]);
+                    let want = match &ff.mids[k] {
+                        Some(mid) if !saturated => {
+                            let fm = sq(mid, sign * mid.design_torque());
+                            ((1.0 - w) * (1.0 - 2.0 * w) * fa + 4.0 * w * (1.0 - w) * fm + w * (2.0 * w - 1.0) * fb)
+                                .max(0.0)
+                                .sqrt()
+                        }
+                        _ => ((1.0 - w) * fa + w * fb).max(0.0).sqrt(),
+                    };
+                    assert!((got - want).abs() <= 1e-12 * (1.0 + want), "{command} at {x}, phase {j}: {got} vs {want}");
+                }
+            }
+        }
+    }
 }

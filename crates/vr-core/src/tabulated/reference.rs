@@ -219,6 +219,14 @@ mod tests {
                     t_want += w.3;
                 }
                 proptest::prop_assert!(close(total, t_want, phases as f64 * torque_top), "{name} torque {total} vs {t_want}");
+                // The fluxes of all phases' currents at once (the observer's), against the plain flux.
+                let currents: Vec<f64> = (0..phases).map(|j| i * (1.0 - 0.4 * j as f64 * uj)).collect();
+                let mut fl = alloc::vec![0.0; phases];
+                m.fluxes_at_currents(x, &layout, &currents, &mut fl);
+                for j in 0..phases {
+                    let want = m.ref_flux(x + j as f64 * layout.shift, currents[j]);
+                    proptest::prop_assert!(close(fl[j], want, flux_top), "{name} phase {j} flux at {x}: {} vs {want}", fl[j]);
+                }
             }
         }
     }
@@ -267,11 +275,21 @@ mod tests {
             let (w, h) = (30.0, 2e-6);
             // The stepper's positions against the plain one's: the same, to rounding.
             let mut fast = ConstantSpeedTabulated::new(&m, &layout, 0.5, 0.1, w);
+            // The same, its samples taken by `sample` (kept for the next step): the same steps to
+            // the bit, and the sample's slope and torques against the plain ones.
+            let mut kept = fast.clone();
+            let (mut flux_k, mut cur_k, mut applied_k, mut mid_k) = (
+                alloc::vec![0.0; phases],
+                alloc::vec![0.0; phases],
+                alloc::vec![0.0; phases],
+                alloc::vec![0.0; phases],
+            );
             let mut flux = alloc::vec![0.0; phases];
             let (mut cur, mut applied, mut mid_cur) =
                 (alloc::vec![0.0; phases], alloc::vec![0.0; phases], alloc::vec![0.0; phases]);
             let i_top = m.table_currents()[m.ni - 1];
             let mut worst = [0.0f64; 3];
+            let mut worst_slope = 0.0f64;
             let mut beyond = false;
             for k in 0..6000 {
                 let v: Vec<f64> = (0..phases)
@@ -280,6 +298,10 @@ mod tests {
                 let x = fast.position();
                 let start = flux.clone();
                 let torque = fast.substep(&mut flux, |j, _| v[j], h, &mut cur, &mut applied);
+                let torque_k = kept.substep(&mut flux_k, |j, _| v[j], h, &mut cur_k, &mut applied_k);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(torque.to_bits(), torque_k.to_bits(), "{name} step {k}");
+                assert_eq!((bits(&flux), bits(&cur)), (bits(&flux_k), bits(&cur_k)), "{name} step {k}");
                 let (mut t_want, mut t_abs) = (0.0, 0.0);
                 for j in 0..phases {
                     let e = m.ref_evaluate(x + j as f64 * layout.shift, start[j]);
@@ -290,7 +312,9 @@ mod tests {
                 }
                 worst[1] = worst[1].max((torque - t_want).abs() / (t_abs + 1.0));
                 // The midpoint of the step before this one, at a flux between its ends.
+                let t_k = kept.previous_midpoint(&start, &mut mid_k);
                 if let Some(t) = fast.previous_midpoint(&start, &mut mid_cur) {
+                    assert_eq!(Some(t.to_bits()), t_k.map(f64::to_bits), "{name} step {k}");
                     let xm = x - 0.5 * w * h;
                     let (mut t_want, mut t_abs) = (0.0, 0.0);
                     for j in 0..phases {
@@ -311,6 +335,25 @@ mod tests {
                     t_abs += e.3.abs();
                 }
                 worst[1] = worst[1].max((t_sample - t_want).abs() / (t_abs + 1.0));
+                if k % 3 == 0 {
+                    let mut sample_k = alloc::vec![0.0; phases];
+                    assert_eq!(kept.sample(&flux_k, &mut sample_k).to_bits(), t_sample.to_bits(), "{name} step {k}");
+                    assert_eq!(bits(&sample_k), bits(&sample), "{name} step {k}");
+                    for j in 0..phases {
+                        let xj = kept.position() + j as f64 * layout.shift;
+                        let e = m.ref_evaluate(xj, flux[j]);
+                        let (slope, tq) = kept.sample_slope_torque(j, flux[j]).unwrap();
+                        worst_slope = worst_slope.max((slope - e.1).abs() / e.1.abs());
+                        worst[1] = worst[1].max((tq - e.3).abs() / (e.3.abs() + 1.0));
+                        // A flux nearby (the expected-ripple figure's band) and one far off.
+                        for f in [flux[j] * 0.97 + 1e-4, 0.3 * flux[j]] {
+                            let e = m.ref_evaluate(xj, f);
+                            let tq = kept.sample_torque_at(j, f).unwrap();
+                            worst[1] = worst[1].max((tq - e.3).abs() / (e.3.abs() + 1.0));
+                        }
+                        assert!(kept.sample_slope_torque(j, flux[j] + 1e-9).is_none());
+                    }
+                }
             }
             assert!(beyond, "{name}: the run reaches beyond the table");
             // Relative to the size of the currents and torques (the voltages drive the currents far
@@ -318,6 +361,7 @@ mod tests {
             // below 1e-7 of the cell, so its fraction is within about 1e-14 of the root, which a
             // steep repaired table (`flat noisy`) turns into about 2e-12 of its torque.
             assert!(worst[0] < 1e-13 && worst[1] < 1e-11 && worst[2] < 1e-11, "{name}: worst {worst:?}");
+            assert!(worst_slope < 1e-11, "{name}: the sample's slope {worst_slope:e} off");
         }
     }
 

@@ -629,7 +629,9 @@ impl RunState {
                 if let Some(pv) = prev {
                     let mid = simpson_mid.then(|| {
                         let xm = 0.5 * (pv.x + x);
-                        let t = match fast.as_deref_mut().and_then(|f| f.previous_midpoint(&s.mid_flux, &mut s.mid_current))
+                        let t = match fast
+                            .as_deref_mut()
+                            .and_then(|f| f.previous_midpoint(&s.mid_flux, &mut s.mid_current))
                         {
                             Some(t) => t,
                             None => d.plant.currents_and_torque(xm, &s.mid_flux, &mut s.mid_current),
