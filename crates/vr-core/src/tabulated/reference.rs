@@ -339,19 +339,19 @@ mod tests {
                     let mut sample_k = alloc::vec![0.0; phases];
                     assert_eq!(kept.sample(&flux_k, &mut sample_k).to_bits(), t_sample.to_bits(), "{name} step {k}");
                     assert_eq!(bits(&sample_k), bits(&sample), "{name} step {k}");
-                    for j in 0..phases {
+                    for (j, &phi) in flux.iter().enumerate() {
                         let xj = kept.position() + j as f64 * layout.shift;
-                        let e = m.ref_evaluate(xj, flux[j]);
-                        let (slope, tq) = kept.sample_slope_torque(j, flux[j]).unwrap();
+                        let e = m.ref_evaluate(xj, phi);
+                        let (slope, tq) = kept.sample_slope_torque(j, phi).unwrap();
                         worst_slope = worst_slope.max((slope - e.1).abs() / e.1.abs());
                         worst[1] = worst[1].max((tq - e.3).abs() / (e.3.abs() + 1.0));
                         // A flux nearby (the expected-ripple figure's band) and one far off.
-                        for f in [flux[j] * 0.97 + 1e-4, 0.3 * flux[j]] {
+                        for f in [phi * 0.97 + 1e-4, 0.3 * phi] {
                             let e = m.ref_evaluate(xj, f);
                             let tq = kept.sample_torque_at(j, f).unwrap();
                             worst[1] = worst[1].max((tq - e.3).abs() / (e.3.abs() + 1.0));
                         }
-                        assert!(kept.sample_slope_torque(j, flux[j] + 1e-9).is_none());
+                        assert!(kept.sample_slope_torque(j, phi + 1e-9).is_none());
                     }
                 }
             }
