@@ -379,43 +379,39 @@ impl ProfileTable {
     /// phase's `Phi²` at motor position `x` into `flux_sq`.
     #[inline]
     fn phase_flux_squares(&self, x: f64, torque: f64, flux_sq: &mut [f64]) -> bool {
-        let (profile, sign, scale, saturated) = self.scaling(torque);
-        let k = scale * scale;
-        let n = profile.flux_wb.len();
-        let per_phase = self.per_phase;
-        let (i0, t) = self.locate(profile, sign * x);
-        let mut off = 0;
-        for f in flux_sq.iter_mut() {
-            let mut i = if sign > 0.0 { i0 + off } else { i0 + n - off };
-            if i >= n {
-                i -= n;
-            }
-            *f = self.interpolate_sq_at(profile, i, t) * k;
-            off += per_phase;
-            if off >= n {
-                off -= n;
-            }
-        }
-        saturated
+        self.phase_samples(x, torque, flux_sq, |p, i, t, scale| self.interpolate_sq_at(p, i, t) * (scale * scale))
     }
 
     /// Every phase's flux at motor position `x` into `flux`, phase `j` at `x + j shift` (the table
     /// one step long, `shift` a whole number of its samples): the sample and fraction are found once.
     #[inline]
     fn phase_fluxes(&self, x: f64, torque: f64, flux: &mut [f64]) -> bool {
+        self.phase_samples(x, torque, flux, |p, i, t, scale| self.interpolate_at(p, i, t) * scale)
+    }
+
+    /// `value(profile, sample, fraction, scale)` of every phase at motor position `x` into `out`
+    /// ([`Self::phase_fluxes`]); the saturation flag returned.
+    #[inline(always)]
+    fn phase_samples(
+        &self,
+        x: f64,
+        torque: f64,
+        out: &mut [f64],
+        value: impl Fn(&SampledProfile, usize, f64, f64) -> f64,
+    ) -> bool {
         let (profile, sign, scale, saturated) = self.scaling(torque);
         let n = profile.flux_wb.len();
         let per_phase = self.per_phase;
         let (i0, t) = self.locate(profile, sign * x);
         let mut off = 0;
-        for f in flux.iter_mut() {
+        for f in out.iter_mut() {
             // sign * (x + j shift) is j * per_phase samples after (or, mirrored, before) sign * x;
             // no integer division on this path.
             let mut i = if sign > 0.0 { i0 + off } else { i0 + n - off };
             if i >= n {
                 i -= n;
             }
-            *f = self.interpolate_at(profile, i, t) * scale;
+            *f = value(profile, i, t, scale);
             off += per_phase;
             if off >= n {
                 off -= n;
