@@ -356,23 +356,62 @@ impl ProfileTable {
         }
     }
 
+    /// The square of [`Self::interpolate_at`], without its square root where the interpolation is
+    /// linear in `Phi²` (a blend in `Phi²` of several tables takes one root, not one a table).
+    #[inline(always)]
+    fn interpolate_sq_at(&self, p: &SampledProfile, i0: usize, t: f64) -> f64 {
+        match self.interpolation {
+            Interpolation::Linear => {
+                let n = p.flux_wb.len();
+                let f = &p.flux_wb;
+                let i1 = if i0 + 1 == n { 0 } else { i0 + 1 };
+                let (a, b) = (f[i0] * f[i0], f[i1] * f[i1]);
+                (a + t * (b - a)).max(0.0)
+            }
+            Interpolation::Smooth => {
+                let v = self.interpolate_at(p, i0, t);
+                v * v
+            }
+        }
+    }
+
+    /// The squares of [`Self::phase_fluxes`] (the scale's square, `K`, applied as such): every
+    /// phase's `Phi²` at motor position `x` into `flux_sq`.
+    #[inline]
+    fn phase_flux_squares(&self, x: f64, torque: f64, flux_sq: &mut [f64]) -> bool {
+        self.phase_samples(x, torque, flux_sq, |p, i, t, scale| self.interpolate_sq_at(p, i, t) * (scale * scale))
+    }
+
     /// Every phase's flux at motor position `x` into `flux`, phase `j` at `x + j shift` (the table
     /// one step long, `shift` a whole number of its samples): the sample and fraction are found once.
     #[inline]
     fn phase_fluxes(&self, x: f64, torque: f64, flux: &mut [f64]) -> bool {
+        self.phase_samples(x, torque, flux, |p, i, t, scale| self.interpolate_at(p, i, t) * scale)
+    }
+
+    /// `value(profile, sample, fraction, scale)` of every phase at motor position `x` into `out`
+    /// ([`Self::phase_fluxes`]); the saturation flag returned.
+    #[inline(always)]
+    fn phase_samples(
+        &self,
+        x: f64,
+        torque: f64,
+        out: &mut [f64],
+        value: impl Fn(&SampledProfile, usize, f64, f64) -> f64,
+    ) -> bool {
         let (profile, sign, scale, saturated) = self.scaling(torque);
         let n = profile.flux_wb.len();
         let per_phase = self.per_phase;
         let (i0, t) = self.locate(profile, sign * x);
         let mut off = 0;
-        for f in flux.iter_mut() {
+        for f in out.iter_mut() {
             // sign * (x + j shift) is j * per_phase samples after (or, mirrored, before) sign * x;
             // no integer division on this path.
             let mut i = if sign > 0.0 { i0 + off } else { i0 + n - off };
             if i >= n {
                 i -= n;
             }
-            *f = self.interpolate_at(profile, i, t) * scale;
+            *f = value(profile, i, t, scale);
             off += per_phase;
             if off >= n {
                 off -= n;
@@ -727,6 +766,104 @@ pub struct LeveledFeedforward {
     /// The worst torque error between levels found when building, percent of the command:
     /// `(ripple p-p, |mean - command|)`.
     error: (f64, f64),
+    /// When every level and midway profile is a table one step of all the phases on one grid,
+    /// linear in `Phi²`, with no profile of its own for negative torque: their `Phi²` samples side
+    /// by side, looked up together ([`SharedGrid`]).
+    shared: Option<SharedGrid>,
+}
+
+/// The levels' and midway profiles' `Phi²` samples on their one grid, for one lookup of all three
+/// a set point blends (one sample search, no scaling: each is looked up at its own design torque).
+#[derive(Debug, Clone)]
+struct SharedGrid {
+    /// `Phi²` of level `k`, sample by sample.
+    levels: Vec<Vec<f64>>,
+    /// `Phi²` of the profile midway below level `k`, where there is one.
+    mids: Vec<Option<Vec<f64>>>,
+    inv_period: f64,
+    per_phase: usize,
+}
+
+impl SharedGrid {
+    /// The grid of `parts` and `mids` when they share one ([`LeveledFeedforward::shared`]).
+    fn of(parts: &[LevelPart], mids: &[Option<ProfileTable>], p: usize, shift: f64) -> Option<SharedGrid> {
+        let first = match parts.first()? {
+            LevelPart::Table(t) => t.profile(),
+            LevelPart::Scheduled(_) => return None,
+        };
+        let fits = |t: &ProfileTable| {
+            let prof = t.profile();
+            t.negative.is_none()
+                && t.interpolation == Interpolation::Linear
+                && prof.n_phases == p
+                && prof.period / prof.n_phases as f64 == shift
+                && prof.samples() == first.samples()
+                && prof.period == first.period
+        };
+        let squares = |t: &ProfileTable| t.profile().flux_wb.iter().map(|f| f * f).collect::<Vec<f64>>();
+        let mut levels = Vec::with_capacity(parts.len());
+        for part in parts {
+            match part {
+                LevelPart::Table(t) if fits(t) => levels.push(squares(t)),
+                _ => return None,
+            }
+        }
+        let mut mid_sq = Vec::with_capacity(mids.len());
+        for m in mids {
+            match m {
+                Some(t) if fits(t) => mid_sq.push(Some(squares(t))),
+                Some(_) => return None,
+                None => mid_sq.push(None),
+            }
+        }
+        let table = match &parts[0] {
+            LevelPart::Table(t) => t,
+            LevelPart::Scheduled(_) => return None,
+        };
+        Some(SharedGrid { levels, mids: mid_sq, inv_period: table.inv_period, per_phase: table.per_phase })
+    }
+
+    /// [`LeveledFeedforward::flux_set_points`] of `p` phases on the shared grid: the blend of
+    /// `lower`'s (zero flux when `None`), `mid`'s (`None`: a blend linear in `Phi²`) and `upper`'s
+    /// `Phi²` with the weights `(ca, cm, cb)`, each interpolated as [`ProfileTable::phase_flux_squares`]
+    /// does (the same values, the same operations).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn blend(
+        &self,
+        x: f64,
+        sign: f64,
+        lower: Option<&[f64]>,
+        mid: Option<&[f64]>,
+        upper: &[f64],
+        (ca, cm, cb): (f64, f64, f64),
+        flux: &mut [f64],
+    ) {
+        let n = upper.len();
+        let u = sign * x * self.inv_period;
+        let sf = (u - math::floor_fast(u)) * n as f64;
+        let i0 = (sf as usize).min(n - 1);
+        let t = sf - i0 as f64;
+        let lerp = |f: &[f64], i: usize, i1: usize| (f[i] + t * (f[i1] - f[i])).max(0.0);
+        let mut off = 0;
+        for out in flux.iter_mut() {
+            let mut i = if sign > 0.0 { i0 + off } else { i0 + n - off };
+            if i >= n {
+                i -= n;
+            }
+            let i1 = if i + 1 == n { 0 } else { i + 1 };
+            let a = lower.map_or(0.0, |f| lerp(f, i, i1));
+            let b = lerp(upper, i, i1);
+            *out = match mid {
+                Some(m) => math::sqrt((ca * a + cm * lerp(m, i, i1) + cb * b).max(0.0)),
+                None => math::sqrt((ca * a + cb * b).max(0.0)),
+            };
+            off += self.per_phase;
+            if off >= n {
+                off -= n;
+            }
+        }
+    }
 }
 
 /// What gives the fluxes of one torque level: one profile, or a speed-scheduled family.
@@ -796,8 +933,10 @@ impl LeveledFeedforward {
             ));
         }
         let shift = first.period / p as f64;
-        let mids = (0..levels.len()).map(|k| Self::midway(&parts, &levels, k, motor)).collect::<Result<_>>()?;
-        let mut ff = LeveledFeedforward { name, levels, parts, mids, shift, n_phases: p, error: (0.0, 0.0) };
+        let mids: Vec<Option<ProfileTable>> =
+            (0..levels.len()).map(|k| Self::midway(&parts, &levels, k, motor)).collect::<Result<_>>()?;
+        let shared = SharedGrid::of(&parts, &mids, p, shift);
+        let mut ff = LeveledFeedforward { name, levels, parts, mids, shift, n_phases: p, error: (0.0, 0.0), shared };
         let n = first.samples();
         let mut flux = alloc::vec![0.0; p];
         let mut worst = (0.0f64, 0.0f64);
@@ -913,21 +1052,26 @@ impl LeveledFeedforward {
         let prof = table.profile();
         p == prof.n_phases && prof.period / prof.n_phases as f64 == self.shift
     }
-    /// Level `k`'s fluxes at its own design torque (signed) into `out`.
-    fn level_flux(&self, k: usize, torque: f64, x: f64, speed: f64, out: &mut [f64]) {
+    /// Level `k`'s `Phi²` at its own design torque (signed) into `out` (the blend is in `Phi²`).
+    #[inline]
+    fn level_flux_squares(&self, k: usize, torque: f64, x: f64, speed: f64, out: &mut [f64]) {
         match &self.parts[k] {
             // Every phase from one sample search, as `TableFeedforward` does, when the table is one
             // step of all the phases.
             LevelPart::Table(t) if self.one_step(t, out.len()) => {
-                t.phase_fluxes(x, torque, out);
+                t.phase_flux_squares(x, torque, out);
             }
             LevelPart::Table(t) => {
                 for (j, o) in out.iter_mut().enumerate() {
-                    *o = t.flux(x + j as f64 * self.shift, torque).0;
+                    let f = t.flux(x + j as f64 * self.shift, torque).0;
+                    *o = f * f;
                 }
             }
             LevelPart::Scheduled(f) => {
                 f.flux_set_points(torque, x, speed, out);
+                for o in out.iter_mut() {
+                    *o *= *o;
+                }
             }
         }
     }
@@ -979,10 +1123,22 @@ impl FeedforwardStrategy for LeveledFeedforward {
         let (t0, t1) = if k == 0 { (0.0, self.levels[0]) } else { (self.levels[k - 1], self.levels[k]) };
         let w = if saturated { 1.0 } else { ((a - t0) / (t1 - t0)).clamp(0.0, 1.0) };
         let p = self.n_phases.min(flux.len());
+        if let Some(g) = &self.shared {
+            let lower = k.checked_sub(1).map(|i| &g.levels[i][..]);
+            let (mid, weights) = match &g.mids[k] {
+                Some(m) if !saturated => {
+                    (Some(&m[..]), ((1.0 - w) * (1.0 - 2.0 * w), 4.0 * w * (1.0 - w), w * (2.0 * w - 1.0)))
+                }
+                _ => (None, (1.0 - w, 0.0, w)),
+            };
+            g.blend(x, sign, lower, mid, &g.levels[k], weights, &mut flux[..p]);
+            return saturated;
+        }
+        // The levels' `Phi²` (the blend is in `Phi²`: one square root a phase, none a table).
         let (mut fa, mut fb) = ([0.0; MAX_LEVELED_PHASES], [0.0; MAX_LEVELED_PHASES]);
-        self.level_flux(k, sign * self.levels[k], x, speed, &mut fb[..p]);
+        self.level_flux_squares(k, sign * self.levels[k], x, speed, &mut fb[..p]);
         if k > 0 {
-            self.level_flux(k - 1, sign * self.levels[k - 1], x, speed, &mut fa[..p]);
+            self.level_flux_squares(k - 1, sign * self.levels[k - 1], x, speed, &mut fa[..p]);
         }
         match &self.mids[k] {
             Some(mid) if !saturated => {
@@ -991,19 +1147,20 @@ impl FeedforwardStrategy for LeveledFeedforward {
                 let t = sign * mid.design_torque();
                 let mut fm = [0.0; MAX_LEVELED_PHASES];
                 if self.one_step(mid, p) {
-                    mid.phase_fluxes(x, t, &mut fm[..p]);
+                    mid.phase_flux_squares(x, t, &mut fm[..p]);
                 } else {
                     for (j, f) in fm[..p].iter_mut().enumerate() {
-                        *f = mid.flux(x + j as f64 * self.shift, t).0;
+                        let v = mid.flux(x + j as f64 * self.shift, t).0;
+                        *f = v * v;
                     }
                 }
                 for j in 0..p {
-                    flux[j] = math::sqrt((ca * fa[j] * fa[j] + cm * fm[j] * fm[j] + cb * fb[j] * fb[j]).max(0.0));
+                    flux[j] = math::sqrt((ca * fa[j] + cm * fm[j] + cb * fb[j]).max(0.0));
                 }
             }
             _ => {
                 for j in 0..p {
-                    flux[j] = math::sqrt(((1.0 - w) * fa[j] * fa[j] + w * fb[j] * fb[j]).max(0.0));
+                    flux[j] = math::sqrt(((1.0 - w) * fa[j] + w * fb[j]).max(0.0));
                 }
             }
         }
@@ -1309,4 +1466,63 @@ pub fn design_scheduled_feedforward<M: MagneticModel>(
     let family = crate::design::ScheduledFamily::design(motor, torque, speeds, bus_voltage_v, samples, &o)?;
     reporter.step(torque);
     Ok(alloc::boxed::Box::new(family.feedforward(tables.0, tables.1)?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::design::{design, ClassicShape, DesignPoint, Strategy};
+
+    /// The leveled feedforward's lookup on the levels' shared grid ([`SharedGrid`]) is the blend of
+    /// each table's own lookup ([`ProfileTable::flux`], one phase at a time, its own sample search,
+    /// mirror and root): below the first level, in every band (through the midway profile), at the
+    /// levels, above the top one (saturated) and at negative torques, at positions off the grid.
+    #[test]
+    fn the_shared_grid_lookup_is_each_tables_own_blend() {
+        let motor = vr_rs1410::rs1410();
+        let profiles: Vec<SampledProfile> = [40.0, 90.0, 150.0]
+            .iter()
+            .map(|&torque| {
+                let point = DesignPoint { torque, speed: 3.0, samples: 120, bus_voltage_v: None };
+                design(&motor, Strategy::Classic(ClassicShape::Cubic), &point).unwrap()
+            })
+            .collect();
+        let ff = LeveledFeedforward::new("cubic", profiles, &motor).unwrap();
+        assert!(ff.shared.is_some() && ff.mids.iter().any(Option::is_some));
+        let (p, shift) = (ff.n_phases, ff.shift);
+        let mut flux = vec![0.0; p];
+        for command in [12.0, 40.0, 52.0, 65.0, 77.5, 90.0, 120.0, 150.0, 190.0, -30.0, -90.0, -133.0] {
+            let a = f64::abs(command);
+            let sign = command.signum();
+            let top = ff.levels.len() - 1;
+            let k = ff.levels.partition_point(|l| *l < a).min(top);
+            let (t0, t1) = if k == 0 { (0.0, ff.levels[0]) } else { (ff.levels[k - 1], ff.levels[k]) };
+            let saturated = a > ff.levels[top];
+            let w = if saturated { 1.0 } else { ((a - t0) / (t1 - t0)).clamp(0.0, 1.0) };
+            let table = |i: usize| match &ff.parts[i] {
+                LevelPart::Table(t) => t,
+                LevelPart::Scheduled(_) => unreachable!(),
+            };
+            for n in 0..97 {
+                let x = -0.3 * motor.period() + n as f64 * 0.0131 * motor.period();
+                assert_eq!(ff.flux_set_points(command, x, 3.0, &mut flux), saturated);
+                for (j, got) in flux.iter().enumerate() {
+                    let xj = x + j as f64 * shift;
+                    let sq = |t: &ProfileTable, torque: f64| t.flux(xj, torque).0.powi(2);
+                    let fa = if k > 0 { sq(table(k - 1), sign * ff.levels[k - 1]) } else { 0.0 };
+                    let fb = sq(table(k), sign * ff.levels[k]);
+                    let want = match &ff.mids[k] {
+                        Some(mid) if !saturated => {
+                            let fm = sq(mid, sign * mid.design_torque());
+                            ((1.0 - w) * (1.0 - 2.0 * w) * fa + 4.0 * w * (1.0 - w) * fm + w * (2.0 * w - 1.0) * fb)
+                                .max(0.0)
+                                .sqrt()
+                        }
+                        _ => ((1.0 - w) * fa + w * fb).max(0.0).sqrt(),
+                    };
+                    assert!((got - want).abs() <= 1e-12 * (1.0 + want), "{command} at {x}, phase {j}: {got} vs {want}");
+                }
+            }
+        }
+    }
 }

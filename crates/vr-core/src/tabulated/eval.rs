@@ -42,7 +42,7 @@ pub struct CellHint {
 
 /// Newton tolerance in `t` of [`TabulatedModel::currents_near`]: the error after the last step is
 /// of order its square, at rounding.
-const TOL_NEAR: f64 = 1e-9;
+pub(super) const TOL_NEAR: f64 = 1e-9;
 
 impl TabulatedModel {
     /// [`crate::MagneticModel::currents`] of every phase at motor position `x` (phase `j` at `x + j
@@ -145,7 +145,8 @@ impl TabulatedModel {
                 }
             }
         } else {
-            while at.b + 1 < top && f > at.top {
+            // The flux test first: it fails on nearly every call (the cell holds the flux).
+            while f > at.top && at.b + 1 < top {
                 at.b += 1;
                 self.load(at);
             }
@@ -155,7 +156,7 @@ impl TabulatedModel {
     /// Whether flux `f` at `at` (settled) is above the table's top current.
     #[inline(always)]
     fn beyond(&self, at: &At, f: f64) -> bool {
-        at.b + 2 == self.ni && f > at.top
+        f > at.top && at.b + 2 == self.ni
     }
 
     /// `|i|` at flux `f >= 0` at `at`, moved to the cell holding it ([`Self::settle`]), its `t`
@@ -166,7 +167,7 @@ impl TabulatedModel {
         let b0 = at.b;
         self.settle(at, f);
         let (b, hi, p1) = (at.b, at.hi, at.top);
-        if b + 2 == self.ni && f > p1 {
+        if f > p1 && b + 2 == self.ni {
             at.t = 1.0;
             let slope = at.cn.slope(1.0) / hi;
             at.i0 + hi + (f - p1) / slope
