@@ -27,6 +27,7 @@ use vr_core::{MagneticModel, Motor};
 
 use super::convex::{min_loss_convex, min_peak_convex, min_peak_least_loss, peak_lower_bound, SlopeBudget};
 use super::lp::Problem;
+use super::classic::ClassicShape;
 use super::{mean_loss, peak_difference, Grid};
 use crate::profile::SampledProfile;
 use crate::{ControlError, Result};
@@ -272,9 +273,20 @@ pub fn min_voltage<M: MagneticModel>(
 ) -> Result<SampledProfile> {
     let grid = Grid::new(motor, torque, speed, samples)?;
     // The separable model's minimum is global (one convex problem): no classic shape can beat it.
-    let classics =
-        if grid.linear_in_flux_squared() { Vec::new() } else { super::classic::candidates(motor, &grid, torque) };
-    min_voltage_with(motor, &grid, torque, speed, options, &classics)
+    let scan = if grid.linear_in_flux_squared() { Vec::new() } else { super::classic::scan(motor, &grid, torque) };
+    // The best shape (least back-EMF) of each family: the extra starts of the descent.
+    let mut starts: Vec<Vec<f64>> = Vec::new();
+    for shape in [ClassicShape::Linear, ClassicShape::Cubic, ClassicShape::Sinusoidal, ClassicShape::Exponential] {
+        let best = scan
+            .iter()
+            .filter(|c| c.shape == shape)
+            .min_by(|a, b| central_difference(&a.flux).total_cmp(&central_difference(&b.flux)));
+        if let Some(c) = best {
+            starts.push(c.flux.clone());
+        }
+    }
+    let classics: Vec<Vec<f64>> = scan.into_iter().map(|c| c.flux).collect();
+    min_voltage_from(motor, &grid, torque, speed, options, &classics, &starts)
 }
 
 /// A certified lower bound on the peak back-EMF (V, as [`crate::profile::ProfileMetrics`]'s
@@ -342,7 +354,9 @@ pub fn min_voltage_lower_bound<M: MagneticModel>(
     Ok(speed * bound / (2.0 * grid.period / grid.n as f64))
 }
 
-/// [`min_voltage`] on `grid`, with the classic shapes of its scan already made (`classics`).
+/// [`min_voltage`] on `grid`, with the classic shapes of its scan already made (`classics`); the
+/// extra starts of the descent are the classic shapes of least back-EMF that differ from each other
+/// ([`distinct_starts`]: the scan's families are not known here).
 pub(crate) fn min_voltage_with<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
@@ -351,10 +365,52 @@ pub(crate) fn min_voltage_with<M: MagneticModel>(
     options: &SlpOptions,
     classics: &[Vec<f64>],
 ) -> Result<SampledProfile> {
+    let starts = if grid.linear_in_flux_squared() { Vec::new() } else { distinct_starts(grid, classics) };
+    min_voltage_from(motor, grid, torque, speed, options, classics, &starts)
+}
+
+/// Most extra starts of the descent (besides the coarse optimum).
+const STARTS: usize = 4;
+/// Convex steps each extra start is given before the starts are compared.
+const RACE_STEPS: usize = 6;
+/// Starts refined to the end (and bisected) after the race.
+const FINALISTS: usize = 2;
+/// Relative peak by which another start must beat the coarse optimum's descent to replace it.
+const TIE: f64 = 1e-4;
+
+/// Up to [`STARTS`] classic shapes of least back-EMF, each more than a tenth of the flux limit away
+/// (largest difference over the samples) from those taken before it.
+fn distinct_starts(grid: &Grid, classics: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let mut order: Vec<(f64, &Vec<f64>)> = classics.iter().map(|c| (central_difference(c), c)).collect();
+    order.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut out: Vec<Vec<f64>> = Vec::new();
+    for (_, c) in order {
+        let far = |o: &Vec<f64>| o.iter().zip(c).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.1 * grid.flux_limit;
+        if out.iter().all(far) {
+            out.push(c.clone());
+            if out.len() == STARTS {
+                break;
+            }
+        }
+    }
+    out
+}
+
+/// [`min_voltage`] on `grid` with the classic shapes of its scan (`classics`) and the extra starts
+/// of the descent (`starts`, classic shapes).
+fn min_voltage_from<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    torque: f64,
+    speed: f64,
+    options: &SlpOptions,
+    classics: &[Vec<f64>],
+    starts: &[Vec<f64>],
+) -> Result<SampledProfile> {
     let (mut phi, mut notes, polished) = match global_min_peak(motor, grid, torque, options.polish_loss)? {
         Some((phi, polished)) => (phi, Vec::new(), polished),
         None => {
-            let (phi, notes) = min_voltage_on(motor, grid, torque, speed, options, Some(classics))?;
+            let (phi, notes) = min_voltage_on(motor, grid, torque, speed, options, Some((classics, starts)))?;
             (phi, notes, false)
         }
     };
@@ -431,7 +487,7 @@ fn min_voltage_on<M: MagneticModel>(
     torque: f64,
     speed: f64,
     options: &SlpOptions,
-    baselines: Option<&[Vec<f64>]>,
+    baselines: Option<(&[Vec<f64>], &[Vec<f64>])>,
 ) -> Result<(Vec<f64>, Vec<String>)> {
     let lim = grid.flux_limit;
     grid.check_feasible(STRATEGY, torque)?;
@@ -462,32 +518,53 @@ fn min_voltage_on<M: MagneticModel>(
         Some(f) => (f, 0.01 * lim),
         None => (feasible_start(motor, grid, torque)?, options.initial_trust * lim),
     };
-    let mut run = if squared {
+    let run = if squared {
         scp(motor, grid, start, torque, options, trust)
     } else {
         slp(motor, grid, start, torque, Peak::BackEmf, options, trust)
     };
-    if let Some(classics) = baselines {
-        if let Some(c) = classics.iter().min_by(|a, b| central_difference(a).total_cmp(&central_difference(b))) {
-            if central_difference(c) < central_difference(&run.phi) {
-                let again = scp(motor, grid, c.clone(), torque, options, 0.01 * lim);
-                let best = if central_difference(&again.phi) <= central_difference(c) {
-                    again
-                } else {
-                    Slp { phi: c.clone(), short: again.short }
-                };
-                if central_difference(&best.phi) < central_difference(&run.phi) {
-                    run = best;
-                }
+    let mut phi = run.phi;
+    if let Some((classics, starts)) = baselines {
+        // Several starts: each classic start gets a few convex steps; the coarse optimum's descent
+        // and the best `FINALISTS - 1` of the others are refined to the end and bisected, the lowest
+        // peak kept.
+        let race = SlpOptions { max_iterations: RACE_STEPS, ..*options };
+        let phi_fallback = phi.clone();
+        let mut raced: Vec<(Vec<f64>, Option<String>, bool)> = starts
+            .iter()
+            .map(|s| {
+                let r = scp(motor, grid, s.clone(), torque, &race, 0.01 * lim);
+                (r.phi, r.short, true)
+            })
+            .collect();
+        raced.sort_by(|a, b| peak_difference(&a.0).total_cmp(&peak_difference(&b.0)));
+        raced.truncate(FINALISTS - 1);
+        let runs = std::iter::once((phi, run.short, false)).chain(raced);
+        let mut best: Option<(Vec<f64>, Option<String>, f64)> = None;
+        for (p, short, raced) in runs {
+            let (p, short) = if raced && short.is_some() {
+                let r = scp(motor, grid, p, torque, options, 0.01 * lim);
+                (r.phi, r.short)
+            } else {
+                (p, short)
+            };
+            let (p, gap) = descend(motor, grid, p, torque, CERTIFY);
+            // Another start wins only by more than the polish's slack: at (nearly) the same peak
+            // the coarse optimum's profile, whose loss the coarse polish chose, is kept.
+            if best.as_ref().is_none_or(|b| peak_difference(&p) < peak_difference(&b.0) * (1.0 - TIE)) {
+                best = Some((p, short, gap));
             }
         }
-    }
-    let mut phi = run.phi;
-    if baselines.is_some() {
-        let (p, gap) = descend(motor, grid, phi, torque, CERTIFY);
+        let (p, short, gap) = best.unwrap_or((phi_fallback, None, 1.0));
         phi = p;
+        // No classic shape of the scan is lower (a classic is itself a ripple-free profile).
+        if let Some(c) = classics.iter().min_by(|a, b| central_difference(a).total_cmp(&central_difference(b))) {
+            if central_difference(c) < central_difference(&phi) {
+                phi = c.clone();
+            }
+        }
         if gap > CERTIFY {
-            if let Some(why) = run.short {
+            if let Some(why) = short {
                 notes.push(format!("{STRATEGY} on {samples} samples: {why}"));
             }
             notes.push(format!(
