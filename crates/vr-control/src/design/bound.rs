@@ -81,9 +81,11 @@ const RHO: f64 = 2.5;
 /// largest is kept.
 pub(crate) const SMOOTHINGS: [usize; 2] = [2, 8];
 
-/// One sample's coordinate `g(phi)` at the nodes `phi_m = m cap / NODES`, with range tables.
+/// One sample's coordinate `g(phi)` at the nodes `phi_m = lo + m (hi - lo) / (len - 1)` of its flux
+/// box `[lo, hi]`, with range tables.
 struct Coordinate {
-    cap: f64,
+    lo: f64,
+    hi: f64,
     g: Vec<f64>,
     /// `min[l][m]`, `max[l][m]`: least and largest of `g[m..m + 2^l]`.
     min: Vec<Vec<f64>>,
@@ -91,7 +93,7 @@ struct Coordinate {
 }
 
 impl Coordinate {
-    fn new(cap: f64, g: Vec<f64>) -> Self {
+    fn new(lo: f64, hi: f64, g: Vec<f64>) -> Self {
         let mut min = vec![g.clone()];
         let mut max = vec![g.clone()];
         let mut width = 1;
@@ -103,42 +105,53 @@ impl Coordinate {
             max.push(next_hi);
             width *= 2;
         }
-        Coordinate { cap, g, min, max }
+        Coordinate { lo, hi, g, min, max }
+    }
+    fn cells(&self) -> usize {
+        self.g.len() - 1
     }
     fn step(&self) -> f64 {
-        self.cap / NODES as f64
+        (self.hi - self.lo) / self.cells() as f64
     }
     fn node(&self, m: usize) -> f64 {
-        self.step() * m as f64
+        self.lo + self.step() * m as f64
     }
-    /// The interpolated coordinate at `phi` in `[0, cap]`.
+    /// The interpolated coordinate at `phi` in `[lo, hi]`.
     fn at(&self, phi: f64) -> f64 {
-        if !(self.cap > 0.0) {
+        if !(self.hi > self.lo) {
             return self.g[0];
         }
-        let u = (phi / self.step()).clamp(0.0, NODES as f64);
-        let m = (u.floor() as usize).min(NODES - 1);
+        let cells = self.cells();
+        let u = ((phi - self.lo) / self.step()).clamp(0.0, cells as f64);
+        let m = (u.floor() as usize).min(cells - 1);
         let t = u - m as f64;
         self.g[m] + t * (self.g[m + 1] - self.g[m])
     }
-    /// Least and largest of the interpolated coordinate over `[lo, hi] ∩ [0, cap]`, `None` if empty.
+    /// Least and largest of `g` at the nodes `first..=last`.
+    fn nodes_range(&self, first: usize, last: usize) -> (f64, f64) {
+        let len = last - first + 1;
+        let l = usize::BITS as usize - 1 - len.leading_zeros() as usize;
+        let w = 1 << l;
+        (self.min[l][first].min(self.min[l][last + 1 - w]), self.max[l][first].max(self.max[l][last + 1 - w]))
+    }
+    /// Least and largest of the interpolated coordinate over `[lo, hi] ∩ [self.lo, self.hi]`,
+    /// `None` if empty.
     fn range(&self, lo: f64, hi: f64) -> Option<(f64, f64)> {
-        let (lo, hi) = (lo.max(0.0), hi.min(self.cap));
+        let (lo, hi) = (lo.max(self.lo), hi.min(self.hi));
         if lo > hi {
             return None;
         }
         let (a, b) = (self.at(lo), self.at(hi));
         let (mut least, mut most) = (a.min(b), a.max(b));
-        if self.cap > 0.0 {
+        if self.hi > self.lo {
             // Nodes inside, leaning outwards at rounding level (an extra node only widens the hull).
-            let first = ((lo / self.step() - 1e-9).ceil().max(0.0) as usize).min(NODES);
-            let last = ((hi / self.step() + 1e-9).floor().max(0.0) as usize).min(NODES);
+            let cells = self.cells();
+            let first = (((lo - self.lo) / self.step() - 1e-9).ceil().max(0.0) as usize).min(cells);
+            let last = (((hi - self.lo) / self.step() + 1e-9).floor().max(0.0) as usize).min(cells);
             if first <= last {
-                let len = last - first + 1;
-                let l = usize::BITS as usize - 1 - len.leading_zeros() as usize;
-                let w = 1 << l;
-                least = least.min(self.min[l][first].min(self.min[l][last + 1 - w]));
-                most = most.max(self.max[l][first].max(self.max[l][last + 1 - w]));
+                let (l, h) = self.nodes_range(first, last);
+                least = least.min(l);
+                most = most.max(h);
             }
         }
         Some((least, most))
@@ -295,52 +308,188 @@ fn from_growth(r: &[f64]) -> Vec<f64> {
     g.iter().map(|v| v / total).collect()
 }
 
-/// The relaxation of a grid at a design torque: the coordinates and the torque hulls.
+/// Cells of each sample's flux range in the tables the box tightening reads ([`Relaxation::boxes`]).
+const BOX_NODES: usize = 4 * NODES;
+/// Most sweeps of the box tightening.
+const BOX_SWEEPS: usize = 200;
+
+/// One sample's relaxation over its flux box: the coordinate and its torque hull's facets.
+struct Part {
+    coord: Coordinate,
+    /// The facets of the sample's (coordinate, torque per design torque) hull.
+    torque_facets: Vec<(f64, f64, f64)>,
+}
+
+impl Part {
+    /// The coordinate over `[lo, hi]` (within `[0, cap]`) shaped by [`growth`] with `smoothing`, and
+    /// the hull of its torque.
+    fn new(grid: &Grid, k: usize, torque: f64, smoothing: usize, lo: f64, hi: f64) -> Self {
+        let width = (hi - lo).max(0.0);
+        let flux = |m: usize| lo + width * m as f64 / NODES as f64;
+        let t: Vec<f64> = (0..=NODES).map(|m| grid.torque(k, flux(m)) / torque).collect();
+        // What the torque can do inside a cell beyond its chord: the second differences at
+        // the cell's two ends (none at the range's ends, where one neighbour is taken).
+        let second: Vec<f64> = t.windows(3).map(|w| (w[2] - 2.0 * w[1] + w[0]).abs()).collect();
+        let at = |m: usize| second[m.clamp(1, NODES - 1) - 1];
+        let cell: Vec<f64> = (0..NODES).map(|i| at(i).max(at(i + 1))).collect();
+        let g = if !(width > 0.0) {
+            vec![0.0; NODES + 1]
+        } else if let Some(r) = growth(&t, SIGNIFICANT, smoothing) {
+            from_growth(&r)
+        } else {
+            (0..=NODES).map(|i| (i as f64 / NODES as f64).powi(2)).collect()
+        };
+        // Each node's torque widened by the larger margin of its two cells: on a cell, where
+        // `G` is linear, the curve then lies in the hull of its ends' widened points.
+        let mut pts: Vec<(f64, f64)> = (0..=NODES)
+            .flat_map(|m| {
+                let e = cell[m.min(NODES - 1)].max(cell[m.saturating_sub(1)]);
+                [(g[m], t[m] - e), (g[m], t[m] + e)]
+            })
+            .collect();
+        Part { torque_facets: facets(&mut pts, 0.0, 0.0), coord: Coordinate::new(lo, lo + width, g) }
+    }
+}
+
+/// One sample's torque per design torque over `[0, cap]` at [`BOX_NODES`] cells, and each cell's
+/// margin (what the torque can do inside it beyond its chord, as in [`Part::new`]).
+struct TorqueTable {
+    t: Coordinate,
+    margin: Vec<f64>,
+}
+
+impl TorqueTable {
+    fn new(grid: &Grid, k: usize, torque: f64) -> Self {
+        let cap = grid.cap[k].max(0.0);
+        let t: Vec<f64> =
+            (0..=BOX_NODES).map(|m| grid.torque(k, cap * m as f64 / BOX_NODES as f64) / torque).collect();
+        let second: Vec<f64> = t.windows(3).map(|w| (w[2] - 2.0 * w[1] + w[0]).abs()).collect();
+        let at = |m: usize| second[m.clamp(1, BOX_NODES - 1) - 1];
+        let margin = (0..BOX_NODES).map(|i| at(i).max(at(i + 1))).collect();
+        TorqueTable { t: Coordinate::new(0.0, cap, t), margin }
+    }
+    /// The cells `first..=last` that `[lo, hi]` touches.
+    fn cells(&self, lo: f64, hi: f64) -> (usize, usize) {
+        if !(self.t.hi > 0.0) {
+            return (0, 0);
+        }
+        let step = self.t.step();
+        let first = ((lo / step).floor().max(0.0) as usize).min(BOX_NODES - 1);
+        let last = ((hi / step).ceil().max(1.0) as usize - 1).clamp(first, BOX_NODES - 1);
+        (first, last)
+    }
+    /// The torque's range over the cell `m`, widened by its margin.
+    fn cell(&self, m: usize) -> (f64, f64) {
+        let (a, b) = (self.t.g[m], self.t.g[m + 1]);
+        let e = self.margin[m];
+        (a.min(b) - e, a.max(b) + e)
+    }
+    /// A range that holds the torque at every flux in `[lo, hi]`: the cells' it touches.
+    fn range(&self, lo: f64, hi: f64) -> (f64, f64) {
+        let (first, last) = self.cells(lo, hi);
+        let (least, most) = self.t.nodes_range(first, last + 1);
+        let e = self.margin[first..=last].iter().copied().fold(0.0, f64::max);
+        (least - e, most + e)
+    }
+}
+
+/// The relaxation of a grid at a design torque: per sample the coordinate and the torque hull over
+/// the flux box the tightening leaves at each slope bound (or over `[0, cap]`).
 pub(crate) struct Relaxation<'g, 'a> {
     grid: &'g Grid<'a>,
-    coords: Vec<Coordinate>,
-    /// Per sample, the facets of its (coordinate, torque per design torque) hull.
-    torque_facets: Vec<Vec<(f64, f64, f64)>>,
+    torque: f64,
+    smoothing: usize,
+    tables: Vec<TorqueTable>,
+    /// Over `[0, cap]`: the relaxation where the tightening leaves the boxes whole.
+    whole: Vec<Part>,
 }
 
 impl<'g, 'a> Relaxation<'g, 'a> {
     /// The relaxation at `torque` with the coordinates [`growth`] shapes with `smoothing`.
     pub fn new(grid: &'g Grid<'a>, torque: f64, smoothing: usize) -> Self {
-        let n = grid.n;
-        let mut coords = Vec::with_capacity(n);
-        let mut torque_facets = Vec::with_capacity(n);
-        for k in 0..n {
-            let cap = grid.cap[k].max(0.0);
-            let t: Vec<f64> = (0..=NODES).map(|m| grid.torque(k, cap * m as f64 / NODES as f64) / torque).collect();
-            // What the torque can do inside a cell beyond its chord: the second differences at
-            // the cell's two ends (none at the range's ends, where one neighbour is taken).
-            let second: Vec<f64> = t.windows(3).map(|w| (w[2] - 2.0 * w[1] + w[0]).abs()).collect();
-            let at = |m: usize| second[m.clamp(1, NODES - 1) - 1];
-            let cell: Vec<f64> = (0..NODES).map(|i| at(i).max(at(i + 1))).collect();
-            let g = if !(cap > 0.0) {
-                vec![0.0; NODES + 1]
-            } else if let Some(r) = growth(&t, SIGNIFICANT, smoothing) {
-                from_growth(&r)
-            } else {
-                (0..=NODES).map(|i| (i as f64 / NODES as f64).powi(2)).collect()
-            };
-            // Each node's torque widened by the larger margin of its two cells: on a cell, where
-            // `G` is linear, the curve then lies in the hull of its ends' widened points.
-            let mut pts: Vec<(f64, f64)> = (0..=NODES)
-                .flat_map(|m| {
-                    let e = cell[m.min(NODES - 1)].max(cell[m.saturating_sub(1)]);
-                    [(g[m], t[m] - e), (g[m], t[m] + e)]
-                })
-                .collect();
-            torque_facets.push(facets(&mut pts, 0.0, 0.0));
-            coords.push(Coordinate::new(cap, g));
-        }
-        Relaxation { grid, coords, torque_facets }
+        let tables = (0..grid.n).map(|k| TorqueTable::new(grid, k, torque)).collect();
+        let whole = (0..grid.n).map(|k| Part::new(grid, k, torque, smoothing, 0.0, grid.cap[k].max(0.0))).collect();
+        Relaxation { grid, torque, smoothing, tables, whole }
     }
 
-    /// The LP at the slope bound `c` (Wb, the central difference): variables `z` (one a sample),
-    /// `τ` (one a sample), `s`; minimize the largest group mismatch `s`.
-    fn problem(&self, c: f64) -> Problem {
+    /// Flux boxes `[lo_k, hi_k]` that hold every ripple-free profile whose central differences are
+    /// at most `c`, or `None` when they prove that there is none (an empty box). From `[0, cap]`,
+    /// two rules are applied in turn until nothing moves (feasibility-based bound tightening):
+    /// - a link `|Phi_a - Phi_b| <= c` (samples two apart, the wrap included) keeps each box within
+    ///   `c` of the other's (forward and backward sweeps round the period);
+    /// - in a group, a phase must give the design torque less what the others can give within
+    ///   their boxes (their torque ranges from [`TorqueTable::range`]), so its box loses the cells
+    ///   at either end whose own torque range (the table's two nodes widened by the cell's margin)
+    ///   misses that.
+    ///
+    /// Both rules only remove fluxes no such profile has, so the boxes hold every one of them.
+    fn boxes(&self, c: f64) -> Option<Vec<(f64, f64)>> {
+        let grid = self.grid;
+        let n = grid.n;
+        let mut lo = vec![0.0f64; n];
+        let mut hi: Vec<f64> = grid.cap.iter().map(|c| c.max(0.0)).collect();
+        let moved = |a: f64, b: f64, cap: f64| (a - b).abs() > 1e-9 * cap.max(1e-300);
+        let mut ranges = Vec::with_capacity(grid.p);
+        for _ in 0..BOX_SWEEPS {
+            let mut changed = false;
+            if n > 2 {
+                for pass in 0..2 {
+                    for step in 0..n {
+                        let a = if pass == 0 { step } else { n - 1 - step };
+                        let b = if pass == 0 { (a + 2) % n } else { (a + n - 2) % n };
+                        let (l, h) = (lo[a] - c, hi[a] + c);
+                        if l > lo[b] {
+                            changed |= moved(l, lo[b], hi[b]);
+                            lo[b] = l;
+                        }
+                        if h < hi[b] {
+                            changed |= moved(h, hi[b], hi[b]);
+                            hi[b] = h;
+                        }
+                        if lo[b] > hi[b] {
+                            return None;
+                        }
+                    }
+                }
+            }
+            for g in 0..grid.k {
+                ranges.clear();
+                ranges.extend(grid.group(g).map(|i| (i, self.tables[i].range(lo[i], hi[i]))));
+                let least: f64 = ranges.iter().map(|r| r.1 .0).sum();
+                let most: f64 = ranges.iter().map(|r| r.1 .1).sum();
+                for &(i, (l, h)) in &ranges {
+                    // What phase `i` must give (per design torque), the others within their boxes.
+                    let (need_lo, need_hi) = (1.0 - (most - h), 1.0 - (least - l));
+                    let table = &self.tables[i];
+                    let fits = |m: usize| {
+                        let (a, b) = table.cell(m);
+                        b >= need_lo && a <= need_hi
+                    };
+                    let (first, last) = table.cells(lo[i], hi[i]);
+                    let Some(up) = (first..=last).find(|m| fits(*m)) else { return None };
+                    let Some(down) = (first..=last).rev().find(|m| fits(*m)) else { return None };
+                    let step = table.t.step();
+                    let (l2, h2) = (lo[i].max(up as f64 * step), hi[i].min((down + 1) as f64 * step));
+                    if moved(l2, lo[i], hi[i]) || moved(h2, hi[i], hi[i]) {
+                        changed = true;
+                    }
+                    lo[i] = l2;
+                    hi[i] = h2;
+                    if lo[i] > hi[i] {
+                        return None;
+                    }
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        Some(lo.into_iter().zip(hi).collect())
+    }
+
+    /// The LP at the slope bound `c` (Wb, the central difference) over the samples' `parts`:
+    /// variables `z` (one a sample), `τ` (one a sample), `s`; minimize the largest group mismatch `s`.
+    fn problem(&self, c: f64, parts: &[Part]) -> Problem {
         let n = self.grid.n;
         let s = 2 * n;
         let mut lp = Problem::new(s + 1);
@@ -350,7 +499,7 @@ impl<'g, 'a> Relaxation<'g, 'a> {
             if a == b {
                 continue;
             }
-            let (ca, cb) = (&self.coords[a], &self.coords[b]);
+            let (ca, cb) = (&parts[a].coord, &parts[b].coord);
             pts.clear();
             for i in 0..=NODES {
                 let phi = ca.node(i);
@@ -368,11 +517,11 @@ impl<'g, 'a> Relaxation<'g, 'a> {
                 lp.le(vec![(a, nx), (b, ny)], h);
             }
         }
-        for (k, coord) in self.coords.iter().enumerate() {
-            let (lo, hi) = coord.bounds();
+        for (k, part) in parts.iter().enumerate() {
+            let (lo, hi) = part.coord.bounds();
             lp.le(vec![(k, 1.0)], hi);
             lp.le(vec![(k, -1.0)], -lo);
-            for &(nx, ny, h) in &self.torque_facets[k] {
+            for &(nx, ny, h) in &part.torque_facets {
                 lp.le(vec![(k, nx), (n + k, ny)], h);
             }
         }
@@ -392,11 +541,24 @@ impl<'g, 'a> Relaxation<'g, 'a> {
     }
 
     /// The LP's least group mismatch at `c` (per design torque): above `SHORTFALL` it proves that no
-    /// profile has a central difference `c` or below. `None` when the solver gives no answer (the
-    /// LP always holds the zero profile's point, every coordinate 0 at zero flux, so that is no
-    /// proof).
+    /// profile has a central difference `c` or below. The LP is over the flux boxes of
+    /// [`Relaxation::boxes`] at `c` (rebuilt where they are narrower than `[0, cap]`); an empty box
+    /// is a proof by itself (a shortfall of 1, the whole torque). `None` when the solver gives no
+    /// answer (the LP always holds the zero profile's point, every coordinate 0 at zero flux, so
+    /// that is no proof).
     fn shortfall(&self, c: f64) -> Option<f64> {
-        let x = self.problem(c).solve_or_infeasible().ok()??;
+        let Some(boxes) = self.boxes(c) else { return Some(1.0) };
+        let narrowed = boxes.iter().zip(&self.grid.cap).any(|((l, h), cap)| *l > 0.0 || *h < cap.max(0.0));
+        let x = if narrowed {
+            let parts: Vec<Part> = boxes
+                .iter()
+                .enumerate()
+                .map(|(k, (l, h))| Part::new(self.grid, k, self.torque, self.smoothing, *l, *h))
+                .collect();
+            self.problem(c, &parts).solve_or_infeasible().ok()??
+        } else {
+            self.problem(c, &self.whole).solve_or_infeasible().ok()??
+        };
         Some(x[x.len() - 1])
     }
 
@@ -499,7 +661,7 @@ mod tests {
     #[test]
     fn ranges_match_a_scan() {
         let g: Vec<f64> = (0..=NODES).map(|m| ((m as f64) * 0.37).sin()).collect();
-        let c = Coordinate::new(2.0, g);
+        let c = Coordinate::new(0.0, 2.0, g);
         assert!(c.range(0.5, 0.4).is_none() && c.range(2.1, 3.0).is_none());
         for (lo, hi) in [(0.0, 2.0), (0.1, 0.11), (0.3, 1.7), (-1.0, 0.5), (1.99, 3.0)] {
             let scan = (0..=100_000).map(|i| lo + (hi - lo) * i as f64 / 100_000.0).filter(|p| (0.0..=2.0).contains(p));
