@@ -372,7 +372,9 @@ pub(crate) fn min_voltage_with<M: MagneticModel>(
 /// Most extra starts of the descent (besides the coarse optimum).
 const STARTS: usize = 4;
 /// Convex steps each extra start is given before the starts are compared.
-const RACE_STEPS: usize = 6;
+const RACE_STEPS: usize = 2;
+/// Convex steps the best of the other starts is then given (the bisection finishes it).
+const FINAL_STEPS: usize = 12;
 /// Starts refined to the end (and bisected) after the race.
 const FINALISTS: usize = 2;
 /// Relative peak by which another start must beat the coarse optimum's descent to replace it.
@@ -528,7 +530,7 @@ fn min_voltage_on<M: MagneticModel>(
         // Several starts: each classic start gets a few convex steps; the coarse optimum's descent
         // and the best `FINALISTS - 1` of the others are refined to the end and bisected, the lowest
         // peak kept.
-        let race = SlpOptions { max_iterations: RACE_STEPS, ..*options };
+        let race = SlpOptions { max_iterations: options.max_iterations.min(RACE_STEPS), ..*options };
         let phi_fallback = phi.clone();
         let mut raced: Vec<(Vec<f64>, Option<String>, bool)> = starts
             .iter()
@@ -540,21 +542,25 @@ fn min_voltage_on<M: MagneticModel>(
         raced.sort_by(|a, b| peak_difference(&a.0).total_cmp(&peak_difference(&b.0)));
         raced.truncate(FINALISTS - 1);
         let runs = std::iter::once((phi, run.short, false)).chain(raced);
-        let mut best: Option<(Vec<f64>, Option<String>, f64)> = None;
+        let mut best: Option<(Vec<f64>, Option<String>)> = None;
         for (p, short, raced) in runs {
             let (p, short) = if raced && short.is_some() {
-                let r = scp(motor, grid, p, torque, options, 0.01 * lim);
+                let cont = SlpOptions { max_iterations: options.max_iterations.min(FINAL_STEPS), ..*options };
+                let r = scp(motor, grid, p, torque, &cont, 0.01 * lim);
                 (r.phi, r.short)
             } else {
                 (p, short)
             };
-            let (p, gap) = descend(motor, grid, p, torque, CERTIFY);
             // Another start wins only by more than the polish's slack: at (nearly) the same peak
             // the coarse optimum's profile, whose loss the coarse polish chose, is kept.
             if best.as_ref().is_none_or(|b| peak_difference(&p) < peak_difference(&b.0) * (1.0 - TIE)) {
-                best = Some((p, short, gap));
+                best = Some((p, short));
             }
         }
+        let best = best.map(|(p, short)| {
+            let (p, gap) = descend(motor, grid, p, torque, CERTIFY);
+            (p, short, gap)
+        });
         let (p, short, gap) = best.unwrap_or((phi_fallback, None, 1.0));
         phi = p;
         // No classic shape of the scan is lower (a classic is itself a ripple-free profile).
