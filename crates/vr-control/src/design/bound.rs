@@ -361,8 +361,7 @@ struct TorqueTable {
 impl TorqueTable {
     fn new(grid: &Grid, k: usize, torque: f64) -> Self {
         let cap = grid.cap[k].max(0.0);
-        let t: Vec<f64> =
-            (0..=BOX_NODES).map(|m| grid.torque(k, cap * m as f64 / BOX_NODES as f64) / torque).collect();
+        let t: Vec<f64> = (0..=BOX_NODES).map(|m| grid.torque(k, cap * m as f64 / BOX_NODES as f64) / torque).collect();
         let second: Vec<f64> = t.windows(3).map(|w| (w[2] - 2.0 * w[1] + w[0]).abs()).collect();
         let at = |m: usize| second[m.clamp(1, BOX_NODES - 1) - 1];
         let margin = (0..BOX_NODES).map(|i| at(i).max(at(i + 1))).collect();

@@ -27,7 +27,6 @@ use vr_core::{MagneticModel, Motor};
 
 use super::convex::{min_loss_convex, min_peak_convex, min_peak_least_loss, peak_lower_bound, SlopeBudget};
 use super::lp::Problem;
-use super::classic::ClassicShape;
 use super::{mean_loss, peak_difference, Grid};
 use crate::profile::SampledProfile;
 use crate::{ControlError, Result};
@@ -273,20 +272,9 @@ pub fn min_voltage<M: MagneticModel>(
 ) -> Result<SampledProfile> {
     let grid = Grid::new(motor, torque, speed, samples)?;
     // The separable model's minimum is global (one convex problem): no classic shape can beat it.
-    let scan = if grid.linear_in_flux_squared() { Vec::new() } else { super::classic::scan(motor, &grid, torque) };
-    // The best shape (least back-EMF) of each family: the extra starts of the descent.
-    let mut starts: Vec<Vec<f64>> = Vec::new();
-    for shape in [ClassicShape::Linear, ClassicShape::Cubic, ClassicShape::Sinusoidal, ClassicShape::Exponential] {
-        let best = scan
-            .iter()
-            .filter(|c| c.shape == shape)
-            .min_by(|a, b| central_difference(&a.flux).total_cmp(&central_difference(&b.flux)));
-        if let Some(c) = best {
-            starts.push(c.flux.clone());
-        }
-    }
-    let classics: Vec<Vec<f64>> = scan.into_iter().map(|c| c.flux).collect();
-    min_voltage_from(motor, &grid, torque, speed, options, &classics, &starts)
+    let classics =
+        if grid.linear_in_flux_squared() { Vec::new() } else { super::classic::candidates(motor, &grid, torque) };
+    min_voltage_with(motor, &grid, torque, speed, options, &classics)
 }
 
 /// A certified lower bound on the peak back-EMF (V, as [`crate::profile::ProfileMetrics`]'s
@@ -354,9 +342,7 @@ pub fn min_voltage_lower_bound<M: MagneticModel>(
     Ok(speed * bound / (2.0 * grid.period / grid.n as f64))
 }
 
-/// [`min_voltage`] on `grid`, with the classic shapes of its scan already made (`classics`); the
-/// extra starts of the descent are the classic shapes of least back-EMF that differ from each other
-/// ([`distinct_starts`]: the scan's families are not known here).
+/// [`min_voltage`] on `grid`, with the classic shapes of its scan already made (`classics`).
 pub(crate) fn min_voltage_with<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
@@ -365,54 +351,10 @@ pub(crate) fn min_voltage_with<M: MagneticModel>(
     options: &SlpOptions,
     classics: &[Vec<f64>],
 ) -> Result<SampledProfile> {
-    let starts = if grid.linear_in_flux_squared() { Vec::new() } else { distinct_starts(grid, classics) };
-    min_voltage_from(motor, grid, torque, speed, options, classics, &starts)
-}
-
-/// Most extra starts of the descent (besides the coarse optimum).
-const STARTS: usize = 4;
-/// Convex steps each extra start is given before the starts are compared.
-const RACE_STEPS: usize = 2;
-/// Convex steps the best of the other starts is then given (the bisection finishes it).
-const FINAL_STEPS: usize = 12;
-/// Starts refined to the end (and bisected) after the race.
-const FINALISTS: usize = 2;
-/// Relative peak by which another start must beat the coarse optimum's descent to replace it.
-const TIE: f64 = 1e-4;
-
-/// Up to [`STARTS`] classic shapes of least back-EMF, each more than a tenth of the flux limit away
-/// (largest difference over the samples) from those taken before it.
-fn distinct_starts(grid: &Grid, classics: &[Vec<f64>]) -> Vec<Vec<f64>> {
-    let mut order: Vec<(f64, &Vec<f64>)> = classics.iter().map(|c| (central_difference(c), c)).collect();
-    order.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut out: Vec<Vec<f64>> = Vec::new();
-    for (_, c) in order {
-        let far = |o: &Vec<f64>| o.iter().zip(c).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.1 * grid.flux_limit;
-        if out.iter().all(far) {
-            out.push(c.clone());
-            if out.len() == STARTS {
-                break;
-            }
-        }
-    }
-    out
-}
-
-/// [`min_voltage`] on `grid` with the classic shapes of its scan (`classics`) and the extra starts
-/// of the descent (`starts`, classic shapes).
-fn min_voltage_from<M: MagneticModel>(
-    motor: &Motor<M>,
-    grid: &Grid,
-    torque: f64,
-    speed: f64,
-    options: &SlpOptions,
-    classics: &[Vec<f64>],
-    starts: &[Vec<f64>],
-) -> Result<SampledProfile> {
     let (mut phi, mut notes, polished) = match global_min_peak(motor, grid, torque, options.polish_loss)? {
         Some((phi, polished)) => (phi, Vec::new(), polished),
         None => {
-            let (phi, notes) = min_voltage_on(motor, grid, torque, speed, options, Some((classics, starts)))?;
+            let (phi, notes) = min_voltage_on(motor, grid, torque, speed, options, Some(classics))?;
             (phi, notes, false)
         }
     };
@@ -489,7 +431,7 @@ fn min_voltage_on<M: MagneticModel>(
     torque: f64,
     speed: f64,
     options: &SlpOptions,
-    baselines: Option<(&[Vec<f64>], &[Vec<f64>])>,
+    baselines: Option<&[Vec<f64>]>,
 ) -> Result<(Vec<f64>, Vec<String>)> {
     let lim = grid.flux_limit;
     grid.check_feasible(STRATEGY, torque)?;
@@ -526,44 +468,24 @@ fn min_voltage_on<M: MagneticModel>(
         slp(motor, grid, start, torque, Peak::BackEmf, options, trust)
     };
     let mut phi = run.phi;
-    if let Some((classics, starts)) = baselines {
-        // Several starts: each classic start gets a few convex steps; the coarse optimum's descent
-        // and the best `FINALISTS - 1` of the others are refined to the end and bisected, the lowest
-        // peak kept.
-        let race = SlpOptions { max_iterations: options.max_iterations.min(RACE_STEPS), ..*options };
-        let phi_fallback = phi.clone();
-        let mut raced: Vec<(Vec<f64>, Option<String>, bool)> = starts
-            .iter()
-            .map(|s| {
-                let r = scp(motor, grid, s.clone(), torque, &race, 0.01 * lim);
-                (r.phi, r.short, true)
-            })
-            .collect();
-        raced.sort_by(|a, b| peak_difference(&a.0).total_cmp(&peak_difference(&b.0)));
-        raced.truncate(FINALISTS - 1);
-        let runs = std::iter::once((phi, run.short, false)).chain(raced);
-        let mut best: Option<(Vec<f64>, Option<String>)> = None;
-        for (p, short, raced) in runs {
-            let (p, short) = if raced && short.is_some() {
-                let cont = SlpOptions { max_iterations: options.max_iterations.min(FINAL_STEPS), ..*options };
-                let r = scp(motor, grid, p, torque, &cont, 0.01 * lim);
-                (r.phi, r.short)
-            } else {
-                (p, short)
-            };
-            // Another start wins only by more than the polish's slack: at (nearly) the same peak
-            // the coarse optimum's profile, whose loss the coarse polish chose, is kept.
-            if best.as_ref().is_none_or(|b| peak_difference(&p) < peak_difference(&b.0) * (1.0 - TIE)) {
-                best = Some((p, short));
+    if let Some(classics) = baselines {
+        // Two starts: the coarse optimum's descent (done) and the classic shape of least back-EMF
+        // (by the measure the descent minimizes), given `SECOND_START_STEPS` convex steps; the lower
+        // peak of the two is bisected.
+        let mut short = run.short;
+        if let Some(c) = classics.iter().min_by(|a, b| peak_difference(a).total_cmp(&peak_difference(b))) {
+            let o = SlpOptions { max_iterations: options.max_iterations.min(SECOND_START_STEPS), ..*options };
+            let again = scp(motor, grid, c.clone(), torque, &o, 0.01 * lim);
+            // The classic start wins only by more than the polish's slack: at (nearly) the same
+            // peak the coarse optimum's profile, whose loss the coarse polish chose, is kept.
+            if peak_difference(&again.phi) < peak_difference(&phi) * (1.0 - TIE) {
+                phi = again.phi;
+                short = None;
             }
         }
-        let best = best.map(|(p, short)| {
-            let (p, gap) = descend(motor, grid, p, torque, CERTIFY);
-            (p, short, gap)
-        });
-        let (p, short, gap) = best.unwrap_or((phi_fallback, None, 1.0));
+        let (p, gap) = descend(motor, grid, phi, torque, CERTIFY);
         phi = p;
-        // No classic shape of the scan is lower (a classic is itself a ripple-free profile).
+        // No classic shape of the scan is lower (each is itself a ripple-free profile).
         if let Some(c) = classics.iter().min_by(|a, b| central_difference(a).total_cmp(&central_difference(b))) {
             if central_difference(c) < central_difference(&phi) {
                 phi = c.clone();
@@ -612,6 +534,11 @@ fn polish<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &mut Vec<f64>, t
 
 /// Relative gap on the peak within which the minimum is certified.
 const CERTIFY: f64 = 1e-3;
+/// Convex steps the second start (the classic shape of least back-EMF) is given before the two
+/// starts are compared (the bisection finishes the better).
+const SECOND_START_STEPS: usize = 12;
+/// Relative peak by which the second start must beat the coarse optimum's descent to replace it.
+const TIE: f64 = 1e-4;
 
 /// Bisection on the peak `E` below that of the feasible `phi`, each step a feasibility problem
 /// solved globally: in `y = Phi²` the slope bound is convex (see `convex`) and the torque rows are
