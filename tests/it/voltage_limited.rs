@@ -189,8 +189,8 @@ fn a_closed_loop_at_the_motors_own_bus_is_ripple_free_within_its_pwm_ripple() {
 /// table with the noisy current column and on the one with alignment half a degree off, at 50 % and
 /// 90 % of the largest ripple-free torque: at or below the peak of every profile it bounds
 /// (min-voltage's, and every classic shape's of the scan, all recomputed here from the fluxes), and
-/// tight: min-voltage is certified within 20 % of the global minimum (the closing note gives the
-/// figures).
+/// tight: min-voltage is certified within 6 % of the global minimum (1.9-4.9 % measured; 20 % was
+/// allowed before the bound tightened each sample's flux box).
 #[test]
 fn the_certified_lower_bound_is_below_every_profile_and_tight_on_flux_maps() {
     use vr_drive::control::design::min_voltage_lower_bound;
@@ -209,7 +209,7 @@ fn the_certified_lower_bound_is_below_every_profile_and_tight_on_flux_maps() {
             let peak = volts(&design);
             eprintln!("{path} at {torque:.3}: bound {bound:.4} V, min-voltage {peak:.4} V");
             assert!(bound > 0.0 && bound <= peak, "{path} at {torque}: bound {bound} V above min-voltage's {peak} V");
-            assert!(peak <= 1.2 * bound, "{path} at {torque}: bound {bound} V, min-voltage {peak} V: not tight");
+            assert!(peak <= 1.06 * bound, "{path} at {torque}: bound {bound} V, min-voltage {peak} V: not tight");
             for c in classics(&motor, torque) {
                 assert!(
                     bound <= volts(&c),
@@ -228,7 +228,8 @@ fn the_certified_lower_bound_is_below_every_profile_and_tight_on_flux_maps() {
 /// links exact) finds the largest torque any profile on that grid gives; where that reaches the
 /// design torque, a profile with exactly the design torque lies on the segment from zero flux (the
 /// set is convex and the torque continuous), so the smallest such `c` is a true profile's peak. The
-/// bound is never above it, and within 10 % of it (plus the flux grid's resolution).
+/// bound is never above it, and within 2 % of it (plus the flux grid's resolution) at 50 % and 90 % of
+/// the grid's largest ripple-free torque, within 30 % at 10 % (the noisy table's is 25 % off).
 #[test]
 fn the_certified_lower_bound_is_below_a_brute_force_global_minimum_on_tiny_grids() {
     use vr_drive::control::design::min_voltage_lower_bound;
@@ -247,7 +248,7 @@ fn the_certified_lower_bound_is_below_a_brute_force_global_minimum_on_tiny_grids
         let largest = (0..2)
             .map(|g| cycle(g).map(|k| m.torque(x[k], cap[k]).max(0.0)).sum::<f64>())
             .fold(f64::INFINITY, f64::min);
-        for fraction in [0.5, 0.9] {
+        for fraction in [0.1, 0.5, 0.9] {
             let torque = fraction * largest;
             let bound = min_voltage_lower_bound(&motor, torque, 1.0, n).unwrap() * 2.0 * dx;
             let mut brute = 0.0f64;
@@ -306,7 +307,9 @@ fn the_certified_lower_bound_is_below_a_brute_force_global_minimum_on_tiny_grids
             let resolution = 2.0 * cap.iter().copied().fold(0.0, f64::max) / STEPS as f64;
             eprintln!("{path} at {torque:.3} on {n} samples: bound {bound:.5} Wb, brute force {brute:.5} Wb");
             assert!(bound <= brute * (1.0 + 1e-9), "{path} at {torque}: bound {bound} above the brute force {brute}");
-            assert!(brute <= 1.1 * bound + resolution, "{path} at {torque}: bound {bound}, brute force {brute}");
+            // 0.2-0.6 % apart at 50 and 90 %; 1.2 % (shipped) and 25 % (noisy) at 10 %.
+            let tight = if fraction < 0.2 { 1.3 } else { 1.02 };
+            assert!(brute <= tight * bound + resolution, "{path} at {torque}: bound {bound}, brute force {brute}");
         }
     }
 }
@@ -493,4 +496,41 @@ fn min_voltage_on_the_end_row_table_matches_the_shipped_table_at_a_small_torque(
     };
     let (a, b) = (peak(&shipped), peak(&end_row));
     assert!((a - b).abs() <= 1e-3 * a, "shipped {a}, end row {b}");
+}
+
+/// At 10 % of the largest ripple-free torque, where the design has several local minima on a noisy
+/// table and the bound was loosest (17 % on the shipped 8/6, 65-92 % on the noisy-current table
+/// before the bound tightened each sample's flux box): on the shipped 8/6 and the noisy-current
+/// 8/6, min-voltage's back-EMF peak (recomputed here from its fluxes)
+/// - is no higher than any shape of the independent classic scan above,
+/// - is no higher than the back-EMF peak of the min-bus-voltage profile at the same point (to 0.1 %:
+///   min-voltage bounds twice every step, `2 |Phi(k+1) - Phi(k)|`, which is at least the central
+///   difference reported, and min-bus-voltage reshapes it),
+/// - and is certified by the lower bound: within 2.5 % of the global minimum on the shipped table
+///   (1.8 % measured) and 25 % on the noisy one (17 % measured; its torque is noisy from sample to
+///   sample, which the relaxation follows less well).
+#[test]
+fn min_voltage_at_a_small_torque_is_certified_and_no_higher_than_min_bus_voltage_or_any_classic_shape() {
+    use vr_drive::control::design::min_voltage_lower_bound;
+    let speed = 78.54;
+    for (path, tight) in [("examples/motors/srm-8-6.ron", 1.025), ("tests/data/quirks/srm-8-6-noisy-current.ron", 1.25)]
+    {
+        let motor = load(path);
+        let torque = 0.1 * motor.max_ripple_free_torque();
+        let volts = |p: &SampledProfile| speed * central(p) / (2.0 * p.period / p.samples() as f64);
+        let v = min_voltage(&motor, torque, speed, SAMPLES, &SlpOptions::default()).unwrap();
+        assert!(ripple(&motor, &v) < 1e-6, "{path}: ripple {}", ripple(&motor, &v));
+        let peak = volts(&v);
+        for c in classics(&motor, torque) {
+            assert!(peak <= volts(&c) * (1.0 + 1e-9), "{path}: min-voltage {peak} V above a classic {} V", volts(&c));
+        }
+        let b = min_bus_voltage(&motor, torque, speed, SAMPLES, &SlpOptions::default()).unwrap();
+        assert!(ripple(&motor, &b) < 1e-6);
+        let emf = volts(&b);
+        assert!(peak <= emf * (1.0 + 1e-3), "{path}: min-voltage {peak} V, min-bus-voltage's back-EMF {emf} V");
+        let bound = min_voltage_lower_bound(&motor, torque, speed, SAMPLES).unwrap();
+        eprintln!("{path} at {torque:.4}: bound {bound:.4} V, min-voltage {peak:.4} V, min-bus-voltage {emf:.4} V");
+        assert!(bound <= peak, "{path}: bound {bound} V above min-voltage's {peak} V");
+        assert!(peak <= tight * bound, "{path}: bound {bound} V, min-voltage {peak} V: not within {tight}");
+    }
 }

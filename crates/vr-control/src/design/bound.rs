@@ -36,6 +36,17 @@
 //!   `FACET_TOLERANCE` outside it (a subset of a convex polygon's facets bounds a larger set, so
 //!   this keeps the relaxation valid); each coordinate also keeps its range.
 //!
+//! **Flux boxes.** Before the LP at `c`, each sample's flux range is cut to a box that every
+//! profile with slopes within `c` must lie in ([`Relaxation::boxes`], feasibility-based bound
+//! tightening to a fixpoint): a link keeps each box within `c` of the other's, and in a group a
+//! phase keeps only the fluxes whose torque range (a fine table of its torque, each cell widened by
+//! its margin as above) meets what the design torque less the others' largest and least torques
+//! within their boxes leaves it. An empty box proves at once that no profile has a peak `c`;
+//! otherwise the coordinates and the hulls are rebuilt over the boxes. A box a fraction of
+//! `[0, cap]` wide makes both the link hulls' lens and the torque hulls' chords that much smaller:
+//! on the 8/6 at 10 % of its largest ripple-free torque (360 samples) the gap fell from 17 % to
+//! 3 %, on the noisy-current table from 92 % to 21 %.
+//!
 //! Every ripple-free profile with slopes within `c` maps into every link's hull and every sample's
 //! torque hull and meets the group rows, so an infeasible LP at `c` proves that no profile has a
 //! peak of `c` or below (the true sets only shrink as `c` falls). The LP minimizes the largest
@@ -53,8 +64,8 @@
 //! ways (one coordinate for every sample makes the links exact but the torque hull loose in the
 //! saturated part, one shaped per sample the reverse), which is what is left of the gap on a
 //! noisy table, whose torque slopes change from sample to sample. On tiny grids (two samples a
-//! phase, `c` comparable with the flux range) the bound is within a few percent of a brute-force
-//! global minimum.
+//! phase, `c` comparable with the flux range) the bound is within 0.6 % of a brute-force global
+//! minimum.
 //!
 //! For the separable model the sets are convex with `G = (Phi / cap)²` (`z' <= (sqrt(z) + c')²`
 //! is concave in `z`, `(sqrt(z) - c')_+²` convex) and the torque is linear in it; the smoothed

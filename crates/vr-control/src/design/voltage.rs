@@ -16,7 +16,13 @@
 //!   RS-1410) rather than wherever the LP's vertices lead.
 //! - On each finer grid (four times, or twice, the previous), the coarse optimum is interpolated in
 //!   `Phi²` and refined by sequential convex steps ([`scp`]: the slopes exact in `y = Phi²`, the
-//!   torque rows linearized), then bisected on the peak ([`descend`]).
+//!   torque rows linearized), then bisected on the peak ([`descend`]). On the finest grid the
+//!   descent also starts from the classic shape of least peak (a second start, a few convex
+//!   steps), and the lower of the two is bisected. This is a local method with two starts, not a
+//!   global one: on noisy tables the finest grid has several local minima (the second start finds
+//!   lower ones, up to 10 % at a small torque), and how far from global a result can be is what
+//!   [`min_voltage_lower_bound`] certifies (within 1.5-3 % on the shipped 8/6 at 360 samples,
+//!   2-21 % on the noisy-current table).
 //! - The separable model skips all of it: its minimum peak is one convex problem
 //!   ([`min_peak_convex`]), global. With the loss polish, the peak and the polish are one problem
 //!   too ([`min_peak_least_loss`]: the peak within 1e-4 of the global minimum by an exact penalty
@@ -296,11 +302,13 @@ pub fn min_voltage<M: MagneticModel>(
 ///   set its coordinates can reach within `c`; the group rows `Σ τ = T~` are exact. An infeasible
 ///   LP proves that no profile has a peak of `c` or below.
 ///
-/// On 120 samples at 7.854 rad/s min-voltage's peak is within 8.2 % of the bound (50 % of the
-/// largest ripple-free torque) and 2.9 % (90 %) on the 8/6, 15.6 % and 14.6 % on the table with
-/// the noisy current column (8.4 %, 2.7 %, 19.4 % and 17.1 % on 360 samples); on the RS-1410 within 0.2 % (170 N·m) and 1.0 % (60 N·m, 60
+/// On 120 samples at 7.854 rad/s min-voltage's peak is within 1.9 % of the bound (50 % of the
+/// largest ripple-free torque) and 1.9 % (90 %) on the 8/6, 2.2 % and 4.9 % on the table with
+/// the noisy current column; on 360 samples within 3.0/1.9/1.5 % (10/50/90 %) on the 8/6 and
+/// 21.4/2.1/6.1 % on the noisy table; on the RS-1410 within 0.2 % (170 N·m) and 1.0 % (60 N·m, 60
 /// samples): min-voltage also bounds every step, so the central differences' own minimum may lie a
-/// little below its peak. What is left of the gap, and why: see `bound`'s module docs.
+/// little below its peak (on `N` samples with `N / P` even it is min-voltage's minimum on `N / 2`:
+/// the even and odd samples decouple). What is left of the gap, and why: see `bound`'s module docs.
 ///
 /// It tells how far from global a design can be at most: `(peak - bound) / bound`.
 ///
