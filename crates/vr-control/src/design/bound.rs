@@ -476,8 +476,8 @@ impl<'g, 'a> Relaxation<'g, 'a> {
                         b >= need_lo && a <= need_hi
                     };
                     let (first, last) = table.cells(lo[i], hi[i]);
-                    let Some(up) = (first..=last).find(|m| fits(*m)) else { return None };
-                    let Some(down) = (first..=last).rev().find(|m| fits(*m)) else { return None };
+                    let up = (first..=last).find(|m| fits(*m))?;
+                    let down = (first..=last).rev().find(|m| fits(*m))?;
                     let step = table.t.step();
                     let (l2, h2) = (lo[i].max(up as f64 * step), hi[i].min((down + 1) as f64 * step));
                     if moved(l2, lo[i], hi[i]) || moved(h2, hi[i], hi[i]) {
