@@ -552,24 +552,36 @@ impl<'g, 'a> Relaxation<'g, 'a> {
 
     /// The LP's least group mismatch at `c` (per design torque): above `SHORTFALL` it proves that no
     /// profile has a central difference `c` or below. The LP is over the flux boxes of
-    /// [`Relaxation::boxes`] at `c` (rebuilt where they are narrower than `[0, cap]`); an empty box
-    /// is a proof by itself (a shortfall of 1, the whole torque). `None` when the solver gives no
+    /// [`Relaxation::boxes`] at `c` (rebuilt where they are narrower than `[0, cap]`, and the LP
+    /// over `[0, cap]` tried as well when that one proves nothing); an empty box is a proof by itself (a shortfall of 1, the whole torque). `None` when the solver gives no
     /// answer (the LP always holds the zero profile's point, every coordinate 0 at zero flux, so
     /// that is no proof).
     fn shortfall(&self, c: f64) -> Option<f64> {
         let Some(boxes) = self.boxes(c) else { return Some(1.0) };
         let narrowed = boxes.iter().zip(&self.grid.cap).any(|((l, h), cap)| *l > 0.0 || *h < cap.max(0.0));
-        let x = if narrowed {
-            let parts: Vec<Part> = boxes
-                .iter()
-                .enumerate()
-                .map(|(k, (l, h))| Part::new(self.grid, k, self.torque, self.smoothing, *l, *h))
-                .collect();
-            self.problem(c, &parts).solve_or_infeasible().ok()??
-        } else {
-            self.problem(c, &self.whole).solve_or_infeasible().ok()??
+        let whole = || -> Option<f64> {
+            let x = self.problem(c, &self.whole).solve_or_infeasible().ok()??;
+            Some(x[x.len() - 1])
         };
-        Some(x[x.len() - 1])
+        if !narrowed {
+            return whole();
+        }
+        let parts: Vec<Part> = boxes
+            .iter()
+            .enumerate()
+            .map(|(k, (l, h))| Part::new(self.grid, k, self.torque, self.smoothing, *l, *h))
+            .collect();
+        let x = self.problem(c, &parts).solve_or_infeasible().ok().flatten();
+        match x.map(|x| x[x.len() - 1]) {
+            Some(s) if s > SHORTFALL => Some(s),
+            // Both relaxations are valid, and the whole-range one can be the tighter (the separable
+            // model's `Phi²` coordinates are exact there, a box's rescaled ones are not): either
+            // proof will do.
+            narrow => match (narrow, whole()) {
+                (Some(a), Some(b)) => Some(a.max(b)),
+                (a, b) => a.or(b),
+            },
+        }
     }
 
     /// The largest slope bound in `[lo, hi]` proved infeasible, to `BISECTION_TOLERANCE` of `hi`
