@@ -334,13 +334,15 @@ fn fit_under_bus<M: MagneticModel>(
     bus_voltage_v: f64,
     options: &SlpOptions,
 ) -> Result<Option<Vec<f64>>> {
-    fit_under_bus_with(motor, grid, start, torque, speed, bus_voltage_v, options, &FIT_MARGINS, 8)
+    fit_under_bus_with(motor, grid, start, torque, speed, bus_voltage_v, options, &FIT_MARGINS, 8, false)
 }
 
 /// The margins below the bus [`fit_under_bus`] aims at in turn.
 const FIT_MARGINS: [f64; 3] = [1e-5, 1e-4, 1e-3];
 
-/// [`fit_under_bus`] with the margins below the bus to try and the rounds of currents per margin.
+/// [`fit_under_bus`] with the margins below the bus to try and the rounds of currents per margin;
+/// `scaled`: each round's problem solved by [`super::under_bus::min_loss_scaled`] (the same problem,
+/// its QPs of order one) instead of [`min_loss_convex`] (raw units).
 #[allow(clippy::too_many_arguments)]
 fn fit_under_bus_with<M: MagneticModel>(
     motor: &Motor<M>,
@@ -352,6 +354,7 @@ fn fit_under_bus_with<M: MagneticModel>(
     options: &SlpOptions,
     margins: &[f64],
     rounds: usize,
+    scaled: bool,
 ) -> Result<Option<Vec<f64>>> {
     for &margin in margins {
         let mut hi = currents(motor, grid, start);
@@ -361,7 +364,21 @@ fn fit_under_bus_with<M: MagneticModel>(
             let Some(budget) = budget(motor, grid, speed, bus_voltage_v * (1.0 - margin), &hi, &lo) else {
                 break;
             };
-            let solved = min_loss_convex(motor, grid, &from, torque, &budget, options.max_iterations, STRATEGY)?;
+            let aim = bus_voltage_v * (1.0 - margin);
+            let solved = if scaled {
+                super::under_bus::min_loss_scaled(
+                    motor,
+                    grid,
+                    &from,
+                    torque,
+                    speed,
+                    aim,
+                    (&hi, &lo),
+                    options.max_iterations,
+                )
+            } else {
+                min_loss_convex(motor, grid, &from, torque, &budget, options.max_iterations, STRATEGY)?
+            };
             let Some(phi) = solved else { break };
             if peak_bus_voltage(motor, grid, speed, &phi) <= bus_voltage_v {
                 return Ok(Some(phi));
@@ -416,7 +433,8 @@ pub fn min_bus_voltage<M: MagneticModel>(
     let peak = bus_peak(&phi);
     let polish = SlpOptions { max_iterations: options.max_iterations.min(POLISH_ITERATIONS), ..*options };
     // One margin, three rounds of currents: a polish that does not fit at once is not worth more.
-    let polished = fit_under_bus_with(motor, &grid, &phi, torque, speed, peak * (1.0 + 1e-3), &polish, &[1e-4], 3)?;
+    let polished =
+        fit_under_bus_with(motor, &grid, &phi, torque, speed, peak * (1.0 + 1e-3), &polish, &[1e-4], 3, true)?;
     if let Some(p) = polished {
         if super::mean_loss(motor, &grid, &p) < super::mean_loss(motor, &grid, &phi) {
             phi = p;

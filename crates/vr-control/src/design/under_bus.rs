@@ -51,6 +51,12 @@ const TOLERANCE: f64 = 1e-5;
 /// (raised after a step that the currents' change took over the bus, lowered after an accepted one).
 const MARGIN: f64 = 1e-4;
 const MARGIN_MAX: f64 = 0.02;
+/// The solver's tolerance for [`convex_step`] (gap and feasibility, on problems of order one).
+const STEP_TOLERANCE: f64 = 1e-8;
+/// [`min_loss_scaled`]'s: at 1e-8 its problems end `AlmostSolved` after the solver's 200
+/// iterations on the fine 8/6 flux map; at 1e-6 they are solved in about 65, and the polish
+/// loses no more (measured on issue 19's points, see `min_loss_scaled`).
+const POLISH_TOLERANCE: f64 = 1e-6;
 
 /// The least lossy profile under the bus that [`least_loss_under_bus`] finds from the fitting
 /// `start` and from the profile between it and the copper optimum `copper` (`Phi²` blended, put on
@@ -275,7 +281,8 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
         }
         let i = currents(motor, grid, &phi);
         let aim = bus_voltage_v * (1.0 - margin);
-        let Some((sol, predicted)) = convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), Some(trust))
+        let Some((sol, predicted)) =
+            convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), Some(trust), STEP_TOLERANCE)
         else {
             trust *= 0.25;
             continue;
@@ -341,7 +348,9 @@ pub(crate) fn fit_from<M: MagneticModel>(
         for _ in 0..rounds {
             let loss = mean_loss(motor, grid, &from);
             let aim = bus_voltage_v * (1.0 - margin);
-            let Some((mut phi, _)) = convex_step(motor, grid, &from, loss, torque, speed, aim, (&hi, &lo), None) else {
+            let Some((mut phi, _)) =
+                convex_step(motor, grid, &from, loss, torque, speed, aim, (&hi, &lo), None, STEP_TOLERANCE)
+            else {
                 break;
             };
             if !grid.project_least_move(&mut phi, torque) {
@@ -377,7 +386,9 @@ fn polish_fit<M: MagneticModel>(
     let mut loss = mean_loss(motor, grid, &phi);
     'rounds: for _ in 0..rounds {
         let i = currents(motor, grid, &phi);
-        let Some((target, predicted)) = convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), None) else {
+        let Some((target, predicted)) =
+            convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), None, STEP_TOLERANCE)
+        else {
             break;
         };
         if predicted <= TOLERANCE * loss {
@@ -400,6 +411,97 @@ fn polish_fit<M: MagneticModel>(
         break;
     }
     phi
+}
+
+/// The minimum-loss problem `convex::min_loss_convex` solves (its sequential QPs in `y = Phi²` from
+/// `start`, the first solution taken whole, then each step backtracked on the true loss, at most
+/// `max_iterations` QPs), each QP the scaled [`convex_step`] with no trust region, the budgets from
+/// the bus `aim` and the currents `(hi, lo)`: the same rows (and the central differences, which
+/// the step rows imply), variables and objective of order one, solved to [`POLISH_TOLERANCE`].
+/// min-bus-voltage's loss polish: on the fine 8/6 flux map at 450 rad/s the raw problems took 46 to
+/// 198 interior-point iterations each and all ended `AlmostSolved`; these are solved in about 65.
+/// `None` when the first problem has no solution.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn min_loss_scaled<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    start: &[f64],
+    torque: f64,
+    speed: f64,
+    aim: f64,
+    (hi, lo): (&[f64], &[f64]),
+    max_iterations: usize,
+) -> Option<Vec<f64>> {
+    let n = grid.n;
+    if start.len() != n || hi.len() != n || lo.len() != n {
+        return None;
+    }
+    let weight = grid.p as f64 / n as f64;
+    let project = |y: &mut Vec<f64>| -> bool {
+        let mut phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
+        let ok = grid.project(&mut phi, torque);
+        *y = phi.iter().map(|f| f * f).collect();
+        ok
+    };
+    let flux = |y: &[f64]| -> Vec<f64> { y.iter().map(|v| v.max(0.0).sqrt()).collect() };
+    let mut y: Vec<f64> = start.iter().map(|f| f * f).collect();
+    let mut feasible = false;
+    let mut loss = mean_loss(motor, grid, start);
+    for _ in 0..max_iterations {
+        let phi = flux(&y);
+        let Some((sol, _)) = convex_step(motor, grid, &phi, loss, torque, speed, aim, (hi, lo), None, POLISH_TOLERANCE)
+        else {
+            if feasible {
+                break;
+            }
+            return None;
+        };
+        let mut target: Vec<f64> = sol.iter().map(|f| f * f).collect();
+        if !project(&mut target) {
+            break;
+        }
+        if !feasible {
+            // The first solution is feasible: take it whole.
+            y = target;
+            loss = mean_loss(motor, grid, &flux(&y));
+            feasible = true;
+            continue;
+        }
+        // Backtracking on the true loss along the (feasible) segment, as `min_loss_convex` does.
+        let predicted: f64 = (0..n)
+            .map(|k| {
+                let (g, h) = sample_terms(motor, grid.position(k), y[k]);
+                let d = target[k] - y[k];
+                -weight * g * d - 0.5 * weight * h * d * d
+            })
+            .sum();
+        if predicted <= 1e-10 * loss.max(1.0) {
+            break;
+        }
+        let mut step = 1.0;
+        let mut accepted = false;
+        for _ in 0..20 {
+            let mut cand: Vec<f64> = (0..n).map(|k| y[k] + step * (target[k] - y[k])).collect();
+            if !project(&mut cand) {
+                step *= 0.5;
+                continue;
+            }
+            let l = mean_loss(motor, grid, &flux(&cand));
+            if l <= loss - 1e-4 * step * predicted {
+                (y, loss) = (cand, l);
+                accepted = true;
+                break;
+            }
+            step *= 0.5;
+        }
+        if !accepted {
+            break;
+        }
+    }
+    let mut phi = flux(&y);
+    // Remove the solver's last 1e-9 of torque error (a scaling per group, far below the slope margin).
+    grid.project(&mut phi, torque);
+    Some(phi)
 }
 
 /// Phase current at each sample of a profile (A).
@@ -425,6 +527,7 @@ fn convex_step<M: MagneticModel>(
     aim: f64,
     (hi, lo): (&[f64], &[f64]),
     trust: Option<f64>,
+    tolerance: f64,
 ) -> Option<(Vec<f64>, f64)> {
     let n = grid.n;
     let lim = grid.flux_limit;
@@ -480,7 +583,7 @@ fn convex_step<M: MagneticModel>(
         qp.p_diag[k] = curv[k] * y_scale * y_scale / loss_scale;
         qp.q[k] = (grad[k] - curv[k] * yk) * y_scale / loss_scale;
     }
-    qp.tolerance = 1e-8;
+    qp.tolerance = tolerance;
     let sol = qp.solve_or_infeasible().ok().flatten()?;
     let sol: Vec<f64> = sol[..n].iter().map(|u| u * y_scale).collect();
     let predicted: f64 = (0..n)
