@@ -142,34 +142,45 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
                 -(qp.q[k] + qp.p_diag[k] * y[k]) * d - 0.5 * qp.p_diag[k] * d * d
             })
             .sum();
-        if predicted <= 1e-10 * loss.max(1.0) {
-            break;
-        }
-        let mut step = 1.0;
-        let mut accepted = false;
-        for _ in 0..20 {
-            let mut cand: Vec<f64> = (0..n).map(|k| y[k] + step * (target[k] - y[k])).collect();
-            if !project(&mut cand) {
-                step *= 0.5;
-                continue;
-            }
-            let l = loss_of(&cand);
-            if l <= loss - 1e-4 * step * predicted {
-                y = cand;
-                loss = l;
-                accepted = true;
-                break;
-            }
-            step *= 0.5;
-        }
-        if !accepted {
-            break;
+        match backtrack(&y, &target, loss, predicted, &project, &loss_of) {
+            Some((cand, l)) => (y, loss) = (cand, l),
+            None => break,
         }
     }
     let mut phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
     // Remove the solver's last 1e-9 of torque error (a scaling per group, far below the slope margin).
     grid.project(&mut phi, torque);
     Ok(Some(phi))
+}
+
+/// The backtracking line search of the loss polishes ([`min_loss_convex`],
+/// `under_bus::min_loss_scaled`): from the feasible `y` (in `Phi²`, its true loss `loss`) toward the
+/// feasible `target`, the longest of 20 halved steps whose projection (`project`) succeeds and whose
+/// true loss (`loss_of`) falls by at least 1e-4 of the step's share of the model's `predicted` gain
+/// (Armijo). `None` when the predicted gain is negligible or no step is accepted.
+pub(crate) fn backtrack(
+    y: &[f64],
+    target: &[f64],
+    loss: f64,
+    predicted: f64,
+    project: &dyn Fn(&mut Vec<f64>) -> bool,
+    loss_of: &dyn Fn(&[f64]) -> f64,
+) -> Option<(Vec<f64>, f64)> {
+    if predicted <= 1e-10 * loss.max(1.0) {
+        return None;
+    }
+    let mut step = 1.0;
+    for _ in 0..20 {
+        let mut cand: Vec<f64> = y.iter().zip(target).map(|(a, b)| a + step * (b - a)).collect();
+        if project(&mut cand) {
+            let l = loss_of(&cand);
+            if l <= loss - 1e-4 * step * predicted {
+                return Some((cand, l));
+            }
+        }
+        step *= 0.5;
+    }
+    None
 }
 
 /// One minimum-peak problem (29)-(36) in `y = Phi²`, solved as a single convex program.

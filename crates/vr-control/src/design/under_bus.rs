@@ -475,27 +475,10 @@ pub(crate) fn min_loss_scaled<M: MagneticModel>(
                 -weight * g * d - 0.5 * weight * h * d * d
             })
             .sum();
-        if predicted <= 1e-10 * loss.max(1.0) {
-            break;
-        }
-        let mut step = 1.0;
-        let mut accepted = false;
-        for _ in 0..20 {
-            let mut cand: Vec<f64> = (0..n).map(|k| y[k] + step * (target[k] - y[k])).collect();
-            if !project(&mut cand) {
-                step *= 0.5;
-                continue;
-            }
-            let l = mean_loss(motor, grid, &flux(&cand));
-            if l <= loss - 1e-4 * step * predicted {
-                (y, loss) = (cand, l);
-                accepted = true;
-                break;
-            }
-            step *= 0.5;
-        }
-        if !accepted {
-            break;
+        let loss_of = |c: &[f64]| mean_loss(motor, grid, &flux(c));
+        match super::convex::backtrack(&y, &target, loss, predicted, &project, &loss_of) {
+            Some((cand, l)) => (y, loss) = (cand, l),
+            None => break,
         }
     }
     let mut phi = flux(&y);
