@@ -94,12 +94,7 @@ pub(crate) fn min_loss_convex<M: MagneticModel>(
     let mut y: Vec<f64> = start.iter().map(|f| f * f).collect();
     let mut feasible = false;
     let mut loss = f64::INFINITY;
-    let project = |y: &mut Vec<f64>| -> bool {
-        let mut phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
-        let ok = grid.project(&mut phi, torque);
-        *y = phi.iter().map(|f| f * f).collect();
-        ok
-    };
+    let project = |y: &mut Vec<f64>| grid.project_squared(y, torque);
     for _ in 0..max_iterations {
         let mut qp = base.clone();
         let phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();

@@ -121,6 +121,18 @@ impl<'a> Grid<'a> {
         }
         Ok(())
     }
+
+    /// [`Grid::project`] of a profile given in `y = Phi²` (negative entries read as zero), written
+    /// back in `Phi²`: what the loss polishes' line searches move along.
+    pub fn project_squared(&self, y: &mut [f64], torque: f64) -> bool {
+        let mut phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
+        let ok = self.project(&mut phi, torque);
+        for (yk, f) in y.iter_mut().zip(&phi) {
+            *yk = f * f;
+        }
+        ok
+    }
+
     /// Make every group deliver exactly `torque`: the torques of the phases that can give more (a
     /// positive torque, at most the positive capacity) are scaled together, those reaching their
     /// capacity held there, the others taking the rest, and their fluxes follow exactly. The other phases

@@ -437,12 +437,7 @@ pub(crate) fn min_loss_scaled<M: MagneticModel>(
         return None;
     }
     let weight = grid.p as f64 / n as f64;
-    let project = |y: &mut Vec<f64>| -> bool {
-        let mut phi: Vec<f64> = y.iter().map(|v| v.max(0.0).sqrt()).collect();
-        let ok = grid.project(&mut phi, torque);
-        *y = phi.iter().map(|f| f * f).collect();
-        ok
-    };
+    let project = |y: &mut Vec<f64>| grid.project_squared(y, torque);
     let flux = |y: &[f64]| -> Vec<f64> { y.iter().map(|v| v.max(0.0).sqrt()).collect() };
     let mut y: Vec<f64> = start.iter().map(|f| f * f).collect();
     let mut feasible = false;
