@@ -252,9 +252,10 @@ impl ConstantSpeedRk4 {
         if n == 3 {
             // Three phases (the common case): midpoint and end, six lanes in one pass.
             let (rm, drm, re, dre) = fill_mid_end_3(&self.model, self.cheb.as_ref(), mid, end, phase);
-            for j in 0..3 {
-                (self.r_mid[j], self.r_end[j], self.dr_end[j]) = (rm[j], re[j], dre[j]);
-            }
+            // Whole arrays (one length check a buffer, not one an element).
+            self.r_mid[..3].copy_from_slice(&rm);
+            self.r_end[..3].copy_from_slice(&re);
+            self.dr_end[..3].copy_from_slice(&dre);
             if keep {
                 self.dr_mid[..3].copy_from_slice(&drm);
             }

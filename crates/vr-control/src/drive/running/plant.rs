@@ -212,6 +212,11 @@ fn segment_steps<M: MagneticModel>(
     h_most: f64,
     speed: f64,
 ) -> Result<usize> {
+    // The common case of the default path, first: a segment no longer than the dynamics' bound is
+    // one step (what the general count below gives it too, without its two conversions).
+    if matches!(d.integration, Integration::Segments) && sb - sa <= h_most && (steps as u64) < d.max_steps {
+        return Ok(1);
+    }
     let n = match d.integration {
         Integration::Adaptive { .. } => 1.0,
         Integration::Rk4 => (-math::floor_fast(-((sb - sa) / d.step_s - 1e-9))).max(1.0),
@@ -445,7 +450,8 @@ impl RunState {
                     break 'segments;
                 }
             };
-            let h = (sb - sa) / n as f64;
+            // `x / 1.0 == x`: a one-step segment skips the division.
+            let h = if n == 1 { sb - sa } else { (sb - sa) / n as f64 };
             let h_share = h / period;
             segment_commands(&mut ph.cmd, &s.on_at, 0.5 * (sa + sb));
             let cmd = ph.cmd;
