@@ -6,7 +6,7 @@
 use vr_core::tabulated::ConstantSpeedTabulated;
 use vr_core::{math, ConstantSpeedRk4, Kernel, MagneticModel, Motor, MotorOde, OdeSystem, SpeedMode};
 
-use super::stats::Prev;
+use super::stats::{most, Prev};
 use super::{Drive, RunState};
 use crate::drive::sim::{Integration, Load, Trace, MAX_TRACE_ROWS};
 use crate::{ControlError, Result};
@@ -474,8 +474,8 @@ impl RunState {
                 for j in 0..N {
                     let (i1, v1) = (ph.current[j], ph.applied[j]);
                     isum += i1 * i1;
-                    imax = imax.max(i1.abs());
-                    vmax = vmax.max(v1.abs());
+                    imax = most(imax, i1.abs());
+                    vmax = most(vmax, v1.abs());
                     ph.avg[j] += v1 * h_share;
                     if in_stats && v1 != ph.last[j] && !ph.last[j].is_nan() {
                         ph.changes[j] += 1;
@@ -616,8 +616,8 @@ impl RunState {
                         }
                         let v1 = app[j];
                         isum += i1 * i1;
-                        imax = imax.max(i1.abs());
-                        vmax = vmax.max(v1.abs());
+                        imax = most(imax, i1.abs());
+                        vmax = most(vmax, v1.abs());
                         avg[j] += v1 * h_share;
                         if in_stats && v1 != last[j] && !last[j].is_nan() {
                             ch[j] += 1;

@@ -100,10 +100,31 @@ impl Stats {
             self.lsum += we * (pv.cu + cu_end) + wm * cu_mid;
             self.span += h;
             if mid.is_some() {
-                self.tmin = self.tmin.min(t_mid);
-                self.tmax = self.tmax.max(t_mid);
+                self.tmin = least(self.tmin, t_mid);
+                self.tmax = most(self.tmax, t_mid);
             }
         }
+    }
+}
+
+/// The larger of a running maximum `m` (never NaN) and `v`, a NaN `v` ignored: `m.max(v)` for
+/// every such `m`, in one instruction (`f64::max` adds two to order NaNs, which cannot come here).
+#[inline(always)]
+pub(super) fn most(m: f64, v: f64) -> f64 {
+    if v > m {
+        v
+    } else {
+        m
+    }
+}
+
+/// The smaller of a running minimum `m` (never NaN) and `v`, a NaN `v` ignored (see [`most`]).
+#[inline(always)]
+pub(super) fn least(m: f64, v: f64) -> f64 {
+    if v < m {
+        v
+    } else {
+        m
     }
 }
 
@@ -112,15 +133,15 @@ impl Stats {
     /// band `(lo, hi)` of the last commands, the largest current and voltage in the window.
     #[inline(always)]
     pub(super) fn peaks(&mut self, torque: f64, imax: f64, vmax: f64, in_stats: bool, band: (f64, f64)) {
-        self.ipk_all = self.ipk_all.max(imax);
+        self.ipk_all = most(self.ipk_all, imax);
         if in_stats {
-            self.tmin = self.tmin.min(torque);
-            self.tmax = self.tmax.max(torque);
+            self.tmin = least(self.tmin, torque);
+            self.tmax = most(self.tmax, torque);
             let dev = torque - torque.clamp(band.0, band.1);
-            self.dev_min = self.dev_min.min(dev);
-            self.dev_max = self.dev_max.max(dev);
-            self.ipk = self.ipk.max(imax);
-            self.vpk = self.vpk.max(vmax);
+            self.dev_min = least(self.dev_min, dev);
+            self.dev_max = most(self.dev_max, dev);
+            self.ipk = most(self.ipk, imax);
+            self.vpk = most(self.vpk, vmax);
         }
     }
 }
