@@ -706,9 +706,11 @@ fn mid_end<const H: usize>(
     (cm, sm): Lanes3<'_>,
     (ce, se): Lanes3<'_>,
 ) -> ([f64; 3], [f64; 3], [f64; 3], [f64; 3]) {
-    let (vm, dm) = ch.lanes::<3, H>(cm, sm);
-    let (ve, de) = ch.lanes::<3, H>(ce, se);
-    (vm, dm, ve, de)
+    // The six lanes in one evaluation (the same operations a lane, in wider registers).
+    let c = [cm[0], cm[1], cm[2], ce[0], ce[1], ce[2]];
+    let s = [sm[0], sm[1], sm[2], se[0], se[1], se[2]];
+    let (v, d) = ch.lanes::<6, H>(&c, &s);
+    ([v[0], v[1], v[2]], [d[0], d[1], d[2]], [v[3], v[4], v[5]], [d[3], d[4], d[5]])
 }
 
 /// `R` (and `dR/dx`) of every phase, phase 0 at `(cos, sin)(k x) = cs`, the others rotated by `phase`:
