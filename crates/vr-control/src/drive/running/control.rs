@@ -58,6 +58,7 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
                         d.estimate = rebuilt.estimate;
                         s.est_fast = PeriodEstimate::evaluations(&d.estimate);
                         d.feedforward = rebuilt.feedforward;
+                        s.flux_next_at = None;
                         if let Some(inner) = rebuilt.inner {
                             d.inner = inner;
                             d.inner.prepare(p);
@@ -90,10 +91,23 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         if t0 >= s.t_stats {
             s.stats.cmd_sum += tq * period;
         }
-        if d.feedforward.flux_set_points(tq, xm, w, &mut s.flux_ref) {
+        // The sample's set points are last period's look-ahead ones when it lands where that one
+        // looked (the same torque and speed, the position to rounding: the kernel sums the
+        // period's steps, the look-ahead multiplies); otherwise, and under a position quantum that
+        // moved it, they are looked up.
+        let clamped = match s.flux_next_at {
+            Some((t, xa, wa, c)) if t == tq && wa == w && (xm - xa).abs() <= 1e-12 * (1.0 + xm.abs()) => {
+                s.flux_ref.copy_from_slice(&s.flux_next);
+                c
+            }
+            _ => d.feedforward.flux_set_points(tq, xm, w, &mut s.flux_ref),
+        };
+        if clamped {
             s.clamped += 1;
         }
-        d.feedforward.flux_set_points(tq, xm + w * period, w, &mut s.flux_next);
+        let x_next = xm + w * period;
+        let c_next = d.feedforward.flux_set_points(tq, x_next, w, &mut s.flux_next);
+        s.flux_next_at = Some((tq, x_next, w, c_next));
         if d.computation_delay {
             d.feedforward.flux_set_points(tq, xm + 2.0 * w * period, w, &mut s.flux_next2);
         }

@@ -125,6 +125,9 @@ pub(in crate::drive) struct RunState {
     pub(in crate::drive) flux_ref: Vec<f64>,
     pub(in crate::drive) flux_next: Vec<f64>,
     pub(in crate::drive) flux_next2: Vec<f64>,
+    /// Where `flux_next` was looked up, `(torque, position, speed)`, and whether it was clamped: the
+    /// next sample's own set points when it lands there (see `period_inner`).
+    pub(in crate::drive) flux_next_at: Option<(f64, f64, f64, bool)>,
     pub(in crate::drive) pending_avg: Vec<f64>,
     pub(in crate::drive) current: Vec<f64>,
     pub(in crate::drive) current_ref: Vec<f64>,
@@ -273,6 +276,7 @@ impl RunState {
             flux_ref,
             flux_next: vec![0.0; p],
             flux_next2: vec![0.0; p],
+            flux_next_at: None,
             pending_avg: vec![0.0; p],
             current: vec![0.0; p],
             current_ref: vec![0.0; p],
