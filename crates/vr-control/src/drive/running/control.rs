@@ -32,7 +32,16 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
                 m.current_quantum_a,
             );
         }
-        let xm = quantize(x, m.position_quantum);
+        let mut xm = quantize(x, m.position_quantum);
+        // A sample within rounding of where the last period looked ahead (the kernel sums the
+        // period's steps, the look-ahead multiplies: the same position to about 1e-15) is taken as
+        // that position, so that the set points, the estimate's reluctances and the look-ahead's
+        // currents of one period serve the next.
+        if let Some((_, xa, _, _)) = s.flux_next_at {
+            if (xm - xa).abs() <= 1e-12 * (1.0 + xm.abs()) {
+                xm = xa;
+            }
+        }
         if let (Some(rec), false) = (s.record.as_mut(), s.adapt_done) {
             // The voltage of the period that just ended belongs to the previous sample.
             if rec.position.len() > rec.len() {
@@ -91,12 +100,11 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         if t0 >= s.t_stats {
             s.stats.cmd_sum += tq * period;
         }
-        // The sample's set points are last period's look-ahead ones when it lands where that one
-        // looked (the same torque and speed, the position to rounding: the kernel sums the
-        // period's steps, the look-ahead multiplies); otherwise, and under a position quantum that
-        // moved it, they are looked up.
+        // The sample's set points are last period's look-ahead ones when it is where that one
+        // looked, at the same torque and speed; otherwise (a position quantum that moved it, a new
+        // command or speed) they are looked up.
         let clamped = match s.flux_next_at {
-            Some((t, xa, wa, c)) if t == tq && wa == w && (xm - xa).abs() <= 1e-12 * (1.0 + xm.abs()) => {
+            Some((t, xa, wa, c)) if t == tq && wa == w && xm == xa => {
                 s.flux_ref.copy_from_slice(&s.flux_next);
                 c
             }
