@@ -275,3 +275,36 @@ impl RunState {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{least, most};
+
+    /// `most` and `least` are `f64::max` and `f64::min` for every running value the statistics hold
+    /// (finite or infinite, never NaN) against every sample, NaN and infinities too (equal as
+    /// numbers: of two zeros either may be returned, by `f64::max` as by these).
+    #[test]
+    fn the_one_instruction_extremes_are_the_std_ones_on_running_values() {
+        let samples = [
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            1e-300,
+            -1e300,
+            f64::MIN_POSITIVE,
+            169.99,
+        ];
+        for &m in samples.iter().filter(|m| !m.is_nan()) {
+            for &v in &samples {
+                let (a, b) = (most(m, v), m.max(v));
+                assert!(a == b, "most({m}, {v}) = {a}, max {b}");
+                let (a, b) = (least(m, v), m.min(v));
+                assert!(a == b, "least({m}, {v}) = {a}, min {b}");
+            }
+        }
+    }
+}
