@@ -6,7 +6,7 @@
 use vr_core::tabulated::ConstantSpeedTabulated;
 use vr_core::{math, ConstantSpeedRk4, Kernel, MagneticModel, Motor, MotorOde, OdeSystem, SpeedMode};
 
-use super::stats::Prev;
+use super::stats::{most, Prev};
 use super::{Drive, RunState};
 use crate::drive::sim::{Integration, Load, Trace, MAX_TRACE_ROWS};
 use crate::{ControlError, Result};
@@ -212,6 +212,11 @@ fn segment_steps<M: MagneticModel>(
     h_most: f64,
     speed: f64,
 ) -> Result<usize> {
+    // The common case of the default path, first: a segment no longer than the dynamics' bound is
+    // one step (what the general count below gives it too, without its two conversions).
+    if matches!(d.integration, Integration::Segments) && sb - sa <= h_most && (steps as u64) < d.max_steps {
+        return Ok(1);
+    }
     let n = match d.integration {
         Integration::Adaptive { .. } => 1.0,
         Integration::Rk4 => (-math::floor_fast(-((sb - sa) / d.step_s - 1e-9))).max(1.0),
@@ -445,7 +450,8 @@ impl RunState {
                     break 'segments;
                 }
             };
-            let h = (sb - sa) / n as f64;
+            // `x / 1.0 == x`: a one-step segment skips the division.
+            let h = if n == 1 { sb - sa } else { (sb - sa) / n as f64 };
             let h_share = h / period;
             segment_commands(&mut ph.cmd, &s.on_at, 0.5 * (sa + sb));
             let cmd = ph.cmd;
@@ -468,8 +474,8 @@ impl RunState {
                 for j in 0..N {
                     let (i1, v1) = (ph.current[j], ph.applied[j]);
                     isum += i1 * i1;
-                    imax = imax.max(i1.abs());
-                    vmax = vmax.max(v1.abs());
+                    imax = most(imax, i1.abs());
+                    vmax = most(vmax, v1.abs());
                     ph.avg[j] += v1 * h_share;
                     if in_stats && v1 != ph.last[j] && !ph.last[j].is_nan() {
                         ph.changes[j] += 1;
@@ -610,8 +616,8 @@ impl RunState {
                         }
                         let v1 = app[j];
                         isum += i1 * i1;
-                        imax = imax.max(i1.abs());
-                        vmax = vmax.max(v1.abs());
+                        imax = most(imax, i1.abs());
+                        vmax = most(vmax, v1.abs());
                         avg[j] += v1 * h_share;
                         if in_stats && v1 != last[j] && !last[j].is_nan() {
                             ch[j] += 1;

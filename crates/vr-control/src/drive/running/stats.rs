@@ -100,10 +100,31 @@ impl Stats {
             self.lsum += we * (pv.cu + cu_end) + wm * cu_mid;
             self.span += h;
             if mid.is_some() {
-                self.tmin = self.tmin.min(t_mid);
-                self.tmax = self.tmax.max(t_mid);
+                self.tmin = least(self.tmin, t_mid);
+                self.tmax = most(self.tmax, t_mid);
             }
         }
+    }
+}
+
+/// The larger of a running maximum `m` (never NaN) and `v`, a NaN `v` ignored: `m.max(v)` for
+/// every such `m`, in one instruction (`f64::max` adds two to order NaNs, which cannot come here).
+#[inline(always)]
+pub(super) fn most(m: f64, v: f64) -> f64 {
+    if v > m {
+        v
+    } else {
+        m
+    }
+}
+
+/// The smaller of a running minimum `m` (never NaN) and `v`, a NaN `v` ignored (see [`most`]).
+#[inline(always)]
+pub(super) fn least(m: f64, v: f64) -> f64 {
+    if v < m {
+        v
+    } else {
+        m
     }
 }
 
@@ -112,15 +133,15 @@ impl Stats {
     /// band `(lo, hi)` of the last commands, the largest current and voltage in the window.
     #[inline(always)]
     pub(super) fn peaks(&mut self, torque: f64, imax: f64, vmax: f64, in_stats: bool, band: (f64, f64)) {
-        self.ipk_all = self.ipk_all.max(imax);
+        self.ipk_all = most(self.ipk_all, imax);
         if in_stats {
-            self.tmin = self.tmin.min(torque);
-            self.tmax = self.tmax.max(torque);
+            self.tmin = least(self.tmin, torque);
+            self.tmax = most(self.tmax, torque);
             let dev = torque - torque.clamp(band.0, band.1);
-            self.dev_min = self.dev_min.min(dev);
-            self.dev_max = self.dev_max.max(dev);
-            self.ipk = self.ipk.max(imax);
-            self.vpk = self.vpk.max(vmax);
+            self.dev_min = least(self.dev_min, dev);
+            self.dev_max = most(self.dev_max, dev);
+            self.ipk = most(self.ipk, imax);
+            self.vpk = most(self.vpk, vmax);
         }
     }
 }
@@ -251,6 +272,39 @@ impl RunState {
             over_current_limit_percent: pct(s.over_limit),
             torque_command_mean: command_mean,
             warnings,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{least, most};
+
+    /// `most` and `least` are `f64::max` and `f64::min` for every running value the statistics hold
+    /// (finite or infinite, never NaN) against every sample, NaN and infinities too (equal as
+    /// numbers: of two zeros either may be returned, by `f64::max` as by these).
+    #[test]
+    fn the_one_instruction_extremes_are_the_std_ones_on_running_values() {
+        let samples = [
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            1e-300,
+            -1e300,
+            f64::MIN_POSITIVE,
+            169.99,
+        ];
+        for &m in samples.iter().filter(|m| !m.is_nan()) {
+            for &v in &samples {
+                let (a, b) = (most(m, v), m.max(v));
+                assert!(a == b, "most({m}, {v}) = {a}, max {b}");
+                let (a, b) = (least(m, v), m.min(v));
+                assert!(a == b, "least({m}, {v}) = {a}, min {b}");
+            }
         }
     }
 }
