@@ -54,6 +54,14 @@ impl Problem {
     }
     /// Solve; `Ok(None)` when the solver proves the constraints infeasible.
     pub fn solve_or_infeasible(&self) -> Result<Option<Vec<f64>>, String> {
+        Ok(self.solve_with_duals()?.map(|(x, _)| x))
+    }
+    /// Solve, with the dual values: `Ok(Some((x, z)))`, `z` one per row in the order of the cones
+    /// (the equality rows, then the inequality rows, then the cones' rows, each in the order
+    /// added). The Lagrangian is `1/2 x'Px + q'x + z'(Ax - b)`: an inequality row's `z` is
+    /// non-negative, an equality row's of either sign. `Ok(None)` when the solver proves the
+    /// constraints infeasible.
+    pub fn solve_with_duals(&self) -> Result<Option<(Vec<f64>, Vec<f64>)>, String> {
         let mut b = Vec::with_capacity(self.eq.len() + self.le.len() + 3 * self.soc.len());
         let rows: Vec<&Row> = self.eq.iter().chain(self.le.iter()).chain(self.soc.iter().flatten()).collect();
         b.extend(rows.iter().map(|(_, rhs)| *rhs));
@@ -95,7 +103,9 @@ impl Problem {
             DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings).map_err(|e| format!("solver setup: {e}"))?;
         solver.solve();
         match solver.solution.status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(Some(solver.solution.x.clone())),
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                Ok(Some((solver.solution.x.clone(), solver.solution.z.clone())))
+            }
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Ok(None),
             s => Err(format!("LP/QP solver ended {s:?}")),
         }
@@ -192,6 +202,24 @@ mod tests {
         qp.eq(vec![(0, 1.0), (1, 1.0)], 1.0);
         let x = qp.solve().unwrap();
         assert!((x[0] - 0.5).abs() < 1e-6 && (x[1] - 0.5).abs() < 1e-6, "{x:?}");
+    }
+
+    /// The duals against a hand-solved LP: min x + 2y subject to x + y = 1 (multiplier -1: the
+    /// objective's gradient is -z times the row's... ), x <= 0.75, x, y >= 0. The optimum is
+    /// (0.75, 0.25); stationarity `q + A'z = 0` gives z_eq = -2 for the equality and 1 for `x <= 0.75`.
+    #[test]
+    fn the_duals_satisfy_stationarity() {
+        let mut lp = Problem::new(2);
+        lp.q = vec![1.0, 2.0];
+        lp.eq(vec![(0, 1.0), (1, 1.0)], 1.0);
+        lp.le(vec![(0, 1.0)], 0.75);
+        lp.le(vec![(0, -1.0)], 0.0);
+        lp.le(vec![(1, -1.0)], 0.0);
+        let (x, z) = lp.solve_with_duals().unwrap().unwrap();
+        assert!((x[0] - 0.75).abs() < 1e-6 && (x[1] - 0.25).abs() < 1e-6, "{x:?}");
+        assert_eq!(z.len(), 4);
+        assert!((z[0] + 2.0).abs() < 1e-6 && (z[1] - 1.0).abs() < 1e-6, "{z:?}");
+        assert!(z[2].abs() < 1e-6 && z[3].abs() < 1e-6, "{z:?}");
     }
 
     /// A QP whose `P` has entries off its diagonal: min x0² + x0 x1 + 2 x1² - x0 subject to

@@ -5,6 +5,7 @@
 //! independent groups of `P` samples, `{g, g + N/P, ..., g + (P-1) N/P}`.
 
 mod bound;
+mod bus_sqp;
 mod classic;
 mod convex;
 mod copper;

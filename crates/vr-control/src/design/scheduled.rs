@@ -421,9 +421,18 @@ pub fn min_bus_voltage<M: MagneticModel>(
     let lim = grid.flux_limit;
     // The bus LP's rows are linearized in both the slope and the ohmic drop: its steps are short
     // and the last of 200 gain about 1 % of the peak on the 8/6 flux map (13.94 V after 40, 13.80 V
-    // after 200): 40 of them, and the note below says what is left.
+    // after 200). Where 40 of them stop short, the sequential QP in the fluxes (`bus_sqp`: the
+    // slopes exact, the Lagrangian's curvature) goes on from their result, and the note below says
+    // what is left if it stops short too.
     let bus_options = SlpOptions { max_iterations: options.max_iterations.min(BUS_ITERATIONS), ..*options };
-    let run = slp(motor, &grid, start.clone(), torque, Peak::Bus { speed }, &bus_options, 0.01 * lim);
+    let mut run = slp(motor, &grid, start.clone(), torque, Peak::Bus { speed }, &bus_options, 0.01 * lim);
+    if run.short.is_some() {
+        let sqp_options = SlpOptions { max_iterations: options.max_iterations.min(SQP_ITERATIONS), ..*options };
+        let more = super::bus_sqp::sqp(motor, &grid, run.phi.clone(), torque, speed, &sqp_options, 0.01 * lim);
+        if bus_peak(&more.phi) <= bus_peak(&run.phi) {
+            run = more;
+        }
+    }
     let mut phi = if bus_peak(&run.phi) <= bus_peak(&start) { run.phi } else { start };
     let mut notes = voltage.notes.clone();
     if let Some(why) = run.short {
@@ -443,8 +452,10 @@ pub fn min_bus_voltage<M: MagneticModel>(
     Ok(SampledProfile { notes, ..grid.profile(NAME, torque, speed, phi) })
 }
 
-/// Most LPs of min-bus-voltage's descent, and QPs per round of its loss polish.
+/// Most LPs of min-bus-voltage's descent, QPs of the sequential QP after it, and QPs per round of
+/// its loss polish.
 const BUS_ITERATIONS: usize = 40;
+const SQP_ITERATIONS: usize = 60;
 const POLISH_ITERATIONS: usize = 10;
 
 /// Phase current at each sample of a profile (A).

@@ -119,7 +119,7 @@ pub(crate) struct Slp {
 }
 
 /// LPs without a relative improvement of the tolerance before the loop counts as stalled.
-const STALL_WINDOW: usize = 25;
+pub(crate) const STALL_WINDOW: usize = 25;
 /// Convex steps, and their relative improvement together, below which [`scp`] counts as stalled.
 const SCP_STALL_WINDOW: usize = 5;
 const SCP_STALL: f64 = 1e-3;
@@ -152,7 +152,7 @@ pub(crate) fn slp<M: MagneticModel>(
         Ok(Some((cand, x[n])))
     };
     let stall = (STALL_WINDOW, options.tolerance);
-    descent(motor, grid, phi, torque, peak, options, trust, stall, ["LP", "LPs", "the last LP"], step)
+    descent(motor, grid, phi, torque, peak, options, trust, stall, ["LP", "LPs", "the last LP"], 0, step)
 }
 
 /// Sequential convex programming on the back-EMF peak from the feasible `phi` (exact torque): each
@@ -176,7 +176,7 @@ pub(crate) fn scp<M: MagneticModel>(
     // together are a crawl along a curved constraint, which the bisection after it finishes.
     let stall = (SCP_STALL_WINDOW, SCP_STALL);
     let names = ["convex step", "convex steps", "the last"];
-    descent(motor, grid, phi, torque, Peak::BackEmf, options, trust, stall, names, step)
+    descent(motor, grid, phi, torque, Peak::BackEmf, options, trust, stall, names, 0, step)
 }
 
 /// The trust-region loop of [`slp`] and [`scp`]: `step(phi, trust)` solves the local problem about
@@ -188,8 +188,11 @@ pub(crate) fn scp<M: MagneticModel>(
 /// grows after a success and shrinks after a failure. It stops when the region is negligible, the
 /// peak has moved less than `stall.1` (relative) over `stall.0` steps, or the step predicts no
 /// further descent; `names` (one step, several, the last one) word the note of a loop cut short.
+/// With `extend > 0`, a step whose true decrease is well above the one predicted (a model more
+/// curved than the problem: the bus QP's curvature clipped at zero) is tried again at twice its
+/// length, up to `extend` times, while the true peak falls.
 #[allow(clippy::too_many_arguments)]
-fn descent<M: MagneticModel>(
+pub(crate) fn descent<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
     mut phi: Vec<f64>,
@@ -199,7 +202,8 @@ fn descent<M: MagneticModel>(
     mut trust: f64,
     stall: (usize, f64),
     names: [&str; 3],
-    step: impl Fn(&[f64], f64) -> std::result::Result<Option<(Vec<f64>, f64)>, String>,
+    extend: usize,
+    mut step: impl FnMut(&[f64], f64) -> std::result::Result<Option<(Vec<f64>, f64)>, String>,
 ) -> Slp {
     let lim = grid.flux_limit;
     let mut best = peak.of(motor, grid, &phi);
@@ -212,7 +216,7 @@ fn descent<M: MagneticModel>(
         if it >= stall.0 && history[it - stall.0] - best <= stall.1 * best {
             return Slp { phi, short: None }; // the peak no longer moves
         }
-        let (mut cand, model) = match step(&phi, trust) {
+        let (cand, model) = match step(&phi, trust) {
             Ok(Some(sol)) => sol,
             // A linearized problem can be badly scaled far from its optimum: a smaller region.
             Ok(None) | Err(_) if trust > 1e3 * options.min_trust * lim => {
@@ -232,22 +236,37 @@ fn descent<M: MagneticModel>(
         }
         // Onto the exact torque two ways, the shares scaled and the least flux move: the lower
         // true peak of the two.
-        let mut moved = cand.clone();
-        let scaled = grid.project(&mut cand, torque);
-        let least = grid.project_least_move(&mut moved, torque);
-        let best_of = [(scaled, cand), (least, moved)]
-            .into_iter()
-            .filter(|(ok, _)| *ok)
-            .map(|(_, p)| {
-                let e = peak.of(motor, grid, &p);
-                (p, e)
-            })
-            .min_by(|a, b| a.1.total_cmp(&b.1));
-        let Some((cand, e)) = best_of else {
+        let onto = |mut cand: Vec<f64>| {
+            let mut moved = cand.clone();
+            let scaled = grid.project(&mut cand, torque);
+            let least = grid.project_least_move(&mut moved, torque);
+            [(scaled, cand), (least, moved)]
+                .into_iter()
+                .filter(|(ok, _)| *ok)
+                .map(|(_, p)| {
+                    let e = peak.of(motor, grid, &p);
+                    (p, e)
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+        };
+        let raw = (extend > 0).then(|| cand.clone());
+        let Some((mut cand, mut e)) = onto(cand) else {
             trust *= 0.25;
             history.push(best);
             continue;
         };
+        if let Some(raw) = raw.filter(|_| best - e > EXTEND_ABOVE * predicted) {
+            let mut length = 1.0;
+            for _ in 0..extend {
+                length *= 2.0;
+                let longer =
+                    phi.iter().zip(&raw).zip(&grid.cap).map(|((f, r), c)| (f + length * (r - f)).clamp(0.0, *c));
+                match onto(longer.collect()) {
+                    Some((p, v)) if v < e => (cand, e) = (p, v),
+                    _ => break,
+                }
+            }
+        }
         let ratio = (best - e) / predicted;
         if ratio > 0.0 {
             phi = cand;
@@ -614,6 +633,10 @@ fn interpolate(grid: &Grid, c: &[f64], torque: f64) -> Option<Vec<f64>> {
     grid.project(&mut f, torque).then_some(f)
 }
 
+/// A step is tried longer ([`descent`]'s `extend`) when its true decrease is above this many times
+/// the one predicted.
+const EXTEND_ABOVE: f64 = 1.25;
+
 /// Trust-region update from the ratio of actual to predicted improvement.
 pub(crate) fn next_trust(trust: f64, ratio: f64, lim: f64) -> f64 {
     if ratio > 0.75 {
@@ -747,6 +770,10 @@ mod tests {
             (build_lp(&grid, &ls, &start, 170.0, 0.1 * lim), "flux LP at the start"),
             (build_lp(&grid, &ln, &near, 170.0, 0.01 * lim), "flux LP near the optimum"),
             (build_lp_bus(&motor, &grid, &ln, &near, 170.0, 0.01 * lim, 6.0), "bus LP near the optimum"),
+            (
+                super::super::bus_sqp::build_qp(&motor, &grid, &ln, &near, 170.0, 0.01 * lim, 6.0),
+                "bus LP in the fluxes near the optimum",
+            ),
         ] {
             let ipm = lp.objective(&lp.solve().unwrap());
             let simplex = lp.solve_microlp().unwrap();

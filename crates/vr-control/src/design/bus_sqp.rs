@@ -1,0 +1,169 @@
+//! Min-bus-voltage's descent: sequential quadratic programming on the bus peak
+//! `max |w (Phi(k+1) - Phi(k)) / spacing + r i_e|` (both ends `e` of every step), in the fluxes.
+//!
+//! Each subproblem is the LP of the peak about the iterate (the slopes exact in the fluxes, the
+//! ohmic drop `r i(theta, Phi)` and the torque rows linearized, a box trust region) plus the
+//! Lagrangian's curvature: every nonlinearity is one sample's (its current, its phase torque), so
+//! the Hessian is diagonal, `sum_rows z_row r i''(Phi_e) + sum_groups z_g T''(Phi)`, with the
+//! multipliers `z` the previous subproblem's duals (the first subproblem is the LP). Negative
+//! entries (the falling steps, where `-r i` is concave in a saturating flux) are clipped at zero,
+//! which leaves a convex QP of the LP's size (clarabel). The second derivatives are central
+//! differences of the model's flux derivatives. The trust-region loop and its ratio test on the
+//! true peak are [`descent`]'s; the model's prediction includes the quadratic term. Because the
+//! clipped model is more curved than the problem, a step that gains well above its prediction is
+//! tried at twice and four times its length.
+//!
+//! Why the fluxes and not `y = Phi²` (the earlier bus LP's variables, where the torque is nearly
+//! linear): in `y` every slope row has `sqrt(y)` in it, whose curvature is large at the foot of a
+//! rise (`-1/(4 Phi³)`); the Lagrangian's sum cancels it along a chain of active steps (each sample
+//! ends one step and starts the next), but each row keeps it, so the model missed half of what a
+//! step did and the trust region crawled (the 8/6 at 9.086 N·m, 7.854 rad/s: 13.872 V after 40 QPs,
+//! a ratio of 0.4 at every step). In the fluxes the slope rows are exact and only the ohmic drop
+//! is curved.
+
+use vr_core::{MagneticModel, Motor};
+
+use super::lp::Problem;
+use super::voltage::{descent, Peak, Slp, STALL_WINDOW};
+use super::{Grid, SlpOptions};
+
+/// Times a step that gains well above its prediction is doubled ([`descent`]'s `extend`).
+const EXTEND: usize = 3;
+
+/// The bus peak's descent from the feasible `phi` (exact torque), never failing once started (see
+/// [`super::voltage::slp`], whose [`Peak::Bus`] this is).
+pub(crate) fn sqp<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    phi: Vec<f64>,
+    torque: f64,
+    speed: f64,
+    options: &SlpOptions,
+    trust: f64,
+) -> Slp {
+    let n = grid.n;
+    let mut duals: Option<Vec<f64>> = None;
+    let step = |phi: &[f64], trust: f64| {
+        let lin = grid.linearize(phi);
+        let mut qp = build_qp(motor, grid, &lin, phi, torque, trust, speed);
+        let curvature = duals.as_deref().map(|z| curvature(motor, grid, phi, z));
+        if let Some(h) = &curvature {
+            qp.p_diag = h.iter().copied().chain([0.0]).collect();
+            for (k, f) in phi.iter().enumerate() {
+                qp.q[k] = -h[k] * f;
+            }
+        }
+        let (x, z) = qp.solve_with_duals()?.ok_or_else(|| "LP/QP solver ended PrimalInfeasible".to_string())?;
+        duals = Some(z);
+        // The model's peak: the bound `V` and the quadratic term about `phi`.
+        let quadratic = curvature
+            .map_or(0.0, |h| 0.5 * h.iter().zip(phi).zip(&x).map(|((h, f), v)| h * (v - f).powi(2)).sum::<f64>());
+        let cand = x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, *c)).collect();
+        Ok(Some((cand, x[n] + quadratic)))
+    };
+    let stall = (STALL_WINDOW, options.tolerance);
+    let names = ["QP", "QPs", "the last QP"];
+    descent(motor, grid, phi, torque, Peak::Bus { speed }, options, trust, stall, names, EXTEND, step)
+}
+
+/// The LP of the bus peak about `phi`: variables `[Phi_0..Phi_{N-1}, V]`; rows, in this order (the
+/// order of the duals [`curvature`] reads): the torque of each group linearized, the trust-region
+/// box of each sample (upper, lower), and for each step `k -> k+1` and each end `e` of it (`k`,
+/// then `k+1`) `w (Phi(k+1) - Phi(k)) / spacing + r i(e) <= V` and its negative, the current
+/// linearized.
+pub(crate) fn build_qp<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    lin: &[(f64, f64)],
+    phi: &[f64],
+    torque: f64,
+    trust: f64,
+    speed: f64,
+) -> Problem {
+    let n = grid.n;
+    let mut lp = Problem::new(n + 1);
+    for g in 0..grid.k {
+        let mut row = Vec::with_capacity(grid.p);
+        let mut rhs = torque;
+        for i in grid.group(g) {
+            let (t, dt) = lin[i];
+            row.push((i, dt));
+            rhs -= t - dt * phi[i];
+        }
+        lp.eq(row, rhs);
+    }
+    for (k, f) in phi.iter().enumerate() {
+        let cap = grid.cap[k];
+        lp.le(vec![(k, 1.0)], (f + trust).min(cap));
+        lp.le(vec![(k, -1.0)], -(f - trust).max(0.0));
+    }
+    let gain = speed / (grid.period / n as f64);
+    let r = motor.resistance_ohm();
+    let m = motor.magnetics();
+    // r i ≈ r (ci + di Phi).
+    let (mut ci, mut di) = (vec![0.0; n], vec![0.0; n]);
+    for k in 0..n {
+        let x = grid.position(k);
+        let (i, d) = (m.current(x, phi[k]), m.dcurrent_dflux(x, phi[k]));
+        di[k] = d;
+        ci[k] = i - d * phi[k];
+    }
+    for k in 0..n {
+        let a = (k + 1) % n;
+        for e in [k, a] {
+            let mut row = vec![(a, gain), (k, -gain)];
+            if let Some(c) = row.iter_mut().find(|(j, _)| *j == e) {
+                c.1 += r * di[e];
+            }
+            let c0 = r * ci[e];
+            let mut pos = row.clone();
+            pos.push((n, -1.0));
+            lp.le(pos, -c0);
+            let neg = row.iter().map(|(j, v)| (*j, -v)).chain([(n, -1.0)]).collect();
+            lp.le(neg, c0);
+        }
+    }
+    lp.q[n] = 1.0;
+    lp
+}
+
+/// The diagonal Hessian in the fluxes of [`build_qp`]'s Lagrangian, its rows weighted by their
+/// multipliers `z` (clarabel's duals, in the rows' order), negative entries clipped at zero: the
+/// torque rows' `z_g T''(Phi)` and the bus rows' `(z_pos - z_neg) r i''(Phi_e)`, the second
+/// derivatives by central differences of the model's flux derivatives (a step of 1e-4 of the flux,
+/// one-sided at the cap).
+fn curvature<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64], z: &[f64]) -> Vec<f64> {
+    let n = grid.n;
+    let floor = 1e-3 * grid.flux_limit;
+    let r = motor.resistance_ohm();
+    let m = motor.magnetics();
+    let (mut lo, mut hi) = (phi.to_vec(), phi.to_vec());
+    for k in 0..n {
+        let d = 1e-4 * phi[k].max(floor);
+        hi[k] = (phi[k] + d).min(grid.cap[k]);
+        lo[k] = (hi[k] - 2.0 * d).max(0.0);
+    }
+    let mut h = vec![0.0; n];
+    let (up, down) = (grid.linearize(&hi), grid.linearize(&lo));
+    for g in 0..grid.k {
+        for i in grid.group(g) {
+            h[i] += z[g] * (up[i].1 - down[i].1) / (hi[i] - lo[i]);
+        }
+    }
+    // Each sample's rows' weight: it ends one step and starts the next, two rows (and their
+    // negatives) each.
+    let bus = grid.k + 2 * n;
+    let mut weight = vec![0.0; n];
+    for k in 0..n {
+        let a = (k + 1) % n;
+        for (j, e) in [k, a].into_iter().enumerate() {
+            weight[e] += z[bus + 4 * k + 2 * j] - z[bus + 4 * k + 2 * j + 1];
+        }
+    }
+    for (k, w) in weight.iter().enumerate() {
+        let x = grid.position(k);
+        let d2 = (m.dcurrent_dflux(x, hi[k]) - m.dcurrent_dflux(x, lo[k])) / (hi[k] - lo[k]);
+        h[k] += w * r * d2;
+    }
+    h.iter().map(|v| v.max(0.0)).collect()
+}
