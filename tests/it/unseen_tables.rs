@@ -195,6 +195,37 @@ fn min_bus_voltage_on_shipped_and_quirky_tables_converges_and_nothing_fits_below
     }
 }
 
+/// Where 40 bus LPs stop short (the quirky 8/6 at 90 % of its largest ripple-free torque, 78.54
+/// rad/s, 120 samples: "stopped after 40 LPs with the last LP still predicting 8.28e-6 of the
+/// peak" before session 13), the sequential QP after them converges: no note, the torque
+/// ripple-free, and the bus peak within 0.2 % of the least an independent search reaches:
+/// speed-scheduled (a minimum-loss problem under the bus, another method) fits nothing under a bus
+/// 0.2 % below it, and fits under 2 % above it (so the check can fail).
+#[test]
+fn min_bus_voltage_converges_where_the_bus_lps_stopped_short() {
+    let path = "tests/data/quirks/srm-8-6-quirky.ron";
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
+    let motor = vr_drive::tables::load_motor(&file).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let (t, w) = (0.9 * motor.max_ripple_free_torque(), 78.54);
+    let what = format!("{path} at {t:.3} N·m, {w} rad/s");
+    let b = min_bus_voltage(&motor, t, w, SAMPLES, &SlpOptions::default()).unwrap_or_else(|e| panic!("{what}: {e}"));
+    assert!(b.notes.is_empty(), "{what}: {:?}", b.notes);
+    assert!(ripple(&motor, &b) < 1e-6, "{what}");
+    let peak = bus(&motor, &b, w);
+    let above = 1.02 * peak;
+    let s = speed_scheduled(&motor, t, w, above, SAMPLES, &SlpOptions::default())
+        .unwrap_or_else(|e| panic!("{what}: under {above} V: {e}"));
+    assert!(bus(&motor, &s, w) <= above * (1.0 + 1e-9), "{what}");
+    let below = 0.998 * peak;
+    match speed_scheduled(&motor, t, w, below, SAMPLES, &SlpOptions::default()) {
+        Ok(s) => {
+            panic!("{what}: speed-scheduled fits {} V under {below} V, below min-bus's {peak} V", bus(&motor, &s, w))
+        }
+        Err(ControlError::BusTooLow { .. }) => {}
+        Err(e) => panic!("{what}: {e}"),
+    }
+}
+
 /// Every classic shape that carries `torque` on a scan finer than the designs' own (which takes
 /// the overlaps 0.1 to 1 of the phase shift in steps of about 0.1 and 25 turn-ons per period, then
 /// refines about each family's best by a pattern search): 20 overlaps 0.06 to 0.99 and 30 turn-ons
