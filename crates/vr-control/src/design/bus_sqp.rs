@@ -46,7 +46,9 @@ pub(crate) fn sqp<M: MagneticModel>(
     let step = |phi: &[f64], trust: f64| {
         let lin = grid.linearize(phi);
         let mut qp = build_qp(motor, grid, &lin, phi, torque, trust, speed);
-        let curvature = duals.as_deref().map(|z| curvature(motor, grid, phi, z));
+        let curvature = duals
+            .as_deref()
+            .map(|z| curvature(motor, grid, phi, z).into_iter().map(|v| v.max(0.0)).collect::<Vec<_>>());
         if let Some(h) = &curvature {
             qp.p_diag = h.iter().copied().chain([0.0]).collect();
             for (k, f) in phi.iter().enumerate() {
@@ -128,7 +130,7 @@ pub(crate) fn build_qp<M: MagneticModel>(
 }
 
 /// The diagonal Hessian in the fluxes of [`build_qp`]'s Lagrangian, its rows weighted by their
-/// multipliers `z` (clarabel's duals, in the rows' order), negative entries clipped at zero: the
+/// multipliers `z` (clarabel's duals, in the rows' order; [`sqp`] clips its negative entries): the
 /// torque rows' `z_g T''(Phi)` and the bus rows' `(z_pos - z_neg) r i''(Phi_e)`, the second
 /// derivatives by central differences of the model's flux derivatives (a step of 1e-4 of the flux,
 /// one-sided at the cap).
@@ -145,9 +147,9 @@ fn curvature<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64], z: &[
     }
     let mut h = vec![0.0; n];
     let (up, down) = (grid.linearize(&hi), grid.linearize(&lo));
-    for g in 0..grid.k {
+    for (g, zg) in z[..grid.k].iter().enumerate() {
         for i in grid.group(g) {
-            h[i] += z[g] * (up[i].1 - down[i].1) / (hi[i] - lo[i]);
+            h[i] += zg * (up[i].1 - down[i].1) / (hi[i] - lo[i]);
         }
     }
     // Each sample's rows' weight: it ends one step and starts the next, two rows (and their
@@ -165,5 +167,59 @@ fn curvature<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64], z: &[
         let d2 = (m.dcurrent_dflux(x, hi[k]) - m.dcurrent_dflux(x, lo[k])) / (hi[k] - lo[k]);
         h[k] += w * r * d2;
     }
-    h.iter().map(|v| v.max(0.0)).collect()
+    h
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The diagonal Hessian against the true Lagrangian: the rows of [`build_qp`] written out
+    /// from the model (each step's `±(w (Phi(k+1) - Phi(k)) / spacing + r i(e))`, each group's
+    /// torque), weighted by arbitrary multipliers in the rows' order, and differenced twice along
+    /// each flux; and the Lagrangian is separable: a mixed difference of two neighbouring fluxes is
+    /// zero. The RS-1410 at 120 N·m: its torque `h Phi²` and its current are both curved in `Phi`.
+    #[test]
+    fn the_curvature_is_the_lagrangians_second_difference() {
+        let motor = vr_rs1410::rs1410();
+        let (torque, speed) = (120.0, 6.0);
+        let grid = Grid::new(&motor, torque, speed, 60).unwrap();
+        let n = grid.n;
+        let phi = super::super::min_copper(&motor, torque, n).unwrap().flux_wb;
+        let phi: Vec<f64> = phi.iter().enumerate().map(|(k, f)| 0.9 * f + 0.02 * grid.cap[k]).collect();
+        let rows = grid.k + 6 * n;
+        let z: Vec<f64> = (0..rows).map(|j| 0.5 + 0.4 * (j as f64 * 1.7).sin()).collect();
+        let gain = speed / (grid.period / n as f64);
+        let r = motor.resistance_ohm();
+        let lagrangian = |f: &[f64]| -> f64 {
+            let i = |k: usize| motor.magnetics().current(grid.position(k), f[k]);
+            let mut l: f64 = (0..grid.k).map(|g| z[g] * (grid.group_torque(f, g) - torque)).sum();
+            let bus = grid.k + 2 * n;
+            for k in 0..n {
+                let a = (k + 1) % n;
+                for (j, e) in [k, a].into_iter().enumerate() {
+                    let v = gain * (f[a] - f[k]) + r * i(e);
+                    l += z[bus + 4 * k + 2 * j] * v - z[bus + 4 * k + 2 * j + 1] * v;
+                }
+            }
+            l
+        };
+        let h = curvature(&motor, &grid, &phi, &z);
+        let l0 = lagrangian(&phi);
+        let largest = h.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(largest > 0.0);
+        for k in 0..n {
+            let d = 1e-4 * grid.cap[k];
+            let at = |dk: f64, dj: f64| {
+                let mut f = phi.clone();
+                f[k] += dk;
+                f[(k + 1) % n] += dj;
+                lagrangian(&f)
+            };
+            let second = (at(d, 0.0) - 2.0 * l0 + at(-d, 0.0)) / (d * d);
+            assert!((second - h[k]).abs() <= 1e-4 * largest, "sample {k}: {second} against {}", h[k]);
+            let mixed = (at(d, d) - at(d, -d) - at(-d, d) + at(-d, -d)) / (4.0 * d * d);
+            assert!(mixed.abs() <= 1e-4 * largest, "samples {k}, {}: {mixed}", k + 1);
+        }
+    }
 }

@@ -7,6 +7,9 @@ use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverSt
 /// One sparse row `a'x` and its right-hand side `b`.
 pub(crate) type Row = (Vec<(usize, f64)>, f64);
 
+/// A solution `x` and its duals `z` ([`Problem::solve_with_duals`]).
+pub(crate) type Solution = (Vec<f64>, Vec<f64>);
+
 /// Rows and objective of one problem.
 #[derive(Debug, Default, Clone)]
 pub(crate) struct Problem {
@@ -61,7 +64,7 @@ impl Problem {
     /// added). The Lagrangian is `1/2 x'Px + q'x + z'(Ax - b)`: an inequality row's `z` is
     /// non-negative, an equality row's of either sign. `Ok(None)` when the solver proves the
     /// constraints infeasible.
-    pub fn solve_with_duals(&self) -> Result<Option<(Vec<f64>, Vec<f64>)>, String> {
+    pub fn solve_with_duals(&self) -> Result<Option<Solution>, String> {
         let mut b = Vec::with_capacity(self.eq.len() + self.le.len() + 3 * self.soc.len());
         let rows: Vec<&Row> = self.eq.iter().chain(self.le.iter()).chain(self.soc.iter().flatten()).collect();
         b.extend(rows.iter().map(|(_, rhs)| *rhs));
@@ -204,9 +207,9 @@ mod tests {
         assert!((x[0] - 0.5).abs() < 1e-6 && (x[1] - 0.5).abs() < 1e-6, "{x:?}");
     }
 
-    /// The duals against a hand-solved LP: min x + 2y subject to x + y = 1 (multiplier -1: the
-    /// objective's gradient is -z times the row's... ), x <= 0.75, x, y >= 0. The optimum is
-    /// (0.75, 0.25); stationarity `q + A'z = 0` gives z_eq = -2 for the equality and 1 for `x <= 0.75`.
+    /// The duals against a hand-solved LP: min x + 2y subject to x + y = 1, x <= 0.75, x, y >= 0.
+    /// The optimum is (0.75, 0.25); stationarity `q + A'z = 0` gives z = -2 for the equality, 1 for
+    /// `x <= 0.75` and 0 for the two bounds that do not bind, in the order the rows were added.
     #[test]
     fn the_duals_satisfy_stationarity() {
         let mut lp = Problem::new(2);
