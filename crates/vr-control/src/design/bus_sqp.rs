@@ -29,6 +29,8 @@ use super::{Grid, SlpOptions};
 
 /// Times a step that gains well above its prediction is doubled ([`descent`]'s `extend`).
 const EXTEND: usize = 3;
+/// The QPs' solver tolerance.
+const QP_TOLERANCE: f64 = 1e-6;
 
 /// The bus peak's descent from the feasible `phi` (exact torque), never failing once started (see
 /// [`super::voltage::slp`], whose [`Peak::Bus`] this is).
@@ -46,6 +48,9 @@ pub(crate) fn sqp<M: MagneticModel>(
     let step = |phi: &[f64], trust: f64| {
         let lin = grid.linearize(phi);
         let mut qp = build_qp(motor, grid, &lin, phi, torque, trust, speed);
+        // Solved to 1e-6 (gap and feasibility), not the default 1e-8: fewer interior-point
+        // iterations, and fewer QPs in all (the 8/6 at 9.086 N·m, 7.854 rad/s: 39 against 60).
+        qp.tolerance = QP_TOLERANCE;
         let curvature = duals
             .as_deref()
             .map(|z| curvature(motor, grid, phi, z).into_iter().map(|v| v.max(0.0)).collect::<Vec<_>>());
