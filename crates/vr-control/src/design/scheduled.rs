@@ -13,7 +13,7 @@ use core::cell::OnceCell;
 use vr_core::{MagneticModel, Motor};
 
 use super::convex::{min_loss_convex, SlopeBudget};
-use super::voltage::{min_voltage_with, slp, stopped_short, Peak};
+use super::voltage::{min_voltage_descent, min_voltage_with, slp, stopped_short, Peak};
 use super::{Grid, SlpOptions};
 use crate::profile::{Interpolation, ProfileTable, SampledProfile, ScheduledFeedforward, SpeedBlend};
 use crate::{ControlError, Result};
@@ -408,15 +408,15 @@ pub fn min_bus_voltage<M: MagneticModel>(
     const NAME: &str = "min-bus-voltage";
     let grid = Grid::new(motor, torque, speed, samples)?;
     let classics = super::classic::candidates(motor, &grid, torque);
-    // Min-voltage is only a start here (the bus LPs reshape it): its loss polish would be undone.
-    let start_options = SlpOptions { polish_loss: false, ..*options };
-    let voltage = min_voltage_with(motor, &grid, torque, speed, &start_options, &classics)?;
+    // Min-voltage is only a start here (the bus LPs reshape it): its descent alone, without the
+    // second start, the bisection and the loss polish, which the bus LPs would undo.
+    let voltage = min_voltage_descent(motor, &grid, torque, speed, options)?;
     let bus_peak = |p: &[f64]| peak_bus_voltage(motor, &grid, speed, p);
     let start = classics
         .iter()
-        .chain([&voltage.flux_wb])
+        .chain([&voltage])
         .min_by(|a, b| bus_peak(a).total_cmp(&bus_peak(b)))
-        .unwrap_or(&voltage.flux_wb)
+        .unwrap_or(&voltage)
         .clone();
     let lim = grid.flux_limit;
     // The bus LP's rows are linearized in both the slope and the ohmic drop: its steps are short
@@ -434,7 +434,7 @@ pub fn min_bus_voltage<M: MagneticModel>(
         }
     }
     let mut phi = if bus_peak(&run.phi) <= bus_peak(&start) { run.phi } else { start };
-    let mut notes = voltage.notes.clone();
+    let mut notes = Vec::new();
     if let Some(why) = run.short {
         notes.push(stopped_short(NAME, samples, &why));
     }

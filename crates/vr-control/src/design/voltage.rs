@@ -392,6 +392,23 @@ pub(crate) fn min_voltage_with<M: MagneticModel>(
     Ok(SampledProfile { notes, ..grid.profile(STRATEGY, torque, speed, phi) })
 }
 
+/// Min-voltage's descent alone on `grid`, as a start for a design that reshapes it
+/// (min-bus-voltage): the global minimum for the separable model, else the coarse-to-fine descent
+/// without the second start, the bisection or the loss polish of [`min_voltage_with`]. The designs
+/// that start from it compare it with every classic shape themselves, and go on from the best.
+pub(crate) fn min_voltage_descent<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    torque: f64,
+    speed: f64,
+    options: &SlpOptions,
+) -> Result<Vec<f64>> {
+    match global_min_peak(motor, grid, torque, false)? {
+        Some((phi, _)) => Ok(phi),
+        None => Ok(min_voltage_on(motor, grid, torque, speed, options, None)?.0),
+    }
+}
+
 /// The separable model's minimum peak by convex programming: global, so neither the sequential
 /// LPs nor the classic shapes add anything. With `least_loss`, the peak and the loss polish are one
 /// problem ([`min_peak_least_loss`]: the peak within [`SEPARABLE_SLACK`] of the global minimum, and
