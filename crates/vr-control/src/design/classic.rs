@@ -237,8 +237,24 @@ pub fn best_classic<M: MagneticModel>(
             ClassicObjective::LossUnderBus(_) => f64::INFINITY,
         }
     };
-    let best = all.into_iter().map(|c| (cost(&c), c)).filter(|(v, _)| v.is_finite()).min_by(|a, b| a.0.total_cmp(&b.0));
-    Ok(best.map(|(_, c)| {
+    let mut ranked: Vec<(f64, Candidate)> =
+        all.into_iter().map(|c| (cost(&c), c)).filter(|(v, _)| v.is_finite()).collect();
+    // Stable: the first of equals, as before.
+    ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // A shape whose share leaves zero with a non-zero slope where the phase gives torque (linear
+    // ramps, the exponential's fall) has a square-root edge: its grid peak is finite, often the
+    // least of the scan, but it grows with the samples, and the figures call it unbounded (the
+    // same check: the shape on twice, then four times the samples). Above speed zero the best is
+    // the best shape whose peak is bounded.
+    let refined = RefinedGrids::new(motor, torque, samples);
+    let mut best = None;
+    for (_, c) in ranked {
+        if speed == 0.0 || !refined.jumps(&grid, &c)? {
+            best = Some(c);
+            break;
+        }
+    }
+    Ok(best.map(|c| {
         let name = super::Strategy::Classic(c.shape).cli_name();
         let mut p = grid.profile(name, torque, speed, c.flux);
         p.notes.push(format!(
@@ -247,6 +263,54 @@ pub fn best_classic<M: MagneticModel>(
         ));
         (p, c.shape, ClassicOptions { turn_on: Some(c.turn_on), overlap_fraction: c.overlap_fraction })
     }))
+}
+
+/// The grids of twice and four times the samples (made when first needed) on which a shape of
+/// the scan is made again to see whether its peak slope grows ([`super::has_jump`]'s test).
+struct RefinedGrids<'a, M: MagneticModel> {
+    motor: &'a Motor<M>,
+    torque: f64,
+    samples: usize,
+    grids: core::cell::OnceCell<Result<Vec<(Grid<'a>, Vec<f64>)>>>,
+}
+
+impl<'a, M: MagneticModel> RefinedGrids<'a, M> {
+    fn new(motor: &'a Motor<M>, torque: f64, samples: usize) -> Self {
+        RefinedGrids { motor, torque, samples, grids: core::cell::OnceCell::new() }
+    }
+
+    /// Whether `c` (on `grid`) has a jump or a square-root edge: its peak slope grows by 20 % or
+    /// more at both refinements, as [`super::jumps`] says of the same shape made by [`classic`] on
+    /// twice and four times the samples (the fluxes are the same: [`shape_on`]).
+    fn jumps(&self, grid: &Grid, c: &Candidate) -> Result<bool> {
+        let grids = self
+            .grids
+            .get_or_init(|| {
+                let make = |k: usize| -> Result<(Grid<'a>, Vec<f64>)> {
+                    let g = Grid::new(self.motor, self.torque, 0.0, k * self.samples)?;
+                    let full = whole_shares(&g, self.torque);
+                    Ok((g, full))
+                };
+                // Past the largest grid, the first refinement decides (as `has_jump` does).
+                [2, 4].into_iter().filter(|k| k * self.samples <= super::MAX_SAMPLES).map(make).collect()
+            })
+            .as_ref()
+            .map_err(Clone::clone)?;
+        let slope = |g: &Grid, phi: &[f64]| super::voltage::central_difference(phi) * g.n as f64 / (2.0 * g.period);
+        let mut last = slope(grid, &c.flux);
+        for (g, full) in grids {
+            let Some(phi) = shape_on(g, c.shape, c.overlap_fraction, c.turn_on, self.torque, full) else {
+                // It does not carry the torque on the finer grid: not a shape to report.
+                return Ok(true);
+            };
+            let s = slope(g, &phi);
+            if s <= 1.2 * last {
+                return Ok(false);
+            }
+            last = s;
+        }
+        Ok(true)
+    }
 }
 
 /// The scan of [`candidates`], each with its shape, overlap and turn-on.
