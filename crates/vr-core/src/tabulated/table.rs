@@ -251,6 +251,15 @@ pub(super) fn prepare(flux: &TableData, period: f64, alignment: Alignment) -> Re
     }
     let covers = |span: f64, target: f64| (span - target).abs() <= 1e-3 * spacing.max(1e-300) + 1e-9 * target;
     let span = g.positions[nx - 1] - g.positions[0];
+    // A sweep over several whole periods: the first is kept where the others repeat it.
+    let (nx, span) = match several_periods(source, &mut g, period, spacing, flux.position_scale)? {
+        Some(note) => {
+            warnings.push(note);
+            let nx = g.positions.len();
+            (nx, g.positions[nx - 1] - g.positions[0])
+        }
+        None => (nx, span),
+    };
     enum Cover {
         Full,
         FullWithEnd,
@@ -269,9 +278,10 @@ pub(super) fn prepare(flux: &TableData, period: f64, alignment: Alignment) -> Re
             format!(
                 "the {nx} positions from {} to {} (spacing {spacing}) cover neither one tooth period ({period}, \
                  with or without the end point) nor half of one starting at alignment; positions are in the \
-                 unit of the column name (deg, rad, mm or m)",
+                 unit of the column name (deg, rad, mm or m){}",
                 g.positions[0],
-                g.positions[nx - 1]
+                g.positions[nx - 1],
+                electrical_hint(span, spacing, flux.position_scale)
             ),
         ));
     };
@@ -393,6 +403,95 @@ pub(super) fn prepare(flux: &TableData, period: f64, alignment: Alignment) -> Re
         return Err(table_err(source, 0, format!("{nx} x {ni} nodes: at most 65535 on each axis")));
     }
     Ok(Prepared { positions, currents: g.currents, values, lines, aligned, warnings })
+}
+
+/// Positions in degrees that span 360 or 180 (with or without the end point) over several tooth
+/// periods are most likely electrical degrees: the hint that says so, or nothing.
+fn electrical_hint(span: f64, spacing: f64, position_scale: f64) -> &'static str {
+    let degrees = (position_scale - core::f64::consts::PI / 180.0).abs() <= 1e-12;
+    let near = |target: f64| [span, span + spacing].iter().any(|s| (s - target).abs() <= 1e-3 * spacing + 1e-9);
+    if degrees && (near(core::f64::consts::PI) || near(2.0 * core::f64::consts::PI)) {
+        ". They span 360 or 180 degrees: if they are electrical degrees, write them in mechanical degrees \
+         (electrical / rotor teeth)"
+    } else {
+        ""
+    }
+}
+
+/// A table whose positions cover `k >= 2` whole tooth periods (with or without the end point), as
+/// a sweep over a whole phase cycle or over two teeth gives: the positions after the first period
+/// must repeat it (within 5 % of the largest flux, as a repeated end point), and then the first
+/// period and the next position (a repeated end point) are kept, with a note; otherwise the table
+/// is refused, naming the worst node. `None` (nothing done) when the span is not such a multiple.
+fn several_periods(
+    source: &str,
+    g: &mut Grid,
+    period: f64,
+    spacing: f64,
+    position_scale: f64,
+) -> Result<Option<String>> {
+    let nx = g.positions.len();
+    if !(spacing > 0.0) {
+        return Ok(None);
+    }
+    let per = period / spacing;
+    let nper = per.round();
+    if !(nper >= 2.0 && (per - nper).abs() <= 1e-3) {
+        return Ok(None);
+    }
+    let nper = nper as usize;
+    let k = if (nx - 1) % nper == 0 {
+        (nx - 1) / nper
+    } else if nx % nper == 0 {
+        nx / nper
+    } else {
+        return Ok(None);
+    };
+    if k < 2 {
+        return Ok(None);
+    }
+    let top = g.values.iter().flatten().map(|v| v.abs()).fold(0.0, f64::max).max(1e-300);
+    let (mut worst, mut wa, mut wb) = (0.0, nper, 0);
+    for a in nper..nx {
+        for b in 0..g.currents.len() {
+            let d = (g.values[a][b] - g.values[a % nper][b]).abs();
+            if d > worst {
+                worst = d;
+                wa = a;
+                wb = b;
+            }
+        }
+    }
+    // In table units, rounded to 1e-9 so that a period of 60° prints as 60.
+    let units = |p: f64| (p / position_scale * 1e9).round() / 1e9;
+    let (first, last) = (units(g.positions[0]), units(g.positions[nx - 1]));
+    let pct = 100.0 * worst / top;
+    if worst > 0.05 * top {
+        let span = g.positions[nx - 1] - g.positions[0];
+        return Err(table_err(
+            source,
+            g.lines[wa][wb],
+            format!(
+                "the positions from {first} to {last} (table units) cover {k} tooth periods of {}, but the flux \
+                 does not repeat every period: {} Wb at position {} and {} A against {} Wb at {} ({pct:.1} % of \
+                 the largest flux); give one period, or check the rotor teeth and the position unit{}",
+                units(period),
+                g.values[wa][wb],
+                units(g.positions[wa]),
+                g.currents[wb],
+                g.values[wa % nper][wb],
+                units(g.positions[wa % nper]),
+                electrical_hint(span, spacing, position_scale)
+            ),
+        ));
+    }
+    g.positions.truncate(nper + 1);
+    g.values.truncate(nper + 1);
+    g.lines.truncate(nper + 1);
+    Ok(Some(format!(
+        "the positions from {first} to {last} (table units) cover {k} tooth periods: kept the first, which the \
+         others repeat within {pct:.3} % of the largest flux"
+    )))
 }
 
 /// True when the last of `values` (a repeated end point) is closer than the first to the cubic
