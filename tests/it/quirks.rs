@@ -522,3 +522,83 @@ fn clean_tables_are_not_repaired() {
         assert!(tabulated(&motor).warnings().is_empty(), "{f}: {:?}", tabulated(&motor).warnings());
     }
 }
+
+/// A sweep over `periods` whole tooth periods of `m` in `steps` positions a period (the end point
+/// included), degrees as given by `deg_of(a)` for the `a`-th position, 0-`i_max` A in `ni` rows.
+fn sweep_table(
+    m: &AnalyticSrm,
+    rows: usize,
+    ni: usize,
+    deg_of: impl Fn(usize) -> f64,
+    x_of: impl Fn(f64) -> f64,
+) -> String {
+    let mut text = String::from("Position [deg],Current [A],FluxLinkage [Wb]\n");
+    for a in 0..rows {
+        let deg = deg_of(a);
+        for b in 0..ni {
+            let i = m.i_max * b as f64 / (ni - 1) as f64;
+            text.push_str(&format!("{deg:.6},{i:.6},{:.12}\n", m.flux(x_of(deg), i)));
+        }
+    }
+    text
+}
+
+/// FEA sweeps over a whole phase cycle cover several tooth periods: a table over two periods of
+/// the 8/6 (and one over three, without the end point) loads as the one-period table, node for
+/// node, saying what it kept; and a table written in electrical degrees (0-360 for one period of a
+/// 6-tooth rotor, labelled `deg`), which does not repeat every mechanical period, is refused naming
+/// electrical degrees as the likely cause, not only "neither one tooth period nor half of one".
+#[test]
+fn a_sweep_over_several_periods_loads_and_electrical_degrees_are_named() {
+    let (stem, m, nx, ni, _) = quirk_machines()[0];
+    let load = |text: &str| {
+        let t = parse_table(text, "t.csv", TableKind::Flux).unwrap();
+        TabulatedModel::from_table(&t, m.period(), Alignment::At(0.0), None)
+    };
+    let period_deg = 360.0 / m.teeth as f64;
+    let step = period_deg / nx as f64;
+    let one = load(&sweep_table(&m, nx + 1, ni, |a| a as f64 * step, f64::to_radians)).unwrap();
+    for (rows, what) in [(2 * nx + 1, "two periods, end point"), (3 * nx, "three periods, no end point")] {
+        let t = load(&sweep_table(&m, rows, ni, |a| a as f64 * step, f64::to_radians))
+            .unwrap_or_else(|e| panic!("{stem}, {what}: {e}"));
+        let w = t.warnings().join("\n");
+        assert!(w.contains("tooth periods: kept the first"), "{stem}, {what}: {w}");
+        for a in 0..nx {
+            for b in 0..ni {
+                assert_eq!(t.node_flux(a, b), one.node_flux(a, b), "{stem}, {what}: node ({a}, {b})");
+            }
+        }
+        // The model itself, off the nodes: the analytic machine's flux at a third of a step.
+        let x = (7.0 + 1.0 / 3.0) * step;
+        let (got, want) = (t.flux_at_current(x.to_radians(), 0.5 * m.i_max), m.flux(x.to_radians(), 0.5 * m.i_max));
+        assert!((got - want).abs() < 2e-3 * want, "{stem}, {what}: {got} Wb against {want} Wb");
+    }
+    // Electrical degrees: 0-360 is one period of the machine.
+    let e = match load(&sweep_table(&m, 25, ni, |a| 15.0 * a as f64, |deg| (deg / m.teeth as f64).to_radians())) {
+        Err(e) => e.to_string(),
+        Ok(t) => panic!("{stem}: an electrical-degree table loaded, with {:?}", t.warnings()),
+    };
+    assert!(e.contains("does not repeat every period") && e.contains("electrical degrees"), "{stem}: {e}");
+    // Half a period in electrical degrees (0-180): 3 of the 6-tooth rotor's periods, the same cause.
+    let e = match load(&sweep_table(&m, 13, ni, |a| 15.0 * a as f64, |deg| (deg / m.teeth as f64).to_radians())) {
+        Err(e) => e.to_string(),
+        Ok(t) => panic!("{stem}: a half period in electrical degrees loaded, with {:?}", t.warnings()),
+    };
+    assert!(e.contains("electrical degrees"), "{stem}: {e}");
+    // Two periods that differ by more than a repeated end point may: refused, naming the node.
+    let text = sweep_table(
+        &m,
+        2 * nx + 1,
+        ni,
+        |a| a as f64 * step,
+        |deg| {
+            let x = deg.to_radians();
+            x * if deg > period_deg + 1e-9 { 1.3 } else { 1.0 }
+        },
+    );
+    let e = match load(&text) {
+        Err(e) => e.to_string(),
+        Ok(t) => panic!("{stem}: two periods that differ loaded, with {:?}", t.warnings()),
+    };
+    assert!(e.contains("does not repeat every period") && !e.contains("electrical"), "{stem}: {e}");
+}

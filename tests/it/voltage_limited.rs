@@ -534,3 +534,62 @@ fn min_voltage_at_a_small_torque_is_certified_and_no_higher_than_min_bus_voltage
         assert!(peak <= tight * bound, "{path}: bound {bound} V, min-voltage {peak} V: not within {tight}");
     }
 }
+
+/// The best classic shape that `profile --compare` reports (and the designs are checked against)
+/// has a bounded peak: made again by `classic` on twice and four times the samples, its peak slope
+/// does not go on growing (a square-root edge, `sqrt(f T / h)` where a share leaves zero with a
+/// non-zero slope, grows by 1.41 at every refinement; on the shipped 8/6 at half torque the scan's
+/// least grid peak was such an exponential, printed "unbounded"), and its figures carry numbers.
+/// Cubic and sinusoidal shares leave zero with zero slope, so their peaks are bounded: the best is
+/// no higher than the least of the test's own cubic and sinusoidal shapes at the scan's overlaps
+/// and turn-ons.
+#[test]
+fn the_best_classic_shape_has_a_bounded_peak() {
+    use vr_drive::control::design::{best_classic, ClassicObjective, DesignPoint};
+    let slope = |p: &SampledProfile| central(p) * p.flux_wb.len() as f64 / (2.0 * p.period);
+    for path in ["examples/motors/srm-8-6.ron", "tests/data/quirks/srm-12-8-quirky.ron"] {
+        let motor = load(path);
+        let t = 0.5 * motor.max_ripple_free_torque();
+        let w = 78.54;
+        // The test's own bounded shapes at the scan's overlaps and turn-ons (24 a period).
+        let mut least_bounded: f64 = f64::INFINITY;
+        for shape in [ClassicShape::Cubic, ClassicShape::Sinusoidal] {
+            for overlap_fraction in [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0] {
+                for k in 0..24 {
+                    let turn_on = Some(k as f64 * motor.period() / 24.0);
+                    if let Ok(p) = classic(&motor, shape, t, SAMPLES, &ClassicOptions { turn_on, overlap_fraction }) {
+                        least_bounded = least_bounded.min(central(&p));
+                    }
+                }
+            }
+        }
+        assert!(least_bounded.is_finite(), "{path}: no cubic or sinusoidal shape carries {t}");
+        for objective in [ClassicObjective::BackEmf, ClassicObjective::BusPeak] {
+            let (p, shape, options) = best_classic(&motor, t, w, SAMPLES, objective)
+                .unwrap_or_else(|e| panic!("{path}: {e}"))
+                .unwrap_or_else(|| panic!("{path}: no classic shape carries {t}"));
+            let fine = classic(&motor, shape, t, 2 * SAMPLES, &options).unwrap();
+            let finer = classic(&motor, shape, t, 4 * SAMPLES, &options).unwrap();
+            let (s0, s1, s2) = (slope(&p), slope(&fine), slope(&finer));
+            assert!(
+                s1 <= 1.2 * s0 || s2 <= 1.2 * s1,
+                "{path} {objective:?}: {shape:?} at {options:?}: peak slope {s0} -> {s1} -> {s2} V s/rad"
+            );
+            if objective == ClassicObjective::BackEmf {
+                assert!(
+                    central(&p) <= least_bounded * (1.0 + 1e-9),
+                    "{path}: best {} above a bounded shape's {least_bounded}",
+                    central(&p)
+                );
+            }
+            let point = DesignPoint { torque: t, speed: w, samples: SAMPLES, bus_voltage_v: None };
+            let (_, figures) =
+                vr_drive::figures::best_classic_with_figures(&motor, &point, objective, Some(w)).unwrap().unwrap();
+            assert!(
+                figures.peak_voltage_v.is_some_and(f64::is_finite)
+                    && figures.peak_bus_voltage_v.is_some_and(f64::is_finite),
+                "{path} {objective:?}: the best classic shape reported unbounded"
+            );
+        }
+    }
+}
