@@ -482,6 +482,56 @@ pub(crate) fn min_loss_scaled<M: MagneticModel>(
     Some(phi)
 }
 
+/// The contract's bus peak about each sample `k` where the iterate `phi` comes near it
+/// (`|w (Phi(k+1) - Phi(k-1)) / (2 period / N) + r i(k)|` above [`NEAR_BUS`] of `aim`), linearized in
+/// `y = Phi²` about `phi`: the change of the central difference and of the ohmic drop together at
+/// most what `aim` leaves (nothing where `phi` is above it: it may not rise there to first order).
+/// The step rows' budgets take the iterate's currents as fixed, so where the iterate is at the bus
+/// they let a step raise the current there and go over it by the drop's change: the trust region
+/// then shrank to nothing (the 8/6 at half torque and 0.9 of the bus's end stopped 20 % above the
+/// loss it reached at 0.98). The iterate itself satisfies every row.
+fn bus_rows<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    phi: &[f64],
+    speed: f64,
+    aim: f64,
+    y_scale: f64,
+    qp: &mut Problem,
+) {
+    let n = grid.n;
+    let r = motor.resistance_ohm();
+    let spacing2 = 2.0 * grid.period / n as f64;
+    let lim = grid.flux_limit;
+    let floor = 1e-3 * lim;
+    for k in 0..n {
+        let (a, b) = ((k + 1) % n, (k + n - 1) % n);
+        let x = grid.position(k);
+        let i = motor.magnetics().current(x, phi[k]);
+        let v = speed * (phi[a] - phi[b]) / spacing2 + r * i;
+        if v.abs() <= NEAR_BUS * aim || phi[a] < floor || phi[b] < floor || phi[k] < floor {
+            continue;
+        }
+        let h = 1e-6 * lim;
+        let di = (motor.magnetics().current(x, phi[k] + h) - motor.magnetics().current(x, (phi[k] - h).max(0.0)))
+            / (phi[k] + h - (phi[k] - h).max(0.0));
+        let sign = v.signum();
+        // d Phi_j = (y_j - y0_j) / (2 Phi_j), y_j = u_j y_scale; the row scaled by 1 / aim.
+        let terms = [(a, speed / spacing2), (b, -speed / spacing2), (k, r * di)];
+        let mut row = Vec::with_capacity(3);
+        let mut rhs = (aim.max(v.abs()) - v.abs()) / aim;
+        for (j, c) in terms {
+            let coef = sign * c / (2.0 * phi[j]) / aim;
+            row.push((j, coef * y_scale));
+            rhs += coef * phi[j] * phi[j];
+        }
+        qp.le(row, rhs);
+    }
+}
+
+/// Where [`bus_rows`] bounds the linearized bus peak: above this fraction of the aim.
+const NEAR_BUS: f64 = 0.9;
+
 /// Phase current at each sample of a profile (A).
 fn currents<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> Vec<f64> {
     phi.iter().enumerate().map(|(k, f)| motor.magnetics().current(grid.position(k), *f)).collect()
@@ -545,6 +595,9 @@ fn convex_step<M: MagneticModel>(
         qp.le(vec![(k, 1.0)], hi * hi);
         qp.le(vec![(k, -1.0)], -(lo * lo));
         qp.soc([(vec![(k, -1.0)], 1.0), (vec![(n + k, -2.0)], 0.0), (vec![(k, -1.0)], -1.0)]);
+    }
+    if trust.is_some() {
+        bus_rows(motor, grid, phi, speed, aim, y_scale, &mut qp);
     }
     let lin = grid.linearize(phi);
     for g in 0..grid.k {
