@@ -483,13 +483,16 @@ pub(crate) fn min_loss_scaled<M: MagneticModel>(
 }
 
 /// The contract's bus peak about each sample `k` where the iterate `phi` comes near it
-/// (`|w (Phi(k+1) - Phi(k-1)) / (2 period / N) + r i(k)|` above [`NEAR_BUS`] of `aim`), linearized in
-/// `y = Phi²` about `phi`: the change of the central difference and of the ohmic drop together at
-/// most what `aim` leaves (nothing where `phi` is above it: it may not rise there to first order).
-/// The step rows' budgets take the iterate's currents as fixed, so where the iterate is at the bus
-/// they let a step raise the current there and go over it by the drop's change: the trust region
-/// then shrank to nothing (the 8/6 at half torque and 0.9 of the bus's end stopped 20 % above the
-/// loss it reached at 0.98). The iterate itself satisfies every row.
+/// (`|w (Phi(k+1) - Phi(k-1)) / (2 period / N) + r i(k)|` above [`NEAR_BUS`] of `aim`), as one
+/// linear row in the step's variables that bounds it from above: each flux that adds to it by the
+/// tangent of `sqrt(y)` (`Phi <= y / 2c + c / 2`, `c` its flux at `phi`, at least a thousandth of the
+/// limit), each that takes from it by the cone variable `t <= sqrt(y)`, the current by its tangent
+/// in the flux. At most what `aim` leaves, or what the row gives at `phi` where that is more (so
+/// that `phi` satisfies it: there the bus may not rise to first order). The step rows' budgets
+/// take the iterate's currents as fixed, so where the iterate is at the bus they let a step raise
+/// the current there and go over it by the drop's change, most of all where the flux rises from
+/// zero: the trust region then shrank to nothing (the 8/6 at half torque and 0.9 of the bus's end
+/// stopped 20 % above the loss it reached at 0.98).
 fn bus_rows<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
@@ -501,31 +504,48 @@ fn bus_rows<M: MagneticModel>(
 ) {
     let n = grid.n;
     let r = motor.resistance_ohm();
-    let spacing2 = 2.0 * grid.period / n as f64;
+    let slope = speed / (2.0 * grid.period / n as f64);
     let lim = grid.flux_limit;
     let floor = 1e-3 * lim;
     for k in 0..n {
         let (a, b) = ((k + 1) % n, (k + n - 1) % n);
         let x = grid.position(k);
         let i = motor.magnetics().current(x, phi[k]);
-        let v = speed * (phi[a] - phi[b]) / spacing2 + r * i;
-        if v.abs() <= NEAR_BUS * aim || phi[a] < floor || phi[b] < floor || phi[k] < floor {
+        let v = slope * (phi[a] - phi[b]) + r * i;
+        if v.abs() <= NEAR_BUS * aim {
             continue;
         }
         let h = 1e-6 * lim;
-        let di = (motor.magnetics().current(x, phi[k] + h) - motor.magnetics().current(x, (phi[k] - h).max(0.0)))
-            / (phi[k] + h - (phi[k] - h).max(0.0));
-        let sign = v.signum();
-        // d Phi_j = (y_j - y0_j) / (2 Phi_j), y_j = u_j y_scale; the row scaled by 1 / aim.
-        let terms = [(a, speed / spacing2), (b, -speed / spacing2), (k, r * di)];
-        let mut row = Vec::with_capacity(3);
-        let mut rhs = (aim.max(v.abs()) - v.abs()) / aim;
-        for (j, c) in terms {
-            let coef = sign * c / (2.0 * phi[j]) / aim;
-            row.push((j, coef * y_scale));
-            rhs += coef * phi[j] * phi[j];
+        let lo = (phi[k] - h).max(0.0);
+        let di = (motor.magnetics().current(x, phi[k] + h) - motor.magnetics().current(x, lo)) / (phi[k] + h - lo);
+        // Rise (v > 0): slope (Phi_a - Phi_b) + r i_k; fall: slope (Phi_b - Phi_a) - r i_k.
+        let (up, down) = if v > 0.0 { (a, b) } else { (b, a) };
+        let mut row: Vec<(usize, f64)> = Vec::with_capacity(4);
+        let mut constant = 0.0;
+        let mut at_phi = 0.0;
+        // A flux that adds, by its tangent: coefficient `c_y` on y, plus `c0`.
+        let mut tangent = |j: usize, w: f64, row: &mut Vec<(usize, f64)>| {
+            let c = phi[j].max(floor);
+            row.push((j, w / (2.0 * c) * y_scale));
+            constant += w * 0.5 * c;
+            at_phi += w * (phi[j] * phi[j] / (2.0 * c) + 0.5 * c);
+        };
+        tangent(up, slope, &mut row);
+        if v > 0.0 {
+            tangent(k, r * di, &mut row);
         }
-        qp.le(row, rhs);
+        // A flux that takes from it, by the cone variable `t` (`t <= Phi`; `t = Phi` at `phi`).
+        row.push((n + down, -slope * lim));
+        at_phi -= slope * phi[down];
+        let current_constant = if v > 0.0 { r * (i - di * phi[k]) } else { -r * (i - di * phi[k]) };
+        if v <= 0.0 {
+            row.push((n + k, -r * di * lim));
+            at_phi -= r * di * phi[k];
+        }
+        constant += current_constant;
+        at_phi += current_constant;
+        let rhs = aim.max(at_phi) - constant;
+        qp.le(row.into_iter().map(|(j, c)| (j, c / aim)).collect(), rhs / aim);
     }
 }
 
