@@ -265,13 +265,16 @@ pub fn best_classic<M: MagneticModel>(
     }))
 }
 
+/// A finer grid and the flux of the whole torque at each of its samples ([`whole_shares`]).
+type Refined<'a> = (Grid<'a>, Vec<f64>);
+
 /// The grids of twice and four times the samples (made when first needed) on which a shape of
 /// the scan is made again to see whether its peak slope grows ([`super::has_jump`]'s test).
 struct RefinedGrids<'a, M: MagneticModel> {
     motor: &'a Motor<M>,
     torque: f64,
     samples: usize,
-    grids: core::cell::OnceCell<Result<Vec<(Grid<'a>, Vec<f64>)>>>,
+    grids: core::cell::OnceCell<Result<Vec<Refined<'a>>>>,
 }
 
 impl<'a, M: MagneticModel> RefinedGrids<'a, M> {
@@ -286,7 +289,7 @@ impl<'a, M: MagneticModel> RefinedGrids<'a, M> {
         let grids = self
             .grids
             .get_or_init(|| {
-                let make = |k: usize| -> Result<(Grid<'a>, Vec<f64>)> {
+                let make = |k: usize| -> Result<Refined<'a>> {
                     let g = Grid::new(self.motor, self.torque, 0.0, k * self.samples)?;
                     let full = whole_shares(&g, self.torque);
                     Ok((g, full))
