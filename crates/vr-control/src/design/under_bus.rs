@@ -78,7 +78,16 @@ pub(crate) fn least_loss_from<M: MagneticModel>(
             from = b;
         }
     }
-    match least_loss_under_bus(motor, grid, &from, torque, speed, bus_voltage_v, ITERATIONS) {
+    // The descent with and without the bus rows of [`bus_rows`], the better taken: the rows keep
+    // it from stalling where the iterate sits at the bus (the 12/8-shifted at 10 % torque near the
+    // bus's end: 30.09 -> 5.84 W), but being conservative they stop it early elsewhere (the
+    // end-row 8/6 at 10 %, 0.98 of the bus's end: 13.76 W without, 65.72 W with).
+    let descend = |rows: bool| least_loss_under_bus(motor, grid, &from, torque, speed, bus_voltage_v, ITERATIONS, rows);
+    let best = match (descend(false), descend(true)) {
+        (Some(a), Some(b)) => Some(if loss(&b) < loss(&a) { b } else { a }),
+        (a, b) => a.or(b),
+    };
+    match best {
         Some(p) if loss(&p) < loss(start) => p,
         _ if loss(&from) < loss(start) => from,
         _ => start.to_vec(),
@@ -251,7 +260,7 @@ fn exact(grid: &Grid, phi: &[f64], torque: f64) -> bool {
 
 /// The least lossy profile under `bus_voltage_v` at `speed` found from `start`, which must fit
 /// (exact torque, bus peak at most the bus); `None` when it does not, or when no step improves on
-/// it. At most `max_iterations` convex problems.
+/// it. At most `max_iterations` convex problems; `rows`: each with [`bus_rows`].
 pub(crate) fn least_loss_under_bus<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
@@ -260,6 +269,7 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
     speed: f64,
     bus_voltage_v: f64,
     max_iterations: usize,
+    rows: bool,
 ) -> Option<Vec<f64>> {
     let n = grid.n;
     if !(speed > 0.0) || start.len() != n {
@@ -282,7 +292,7 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
         let i = currents(motor, grid, &phi);
         let aim = bus_voltage_v * (1.0 - margin);
         let Some((sol, predicted)) =
-            convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), Some(trust), STEP_TOLERANCE)
+            convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), Some((trust, rows)), STEP_TOLERANCE)
         else {
             trust *= 0.25;
             continue;
@@ -561,7 +571,7 @@ fn currents<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> Vec
 /// the torque rows linearized about `phi`, each step's rise and fall (and the central difference
 /// about each sample) within what the bus `aim` leaves after the ohmic drop of the currents
 /// `(hi, lo)` (the largest at both ends for rises, the smallest for falls), the flux within its
-/// cap and, with `trust`, within `trust` of `phi`, where the budgets are also never below the step
+/// cap and, with `trust` `(t, rows)`, within `t` of `phi` (and [`bus_rows`] where `rows`), where the budgets are also never below the step
 /// `phi` already takes (so that `phi` itself is a solution). Its fluxes `sqrt(y)` (each within its
 /// cap) and the loss decrease the model predicts; `None` when the solver finds no solution.
 #[allow(clippy::too_many_arguments)]
@@ -574,7 +584,7 @@ fn convex_step<M: MagneticModel>(
     speed: f64,
     aim: f64,
     (hi, lo): (&[f64], &[f64]),
-    trust: Option<f64>,
+    trust: Option<(f64, bool)>,
     tolerance: f64,
 ) -> Option<(Vec<f64>, f64)> {
     let n = grid.n;
@@ -609,14 +619,14 @@ fn convex_step<M: MagneticModel>(
     }
     for (k, (f, cap)) in phi.iter().zip(&grid.cap).enumerate() {
         let (lo, hi) = match trust {
-            Some(trust) => ((f - trust).max(0.0) / lim, (f + trust).min(*cap) / lim),
+            Some((trust, _)) => ((f - trust).max(0.0) / lim, (f + trust).min(*cap) / lim),
             None => (0.0, cap.min(lim) / lim),
         };
         qp.le(vec![(k, 1.0)], hi * hi);
         qp.le(vec![(k, -1.0)], -(lo * lo));
         qp.soc([(vec![(k, -1.0)], 1.0), (vec![(n + k, -2.0)], 0.0), (vec![(k, -1.0)], -1.0)]);
     }
-    if trust.is_some() {
+    if matches!(trust, Some((_, true))) {
         bus_rows(motor, grid, phi, speed, aim, y_scale, &mut qp);
     }
     let lin = grid.linearize(phi);
