@@ -261,6 +261,7 @@ fn exact(grid: &Grid, phi: &[f64], torque: f64) -> bool {
 /// The least lossy profile under `bus_voltage_v` at `speed` found from `start`, which must fit
 /// (exact torque, bus peak at most the bus); `None` when it does not, or when no step improves on
 /// it. At most `max_iterations` convex problems; `rows`: each with [`bus_rows`].
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn least_loss_under_bus<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
