@@ -534,3 +534,93 @@ fn min_voltage_at_a_small_torque_is_certified_and_no_higher_than_min_bus_voltage
         assert!(peak <= tight * bound, "{path}: bound {bound} V, min-voltage {peak} V: not within {tight}");
     }
 }
+
+/// The best classic shape that `profile --compare` reports (and the designs are checked against)
+/// has a bounded peak: made again by `classic` on twice and four times the samples, its peak slope
+/// does not go on growing (a square-root edge, `sqrt(f T / h)` where a share leaves zero with a
+/// non-zero slope, grows by 1.41 at every refinement; on the shipped 8/6 at half torque the scan's
+/// least grid peak was such an exponential, printed "unbounded"), and its figures carry numbers.
+/// Cubic and sinusoidal shares leave zero with zero slope, so their peaks are bounded: the best is
+/// no higher than the least of the test's own cubic and sinusoidal shapes at the scan's overlaps
+/// and turn-ons.
+#[test]
+fn the_best_classic_shape_has_a_bounded_peak() {
+    use vr_drive::control::design::{best_classic, ClassicObjective, DesignPoint};
+    let slope = |p: &SampledProfile| central(p) * p.flux_wb.len() as f64 / (2.0 * p.period);
+    for path in ["examples/motors/srm-8-6.ron", "tests/data/quirks/srm-12-8-quirky.ron"] {
+        let motor = load(path);
+        let t = 0.5 * motor.max_ripple_free_torque();
+        let w = 78.54;
+        // The test's own bounded shapes at the scan's overlaps and turn-ons (24 a period).
+        let mut least_bounded: f64 = f64::INFINITY;
+        for shape in [ClassicShape::Cubic, ClassicShape::Sinusoidal] {
+            for overlap_fraction in [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0] {
+                for k in 0..24 {
+                    let turn_on = Some(k as f64 * motor.period() / 24.0);
+                    if let Ok(p) = classic(&motor, shape, t, SAMPLES, &ClassicOptions { turn_on, overlap_fraction }) {
+                        least_bounded = least_bounded.min(central(&p));
+                    }
+                }
+            }
+        }
+        assert!(least_bounded.is_finite(), "{path}: no cubic or sinusoidal shape carries {t}");
+        for objective in [ClassicObjective::BackEmf, ClassicObjective::BusPeak] {
+            let (p, shape, options) = best_classic(&motor, t, w, SAMPLES, objective)
+                .unwrap_or_else(|e| panic!("{path}: {e}"))
+                .unwrap_or_else(|| panic!("{path}: no classic shape carries {t}"));
+            let fine = classic(&motor, shape, t, 2 * SAMPLES, &options).unwrap();
+            let finer = classic(&motor, shape, t, 4 * SAMPLES, &options).unwrap();
+            let (s0, s1, s2) = (slope(&p), slope(&fine), slope(&finer));
+            assert!(
+                s1 <= 1.2 * s0 || s2 <= 1.2 * s1,
+                "{path} {objective:?}: {shape:?} at {options:?}: peak slope {s0} -> {s1} -> {s2} V s/rad"
+            );
+            if objective == ClassicObjective::BackEmf {
+                assert!(
+                    central(&p) <= least_bounded * (1.0 + 1e-9),
+                    "{path}: best {} above a bounded shape's {least_bounded}",
+                    central(&p)
+                );
+            }
+            let point = DesignPoint { torque: t, speed: w, samples: SAMPLES, bus_voltage_v: None };
+            let (_, figures) =
+                vr_drive::figures::best_classic_with_figures(&motor, &point, objective, Some(w)).unwrap().unwrap();
+            assert!(
+                figures.peak_voltage_v.is_some_and(f64::is_finite)
+                    && figures.peak_bus_voltage_v.is_some_and(f64::is_finite),
+                "{path} {objective:?}: the best classic shape reported unbounded"
+            );
+        }
+    }
+}
+
+/// Speed-scheduled near the end of the bus on 360 samples: the profile designed at a higher speed
+/// that fits under the same bus at a lower one (checked here from its fluxes and the model's
+/// currents) bounds the lower speed's loss. On the 12/8 with its alignment half a degree off, at a
+/// tenth of its largest ripple-free torque under 300 V (the bus ends near 269 rad/s), the design at
+/// 242 rad/s lost 30.09 W where the one at 263.5 rad/s, which fits at 242, loses 7.76 W: its
+/// trust-region descent stalled where the iterate sat at the bus (each step's rows took the
+/// currents as fixed, so a step raised the ohmic drop over the bus, and the region shrank).
+#[test]
+fn speed_scheduled_near_the_end_of_the_bus_is_no_lossier_than_a_faster_design_that_fits() {
+    let motor = load("tests/data/quirks/srm-12-8-shifted.ron");
+    let t = 0.1 * motor.max_ripple_free_torque();
+    let (v_bus, slow, fast) = (300.0, 241.97, 263.48);
+    let design = |w: f64| {
+        speed_scheduled(&motor, t, w, v_bus, 360, &SlpOptions::default()).unwrap_or_else(|e| panic!("{w} rad/s: {e}"))
+    };
+    let (p_slow, p_fast) = (design(slow), design(fast));
+    let loss = |p: &SampledProfile| p.metrics(&motor, 1.0).mean_copper_loss_w;
+    for (p, w) in [(&p_slow, slow), (&p_fast, fast)] {
+        assert!(ripple(&motor, p) < 1e-6, "{w} rad/s: ripple {}", ripple(&motor, p));
+        assert!(bus(&motor, p, w) <= v_bus * (1.0 + 1e-9), "{w} rad/s: bus peak {}", bus(&motor, p, w));
+    }
+    let fits = bus(&motor, &p_fast, slow);
+    assert!(fits <= v_bus, "the {fast} rad/s design needs {fits} V at {slow} rad/s: no bound here");
+    assert!(
+        loss(&p_slow) <= loss(&p_fast) * (1.0 + 1e-3),
+        "{slow} rad/s: {} W, above the {} W of the {fast} rad/s design that fits there",
+        loss(&p_slow),
+        loss(&p_fast)
+    );
+}

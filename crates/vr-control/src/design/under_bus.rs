@@ -78,7 +78,16 @@ pub(crate) fn least_loss_from<M: MagneticModel>(
             from = b;
         }
     }
-    match least_loss_under_bus(motor, grid, &from, torque, speed, bus_voltage_v, ITERATIONS) {
+    // The descent with and without the bus rows of [`bus_rows`], the better taken: the rows keep
+    // it from stalling where the iterate sits at the bus (the 12/8-shifted at 10 % torque near the
+    // bus's end: 30.09 -> 5.84 W), but being conservative they stop it early elsewhere (the
+    // end-row 8/6 at 10 %, 0.98 of the bus's end: 13.76 W without, 65.72 W with).
+    let descend = |rows: bool| least_loss_under_bus(motor, grid, &from, torque, speed, bus_voltage_v, ITERATIONS, rows);
+    let best = match (descend(false), descend(true)) {
+        (Some(a), Some(b)) => Some(if loss(&b) < loss(&a) { b } else { a }),
+        (a, b) => a.or(b),
+    };
+    match best {
         Some(p) if loss(&p) < loss(start) => p,
         _ if loss(&from) < loss(start) => from,
         _ => start.to_vec(),
@@ -251,7 +260,8 @@ fn exact(grid: &Grid, phi: &[f64], torque: f64) -> bool {
 
 /// The least lossy profile under `bus_voltage_v` at `speed` found from `start`, which must fit
 /// (exact torque, bus peak at most the bus); `None` when it does not, or when no step improves on
-/// it. At most `max_iterations` convex problems.
+/// it. At most `max_iterations` convex problems; `rows`: each with [`bus_rows`].
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn least_loss_under_bus<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
@@ -260,6 +270,7 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
     speed: f64,
     bus_voltage_v: f64,
     max_iterations: usize,
+    rows: bool,
 ) -> Option<Vec<f64>> {
     let n = grid.n;
     if !(speed > 0.0) || start.len() != n {
@@ -282,7 +293,7 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
         let i = currents(motor, grid, &phi);
         let aim = bus_voltage_v * (1.0 - margin);
         let Some((sol, predicted)) =
-            convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), Some(trust), STEP_TOLERANCE)
+            convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), Some((trust, rows)), STEP_TOLERANCE)
         else {
             trust *= 0.25;
             continue;
@@ -482,6 +493,76 @@ pub(crate) fn min_loss_scaled<M: MagneticModel>(
     Some(phi)
 }
 
+/// The contract's bus peak about each sample `k` where the iterate `phi` comes near it
+/// (`|w (Phi(k+1) - Phi(k-1)) / (2 period / N) + r i(k)|` above [`NEAR_BUS`] of `aim`), as one
+/// linear row in the step's variables that bounds it from above: each flux that adds to it by the
+/// tangent of `sqrt(y)` (`Phi <= y / 2c + c / 2`, `c` its flux at `phi`, at least a thousandth of the
+/// limit), each that takes from it by the cone variable `t <= sqrt(y)`, the current by its tangent
+/// in the flux. At most what `aim` leaves, or what the row gives at `phi` where that is more (so
+/// that `phi` satisfies it: there the bus may not rise to first order). The step rows' budgets
+/// take the iterate's currents as fixed, so where the iterate is at the bus they let a step raise
+/// the current there and go over it by the drop's change, most of all where the flux rises from
+/// zero: the trust region then shrank to nothing (the 8/6 at half torque and 0.9 of the bus's end
+/// stopped 20 % above the loss it reached at 0.98).
+fn bus_rows<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    phi: &[f64],
+    speed: f64,
+    aim: f64,
+    y_scale: f64,
+    qp: &mut Problem,
+) {
+    let n = grid.n;
+    let r = motor.resistance_ohm();
+    let slope = speed / (2.0 * grid.period / n as f64);
+    let lim = grid.flux_limit;
+    let floor = 1e-3 * lim;
+    for k in 0..n {
+        let (a, b) = ((k + 1) % n, (k + n - 1) % n);
+        let x = grid.position(k);
+        let i = motor.magnetics().current(x, phi[k]);
+        let v = slope * (phi[a] - phi[b]) + r * i;
+        if v.abs() <= NEAR_BUS * aim {
+            continue;
+        }
+        let h = 1e-6 * lim;
+        let lo = (phi[k] - h).max(0.0);
+        let di = (motor.magnetics().current(x, phi[k] + h) - motor.magnetics().current(x, lo)) / (phi[k] + h - lo);
+        // Rise (v > 0): slope (Phi_a - Phi_b) + r i_k; fall: slope (Phi_b - Phi_a) - r i_k.
+        let (up, down) = if v > 0.0 { (a, b) } else { (b, a) };
+        let mut row: Vec<(usize, f64)> = Vec::with_capacity(4);
+        let mut constant = 0.0;
+        let mut at_phi = 0.0;
+        // A flux that adds, by its tangent: coefficient `c_y` on y, plus `c0`.
+        let mut tangent = |j: usize, w: f64, row: &mut Vec<(usize, f64)>| {
+            let c = phi[j].max(floor);
+            row.push((j, w / (2.0 * c) * y_scale));
+            constant += w * 0.5 * c;
+            at_phi += w * (phi[j] * phi[j] / (2.0 * c) + 0.5 * c);
+        };
+        tangent(up, slope, &mut row);
+        if v > 0.0 {
+            tangent(k, r * di, &mut row);
+        }
+        // A flux that takes from it, by the cone variable `t` (`t <= Phi`; `t = Phi` at `phi`).
+        row.push((n + down, -slope * lim));
+        at_phi -= slope * phi[down];
+        let current_constant = if v > 0.0 { r * (i - di * phi[k]) } else { -r * (i - di * phi[k]) };
+        if v <= 0.0 {
+            row.push((n + k, -r * di * lim));
+            at_phi -= r * di * phi[k];
+        }
+        constant += current_constant;
+        at_phi += current_constant;
+        let rhs = aim.max(at_phi) - constant;
+        qp.le(row.into_iter().map(|(j, c)| (j, c / aim)).collect(), rhs / aim);
+    }
+}
+
+/// Where [`bus_rows`] bounds the linearized bus peak: above this fraction of the aim.
+const NEAR_BUS: f64 = 0.9;
+
 /// Phase current at each sample of a profile (A).
 fn currents<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> Vec<f64> {
     phi.iter().enumerate().map(|(k, f)| motor.magnetics().current(grid.position(k), *f)).collect()
@@ -491,7 +572,7 @@ fn currents<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> Vec
 /// the torque rows linearized about `phi`, each step's rise and fall (and the central difference
 /// about each sample) within what the bus `aim` leaves after the ohmic drop of the currents
 /// `(hi, lo)` (the largest at both ends for rises, the smallest for falls), the flux within its
-/// cap and, with `trust`, within `trust` of `phi`, where the budgets are also never below the step
+/// cap and, with `trust` `(t, rows)`, within `t` of `phi` (and [`bus_rows`] where `rows`), where the budgets are also never below the step
 /// `phi` already takes (so that `phi` itself is a solution). Its fluxes `sqrt(y)` (each within its
 /// cap) and the loss decrease the model predicts; `None` when the solver finds no solution.
 #[allow(clippy::too_many_arguments)]
@@ -504,7 +585,7 @@ fn convex_step<M: MagneticModel>(
     speed: f64,
     aim: f64,
     (hi, lo): (&[f64], &[f64]),
-    trust: Option<f64>,
+    trust: Option<(f64, bool)>,
     tolerance: f64,
 ) -> Option<(Vec<f64>, f64)> {
     let n = grid.n;
@@ -539,12 +620,15 @@ fn convex_step<M: MagneticModel>(
     }
     for (k, (f, cap)) in phi.iter().zip(&grid.cap).enumerate() {
         let (lo, hi) = match trust {
-            Some(trust) => ((f - trust).max(0.0) / lim, (f + trust).min(*cap) / lim),
+            Some((trust, _)) => ((f - trust).max(0.0) / lim, (f + trust).min(*cap) / lim),
             None => (0.0, cap.min(lim) / lim),
         };
         qp.le(vec![(k, 1.0)], hi * hi);
         qp.le(vec![(k, -1.0)], -(lo * lo));
         qp.soc([(vec![(k, -1.0)], 1.0), (vec![(n + k, -2.0)], 0.0), (vec![(k, -1.0)], -1.0)]);
+    }
+    if matches!(trust, Some((_, true))) {
+        bus_rows(motor, grid, phi, speed, aim, y_scale, &mut qp);
     }
     let lin = grid.linearize(phi);
     for g in 0..grid.k {
