@@ -82,10 +82,18 @@ pub(crate) fn least_loss_from<M: MagneticModel>(
     // it from stalling where the iterate sits at the bus (the 12/8-shifted at 10 % torque near the
     // bus's end: 30.09 -> 5.84 W), but being conservative they stop it early elsewhere (the
     // end-row 8/6 at 10 %, 0.98 of the bus's end: 13.76 W without, 65.72 W with).
+    // The rows' descent runs only where the one without them stalls (its trust region collapsed or
+    // its steps ran out before the model saw no further descent): where it converges, the rows
+    // could only stop earlier, and the second descent would double the design's time.
     let descend = |rows: bool| least_loss_under_bus(motor, grid, &from, torque, speed, bus_voltage_v, ITERATIONS, rows);
-    let best = match (descend(false), descend(true)) {
-        (Some(a), Some(b)) => Some(if loss(&b) < loss(&a) { b } else { a }),
-        (a, b) => a.or(b),
+    let (plain, converged) = descend(false);
+    let best = if converged {
+        plain
+    } else {
+        match (plain, descend(true).0) {
+            (Some(a), Some(b)) => Some(if loss(&b) < loss(&a) { b } else { a }),
+            (a, b) => a.or(b),
+        }
     };
     match best {
         Some(p) if loss(&p) < loss(start) => p,
@@ -260,7 +268,8 @@ fn exact(grid: &Grid, phi: &[f64], torque: f64) -> bool {
 
 /// The least lossy profile under `bus_voltage_v` at `speed` found from `start`, which must fit
 /// (exact torque, bus peak at most the bus); `None` when it does not, or when no step improves on
-/// it. At most `max_iterations` convex problems; `rows`: each with [`bus_rows`].
+/// it. At most `max_iterations` convex problems; `rows`: each with [`bus_rows`]. The flag says
+/// whether it converged (a step's model predicted no further descent) rather than stalled.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn least_loss_under_bus<M: MagneticModel>(
     motor: &Motor<M>,
@@ -271,14 +280,14 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
     bus_voltage_v: f64,
     max_iterations: usize,
     rows: bool,
-) -> Option<Vec<f64>> {
+) -> (Option<Vec<f64>>, bool) {
     let n = grid.n;
     if !(speed > 0.0) || start.len() != n {
-        return None;
+        return (None, true);
     }
     let fits = |phi: &[f64]| peak_bus_voltage(motor, grid, speed, phi) <= bus_voltage_v;
     if !fits(start) || !exact(grid, start, torque) {
-        return None;
+        return (None, true);
     }
     let lim = grid.flux_limit;
     let mut margin = MARGIN;
@@ -286,6 +295,7 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
     let mut loss = mean_loss(motor, grid, &phi);
     let mut trust = 0.05 * lim;
     let mut improved = false;
+    let mut converged = false;
     for _ in 0..max_iterations {
         if trust < TRUST_MIN * lim {
             break;
@@ -299,6 +309,7 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
             continue;
         };
         if predicted <= TOLERANCE * loss {
+            converged = true;
             break;
         }
         let mut cand = sol;
@@ -328,7 +339,7 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
             0.25 * trust
         };
     }
-    improved.then_some(phi)
+    (improved.then_some(phi), converged)
 }
 
 /// A profile under `bus_voltage_v` at `speed` from any `start` (a copper optimum over the bus):
