@@ -24,7 +24,7 @@
 use vr_core::{MagneticModel, Motor};
 
 use super::lp::Problem;
-use super::voltage::{descent, Peak, Slp, STALL_WINDOW};
+use super::voltage::{descent, torque_rows_in_flux, trust_box_in_flux, Peak, Slp, STALL_WINDOW};
 use super::{Grid, SlpOptions};
 
 /// Times a step that gains well above its prediction is doubled ([`descent`]'s `extend`).
@@ -89,21 +89,8 @@ pub(crate) fn build_qp<M: MagneticModel>(
 ) -> Problem {
     let n = grid.n;
     let mut lp = Problem::new(n + 1);
-    for g in 0..grid.k {
-        let mut row = Vec::with_capacity(grid.p);
-        let mut rhs = torque;
-        for i in grid.group(g) {
-            let (t, dt) = lin[i];
-            row.push((i, dt));
-            rhs -= t - dt * phi[i];
-        }
-        lp.eq(row, rhs);
-    }
-    for (k, f) in phi.iter().enumerate() {
-        let cap = grid.cap[k];
-        lp.le(vec![(k, 1.0)], (f + trust).min(cap));
-        lp.le(vec![(k, -1.0)], -(f - trust).max(0.0));
-    }
+    torque_rows_in_flux(grid, lin, phi, torque, &mut lp);
+    trust_box_in_flux(grid, phi, trust, &mut lp);
     let gain = speed / (grid.period / n as f64);
     let r = motor.resistance_ohm();
     let m = motor.magnetics();

@@ -670,7 +670,21 @@ pub(crate) fn next_trust(trust: f64, ratio: f64, lim: f64) -> f64 {
 pub(crate) fn build_lp(grid: &Grid, lin: &[(f64, f64)], phi: &[f64], torque: f64, trust: f64) -> Problem {
     let n = grid.n;
     let mut lp = Problem::new(n + 1);
-    // Linearized torque, one row per group (34b).
+    torque_rows_in_flux(grid, lin, phi, torque, &mut lp);
+    // Slope rows (36): ±2 (Phi(n+1) - Phi(n)) <= E.
+    for k in 0..n {
+        let a = (k + 1) % n;
+        lp.le(vec![(a, 2.0), (k, -2.0), (n, -1.0)], 0.0);
+        lp.le(vec![(a, -2.0), (k, 2.0), (n, -1.0)], 0.0);
+    }
+    trust_box_in_flux(grid, phi, trust, &mut lp);
+    lp.q[n] = 1.0;
+    lp
+}
+
+/// The torque (34b) linearized about `phi` through `lin` ([`Grid::linearize`]), one row per group,
+/// in the fluxes (the first `N` variables of `lp`).
+pub(crate) fn torque_rows_in_flux(grid: &Grid, lin: &[(f64, f64)], phi: &[f64], torque: f64, lp: &mut Problem) {
     for g in 0..grid.k {
         let mut row = Vec::with_capacity(grid.p);
         let mut rhs = torque;
@@ -681,20 +695,16 @@ pub(crate) fn build_lp(grid: &Grid, lin: &[(f64, f64)], phi: &[f64], torque: f64
         }
         lp.eq(row, rhs);
     }
-    // Slope rows (36): ±2 (Phi(n+1) - Phi(n)) <= E.
-    for k in 0..n {
-        let a = (k + 1) % n;
-        lp.le(vec![(a, 2.0), (k, -2.0), (n, -1.0)], 0.0);
-        lp.le(vec![(a, -2.0), (k, 2.0), (n, -1.0)], 0.0);
-    }
-    // Box (34a) within the trust region (the flux cap: the flux or the current limit).
+}
+
+/// The box (34a) within the trust region `trust` about `phi` (the flux cap: the flux or the current
+/// limit), in the fluxes.
+pub(crate) fn trust_box_in_flux(grid: &Grid, phi: &[f64], trust: f64, lp: &mut Problem) {
     for (k, f) in phi.iter().enumerate() {
         let cap = grid.cap[k];
         lp.le(vec![(k, 1.0)], (f + trust).min(cap));
         lp.le(vec![(k, -1.0)], -(f - trust).max(0.0));
     }
-    lp.q[n] = 1.0;
-    lp
 }
 
 /// `Phi ≈ offset + slope y` about `phi` (`y = Phi²`), for every sample.
