@@ -307,7 +307,7 @@ impl<'a, M: MagneticModel> RefinedGrids<'a, M> {
                 return Ok(true);
             };
             let s = slope(g, &phi);
-            if s <= 1.2 * last {
+            if !super::slope_grows(last, s) {
                 return Ok(false);
             }
             last = s;

@@ -145,7 +145,12 @@ pub fn has_jump<M: MagneticModel>(
 
 /// `fine` (twice the samples of `coarse`) has a peak slope 20 % larger or more: unbounded.
 pub fn jumps(coarse: &SampledProfile, fine: &SampledProfile) -> bool {
-    fine.peak_slope() > 1.2 * coarse.peak_slope()
+    slope_grows(coarse.peak_slope(), fine.peak_slope())
+}
+
+/// [`jumps`]'s test on the two peak slopes: the one on twice the samples is 20 % larger or more.
+pub(crate) fn slope_grows(coarse: f64, fine: f64) -> bool {
+    fine > 1.2 * coarse
 }
 
 /// The paper's separable model, when a design may use its torque `Phi² h(x)` (and the `sqrt(K)`
