@@ -200,10 +200,29 @@ pub(crate) fn min_peak_convex(
     trust: Option<f64>,
     scale: f64,
 ) -> std::result::Result<Option<(Vec<f64>, f64)>, String> {
-    let mut pp = PeakProblem::new(grid, about, torque, trust, scale, None, true);
+    min_peak_convex_to(grid, about, torque, trust, scale, None)
+}
+
+/// [`min_peak_convex`] solved to the relative `tolerance` instead of its own 1e-8.
+pub(crate) fn min_peak_convex_to(
+    grid: &Grid,
+    about: &[f64],
+    torque: f64,
+    trust: Option<f64>,
+    scale: f64,
+    tolerance: Option<f64>,
+) -> std::result::Result<Option<(Vec<f64>, f64)>, String> {
+    let problem = |cones: bool| {
+        let mut pp = PeakProblem::new(grid, about, torque, trust, scale, None, cones);
+        if let Some(t) = tolerance {
+            pp.qp.tolerance = t;
+        }
+        pp
+    };
+    let mut pp = problem(true);
     let mut x = pp.qp.solve_or_infeasible()?.map(|x| pp.full(&x));
     if x.as_ref().is_some_and(|x| !pp.exact(x)) {
-        pp = PeakProblem::new(grid, about, torque, trust, scale, None, false);
+        pp = problem(false);
         x = pp.qp.solve_or_infeasible()?.map(|x| pp.full(&x));
     }
     Ok(x.map(|x| pp.solution(grid, &x)))
@@ -246,13 +265,28 @@ pub(crate) struct PeakProblem {
     /// Index of `w` in a full solution `[y (n), w]` (see [`PeakProblem::full`]).
     w: usize,
     scale: f64,
-    /// The roots `r` of the steps in the one-cone form.
-    roots: Vec<usize>,
+    /// The steps `k` in the one-cone form and their roots `r`.
+    roots: Vec<(usize, usize)>,
     /// The samples eliminated through their group's torque row, `y_d = a + Σ b_i y_i`; empty when
     /// the problem's variables are the samples' own (see [`PeakProblem::new`]).
     eliminated: Vec<Eliminated>,
     /// The problem's variable of each sample (`usize::MAX` for an eliminated one), of `w` last.
     column: Vec<usize>,
+}
+
+/// Which form [`PeakProblem::build`] gives each step `k -> k+1`.
+#[derive(Debug, Clone, Default)]
+struct Forms {
+    /// The one-cone form wherever it applies (else the rows' form throughout).
+    cones: bool,
+    /// Steps in the rows' form all the same (their root was not exact); empty for none.
+    rows: Vec<bool>,
+}
+
+impl Forms {
+    fn rows(&self, k: usize) -> bool {
+        self.rows.get(k).copied().unwrap_or(false)
+    }
 }
 
 /// One sample expressed through its torque group: `y_d = constant + Σ coefficient_i y_i`.
@@ -273,7 +307,7 @@ impl PeakProblem {
         near: Option<&[f64]>,
         cones: bool,
     ) -> Self {
-        Self::build(grid, about, torque, trust, scale, near, cones, false)
+        Self::build(grid, about, torque, trust, scale, near, &Forms { cones, ..Forms::default() }, false)
     }
 
     /// `eliminate`: each torque group's row is solved for the sample of its largest coefficient,
@@ -289,7 +323,7 @@ impl PeakProblem {
         trust: Option<f64>,
         scale: f64,
         near: Option<&[f64]>,
-        cones: bool,
+        forms: &Forms,
         eliminate: bool,
     ) -> Self {
         let n = grid.n;
@@ -302,7 +336,7 @@ impl PeakProblem {
             .map(|k| {
                 let (a, b) = ((k + 1) % n, k);
                 let r = if about[a] > about[b] { a } else { b };
-                (cones && trust.is_none() && about[r] >= scale).then_some(r)
+                (forms.cones && !forms.rows(k) && trust.is_none() && about[r] >= scale).then_some(r)
             })
             .collect();
         // The samples that need a `t'`: both ends of every step in the rows' form.
@@ -396,7 +430,7 @@ impl PeakProblem {
                             (vec![(w, -1.0), (r, 1.0)], 0.0),
                         ],
                     );
-                    roots.push(r);
+                    roots.push((k, r));
                 }
             }
         }
@@ -485,8 +519,14 @@ impl PeakProblem {
     /// Whether the one-cone steps of a full solution are exact: every root's flux at least `E/2`
     /// (with 0.1 % to spare for the solver's tolerance).
     fn exact(&self, x: &[f64]) -> bool {
+        self.inexact(x).is_empty()
+    }
+
+    /// The steps in the one-cone form whose root is not exact in a full solution `x` (see
+    /// [`PeakProblem::exact`]).
+    fn inexact(&self, x: &[f64]) -> Vec<usize> {
         let half = 0.5 * self.peak(x) * (1.0 + 1e-3);
-        self.roots.iter().all(|&r| x[r].max(0.0).sqrt() >= half)
+        self.roots.iter().filter(|&&(_, r)| x[r].max(0.0).sqrt() < half).map(|&(k, _)| k).collect()
     }
 
     /// The fluxes and the peak `E` of a full solution.
@@ -499,6 +539,7 @@ impl PeakProblem {
 /// Flux (as a fraction of the sample's cap) below which [`PeakProblem`] leaves a sample's cap
 /// row out when given a profile near the solution.
 const CAP_ROW_FRACTION: f64 = 0.95;
+
 
 /// Whether the `y` of a solution `x` meets every sample's cap (to the solver's feasibility
 /// tolerance, relative to the cap).
@@ -528,13 +569,15 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
     slack: f64,
 ) -> Option<(Vec<f64>, f64)> {
     let n = grid.n;
-    // The cap rows far from binding left out, and the steps in their one-cone form; all rows, or
-    // the rows' form throughout, if the solution exceeds a cap or a cone is not exact.
-    let (mut all_caps, mut cones) = (false, true);
-    let build = |all_caps: bool, cones: bool| {
-        PeakProblem::build(grid, about, torque, None, scale, (!all_caps).then_some(about), cones, true)
+    // The cap rows far from binding left out, and the steps in their one-cone form; all cap rows if
+    // the solution exceeds a cap, and the steps whose cone is not exact in the rows' form (the
+    // second time, every step).
+    let mut all_caps = false;
+    let mut forms = Forms { cones: true, rows: Vec::new() };
+    let build = |all_caps: bool, forms: &Forms| {
+        PeakProblem::build(grid, about, torque, None, scale, (!all_caps).then_some(about), forms, true)
     };
-    let mut base = build(all_caps, cones);
+    let mut base = build(all_caps, &forms);
     let weight = grid.p as f64 / n as f64;
     // The loss model per sample, `q y + p y² / 2`, and its range over the box.
     let mut p_y = vec![0.0; n];
@@ -558,7 +601,7 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
     // `scale` is of the order of the peak: half of it, squared, as the first guess of `w*`, checked
     // after the solve (interpolation roughens `about`, whose own peak may be well above the minimum).
     let mut guess = 0.25;
-    for _ in 0..5 {
+    for _ in 0..6 {
         let eps = 2.0 * slack * guess / range;
         base.set_samples_quadratic(eps, &p_y, &q_y);
         // The loss term is at most `2 slack` of the objective, and its range over the box is far
@@ -566,14 +609,21 @@ pub(crate) fn min_peak_least_loss<M: MagneticModel>(
         // about 2e-5 (RS-1410, 360 samples; 3e-9 left it 5e-4 high at 20 N·m, 1e-4 at 60 N·m).
         base.qp.tolerance = 1e-9;
         let x = base.full(&base.qp.solve_or_infeasible().ok()??);
-        let (caps_kept, exact) = (within_caps(grid, &x), base.exact(&x));
-        if !caps_kept || !exact {
+        let (caps_kept, inexact) = (within_caps(grid, &x), base.inexact(&x));
+        if !caps_kept || !inexact.is_empty() {
             if !caps_kept && all_caps {
                 return None;
             }
             all_caps |= !caps_kept;
-            cones &= exact;
-            base = build(all_caps, cones);
+            if !inexact.is_empty() {
+                if forms.rows.is_empty() {
+                    forms.rows = vec![false; n];
+                    inexact.iter().for_each(|&k| forms.rows[k] = true);
+                } else {
+                    forms.cones = false;
+                }
+            }
+            base = build(all_caps, &forms);
             continue;
         }
         let w = x[base.w].max(0.0);
@@ -709,7 +759,7 @@ mod tests {
             }
             // A root whose flux falls below half a step is not exact.
             let mut low = x.clone();
-            low[pp.roots[0]] = (0.4 * e_all).powi(2);
+            low[pp.roots[0].1] = (0.4 * e_all).powi(2);
             assert!(!pp.exact(&low));
         }
     }
@@ -740,7 +790,7 @@ mod tests {
             // Large enough that the loss moves the solution off the minimum peak (a lost term would show).
             let eps = 1e-2;
             let solve = |eliminate: bool| {
-                let mut pp = PeakProblem::build(&grid, &about, torque, None, e, Some(&about), true, eliminate);
+                let mut pp = PeakProblem::build(&grid, &about, torque, None, e, Some(&about), &Forms { cones: true, ..Forms::default() }, eliminate);
                 pp.set_samples_quadratic(eps * weight, &p, &q);
                 pp.qp.tolerance = 1e-10;
                 let x = pp.full(&pp.qp.solve_or_infeasible().unwrap().unwrap());

@@ -31,7 +31,7 @@
 
 use vr_core::{MagneticModel, Motor};
 
-use super::convex::{min_loss_convex, min_peak_convex, min_peak_least_loss, peak_lower_bound, SlopeBudget};
+use super::convex::{min_loss_convex, min_peak_convex, min_peak_convex_to, min_peak_least_loss, peak_lower_bound, SlopeBudget};
 use super::lp::Problem;
 use super::{mean_loss, peak_difference, Grid};
 use crate::profile::SampledProfile;
@@ -425,7 +425,7 @@ fn global_min_peak<M: MagneticModel>(
         return Ok(None);
     }
     grid.check_feasible(STRATEGY, torque)?;
-    let min_peak = |g: &Grid| -> Result<Option<Vec<f64>>> {
+    let min_peak = |g: &Grid, tolerance: Option<f64>| -> Result<Option<Vec<f64>>> {
         let start = feasible_start(motor, g, torque)?;
         // The solver's variables of order one want `scale` near the minimum peak: the flux must
         // rise from its least to its largest value and fall back within a period, half a peak a
@@ -433,20 +433,23 @@ fn global_min_peak<M: MagneticModel>(
         let (lo, hi) = start.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), f| (lo.min(*f), hi.max(*f)));
         let spread = 4.0 * (hi - lo) / g.n as f64;
         let scale = peak_difference(&start).min(spread).max(1e-6 * g.flux_limit);
-        Ok(match min_peak_convex(g, &start, torque, None, scale) {
+        Ok(match min_peak_convex_to(g, &start, torque, None, scale, tolerance) {
             Ok(Some((mut phi, _))) => g.project(&mut phi, torque).then_some(phi),
             _ => None,
         })
     };
-    let coarse = (grid.n / 8 / grid.p) * grid.p;
-    if least_loss && coarse >= COARSEST / 2 {
+    if least_loss && (grid.n / 8 / grid.p) * grid.p >= COARSEST / 2 {
+        // The loss model's expansion point: the minimum peak on a grid a 24th as fine (at least
+        // `LOSS_MODEL_SAMPLES`), to `LOSS_MODEL_TOLERANCE` (see there).
+        let least = LOSS_MODEL_SAMPLES.div_ceil(grid.p) * grid.p;
+        let coarse = ((grid.n / 24 / grid.p) * grid.p).max(least);
         let cg = Grid::new(motor, torque, 1.0, coarse)?;
         let fine = |c: Vec<f64>| {
             // The coarse peak per sample, per fine sample: of the order of the fine minimum.
             let scale = peak_difference(&c) * coarse as f64 / grid.n as f64;
             interpolate(grid, &c, torque).map(|about| (about, scale.max(1e-6 * grid.flux_limit)))
         };
-        if let Some((about, scale)) = min_peak(&cg)?.and_then(fine) {
+        if let Some((about, scale)) = min_peak(&cg, Some(LOSS_MODEL_TOLERANCE))?.and_then(fine) {
             if let Some((mut phi, _)) = min_peak_least_loss(motor, grid, &about, torque, scale, SEPARABLE_SLACK) {
                 if grid.project(&mut phi, torque) {
                     return Ok(Some((phi, true)));
@@ -454,12 +457,24 @@ fn global_min_peak<M: MagneticModel>(
             }
         }
     }
-    Ok(min_peak(grid)?.map(|phi| (phi, false)))
+    Ok(min_peak(grid, None)?.map(|phi| (phi, false)))
 }
 
 /// Relative slack on the separable model's minimum peak within which [`min_peak_least_loss`] takes
 /// the least loss.
 const SEPARABLE_SLACK: f64 = 1e-4;
+
+/// Fewest samples of the coarse grid whose minimum peak [`min_peak_least_loss`] models the loss
+/// about (and takes its scale and its cap rows from).
+///
+/// The loss figure hardly depends on that point: the loss model's error at the fine optimum is of
+/// the second order in their distance, and its effect on the loss of the second order again. On
+/// the RS-1410 at 360 samples, modelled about the optimum on 45 samples (solved to 1e-8) or on 15
+/// (to 1e-3), the loss moves by 2e-6 relative at most (20, 60, 100, 170 N·m) and the peak by 1e-10,
+/// while the coarse stage costs 3.7e6 fewer instructions (from 6.0e6).
+const LOSS_MODEL_SAMPLES: usize = 15;
+/// Relative tolerance of the coarse minimum peak (see [`LOSS_MODEL_SAMPLES`]).
+const LOSS_MODEL_TOLERANCE: f64 = 1e-3;
 
 /// The note of a design that stopped short of its tolerance.
 pub(crate) fn stopped_short(strategy: &str, samples: usize, why: &str) -> String {
