@@ -540,7 +540,6 @@ impl PeakProblem {
 /// row out when given a profile near the solution.
 const CAP_ROW_FRACTION: f64 = 0.95;
 
-
 /// Whether the `y` of a solution `x` meets every sample's cap (to the solver's feasibility
 /// tolerance, relative to the cap).
 fn within_caps(grid: &Grid, x: &[f64]) -> bool {
@@ -764,6 +763,60 @@ mod tests {
         }
     }
 
+    /// Where the least-loss profile takes a phase's flux near zero (the RS-1410 near its largest
+    /// ripple-free torque) some roots of the one-cone form are not exact; those steps alone in the
+    /// rows' form give the minimum of the rows' form throughout (an independent formulation of the
+    /// same bounds, with the same loss term): the same objective and peak, every root left in the
+    /// cone form exact, and the profile's largest step, computed from the fluxes, within that peak.
+    #[test]
+    fn the_steps_whose_root_is_not_exact_alone_take_the_rows_form() {
+        let motor = vr_rs1410::rs1410();
+        let torque = 190.0;
+        let grid = Grid::new(&motor, torque, 1.0, 120).unwrap();
+        let start = super::super::voltage::feasible_start(&motor, &grid, torque).unwrap();
+        let scale = super::super::peak_difference(&start);
+        let rows_only = Forms { cones: false, rows: Vec::new() };
+        let plain = PeakProblem::build(&grid, &start, torque, None, scale, None, &rows_only, true);
+        let (about, e) = plain.solution(&grid, &plain.full(&plain.qp.solve_or_infeasible().unwrap().unwrap()));
+        let weight = grid.p as f64 / grid.n as f64;
+        let (p, q): (Vec<f64>, Vec<f64>) = (0..grid.n)
+            .map(|k| {
+                let y0 = about[k] * about[k];
+                let (g, h) = sample_terms(&motor, grid.position(k), y0);
+                (h, g - h * y0)
+            })
+            .unzip();
+        // A loss term large enough to take the fluxes of the phases that give little torque low.
+        let eps = 1e-2;
+        let solve = |forms: &Forms| {
+            let mut pp = PeakProblem::build(&grid, &about, torque, None, e, None, forms, true);
+            pp.set_samples_quadratic(eps * weight, &p, &q);
+            pp.qp.tolerance = 1e-10;
+            let x = pp.full(&pp.qp.solve_or_infeasible().unwrap().unwrap());
+            let model: f64 = (0..grid.n).map(|k| q[k] * x[k] + 0.5 * p[k] * x[k] * x[k]).sum();
+            (x[grid.n] + eps * weight * model, pp, x)
+        };
+        let (o_rows, _, x_rows) = solve(&rows_only);
+        let (_, pp, x) = solve(&Forms { cones: true, rows: Vec::new() });
+        let inexact = pp.inexact(&x);
+        let least = x_rows[..grid.n].iter().fold(f64::INFINITY, |m, y| m.min(y.max(0.0).sqrt()));
+        assert!(!inexact.is_empty(), "no root inexact (least flux {least}, peak {e})");
+        let mut rows = vec![false; grid.n];
+        inexact.iter().for_each(|&k| rows[k] = true);
+        let (o_mixed, pm, xm) = solve(&Forms { cones: true, rows });
+        assert!(pm.exact(&xm), "{:?}", pm.inexact(&xm));
+        assert_eq!(pm.roots.len(), pp.roots.len() - inexact.len());
+        assert!((o_mixed - o_rows).abs() <= 1e-7 * o_rows, "objective: mixed {o_mixed} vs rows {o_rows}");
+        let ((mixed, e_mixed), (_, e_rows)) = (pm.solution(&grid, &xm), pm.solution(&grid, &x_rows));
+        assert!((e_mixed - e_rows).abs() <= 1e-5 * e_rows, "peak: mixed {e_mixed} vs rows {e_rows}");
+        let largest_step =
+            |phi: &[f64]| (0..grid.n).map(|k| 2.0 * (phi[(k + 1) % grid.n] - phi[k]).abs()).fold(0.0, f64::max);
+        assert!(largest_step(&mixed) <= e_mixed * (1.0 + 1e-6), "{} above {e_mixed}", largest_step(&mixed));
+        for g in 0..grid.k {
+            assert!((grid.group_torque(&mixed, g) - torque).abs() <= 1e-6 * torque, "group {g}");
+        }
+    }
+
     /// The problem with each torque group's row eliminated is the same problem: from the same
     /// expansion point, with the same loss term, its solution (lifted back to every sample) gives
     /// the same peak and loss model as the problem in the samples' own variables, and meets the
@@ -790,7 +843,16 @@ mod tests {
             // Large enough that the loss moves the solution off the minimum peak (a lost term would show).
             let eps = 1e-2;
             let solve = |eliminate: bool| {
-                let mut pp = PeakProblem::build(&grid, &about, torque, None, e, Some(&about), &Forms { cones: true, ..Forms::default() }, eliminate);
+                let mut pp = PeakProblem::build(
+                    &grid,
+                    &about,
+                    torque,
+                    None,
+                    e,
+                    Some(&about),
+                    &Forms { cones: true, ..Forms::default() },
+                    eliminate,
+                );
                 pp.set_samples_quadratic(eps * weight, &p, &q);
                 pp.qp.tolerance = 1e-10;
                 let x = pp.full(&pp.qp.solve_or_infeasible().unwrap().unwrap());

@@ -31,7 +31,9 @@
 
 use vr_core::{MagneticModel, Motor};
 
-use super::convex::{min_loss_convex, min_peak_convex, min_peak_convex_to, min_peak_least_loss, peak_lower_bound, SlopeBudget};
+use super::convex::{
+    min_loss_convex, min_peak_convex, min_peak_convex_to, min_peak_least_loss, peak_lower_bound, SlopeBudget,
+};
 use super::lp::Problem;
 use super::{mean_loss, peak_difference, Grid};
 use crate::profile::SampledProfile;
