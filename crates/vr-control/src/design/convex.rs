@@ -244,7 +244,8 @@ pub(crate) fn min_peak_convex_to(
 ///   `sqrt(y_r) >= E/2` (with a margin, [`PeakProblem::exact`]): in a neighbourhood of it the two
 ///   feasible sets are then the same, so it is a local, hence (convex problem) the global,
 ///   minimum of the whole problem. Otherwise the caller solves again with the first form
-///   throughout. The cone form leaves the problem 40 % smaller (RS-1410, 360 samples: 1 703 rows
+///   throughout ([`min_peak_least_loss`]: at the steps whose root was not exact, then, if another
+///   is not, throughout). The cone form leaves the problem 40 % smaller (RS-1410, 360 samples: 1 703 rows
 ///   and columns in the solver's linear system against 2 783), each interior-point iteration
 ///   cheaper and no more of them.
 ///

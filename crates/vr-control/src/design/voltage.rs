@@ -26,8 +26,11 @@
 //! - The separable model skips all of it: its minimum peak is one convex problem
 //!   ([`min_peak_convex`]), global. With the loss polish, the peak and the polish are one problem
 //!   too ([`min_peak_least_loss`]: the peak within 1e-4 of the global minimum by an exact penalty
-//!   bound, the least loss among those profiles), its loss modelled about the optimum of a grid an
-//!   eighth as fine: half the solver work of the two stages apart.
+//!   bound, the least loss among those profiles), its loss modelled about the optimum of a grid a
+//!   24th as fine (at least 15 samples) solved to 1e-3: the loss figure depends on that point at
+//!   second order only (2e-6 relative against a 45-sample optimum to 1e-8). Half the solver work of
+//!   the two stages apart; the fine problem is nearly all of it (RS-1410, 360 samples: 57e6 of 59e6
+//!   instructions, 15 interior-point iterations; see docs/ARCHITECTURE.md).
 
 use vr_core::{MagneticModel, Motor};
 
@@ -414,8 +417,8 @@ pub(crate) fn min_voltage_descent<M: MagneticModel>(
 /// The separable model's minimum peak by convex programming: global, so neither the sequential
 /// LPs nor the classic shapes add anything. With `least_loss`, the peak and the loss polish are one
 /// problem ([`min_peak_least_loss`]: the peak within [`SEPARABLE_SLACK`] of the global minimum, and
-/// the least loss among those profiles), its loss modelled about the minimum of a grid an eighth as
-/// fine (one small problem more, [`min_peak_convex`]); the flag returned says whether it was. `None`
+/// the least loss among those profiles), its loss modelled about the rough minimum of a grid a 24th
+/// as fine (one small problem more, [`LOSS_MODEL_SAMPLES`]); the flag returned says whether it was. `None`
 /// for any other model (or if the solver fails, which the sequential path then covers).
 fn global_min_peak<M: MagneticModel>(
     motor: &Motor<M>,
