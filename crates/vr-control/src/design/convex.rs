@@ -719,6 +719,17 @@ pub(crate) fn peak_lower_bound(grid: &Grid, torque: f64, scale: f64) -> Option<f
 mod tests {
     use super::*;
 
+    /// Each sample's loss model `q y + p y² / 2` about `about` (unweighted), as `(p, q)`.
+    fn loss_model<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, about: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        (0..grid.n)
+            .map(|k| {
+                let y0 = about[k] * about[k];
+                let (g, h) = sample_terms(motor, grid.position(k), y0);
+                (h, g - h * y0)
+            })
+            .unzip()
+    }
+
     /// The one-cone form of a step and the rows' form give the same minimum peak and profile: all
     /// steps in the cone form, none, and a mix (a third of the expansion point at zero flux, whose
     /// steps take the rows' form). The peak is checked independently on the profile (the largest
@@ -780,13 +791,7 @@ mod tests {
         let plain = PeakProblem::build(&grid, &start, torque, None, scale, None, &rows_only, true);
         let (about, e) = plain.solution(&grid, &plain.full(&plain.qp.solve_or_infeasible().unwrap().unwrap()));
         let weight = grid.p as f64 / grid.n as f64;
-        let (p, q): (Vec<f64>, Vec<f64>) = (0..grid.n)
-            .map(|k| {
-                let y0 = about[k] * about[k];
-                let (g, h) = sample_terms(&motor, grid.position(k), y0);
-                (h, g - h * y0)
-            })
-            .unzip();
+        let (p, q) = loss_model(&motor, &grid, &about);
         // A loss term large enough to take the fluxes of the phases that give little torque low.
         let eps = 1e-2;
         let solve = |forms: &Forms| {
@@ -834,13 +839,7 @@ mod tests {
             let x = plain.full(&plain.qp.solve_or_infeasible().unwrap().unwrap());
             let (about, e) = plain.solution(&grid, &x);
             let weight = grid.p as f64 / grid.n as f64;
-            let (p, q): (Vec<f64>, Vec<f64>) = (0..grid.n)
-                .map(|k| {
-                    let y0 = about[k] * about[k];
-                    let (g, h) = sample_terms(&motor, grid.position(k), y0);
-                    (h, g - h * y0)
-                })
-                .unzip();
+            let (p, q) = loss_model(&motor, &grid, &about);
             // Large enough that the loss moves the solution off the minimum peak (a lost term would show).
             let eps = 1e-2;
             let solve = |eliminate: bool| {
