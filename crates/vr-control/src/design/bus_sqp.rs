@@ -24,13 +24,16 @@
 use vr_core::{MagneticModel, Motor};
 
 use super::lp::Problem;
-use super::voltage::{descent, torque_rows_in_flux, trust_box_in_flux, Peak, Slp, STALL_WINDOW};
+use super::voltage::{descent, onto_torque, torque_rows_in_flux, trust_box_in_flux, Peak, Slp, STALL_WINDOW};
 use super::{Grid, SlpOptions};
 
 /// Times a step that gains well above its prediction is doubled ([`descent`]'s `extend`).
 const EXTEND: usize = 3;
 /// The QPs' solver tolerance.
 const QP_TOLERANCE: f64 = 1e-6;
+/// A step whose projection onto the exact torque keeps less than this fraction of the predicted
+/// decrease gets the second-order correction.
+const SOC_BELOW: f64 = 0.5;
 
 /// The bus peak's descent from the feasible `phi` (exact torque), never failing once started (see
 /// [`super::voltage::slp`], whose [`Peak::Bus`] this is).
@@ -44,33 +47,68 @@ pub(crate) fn sqp<M: MagneticModel>(
     trust: f64,
 ) -> Slp {
     let n = grid.n;
+    let bus = Peak::Bus { speed };
     let mut duals: Option<Vec<f64>> = None;
     let step = |phi: &[f64], trust: f64| {
         let lin = grid.linearize(phi);
-        let mut qp = build_qp(motor, grid, &lin, phi, torque, trust, speed);
-        // Solved to 1e-6 (gap and feasibility), not the default 1e-8: fewer interior-point
-        // iterations, and fewer QPs in all (the 8/6 at 9.086 N·m, 7.854 rad/s: 39 against 60).
-        qp.tolerance = QP_TOLERANCE;
         let curvature = duals
             .as_deref()
             .map(|z| curvature(motor, grid, phi, z).into_iter().map(|v| v.max(0.0)).collect::<Vec<_>>());
-        if let Some(h) = &curvature {
-            qp.p_diag = h.iter().copied().chain([0.0]).collect();
-            for (k, f) in phi.iter().enumerate() {
-                qp.q[k] = -h[k] * f;
+        let solve = |lin: &[(f64, f64)], shift: Option<&[f64]>| {
+            let mut qp = build_qp_shifted(motor, grid, lin, phi, torque, trust, speed, shift);
+            // Solved to 1e-6 (gap and feasibility), not the default 1e-8: fewer interior-point
+            // iterations, and fewer QPs in all (the 8/6 at 9.086 N·m, 7.854 rad/s: 39 against 60).
+            qp.tolerance = QP_TOLERANCE;
+            if let Some(h) = &curvature {
+                qp.p_diag = h.iter().copied().chain([0.0]).collect();
+                for (k, f) in phi.iter().enumerate() {
+                    qp.q[k] = -h[k] * f;
+                }
             }
-        }
-        let (x, z) = qp.solve_with_duals()?.ok_or_else(|| "LP/QP solver ended PrimalInfeasible".to_string())?;
-        duals = Some(z);
+            qp.solve_with_duals()?.ok_or_else(|| "LP/QP solver ended PrimalInfeasible".to_string())
+        };
+        let (x, z) = solve(&lin, None)?;
         // The model's peak: the bound `V` and the quadratic term about `phi`.
-        let quadratic = curvature
-            .map_or(0.0, |h| 0.5 * h.iter().zip(phi).zip(&x).map(|((h, f), v)| h * (v - f).powi(2)).sum::<f64>());
-        let cand = x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, *c)).collect();
-        Ok(Some((cand, x[n] + quadratic)))
+        let quadratic = |x: &[f64]| {
+            curvature
+                .as_ref()
+                .map_or(0.0, |h| 0.5 * h.iter().zip(phi).zip(x).map(|((h, f), v)| h * (v - f).powi(2)).sum::<f64>())
+        };
+        let model = x[n] + quadratic(&x);
+        let clip = |x: &[f64]| x[..n].iter().zip(&grid.cap).map(|(v, c)| v.clamp(0.0, *c)).collect::<Vec<f64>>();
+        let cand = clip(&x);
+        duals = Some(z);
+        // The second-order correction: where the step projected onto the exact torque would not
+        // keep half of what the model predicts (the projection, blind to the bus rows, lifts the
+        // peak: the Maratos effect of a minimax), the same QP again with each sample's torque and
+        // current offset by their linearization errors at the candidate, so that its rows hold
+        // there to second order; the better of the two steps is taken (the model's prediction,
+        // for the ratio test, stays the first QP's).
+        let best = bus.of(motor, grid, phi);
+        let first = onto_torque(motor, grid, torque, bus, cand.clone()).map_or(f64::INFINITY, |(_, e)| e);
+        if best - first >= SOC_BELOW * (best - model) || best <= model {
+            return Ok(Some((cand, model)));
+        }
+        let m = motor.magnetics();
+        let soc_lin: Vec<(f64, f64)> = lin
+            .iter()
+            .enumerate()
+            .map(|(i, &(t, dt))| (t + grid.torque(i, cand[i]) - (t + dt * (cand[i] - phi[i])), dt))
+            .collect();
+        let shift: Vec<f64> = (0..n)
+            .map(|k| {
+                let x = grid.position(k);
+                m.current(x, cand[k]) - m.current(x, phi[k]) - m.dcurrent_dflux(x, phi[k]) * (cand[k] - phi[k])
+            })
+            .collect();
+        let Ok((xs, _)) = solve(&soc_lin, Some(&shift)) else { return Ok(Some((cand, model))) };
+        let corrected = clip(&xs);
+        let second = onto_torque(motor, grid, torque, bus, corrected.clone()).map_or(f64::INFINITY, |(_, e)| e);
+        Ok(Some((if second < first { corrected } else { cand }, model)))
     };
     let stall = (STALL_WINDOW, options.tolerance);
     let names = ["QP", "QPs", "the last QP"];
-    descent(motor, grid, phi, torque, Peak::Bus { speed }, options, trust, stall, names, EXTEND, step)
+    descent(motor, grid, phi, torque, Peak::Bus { speed }, options, trust, stall, names, EXTEND, 0, step)
 }
 
 /// The LP of the bus peak about `phi`: variables `[Phi_0..Phi_{N-1}, V]`; rows, in this order (the
@@ -78,6 +116,7 @@ pub(crate) fn sqp<M: MagneticModel>(
 /// box of each sample (upper, lower), and for each step `k -> k+1` and each end `e` of it (`k`,
 /// then `k+1`) `w (Phi(k+1) - Phi(k)) / spacing + r i(e) <= V` and its negative, the current
 /// linearized.
+#[cfg(test)]
 pub(crate) fn build_qp<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
@@ -86,6 +125,22 @@ pub(crate) fn build_qp<M: MagneticModel>(
     torque: f64,
     trust: f64,
     speed: f64,
+) -> Problem {
+    build_qp_shifted(motor, grid, lin, phi, torque, trust, speed, None)
+}
+
+/// [`build_qp`] with each sample's linearized current offset by `shift` (A; the second-order
+/// correction's).
+#[allow(clippy::too_many_arguments)]
+fn build_qp_shifted<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    lin: &[(f64, f64)],
+    phi: &[f64],
+    torque: f64,
+    trust: f64,
+    speed: f64,
+    shift: Option<&[f64]>,
 ) -> Problem {
     let n = grid.n;
     let mut lp = Problem::new(n + 1);
@@ -100,7 +155,7 @@ pub(crate) fn build_qp<M: MagneticModel>(
         let x = grid.position(k);
         let (i, d) = (m.current(x, phi[k]), m.dcurrent_dflux(x, phi[k]));
         di[k] = d;
-        ci[k] = i - d * phi[k];
+        ci[k] = i - d * phi[k] + shift.map_or(0.0, |s| s[k]);
     }
     for k in 0..n {
         let a = (k + 1) % n;

@@ -118,6 +118,9 @@ pub(crate) struct Slp {
     pub short: Option<String>,
 }
 
+/// Bus LPs in a row that gain only a fixed part of their prediction before they hand over to the
+/// sequential QP ([`descent`]'s `crawl`).
+const BUS_CRAWL: usize = 6;
 /// LPs without a relative improvement of the tolerance before the loop counts as stalled.
 pub(crate) const STALL_WINDOW: usize = 25;
 /// Convex steps, and their relative improvement together, below which [`scp`] counts as stalled.
@@ -152,7 +155,9 @@ pub(crate) fn slp<M: MagneticModel>(
         Ok(Some((cand, x[n])))
     };
     let stall = (STALL_WINDOW, options.tolerance);
-    descent(motor, grid, phi, torque, peak, options, trust, stall, ["LP", "LPs", "the last LP"], 0, step)
+    // The bus LPs hand over to the sequential QP when they crawl (see [`descent`]'s `crawl`).
+    let crawl = if matches!(peak, Peak::Bus { .. }) { BUS_CRAWL } else { 0 };
+    descent(motor, grid, phi, torque, peak, options, trust, stall, ["LP", "LPs", "the last LP"], 0, crawl, step)
 }
 
 /// Sequential convex programming on the back-EMF peak from the feasible `phi` (exact torque): each
@@ -176,7 +181,7 @@ pub(crate) fn scp<M: MagneticModel>(
     // together are a crawl along a curved constraint, which the bisection after it finishes.
     let stall = (SCP_STALL_WINDOW, SCP_STALL);
     let names = ["convex step", "convex steps", "the last"];
-    descent(motor, grid, phi, torque, Peak::BackEmf, options, trust, stall, names, 0, step)
+    descent(motor, grid, phi, torque, Peak::BackEmf, options, trust, stall, names, 0, 0, step)
 }
 
 /// The trust-region loop of [`slp`] and [`scp`]: `step(phi, trust)` solves the local problem about
@@ -190,7 +195,12 @@ pub(crate) fn scp<M: MagneticModel>(
 /// further descent; `names` (one step, several, the last one) word the note of a loop cut short.
 /// With `extend > 0`, a step whose true decrease is well above the one predicted (a model more
 /// curved than the problem: the bus QP's curvature clipped at zero) is tried again at twice its
-/// length, up to `extend` times, while the true peak falls.
+/// length, up to `extend` times, while the true peak falls. With `crawl > 0`, it stops short (with
+/// a note saying so) after `crawl` steps in a row each accepted with a ratio between 0.25 and 0.75:
+/// the region neither grows nor shrinks, and the steps gain a fixed part of a prediction that stays
+/// far above the tolerance (the bus LPs, linearized in both the slope and the ohmic drop, on the
+/// noisy-current 8/6 at 90 % and 157.08 rad/s: 2.5e-4 of the peak predicted, half of it gained, at
+/// each of 20 LPs), which is the caller's cue to go on with a better model.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn descent<M: MagneticModel>(
     motor: &Motor<M>,
@@ -203,13 +213,23 @@ pub(crate) fn descent<M: MagneticModel>(
     stall: (usize, f64),
     names: [&str; 3],
     extend: usize,
+    crawl: usize,
     mut step: impl FnMut(&[f64], f64) -> std::result::Result<Option<(Vec<f64>, f64)>, String>,
 ) -> Slp {
     let lim = grid.flux_limit;
     let mut best = peak.of(motor, grid, &phi);
     let mut history = vec![best];
     let mut last_predicted = f64::NAN;
+    let mut crawling = 0;
     for it in 0..options.max_iterations {
+        if crawl > 0 && crawling >= crawl {
+            let short = format!(
+                "{} {} in a row gained between a quarter and three quarters of their prediction (the last \
+                 {:.2e} of the peak)",
+                crawl, names[1], last_predicted
+            );
+            return Slp { phi, short: Some(short) };
+        }
         if trust < options.min_trust * lim {
             return Slp { phi, short: None }; // no step, however small, improves the peak
         }
@@ -234,21 +254,7 @@ pub(crate) fn descent<M: MagneticModel>(
         if predicted <= options.tolerance * best {
             return Slp { phi, short: None }; // the local model sees no further descent
         }
-        // Onto the exact torque two ways, the shares scaled and the least flux move: the lower
-        // true peak of the two.
-        let onto = |mut cand: Vec<f64>| {
-            let mut moved = cand.clone();
-            let scaled = grid.project(&mut cand, torque);
-            let least = grid.project_least_move(&mut moved, torque);
-            [(scaled, cand), (least, moved)]
-                .into_iter()
-                .filter(|(ok, _)| *ok)
-                .map(|(_, p)| {
-                    let e = peak.of(motor, grid, &p);
-                    (p, e)
-                })
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-        };
+        let onto = |cand: Vec<f64>| onto_torque(motor, grid, torque, peak, cand);
         let raw = (extend > 0).then(|| cand.clone());
         let Some((mut cand, mut e)) = onto(cand) else {
             trust *= 0.25;
@@ -268,6 +274,7 @@ pub(crate) fn descent<M: MagneticModel>(
             }
         }
         let ratio = (best - e) / predicted;
+        crawling = if (0.25..=0.75).contains(&ratio) { crawling + 1 } else { 0 };
         if ratio > 0.0 {
             phi = cand;
             best = e;
@@ -280,6 +287,29 @@ pub(crate) fn descent<M: MagneticModel>(
         options.max_iterations, names[1], names[2], last_predicted, options.tolerance
     );
     Slp { phi, short: Some(short) }
+}
+
+/// `cand` onto the exact torque two ways, [`Grid::project`]'s scaled shares and
+/// [`Grid::project_least_move`]'s least flux move: the one of lower true `peak`, and that peak
+/// (`None` when neither projection succeeds).
+pub(crate) fn onto_torque<M: MagneticModel>(
+    motor: &Motor<M>,
+    grid: &Grid,
+    torque: f64,
+    peak: Peak,
+    mut cand: Vec<f64>,
+) -> Option<(Vec<f64>, f64)> {
+    let mut moved = cand.clone();
+    let scaled = grid.project(&mut cand, torque);
+    let least = grid.project_least_move(&mut moved, torque);
+    [(scaled, cand), (least, moved)]
+        .into_iter()
+        .filter(|(ok, _)| *ok)
+        .map(|(_, p)| {
+            let e = peak.of(motor, grid, &p);
+            (p, e)
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
 }
 
 /// The minimum-peak-voltage profile at torque `torque`; `speed` only scales the reported voltage.
