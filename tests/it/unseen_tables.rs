@@ -204,22 +204,44 @@ fn min_bus_voltage_on_shipped_and_quirky_tables_converges_and_nothing_fits_below
 #[test]
 fn min_bus_voltage_converges_where_the_bus_lps_stopped_short() {
     let path = "tests/data/quirks/srm-8-6-quirky.ron";
+    let motor = load_path(path);
+    converges_and_nothing_fits_below(path, &motor, 0.9 * motor.max_ripple_free_torque(), 78.54);
+}
+
+/// Where the sequential QP after the bus LPs stopped short too (the noisy-current 8/6 at 11.5 N·m,
+/// 157.08 rad/s, 120 samples: "stopped after 60 QPs with the last QP still predicting 4.61e-5 of
+/// the peak" at 219.40 V before session 14: the steps projected onto the exact torque lost what the
+/// QP gained, until the second-order correction), it converges (218.52 V), and the same check as
+/// above holds: no note, ripple-free, speed-scheduled fits nothing under a bus 0.2 % below its peak
+/// and fits under 2 % above it.
+#[test]
+fn min_bus_voltage_converges_where_the_bus_qps_stopped_short() {
+    let path = "tests/data/quirks/srm-8-6-noisy-current.ron";
+    converges_and_nothing_fits_below(path, &load_path(path), 11.5, 157.08);
+}
+
+fn load_path(path: &str) -> Motor<Magnetics> {
     let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
-    let motor = vr_drive::tables::load_motor(&file).unwrap_or_else(|e| panic!("{path}: {e}"));
-    let (t, w) = (0.9 * motor.max_ripple_free_torque(), 78.54);
+    vr_drive::tables::load_motor(&file).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+/// Min-bus-voltage at `t` N·m and `w` rad/s on 120 samples has no note and no ripple, and
+/// speed-scheduled (a minimum-loss problem under the bus, another method) fits nothing under a bus
+/// 0.2 % below its bus peak and fits under one 2 % above it (so the check can fail).
+fn converges_and_nothing_fits_below(path: &str, motor: &Motor<Magnetics>, t: f64, w: f64) {
     let what = format!("{path} at {t:.3} N·m, {w} rad/s");
-    let b = min_bus_voltage(&motor, t, w, SAMPLES, &SlpOptions::default()).unwrap_or_else(|e| panic!("{what}: {e}"));
+    let b = min_bus_voltage(motor, t, w, SAMPLES, &SlpOptions::default()).unwrap_or_else(|e| panic!("{what}: {e}"));
     assert!(b.notes.is_empty(), "{what}: {:?}", b.notes);
-    assert!(ripple(&motor, &b) < 1e-6, "{what}");
-    let peak = bus(&motor, &b, w);
+    assert!(ripple(motor, &b) < 1e-6, "{what}");
+    let peak = bus(motor, &b, w);
     let above = 1.02 * peak;
-    let s = speed_scheduled(&motor, t, w, above, SAMPLES, &SlpOptions::default())
+    let s = speed_scheduled(motor, t, w, above, SAMPLES, &SlpOptions::default())
         .unwrap_or_else(|e| panic!("{what}: under {above} V: {e}"));
-    assert!(bus(&motor, &s, w) <= above * (1.0 + 1e-9), "{what}");
+    assert!(bus(motor, &s, w) <= above * (1.0 + 1e-9), "{what}");
     let below = 0.998 * peak;
-    match speed_scheduled(&motor, t, w, below, SAMPLES, &SlpOptions::default()) {
+    match speed_scheduled(motor, t, w, below, SAMPLES, &SlpOptions::default()) {
         Ok(s) => {
-            panic!("{what}: speed-scheduled fits {} V under {below} V, below min-bus's {peak} V", bus(&motor, &s, w))
+            panic!("{what}: speed-scheduled fits {} V under {below} V, below min-bus's {peak} V", bus(motor, &s, w))
         }
         Err(ControlError::BusTooLow { .. }) => {}
         Err(e) => panic!("{what}: {e}"),

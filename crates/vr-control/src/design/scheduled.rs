@@ -429,9 +429,13 @@ pub fn min_bus_voltage<M: MagneticModel>(
     if run.short.is_some() {
         let sqp_options = SlpOptions { max_iterations: options.max_iterations.min(SQP_ITERATIONS), ..*options };
         let more = super::bus_sqp::sqp(motor, &grid, run.phi.clone(), torque, speed, &sqp_options, 0.01 * lim);
-        if bus_peak(&more.phi) <= bus_peak(&run.phi) {
-            run = more;
-        }
+        // The QP goes on from the LPs' result and ends no higher in the peak it descends (both ends
+        // of every step); the contract's central-difference peak may still end a little higher, so
+        // the lower of the two profiles by that peak is kept, and the note is the QP's: where it
+        // converged, the descent did.
+        let short = more.short;
+        let phi = if bus_peak(&more.phi) <= bus_peak(&run.phi) { more.phi } else { run.phi };
+        run = super::voltage::Slp { phi, short };
     }
     let mut phi = if bus_peak(&run.phi) <= bus_peak(&start) { run.phi } else { start };
     let mut notes = Vec::new();
