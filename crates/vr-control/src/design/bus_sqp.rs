@@ -13,6 +13,13 @@
 //! clipped model is more curved than the problem, a step that gains well above its prediction is
 //! tried at twice and four times its length.
 //!
+//! Each candidate is projected onto the exact torque before its ratio test, and that projection
+//! knows nothing of the bus rows: near the minimum it can undo all that the QP gained (the Maratos
+//! effect of a minimax; the noisy-current 8/6 at 90 %, 157.08 rad/s stopped after 60 QPs with the
+//! candidate on its model to 1e-5 and the projection above it). Where the projected step keeps
+//! less than half its prediction, a second-order correction: the same QP with each sample's torque
+//! and current offset by their linearization errors at the candidate.
+//!
 //! Why the fluxes and not `y = Phi²` (the earlier bus LP's variables, where the torque is nearly
 //! linear): in `y` every slope row has `sqrt(y)` in it, whose curvature is large at the foot of a
 //! rise (`-1/(4 Phi³)`); the Lagrangian's sum cancels it along a chain of active steps (each sample

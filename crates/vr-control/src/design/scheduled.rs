@@ -421,8 +421,9 @@ pub fn min_bus_voltage<M: MagneticModel>(
     let lim = grid.flux_limit;
     // The bus LP's rows are linearized in both the slope and the ohmic drop: its steps are short
     // and the last of 200 gain about 1 % of the peak on the 8/6 flux map (13.94 V after 40, 13.80 V
-    // after 200). Where 40 of them stop short, the sequential QP in the fluxes (`bus_sqp`: the
-    // slopes exact, the Lagrangian's curvature) goes on from their result, and the note below says
+    // after 200). Where 40 of them stop short, or 6 in a row crawl (`voltage::descent`'s `crawl`),
+    // the sequential QP in the fluxes (`bus_sqp`: the slopes exact, the Lagrangian's curvature, a
+    // second-order correction) goes on from their result, and the note below says
     // what is left if it stops short too.
     let bus_options = SlpOptions { max_iterations: options.max_iterations.min(BUS_ITERATIONS), ..*options };
     let mut run = slp(motor, &grid, start.clone(), torque, Peak::Bus { speed }, &bus_options, 0.01 * lim);
