@@ -421,17 +421,22 @@ pub fn min_bus_voltage<M: MagneticModel>(
     let lim = grid.flux_limit;
     // The bus LP's rows are linearized in both the slope and the ohmic drop: its steps are short
     // and the last of 200 gain about 1 % of the peak on the 8/6 flux map (13.94 V after 40, 13.80 V
-    // after 200). Where 40 of them stop short, the sequential QP in the fluxes (`bus_sqp`: the
-    // slopes exact, the Lagrangian's curvature) goes on from their result, and the note below says
+    // after 200). Where 40 of them stop short, or 6 in a row crawl (`voltage::descent`'s `crawl`),
+    // the sequential QP in the fluxes (`bus_sqp`: the slopes exact, the Lagrangian's curvature, a
+    // second-order correction) goes on from their result, and the note below says
     // what is left if it stops short too.
     let bus_options = SlpOptions { max_iterations: options.max_iterations.min(BUS_ITERATIONS), ..*options };
     let mut run = slp(motor, &grid, start.clone(), torque, Peak::Bus { speed }, &bus_options, 0.01 * lim);
     if run.short.is_some() {
         let sqp_options = SlpOptions { max_iterations: options.max_iterations.min(SQP_ITERATIONS), ..*options };
         let more = super::bus_sqp::sqp(motor, &grid, run.phi.clone(), torque, speed, &sqp_options, 0.01 * lim);
-        if bus_peak(&more.phi) <= bus_peak(&run.phi) {
-            run = more;
-        }
+        // The QP goes on from the LPs' result and ends no higher in the peak it descends (both ends
+        // of every step); the contract's central-difference peak may still end a little higher, so
+        // the lower of the two profiles by that peak is kept, and the note is the QP's: where it
+        // converged, the descent did.
+        let short = more.short;
+        let phi = if bus_peak(&more.phi) <= bus_peak(&run.phi) { more.phi } else { run.phi };
+        run = super::voltage::Slp { phi, short };
     }
     let mut phi = if bus_peak(&run.phi) <= bus_peak(&start) { run.phi } else { start };
     let mut notes = Vec::new();
