@@ -36,7 +36,9 @@ use std::path::Path;
 use rayon::prelude::*;
 use serde::Serialize;
 use vr_control::design::{has_jump, DesignPoint, ScheduledDesigner, SlpOptions, Strategy};
-use vr_control::drive::{design_cached, design_cached_by, Drive, DriveFile, Load, SimSummary, TorqueCommand};
+use vr_control::drive::{
+    design_cached, design_cached_by, run_lanes, Drive, DriveFile, Load, SimSummary, TorqueCommand, LANES,
+};
 use vr_control::SampledProfile;
 use vr_core::{Magnetics, Motor};
 
@@ -405,11 +407,14 @@ pub fn closed_loops_timed(
     (runs, throughput)
 }
 
-/// [`closed_loops`] in `lanes` threads, each taking the next point not yet taken. A lane builds the
-/// drive once and runs it again at each of its points, the load and command set afresh: a run starts
-/// from the drive's parts alone (the inner loop is prepared afresh, the feedforward keeps no state),
-/// so the summary is the one a drive built for that point gives (`seconds` aside). A drive that
-/// adapts its controller's model during a run (`adaptation`) is built afresh at every point.
+/// [`closed_loops`] in `lanes` threads, each taking the next [`LANES`] points not yet taken and
+/// running them together ([`run_lanes`]: stepped in lockstep, the plant's steps of the points
+/// side by side, each point's figures those of its own run to the bit). A thread builds its drives
+/// once and runs them again at its next points, the load and command set afresh: a run starts
+/// from the drive's parts alone (the inner loop is prepared afresh, the feedforward keeps no
+/// state), so the summary is the one a drive built for that point gives (`seconds` aside). A
+/// drive that adapts its controller's model during a run (`adaptation`) is built afresh at every
+/// point.
 pub fn closed_loops_in(
     lanes: usize,
     path: &Path,
@@ -417,17 +422,36 @@ pub fn closed_loops_in(
     points: &[(f64, f64)],
     each: &(dyn Fn() + Sync),
 ) -> Vec<Result<SimSummary, String>> {
+    closed_loops_together(lanes, LANES, path, file, points, each)
+}
+
+/// [`closed_loops_in`] with `together` points run together a thread (1: one after the other, the
+/// scalar path alone; [`LANES`] is what [`closed_loops_in`] takes).
+pub fn closed_loops_together(
+    lanes: usize,
+    together: usize,
+    path: &Path,
+    file: &DriveFile,
+    points: &[(f64, f64)],
+    each: &(dyn Fn() + Sync),
+) -> Vec<Result<SimSummary, String>> {
     use std::sync::atomic::{AtomicUsize, Ordering};
     let next = AtomicUsize::new(0);
-    // One lane: the points not yet taken, in turn, on one drive.
+    let together = together.max(1);
+    // One thread: the points not yet taken, `together` at a time, on its drives.
     let lane = || {
-        let mut drive: Option<Lane> = None;
+        let mut pool: Vec<Lane> = Vec::new();
         let mut done = Vec::new();
         loop {
-            let k = next.fetch_add(1, Ordering::Relaxed);
-            let Some(&(t, w)) = points.get(k) else { break };
-            done.push((k, run_at(&mut drive, path, file, t, w)));
-            each();
+            let k0 = next.fetch_add(together, Ordering::Relaxed);
+            if k0 >= points.len() {
+                break;
+            }
+            let ks = k0..(k0 + together).min(points.len());
+            for (k, r) in ks.clone().zip(run_group(&mut pool, path, file, &points[ks])) {
+                done.push((k, r));
+                each();
+            }
         }
         done
     };
@@ -450,39 +474,55 @@ pub fn closed_loops_in(
     out.into_iter().map(|r| r.unwrap_or_else(|| Err("not run".into()))).collect()
 }
 
-/// A lane's drive, kept for its next point, and the largest command it runs as a drive built for that
-/// command would ([`command_bound`]: the plant's, which a lane never changes, so found once).
+/// A thread's drive, kept for its next point, and the largest command it runs as a drive built for
+/// that command would ([`command_bound`]: the plant's, which a thread never changes, so found once).
 struct Lane {
     drive: Drive<Magnetics>,
     bound: f64,
 }
 
-/// One closed loop at `torque` and `speed` on the lane's drive (built here if there is none yet, or
-/// if it cannot serve this point), kept for the lane's next point.
-fn run_at(
-    lane: &mut Option<Lane>,
+/// The closed loops at `points` (`(torque, speed)`), run together ([`run_lanes`]) on the thread's
+/// drives from `pool` (built where there is none that can serve a point), kept in `pool` for its
+/// next points.
+fn run_group(
+    pool: &mut Vec<Lane>,
     path: &Path,
     file: &DriveFile,
-    torque: f64,
-    speed: f64,
-) -> Result<SimSummary, String> {
-    let (mut d, bound) = match lane.take() {
-        Some(Lane { mut drive, bound }) if reusable(&drive, bound, torque) => {
-            drive.load = Load::ConstantSpeed { speed };
-            drive.outer = TorqueCommand::Constant(torque).into_outer();
-            (drive, bound)
+    points: &[(f64, f64)],
+) -> Vec<Result<SimSummary, String>> {
+    let mut out: Vec<Option<Result<SimSummary, String>>> = (0..points.len()).map(|_| None).collect();
+    let (mut drives, mut bounds, mut slots) = (Vec::new(), Vec::new(), Vec::new());
+    for (i, &(torque, speed)) in points.iter().enumerate() {
+        let got = match pool.pop() {
+            Some(Lane { mut drive, bound }) if reusable(&drive, bound, torque) => {
+                drive.load = Load::ConstantSpeed { speed };
+                drive.outer = TorqueCommand::Constant(torque).into_outer();
+                Ok((drive, bound))
+            }
+            _ => crate::tables::build_drive(path, drive_file_at(file, torque, speed))
+                .map(|d| {
+                    let bound = command_bound(&d);
+                    (d, bound)
+                })
+                .map_err(|e| e.to_string()),
+        };
+        match got {
+            Ok((d, b)) => {
+                drives.push(d);
+                bounds.push(b);
+                slots.push(i);
+            }
+            Err(e) => out[i] = Some(Err(e)),
         }
-        _ => {
-            let d = crate::tables::build_drive(path, drive_file_at(file, torque, speed)).map_err(|e| e.to_string())?;
-            let bound = command_bound(&d);
-            (d, bound)
-        }
-    };
-    let r = d.run(None).map(|(s, _)| s).map_err(|e| format!("{}: {e}", path.display()));
-    if d.adaptation.is_none() {
-        *lane = Some(Lane { drive: d, bound });
     }
-    r
+    let runs = run_lanes(&mut drives);
+    for (((d, bound), i), r) in drives.into_iter().zip(bounds).zip(slots).zip(runs) {
+        out[i] = Some(r.map_err(|e| format!("{}: {e}", path.display())));
+        if d.adaptation.is_none() {
+            pool.push(Lane { drive: d, bound });
+        }
+    }
+    out.into_iter().map(|r| r.unwrap_or_else(|| Err("not run".into()))).collect()
 }
 
 /// The builder's bound on a command's torque ([`vr_control::drive::torque_bound`]: a command past it

@@ -525,6 +525,339 @@ fn rk4_lanes<const L: usize, F: Fn(f64) -> f64>(
     out
 }
 
+/// `L` constant-speed steppers of three phases stepped together (structure of arrays: each
+/// quantity of a phase as an array of its `L` lanes), so that one step of every lane is the scalar
+/// step's operations on `L`-wide vectors: the operating points of a map or a sweep, each lane its
+/// own speed, position, step length and voltages, on the same equations. Each lane's arithmetic is
+/// [`Kernel::substep_fixed`]'s and [`Kernel::previous_midpoint_fixed`]'s, operation for operation
+/// and in the same order (no fused multiply-adds), so its results are that stepper's to the bit:
+/// the branches of a lane (the inverter, a new step length's rotation, the re-seeding) become
+/// selects or are taken for that lane alone.
+///
+/// Loaded from `L` [`ConstantSpeedRk4`]s of the same equations that keep their midpoints and
+/// have taken a step ([`KernelLanes::load`]), stepped, and stored back ([`KernelLanes::store`]).
+#[derive(Debug, Clone)]
+pub struct KernelLanes<const L: usize> {
+    model: SeparableModel,
+    cheb: Cheb,
+    iron: Iron,
+    r: f64,
+    phase: (f64, f64),
+    k: f64,
+    h: [f64; L],
+    speed: [f64; L],
+    x: [f64; L],
+    c: [f64; L],
+    s: [f64; L],
+    half_c: [f64; L],
+    half_s: [f64; L],
+    since_seed: [usize; L],
+    r_now: [[f64; L]; 3],
+    dr_now: [[f64; L]; 3],
+    r_mid: [[f64; L]; 3],
+    dr_mid: [[f64; L]; 3],
+    r_mid_prev: [[f64; L]; 3],
+    dr_mid_prev: [[f64; L]; 3],
+}
+
+impl<const L: usize> KernelLanes<L> {
+    /// Lanes of `first`'s equations, lane 0 loaded from it; `None` unless it has three phases,
+    /// `R` as a polynomial in `cos(k x)` (up to four harmonics), keeps its midpoints and has
+    /// taken a step (so that [`Kernel::previous_midpoint`] has one).
+    pub fn load(first: &ConstantSpeedRk4) -> Option<Self> {
+        let cheb = first.cheb.clone()?;
+        if !(first.r_now.len() == 3 && first.keep_midpoints && first.prev_valid && first.has_mid) {
+            return None;
+        }
+        let z = [[0.0; L]; 3];
+        let mut me = KernelLanes {
+            model: first.model.clone(),
+            cheb,
+            iron: first.iron.clone(),
+            r: first.resistance_ohm,
+            phase: (first.step_cos, first.step_sin),
+            k: first.model.airgap().k(),
+            h: [0.0; L],
+            speed: [0.0; L],
+            x: [0.0; L],
+            c: [0.0; L],
+            s: [0.0; L],
+            half_c: [0.0; L],
+            half_s: [0.0; L],
+            since_seed: [0; L],
+            r_now: z,
+            dr_now: z,
+            r_mid: z,
+            dr_mid: z,
+            r_mid_prev: z,
+            dr_mid_prev: z,
+        };
+        me.load_lane(0, first).then_some(me)
+    }
+
+    /// Load lane `l` from `k`; `false` (nothing loaded) if `k` is not of the lanes' equations or
+    /// has no midpoint yet.
+    pub fn load_lane(&mut self, l: usize, k: &ConstantSpeedRk4) -> bool {
+        let fits = l < L
+            && k.model == self.model
+            && k.resistance_ohm.to_bits() == self.r.to_bits()
+            && k.step_cos.to_bits() == self.phase.0.to_bits()
+            && k.step_sin.to_bits() == self.phase.1.to_bits()
+            && k.keep_midpoints
+            && k.prev_valid
+            && k.has_mid
+            && k.r_now.len() == 3;
+        if !fits {
+            return false;
+        }
+        (self.h[l], self.speed[l], self.x[l]) = (k.h, k.speed, k.x);
+        (self.c[l], self.s[l]) = k.cs;
+        (self.half_c[l], self.half_s[l]) = k.half;
+        self.since_seed[l] = k.since_seed;
+        for j in 0..3 {
+            self.r_now[j][l] = k.r_now[j];
+            self.dr_now[j][l] = k.dr_now[j];
+            self.r_mid[j][l] = k.r_mid[j];
+            self.dr_mid[j][l] = k.dr_mid[j];
+            self.r_mid_prev[j][l] = k.r_mid_prev[j];
+            self.dr_mid_prev[j][l] = k.dr_mid_prev[j];
+        }
+        true
+    }
+
+    /// Store lane `l` back into `k` (the stepper it was loaded from): `k` is then where its own
+    /// steps would have brought it.
+    pub fn store_lane(&self, l: usize, k: &mut ConstantSpeedRk4) {
+        (k.h, k.speed, k.x) = (self.h[l], self.speed[l], self.x[l]);
+        k.cs = (self.c[l], self.s[l]);
+        k.half = (self.half_c[l], self.half_s[l]);
+        k.since_seed = self.since_seed[l];
+        for j in 0..3 {
+            k.r_now[j] = self.r_now[j][l];
+            k.dr_now[j] = self.dr_now[j][l];
+            k.r_mid[j] = self.r_mid[j][l];
+            k.dr_mid[j] = self.dr_mid[j][l];
+            k.r_mid_prev[j] = self.r_mid_prev[j][l];
+            k.dr_mid_prev[j] = self.dr_mid_prev[j][l];
+        }
+    }
+
+    /// The lanes' positions (rad or m).
+    #[inline(always)]
+    pub fn positions(&self) -> [f64; L] {
+        self.x
+    }
+
+    /// [`Kernel::substep_fixed`] of every lane: from the fluxes `flux[j][l]`, the currents and
+    /// torque at the present positions (the torques returned), the voltages `applied` the inverter
+    /// gives each phase under the command `cmd` (an asymmetric half-bridge with `half_bridge`,
+    /// [`Kernel::substep_fixed`]'s `apply`: `0` where the command is negative and the current not
+    /// positive, else the command), and the RK4 step of `h[l]`.
+    #[inline(always)]
+    pub fn substep(
+        &mut self,
+        flux: &mut [[f64; L]; 3],
+        cmd: &[[f64; L]; 3],
+        half_bridge: bool,
+        h: &[f64; L],
+        current: &mut [[f64; L]; 3],
+        applied: &mut [[f64; L]; 3],
+    ) -> [f64; L] {
+        match (self.cheb.h, self.iron.odd) {
+            (3, Some(c)) => self.substep_h::<3, _>(|p| odd_value(c, p), flux, cmd, half_bridge, h, current, applied),
+            (1, Some(c)) => self.substep_h::<1, _>(|p| odd_value(c, p), flux, cmd, half_bridge, h, current, applied),
+            (2, Some(c)) => self.substep_h::<2, _>(|p| odd_value(c, p), flux, cmd, half_bridge, h, current, applied),
+            (4, Some(c)) => self.substep_h::<4, _>(|p| odd_value(c, p), flux, cmd, half_bridge, h, current, applied),
+            (hh, None) => {
+                let iron = self.iron.clone();
+                let g = |p| iron.general(p);
+                match hh {
+                    1 => self.substep_h::<1, _>(g, flux, cmd, half_bridge, h, current, applied),
+                    2 => self.substep_h::<2, _>(g, flux, cmd, half_bridge, h, current, applied),
+                    4 => self.substep_h::<4, _>(g, flux, cmd, half_bridge, h, current, applied),
+                    _ => self.substep_h::<3, _>(g, flux, cmd, half_bridge, h, current, applied),
+                }
+            }
+            (_, Some(c)) => self.substep_h::<3, _>(|p| odd_value(c, p), flux, cmd, half_bridge, h, current, applied),
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn substep_h<const H: usize, F: Fn(f64) -> f64>(
+        &mut self,
+        iron: F,
+        flux: &mut [[f64; L]; 3],
+        cmd: &[[f64; L]; 3],
+        half_bridge: bool,
+        h: &[f64; L],
+        current: &mut [[f64; L]; 3],
+        applied: &mut [[f64; L]; 3],
+    ) -> [f64; L] {
+        // The rotation by `k w h / 2` where the step length changed (`prepare`).
+        let mut theta = [0.0; L];
+        for l in 0..L {
+            theta[l] = 0.5 * self.k * self.speed[l] * h[l];
+        }
+        let (ts, tc) = small_sin_cos_lanes(&theta);
+        for l in 0..L {
+            if h[l] != self.h[l] {
+                let (sn, cs) = if theta[l].abs() < 0.125 { (ts[l], tc[l]) } else { fast_sin_cos(theta[l]) };
+                (self.half_c[l], self.half_s[l]) = (cs, sn);
+                self.h[l] = h[l];
+            }
+        }
+        let (hc, hs) = (self.half_c, self.half_s);
+        let rot = |c: &[f64; L], s: &[f64; L]| {
+            let (mut rc, mut rs) = ([0.0; L], [0.0; L]);
+            for l in 0..L {
+                rc[l] = c[l] * hc[l] - s[l] * hs[l];
+                rs[l] = s[l] * hc[l] + c[l] * hs[l];
+            }
+            (rc, rs)
+        };
+        let (mc, ms) = rot(&self.c, &self.s);
+        let (ec, es) = rot(&mc, &ms);
+        // The midpoint's and the end's three phases (`rotated_lanes`, then `Cheb::lanes`).
+        let (pa, pb) = self.phase;
+        let phases = |c0: &[f64; L], s0: &[f64; L]| {
+            let (mut c, mut s) = ([[0.0; L]; 3], [[0.0; L]; 3]);
+            let (mut cc, mut ss) = (*c0, *s0);
+            for j in 0..3 {
+                c[j] = cc;
+                s[j] = ss;
+                for l in 0..L {
+                    let cn = cc[l] * pa - ss[l] * pb;
+                    ss[l] = ss[l] * pa + cc[l] * pb;
+                    cc[l] = cn;
+                }
+            }
+            (c, s)
+        };
+        let (cm, sm) = phases(&mc, &ms);
+        let (ce, se) = phases(&ec, &es);
+        self.r_mid_prev = self.r_mid;
+        self.dr_mid_prev = self.dr_mid;
+        let mut re = [[0.0; L]; 3];
+        let mut dre = [[0.0; L]; 3];
+        for j in 0..3 {
+            (self.r_mid[j], self.dr_mid[j]) = self.cheb.lanes::<L, H>(&cm[j], &sm[j]);
+            (re[j], dre[j]) = self.cheb.lanes::<L, H>(&ce[j], &se[j]);
+        }
+        // The currents and torque at the start, the inverter (`currents_with`, `fused`).
+        let f = *flux;
+        let mut torque = [0.0; L];
+        for j in 0..3 {
+            for l in 0..L {
+                let phi = f[j][l];
+                let i = iron(phi) + self.r_now[j][l] * phi;
+                current[j][l] = i;
+                torque[l] -= 0.5 * self.dr_now[j][l] * phi * phi;
+                let v = cmd[j][l];
+                applied[j][l] = if half_bridge && v < 0.0 && i <= 0.0 { 0.0 } else { v };
+            }
+        }
+        // RK4 (`rk4_lanes`).
+        let r = self.r;
+        let (v, i, rm) = (&*applied, &*current, &self.r_mid);
+        let stage = |k: &[[f64; L]; 3], dt: &[f64; L], rr: &[[f64; L]; 3]| {
+            let mut out = [[0.0; L]; 3];
+            for j in 0..3 {
+                for l in 0..L {
+                    let p = f[j][l] + dt[l] * k[j][l];
+                    out[j][l] = v[j][l] - r * (iron(p) + rr[j][l] * p);
+                }
+            }
+            out
+        };
+        let mut k1 = [[0.0; L]; 3];
+        for j in 0..3 {
+            for l in 0..L {
+                k1[j][l] = v[j][l] - r * i[j][l];
+            }
+        }
+        let mut hh = [0.0; L];
+        for l in 0..L {
+            hh[l] = 0.5 * h[l];
+        }
+        let k2 = stage(&k1, &hh, rm);
+        let k3 = stage(&k2, &hh, rm);
+        let k4 = stage(&k3, h, &re);
+        for j in 0..3 {
+            for l in 0..L {
+                flux[j][l] = f[j][l] + h[l] / 6.0 * (k1[j][l] + 2.0 * (k2[j][l] + k3[j][l]) + k4[j][l]);
+            }
+        }
+        // `advance`.
+        for l in 0..L {
+            self.x[l] += self.speed[l] * h[l];
+            self.since_seed[l] += 1;
+        }
+        (self.c, self.s) = (ec, es);
+        (self.r_now, self.dr_now) = (re, dre);
+        for l in 0..L {
+            if self.since_seed[l] >= RESEED_STEPS {
+                self.seed_lane(l);
+            }
+        }
+        torque
+    }
+
+    /// [`ConstantSpeedRk4::seed`] of lane `l`.
+    #[cold]
+    fn seed_lane(&mut self, l: usize) {
+        let (s, c) = fast_sin_cos(self.k * self.x[l]);
+        (self.c[l], self.s[l]) = (c, s);
+        let (mut r, mut dr) = (alloc::vec![0.0; 3], alloc::vec![0.0; 3]);
+        fill(&self.model, (c, s), self.phase, &mut r, Some(&mut dr));
+        for j in 0..3 {
+            self.r_now[j][l] = r[j];
+            self.dr_now[j][l] = dr[j];
+        }
+        self.since_seed[l] = 0;
+    }
+
+    /// [`Kernel::previous_midpoint_fixed`] of every lane (each has one: see [`KernelLanes::load`]):
+    /// the currents at the fluxes `flux` into `current`, the torques returned.
+    #[inline(always)]
+    pub fn previous_midpoint(&self, flux: &[[f64; L]; 3], current: &mut [[f64; L]; 3]) -> [f64; L] {
+        match self.iron.odd {
+            Some(c) => self.midpoint_with(|p| odd_value(c, p), flux, current),
+            None => self.midpoint_with(|p| self.iron.general(p), flux, current),
+        }
+    }
+
+    #[inline(always)]
+    fn midpoint_with<F: Fn(f64) -> f64>(&self, iron: F, flux: &[[f64; L]; 3], current: &mut [[f64; L]; 3]) -> [f64; L] {
+        let mut torque = [0.0; L];
+        for j in 0..3 {
+            for l in 0..L {
+                let phi = flux[j][l];
+                current[j][l] = iron(phi) + self.r_mid_prev[j][l] * phi;
+                torque[l] -= 0.5 * self.dr_mid_prev[j][l] * phi * phi;
+            }
+        }
+        torque
+    }
+}
+
+/// [`small_sin_cos`]'s Taylor series of `L` lanes (`(sin, cos)`; only where `|θ| < 1/8` is it
+/// [`small_sin_cos`]'s value).
+#[inline(always)]
+fn small_sin_cos_lanes<const L: usize>(theta: &[f64; L]) -> ([f64; L], [f64; L]) {
+    let (mut s, mut c) = ([0.0; L], [0.0; L]);
+    for l in 0..L {
+        let t = theta[l];
+        let y = t * t;
+        s[l] = t
+            * (1.0
+                + y * (-1.0 / 6.0
+                    + y * (1.0 / 120.0 + y * (-1.0 / 5040.0 + y * (1.0 / 362_880.0 + y * (-1.0 / 39_916_800.0))))));
+        c[l] = 1.0 + y * (-0.5 + y * (1.0 / 24.0 + y * (-1.0 / 720.0 + y * (1.0 / 40_320.0 + y * (-1.0 / 3_628_800.0)))));
+    }
+    (s, c)
+}
+
 /// `(sin θ, cos θ)` of a step's rotation: below 1/8 (a segment's rotation, whose length changes
 /// from one segment to the next) by their Taylor series to `θ^11` and `θ^10` (the rest below
 /// `2e-21`, under rounding), otherwise [`fast_sin_cos`].

@@ -61,7 +61,7 @@ mod separable;
 pub mod tabulated;
 
 pub use error::{CoreError, Result};
-pub use fast::{ConstantSpeedRk4, Kernel, SeparableController, MAX_IRON, RESEED_STEPS};
+pub use fast::{ConstantSpeedRk4, Kernel, KernelLanes, SeparableController, MAX_IRON, RESEED_STEPS};
 #[cfg(feature = "std")]
 pub use file::{CustomMagnetics, Magnetics, MotorFile};
 pub use geometry::{Geometry, MotionKind, PhaseGeometry};

@@ -38,7 +38,7 @@ pub use loops::{
 };
 pub use outer::{OpenTorque, OuterLoop, PositionPid, Trajectory, VelocityPi};
 #[cfg(feature = "std")]
-pub use running::{DriveState, RunningDrive};
+pub use running::{run_lanes, DriveState, RunningDrive, LANES};
 #[cfg(feature = "std")]
 pub use sim::{
     Adaptation, Drive, Integration, Load, LoadTorque, Measurement, RebuildFn, Rebuilt, SimSummary, TorqueCommand,

@@ -16,6 +16,14 @@ use crate::{ControlError, Result};
 
 impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
     pub(super) fn period_inner(&mut self) -> Result<()> {
+        let plan = self.period_control()?;
+        self.period_plant(&plan)?;
+        self.period_close(&plan)
+    }
+
+    /// The period's control step: the sample, the outer and inner loops, and the PWM edges of the
+    /// period (`RunState::edges`, `RunState::on_at`), with what the plant's steps need of it.
+    pub(super) fn period_control(&mut self) -> Result<PeriodPlan> {
         let d: &mut Drive<M> = self.drive.borrow_mut();
         let s = &mut self.s;
         let p = s.p;
@@ -185,7 +193,15 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
             s.edges.sort_by(f64::total_cmp);
             s.edges.dedup_by(|a, b| (*a - *b).abs() < 1e-15);
         }
-        let d: &Drive<M> = d;
+        Ok(PeriodPlan { t0, tq, reference })
+    }
+
+    /// The plant over the period through the inverter (the scalar steps).
+    pub(super) fn period_plant(&mut self, plan: &PeriodPlan) -> Result<()> {
+        let PeriodPlan { t0, tq, reference } = *plan;
+        let d: &Drive<M> = self.drive.borrow();
+        let s = &mut self.s;
+        let p = s.p;
         let mut ode = MotorOde {
             motor: &d.plant,
             voltages_v: core::mem::take(&mut s.ode_v),
@@ -206,7 +222,16 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         };
         s.fast = fast;
         s.ode_v = ode.voltages_v;
-        result?;
+        result
+    }
+
+    /// The period's end: the reference's errors, the divergence check and the next sample's
+    /// currents and torque.
+    pub(super) fn period_close(&mut self, plan: &PeriodPlan) -> Result<()> {
+        let (t0, reference) = (plan.t0, plan.reference);
+        let d: &Drive<M> = self.drive.borrow();
+        let s = &mut self.s;
+        let (p, period) = (s.p, s.period);
         if let Some((pr, vr)) = reference {
             if pr.is_finite() {
                 s.max_pos_err = s.max_pos_err.max((pr - s.y[p + 1]).abs());
@@ -224,6 +249,15 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
         };
         Ok(())
     }
+}
+
+/// What the plant's steps over a period need of its control step: the period's start (s), the
+/// torque command and the outer loop's reference `(position, speed)`, if any.
+#[derive(Clone, Copy)]
+pub(super) struct PeriodPlan {
+    pub(super) t0: f64,
+    pub(super) tq: f64,
+    pub(super) reference: Option<(f64, f64)>,
 }
 
 fn quantize(v: f64, q: f64) -> f64 {

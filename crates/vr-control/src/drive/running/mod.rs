@@ -5,7 +5,8 @@
 //! The files: this one holds the state and the stepping API; `control.rs` the period's control
 //! step (sample, outer loop, feedforward, (11a), inner loop, PWM edges), `plant.rs` the plant's
 //! integration over the period (the constant-speed kernels, the segment steps, the exact input),
-//! `stats.rs` the running sums and the summary.
+//! `stats.rs` the running sums and the summary, `lanes.rs` lanes of drives run together
+//! ([`run_lanes`]).
 
 use core::borrow::BorrowMut;
 use core::marker::PhantomData;
@@ -21,9 +22,11 @@ use super::validate;
 use crate::{ControlError, Result};
 
 mod control;
+mod lanes;
 mod plant;
 mod stats;
 
+pub use lanes::{run_lanes, LANES};
 use plant::{flux_step_bound, Fast};
 use stats::Stats;
 

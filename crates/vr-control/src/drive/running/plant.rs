@@ -144,7 +144,7 @@ impl Midpoint<'_> {
 /// the held voltage `v`: [`Midpoint`]'s cubic Hermite interpolant, a phase stopped at zero flux
 /// within the step on its straight line clipped at zero.
 #[inline(always)]
-fn hermite_midpoint(h: f64, f0: f64, f1: f64, v: f64, i0: f64, i1: f64, r: f64) -> f64 {
+pub(super) fn hermite_midpoint(h: f64, f0: f64, f1: f64, v: f64, i0: f64, i1: f64, r: f64) -> f64 {
     let (d0, d1) = (v - r * i0, v - r * i1);
     if v < 0.0 && f0 > 0.0 && f1 == 0.0 {
         (f0 + 0.5 * h * d0).max(0.0)

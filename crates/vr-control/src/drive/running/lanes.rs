@@ -1,0 +1,430 @@
+//! Lanes of drives run together ([`run_lanes`]): the operating points of a map, a sweep or a
+//! Monte-Carlo run, each its own drive (its own command, speed, load), stepped period by period in
+//! lockstep. Each lane's control step is its own (scalar); the plant's segment steps of a period
+//! run for all lanes at once where they can, in structure-of-arrays form (each quantity of a phase
+//! as an array of the lanes), so that one step of every lane is the scalar step's operations on
+//! `L`-wide vectors ([`vr_core::KernelLanes`]).
+//!
+//! The lanes' switching instants differ (each lane's duty cycles are its own), so the lanes are
+//! stepped **by segment index**: the `e`-th segment of every lane at once, each lane with its own
+//! segment length and voltages. A period is stepped together when every lane has the same number of
+//! segments, one step each (the default path's segments on the shipped drives), a separable
+//! three-phase plant at constant speed and no trace; otherwise (about 1 % of the best loop's periods
+//! on a map) each lane takes its own scalar steps for that period. Each lane's arithmetic is the
+//! scalar path's, operation for operation and in the same order, so every lane's figures are those
+//! of [`Drive::run`] on that drive, to the bit (`seconds` aside: a lane's is its share of the
+//! lanes' wall time); a test compares them.
+
+use std::time::Instant;
+
+use vr_core::{KernelLanes, MagneticModel};
+
+use super::control::PeriodPlan;
+use super::plant::{hermite_midpoint, Fast};
+use super::stats::{least, most, Prev};
+use super::{Drive, RunningDrive};
+use crate::drive::sim::{Integration, SimSummary};
+use crate::Result;
+
+/// The lanes stepped together: four (one AVX register of `f64`).
+pub const LANES: usize = 4;
+
+/// Run every drive of `drives` for its `duration_s`, as [`Drive::run`] does (no trace), in lanes of
+/// [`LANES`] stepped together (the rest one by one): each result is [`Drive::run`]'s on that drive,
+/// every figure to the bit (`seconds` is the drive's share of its lanes' wall time).
+pub fn run_lanes<M: MagneticModel>(drives: &mut [Drive<M>]) -> Vec<Result<SimSummary>> {
+    let mut out = Vec::with_capacity(drives.len());
+    for chunk in drives.chunks_mut(LANES) {
+        if chunk.len() == LANES {
+            out.extend(run_group::<M, LANES>(chunk));
+        } else {
+            out.extend(chunk.iter_mut().map(|d| d.run(None).map(|(s, _)| s)));
+        }
+    }
+    out
+}
+
+/// `L` drives in lockstep (each run alone where they cannot be: different periods or run lengths,
+/// a progress callback, a drive that does not start).
+fn run_group<M: MagneticModel, const L: usize>(drives: &mut [Drive<M>]) -> Vec<Result<SimSummary>> {
+    let wall = Instant::now();
+    if drives.iter().any(|d| d.progress.is_some()) {
+        return drives.iter_mut().map(|d| d.run(None).map(|(s, _)| s)).collect();
+    }
+    let starts: Vec<Result<RunningDrive<M, &mut Drive<M>>>> = drives.iter_mut().map(|d| d.start(None)).collect();
+    let (periods, period) = match starts.first() {
+        Some(Ok(r)) => (r.planned_periods(), r.period_s()),
+        _ => (0, 0.0),
+    };
+    let lockstep = starts
+        .iter()
+        .all(|r| r.as_ref().is_ok_and(|r| r.planned_periods() == periods && r.period_s() == period));
+    if !lockstep {
+        return starts
+            .into_iter()
+            .map(|r| {
+                let mut r = r?;
+                for _ in 0..r.planned_periods() {
+                    r.step_period()?;
+                }
+                Ok(r.finish().0)
+            })
+            .collect();
+    }
+    let mut runs: Vec<RunningDrive<M, &mut Drive<M>>> = starts.into_iter().flatten().collect();
+    let mut plans = [None::<PeriodPlan>; L];
+    for _ in 0..periods {
+        for (r, plan) in runs.iter_mut().zip(plans.iter_mut()) {
+            *plan = None;
+            if r.s.failed.is_none() {
+                match r.period_control() {
+                    Ok(p) => *plan = Some(p),
+                    Err(e) => r.s.failed = Some(e),
+                }
+            }
+        }
+        let together = plans.iter().all(Option::is_some) && plant_lanes::<M, L>(&mut runs, &plans);
+        for (r, plan) in runs.iter_mut().zip(&plans) {
+            let Some(plan) = plan else { continue };
+            let step = if together { Ok(()) } else { r.period_plant(plan) };
+            if let Err(e) = step.and_then(|()| r.period_close(plan)) {
+                r.s.failed = Some(e);
+            }
+        }
+    }
+    let share = wall.elapsed().as_secs_f64() / L as f64;
+    runs.into_iter()
+        .map(|r| match r.s.failed.clone() {
+            Some(e) => Err(e),
+            None => {
+                let mut s = r.finish().0;
+                s.seconds = share;
+                Ok(s)
+            }
+        })
+        .collect()
+}
+
+/// The phases' state of the lanes through a period (`Phases` of each lane, as arrays of lanes).
+struct Soa<const L: usize> {
+    flux: [[f64; L]; 3],
+    prev_flux: [[f64; L]; 3],
+    prev_current: [[f64; L]; 3],
+    prev_voltage: [[f64; L]; 3],
+    avg: [[f64; L]; 3],
+    last: [[f64; L]; 3],
+    isq: [[f64; L]; 3],
+    changes: [[usize; L]; 3],
+}
+
+/// The running sums of the lanes through a period (each lane's `Stats` and its last step's start).
+#[derive(Clone, Copy)]
+struct Sums<const L: usize> {
+    tmin: [f64; L],
+    tmax: [f64; L],
+    tsum: [f64; L],
+    wsum: [f64; L],
+    lsum: [f64; L],
+    span: [f64; L],
+    ipk: [f64; L],
+    vpk: [f64; L],
+    ipk_all: [f64; L],
+    e_in: [f64; L],
+    e_in_abs: [f64; L],
+    e_cu: [f64; L],
+    e_mech: [f64; L],
+    dev_min: [f64; L],
+    dev_max: [f64; L],
+    // The last step's start (`Prev`).
+    ph: [f64; L],
+    px: [f64; L],
+    pcu: [f64; L],
+    pmech: [f64; L],
+    ptorque: [f64; L],
+    pspeed: [f64; L],
+}
+
+/// The period's plant steps of all lanes together, if they can be (see the module's text); `false`
+/// (nothing done) otherwise.
+fn plant_lanes<M: MagneticModel, const L: usize>(
+    runs: &mut [RunningDrive<M, &mut Drive<M>>],
+    plans: &[Option<PeriodPlan>; L],
+) -> bool {
+    if runs.len() != L {
+        return false;
+    }
+    let first = &runs[0].s;
+    let (edges, half_bridge) = (first.edges.len(), first.half_bridge);
+    let in_stats = plans[0].is_some_and(|p| p.t0 >= first.t_stats);
+    let prev_in_stats = first.stats.prev.map(|p| p.in_stats);
+    let mut kernel: Option<KernelLanes<L>> = None;
+    for (l, r) in runs.iter().enumerate() {
+        let (d, s) = (&*r.drive, &r.s);
+        let Some(plan) = plans[l] else { return false };
+        let Some(Fast::Separable(k)) = s.fast.as_deref() else { return false };
+        let fits = s.p == 3
+            && s.fixed_phases
+            && s.simpson
+            && matches!(d.integration, Integration::Segments)
+            && s.trace.is_none()
+            && s.edges.len() == edges
+            && s.half_bridge == half_bridge
+            && (plan.t0 >= s.t_stats) == in_stats
+            && s.stats.prev.map(|p| p.in_stats) == prev_in_stats
+            && prev_in_stats.is_some()
+            && (s.stats.steps as u64).saturating_add(edges as u64) < d.max_steps;
+        if !fits {
+            return false;
+        }
+        // Every segment one step (`segment_steps`' first case), none empty.
+        let speed = s.y[3];
+        let h_most = if speed != 0.0 { s.h_flux.min(s.tooth_period / (256.0 * speed.abs())) } else { s.h_flux };
+        if !s.edges.windows(2).all(|w| w[1] - w[0] > 1e-15 && w[1] - w[0] <= h_most) {
+            return false;
+        }
+        match kernel.as_mut() {
+            None => match KernelLanes::<L>::load(k) {
+                Some(kl) => kernel = Some(kl),
+                None => return false,
+            },
+            Some(kl) => {
+                if !kl.load_lane(l, k) {
+                    return false;
+                }
+            }
+        }
+    }
+    let Some(mut kernel) = kernel else { return false };
+    #[cfg(target_arch = "x86_64")]
+    #[allow(unsafe_code)]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the processor has AVX (detected just now), all that the function enables.
+        unsafe { period_lanes_avx::<M, L>(runs, &mut kernel, in_stats, half_bridge) };
+        return true;
+    }
+    period_lanes::<M, L>(runs, &mut kernel, in_stats, half_bridge);
+    true
+}
+
+/// [`period_lanes`] compiled for AVX (four lanes of `f64` a register).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn period_lanes_avx<M: MagneticModel, const L: usize>(
+    runs: &mut [RunningDrive<M, &mut Drive<M>>],
+    kernel: &mut KernelLanes<L>,
+    in_stats: bool,
+    half_bridge: bool,
+) {
+    period_lanes::<M, L>(runs, kernel, in_stats, half_bridge)
+}
+
+/// The lanes' segment steps of one period: `RunState::period_fixed` for three phases of each
+/// lane, with one step a segment, the same operations in the same order.
+#[inline(always)]
+fn period_lanes<M: MagneticModel, const L: usize>(
+    runs: &mut [RunningDrive<M, &mut Drive<M>>],
+    kernel: &mut KernelLanes<L>,
+    in_stats: bool,
+    half_bridge: bool,
+) {
+    let z = [[0.0; L]; 3];
+    let mut ph = Soa { flux: z, prev_flux: z, prev_current: z, prev_voltage: z, avg: z, last: z, isq: z, changes: [[0; L]; 3] };
+    let zl = [0.0; L];
+    let mut st = Sums {
+        tmin: zl,
+        tmax: zl,
+        tsum: zl,
+        wsum: zl,
+        lsum: zl,
+        span: zl,
+        ipk: zl,
+        vpk: zl,
+        ipk_all: zl,
+        e_in: zl,
+        e_in_abs: zl,
+        e_cu: zl,
+        e_mech: zl,
+        dev_min: zl,
+        dev_max: zl,
+        ph: zl,
+        px: zl,
+        pcu: zl,
+        pmech: zl,
+        ptorque: zl,
+        pspeed: zl,
+    };
+    let (mut period, mut speed, mut lo, mut hi) = (zl, zl, zl, zl);
+    let mut r = 0.0;
+    for (l, run) in runs.iter().enumerate() {
+        let s = &run.s;
+        r = run.drive.plant.resistance_ohm();
+        period[l] = s.period;
+        speed[l] = s.y[3];
+        let c = s.recent_commands;
+        (lo[l], hi[l]) = (c[0].min(c[1]).min(c[2]), c[0].max(c[1]).max(c[2]));
+        for j in 0..3 {
+            ph.flux[j][l] = s.y[j];
+            ph.prev_flux[j][l] = s.prev_flux[j];
+            ph.prev_current[j][l] = s.prev_current[j];
+            ph.prev_voltage[j][l] = s.prev_voltage[j];
+            ph.avg[j][l] = s.avg_applied[j];
+            ph.last[j][l] = s.last_level[j];
+            ph.isq[j][l] = s.isq[j];
+            ph.changes[j][l] = s.changes[j];
+        }
+        let t = &s.stats;
+        (st.tmin[l], st.tmax[l], st.tsum[l], st.wsum[l], st.lsum[l]) = (t.tmin, t.tmax, t.tsum, t.wsum, t.lsum);
+        (st.span[l], st.ipk[l], st.vpk[l], st.ipk_all[l]) = (t.span, t.ipk, t.vpk, t.ipk_all);
+        (st.e_in[l], st.e_in_abs[l], st.e_cu[l], st.e_mech[l]) = (t.e_in, t.e_in_abs, t.e_cu, t.e_mech);
+        (st.dev_min[l], st.dev_max[l]) = (t.dev_min, t.dev_max);
+        if let Some(pv) = t.prev {
+            (st.ph[l], st.px[l], st.pcu[l], st.pmech[l], st.ptorque[l], st.pspeed[l]) =
+                (pv.h, pv.x, pv.cu, pv.mech, pv.torque, pv.speed);
+        }
+    }
+    let mut prev_in = runs[0].s.stats.prev.is_some_and(|p| p.in_stats);
+    let segments = runs[0].s.edges.len() - 1;
+    let inv_r = 1.0 / r;
+    let mut cmd = z;
+    let (mut current, mut applied, mut mid_flux, mut mid_current) = (z, z, z, z);
+    for e in 0..segments {
+        let (mut h, mut h_share) = (zl, zl);
+        for (l, run) in runs.iter().enumerate() {
+            let s = &run.s;
+            let (sa, sb) = (s.edges[e], s.edges[e + 1]);
+            h[l] = sb - sa;
+            let mid = 0.5 * (sa + sb);
+            for (j, &(level, a, b)) in s.on_at.iter().enumerate().take(3) {
+                cmd[j][l] = if mid >= a && mid < b { level } else { 0.0 };
+            }
+        }
+        for l in 0..L {
+            h_share[l] = h[l] / period[l];
+        }
+        let x = kernel.positions();
+        let flux_start = ph.flux;
+        let torque = kernel.substep(&mut ph.flux, &cmd, half_bridge, &h, &mut current, &mut applied);
+        // The averages and switchings, the peaks, Simpson's midpoint flux of the step this one closes.
+        let (mut isum, mut imax, mut vmax) = (zl, zl, zl);
+        for j in 0..3 {
+            for l in 0..L {
+                let (i1, v1) = (current[j][l], applied[j][l]);
+                isum[l] += i1 * i1;
+                imax[l] = most(imax[l], i1.abs());
+                vmax[l] = most(vmax[l], v1.abs());
+                ph.avg[j][l] += v1 * h_share[l];
+                let last = ph.last[j][l];
+                ph.changes[j][l] += usize::from(in_stats && v1 != last && !last.is_nan());
+                ph.last[j][l] = v1;
+                mid_flux[j][l] = hermite_midpoint(
+                    st.ph[l],
+                    ph.prev_flux[j][l],
+                    flux_start[j][l],
+                    ph.prev_voltage[j][l],
+                    ph.prev_current[j][l],
+                    i1,
+                    r,
+                );
+            }
+        }
+        let t_mid = kernel.previous_midpoint(&mid_flux, &mut mid_current);
+        let mut cu_mid = zl;
+        for j in 0..3 {
+            for l in 0..L {
+                cu_mid[l] += mid_current[j][l] * mid_current[j][l];
+            }
+        }
+        for l in 0..L {
+            let cu_now = r * isum[l];
+            let mech_now = torque[l] * speed[l];
+            // `Stats::close` with the midpoint.
+            let hp = st.ph[l];
+            let (we, wm) = (hp / 6.0, 4.0 * hp / 6.0);
+            let (cu_m, t_m, w_m) = (r * cu_mid[l], t_mid[l], 0.5 * (st.pspeed[l] + speed[l]));
+            st.e_cu[l] += we * (st.pcu[l] + cu_now) + wm * cu_m;
+            st.e_mech[l] += we * (st.pmech[l] + mech_now) + wm * t_m * w_m;
+            if prev_in {
+                st.tsum[l] += we * (st.ptorque[l] + torque[l]) + wm * t_m;
+                st.wsum[l] += we * (st.pspeed[l] + speed[l]) + wm * w_m;
+                st.lsum[l] += we * (st.pcu[l] + cu_now) + wm * cu_m;
+                st.span[l] += hp;
+                st.tmin[l] = least(st.tmin[l], t_m);
+                st.tmax[l] = most(st.tmax[l], t_m);
+                for j in 0..3 {
+                    let (a, b, m) = (ph.prev_current[j][l], current[j][l], mid_current[j][l]);
+                    ph.isq[j][l] += we * (a * a + b * b) + wm * (m * m);
+                }
+            }
+            // `Stats::peaks`.
+            let tq = torque[l];
+            st.ipk_all[l] = most(st.ipk_all[l], imax[l]);
+            if in_stats {
+                st.tmin[l] = least(st.tmin[l], tq);
+                st.tmax[l] = most(st.tmax[l], tq);
+                let dev = tq - tq.clamp(lo[l], hi[l]);
+                st.dev_min[l] = least(st.dev_min[l], dev);
+                st.dev_max[l] = most(st.dev_max[l], dev);
+                st.ipk[l] = most(st.ipk[l], imax[l]);
+                st.vpk[l] = most(st.vpk[l], vmax[l]);
+            }
+            (st.ph[l], st.px[l], st.pcu[l], st.pmech[l], st.ptorque[l], st.pspeed[l]) =
+                (h[l], x[l], cu_now, mech_now, tq, speed[l]);
+        }
+        // The step closed next is this one.
+        prev_in = in_stats;
+        // `end_of_step`: the exact input, a half-bridge phase stopped at zero flux.
+        let (mut e_in, mut cu_over) = (zl, zl);
+        for j in 0..3 {
+            for l in 0..L {
+                let (f0, v, i0, f) = (flux_start[j][l], applied[j][l], current[j][l], ph.flux[j][l]);
+                if half_bridge && v < 0.0 && f0 > 0.0 && f < 0.0 {
+                    let t_c = h[l] * f0 / (f0 - f);
+                    e_in[l] += 0.5 * v * i0 * t_c;
+                    cu_over[l] += 0.5 * (h[l] - t_c) * r * i0 * i0;
+                    ph.flux[j][l] = 0.0;
+                } else if v != 0.0 {
+                    e_in[l] += v * (v * h[l] - (f - f0)) * inv_r;
+                }
+                (ph.prev_voltage[j][l], ph.prev_flux[j][l], ph.prev_current[j][l]) = (v, f0, i0);
+            }
+        }
+        for l in 0..L {
+            st.e_in[l] += e_in[l];
+            st.e_in_abs[l] += e_in[l].abs();
+            st.e_cu[l] -= cu_over[l];
+        }
+    }
+    let x = kernel.positions();
+    for (l, run) in runs.iter_mut().enumerate() {
+        let s = &mut run.s;
+        if let Some(Fast::Separable(k)) = s.fast.as_deref_mut() {
+            kernel.store_lane(l, k);
+        }
+        for j in 0..3 {
+            s.y[j] = ph.flux[j][l];
+            s.prev_flux[j] = ph.prev_flux[j][l];
+            s.prev_current[j] = ph.prev_current[j][l];
+            s.prev_voltage[j] = ph.prev_voltage[j][l];
+            s.avg_applied[j] = ph.avg[j][l];
+            s.last_level[j] = ph.last[j][l];
+            s.isq[j] = ph.isq[j][l];
+            s.changes[j] = ph.changes[j][l];
+        }
+        s.y[4] = x[l];
+        let t = &mut s.stats;
+        (t.tmin, t.tmax, t.tsum, t.wsum, t.lsum) = (st.tmin[l], st.tmax[l], st.tsum[l], st.wsum[l], st.lsum[l]);
+        (t.span, t.ipk, t.vpk, t.ipk_all) = (st.span[l], st.ipk[l], st.vpk[l], st.ipk_all[l]);
+        (t.e_in, t.e_in_abs, t.e_cu, t.e_mech) = (st.e_in[l], st.e_in_abs[l], st.e_cu[l], st.e_mech[l]);
+        (t.dev_min, t.dev_max) = (st.dev_min[l], st.dev_max[l]);
+        t.prev = Some(Prev {
+            h: st.ph[l],
+            x: st.px[l],
+            cu: st.pcu[l],
+            mech: st.pmech[l],
+            torque: st.ptorque[l],
+            speed: st.pspeed[l],
+            in_stats,
+        });
+        t.steps += segments;
+    }
+}
