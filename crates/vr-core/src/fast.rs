@@ -595,18 +595,22 @@ impl<const L: usize> KernelLanes<L> {
         me.load_lane(0, first).then_some(me)
     }
 
-    /// Load lane `l` from `k`; `false` (nothing loaded) if `k` is not of the lanes' equations or
-    /// has no midpoint yet.
+    /// Whether `a` and `b` step the same equations (model, resistance, phase layout), so that
+    /// they can be lanes of one [`KernelLanes`] (the model compared in full: check it once, not at
+    /// every [`KernelLanes::load_lane`]).
+    pub fn same_equations(a: &ConstantSpeedRk4, b: &ConstantSpeedRk4) -> bool {
+        a.model == b.model
+            && a.resistance_ohm.to_bits() == b.resistance_ohm.to_bits()
+            && a.step_cos.to_bits() == b.step_cos.to_bits()
+            && a.step_sin.to_bits() == b.step_sin.to_bits()
+            && a.r_now.len() == b.r_now.len()
+    }
+
+    /// Load lane `l` from `k`, a stepper of the lanes' equations (see
+    /// [`KernelLanes::same_equations`]: not checked here); `false` (nothing loaded) if it keeps
+    /// no midpoint or has none yet.
     pub fn load_lane(&mut self, l: usize, k: &ConstantSpeedRk4) -> bool {
-        let fits = l < L
-            && k.model == self.model
-            && k.resistance_ohm.to_bits() == self.r.to_bits()
-            && k.step_cos.to_bits() == self.phase.0.to_bits()
-            && k.step_sin.to_bits() == self.phase.1.to_bits()
-            && k.keep_midpoints
-            && k.prev_valid
-            && k.has_mid
-            && k.r_now.len() == 3;
+        let fits = l < L && k.keep_midpoints && k.prev_valid && k.has_mid && k.r_now.len() == 3;
         if !fits {
             return false;
         }
@@ -700,42 +704,30 @@ impl<const L: usize> KernelLanes<L> {
             theta[l] = 0.5 * self.k * self.speed[l] * h[l];
         }
         let (ts, tc) = small_sin_cos_lanes(&theta);
+        // Each lane's step length is new at nearly every step (the segments between the PWM edges
+        // differ): then every lane takes the series (one vector evaluation); where one does not,
+        // lane by lane.
+        let mut each = false;
         for l in 0..L {
-            if h[l] != self.h[l] {
-                let (sn, cs) = if theta[l].abs() < 0.125 { (ts[l], tc[l]) } else { fast_sin_cos(theta[l]) };
-                (self.half_c[l], self.half_s[l]) = (cs, sn);
-                self.h[l] = h[l];
-            }
+            each |= !(theta[l].abs() < 0.125) | (h[l] == self.h[l]);
         }
-        let (hc, hs) = (self.half_c, self.half_s);
-        let rot = |c: &[f64; L], s: &[f64; L]| {
-            let (mut rc, mut rs) = ([0.0; L], [0.0; L]);
+        if each {
             for l in 0..L {
-                rc[l] = c[l] * hc[l] - s[l] * hs[l];
-                rs[l] = s[l] * hc[l] + c[l] * hs[l];
-            }
-            (rc, rs)
-        };
-        let (mc, ms) = rot(&self.c, &self.s);
-        let (ec, es) = rot(&mc, &ms);
-        // The midpoint's and the end's three phases (`rotated_lanes`, then `Cheb::lanes`).
-        let (pa, pb) = self.phase;
-        let phases = |c0: &[f64; L], s0: &[f64; L]| {
-            let (mut c, mut s) = ([[0.0; L]; 3], [[0.0; L]; 3]);
-            let (mut cc, mut ss) = (*c0, *s0);
-            for j in 0..3 {
-                c[j] = cc;
-                s[j] = ss;
-                for l in 0..L {
-                    let cn = cc[l] * pa - ss[l] * pb;
-                    ss[l] = ss[l] * pa + cc[l] * pb;
-                    cc[l] = cn;
+                if h[l] != self.h[l] {
+                    let (sn, cs) = if theta[l].abs() < 0.125 { (ts[l], tc[l]) } else { fast_sin_cos(theta[l]) };
+                    (self.half_c[l], self.half_s[l]) = (cs, sn);
+                    self.h[l] = h[l];
                 }
             }
-            (c, s)
-        };
-        let (cm, sm) = phases(&mc, &ms);
-        let (ce, se) = phases(&ec, &es);
+        } else {
+            (self.half_c, self.half_s, self.h) = (tc, ts, *h);
+        }
+        let (hc, hs) = (self.half_c, self.half_s);
+        let (mc, ms) = rotate_lanes(&self.c, &self.s, &hc, &hs);
+        let (ec, es) = rotate_lanes(&mc, &ms, &hc, &hs);
+        // The midpoint's and the end's three phases (`rotated_lanes`, then `Cheb::lanes`).
+        let (cm, sm) = phase_lanes(&mc, &ms, self.phase);
+        let (ce, se) = phase_lanes(&ec, &es, self.phase);
         self.r_mid_prev = self.r_mid;
         self.dr_mid_prev = self.dr_mid;
         let mut re = [[0.0; L]; 3];
@@ -754,22 +746,12 @@ impl<const L: usize> KernelLanes<L> {
                 current[j][l] = i;
                 torque[l] -= 0.5 * self.dr_now[j][l] * phi * phi;
                 let v = cmd[j][l];
-                applied[j][l] = if half_bridge && v < 0.0 && i <= 0.0 { 0.0 } else { v };
+                applied[j][l] = if half_bridge & (v < 0.0) & (i <= 0.0) { 0.0 } else { v };
             }
         }
         // RK4 (`rk4_lanes`).
         let r = self.r;
         let (v, i, rm) = (&*applied, &*current, &self.r_mid);
-        let stage = |k: &[[f64; L]; 3], dt: &[f64; L], rr: &[[f64; L]; 3]| {
-            let mut out = [[0.0; L]; 3];
-            for j in 0..3 {
-                for l in 0..L {
-                    let p = f[j][l] + dt[l] * k[j][l];
-                    out[j][l] = v[j][l] - r * (iron(p) + rr[j][l] * p);
-                }
-            }
-            out
-        };
         let mut k1 = [[0.0; L]; 3];
         for j in 0..3 {
             for l in 0..L {
@@ -780,9 +762,9 @@ impl<const L: usize> KernelLanes<L> {
         for l in 0..L {
             hh[l] = 0.5 * h[l];
         }
-        let k2 = stage(&k1, &hh, rm);
-        let k3 = stage(&k2, &hh, rm);
-        let k4 = stage(&k3, h, &re);
+        let k2 = stage_lanes(&iron, r, &f, v, &k1, &hh, rm);
+        let k3 = stage_lanes(&iron, r, &f, v, &k2, &hh, rm);
+        let k4 = stage_lanes(&iron, r, &f, v, &k3, h, &re);
         for j in 0..3 {
             for l in 0..L {
                 flux[j][l] = f[j][l] + h[l] / 6.0 * (k1[j][l] + 2.0 * (k2[j][l] + k3[j][l]) + k4[j][l]);
@@ -839,6 +821,56 @@ impl<const L: usize> KernelLanes<L> {
         }
         torque
     }
+}
+
+/// `(c, s)` rotated by `(hc, hs)`, lane by lane (`prepare`'s `rot`).
+#[inline(always)]
+fn rotate_lanes<const L: usize>(c: &[f64; L], s: &[f64; L], hc: &[f64; L], hs: &[f64; L]) -> ([f64; L], [f64; L]) {
+    let (mut rc, mut rs) = ([0.0; L], [0.0; L]);
+    for l in 0..L {
+        rc[l] = c[l] * hc[l] - s[l] * hs[l];
+        rs[l] = s[l] * hc[l] + c[l] * hs[l];
+    }
+    (rc, rs)
+}
+
+/// Phase 0's `(cos, sin)(k x)` of each lane and the other two phases' (`rotated_lanes::<3>`).
+#[inline(always)]
+fn phase_lanes<const L: usize>(c0: &[f64; L], s0: &[f64; L], (pa, pb): (f64, f64)) -> ([[f64; L]; 3], [[f64; L]; 3]) {
+    let (mut c, mut s) = ([[0.0; L]; 3], [[0.0; L]; 3]);
+    let (mut cc, mut ss) = (*c0, *s0);
+    for j in 0..3 {
+        c[j] = cc;
+        s[j] = ss;
+        for l in 0..L {
+            let cn = cc[l] * pa - ss[l] * pb;
+            ss[l] = ss[l] * pa + cc[l] * pb;
+            cc[l] = cn;
+        }
+    }
+    (c, s)
+}
+
+/// One RK4 stage of every lane (`rk4_lanes`' `stage`): the slopes `v - r i(Phi)` at
+/// `Phi = f + dt k` with the reluctances `rr`.
+#[inline(always)]
+fn stage_lanes<const L: usize, F: Fn(f64) -> f64>(
+    iron: &F,
+    r: f64,
+    f: &[[f64; L]; 3],
+    v: &[[f64; L]; 3],
+    k: &[[f64; L]; 3],
+    dt: &[f64; L],
+    rr: &[[f64; L]; 3],
+) -> [[f64; L]; 3] {
+    let mut out = [[0.0; L]; 3];
+    for j in 0..3 {
+        for l in 0..L {
+            let p = f[j][l] + dt[l] * k[j][l];
+            out[j][l] = v[j][l] - r * (iron(p) + rr[j][l] * p);
+        }
+    }
+    out
 }
 
 /// [`small_sin_cos`]'s Taylor series of `L` lanes (`(sin, cos)`; only where `|θ| < 1/8` is it

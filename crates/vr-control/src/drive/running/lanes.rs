@@ -17,12 +17,12 @@
 
 use std::time::Instant;
 
-use vr_core::{KernelLanes, MagneticModel};
+use vr_core::{ConstantSpeedRk4, KernelLanes, MagneticModel};
 
 use super::control::PeriodPlan;
-use super::plant::{hermite_midpoint, Fast};
+use super::plant::Fast;
 use super::stats::{least, most, Prev};
-use super::{Drive, RunningDrive};
+use super::{Drive, RunState, RunningDrive};
 use crate::drive::sim::{Integration, SimSummary};
 use crate::Result;
 
@@ -72,6 +72,11 @@ fn run_group<M: MagneticModel, const L: usize>(drives: &mut [Drive<M>]) -> Vec<R
             .collect();
     }
     let mut runs: Vec<RunningDrive<M, &mut Drive<M>>> = starts.into_iter().flatten().collect();
+    // The lanes' plants step the same equations (the drives' own: checked once, here).
+    let same = match runs.first().and_then(|r| separable(&r.s)) {
+        Some(k0) => runs.iter().all(|r| separable(&r.s).is_some_and(|k| KernelLanes::<L>::same_equations(k0, k))),
+        None => false,
+    };
     let mut plans = [None::<PeriodPlan>; L];
     for _ in 0..periods {
         for (r, plan) in runs.iter_mut().zip(plans.iter_mut()) {
@@ -83,7 +88,7 @@ fn run_group<M: MagneticModel, const L: usize>(drives: &mut [Drive<M>]) -> Vec<R
                 }
             }
         }
-        let together = plans.iter().all(Option::is_some) && plant_lanes::<M, L>(&mut runs, &plans);
+        let together = same && plans.iter().all(Option::is_some) && plant_lanes::<M, L>(&mut runs, &plans);
         for (r, plan) in runs.iter_mut().zip(&plans) {
             let Some(plan) = plan else { continue };
             let step = if together { Ok(()) } else { r.period_plant(plan) };
@@ -103,6 +108,14 @@ fn run_group<M: MagneticModel, const L: usize>(drives: &mut [Drive<M>]) -> Vec<R
             }
         })
         .collect()
+}
+
+/// A run's constant-speed stepper of a separable plant, if it has one.
+fn separable(s: &RunState) -> Option<&ConstantSpeedRk4> {
+    match s.fast.as_deref() {
+        Some(Fast::Separable(k)) => Some(k),
+        _ => None,
+    }
 }
 
 /// The phases' state of the lanes through a period (`Phases` of each lane, as arrays of lanes).
@@ -144,8 +157,8 @@ struct Sums<const L: usize> {
     pspeed: [f64; L],
 }
 
-/// The period's plant steps of all lanes together, if they can be (see the module's text); `false`
-/// (nothing done) otherwise.
+/// The period's plant steps of all lanes together, if they can be (see the module's text; their
+/// plants' equations the same: [`KernelLanes::same_equations`]); `false` (nothing done) otherwise.
 fn plant_lanes<M: MagneticModel, const L: usize>(
     runs: &mut [RunningDrive<M, &mut Drive<M>>],
     plans: &[Option<PeriodPlan>; L],
@@ -168,6 +181,7 @@ fn plant_lanes<M: MagneticModel, const L: usize>(
             && matches!(d.integration, Integration::Segments)
             && s.trace.is_none()
             && s.edges.len() == edges
+            && edges <= 2 * 3 + 2
             && s.half_bridge == half_bridge
             && (plan.t0 >= s.t_stats) == in_stats
             && s.stats.prev.map(|p| p.in_stats) == prev_in_stats
@@ -285,17 +299,34 @@ fn period_lanes<M: MagneticModel, const L: usize>(
     let mut prev_in = runs[0].s.stats.prev.is_some_and(|p| p.in_stats);
     let segments = runs[0].s.edges.len() - 1;
     let inv_r = 1.0 / r;
+    // The period's switchings of each phase, counted in `f64` (exact: at most a few a period) so
+    // that the lanes' loop stays in vector registers.
+    let mut switches = z;
     let mut cmd = z;
     let (mut current, mut applied, mut mid_flux, mut mid_current) = (z, z, z, z);
+    // Each phase's pulse (`on_at`: level, on at a, off at b) and the period's edges, of each lane.
+    let (mut level, mut on, mut off) = (z, z, z);
+    let mut edges = [[0.0; L]; 2 * 3 + 2];
+    for (l, run) in runs.iter().enumerate() {
+        for (j, &(v, a, b)) in run.s.on_at.iter().enumerate().take(3) {
+            (level[j][l], on[j][l], off[j][l]) = (v, a, b);
+        }
+        for (e, &t) in run.s.edges.iter().enumerate().take(edges.len()) {
+            edges[e][l] = t;
+        }
+    }
     for e in 0..segments {
-        let (mut h, mut h_share) = (zl, zl);
-        for (l, run) in runs.iter().enumerate() {
-            let s = &run.s;
-            let (sa, sb) = (s.edges[e], s.edges[e + 1]);
+        let (mut h, mut h_share, mut mid) = (zl, zl, zl);
+        for l in 0..L {
+            let (sa, sb) = (edges[e][l], edges[e + 1][l]);
             h[l] = sb - sa;
-            let mid = 0.5 * (sa + sb);
-            for (j, &(level, a, b)) in s.on_at.iter().enumerate().take(3) {
-                cmd[j][l] = if mid >= a && mid < b { level } else { 0.0 };
+            mid[l] = 0.5 * (sa + sb);
+        }
+        // `segment_commands`.
+        for j in 0..3 {
+            for l in 0..L {
+                let live = (mid[l] >= on[j][l]) & (mid[l] < off[j][l]);
+                cmd[j][l] = if live { level[j][l] } else { 0.0 };
             }
         }
         for l in 0..L {
@@ -305,6 +336,7 @@ fn period_lanes<M: MagneticModel, const L: usize>(
         let flux_start = ph.flux;
         let torque = kernel.substep(&mut ph.flux, &cmd, half_bridge, &h, &mut current, &mut applied);
         // The averages and switchings, the peaks, Simpson's midpoint flux of the step this one closes.
+        // Separate loops of lanes, each straight-line (so that each is a few vector operations).
         let (mut isum, mut imax, mut vmax) = (zl, zl, zl);
         for j in 0..3 {
             for l in 0..L {
@@ -312,19 +344,47 @@ fn period_lanes<M: MagneticModel, const L: usize>(
                 isum[l] += i1 * i1;
                 imax[l] = most(imax[l], i1.abs());
                 vmax[l] = most(vmax[l], v1.abs());
-                ph.avg[j][l] += v1 * h_share[l];
-                let last = ph.last[j][l];
-                ph.changes[j][l] += usize::from(in_stats && v1 != last && !last.is_nan());
-                ph.last[j][l] = v1;
-                mid_flux[j][l] = hermite_midpoint(
-                    st.ph[l],
-                    ph.prev_flux[j][l],
-                    flux_start[j][l],
-                    ph.prev_voltage[j][l],
-                    ph.prev_current[j][l],
-                    i1,
-                    r,
-                );
+            }
+        }
+        for j in 0..3 {
+            for l in 0..L {
+                ph.avg[j][l] += applied[j][l] * h_share[l];
+            }
+        }
+        if in_stats {
+            for j in 0..3 {
+                for l in 0..L {
+                    let (v1, last) = (applied[j][l], ph.last[j][l]);
+                    let switched = (v1 != last) & !last.is_nan();
+                    switches[j][l] += if switched { 1.0 } else { 0.0 };
+                }
+            }
+        }
+        ph.last = applied;
+        // `hermite_midpoint`. Its other case, a phase stopped at zero flux within the step, needs
+        // a phase at zero flux now (rare): looked for first, so that the common case is one
+        // straight loop.
+        let mut at_zero = false;
+        for j in 0..3 {
+            for l in 0..L {
+                at_zero |= flux_start[j][l] == 0.0;
+            }
+        }
+        for j in 0..3 {
+            for l in 0..L {
+                let (hp, f0, f1, v) = (st.ph[l], ph.prev_flux[j][l], flux_start[j][l], ph.prev_voltage[j][l]);
+                let (d0, d1) = (v - r * ph.prev_current[j][l], v - r * current[j][l]);
+                mid_flux[j][l] = 0.5 * (f0 + f1) + 0.125 * hp * (d0 - d1);
+            }
+        }
+        if at_zero {
+            for j in 0..3 {
+                for l in 0..L {
+                    let (hp, f0, f1, v) = (st.ph[l], ph.prev_flux[j][l], flux_start[j][l], ph.prev_voltage[j][l]);
+                    if v < 0.0 && f0 > 0.0 && f1 == 0.0 {
+                        mid_flux[j][l] = (f0 + 0.5 * hp * (v - r * ph.prev_current[j][l])).max(0.0);
+                    }
+                }
             }
         }
         let t_mid = kernel.previous_midpoint(&mid_flux, &mut mid_current);
@@ -334,60 +394,99 @@ fn period_lanes<M: MagneticModel, const L: usize>(
                 cu_mid[l] += mid_current[j][l] * mid_current[j][l];
             }
         }
+        // `Stats::close` with the midpoint, then `Stats::peaks` (loops of lanes, the branches on
+        // the window outside them).
+        let (mut cu_now, mut mech_now, mut we, mut wm, mut cu_m, mut w_m) = (zl, zl, zl, zl, zl, zl);
         for l in 0..L {
-            let cu_now = r * isum[l];
-            let mech_now = torque[l] * speed[l];
-            // `Stats::close` with the midpoint.
+            cu_now[l] = r * isum[l];
+            mech_now[l] = torque[l] * speed[l];
             let hp = st.ph[l];
-            let (we, wm) = (hp / 6.0, 4.0 * hp / 6.0);
-            let (cu_m, t_m, w_m) = (r * cu_mid[l], t_mid[l], 0.5 * (st.pspeed[l] + speed[l]));
-            st.e_cu[l] += we * (st.pcu[l] + cu_now) + wm * cu_m;
-            st.e_mech[l] += we * (st.pmech[l] + mech_now) + wm * t_m * w_m;
-            if prev_in {
-                st.tsum[l] += we * (st.ptorque[l] + torque[l]) + wm * t_m;
-                st.wsum[l] += we * (st.pspeed[l] + speed[l]) + wm * w_m;
-                st.lsum[l] += we * (st.pcu[l] + cu_now) + wm * cu_m;
-                st.span[l] += hp;
-                st.tmin[l] = least(st.tmin[l], t_m);
-                st.tmax[l] = most(st.tmax[l], t_m);
-                for j in 0..3 {
+            (we[l], wm[l]) = (hp / 6.0, 4.0 * hp / 6.0);
+            (cu_m[l], w_m[l]) = (r * cu_mid[l], 0.5 * (st.pspeed[l] + speed[l]));
+            st.e_cu[l] += we[l] * (st.pcu[l] + cu_now[l]) + wm[l] * cu_m[l];
+            st.e_mech[l] += we[l] * (st.pmech[l] + mech_now[l]) + wm[l] * t_mid[l] * w_m[l];
+        }
+        if prev_in {
+            for l in 0..L {
+                st.tsum[l] += we[l] * (st.ptorque[l] + torque[l]) + wm[l] * t_mid[l];
+                st.wsum[l] += we[l] * (st.pspeed[l] + speed[l]) + wm[l] * w_m[l];
+                st.lsum[l] += we[l] * (st.pcu[l] + cu_now[l]) + wm[l] * cu_m[l];
+                st.span[l] += st.ph[l];
+                st.tmin[l] = least(st.tmin[l], t_mid[l]);
+                st.tmax[l] = most(st.tmax[l], t_mid[l]);
+            }
+            for j in 0..3 {
+                for l in 0..L {
                     let (a, b, m) = (ph.prev_current[j][l], current[j][l], mid_current[j][l]);
-                    ph.isq[j][l] += we * (a * a + b * b) + wm * (m * m);
+                    ph.isq[j][l] += we[l] * (a * a + b * b) + wm[l] * (m * m);
                 }
             }
-            // `Stats::peaks`.
-            let tq = torque[l];
+        }
+        for l in 0..L {
             st.ipk_all[l] = most(st.ipk_all[l], imax[l]);
-            if in_stats {
+        }
+        if in_stats {
+            for l in 0..L {
+                let tq = torque[l];
                 st.tmin[l] = least(st.tmin[l], tq);
                 st.tmax[l] = most(st.tmax[l], tq);
-                let dev = tq - tq.clamp(lo[l], hi[l]);
+                // `f64::clamp` (the band is ordered), without its check.
+                let mut c = tq;
+                if c < lo[l] {
+                    c = lo[l];
+                }
+                if c > hi[l] {
+                    c = hi[l];
+                }
+                let dev = tq - c;
                 st.dev_min[l] = least(st.dev_min[l], dev);
                 st.dev_max[l] = most(st.dev_max[l], dev);
                 st.ipk[l] = most(st.ipk[l], imax[l]);
                 st.vpk[l] = most(st.vpk[l], vmax[l]);
             }
-            (st.ph[l], st.px[l], st.pcu[l], st.pmech[l], st.ptorque[l], st.pspeed[l]) =
-                (h[l], x[l], cu_now, mech_now, tq, speed[l]);
         }
+        (st.ph, st.px, st.pcu, st.pmech, st.ptorque, st.pspeed) = (h, x, cu_now, mech_now, torque, speed);
         // The step closed next is this one.
         prev_in = in_stats;
         // `end_of_step`: the exact input, a half-bridge phase stopped at zero flux.
         let (mut e_in, mut cu_over) = (zl, zl);
-        for j in 0..3 {
-            for l in 0..L {
-                let (f0, v, i0, f) = (flux_start[j][l], applied[j][l], current[j][l], ph.flux[j][l]);
-                if half_bridge && v < 0.0 && f0 > 0.0 && f < 0.0 {
-                    let t_c = h[l] * f0 / (f0 - f);
-                    e_in[l] += 0.5 * v * i0 * t_c;
-                    cu_over[l] += 0.5 * (h[l] - t_c) * r * i0 * i0;
-                    ph.flux[j][l] = 0.0;
-                } else if v != 0.0 {
-                    e_in[l] += v * (v * h[l] - (f - f0)) * inv_r;
+        // A half-bridge phase driven through zero flux is rare (the shipped profiles never let a
+        // phase reach zero): looked for first, so that the common case is one straight loop.
+        let mut stops = false;
+        if half_bridge {
+            for j in 0..3 {
+                for l in 0..L {
+                    let (f0, v, f) = (flux_start[j][l], applied[j][l], ph.flux[j][l]);
+                    stops |= (v < 0.0) & (f0 > 0.0) & (f < 0.0);
                 }
-                (ph.prev_voltage[j][l], ph.prev_flux[j][l], ph.prev_current[j][l]) = (v, f0, i0);
             }
         }
+        if stops {
+            for j in 0..3 {
+                for l in 0..L {
+                    let (f0, v, i0, f) = (flux_start[j][l], applied[j][l], current[j][l], ph.flux[j][l]);
+                    if v < 0.0 && f0 > 0.0 && f < 0.0 {
+                        let t_c = h[l] * f0 / (f0 - f);
+                        e_in[l] += 0.5 * v * i0 * t_c;
+                        cu_over[l] += 0.5 * (h[l] - t_c) * r * i0 * i0;
+                        ph.flux[j][l] = 0.0;
+                    } else if v != 0.0 {
+                        e_in[l] += v * (v * h[l] - (f - f0)) * inv_r;
+                    }
+                }
+            }
+        } else {
+            // Adding `+0.0` where the voltage is zero leaves the sum as it is (it starts at `+0.0`,
+            // so it is never `-0.0`).
+            for j in 0..3 {
+                for l in 0..L {
+                    let (f0, v, f) = (flux_start[j][l], applied[j][l], ph.flux[j][l]);
+                    let e = v * (v * h[l] - (f - f0)) * inv_r;
+                    e_in[l] += if v != 0.0 { e } else { 0.0 };
+                }
+            }
+        }
+        (ph.prev_voltage, ph.prev_flux, ph.prev_current) = (applied, flux_start, current);
         for l in 0..L {
             st.e_in[l] += e_in[l];
             st.e_in_abs[l] += e_in[l].abs();
@@ -408,7 +507,7 @@ fn period_lanes<M: MagneticModel, const L: usize>(
             s.avg_applied[j] = ph.avg[j][l];
             s.last_level[j] = ph.last[j][l];
             s.isq[j] = ph.isq[j][l];
-            s.changes[j] = ph.changes[j][l];
+            s.changes[j] = ph.changes[j][l] + switches[j][l] as usize;
         }
         s.y[4] = x[l];
         let t = &mut s.stats;

@@ -142,9 +142,9 @@ impl Midpoint<'_> {
 
 /// The flux at the midpoint of a step of `h` from `f0` (current `i0`) to `f1` (current `i1`) under
 /// the held voltage `v`: [`Midpoint`]'s cubic Hermite interpolant, a phase stopped at zero flux
-/// within the step on its straight line clipped at zero.
+/// within the step on its straight line clipped at zero (`lanes.rs` has the same, branch-free).
 #[inline(always)]
-pub(super) fn hermite_midpoint(h: f64, f0: f64, f1: f64, v: f64, i0: f64, i1: f64, r: f64) -> f64 {
+fn hermite_midpoint(h: f64, f0: f64, f1: f64, v: f64, i0: f64, i1: f64, r: f64) -> f64 {
     let (d0, d1) = (v - r * i0, v - r * i1);
     if v < 0.0 && f0 > 0.0 && f1 == 0.0 {
         (f0 + 0.5 * h * d0).max(0.0)
