@@ -438,6 +438,13 @@ pub fn closed_loops_together(
     use std::sync::atomic::{AtomicUsize, Ordering};
     let next = AtomicUsize::new(0);
     let together = together.max(1);
+    // The points in order of speed (then torque): the points run together then share a speed, so
+    // their periods take as many steps (98.7 % of the 21 x 21 map's lane-periods step together,
+    // 95.5 % in the map's own order). Each result goes back to its point.
+    let mut order: Vec<usize> = (0..points.len()).collect();
+    if together > 1 {
+        order.sort_by(|&a, &b| points[a].1.total_cmp(&points[b].1).then(points[a].0.total_cmp(&points[b].0)));
+    }
     // One thread: the points not yet taken, `together` at a time, on its drives.
     let lane = || {
         let mut pool: Vec<Lane> = Vec::new();
@@ -447,8 +454,9 @@ pub fn closed_loops_together(
             if k0 >= points.len() {
                 break;
             }
-            let ks = k0..(k0 + together).min(points.len());
-            for (k, r) in ks.clone().zip(run_group(&mut pool, path, file, &points[ks])) {
+            let ks = &order[k0..(k0 + together).min(points.len())];
+            let group: Vec<(f64, f64)> = ks.iter().map(|&k| points[k]).collect();
+            for (&k, r) in ks.iter().zip(run_group(&mut pool, path, file, &group)) {
                 done.push((k, r));
                 each();
             }

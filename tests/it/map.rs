@@ -490,3 +490,84 @@ fn speed_scheduled_refuses_too_high_a_torque_by_its_own_name() {
         assert!(!p["feasible"].as_bool().unwrap() && p["reason"].as_str().unwrap().starts_with(expected), "{p}");
     }
 }
+
+/// The summaries of `drives` run one by one ([`Drive::run`]), their wall time left out.
+fn each_alone<M: vr_drive::core::MagneticModel>(drives: &mut [vr_drive::control::drive::Drive<M>]) -> Vec<String> {
+    drives.iter_mut().map(|d| summary(d.run(None).unwrap().0)).collect()
+}
+
+/// Lanes stepped together (`run_lanes`: the plant's steps of four drives side by side) give each
+/// drive the figures of its own run, to the bit: nine points of the 21 x 21 map of the best loop
+/// (deadbeat, PWM: each lane's switching instants its own), two groups of four and one alone. The
+/// lanes must really step together, nearly every period (a period whose lanes differ in their
+/// step count steps alone), and `vrd map`'s closed loops (`closed_loops_in`) take that path.
+#[test]
+fn lanes_stepped_together_are_each_drives_own_run_to_the_bit() {
+    use vr_drive::control::drive::run_lanes_counted;
+    let path = root().join("examples/configs/rs1410-best.ron");
+    let mut file = vr_drive::tables::read_drive_file(&path).unwrap();
+    file.duration_s = 0.02;
+    // As `closed_loops_in` groups a map's points: by speed.
+    let ops = [
+        (20.0, 0.5),
+        (191.0, 0.5),
+        (56.0, 0.8),
+        (128.0, 0.8),
+        (164.0, 6.5),
+        (110.0, 6.5),
+        (38.0, 6.5),
+        (146.0, 6.5),
+        (92.0, 3.5),
+    ];
+    let build = |&(t, w): &(f64, f64)| vr_drive::tables::build_drive(&path, drive_file_at(&file, t, w)).unwrap();
+    let alone = each_alone(&mut ops.iter().map(build).collect::<Vec<_>>());
+    let mut drives: Vec<_> = ops.iter().map(build).collect();
+    let (runs, counts) = run_lanes_counted(&mut drives);
+    for ((p, r), want) in ops.iter().zip(runs).zip(&alone) {
+        assert_eq!(&summary(r.unwrap()), want, "at {p:?}");
+    }
+    let periods = 500; // 0.02 s at 25 kHz
+    assert_eq!(counts.together + counts.alone, ops.len() * periods, "{counts:?}");
+    assert!(counts.together >= 8 * periods * 8 / 10, "{counts:?}");
+    for lanes in [1, 2] {
+        let runs = closed_loops_in(lanes, &path, &file, &ops, &|| {});
+        for ((p, r), want) in ops.iter().zip(runs).zip(&alone) {
+            assert_eq!(&summary(r.unwrap()), want, "at {p:?}, {lanes} threads");
+        }
+    }
+}
+
+/// The lanes' rare cases, to the bit: a classic linear profile under the deadbeat loop drives
+/// phases down to zero flux, where the half-bridge's diodes stop them (the exact input of such a
+/// step, Simpson's midpoint of a phase stopped within it); four points stepped together against
+/// each run alone. The trace of one run alone shows that phases do stop at zero flux.
+#[test]
+fn lanes_stepped_together_stop_phases_at_zero_flux_as_a_run_alone_does() {
+    use vr_drive::control::drive::{run_lanes_counted, DeadbeatFlux, DriveBuilder, FluxObserver, Load};
+    use vr_drive::control::{ProfileTable, TableFeedforward};
+    let motor = vr_drive::rs1410::rs1410();
+    let point = DesignPoint { torque: 120.0, speed: 3.0, samples: 360, bus_voltage_v: None };
+    let table = ProfileTable::new(design(&motor, Strategy::Classic(ClassicShape::Linear), &point).unwrap()).unwrap();
+    let build = |&(t, w): &(f64, f64)| {
+        DriveBuilder::new(motor.clone())
+            .feedforward(Box::new(TableFeedforward::new("linear", table.clone())))
+            .inner_loop(Box::new(DeadbeatFlux::new(25_000.0, FluxObserver::Model)))
+            .load(Load::ConstantSpeed { speed: w })
+            .torque_command(TorqueCommand::Constant(t))
+            .duration_s(0.02)
+            .build()
+            .unwrap()
+    };
+    let ops = [(100.0, 3.0), (60.0, 3.0), (120.0, 3.0), (80.0, 3.0)];
+    let (_, trace) = build(&ops[0]).run(Some(1)).unwrap();
+    let trace = trace.unwrap();
+    let stopped = trace.iter().filter(|r| (0..3).any(|j| r.flux_wb(j) == Some(0.0))).count();
+    assert!(stopped > 100, "{stopped} rows with a phase at zero flux");
+    let alone = each_alone(&mut ops.iter().map(build).collect::<Vec<_>>());
+    let mut drives: Vec<_> = ops.iter().map(build).collect();
+    let (runs, counts) = run_lanes_counted(&mut drives);
+    for ((p, r), want) in ops.iter().zip(runs).zip(&alone) {
+        assert_eq!(&summary(r.unwrap()), want, "at {p:?}");
+    }
+    assert!(counts.together >= 4 * 500 * 8 / 10, "{counts:?}");
+}

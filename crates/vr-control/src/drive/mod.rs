@@ -38,7 +38,7 @@ pub use loops::{
 };
 pub use outer::{OpenTorque, OuterLoop, PositionPid, Trajectory, VelocityPi};
 #[cfg(feature = "std")]
-pub use running::{run_lanes, DriveState, RunningDrive, LANES};
+pub use running::{run_lanes, run_lanes_counted, DriveState, LaneCounts, RunningDrive, LANES};
 #[cfg(feature = "std")]
 pub use sim::{
     Adaptation, Drive, Integration, Load, LoadTorque, Measurement, RebuildFn, Rebuilt, SimSummary, TorqueCommand,

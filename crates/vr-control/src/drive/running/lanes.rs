@@ -20,7 +20,7 @@ use std::time::Instant;
 use vr_core::{ConstantSpeedRk4, KernelLanes, MagneticModel};
 
 use super::control::PeriodPlan;
-use super::plant::Fast;
+use super::plant::{segment_steps, Fast};
 use super::stats::{least, most, Prev};
 use super::{Drive, RunState, RunningDrive};
 use crate::drive::sim::{Integration, SimSummary};
@@ -33,22 +33,51 @@ pub const LANES: usize = 4;
 /// [`LANES`] stepped together (the rest one by one): each result is [`Drive::run`]'s on that drive,
 /// every figure to the bit (`seconds` is the drive's share of its lanes' wall time).
 pub fn run_lanes<M: MagneticModel>(drives: &mut [Drive<M>]) -> Vec<Result<SimSummary>> {
+    run_lanes_counted(drives).0
+}
+
+/// How [`run_lanes`] stepped its drives' periods: each lane's periods whose plant steps ran with
+/// the other lanes', and those that ran alone (a lane's period counts once).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LaneCounts {
+    /// Lane-periods stepped together.
+    pub together: usize,
+    /// Lane-periods stepped alone (the scalar path).
+    pub alone: usize,
+}
+
+/// [`run_lanes`], with how its periods were stepped.
+pub fn run_lanes_counted<M: MagneticModel>(drives: &mut [Drive<M>]) -> (Vec<Result<SimSummary>>, LaneCounts) {
     let mut out = Vec::with_capacity(drives.len());
+    let mut counts = LaneCounts::default();
     for chunk in drives.chunks_mut(LANES) {
         if chunk.len() == LANES {
-            out.extend(run_group::<M, LANES>(chunk));
+            out.extend(run_group::<M, LANES>(chunk, &mut counts));
         } else {
-            out.extend(chunk.iter_mut().map(|d| d.run(None).map(|(s, _)| s)));
+            for d in chunk.iter_mut() {
+                counts.alone += planned(d);
+                out.push(d.run(None).map(|(s, _)| s));
+            }
         }
     }
-    out
+    (out, counts)
+}
+
+/// The periods a run of `d` takes (for [`LaneCounts`] of a drive run alone).
+fn planned<M: MagneticModel>(d: &Drive<M>) -> usize {
+    let period = 1.0 / d.inner.sample_rate_hz();
+    (d.duration_s / period).round().max(1.0) as usize
 }
 
 /// `L` drives in lockstep (each run alone where they cannot be: different periods or run lengths,
 /// a progress callback, a drive that does not start).
-fn run_group<M: MagneticModel, const L: usize>(drives: &mut [Drive<M>]) -> Vec<Result<SimSummary>> {
+fn run_group<M: MagneticModel, const L: usize>(
+    drives: &mut [Drive<M>],
+    counts: &mut LaneCounts,
+) -> Vec<Result<SimSummary>> {
     let wall = Instant::now();
     if drives.iter().any(|d| d.progress.is_some()) {
+        counts.alone += drives.iter().map(|d| planned(d)).sum::<usize>();
         return drives.iter_mut().map(|d| d.run(None).map(|(s, _)| s)).collect();
     }
     let starts: Vec<Result<RunningDrive<M, &mut Drive<M>>>> = drives.iter_mut().map(|d| d.start(None)).collect();
@@ -56,10 +85,10 @@ fn run_group<M: MagneticModel, const L: usize>(drives: &mut [Drive<M>]) -> Vec<R
         Some(Ok(r)) => (r.planned_periods(), r.period_s()),
         _ => (0, 0.0),
     };
-    let lockstep = starts
-        .iter()
-        .all(|r| r.as_ref().is_ok_and(|r| r.planned_periods() == periods && r.period_s() == period));
+    let lockstep =
+        starts.iter().all(|r| r.as_ref().is_ok_and(|r| r.planned_periods() == periods && r.period_s() == period));
     if !lockstep {
+        counts.alone += starts.iter().map(|r| r.as_ref().map_or(0, |r| r.planned_periods())).sum::<usize>();
         return starts
             .into_iter()
             .map(|r| {
@@ -89,6 +118,12 @@ fn run_group<M: MagneticModel, const L: usize>(drives: &mut [Drive<M>]) -> Vec<R
             }
         }
         let together = same && plans.iter().all(Option::is_some) && plant_lanes::<M, L>(&mut runs, &plans);
+        let live = plans.iter().filter(|p| p.is_some()).count();
+        if together {
+            counts.together += live;
+        } else {
+            counts.alone += live;
+        }
         for (r, plan) in runs.iter_mut().zip(&plans) {
             let Some(plan) = plan else { continue };
             let step = if together { Ok(()) } else { r.period_plant(plan) };
@@ -116,6 +151,18 @@ fn separable(s: &RunState) -> Option<&ConstantSpeedRk4> {
         Some(Fast::Separable(k)) => Some(k),
         _ => None,
     }
+}
+
+/// The most steps a period of the lanes takes together (the best loop takes about 7, up to 14 at
+/// its top speed).
+const MAX_STEPS: usize = 64;
+
+/// The steps of a period of each lane: their count (the same in every lane), and each step's
+/// length and the midpoint of its PWM segment (relative times, s).
+struct Steps<const L: usize> {
+    n: usize,
+    h: [[f64; L]; MAX_STEPS],
+    mid: [[f64; L]; MAX_STEPS],
 }
 
 /// The phases' state of the lanes through a period (`Phases` of each lane, as arrays of lanes).
@@ -167,10 +214,11 @@ fn plant_lanes<M: MagneticModel, const L: usize>(
         return false;
     }
     let first = &runs[0].s;
-    let (edges, half_bridge) = (first.edges.len(), first.half_bridge);
+    let half_bridge = first.half_bridge;
     let in_stats = plans[0].is_some_and(|p| p.t0 >= first.t_stats);
     let prev_in_stats = first.stats.prev.map(|p| p.in_stats);
     let mut kernel: Option<KernelLanes<L>> = None;
+    let mut steps = Steps { n: 0, h: [[0.0; L]; MAX_STEPS], mid: [[0.0; L]; MAX_STEPS] };
     for (l, r) in runs.iter().enumerate() {
         let (d, s) = (&*r.drive, &r.s);
         let Some(plan) = plans[l] else { return false };
@@ -180,20 +228,36 @@ fn plant_lanes<M: MagneticModel, const L: usize>(
             && s.simpson
             && matches!(d.integration, Integration::Segments)
             && s.trace.is_none()
-            && s.edges.len() == edges
-            && edges <= 2 * 3 + 2
             && s.half_bridge == half_bridge
             && (plan.t0 >= s.t_stats) == in_stats
             && s.stats.prev.map(|p| p.in_stats) == prev_in_stats
-            && prev_in_stats.is_some()
-            && (s.stats.steps as u64).saturating_add(edges as u64) < d.max_steps;
+            && prev_in_stats.is_some();
         if !fits {
             return false;
         }
-        // Every segment one step (`segment_steps`' first case), none empty.
+        // The lane's steps of the period, segment by segment (`period_fixed`): each lane may have
+        // its own segments and its own steps in each, as long as every lane takes as many steps.
         let speed = s.y[3];
         let h_most = if speed != 0.0 { s.h_flux.min(s.tooth_period / (256.0 * speed.abs())) } else { s.h_flux };
-        if !s.edges.windows(2).all(|w| w[1] - w[0] > 1e-15 && w[1] - w[0] <= h_most) {
+        let mut k_l = 0;
+        for w in s.edges.windows(2) {
+            let (sa, sb) = (w[0], w[1]);
+            if sb - sa <= 1e-15 {
+                continue;
+            }
+            let Ok(n) = segment_steps(d, s.stats.steps + k_l, sa, sb, h_most, speed) else { return false };
+            if k_l + n > MAX_STEPS {
+                return false;
+            }
+            let h = if n == 1 { sb - sa } else { (sb - sa) / n as f64 };
+            for _ in 0..n {
+                (steps.h[k_l][l], steps.mid[k_l][l]) = (h, 0.5 * (sa + sb));
+                k_l += 1;
+            }
+        }
+        if l == 0 {
+            steps.n = k_l;
+        } else if k_l != steps.n {
             return false;
         }
         match kernel.as_mut() {
@@ -213,10 +277,10 @@ fn plant_lanes<M: MagneticModel, const L: usize>(
     #[allow(unsafe_code)]
     if std::arch::is_x86_feature_detected!("avx") {
         // SAFETY: the processor has AVX (detected just now), all that the function enables.
-        unsafe { period_lanes_avx::<M, L>(runs, &mut kernel, in_stats, half_bridge) };
+        unsafe { period_lanes_avx::<M, L>(runs, &mut kernel, &steps, in_stats, half_bridge) };
         return true;
     }
-    period_lanes::<M, L>(runs, &mut kernel, in_stats, half_bridge);
+    period_lanes::<M, L>(runs, &mut kernel, &steps, in_stats, half_bridge);
     true
 }
 
@@ -226,10 +290,11 @@ fn plant_lanes<M: MagneticModel, const L: usize>(
 fn period_lanes_avx<M: MagneticModel, const L: usize>(
     runs: &mut [RunningDrive<M, &mut Drive<M>>],
     kernel: &mut KernelLanes<L>,
+    steps: &Steps<L>,
     in_stats: bool,
     half_bridge: bool,
 ) {
-    period_lanes::<M, L>(runs, kernel, in_stats, half_bridge)
+    period_lanes::<M, L>(runs, kernel, steps, in_stats, half_bridge)
 }
 
 /// The lanes' segment steps of one period: `RunState::period_fixed` for three phases of each
@@ -238,11 +303,13 @@ fn period_lanes_avx<M: MagneticModel, const L: usize>(
 fn period_lanes<M: MagneticModel, const L: usize>(
     runs: &mut [RunningDrive<M, &mut Drive<M>>],
     kernel: &mut KernelLanes<L>,
+    steps: &Steps<L>,
     in_stats: bool,
     half_bridge: bool,
 ) {
     let z = [[0.0; L]; 3];
-    let mut ph = Soa { flux: z, prev_flux: z, prev_current: z, prev_voltage: z, avg: z, last: z, isq: z, changes: [[0; L]; 3] };
+    let mut ph =
+        Soa { flux: z, prev_flux: z, prev_current: z, prev_voltage: z, avg: z, last: z, isq: z, changes: [[0; L]; 3] };
     let zl = [0.0; L];
     let mut st = Sums {
         tmin: zl,
@@ -297,30 +364,24 @@ fn period_lanes<M: MagneticModel, const L: usize>(
         }
     }
     let mut prev_in = runs[0].s.stats.prev.is_some_and(|p| p.in_stats);
-    let segments = runs[0].s.edges.len() - 1;
     let inv_r = 1.0 / r;
     // The period's switchings of each phase, counted in `f64` (exact: at most a few a period) so
     // that the lanes' loop stays in vector registers.
     let mut switches = z;
     let mut cmd = z;
     let (mut current, mut applied, mut mid_flux, mut mid_current) = (z, z, z, z);
-    // Each phase's pulse (`on_at`: level, on at a, off at b) and the period's edges, of each lane.
+    // Each phase's pulse (`on_at`: level, on at a, off at b), of each lane.
     let (mut level, mut on, mut off) = (z, z, z);
-    let mut edges = [[0.0; L]; 2 * 3 + 2];
     for (l, run) in runs.iter().enumerate() {
         for (j, &(v, a, b)) in run.s.on_at.iter().enumerate().take(3) {
             (level[j][l], on[j][l], off[j][l]) = (v, a, b);
         }
-        for (e, &t) in run.s.edges.iter().enumerate().take(edges.len()) {
-            edges[e][l] = t;
-        }
     }
-    for e in 0..segments {
-        let (mut h, mut h_share, mut mid) = (zl, zl, zl);
+    for k in 0..steps.n {
+        let (h, mid) = (steps.h[k], steps.mid[k]);
+        let mut h_share = zl;
         for l in 0..L {
-            let (sa, sb) = (edges[e][l], edges[e + 1][l]);
-            h[l] = sb - sa;
-            mid[l] = 0.5 * (sa + sb);
+            h_share[l] = h[l] / period[l];
         }
         // `segment_commands`.
         for j in 0..3 {
@@ -328,9 +389,6 @@ fn period_lanes<M: MagneticModel, const L: usize>(
                 let live = (mid[l] >= on[j][l]) & (mid[l] < off[j][l]);
                 cmd[j][l] = if live { level[j][l] } else { 0.0 };
             }
-        }
-        for l in 0..L {
-            h_share[l] = h[l] / period[l];
         }
         let x = kernel.positions();
         let flux_start = ph.flux;
@@ -524,6 +582,6 @@ fn period_lanes<M: MagneticModel, const L: usize>(
             speed: st.pspeed[l],
             in_stats,
         });
-        t.steps += segments;
+        t.steps += steps.n;
     }
 }

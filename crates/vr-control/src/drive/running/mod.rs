@@ -26,7 +26,7 @@ mod lanes;
 mod plant;
 mod stats;
 
-pub use lanes::{run_lanes, LANES};
+pub use lanes::{run_lanes, run_lanes_counted, LaneCounts, LANES};
 use plant::{flux_step_bound, Fast};
 use stats::Stats;
 

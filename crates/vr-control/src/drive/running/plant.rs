@@ -204,7 +204,7 @@ struct Ends<'a> {
 /// for steps of at most `h_most` (segments). A speed so high that the rotor's steps exceed the run's
 /// whole budget (or not a number) is an error, never a loop without end.
 #[inline(always)]
-fn segment_steps<M: MagneticModel>(
+pub(super) fn segment_steps<M: MagneticModel>(
     d: &Drive<M>,
     steps: usize,
     sa: f64,
