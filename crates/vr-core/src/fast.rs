@@ -560,6 +560,8 @@ pub struct KernelLanes<const L: usize> {
     dr_mid_prev: [[f64; L]; 3],
 }
 
+// The lanes' loops index several arrays at once, lane by lane: that is their form.
+#[allow(clippy::needless_range_loop)]
 impl<const L: usize> KernelLanes<L> {
     /// Lanes of `first`'s equations, lane 0 loaded from it; `None` unless it has three phases,
     /// `R` as a polynomial in `cos(k x)` (up to four harmonics), keeps its midpoints and has

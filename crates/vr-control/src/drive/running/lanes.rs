@@ -15,6 +15,9 @@
 //! of [`Drive::run`] on that drive, to the bit (`seconds` aside: a lane's is its share of the
 //! lanes' wall time); a test compares them.
 
+// The lanes' loops index several arrays at once, lane by lane: that is their form.
+#![allow(clippy::needless_range_loop)]
+
 use std::time::Instant;
 
 use vr_core::{ConstantSpeedRk4, KernelLanes, MagneticModel};
