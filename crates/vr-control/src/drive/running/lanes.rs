@@ -110,6 +110,8 @@ fn run_group<M: MagneticModel, const L: usize>(
         None => false,
     };
     let mut plans = [None::<PeriodPlan>; L];
+    // The steps of a period, made again at each (one buffer for the run, not one a period).
+    let mut steps = Box::new(Steps { n: 0, h: [[0.0; L]; MAX_STEPS], mid: [[0.0; L]; MAX_STEPS] });
     for _ in 0..periods {
         for (r, plan) in runs.iter_mut().zip(plans.iter_mut()) {
             *plan = None;
@@ -120,7 +122,7 @@ fn run_group<M: MagneticModel, const L: usize>(
                 }
             }
         }
-        let together = same && plans.iter().all(Option::is_some) && plant_lanes::<M, L>(&mut runs, &plans);
+        let together = same && plans.iter().all(Option::is_some) && plant_lanes::<M, L>(&mut runs, &plans, &mut steps);
         let live = plans.iter().filter(|p| p.is_some()).count();
         if together {
             counts.together += live;
@@ -212,6 +214,7 @@ struct Sums<const L: usize> {
 fn plant_lanes<M: MagneticModel, const L: usize>(
     runs: &mut [RunningDrive<M, &mut Drive<M>>],
     plans: &[Option<PeriodPlan>; L],
+    steps: &mut Steps<L>,
 ) -> bool {
     if runs.len() != L {
         return false;
@@ -221,7 +224,7 @@ fn plant_lanes<M: MagneticModel, const L: usize>(
     let in_stats = plans[0].is_some_and(|p| p.t0 >= first.t_stats);
     let prev_in_stats = first.stats.prev.map(|p| p.in_stats);
     let mut kernel: Option<KernelLanes<L>> = None;
-    let mut steps = Steps { n: 0, h: [[0.0; L]; MAX_STEPS], mid: [[0.0; L]; MAX_STEPS] };
+    steps.n = 0;
     for (l, r) in runs.iter().enumerate() {
         let (d, s) = (&*r.drive, &r.s);
         let Some(plan) = plans[l] else { return false };
@@ -280,10 +283,10 @@ fn plant_lanes<M: MagneticModel, const L: usize>(
     #[allow(unsafe_code)]
     if std::arch::is_x86_feature_detected!("avx") {
         // SAFETY: the processor has AVX (detected just now), all that the function enables.
-        unsafe { period_lanes_avx::<M, L>(runs, &mut kernel, &steps, in_stats, half_bridge) };
+        unsafe { period_lanes_avx::<M, L>(runs, &mut kernel, steps, in_stats, half_bridge) };
         return true;
     }
-    period_lanes::<M, L>(runs, &mut kernel, &steps, in_stats, half_bridge);
+    period_lanes::<M, L>(runs, &mut kernel, steps, in_stats, half_bridge);
     true
 }
 
