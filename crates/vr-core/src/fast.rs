@@ -535,7 +535,8 @@ fn rk4_lanes<const L: usize, F: Fn(f64) -> f64>(
 /// selects or are taken for that lane alone.
 ///
 /// Loaded from `L` [`ConstantSpeedRk4`]s of the same equations that keep their midpoints and
-/// have taken a step ([`KernelLanes::load`]), stepped, and stored back ([`KernelLanes::store`]).
+/// have taken a step ([`KernelLanes::load`], [`KernelLanes::load_lane`]), stepped, and stored back
+/// ([`KernelLanes::store_lane`]).
 #[derive(Debug, Clone)]
 pub struct KernelLanes<const L: usize> {
     model: SeparableModel,

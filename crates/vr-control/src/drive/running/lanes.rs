@@ -6,14 +6,16 @@
 //! `L`-wide vectors ([`vr_core::KernelLanes`]).
 //!
 //! The lanes' switching instants differ (each lane's duty cycles are its own), so the lanes are
-//! stepped **by segment index**: the `e`-th segment of every lane at once, each lane with its own
-//! segment length and voltages. A period is stepped together when every lane has the same number of
-//! segments, one step each (the default path's segments on the shipped drives), a separable
-//! three-phase plant at constant speed and no trace; otherwise (about 1 % of the best loop's periods
-//! on a map) each lane takes its own scalar steps for that period. Each lane's arithmetic is the
+//! stepped **by step index**: each lane's period flattened into its own steps (its segments
+//! between the PWM edges, several steps in a segment longer than the dynamics allow), and the
+//! `k`-th step of every lane taken at once, each lane with its own step length and voltages. A
+//! period is stepped together when every lane takes as many steps, on a separable three-phase
+//! plant at constant speed on the default integration, without a trace, after the run's first
+//! period; otherwise each lane takes its own scalar steps for that period (1.3 % of the lane-periods
+//! of the 21 x 21 map of the best loop, its points grouped by speed). Each lane's arithmetic is the
 //! scalar path's, operation for operation and in the same order, so every lane's figures are those
 //! of [`Drive::run`] on that drive, to the bit (`seconds` aside: a lane's is its share of the
-//! lanes' wall time); a test compares them.
+//! lanes' wall time); tests compare them.
 
 // The lanes' loops index several arrays at once, lane by lane: that is their form.
 #![allow(clippy::needless_range_loop)]
