@@ -568,12 +568,21 @@ impl<const L: usize> KernelLanes<L> {
     /// `R` as a polynomial in `cos(k x)` (up to four harmonics), keeps its midpoints and has
     /// taken a step (so that [`Kernel::previous_midpoint`] has one).
     pub fn load(first: &ConstantSpeedRk4) -> Option<Self> {
+        let mut me = Self::new(first)?;
+        me.load_lane(0, first).then_some(me)
+    }
+
+    /// Lanes of `first`'s equations, none loaded yet (each lane to be loaded by
+    /// [`KernelLanes::load_lane`]: a run keeps one `KernelLanes` and loads its lanes at every
+    /// period); `None` unless `first` has three phases, `R` as a polynomial in `cos(k x)` (up to
+    /// four harmonics) and keeps its midpoints.
+    pub fn new(first: &ConstantSpeedRk4) -> Option<Self> {
         let cheb = first.cheb.clone()?;
-        if !(first.r_now.len() == 3 && first.keep_midpoints && first.prev_valid && first.has_mid) {
+        if !(first.r_now.len() == 3 && first.keep_midpoints) {
             return None;
         }
         let z = [[0.0; L]; 3];
-        let mut me = KernelLanes {
+        Some(KernelLanes {
             model: first.model.clone(),
             cheb,
             iron: first.iron.clone(),
@@ -594,8 +603,7 @@ impl<const L: usize> KernelLanes<L> {
             dr_mid: z,
             r_mid_prev: z,
             dr_mid_prev: z,
-        };
-        me.load_lane(0, first).then_some(me)
+        })
     }
 
     /// Whether `a` and `b` step the same equations (model, resistance, phase layout), so that

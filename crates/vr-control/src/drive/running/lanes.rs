@@ -111,6 +111,9 @@ fn run_group<M: MagneticModel, const L: usize>(
         Some(k0) => runs.iter().all(|r| separable(&r.s).is_some_and(|k| KernelLanes::<L>::same_equations(k0, k))),
         None => false,
     };
+    // The lanes' kernel, kept for the run (its lanes loaded at each period stepped together).
+    let mut kernel =
+        if same { runs.first().and_then(|r| separable(&r.s)).and_then(KernelLanes::<L>::new) } else { None };
     let mut plans = [None::<PeriodPlan>; L];
     // The steps of a period, made again at each (one buffer for the run, not one a period).
     let mut steps = Box::new(Steps { n: 0, h: [[0.0; L]; MAX_STEPS], mid: [[0.0; L]; MAX_STEPS] });
@@ -124,7 +127,8 @@ fn run_group<M: MagneticModel, const L: usize>(
                 }
             }
         }
-        let together = same && plans.iter().all(Option::is_some) && plant_lanes::<M, L>(&mut runs, &plans, &mut steps);
+        let together = plans.iter().all(Option::is_some)
+            && kernel.as_mut().is_some_and(|k| plant_lanes::<M, L>(&mut runs, &plans, &mut steps, k));
         let live = plans.iter().filter(|p| p.is_some()).count();
         if together {
             counts.together += live;
@@ -217,6 +221,7 @@ fn plant_lanes<M: MagneticModel, const L: usize>(
     runs: &mut [RunningDrive<M, &mut Drive<M>>],
     plans: &[Option<PeriodPlan>; L],
     steps: &mut Steps<L>,
+    kernel: &mut KernelLanes<L>,
 ) -> bool {
     if runs.len() != L {
         return false;
@@ -225,7 +230,6 @@ fn plant_lanes<M: MagneticModel, const L: usize>(
     let half_bridge = first.half_bridge;
     let in_stats = plans[0].is_some_and(|p| p.t0 >= first.t_stats);
     let prev_in_stats = first.stats.prev.map(|p| p.in_stats);
-    let mut kernel: Option<KernelLanes<L>> = None;
     steps.n = 0;
     for (l, r) in runs.iter().enumerate() {
         let (d, s) = (&*r.drive, &r.s);
@@ -268,27 +272,18 @@ fn plant_lanes<M: MagneticModel, const L: usize>(
         } else if k_l != steps.n {
             return false;
         }
-        match kernel.as_mut() {
-            None => match KernelLanes::<L>::load(k) {
-                Some(kl) => kernel = Some(kl),
-                None => return false,
-            },
-            Some(kl) => {
-                if !kl.load_lane(l, k) {
-                    return false;
-                }
-            }
+        if !kernel.load_lane(l, k) {
+            return false;
         }
     }
-    let Some(mut kernel) = kernel else { return false };
     #[cfg(target_arch = "x86_64")]
     #[allow(unsafe_code)]
     if std::arch::is_x86_feature_detected!("avx") {
         // SAFETY: the processor has AVX (detected just now), all that the function enables.
-        unsafe { period_lanes_avx::<M, L>(runs, &mut kernel, steps, in_stats, half_bridge) };
+        unsafe { period_lanes_avx::<M, L>(runs, kernel, steps, in_stats, half_bridge) };
         return true;
     }
-    period_lanes::<M, L>(runs, &mut kernel, steps, in_stats, half_bridge);
+    period_lanes::<M, L>(runs, kernel, steps, in_stats, half_bridge);
     true
 }
 
