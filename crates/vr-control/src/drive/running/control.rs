@@ -23,6 +23,9 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
 
     /// The period's control step: the sample, the outer and inner loops, and the PWM edges of the
     /// period (`RunState::edges`, `RunState::on_at`), with what the plant's steps need of it.
+    // Inlined into `period_inner` (the one-function form it had: 3.7 % fewer instructions a
+    // period than three calls).
+    #[inline(always)]
     pub(super) fn period_control(&mut self) -> Result<PeriodPlan> {
         let d: &mut Drive<M> = self.drive.borrow_mut();
         let s = &mut self.s;
@@ -197,6 +200,9 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
     }
 
     /// The plant over the period through the inverter (the scalar steps).
+    // Inlined into `period_inner` (the one-function form it had: 3.7 % fewer instructions a
+    // period than three calls).
+    #[inline(always)]
     pub(super) fn period_plant(&mut self, plan: &PeriodPlan) -> Result<()> {
         let PeriodPlan { t0, tq, reference } = *plan;
         let d: &Drive<M> = self.drive.borrow();
@@ -227,6 +233,9 @@ impl<M: MagneticModel, D: BorrowMut<Drive<M>>> RunningDrive<M, D> {
 
     /// The period's end: the reference's errors, the divergence check and the next sample's
     /// currents and torque.
+    // Inlined into `period_inner` (the one-function form it had: 3.7 % fewer instructions a
+    // period than three calls).
+    #[inline(always)]
     pub(super) fn period_close(&mut self, plan: &PeriodPlan) -> Result<()> {
         let (t0, reference) = (plan.t0, plan.reference);
         let d: &Drive<M> = self.drive.borrow();
