@@ -142,7 +142,7 @@ impl Midpoint<'_> {
 
 /// The flux at the midpoint of a step of `h` from `f0` (current `i0`) to `f1` (current `i1`) under
 /// the held voltage `v`: [`Midpoint`]'s cubic Hermite interpolant, a phase stopped at zero flux
-/// within the step on its straight line clipped at zero.
+/// within the step on its straight line clipped at zero (`lanes.rs` has the same, branch-free).
 #[inline(always)]
 fn hermite_midpoint(h: f64, f0: f64, f1: f64, v: f64, i0: f64, i1: f64, r: f64) -> f64 {
     let (d0, d1) = (v - r * i0, v - r * i1);
@@ -204,7 +204,7 @@ struct Ends<'a> {
 /// for steps of at most `h_most` (segments). A speed so high that the rotor's steps exceed the run's
 /// whole budget (or not a number) is an error, never a loop without end.
 #[inline(always)]
-fn segment_steps<M: MagneticModel>(
+pub(super) fn segment_steps<M: MagneticModel>(
     d: &Drive<M>,
     steps: usize,
     sa: f64,
