@@ -624,3 +624,36 @@ fn speed_scheduled_near_the_end_of_the_bus_is_no_lossier_than_a_faster_design_th
         loss(&p_fast)
     );
 }
+
+/// Continuity near the end of the bus, where session 13's sweep found speed-scheduled's loss
+/// dropping as the speed rose: the shipped 8/6 at a thousandth of its largest ripple-free torque
+/// under 300 V (the bus ends near 3230 rad/s), at 0.9 and 0.98 of that end, 120 samples. The old
+/// design lost 0.717 W at 2908.1 rad/s, the one at 3166.6 rad/s 0.442 W (now 0.0993 and 0.1556 W):
+/// its convex steps, scaled by the flux limit rather than by these fluxes (a few hundredths of
+/// it), ended `InsufficientProgress`, and the projection onto the exact torque took its steps over
+/// the bus. The bound is independent of the design's own figures: the faster profile is checked
+/// to fit at the lower speed by this file's own bus sum, and both losses are `profile` metrics.
+#[test]
+fn speed_scheduled_is_continuous_near_the_end_of_the_bus_at_a_small_torque() {
+    let motor = load("examples/motors/srm-8-6.ron");
+    let t = 1e-3 * motor.max_ripple_free_torque();
+    let (v_bus, slow, fast) = (300.0, 2908.1, 3166.6);
+    let design = |w: f64| {
+        speed_scheduled(&motor, t, w, v_bus, SAMPLES, &SlpOptions::default())
+            .unwrap_or_else(|e| panic!("{w} rad/s: {e}"))
+    };
+    let (p_slow, p_fast) = (design(slow), design(fast));
+    for (p, w) in [(&p_slow, slow), (&p_fast, fast)] {
+        assert!(p.notes.is_empty(), "{w} rad/s: {:?}", p.notes);
+        assert!(ripple(&motor, p) < 1e-6, "{w} rad/s: ripple {}", ripple(&motor, p));
+        assert!(bus(&motor, p, w) <= v_bus * (1.0 + 1e-9), "{w} rad/s: bus peak {}", bus(&motor, p, w));
+    }
+    let fits = bus(&motor, &p_fast, slow);
+    assert!(fits <= v_bus, "the {fast} rad/s design needs {fits} V at {slow} rad/s: no bound here");
+    let (slow_loss, fast_loss) =
+        (p_slow.metrics(&motor, slow).mean_copper_loss_w, p_fast.metrics(&motor, slow).mean_copper_loss_w);
+    assert!(
+        slow_loss <= fast_loss * (1.0 + 1e-3),
+        "{slow} rad/s: {slow_loss} W, above the {fast_loss} W of the {fast} rad/s design, which fits there"
+    );
+}

@@ -78,23 +78,13 @@ pub(crate) fn least_loss_from<M: MagneticModel>(
             from = b;
         }
     }
-    // The descent with and without the bus rows of [`bus_rows`], the better taken: the rows keep
-    // it from stalling where the iterate sits at the bus (the 12/8-shifted at 10 % torque near the
-    // bus's end: 30.09 -> 5.84 W), but being conservative they stop it early elsewhere (the
-    // end-row 8/6 at 10 %, 0.98 of the bus's end: 13.76 W without, 65.72 W with).
-    // The rows' descent runs only where the one without them stalls (its trust region collapsed or
-    // its steps ran out before the model saw no further descent): where it converges, the rows
-    // could only stop earlier, and the second descent would double the design's time.
-    let descend = |rows: bool| least_loss_under_bus(motor, grid, &from, torque, speed, bus_voltage_v, ITERATIONS, rows);
-    let (plain, converged) = descend(false);
-    let best = if converged {
-        plain
-    } else {
-        match (plain, descend(true).0) {
-            (Some(a), Some(b)) => Some(if loss(&b) < loss(&a) { b } else { a }),
-            (a, b) => a.or(b),
-        }
-    };
+    // One descent, with the bus rows of [`bus_rows`] (where the iterate sits at the bus, the step
+    // rows' fixed currents let a step raise the ohmic drop over it) and each step's second-order
+    // correction of the torque (which put the rows' conservative stops right: the end-row 8/6 at
+    // 10 %, 0.98 of the bus's end, 65.72 W with the rows before, 13.76 W now, as without them).
+    // Session 13 ran a descent without the rows first and the rows' one only where that stalled;
+    // with the correction the second one is no longer needed.
+    let (best, _) = least_loss_under_bus(motor, grid, &from, torque, speed, bus_voltage_v, ITERATIONS, true);
     match best {
         Some(p) if loss(&p) < loss(start) => p,
         _ if loss(&from) < loss(start) => from,
@@ -289,7 +279,10 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
     if !fits(start) || !exact(grid, start, torque) {
         return (None, true);
     }
-    let lim = grid.flux_limit;
+    // The trust region in units of the start's own peak flux (a small torque's is a few hundredths
+    // of the limit: a region in units of the limit let the torque's linearization error, which the
+    // projection puts right by moving fluxes, take steps far over the bus).
+    let lim = flux_scale(grid, start);
     let mut margin = MARGIN;
     let mut phi = start.to_vec();
     let mut loss = mean_loss(motor, grid, &phi);
@@ -302,9 +295,20 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
         }
         let i = currents(motor, grid, &phi);
         let aim = bus_voltage_v * (1.0 - margin);
-        let Some((sol, predicted)) =
-            convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), Some((trust, rows)), STEP_TOLERANCE)
-        else {
+        let Some((sol, predicted)) = convex_step(
+            motor,
+            grid,
+            &phi,
+            loss,
+            torque,
+            speed,
+            aim,
+            (&i, &i),
+            Some((trust, rows)),
+            STEP_TOLERANCE,
+            true,
+            None,
+        ) else {
             trust *= 0.25;
             continue;
         };
@@ -312,10 +316,34 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
             converged = true;
             break;
         }
-        let mut cand = sol;
+        let mut cand = sol.clone();
         if !grid.project_least_move(&mut cand, torque) {
             trust *= 0.25;
             continue;
+        }
+        if !fits(&cand) {
+            // Second-order correction: the torque rows' error at the step (the torque is not
+            // linear in `Phi²` on a flux map) moved by the projection over the bus; the same
+            // problem with the rows shifted by that error lands on the torque to second order.
+            let error: Vec<f64> = (0..grid.k).map(|g| grid.group_torque(&sol, g) - torque).collect();
+            if let Some((mut c2, _)) = convex_step(
+                motor,
+                grid,
+                &phi,
+                loss,
+                torque,
+                speed,
+                aim,
+                (&i, &i),
+                Some((trust, rows)),
+                STEP_TOLERANCE,
+                true,
+                Some(&error),
+            ) {
+                if grid.project_least_move(&mut c2, torque) && fits(&c2) {
+                    cand = c2;
+                }
+            }
         }
         if !fits(&cand) {
             // Over the bus by the currents' change in the step: aim further below it.
@@ -371,7 +399,7 @@ pub(crate) fn fit_from<M: MagneticModel>(
             let loss = mean_loss(motor, grid, &from);
             let aim = bus_voltage_v * (1.0 - margin);
             let Some((mut phi, _)) =
-                convex_step(motor, grid, &from, loss, torque, speed, aim, (&hi, &lo), None, STEP_TOLERANCE)
+                convex_step(motor, grid, &from, loss, torque, speed, aim, (&hi, &lo), None, STEP_TOLERANCE, true, None)
             else {
                 break;
             };
@@ -409,7 +437,7 @@ fn polish_fit<M: MagneticModel>(
     'rounds: for _ in 0..rounds {
         let i = currents(motor, grid, &phi);
         let Some((target, predicted)) =
-            convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), None, STEP_TOLERANCE)
+            convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), None, STEP_TOLERANCE, true, None)
         else {
             break;
         };
@@ -466,7 +494,8 @@ pub(crate) fn min_loss_scaled<M: MagneticModel>(
     let mut loss = mean_loss(motor, grid, start);
     for _ in 0..max_iterations {
         let phi = flux(&y);
-        let Some((sol, _)) = convex_step(motor, grid, &phi, loss, torque, speed, aim, (hi, lo), None, POLISH_TOLERANCE)
+        let Some((sol, _)) =
+            convex_step(motor, grid, &phi, loss, torque, speed, aim, (hi, lo), None, POLISH_TOLERANCE, false, None)
         else {
             if feasible {
                 break;
@@ -521,9 +550,10 @@ fn bus_rows<M: MagneticModel>(
     phi: &[f64],
     speed: f64,
     aim: f64,
-    y_scale: f64,
+    scale: f64,
     qp: &mut Problem,
 ) {
+    let y_scale = scale * scale;
     let n = grid.n;
     let r = motor.resistance_ohm();
     let slope = speed / (2.0 * grid.period / n as f64);
@@ -557,11 +587,11 @@ fn bus_rows<M: MagneticModel>(
             tangent(k, r * di, &mut row);
         }
         // A flux that takes from it, by the cone variable `t` (`t <= Phi`; `t = Phi` at `phi`).
-        row.push((n + down, -slope * lim));
+        row.push((n + down, -slope * scale));
         at_phi -= slope * phi[down];
         let current_constant = if v > 0.0 { r * (i - di * phi[k]) } else { -r * (i - di * phi[k]) };
         if v <= 0.0 {
-            row.push((n + k, -r * di * lim));
+            row.push((n + k, -r * di * scale));
             at_phi -= r * di * phi[k];
         }
         constant += current_constant;
@@ -569,6 +599,13 @@ fn bus_rows<M: MagneticModel>(
         let rhs = aim.max(at_phi) - constant;
         qp.le(row.into_iter().map(|(j, c)| (j, c / aim)).collect(), rhs / aim);
     }
+}
+
+/// The flux that scales [`convex_step`]'s variables to order one: the profile's own peak (a
+/// small torque's fluxes are a few hundredths of the limit, and scaled by the limit its problems
+/// ended `InsufficientProgress`), at least a thousandth of the limit.
+fn flux_scale(grid: &Grid, phi: &[f64]) -> f64 {
+    phi.iter().fold(1e-3 * grid.flux_limit, |m, f| m.max(*f))
 }
 
 /// Where [`bus_rows`] bounds the linearized bus peak: above this fraction of the aim.
@@ -598,9 +635,12 @@ fn convex_step<M: MagneticModel>(
     (hi, lo): (&[f64], &[f64]),
     trust: Option<(f64, bool)>,
     tolerance: f64,
+    own_scale: bool,
+    torque_error: Option<&[f64]>,
 ) -> Option<(Vec<f64>, f64)> {
     let n = grid.n;
-    let lim = grid.flux_limit;
+    let flux_limit = grid.flux_limit;
+    let lim = if own_scale { flux_scale(grid, phi) } else { flux_limit };
     let r = motor.resistance_ohm();
     let spacing = grid.period / n as f64;
     let weight = grid.p as f64 / n as f64;
@@ -632,18 +672,21 @@ fn convex_step<M: MagneticModel>(
     for (k, (f, cap)) in phi.iter().zip(&grid.cap).enumerate() {
         let (lo, hi) = match trust {
             Some((trust, _)) => ((f - trust).max(0.0) / lim, (f + trust).min(*cap) / lim),
-            None => (0.0, cap.min(lim) / lim),
+            None => (0.0, cap.min(flux_limit) / lim),
         };
         qp.le(vec![(k, 1.0)], hi * hi);
         qp.le(vec![(k, -1.0)], -(lo * lo));
         qp.soc([(vec![(k, -1.0)], 1.0), (vec![(n + k, -2.0)], 0.0), (vec![(k, -1.0)], -1.0)]);
     }
     if matches!(trust, Some((_, true))) {
-        bus_rows(motor, grid, phi, speed, aim, y_scale, &mut qp);
+        bus_rows(motor, grid, phi, speed, aim, lim, &mut qp);
     }
     let lin = grid.linearize(phi);
     for g in 0..grid.k {
-        let (row, rhs) = grid.torque_row_squared(&lin, phi, g, torque);
+        let (row, mut rhs) = grid.torque_row_squared(&lin, phi, g, torque);
+        if let Some(e) = torque_error {
+            rhs -= e[g];
+        }
         qp.eq(row.into_iter().map(|(j, v)| (j, v * y_scale / torque)).collect(), rhs / torque);
     }
     qp.p_diag = vec![0.0; 2 * n];
@@ -661,7 +704,7 @@ fn convex_step<M: MagneticModel>(
     let sol: Vec<f64> = sol[..n].iter().map(|u| u * y_scale).collect();
     let predicted: f64 = (0..n)
         .map(|k| {
-            let d = sol[k].clamp(0.0, lim * lim) - y0[k];
+            let d = sol[k].clamp(0.0, flux_limit * flux_limit) - y0[k];
             -grad[k] * d - 0.5 * curv[k] * d * d
         })
         .sum();
