@@ -594,11 +594,13 @@ fn the_best_classic_shape_has_a_bounded_peak() {
     }
 }
 
-/// Speed-scheduled near the end of the bus on 360 samples: the profile designed at a higher speed
+/// Speed-scheduled near the end of the bus (120 samples; session 13 ran it on 360, 10-19 s under
+/// load, where the stall below showed: on 120 it did not, and the next test is the one that fails
+/// on the old code at 120): the profile designed at a higher speed
 /// that fits under the same bus at a lower one (checked here from its fluxes and the model's
 /// currents) bounds the lower speed's loss. On the 12/8 with its alignment half a degree off, at a
 /// tenth of its largest ripple-free torque under 300 V (the bus ends near 269 rad/s), the design at
-/// 242 rad/s lost 30.09 W where the one at 263.5 rad/s, which fits at 242, loses 7.76 W: its
+/// 242 rad/s lost 30.09 W on 360 samples where the one at 263.5 rad/s, which fits at 242, loses 7.76 W: its
 /// trust-region descent stalled where the iterate sat at the bus (each step's rows took the
 /// currents as fixed, so a step raised the ohmic drop over the bus, and the region shrank).
 #[test]
@@ -607,7 +609,8 @@ fn speed_scheduled_near_the_end_of_the_bus_is_no_lossier_than_a_faster_design_th
     let t = 0.1 * motor.max_ripple_free_torque();
     let (v_bus, slow, fast) = (300.0, 241.97, 263.48);
     let design = |w: f64| {
-        speed_scheduled(&motor, t, w, v_bus, 360, &SlpOptions::default()).unwrap_or_else(|e| panic!("{w} rad/s: {e}"))
+        speed_scheduled(&motor, t, w, v_bus, SAMPLES, &SlpOptions::default())
+            .unwrap_or_else(|e| panic!("{w} rad/s: {e}"))
     };
     let (p_slow, p_fast) = (design(slow), design(fast));
     let loss = |p: &SampledProfile| p.metrics(&motor, 1.0).mean_copper_loss_w;
