@@ -84,7 +84,7 @@ pub(crate) fn least_loss_from<M: MagneticModel>(
     // 10 %, 0.98 of the bus's end, 65.72 W with the rows before, 13.76 W now, as without them).
     // Session 13 ran a descent without the rows first and the rows' one only where that stalled;
     // with the correction the second one is no longer needed.
-    let (best, _) = least_loss_under_bus(motor, grid, &from, torque, speed, bus_voltage_v, ITERATIONS, true);
+    let (best, _) = least_loss_under_bus(motor, grid, &from, torque, speed, bus_voltage_v, ITERATIONS);
     match best {
         Some(p) if loss(&p) < loss(start) => p,
         _ if loss(&from) < loss(start) => from,
@@ -258,7 +258,7 @@ fn exact(grid: &Grid, phi: &[f64], torque: f64) -> bool {
 
 /// The least lossy profile under `bus_voltage_v` at `speed` found from `start`, which must fit
 /// (exact torque, bus peak at most the bus); `None` when it does not, or when no step improves on
-/// it. At most `max_iterations` convex problems; `rows`: each with [`bus_rows`]. The flag says
+/// it. At most `max_iterations` convex problems, each with [`bus_rows`]. The flag says
 /// whether it converged (a step's model predicted no further descent) rather than stalled.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn least_loss_under_bus<M: MagneticModel>(
@@ -269,7 +269,6 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
     speed: f64,
     bus_voltage_v: f64,
     max_iterations: usize,
-    rows: bool,
 ) -> (Option<Vec<f64>>, bool) {
     let n = grid.n;
     if !(speed > 0.0) || start.len() != n {
@@ -295,20 +294,9 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
         }
         let i = currents(motor, grid, &phi);
         let aim = bus_voltage_v * (1.0 - margin);
-        let Some((sol, predicted)) = convex_step(
-            motor,
-            grid,
-            &phi,
-            loss,
-            torque,
-            speed,
-            aim,
-            (&i, &i),
-            Some((trust, rows)),
-            STEP_TOLERANCE,
-            true,
-            None,
-        ) else {
+        let Some((sol, predicted)) =
+            convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), Some(trust), STEP_TOLERANCE, true, None)
+        else {
             trust *= 0.25;
             continue;
         };
@@ -335,7 +323,7 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
                 speed,
                 aim,
                 (&i, &i),
-                Some((trust, rows)),
+                Some(trust),
                 STEP_TOLERANCE,
                 true,
                 Some(&error),
@@ -620,7 +608,7 @@ fn currents<M: MagneticModel>(motor: &Motor<M>, grid: &Grid, phi: &[f64]) -> Vec
 /// the torque rows linearized about `phi`, each step's rise and fall (and the central difference
 /// about each sample) within what the bus `aim` leaves after the ohmic drop of the currents
 /// `(hi, lo)` (the largest at both ends for rises, the smallest for falls), the flux within its
-/// cap and, with `trust` `(t, rows)`, within `t` of `phi` (and [`bus_rows`] where `rows`), where the budgets are also never below the step
+/// cap and, with `trust` `t`, within `t` of `phi` (and under [`bus_rows`]), where the budgets are also never below the step
 /// `phi` already takes (so that `phi` itself is a solution). Its fluxes `sqrt(y)` (each within its
 /// cap) and the loss decrease the model predicts; `None` when the solver finds no solution.
 #[allow(clippy::too_many_arguments)]
@@ -633,7 +621,7 @@ fn convex_step<M: MagneticModel>(
     speed: f64,
     aim: f64,
     (hi, lo): (&[f64], &[f64]),
-    trust: Option<(f64, bool)>,
+    trust: Option<f64>,
     tolerance: f64,
     own_scale: bool,
     torque_error: Option<&[f64]>,
@@ -671,14 +659,14 @@ fn convex_step<M: MagneticModel>(
     }
     for (k, (f, cap)) in phi.iter().zip(&grid.cap).enumerate() {
         let (lo, hi) = match trust {
-            Some((trust, _)) => ((f - trust).max(0.0) / lim, (f + trust).min(*cap) / lim),
+            Some(trust) => ((f - trust).max(0.0) / lim, (f + trust).min(*cap) / lim),
             None => (0.0, cap.min(flux_limit) / lim),
         };
         qp.le(vec![(k, 1.0)], hi * hi);
         qp.le(vec![(k, -1.0)], -(lo * lo));
         qp.soc([(vec![(k, -1.0)], 1.0), (vec![(n + k, -2.0)], 0.0), (vec![(k, -1.0)], -1.0)]);
     }
-    if matches!(trust, Some((_, true))) {
+    if trust.is_some() {
         bus_rows(motor, grid, phi, speed, aim, lim, &mut qp);
     }
     let lin = grid.linearize(phi);
