@@ -115,7 +115,7 @@ pub(crate) fn sqp<M: MagneticModel>(
     };
     let stall = (STALL_WINDOW, options.tolerance);
     let names = ["QP", "QPs", "the last QP"];
-    descent(motor, grid, phi, torque, Peak::Bus { speed }, options, trust, stall, names, EXTEND, 0, step)
+    descent(motor, grid, phi, torque, bus, options, trust, stall, names, EXTEND, 0, step)
 }
 
 /// The LP of the bus peak about `phi`: variables `[Phi_0..Phi_{N-1}, V]`; rows, in this order (the

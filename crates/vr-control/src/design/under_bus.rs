@@ -84,8 +84,7 @@ pub(crate) fn least_loss_from<M: MagneticModel>(
     // 10 %, 0.98 of the bus's end, 65.72 W with the rows before, 13.76 W now, as without them).
     // Session 13 ran a descent without the rows first and the rows' one only where that stalled;
     // with the correction the second one is no longer needed.
-    let (best, _) = least_loss_under_bus(motor, grid, &from, torque, speed, bus_voltage_v, ITERATIONS);
-    match best {
+    match least_loss_under_bus(motor, grid, &from, torque, speed, bus_voltage_v, ITERATIONS) {
         Some(p) if loss(&p) < loss(start) => p,
         _ if loss(&from) < loss(start) => from,
         _ => start.to_vec(),
@@ -258,9 +257,7 @@ fn exact(grid: &Grid, phi: &[f64], torque: f64) -> bool {
 
 /// The least lossy profile under `bus_voltage_v` at `speed` found from `start`, which must fit
 /// (exact torque, bus peak at most the bus); `None` when it does not, or when no step improves on
-/// it. At most `max_iterations` convex problems, each with [`bus_rows`]. The flag says
-/// whether it converged (a step's model predicted no further descent) rather than stalled.
-#[allow(clippy::too_many_arguments)]
+/// it. At most `max_iterations` convex problems, each with [`bus_rows`].
 pub(crate) fn least_loss_under_bus<M: MagneticModel>(
     motor: &Motor<M>,
     grid: &Grid,
@@ -269,14 +266,14 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
     speed: f64,
     bus_voltage_v: f64,
     max_iterations: usize,
-) -> (Option<Vec<f64>>, bool) {
+) -> Option<Vec<f64>> {
     let n = grid.n;
     if !(speed > 0.0) || start.len() != n {
-        return (None, true);
+        return None;
     }
     let fits = |phi: &[f64]| peak_bus_voltage(motor, grid, speed, phi) <= bus_voltage_v;
     if !fits(start) || !exact(grid, start, torque) {
-        return (None, true);
+        return None;
     }
     // The trust region in units of the start's own peak flux (a small torque's is a few hundredths
     // of the limit: a region in units of the limit let the torque's linearization error, which the
@@ -287,21 +284,21 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
     let mut loss = mean_loss(motor, grid, &phi);
     let mut trust = 0.05 * lim;
     let mut improved = false;
-    let mut converged = false;
     for _ in 0..max_iterations {
         if trust < TRUST_MIN * lim {
             break;
         }
         let i = currents(motor, grid, &phi);
         let aim = bus_voltage_v * (1.0 - margin);
-        let Some((sol, predicted)) =
-            convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), Some(trust), STEP_TOLERANCE, true, None)
-        else {
+        // The step's problem, its torque rows shifted by `error` (the second-order correction's).
+        let step = |error: Option<&[f64]>| {
+            convex_step(motor, grid, &phi, loss, torque, speed, aim, (&i, &i), Some(trust), STEP_TOLERANCE, true, error)
+        };
+        let Some((sol, predicted)) = step(None) else {
             trust *= 0.25;
             continue;
         };
         if predicted <= TOLERANCE * loss {
-            converged = true;
             break;
         }
         let mut cand = sol.clone();
@@ -314,20 +311,7 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
             // linear in `Phi²` on a flux map) moved by the projection over the bus; the same
             // problem with the rows shifted by that error lands on the torque to second order.
             let error: Vec<f64> = (0..grid.k).map(|g| grid.group_torque(&sol, g) - torque).collect();
-            if let Some((mut c2, _)) = convex_step(
-                motor,
-                grid,
-                &phi,
-                loss,
-                torque,
-                speed,
-                aim,
-                (&i, &i),
-                Some(trust),
-                STEP_TOLERANCE,
-                true,
-                Some(&error),
-            ) {
+            if let Some((mut c2, _)) = step(Some(&error)) {
                 if grid.project_least_move(&mut c2, torque) && fits(&c2) {
                     cand = c2;
                 }
@@ -355,7 +339,7 @@ pub(crate) fn least_loss_under_bus<M: MagneticModel>(
             0.25 * trust
         };
     }
-    (improved.then_some(phi), converged)
+    improved.then_some(phi)
 }
 
 /// A profile under `bus_voltage_v` at `speed` from any `start` (a copper optimum over the bus):
